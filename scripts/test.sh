@@ -1,0 +1,55 @@
+#!/usr/bin/env bash
+# The one test command. On a fresh Debian machine it installs what the tests need — Debian
+# packages (Mesa lavapipe for wgpu, OpenVDB), a Python venv with the real clients (Blender's bpy,
+# usd-core, mcap, pymcap-cli, OpenCV, Ray), npm's @playcanvas/splat-transform — then runs
+# cargo fmt, clippy and every test with those clients required (a missing client fails the run).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+ROOT=$PWD
+say() { printf '\n== %s\n' "$*" >&2; }
+SUDO=""
+[ "$(id -u)" = 0 ] || SUDO="sudo"
+
+APT_PACKAGES=(mesa-vulkan-drivers libvulkan1 libopenvdb-dev libopenvdb-tools libtbb-dev libimath-dev pkg-config)
+missing=()
+for p in "${APT_PACKAGES[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if [ ${#missing[@]} -gt 0 ]; then
+  say "installing Debian packages: ${missing[*]}"
+  $SUDO apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${missing[@]}" >/dev/null
+fi
+
+PY=${PYTHON:-python3}
+REQ=scripts/requirements-clients.txt
+STAMP=.venv/.requirements.sha256
+want=$(sha256sum "$REQ" | cut -d' ' -f1)
+if [ ! -x .venv/bin/python ] || [ "$(cat "$STAMP" 2>/dev/null)" != "$want" ]; then
+  say "creating the client venv (.venv) from $REQ"
+  rm -rf .venv
+  "$PY" -m venv .venv
+  .venv/bin/pip install -q --upgrade pip
+  .venv/bin/pip install -q -r "$REQ"
+  echo "$want" > "$STAMP"
+fi
+
+if [ ! -x node_modules/.bin/splat-transform ]; then
+  say "installing npm test clients"
+  npm install --no-audit --no-fund --loglevel=error
+fi
+
+export SPLATBAKE_TEST_CLIENTS=1
+export SPLATBAKE_PYTHON="$ROOT/.venv/bin/python"
+export SPLATBAKE_SPLAT_TRANSFORM="$ROOT/node_modules/.bin/splat-transform"
+export PATH="$ROOT/.venv/bin:$PATH"
+export BLENDER_USER_RESOURCES="$(mktemp -d)"
+
+say "cargo fmt --check"
+cargo fmt --all -- --check
+say "cargo clippy (default features and --features openvdb)"
+cargo clippy --all-targets -- -D warnings
+cargo clippy --all-targets --features openvdb -- -D warnings
+say "cargo test --features openvdb"
+cargo test --features openvdb -- --test-threads=2
+say "all tests passed"

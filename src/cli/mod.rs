@@ -1,0 +1,53 @@
+//! One module per subcommand; each returns `anyhow::Result<()>` and errors are printed once, here.
+
+use clap::{Parser, Subcommand};
+
+use splatbake::report::progress::ProgressMode;
+
+mod plan;
+
+/// Exit code for a failed run (bad input, unstable simulation, missing tool).
+pub const EXIT_FAILURE: i32 = 1;
+/// Exit code for a usage error (unknown flag, missing argument); clap uses it too.
+pub const EXIT_USAGE: i32 = 2;
+
+#[derive(Parser)]
+#[command(
+    name = "splatbake",
+    version,
+    about = "Meshes and Gaussian-splat captures to filled, segmented splats; CD-MPM dynamics baked to per-frame splat caches",
+    after_help = "Exit codes: 0 ok, 1 failure (bad input, unstable simulation), 2 usage error.\n\nExamples:\n  splatbake demo\n  splatbake plan fixtures/jelly.toml"
+)]
+pub struct Cli {
+    /// How to report progress: bars, one JSON object per line (for the Blender add-on), or nothing.
+    #[arg(long, global = true, value_enum, default_value_t = ProgressMode::Auto)]
+    pub progress: ProgressMode,
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand)]
+pub enum Command {
+    Plan(plan::Args),
+}
+
+pub fn run() -> i32 {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => {
+            let code = if e.use_stderr() { EXIT_USAGE } else { 0 };
+            let _ = e.print();
+            return code;
+        }
+    };
+    let result = match cli.command {
+        Command::Plan(args) => plan::run(args, cli.progress),
+    };
+    match result {
+        Ok(()) => 0,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            EXIT_FAILURE
+        }
+    }
+}

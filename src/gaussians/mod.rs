@@ -1,0 +1,9 @@
+//! The in-memory Gaussian cloud: a struct of arrays in *linear* units.
+//!
+//! Formats store log-scales and logit-opacities; those activations happen only at format
+//! boundaries (`formats/`), so every stage after loading works with plain metres and [0, 1].
+
+mod cloud;
+pub mod sh;
+
+pub use cloud::{Cloud, CloudError, ExtraAttribute};

@@ -1,0 +1,12 @@
+//! splatbake: meshes and Gaussian-splat captures to filled, textured, material-segmented
+//! Gaussians; CD-MPM dynamics baked on the CPU or GPU into per-frame splat caches; relighting.
+//!
+//! Data flows one way, a folder per stage:
+//! `formats` → `gaussians::Cloud` → `prepare` → `sim` → `render` → `cache`, steered by `scene`
+//! (the scene file and its plan) and recorded by `report`.
+
+pub mod gaussians;
+pub mod report;
+pub mod scene;
+pub mod sim;
+pub mod util;

@@ -1,0 +1,3 @@
+//! Run reports, progress, and (later) studies of error against run time.
+
+pub mod progress;

@@ -1,0 +1,327 @@
+//! Parsing and semantic validation of scene files, every error located by line and column.
+
+use std::path::{Path, PathBuf};
+
+use thiserror::Error;
+use toml::de::{DeTable, DeValue};
+
+use super::schema::{Collider, Light, ModelKind, Scene, SegmentRule};
+
+#[derive(Debug, Error)]
+pub enum SceneError {
+    #[error("{path}: cannot read scene file: {source}")]
+    Read {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    /// Syntax errors, unknown keys and wrong types; toml's message carries line, column and a snippet.
+    #[error("{path}: {message}")]
+    Syntax { path: PathBuf, message: String },
+    #[error("{path}:{line}:{column}: `{key}`: {message}")]
+    Invalid { path: PathBuf, line: usize, column: usize, key: String, message: String },
+}
+
+/// One step of a key path into the document, for locating semantic errors.
+enum Seg<'a> {
+    Key(&'a str),
+    Index(usize),
+}
+
+/// 1-based line and column of the value at `path`, falling back to its nearest located parent.
+fn locate(source: &str, path: &[Seg]) -> (usize, usize) {
+    let Ok(table) = DeTable::parse(source) else {
+        return (1, 1);
+    };
+    let mut span = table.span();
+    let root = toml::Spanned::new(span.clone(), DeValue::Table(table.into_inner()));
+    let mut node = &root;
+    for seg in path {
+        let next = match seg {
+            Seg::Key(k) => node.get_ref().get(*k),
+            Seg::Index(i) => node.get_ref().get(*i),
+        };
+        match next {
+            Some(n) => {
+                span = n.span();
+                node = n;
+            }
+            None => break,
+        }
+    }
+    line_column(source, span.start)
+}
+
+fn line_column(source: &str, offset: usize) -> (usize, usize) {
+    let before = &source[..offset.min(source.len())];
+    let line = before.matches('\n').count() + 1;
+    let column = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
+    (line, column)
+}
+
+/// Reads and validates a scene file. Relative `source` paths stay relative; resolve them with
+/// [`resolve_source`] against the scene file's folder.
+pub fn load_scene(path: &Path) -> Result<Scene, SceneError> {
+    let text = std::fs::read_to_string(path).map_err(|source| SceneError::Read { path: path.to_path_buf(), source })?;
+    parse_scene(&text, path)
+}
+
+/// A source path of the scene resolved against the scene file's folder.
+pub fn resolve_source(scene_path: &Path, source: &str) -> PathBuf {
+    let p = Path::new(source);
+    if p.is_absolute() {
+        p.to_path_buf()
+    } else {
+        scene_path.parent().unwrap_or(Path::new(".")).join(p)
+    }
+}
+
+/// Parses scene text; `path` only names the file in errors.
+pub fn parse_scene(text: &str, path: &Path) -> Result<Scene, SceneError> {
+    let scene: Scene = toml::from_str(text)
+        .map_err(|e| SceneError::Syntax { path: path.to_path_buf(), message: e.to_string().trim_end().to_string() })?;
+    validate(&scene, text, path)?;
+    Ok(scene)
+}
+
+fn validate(scene: &Scene, text: &str, path: &Path) -> Result<(), SceneError> {
+    let fail = |segs: &[Seg], key: String, message: String| {
+        let (line, column) = locate(text, segs);
+        Err(SceneError::Invalid { path: path.to_path_buf(), line, column, key, message })
+    };
+    let sim = &scene.simulation;
+    if let Some(dx) = sim.dx {
+        if !(dx.is_finite() && dx > 0.0) {
+            return fail(
+                &[Seg::Key("simulation"), Seg::Key("dx")],
+                "simulation.dx".into(),
+                format!("must be a positive length in metres, got {dx}"),
+            );
+        }
+    }
+    if !(sim.fps.is_finite() && sim.fps > 0.0) {
+        return fail(
+            &[Seg::Key("simulation"), Seg::Key("fps")],
+            "simulation.fps".into(),
+            format!("must be positive, got {}", sim.fps),
+        );
+    }
+    if !(sim.cfl > 0.0 && sim.cfl <= 1.0) {
+        return fail(
+            &[Seg::Key("simulation"), Seg::Key("cfl")],
+            "simulation.cfl".into(),
+            format!("must be in (0, 1], got {}", sim.cfl),
+        );
+    }
+    if let Some(dt) = sim.substep {
+        if !(dt.is_finite() && dt > 0.0) {
+            return fail(
+                &[Seg::Key("simulation"), Seg::Key("substep")],
+                "simulation.substep".into(),
+                format!("must be a positive time in seconds, got {dt}"),
+            );
+        }
+    }
+    if let (Some(lo), Some(hi)) = (sim.domain_min, sim.domain_max) {
+        if (0..3).any(|a| lo[a] >= hi[a]) {
+            return fail(
+                &[Seg::Key("simulation"), Seg::Key("domain_max")],
+                "simulation.domain_max".into(),
+                format!("must exceed domain_min on every axis: {lo:?} vs {hi:?}"),
+            );
+        }
+    }
+    if sim.gravity.iter().any(|g| !g.is_finite()) {
+        return fail(
+            &[Seg::Key("simulation"), Seg::Key("gravity")],
+            "simulation.gravity".into(),
+            "must be finite".into(),
+        );
+    }
+
+    for (i, m) in scene.materials.iter().enumerate() {
+        let at = |key: &'static str| [Seg::Key("materials"), Seg::Index(i), Seg::Key(key)];
+        let name = |key: &str| format!("materials[{i}].{key}");
+        if scene.materials[..i].iter().any(|o| o.name == m.name) {
+            return fail(&at("name"), name("name"), format!("material `{}` is defined twice", m.name));
+        }
+        if !(m.youngs_modulus.is_finite() && m.youngs_modulus > 0.0) {
+            return fail(&at("E"), name("E"), format!("Young's modulus must be positive, got {}", m.youngs_modulus));
+        }
+        if !(m.nu > -1.0 && m.nu < 0.5) {
+            return fail(&at("nu"), name("nu"), format!("Poisson's ratio must be in (-1, 0.5), got {}", m.nu));
+        }
+        if !(m.rho.is_finite() && m.rho > 0.0) {
+            return fail(&at("rho"), name("rho"), format!("density must be positive, got {}", m.rho));
+        }
+        if !(m.k > 0.0) {
+            return fail(&at("k"), name("k"), format!("return-map exponent must be positive (or inf), got {}", m.k));
+        }
+        if m.model == ModelKind::Nacc {
+            if let Some(beta) = m.beta {
+                if beta < 0.0 {
+                    return fail(&at("beta"), name("beta"), format!("cohesion beta must be >= 0, got {beta}"));
+                }
+            }
+            if let Some(mm) = m.m {
+                if mm <= 0.0 {
+                    return fail(&at("M"), name("M"), format!("critical-state slope M must be positive, got {mm}"));
+                }
+            }
+        }
+        if let Some(phi) = m.friction_angle_deg {
+            if !(0.0..90.0).contains(&phi) {
+                return fail(
+                    &at("friction_angle_deg"),
+                    name("friction_angle_deg"),
+                    format!("must be in [0, 90) degrees, got {phi}"),
+                );
+            }
+        }
+    }
+
+    let material_known = |n: &str| scene.materials.iter().any(|m| m.name == n);
+    let known_list = || scene.materials.iter().map(|m| m.name.as_str()).collect::<Vec<_>>().join(", ");
+    for (i, o) in scene.objects.iter().enumerate() {
+        let at = |key: &'static str| [Seg::Key("objects"), Seg::Index(i), Seg::Key(key)];
+        let name = |key: &str| format!("objects[{i}].{key}");
+        if scene.objects[..i].iter().any(|p| p.name == o.name) {
+            return fail(&at("name"), name("name"), format!("object `{}` is defined twice", o.name));
+        }
+        match (&o.source, &o.shape) {
+            (Some(_), Some(_)) => {
+                return fail(&at("shape"), name("shape"), "give either `source` or `shape`, not both".into())
+            }
+            (None, None) => {
+                return fail(
+                    &[Seg::Key("objects"), Seg::Index(i)],
+                    name("source"),
+                    "needs a `source` file or a built-in `shape`".into(),
+                )
+            }
+            _ => {}
+        }
+        if !material_known(&o.material) {
+            return fail(
+                &at("material"),
+                name("material"),
+                format!("unknown material `{}` (defined: {})", o.material, known_list()),
+            );
+        }
+        if !(o.transform.scale.is_finite() && o.transform.scale > 0.0) {
+            return fail(
+                &at("transform"),
+                name("transform.scale"),
+                format!("must be positive, got {}", o.transform.scale),
+            );
+        }
+        for (j, rule) in o.segments.iter().enumerate() {
+            if !material_known(rule.material()) {
+                return fail(
+                    &[Seg::Key("objects"), Seg::Index(i), Seg::Key("segments"), Seg::Index(j), Seg::Key("material")],
+                    format!("objects[{i}].segments[{j}].material"),
+                    format!("unknown material `{}` (defined: {})", rule.material(), known_list()),
+                );
+            }
+            if let SegmentRule::Kmeans { clusters, cluster, .. } = rule {
+                if *clusters == 0 || cluster >= clusters {
+                    return fail(
+                        &[Seg::Key("objects"), Seg::Index(i), Seg::Key("segments"), Seg::Index(j), Seg::Key("cluster")],
+                        format!("objects[{i}].segments[{j}].cluster"),
+                        format!("cluster {cluster} is not among 0..{clusters}"),
+                    );
+                }
+            }
+        }
+    }
+
+    for (i, c) in scene.colliders.iter().enumerate() {
+        let path = match c {
+            Collider::Sphere { radius, path, .. } => {
+                if *radius <= 0.0 {
+                    return fail(
+                        &[Seg::Key("colliders"), Seg::Index(i), Seg::Key("radius")],
+                        format!("colliders[{i}].radius"),
+                        format!("must be positive, got {radius}"),
+                    );
+                }
+                path
+            }
+            Collider::Box { path, .. } | Collider::Blade { path, .. } => path,
+            _ => &None,
+        };
+        if let Some(p) = path {
+            if p.keyframes.is_empty() || p.keyframes.windows(2).any(|w| w[1][0] <= w[0][0]) {
+                return fail(
+                    &[Seg::Key("colliders"), Seg::Index(i), Seg::Key("path")],
+                    format!("colliders[{i}].path.keyframes"),
+                    "needs at least one keyframe, with strictly increasing times".into(),
+                );
+            }
+        }
+    }
+    for (i, l) in scene.lights.iter().enumerate() {
+        if let Light::Spot { cone_deg, .. } = l {
+            if !(*cone_deg > 0.0 && *cone_deg < 180.0) {
+                return fail(
+                    &[Seg::Key("lights"), Seg::Index(i), Seg::Key("cone_deg")],
+                    format!("lights[{i}].cone_deg"),
+                    format!("must be in (0, 180), got {cone_deg}"),
+                );
+            }
+        }
+    }
+    if let Some(cam) = &scene.camera {
+        if cam.width == 0 || cam.height == 0 || cam.width > 16384 || cam.height > 16384 {
+            return fail(
+                &[Seg::Key("camera"), Seg::Key("width")],
+                "camera.width".into(),
+                format!("image size {}x{} must be within 1..=16384", cam.width, cam.height),
+            );
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MINIMAL: &str = r#"
+[[materials]]
+name = "jelly"
+model = "fixed_corotated"
+E = 2000.0
+nu = 0.45
+rho = 1000.0
+
+[[objects]]
+name = "cube"
+shape = { kind = "box", size = [0.2, 0.2, 0.2] }
+material = "jelly"
+"#;
+
+    #[test]
+    fn minimal_scene_parses() {
+        let s = parse_scene(MINIMAL, Path::new("s.toml")).unwrap();
+        assert_eq!(s.objects.len(), 1);
+        assert_eq!(s.simulation.fps, 24.0);
+    }
+
+    #[test]
+    fn unknown_key_names_line_and_column() {
+        let text = MINIMAL.replace("rho = 1000.0", "rho = 1000.0\ndensity = 3.0");
+        let err = parse_scene(&text, Path::new("s.toml")).unwrap_err().to_string();
+        assert!(err.contains("s.toml"), "{err}");
+        assert!(err.contains("line 8"), "{err}");
+        assert!(err.contains("density"), "{err}");
+    }
+
+    #[test]
+    fn unknown_material_is_located() {
+        let text = MINIMAL.replace("material = \"jelly\"", "material = \"jely\"");
+        let err = parse_scene(&text, Path::new("s.toml")).unwrap_err().to_string();
+        assert!(err.starts_with("s.toml:12:12:"), "{err}");
+        assert!(err.contains("unknown material `jely`"), "{err}");
+    }
+}

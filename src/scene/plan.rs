@@ -1,0 +1,227 @@
+//! The plan: which stages a scene needs and which it leaves out, each with the reason.
+//! Every run report carries it, so "leave out what a scene does not need" is visible.
+
+use serde::Serialize;
+
+use super::schema::{ModelKind, OutputFormat, Scene};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StageDecision {
+    Runs,
+    LeftOut,
+}
+
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct Stage {
+    /// Stable machine name (`fill`, `relight`, `cache.vdb`, ...).
+    pub name: &'static str,
+    pub decision: StageDecision,
+    pub reason: String,
+}
+
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct Plan {
+    pub stages: Vec<Stage>,
+}
+
+impl Plan {
+    pub fn for_scene(scene: &Scene) -> Plan {
+        let mut stages = Vec::new();
+        let mut add = |name: &'static str, runs: bool, reason: String| {
+            stages.push(Stage {
+                name,
+                decision: if runs { StageDecision::Runs } else { StageDecision::LeftOut },
+                reason,
+            });
+        };
+        let names = |pred: &dyn Fn(&super::Object) -> bool| {
+            scene.objects.iter().filter(|o| pred(o)).map(|o| o.name.as_str()).collect::<Vec<_>>()
+        };
+        let is_mesh = |o: &super::Object| {
+            o.source.as_deref().is_some_and(|s| {
+                let s = s.to_ascii_lowercase();
+                s.ends_with(".glb") || s.ends_with(".gltf")
+            })
+        };
+
+        let meshes = names(&is_mesh);
+        add(
+            "mesh_to_gaussians",
+            !meshes.is_empty(),
+            if meshes.is_empty() { "no mesh sources".into() } else { format!("mesh sources: {}", meshes.join(", ")) },
+        );
+        let filled = names(&|o| o.fill);
+        add(
+            "fill",
+            !filled.is_empty(),
+            if filled.is_empty() {
+                "no object asks for `fill` (built-in shapes are seeded solid)".into()
+            } else {
+                format!("filling {}", filled.join(", "))
+            },
+        );
+        let textured = names(&|o| o.texture.is_some());
+        add(
+            "interior_texture",
+            !textured.is_empty(),
+            if textured.is_empty() {
+                "no object has a `texture` recipe".into()
+            } else {
+                format!("texturing {}", textured.join(", "))
+            },
+        );
+        let segmented = names(&|o| !o.segments.is_empty());
+        add(
+            "segment",
+            !segmented.is_empty(),
+            if segmented.is_empty() {
+                "every object has a single material".into()
+            } else {
+                format!("segmenting {}", segmented.join(", "))
+            },
+        );
+
+        let used: Vec<&super::Material> = scene
+            .materials
+            .iter()
+            .filter(|m| {
+                scene.objects.iter().any(|o| o.material == m.name || o.segments.iter().any(|r| r.material() == m.name))
+            })
+            .collect();
+        let simulate = !scene.objects.is_empty() && scene.simulation.frames > 0;
+        add(
+            "simulate",
+            simulate,
+            if simulate {
+                format!(
+                    "{} frames at {} fps on the {:?} backend",
+                    scene.simulation.frames, scene.simulation.fps, scene.simulation.backend
+                )
+                .to_lowercase()
+            } else {
+                "no objects or zero frames".into()
+            },
+        );
+        let plastic: Vec<&str> = used
+            .iter()
+            .filter(|m| matches!(m.model, ModelKind::Nacc | ModelKind::DruckerPrager))
+            .map(|m| m.name.as_str())
+            .collect();
+        add(
+            "plastic_state",
+            simulate && !plastic.is_empty(),
+            if plastic.is_empty() {
+                "elastic-only scene: no per-particle plastic state is stored".into()
+            } else {
+                format!("plastic materials: {}", plastic.join(", "))
+            },
+        );
+        add(
+            "colliders",
+            simulate && !scene.colliders.is_empty(),
+            if scene.colliders.is_empty() {
+                "no colliders: only the domain boundary".into()
+            } else {
+                format!("{} colliders", scene.colliders.len())
+            },
+        );
+
+        let wants = |f: OutputFormat| scene.output.formats.contains(&f);
+        let images = wants(OutputFormat::Png) || wants(OutputFormat::Exr);
+        let relight = !scene.lights.is_empty();
+        add(
+            "normals",
+            relight,
+            if relight {
+                "PCA normals every frame for relighting".into()
+            } else {
+                "no lights: normals are not needed".into()
+            },
+        );
+        add(
+            "relight",
+            relight,
+            if relight {
+                format!("{} lights, Blinn-Phong (eq. 12) with shadows", scene.lights.len())
+            } else {
+                "no lights in the scene".into()
+            },
+        );
+        let camera = scene.camera.is_some();
+        add(
+            "render_images",
+            images && camera,
+            match (images, camera) {
+                (false, _) => "no png/exr output requested".into(),
+                (true, false) => "png/exr requested but the scene has no camera".into(),
+                (true, true) => "image sequence from the scene camera".into(),
+            },
+        );
+        for (name, format, what) in [
+            ("cache.ply", OutputFormat::Ply, "PLY sequence"),
+            ("cache.mcap", OutputFormat::Mcap, "MCAP"),
+            ("cache.vdb", OutputFormat::Vdb, "OpenVDB density/velocity (density splatting)"),
+            ("cache.usd", OutputFormat::Usd, "USD"),
+        ] {
+            let on = wants(format);
+            add(
+                name,
+                on,
+                if on { format!("{what} requested") } else { format!("{what} not requested in [output].formats") },
+            );
+        }
+        Plan { stages }
+    }
+
+    pub fn runs(&self, name: &str) -> bool {
+        self.stages.iter().any(|s| s.name == name && s.decision == StageDecision::Runs)
+    }
+
+    /// A human-readable table: one line a stage.
+    pub fn to_text(&self) -> String {
+        let mut out = String::new();
+        for s in &self.stages {
+            let mark = match s.decision {
+                StageDecision::Runs => "runs    ",
+                StageDecision::LeftOut => "left out",
+            };
+            out.push_str(&format!("{mark}  {:<18} {}\n", s.name, s.reason));
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::parse_scene;
+    use std::path::Path;
+
+    #[test]
+    fn elastic_scene_without_lights_leaves_out_relighting_and_plastic_state() {
+        let scene = parse_scene(
+            r#"
+[[materials]]
+name = "jelly"
+model = "fixed_corotated"
+E = 2000.0
+nu = 0.45
+rho = 1000.0
+[[objects]]
+name = "cube"
+shape = { kind = "box", size = [0.2, 0.2, 0.2] }
+material = "jelly"
+"#,
+            Path::new("s.toml"),
+        )
+        .unwrap();
+        let plan = Plan::for_scene(&scene);
+        assert!(plan.runs("simulate"));
+        assert!(!plan.runs("relight"));
+        assert!(!plan.runs("plastic_state"));
+        assert!(!plan.runs("cache.vdb"));
+        assert!(plan.runs("cache.ply"));
+        assert!(plan.to_text().contains("no lights in the scene"));
+    }
+}

@@ -1,0 +1,484 @@
+//! Scene schema. Every struct denies unknown keys so a typo is an error, not a silent default.
+//! Keep `docs/scene.md` in step with this file.
+
+use serde::{Deserialize, Serialize};
+
+fn default_fps() -> f32 {
+    24.0
+}
+fn default_frames() -> u32 {
+    24
+}
+fn default_gravity() -> [f32; 3] {
+    [0.0, 0.0, -9.81]
+}
+fn default_cfl() -> f32 {
+    0.4
+}
+fn default_ppc() -> u32 {
+    8
+}
+fn default_one() -> f32 {
+    1.0
+}
+fn default_k() -> f32 {
+    2.0
+}
+fn default_friction() -> f32 {
+    0.5
+}
+fn default_shininess() -> f32 {
+    32.0
+}
+fn default_white() -> [f32; 3] {
+    [1.0, 1.0, 1.0]
+}
+
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Scene {
+    #[serde(default)]
+    pub simulation: Simulation,
+    #[serde(default)]
+    pub materials: Vec<Material>,
+    #[serde(default)]
+    pub objects: Vec<Object>,
+    #[serde(default)]
+    pub colliders: Vec<Collider>,
+    #[serde(default)]
+    pub lights: Vec<Light>,
+    #[serde(default)]
+    pub ambient: Option<[f32; 3]>,
+    pub camera: Option<Camera>,
+    #[serde(default)]
+    pub output: Output,
+}
+
+#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum BackendKind {
+    #[default]
+    Cpu,
+    Gpu,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Simulation {
+    #[serde(default)]
+    pub backend: BackendKind,
+    /// Grid spacing in metres; particles are seeded at `dx / 2` unless a source says otherwise.
+    pub dx: Option<f32>,
+    /// Lower corner of the simulation domain; default: the objects' bounds plus a margin.
+    pub domain_min: Option<[f32; 3]>,
+    pub domain_max: Option<[f32; 3]>,
+    #[serde(default = "default_gravity")]
+    pub gravity: [f32; 3],
+    #[serde(default = "default_fps")]
+    pub fps: f32,
+    #[serde(default = "default_frames")]
+    pub frames: u32,
+    /// CFL number for the automatic substep (fraction of a cell per substep, and of the
+    /// elastic wave's crossing time).
+    #[serde(default = "default_cfl")]
+    pub cfl: f32,
+    /// A fixed substep; refused (with the stable bound in the message) when too large.
+    pub substep: Option<f32>,
+    /// Bit-identical results run to run on the GPU (ordered/fixed-point reductions).
+    #[serde(default)]
+    pub deterministic: bool,
+    /// Particles per grid cell when seeding built-in shapes and mesh interiors.
+    #[serde(default = "default_ppc")]
+    pub particles_per_cell: u32,
+}
+
+impl Default for Simulation {
+    fn default() -> Self {
+        Self {
+            backend: BackendKind::Cpu,
+            dx: None,
+            domain_min: None,
+            domain_max: None,
+            gravity: default_gravity(),
+            fps: default_fps(),
+            frames: default_frames(),
+            cfl: default_cfl(),
+            substep: None,
+            deterministic: false,
+            particles_per_cell: default_ppc(),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum ModelKind {
+    /// Fixed-corotated elasticity ("jelly").
+    FixedCorotated,
+    NeoHookean,
+    /// Non-associated Cam-Clay (CD-MPM) with the chosen return map.
+    Nacc,
+    /// Drucker–Prager sand.
+    DruckerPrager,
+    /// Weakly compressible fluid (milk, water).
+    Fluid,
+    /// Rigid / very stiff material (a sugar core, a bullet).
+    Rigid,
+}
+
+#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum ReturnMap {
+    /// The paper's continuous map (eq. 10 / A20) with exponent `k`.
+    #[default]
+    PseudoCenter,
+    /// The original CD-MPM map (k = ∞).
+    Center,
+    /// Appendix B.2's normal (closest point) return.
+    ClosestPoint,
+}
+
+/// A material, with the parameters of the paper's Table A1.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Material {
+    pub name: String,
+    pub model: ModelKind,
+    /// Young's modulus (Pa).
+    #[serde(rename = "E")]
+    pub youngs_modulus: f32,
+    /// Poisson's ratio.
+    pub nu: f32,
+    /// Density (kg/m³).
+    pub rho: f32,
+    /// NACC: initial hardening α0 (log J_p form); default -0.5 as in Table A1.
+    pub alpha0: Option<f32>,
+    /// NACC: cohesion β.
+    pub beta: Option<f32>,
+    /// NACC: hardening factor ξ.
+    pub xi: Option<f32>,
+    /// NACC: slope of the critical state line M; give either `M` or `friction_angle_deg`.
+    #[serde(rename = "M")]
+    pub m: Option<f32>,
+    /// Friction angle (degrees): NACC derives M from it, Drucker–Prager uses it directly.
+    pub friction_angle_deg: Option<f32>,
+    #[serde(default)]
+    pub return_map: ReturnMap,
+    /// Exponent of the pseudo-centre map; `inf` in TOML is written as `inf`.
+    #[serde(default = "default_k")]
+    pub k: f32,
+    /// Blinn-Phong shininess for relighting.
+    #[serde(default = "default_shininess")]
+    pub shininess: f32,
+}
+
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Shape {
+    /// A box of the given full size, centred on the object's origin.
+    Box {
+        size: [f32; 3],
+    },
+    Sphere {
+        radius: f32,
+    },
+    Cylinder {
+        radius: f32,
+        height: f32,
+    },
+}
+
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Transform {
+    #[serde(default)]
+    pub translate: [f32; 3],
+    /// Euler angles in degrees, applied X then Y then Z.
+    #[serde(default)]
+    pub rotate_deg: [f32; 3],
+    #[serde(default = "default_one")]
+    pub scale: f32,
+}
+
+impl Default for Transform {
+    fn default() -> Self {
+        Self { translate: [0.0; 3], rotate_deg: [0.0; 3], scale: 1.0 }
+    }
+}
+
+/// How an object's interior gets colours (paper §3.1.2).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Texture {
+    /// `propagate`, `procedural:<recipe>` (watermelon, kiwi, cake, bread) or `external:<command>`.
+    pub method: String,
+    pub prompt: Option<String>,
+    #[serde(default)]
+    pub seed: u64,
+}
+
+/// A segmentation rule: Gaussians it selects get `material`. Later rules win.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(tag = "by", rename_all = "snake_case", deny_unknown_fields)]
+pub enum SegmentRule {
+    /// Everything within `max_depth` metres of the surface (a rind).
+    Depth {
+        material: String,
+        max_depth: f32,
+    },
+    Box {
+        material: String,
+        min: [f32; 3],
+        max: [f32; 3],
+    },
+    Sphere {
+        material: String,
+        center: [f32; 3],
+        radius: f32,
+    },
+    /// Base colour within `tolerance` (linear RGB distance) of `color`.
+    Color {
+        material: String,
+        color: [f32; 3],
+        tolerance: f32,
+    },
+    /// k-means on colour; cluster `cluster` of `clusters` gets `material`.
+    Kmeans {
+        material: String,
+        clusters: u32,
+        cluster: u32,
+    },
+    /// glTF material name (exact).
+    GltfMaterial {
+        material: String,
+        name: String,
+    },
+    /// glTF node name (exact).
+    GltfNode {
+        material: String,
+        name: String,
+    },
+}
+
+impl SegmentRule {
+    pub fn material(&self) -> &str {
+        match self {
+            SegmentRule::Depth { material, .. }
+            | SegmentRule::Box { material, .. }
+            | SegmentRule::Sphere { material, .. }
+            | SegmentRule::Color { material, .. }
+            | SegmentRule::Kmeans { material, .. }
+            | SegmentRule::GltfMaterial { material, .. }
+            | SegmentRule::GltfNode { material, .. } => material,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Object {
+    pub name: String,
+    /// A splat or mesh file (`.ply`, `.spz`, `.splat`, `.glb`, `.gltf`), relative to the scene file.
+    pub source: Option<String>,
+    /// A built-in shape, when there is no `source`.
+    pub shape: Option<Shape>,
+    /// Base colour of built-in shapes (linear RGB).
+    pub color: Option<[f32; 3]>,
+    #[serde(default)]
+    pub transform: Transform,
+    /// Material name (from `[[materials]]`) for everything the segments do not claim.
+    pub material: String,
+    #[serde(default)]
+    pub velocity: [f32; 3],
+    /// Initial angular velocity (rad/s) about the object's centre.
+    #[serde(default)]
+    pub angular_velocity: [f32; 3],
+    /// Fill the interior with Gaussians (captures and meshes are surfaces only).
+    #[serde(default)]
+    pub fill: bool,
+    pub texture: Option<Texture>,
+    #[serde(default)]
+    pub segments: Vec<SegmentRule>,
+}
+
+#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum BoundaryMode {
+    /// Velocity set to the collider's.
+    #[default]
+    Sticky,
+    /// Normal component removed, tangential kept (with friction).
+    Slip,
+    /// Only the inward normal component removed (with Coulomb friction).
+    Separate,
+}
+
+/// A keyframed path for a kinematic collider: linear interpolation between `(time, position)`.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Path {
+    /// `[[t, x, y, z], ...]`, times in seconds, increasing.
+    pub keyframes: Vec<[f32; 4]>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Collider {
+    /// The plane z = `height` (normal +Z).
+    Ground {
+        #[serde(default)]
+        height: f32,
+        #[serde(default)]
+        mode: BoundaryMode,
+        #[serde(default = "default_friction")]
+        friction: f32,
+    },
+    /// The six walls of the domain box.
+    Walls {
+        #[serde(default)]
+        mode: BoundaryMode,
+        #[serde(default = "default_friction")]
+        friction: f32,
+    },
+    Sphere {
+        center: [f32; 3],
+        radius: f32,
+        #[serde(default)]
+        mode: BoundaryMode,
+        #[serde(default = "default_friction")]
+        friction: f32,
+        /// Constant velocity (a bullet); ignored when `path` is given.
+        #[serde(default)]
+        velocity: [f32; 3],
+        path: Option<Path>,
+    },
+    Box {
+        center: [f32; 3],
+        half_size: [f32; 3],
+        #[serde(default)]
+        mode: BoundaryMode,
+        #[serde(default = "default_friction")]
+        friction: f32,
+        #[serde(default)]
+        velocity: [f32; 3],
+        path: Option<Path>,
+    },
+    /// A thin blade: a box with a tiny thickness along `normal`, swept along its path.
+    Blade {
+        center: [f32; 3],
+        /// Edge direction and length.
+        half_size: [f32; 3],
+        #[serde(default)]
+        velocity: [f32; 3],
+        path: Option<Path>,
+    },
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Light {
+    Point {
+        position: [f32; 3],
+        #[serde(default = "default_white")]
+        color: [f32; 3],
+        #[serde(default = "default_one")]
+        intensity: f32,
+        #[serde(default = "default_true")]
+        shadows: bool,
+    },
+    Directional {
+        direction: [f32; 3],
+        #[serde(default = "default_white")]
+        color: [f32; 3],
+        #[serde(default = "default_one")]
+        intensity: f32,
+        #[serde(default = "default_true")]
+        shadows: bool,
+    },
+    Spot {
+        position: [f32; 3],
+        direction: [f32; 3],
+        cone_deg: f32,
+        #[serde(default = "default_white")]
+        color: [f32; 3],
+        #[serde(default = "default_one")]
+        intensity: f32,
+        #[serde(default = "default_true")]
+        shadows: bool,
+    },
+}
+
+fn default_true() -> bool {
+    true
+}
+
+#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum Projection {
+    #[default]
+    Perspective,
+    Orthographic,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Camera {
+    pub position: [f32; 3],
+    pub look_at: [f32; 3],
+    #[serde(default = "default_up")]
+    pub up: [f32; 3],
+    /// Vertical field of view (perspective).
+    #[serde(default = "default_fov")]
+    pub fov_deg: f32,
+    /// Height of the view in metres (orthographic).
+    pub ortho_height: Option<f32>,
+    #[serde(default)]
+    pub projection: Projection,
+    #[serde(default = "default_width")]
+    pub width: u32,
+    #[serde(default = "default_height")]
+    pub height: u32,
+}
+
+fn default_up() -> [f32; 3] {
+    [0.0, 0.0, 1.0]
+}
+fn default_fov() -> f32 {
+    40.0
+}
+fn default_width() -> u32 {
+    640
+}
+fn default_height() -> u32 {
+    480
+}
+
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq, Hash, PartialOrd, Ord)]
+#[serde(rename_all = "lowercase")]
+pub enum OutputFormat {
+    Ply,
+    Mcap,
+    Vdb,
+    Usd,
+    Png,
+    Exr,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Output {
+    #[serde(default = "default_formats")]
+    pub formats: Vec<OutputFormat>,
+    /// Voxel size of VDB volumes; default: the simulation's dx.
+    pub vdb_voxel: Option<f32>,
+}
+
+fn default_formats() -> Vec<OutputFormat> {
+    vec![OutputFormat::Ply]
+}
+
+impl Default for Output {
+    fn default() -> Self {
+        Self { formats: default_formats(), vdb_voxel: None }
+    }
+}

@@ -1,0 +1,84 @@
+//! Write-to-temporary-then-rename, so a crash or a bad input never leaves a half-written file.
+
+use std::fs::File;
+use std::io::{self, BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+/// A file being written next to its final path; it appears under that path only on
+/// [`AtomicFile::commit`]. Dropping it without committing removes the temporary.
+pub struct AtomicFile {
+    target: PathBuf,
+    temp: tempfile::NamedTempFile,
+}
+
+impl AtomicFile {
+    pub fn create(target: impl AsRef<Path>) -> io::Result<Self> {
+        let target = target.as_ref().to_path_buf();
+        let dir = match target.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+            _ => PathBuf::from("."),
+        };
+        let name = target.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        let temp = tempfile::Builder::new().prefix(&format!(".{name}.")).suffix(".tmp").tempfile_in(dir)?;
+        Ok(Self { target, temp })
+    }
+
+    /// The open temporary file.
+    pub fn file(&mut self) -> &mut File {
+        self.temp.as_file_mut()
+    }
+
+    /// Flushes, syncs and renames the temporary onto the target path.
+    pub fn commit(self) -> io::Result<()> {
+        self.temp.as_file().sync_all()?;
+        self.temp.persist(&self.target).map_err(|e| e.error)?;
+        Ok(())
+    }
+}
+
+/// Runs `write` against a buffered temporary next to `target` and renames it into place only
+/// when `write` succeeds.
+pub fn write_atomically<E: From<io::Error>>(
+    target: impl AsRef<Path>,
+    write: impl FnOnce(&mut BufWriter<&mut File>) -> Result<(), E>,
+) -> Result<(), E> {
+    let mut file = AtomicFile::create(target)?;
+    {
+        let mut buffered = BufWriter::with_capacity(1 << 20, file.file());
+        write(&mut buffered)?;
+        buffered.flush()?;
+    }
+    file.commit()?;
+    Ok(())
+}
+
+/// Writes a whole byte buffer atomically.
+pub fn write_bytes_atomically(target: impl AsRef<Path>, bytes: &[u8]) -> io::Result<()> {
+    write_atomically(target, |w| w.write_all(bytes))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn failed_write_leaves_nothing_behind() {
+        let dir = tempfile::tempdir().unwrap();
+        let target = dir.path().join("out.bin");
+        let result: Result<(), io::Error> = write_atomically(&target, |w| {
+            w.write_all(b"partial")?;
+            Err(io::Error::other("bad input"))
+        });
+        assert!(result.is_err());
+        assert!(!target.exists());
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0);
+    }
+
+    #[test]
+    fn committed_write_appears_whole() {
+        let dir = tempfile::tempdir().unwrap();
+        let target = dir.path().join("out.bin");
+        write_bytes_atomically(&target, b"hello").unwrap();
+        assert_eq!(std::fs::read(&target).unwrap(), b"hello");
+    }
+}

@@ -1,0 +1,3 @@
+//! Small helpers every stage shares.
+
+pub mod atomic;

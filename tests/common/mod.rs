@@ -1,0 +1,73 @@
+//! Shared test helpers: where the real fixtures and the real clients are.
+//!
+//! Client tests (Blender, usd-core, mcap, splat-transform, OpenVDB) skip with a message when a
+//! client is missing — unless `SPLATBAKE_TEST_CLIENTS=1` (set by `scripts/test.sh` and CI), where a
+//! missing client is a failure, so CI can never pass by skipping.
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+/// `../shared/fixtures/real` beside the checkout (never copied into the repository).
+pub fn real_fixtures() -> PathBuf {
+    let here = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let candidates = [here.join("../shared/fixtures/real"), here.join("shared/fixtures/real")];
+    for c in &candidates {
+        if c.is_dir() {
+            return c.clone();
+        }
+    }
+    panic!("real fixtures not found at {}", candidates[0].display());
+}
+
+/// The built `splatbake` binary.
+pub fn splatbake() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_splatbake"))
+}
+
+fn clients_required() -> bool {
+    std::env::var("SPLATBAKE_TEST_CLIENTS").is_ok_and(|v| v == "1")
+}
+
+/// Skips (returns None) or fails, per `SPLATBAKE_TEST_CLIENTS`, when a client is missing.
+pub fn require_client(what: &str, found: Option<PathBuf>) -> Option<PathBuf> {
+    match found {
+        Some(p) => Some(p),
+        None if clients_required() => panic!("{what} is required (SPLATBAKE_TEST_CLIENTS=1) but was not found; run scripts/test.sh"),
+        None => {
+            eprintln!("skipping: {what} not found (scripts/test.sh installs it)");
+            None
+        }
+    }
+}
+
+/// The Python with the client packages (`SPLATBAKE_PYTHON`, else `.venv/bin/python`).
+pub fn python() -> Option<PathBuf> {
+    let p = std::env::var_os("SPLATBAKE_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/python"));
+    require_client("the client Python venv", p.is_file().then_some(p))
+}
+
+/// Python, if it can import every module in `modules`.
+pub fn python_with(modules: &[&str]) -> Option<PathBuf> {
+    let py = python()?;
+    let ok = Command::new(&py).arg("-c").arg(format!("import {}", modules.join(", "))).status().is_ok_and(|s| s.success());
+    require_client(&format!("Python modules {modules:?}"), ok.then_some(py))
+}
+
+/// `splat-transform` from npm (`SPLATBAKE_SPLAT_TRANSFORM`, else `node_modules/.bin`).
+pub fn splat_transform() -> Option<PathBuf> {
+    let p = std::env::var_os("SPLATBAKE_SPLAT_TRANSFORM")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("node_modules/.bin/splat-transform"));
+    require_client("@playcanvas/splat-transform", p.is_file().then_some(p))
+}
+
+/// Runs a Python snippet with the client venv; panics with its output on failure.
+pub fn run_python(py: &Path, script: &str, args: &[&str]) -> String {
+    let out = Command::new(py).arg("-c").arg(script).args(args).output().expect("spawn python");
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(out.status.success(), "python failed:\nstdout:\n{stdout}\nstderr:\n{}", String::from_utf8_lossy(&out.stderr));
+    stdout
+}
