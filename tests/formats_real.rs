@@ -1,0 +1,127 @@
+//! The real splat files in ../shared/fixtures/real/splats read correctly, and round trips are
+//! lossless (PLY bit-exact) or within each format's quantisation.
+
+mod common;
+
+use std::path::PathBuf;
+
+use splatbake::formats::{self, ply, spz};
+use splatbake::gaussians::Cloud;
+
+fn splats(name: &str) -> PathBuf {
+    common::real_fixtures().join("splats").join(name)
+}
+
+fn minimal(name: &str) -> PathBuf {
+    splats("format-minimal").join(name)
+}
+
+fn finite(c: &Cloud) -> bool {
+    c.positions.iter().flatten().chain(c.scales.iter().flatten()).all(|v| v.is_finite())
+        && c.opacities.iter().all(|o| (0.0..=1.0).contains(o))
+        && c.rotations.iter().all(|q| (q.iter().map(|v| v * v).sum::<f32>() - 1.0).abs() < 1e-4)
+}
+
+#[test]
+fn donut_reads_and_round_trips_byte_for_byte() {
+    let path = splats("donut_sh0.ply");
+    let cloud = formats::read_cloud(&path).unwrap();
+    assert_eq!(cloud.len(), 45_624);
+    assert_eq!(cloud.sh_degree, 0);
+    assert!(cloud.normals.is_none());
+    assert!(finite(&cloud));
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("donut.ply");
+    formats::write_cloud(&out, &cloud).unwrap();
+    // Same header layout (x y z f_dc opacity scale rot), so the whole file must be identical.
+    assert_eq!(std::fs::read(&out).unwrap(), std::fs::read(&path).unwrap());
+    // Big-endian and ASCII keep every value too.
+    for encoding in [ply::PlyEncoding::BinaryBigEndian, ply::PlyEncoding::Ascii] {
+        let mut bytes = Vec::new();
+        ply::write_ply(&mut bytes, &cloud, &ply::PlyWriteOptions { encoding, ..Default::default() }).unwrap();
+        let back = ply::read_ply_bytes(&out, &bytes).unwrap();
+        let mut again = Vec::new();
+        ply::write_ply(&mut again, &back, &ply::PlyWriteOptions::default()).unwrap();
+        assert_eq!(again, std::fs::read(&path).unwrap(), "{encoding:?}");
+    }
+}
+
+#[test]
+fn guitar_compressed_ply_decodes() {
+    let cloud = formats::read_cloud(&splats("guitar.compressed.ply")).unwrap();
+    assert_eq!(cloud.len(), 90_854);
+    assert!(finite(&cloud));
+    let (lo, hi) = cloud.bounds().unwrap();
+    let extent: f32 = (0..3).map(|a| hi[a] - lo[a]).fold(0.0, f32::max);
+    assert!(extent > 0.1 && extent < 100.0, "extent {extent}");
+    // Colours of a real capture are mostly in the displayable range.
+    let in_range =
+        cloud.sh_dc.iter().filter(|d| d.iter().all(|v| (0.5 + 0.2821 * v) > -0.1 && (0.5 + 0.2821 * v) < 1.1));
+    assert!(in_range.count() as f64 > 0.95 * cloud.len() as f64);
+}
+
+#[test]
+fn minimal_files_agree_on_the_same_four_splats() {
+    let reference = formats::read_cloud(&minimal("minimal.splat")).unwrap();
+    assert_eq!(reference.len(), 4);
+    assert_eq!(reference.positions, vec![[-1.0, 0.0, -1.0], [0.0, 0.0, -1.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 0.0]]);
+    // v3 and v4 were written from the same RDF data converted to SPZ's RUB: reading converts
+    // back, so positions, scales, opacities and colours match the .splat within quantisation.
+    for name in ["minimal-v3.spz", "minimal-v4.spz"] {
+        let c = formats::read_cloud(&minimal(name)).unwrap();
+        assert_eq!(c.len(), 4, "{name}");
+        for i in 0..4 {
+            for a in 0..3 {
+                assert!((c.positions[i][a] - reference.positions[i][a]).abs() < 1e-3, "{name} pos {i}");
+                assert!((c.scales[i][a] / reference.scales[i][a] - 1.0).abs() < 0.05, "{name} scale {i}");
+                assert!((c.sh_dc[i][a] - reference.sh_dc[i][a]).abs() < 0.05, "{name} dc {i}");
+            }
+            assert!((c.opacities[i] - reference.opacities[i]).abs() < 0.01, "{name} opacity {i}");
+        }
+    }
+    // The v2 fixtures (gzip and raw NGSP) store the positions without the RDF→RUB flip, so
+    // after our RUB→RDF conversion z comes out mirrored; the count and x are the check here.
+    for name in ["minimal-v2.spz", "minimal-raw.spz"] {
+        let c = formats::read_cloud(&minimal(name)).unwrap();
+        assert_eq!(c.len(), 4, "{name}");
+        let xs: Vec<f32> = c.positions.iter().map(|p| p[0]).collect();
+        assert_eq!(xs, vec![-1.0, 0.0, -1.0, 0.0]);
+        assert!(finite(&c));
+    }
+}
+
+#[test]
+fn ksplat_is_refused_with_a_clear_error() {
+    let e = formats::read_cloud(&minimal("minimal.ksplat")).unwrap_err().to_string();
+    assert!(e.contains("minimal.ksplat") && e.contains("unknown splat format"), "{e}");
+}
+
+#[test]
+fn spz_and_splat_round_trip_within_quantisation() {
+    let cloud = formats::read_cloud(&splats("donut_sh0.ply")).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    for version in [2u32, 3, 4] {
+        let mut bytes = Vec::new();
+        spz::write_spz(&mut bytes, &cloud, &spz::SpzWriteOptions { version, ..Default::default() }).unwrap();
+        let back = spz::read_spz_bytes(&dir.path().join("x.spz"), &bytes).unwrap();
+        assert_eq!(back.len(), cloud.len());
+        for i in (0..cloud.len()).step_by(97) {
+            for a in 0..3 {
+                assert!((back.positions[i][a] - cloud.positions[i][a]).abs() <= 0.5 / 4096.0 + 1e-6);
+                let ls = |s: f32| s.max(f32::MIN_POSITIVE).ln().clamp(-10.0, 5.9);
+                assert!((ls(back.scales[i][a]) - ls(cloud.scales[i][a])).abs() <= 1.0 / 32.0 + 1e-4);
+            }
+            assert!((back.opacities[i] - cloud.opacities[i]).abs() <= 0.5 / 255.0 + 1e-6);
+            let dot: f32 = back.rotations[i].iter().zip(&cloud.rotations[i]).map(|(a, b)| a * b).sum();
+            assert!(dot.abs() > 0.99, "rotation {i} v{version}: {dot}");
+        }
+    }
+    let out = dir.path().join("donut.splat");
+    formats::write_cloud(&out, &cloud).unwrap();
+    assert_eq!(std::fs::metadata(&out).unwrap().len(), 32 * cloud.len() as u64);
+    let back = formats::read_cloud(&out).unwrap();
+    assert_eq!(back.positions, cloud.positions);
+    for i in 0..cloud.len() {
+        assert!((back.opacities[i] - cloud.opacities[i]).abs() <= 0.5 / 255.0 + 1e-6);
+    }
+}
