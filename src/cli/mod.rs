@@ -5,6 +5,7 @@ use clap::{Parser, Subcommand};
 use splatbake::report::progress::ProgressMode;
 
 mod plan;
+mod yield_map;
 
 /// Exit code for a failed run (bad input, unstable simulation, missing tool).
 pub const EXIT_FAILURE: i32 = 1;
@@ -29,6 +30,8 @@ pub struct Cli {
 #[derive(Subcommand)]
 pub enum Command {
     Plan(plan::Args),
+    /// Project NACC trial states with the solver's return map (CSV in, CSV out).
+    YieldMap(yield_map::Args),
 }
 
 pub fn run() -> i32 {
@@ -42,6 +45,7 @@ pub fn run() -> i32 {
     };
     let result = match cli.command {
         Command::Plan(args) => plan::run(args, cli.progress),
+        Command::YieldMap(args) => yield_map::run(args, cli.progress),
     };
     match result {
         Ok(()) => 0,

@@ -1,6 +1,47 @@
 //! CD-MPM simulation: MLS-MPM with per-particle constitutive models, on the CPU or the GPU.
 //!
 //! The contract other stages use is in [`frames`]: a [`frames::ParticleSetup`] goes in, one
-//! [`frames::FrameState`] per frame comes out.
+//! [`frames::FrameState`] per frame comes out of a [`Backend`]. [`params::SimConfig`] is the
+//! resolved scene, [`state::Particles`] the plain-data state both backends share, and
+//! [`models`] the constitutive math (pure functions, so the GPU parity tests can call them).
 
+pub mod colliders;
+pub mod cpu;
+pub mod error;
 pub mod frames;
+pub mod models;
+pub mod params;
+pub mod state;
+
+pub use error::SimError;
+pub use params::{ColliderParams, ColliderShape, MaterialParams, Motion, SimConfig};
+
+use crate::scene::BackendKind;
+
+/// A simulation backend. Object safe: the bake holds a `Box<dyn Backend>`.
+pub trait Backend {
+    /// Runs one frame (1 / fps of simulated time) and returns its state. Errors are
+    /// [`SimError::Unstable`] naming frame, substep, material, particle count and likely cause.
+    fn advance_frame(&mut self) -> Result<frames::FrameState, SimError>;
+    /// Frames completed.
+    fn frame(&self) -> u32;
+    /// Full state for `--resume`; restoring it continues bit-identically.
+    fn checkpoint(&self) -> Vec<u8>;
+    fn restore(&mut self, bytes: &[u8]) -> Result<(), SimError>;
+    /// Human-readable backend name, e.g. "cpu (2 threads)".
+    fn name(&self) -> String;
+}
+
+/// Builds the backend a scene asks for.
+pub fn new_backend(
+    kind: BackendKind,
+    config: SimConfig,
+    setup: frames::ParticleSetup,
+) -> Result<Box<dyn Backend>, SimError> {
+    match kind {
+        BackendKind::Cpu => Ok(Box::new(cpu::CpuSolver::new(config, setup)?)),
+        BackendKind::Gpu => Err(SimError::BackendUnavailable(
+            "gpu backend not built yet: use `backend = \"cpu\"` in [simulation]".into(),
+        )),
+    }
+}

@@ -1,0 +1,138 @@
+//! Grid boundary conditions of colliders: signed distance, normal and the velocity projection
+//! (sticky, slip, separate) with Coulomb friction, relative to a kinematic collider's velocity.
+
+use crate::scene::BoundaryMode;
+use crate::sim::params::{ColliderParams, ColliderShape};
+
+/// Signed distance (negative inside) and outward unit normal of a collider at `x`, with the
+/// collider displaced by `offset`. `None` for shapes handled elsewhere (walls).
+pub fn sdf(shape: &ColliderShape, offset: [f64; 3], x: [f64; 3]) -> Option<(f64, [f64; 3])> {
+    match *shape {
+        ColliderShape::Ground { height } => Some((x[2] - (height as f64 + offset[2]), [0.0, 0.0, 1.0])),
+        ColliderShape::Walls => None,
+        ColliderShape::Sphere { center, radius } => {
+            let d = [
+                x[0] - center[0] as f64 - offset[0],
+                x[1] - center[1] as f64 - offset[1],
+                x[2] - center[2] as f64 - offset[2],
+            ];
+            let r = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+            let n = if r > 0.0 { [d[0] / r, d[1] / r, d[2] / r] } else { [0.0, 0.0, 1.0] };
+            Some((r - radius as f64, n))
+        }
+        ColliderShape::Box { center, half_size } => {
+            let q: [f64; 3] = std::array::from_fn(|a| x[a] - center[a] as f64 - offset[a]);
+            let out: [f64; 3] = std::array::from_fn(|a| q[a].abs() - half_size[a] as f64);
+            let inside = out[0].max(out[1]).max(out[2]);
+            if inside <= 0.0 {
+                // Inside: leave through the nearest face.
+                let mut a = 0;
+                for b in 1..3 {
+                    if out[b] > out[a] {
+                        a = b;
+                    }
+                }
+                let mut n = [0.0; 3];
+                n[a] = q[a].signum();
+                Some((inside, n))
+            } else {
+                let o: [f64; 3] = std::array::from_fn(|a| out[a].max(0.0) * q[a].signum());
+                let len = (o[0] * o[0] + o[1] * o[1] + o[2] * o[2]).sqrt();
+                Some((len, [o[0] / len, o[1] / len, o[2] / len]))
+            }
+        }
+    }
+}
+
+/// Projects a node velocity against a collider moving at `vc` with outward normal `n`.
+pub fn project_velocity(v: [f32; 3], vc: [f64; 3], n: [f64; 3], mode: BoundaryMode, friction: f32) -> [f32; 3] {
+    let rel: [f64; 3] = std::array::from_fn(|a| v[a] as f64 - vc[a]);
+    let vn = rel[0] * n[0] + rel[1] * n[1] + rel[2] * n[2];
+    let out = match mode {
+        BoundaryMode::Sticky => [0.0; 3],
+        BoundaryMode::Slip | BoundaryMode::Separate => {
+            if mode == BoundaryMode::Separate && vn >= 0.0 {
+                rel
+            } else {
+                let t: [f64; 3] = std::array::from_fn(|a| rel[a] - vn * n[a]);
+                let tl = (t[0] * t[0] + t[1] * t[1] + t[2] * t[2]).sqrt();
+                let fr = friction as f64 * vn.abs();
+                let s = if tl > 0.0 && fr > 0.0 { (1.0 - fr / tl).max(0.0) } else { 1.0 };
+                [t[0] * s, t[1] * s, t[2] * s]
+            }
+        }
+    };
+    std::array::from_fn(|a| (out[a] + vc[a]) as f32)
+}
+
+/// Applies every collider to one grid node at world position `x` and time `t`.
+pub fn apply(
+    colliders: &[ColliderParams],
+    domain: ([f32; 3], [f32; 3]),
+    dx: f32,
+    t: f64,
+    x: [f64; 3],
+    v: &mut [f32; 3],
+) {
+    for c in colliders {
+        match c.shape {
+            ColliderShape::Walls => {
+                // Nodes within two cells of a domain face act as a wall with inward normal.
+                let band = 2.0 * dx as f64;
+                for a in 0..3 {
+                    let mut n = [0.0; 3];
+                    if x[a] < domain.0[a] as f64 + band {
+                        n[a] = 1.0;
+                    } else if x[a] > domain.1[a] as f64 - band {
+                        n[a] = -1.0;
+                    } else {
+                        continue;
+                    }
+                    *v = project_velocity(*v, [0.0; 3], n, c.mode, c.friction);
+                }
+            }
+            _ => {
+                let offset = c.motion.offset(t);
+                if let Some((phi, n)) = sdf(&c.shape, offset, x) {
+                    if phi <= 0.0 {
+                        *v = project_velocity(*v, c.motion.velocity(t), n, c.mode, c.friction);
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn modes_against_the_ground() {
+        let n = [0.0, 0.0, 1.0];
+        let v = [1.0, 0.0, -2.0];
+        assert_eq!(project_velocity(v, [0.0; 3], n, BoundaryMode::Sticky, 0.5), [0.0, 0.0, 0.0]);
+        // Slip without friction keeps the tangential part only.
+        assert_eq!(project_velocity(v, [0.0; 3], n, BoundaryMode::Slip, 0.0), [1.0, 0.0, 0.0]);
+        // Coulomb: tangential speed loses μ |v_n| = 0.25 · 2.
+        let s = project_velocity(v, [0.0; 3], n, BoundaryMode::Separate, 0.25);
+        assert!((s[0] - 0.5).abs() < 1e-6 && s[2] == 0.0);
+        // Separating motion is left alone.
+        assert_eq!(project_velocity([1.0, 0.0, 2.0], [0.0; 3], n, BoundaryMode::Separate, 0.5), [1.0, 0.0, 2.0]);
+        // Friction never reverses the tangential velocity.
+        let s = project_velocity(v, [0.0; 3], n, BoundaryMode::Slip, 10.0);
+        assert_eq!(s, [0.0, 0.0, 0.0]);
+    }
+
+    #[test]
+    fn box_and_sphere_distances() {
+        let b = ColliderShape::Box { center: [0.0; 3], half_size: [1.0, 2.0, 3.0] };
+        let (d, n) = sdf(&b, [0.0; 3], [0.5, 0.0, 0.0]).unwrap_or_default();
+        assert!((d + 0.5).abs() < 1e-12 && n == [1.0, 0.0, 0.0]);
+        let (d, _) = sdf(&b, [1.0, 0.0, 0.0], [3.0, 0.0, 0.0]).unwrap_or_default();
+        assert!((d - 1.0).abs() < 1e-12);
+        let s = ColliderShape::Sphere { center: [0.0, 0.0, 1.0], radius: 0.5 };
+        let (d, n) = sdf(&s, [0.0; 3], [0.0, 0.0, 2.0]).unwrap_or_default();
+        assert!((d - 0.5).abs() < 1e-12 && n == [0.0, 0.0, 1.0]);
+    }
+}

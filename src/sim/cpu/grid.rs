@@ -1,0 +1,346 @@
+//! Sparse grid of 4³-node blocks, allocated only where particles are, and the deterministic
+//! MLS-MPM transfers.
+//!
+//! Particles are kept sorted by the block of their stencil's base node. A particle whose base
+//! node lies in block `b` touches nodes `4b .. 4b+5` on each axis, i.e. only blocks `b` and
+//! `b + 1`. P2G therefore scatters each particle block into a private 6³ buffer (in particle
+//! order, no atomics), and every grid block then sums the ≤ 8 buffers that overlap it in a fixed
+//! order — bit-identical results for any thread count.
+
+use nalgebra::{Matrix3, Vector3};
+use rayon::prelude::*;
+
+use crate::sim::colliders;
+use crate::sim::models;
+use crate::sim::params::SimConfig;
+use crate::sim::state::Particles;
+
+pub const BLOCK: i32 = 4;
+const LOCAL: usize = 6;
+const LOCAL3: usize = LOCAL * LOCAL * LOCAL;
+const NODES: usize = 64;
+const BITS: u32 = 21;
+const MASK: u64 = (1 << BITS) - 1;
+
+/// Block key: three 21-bit block coordinates (the domain is checked to fit).
+pub fn key(b: [i32; 3]) -> u64 {
+    ((b[0] as u64 & MASK) << (2 * BITS)) | ((b[1] as u64 & MASK) << BITS) | (b[2] as u64 & MASK)
+}
+pub fn unkey(k: u64) -> [i32; 3] {
+    [((k >> (2 * BITS)) & MASK) as i32, ((k >> BITS) & MASK) as i32, (k & MASK) as i32]
+}
+/// Largest number of cells per axis the keys can address.
+pub const MAX_CELLS: i64 = (BLOCK as i64) << BITS;
+
+/// Base node (lowest stencil node) of a particle, in domain-relative node coordinates.
+#[inline]
+pub fn base_node(x: &[f32; 3], origin: &[f32; 3], inv_dx: f32) -> [i32; 3] {
+    std::array::from_fn(|a| ((x[a] - origin[a]) * inv_dx - 0.5).floor() as i32)
+}
+
+/// Quadratic B-spline weights and the particle's fractional offset from its base node.
+#[inline]
+fn weights(x: &[f32; 3], origin: &[f32; 3], inv_dx: f32, base: &[i32; 3]) -> ([[f32; 3]; 3], [f32; 3]) {
+    let mut w = [[0.0; 3]; 3];
+    let mut fx = [0.0; 3];
+    for a in 0..3 {
+        let f = (x[a] - origin[a]) * inv_dx - base[a] as f32;
+        fx[a] = f;
+        w[a] = [0.5 * (1.5 - f) * (1.5 - f), 0.75 - (f - 1.0) * (f - 1.0), 0.5 * (f - 0.5) * (f - 0.5)];
+    }
+    (w, fx)
+}
+
+/// A contiguous run of particles sharing a block.
+#[derive(Debug, Clone, Copy)]
+pub struct ParticleBlock {
+    pub key: u64,
+    pub start: usize,
+    pub end: usize,
+}
+
+/// What went wrong in a block during P2G: count of bad particles and the first one's material.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct BlockHealth {
+    pub bad: u32,
+    pub material: u32,
+    pub non_finite: bool,
+}
+
+#[derive(Default)]
+pub struct SparseGrid {
+    /// Sorted keys of allocated grid blocks, and per block 64 nodes of (mass, momentum→velocity).
+    pub keys: Vec<u64>,
+    pub nodes: Vec<[[f32; 4]; NODES]>,
+    /// Per particle block: its 6³ private P2G buffer.
+    local: Vec<[[f32; 4]; LOCAL3]>,
+}
+
+/// Mutable views of one particle block's arrays.
+struct View<'a> {
+    x: &'a mut [[f32; 3]],
+    v: &'a mut [[f32; 3]],
+    f: &'a mut [[f32; 9]],
+    c: &'a mut [[f32; 9]],
+    plastic: &'a mut [f32],
+    mass: &'a [f32],
+    volume0: &'a [f32],
+    material: &'a [u32],
+}
+
+fn split<'a, T>(mut s: &'a mut [T], blocks: &[ParticleBlock]) -> Vec<&'a mut [T]> {
+    let mut out = Vec::with_capacity(blocks.len());
+    let mut at = 0;
+    for b in blocks {
+        let (_, rest) = s.split_at_mut(b.start - at);
+        let (mine, rest) = rest.split_at_mut(b.end - b.start);
+        out.push(mine);
+        s = rest;
+        at = b.end;
+    }
+    out
+}
+
+fn views<'a>(p: &'a mut Particles, blocks: &[ParticleBlock]) -> Vec<View<'a>> {
+    let xs = split(&mut p.x, blocks);
+    let vs = split(&mut p.v, blocks);
+    let fs = split(&mut p.f, blocks);
+    let cs = split(&mut p.c, blocks);
+    let ps = split(&mut p.plastic, blocks);
+    xs.into_iter()
+        .zip(vs)
+        .zip(fs)
+        .zip(cs)
+        .zip(ps)
+        .zip(blocks)
+        .map(|(((((x, v), f), c), plastic), b)| View {
+            x,
+            v,
+            f,
+            c,
+            plastic,
+            mass: &p.mass[b.start..b.end],
+            volume0: &p.volume0[b.start..b.end],
+            material: &p.material[b.start..b.end],
+        })
+        .collect()
+}
+
+fn mat3(a: &[f32; 9]) -> Matrix3<f32> {
+    Matrix3::from_row_slice(a)
+}
+fn arr9(m: &Matrix3<f32>) -> [f32; 9] {
+    [m[(0, 0)], m[(0, 1)], m[(0, 2)], m[(1, 0)], m[(1, 1)], m[(1, 2)], m[(2, 0)], m[(2, 1)], m[(2, 2)]]
+}
+
+/// Bounds on det F beyond which a particle counts as exploded or collapsed.
+pub const J_MAX: f32 = 1e4;
+pub const J_MIN: f32 = 1e-6;
+
+impl SparseGrid {
+    /// Allocates the blocks the particle blocks touch (each block and its +1 neighbours).
+    pub fn allocate(&mut self, blocks: &[ParticleBlock]) {
+        self.keys.clear();
+        for b in blocks {
+            let c = unkey(b.key);
+            for o in 0..8 {
+                self.keys.push(key([c[0] + (o >> 2 & 1), c[1] + (o >> 1 & 1), c[2] + (o & 1)]));
+            }
+        }
+        self.keys.sort_unstable();
+        self.keys.dedup();
+        self.nodes.resize(self.keys.len(), [[0.0; 4]; NODES]);
+        self.local.resize(blocks.len(), [[0.0; 4]; LOCAL3]);
+    }
+
+    /// P2G: constitutive update of every particle (F and plastic state written back) and the
+    /// scatter of mass, momentum and stress into each block's private buffer.
+    pub fn p2g(&mut self, p: &mut Particles, blocks: &[ParticleBlock], cfg: &SimConfig, dt: f32) -> Vec<BlockHealth> {
+        let origin = cfg.domain_min;
+        let dx = cfg.dx;
+        let inv_dx = 1.0 / dx;
+        let stress_scale = -dt * 4.0 * inv_dx * inv_dx;
+        let mut vs = views(p, blocks);
+        let locals = &mut self.local[..blocks.len()];
+        vs.par_iter_mut()
+            .zip(locals.par_iter_mut())
+            .zip(blocks.par_iter())
+            .map(|((view, local), pb)| {
+                local.fill([0.0; 4]);
+                let bc = unkey(pb.key);
+                let lo = [bc[0] * BLOCK, bc[1] * BLOCK, bc[2] * BLOCK];
+                let mut health = BlockHealth::default();
+                for i in 0..view.x.len() {
+                    let mat = &cfg.materials[view.material[i] as usize];
+                    let c = mat3(&view.c[i]);
+                    let f_tr = (Matrix3::identity() + c * dt) * mat3(&view.f[i]);
+                    let up = models::update(mat, &f_tr, &mut view.plastic[i]);
+                    let finite = up.tau.iter().all(|t| t.is_finite()) && up.f.iter().all(|t| t.is_finite());
+                    if !finite || !(J_MIN..=J_MAX).contains(&up.j) {
+                        if health.bad == 0 {
+                            health.material = view.material[i];
+                        }
+                        health.bad += 1;
+                        health.non_finite |= !finite;
+                    }
+                    view.f[i] = arr9(&up.f);
+                    let m = view.mass[i];
+                    let affine = up.tau * (stress_scale * view.volume0[i]) + c * m;
+                    let x = view.x[i];
+                    let base = base_node(&x, &origin, inv_dx);
+                    let (w, fx) = weights(&x, &origin, inv_dx, &base);
+                    let v = Vector3::from(view.v[i]);
+                    let mv = v * m;
+                    let off = [(base[0] - lo[0]) as usize, (base[1] - lo[1]) as usize, (base[2] - lo[2]) as usize];
+                    for a in 0..3 {
+                        for b in 0..3 {
+                            let wab = w[0][a] * w[1][b];
+                            let row = ((off[0] + a) * LOCAL + off[1] + b) * LOCAL + off[2];
+                            for cz in 0..3 {
+                                let wt = wab * w[2][cz];
+                                let dpos = Vector3::new(
+                                    (a as f32 - fx[0]) * dx,
+                                    (b as f32 - fx[1]) * dx,
+                                    (cz as f32 - fx[2]) * dx,
+                                );
+                                let mom = (mv + affine * dpos) * wt;
+                                let n = &mut local[row + cz];
+                                n[0] += wt * m;
+                                n[1] += mom.x;
+                                n[2] += mom.y;
+                                n[3] += mom.z;
+                            }
+                        }
+                    }
+                }
+                health
+            })
+            .collect()
+    }
+
+    /// Sums the private buffers into the grid blocks (fixed order) and updates node velocities:
+    /// momentum → velocity, gravity, colliders. `t` is the time at the end of the substep.
+    pub fn reduce_and_update(&mut self, pkeys: &[u64], cfg: &SimConfig, dt: f32, t: f64) {
+        let local = &self.local;
+        let g = cfg.gravity;
+        let dx = cfg.dx;
+        let origin = cfg.domain_min;
+        let domain = (cfg.domain_min, cfg.domain_max);
+        self.nodes[..self.keys.len()].par_iter_mut().zip(self.keys.par_iter()).for_each(|(nodes, &gk)| {
+            nodes.fill([0.0; 4]);
+            let gc = unkey(gk);
+            for o in 0..8 {
+                let off = [o >> 2 & 1, o >> 1 & 1, o & 1];
+                let pc = [gc[0] - off[0], gc[1] - off[1], gc[2] - off[2]];
+                if pc.iter().any(|&c| c < 0) {
+                    continue;
+                }
+                let Ok(pi) = pkeys.binary_search(&key(pc)) else { continue };
+                let buf = &local[pi];
+                // Grid node n (0..4) of this block is local node n + 4·off of the particle block.
+                let range = |o: i32| if o == 0 { 0..4usize } else { 0..2usize };
+                for nx in range(off[0]) {
+                    for ny in range(off[1]) {
+                        for nz in range(off[2]) {
+                            let l = ((nx + 4 * off[0] as usize) * LOCAL + ny + 4 * off[1] as usize) * LOCAL
+                                + nz
+                                + 4 * off[2] as usize;
+                            let n = &mut nodes[(nx * 4 + ny) * 4 + nz];
+                            let s = &buf[l];
+                            n[0] += s[0];
+                            n[1] += s[1];
+                            n[2] += s[2];
+                            n[3] += s[3];
+                        }
+                    }
+                }
+            }
+            for (idx, n) in nodes.iter_mut().enumerate() {
+                if n[0] <= 0.0 {
+                    continue;
+                }
+                let inv = 1.0 / n[0];
+                let mut v = [n[1] * inv + dt * g[0], n[2] * inv + dt * g[1], n[3] * inv + dt * g[2]];
+                if !cfg.colliders.is_empty() {
+                    let ni = [idx as i32 / 16, idx as i32 / 4 % 4, idx as i32 % 4];
+                    let x: [f64; 3] =
+                        std::array::from_fn(|a| origin[a] as f64 + ((gc[a] * BLOCK + ni[a]) as f64) * dx as f64);
+                    colliders::apply(&cfg.colliders, domain, dx, t, x, &mut v);
+                }
+                n[1] = v[0];
+                n[2] = v[1];
+                n[3] = v[2];
+            }
+        });
+    }
+
+    /// G2P: APIC velocity and affine matrix from the grid, then advection. Returns the largest
+    /// particle speed.
+    pub fn g2p(&self, p: &mut Particles, blocks: &[ParticleBlock], cfg: &SimConfig, dt: f32) -> f32 {
+        let origin = cfg.domain_min;
+        let dx = cfg.dx;
+        let inv_dx = 1.0 / dx;
+        let apic = 4.0 * inv_dx * inv_dx;
+        let mut vs = views(p, blocks);
+        vs.par_iter_mut()
+            .zip(blocks.par_iter())
+            .map(|(view, pb)| {
+                let bc = unkey(pb.key);
+                let lo = [bc[0] * BLOCK, bc[1] * BLOCK, bc[2] * BLOCK];
+                // Gather the 6³ node velocities this block's particles read.
+                let mut vel = [[0.0f32; 3]; LOCAL3];
+                for o in 0..8 {
+                    let off = [o >> 2 & 1, o >> 1 & 1, o & 1];
+                    let gk = key([bc[0] + off[0], bc[1] + off[1], bc[2] + off[2]]);
+                    let Ok(gi) = self.keys.binary_search(&gk) else { continue };
+                    let nodes = &self.nodes[gi];
+                    let range = |o: i32| if o == 0 { 0..4usize } else { 0..2usize };
+                    for nx in range(off[0]) {
+                        for ny in range(off[1]) {
+                            for nz in range(off[2]) {
+                                let l = ((nx + 4 * off[0] as usize) * LOCAL + ny + 4 * off[1] as usize) * LOCAL
+                                    + nz
+                                    + 4 * off[2] as usize;
+                                let n = &nodes[(nx * 4 + ny) * 4 + nz];
+                                vel[l] = [n[1], n[2], n[3]];
+                            }
+                        }
+                    }
+                }
+                let mut vmax = 0.0f32;
+                for i in 0..view.x.len() {
+                    let x = view.x[i];
+                    let base = base_node(&x, &origin, inv_dx);
+                    let (w, fx) = weights(&x, &origin, inv_dx, &base);
+                    let off = [(base[0] - lo[0]) as usize, (base[1] - lo[1]) as usize, (base[2] - lo[2]) as usize];
+                    let mut v = Vector3::zeros();
+                    let mut c = Matrix3::zeros();
+                    for a in 0..3 {
+                        for b in 0..3 {
+                            let wab = w[0][a] * w[1][b];
+                            let row = ((off[0] + a) * LOCAL + off[1] + b) * LOCAL + off[2];
+                            for cz in 0..3 {
+                                let wt = wab * w[2][cz];
+                                let gv = Vector3::from(vel[row + cz]);
+                                let dpos = Vector3::new(
+                                    (a as f32 - fx[0]) * dx,
+                                    (b as f32 - fx[1]) * dx,
+                                    (cz as f32 - fx[2]) * dx,
+                                );
+                                v += gv * wt;
+                                c += (gv * wt) * dpos.transpose();
+                            }
+                        }
+                    }
+                    c *= apic;
+                    view.v[i] = [v.x, v.y, v.z];
+                    view.c[i] = arr9(&c);
+                    view.x[i] = [x[0] + dt * v.x, x[1] + dt * v.y, x[2] + dt * v.z];
+                    let s = v.norm();
+                    vmax = if s.is_nan() { f32::INFINITY } else { vmax.max(s) };
+                }
+                vmax
+            })
+            .reduce(|| 0.0, f32::max)
+    }
+}

@@ -1,0 +1,142 @@
+//! Solver checks on tiny problems: free fall against the analytic parabola, momentum
+//! conservation of a free body, bit-identical runs and checkpoint/restore.
+
+use super::*;
+use crate::scene::{self, ModelKind};
+use crate::sim::params::{ColliderParams, ColliderShape, MaterialParams, Motion};
+
+pub(crate) fn material(model: ModelKind, e: f32, nu: f32, rho: f32) -> MaterialParams {
+    MaterialParams::from_scene(&scene::Material {
+        name: format!("{model:?}"),
+        model,
+        youngs_modulus: e,
+        nu,
+        rho,
+        alpha0: None,
+        beta: None,
+        xi: None,
+        m: None,
+        friction_angle_deg: None,
+        return_map: Default::default(),
+        k: 2.0,
+        shininess: 32.0,
+    })
+    .unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// A cube of `n³` particles at spacing dx/2 centred at `center`.
+pub(crate) fn cube(center: [f32; 3], n: usize, dx: f32, material: u32) -> ParticleSetup {
+    let h = dx / 2.0;
+    let mut s = ParticleSetup::default();
+    for i in 0..n {
+        for j in 0..n {
+            for k in 0..n {
+                let o = |c: usize, a: usize| center[a] + (c as f32 - (n as f32 - 1.0) / 2.0) * h;
+                s.positions.push([o(i, 0), o(j, 1), o(k, 2)]);
+                s.velocities.push([0.0; 3]);
+                s.volumes.push(h * h * h);
+                s.material_ids.push(material);
+            }
+        }
+    }
+    s
+}
+
+pub(crate) fn config(dx: f32, materials: Vec<MaterialParams>, gravity: [f32; 3]) -> SimConfig {
+    SimConfig {
+        dx,
+        domain_min: [0.0; 3],
+        domain_max: [1.0; 3],
+        gravity,
+        fps: 50.0,
+        frames: 10,
+        cfl: 0.4,
+        fixed_substep: None,
+        materials,
+        colliders: vec![],
+        deterministic: true,
+    }
+}
+
+#[test]
+fn free_fall_matches_the_parabola() {
+    let cfg = config(0.05, vec![material(ModelKind::FixedCorotated, 1e4, 0.3, 1000.0)], [0.0, 0.0, -9.81]);
+    let setup = cube([0.5, 0.5, 0.8], 6, 0.05, 0);
+    let z0: f64 = setup.positions.iter().map(|p| p[2] as f64).sum::<f64>() / setup.len() as f64;
+    let mut s = CpuSolver::new(cfg, setup).unwrap_or_else(|e| panic!("{e}"));
+    let mut last = FrameState::default();
+    for _ in 0..10 {
+        last = s.advance_frame().unwrap_or_else(|e| panic!("{e}"));
+    }
+    let t = s.time();
+    assert!((t - 0.2).abs() < 1e-9, "time {t}");
+    let z: f64 = last.positions.iter().map(|p| p[2] as f64).sum::<f64>() / last.positions.len() as f64;
+    let expect = z0 - 0.5 * 9.81 * t * t;
+    // Symplectic Euler: error of order g t dt; the body stays undeformed.
+    assert!((z - expect).abs() < 2e-3, "z {z} vs {expect}");
+    let vz: f64 = last.velocities.iter().map(|v| v[2] as f64).sum::<f64>() / last.velocities.len() as f64;
+    assert!((vz + 9.81 * t).abs() < 1e-3, "vz {vz}");
+    assert!(last.diagnostics.max_j < 1.001 && last.diagnostics.min_j > 0.999);
+}
+
+fn spinning_run(threads: usize) -> (Vec<u8>, Vec<FrameDiagnostics>) {
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap_or_else(|e| panic!("{e}"));
+    pool.install(|| {
+        let cfg = config(0.05, vec![material(ModelKind::Nacc, 2e4, 0.3, 1000.0)], [0.0, 0.0, -9.81]);
+        let mut setup = cube([0.5, 0.5, 0.5], 8, 0.05, 0);
+        for (p, v) in setup.positions.iter().zip(setup.velocities.iter_mut()) {
+            *v = [-(p[1] - 0.5) * 3.0, (p[0] - 0.5) * 3.0, 0.3];
+        }
+        let mut s = CpuSolver::new(cfg, setup).unwrap_or_else(|e| panic!("{e}"));
+        let d = (0..4).map(|_| s.advance_frame().unwrap_or_else(|e| panic!("{e}")).diagnostics).collect();
+        (s.checkpoint(), d)
+    })
+}
+
+#[test]
+fn runs_are_bit_identical_for_any_thread_count() {
+    let (a, da) = spinning_run(1);
+    let (b, _) = spinning_run(2);
+    let (c, _) = spinning_run(3);
+    assert_eq!(a, b);
+    assert_eq!(a, c);
+    // Free body under gravity only: horizontal momentum stays zero, vertical follows m g t.
+    let last = &da[3];
+    assert!(last.momentum[0].abs() < 1e-4 && last.momentum[1].abs() < 1e-4, "{:?}", last.momentum);
+}
+
+#[test]
+fn checkpoint_restore_continues_bit_identically() {
+    let cfg = config(0.05, vec![material(ModelKind::NeoHookean, 1e4, 0.3, 1000.0)], [0.0, 0.0, -9.81]);
+    let mut cfg = cfg;
+    cfg.colliders.push(ColliderParams {
+        shape: ColliderShape::Ground { height: 0.3 },
+        mode: scene::BoundaryMode::Separate,
+        friction: 0.3,
+        motion: Motion::Static,
+    });
+    let setup = cube([0.5, 0.5, 0.45], 6, 0.05, 0);
+    let mut a = CpuSolver::new(cfg.clone(), setup.clone()).unwrap_or_else(|e| panic!("{e}"));
+    for _ in 0..3 {
+        a.advance_frame().unwrap_or_else(|e| panic!("{e}"));
+    }
+    let ck = a.checkpoint();
+    let fa = a.advance_frame().unwrap_or_else(|e| panic!("{e}"));
+    let mut b = CpuSolver::new(cfg, setup).unwrap_or_else(|e| panic!("{e}"));
+    b.restore(&ck).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(b.frame(), 3);
+    let fb = b.advance_frame().unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(fa.positions, fb.positions);
+    assert_eq!(fa.deformation, fb.deformation);
+    assert!(b.restore(&ck[..ck.len() - 1]).is_err());
+    // It landed on the ground at z = 0.3 and stays above it (within a cell).
+    assert!(fb.positions.iter().all(|p| p[2] > 0.3 - 0.05), "fell through the ground");
+}
+
+#[test]
+fn too_large_fixed_substep_is_refused() {
+    let mut cfg = config(0.05, vec![material(ModelKind::FixedCorotated, 1e9, 0.3, 1000.0)], [0.0; 3]);
+    cfg.fixed_substep = Some(1e-3);
+    let err = CpuSolver::new(cfg, cube([0.5; 3], 2, 0.05, 0)).err().map(|e| e.to_string()).unwrap_or_default();
+    assert!(err.contains("stable bound"), "{err}");
+}

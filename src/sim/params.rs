@@ -1,0 +1,480 @@
+//! Simulation parameters resolved from the scene: materials with Lamé constants, colliders with
+//! their motion, and the grid, domain and time-stepping settings.
+
+use crate::scene::{self, BoundaryMode, ModelKind, ReturnMap};
+use crate::sim::error::SimError;
+use crate::sim::frames::ParticleSetup;
+
+/// NACC defaults (paper Table A1, jelly row) for fields a material leaves out.
+pub const DEFAULT_ALPHA0: f32 = -0.5;
+pub const DEFAULT_BETA: f32 = 1.0;
+pub const DEFAULT_XI: f32 = 2.0;
+pub const DEFAULT_M: f32 = 2.36;
+/// Drucker–Prager default friction angle (dry sand).
+pub const DEFAULT_FRICTION_ANGLE_DEG: f32 = 30.0;
+
+/// A material with every parameter the constitutive models need, resolved and validated.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MaterialParams {
+    pub name: String,
+    pub model: ModelKind,
+    /// Young's modulus (Pa), Poisson's ratio, density (kg/m³).
+    pub youngs: f32,
+    pub nu: f32,
+    pub rho: f32,
+    /// Lamé constants λ, μ and bulk modulus κ = λ + 2μ/3 (Pa).
+    pub lambda: f32,
+    pub mu: f32,
+    pub bulk: f32,
+    /// NACC initial hardening α0, cohesion β, hardening factor ξ, critical-state slope M.
+    pub alpha0: f32,
+    pub beta: f32,
+    pub xi: f32,
+    pub m: f32,
+    /// Drucker–Prager friction coefficient `sqrt(2/3) · 2 sinφ / (3 − sinφ)` (Klár et al. 2016).
+    pub dp_alpha: f32,
+    pub return_map: ReturnMap,
+    /// Pseudo-centre exponent (eq. 10); `f32::INFINITY` for the `center` map.
+    pub k: f32,
+}
+
+/// Lamé λ and μ from Young's modulus and Poisson's ratio.
+pub fn lame(youngs: f32, nu: f32) -> (f32, f32) {
+    let e = youngs as f64;
+    let nu = nu as f64;
+    let lambda = e * nu / ((1.0 + nu) * (1.0 - 2.0 * nu));
+    let mu = e / (2.0 * (1.0 + nu));
+    (lambda as f32, mu as f32)
+}
+
+/// Critical-state slope M of Cam-Clay from a friction angle (triaxial compression:
+/// M = 6 sinφ / (3 − sinφ)).
+pub fn friction_angle_to_m(friction_angle_deg: f32) -> f32 {
+    let s = (friction_angle_deg as f64).to_radians().sin();
+    (6.0 * s / (3.0 - s)) as f32
+}
+
+/// Drucker–Prager cone coefficient from a friction angle (Klár et al. 2016, eq. 27).
+pub fn friction_angle_to_dp_alpha(friction_angle_deg: f32) -> f32 {
+    let s = (friction_angle_deg as f64).to_radians().sin();
+    ((2.0f64 / 3.0).sqrt() * 2.0 * s / (3.0 - s)) as f32
+}
+
+impl MaterialParams {
+    /// Resolves and validates a scene material; errors name the material and the field.
+    pub fn from_scene(m: &scene::Material) -> Result<MaterialParams, SimError> {
+        let bad = |field: &'static str, message: String| SimError::InvalidMaterial {
+            material: m.name.clone(),
+            field,
+            message,
+        };
+        if !(m.youngs_modulus.is_finite() && m.youngs_modulus > 0.0) {
+            return Err(bad("E", format!("must be a positive modulus in Pa, got {}", m.youngs_modulus)));
+        }
+        if !(m.nu.is_finite() && (0.0..0.5).contains(&m.nu)) {
+            return Err(bad("nu", format!("must be in [0, 0.5), got {}", m.nu)));
+        }
+        if !(m.rho.is_finite() && m.rho > 0.0) {
+            return Err(bad("rho", format!("must be a positive density in kg/m³, got {}", m.rho)));
+        }
+        let (lambda, mu) = lame(m.youngs_modulus, m.nu);
+        let bulk = lambda + 2.0 * mu / 3.0;
+        let alpha0 = m.alpha0.unwrap_or(DEFAULT_ALPHA0);
+        let beta = m.beta.unwrap_or(DEFAULT_BETA);
+        let xi = m.xi.unwrap_or(DEFAULT_XI);
+        let slope = match (m.m, m.friction_angle_deg) {
+            (Some(v), _) => v,
+            (None, Some(phi)) if m.model == ModelKind::Nacc => friction_angle_to_m(phi),
+            _ => DEFAULT_M,
+        };
+        let phi = m.friction_angle_deg.unwrap_or(DEFAULT_FRICTION_ANGLE_DEG);
+        if !alpha0.is_finite() {
+            return Err(bad("alpha0", format!("must be finite, got {alpha0}")));
+        }
+        if !(beta.is_finite() && beta >= 0.0) {
+            return Err(bad("beta", format!("must be ≥ 0, got {beta}")));
+        }
+        if !(xi.is_finite() && xi >= 0.0) {
+            return Err(bad("xi", format!("must be ≥ 0, got {xi}")));
+        }
+        if !(slope.is_finite() && slope > 0.0) {
+            return Err(bad("M", format!("must be positive, got {slope}")));
+        }
+        if !(phi.is_finite() && phi > 0.0 && phi < 90.0) {
+            return Err(bad("friction_angle_deg", format!("must be in (0, 90) degrees, got {phi}")));
+        }
+        let k = match m.return_map {
+            ReturnMap::Center => f32::INFINITY,
+            _ => m.k,
+        };
+        if k.is_nan() || k <= 0.0 {
+            return Err(bad("k", format!("must be positive (or inf), got {}", m.k)));
+        }
+        Ok(MaterialParams {
+            name: m.name.clone(),
+            model: m.model,
+            youngs: m.youngs_modulus,
+            nu: m.nu,
+            rho: m.rho,
+            lambda,
+            mu,
+            bulk,
+            alpha0,
+            beta,
+            xi,
+            m: slope,
+            dp_alpha: friction_angle_to_dp_alpha(phi),
+            return_map: m.return_map,
+            k,
+        })
+    }
+
+    /// Dilatational (P) wave speed √((λ+2μ)/ρ), the elastic limit on the substep.
+    pub fn wave_speed(&self) -> f64 {
+        ((self.lambda as f64 + 2.0 * self.mu as f64) / self.rho as f64).sqrt()
+    }
+}
+
+/// What a collider is, in world space at time 0.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ColliderShape {
+    /// The half-space z < height (normal +Z).
+    Ground {
+        height: f32,
+    },
+    /// The six walls of the domain box, normals pointing inwards.
+    Walls,
+    Sphere {
+        center: [f32; 3],
+        radius: f32,
+    },
+    /// An axis-aligned box (blades are thin boxes).
+    Box {
+        center: [f32; 3],
+        half_size: [f32; 3],
+    },
+}
+
+/// How a collider moves: kinematic, never pushed back by the material.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Motion {
+    Static,
+    Constant {
+        velocity: [f32; 3],
+    },
+    /// Piecewise-linear `(t, x, y, z)` keyframes; the offset is position(t) − position(t0), so
+    /// the collider's `center` is where it sits at the first keyframe. Held still outside.
+    Keyframes(Vec<[f32; 4]>),
+}
+
+impl Motion {
+    /// Displacement from the rest placement at time `t`.
+    pub fn offset(&self, t: f64) -> [f64; 3] {
+        match self {
+            Motion::Static => [0.0; 3],
+            Motion::Constant { velocity } => [velocity[0] as f64 * t, velocity[1] as f64 * t, velocity[2] as f64 * t],
+            Motion::Keyframes(k) => {
+                let p = keyframe_position(k, t);
+                let p0 = keyframe_position(k, k[0][0] as f64);
+                [p[0] - p0[0], p[1] - p0[1], p[2] - p0[2]]
+            }
+        }
+    }
+    /// Velocity at time `t` (the slope of the current keyframe segment).
+    pub fn velocity(&self, t: f64) -> [f64; 3] {
+        match self {
+            Motion::Static => [0.0; 3],
+            Motion::Constant { velocity } => [velocity[0] as f64, velocity[1] as f64, velocity[2] as f64],
+            Motion::Keyframes(k) => {
+                for w in k.windows(2) {
+                    let (t0, t1) = (w[0][0] as f64, w[1][0] as f64);
+                    if t >= t0 && t < t1 {
+                        let s = 1.0 / (t1 - t0);
+                        return [
+                            (w[1][1] - w[0][1]) as f64 * s,
+                            (w[1][2] - w[0][2]) as f64 * s,
+                            (w[1][3] - w[0][3]) as f64 * s,
+                        ];
+                    }
+                }
+                [0.0; 3]
+            }
+        }
+    }
+    pub fn is_moving(&self) -> bool {
+        !matches!(self, Motion::Static)
+    }
+}
+
+fn keyframe_position(k: &[[f32; 4]], t: f64) -> [f64; 3] {
+    let at = |i: usize| [k[i][1] as f64, k[i][2] as f64, k[i][3] as f64];
+    if t <= k[0][0] as f64 {
+        return at(0);
+    }
+    for (i, w) in k.windows(2).enumerate() {
+        let (t0, t1) = (w[0][0] as f64, w[1][0] as f64);
+        if t < t1 {
+            let s = (t - t0) / (t1 - t0);
+            let (a, b) = (at(i), at(i + 1));
+            return [a[0] + s * (b[0] - a[0]), a[1] + s * (b[1] - a[1]), a[2] + s * (b[2] - a[2])];
+        }
+    }
+    at(k.len() - 1)
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct ColliderParams {
+    pub shape: ColliderShape,
+    pub mode: BoundaryMode,
+    /// Coulomb friction coefficient of the tangential velocity.
+    pub friction: f32,
+    pub motion: Motion,
+}
+
+impl ColliderParams {
+    fn from_scene(c: &scene::Collider, index: usize) -> Result<ColliderParams, SimError> {
+        let motion = |velocity: &[f32; 3], path: &Option<scene::Path>| -> Result<Motion, SimError> {
+            if let Some(p) = path {
+                if p.keyframes.is_empty() {
+                    return Err(SimError::InvalidConfig {
+                        field: "colliders.path.keyframes",
+                        message: format!("collider {index}: needs at least one keyframe"),
+                    });
+                }
+                if p.keyframes.windows(2).any(|w| w[1][0].partial_cmp(&w[0][0]) != Some(std::cmp::Ordering::Greater)) {
+                    return Err(SimError::InvalidConfig {
+                        field: "colliders.path.keyframes",
+                        message: format!("collider {index}: keyframe times must increase"),
+                    });
+                }
+                return Ok(Motion::Keyframes(p.keyframes.clone()));
+            }
+            Ok(if velocity.iter().any(|&v| v != 0.0) {
+                Motion::Constant { velocity: *velocity }
+            } else {
+                Motion::Static
+            })
+        };
+        let check_friction = |f: f32| {
+            if f.is_finite() && f >= 0.0 {
+                Ok(f)
+            } else {
+                Err(SimError::InvalidConfig {
+                    field: "colliders.friction",
+                    message: format!("collider {index}: must be ≥ 0, got {f}"),
+                })
+            }
+        };
+        Ok(match c {
+            scene::Collider::Ground { height, mode, friction } => ColliderParams {
+                shape: ColliderShape::Ground { height: *height },
+                mode: *mode,
+                friction: check_friction(*friction)?,
+                motion: Motion::Static,
+            },
+            scene::Collider::Walls { mode, friction } => ColliderParams {
+                shape: ColliderShape::Walls,
+                mode: *mode,
+                friction: check_friction(*friction)?,
+                motion: Motion::Static,
+            },
+            scene::Collider::Sphere { center, radius, mode, friction, velocity, path } => ColliderParams {
+                shape: ColliderShape::Sphere { center: *center, radius: *radius },
+                mode: *mode,
+                friction: check_friction(*friction)?,
+                motion: motion(velocity, path)?,
+            },
+            scene::Collider::Box { center, half_size, mode, friction, velocity, path } => ColliderParams {
+                shape: ColliderShape::Box { center: *center, half_size: *half_size },
+                mode: *mode,
+                friction: check_friction(*friction)?,
+                motion: motion(velocity, path)?,
+            },
+            // A blade cuts: material in its way takes its velocity (sticky, no friction).
+            scene::Collider::Blade { center, half_size, velocity, path } => ColliderParams {
+                shape: ColliderShape::Box { center: *center, half_size: *half_size },
+                mode: BoundaryMode::Sticky,
+                friction: 0.0,
+                motion: motion(velocity, path)?,
+            },
+        })
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimConfig {
+    pub dx: f32,
+    pub domain_min: [f32; 3],
+    pub domain_max: [f32; 3],
+    pub gravity: [f32; 3],
+    pub fps: f32,
+    pub frames: u32,
+    pub cfl: f32,
+    pub fixed_substep: Option<f32>,
+    pub materials: Vec<MaterialParams>,
+    pub colliders: Vec<ColliderParams>,
+    pub deterministic: bool,
+}
+
+impl SimConfig {
+    /// Resolves the scene's simulation block for these particles. Without `dx` the grid spacing
+    /// follows the particles' volume at 8 per cell; without a domain it is the particles' and
+    /// colliders' bounds plus a margin (the grid is sparse, so a generous domain costs nothing).
+    pub fn from_scene(scene: &scene::Scene, setup: &ParticleSetup) -> Result<SimConfig, SimError> {
+        validate_setup(setup, scene.materials.len())?;
+        let materials = scene.materials.iter().map(MaterialParams::from_scene).collect::<Result<Vec<_>, _>>()?;
+        let colliders = scene
+            .colliders
+            .iter()
+            .enumerate()
+            .map(|(i, c)| ColliderParams::from_scene(c, i))
+            .collect::<Result<Vec<_>, _>>()?;
+        let sim = &scene.simulation;
+        let dx = match sim.dx {
+            Some(dx) => dx,
+            None => {
+                let mean: f64 = setup.volumes.iter().map(|&v| v as f64).sum::<f64>() / setup.len().max(1) as f64;
+                (2.0 * mean.cbrt()) as f32
+            }
+        };
+        if !(dx.is_finite() && dx > 0.0) {
+            return Err(SimError::InvalidConfig {
+                field: "simulation.dx",
+                message: format!("must be positive, got {dx}"),
+            });
+        }
+        let (mut lo, mut hi) = bounds(&setup.positions);
+        for c in &colliders {
+            match c.shape {
+                ColliderShape::Ground { height } => {
+                    lo[2] = lo[2].min(height);
+                }
+                ColliderShape::Sphere { center, .. } | ColliderShape::Box { center, .. } => {
+                    for a in 0..3 {
+                        lo[a] = lo[a].min(center[a]);
+                        hi[a] = hi[a].max(center[a]);
+                    }
+                }
+                ColliderShape::Walls => {}
+            }
+        }
+        let extent = (0..3).map(|a| hi[a] - lo[a]).fold(0.0f32, f32::max);
+        let margin = extent.max(16.0 * dx);
+        let domain_min = sim.domain_min.unwrap_or([lo[0] - margin, lo[1] - margin, lo[2] - margin]);
+        let domain_max = sim.domain_max.unwrap_or([hi[0] + margin, hi[1] + margin, hi[2] + margin]);
+        if (0..3).any(|a| domain_max[a] - domain_min[a] < 4.0 * dx) {
+            return Err(SimError::InvalidConfig {
+                field: "simulation.domain_max",
+                message: format!("domain must span at least 4 cells of dx = {dx} on every axis"),
+            });
+        }
+        let config = SimConfig {
+            dx,
+            domain_min,
+            domain_max,
+            gravity: sim.gravity,
+            fps: sim.fps,
+            frames: sim.frames,
+            cfl: sim.cfl,
+            fixed_substep: sim.substep,
+            materials,
+            colliders,
+            deterministic: sim.deterministic,
+        };
+        config.check_substep()?;
+        Ok(config)
+    }
+
+    /// The stiffest material present (largest wave speed) among `used`, with its speed.
+    pub fn stiffest(&self, used: &[bool]) -> Option<(usize, f64)> {
+        self.materials
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| used.get(*i).copied().unwrap_or(true))
+            .map(|(i, m)| (i, m.wave_speed()))
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+    }
+
+    /// The elastic substep bound dx / c (Courant number 1) of the stiffest material.
+    pub fn elastic_bound(&self, used: &[bool]) -> Option<(usize, f64)> {
+        self.stiffest(used).map(|(i, c)| (i, self.dx as f64 / c))
+    }
+
+    /// Refuses a fixed substep beyond the elastic stability bound.
+    pub fn check_substep(&self) -> Result<(), SimError> {
+        if let (Some(dt), Some((i, bound))) = (self.fixed_substep, self.elastic_bound(&[])) {
+            if dt as f64 > bound {
+                return Err(SimError::SubstepTooLarge {
+                    requested: dt as f64,
+                    stable: bound,
+                    material: self.materials[i].name.clone(),
+                    wave_speed: self.materials[i].wave_speed(),
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Automatic substep: CFL on the elastic wave of the stiffest material present and on the
+    /// fastest particle, never longer than a frame.
+    pub fn auto_substep(&self, used: &[bool], max_speed: f64) -> f64 {
+        let dx = self.dx as f64;
+        let cfl = self.cfl as f64;
+        let frame = 1.0 / self.fps as f64;
+        let wave = self.stiffest(used).map_or(0.0, |(_, c)| c);
+        let mut dt = frame;
+        if wave > 0.0 {
+            dt = dt.min(cfl * dx / wave);
+        }
+        if max_speed > 0.0 {
+            dt = dt.min(cfl * dx / max_speed);
+        }
+        dt
+    }
+
+    pub fn frame_duration(&self) -> f64 {
+        1.0 / self.fps as f64
+    }
+}
+
+fn bounds(points: &[[f32; 3]]) -> ([f32; 3], [f32; 3]) {
+    let mut lo = [f32::INFINITY; 3];
+    let mut hi = [f32::NEG_INFINITY; 3];
+    for p in points {
+        for a in 0..3 {
+            lo[a] = lo[a].min(p[a]);
+            hi[a] = hi[a].max(p[a]);
+        }
+    }
+    if points.is_empty() {
+        return ([0.0; 3], [0.0; 3]);
+    }
+    (lo, hi)
+}
+
+/// Checks array lengths, finiteness and material indices of a setup.
+pub fn validate_setup(setup: &ParticleSetup, materials: usize) -> Result<(), SimError> {
+    let n = setup.len();
+    if setup.velocities.len() != n || setup.volumes.len() != n || setup.material_ids.len() != n {
+        return Err(SimError::InvalidSetup(format!(
+            "array lengths differ: {} positions, {} velocities, {} volumes, {} material ids",
+            n,
+            setup.velocities.len(),
+            setup.volumes.len(),
+            setup.material_ids.len()
+        )));
+    }
+    if let Some(i) = setup.material_ids.iter().position(|&m| m as usize >= materials) {
+        return Err(SimError::InvalidSetup(format!(
+            "particle {i} has material index {} but the scene defines {materials} material(s)",
+            setup.material_ids[i]
+        )));
+    }
+    if let Some(i) = setup.positions.iter().chain(&setup.velocities).position(|p| p.iter().any(|c| !c.is_finite())) {
+        return Err(SimError::InvalidSetup(format!("non-finite position or velocity at entry {}", i % n.max(1))));
+    }
+    if let Some(i) = setup.volumes.iter().position(|&v| !(v.is_finite() && v > 0.0)) {
+        return Err(SimError::InvalidSetup(format!("particle {i} has volume {} (must be > 0)", setup.volumes[i])));
+    }
+    Ok(())
+}
