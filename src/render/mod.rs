@@ -1,0 +1,34 @@
+//! Rendering and relighting: a CPU 3DGS rasteriser (images, slice views, gradients for fitting),
+//! PCA normals per frame, Blinn-Phong relighting with splatted shadow maps (paper §3.3, eq. 12),
+//! and PNG/EXR image sequences.
+
+pub mod camera;
+pub mod images;
+pub mod normals;
+pub mod raster;
+pub mod relight;
+
+pub use camera::{Axis, Camera, Projection};
+pub use raster::{rasterize, rasterize_backward, Image, RenderOptions};
+
+use std::path::PathBuf;
+
+use thiserror::Error;
+
+#[derive(Debug, Error)]
+pub enum RenderError {
+    #[error("camera: {0}")]
+    Camera(String),
+    #[error("gradient image has {got} pixels, the camera has {expected}")]
+    Gradient { got: usize, expected: usize },
+    #[error("relight: {0}")]
+    Relight(String),
+    #[error("writing {path}: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("encoding {path}: {message}")]
+    Encode { path: PathBuf, message: String },
+}

@@ -1,0 +1,203 @@
+//! Per-Gaussian normals by PCA over the k nearest centres (paper §3.3), recomputed every frame
+//! because fracture exposes new surfaces. Works when Gaussians are small and dense, which the
+//! scale regularisation of eq. 1 encourages; [`NormalWarning`] says when a cloud is not like that.
+
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use nalgebra::{Matrix3, SymmetricEigen, Vector3};
+use rayon::prelude::*;
+use std::num::NonZeroUsize;
+
+use crate::gaussians::Cloud;
+
+use super::camera::{dot, normalize, sub};
+use super::raster::quat_to_matrix;
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NormalOptions {
+    /// Neighbours per PCA (including the Gaussian itself).
+    pub k: usize,
+    /// Fewer neighbours than this within `max_distance` → the shortest Gaussian axis is used.
+    pub min_neighbours: usize,
+    /// Neighbours farther than this are ignored; `None`: 3 × the median distance to the k-th
+    /// neighbour, so isolated Gaussians fall back instead of fitting a plane to far-away ones.
+    pub max_distance: Option<f32>,
+    /// Warn when the median largest scale exceeds this many median nearest-neighbour spacings.
+    pub warn_scale_ratio: f32,
+}
+
+impl Default for NormalOptions {
+    fn default() -> Self {
+        Self { k: 16, min_neighbours: 5, max_distance: None, warn_scale_ratio: 3.0 }
+    }
+}
+
+/// The cloud's Gaussians are large against their spacing: centres do not trace the visible
+/// surface, so PCA normals are unreliable (train with eq. 1's scale regularisation).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NormalWarning {
+    pub median_largest_scale: f32,
+    pub median_spacing: f32,
+}
+
+impl std::fmt::Display for NormalWarning {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "Gaussians are large for PCA normals: median largest scale {:.4} m is {:.1}× the median spacing \
+             {:.4} m; relighting will look blotchy (train the capture with scale regularisation, eq. 1)",
+            self.median_largest_scale,
+            self.median_largest_scale / self.median_spacing.max(f32::MIN_POSITIVE),
+            self.median_spacing
+        )
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct NormalEstimate {
+    /// Unit normals, oriented outward.
+    pub normals: Vec<[f32; 3]>,
+    /// How many Gaussians used the shortest-axis fallback.
+    pub fallbacks: usize,
+    pub warning: Option<NormalWarning>,
+}
+
+/// Outward unit normals with default options (the contract the bake uses).
+pub fn estimate_normals(cloud: &Cloud, k: usize) -> Vec<[f32; 3]> {
+    estimate_normals_with(cloud, &NormalOptions { k, ..NormalOptions::default() }).normals
+}
+
+fn median(mut v: Vec<f32>) -> f32 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    let mid = v.len() / 2;
+    v.select_nth_unstable_by(mid, f32::total_cmp);
+    v[mid]
+}
+
+fn shortest_axis(scale: [f32; 3], rotation: [f32; 4]) -> [f32; 3] {
+    let r = quat_to_matrix(rotation);
+    let a = (0..3).min_by(|&a, &b| scale[a].total_cmp(&scale[b])).unwrap_or(2);
+    [r[0][a], r[1][a], r[2][a]]
+}
+
+struct Local {
+    normal: [f32; 3],
+    /// Signed outwardness cue: n · (p − neighbourhood centroid) over the in-plane spread.
+    cue: f32,
+    fallback: bool,
+}
+
+pub fn estimate_normals_with(cloud: &Cloud, opts: &NormalOptions) -> NormalEstimate {
+    let n = cloud.len();
+    if n == 0 {
+        return NormalEstimate { normals: Vec::new(), fallbacks: 0, warning: None };
+    }
+    let positions = &cloud.positions;
+    let tree: ImmutableKdTree<f32, 3> = ImmutableKdTree::new_from_slice(positions);
+    let k = opts.k.clamp(3, 64).min(n);
+    let k_nz = NonZeroUsize::new(k).unwrap_or(NonZeroUsize::MIN);
+    let two = NonZeroUsize::new(2.min(n)).unwrap_or(NonZeroUsize::MIN);
+
+    // Spacing statistics from a strided sample (cheap, deterministic).
+    let stride = (n / 20_000).max(1);
+    let sample: Vec<(f32, f32)> = (0..n)
+        .step_by(stride)
+        .collect::<Vec<_>>()
+        .par_iter()
+        .map(|&i| {
+            let nn = tree.nearest_n::<SquaredEuclidean>(&positions[i], two);
+            let spacing = nn.get(1).map_or(0.0, |x| x.distance.sqrt());
+            let kth = tree.nearest_n::<SquaredEuclidean>(&positions[i], k_nz);
+            (spacing, kth.last().map_or(0.0, |x| x.distance.sqrt()))
+        })
+        .collect();
+    let median_spacing = median(sample.iter().map(|s| s.0).collect());
+    let median_kth = median(sample.iter().map(|s| s.1).collect());
+    let max_distance = opts.max_distance.unwrap_or(3.0 * median_kth);
+    let max_d2 = max_distance * max_distance;
+    let median_largest_scale =
+        median((0..n).step_by(stride).filter_map(|i| cloud.scales.get(i).map(|s| s[0].max(s[1]).max(s[2]))).collect());
+    let warning = (median_largest_scale > opts.warn_scale_ratio * median_spacing)
+        .then_some(NormalWarning { median_largest_scale, median_spacing });
+
+    let mut centroid = [0.0f64; 3];
+    for p in positions {
+        for a in 0..3 {
+            centroid[a] += p[a] as f64 / n as f64;
+        }
+    }
+    let centroid = centroid.map(|c| c as f32);
+
+    let local: Vec<Local> = (0..n)
+        .into_par_iter()
+        .with_min_len(256)
+        .map(|i| {
+            let p = positions[i];
+            let fallback = || {
+                let scale = cloud.scales.get(i).copied().unwrap_or([1.0; 3]);
+                let rot = cloud.rotations.get(i).copied().unwrap_or([1.0, 0.0, 0.0, 0.0]);
+                Local { normal: shortest_axis(scale, rot), cue: 0.0, fallback: true }
+            };
+            let nn = tree.nearest_n::<SquaredEuclidean>(&p, k_nz);
+            let near: Vec<[f32; 3]> =
+                nn.iter().filter(|x| x.distance <= max_d2).map(|x| positions[x.item as usize]).collect();
+            if near.len() < opts.min_neighbours.max(3) {
+                return fallback();
+            }
+            let mut c = Vector3::<f32>::zeros();
+            for q in &near {
+                c += Vector3::from(*q);
+            }
+            c /= near.len() as f32;
+            let mut cov = Matrix3::<f32>::zeros();
+            for q in &near {
+                let d = Vector3::from(*q) - c;
+                cov += d * d.transpose();
+            }
+            let eig = SymmetricEigen::new(cov / near.len() as f32);
+            let mut order = [0usize, 1, 2];
+            order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
+            let (l_min, l_mid) = (eig.eigenvalues[order[0]], eig.eigenvalues[order[1]]);
+            // Collinear neighbours (a thin filament) do not define a plane.
+            if !(l_mid > 1e-12) || !(l_min <= 0.5 * l_mid) {
+                return fallback();
+            }
+            let v = eig.eigenvectors.column(order[0]);
+            let normal = [v[0], v[1], v[2]];
+            let offset = sub(p, [c[0], c[1], c[2]]);
+            Local { normal, cue: dot(normal, offset) / l_mid.sqrt(), fallback: false }
+        })
+        .collect();
+
+    // Orientation: a strong local density gradient decides (the neighbourhood's centroid lies
+    // inside the material); weak ones follow their confidently oriented neighbours, and what
+    // is still undecided points away from the cloud's centroid.
+    const CONFIDENT: f32 = 0.05;
+    let oriented: Vec<Option<[f32; 3]>> = local
+        .par_iter()
+        .map(|l| (l.cue.abs() > CONFIDENT).then(|| if l.cue > 0.0 { l.normal } else { l.normal.map(|x| -x) }))
+        .collect();
+    let normals: Vec<[f32; 3]> = (0..n)
+        .into_par_iter()
+        .with_min_len(256)
+        .map(|i| {
+            if let Some(nrm) = oriented[i] {
+                return nrm;
+            }
+            let l = &local[i];
+            let nn = tree.nearest_n::<SquaredEuclidean>(&positions[i], k_nz);
+            let vote: f32 = nn
+                .iter()
+                .filter(|x| x.distance <= max_d2)
+                .filter_map(|x| oriented[x.item as usize])
+                .map(|o| dot(o, l.normal).signum())
+                .sum();
+            let sign = if vote != 0.0 { vote.signum() } else { dot(l.normal, sub(positions[i], centroid)).signum() };
+            let s = if sign == 0.0 { 1.0 } else { sign };
+            normalize(l.normal.map(|x| x * s)).unwrap_or([0.0, 0.0, 1.0])
+        })
+        .collect();
+    let fallbacks = local.iter().filter(|l| l.fallback).count();
+    NormalEstimate { normals, fallbacks, warning }
+}

@@ -1,0 +1,472 @@
+//! CPU 3DGS rasteriser: EWA splatting (Zwicker et al.; Kerbl et al. 2023) over 16×16 tiles with
+//! rayon, per-tile depth sort and front-to-back compositing, plus the backward pass for opacity
+//! and SH DC that the prepare stage fits with.
+
+use rayon::prelude::*;
+
+use crate::gaussians::{sh, Cloud};
+
+use super::camera::{Camera, Projection};
+
+/// Side of a screen tile in pixels.
+pub const TILE: u32 = 16;
+/// Contributions below this alpha are skipped (as in the reference 3DGS rasteriser).
+pub const MIN_ALPHA: f32 = 1.0 / 255.0;
+/// Alpha is clamped to this so that transmittance can be inverted in the backward pass.
+pub const MAX_ALPHA: f32 = 0.99;
+/// A pixel stops compositing once its transmittance would fall below this.
+pub const MIN_TRANSMITTANCE: f32 = 1e-4;
+/// Screen-space low-pass filter added to every 2D covariance (pixels²), the anti-aliasing term.
+pub const LOW_PASS: f32 = 0.3;
+
+/// Linear RGBA image; `alpha` is coverage (1 − final transmittance) and RGB already includes the
+/// background behind the uncovered part.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Image {
+    pub width: u32,
+    pub height: u32,
+    pub pixels: Vec<[f32; 4]>,
+}
+
+impl Image {
+    pub fn new(width: u32, height: u32) -> Image {
+        Image { width, height, pixels: vec![[0.0; 4]; width as usize * height as usize] }
+    }
+    pub fn get(&self, x: u32, y: u32) -> [f32; 4] {
+        self.pixels[y as usize * self.width as usize + x as usize]
+    }
+}
+
+/// What the rasteriser draws.
+#[derive(Debug, Clone, Default)]
+pub struct RenderOptions<'a> {
+    /// Linear RGB behind the splats.
+    pub background: [f32; 3],
+    /// Per-Gaussian colours that replace SH evaluation (relit colours); must have `cloud.len()`
+    /// entries, otherwise SH colours are used.
+    pub colors: Option<&'a [[f32; 3]]>,
+    /// Evaluate SH only up to this degree (`None`: the cloud's own degree).
+    pub max_sh_degree: Option<u8>,
+}
+
+/// One Gaussian after projection to the screen.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Splat {
+    pub index: u32,
+    pub mean: [f32; 2],
+    /// Inverse 2D covariance `[a, b, c]` of `a x² + 2 b x y + c y²`.
+    pub conic: [f32; 3],
+    pub depth: f32,
+    pub opacity: f32,
+    pub color: [f32; 3],
+    /// Bit c set when channel c was clamped at 0 (no colour gradient flows there).
+    pub clamped: u8,
+    /// Covered tiles `[x0, y0, x1, y1)`.
+    pub tiles: [u32; 4],
+}
+
+/// Quaternion `[w, x, y, z]` → rotation matrix (normalised; identity for a zero quaternion).
+pub(crate) fn quat_to_matrix(q: [f32; 4]) -> [[f32; 3]; 3] {
+    let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
+    if !(n > 1e-12) || !n.is_finite() {
+        return [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+    }
+    let (w, x, y, z) = (q[0] / n, q[1] / n, q[2] / n, q[3] / n);
+    [
+        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
+        [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)],
+        [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)],
+    ]
+}
+
+/// World-space covariance R S Sᵀ Rᵀ, symmetric, as a full matrix.
+pub(crate) fn covariance(scale: [f32; 3], rotation: [f32; 4]) -> [[f32; 3]; 3] {
+    let r = quat_to_matrix(rotation);
+    let mut m = [[0.0f32; 3]; 3];
+    for i in 0..3 {
+        for j in 0..3 {
+            m[i][j] = r[i][j] * scale[j];
+        }
+    }
+    let mut s = [[0.0f32; 3]; 3];
+    for i in 0..3 {
+        for j in 0..3 {
+            s[i][j] = m[i][0] * m[j][0] + m[i][1] * m[j][1] + m[i][2] * m[j][2];
+        }
+    }
+    s
+}
+
+/// The squared Mahalanobis radius beyond which `opacity · exp(−q/2)` drops under [`MIN_ALPHA`],
+/// so the tile bounds cover exactly the pixels that can contribute.
+fn cutoff_q(opacity: f32) -> f32 {
+    let o = opacity.min(MAX_ALPHA);
+    2.0 * (o / MIN_ALPHA).ln()
+}
+
+/// EWA projection of one Gaussian: 2D mean, 2D covariance `[xx, xy, yy]` (with the low-pass
+/// term) and camera depth; `None` when clipped or degenerate.
+pub(crate) fn project_gaussian(
+    camera: &Camera,
+    position: [f32; 3],
+    scale: [f32; 3],
+    rotation: [f32; 4],
+) -> Option<([f32; 2], [f32; 3], f32)> {
+    let t = camera.to_camera(position);
+    if !(t[2] > camera.near && t[2] < camera.far) || !t.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    let sigma = covariance(scale, rotation);
+    let w = camera.rotation;
+    // Σ_cam = W Σ Wᵀ
+    let mut ws = [[0.0f32; 3]; 3];
+    for i in 0..3 {
+        for j in 0..3 {
+            ws[i][j] = w[i][0] * sigma[0][j] + w[i][1] * sigma[1][j] + w[i][2] * sigma[2][j];
+        }
+    }
+    let mut sc = [[0.0f32; 3]; 3];
+    for i in 0..3 {
+        for j in 0..3 {
+            sc[i][j] = ws[i][0] * w[j][0] + ws[i][1] * w[j][1] + ws[i][2] * w[j][2];
+        }
+    }
+    let jac: [[f32; 3]; 2] = match camera.projection {
+        Projection::Perspective { fx, fy } => {
+            // Clamp the lateral offset like the reference rasteriser: the linearisation is poor
+            // far outside the frustum and would blow the footprint up.
+            let lim_x = 1.3 * 0.5 * camera.width as f32 / fx;
+            let lim_y = 1.3 * 0.5 * camera.height as f32 / fy;
+            let tz = t[2];
+            let tx = (t[0] / tz).clamp(-lim_x, lim_x) * tz;
+            let ty = (t[1] / tz).clamp(-lim_y, lim_y) * tz;
+            [[fx / tz, 0.0, -fx * tx / (tz * tz)], [0.0, fy / tz, -fy * ty / (tz * tz)]]
+        }
+        Projection::Orthographic { pixels_per_metre: s } => [[s, 0.0, 0.0], [0.0, s, 0.0]],
+    };
+    let mut js = [[0.0f32; 3]; 2];
+    for i in 0..2 {
+        for j in 0..3 {
+            js[i][j] = jac[i][0] * sc[0][j] + jac[i][1] * sc[1][j] + jac[i][2] * sc[2][j];
+        }
+    }
+    let cxx = js[0][0] * jac[0][0] + js[0][1] * jac[0][1] + js[0][2] * jac[0][2] + LOW_PASS;
+    let cxy = js[0][0] * jac[1][0] + js[0][1] * jac[1][1] + js[0][2] * jac[1][2];
+    let cyy = js[1][0] * jac[1][0] + js[1][1] * jac[1][1] + js[1][2] * jac[1][2] + LOW_PASS;
+    let mean = camera.project(t);
+    let ok = cxx * cyy - cxy * cxy > 0.0 && [cxx, cxy, cyy, mean[0], mean[1]].iter().all(|v| v.is_finite());
+    ok.then_some((mean, [cxx, cxy, cyy], t[2]))
+}
+
+/// Colour source for projection.
+#[derive(Clone, Copy)]
+pub(crate) enum Colors<'a> {
+    Sh {
+        max_degree: u8,
+    },
+    Given(&'a [[f32; 3]]),
+    /// Opacity only (transmittance maps).
+    None,
+}
+
+/// Projects every Gaussian; Gaussians that are clipped, transparent or off-screen are dropped.
+pub(crate) fn project_all(cloud: &Cloud, camera: &Camera, colors: Colors) -> Vec<Splat> {
+    let n = cloud.len();
+    let tiles_x = camera.width.div_ceil(TILE);
+    let tiles_y = camera.height.div_ceil(TILE);
+    let rest_len = cloud.sh_rest_per_channel() * 3;
+    let sh_ok = cloud.sh_rest.len() == n * rest_len && cloud.sh_dc.len() == n;
+    let colors = match colors {
+        Colors::Given(c) if c.len() != n => Colors::Sh { max_degree: 3 },
+        other => other,
+    };
+    (0..n)
+        .into_par_iter()
+        .with_min_len(1024)
+        .filter_map(|i| {
+            let opacity = *cloud.opacities.get(i)?;
+            if !(opacity >= MIN_ALPHA) {
+                return None;
+            }
+            let (mean, cov, depth) =
+                project_gaussian(camera, cloud.positions[i], *cloud.scales.get(i)?, *cloud.rotations.get(i)?)?;
+            let q = cutoff_q(opacity);
+            let half_x = (q * cov[0]).sqrt();
+            let half_y = (q * cov[2]).sqrt();
+            // Pixel centres sit at +0.5; a tile is covered when any centre lies in the box.
+            let x0 = ((mean[0] - half_x - 0.5).ceil().max(0.0) as u32) / TILE;
+            let y0 = ((mean[1] - half_y - 0.5).ceil().max(0.0) as u32) / TILE;
+            let x1 = (((mean[0] + half_x - 0.5).floor() + 1.0).max(0.0) as u32).div_ceil(TILE).min(tiles_x);
+            let y1 = (((mean[1] + half_y - 0.5).floor() + 1.0).max(0.0) as u32).div_ceil(TILE).min(tiles_y);
+            if x0 >= x1 || y0 >= y1 || mean[0] + half_x < 0.0 || mean[1] + half_y < 0.0 {
+                return None;
+            }
+            let det = cov[0] * cov[2] - cov[1] * cov[1];
+            let conic = [cov[2] / det, -cov[1] / det, cov[0] / det];
+            let (color, clamped) = match colors {
+                Colors::Sh { max_degree } if sh_ok => {
+                    let degree = cloud.sh_degree.min(max_degree).min(3);
+                    let rest = &cloud.sh_rest[i * rest_len..(i + 1) * rest_len];
+                    let raw = sh::evaluate(degree, cloud.sh_dc[i], rest, camera.view_direction(cloud.positions[i]));
+                    let mut clamped = 0u8;
+                    let mut c = [0.0; 3];
+                    for ch in 0..3 {
+                        if raw[ch] < 0.0 {
+                            clamped |= 1 << ch;
+                        } else {
+                            c[ch] = raw[ch];
+                        }
+                    }
+                    (c, clamped)
+                }
+                Colors::Given(c) => (c[i], 0),
+                _ => ([0.0; 3], 7),
+            };
+            Some(Splat { index: i as u32, mean, conic, depth, opacity, color, clamped, tiles: [x0, y0, x1, y1] })
+        })
+        .collect()
+}
+
+/// Per-tile lists of splat indices (into the projected `Vec<Splat>`), each sorted front to back.
+pub(crate) struct Bins {
+    pub tiles_x: u32,
+    pub tiles_y: u32,
+    pub offsets: Vec<usize>,
+    pub lists: Vec<u32>,
+}
+
+impl Bins {
+    pub fn tile(&self, t: usize) -> &[u32] {
+        &self.lists[self.offsets[t]..self.offsets[t + 1]]
+    }
+}
+
+pub(crate) fn bin(splats: &[Splat], camera: &Camera) -> Bins {
+    let tiles_x = camera.width.div_ceil(TILE);
+    let tiles_y = camera.height.div_ceil(TILE);
+    let n_tiles = (tiles_x * tiles_y) as usize;
+    let mut counts = vec![0usize; n_tiles + 1];
+    for s in splats {
+        for ty in s.tiles[1]..s.tiles[3] {
+            for tx in s.tiles[0]..s.tiles[2] {
+                counts[(ty * tiles_x + tx) as usize] += 1;
+            }
+        }
+    }
+    let mut offsets = vec![0usize; n_tiles + 1];
+    for t in 0..n_tiles {
+        offsets[t + 1] = offsets[t] + counts[t];
+    }
+    let mut cursor = offsets.clone();
+    let mut lists = vec![0u32; offsets[n_tiles]];
+    for (k, s) in splats.iter().enumerate() {
+        for ty in s.tiles[1]..s.tiles[3] {
+            for tx in s.tiles[0]..s.tiles[2] {
+                let t = (ty * tiles_x + tx) as usize;
+                lists[cursor[t]] = k as u32;
+                cursor[t] += 1;
+            }
+        }
+    }
+    // Per-tile depth sort (ties by Gaussian index, so the order is deterministic).
+    let mut slices: Vec<&mut [u32]> = Vec::with_capacity(n_tiles);
+    let mut rest: &mut [u32] = &mut lists;
+    for t in 0..n_tiles {
+        let (head, tail) = rest.split_at_mut(offsets[t + 1] - offsets[t]);
+        slices.push(head);
+        rest = tail;
+    }
+    slices.par_iter_mut().for_each(|list| {
+        list.sort_unstable_by(|&a, &b| {
+            let (sa, sb) = (&splats[a as usize], &splats[b as usize]);
+            sa.depth.total_cmp(&sb.depth).then(sa.index.cmp(&sb.index))
+        })
+    });
+    Bins { tiles_x, tiles_y, offsets, lists }
+}
+
+/// Alpha of splat `s` at pixel centre `(px, py)`, with the Gaussian falloff `g`; `None` when it
+/// does not contribute.
+#[inline]
+pub(crate) fn splat_alpha(s: &Splat, px: f32, py: f32) -> Option<(f32, f32)> {
+    let dx = px - s.mean[0];
+    let dy = py - s.mean[1];
+    let power = -0.5 * (s.conic[0] * dx * dx + s.conic[2] * dy * dy) - s.conic[1] * dx * dy;
+    if power > 0.0 {
+        return None;
+    }
+    let g = power.exp();
+    let alpha = (s.opacity * g).min(MAX_ALPHA);
+    (alpha >= MIN_ALPHA).then_some((alpha, g))
+}
+
+/// Pixel rectangle `(x0, y0, x1, y1)` of tile `t`.
+pub(crate) fn tile_pixels(bins: &Bins, camera: &Camera, t: usize) -> (u32, u32, u32, u32) {
+    let tx = t as u32 % bins.tiles_x;
+    let ty = t as u32 / bins.tiles_x;
+    (tx * TILE, ty * TILE, ((tx + 1) * TILE).min(camera.width), ((ty + 1) * TILE).min(camera.height))
+}
+
+/// Renders `cloud` seen by `camera` (see [`RenderOptions`]). Expects a validated cloud; arrays of
+/// the wrong length render only the Gaussians they fully describe.
+pub fn rasterize(cloud: &Cloud, camera: &Camera, opts: &RenderOptions) -> Image {
+    let colors = match opts.colors {
+        Some(c) => Colors::Given(c),
+        None => Colors::Sh { max_degree: opts.max_sh_degree.unwrap_or(3) },
+    };
+    let splats = project_all(cloud, camera, colors);
+    let bins = bin(&splats, camera);
+    let n_tiles = (bins.tiles_x * bins.tiles_y) as usize;
+    let bg = opts.background;
+    let tiles: Vec<Vec<[f32; 4]>> = (0..n_tiles)
+        .into_par_iter()
+        .map(|t| {
+            let (x0, y0, x1, y1) = tile_pixels(&bins, camera, t);
+            let list = bins.tile(t);
+            let mut out = Vec::with_capacity(((x1 - x0) * (y1 - y0)) as usize);
+            for y in y0..y1 {
+                for x in x0..x1 {
+                    let (px, py) = (x as f32 + 0.5, y as f32 + 0.5);
+                    let mut t_acc = 1.0f32;
+                    let mut c = [0.0f32; 3];
+                    for &k in list {
+                        let s = &splats[k as usize];
+                        let Some((alpha, _)) = splat_alpha(s, px, py) else { continue };
+                        let next = t_acc * (1.0 - alpha);
+                        if next < MIN_TRANSMITTANCE {
+                            break;
+                        }
+                        for ch in 0..3 {
+                            c[ch] += s.color[ch] * alpha * t_acc;
+                        }
+                        t_acc = next;
+                    }
+                    out.push([c[0] + t_acc * bg[0], c[1] + t_acc * bg[1], c[2] + t_acc * bg[2], 1.0 - t_acc]);
+                }
+            }
+            out
+        })
+        .collect();
+    let mut image = Image::new(camera.width, camera.height);
+    for (t, pixels) in tiles.into_iter().enumerate() {
+        let (x0, y0, x1, _) = tile_pixels(&bins, camera, t);
+        let w = (x1 - x0) as usize;
+        for (k, p) in pixels.into_iter().enumerate() {
+            let (x, y) = (x0 as usize + k % w, y0 as usize + k / w);
+            image.pixels[y * camera.width as usize + x] = p;
+        }
+    }
+    image
+}
+
+/// Gradients of a scalar loss with respect to each Gaussian's opacity and SH DC coefficients,
+/// given `d_loss_d_pixel` (∂loss/∂RGBA of each pixel of `rasterize(cloud, camera, opts)` with SH
+/// colours and `opts.background`). Gaussians that are clipped get zero gradients. Returns an
+/// error message when the gradient image has the wrong size.
+pub fn rasterize_backward(
+    cloud: &Cloud,
+    camera: &Camera,
+    opts: &RenderOptions,
+    d_loss_d_pixel: &[[f32; 4]],
+) -> Result<(Vec<f32>, Vec<[f32; 3]>), super::RenderError> {
+    let expected = camera.width as usize * camera.height as usize;
+    if d_loss_d_pixel.len() != expected {
+        return Err(super::RenderError::Gradient { got: d_loss_d_pixel.len(), expected });
+    }
+    let n = cloud.len();
+    let splats = project_all(cloud, camera, Colors::Sh { max_degree: opts.max_sh_degree.unwrap_or(3) });
+    let bins = bin(&splats, camera);
+    let n_tiles = (bins.tiles_x * bins.tiles_y) as usize;
+    let bg = opts.background;
+    // Gradients per projected splat: [d_opacity, d_color r, g, b].
+    let chunk = n_tiles.div_ceil(4 * rayon::current_num_threads().max(1)).max(1);
+    let grads = (0..n_tiles)
+        .into_par_iter()
+        .with_min_len(chunk)
+        .fold(
+            || vec![[0.0f32; 4]; splats.len()],
+            |mut acc, t| {
+                let (x0, y0, x1, y1) = tile_pixels(&bins, camera, t);
+                let list = bins.tile(t);
+                for y in y0..y1 {
+                    for x in x0..x1 {
+                        let d_pix = d_loss_d_pixel[y as usize * camera.width as usize + x as usize];
+                        backward_pixel(&splats, list, x as f32 + 0.5, y as f32 + 0.5, bg, d_pix, &mut acc);
+                    }
+                }
+                acc
+            },
+        )
+        .reduce(
+            || vec![[0.0f32; 4]; splats.len()],
+            |mut a, b| {
+                for (x, y) in a.iter_mut().zip(b) {
+                    for k in 0..4 {
+                        x[k] += y[k];
+                    }
+                }
+                a
+            },
+        );
+    let mut d_opacity = vec![0.0f32; n];
+    let mut d_dc = vec![[0.0f32; 3]; n];
+    for (s, g) in splats.iter().zip(grads) {
+        let i = s.index as usize;
+        d_opacity[i] = g[0];
+        for ch in 0..3 {
+            if s.clamped & (1 << ch) == 0 {
+                d_dc[i][ch] = g[1 + ch] * sh::C0;
+            }
+        }
+    }
+    Ok((d_opacity, d_dc))
+}
+
+/// Backward pass of one pixel: replays the forward pass to find the final transmittance and the
+/// last contributor, then walks back to front (the reference rasteriser's scheme).
+fn backward_pixel(
+    splats: &[Splat],
+    list: &[u32],
+    px: f32,
+    py: f32,
+    bg: [f32; 3],
+    d_pix: [f32; 4],
+    acc: &mut [[f32; 4]],
+) {
+    let mut t_acc = 1.0f32;
+    let mut last = 0usize;
+    for (pos, &k) in list.iter().enumerate() {
+        let s = &splats[k as usize];
+        let Some((alpha, _)) = splat_alpha(s, px, py) else { continue };
+        let next = t_acc * (1.0 - alpha);
+        if next < MIN_TRANSMITTANCE {
+            break;
+        }
+        t_acc = next;
+        last = pos + 1;
+    }
+    let t_final = t_acc;
+    // `behind` = colour composited behind the current splat, normalised by the transmittance
+    // just after it: C_behind / T_{k+1}.
+    let mut behind = bg;
+    let mut t_after = t_final;
+    for &k in list[..last].iter().rev() {
+        let s = &splats[k as usize];
+        let Some((alpha, g)) = splat_alpha(s, px, py) else { continue };
+        let t_before = t_after / (1.0 - alpha);
+        let mut d_alpha = 0.0;
+        for ch in 0..3 {
+            d_alpha += d_pix[ch] * t_before * (s.color[ch] - behind[ch]);
+            acc[k as usize][1 + ch] += d_pix[ch] * alpha * t_before;
+        }
+        // Coverage A = 1 − T_final, and ∂T_final/∂α = −T_final / (1 − α).
+        d_alpha += d_pix[3] * t_final / (1.0 - alpha);
+        if s.opacity * g < MAX_ALPHA {
+            acc[k as usize][0] += d_alpha * g;
+        }
+        for ch in 0..3 {
+            behind[ch] = alpha * s.color[ch] + (1.0 - alpha) * behind[ch];
+        }
+        t_after = t_before;
+    }
+}

@@ -1,0 +1,364 @@
+//! Blinn-Phong relighting exactly as paper eq. 12:
+//! L_i = c0 ⊙ I_a + Σ_m T_{i,m} (c0 ⊙ I_{L,m}) (D_m + S_m) / r_m²,
+//! D_m = max(n·l, 0), S_m = max(n·h, 0)^p, h = (l + v)/|l + v|.
+//! T_{i,m} comes from a transmittance map splatted from light m (an opacity shadow map: the
+//! light's view composited front to back, transmittance recorded at depth layers), so
+//! fragments and whole objects shadow each other.
+
+use rayon::prelude::*;
+
+use crate::gaussians::{sh, Cloud};
+use crate::scene::Light;
+
+use super::camera::{cross, dot, norm, normalize, sub, Camera};
+use super::raster::{bin, project_all, splat_alpha, tile_pixels, Colors, MIN_TRANSMITTANCE};
+use super::RenderError;
+
+/// Shadow-map settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ShadowOptions {
+    /// Side of a light's transmittance map in pixels (cube-map faces use half).
+    pub resolution: u32,
+    /// Depth layers between the nearest and farthest Gaussian seen from the light.
+    pub layers: usize,
+    /// A Gaussian is shadowed only by what lies this many of its own largest scales (plus one
+    /// layer) closer to the light, so a surface does not shadow itself.
+    pub bias_scales: f32,
+}
+
+impl Default for ShadowOptions {
+    fn default() -> Self {
+        Self { resolution: 512, layers: 32, bias_scales: 3.0 }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct RelightOptions {
+    pub shadows: ShadowOptions,
+    /// Ignore every light's `shadows` flag and use T = 1 (for checks against eq. 12 alone).
+    pub disable_shadows: bool,
+}
+
+/// Shininess used for material ids the table does not cover (the scene default).
+pub const DEFAULT_SHININESS: f32 = 32.0;
+
+/// Base colour c0 of each Gaussian: its SH DC colour, clamped at 0.
+pub fn base_colors(cloud: &Cloud) -> Vec<[f32; 3]> {
+    cloud.sh_dc.iter().map(|dc| dc.map(|d| (0.5 + sh::C0 * d).max(0.0))).collect()
+}
+
+/// Per-Gaussian relit colour (eq. 12) with default shadow settings.
+pub fn relight(
+    cloud: &Cloud,
+    normals: &[[f32; 3]],
+    lights: &[Light],
+    ambient: [f32; 3],
+    camera_pos: [f32; 3],
+    shininess_per_material: &[f32],
+) -> Result<Vec<[f32; 3]>, RenderError> {
+    relight_with(cloud, normals, lights, ambient, camera_pos, shininess_per_material, &RelightOptions::default())
+}
+
+/// What one light contributes at a point: direction to the light `l`, its colour·intensity
+/// (with the spot cone applied) and the 1/r² falloff (1 for directional lights).
+fn light_at(light: &Light, p: [f32; 3]) -> Option<([f32; 3], [f32; 3], f32)> {
+    match *light {
+        Light::Point { position, color, intensity, .. } => {
+            let d = sub(position, p);
+            let r2 = dot(d, d);
+            Some((normalize(d)?, color.map(|c| c * intensity), 1.0 / r2))
+        }
+        Light::Directional { direction, color, intensity, .. } => {
+            Some((normalize(direction)?.map(|x| -x), color.map(|c| c * intensity), 1.0))
+        }
+        Light::Spot { position, direction, cone_deg, color, intensity, .. } => {
+            let d = sub(position, p);
+            let r2 = dot(d, d);
+            let l = normalize(d)?;
+            let axis = normalize(direction)?;
+            let cos_angle = -dot(l, axis);
+            let cone = spot_factor(cos_angle, cone_deg);
+            Some((l, color.map(|c| c * intensity * cone), 1.0 / r2))
+        }
+    }
+}
+
+/// Spot cone: `cone_deg` is the full apex angle (as Blender's spot size); full intensity inside
+/// 90 % of the half angle, a smoothstep to zero at the edge.
+pub fn spot_factor(cos_angle: f32, cone_deg: f32) -> f32 {
+    let half = 0.5 * cone_deg.to_radians();
+    let (outer, inner) = (half.cos(), (0.9 * half).cos());
+    if inner <= outer {
+        return if cos_angle >= outer { 1.0 } else { 0.0 };
+    }
+    let t = ((cos_angle - outer) / (inner - outer)).clamp(0.0, 1.0);
+    t * t * (3.0 - 2.0 * t)
+}
+
+fn light_casts_shadows(light: &Light) -> bool {
+    match *light {
+        Light::Point { shadows, .. } | Light::Directional { shadows, .. } | Light::Spot { shadows, .. } => shadows,
+    }
+}
+
+/// Eq. 12 for every Gaussian.
+pub fn relight_with(
+    cloud: &Cloud,
+    normals: &[[f32; 3]],
+    lights: &[Light],
+    ambient: [f32; 3],
+    camera_pos: [f32; 3],
+    shininess_per_material: &[f32],
+    opts: &RelightOptions,
+) -> Result<Vec<[f32; 3]>, RenderError> {
+    let n = cloud.len();
+    if normals.len() != n || cloud.sh_dc.len() != n || cloud.material_ids.len() != n {
+        return Err(RenderError::Relight(format!(
+            "{} normals / {} colours / {} material ids for {} Gaussians",
+            normals.len(),
+            cloud.sh_dc.len(),
+            cloud.material_ids.len(),
+            n
+        )));
+    }
+    let visibility: Vec<Option<Vec<f32>>> = lights
+        .iter()
+        .map(|l| {
+            (!opts.disable_shadows && light_casts_shadows(l))
+                .then(|| light_visibility(cloud, l, &opts.shadows))
+                .transpose()
+        })
+        .collect::<Result<_, _>>()?;
+    let base = base_colors(cloud);
+    Ok((0..n)
+        .into_par_iter()
+        .with_min_len(1024)
+        .map(|i| {
+            let p = cloud.positions[i];
+            let c0 = base[i];
+            let nrm = normals[i];
+            let shininess =
+                shininess_per_material.get(cloud.material_ids[i] as usize).copied().unwrap_or(DEFAULT_SHININESS);
+            let v = normalize(sub(camera_pos, p)).unwrap_or(nrm);
+            let mut out = [c0[0] * ambient[0], c0[1] * ambient[1], c0[2] * ambient[2]];
+            for (m, light) in lights.iter().enumerate() {
+                let Some((l, il, falloff)) = light_at(light, p) else { continue };
+                let t = visibility[m].as_ref().map_or(1.0, |vis| vis[i]);
+                let diffuse = dot(nrm, l).max(0.0);
+                let specular = normalize([l[0] + v[0], l[1] + v[1], l[2] + v[2]])
+                    .map_or(0.0, |h| dot(nrm, h).max(0.0).powf(shininess));
+                let k = t * falloff * (diffuse + specular);
+                for ch in 0..3 {
+                    out[ch] += k * c0[ch] * il[ch];
+                }
+            }
+            out
+        })
+        .collect())
+}
+
+/// Transmittance at depth layers of one light view.
+struct LayerMap {
+    camera: Camera,
+    depth_min: f32,
+    layer_depth: f32,
+    layers: usize,
+    /// `[pixel][layer]`: transmittance of everything with depth < depth_min + (layer + 1)·Δ.
+    t: Vec<f32>,
+}
+
+impl LayerMap {
+    fn build(cloud: &Cloud, camera: Camera, layers: usize) -> Option<LayerMap> {
+        let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
+        for p in &cloud.positions {
+            let z = camera.to_camera(*p)[2];
+            if z > camera.near && z.is_finite() {
+                lo = lo.min(z);
+                hi = hi.max(z);
+            }
+        }
+        if lo > hi {
+            return None;
+        }
+        let layer_depth = ((hi - lo) / layers as f32).max(1e-6);
+        let splats = project_all(cloud, &camera, Colors::None);
+        let bins = bin(&splats, &camera);
+        let n_tiles = (bins.tiles_x * bins.tiles_y) as usize;
+        let tiles: Vec<Vec<f32>> = (0..n_tiles)
+            .into_par_iter()
+            .map(|tile| {
+                let (x0, y0, x1, y1) = tile_pixels(&bins, &camera, tile);
+                let list = bins.tile(tile);
+                let mut out = Vec::with_capacity(((x1 - x0) * (y1 - y0)) as usize * layers);
+                for y in y0..y1 {
+                    for x in x0..x1 {
+                        let (px, py) = (x as f32 + 0.5, y as f32 + 0.5);
+                        let mut t_acc = 1.0f32;
+                        let mut layer = 0usize;
+                        for &k in list {
+                            let s = &splats[k as usize];
+                            while layer < layers && s.depth >= lo + (layer + 1) as f32 * layer_depth {
+                                out.push(t_acc);
+                                layer += 1;
+                            }
+                            let Some((alpha, _)) = splat_alpha(s, px, py) else { continue };
+                            t_acc *= 1.0 - alpha;
+                            if t_acc < MIN_TRANSMITTANCE {
+                                t_acc = 0.0;
+                                break;
+                            }
+                        }
+                        while layer < layers {
+                            out.push(t_acc);
+                            layer += 1;
+                        }
+                    }
+                }
+                out
+            })
+            .collect();
+        let (w, h) = (camera.width as usize, camera.height as usize);
+        let mut t = vec![1.0f32; w * h * layers];
+        for (tile, values) in tiles.into_iter().enumerate() {
+            let (x0, y0, x1, _) = tile_pixels(&bins, &camera, tile);
+            let tw = (x1 - x0) as usize;
+            for (k, chunk) in values.chunks_exact(layers).enumerate() {
+                let (x, y) = (x0 as usize + k % tw, y0 as usize + k / tw);
+                let at = (y * w + x) * layers;
+                t[at..at + layers].copy_from_slice(chunk);
+            }
+        }
+        Some(LayerMap { camera, depth_min: lo, layer_depth, layers, t })
+    }
+
+    /// Transmittance at pixel `(x, y)` and depth `z` (linear between layer boundaries).
+    fn at_pixel(&self, x: usize, y: usize, z: f32) -> f32 {
+        let f = (z - self.depth_min) / self.layer_depth;
+        if f <= 1.0 {
+            // Above the first boundary the only occluders are in layer 0.
+            let t0 = self.t[(y * self.camera.width as usize + x) * self.layers];
+            return 1.0 + (t0 - 1.0) * f.max(0.0);
+        }
+        let base = (y * self.camera.width as usize + x) * self.layers;
+        let l = (f - 1.0).floor() as usize;
+        if l + 1 >= self.layers {
+            return self.t[base + self.layers - 1];
+        }
+        let frac = f - 1.0 - l as f32;
+        self.t[base + l] * (1.0 - frac) + self.t[base + l + 1] * frac
+    }
+
+    /// Transmittance towards the light at world point `p` seen at depth offset `bias`; `None`
+    /// when `p` is outside this view.
+    fn lookup(&self, p: [f32; 3], bias: f32) -> Option<f32> {
+        let tc = self.camera.to_camera(p);
+        if !(tc[2] > self.camera.near) {
+            return None;
+        }
+        let px = self.camera.project(tc);
+        let (w, h) = (self.camera.width as f32, self.camera.height as f32);
+        if !(px[0] >= 0.0 && px[0] < w && px[1] >= 0.0 && px[1] < h) {
+            return None;
+        }
+        let z = tc[2] - bias - self.layer_depth;
+        // Bilinear over the four nearest pixel centres (clamped at the border).
+        let fx = (px[0] - 0.5).clamp(0.0, w - 1.0);
+        let fy = (px[1] - 0.5).clamp(0.0, h - 1.0);
+        let (x0, y0) = (fx.floor() as usize, fy.floor() as usize);
+        let (x1, y1) = ((x0 + 1).min(w as usize - 1), (y0 + 1).min(h as usize - 1));
+        let (ax, ay) = (fx - x0 as f32, fy - y0 as f32);
+        let top = self.at_pixel(x0, y0, z) * (1.0 - ax) + self.at_pixel(x1, y0, z) * ax;
+        let bottom = self.at_pixel(x0, y1, z) * (1.0 - ax) + self.at_pixel(x1, y1, z) * ax;
+        Some(top * (1.0 - ay) + bottom * ay)
+    }
+}
+
+/// Bounding sphere of the centres (centre, radius including the largest Gaussian extent).
+fn bounding_sphere(cloud: &Cloud) -> Option<([f32; 3], f32)> {
+    let (lo, hi) = cloud.bounds()?;
+    let c = [0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), 0.5 * (lo[2] + hi[2])];
+    let r = cloud.positions.iter().map(|p| norm(sub(*p, c))).fold(0.0f32, f32::max);
+    let max_scale = cloud.scales.iter().map(|s| s[0].max(s[1]).max(s[2])).fold(0.0f32, f32::max);
+    Some((c, r + 3.0 * max_scale + 1e-4))
+}
+
+/// A unit vector not parallel to `d`, for the light camera's "up".
+fn any_up(d: [f32; 3]) -> [f32; 3] {
+    let a = [d[0].abs(), d[1].abs(), d[2].abs()];
+    if a[2] < 0.9 {
+        [0.0, 0.0, 1.0]
+    } else if a[1] < 0.9 {
+        [0.0, 1.0, 0.0]
+    } else {
+        [1.0, 0.0, 0.0]
+    }
+}
+
+/// The views a light's transmittance map needs: one orthographic view for a directional light,
+/// one perspective view for a point or spot light outside the cloud, a cube of six otherwise.
+fn light_views(cloud: &Cloud, light: &Light, opts: &ShadowOptions) -> Result<Vec<Camera>, RenderError> {
+    let Some((centre, radius)) = bounding_sphere(cloud) else { return Ok(Vec::new()) };
+    let res = opts.resolution.clamp(16, 8192);
+    match *light {
+        Light::Directional { direction, .. } => {
+            let d = normalize(direction)
+                .ok_or_else(|| RenderError::Relight("directional light has a zero direction".into()))?;
+            let eye =
+                [centre[0] - d[0] * 2.0 * radius, centre[1] - d[1] * 2.0 * radius, centre[2] - d[2] * 2.0 * radius];
+            let mut cam = Camera::orthographic(eye, centre, any_up(d), 2.0 * radius, res, res)?;
+            cam.near = 0.0;
+            Ok(vec![cam])
+        }
+        Light::Point { position, .. } | Light::Spot { position, .. } => {
+            let dist = norm(sub(centre, position));
+            if dist > 1.05 * radius {
+                let half = (radius / dist).asin();
+                let fov = (2.0 * half).to_degrees() * 1.05;
+                if fov < 120.0 {
+                    let to = normalize(sub(centre, position)).unwrap_or([0.0, 0.0, -1.0]);
+                    let cam = Camera::perspective(position, centre, any_up(to), fov, res, res)?;
+                    return Ok(vec![cam]);
+                }
+            }
+            let face = (res / 2).max(16);
+            let dirs = [
+                [1.0, 0.0, 0.0],
+                [-1.0, 0.0, 0.0],
+                [0.0, 1.0, 0.0],
+                [0.0, -1.0, 0.0],
+                [0.0, 0.0, 1.0],
+                [0.0, 0.0, -1.0],
+            ];
+            dirs.iter()
+                .map(|d: &[f32; 3]| {
+                    let target = [position[0] + d[0], position[1] + d[1], position[2] + d[2]];
+                    let mut cam = Camera::perspective(position, target, any_up(*d), 91.0, face, face)?;
+                    cam.near = 1e-4;
+                    Ok(cam)
+                })
+                .collect()
+        }
+    }
+}
+
+/// T_{i,m}: the transmittance from each Gaussian towards `light`, read from a transmittance
+/// map splatted from the light.
+pub fn light_visibility(cloud: &Cloud, light: &Light, opts: &ShadowOptions) -> Result<Vec<f32>, RenderError> {
+    let layers = opts.layers.clamp(2, 256);
+    let maps: Vec<LayerMap> =
+        light_views(cloud, light, opts)?.into_iter().filter_map(|cam| LayerMap::build(cloud, cam, layers)).collect();
+    Ok((0..cloud.len())
+        .into_par_iter()
+        .with_min_len(1024)
+        .map(|i| {
+            let s = cloud.scales.get(i).copied().unwrap_or([0.0; 3]);
+            let bias = opts.bias_scales * s[0].max(s[1]).max(s[2]);
+            maps.iter().find_map(|m| m.lookup(cloud.positions[i], bias)).unwrap_or(1.0)
+        })
+        .collect())
+}
+
+/// Unit vector perpendicular to `d` (used by tests and callers building light frames).
+pub fn perpendicular(d: [f32; 3]) -> [f32; 3] {
+    normalize(cross(d, any_up(d))).unwrap_or([1.0, 0.0, 0.0])
+}
