@@ -5,7 +5,9 @@
 //! `formats` → `gaussians::Cloud` → `prepare` → `sim` → `render` → `cache`, steered by `scene`
 //! (the scene file and its plan) and recorded by `report`.
 
+pub mod cache;
 pub mod gaussians;
+pub mod prepare;
 pub mod report;
 pub mod scene;
 pub mod sim;

@@ -1,0 +1,144 @@
+//! Deforming rest Gaussians by the solver's per-particle state (paper Appendix A.2).
+//!
+//! A Gaussian with rest covariance `A = R S Sᵀ Rᵀ` becomes `F A Fᵀ` (eq. A10). Writing
+//! `M = F R S`, the new covariance is `M Mᵀ`; the SVD `M = U Σ Vᵀ` gives it as `U Σ² Uᵀ`, so the
+//! deformed Gaussian has rotation `U` and linear scales `Σ` directly — without squaring, which keeps
+//! thin Gaussians accurate in f32. Opacity and colour coefficients are unchanged; the positions
+//! are the particles'. View-dependent SH (degree ≥ 1) is rotated by F's polar rotation
+//! ([`rotate_sh`]).
+
+use nalgebra::{Matrix3, Quaternion, Rotation3, UnitQuaternion};
+
+use crate::gaussians::Cloud;
+use crate::sim::frames::FrameState;
+
+/// `[w, x, y, z]` → rotation matrix (normalising first, so slightly denormal input is fine).
+pub fn quat_to_matrix(q: [f32; 4]) -> Matrix3<f32> {
+    let uq = UnitQuaternion::from_quaternion(Quaternion::new(q[0], q[1], q[2], q[3]));
+    *uq.to_rotation_matrix().matrix()
+}
+
+/// Rotation matrix → `[w, x, y, z]` with `w ≥ 0`, so equal rotations give equal bytes.
+pub fn matrix_to_quat(m: &Matrix3<f32>) -> [f32; 4] {
+    let uq = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(*m));
+    let q = uq.quaternion();
+    let s = if q.w < 0.0 { -1.0 } else { 1.0 };
+    [s * q.w, s * q.i, s * q.j, s * q.k]
+}
+
+/// Row-major `[f32; 9]` → matrix.
+pub fn matrix_from_row_major(f: &[f32; 9]) -> Matrix3<f32> {
+    Matrix3::new(f[0], f[1], f[2], f[3], f[4], f[5], f[6], f[7], f[8])
+}
+
+/// The deformed Gaussian's `(scales, rotation)` for rest `scales`, rest `rotation` and
+/// deformation gradient `f`.
+pub fn deform_gaussian(scales: [f32; 3], rotation: [f32; 4], f: &Matrix3<f32>) -> ([f32; 3], [f32; 4]) {
+    let m = f * quat_to_matrix(rotation) * Matrix3::from_diagonal(&nalgebra::Vector3::from(scales));
+    let svd = m.svd(true, false);
+    let (Some(mut u), sigma) = (svd.u, svd.singular_values) else {
+        return (scales, rotation);
+    };
+    // A reflection in U only flips the sign of an axis, which a Gaussian does not see.
+    if u.determinant() < 0.0 {
+        u.set_column(2, &(-u.column(2)));
+    }
+    ([sigma[0], sigma[1], sigma[2]], matrix_to_quat(&u))
+}
+
+/// Rotates the degree-1 coefficients of one Gaussian (layout `[coeff][channel]`) by `r`.
+///
+/// Degree-1 real SH in the 3DGS convention are `(-y, z, -x)` times C1, so the coefficient triple
+/// `(c0, c1, c2)` is a vector `v = (-c2, -c0, c1)` in xyz; rotating the radiance field by `r` maps
+/// `v` to `r v`. Higher degrees are left to `gaussians::sh` (the formats stage's rotation) and
+/// kept unrotated here.
+pub fn rotate_sh_degree1(rest: &mut [f32], r: &Matrix3<f32>) {
+    if rest.len() < 9 {
+        return;
+    }
+    for ch in 0..3 {
+        let c = [rest[ch], rest[3 + ch], rest[6 + ch]];
+        let v = nalgebra::Vector3::new(-c[2], -c[0], c[1]);
+        let w = r * v;
+        rest[ch] = -w.y;
+        rest[3 + ch] = w.z;
+        rest[6 + ch] = -w.x;
+    }
+}
+
+/// Rotates the view-dependent SH of every Gaussian by its particle's polar rotation.
+pub fn rotate_sh(cloud: &mut Cloud, rotations: &[[f32; 4]]) {
+    let n = cloud.sh_rest_per_channel() * 3;
+    if n == 0 {
+        return;
+    }
+    for (i, q) in rotations.iter().enumerate().take(cloud.len()) {
+        let r = quat_to_matrix(*q);
+        rotate_sh_degree1(&mut cloud.sh_rest[i * n..(i + 1) * n], &r);
+    }
+}
+
+/// The rest cloud deformed by one frame's state: positions from the particles, covariances
+/// `F A Fᵀ`, SH rotated; everything else copied. Gaussian `i` is particle `i`.
+pub fn deform_cloud(rest: &Cloud, state: &FrameState) -> Cloud {
+    let mut out = rest.clone();
+    let n = rest.len().min(state.positions.len()).min(state.deformation.len());
+    for i in 0..n {
+        out.positions[i] = state.positions[i];
+        let f = matrix_from_row_major(&state.deformation[i]);
+        let (s, q) = deform_gaussian(rest.scales[i], rest.rotations[i], &f);
+        out.scales[i] = s;
+        out.rotations[i] = q;
+    }
+    rotate_sh(&mut out, &state.rotation[..n.min(state.rotation.len())]);
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn covariance(scales: [f32; 3], q: [f32; 4]) -> Matrix3<f32> {
+        let r = quat_to_matrix(q);
+        let s = Matrix3::from_diagonal(&nalgebra::Vector3::from(scales));
+        r * s * s * r.transpose()
+    }
+
+    #[test]
+    fn deformed_covariance_is_f_a_ft() {
+        let scales = [0.02, 0.005, 0.01];
+        let q = [0.9, 0.1, -0.3, 0.2];
+        let f = Matrix3::new(1.2, 0.3, 0.0, -0.1, 0.8, 0.2, 0.05, 0.0, 1.1);
+        let (s2, q2) = deform_gaussian(scales, q, &f);
+        let expected = f * covariance(scales, q) * f.transpose();
+        let got = covariance(s2, q2);
+        let err = (expected - got).abs().max();
+        assert!(err < 1e-7 * 1e3 * expected.abs().max(), "max error {err}");
+    }
+
+    #[test]
+    fn identity_keeps_the_gaussian() {
+        let (s, q) = deform_gaussian([0.01, 0.02, 0.03], [1.0, 0.0, 0.0, 0.0], &Matrix3::identity());
+        let mut sorted = s;
+        sorted.sort_by(f32::total_cmp);
+        assert!((sorted[0] - 0.01).abs() < 1e-7 && (sorted[2] - 0.03).abs() < 1e-7);
+        let got = covariance(s, q);
+        assert!((got - covariance([0.01, 0.02, 0.03], [1.0, 0.0, 0.0, 0.0])).abs().max() < 1e-9);
+    }
+
+    #[test]
+    fn degree1_rotation_matches_evaluating_the_rotated_direction() {
+        // Radiance of the rotated field in direction d equals the original's in rᵀ d.
+        let rest = [0.3, -0.2, 0.1, 0.05, 0.4, -0.3, -0.25, 0.15, 0.2];
+        let r = quat_to_matrix([0.8, 0.2, 0.5, -0.1]);
+        let mut rotated = rest;
+        rotate_sh_degree1(&mut rotated, &r);
+        let d = nalgebra::Vector3::new(0.48, -0.6, 0.64);
+        let back = r.transpose() * d;
+        let a = crate::gaussians::sh::evaluate(1, [0.0; 3], &rotated, [d.x, d.y, d.z]);
+        let b = crate::gaussians::sh::evaluate(1, [0.0; 3], &rest, [back.x, back.y, back.z]);
+        for c in 0..3 {
+            assert!((a[c] - b[c]).abs() < 1e-5, "{a:?} vs {b:?}");
+        }
+    }
+}

@@ -1,0 +1,17 @@
+//! Per-frame splat caches. Each is fed the rest [`Cloud`] deformed by a frame's
+//! [`crate::sim::frames::FrameState`] ([`deform`]); static data is written once where the format
+//! allows it, per frame only what changes. Every file goes through `util::atomic`.
+
+pub mod deform;
+pub mod mcap;
+pub mod ply_seq;
+pub mod protobuf;
+pub mod usd;
+pub mod vdb;
+
+/// The Gaussians of one scene object: a contiguous range of the cloud (and of the particles).
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct ObjectSpan {
+    pub name: String,
+    pub range: std::ops::Range<usize>,
+}

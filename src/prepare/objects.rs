@@ -1,0 +1,433 @@
+//! Scene → particles: seeds built-in shapes, loads splat files, applies each object's transform,
+//! initial motion and segment rules, and returns one Gaussian per particle (Gaussian `i` is
+//! particle `i`, objects are contiguous in scene order).
+//!
+//! Extension points for the prepare stage: [`object_cloud`] returns an object's Gaussians in
+//! its local frame (meshes and `fill` go there), [`apply_segments`] assigns materials (colour,
+//! k-means and glTF rules go there).
+//!
+//! Segment rules `box` and `sphere` are in the object's local frame (before its transform), so a
+//! rule stays right when the object is moved; `depth` is in metres below the object's surface.
+
+use std::path::{Path, PathBuf};
+
+use kiddo::{KdTree, SquaredEuclidean};
+use nalgebra::{Rotation3, Vector3};
+use rand::Rng;
+use rand::SeedableRng;
+use thiserror::Error;
+
+use crate::cache::ObjectSpan;
+use crate::gaussians::{sh::C0, Cloud};
+use crate::scene::{Object, Scene, SegmentRule, Shape};
+use crate::sim::frames::ParticleSetup;
+
+#[derive(Debug, Error)]
+pub enum PrepareError {
+    #[error("objects[{index}] `{object}`: unknown material `{material}`")]
+    UnknownMaterial { index: usize, object: String, material: String },
+    #[error("objects[{index}] `{object}`: needs `shape` or `source`")]
+    NoGeometry { index: usize, object: String },
+    #[error("objects[{index}] `{object}`: {path}: {message}")]
+    Source { index: usize, object: String, path: PathBuf, message: String },
+    #[error(
+        "objects[{index}] `{object}`: segment rule `{rule}` is handled by the prepare stage, which is not built in"
+    )]
+    UnsupportedRule { index: usize, object: String, rule: &'static str },
+    #[error(
+        "objects[{index}] `{object}`: seeding gives no particles (shape smaller than the particle spacing {spacing} m)"
+    )]
+    Empty { index: usize, object: String, spacing: f32 },
+    #[error(
+        "objects[{index}] `{object}`: seeding would create {count} particles (limit {limit}); raise simulation.dx"
+    )]
+    TooMany { index: usize, object: String, count: u64, limit: u64 },
+    #[error("scene has no objects")]
+    NoObjects,
+}
+
+/// Upper bound on seeded particles per object, checked before allocating.
+pub const MAX_PARTICLES_PER_OBJECT: u64 = 50_000_000;
+
+/// The scene's particles and Gaussians, and which range belongs to which object.
+pub struct SceneParticles {
+    pub cloud: Cloud,
+    pub setup: ParticleSetup,
+    pub objects: Vec<ObjectSpan>,
+    /// The grid spacing the particles were seeded for.
+    pub dx: f32,
+}
+
+/// The grid spacing: `simulation.dx`, else 1/32 of the largest object extent (shapes) or 0.02 m.
+pub fn scene_dx(scene: &Scene) -> f32 {
+    if let Some(dx) = scene.simulation.dx {
+        return dx;
+    }
+    let extent = scene
+        .objects
+        .iter()
+        .filter_map(|o| {
+            o.shape.map(|s| shape_half_extent(&s).iter().fold(0.0f32, |a, &b| a.max(b)) * 2.0 * o.transform.scale)
+        })
+        .fold(0.0f32, f32::max);
+    if extent > 0.0 {
+        extent / 32.0
+    } else {
+        0.02
+    }
+}
+
+/// The contract function: Gaussians and particles of every object, in scene order.
+pub fn particles_for_scene(scene: &Scene, scene_path: &Path) -> Result<(Cloud, ParticleSetup), PrepareError> {
+    let p = scene_particles(scene, scene_path)?;
+    Ok((p.cloud, p.setup))
+}
+
+/// As [`particles_for_scene`], with the object spans and dx.
+pub fn scene_particles(scene: &Scene, scene_path: &Path) -> Result<SceneParticles, PrepareError> {
+    if scene.objects.is_empty() {
+        return Err(PrepareError::NoObjects);
+    }
+    let dx = scene_dx(scene);
+    let ppc = scene.simulation.particles_per_cell.max(1);
+    let volume = dx * dx * dx / ppc as f32;
+    let spacing = dx / (ppc as f32).cbrt();
+    let mut cloud = Cloud::with_capacity(0, 0);
+    let mut setup = ParticleSetup::default();
+    let mut objects = Vec::new();
+    for (index, object) in scene.objects.iter().enumerate() {
+        let material = material_index(scene, index, object, &object.material)?;
+        let mut local = object_cloud(scene_path, index, object, spacing)?;
+        if local.is_empty() {
+            return Err(PrepareError::Empty { index, object: object.name.clone(), spacing });
+        }
+        local.material_ids.iter_mut().for_each(|m| *m = material);
+        apply_segments(scene, index, object, &mut local)?;
+        let world = transform_cloud(&local, object);
+        if world.sh_degree != cloud.sh_degree {
+            cloud = raise_sh_degree(&cloud, world.sh_degree.max(cloud.sh_degree));
+        }
+        let world = raise_sh_degree(&world, cloud.sh_degree);
+        let start = cloud.len();
+        let centre = centroid(&world.positions);
+        let omega = Vector3::from(object.angular_velocity);
+        for i in 0..world.len() {
+            cloud.push_from(&world, i);
+            let r = Vector3::from(world.positions[i]) - centre;
+            let v = Vector3::from(object.velocity) + omega.cross(&r);
+            setup.positions.push(world.positions[i]);
+            setup.velocities.push([v.x, v.y, v.z]);
+            setup.volumes.push(volume);
+            setup.material_ids.push(world.material_ids[i]);
+        }
+        objects.push(ObjectSpan { name: object.name.clone(), range: start..cloud.len() });
+    }
+    Ok(SceneParticles { cloud, setup, objects, dx })
+}
+
+fn material_index(scene: &Scene, index: usize, object: &Object, name: &str) -> Result<u32, PrepareError> {
+    scene.materials.iter().position(|m| m.name == name).map(|i| i as u32).ok_or_else(|| PrepareError::UnknownMaterial {
+        index,
+        object: object.name.clone(),
+        material: name.to_string(),
+    })
+}
+
+fn shape_half_extent(shape: &Shape) -> [f32; 3] {
+    match *shape {
+        Shape::Box { size } => [size[0] / 2.0, size[1] / 2.0, size[2] / 2.0],
+        Shape::Sphere { radius } => [radius; 3],
+        Shape::Cylinder { radius, height } => [radius, radius, height / 2.0],
+    }
+}
+
+/// Signed distance (negative inside) to the shape's surface, in its local frame; the cylinder's
+/// axis is Z.
+pub fn shape_sdf(shape: &Shape, p: [f32; 3]) -> f32 {
+    match *shape {
+        Shape::Box { size } => {
+            let q = [p[0].abs() - size[0] / 2.0, p[1].abs() - size[1] / 2.0, p[2].abs() - size[2] / 2.0];
+            let outside = Vector3::new(q[0].max(0.0), q[1].max(0.0), q[2].max(0.0)).norm();
+            outside + q[0].max(q[1]).max(q[2]).min(0.0)
+        }
+        Shape::Sphere { radius } => Vector3::from(p).norm() - radius,
+        Shape::Cylinder { radius, height } => {
+            let dr = (p[0] * p[0] + p[1] * p[1]).sqrt() - radius;
+            let dz = p[2].abs() - height / 2.0;
+            Vector3::new(dr.max(0.0), dz.max(0.0), 0.0).norm() + dr.max(dz).min(0.0)
+        }
+    }
+}
+
+/// An object's Gaussians in its local frame (before the transform), material ids unset.
+pub fn object_cloud(
+    scene_path: &Path,
+    index: usize,
+    object: &Object,
+    world_spacing: f32,
+) -> Result<Cloud, PrepareError> {
+    if let Some(shape) = &object.shape {
+        // Seed at the world spacing: divide by the object's scale in local units.
+        let spacing = world_spacing / object.transform.scale.max(1e-12);
+        return seed_shape(index, object, shape, spacing);
+    }
+    if let Some(source) = &object.source {
+        let path = crate::scene::resolve_source(scene_path, source);
+        return load_source(index, object, &path);
+    }
+    Err(PrepareError::NoGeometry { index, object: object.name.clone() })
+}
+
+fn load_source(index: usize, object: &Object, path: &Path) -> Result<Cloud, PrepareError> {
+    // WIP until the formats stage merges: then `crate::formats::read_cloud(path)`.
+    Err(PrepareError::Source {
+        index,
+        object: object.name.clone(),
+        path: path.to_path_buf(),
+        message: "splat sources need formats::read_cloud, which this build does not have yet".into(),
+    })
+}
+
+/// A jittered lattice filling `shape` at `spacing`, one isotropic Gaussian per point. The jitter
+/// (±¼ spacing) is seeded by the object's index, so seeding is reproducible.
+fn seed_shape(index: usize, object: &Object, shape: &Shape, spacing: f32) -> Result<Cloud, PrepareError> {
+    let half = shape_half_extent(shape);
+    let counts = half.map(|h| (2.0 * h / spacing).floor().max(0.0) as u64 + 1);
+    let total = counts[0] * counts[1] * counts[2];
+    if total > MAX_PARTICLES_PER_OBJECT {
+        return Err(PrepareError::TooMany {
+            index,
+            object: object.name.clone(),
+            count: total,
+            limit: MAX_PARTICLES_PER_OBJECT,
+        });
+    }
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(0x5eed_0000 + index as u64);
+    let color = object.color.unwrap_or([0.8, 0.8, 0.8]);
+    let dc = color.map(|c| (c - 0.5) / C0);
+    let mut cloud = Cloud::with_capacity(total as usize, 0);
+    let offset = half.map(|h| -h);
+    for i in 0..counts[0] {
+        for j in 0..counts[1] {
+            for k in 0..counts[2] {
+                let base = [i as f32, j as f32, k as f32];
+                let mut p = [0.0f32; 3];
+                for a in 0..3 {
+                    let centred = (2.0 * half[a] - (counts[a] - 1) as f32 * spacing) / 2.0;
+                    let jitter: f32 = rng.random_range(-0.25..0.25);
+                    p[a] = offset[a] + centred + (base[a] + jitter) * spacing;
+                }
+                if shape_sdf(shape, p) > 0.0 {
+                    continue;
+                }
+                cloud.positions.push(p);
+                cloud.scales.push([spacing * 0.5; 3]);
+                cloud.rotations.push([1.0, 0.0, 0.0, 0.0]);
+                cloud.opacities.push(0.9);
+                cloud.sh_dc.push(dc);
+                cloud.material_ids.push(0);
+                cloud.interior.push(shape_sdf(shape, p) < -spacing);
+            }
+        }
+    }
+    Ok(cloud)
+}
+
+/// Applies `box`, `sphere` and `depth` rules in order (later rules win).
+pub fn apply_segments(scene: &Scene, index: usize, object: &Object, cloud: &mut Cloud) -> Result<(), PrepareError> {
+    if object.segments.is_empty() {
+        return Ok(());
+    }
+    let mut surface_tree: Option<KdTree<f32, 3>> = None;
+    for rule in &object.segments {
+        let material = material_index(scene, index, object, rule.material())?;
+        match rule {
+            SegmentRule::Box { min, max, .. } => {
+                for i in 0..cloud.len() {
+                    let p = cloud.positions[i];
+                    if (0..3).all(|a| p[a] >= min[a] && p[a] <= max[a]) {
+                        cloud.material_ids[i] = material;
+                    }
+                }
+            }
+            SegmentRule::Sphere { center, radius, .. } => {
+                for i in 0..cloud.len() {
+                    if (Vector3::from(cloud.positions[i]) - Vector3::from(*center)).norm() <= *radius {
+                        cloud.material_ids[i] = material;
+                    }
+                }
+            }
+            SegmentRule::Depth { max_depth, .. } => {
+                let local_depth = max_depth / object.transform.scale.max(1e-12);
+                if let Some(shape) = &object.shape {
+                    for i in 0..cloud.len() {
+                        if -shape_sdf(shape, cloud.positions[i]) <= local_depth {
+                            cloud.material_ids[i] = material;
+                        }
+                    }
+                } else {
+                    // Captures: depth below the nearest surface (non-interior) Gaussian.
+                    let tree = surface_tree.get_or_insert_with(|| {
+                        let mut t: KdTree<f32, 3> = KdTree::new();
+                        for i in 0..cloud.len() {
+                            if !cloud.interior[i] {
+                                t.add(&cloud.positions[i], i as u64);
+                            }
+                        }
+                        t
+                    });
+                    for i in 0..cloud.len() {
+                        let d = if cloud.interior[i] {
+                            tree.nearest_one::<SquaredEuclidean>(&cloud.positions[i]).distance.sqrt()
+                        } else {
+                            0.0
+                        };
+                        if d <= local_depth {
+                            cloud.material_ids[i] = material;
+                        }
+                    }
+                }
+            }
+            other => {
+                let rule = match other {
+                    SegmentRule::Color { .. } => "color",
+                    SegmentRule::Kmeans { .. } => "kmeans",
+                    SegmentRule::GltfMaterial { .. } => "gltf_material",
+                    _ => "gltf_node",
+                };
+                return Err(PrepareError::UnsupportedRule { index, object: object.name.clone(), rule });
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The object's transform: scale, rotate (Euler X then Y then Z, degrees), translate. Scales
+/// the Gaussians and rotates their orientations with the object.
+fn transform_cloud(local: &Cloud, object: &Object) -> Cloud {
+    let t = &object.transform;
+    let [rx, ry, rz] = t.rotate_deg.map(f32::to_radians);
+    let rot = Rotation3::from_axis_angle(&Vector3::z_axis(), rz)
+        * Rotation3::from_axis_angle(&Vector3::y_axis(), ry)
+        * Rotation3::from_axis_angle(&Vector3::x_axis(), rx);
+    let q = nalgebra::UnitQuaternion::from_rotation_matrix(&rot);
+    let mut out = local.clone();
+    for i in 0..out.len() {
+        let p = rot * (Vector3::from(local.positions[i]) * t.scale) + Vector3::from(t.translate);
+        out.positions[i] = [p.x, p.y, p.z];
+        out.scales[i] = local.scales[i].map(|s| s * t.scale);
+        let r = local.rotations[i];
+        let local_q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(r[0], r[1], r[2], r[3]));
+        let world_q = q * local_q;
+        out.rotations[i] = [world_q.w, world_q.i, world_q.j, world_q.k];
+    }
+    if let Some(normals) = out.normals.as_mut() {
+        for n in normals.iter_mut() {
+            let v = rot * Vector3::from(*n);
+            *n = [v.x, v.y, v.z];
+        }
+    }
+    crate::cache::deform::rotate_sh(&mut out, &vec![[q.w, q.i, q.j, q.k]; local.len()]);
+    out
+}
+
+fn centroid(points: &[[f32; 3]]) -> Vector3<f32> {
+    let mut sum = Vector3::<f64>::zeros();
+    for p in points {
+        sum += Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+    }
+    let c = sum / points.len().max(1) as f64;
+    Vector3::new(c.x as f32, c.y as f32, c.z as f32)
+}
+
+/// The cloud with zero-padded SH up to `degree` (objects of different degrees share one cloud).
+fn raise_sh_degree(cloud: &Cloud, degree: u8) -> Cloud {
+    if cloud.sh_degree >= degree {
+        return cloud.clone();
+    }
+    let old = cloud.sh_rest_per_channel() * 3;
+    let new = {
+        let n = degree as usize + 1;
+        n * n - 1
+    } * 3;
+    let mut out = cloud.clone();
+    out.sh_degree = degree;
+    out.sh_rest = Vec::with_capacity(cloud.len() * new);
+    for i in 0..cloud.len() {
+        out.sh_rest.extend_from_slice(&cloud.sh_rest[i * old..(i + 1) * old]);
+        out.sh_rest.extend(std::iter::repeat_n(0.0, new - old));
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::parse_scene;
+
+    fn scene(text: &str) -> Scene {
+        parse_scene(text, Path::new("t.toml")).unwrap()
+    }
+
+    const BASE: &str = r#"
+[simulation]
+dx = 0.02
+[[materials]]
+name = "flesh"
+model = "fixed_corotated"
+E = 2000.0
+nu = 0.4
+rho = 1000.0
+[[materials]]
+name = "rind"
+model = "fixed_corotated"
+E = 10000.0
+nu = 0.4
+rho = 1000.0
+"#;
+
+    #[test]
+    fn a_sphere_is_seeded_with_the_cell_volume_and_spins_about_its_centre() {
+        let s = scene(&format!(
+            "{BASE}[[objects]]\nname = \"ball\"\nshape = {{ kind = \"sphere\", radius = 0.1 }}\nmaterial = \"flesh\"\n\
+             transform = {{ translate = [1.0, 0.0, 0.5] }}\nangular_velocity = [0.0, 0.0, 2.0]\n\
+             [[objects.segments]]\nby = \"depth\"\nmaterial = \"rind\"\nmax_depth = 0.02\n"
+        ));
+        let p = scene_particles(&s, Path::new("t.toml")).unwrap();
+        let n = p.cloud.len();
+        // 8 particles per cell at dx = 0.02: about (4/3 π r³) / (dx³ / 8) particles.
+        let expected = 4.0 / 3.0 * std::f32::consts::PI * 0.1f32.powi(3) / (0.02f32.powi(3) / 8.0);
+        assert!((n as f32 - expected).abs() / expected < 0.1, "{n} vs {expected}");
+        assert!(p.setup.volumes.iter().all(|&v| (v - 1e-6).abs() < 1e-12));
+        let total: f32 = p.setup.volumes.iter().sum();
+        let sphere = 4.0 / 3.0 * std::f32::consts::PI * 0.001;
+        assert!((total - sphere).abs() / sphere < 0.1);
+        let rind = p.cloud.material_ids.iter().filter(|&&m| m == 1).count();
+        assert!(rind > 0 && rind < n);
+        // ω × r: speed 2 r_xy, tangential.
+        for i in 0..n {
+            let r = Vector3::from(p.setup.positions[i]) - Vector3::new(1.0, 0.0, 0.5);
+            let v = Vector3::from(p.setup.velocities[i]);
+            assert!(v.dot(&r).abs() < 1e-2 * 0.02, "radial velocity at {i}");
+        }
+        assert_eq!(p.objects[0].range, 0..n);
+        // Deterministic.
+        let again = scene_particles(&s, Path::new("t.toml")).unwrap();
+        assert_eq!(again.cloud.positions, p.cloud.positions);
+    }
+
+    #[test]
+    fn unknown_segment_material_names_the_object() {
+        let s = parse_scene(
+            &format!(
+                "{BASE}[[objects]]\nname = \"ball\"\nshape = {{ kind = \"box\", size = [0.1, 0.1, 0.1] }}\nmaterial = \"flesh\"\n"
+            ),
+            Path::new("t.toml"),
+        )
+        .unwrap();
+        let mut s2 = s.clone();
+        s2.objects[0].segments.push(SegmentRule::Sphere { material: "seed".into(), center: [0.0; 3], radius: 0.01 });
+        let e = scene_particles(&s2, Path::new("t.toml")).err().unwrap().to_string();
+        assert!(e.contains("ball") && e.contains("seed"), "{e}");
+    }
+}
