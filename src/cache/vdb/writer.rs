@@ -198,6 +198,8 @@ fn write_grid<T: VoxelValue>(out: &mut Vec<u8>, grid: &Grid<T>) -> std::io::Resu
     // Grid metadata.
     let mut meta: Vec<(&str, &str, Vec<u8>)> =
         vec![("class", "string", grid.class.as_bytes().to_vec()), ("is_saved_as_half_float", "bool", vec![0])];
+    // Readers take the grid's name from this metadata item, not from the descriptor.
+    meta.push(("name", "string", grid.name.as_bytes().to_vec()));
     if let Some(vt) = grid.vector_type {
         meta.push(("vector_type", "string", vt.as_bytes().to_vec()));
     }
