@@ -1,0 +1,298 @@
+"""`splatbake.bake`: runs `splatbake bake SCENE -o DIR --progress json [--resume]`.
+
+Run from the UI (invoke) the operator is modal: a timer polls the baker's JSON progress lines
+into the progress bar, the status bar and the panel, and Esc stops the baker with SIGINT (what
+Ctrl-C does in a terminal) so finished frames stay and `Resume` continues. Called from a script
+(`bpy.ops.splatbake.bake()`, execute) it runs the same `BakeJob` to the end and blocks: that is
+what background mode (`blender -b`, the bpy module) uses, since it has no event loop for modal
+operators. The baker is started with an argument list, never through a shell, and its error
+output is reported verbatim.
+"""
+
+import json
+import os
+import queue
+import signal
+import subprocess
+import threading
+import time
+
+import bpy
+
+from . import export, prefs
+
+# The last finished bake, for scripts and tests: returncode, stderr, progress events seen.
+LAST_RESULT = {}
+
+
+class BakeJob:
+    """One baker process with its stdout (progress) and stderr (errors) drained by threads."""
+
+    def __init__(self, binary, scene_path, out_dir, resume=False, backend=None, usd_python=None):
+        self.args = [binary, "bake", scene_path, "-o", out_dir, "--progress", "json"]
+        if backend:
+            self.args += ["--backend", backend]
+        if resume:
+            self.args.append("--resume")
+        env = dict(os.environ)
+        if usd_python:
+            env["SPLATBAKE_PYTHON"] = usd_python
+        self.events = queue.Queue()
+        self.stderr_lines = []
+        self.other_output = []
+        self.last = None
+        self.count = 0
+        self.cancelled = False
+        self.proc = subprocess.Popen(
+            self.args,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            env=env,
+            text=True,
+            encoding="utf-8",
+            errors="replace",
+            bufsize=1,
+        )
+        self._threads = [
+            threading.Thread(target=self._read_stdout, daemon=True),
+            threading.Thread(target=self._read_stderr, daemon=True),
+        ]
+        for t in self._threads:
+            t.start()
+
+    def _read_stdout(self):
+        for line in self.proc.stdout:
+            line = line.strip()
+            if not line:
+                continue
+            try:
+                event = json.loads(line)
+            except ValueError:
+                event = None
+            if isinstance(event, dict) and "stage" in event:
+                self.events.put(event)
+            else:
+                self.other_output.append(line)
+
+    def _read_stderr(self):
+        for line in self.proc.stderr:
+            self.stderr_lines.append(line.rstrip("\n"))
+
+    def poll(self):
+        """New progress events since the last call, and the exit code once the baker ended."""
+        new = []
+        while True:
+            try:
+                new.append(self.events.get_nowait())
+            except queue.Empty:
+                break
+        if new:
+            self.last = new[-1]
+            self.count += len(new)
+        code = self.proc.poll()
+        if code is not None:
+            for t in self._threads:
+                t.join(timeout=5)
+            # Lines that arrived between the last drain and the exit.
+            while True:
+                try:
+                    e = self.events.get_nowait()
+                except queue.Empty:
+                    break
+                self.last = e
+                self.count += 1
+                new.append(e)
+        return new, code
+
+    def wait(self, on_event=None, poll_s=0.05):
+        while True:
+            events, code = self.poll()
+            if on_event:
+                for e in events:
+                    on_event(e)
+            if code is not None:
+                return code
+            time.sleep(poll_s)
+
+    def cancel(self, grace_s=15.0):
+        """Stops the baker as Ctrl-C would (its checkpoints and finished frames stay), then harder."""
+        self.cancelled = True
+        if self.proc.poll() is not None:
+            return self.proc.returncode
+        try:
+            if os.name == "posix":
+                self.proc.send_signal(signal.SIGINT)
+            else:
+                self.proc.terminate()
+            return self.proc.wait(timeout=grace_s)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            return self.proc.wait()
+
+    @property
+    def stderr(self):
+        return "\n".join(self.stderr_lines).strip()
+
+
+def describe(event):
+    """`simulate 3/24 (eta 12 s): message` from one progress line."""
+    stage = event.get("stage", "")
+    done, total = event.get("done", 0), event.get("total", 0)
+    text = f"{stage} {done}/{total}"
+    eta = event.get("eta_s")
+    if isinstance(eta, (int, float)):
+        text += f" (eta {eta:.0f} s)"
+    msg = event.get("message")
+    if msg:
+        text += f": {msg}"
+    return text
+
+
+def fraction(event):
+    total = event.get("total") or 0
+    return min(1.0, max(0.0, float(event.get("done", 0)) / total)) if total else 0.0
+
+
+def start_job(context, resume):
+    """Exports the scene (unless resuming an existing one) and starts the baker."""
+    binary = prefs.find_binary(context)
+    if not binary:
+        raise RuntimeError("splatbake binary not found: set it in the add-on preferences, SPLATBAKE_BIN or PATH")
+    st = context.scene.splatbake
+    path = export.scene_path(context)
+    warnings = []
+    if not (resume and os.path.isfile(path)):
+        path, warnings = export.write_scene(context)
+    out_dir = export.bake_dir(context)
+    job = BakeJob(binary, path, out_dir, resume=resume, backend=st.backend, usd_python=prefs.usd_python(context))
+    return job, warnings
+
+
+def _finish(op, context, job, code):
+    st = context.scene.splatbake
+    LAST_RESULT.clear()
+    LAST_RESULT.update(
+        returncode=code,
+        stderr=job.stderr,
+        events=job.count,
+        last=job.last,
+        cancelled=job.cancelled,
+        args=list(job.args),
+        output=list(job.other_output),
+    )
+    if job.cancelled:
+        st.status = "Cancelled: finished frames kept; Resume continues the bake"
+        op.report({"WARNING"}, st.status)
+        return {"CANCELLED"}
+    if code != 0:
+        # The baker's own words, verbatim.
+        message = job.stderr or f"splatbake exited with code {code}"
+        st.status = message.splitlines()[-1] if message else ""
+        op.report({"ERROR"}, message)
+        return {"CANCELLED"}
+    st.progress = 1.0
+    st.status = f"Baked into {export.bake_dir(context)}"
+    op.report({"INFO"}, st.status)
+    return {"FINISHED"}
+
+
+class SPLATBAKE_OT_bake(bpy.types.Operator):
+    """Export the scene and bake it with splatbake in the background (Esc cancels)"""
+
+    bl_idname = "splatbake.bake"
+    bl_label = "Bake"
+    bl_options = {"REGISTER"}
+
+    resume: bpy.props.BoolProperty(name="Resume", default=False, description="Continue an interrupted bake")
+    import_after: bpy.props.BoolProperty(name="Import when done", default=False)
+
+    _timer = None
+    _job = None
+
+    def _start(self, context):
+        try:
+            job, warnings = start_job(context, self.resume)
+        except (export.ExportError, RuntimeError, OSError) as e:
+            self.report({"ERROR"}, str(e))
+            return None
+        for w in warnings:
+            self.report({"WARNING"}, w)
+        context.scene.splatbake.status = "Starting the baker"
+        context.scene.splatbake.progress = 0.0
+        return job
+
+    def _show(self, context, event):
+        st = context.scene.splatbake
+        st.status = describe(event)
+        st.progress = fraction(event)
+
+    def _import(self, context):
+        if self.import_after:
+            bpy.ops.splatbake.import_cache(directory=export.bake_dir(context))
+
+    def execute(self, context):
+        job = self._start(context)
+        if job is None:
+            return {"CANCELLED"}
+        code = job.wait(on_event=lambda e: self._show(context, e))
+        result = _finish(self, context, job, code)
+        if result == {"FINISHED"}:
+            self._import(context)
+        return result
+
+    def invoke(self, context, event):
+        job = self._start(context)
+        if job is None:
+            return {"CANCELLED"}
+        self._job = job
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(0.1, window=context.window)
+        wm.progress_begin(0.0, 1.0)
+        wm.modal_handler_add(self)
+        return {"RUNNING_MODAL"}
+
+    def _end_ui(self, context):
+        wm = context.window_manager
+        if self._timer:
+            wm.event_timer_remove(self._timer)
+            self._timer = None
+        wm.progress_end()
+        if context.workspace:
+            context.workspace.status_text_set(None)
+        for area in context.screen.areas if context.screen else []:
+            area.tag_redraw()
+
+    def modal(self, context, event):
+        job = self._job
+        if event.type == "ESC" and event.value == "PRESS":
+            job.cancel()
+            self._end_ui(context)
+            return _finish(self, context, job, job.proc.returncode)
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}
+        events, code = job.poll()
+        if events:
+            self._show(context, events[-1])
+            context.window_manager.progress_update(fraction(events[-1]))
+            if context.workspace:
+                context.workspace.status_text_set(f"splatbake: {describe(events[-1])} (Esc cancels)")
+            for area in context.screen.areas if context.screen else []:
+                if area.type == "VIEW_3D":
+                    area.tag_redraw()
+        if code is None:
+            return {"RUNNING_MODAL"}
+        self._end_ui(context)
+        result = _finish(self, context, job, code)
+        if result == {"FINISHED"}:
+            self._import(context)
+        return result
+
+    def cancel(self, context):
+        # Blender is closing or the operator was aborted: never leave a baker running.
+        if self._job is not None:
+            self._job.cancel()
+        self._end_ui(context)
+
+
+classes = (SPLATBAKE_OT_bake,)

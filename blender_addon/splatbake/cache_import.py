@@ -1,0 +1,339 @@
+"""`splatbake.import_cache(directory=...)`: a bake's output folder back into Blender.
+
+- PLY sequence (`frame_NNNN.ply`): one mesh object of points carrying every PLY property as a
+  point attribute (`opacity`, `scale_*`, `rot_*`, `f_dc_*`, `f_rest_*`, normals, `material_id`
+  as an integer), reloaded on frame change by a handler, shown by the splat Geometry Nodes setup.
+- VDB sequence: a volume object per grid-file series, as a Blender volume sequence.
+- USD: imported with Blender's USD importer (the baker writes a UsdGeomPoints beside its
+  ParticleField for Blender), into its own collection.
+- Relit image sequence: the active camera's background (or a sequencer strip without a camera).
+- The scene's frame range becomes the bake's (fps too, when the bake's scene file says).
+"""
+
+import json
+import os
+import re
+import tomllib
+
+import bpy
+from bpy.app.handlers import persistent
+
+from . import display, ply
+
+DIR_KEY = "splatbake_cache_dir"
+START_KEY = "splatbake_cache_start"
+PREFIX_KEY = "splatbake_cache_prefix"
+LOADED_KEY = "splatbake_cache_frame"
+
+_NUMBERED = re.compile(r"^(.*?)(\d+)$")
+# File lists per (folder, prefix, extension); refreshed on import.
+_SEQUENCES = {}
+
+
+def _sequences(directory, ext):
+    """{(folder, prefix): [(number, path), ...]} of numbered files with `ext` in the folder and
+    its direct subfolders, each list sorted by number."""
+    groups = {}
+    folders = [directory] + sorted(
+        os.path.join(directory, d) for d in os.listdir(directory) if os.path.isdir(os.path.join(directory, d))
+    )
+    for folder in folders:
+        for name in os.listdir(folder):
+            stem, e = os.path.splitext(name)
+            if e.lower() != ext:
+                continue
+            m = _NUMBERED.match(stem)
+            if not m:
+                continue
+            groups.setdefault((folder, m.group(1)), []).append((int(m.group(2)), os.path.join(folder, name)))
+    return {k: sorted(v) for k, v in groups.items()}
+
+
+def _pick(groups, preferred):
+    """The group whose prefix is `preferred`, else the longest one."""
+    if not groups:
+        return None
+    for key in sorted(groups):
+        if key[1] == preferred:
+            return key, groups[key]
+    key = max(sorted(groups), key=lambda k: len(groups[k]))
+    return key, groups[key]
+
+
+def ply_frames(directory):
+    picked = _pick(_sequences(directory, ".ply"), "frame_")
+    return picked[1] if picked else []
+
+
+def _set_points(mesh, data):
+    """Replaces the mesh's points and their attributes with one frame's arrays."""
+    n = len(data["x"])
+    if len(mesh.vertices) != n:
+        mesh.clear_geometry()
+        mesh.vertices.add(n)
+    import numpy as np
+
+    co = np.empty((n, 3), dtype=np.float32)
+    co[:, 0], co[:, 1], co[:, 2] = data["x"], data["y"], data["z"]
+    mesh.attributes["position"].data.foreach_set("vector", co.ravel())
+    for name, values in data.items():
+        if name in ("x", "y", "z"):
+            continue
+        integer = name == "material_id" or values.dtype.kind in "iu"
+        kind = "INT" if integer else "FLOAT"
+        attr = mesh.attributes.get(name)
+        if attr is not None and (attr.data_type != kind or attr.domain != "POINT"):
+            mesh.attributes.remove(attr)
+            attr = None
+        if attr is None:
+            attr = mesh.attributes.new(name, kind, "POINT")
+        attr.data.foreach_set("value", values.astype(np.int32 if integer else np.float32))
+    mesh.update()
+
+
+def load_frame(obj, scene_frame):
+    """Shows the cache frame for `scene_frame` (clamped to the cache) on `obj`; returns its index."""
+    directory = obj.get(DIR_KEY)
+    frames = _SEQUENCES.get(directory)
+    if frames is None:
+        frames = _SEQUENCES[directory] = ply_frames(directory) if os.path.isdir(directory) else []
+    if not frames:
+        return None
+    index = min(max(scene_frame - int(obj.get(START_KEY, 1)), 0), len(frames) - 1)
+    if obj.get(LOADED_KEY) == index:
+        return index
+    _set_points(obj.data, ply.read_vertices(frames[index][1]))
+    obj[LOADED_KEY] = index
+    return index
+
+
+@persistent
+def on_frame_change(scene, depsgraph=None):
+    for obj in scene.objects:
+        if obj.get(DIR_KEY) and obj.type == "MESH":
+            try:
+                load_frame(obj, scene.frame_current)
+            except (ply.PlyError, OSError) as e:
+                print(f"splatbake: {obj.name}: {e}")
+
+
+def _bake_fps(directory):
+    """fps from the bake's report or its scene file, when either says."""
+    report = os.path.join(directory, "report.json")
+    if os.path.isfile(report):
+        try:
+            with open(report, encoding="utf-8") as f:
+                r = json.load(f)
+            for fps in (r.get("fps"), (r.get("simulation") or {}).get("fps"), (r.get("scene") or {}).get("fps")):
+                if isinstance(fps, (int, float)) and fps > 0:
+                    return float(fps)
+        except (OSError, ValueError, AttributeError):
+            pass
+    for name in sorted(os.listdir(directory)):
+        if name.endswith(".toml"):
+            try:
+                with open(os.path.join(directory, name), "rb") as f:
+                    fps = tomllib.load(f).get("simulation", {}).get("fps")
+                if isinstance(fps, (int, float)) and fps > 0:
+                    return float(fps)
+            except (OSError, tomllib.TOMLDecodeError):
+                continue
+    return None
+
+
+def _collection(scene, name):
+    coll = bpy.data.collections.get(name)
+    if coll is None:
+        coll = bpy.data.collections.new(name)
+    if coll.name not in scene.collection.children:
+        scene.collection.children.link(coll)
+    return coll
+
+
+def import_ply_sequence(context, directory, coll):
+    frames = ply_frames(directory)
+    if not frames:
+        return None, 0
+    _SEQUENCES[directory] = frames
+    name = os.path.basename(os.path.normpath(directory)) or "splatbake"
+    mesh = bpy.data.meshes.new(f"{name} splats")
+    obj = bpy.data.objects.new(f"{name} splats", mesh)
+    coll.objects.link(obj)
+    obj[DIR_KEY] = directory
+    obj[START_KEY] = context.scene.frame_start
+    _set_points(mesh, ply.read_vertices(frames[0][1]))
+    obj[LOADED_KEY] = 0
+    display.add_splat_display(obj)
+    return obj, len(frames)
+
+
+def import_vdb_sequences(context, directory, coll):
+    objs = []
+    start = context.scene.frame_start
+    for (folder, prefix), files in sorted(_sequences(directory, ".vdb").items()):
+        vol = bpy.data.volumes.new(f"{prefix.rstrip('_') or 'volume'}")
+        vol.filepath = files[0][1]
+        if len(files) > 1:
+            vol.is_sequence = True
+            vol.frame_duration = len(files)
+            vol.frame_start = start
+            # Blender maps scene frame `start` to file number 1 + offset.
+            vol.frame_offset = files[0][0] - 1
+            vol.sequence_mode = "CLIP"
+        obj = bpy.data.objects.new(vol.name, vol)
+        coll.objects.link(obj)
+        objs.append(obj)
+    return objs
+
+
+def import_usd(context, directory, coll):
+    objs = []
+    for name in sorted(os.listdir(directory)):
+        if os.path.splitext(name)[1].lower() not in (".usd", ".usda", ".usdc", ".usdz"):
+            continue
+        before = set(bpy.data.objects)
+        bpy.ops.wm.usd_import(filepath=os.path.join(directory, name), set_frame_range=False)
+        for obj in set(bpy.data.objects) - before:
+            for c in list(obj.users_collection):
+                c.objects.unlink(obj)
+            coll.objects.link(obj)
+            objs.append(obj)
+    return objs
+
+
+def import_images(context, directory):
+    groups = {}
+    for ext in (".png", ".exr"):
+        groups.update(_sequences(directory, ext))
+    groups = {k: v for k, v in groups.items() if len(v) > 1}
+    picked = _pick(groups, "frame_")
+    if not picked:
+        return None
+    files = picked[1]
+    image = bpy.data.images.load(files[0][1], check_existing=True)
+    image.source = "SEQUENCE"
+    scene = context.scene
+    cam = scene.camera
+    if cam is not None and cam.type == "CAMERA":
+        cam.data.show_background_images = True
+        bg = cam.data.background_images.new()
+        bg.image = image
+        bg.image_user.frame_duration = len(files)
+        bg.image_user.frame_start = scene.frame_start
+        bg.image_user.frame_offset = files[0][0] - 1
+        bg.image_user.use_auto_refresh = True
+        return image
+    editor = scene.sequence_editor or scene.sequence_editor_create()
+    strips = getattr(editor, "strips", None) or editor.sequences
+    strip = strips.new_image(name=image.name, filepath=files[0][1], channel=1, frame_start=scene.frame_start)
+    for _, path in files[1:]:
+        strip.elements.append(os.path.basename(path))
+    return image
+
+
+def import_cache(context, directory):
+    """Imports everything the bake folder holds. Returns a summary dict."""
+    directory = os.path.abspath(bpy.path.abspath(directory))
+    if not os.path.isdir(directory):
+        raise FileNotFoundError(f"{directory}: no such bake folder")
+    scene = context.scene
+    coll = _collection(scene, f"splatbake {os.path.basename(os.path.normpath(directory))}")
+    splats, n = import_ply_sequence(context, directory, coll)
+    volumes = import_vdb_sequences(context, directory, coll)
+    usd = import_usd(context, directory, coll)
+    image = import_images(context, directory)
+    if not (splats or volumes or usd or image):
+        raise FileNotFoundError(f"{directory}: no PLY, VDB, USD or image sequence found")
+    frames = n or max((v.data.frame_duration for v in volumes), default=0)
+    fps = _bake_fps(directory)
+    if fps:
+        scene.render.fps = max(1, round(fps))
+        scene.render.fps_base = scene.render.fps / fps
+    if frames:
+        scene.frame_end = scene.frame_start + frames - 1
+    # Handlers change mesh data; locking the interface keeps renders from racing them.
+    scene.render.use_lock_interface = True
+    return {"splats": splats, "frames": frames, "volumes": volumes, "usd": usd, "image": image}
+
+
+class SPLATBAKE_OT_import_cache(bpy.types.Operator):
+    """Import a splatbake bake folder: PLY sequence, VDB volumes, USD points, relit images"""
+
+    bl_idname = "splatbake.import_cache"
+    bl_label = "Import splatbake cache"
+    bl_options = {"REGISTER", "UNDO"}
+
+    directory: bpy.props.StringProperty(name="Bake folder", subtype="DIR_PATH")
+
+    def invoke(self, context, event):
+        if not self.directory:
+            context.window_manager.fileselect_add(self)
+            return {"RUNNING_MODAL"}
+        return self.execute(context)
+
+    def execute(self, context):
+        try:
+            r = import_cache(context, self.directory)
+        except (FileNotFoundError, ply.PlyError, OSError, RuntimeError) as e:
+            self.report({"ERROR"}, str(e))
+            return {"CANCELLED"}
+        parts = []
+        if r["splats"]:
+            parts.append(f"{r['frames']} PLY frames")
+        if r["volumes"]:
+            parts.append(f"{len(r['volumes'])} volume sequence(s)")
+        if r["usd"]:
+            parts.append(f"{len(r['usd'])} USD object(s)")
+        if r["image"]:
+            parts.append("relit images")
+        self.report({"INFO"}, "Imported " + ", ".join(parts))
+        return {"FINISHED"}
+
+
+class SPLATBAKE_OT_import_splat(bpy.types.Operator):
+    """Import a Gaussian-splat PLY (Blender's PLY importer keeps its properties as attributes),
+    show it as splats and mark it as a splatbake source"""
+
+    bl_idname = "splatbake.import_splat"
+    bl_label = "Import splat PLY"
+    bl_options = {"REGISTER", "UNDO"}
+
+    filepath: bpy.props.StringProperty(name="Splat PLY", subtype="FILE_PATH")
+    filter_glob: bpy.props.StringProperty(default="*.ply", options={"HIDDEN"})
+
+    def invoke(self, context, event):
+        context.window_manager.fileselect_add(self)
+        return {"RUNNING_MODAL"}
+
+    def execute(self, context):
+        path = bpy.path.abspath(self.filepath)
+        if not os.path.isfile(path):
+            self.report({"ERROR"}, f"{path}: no such file")
+            return {"CANCELLED"}
+        before = set(bpy.data.objects)
+        result = bpy.ops.wm.ply_import(filepath=path)
+        new = [o for o in set(bpy.data.objects) - before if o.type == "MESH"]
+        if result != {"FINISHED"} or not new:
+            self.report({"ERROR"}, f"{path}: Blender's PLY importer read nothing")
+            return {"CANCELLED"}
+        obj = new[0]
+        st = obj.splatbake
+        st.role = "SOURCE"
+        st.source_kind = "SPLAT"
+        st.splat_path = path
+        display.add_splat_display(obj)
+        self.report({"INFO"}, f"Imported {len(obj.data.vertices)} splats from {path}")
+        return {"FINISHED"}
+
+
+classes = (SPLATBAKE_OT_import_cache, SPLATBAKE_OT_import_splat)
+
+
+def register_handlers():
+    if on_frame_change not in bpy.app.handlers.frame_change_pre:
+        bpy.app.handlers.frame_change_pre.append(on_frame_change)
+
+
+def unregister_handlers():
+    if on_frame_change in bpy.app.handlers.frame_change_pre:
+        bpy.app.handlers.frame_change_pre.remove(on_frame_change)

@@ -1,0 +1,450 @@
+"""`splatbake.export_scene`: the Blender scene as a splatbake scene TOML (schema:
+`src/scene/schema.rs`, docs/scene.md).
+
+Choices, so the artist is asked nothing:
+- Mesh sources go to `meshes/<object>.glb` beside the scene file through Blender's glTF exporter
+  (world transform baked into the glTF node, Y-up as glTF requires, modifiers applied, materials
+  kept so per-part materials can select by glTF material name); their scene transform is identity.
+- Built-in shapes (box, sphere, cylinder) are sized from the object's dimensions; splat PLYs keep
+  their file and get the object's transform.
+- Colliders are axis-aligned (the schema has no rotated box); moving colliders get a `path`
+  sampled at every frame of the scene's range.
+- Frames and fps come from the scene's frame range and render fps; gravity from the scene.
+"""
+
+import math
+import os
+
+import bpy
+from mathutils import Vector
+
+from . import toml_writer
+from .presets import PRESETS
+
+
+class ExportError(Exception):
+    """A scene the baker cannot take; the message names the object and the setting."""
+
+
+def scene_fps(scene):
+    return scene.render.fps / scene.render.fps_base
+
+
+def _vec(v):
+    return [round(float(x), 7) for x in v]
+
+
+def _material(settings, custom_name):
+    """(name, [[materials]] entry) for a preset, or the hand-set parameters."""
+    if settings.preset != "custom":
+        entry = {"name": settings.preset}
+        entry.update(PRESETS[settings.preset])
+        return settings.preset, entry
+    entry = {
+        "name": custom_name,
+        "model": settings.model,
+        "E": float(settings.youngs_modulus),
+        "nu": float(settings.poisson),
+        "rho": float(settings.density),
+    }
+    if settings.model == "nacc":
+        entry.update(
+            alpha0=float(settings.alpha0),
+            beta=float(settings.beta),
+            xi=float(settings.xi),
+            M=float(settings.critical_slope),
+        )
+    return custom_name, entry
+
+
+def world_bounds(obj, depsgraph=None):
+    """Axis-aligned world bounds (min, max) of the evaluated object."""
+    ob = obj.evaluated_get(depsgraph) if depsgraph else obj
+    corners = [ob.matrix_world @ Vector(c) for c in ob.bound_box]
+    lo = Vector((min(c[i] for c in corners) for i in range(3)))
+    hi = Vector((max(c[i] for c in corners) for i in range(3)))
+    return lo, hi
+
+
+def _local_center(obj):
+    corners = [Vector(c) for c in obj.bound_box]
+    return sum(corners, Vector()) / 8.0
+
+
+def _transform(obj, scale=None):
+    loc, rot, sca = obj.matrix_world.decompose()
+    euler = rot.to_euler("XYZ")
+    if scale is None:
+        scale = (sca.x * sca.y * sca.z) ** (1.0 / 3.0) if min(sca) > 0 else 1.0
+    t = {"translate": _vec(loc), "rotate_deg": _vec(math.degrees(a) for a in euler), "scale": float(scale)}
+    return t
+
+
+def _is_uniform(obj):
+    s = obj.matrix_world.to_scale()
+    return max(s) - min(s) <= 1e-4 * max(abs(max(s)), 1e-12)
+
+
+def _object_color(obj):
+    for slot in obj.material_slots:
+        if slot.material:
+            return _vec(slot.material.diffuse_color[:3])
+    return _vec(obj.color[:3])
+
+
+def _rel(path, base_dir):
+    path = bpy.path.abspath(path)
+    try:
+        return os.path.relpath(path, base_dir).replace(os.sep, "/")
+    except ValueError:  # another drive on Windows
+        return path.replace(os.sep, "/")
+
+
+def _safe_name(name):
+    return "".join(c if c.isalnum() or c in "-_." else "_" for c in name)
+
+
+def export_glb(context, obj, path):
+    """Writes one object to a GLB with Blender's glTF exporter (selection-only)."""
+    view_layer = context.view_layer
+    previous = [o for o in view_layer.objects if o.select_get()]
+    previous_active = view_layer.objects.active
+    try:
+        for o in previous:
+            o.select_set(False)
+        obj.select_set(True)
+        view_layer.objects.active = obj
+        bpy.ops.export_scene.gltf(
+            filepath=path,
+            export_format="GLB",
+            use_selection=True,
+            export_apply=True,
+            export_yup=True,
+            export_animations=False,
+            export_cameras=False,
+            export_lights=False,
+        )
+    finally:
+        obj.select_set(False)
+        for o in previous:
+            o.select_set(True)
+        view_layer.objects.active = previous_active
+
+
+def _velocity_from_animation(scene, obj, fps):
+    """The object's velocity at the first frame, by a one-frame finite difference."""
+    if not (obj.animation_data and obj.animation_data.action):
+        return None
+    f0 = scene.frame_start
+    scene.frame_set(f0)
+    p0 = obj.matrix_world.translation.copy()
+    scene.frame_set(f0 + 1)
+    p1 = obj.matrix_world.translation.copy()
+    scene.frame_set(f0)
+    v = (p1 - p0) * fps
+    return _vec(v) if v.length > 1e-9 else None
+
+
+def _source_entry(context, obj, scene_dir, materials, warnings):
+    st = obj.splatbake
+    mat_name, mat = _material(st, f"{obj.name}_material")
+    materials.setdefault(mat_name, mat)
+    entry = {"name": obj.name}
+    kind = st.source_kind
+    if kind == "MESH":
+        if obj.type != "MESH":
+            raise ExportError(f"{obj.name}: source 'Mesh (GLB)' needs a mesh object, not {obj.type.lower()}")
+        rel = f"meshes/{_safe_name(obj.name)}.glb"
+        os.makedirs(os.path.join(scene_dir, "meshes"), exist_ok=True)
+        export_glb(context, obj, os.path.join(scene_dir, rel))
+        entry["source"] = rel
+    elif kind == "SPLAT":
+        if not st.splat_path:
+            raise ExportError(f"{obj.name}: source 'Splat PLY' has no splat file (import it with splatbake > Import splat)")
+        entry["source"] = _rel(st.splat_path, scene_dir)
+        if not _is_uniform(obj):
+            warnings.append(f"{obj.name}: non-uniform scale written as its geometric mean (the scene scale is uniform)")
+        entry["transform"] = _transform(obj)
+    else:
+        dims = obj.dimensions
+        if min(dims) <= 0.0:
+            raise ExportError(f"{obj.name}: a {kind.lower()} shape needs non-zero dimensions, got {tuple(dims)}")
+        if kind == "BOX":
+            entry["shape"] = {"kind": "box", "size": _vec(dims)}
+        elif kind == "SPHERE":
+            entry["shape"] = {"kind": "sphere", "radius": float(max(dims)) / 2.0}
+        else:
+            entry["shape"] = {"kind": "cylinder", "radius": float(max(dims[0], dims[1])) / 2.0, "height": float(dims[2])}
+        entry["color"] = _object_color(obj)
+        t = _transform(obj, scale=1.0)
+        t["translate"] = _vec(obj.matrix_world @ _local_center(obj))
+        entry["transform"] = t
+    entry["material"] = mat_name
+    fps = scene_fps(context.scene)
+    velocity = _velocity_from_animation(context.scene, obj, fps)
+    if velocity is None and any(st.velocity):
+        velocity = _vec(st.velocity)
+    if velocity:
+        entry["velocity"] = velocity
+    if any(st.angular_velocity):
+        entry["angular_velocity"] = _vec(st.angular_velocity)
+    if kind in ("MESH", "SPLAT") and st.fill:
+        entry["fill"] = True
+    segments = []
+    for i, part in enumerate(st.parts):
+        pname, pmat = _material(part, f"{obj.name}_part{i}")
+        materials.setdefault(pname, pmat)
+        if part.kind == "MATERIAL_SLOT":
+            if kind != "MESH":
+                raise ExportError(f"{obj.name}: part {i} selects a material slot, which only mesh sources have")
+            if not part.slot_material:
+                raise ExportError(f"{obj.name}: part {i} names no Blender material")
+            segments.append({"by": "gltf_material", "material": pname, "name": part.slot_material})
+        elif part.kind == "DEPTH":
+            segments.append({"by": "depth", "material": pname, "max_depth": float(part.depth)})
+        else:
+            region = part.region
+            if region is None:
+                raise ExportError(f"{obj.name}: part {i} ('inside object') has no region object")
+            lo, hi = world_bounds(region)
+            if region.type == "EMPTY" and region.empty_display_type == "SPHERE":
+                radius = region.empty_display_size * max(region.matrix_world.to_scale())
+                segments.append(
+                    {"by": "sphere", "material": pname, "center": _vec(region.matrix_world.translation), "radius": radius}
+                )
+            else:
+                segments.append({"by": "box", "material": pname, "min": _vec(lo), "max": _vec(hi)})
+    if segments:
+        entry["segments"] = segments
+    return entry
+
+
+def _collider_geometry(obj, kind):
+    lo, hi = world_bounds(obj)
+    center = (lo + hi) / 2.0
+    half = (hi - lo) / 2.0
+    if kind == "SPHERE":
+        return {"center": _vec(obj.matrix_world.translation), "radius": float(max(obj.dimensions)) / 2.0}
+    return {"center": _vec(center), "half_size": _vec(half)}
+
+
+def _collider_entries(scene, objects):
+    """[[colliders]], with a sampled path for every box, sphere or blade that moves in the range."""
+    entries = []
+    moving = []
+    for obj in objects:
+        st = obj.splatbake
+        kind = st.collider_kind
+        if kind == "GROUND":
+            _, hi = world_bounds(obj)
+            entries.append({"kind": "ground", "height": float(hi.z), "mode": st.mode, "friction": float(st.friction)})
+        elif kind == "WALLS":
+            entries.append({"kind": "walls", "mode": st.mode, "friction": float(st.friction)})
+        else:
+            entry = {"kind": kind.lower()}
+            entry.update(_collider_geometry(obj, kind))
+            if kind != "BLADE":
+                entry.update(mode=st.mode, friction=float(st.friction))
+            entries.append(entry)
+            moving.append((obj, kind, entry))
+    if not moving:
+        return entries
+    fps = scene_fps(scene)
+    current = scene.frame_current
+    samples = {id(e): [] for _, _, e in moving}
+    try:
+        for f in range(scene.frame_start, scene.frame_end + 1):
+            scene.frame_set(f)
+            t = (f - scene.frame_start) / fps
+            for obj, kind, entry in moving:
+                c = _collider_geometry(obj, kind)["center"]
+                samples[id(entry)].append([round(t, 7)] + c)
+    finally:
+        scene.frame_set(current)
+    for obj, kind, entry in moving:
+        keys = samples[id(entry)]
+        first = keys[0][1:]
+        if any(max(abs(a - b) for a, b in zip(k[1:], first)) > 1e-6 for k in keys):
+            entry["center"] = first
+            entry["path"] = {"keyframes": keys}
+    return entries
+
+
+def _lights(scene):
+    lights = []
+    for obj in sorted(scene.objects, key=lambda o: o.name):
+        if obj.type != "LIGHT" or obj.hide_render:
+            continue
+        light = obj.data
+        mw = obj.matrix_world
+        forward = (mw.to_3x3() @ Vector((0.0, 0.0, -1.0))).normalized()
+        common = {"color": _vec(light.color), "shadows": bool(getattr(light, "use_shadow", True))}
+        if light.type == "SUN":
+            lights.append(dict({"kind": "directional", "direction": _vec(forward), "intensity": float(light.energy)}, **common))
+            continue
+        # Radiant intensity (W/sr) of a point source of this power: eq. 12 divides by r² itself.
+        intensity = float(light.energy) / (4.0 * math.pi)
+        if light.type == "SPOT":
+            lights.append(
+                dict(
+                    {
+                        "kind": "spot",
+                        "position": _vec(mw.translation),
+                        "direction": _vec(forward),
+                        "cone_deg": math.degrees(light.spot_size),
+                        "intensity": intensity,
+                    },
+                    **common,
+                )
+            )
+        else:  # point, and area lights approximated as points
+            lights.append(dict({"kind": "point", "position": _vec(mw.translation), "intensity": intensity}, **common))
+    return lights
+
+
+def _ambient(scene):
+    world = scene.world
+    if world is None:
+        return None
+    if world.use_nodes and world.node_tree:
+        for node in world.node_tree.nodes:
+            if node.type == "BACKGROUND":
+                c = node.inputs["Color"].default_value
+                s = node.inputs["Strength"].default_value
+                return _vec([c[0] * s, c[1] * s, c[2] * s])
+    return _vec(world.color)
+
+
+def _camera(scene):
+    cam_obj = scene.camera
+    if cam_obj is None:
+        return None
+    cam = cam_obj.data
+    r = scene.render
+    width = max(1, int(r.resolution_x * r.resolution_percentage / 100))
+    height = max(1, int(r.resolution_y * r.resolution_percentage / 100))
+    mw = cam_obj.matrix_world
+    pos = mw.translation
+    rot = mw.to_3x3().normalized()
+    forward = rot @ Vector((0.0, 0.0, -1.0))
+    up = rot @ Vector((0.0, 1.0, 0.0))
+    entry = {
+        "position": _vec(pos),
+        "look_at": _vec(pos + forward),
+        "up": _vec(up),
+        "width": width,
+        "height": height,
+    }
+    aspect = (width * r.pixel_aspect_x) / (height * r.pixel_aspect_y)
+    horizontal_fit = cam.sensor_fit == "HORIZONTAL" or (cam.sensor_fit == "AUTO" and aspect >= 1.0)
+    if cam.type == "ORTHO":
+        entry["projection"] = "orthographic"
+        entry["ortho_height"] = float(cam.ortho_scale / aspect if horizontal_fit else cam.ortho_scale)
+    else:
+        sensor = cam.sensor_width if cam.sensor_fit != "VERTICAL" else cam.sensor_height
+        half = math.atan(sensor / (2.0 * cam.lens))
+        vertical_half = math.atan(math.tan(half) / aspect) if horizontal_fit else half
+        entry["fov_deg"] = math.degrees(2.0 * vertical_half)
+    return entry
+
+
+def build_scene(context, scene_dir):
+    """The scene as a dict ready for TOML, plus warnings. Writes mesh GLBs into `scene_dir`."""
+    scene = context.scene
+    st = scene.splatbake
+    warnings = []
+    frames = scene.frame_end - scene.frame_start + 1
+    if frames < 1:
+        raise ExportError(f"frame range {scene.frame_start}..{scene.frame_end} is empty")
+    if st.use_scene_gravity:
+        gravity = _vec(scene.gravity) if scene.use_gravity else [0.0, 0.0, 0.0]
+    else:
+        gravity = [0.0, 0.0, -9.81]
+    simulation = {"backend": st.backend}
+    if not st.auto_dx:
+        simulation["dx"] = float(st.dx)
+    simulation.update(
+        gravity=gravity,
+        fps=float(scene_fps(scene)),
+        frames=int(frames),
+        cfl=float(st.cfl),
+        particles_per_cell=int(st.particles_per_cell),
+    )
+    objects = sorted(scene.objects, key=lambda o: o.name)
+    sources = [o for o in objects if o.splatbake.role == "SOURCE"]
+    colliders = [o for o in objects if o.splatbake.role == "COLLIDER"]
+    if not sources:
+        raise ExportError("no object is marked as a source (splatbake panel > Role: Source)")
+    materials = {}
+    object_entries = [_source_entry(context, o, scene_dir, materials, warnings) for o in sources]
+    doc = {}
+    doc["simulation"] = simulation
+    lights = _lights(scene) if st.use_lights else []
+    if lights:
+        ambient = _ambient(scene)
+        if ambient is not None:
+            doc["ambient"] = ambient
+    camera = _camera(scene) if st.use_camera else None
+    if camera:
+        doc["camera"] = camera
+    doc["materials"] = list(materials.values())
+    doc["objects"] = object_entries
+    collider_entries = _collider_entries(scene, colliders)
+    if collider_entries:
+        doc["colliders"] = collider_entries
+    if lights:
+        doc["lights"] = lights
+    formats = [
+        name
+        for name, on in (("ply", st.out_ply), ("mcap", st.out_mcap), ("vdb", st.out_vdb), ("usd", st.out_usd), ("png", st.out_png))
+        if on
+    ]
+    doc["output"] = {"formats": formats or ["ply"]}
+    return doc, warnings
+
+
+def bake_dir(context):
+    return bpy.path.abspath(context.scene.splatbake.output_dir)
+
+
+def scene_path(context):
+    return os.path.join(bake_dir(context), context.scene.splatbake.scene_name)
+
+
+def write_scene(context, path=None):
+    """Writes the scene TOML atomically (temp file, then rename). Returns (path, warnings)."""
+    path = path or scene_path(context)
+    scene_dir = os.path.dirname(os.path.abspath(path))
+    os.makedirs(scene_dir, exist_ok=True)
+    doc, warnings = build_scene(context, scene_dir)
+    text = "# Written by the splatbake Blender add-on from '%s'.\n" % (bpy.data.filepath or "an unsaved file")
+    text += toml_writer.dumps(doc)
+    tmp = path + ".tmp"
+    with open(tmp, "w", encoding="utf-8") as f:
+        f.write(text)
+    os.replace(tmp, path)
+    return path, warnings
+
+
+class SPLATBAKE_OT_export_scene(bpy.types.Operator):
+    """Write the splatbake scene file (and mesh GLBs) into the bake folder"""
+
+    bl_idname = "splatbake.export_scene"
+    bl_label = "Export splatbake scene"
+    bl_options = {"REGISTER"}
+
+    filepath: bpy.props.StringProperty(name="Scene file", subtype="FILE_PATH", default="")
+
+    def execute(self, context):
+        try:
+            path, warnings = write_scene(context, bpy.path.abspath(self.filepath) if self.filepath else None)
+        except (ExportError, OSError, RuntimeError) as e:
+            self.report({"ERROR"}, str(e))
+            return {"CANCELLED"}
+        for w in warnings:
+            self.report({"WARNING"}, w)
+        self.report({"INFO"}, f"Wrote {path}")
+        return {"FINISHED"}
+
+
+classes = (SPLATBAKE_OT_export_scene,)

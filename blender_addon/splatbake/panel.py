@@ -1,0 +1,157 @@
+"""The 3D view sidebar's "splatbake" tab."""
+
+import bpy
+
+
+def _material_fields(layout, settings):
+    layout.prop(settings, "preset")
+    if settings.preset == "custom":
+        col = layout.column(align=True)
+        col.prop(settings, "model")
+        col.prop(settings, "youngs_modulus")
+        col.prop(settings, "poisson")
+        col.prop(settings, "density")
+        if settings.model == "nacc":
+            col.prop(settings, "alpha0")
+            col.prop(settings, "beta")
+            col.prop(settings, "xi")
+            col.prop(settings, "critical_slope")
+
+
+class SPLATBAKE_UL_parts(bpy.types.UIList):
+    def draw_item(self, context, layout, data, item, icon, active_data, active_propname, index):
+        what = {"MATERIAL_SLOT": item.slot_material, "INSIDE_OBJECT": item.region.name if item.region else "?"}.get(
+            item.kind, f"{item.depth:g} m"
+        )
+        layout.label(text=f"{item.preset}: {what}")
+
+
+class SPLATBAKE_OT_part_add(bpy.types.Operator):
+    """Add a per-part material to the active source"""
+
+    bl_idname = "splatbake.part_add"
+    bl_label = "Add part"
+    bl_options = {"REGISTER", "UNDO"}
+
+    def execute(self, context):
+        st = context.object.splatbake
+        part = st.parts.add()
+        part.preset = "watermelon_flesh"
+        st.active_part = len(st.parts) - 1
+        return {"FINISHED"}
+
+
+class SPLATBAKE_OT_part_remove(bpy.types.Operator):
+    """Remove the selected part"""
+
+    bl_idname = "splatbake.part_remove"
+    bl_label = "Remove part"
+    bl_options = {"REGISTER", "UNDO"}
+
+    def execute(self, context):
+        st = context.object.splatbake
+        if 0 <= st.active_part < len(st.parts):
+            st.parts.remove(st.active_part)
+            st.active_part = max(0, st.active_part - 1)
+        return {"FINISHED"}
+
+
+class _Panel:
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "splatbake"
+
+
+class SPLATBAKE_PT_object(_Panel, bpy.types.Panel):
+    bl_label = "Object"
+
+    def draw(self, context):
+        layout = self.layout
+        obj = context.object
+        layout.operator("splatbake.import_splat", icon="IMPORT")
+        if obj is None:
+            layout.label(text="Select an object")
+            return
+        st = obj.splatbake
+        layout.label(text=obj.name, icon="OBJECT_DATA")
+        layout.prop(st, "role", expand=True)
+        if st.role == "SOURCE":
+            layout.prop(st, "source_kind")
+            if st.source_kind == "SPLAT":
+                layout.prop(st, "splat_path")
+            if st.source_kind in ("MESH", "SPLAT"):
+                layout.prop(st, "fill")
+            _material_fields(layout, st)
+            layout.prop(st, "velocity")
+            layout.prop(st, "angular_velocity")
+            box = layout.box()
+            box.label(text="Per-part materials (later parts win)")
+            row = box.row()
+            row.template_list("SPLATBAKE_UL_parts", "", st, "parts", st, "active_part", rows=2)
+            col = row.column(align=True)
+            col.operator("splatbake.part_add", icon="ADD", text="")
+            col.operator("splatbake.part_remove", icon="REMOVE", text="")
+            if 0 <= st.active_part < len(st.parts):
+                part = st.parts[st.active_part]
+                box.prop(part, "kind")
+                if part.kind == "MATERIAL_SLOT":
+                    box.prop_search(part, "slot_material", bpy.data, "materials")
+                elif part.kind == "INSIDE_OBJECT":
+                    box.prop(part, "region")
+                else:
+                    box.prop(part, "depth")
+                _material_fields(box, part)
+        elif st.role == "COLLIDER":
+            layout.prop(st, "collider_kind")
+            if st.collider_kind != "BLADE":
+                layout.prop(st, "mode")
+                layout.prop(st, "friction")
+            if obj.animation_data and obj.animation_data.action:
+                layout.label(text="Animated: moves along its sampled path", icon="ANIM")
+
+
+class SPLATBAKE_PT_bake(_Panel, bpy.types.Panel):
+    bl_label = "Bake"
+
+    def draw(self, context):
+        layout = self.layout
+        scene = context.scene
+        st = scene.splatbake
+        layout.prop(st, "output_dir")
+        layout.prop(st, "scene_name")
+        col = layout.column(align=True)
+        col.prop(st, "backend")
+        col.prop(st, "auto_dx")
+        if not st.auto_dx:
+            col.prop(st, "dx")
+        col.prop(st, "particles_per_cell")
+        col.prop(st, "cfl")
+        col.prop(st, "use_scene_gravity")
+        col.prop(st, "use_lights")
+        col.prop(st, "use_camera")
+        fps = scene.render.fps / scene.render.fps_base
+        layout.label(text=f"Frames {scene.frame_start}-{scene.frame_end} at {fps:g} fps (from the scene)")
+        row = layout.row(align=True)
+        for key in ("out_ply", "out_vdb", "out_usd", "out_mcap", "out_png"):
+            row.prop(st, key, toggle=True)
+        layout.operator("splatbake.export_scene", icon="EXPORT")
+        row = layout.row(align=True)
+        op = row.operator("splatbake.bake", text="Bake", icon="PHYSICS")
+        op.resume = False
+        op.import_after = True
+        op = row.operator("splatbake.bake", text="Resume", icon="PLAY")
+        op.resume = True
+        op.import_after = True
+        if st.status:
+            layout.prop(st, "progress", text=st.status[:60], slider=True)
+        op = layout.operator("splatbake.import_cache", icon="IMPORT")
+        op.directory = bpy.path.abspath(st.output_dir)
+
+
+classes = (
+    SPLATBAKE_UL_parts,
+    SPLATBAKE_OT_part_add,
+    SPLATBAKE_OT_part_remove,
+    SPLATBAKE_PT_object,
+    SPLATBAKE_PT_bake,
+)

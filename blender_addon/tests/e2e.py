@@ -1,0 +1,322 @@
+"""End-to-end check of the splatbake add-on in real Blender (the bpy wheel), driven by
+tests/blender_addon.rs:
+
+    python e2e.py ADDON_ZIP WORK_DIR SPLATBAKE_BIN MODE
+
+MODE `handmade`: the cache is a PLY sequence this script writes itself (INRIA layout +
+material_id), so import is checked independently of the baker. MODE `bake`: the scene is baked
+by the real binary through `bpy.ops.splatbake.bake()` (its synchronous execute path: background
+mode has no event loop for the modal one), then cancelled mid-bake through the same `BakeJob` the
+modal operator uses and resumed. Both modes install the zip with `preferences.addon_install`,
+export a scene and validate it with `splatbake plan`, import the cache, compare every attribute
+with Blender's own PLY importer, step frames, and render one frame with Cycles on the CPU.
+Prints `RESULT {json}` last; any failed check raises.
+"""
+
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+
+import bpy
+import numpy as np
+
+ZIP, WORK, BIN, MODE = sys.argv[1:5]
+os.makedirs(WORK, exist_ok=True)
+result = {"mode": MODE}
+
+
+def check(cond, what):
+    if not cond:
+        raise AssertionError(what)
+
+
+# --- install and enable the zipped add-on ---------------------------------------------------
+check(bpy.ops.preferences.addon_install(filepath=ZIP, overwrite=True) == {"FINISHED"}, "addon_install failed")
+check(bpy.ops.preferences.addon_enable(module="splatbake") == {"FINISHED"}, "addon_enable failed")
+check("splatbake" in bpy.context.preferences.addons, "add-on not enabled")
+import splatbake  # noqa: E402  (the installed copy, from BLENDER_USER_RESOURCES)
+from splatbake import bake as sb_bake, cache_import, prefs  # noqa: E402
+
+check(os.path.realpath(splatbake.__file__).startswith(os.path.realpath(os.environ["BLENDER_USER_RESOURCES"])),
+      f"imported the add-on from {splatbake.__file__}, not the installed copy")
+os.environ["SPLATBAKE_BIN"] = BIN
+check(prefs.find_binary(bpy.context) == BIN, "SPLATBAKE_BIN not honoured")
+result["bl_info_version"] = list(splatbake.bl_info["version"])
+
+# --- a small scene: a jelly cube and a two-material sphere above the ground, a moving bullet -----
+for o in list(bpy.data.objects):
+    bpy.data.objects.remove(o)
+scene = bpy.context.scene
+scene.frame_start, scene.frame_end = 1, 4
+scene.render.fps = 24
+bpy.ops.mesh.primitive_cube_add(size=0.2, location=(0.0, 0.0, 0.25))
+cube = bpy.context.object
+cube.name = "jelly"
+cube.splatbake.role = "SOURCE"
+cube.splatbake.source_kind = "BOX"
+cube.splatbake.preset = "jelly"
+bpy.ops.mesh.primitive_uv_sphere_add(radius=0.1, location=(0.4, 0.0, 0.25))
+melon = bpy.context.object
+melon.name = "melon"
+melon.splatbake.role = "SOURCE"
+melon.splatbake.source_kind = "SPHERE"
+melon.splatbake.preset = "watermelon_flesh"
+bpy.ops.object.empty_add(type="SPHERE", radius=0.05, location=(0.4, 0.0, 0.25))
+core = bpy.context.object
+core.name = "melon core"
+part = melon.splatbake.parts.add()
+part.kind = "INSIDE_OBJECT"
+part.region = core
+part.preset = "watermelon_seed"
+bpy.ops.mesh.primitive_plane_add(size=2.0)
+ground = bpy.context.object
+ground.name = "ground"
+ground.splatbake.role = "COLLIDER"
+ground.splatbake.collider_kind = "GROUND"
+bpy.ops.mesh.primitive_uv_sphere_add(radius=0.03, location=(-0.4, 0.0, 0.25))
+bullet = bpy.context.object
+bullet.name = "bullet"
+bullet.splatbake.role = "COLLIDER"
+bullet.splatbake.collider_kind = "SPHERE"
+bullet.keyframe_insert("location", frame=1)
+bullet.location.x = 0.2
+bullet.keyframe_insert("location", frame=4)
+bpy.ops.object.light_add(type="SUN", location=(0.0, 0.0, 3.0))
+bpy.context.object.data.energy = 3.0
+bpy.ops.object.camera_add(location=(0.2, -1.6, 0.6), rotation=(math.radians(80), 0.0, 0.0))
+scene.camera = bpy.context.object
+scene.render.resolution_x, scene.render.resolution_y, scene.render.resolution_percentage = 160, 120, 100
+st = scene.splatbake
+st.output_dir = os.path.join(WORK, "bake")
+st.dx = 0.05
+st.particles_per_cell = 1
+st.out_ply = True
+
+# --- export and validate with the real binary -------------------------------------------------
+check(bpy.ops.splatbake.export_scene() == {"FINISHED"}, "export_scene failed")
+scene_toml = os.path.join(st.output_dir, "scene.toml")
+check(os.path.isfile(scene_toml), "no scene.toml")
+import tomllib  # noqa: E402
+
+with open(scene_toml, "rb") as f:
+    doc = tomllib.load(f)
+check(doc["simulation"]["frames"] == 4 and doc["simulation"]["fps"] == 24.0, f"frames/fps: {doc['simulation']}")
+check([o["name"] for o in doc["objects"]] == ["jelly", "melon"], f"objects: {doc['objects']}")
+check(doc["objects"][0]["shape"] == {"kind": "box", "size": [0.2, 0.2, 0.2]}, f"box: {doc['objects'][0]}")
+check(doc["objects"][1]["segments"][0]["by"] == "sphere", f"segments: {doc['objects'][1]}")
+kinds = sorted(c["kind"] for c in doc["colliders"])
+check(kinds == ["ground", "sphere"], f"colliders: {kinds}")
+path = next(c for c in doc["colliders"] if c["kind"] == "sphere")["path"]["keyframes"]
+check(len(path) == 4 and abs(path[0][1] + 0.4) < 1e-6 and abs(path[-1][1] - 0.2) < 1e-6, f"bullet path: {path}")
+check(abs(path[-1][0] - 3 / 24) < 1e-6, f"bullet path times: {path}")
+check(doc["lights"][0]["kind"] == "directional" and "camera" in doc, "lights/camera missing")
+plan = subprocess.run([BIN, "plan", scene_toml], capture_output=True, text=True)
+check(plan.returncode == 0, f"splatbake plan refused the exported scene:\n{plan.stderr}")
+result["plan_ok"] = True
+
+# --- the cache --------------------------------------------------------------------------------
+bake_dir = st.output_dir
+
+
+def write_inria_ply(path, xyz, frame):
+    """An INRIA 3DGS PLY (degree-1 SH) with an int material_id, written independently of the add-on."""
+    n = len(xyz)
+    props = ["x", "y", "z", "nx", "ny", "nz"] + [f"f_dc_{i}" for i in range(3)] + [f"f_rest_{i}" for i in range(9)]
+    props += ["opacity"] + [f"scale_{i}" for i in range(3)] + [f"rot_{i}" for i in range(4)]
+    dtype = [(p, "<f4") for p in props] + [("material_id", "<i4")]
+    rec = np.zeros(n, dtype=dtype)
+    rec["x"], rec["y"], rec["z"] = xyz[:, 0], xyz[:, 1], xyz[:, 2] - 0.02 * frame
+    rng = np.random.default_rng(frame)
+    for i in range(3):
+        rec[f"f_dc_{i}"] = rng.uniform(-1.5, 1.5, n)
+        rec[f"scale_{i}"] = np.log(0.02)
+    for i in range(9):
+        rec[f"f_rest_{i}"] = rng.normal(0.0, 0.1, n)
+    rec["opacity"] = 3.0
+    q = rng.normal(size=(n, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    for i in range(4):
+        rec[f"rot_{i}"] = q[:, i] * 2.0  # unnormalised, as captures store them
+    rec["material_id"] = (np.arange(n) % 3).astype(np.int32)
+    header = "ply\nformat binary_little_endian 1.0\nelement vertex %d\n" % n
+    header += "".join(f"property float {p}\n" for p in props) + "property int material_id\nend_header\n"
+    with open(path, "wb") as f:
+        f.write(header.encode("ascii"))
+        f.write(rec.tobytes())
+
+
+if MODE == "handmade":
+    g = np.linspace(-0.1, 0.1, 6)
+    xyz = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3) + [0.0, 0.0, 0.25]
+    for k in range(4):
+        write_inria_ply(os.path.join(bake_dir, f"frame_{k:04d}.ply"), xyz.astype(np.float32), k)
+else:
+    # Bake through the operator (synchronous execute path).
+    check(bpy.ops.splatbake.bake() == {"FINISHED"}, f"bake failed: {sb_bake.LAST_RESULT}")
+    r = sb_bake.LAST_RESULT
+    check(r["returncode"] == 0 and r["events"] > 0, f"bake result: {r}")
+    check("--progress" in r["args"] and r["args"][0] == BIN, f"args: {r['args']}")
+    result["progress_events"] = r["events"]
+    result["last_progress"] = r["last"]
+
+frames = cache_import.ply_frames(bake_dir)
+check(len(frames) == 4, f"expected 4 PLY frames, found {[p for _, p in frames]}")
+scene.frame_set(1)
+check(bpy.ops.splatbake.import_cache(directory=bake_dir) == {"FINISHED"}, "import_cache failed")
+obj = next(o for o in scene.objects if o.get("splatbake_cache_dir"))
+check(scene.frame_start == 1 and scene.frame_end == 4, f"frame range {scene.frame_start}..{scene.frame_end}")
+check(any(m.type == "NODES" and m.node_group and m.node_group.name == "splatbake splats" for m in obj.modifiers),
+      "no splat Geometry Nodes modifier")
+
+
+def reference(path):
+    """Blender's own PLY importer's reading of one frame: {attribute: values} and positions."""
+    before = set(bpy.data.objects)
+    check(bpy.ops.wm.ply_import(filepath=path) == {"FINISHED"}, f"wm.ply_import {path}")
+    ref = next(iter(set(bpy.data.objects) - before))
+    out = {}
+    for a in ref.data.attributes:
+        if a.domain != "POINT" or a.name.startswith("."):
+            continue
+        if a.data_type in ("FLOAT", "INT"):
+            v = np.zeros(len(a.data), dtype=np.float64 if a.data_type == "FLOAT" else np.int64)
+            a.data.foreach_get("value", v)
+            out[a.name] = v
+    co = np.zeros(len(ref.data.vertices) * 3)
+    ref.data.attributes["position"].data.foreach_get("vector", co)
+    out["position"] = co.reshape(-1, 3)
+    mesh = ref.data
+    bpy.data.objects.remove(ref)
+    bpy.data.meshes.remove(mesh)
+    return out
+
+
+def ours(o):
+    out = {}
+    for a in o.data.attributes:
+        if a.domain == "POINT" and a.data_type in ("FLOAT", "INT") and not a.name.startswith("."):
+            v = np.zeros(len(a.data), dtype=np.float64 if a.data_type == "FLOAT" else np.int64)
+            a.data.foreach_get("value", v)
+            out[a.name] = (a.data_type, v)
+    co = np.zeros(len(o.data.vertices) * 3)
+    o.data.attributes["position"].data.foreach_get("vector", co)
+    return out, co.reshape(-1, 3)
+
+
+def header_props(path):
+    names = []
+    with open(path, "rb") as f:
+        for line in f:
+            w = line.decode("ascii", "replace").split()
+            if w and w[0] == "end_header":
+                break
+            if len(w) == 3 and w[0] == "property":
+                names.append(w[2])
+    return names
+
+
+compared = []
+for k in (0, 3, 1):
+    scene.frame_set(1 + k)
+    check(obj.get("splatbake_cache_frame") == k, f"frame {1 + k} shows cache frame {obj.get('splatbake_cache_frame')}")
+    path = frames[k][1]
+    attrs, co = ours(obj)
+    props = header_props(path)
+    missing = [p for p in props if p not in ("x", "y", "z") and p not in attrs]
+    check(not missing, f"attributes missing for {missing}")
+    check("material_id" in attrs and attrs["material_id"][0] == "INT", "material_id is not an integer attribute")
+    for needed in ("opacity", "scale_0", "scale_1", "scale_2", "rot_0", "rot_1", "rot_2", "rot_3", "f_dc_0", "f_dc_1", "f_dc_2"):
+        check(needed in attrs, f"{needed} missing")
+    ref = reference(path)
+    check(len(ref["position"]) == len(co), f"point count {len(co)} vs Blender's importer {len(ref['position'])}")
+    check(np.allclose(ref["position"], co, atol=1e-6), f"positions of frame {k} differ from Blender's importer")
+    n_cmp = 0
+    for name, (_, v) in attrs.items():
+        if name in ref:
+            check(np.allclose(ref[name], v, atol=1e-6), f"{name} of frame {k} differs from Blender's importer")
+            n_cmp += 1
+    check(n_cmp >= 10, f"only {n_cmp} attributes shared with Blender's importer: {sorted(ref)}")
+    compared.append({"frame": k, "points": len(co), "attributes_compared": n_cmp})
+result["compared"] = compared
+result["attributes"] = sorted(ours(obj)[0])
+result["points"] = len(obj.data.vertices)
+
+# --- cancel and resume (bake mode) --------------------------------------------------------------
+if MODE == "bake":
+    # More frames so there is time to cancel mid-bake; the same job the modal operator runs.
+    cancel_dir = os.path.join(WORK, "cancel")
+    st.output_dir = cancel_dir
+    scene.frame_end = 40
+    path, _ = splatbake.export.write_scene(bpy.context)
+    job = sb_bake.BakeJob(BIN, path, cancel_dir)
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        job.poll()
+        if len(cache_import.ply_frames(cancel_dir)) >= 2:
+            break
+        check(job.proc.poll() is None, f"baker ended before it could be cancelled: {job.stderr}")
+        time.sleep(0.02)
+    job.cancel()
+    check(job.proc.poll() is not None, "baker still running after cancel")
+    kept = len(cache_import.ply_frames(cancel_dir))
+    check(2 <= kept < 40, f"{kept} frames kept after cancel")
+    result["kept_after_cancel"] = kept
+    st.resume = True
+    check(bpy.ops.splatbake.bake(resume=True) == {"FINISHED"}, f"resume failed: {sb_bake.LAST_RESULT}")
+    check("--resume" in sb_bake.LAST_RESULT["args"], "resume did not pass --resume")
+    check(len(cache_import.ply_frames(cancel_dir)) == 40, "resumed bake did not finish all frames")
+    scene.frame_end = 4
+    st.output_dir = bake_dir
+
+# --- a baker error is reported verbatim ---------------------------------------------------------
+bad_dir = os.path.join(WORK, "bad")
+melon.splatbake.source_kind = "SPLAT"
+melon.splatbake.splat_path = os.path.join(WORK, "does-not-exist.ply")
+st.output_dir = bad_dir
+try:
+    bpy.ops.splatbake.bake()
+    raise AssertionError("a failing bake did not report an error")
+except RuntimeError as e:  # bpy.ops raises an operator's ERROR report as RuntimeError
+    shown = str(e)
+r = dict(sb_bake.LAST_RESULT)
+direct = subprocess.run(r["args"], capture_output=True, text=True)
+check(r["returncode"] != 0 and r["returncode"] == direct.returncode, f"exit codes {r['returncode']} vs {direct.returncode}")
+check(r["stderr"] and r["stderr"] == direct.stderr.strip(), f"reported {r['stderr']!r}, baker said {direct.stderr!r}")
+check(r["stderr"] in shown, f"the user saw {shown!r}, the baker said {r['stderr']!r}")
+result["error_verbatim"] = r["stderr"]
+melon.splatbake.source_kind = "SPHERE"
+st.output_dir = bake_dir
+
+# --- render one frame headless ------------------------------------------------------------------
+scene.frame_set(2)
+scene.render.engine = "CYCLES"
+scene.cycles.device = "CPU"
+scene.cycles.samples = 8
+scene.cycles.use_denoising = False
+scene.render.image_settings.file_format = "PNG"
+render_path = os.path.join(WORK, "render.png")
+scene.render.filepath = render_path
+world = scene.world or bpy.data.worlds.new("World")
+scene.world = world
+world.color = (0.0, 0.0, 0.0)
+if world.use_nodes and world.node_tree:
+    bg = next((n for n in world.node_tree.nodes if n.type == "BACKGROUND"), None)
+    if bg:
+        bg.inputs["Color"].default_value = (0.0, 0.0, 0.0, 1.0)
+ground.hide_render = True
+bullet.hide_render = True
+cube.hide_render = True
+melon.hide_render = True
+bpy.ops.render.render(write_still=True)
+check(os.path.isfile(render_path), "no render written")
+img = bpy.data.images.load(render_path)
+px = np.array(img.pixels[:]).reshape(-1, 4)
+lit = int((px[:, :3].max(axis=1) > 0.05).sum())
+check(lit > 0.01 * len(px), f"render is blank: {lit} of {len(px)} pixels lit")
+result["render"] = render_path
+result["lit_pixels"] = lit
+result["pixels"] = len(px)
+print("RESULT " + json.dumps(result))
