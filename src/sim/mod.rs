@@ -4,3 +4,4 @@
 //! [`frames::FrameState`] per frame comes out.
 
 pub mod frames;
+pub mod gpu;

@@ -1,0 +1,174 @@
+// Shared declarations for every MPM kernel: the per-substep parameters, the material table,
+// the particle state (struct of arrays), the sparse block table and the grid.
+// One bind group layout serves all kernels, so every kernel includes this file.
+
+const WG: u32 = 64u;
+const BLOCK_EMPTY: u32 = 0xffffffffu;
+const BLOCK_MARKED: u32 = 0xfffffffeu;
+const MAX_COLLIDERS: u32 = 8u;
+
+// stats[] slots (atomic u32)
+const STAT_ACTIVE_BLOCKS: u32 = 0u;
+const STAT_OVERFLOW: u32 = 1u;
+const STAT_MAX_SPEED: u32 = 2u; // bit pattern of a non-negative f32: orders like u32
+const STAT_NONFINITE: u32 = 3u;
+const STAT_MIN_J: u32 = 4u; // bit pattern of a non-negative f32
+const STAT_MAX_J: u32 = 5u;
+const STAT_OUT_OF_DOMAIN: u32 = 6u;
+
+// Model kinds (must match src/sim/gpu/layout.rs)
+const MODEL_FIXED_COROTATED: u32 = 0u;
+const MODEL_NEO_HOOKEAN: u32 = 1u;
+const MODEL_NACC: u32 = 2u;
+const MODEL_DRUCKER_PRAGER: u32 = 3u;
+const MODEL_FLUID: u32 = 4u;
+const MODEL_RIGID: u32 = 5u;
+
+const MAP_PSEUDO_CENTER: u32 = 0u;
+const MAP_CENTER: u32 = 1u;
+const MAP_CLOSEST_POINT: u32 = 2u;
+
+// Collider kinds and modes
+const COLLIDER_GROUND: u32 = 0u;
+const COLLIDER_WALLS: u32 = 1u;
+const COLLIDER_SPHERE: u32 = 2u;
+const COLLIDER_BOX: u32 = 3u;
+const MODE_STICKY: u32 = 0u;
+const MODE_SLIP: u32 = 1u;
+const MODE_SEPARATE: u32 = 2u;
+
+struct Collider {
+    // center.xyz, radius (sphere) or height (ground)
+    a: vec4<f32>,
+    // half_size.xyz (box), friction
+    b: vec4<f32>,
+    // velocity.xyz, unused
+    vel: vec4<f32>,
+    // kind, mode, unused, unused
+    kind: vec4<u32>,
+}
+
+struct Params {
+    // domain_min.xyz, dx
+    origin: vec4<f32>,
+    // nodes per axis xyz, particle count
+    nodes: vec4<u32>,
+    // blocks per axis xyz, block capacity
+    blocks: vec4<u32>,
+    // gravity.xyz, dt
+    gravity_dt: vec4<f32>,
+    // fixed-point scale for momentum, for mass, and their inverses
+    scales: vec4<f32>,
+    // collider count, wall thickness in nodes, unused, unused
+    counts: vec4<u32>,
+    colliders: array<Collider, 8>,
+}
+
+struct Material {
+    // mu, lambda, kappa (bulk modulus), rho
+    elastic: vec4<f32>,
+    // unused (alpha0 is applied at setup), beta, xi, M
+    nacc: vec4<f32>,
+    // pseudo-centre exponent k (negative = infinity), Drucker-Prager friction coefficient, unused, unused
+    extra: vec4<f32>,
+    // model, return map, unused, unused
+    kind: vec4<u32>,
+}
+
+@group(0) @binding(0) var<uniform> params: Params;
+@group(0) @binding(1) var<storage, read> materials: array<Material>;
+// position.xyz, initial volume
+@group(0) @binding(2) var<storage, read_write> pos: array<vec4<f32>>;
+// velocity.xyz, mass
+@group(0) @binding(3) var<storage, read_write> vel: array<vec4<f32>>;
+@group(0) @binding(4) var<storage, read_write> material_id: array<u32>;
+// deformation gradient F, row-major, 9 per particle
+@group(0) @binding(5) var<storage, read_write> defgrad: array<f32>;
+// APIC affine velocity C, row-major, 9 per particle
+@group(0) @binding(6) var<storage, read_write> affine: array<f32>;
+// plastic state: NACC alpha (log J_p), Drucker-Prager volume correction; one word when no model needs it
+@group(0) @binding(7) var<storage, read_write> plastic: array<f32>;
+@group(0) @binding(8) var<storage, read_write> block_table: array<atomic<u32>>;
+@group(0) @binding(9) var<storage, read_write> block_list: array<u32>;
+@group(0) @binding(10) var<storage, read_write> stats: array<atomic<u32>>;
+// binding 11: the grid accumulator, declared by the atomics variant (atomics_*.wgsl)
+// grid velocity after the grid update: velocity.xyz, mass
+@group(0) @binding(12) var<storage, read_write> grid_v: array<vec4<f32>>;
+// polar rotation of F as a quaternion (w, x, y, z), written once per frame
+@group(0) @binding(13) var<storage, read_write> rotation: array<vec4<f32>>;
+
+/// Linear thread index over a 2-D dispatch (more than 65535 workgroups need the y dimension).
+fn thread_index(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) -> u32 {
+    return (wid.y * nwg.x + wid.x) * WG + lid;
+}
+
+fn load_mat3(buf_index: u32, which: u32) -> mat3x3<f32> {
+    // Row-major storage; WGSL matrices are column-major, so build from columns.
+    var m: array<f32, 9>;
+    let b = buf_index * 9u;
+    if which == 0u {
+        for (var i = 0u; i < 9u; i++) { m[i] = defgrad[b + i]; }
+    } else {
+        for (var i = 0u; i < 9u; i++) { m[i] = affine[b + i]; }
+    }
+    return mat3x3<f32>(
+        vec3<f32>(m[0], m[3], m[6]),
+        vec3<f32>(m[1], m[4], m[7]),
+        vec3<f32>(m[2], m[5], m[8]),
+    );
+}
+
+fn store_defgrad(p: u32, f: mat3x3<f32>) {
+    let b = p * 9u;
+    for (var r = 0u; r < 3u; r++) {
+        for (var c = 0u; c < 3u; c++) { defgrad[b + r * 3u + c] = f[c][r]; }
+    }
+}
+
+fn store_affine(p: u32, m: mat3x3<f32>) {
+    let b = p * 9u;
+    for (var r = 0u; r < 3u; r++) {
+        for (var c = 0u; c < 3u; c++) { affine[b + r * 3u + c] = m[c][r]; }
+    }
+}
+
+/// Quadratic B-spline weights for the three nodes of one axis (fx in [0.5, 1.5)).
+fn bspline(fx: vec3<f32>) -> array<vec3<f32>, 3> {
+    let a = vec3<f32>(1.5) - fx;
+    let b = fx - vec3<f32>(1.0);
+    let c = fx - vec3<f32>(0.5);
+    return array<vec3<f32>, 3>(0.5 * a * a, vec3<f32>(0.75) - b * b, 0.5 * c * c);
+}
+
+/// Lower node of a particle's 3×3×3 stencil, in node coordinates relative to the domain origin.
+fn stencil_base(x: vec3<f32>) -> vec3<i32> {
+    let xg = (x - params.origin.xyz) / params.origin.w;
+    return vec3<i32>(floor(xg - vec3<f32>(0.5)));
+}
+
+/// Whether the whole 3×3×3 stencil at `base` lies inside the node grid.
+fn stencil_inside(base: vec3<i32>) -> bool {
+    let hi = vec3<i32>(params.nodes.xyz) - vec3<i32>(3);
+    return all(base >= vec3<i32>(0)) && all(base <= hi);
+}
+
+fn block_key(b: vec3<u32>) -> u32 {
+    return (b.z * params.blocks.y + b.y) * params.blocks.x + b.x;
+}
+
+/// Grid slot of a node: its block's slot × 64 + the node's place in the 4×4×4 block.
+/// Returns BLOCK_EMPTY when the block was not allocated.
+fn node_slot(n: vec3<u32>) -> u32 {
+    let slot = atomicLoad(&block_table[block_key(n >> vec3<u32>(2u))]);
+    if slot >= BLOCK_MARKED {
+        return BLOCK_EMPTY;
+    }
+    let l = n & vec3<u32>(3u);
+    return slot * 64u + (l.z * 16u + l.y * 4u + l.x);
+}
+
+fn is_finite3(v: vec3<f32>) -> bool {
+    // NaN fails every comparison; infinities exceed the largest finite f32.
+    let big = vec3<f32>(3.0e38);
+    return all(abs(v) <= big);
+}

@@ -1,0 +1,7 @@
+//! The GPU backend: the CD-MPM substep as WGSL compute kernels on wgpu.
+//!
+//! Same math as the CPU backend (MLS-MPM, APIC, quadratic B-splines, per-particle constitutive
+//! models and NACC return maps), on a sparse grid of 4×4×4-node blocks allocated only where
+//! particles are. Runs on any Vulkan/Metal/DX12 adapter, including Mesa's lavapipe.
+
+pub mod shaders;
