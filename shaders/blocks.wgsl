@@ -25,9 +25,11 @@ fn mark_blocks(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) n
     if p >= params.nodes.w {
         return;
     }
+    if (material_id[p] & INACTIVE) != 0u {
+        return;
+    }
     let base = stencil_base(pos[p].xyz);
     if !stencil_inside(base) {
-        atomicAdd(&stats[STAT_OUT_OF_DOMAIN], 1u);
         return;
     }
     let lo = vec3<u32>(base) >> vec3<u32>(2u);

@@ -14,7 +14,18 @@ const STAT_MAX_SPEED: u32 = 2u; // bit pattern of a non-negative f32: orders lik
 const STAT_NONFINITE: u32 = 3u;
 const STAT_MIN_J: u32 = 4u; // bit pattern of a non-negative f32
 const STAT_MAX_J: u32 = 5u;
-const STAT_OUT_OF_DOMAIN: u32 = 6u;
+const STAT_BAD: u32 = 6u; // particles with non-finite F/stress or det F outside [J_MIN, J_MAX]
+const STAT_BAD_MATERIAL: u32 = 7u; // smallest material index among them (atomicMin)
+const STAT_FIRST_BAD_SUBSTEP: u32 = 8u; // substep (in the frame) where that first happened
+const STAT_WORDS: u32 = 16u;
+
+// det F bounds beyond which a particle counts as exploded or collapsed (as the CPU backend)
+const J_MIN: f32 = 1.0e-6;
+const J_MAX: f32 = 1.0e4;
+// smallest singular value kept, so log strains and J stay finite (as the CPU backend)
+const SIGMA_MIN: f32 = 1.0e-4;
+// material_id bit set once a particle left the domain: frozen, no longer transferred
+const INACTIVE: u32 = 0x80000000u;
 
 // Model kinds (must match src/sim/gpu/layout.rs)
 const MODEL_FIXED_COROTATED: u32 = 0u;
@@ -24,9 +35,6 @@ const MODEL_DRUCKER_PRAGER: u32 = 3u;
 const MODEL_FLUID: u32 = 4u;
 const MODEL_RIGID: u32 = 5u;
 
-const MAP_PSEUDO_CENTER: u32 = 0u;
-const MAP_CENTER: u32 = 1u;
-const MAP_CLOSEST_POINT: u32 = 2u;
 
 // Collider kinds and modes
 const COLLIDER_GROUND: u32 = 0u;
@@ -59,17 +67,19 @@ struct Params {
     gravity_dt: vec4<f32>,
     // fixed-point scale for momentum, for mass, and their inverses
     scales: vec4<f32>,
-    // collider count, wall thickness in nodes, unused, unused
+    // collider count, unused, substep index in the frame, unused
     counts: vec4<u32>,
+    // domain_max.xyz, unused
+    domain_max: vec4<f32>,
     colliders: array<Collider, 8>,
 }
 
 struct Material {
-    // mu, lambda, kappa (bulk modulus), rho
+    // μ, λ, κ (bulk modulus), ρ
     elastic: vec4<f32>,
-    // unused (alpha0 is applied at setup), beta, xi, M
+    // unused (α0 is applied at setup), β, ξ, M
     nacc: vec4<f32>,
-    // pseudo-centre exponent k (negative = infinity), Drucker-Prager friction coefficient, unused, unused
+    // pseudo-centre exponent k (negative = infinity), Drucker-Prager friction coefficient α, unused, unused
     extra: vec4<f32>,
     // model, return map, unused, unused
     kind: vec4<u32>,

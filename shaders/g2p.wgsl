@@ -1,10 +1,7 @@
-// Grid to particle: gather velocity and the APIC affine matrix, move the particle, update F and
-// apply the material's plastic projection.
+// Grid to particle, as the CPU backend: gather velocity and the APIC affine matrix, advect, and
+// freeze particles that leave the domain (one cell inside each face).
 
 //#include "common.wgsl"
-//#include "svd3.wgsl"
-//#include "nacc.wgsl"
-//#include "models.wgsl"
 
 fn f32_order_bits(x: f32) -> u32 {
     // non-negative floats order like their bit patterns
@@ -16,6 +13,10 @@ fn g2p(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3
        @builtin(local_invocation_index) lid: u32) {
     let p = thread_index(wid, nwg, lid);
     if p >= params.nodes.w {
+        return;
+    }
+    let mat_index = material_id[p];
+    if (mat_index & INACTIVE) != 0u {
         return;
     }
     let x = pos[p];
@@ -37,40 +38,33 @@ fn g2p(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3
                 if slot == BLOCK_EMPTY {
                     continue;
                 }
-                let offset = vec3<f32>(f32(i), f32(j), f32(k));
-                let dpos = (offset - fx) * dx;
                 let weight = w[i].x * w[j].y * w[k].z;
-                let gv = grid_v[slot].xyz;
-                v = v + weight * gv;
-                // C += 4/dx² w v dposᵀ (outer product: column c = v * dpos[c])
-                let s = 4.0 * inv_dx * inv_dx * weight;
-                c = c + mat3x3<f32>(gv * (s * dpos.x), gv * (s * dpos.y), gv * (s * dpos.z));
+                let dpos = (vec3<f32>(f32(i), f32(j), f32(k)) - fx) * dx;
+                let gv = grid_v[slot].xyz * weight;
+                v = v + gv;
+                // C += (w v) dposᵀ: column c is (w v) * dpos[c]
+                c = c + mat3x3<f32>(gv * dpos.x, gv * dpos.y, gv * dpos.z);
             }
         }
     }
-    let mat_index = material_id[p];
-    let mat = materials[mat_index];
+    c = c * (4.0 * inv_dx * inv_dx);
     let new_x = x.xyz + dt * v;
-    let f_tr = (identity3() + dt * c) * load_mat3(p, 0u);
-    let model = mat.kind.x;
-    let has_state = model == MODEL_NACC || model == MODEL_DRUCKER_PRAGER;
-    var state = 0.0;
-    if has_state {
-        state = plastic[p];
-    }
-    let pl = plasticity(f_tr, state, mat);
-    if has_state {
-        plastic[p] = pl.state;
-    }
-    pos[p] = vec4<f32>(new_x, x.w);
-    vel[p] = vec4<f32>(v, vel[p].w);
-    store_affine(p, c);
-    store_defgrad(p, pl.f);
-    let j = determinant(pl.f);
-    if !is_finite3(new_x) || !is_finite3(v) || !(abs(j) <= 3.0e38) {
+    let lo = params.origin.xyz + vec3<f32>(dx);
+    let hi = params.domain_max.xyz - vec3<f32>(dx);
+    let speed = length(v);
+    if !is_finite3(v) {
         atomicAdd(&stats[STAT_NONFINITE], 1u);
     }
-    atomicMax(&stats[STAT_MAX_SPEED], f32_order_bits(length(v)));
-    atomicMin(&stats[STAT_MIN_J], f32_order_bits(j));
-    atomicMax(&stats[STAT_MAX_J], f32_order_bits(j));
+    atomicMax(&stats[STAT_MAX_SPEED], f32_order_bits(speed));
+    if all(new_x >= lo) && all(new_x <= hi) {
+        pos[p] = vec4<f32>(new_x, x.w);
+        vel[p] = vec4<f32>(v, vel[p].w);
+        store_affine(p, c);
+    } else {
+        // left the domain: frozen where it landed, no longer transferred
+        pos[p] = vec4<f32>(new_x, x.w);
+        vel[p] = vec4<f32>(vec3<f32>(0.0), vel[p].w);
+        store_affine(p, mat3x3<f32>(vec3<f32>(0.0), vec3<f32>(0.0), vec3<f32>(0.0)));
+        material_id[p] = mat_index | INACTIVE;
+    }
 }

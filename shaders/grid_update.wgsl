@@ -4,6 +4,15 @@
 //#include "common.wgsl"
 //#include "atomics.wgsl"
 
+/// Like Rust's f64::signum: +1 for +0.
+fn signum(x: f32) -> f32 {
+    return select(1.0, -1.0, x < 0.0);
+}
+
+fn signum3(v: vec3<f32>) -> vec3<f32> {
+    return vec3<f32>(signum(v.x), signum(v.y), signum(v.z));
+}
+
 /// Signed distance to a collider (negative inside) and its outward normal.
 fn collider_sdf(col: Collider, x: vec3<f32>) -> vec4<f32> {
     switch col.kind.x {
@@ -23,13 +32,13 @@ fn collider_sdf(col: Collider, x: vec3<f32>) -> vec4<f32> {
             let inside = min(max(q.x, max(q.y, q.z)), 0.0);
             var n: vec3<f32>;
             if outside > 0.0 {
-                n = normalize(max(q, vec3<f32>(0.0)) * sign(d));
+                n = normalize(max(q, vec3<f32>(0.0)) * signum3(d));
             } else if q.x >= q.y && q.x >= q.z {
-                n = vec3<f32>(sign(d.x), 0.0, 0.0);
+                n = vec3<f32>(signum(d.x), 0.0, 0.0);
             } else if q.y >= q.z {
-                n = vec3<f32>(0.0, sign(d.y), 0.0);
+                n = vec3<f32>(0.0, signum(d.y), 0.0);
             } else {
-                n = vec3<f32>(0.0, 0.0, sign(d.z));
+                n = vec3<f32>(0.0, 0.0, signum(d.z));
             }
             return vec4<f32>(n, outside + inside);
         }
@@ -80,19 +89,19 @@ fn grid_update(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) n
     let dx = params.origin.w;
     let xi = params.origin.xyz + vec3<f32>(node) * dx;
     let dt = params.gravity_dt.w;
-    var v = vec3<f32>(acc_read(slot, 0u), acc_read(slot, 1u), acc_read(slot, 2u)) / mass;
+    let inv = 1.0 / mass;
+    var v = vec3<f32>(acc_read(slot, 0u), acc_read(slot, 1u), acc_read(slot, 2u)) * inv;
     v = v + dt * params.gravity_dt.xyz;
     for (var c = 0u; c < params.counts.x; c++) {
         let col = params.colliders[c];
         if col.kind.x == COLLIDER_WALLS {
-            // the domain's six walls, `counts.y` nodes thick
-            let thick = params.counts.y;
-            let hi = params.nodes.xyz - vec3<u32>(thick);
+            // the domain's six walls: nodes within two cells of a face, inward normal
+            let band = 2.0 * dx;
             for (var a = 0u; a < 3u; a++) {
                 var n = vec3<f32>(0.0);
-                if node[a] < thick {
+                if xi[a] < params.origin[a] + band {
                     n[a] = 1.0;
-                } else if node[a] >= hi[a] {
+                } else if xi[a] > params.domain_max[a] - band {
                     n[a] = -1.0;
                 } else {
                     continue;

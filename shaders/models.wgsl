@@ -1,131 +1,111 @@
-// Constitutive models: Kirchhoff stress τ = P Fᵀ from the elastic F, and the plastic
-// projections applied to the trial F after each G2P. Per-particle material parameters come from
-// the material table.
+// Constitutive models, per particle, as the CPU's `sim::models::update`: the plastic projection
+// of the trial F (updating the plastic state) and the Kirchhoff stress τ = P Fᵀ. All isotropic,
+// so everything happens on the singular values (F = U Σ Vᵀ, τ = U diag(τ_i) Uᵀ).
 
 //#include "svd3.wgsl"
 //#include "nacc.wgsl"
 
-struct Plastic {
+struct Update {
     f: mat3x3<f32>,
-    state: f32,
+    tau: mat3x3<f32>,
+    j: f32,
+    plastic: f32,
 }
 
 fn identity3() -> mat3x3<f32> {
     return mat3x3<f32>(vec3<f32>(1.0, 0.0, 0.0), vec3<f32>(0.0, 1.0, 0.0), vec3<f32>(0.0, 0.0, 1.0));
 }
 
-/// Kirchhoff stress of the elastic deformation gradient.
-fn kirchhoff(f: mat3x3<f32>, mat: Material) -> mat3x3<f32> {
-    let mu = mat.elastic.x;
-    let lambda = mat.elastic.y;
-    let kappa = mat.elastic.z;
-    let model = mat.kind.x;
-    let j = determinant(f);
-    switch model {
-        case MODEL_NEO_HOOKEAN: {
-            return mu * (f * transpose(f) - identity3()) + lambda * log(max(j, 1.0e-20)) * identity3();
-        }
-        case MODEL_NACC: {
-            // CD-MPM's energy: μ/2 (tr(J^{-2/3} F Fᵀ) - 3) + κ/2 ((J² - 1)/2 - ln J)
-            let b = f * transpose(f);
-            let bbar = pow(max(j, 1.0e-20), -2.0 / 3.0) * b;
-            let tr = bbar[0][0] + bbar[1][1] + bbar[2][2];
-            return mu * (bbar - (tr / 3.0) * identity3()) + 0.5 * kappa * (j * j - 1.0) * identity3();
-        }
-        case MODEL_DRUCKER_PRAGER: {
-            // St. Venant-Kirchhoff on the Hencky strain (Klár et al. 2016)
-            let svd = svd3(f);
-            let sig = max(abs(svd.sigma), vec3<f32>(1.0e-20));
-            let eps = log(sig);
-            let tau_diag = 2.0 * mu * eps + lambda * (eps.x + eps.y + eps.z);
-            return svd.u * diag3(tau_diag) * transpose(svd.u);
-        }
-        case MODEL_FLUID: {
-            // weakly compressible: pressure only
-            return kappa * j * (j - 1.0) * identity3();
-        }
-        default: {
-            // fixed-corotated (jelly) and rigid (very stiff fixed-corotated)
-            let r = polar_rotation(f);
-            return 2.0 * mu * (f - r) * transpose(f) + lambda * (j - 1.0) * j * identity3();
-        }
-    }
+/// U diag(d) Uᵀ
+fn from_principal(u: mat3x3<f32>, d: vec3<f32>) -> mat3x3<f32> {
+    return u * diag3(d) * transpose(u);
 }
 
-/// NACC: trial (p, q) from the elastic F's singular values, return map, compose F back,
-/// harden α ← α + ln(J_tr / J_new).
-fn plastic_nacc(f_tr: mat3x3<f32>, alpha: f32, mat: Material) -> Plastic {
+fn update_nacc(mat: Material, f_tr: mat3x3<f32>, alpha: f32) -> Update {
     let mu = mat.elastic.x;
     let kappa = mat.elastic.z;
-    let beta = mat.nacc.y;
-    let xi = mat.nacc.z;
-    let m = mat.nacc.w;
     let svd = svd3(f_tr);
-    let sig = svd.sigma;
-    let j_tr = sig.x * sig.y * sig.z;
-    let b_hat = sig * sig;
-    let jm23 = pow(max(abs(j_tr), 1.0e-20), -2.0 / 3.0);
-    let bbar = jm23 * b_hat;
-    let tr_bbar = bbar.x + bbar.y + bbar.z;
-    let dev = bbar - vec3<f32>(tr_bbar / 3.0);
-    let s_tr = mu * dev;
-    let q_tr = sqrt(1.5) * length(s_tr);
-    let p_tr = -0.5 * kappa * (j_tr * j_tr - 1.0);
-    let p0 = kappa * sinh(xi * max(-alpha, 0.0));
-    let pr = nacc_project(p_tr, q_tr, p0, beta, m, mat.extra.x, mat.kind.y);
-    if pr.case_ == CASE_ELASTIC {
-        return Plastic(f_tr, alpha);
-    }
-    let j_new = sqrt(max(1.0 - 2.0 * pr.p / kappa, 1.0e-12));
-    var dev_new = vec3<f32>(0.0);
-    if q_tr > 0.0 {
-        dev_new = dev * (pr.q / q_tr);
-    }
-    let bbar_new = max(dev_new + vec3<f32>(tr_bbar / 3.0), vec3<f32>(1.0e-20));
-    let sig_new = pow(j_new, 1.0 / 3.0) * sqrt(bbar_new);
-    let alpha_new = alpha + log(max(j_tr, 1.0e-20) / j_new);
-    return Plastic(compose(svd, sig_new), alpha_new);
-}
-
-/// Drucker-Prager sand on the Hencky strain (Klár et al. 2016), with volume correction in `state`.
-fn plastic_drucker_prager(f_tr: mat3x3<f32>, state: f32, mat: Material) -> Plastic {
-    let mu = mat.elastic.x;
-    let lambda = mat.elastic.y;
-    let friction = mat.extra.y;
-    let svd = svd3(f_tr);
-    let sig = max(abs(svd.sigma), vec3<f32>(1.0e-20));
-    var eps = log(sig);
+    var eps = log(max(svd.sigma, vec3<f32>(SIGMA_MIN)));
     let tr = eps.x + eps.y + eps.z;
-    let eps_hat = eps - vec3<f32>(tr / 3.0);
-    let norm_hat = length(eps_hat);
-    if tr >= 0.0 {
-        // tension: the sand separates, elastic strain goes to zero
-        return Plastic(compose(svd, vec3<f32>(1.0)), state + tr);
+    let j_tr = exp(tr);
+    let dev = eps - vec3<f32>(tr / 3.0);
+    let n = length(dev);
+    let p_tr = 0.5 * kappa * (1.0 - j_tr * j_tr);
+    let q_tr = sqrt(1.5) * 2.0 * mu * n;
+    let p0 = kappa * sinh(mat.nacc.z * max(-alpha, 0.0));
+    let pr = nacc_project(p_tr, q_tr, p0, mat.nacc.y, mat.nacc.w, mat.extra.x, mat.kind.y);
+    var f = f_tr;
+    var alpha_new = alpha;
+    if pr.case_ != CASE_ELASTIC {
+        let j_new = sqrt(max(1.0 - 2.0 * pr.p / kappa, 1.0e-12));
+        alpha_new = alpha + log(j_tr / j_new);
+        let scale = select(0.0, pr.q / q_tr, q_tr > 0.0);
+        eps = dev * scale + vec3<f32>(log(j_new) / 3.0);
+        f = compose(svd, exp(eps));
     }
-    let dgamma = norm_hat + (3.0 * lambda + 2.0 * mu) / (2.0 * mu) * tr * friction;
-    if dgamma <= 0.0 || norm_hat == 0.0 {
-        return Plastic(f_tr, state);
-    }
-    eps = eps - dgamma * eps_hat / norm_hat;
-    return Plastic(compose(svd, exp(eps)), state);
+    let tr2 = eps.x + eps.y + eps.z;
+    let j = exp(tr2);
+    let dev2 = eps - vec3<f32>(tr2 / 3.0);
+    let vol = 0.5 * kappa * (j * j - 1.0);
+    return Update(f, from_principal(svd.u, 2.0 * mu * dev2 + vec3<f32>(vol)), j, alpha_new);
 }
 
-/// Plastic projection of the trial F for models that have one; the rest pass through.
-fn plasticity(f_tr: mat3x3<f32>, state: f32, mat: Material) -> Plastic {
+fn update_drucker_prager(mat: Material, f_tr: mat3x3<f32>, state: f32) -> Update {
+    let mu = mat.elastic.x;
+    let lambda = mat.elastic.y;
+    let svd = svd3(f_tr);
+    var eps = log(max(svd.sigma, vec3<f32>(SIGMA_MIN)));
+    let tr = eps.x + eps.y + eps.z;
+    var state_new = state;
+    if tr >= 0.0 {
+        // tension: sand carries none, the particle returns to the cone's tip
+        state_new = state + tr;
+        eps = vec3<f32>(0.0);
+    } else {
+        let hat = eps - vec3<f32>(tr / 3.0);
+        let n = length(hat);
+        let dg = n + (3.0 * lambda + 2.0 * mu) / (2.0 * mu) * tr * mat.extra.y;
+        if dg > 0.0 && n > 0.0 {
+            eps = eps - hat * (dg / n);
+        }
+    }
+    let sig = exp(eps);
+    let tr2 = eps.x + eps.y + eps.z;
+    let d = 2.0 * mu * eps + vec3<f32>(lambda * tr2);
+    return Update(compose(svd, sig), from_principal(svd.u, d), sig.x * sig.y * sig.z, state_new);
+}
+
+/// Applies the material's plasticity to the trial F and returns the new F, its stress and det.
+fn constitutive_update(mat: Material, f_tr: mat3x3<f32>, plastic: f32) -> Update {
+    let mu = mat.elastic.x;
+    let lambda = mat.elastic.y;
     switch mat.kind.x {
+        case MODEL_FLUID: {
+            // only volume matters; F is reset to J^{1/3} I so no shear stress builds up
+            let j = max(determinant(f_tr), SIGMA_MIN * SIGMA_MIN * SIGMA_MIN);
+            let tau = mat.elastic.z * (j - 1.0) * j;
+            return Update(pow(j, 1.0 / 3.0) * identity3(), tau * identity3(), j, plastic);
+        }
+        case MODEL_NEO_HOOKEAN: {
+            let svd = svd3(f_tr);
+            let s = svd.sigma;
+            let j = max(s.x * s.y * s.z, SIGMA_MIN * SIGMA_MIN * SIGMA_MIN);
+            let d = mu * (s * s - vec3<f32>(1.0)) + vec3<f32>(lambda * log(j));
+            return Update(f_tr, from_principal(svd.u, d), j, plastic);
+        }
         case MODEL_NACC: {
-            return plastic_nacc(f_tr, state, mat);
+            return update_nacc(mat, f_tr, plastic);
         }
         case MODEL_DRUCKER_PRAGER: {
-            return plastic_drucker_prager(f_tr, state, mat);
-        }
-        case MODEL_FLUID: {
-            // keep only the volume change: F = J^{1/3} I
-            let j = determinant(f_tr);
-            return Plastic(pow(max(j, 1.0e-20), 1.0 / 3.0) * identity3(), state);
+            return update_drucker_prager(mat, f_tr, plastic);
         }
         default: {
-            return Plastic(f_tr, state);
+            // fixed-corotated (jelly) and rigid (a very stiff fixed-corotated solid)
+            let svd = svd3(f_tr);
+            let s = svd.sigma;
+            let j = s.x * s.y * s.z;
+            let d = 2.0 * mu * (s - vec3<f32>(1.0)) * s + vec3<f32>(lambda * (j - 1.0) * j);
+            return Update(f_tr, from_principal(svd.u, d), j, plastic);
         }
     }
 }

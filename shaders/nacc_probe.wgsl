@@ -1,12 +1,8 @@
-// Runs the solver's NACC return map on a list of trial states, so tests can compare the GPU's
-// values with the CPU's `nacc::project` (and `yield-map`). Its own bind group: inputs
-// (p_tr, q_tr, p0, beta), (M, k, map, unused) and outputs (p, q, case, y).
+// Runs the NACC return map on a list of trial states, so tests can compare the GPU's values with
+// the CPU's `nacc::project_with` (and `yield-map`). Its own bind group: inputs
+// (p_tr, q_tr, p0, β) and (M, k (negative = ∞), map, unused) per state; outputs (p, q, case, y).
 
 //#include "nacc.wgsl"
-
-const MAP_PSEUDO_CENTER: u32 = 0u;
-const MAP_CENTER: u32 = 1u;
-const MAP_CLOSEST_POINT: u32 = 2u;
 
 @group(0) @binding(0) var<storage, read> probe_in: array<vec4<f32>>;
 @group(0) @binding(1) var<storage, read_write> probe_out: array<vec4<f32>>;

@@ -170,7 +170,7 @@ mod tests {
 
     #[test]
     fn includes_are_pasted_once() {
-        let src = compose("g2p.wgsl", AtomicsMode::Float).expect("compose");
+        let src = compose("p2g.wgsl", AtomicsMode::Float).expect("compose");
         assert_eq!(src.matches("fn svd3(").count(), 1);
         assert!(!src.contains("//#include"));
     }
