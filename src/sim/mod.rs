@@ -9,6 +9,7 @@ pub mod colliders;
 pub mod cpu;
 pub mod error;
 pub mod frames;
+pub mod gpu;
 pub mod models;
 pub mod params;
 pub mod state;
