@@ -7,8 +7,8 @@
 
 pub mod cache;
 pub mod gaussians;
-pub mod render;
 pub mod prepare;
+pub mod render;
 pub mod report;
 pub mod scene;
 pub mod sim;
