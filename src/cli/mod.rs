@@ -4,6 +4,10 @@ use clap::{Parser, Subcommand};
 
 use splatbake::report::progress::ProgressMode;
 
+mod bench;
+mod bench_ply;
+mod convert;
+mod inspect;
 mod plan;
 mod yield_map;
 
@@ -29,6 +33,12 @@ pub struct Cli {
 
 #[derive(Subcommand)]
 pub enum Command {
+    /// Summarise a splat file: count, SH degree, bounds, ranges, NaN/Inf and degenerate Gaussians.
+    Inspect(inspect::Args),
+    /// Convert between splat formats (.ply, .spz, .splat) by extension.
+    Convert(convert::Args),
+    /// Benchmarks (results recorded in BENCHMARKS.md).
+    Bench(bench::Args),
     Plan(plan::Args),
     /// Project NACC trial states with the solver's return map (CSV in, CSV out).
     YieldMap(yield_map::Args),
@@ -44,6 +54,9 @@ pub fn run() -> i32 {
         }
     };
     let result = match cli.command {
+        Command::Inspect(args) => inspect::run(args, cli.progress),
+        Command::Convert(args) => convert::run(args, cli.progress),
+        Command::Bench(args) => bench::run(args, cli.progress),
         Command::Plan(args) => plan::run(args, cli.progress),
         Command::YieldMap(args) => yield_map::run(args, cli.progress),
     };

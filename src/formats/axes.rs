@@ -13,13 +13,14 @@ pub const RDF_RUB_SH_SIGNS: [f32; 15] =
 
 #[inline]
 pub fn flip_yz(p: [f32; 3]) -> [f32; 3] {
-    [p[0], -p[1], -p[2]]
+    // `0 - v` rather than `-v`, so that 0 stays +0 (no "-0.0000" in reports).
+    [p[0], 0.0 - p[1], 0.0 - p[2]]
 }
 
 /// The quaternion `[w, x, y, z]` of `S R S` for `S = diag(1, -1, -1)`.
 #[inline]
 pub fn flip_yz_quat(q: [f32; 4]) -> [f32; 4] {
-    [q[0], q[1], -q[2], -q[3]]
+    [q[0], q[1], 0.0 - q[2], 0.0 - q[3]]
 }
 
 /// Converts a cloud between RDF and RUB in place (the same operation both ways).

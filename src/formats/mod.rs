@@ -18,6 +18,7 @@ pub mod compressed_ply;
 pub mod ply;
 pub mod splat;
 pub mod spz;
+pub mod stats;
 
 use std::io;
 use std::path::{Path, PathBuf};
@@ -138,15 +139,27 @@ pub fn read_cloud_unrepaired(path: &Path) -> Result<Cloud, FormatError> {
     Ok(cloud)
 }
 
+/// Per-format writer settings for [`write_cloud_with`].
+#[derive(Debug, Clone, Default)]
+pub struct WriteOptions {
+    pub ply: ply::PlyWriteOptions,
+    pub spz: spz::SpzWriteOptions,
+}
+
 /// Writes a cloud in the format named by the extension, atomically (temporary + rename), so a
 /// failure never leaves a partial file.
 pub fn write_cloud(path: &Path, cloud: &Cloud) -> Result<(), FormatError> {
+    write_cloud_with(path, cloud, &WriteOptions::default())
+}
+
+/// [`write_cloud`] with explicit per-format settings.
+pub fn write_cloud_with(path: &Path, cloud: &Cloud, opts: &WriteOptions) -> Result<(), FormatError> {
     let format = Format::from_extension(path)?;
     cloud.validate().map_err(|source| FormatError::Cloud { path: path.to_path_buf(), source })?;
     let result = crate::util::atomic::write_atomically(path, |w| -> Result<(), FormatError> {
         match format {
-            Format::Ply => ply::write_ply(w, cloud, &ply::PlyWriteOptions::default()),
-            Format::Spz => spz::write_spz(w, cloud, &spz::SpzWriteOptions::default()),
+            Format::Ply => ply::write_ply(w, cloud, &opts.ply),
+            Format::Spz => spz::write_spz(w, cloud, &opts.spz),
             Format::Splat => splat::write_splat(w, cloud),
         }
     });
