@@ -48,16 +48,32 @@ fn generate(n: usize, degree: u8) -> Cloud {
     c
 }
 
-fn best<T>(repeat: u32, mut f: impl FnMut() -> Result<T>) -> Result<(f64, T)> {
-    let mut best = f64::INFINITY;
+/// User + system CPU seconds of this process so far (on a shared machine wall time mostly
+/// measures the neighbours; CPU time says what the work itself costs).
+fn cpu_seconds() -> f64 {
+    // SAFETY: getrusage only writes into the zeroed struct we pass.
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    if unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) } != 0 {
+        return f64::NAN;
+    }
+    let t = |v: libc::timeval| v.tv_sec as f64 + v.tv_usec as f64 * 1e-6;
+    t(u.ru_utime) + t(u.ru_stime)
+}
+
+/// Best wall time of `repeat` runs, the CPU seconds of that run, and its result.
+fn best<T>(repeat: u32, mut f: impl FnMut() -> Result<T>) -> Result<(f64, f64, T)> {
+    let mut best = (f64::INFINITY, f64::NAN);
     let mut last = None;
     for _ in 0..repeat.max(1) {
-        let t = Instant::now();
+        let (t, c) = (Instant::now(), cpu_seconds());
         let v = f()?;
-        best = best.min(t.elapsed().as_secs_f64());
+        let wall = t.elapsed().as_secs_f64();
+        if wall < best.0 {
+            best = (wall, cpu_seconds() - c);
+        }
         last = Some(v);
     }
-    Ok((best, last.context("no repetition ran")?))
+    Ok((best.0, best.1, last.context("no repetition ran")?))
 }
 
 pub fn run(args: Args, progress: ProgressMode) -> Result<()> {
@@ -65,14 +81,14 @@ pub fn run(args: Args, progress: ProgressMode) -> Result<()> {
     let cloud = generate(args.splats, args.sh);
     p.set(1, "generated");
     let opts = ply::PlyWriteOptions::default();
-    let (encode_s, bytes) = best(args.repeat, || {
-        let mut out = Vec::new();
+    let (encode_s, encode_cpu, bytes) = best(args.repeat, || {
+        let mut out = Vec::with_capacity(64 + cloud.len() * (14 + cloud.sh_rest_per_channel() * 3) * 4 + 1024);
         ply::write_ply(&mut out, &cloud, &opts)?;
         Ok(out)
     })?;
     p.set(2, "encoded");
     let path_label = std::path::Path::new("bench.ply");
-    let (decode_s, decoded) = best(args.repeat, || Ok(ply::read_ply_bytes(path_label, &bytes)?))?;
+    let (decode_s, decode_cpu, decoded) = best(args.repeat, || Ok(ply::read_ply_bytes(path_label, &bytes)?))?;
     anyhow::ensure!(decoded.len() == cloud.len(), "decoded {} of {} Gaussians", decoded.len(), cloud.len());
     p.set(3, "decoded");
     let dir = match &args.dir {
@@ -80,9 +96,9 @@ pub fn run(args: Args, progress: ProgressMode) -> Result<()> {
         None => tempfile::tempdir()?,
     };
     let file = dir.path().join("bench.ply");
-    let (write_s, ()) = best(args.repeat, || Ok(formats::write_cloud(&file, &cloud)?))?;
+    let (write_s, write_cpu, ()) = best(args.repeat, || Ok(formats::write_cloud(&file, &cloud)?))?;
     p.set(4, "written");
-    let (read_s, read_back) = best(args.repeat, || Ok(formats::read_cloud(&file)?))?;
+    let (read_s, read_cpu, read_back) = best(args.repeat, || Ok(formats::read_cloud(&file)?))?;
     anyhow::ensure!(read_back.len() == cloud.len(), "read {} of {} Gaussians", read_back.len(), cloud.len());
     p.finish("done");
     let gb = bytes.len() as f64 / 1e9;
@@ -100,6 +116,10 @@ pub fn run(args: Args, progress: ProgressMode) -> Result<()> {
         "decode_s": decode_s,
         "file_write_s": write_s,
         "file_read_s": read_s,
+        "encode_cpu_s": encode_cpu,
+        "decode_cpu_s": decode_cpu,
+        "file_write_cpu_s": write_cpu,
+        "file_read_cpu_s": read_cpu,
     });
     if args.json {
         println!("{result}");
@@ -111,10 +131,14 @@ pub fn run(args: Args, progress: ProgressMode) -> Result<()> {
             gb * 1e3,
             args.repeat
         );
-        println!("  encode (memory)  {:.3} s  {:.2} GB/s", encode_s, gb / encode_s);
-        println!("  decode (memory)  {:.3} s  {:.2} GB/s", decode_s, gb / decode_s);
-        println!("  write (file)     {:.3} s  {:.2} GB/s", write_s, gb / write_s);
-        println!("  read (file)      {:.3} s  {:.2} GB/s", read_s, gb / read_s);
+        for (name, wall, cpu) in [
+            ("encode (memory)", encode_s, encode_cpu),
+            ("decode (memory)", decode_s, decode_cpu),
+            ("write (file)   ", write_s, write_cpu),
+            ("read (file)    ", read_s, read_cpu),
+        ] {
+            println!("  {name}  {wall:.3} s wall  {:.2} GB/s   ({cpu:.3} CPU-s)", gb / wall);
+        }
     }
     Ok(())
 }
