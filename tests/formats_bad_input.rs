@@ -341,7 +341,7 @@ fn missing_input_and_unknown_output_fail_without_output() {
     let stderr = String::from_utf8_lossy(&run.stderr);
     assert_eq!(run.status.code(), Some(1), "{stderr}");
     assert!(stderr.contains("out.xyz") && stderr.contains("unknown splat format"), "{stderr}");
-    assert_eq!(leftovers(dir.path(), &[good.clone()]), Vec::<String>::new());
+    assert_eq!(leftovers(dir.path(), std::slice::from_ref(&good)), Vec::<String>::new());
     // Into a folder that does not exist.
     let run =
         common::splatbake().arg("convert").arg(&good).arg("-o").arg(dir.path().join("no/such/dir/o.ply")).output();
