@@ -402,3 +402,54 @@ fn malformed_scene_files_fail_with_located_errors() {
     }
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
+
+/// Random corruption (flipped bytes, truncation, spliced headers) of valid files of every
+/// format must give `Ok` or `Err`, never a panic or a huge allocation.
+#[test]
+fn random_corruption_never_panics() {
+    let real = common::real_fixtures().join("splats");
+    let compressed = std::fs::read(real.join("guitar.compressed.ply")).unwrap();
+    let base = cloud(40, 2);
+    let seeds: Vec<(&str, Vec<u8>)> = vec![
+        ("a.ply", ply_bytes(&base, ply::PlyEncoding::BinaryLittleEndian)),
+        ("b.ply", ply_bytes(&base, ply::PlyEncoding::BinaryBigEndian)),
+        ("c.ply", ply_bytes(&cloud(5, 1), ply::PlyEncoding::Ascii)),
+        ("d.ply", compressed[..20_000.min(compressed.len())].to_vec()),
+        ("e.spz", spz_bytes(&base, 3)),
+        ("f.spz", gunzip(&spz_bytes(&base, 2))),
+        ("g.spz", spz_bytes(&base, 4)),
+    ];
+    let mut state = 0x9E37_79B9_7F4A_7C15u64;
+    let mut next = move || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        state
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let mut outcomes = [0usize; 2];
+    for (name, bytes) in &seeds {
+        let path = dir.path().join(name);
+        for _ in 0..100 {
+            let mut b = bytes.clone();
+            match next() % 3 {
+                0 => {
+                    for _ in 0..1 + next() % 8 {
+                        let i = (next() as usize) % b.len();
+                        b[i] = next() as u8;
+                    }
+                }
+                1 => b.truncate((next() as usize) % b.len()),
+                _ => {
+                    // Corrupt within the first 64 bytes, where headers and counts live.
+                    let i = (next() as usize) % b.len().min(64);
+                    b[i] = b[i].wrapping_add(1 + (next() % 9) as u8);
+                }
+            }
+            std::fs::write(&path, &b).unwrap();
+            outcomes[splatbake::formats::read_cloud_unrepaired(&path).is_ok() as usize] += 1;
+        }
+    }
+    // Both outcomes occur: corruption in value bytes still reads, in structure it errors.
+    assert!(outcomes[0] > 0 && outcomes[1] > 0, "{outcomes:?}");
+}
