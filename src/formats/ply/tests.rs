@@ -114,3 +114,52 @@ fn truncated_and_lying_headers_are_errors() {
     let e = read_ply_bytes(Path::new("big.ply"), text.as_bytes()).unwrap_err().to_string();
     assert!(e.contains("1000000000000"), "{e}");
 }
+
+/// A hand-built binary PLY: optional list element first, vertex with doubles and a uchar extra.
+fn mixed_types_ply(list_first: bool, big_endian: bool) -> Vec<u8> {
+    let names = ["x", "y", "z", "f_dc_0", "f_dc_1", "f_dc_2", "opacity", "scale_0", "scale_1", "scale_2"];
+    let mut head = format!("ply\nformat binary_{}_endian 1.0\n", if big_endian { "big" } else { "little" });
+    if list_first {
+        head += "element face 2\nproperty list uchar int vertex_indices\n";
+    }
+    head += "element vertex 2\n";
+    for n in names {
+        head += &format!("property double {n}\n");
+    }
+    head += "property float rot_0\nproperty float rot_1\nproperty float rot_2\nproperty float rot_3\n";
+    head += "property uchar red\nend_header\n";
+    let mut b = head.into_bytes();
+    if list_first {
+        for f in 0..2i32 {
+            b.push(3);
+            for v in [f, f + 1, f + 2] {
+                b.extend_from_slice(&if big_endian { v.to_be_bytes() } else { v.to_le_bytes() });
+            }
+        }
+    }
+    for i in 0..2 {
+        for k in 0..names.len() {
+            let v = (i * 10 + k) as f64 * 0.5 - 3.0;
+            b.extend_from_slice(&if big_endian { v.to_be_bytes() } else { v.to_le_bytes() });
+        }
+        for q in [2.0f32, 0.0, 0.0, 0.0] {
+            b.extend_from_slice(&if big_endian { q.to_be_bytes() } else { q.to_le_bytes() });
+        }
+        b.push(200 + i as u8);
+    }
+    b
+}
+
+#[test]
+fn other_scalar_types_and_leading_list_elements_read() {
+    for (list_first, big) in [(false, false), (false, true), (true, false), (true, true)] {
+        let c = read_ply_bytes(Path::new("mixed.ply"), &mixed_types_ply(list_first, big)).unwrap();
+        assert_eq!(c.len(), 2);
+        assert_eq!(c.positions[1], [2.0, 2.5, 3.0]);
+        assert!((c.opacities[0] - crate::formats::activate_opacity(0.0)).abs() < 1e-7);
+        assert!((c.scales[0][0] - 0.5f32.exp()).abs() < 1e-6);
+        assert_eq!(c.rotations[0], [1.0, 0.0, 0.0, 0.0]);
+        let red = c.extras.iter().find(|e| e.name == "red").unwrap();
+        assert_eq!(red.values, vec![200.0, 201.0], "list_first {list_first} big {big}");
+    }
+}
