@@ -60,7 +60,8 @@ pub(crate) fn config(dx: f32, materials: Vec<MaterialParams>, gravity: [f32; 3])
 
 #[test]
 fn free_fall_matches_the_parabola() {
-    let cfg = config(0.05, vec![material(ModelKind::FixedCorotated, 1e4, 0.3, 1000.0)], [0.0, 0.0, -9.81]);
+    let mut cfg = config(0.05, vec![material(ModelKind::FixedCorotated, 1e4, 0.3, 1000.0)], [0.0, 0.0, -9.81]);
+    cfg.fixed_substep = Some(1e-3);
     let setup = cube([0.5, 0.5, 0.8], 6, 0.05, 0);
     let z0: f64 = setup.positions.iter().map(|p| p[2] as f64).sum::<f64>() / setup.len() as f64;
     let mut s = CpuSolver::new(cfg, setup).unwrap_or_else(|e| panic!("{e}"));
@@ -72,8 +73,11 @@ fn free_fall_matches_the_parabola() {
     assert!((t - 0.2).abs() < 1e-9, "time {t}");
     let z: f64 = last.positions.iter().map(|p| p[2] as f64).sum::<f64>() / last.positions.len() as f64;
     let expect = z0 - 0.5 * 9.81 * t * t;
-    // Symplectic Euler: error of order g t dt; the body stays undeformed.
-    assert!((z - expect).abs() < 2e-3, "z {z} vs {expect}");
+    // Symplectic Euler lands ½ g t dt below the parabola (first order in dt); nothing else may add error.
+    let dt = 1e-3;
+    assert_eq!(last.diagnostics.substeps, 20);
+    let lag = 0.5 * 9.81 * t * dt;
+    assert!((z - (expect - lag)).abs() < 0.1 * lag, "z {z} vs {expect} - {lag}");
     let vz: f64 = last.velocities.iter().map(|v| v[2] as f64).sum::<f64>() / last.velocities.len() as f64;
     assert!((vz + 9.81 * t).abs() < 1e-3, "vz {vz}");
     assert!(last.diagnostics.max_j < 1.001 && last.diagnostics.min_j > 0.999);
