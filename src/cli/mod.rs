@@ -4,6 +4,7 @@ use clap::{Parser, Subcommand};
 
 use splatbake::report::progress::ProgressMode;
 
+mod bench;
 mod plan;
 mod yield_map;
 
@@ -30,6 +31,8 @@ pub struct Cli {
 #[derive(Subcommand)]
 pub enum Command {
     Plan(plan::Args),
+    /// Benchmarks (`bench mpm`: the solver on the peers' reference jelly cube).
+    Bench(bench::Args),
     /// Project NACC trial states with the solver's return map (CSV in, CSV out).
     YieldMap(yield_map::Args),
 }
@@ -45,6 +48,7 @@ pub fn run() -> i32 {
     };
     let result = match cli.command {
         Command::Plan(args) => plan::run(args, cli.progress),
+        Command::Bench(args) => bench::run(args, cli.progress),
         Command::YieldMap(args) => yield_map::run(args, cli.progress),
     };
     match result {

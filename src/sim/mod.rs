@@ -5,6 +5,7 @@
 //! resolved scene, [`state::Particles`] the plain-data state both backends share, and
 //! [`models`] the constitutive math (pure functions, so the GPU parity tests can call them).
 
+pub mod bench;
 pub mod colliders;
 pub mod cpu;
 pub mod error;

@@ -426,10 +426,31 @@ impl SimConfig {
         if wave > 0.0 {
             dt = dt.min(cfl * dx / wave);
         }
-        if max_speed > 0.0 {
-            dt = dt.min(cfl * dx / max_speed);
+        // A kinematic collider must not cross more than a CFL fraction of a cell per substep either.
+        let fastest = max_speed.max(self.max_collider_speed());
+        if fastest > 0.0 {
+            dt = dt.min(cfl * dx / fastest);
         }
         dt
+    }
+
+    /// Largest speed any kinematic collider reaches on its path.
+    pub fn max_collider_speed(&self) -> f64 {
+        let norm = |v: [f64; 3]| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+        self.colliders
+            .iter()
+            .map(|c| match &c.motion {
+                Motion::Static => 0.0,
+                Motion::Constant { velocity } => norm(velocity.map(|x| x as f64)),
+                Motion::Keyframes(k) => k
+                    .windows(2)
+                    .map(|w| {
+                        let s = 1.0 / (w[1][0] - w[0][0]) as f64;
+                        norm([1, 2, 3].map(|a| (w[1][a] - w[0][a]) as f64 * s))
+                    })
+                    .fold(0.0, f64::max),
+            })
+            .fold(0.0, f64::max)
     }
 
     pub fn frame_duration(&self) -> f64 {

@@ -132,6 +132,14 @@ impl CpuSolver {
         self.p.active.iter().filter(|&&a| a == 0).count()
     }
 
+    /// Runs `count` substeps of exactly `dt` outside the frame loop (benchmarks, studies).
+    pub fn run_substeps(&mut self, dt: f64, count: u32) -> Result<(), SimError> {
+        for i in 0..count {
+            self.substep(dt, i)?;
+        }
+        Ok(())
+    }
+
     /// The substep the next step will take.
     pub fn next_substep(&self) -> f64 {
         match self.config.fixed_substep {
@@ -262,6 +270,7 @@ impl CpuSolver {
                 models::energy_density(mat, &Matrix3::from_row_slice(&self.p.f[i])) * self.p.volume0[i] as f64
             })
             .collect();
+        let d_quadratic = 0.25 * (self.config.dx as f64).powi(2);
         let mut e = Energies { min_j: f32::INFINITY, max_j: f32::NEG_INFINITY, ..Default::default() };
         for i in 0..self.p.len() {
             let m = self.p.mass[i] as f64;
@@ -279,6 +288,12 @@ impl CpuSolver {
             e.angular_momentum[0] += m * (x[1] * v[2] - x[2] * v[1]);
             e.angular_momentum[1] += m * (x[2] * v[0] - x[0] * v[2]);
             e.angular_momentum[2] += m * (x[0] * v[1] - x[1] * v[0]);
+            // APIC's affine part carries spin: L_a += m D ε_abc C_cb with D = dx²/4 (quadratic).
+            let c = self.p.c[i].map(|c| c as f64);
+            let md = m * d_quadratic;
+            e.angular_momentum[0] += md * (c[7] - c[5]);
+            e.angular_momentum[1] += md * (c[2] - c[6]);
+            e.angular_momentum[2] += md * (c[3] - c[1]);
             let j = Matrix3::from_row_slice(&self.p.f[i]).determinant();
             e.min_j = e.min_j.min(j);
             e.max_j = e.max_j.max(j);

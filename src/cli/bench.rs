@@ -1,0 +1,120 @@
+use std::time::Instant;
+
+use anyhow::{bail, Result};
+
+use splatbake::report::progress::ProgressMode;
+use splatbake::scene::BackendKind;
+use splatbake::sim::{bench, cpu::CpuSolver};
+
+/// Benchmarks.
+#[derive(clap::Args)]
+pub struct Args {
+    #[command(subcommand)]
+    pub what: What,
+}
+
+#[derive(clap::Subcommand)]
+pub enum What {
+    /// The MPM solver on the peers' reference jelly cube (shared/bench/peers/README.md).
+    #[command(after_help = "Examples:\n  splatbake bench mpm --particles 100000 --substeps 100 --json")]
+    Mpm(MpmArgs),
+}
+
+#[derive(clap::Args)]
+pub struct MpmArgs {
+    /// Target particle count (a cube of round(∛N)³ particles).
+    #[arg(long, default_value_t = 100_000)]
+    pub particles: usize,
+    #[arg(long, default_value_t = 100)]
+    pub substeps: u32,
+    #[arg(long, value_enum, default_value_t = Backend::Cpu)]
+    pub backend: Backend,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Timed repetitions; the median is reported.
+    #[arg(long, default_value_t = 3)]
+    pub runs: u32,
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+pub enum Backend {
+    Cpu,
+    Gpu,
+}
+
+pub fn run(args: Args, _progress: ProgressMode) -> Result<()> {
+    match args.what {
+        What::Mpm(a) => mpm(a),
+    }
+}
+
+fn mpm(a: MpmArgs) -> Result<()> {
+    if let Backend::Gpu = a.backend {
+        let (config, setup) = bench::jelly_cube(a.particles, 0)?;
+        splatbake::sim::new_backend(BackendKind::Gpu, config, setup)?;
+        bail!("gpu bench is not wired yet");
+    }
+    if a.runs == 0 || a.substeps == 0 {
+        bail!("--runs and --substeps must be ≥ 1");
+    }
+    let pool = {
+        let mut b = rayon::ThreadPoolBuilder::new();
+        if let Some(t) = a.threads {
+            b = b.num_threads(t);
+        }
+        b.build()?
+    };
+    pool.install(|| -> Result<()> {
+        let mut rates = Vec::new();
+        let mut walls = Vec::new();
+        let mut mean = [0.0f64; 3];
+        let mut n = 0;
+        for _ in 0..a.runs {
+            let (config, setup) = bench::jelly_cube(a.particles, 0)?;
+            n = setup.len();
+            let mut solver = CpuSolver::new(config, setup)?;
+            // One untimed substep warms caches and allocates the grid, like the peers' JIT warm-up.
+            solver.run_substeps(bench::DT, 1)?;
+            let t0 = Instant::now();
+            solver.run_substeps(bench::DT, a.substeps)?;
+            let wall = t0.elapsed().as_secs_f64();
+            walls.push(wall);
+            rates.push(n as f64 * a.substeps as f64 / wall);
+            let x = &solver.particles().x;
+            mean = [0, 1, 2].map(|c| x.iter().map(|p| p[c] as f64).sum::<f64>() / x.len() as f64);
+        }
+        let mut sorted = rates.clone();
+        sorted.sort_by(f64::total_cmp);
+        let median = sorted[sorted.len() / 2];
+        let threads = rayon::current_num_threads();
+        // Bytes the particle state moves per substep (read + write of x, v, F, C; reads of the rest).
+        let bytes_per_particle = 2.0 * (12.0 + 12.0 + 36.0 + 36.0) + 4.0 * 4.0 + 4.0;
+        if a.json {
+            let j = serde_json::json!({
+                "backend": format!("cpu ({threads} threads)"),
+                "particles": n,
+                "substeps": a.substeps,
+                "runs": a.runs,
+                "threads": threads,
+                "particle_substeps_per_s": median.round(),
+                "all_particle_substeps_per_s": rates.iter().map(|r| r.round()).collect::<Vec<_>>(),
+                "wall_s": walls,
+                "mean_position": mean,
+                "particle_state_gb_per_s": median * bytes_per_particle / 1e9,
+            });
+            println!("{j}");
+        } else {
+            println!(
+                "cpu ({threads} threads): {n} particles × {} substeps: {:.3} M particle-substeps/s (median of {}), mean position {:?}",
+                a.substeps,
+                median / 1e6,
+                a.runs,
+                mean
+            );
+        }
+        Ok(())
+    })
+}
