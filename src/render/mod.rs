@@ -2,6 +2,9 @@
 //! PCA normals per frame, Blinn-Phong relighting with splatted shadow maps (paper §3.3, eq. 12),
 //! and PNG/EXR image sequences.
 
+// `!(x > 0.0)` is deliberate: it rejects NaN as well; per-channel index loops read as the maths.
+#![allow(clippy::neg_cmp_op_on_partial_ord, clippy::nonminimal_bool, clippy::needless_range_loop)]
+
 pub mod camera;
 pub mod images;
 pub mod normals;

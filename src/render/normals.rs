@@ -98,6 +98,9 @@ pub fn estimate_normals_with(cloud: &Cloud, opts: &NormalOptions) -> NormalEstim
     let k = opts.k.clamp(3, 64).min(n);
     let k_nz = NonZeroUsize::new(k).unwrap_or(NonZeroUsize::MIN);
     let two = NonZeroUsize::new(2.min(n)).unwrap_or(NonZeroUsize::MIN);
+    // Extra candidates so neighbours tied with the k-th (lattice-filled interiors) all count;
+    // an arbitrary pick among ties would tilt the plane.
+    let k_ties = NonZeroUsize::new((k + k / 2).min(n)).unwrap_or(NonZeroUsize::MIN);
 
     // Spacing statistics from a strided sample (cheap, deterministic).
     let stride = (n / 20_000).max(1);
@@ -139,9 +142,13 @@ pub fn estimate_normals_with(cloud: &Cloud, opts: &NormalOptions) -> NormalEstim
                 let rot = cloud.rotations.get(i).copied().unwrap_or([1.0, 0.0, 0.0, 0.0]);
                 Local { normal: shortest_axis(scale, rot), cue: 0.0, fallback: true }
             };
-            let nn = tree.nearest_n::<SquaredEuclidean>(&p, k_nz);
-            let near: Vec<[f32; 3]> =
-                nn.iter().filter(|x| x.distance <= max_d2).map(|x| positions[x.item as usize]).collect();
+            let nn = tree.nearest_n::<SquaredEuclidean>(&p, k_ties);
+            let kth = nn.get(k - 1).map_or(f32::INFINITY, |x| x.distance * (1.0 + 1e-4) + 1e-12);
+            let near: Vec<[f32; 3]> = nn
+                .iter()
+                .filter(|x| x.distance <= max_d2 && x.distance <= kth)
+                .map(|x| positions[x.item as usize])
+                .collect();
             if near.len() < opts.min_neighbours.max(3) {
                 return fallback();
             }
