@@ -6,12 +6,14 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord, clippy::nonminimal_bool, clippy::needless_range_loop)]
 
 pub mod camera;
+pub mod frame;
 pub mod images;
 pub mod normals;
 pub mod raster;
 pub mod relight;
 
 pub use camera::{Axis, Camera, Projection};
+pub use frame::{render_frame, Lighting, RenderedFrame};
 pub use raster::{rasterize, rasterize_backward, Image, RenderOptions};
 
 use std::path::PathBuf;
