@@ -6,6 +6,7 @@
 //! (the scene file and its plan) and recorded by `report`.
 
 pub mod cache;
+pub mod formats;
 pub mod gaussians;
 pub mod prepare;
 pub mod render;
