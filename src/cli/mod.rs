@@ -5,6 +5,7 @@ use clap::{Parser, Subcommand};
 use splatbake::report::progress::ProgressMode;
 
 mod plan;
+mod render;
 mod yield_map;
 
 /// Exit code for a failed run (bad input, unstable simulation, missing tool).
@@ -32,6 +33,8 @@ pub enum Command {
     Plan(plan::Args),
     /// Project NACC trial states with the solver's return map (CSV in, CSV out).
     YieldMap(yield_map::Args),
+    /// Render splats (a PLY or a cache folder) to relit PNG/EXR sequences.
+    Render(render::Args),
 }
 
 pub fn run() -> i32 {
@@ -45,6 +48,7 @@ pub fn run() -> i32 {
     };
     let result = match cli.command {
         Command::Plan(args) => plan::run(args, cli.progress),
+        Command::Render(args) => render::run(args, cli.progress),
         Command::YieldMap(args) => yield_map::run(args, cli.progress),
     };
     match result {
