@@ -9,6 +9,7 @@ mod bench_ply;
 mod convert;
 mod inspect;
 mod plan;
+mod render;
 mod yield_map;
 
 /// Exit code for a failed run (bad input, unstable simulation, missing tool).
@@ -42,6 +43,8 @@ pub enum Command {
     Plan(plan::Args),
     /// Project NACC trial states with the solver's return map (CSV in, CSV out).
     YieldMap(yield_map::Args),
+    /// Render splats (a PLY or a cache folder) to relit PNG/EXR sequences.
+    Render(render::Args),
 }
 
 pub fn run() -> i32 {
@@ -58,6 +61,7 @@ pub fn run() -> i32 {
         Command::Convert(args) => convert::run(args, cli.progress),
         Command::Bench(args) => bench::run(args, cli.progress),
         Command::Plan(args) => plan::run(args, cli.progress),
+        Command::Render(args) => render::run(args, cli.progress),
         Command::YieldMap(args) => yield_map::run(args, cli.progress),
     };
     match result {
