@@ -5,6 +5,7 @@
 //! `formats` → `gaussians::Cloud` → `prepare` → `sim` → `render` → `cache`, steered by `scene`
 //! (the scene file and its plan) and recorded by `report`.
 
+pub mod bake;
 pub mod cache;
 pub mod gaussians;
 pub mod prepare;

@@ -4,6 +4,8 @@ use clap::{Parser, Subcommand};
 
 use splatbake::report::progress::ProgressMode;
 
+mod bake;
+mod demo;
 mod plan;
 
 /// Exit code for a failed run (bad input, unstable simulation, missing tool).
@@ -29,6 +31,8 @@ pub struct Cli {
 #[derive(Subcommand)]
 pub enum Command {
     Plan(plan::Args),
+    Bake(bake::Args),
+    Demo(demo::Args),
 }
 
 pub fn run() -> i32 {
@@ -42,6 +46,8 @@ pub fn run() -> i32 {
     };
     let result = match cli.command {
         Command::Plan(args) => plan::run(args, cli.progress),
+        Command::Bake(args) => bake::run(args, cli.progress),
+        Command::Demo(args) => demo::run(args, cli.progress),
     };
     match result {
         Ok(()) => 0,

@@ -1,0 +1,101 @@
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+use anyhow::{Context, Result};
+
+use splatbake::bake::{bake, BakeOptions, Report, UsdPolicy};
+use splatbake::report::progress::ProgressMode;
+use splatbake::scene::{load_scene, BackendKind};
+
+/// Bake a scene's dynamics into per-frame splat caches (PLY sequence, MCAP, OpenVDB, USD) and a run report.
+#[derive(clap::Args)]
+#[command(after_help = "Examples:\n  splatbake bake fixtures/jelly.toml -o out/jelly\n  \
+                  splatbake bake fixtures/sand_castle.toml --frames 0..6\n  \
+                  splatbake bake fixtures/jelly.toml -o out/jelly --resume")]
+pub struct Args {
+    /// The scene file (TOML; schema in docs/scene.md).
+    pub scene: PathBuf,
+    /// Output folder (default: `bake_<scene name>` in the current folder).
+    #[arg(short, long)]
+    pub output: Option<PathBuf>,
+    /// Solver backend; overrides the scene's `simulation.backend`.
+    #[arg(long, value_enum)]
+    pub backend: Option<Backend>,
+    /// Frames to write, `A..B` (B exclusive; frame 0 is the rest state).
+    #[arg(long, value_parser = parse_range)]
+    pub frames: Option<(u32, u32)>,
+    /// Continue an interrupted bake in the same output folder from its last complete frame.
+    #[arg(long)]
+    pub resume: bool,
+    /// Python with usd-core for USD output (default: $SPLATBAKE_PYTHON, else python3).
+    #[arg(long)]
+    pub python: Option<PathBuf>,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+pub enum Backend {
+    Cpu,
+    Gpu,
+}
+
+impl From<Backend> for BackendKind {
+    fn from(b: Backend) -> Self {
+        match b {
+            Backend::Cpu => BackendKind::Cpu,
+            Backend::Gpu => BackendKind::Gpu,
+        }
+    }
+}
+
+fn parse_range(s: &str) -> Result<(u32, u32), String> {
+    let (a, b) = s.split_once("..").ok_or_else(|| format!("`{s}`: expected A..B, e.g. 0..12"))?;
+    let a = a.trim().parse::<u32>().map_err(|e| format!("`{a}`: {e}"))?;
+    let b = b.trim().parse::<u32>().map_err(|e| format!("`{b}`: {e}"))?;
+    Ok((a, b))
+}
+
+/// A SIGINT flag: the bake stops after the current frame and finalises the MCAP.
+pub fn interrupt_flag() -> Arc<AtomicBool> {
+    let flag = Arc::new(AtomicBool::new(false));
+    let f = flag.clone();
+    // A second handler cannot be installed; the flag then simply never trips.
+    let _ = ctrlc::set_handler(move || f.store(true, Ordering::SeqCst));
+    flag
+}
+
+pub fn print_summary(report: &Report, out: &std::path::Path) {
+    eprintln!(
+        "baked {} particles, frames {}..{} on {} in {}",
+        report.particles,
+        report.frames_written.0,
+        report.frames_written.1,
+        report.backend,
+        out.display()
+    );
+}
+
+pub fn run(args: Args, progress: ProgressMode) -> Result<()> {
+    let scene = load_scene(&args.scene)?;
+    let out = args.output.clone().unwrap_or_else(|| {
+        let stem = args.scene.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "scene".into());
+        PathBuf::from(format!("bake_{stem}"))
+    });
+    std::fs::create_dir_all(&out).with_context(|| format!("{}: cannot create the output folder", out.display()))?;
+    let opts = BakeOptions {
+        out_dir: out.clone(),
+        backend: args.backend.map(Into::into),
+        frames: args.frames,
+        resume: args.resume,
+        progress,
+        python: args.python,
+        usd_policy: UsdPolicy::Require,
+        interrupt: interrupt_flag(),
+    };
+    let report = bake(&scene, &args.scene, &opts)?;
+    print_summary(&report, &out);
+    if progress != ProgressMode::Json {
+        println!("{}", out.join("report.txt").display());
+    }
+    Ok(())
+}

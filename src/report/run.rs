@@ -1,0 +1,152 @@
+//! The run report: `report.json` (everything), `report.txt` (a short summary for people), and
+//! `energy.png` / `momentum.png` curves. plotters has no fonts in this build, so the PNGs are
+//! plain curves on a white background — axes and legend are described in `report.txt`.
+
+use std::path::Path;
+
+use plotters::prelude::*;
+
+use crate::bake::{BakeError, Report};
+use crate::sim::frames::FrameDiagnostics;
+
+const W: u32 = 640;
+const H: u32 = 360;
+
+/// Draws each series (x = frame) scaled to a shared y range; returns that range.
+fn plot(path: &Path, series: &[(RGBColor, Vec<f64>)]) -> Result<(f64, f64), String> {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for (_, ys) in series {
+        for &y in ys.iter().filter(|y| y.is_finite()) {
+            lo = lo.min(y);
+            hi = hi.max(y);
+        }
+    }
+    if !lo.is_finite() {
+        lo = 0.0;
+        hi = 1.0;
+    }
+    if hi - lo < 1e-12 {
+        hi = lo + 1.0;
+    }
+    let root = BitMapBackend::new(path, (W, H)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| e.to_string())?;
+    let margin = 20.0;
+    let to_px = |i: usize, n: usize, y: f64| {
+        let x = margin + (W as f64 - 2.0 * margin) * i as f64 / (n.max(2) - 1) as f64;
+        let v = H as f64 - margin - (H as f64 - 2.0 * margin) * (y - lo) / (hi - lo);
+        (x as i32, v as i32)
+    };
+    // Axes: bottom and left edges, and the zero line when it is in range.
+    let axis = BLACK.stroke_width(1);
+    root.draw(&PathElement::new(vec![(20, (H - 20) as i32), ((W - 20) as i32, (H - 20) as i32)], axis))
+        .map_err(|e| e.to_string())?;
+    root.draw(&PathElement::new(vec![(20, 20), (20, (H - 20) as i32)], axis)).map_err(|e| e.to_string())?;
+    if lo < 0.0 && hi > 0.0 {
+        let (_, y0) = to_px(0, 2, 0.0);
+        root.draw(&PathElement::new(vec![(20, y0), ((W - 20) as i32, y0)], RGBColor(180, 180, 180).stroke_width(1)))
+            .map_err(|e| e.to_string())?;
+    }
+    for (color, ys) in series {
+        let pts: Vec<(i32, i32)> = ys.iter().enumerate().map(|(i, &y)| to_px(i, ys.len(), y)).collect();
+        root.draw(&PathElement::new(pts, color.stroke_width(2))).map_err(|e| e.to_string())?;
+    }
+    root.present().map_err(|e| e.to_string())?;
+    Ok((lo, hi))
+}
+
+fn curves(path: &Path, series: &[(RGBColor, Vec<f64>)]) -> Result<(f64, f64), BakeError> {
+    // Draw to a temporary name, then rename, like every other output.
+    let tmp = path.with_extension("tmp.png");
+    let range =
+        plot(&tmp, series).map_err(|m| BakeError::Io { path: path.to_path_buf(), source: std::io::Error::other(m) })?;
+    std::fs::rename(&tmp, path).map_err(|source| BakeError::Io { path: path.to_path_buf(), source })?;
+    Ok(range)
+}
+
+/// Writes report.json, report.txt, energy.png and momentum.png into `out`.
+pub fn write_report(out: &Path, report: &Report, total_s: f64) -> Result<(), BakeError> {
+    let d: &[FrameDiagnostics] = &report.diagnostics;
+    let pick = |f: &dyn Fn(&FrameDiagnostics) -> f64| d.iter().map(f).collect::<Vec<_>>();
+    let energy_range = curves(
+        &out.join("energy.png"),
+        &[
+            (RGBColor(220, 50, 40), pick(&|x| x.kinetic_energy)),
+            (RGBColor(40, 110, 220), pick(&|x| x.potential_energy)),
+            (RGBColor(40, 160, 60), pick(&|x| x.elastic_energy)),
+            (BLACK, pick(&|x| x.kinetic_energy + x.potential_energy + x.elastic_energy)),
+        ],
+    )?;
+    let momentum_range = curves(
+        &out.join("momentum.png"),
+        &[
+            (RGBColor(220, 50, 40), pick(&|x| x.momentum[0])),
+            (RGBColor(40, 160, 60), pick(&|x| x.momentum[1])),
+            (RGBColor(40, 110, 220), pick(&|x| x.momentum[2])),
+        ],
+    )?;
+    let mut json = serde_json::to_value(report)
+        .map_err(|e| BakeError::Io { path: out.join("report.json"), source: std::io::Error::other(e) })?;
+    json["total_wall_s"] = serde_json::json!(total_s);
+    json["plots"] = serde_json::json!({
+        "energy.png": {"x": "frame", "y_range_J": [energy_range.0, energy_range.1],
+                       "curves": {"red": "kinetic", "blue": "potential", "green": "elastic", "black": "total"}},
+        "momentum.png": {"x": "frame", "y_range_kg_m_per_s": [momentum_range.0, momentum_range.1],
+                         "curves": {"red": "x", "green": "y", "blue": "z"}},
+    });
+    let text = serde_json::to_string_pretty(&json).unwrap_or_default();
+    crate::bake::write_file(&out.join("report.json"), text.as_bytes())?;
+
+    let mut t = String::new();
+    t.push_str(&format!("splatbake {} — {}\n", report.splatbake, report.scene));
+    t.push_str(&format!(
+        "backend: {}   particles: {}   dx: {} m   frames {}..{} at {} fps   substeps: {}\n",
+        report.backend,
+        report.particles,
+        report.dx,
+        report.frames_written.0,
+        report.frames_written.1,
+        report.fps,
+        report.total_substeps
+    ));
+    if let Some(f) = report.resumed_from_frame {
+        t.push_str(&format!("resumed from frame {f}\n"));
+    }
+    t.push_str("\nplan:\n");
+    for s in &report.plan {
+        t.push_str(&format!("  {:<8}  {:<18} {}\n", s.decision, s.name, s.reason));
+    }
+    t.push_str("\nwall time (s):\n");
+    for (k, v) in &report.stage_wall_s {
+        t.push_str(&format!("  {k:<12} {v:.3}\n"));
+    }
+    t.push_str(&format!("  {:<12} {total_s:.3}\n", "total"));
+    let s = &report.stability;
+    t.push_str(&format!(
+        "\nstability: det F in [{:.4}, {:.4}], max speed {:.3} m/s, energy drift {:+.2}%\n",
+        s.min_j,
+        s.max_j,
+        s.max_speed,
+        100.0 * s.energy_drift
+    ));
+    t.push_str(&format!(
+        "curves: energy.png (kinetic red, potential blue, elastic green, total black; J in [{:.4e}, {:.4e}]),\n        momentum.png (x red, y green, z blue; kg·m/s in [{:.4e}, {:.4e}])\n",
+        energy_range.0, energy_range.1, momentum_range.0, momentum_range.1
+    ));
+    t.push_str(&format!("\ncaches ({} files, SHA-256 in report.json):\n", report.caches.len()));
+    for c in report.caches.iter().filter(|c| !c.path.starts_with("ply/") && !c.path.starts_with("vdb/")) {
+        t.push_str(&format!("  {}  {} bytes  {}\n", c.path, c.bytes, &c.sha256[..16]));
+    }
+    let plys = report.caches.iter().filter(|c| c.path.starts_with("ply/")).count();
+    let vdbs = report.caches.iter().filter(|c| c.path.starts_with("vdb/")).count();
+    if plys > 0 {
+        t.push_str(&format!("  ply/frame_NNNN.ply  {plys} frames\n"));
+    }
+    if vdbs > 0 {
+        t.push_str(&format!("  vdb/frame_NNNN.vdb  {vdbs} frames\n"));
+    }
+    for n in &report.notes {
+        t.push_str(&format!("note: {n}\n"));
+    }
+    crate::bake::write_file(&out.join("report.txt"), t.as_bytes())?;
+    Ok(())
+}
