@@ -4,9 +4,11 @@ use clap::{Parser, Subcommand};
 
 use splatbake::report::progress::ProgressMode;
 
+mod bake;
 mod bench;
 mod bench_ply;
 mod convert;
+mod demo;
 mod inspect;
 mod plan;
 mod render;
@@ -45,6 +47,8 @@ pub enum Command {
     YieldMap(yield_map::Args),
     /// Render splats (a PLY or a cache folder) to relit PNG/EXR sequences.
     Render(render::Args),
+    Bake(bake::Args),
+    Demo(demo::Args),
 }
 
 pub fn run() -> i32 {
@@ -63,6 +67,8 @@ pub fn run() -> i32 {
         Command::Plan(args) => plan::run(args, cli.progress),
         Command::Render(args) => render::run(args, cli.progress),
         Command::YieldMap(args) => yield_map::run(args, cli.progress),
+        Command::Bake(args) => bake::run(args, cli.progress),
+        Command::Demo(args) => demo::run(args, cli.progress),
     };
     match result {
         Ok(()) => 0,
