@@ -6,6 +6,7 @@
 //! (the scene file and its plan) and recorded by `report`.
 
 pub mod gaussians;
+pub mod prepare;
 pub mod report;
 pub mod scene;
 pub mod sim;
