@@ -5,7 +5,7 @@ mod common;
 use std::path::PathBuf;
 
 use splatbake::prepare::mesh::{load_gltf, sample::sample_surface, sample::SurfaceOptions};
-use splatbake::prepare::PrepareError;
+use splatbake::prepare::AssetError;
 
 fn gltf_fixtures() -> Vec<PathBuf> {
     let dir = common::real_fixtures().join("gltf");
@@ -85,7 +85,7 @@ fn unsupported_required_extensions_and_garbage_give_clear_errors() {
     )
     .unwrap();
     let err = load_gltf(&draco).unwrap_err();
-    assert!(matches!(err, PrepareError::UnsupportedExtension { .. }));
+    assert!(matches!(err, AssetError::UnsupportedExtension { .. }));
     let msg = err.to_string();
     assert!(msg.contains("KHR_draco_mesh_compression") && msg.contains("draco.gltf"), "{msg}");
 

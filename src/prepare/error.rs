@@ -4,7 +4,7 @@ use thiserror::Error;
 
 /// Everything that can go wrong while preparing one object; each names the file and the field.
 #[derive(Debug, Error)]
-pub enum PrepareError {
+pub enum AssetError {
     #[error("{path}: {source}")]
     Io {
         path: PathBuf,
@@ -29,8 +29,8 @@ pub enum PrepareError {
     Segment { message: String },
 }
 
-impl PrepareError {
+impl AssetError {
     pub(crate) fn invalid(what: impl Into<String>, message: impl Into<String>) -> Self {
-        PrepareError::Invalid { what: what.into(), message: message.into() }
+        AssetError::Invalid { what: what.into(), message: message.into() }
     }
 }

@@ -6,7 +6,7 @@ use rayon::prelude::*;
 
 use super::mesh::winding::WindingNumber;
 use super::mesh::Mesh;
-use super::PrepareError;
+use super::AssetError;
 use crate::gaussians::Cloud;
 
 /// Refuse grids larger than this many points (about 2 GB of density floats at 512³).
@@ -22,14 +22,14 @@ pub struct Grid {
 
 impl Grid {
     /// Cells of size `h` covering `[lo, hi]` plus `margin` cells on each side.
-    pub fn covering(lo: [f32; 3], hi: [f32; 3], h: f32, margin: usize, what: &str) -> Result<Grid, PrepareError> {
+    pub fn covering(lo: [f32; 3], hi: [f32; 3], h: f32, margin: usize, what: &str) -> Result<Grid, AssetError> {
         if !(h.is_finite() && h > 0.0) || lo.iter().chain(&hi).any(|v| !v.is_finite()) {
-            return Err(PrepareError::invalid(what, format!("grid spacing {h} or bounds are not finite and positive")));
+            return Err(AssetError::invalid(what, format!("grid spacing {h} or bounds are not finite and positive")));
         }
         let n: [usize; 3] = std::array::from_fn(|k| ((hi[k] - lo[k]) / h).ceil().max(1.0) as usize + 2 * margin);
         let total = n.iter().try_fold(1usize, |acc, &v| acc.checked_mul(v)).unwrap_or(usize::MAX);
         if total > MAX_GRID_POINTS {
-            return Err(PrepareError::invalid(
+            return Err(AssetError::invalid(
                 what,
                 format!(
                     "a {}×{}×{} grid at spacing {h} m exceeds {MAX_GRID_POINTS} points; use a larger dx",
@@ -68,8 +68,8 @@ impl Grid {
 
 /// Interior points of a mesh: grid cell centres with winding number > ½, spacing `h`
 /// (the sim's dx over the cube root of particles per cell).
-pub fn mesh_interior_points(mesh: &Mesh, h: f32) -> Result<Vec<[f32; 3]>, PrepareError> {
-    let (lo, hi) = mesh.bounds().ok_or_else(|| PrepareError::invalid("mesh fill", "mesh has no triangles"))?;
+pub fn mesh_interior_points(mesh: &Mesh, h: f32) -> Result<Vec<[f32; 3]>, AssetError> {
+    let (lo, hi) = mesh.bounds().ok_or_else(|| AssetError::invalid("mesh fill", "mesh has no triangles"))?;
     let grid = Grid::covering(lo, hi, h, 0, "mesh fill")?;
     let wn = WindingNumber::new(mesh);
     // One z-slab per task keeps the BVH hot in cache and gives rayon enough parallel work.
@@ -270,8 +270,8 @@ fn splat_one(
 
 /// Boundary = cells with d ≥ τ_d; interior = the other cells a 6-connected flood fill from the
 /// grid's border cannot reach. The grid has a one-cell empty margin so the outside is connected.
-pub fn splat_interior(cloud: &Cloud, opts: &SplatFillOptions) -> Result<SplatFill, PrepareError> {
-    let (lo, hi) = cloud.bounds().ok_or_else(|| PrepareError::invalid("splat fill", "the cloud is empty"))?;
+pub fn splat_interior(cloud: &Cloud, opts: &SplatFillOptions) -> Result<SplatFill, AssetError> {
+    let (lo, hi) = cloud.bounds().ok_or_else(|| AssetError::invalid("splat fill", "the cloud is empty"))?;
     let grid = Grid::covering(lo, hi, opts.cell, 2, "splat fill")?;
     let field = density_field(cloud, &grid, opts);
     let boundary: Vec<bool> = field.iter().map(|&d| d >= opts.tau_d).collect();

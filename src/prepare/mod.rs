@@ -1,9 +1,11 @@
-//! Meshes and captures to sim-ready Gaussians: import, surface sampling, interior fill,
-//! interior texture, segmentation, and the batch driver (paper §3.1, §3.2 "Mixed material").
-
-pub mod fill;
-pub mod mesh;
+//! From scene objects and input files to sim-ready Gaussians: built-in shapes and splat files
+//! (`objects`), glTF meshes, surface sampling, interior fill, interior texture, segmentation,
+//! and the batch driver (paper §3.1, §3.2 "Mixed material").
 
 mod error;
+pub mod fill;
+pub mod mesh;
+pub mod objects;
 
-pub use error::PrepareError;
+pub use error::AssetError;
+pub use objects::{particles_for_scene, PrepareError, SceneParticles};

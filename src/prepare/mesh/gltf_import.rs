@@ -11,7 +11,7 @@ use nalgebra::{Matrix4, Vector4};
 
 use super::texture::{Texture, Wrap};
 use super::{Mesh, MeshMaterial};
-use crate::prepare::PrepareError;
+use crate::prepare::AssetError;
 
 /// Required extensions we read, or may ignore because they only change shading we do not
 /// model (a Gaussian's colour is the base colour).
@@ -57,15 +57,15 @@ struct Importer<'a> {
 }
 
 /// Reads a `.gltf` (with external or embedded buffers) or `.glb` into a world-space [`Mesh`].
-pub fn load_gltf(path: &Path) -> Result<Mesh, PrepareError> {
-    let bytes = std::fs::read(path).map_err(|source| PrepareError::Io { path: path.to_path_buf(), source })?;
+pub fn load_gltf(path: &Path) -> Result<Mesh, AssetError> {
+    let bytes = std::fs::read(path).map_err(|source| AssetError::Io { path: path.to_path_buf(), source })?;
     let gltf = gltf::Gltf::from_slice_without_validation(&bytes)
-        .map_err(|e| PrepareError::Gltf { path: path.to_path_buf(), message: e.to_string() })?;
+        .map_err(|e| AssetError::Gltf { path: path.to_path_buf(), message: e.to_string() })?;
     check_required_extensions(path, &gltf)?;
     validate(path, &gltf.document)?;
     let base = path.parent();
     let buffers = gltf::import_buffers(&gltf.document, base, gltf.blob.clone())
-        .map_err(|e| PrepareError::Gltf { path: path.to_path_buf(), message: format!("buffers: {e}") })?;
+        .map_err(|e| AssetError::Gltf { path: path.to_path_buf(), message: format!("buffers: {e}") })?;
     let mut importer = Importer {
         path,
         doc: &gltf.document,
@@ -77,15 +77,15 @@ pub fn load_gltf(path: &Path) -> Result<Mesh, PrepareError> {
     importer.materials()?;
     importer.scene()?;
     if importer.mesh.triangles.is_empty() {
-        return Err(PrepareError::NoTriangles { path: path.to_path_buf() });
+        return Err(AssetError::NoTriangles { path: path.to_path_buf() });
     }
     Ok(importer.mesh)
 }
 
-fn check_required_extensions(path: &Path, gltf: &gltf::Gltf) -> Result<(), PrepareError> {
+fn check_required_extensions(path: &Path, gltf: &gltf::Gltf) -> Result<(), AssetError> {
     for ext in gltf.extensions_required() {
         if !SUPPORTED_REQUIRED_EXTENSIONS.contains(&ext) {
-            return Err(PrepareError::UnsupportedExtension {
+            return Err(AssetError::UnsupportedExtension {
                 path: path.to_path_buf(),
                 extension: ext.to_string(),
                 hint: hint_for(ext),
@@ -98,7 +98,7 @@ fn check_required_extensions(path: &Path, gltf: &gltf::Gltf) -> Result<(), Prepa
             if prim.extension_value("KHR_draco_mesh_compression").is_some()
                 && prim.get(&gltf::Semantic::Positions).is_none()
             {
-                return Err(PrepareError::UnsupportedExtension {
+                return Err(AssetError::UnsupportedExtension {
                     path: path.to_path_buf(),
                     extension: "KHR_draco_mesh_compression".into(),
                     hint: hint_for("KHR_draco_mesh_compression"),
@@ -111,7 +111,7 @@ fn check_required_extensions(path: &Path, gltf: &gltf::Gltf) -> Result<(), Prepa
 
 /// The gltf crate's index validation (so no lookup can panic), minus its own list of required
 /// extensions, which [`check_required_extensions`] replaces.
-fn validate(path: &Path, doc: &gltf::Document) -> Result<(), PrepareError> {
+fn validate(path: &Path, doc: &gltf::Document) -> Result<(), AssetError> {
     let root = doc.as_json();
     let mut first: Option<(String, String)> = None;
     root.validate(root, gltf::json::Path::new, &mut |field, error| {
@@ -121,7 +121,7 @@ fn validate(path: &Path, doc: &gltf::Document) -> Result<(), PrepareError> {
         }
     });
     match first {
-        Some((field, message)) => Err(PrepareError::GltfField { path: path.to_path_buf(), field, message }),
+        Some((field, message)) => Err(AssetError::GltfField { path: path.to_path_buf(), field, message }),
         None => Ok(()),
     }
 }
@@ -135,11 +135,11 @@ fn uv_transform(t: &gltf::texture::TextureTransform) -> [[f32; 3]; 2] {
 }
 
 impl Importer<'_> {
-    fn field_error(&self, field: String, message: impl Into<String>) -> PrepareError {
-        PrepareError::GltfField { path: self.path.to_path_buf(), field, message: message.into() }
+    fn field_error(&self, field: String, message: impl Into<String>) -> AssetError {
+        AssetError::GltfField { path: self.path.to_path_buf(), field, message: message.into() }
     }
 
-    fn materials(&mut self) -> Result<(), PrepareError> {
+    fn materials(&mut self) -> Result<(), AssetError> {
         for m in self.doc.materials() {
             let name = m.name().map(str::to_string).unwrap_or_else(|| format!("material{}", m.index().unwrap_or(0)));
             let pbr = m.pbr_metallic_roughness();
@@ -164,7 +164,7 @@ impl Importer<'_> {
 
     /// The image a texture shows: the `EXT_texture_webp` source when present (raw extension
     /// JSON: gltf 1.4 has no typed support), else the core `source`.
-    fn texture(&mut self, texture: gltf::Texture) -> Result<usize, PrepareError> {
+    fn texture(&mut self, texture: gltf::Texture) -> Result<usize, AssetError> {
         let index = texture.index();
         if let Some(Some(slot)) = self.texture_slots.get(index) {
             return Ok(*slot);
@@ -183,7 +183,7 @@ impl Importer<'_> {
             self.field_error(format!("textures[{index}]"), format!("image {image_index} does not exist"))
         })?;
         let bytes = self.image_bytes(&image)?;
-        let decoded = image::load_from_memory(&bytes).map_err(|e| PrepareError::Image {
+        let decoded = image::load_from_memory(&bytes).map_err(|e| AssetError::Image {
             path: self.path.to_path_buf(),
             image: image_index,
             what: image.name().unwrap_or("unnamed").to_string(),
@@ -201,7 +201,7 @@ impl Importer<'_> {
         Ok(slot)
     }
 
-    fn image_bytes(&self, image: &gltf::Image) -> Result<Vec<u8>, PrepareError> {
+    fn image_bytes(&self, image: &gltf::Image) -> Result<Vec<u8>, AssetError> {
         match image.source() {
             gltf::image::Source::View { view, .. } => {
                 let buffer = self.buffers.get(view.buffer().index()).ok_or_else(|| {
@@ -224,7 +224,7 @@ impl Importer<'_> {
         }
     }
 
-    fn scene(&mut self) -> Result<(), PrepareError> {
+    fn scene(&mut self) -> Result<(), AssetError> {
         let doc = self.doc;
         let roots: Vec<gltf::Node> = match doc.default_scene().or_else(|| doc.scenes().next()) {
             Some(scene) => scene.nodes().collect(),
@@ -245,7 +245,7 @@ impl Importer<'_> {
         Ok(())
     }
 
-    fn node(&mut self, node: gltf::Node, parent: Matrix4<f32>, depth: usize) -> Result<(), PrepareError> {
+    fn node(&mut self, node: gltf::Node, parent: Matrix4<f32>, depth: usize) -> Result<(), AssetError> {
         if depth > MAX_NODE_DEPTH {
             return Err(self.field_error(format!("nodes[{}]", node.index()), "node hierarchy too deep or cyclic"));
         }
@@ -275,7 +275,7 @@ impl Importer<'_> {
         transform: &Matrix4<f32>,
         node_id: u32,
         mesh_index: usize,
-    ) -> Result<(), PrepareError> {
+    ) -> Result<(), AssetError> {
         let field = format!("meshes[{mesh_index}].primitives[{}]", prim.index());
         let mode = prim.mode();
         if matches!(mode, Mode::Points | Mode::Lines | Mode::LineLoop | Mode::LineStrip) {

@@ -8,7 +8,7 @@ use rand_pcg::Pcg64Mcg;
 use super::{cross, norm, sub, triangle_area, Mesh};
 use crate::gaussians::sh::C0;
 use crate::gaussians::Cloud;
-use crate::prepare::PrepareError;
+use crate::prepare::AssetError;
 
 /// How densely and how flat the surface Gaussians are.
 #[derive(Debug, Clone, Copy)]
@@ -39,14 +39,14 @@ pub struct SurfaceLabels {
 
 /// Samples the mesh surface: triangle `t` gets ⌊A_t/h²⌋ samples plus one more with probability
 /// equal to the fraction, so the density is uniform in area and the total is A/h² on average.
-pub fn sample_surface(mesh: &Mesh, opts: &SurfaceOptions) -> Result<(Cloud, SurfaceLabels), PrepareError> {
+pub fn sample_surface(mesh: &Mesh, opts: &SurfaceOptions) -> Result<(Cloud, SurfaceLabels), AssetError> {
     let h = opts.spacing;
     if !(h.is_finite() && h > 0.0) {
-        return Err(PrepareError::invalid("surface spacing", format!("must be a positive length, got {h}")));
+        return Err(AssetError::invalid("surface spacing", format!("must be a positive length, got {h}")));
     }
     let expected = mesh.area() / (h as f64 * h as f64);
     if expected > opts.max_gaussians as f64 {
-        return Err(PrepareError::invalid(
+        return Err(AssetError::invalid(
             "surface spacing",
             format!("{h} m would need {expected:.0} Gaussians (limit {}); use a larger spacing", opts.max_gaussians),
         ));
