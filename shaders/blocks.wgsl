@@ -14,7 +14,11 @@ fn clear_blocks(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) 
         atomicStore(&block_table[i], BLOCK_EMPTY);
     }
     if i == 0u {
+        // fold the previous substep's figures into the batch's, then start this substep's
+        atomicMax(&stats[STAT_MAX_ACTIVE], atomicLoad(&stats[STAT_ACTIVE_BLOCKS]));
+        atomicMax(&stats[STAT_BATCH_MAX_SPEED], atomicLoad(&stats[STAT_MAX_SPEED]));
         atomicStore(&stats[STAT_ACTIVE_BLOCKS], 0u);
+        atomicStore(&stats[STAT_MAX_SPEED], 0u);
     }
 }
 

@@ -12,11 +12,11 @@ const STAT_ACTIVE_BLOCKS: u32 = 0u;
 const STAT_OVERFLOW: u32 = 1u;
 const STAT_MAX_SPEED: u32 = 2u; // bit pattern of a non-negative f32: orders like u32
 const STAT_NONFINITE: u32 = 3u;
-const STAT_MIN_J: u32 = 4u; // bit pattern of a non-negative f32
-const STAT_MAX_J: u32 = 5u;
 const STAT_BAD: u32 = 6u; // particles with non-finite F/stress or det F outside [J_MIN, J_MAX]
-const STAT_BAD_MATERIAL: u32 = 7u; // smallest material index among them (atomicMin)
-const STAT_FIRST_BAD_SUBSTEP: u32 = 8u; // substep (in the frame) where that first happened
+const STAT_BAD_MATERIAL: u32 = 7u; // complement of the smallest material index among them (atomicMax)
+const STAT_FIRST_BAD_SUBSTEP: u32 = 8u; // complement of the first substep (in the batch) where that happened
+const STAT_BATCH_MAX_SPEED: u32 = 9u; // largest speed of the batch's substeps but the last
+const STAT_MAX_ACTIVE: u32 = 10u; // most blocks any substep of the batch asked for
 const STAT_WORDS: u32 = 16u;
 
 // det F bounds beyond which a particle counts as exploded or collapsed (as the CPU backend)

@@ -8,8 +8,9 @@
 
 fn report_bad(material: u32) {
     atomicAdd(&stats[STAT_BAD], 1u);
-    atomicMin(&stats[STAT_BAD_MATERIAL], material);
-    atomicMin(&stats[STAT_FIRST_BAD_SUBSTEP], params.counts.z);
+    // stats start at zero, so the smallest index is kept as the largest complement
+    atomicMax(&stats[STAT_BAD_MATERIAL], ~material);
+    atomicMax(&stats[STAT_FIRST_BAD_SUBSTEP], ~params.counts.z);
 }
 
 fn finite_mat3(m: mat3x3<f32>) -> bool {

@@ -4,4 +4,13 @@
 //! models and NACC return maps), on a sparse grid of 4×4×4-node blocks allocated only where
 //! particles are. Runs on any Vulkan/Metal/DX12 adapter, including Mesa's lavapipe.
 
+pub mod context;
+pub mod layout;
+pub mod pipelines;
+pub mod probe;
 pub mod shaders;
+pub mod solver;
+
+pub use context::GpuContext;
+pub use shaders::AtomicsMode;
+pub use solver::GpuSolver;

@@ -1,0 +1,225 @@
+//! Host mirrors of the WGSL structs in `shaders/common.wgsl` (all vec4-sized fields, so the
+//! uniform and storage layouts agree without padding rules), and their packing from `SimConfig`.
+
+use bytemuck::{Pod, Zeroable};
+
+use crate::scene::{BoundaryMode, ModelKind, ReturnMap};
+use crate::sim::error::SimError;
+use crate::sim::params::{ColliderParams, ColliderShape, MaterialParams, SimConfig};
+
+/// As `MAX_COLLIDERS` in common.wgsl.
+pub const MAX_COLLIDERS: usize = 8;
+/// Words in the stats buffer, and their slots (as common.wgsl).
+pub const STAT_WORDS: usize = 16;
+pub const STAT_ACTIVE_BLOCKS: usize = 0;
+pub const STAT_OVERFLOW: usize = 1;
+pub const STAT_MAX_SPEED: usize = 2;
+pub const STAT_NONFINITE: usize = 3;
+pub const STAT_BAD: usize = 6;
+pub const STAT_BAD_MATERIAL: usize = 7;
+pub const STAT_FIRST_BAD_SUBSTEP: usize = 8;
+pub const STAT_BATCH_MAX_SPEED: usize = 9;
+pub const STAT_MAX_ACTIVE: usize = 10;
+/// Set in a particle's material word once it left the domain.
+pub const INACTIVE: u32 = 0x8000_0000;
+/// Nodes per block edge.
+pub const BLOCK: u32 = 4;
+
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable, PartialEq)]
+pub struct GpuCollider {
+    pub a: [f32; 4],
+    pub b: [f32; 4],
+    pub vel: [f32; 4],
+    pub kind: [u32; 4],
+}
+
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable, PartialEq)]
+pub struct GpuParams {
+    pub origin: [f32; 4],
+    pub nodes: [u32; 4],
+    pub blocks: [u32; 4],
+    pub gravity_dt: [f32; 4],
+    pub scales: [f32; 4],
+    pub counts: [u32; 4],
+    pub domain_max: [f32; 4],
+    pub colliders: [GpuCollider; MAX_COLLIDERS],
+}
+
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable, PartialEq)]
+pub struct GpuMaterial {
+    pub elastic: [f32; 4],
+    pub nacc: [f32; 4],
+    pub extra: [f32; 4],
+    pub kind: [u32; 4],
+}
+
+pub fn model_code(m: ModelKind) -> u32 {
+    match m {
+        ModelKind::FixedCorotated => 0,
+        ModelKind::NeoHookean => 1,
+        ModelKind::Nacc => 2,
+        ModelKind::DruckerPrager => 3,
+        ModelKind::Fluid => 4,
+        ModelKind::Rigid => 5,
+    }
+}
+
+pub fn return_map_code(r: ReturnMap) -> u32 {
+    match r {
+        ReturnMap::PseudoCenter => 0,
+        ReturnMap::Center => 1,
+        ReturnMap::ClosestPoint => 2,
+    }
+}
+
+/// k for the shaders: negative stands for ∞ (WGSL has no portable infinity).
+pub fn shader_k(k: f32) -> f32 {
+    if k.is_finite() {
+        k
+    } else {
+        -1.0
+    }
+}
+
+impl GpuMaterial {
+    pub fn from_params(m: &MaterialParams) -> GpuMaterial {
+        GpuMaterial {
+            elastic: [m.mu, m.lambda, m.bulk, m.rho],
+            nacc: [m.alpha0, m.beta, m.xi, m.m],
+            extra: [shader_k(m.k), m.dp_alpha, 0.0, 0.0],
+            kind: [model_code(m.model), return_map_code(m.return_map), 0, 0],
+        }
+    }
+}
+
+fn mode_code(m: BoundaryMode) -> u32 {
+    match m {
+        BoundaryMode::Sticky => 0,
+        BoundaryMode::Slip => 1,
+        BoundaryMode::Separate => 2,
+    }
+}
+
+/// A collider placed at time `t` (its motion's offset and velocity evaluated on the host in f64,
+/// as the CPU backend does).
+pub fn pack_collider(c: &ColliderParams, t: f64) -> GpuCollider {
+    let off = c.motion.offset(t);
+    let vel = c.motion.velocity(t);
+    let moved =
+        |p: [f32; 3]| [(p[0] as f64 + off[0]) as f32, (p[1] as f64 + off[1]) as f32, (p[2] as f64 + off[2]) as f32];
+    let mode = mode_code(c.mode);
+    let v = [vel[0] as f32, vel[1] as f32, vel[2] as f32, 0.0];
+    match c.shape {
+        ColliderShape::Ground { height } => GpuCollider {
+            a: [0.0, 0.0, 0.0, (height as f64 + off[2]) as f32],
+            b: [0.0, 0.0, 0.0, c.friction],
+            vel: v,
+            kind: [0, mode, 0, 0],
+        },
+        ColliderShape::Walls => {
+            GpuCollider { a: [0.0; 4], b: [0.0, 0.0, 0.0, c.friction], vel: [0.0; 4], kind: [1, mode, 0, 0] }
+        }
+        ColliderShape::Sphere { center, radius } => {
+            let p = moved(center);
+            GpuCollider { a: [p[0], p[1], p[2], radius], b: [0.0, 0.0, 0.0, c.friction], vel: v, kind: [2, mode, 0, 0] }
+        }
+        ColliderShape::Box { center, half_size } => {
+            let p = moved(center);
+            GpuCollider {
+                a: [p[0], p[1], p[2], 0.0],
+                b: [half_size[0], half_size[1], half_size[2], c.friction],
+                vel: v,
+                kind: [3, mode, 0, 0],
+            }
+        }
+    }
+}
+
+/// The grid the kernels address: nodes per axis (enough for any particle the CPU backend keeps
+/// active, i.e. one cell inside the domain) and 4³-node blocks per axis.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GridDims {
+    pub nodes: [u32; 3],
+    pub blocks: [u32; 3],
+}
+
+impl GridDims {
+    pub fn new(config: &SimConfig) -> Result<GridDims, SimError> {
+        let mut nodes = [0u32; 3];
+        for a in 0..3 {
+            let cells = ((config.domain_max[a] - config.domain_min[a]) / config.dx).ceil() as f64;
+            if !(cells.is_finite() && cells >= 4.0 && cells < (1u64 << 20) as f64) {
+                return Err(SimError::InvalidConfig {
+                    field: "simulation.dx",
+                    message: format!("gpu backend: the domain spans {cells} cells on axis {a}; it needs 4 to 2^20"),
+                });
+            }
+            nodes[a] = cells as u32 + 3;
+        }
+        let blocks = nodes.map(|n| n.div_ceil(BLOCK));
+        let total = blocks.iter().map(|&b| b as u64).product::<u64>();
+        if total >= u32::MAX as u64 / 2 {
+            return Err(SimError::InvalidConfig {
+                field: "simulation.dx",
+                message: format!("gpu backend: the domain holds {total} grid blocks; at most 2^31 are addressable"),
+            });
+        }
+        Ok(GridDims { nodes, blocks })
+    }
+
+    pub fn total_blocks(&self) -> u64 {
+        self.blocks.iter().map(|&b| b as u64).product()
+    }
+}
+
+/// Fixed-point scales for the deterministic accumulator: a unit of 2⁻³² of the lightest
+/// particle's mass (and of its momentum at 1 m/s) keeps f32-level resolution per contribution
+/// while 64-bit sums hold 2³¹ such particles.
+pub fn fixed_point_scales(min_mass: f32) -> [f32; 4] {
+    let m = (min_mass as f64).max(1e-30);
+    let s = 2f64.powi(32) / m;
+    // round the scale to a power of two so scaling is exact
+    let s = 2f64.powi(s.log2().floor() as i32);
+    [s as f32, s as f32, (1.0 / s) as f32, (1.0 / s) as f32]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn struct_sizes_match_wgsl() {
+        assert_eq!(std::mem::size_of::<GpuCollider>(), 64);
+        assert_eq!(std::mem::size_of::<GpuMaterial>(), 64);
+        assert_eq!(std::mem::size_of::<GpuParams>(), 7 * 16 + 8 * 64);
+    }
+
+    #[test]
+    fn the_wgsl_struct_sizes_agree() {
+        let src = super::super::shaders::compose("p2g.wgsl", super::super::shaders::AtomicsMode::FixedPoint)
+            .expect("compose");
+        let module = naga::front::wgsl::parse_str(&src).expect("parse");
+        let mut layouter = naga::proc::Layouter::default();
+        layouter.update(module.to_ctx()).expect("layout");
+        for (handle, ty) in module.types.iter() {
+            let size = layouter[handle].size as usize;
+            match ty.name.as_deref() {
+                Some("Params") => assert_eq!(size, std::mem::size_of::<GpuParams>()),
+                Some("Material") => assert_eq!(size, std::mem::size_of::<GpuMaterial>()),
+                Some("Collider") => assert_eq!(size, std::mem::size_of::<GpuCollider>()),
+                _ => {}
+            }
+        }
+    }
+
+    #[test]
+    fn fixed_point_scale_is_a_power_of_two() {
+        let s = fixed_point_scales(1e-6);
+        assert_eq!(s[0].log2().fract(), 0.0);
+        assert!(s[0] * 1e-6 >= 2f32.powi(31) && s[0] * 1e-6 <= 2f32.powi(32));
+        assert_eq!(s[0] * s[2], 1.0);
+    }
+}

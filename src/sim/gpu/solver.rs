@@ -1,0 +1,869 @@
+//! `GpuSolver`: the CD-MPM substep on the GPU, behind the same `Backend` trait as the CPU solver.
+//!
+//! Substeps are batched into few submissions: the dt sequence of a batch is planned on the host
+//! exactly as the CPU backend chooses it (fixed substep, or the elastic CFL bound while the
+//! particles stay slower than the speed at which the velocity bound would take over), and a batch
+//! whose particles got faster than that is redone one substep at a time with a readback after
+//! each. The grid is sparse: only blocks that particles touch get slots, and a batch that ran out
+//! of slots is redone with a larger grid. The state at each frame's start is kept on the host,
+//! which makes redoing, checkpoints and frame output cheap to write.
+
+use std::time::Instant;
+
+use nalgebra::Matrix3;
+use rayon::prelude::*;
+
+use crate::sim::error::SimError;
+use crate::sim::frames::{FrameDiagnostics, FrameState, ParticleSetup};
+use crate::sim::models;
+use crate::sim::params::{validate_setup, SimConfig};
+use crate::sim::state::IDENTITY;
+use crate::sim::Backend;
+
+use super::context::GpuContext;
+use super::layout::*;
+use super::pipelines::{self, groups, groups_for_threads, Pipelines};
+use super::shaders::AtomicsMode;
+
+/// Energy may grow by at most this fraction where nothing can add energy (as the CPU backend).
+pub const ENERGY_GROWTH_TOLERANCE: f64 = 0.01;
+/// Most substeps in one submission (the per-substep parameters live in one uniform buffer).
+pub const MAX_BATCH: usize = 256;
+/// det F bounds of the stability guard (as the CPU backend and p2g.wgsl).
+pub const J_MIN: f32 = 1e-6;
+pub const J_MAX: f32 = 1e4;
+
+/// Particle state as the kernels store it, in setup order.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct HostState {
+    /// position, initial volume
+    pub pos: Vec<[f32; 4]>,
+    /// velocity, mass
+    pub vel: Vec<[f32; 4]>,
+    /// material index, `INACTIVE` bit once the particle left the domain
+    pub material: Vec<u32>,
+    pub f: Vec<[f32; 9]>,
+    pub c: Vec<[f32; 9]>,
+    /// NACC α / Drucker–Prager volume correction; empty when no material has plastic state
+    pub plastic: Vec<f32>,
+}
+
+struct Buffers {
+    params: wgpu::Buffer,
+    materials: wgpu::Buffer,
+    pos: wgpu::Buffer,
+    vel: wgpu::Buffer,
+    material: wgpu::Buffer,
+    defgrad: wgpu::Buffer,
+    affine: wgpu::Buffer,
+    plastic: wgpu::Buffer,
+    block_table: wgpu::Buffer,
+    block_list: wgpu::Buffer,
+    stats: wgpu::Buffer,
+    grid_acc: wgpu::Buffer,
+    grid_v: wgpu::Buffer,
+    rotation: wgpu::Buffer,
+}
+
+/// Energies and momenta of a state (as the CPU backend computes them).
+#[derive(Debug, Clone, Copy, Default)]
+struct Energies {
+    kinetic: f64,
+    potential: f64,
+    elastic: f64,
+    momentum: [f64; 3],
+    angular_momentum: [f64; 3],
+    min_j: f32,
+    max_j: f32,
+}
+
+impl Energies {
+    fn total(&self) -> f64 {
+        self.kinetic + self.potential + self.elastic
+    }
+}
+
+/// What a batch reported back.
+#[derive(Debug, Clone, Copy, Default)]
+struct BatchStats {
+    active_blocks: u32,
+    most_blocks: u32,
+    overflow: bool,
+    max_speed: f32,
+    batch_max_speed: f32,
+    nonfinite: u32,
+    bad: u32,
+    bad_material: u32,
+    first_bad_substep: u32,
+}
+
+pub struct GpuSolver {
+    ctx: GpuContext,
+    config: SimConfig,
+    mode: AtomicsMode,
+    dims: GridDims,
+    n: usize,
+    pipes: Pipelines,
+    bufs: Buffers,
+    bind_group: wgpu::BindGroup,
+    /// grid block slots allocated
+    capacity: u32,
+    params_stride: u64,
+    scales: [f32; 4],
+    host: HostState,
+    has_plastic: bool,
+    frame: u32,
+    time: f64,
+    substeps: u64,
+    max_speed: f32,
+    active_blocks: u32,
+    used: Vec<bool>,
+    energy0: f64,
+    energy_can_grow: bool,
+}
+
+fn storage(ctx: &GpuContext, label: &str, size: u64, extra: wgpu::BufferUsages) -> wgpu::Buffer {
+    ctx.device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some(label),
+        size: size.max(16).div_ceil(16) * 16,
+        usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::COPY_SRC | extra,
+        mapped_at_creation: false,
+    })
+}
+
+fn too_big(what: &str, bytes: u64, limit: u64, adapter: &str) -> SimError {
+    SimError::BackendUnavailable(format!(
+        "gpu backend: {what} needs a {bytes}-byte buffer but adapter `{adapter}` allows {limit} bytes per binding; \
+         use fewer particles, a coarser dx, or `backend = \"cpu\"`"
+    ))
+}
+
+impl GpuSolver {
+    pub fn new(config: SimConfig, setup: ParticleSetup) -> Result<GpuSolver, SimError> {
+        let ctx = GpuContext::new()?;
+        GpuSolver::with_context(ctx, config, setup)
+    }
+
+    /// As [`GpuSolver::new`] on an already opened device.
+    pub fn with_context(ctx: GpuContext, config: SimConfig, setup: ParticleSetup) -> Result<GpuSolver, SimError> {
+        validate_setup(&setup, config.materials.len())?;
+        config.check_substep()?;
+        if !(config.fps.is_finite() && config.fps > 0.0) {
+            return Err(SimError::InvalidConfig { field: "simulation.fps", message: "must be positive".into() });
+        }
+        if config.colliders.len() > MAX_COLLIDERS {
+            return Err(SimError::InvalidConfig {
+                field: "colliders",
+                message: format!(
+                    "gpu backend: at most {MAX_COLLIDERS} colliders, the scene has {}",
+                    config.colliders.len()
+                ),
+            });
+        }
+        let dims = GridDims::new(&config)?;
+        let mode = ctx.atomics_mode(config.deterministic);
+        let n = setup.len();
+        let mut used = vec![false; config.materials.len()];
+        for &m in &setup.material_ids {
+            used[m as usize] = true;
+        }
+        let has_plastic = setup.material_ids.iter().any(|&m| {
+            matches!(
+                config.materials[m as usize].model,
+                crate::scene::ModelKind::Nacc | crate::scene::ModelKind::DruckerPrager
+            )
+        });
+        let mut host = HostState {
+            pos: (0..n)
+                .map(|i| {
+                    let p = setup.positions[i];
+                    [p[0], p[1], p[2], setup.volumes[i]]
+                })
+                .collect(),
+            vel: (0..n)
+                .map(|i| {
+                    let v = setup.velocities[i];
+                    let m = setup.volumes[i] * config.materials[setup.material_ids[i] as usize].rho;
+                    [v[0], v[1], v[2], m]
+                })
+                .collect(),
+            material: setup.material_ids.clone(),
+            f: vec![IDENTITY; n],
+            c: vec![[0.0; 9]; n],
+            plastic: if has_plastic {
+                setup
+                    .material_ids
+                    .iter()
+                    .map(|&m| {
+                        let mat = &config.materials[m as usize];
+                        if mat.model == crate::scene::ModelKind::Nacc {
+                            mat.alpha0
+                        } else {
+                            0.0
+                        }
+                    })
+                    .collect()
+            } else {
+                Vec::new()
+            },
+        };
+        deactivate_escaped(&config, &mut host);
+        let min_mass = host.vel.iter().map(|v| v[3]).fold(f32::INFINITY, f32::min);
+        let scales = if mode == AtomicsMode::FixedPoint { fixed_point_scales(min_mass) } else { [1.0; 4] };
+        let align = ctx.limits.min_uniform_buffer_offset_alignment as u64;
+        let params_size = std::mem::size_of::<GpuParams>() as u64;
+        let params_stride = params_size.div_ceil(align) * align;
+        let pipes = Pipelines::new(&ctx, mode, params_size).map_err(|e| {
+            SimError::BackendUnavailable(format!("gpu backend: shader rejected on `{}`: {e}", ctx.info.name))
+        })?;
+        let max_binding = ctx.limits.max_storage_buffer_binding_size as u64;
+        let name = ctx.info.name.clone();
+        let check = |what: &str, bytes: u64| {
+            if bytes > max_binding {
+                Err(too_big(what, bytes, max_binding, &name))
+            } else {
+                Ok(())
+            }
+        };
+        check("particle F", n as u64 * 36)?;
+        let total_blocks = dims.total_blocks();
+        check("the block table", total_blocks * 4)?;
+        let materials: Vec<GpuMaterial> = config.materials.iter().map(GpuMaterial::from_params).collect();
+        let usage_none = wgpu::BufferUsages::empty();
+        let params = ctx.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("params"),
+            size: params_stride * MAX_BATCH as u64,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let nn = n as u64;
+        let bufs_particles = (
+            storage(&ctx, "materials", (materials.len() * 64) as u64, usage_none),
+            storage(&ctx, "pos", nn * 16, usage_none),
+            storage(&ctx, "vel", nn * 16, usage_none),
+            storage(&ctx, "material_id", nn * 4, usage_none),
+            storage(&ctx, "defgrad", nn * 36, usage_none),
+            storage(&ctx, "affine", nn * 36, usage_none),
+            storage(&ctx, "plastic", if has_plastic { nn * 4 } else { 4 }, usage_none),
+            storage(&ctx, "block_table", total_blocks * 4, usage_none),
+            storage(&ctx, "stats", (STAT_WORDS * 4) as u64, usage_none),
+            storage(&ctx, "rotation", nn * 16, usage_none),
+        );
+        let capacity = initial_capacity(&config, &dims, &host);
+        let (grid_acc, grid_v, block_list) = grid_buffers(&ctx, mode, capacity, max_binding)?;
+        let bufs = Buffers {
+            params,
+            materials: bufs_particles.0,
+            pos: bufs_particles.1,
+            vel: bufs_particles.2,
+            material: bufs_particles.3,
+            defgrad: bufs_particles.4,
+            affine: bufs_particles.5,
+            plastic: bufs_particles.6,
+            block_table: bufs_particles.7,
+            block_list,
+            stats: bufs_particles.8,
+            grid_acc,
+            grid_v,
+            rotation: bufs_particles.9,
+        };
+        ctx.queue.write_buffer(&bufs.materials, 0, bytemuck::cast_slice(&materials));
+        let bind_group = make_bind_group(&ctx, &pipes, &bufs, params_size);
+        let energy_can_grow = config.colliders.iter().any(|c| c.motion.is_moving());
+        let max_speed = host.vel.iter().map(|v| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()).fold(0.0, f32::max);
+        let mut s = GpuSolver {
+            ctx,
+            config,
+            mode,
+            dims,
+            n,
+            pipes,
+            bufs,
+            bind_group,
+            capacity,
+            params_stride,
+            scales,
+            host,
+            has_plastic,
+            frame: 0,
+            time: 0.0,
+            substeps: 0,
+            max_speed,
+            active_blocks: 0,
+            used,
+            energy0: 0.0,
+            energy_can_grow,
+        };
+        s.upload();
+        s.energy0 = s.energies().total();
+        Ok(s)
+    }
+
+    pub fn config(&self) -> &SimConfig {
+        &self.config
+    }
+    pub fn atomics_mode(&self) -> AtomicsMode {
+        self.mode
+    }
+    pub fn adapter_name(&self) -> String {
+        self.ctx.adapter_name()
+    }
+    pub fn time(&self) -> f64 {
+        self.time
+    }
+    pub fn substeps(&self) -> u64 {
+        self.substeps
+    }
+    /// The particle state at the end of the last frame (setup order).
+    pub fn state(&self) -> &HostState {
+        &self.host
+    }
+    /// Grid block slots allocated now.
+    pub fn capacity_blocks(&self) -> u32 {
+        self.capacity
+    }
+
+    /// GPU memory in bytes: particle arrays, grid (allocated slots) and the rest.
+    pub fn gpu_bytes(&self) -> (u64, u64, u64) {
+        let b = &self.bufs;
+        let particles =
+            b.pos.size() + b.vel.size() + b.material.size() + b.defgrad.size() + b.affine.size() + b.plastic.size();
+        let grid = b.grid_acc.size() + b.grid_v.size() + b.block_list.size() + b.block_table.size();
+        let other = b.params.size() + b.materials.size() + b.stats.size() + b.rotation.size();
+        (particles, grid, other)
+    }
+
+    fn upload(&mut self) {
+        let q = &self.ctx.queue;
+        let h = &self.host;
+        q.write_buffer(&self.bufs.pos, 0, bytemuck::cast_slice(&h.pos));
+        q.write_buffer(&self.bufs.vel, 0, bytemuck::cast_slice(&h.vel));
+        q.write_buffer(&self.bufs.material, 0, bytemuck::cast_slice(&h.material));
+        q.write_buffer(&self.bufs.defgrad, 0, bytemuck::cast_slice(&h.f));
+        q.write_buffer(&self.bufs.affine, 0, bytemuck::cast_slice(&h.c));
+        if self.has_plastic {
+            q.write_buffer(&self.bufs.plastic, 0, bytemuck::cast_slice(&h.plastic));
+        }
+    }
+
+    fn download(&mut self) -> Result<(), SimError> {
+        let n = self.n as u64;
+        if n == 0 {
+            return Ok(());
+        }
+        let ctx = &self.ctx;
+        self.host.pos = bytemuck::pod_collect_to_vec(&ctx.read_buffer(&self.bufs.pos, n * 16)?[..(n * 16) as usize]);
+        self.host.vel = bytemuck::pod_collect_to_vec(&ctx.read_buffer(&self.bufs.vel, n * 16)?[..(n * 16) as usize]);
+        self.host.material =
+            bytemuck::pod_collect_to_vec(&ctx.read_buffer(&self.bufs.material, n * 4)?[..(n * 4) as usize]);
+        self.host.f = bytemuck::pod_collect_to_vec(&ctx.read_buffer(&self.bufs.defgrad, n * 36)?[..(n * 36) as usize]);
+        self.host.c = bytemuck::pod_collect_to_vec(&ctx.read_buffer(&self.bufs.affine, n * 36)?[..(n * 36) as usize]);
+        if self.has_plastic {
+            self.host.plastic =
+                bytemuck::pod_collect_to_vec(&ctx.read_buffer(&self.bufs.plastic, n * 4)?[..(n * 4) as usize]);
+        }
+        Ok(())
+    }
+
+    fn rotations(&self) -> Result<Vec<[f32; 4]>, SimError> {
+        let n = self.n as u64;
+        if n == 0 {
+            return Ok(Vec::new());
+        }
+        let params = self.params_for(0.0, 0, self.time);
+        self.ctx.queue.write_buffer(&self.bufs.params, 0, bytemuck::bytes_of(&params));
+        let mut enc = self.ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("frame") });
+        {
+            let mut pass =
+                enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("frame"), timestamp_writes: None });
+            pass.set_bind_group(0, &self.bind_group, &[0]);
+            pass.set_pipeline(&self.pipes.polar_quaternions);
+            let (x, y) = groups_for_threads(n);
+            pass.dispatch_workgroups(x, y, 1);
+        }
+        self.ctx.queue.submit([enc.finish()]);
+        Ok(bytemuck::pod_collect_to_vec(&self.ctx.read_buffer(&self.bufs.rotation, n * 16)?[..(n * 16) as usize]))
+    }
+
+    fn params_for(&self, dt: f64, substep_in_frame: u32, t_end: f64) -> GpuParams {
+        let c = &self.config;
+        let mut colliders = [<GpuCollider as bytemuck::Zeroable>::zeroed(); MAX_COLLIDERS];
+        for (slot, col) in colliders.iter_mut().zip(&c.colliders) {
+            *slot = pack_collider(col, t_end);
+        }
+        GpuParams {
+            origin: [c.domain_min[0], c.domain_min[1], c.domain_min[2], c.dx],
+            nodes: [self.dims.nodes[0], self.dims.nodes[1], self.dims.nodes[2], self.n as u32],
+            blocks: [self.dims.blocks[0], self.dims.blocks[1], self.dims.blocks[2], self.capacity],
+            gravity_dt: [c.gravity[0], c.gravity[1], c.gravity[2], dt as f32],
+            scales: self.scales,
+            counts: [c.colliders.len() as u32, 0, substep_in_frame, 0],
+            domain_max: [c.domain_max[0], c.domain_max[1], c.domain_max[2], 0.0],
+            colliders,
+        }
+    }
+
+    /// Submits the substeps `(dt, index in frame)` starting at `self.time`, then reads the stats.
+    fn run_batch(&mut self, steps: &[(f64, u32)]) -> Result<BatchStats, SimError> {
+        let mut all = Vec::with_capacity(steps.len() * self.params_stride as usize);
+        let mut t = self.time;
+        for &(dt, index) in steps {
+            t += dt;
+            let p = self.params_for(dt, index, t);
+            let mut bytes = bytemuck::bytes_of(&p).to_vec();
+            bytes.resize(self.params_stride as usize, 0);
+            all.extend_from_slice(&bytes);
+        }
+        let q = &self.ctx.queue;
+        q.write_buffer(&self.bufs.params, 0, &all);
+        q.write_buffer(&self.bufs.stats, 0, &[0u8; STAT_WORDS * 4]);
+        let mut enc =
+            self.ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("substeps") });
+        let n = self.n as u64;
+        let (px, py) = groups_for_threads(n);
+        let (tx, ty) = groups_for_threads(self.dims.total_blocks());
+        let (bx, by) = groups(self.capacity as u64);
+        {
+            let mut pass = enc
+                .begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("substeps"), timestamp_writes: None });
+            for (i, _) in steps.iter().enumerate() {
+                let offset = (i as u64 * self.params_stride) as u32;
+                pass.set_bind_group(0, &self.bind_group, &[offset]);
+                pass.set_pipeline(&self.pipes.clear_blocks);
+                pass.dispatch_workgroups(tx, ty, 1);
+                if n == 0 {
+                    continue;
+                }
+                pass.set_pipeline(&self.pipes.mark_blocks);
+                pass.dispatch_workgroups(px, py, 1);
+                pass.set_pipeline(&self.pipes.compact_blocks);
+                pass.dispatch_workgroups(tx, ty, 1);
+                pass.set_pipeline(&self.pipes.clear_grid);
+                pass.dispatch_workgroups(bx, by, 1);
+                pass.set_pipeline(&self.pipes.p2g);
+                pass.dispatch_workgroups(px, py, 1);
+                pass.set_pipeline(&self.pipes.grid_update);
+                pass.dispatch_workgroups(bx, by, 1);
+                pass.set_pipeline(&self.pipes.g2p);
+                pass.dispatch_workgroups(px, py, 1);
+            }
+        }
+        self.ctx.queue.submit([enc.finish()]);
+        let raw = self.ctx.read_buffer(&self.bufs.stats, (STAT_WORDS * 4) as u64)?;
+        let w: Vec<u32> = bytemuck::pod_collect_to_vec(&raw[..STAT_WORDS * 4]);
+        Ok(BatchStats {
+            active_blocks: w[STAT_ACTIVE_BLOCKS],
+            most_blocks: w[STAT_MAX_ACTIVE].max(w[STAT_ACTIVE_BLOCKS]),
+            overflow: w[STAT_OVERFLOW] != 0,
+            max_speed: f32::from_bits(w[STAT_MAX_SPEED]),
+            batch_max_speed: f32::from_bits(w[STAT_BATCH_MAX_SPEED]),
+            nonfinite: w[STAT_NONFINITE],
+            bad: w[STAT_BAD],
+            bad_material: !w[STAT_BAD_MATERIAL],
+            first_bad_substep: !w[STAT_FIRST_BAD_SUBSTEP],
+        })
+    }
+
+    /// Reallocates the grid for `blocks` slots (and rebuilds the bind group).
+    fn grow(&mut self, blocks: u32) -> Result<(), SimError> {
+        let total = self.dims.total_blocks().min(u32::MAX as u64) as u32;
+        let capacity = blocks.max(self.capacity).min(total).max(1);
+        let max_binding = self.ctx.limits.max_storage_buffer_binding_size as u64;
+        let (acc, v, list) = grid_buffers(&self.ctx, self.mode, capacity, max_binding)?;
+        self.bufs.grid_acc = acc;
+        self.bufs.grid_v = v;
+        self.bufs.block_list = list;
+        self.capacity = capacity;
+        self.bind_group = make_bind_group(&self.ctx, &self.pipes, &self.bufs, std::mem::size_of::<GpuParams>() as u64);
+        Ok(())
+    }
+
+    fn next_substep(&self, max_speed: f32) -> f64 {
+        match self.config.fixed_substep {
+            Some(dt) => dt as f64,
+            None => self.config.auto_substep(&self.used, max_speed as f64),
+        }
+    }
+
+    fn unstable(&self, s: &BatchStats, dt: f64) -> SimError {
+        let m = (s.bad_material as usize).min(self.config.materials.len().saturating_sub(1));
+        let mat = &self.config.materials[m];
+        if s.bad > 0 {
+            return SimError::Unstable {
+                frame: self.frame,
+                substep: s.first_bad_substep,
+                material: mat.name.clone(),
+                particles: s.bad as usize,
+                cause: format!(
+                    "NaN/Inf in F or the stress, or det F outside [{J_MIN:e}, {J_MAX:e}]; likely cause: substep \
+                     {dt:.3e} s too large for E = {:.3e} Pa (wave speed {:.3e} m/s, dx {}), a collider moving faster \
+                     than a cell per substep, or too few particles per cell for this compression",
+                    mat.youngs,
+                    mat.wave_speed(),
+                    self.config.dx
+                ),
+            };
+        }
+        SimError::Unstable {
+            frame: self.frame,
+            substep: 0,
+            material: mat.name.clone(),
+            particles: s.nonfinite as usize,
+            cause: "non-finite velocity after the grid transfer; likely cause: substep too large for the material's \
+                    stiffness or an exploding collider speed"
+                .into(),
+        }
+    }
+
+    /// Runs one frame from the state on the device; `Ok(None)` when it must be redone (the grid
+    /// overflowed, or particles outran the planned substep), with `per_substep` then set.
+    fn try_frame(&mut self, per_substep: &mut bool) -> Result<Option<(u32, f64)>, SimError> {
+        let frame_end = (self.frame as f64 + 1.0) * self.config.frame_duration();
+        let mut count = 0u32;
+        let mut dt_last = 0.0;
+        let mut max_speed = self.max_speed;
+        while self.time < frame_end {
+            // Plan a batch with the CPU's rule; in auto mode it stays valid while no particle
+            // is faster than the speed at which the velocity CFL would shorten the step.
+            let full = self.next_substep(max_speed);
+            let mut steps = Vec::new();
+            let mut t = self.time;
+            let mut finished = false;
+            let batch = if *per_substep { 1 } else { MAX_BATCH };
+            while steps.len() < batch && t < frame_end {
+                let remaining = frame_end - t;
+                let mut dt = full.min(remaining);
+                if remaining > full && remaining < 1.5 * full {
+                    dt = 0.5 * remaining;
+                }
+                steps.push((dt, count + steps.len() as u32));
+                t += dt;
+                if remaining - dt <= frame_end * 1e-12 {
+                    t = frame_end;
+                    finished = true;
+                }
+            }
+            let stats = self.run_batch(&steps)?;
+            if stats.overflow {
+                let want = (stats.most_blocks as f64 * 1.5) as u32 + 8;
+                self.grow(want)?;
+                return Ok(None);
+            }
+            if stats.bad > 0 || stats.nonfinite > 0 {
+                return Err(self.unstable(&stats, full));
+            }
+            if self.config.fixed_substep.is_none() && steps.len() > 1 {
+                // every substep but the first used `full`, chosen from the speed after the one before
+                let limit = self.config.auto_substep(&self.used, stats.batch_max_speed as f64);
+                if limit < full {
+                    *per_substep = true;
+                    return Ok(None);
+                }
+            }
+            max_speed = stats.max_speed;
+            self.active_blocks = stats.active_blocks;
+            if stats.most_blocks as f64 > 0.8 * self.capacity as f64 {
+                self.grow((stats.most_blocks as f64 * 1.5) as u32 + 8)?;
+            }
+            self.time = if finished { frame_end } else { t };
+            count += steps.len() as u32;
+            dt_last = steps.last().map_or(0.0, |s| s.0);
+        }
+        self.max_speed = max_speed;
+        self.substeps += count as u64;
+        Ok(Some((count, dt_last)))
+    }
+
+    fn energies(&self) -> Energies {
+        energies(&self.config, &self.host)
+    }
+}
+
+fn make_bind_group(ctx: &GpuContext, pipes: &Pipelines, b: &Buffers, params_size: u64) -> wgpu::BindGroup {
+    use pipelines::*;
+    fn whole(binding: u32, buf: &wgpu::Buffer) -> wgpu::BindGroupEntry<'_> {
+        wgpu::BindGroupEntry { binding, resource: buf.as_entire_binding() }
+    }
+    ctx.device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: Some("mpm"),
+        layout: &pipes.layout,
+        entries: &[
+            wgpu::BindGroupEntry {
+                binding: B_PARAMS,
+                resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                    buffer: &b.params,
+                    offset: 0,
+                    size: wgpu::BufferSize::new(params_size),
+                }),
+            },
+            whole(B_MATERIALS, &b.materials),
+            whole(B_POS, &b.pos),
+            whole(B_VEL, &b.vel),
+            whole(B_MATERIAL_ID, &b.material),
+            whole(B_DEFGRAD, &b.defgrad),
+            whole(B_AFFINE, &b.affine),
+            whole(B_PLASTIC, &b.plastic),
+            whole(B_BLOCK_TABLE, &b.block_table),
+            whole(B_BLOCK_LIST, &b.block_list),
+            whole(B_STATS, &b.stats),
+            whole(B_GRID_ACC, &b.grid_acc),
+            whole(B_GRID_V, &b.grid_v),
+            whole(B_ROTATION, &b.rotation),
+        ],
+    })
+}
+
+fn grid_buffers(
+    ctx: &GpuContext,
+    mode: AtomicsMode,
+    capacity: u32,
+    max_binding: u64,
+) -> Result<(wgpu::Buffer, wgpu::Buffer, wgpu::Buffer), SimError> {
+    let nodes = capacity as u64 * 64;
+    let acc = nodes * mode.words_per_node() * 4;
+    if acc > max_binding {
+        return Err(too_big("the sparse grid", acc, max_binding, &ctx.info.name));
+    }
+    let e = wgpu::BufferUsages::empty();
+    Ok((
+        storage(ctx, "grid_acc", acc, e),
+        storage(ctx, "grid_v", nodes * 16, e),
+        storage(ctx, "block_list", capacity as u64 * 4, e),
+    ))
+}
+
+/// Blocks the active particles' stencils touch now, with room to move.
+fn initial_capacity(config: &SimConfig, dims: &GridDims, host: &HostState) -> u32 {
+    let inv_dx = 1.0 / config.dx;
+    let mut keys: Vec<u64> = Vec::new();
+    for (p, &m) in host.pos.iter().zip(&host.material) {
+        if m & INACTIVE != 0 {
+            continue;
+        }
+        let base: [i64; 3] = std::array::from_fn(|a| ((p[a] - config.domain_min[a]) * inv_dx - 0.5).floor() as i64);
+        if (0..3).any(|a| base[a] < 0 || base[a] + 2 >= dims.nodes[a] as i64) {
+            continue;
+        }
+        for o in 0..8 {
+            let b: [i64; 3] = std::array::from_fn(|a| (base[a] + 2 * ((o >> a) & 1)) / BLOCK as i64);
+            keys.push(((b[2] * dims.blocks[1] as i64 + b[1]) * dims.blocks[0] as i64 + b[0]) as u64);
+        }
+    }
+    keys.sort_unstable();
+    keys.dedup();
+    let want = (keys.len() as u64 * 3 / 2 + 16).min(dims.total_blocks()).max(1);
+    want as u32
+}
+
+/// Freezes particles outside the active region (one cell inside each face), as the CPU backend.
+fn deactivate_escaped(config: &SimConfig, host: &mut HostState) {
+    let lo = config.domain_min;
+    let hi = config.domain_max;
+    let dx = config.dx;
+    for i in 0..host.pos.len() {
+        if host.material[i] & INACTIVE != 0 {
+            continue;
+        }
+        let x = host.pos[i];
+        if (0..3).any(|a| !(x[a] >= lo[a] + dx && x[a] <= hi[a] - dx)) {
+            host.material[i] |= INACTIVE;
+            host.vel[i][0] = 0.0;
+            host.vel[i][1] = 0.0;
+            host.vel[i][2] = 0.0;
+            host.c[i] = [0.0; 9];
+        }
+    }
+}
+
+fn energies(config: &SimConfig, h: &HostState) -> Energies {
+    let g = config.gravity;
+    let lo = config.domain_min;
+    let elastic: Vec<f64> = (0..h.pos.len())
+        .into_par_iter()
+        .map(|i| {
+            let mat = &config.materials[(h.material[i] & !INACTIVE) as usize];
+            models::energy_density(mat, &Matrix3::from_row_slice(&h.f[i])) * h.pos[i][3] as f64
+        })
+        .collect();
+    let mut e = Energies { min_j: f32::INFINITY, max_j: f32::NEG_INFINITY, ..Default::default() };
+    for i in 0..h.pos.len() {
+        let m = h.vel[i][3] as f64;
+        let x = [h.pos[i][0], h.pos[i][1], h.pos[i][2]];
+        let v = [h.vel[i][0], h.vel[i][1], h.vel[i][2]];
+        let v2 = (v[0] as f64).powi(2) + (v[1] as f64).powi(2) + (v[2] as f64).powi(2);
+        e.kinetic += 0.5 * m * v2;
+        e.potential -= m * (0..3).map(|a| g[a] as f64 * (x[a] - lo[a]) as f64).sum::<f64>();
+        e.elastic += elastic[i];
+        for a in 0..3 {
+            e.momentum[a] += m * v[a] as f64;
+        }
+        let (x, v) = (x.map(|c| c as f64), v.map(|c| c as f64));
+        e.angular_momentum[0] += m * (x[1] * v[2] - x[2] * v[1]);
+        e.angular_momentum[1] += m * (x[2] * v[0] - x[0] * v[2]);
+        e.angular_momentum[2] += m * (x[0] * v[1] - x[1] * v[0]);
+        let j = Matrix3::from_row_slice(&h.f[i]).determinant();
+        e.min_j = e.min_j.min(j);
+        e.max_j = e.max_j.max(j);
+    }
+    if h.pos.is_empty() {
+        e.min_j = 1.0;
+        e.max_j = 1.0;
+    }
+    e
+}
+
+const MAGIC: &[u8; 8] = b"SBGPCK01";
+
+impl Backend for GpuSolver {
+    fn advance_frame(&mut self) -> Result<FrameState, SimError> {
+        let start = Instant::now();
+        let (time0, substeps0, speed0) = (self.time, self.substeps, self.max_speed);
+        let mut per_substep = false;
+        let mut tries = 0;
+        let (count, dt) = loop {
+            if let Some(r) = self.try_frame(&mut per_substep)? {
+                break r;
+            }
+            tries += 1;
+            if tries > 8 {
+                return Err(SimError::BackendUnavailable(format!(
+                    "gpu backend: frame {} could not be planned after {tries} retries (grid of {} blocks)",
+                    self.frame, self.capacity
+                )));
+            }
+            // redo the frame from its start state
+            self.time = time0;
+            self.substeps = substeps0;
+            self.max_speed = speed0;
+            self.upload();
+        };
+        self.download()?;
+        self.frame += 1;
+        let e = self.energies();
+        if !self.energy_can_grow {
+            let total = e.total();
+            let limit = self.energy0 * (1.0 + ENERGY_GROWTH_TOLERANCE) + 1e-12;
+            if total > limit {
+                let (m, _) = self.config.stiffest(&self.used).unwrap_or((0, 0.0));
+                let count = self.host.material.iter().filter(|&&x| (x & !INACTIVE) as usize == m).count();
+                return Err(SimError::Unstable {
+                    frame: self.frame,
+                    substep: 0,
+                    material: self.config.materials[m].name.clone(),
+                    particles: count,
+                    cause: format!(
+                        "total energy grew {:.2} % (from {:.4e} J to {:.4e} J) with nothing adding energy; likely \
+                         cause: substep too large for the stiffest material (lower `simulation.cfl` or `substep`)",
+                        100.0 * (total / self.energy0 - 1.0),
+                        self.energy0,
+                        total
+                    ),
+                });
+            }
+        }
+        let rotation = self.rotations()?;
+        let h = &self.host;
+        Ok(FrameState {
+            positions: h.pos.iter().map(|p| [p[0], p[1], p[2]]).collect(),
+            velocities: h.vel.iter().map(|v| [v[0], v[1], v[2]]).collect(),
+            deformation: h.f.clone(),
+            rotation,
+            diagnostics: FrameDiagnostics {
+                frame: self.frame,
+                time: self.time,
+                substeps: count,
+                dt,
+                kinetic_energy: e.kinetic,
+                potential_energy: e.potential,
+                elastic_energy: e.elastic,
+                momentum: e.momentum,
+                angular_momentum: e.angular_momentum,
+                max_speed: self.max_speed,
+                min_j: e.min_j,
+                max_j: e.max_j,
+                active_blocks: self.active_blocks,
+                wall_s: start.elapsed().as_secs_f64(),
+            },
+        })
+    }
+
+    fn frame(&self) -> u32 {
+        self.frame
+    }
+
+    fn checkpoint(&self) -> Vec<u8> {
+        let h = &self.host;
+        let mut out = Vec::with_capacity(64 + h.pos.len() * 120);
+        out.extend_from_slice(MAGIC);
+        out.extend_from_slice(&(h.pos.len() as u64).to_le_bytes());
+        out.push(self.has_plastic as u8);
+        out.extend_from_slice(&self.frame.to_le_bytes());
+        out.extend_from_slice(&self.substeps.to_le_bytes());
+        out.extend_from_slice(&self.time.to_le_bytes());
+        out.extend_from_slice(&self.max_speed.to_le_bytes());
+        out.extend_from_slice(&self.energy0.to_le_bytes());
+        out.extend_from_slice(bytemuck::cast_slice(&h.pos));
+        out.extend_from_slice(bytemuck::cast_slice(&h.vel));
+        out.extend_from_slice(bytemuck::cast_slice(&h.material));
+        out.extend_from_slice(bytemuck::cast_slice(&h.f));
+        out.extend_from_slice(bytemuck::cast_slice(&h.c));
+        out.extend_from_slice(bytemuck::cast_slice(&h.plastic));
+        out
+    }
+
+    fn restore(&mut self, bytes: &[u8]) -> Result<(), SimError> {
+        let bad = |m: String| SimError::Checkpoint(m);
+        let header = 8 + 8 + 1 + 4 + 8 + 8 + 4 + 8;
+        if bytes.len() < header || &bytes[..8] != MAGIC {
+            return Err(bad("not a splatbake GPU checkpoint (bad magic or truncated header)".into()));
+        }
+        let u64_at = |at: usize| u64::from_le_bytes(bytes[at..at + 8].try_into().unwrap_or([0; 8]));
+        let n = u64_at(8) as usize;
+        if n != self.n {
+            return Err(bad(format!("checkpoint has {n} particles but the scene has {}", self.n)));
+        }
+        let plastic = bytes[16] != 0;
+        if plastic != self.has_plastic {
+            return Err(bad("checkpoint's plastic state does not match the scene's materials".into()));
+        }
+        let per = 16 + 16 + 4 + 36 + 36 + if plastic { 4 } else { 0 };
+        let expected = header + n * per;
+        if bytes.len() != expected {
+            return Err(bad(format!("{} bytes, expected {expected}", bytes.len())));
+        }
+        let frame = u32::from_le_bytes(bytes[17..21].try_into().unwrap_or([0; 4]));
+        let substeps = u64_at(21);
+        let time = f64::from_le_bytes(bytes[29..37].try_into().unwrap_or([0; 8]));
+        let max_speed = f32::from_le_bytes(bytes[37..41].try_into().unwrap_or([0; 4]));
+        let energy0 = f64::from_le_bytes(bytes[41..49].try_into().unwrap_or([0; 8]));
+        let mut at = header;
+        let mut take = |len: usize| {
+            let s = &bytes[at..at + len];
+            at += len;
+            s
+        };
+        let host = HostState {
+            pos: bytemuck::pod_collect_to_vec(take(n * 16)),
+            vel: bytemuck::pod_collect_to_vec(take(n * 16)),
+            material: bytemuck::pod_collect_to_vec(take(n * 4)),
+            f: bytemuck::pod_collect_to_vec(take(n * 36)),
+            c: bytemuck::pod_collect_to_vec(take(n * 36)),
+            plastic: if plastic { bytemuck::pod_collect_to_vec(take(n * 4)) } else { Vec::new() },
+        };
+        if host.material.iter().any(|&m| (m & !INACTIVE) as usize >= self.config.materials.len()) {
+            return Err(bad("material index out of range".into()));
+        }
+        self.host = host;
+        self.frame = frame;
+        self.substeps = substeps;
+        self.time = time;
+        self.max_speed = max_speed;
+        self.energy0 = energy0;
+        self.upload();
+        Ok(())
+    }
+
+    fn name(&self) -> String {
+        format!("gpu: {}, {}", self.ctx.adapter_name(), self.mode.name())
+    }
+}

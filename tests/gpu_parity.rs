@@ -1,0 +1,294 @@
+//! GPU backend against the CPU backend (the reference), on whatever adapter wgpu finds —
+//! Mesa's lavapipe on machines without a GPU. Without an adapter the tests skip, except under
+//! SPLATBAKE_TEST_CLIENTS=1 (CI), where they fail.
+//!
+//! Tolerances: both backends run f32 MLS-MPM with the same formulas, but sum grid contributions
+//! in different orders, use different SVDs (nalgebra vs one-sided Jacobi) and the CPU evaluates
+//! the return map in f64. After 20 substeps positions agree to 1e-4 dx, velocities and F to a
+//! few 1e-4 relative (NACC, whose plastic flow amplifies differences, to 2e-3).
+
+use splatbake::scene::{self, BoundaryMode, ReturnMap};
+use splatbake::sim::cpu::CpuSolver;
+use splatbake::sim::frames::ParticleSetup;
+use splatbake::sim::gpu::probe::{project_on_gpu, ProbeInput};
+use splatbake::sim::gpu::{AtomicsMode, GpuContext, GpuSolver};
+use splatbake::sim::models::nacc;
+use splatbake::sim::params::{ColliderParams, ColliderShape, MaterialParams, Motion, SimConfig};
+use splatbake::sim::Backend;
+
+fn context() -> Option<GpuContext> {
+    match GpuContext::new() {
+        Ok(c) => Some(c),
+        Err(e) => {
+            if std::env::var("SPLATBAKE_TEST_CLIENTS").as_deref() == Ok("1") {
+                panic!("SPLATBAKE_TEST_CLIENTS=1 but no GPU adapter (install mesa-vulkan-drivers): {e}");
+            }
+            eprintln!("skipping: no GPU adapter: {e}");
+            None
+        }
+    }
+}
+
+fn material(toml_text: &str) -> MaterialParams {
+    let m: scene::Material = toml::from_str(toml_text).expect("material toml");
+    MaterialParams::from_scene(&m).expect("material")
+}
+
+/// One material per model and return map, E low enough that 20 substeps of 2e-4 s are stable.
+fn materials() -> Vec<MaterialParams> {
+    vec![
+        material("name='jelly'\nmodel='fixed_corotated'\nE=2000\nnu=0.3\nrho=1000"),
+        material("name='rubber'\nmodel='neo_hookean'\nE=2000\nnu=0.3\nrho=1000"),
+        material("name='nacc_pseudo'\nmodel='nacc'\nE=2000\nnu=0.3\nrho=1000\nalpha0=-0.01\nbeta=0.5\nreturn_map='pseudo_center'\nk=2"),
+        material("name='nacc_center'\nmodel='nacc'\nE=2000\nnu=0.3\nrho=1000\nalpha0=-0.01\nbeta=0.5\nreturn_map='center'"),
+        material("name='nacc_closest'\nmodel='nacc'\nE=2000\nnu=0.3\nrho=1000\nalpha0=-0.01\nbeta=0.5\nreturn_map='closest_point'"),
+        material("name='sand'\nmodel='drucker_prager'\nE=2000\nnu=0.3\nrho=1000\nfriction_angle_deg=30"),
+        material("name='water'\nmodel='fluid'\nE=2000\nnu=0.3\nrho=1000"),
+        material("name='core'\nmodel='rigid'\nE=20000\nnu=0.3\nrho=1000"),
+    ]
+}
+
+const DX: f32 = 1.0 / 32.0;
+
+/// A 5³-particle cube per material, in a row, each spinning, shearing and squeezed, falling
+/// onto a ground with friction inside walls; a sphere moves through the first cube.
+fn scene(deterministic: bool, substeps: u32, dt: f32) -> (SimConfig, ParticleSetup) {
+    let mats = materials();
+    let mut setup = ParticleSetup::default();
+    let sp = DX / 2.0;
+    for (mi, _) in mats.iter().enumerate() {
+        let c = [0.125 + 0.25 * (mi % 4) as f32, 0.25 + 0.5 * (mi / 4) as f32, 0.15];
+        for i in 0..5 {
+            for j in 0..5 {
+                for k in 0..5 {
+                    let o = [(i as f32 - 2.0) * sp, (j as f32 - 2.0) * sp, (k as f32 - 2.0) * sp];
+                    // deterministic jitter so particles do not sit on node planes
+                    let jit =
+                        |s: u32| ((s.wrapping_mul(2654435761) >> 8) as f32 / (1u32 << 24) as f32 - 0.5) * 0.3 * sp;
+                    let seed = (mi * 125 + i * 25 + j * 5 + k) as u32;
+                    let x = [c[0] + o[0] + jit(seed), c[1] + o[1] + jit(seed + 7919), c[2] + o[2] + jit(seed + 104729)];
+                    setup.positions.push(x);
+                    let w = 6.0;
+                    setup.velocities.push([
+                        -w * o[1] - 8.0 * o[0] + 3.0 * o[2],
+                        w * o[0] - 8.0 * o[1],
+                        -0.5 - 8.0 * o[2],
+                    ]);
+                    setup.volumes.push(sp * sp * sp);
+                    setup.material_ids.push(mi as u32);
+                }
+            }
+        }
+    }
+    let config = SimConfig {
+        dx: DX,
+        domain_min: [0.0, 0.0, 0.0],
+        domain_max: [1.0, 1.0, 0.5],
+        gravity: [0.0, 0.0, -9.81],
+        fps: 1.0 / (substeps as f32 * dt),
+        frames: 1,
+        cfl: 0.5,
+        fixed_substep: Some(dt),
+        materials: mats,
+        colliders: vec![
+            ColliderParams {
+                shape: ColliderShape::Ground { height: 0.0625 },
+                mode: BoundaryMode::Separate,
+                friction: 0.3,
+                motion: Motion::Static,
+            },
+            ColliderParams {
+                shape: ColliderShape::Walls,
+                mode: BoundaryMode::Slip,
+                friction: 0.0,
+                motion: Motion::Static,
+            },
+            ColliderParams {
+                shape: ColliderShape::Sphere { center: [0.05, 0.25, 0.15], radius: 0.03 },
+                mode: BoundaryMode::Sticky,
+                friction: 0.0,
+                motion: Motion::Constant { velocity: [2.0, 0.0, 0.0] },
+            },
+        ],
+        deterministic,
+    };
+    (config, setup)
+}
+
+fn rel(a: f32, b: f32, scale: f32) -> f32 {
+    (a - b).abs() / scale
+}
+
+#[test]
+fn gpu_matches_cpu_for_every_model_and_return_map() {
+    let Some(ctx) = context() else { return };
+    let (config, setup) = scene(false, 20, 2e-4);
+    let n = setup.len();
+    let mut cpu = CpuSolver::new(config.clone(), setup.clone()).expect("cpu");
+    let mut gpu = GpuSolver::with_context(ctx, config.clone(), setup).expect("gpu");
+    let fc = cpu.advance_frame().expect("cpu frame");
+    let fg = gpu.advance_frame().expect("gpu frame");
+    assert_eq!(fc.diagnostics.substeps, fg.diagnostics.substeps, "same substep plan");
+    assert_eq!(fc.diagnostics.substeps, 20);
+    // plastic state from the CPU's (reordered) particles
+    let cp = cpu.particles();
+    let mut cpu_plastic = vec![0.0f32; n];
+    for i in 0..n {
+        cpu_plastic[cp.id[i] as usize] = cp.plastic[i];
+    }
+    let gs = gpu.state();
+    let mut worst = vec![(0.0f32, 0.0f32, 0.0f32, 0.0f32); config.materials.len()];
+    let vscale = 1.0f32;
+    for i in 0..n {
+        let m = (i / 125) as usize;
+        let w = &mut worst[m];
+        for a in 0..3 {
+            w.0 = w.0.max(rel(fc.positions[i][a], fg.positions[i][a], DX));
+            w.1 = w.1.max(rel(fc.velocities[i][a], fg.velocities[i][a], vscale));
+        }
+        for k in 0..9 {
+            w.2 = w.2.max((fc.deformation[i][k] - fg.deformation[i][k]).abs());
+        }
+        if !gs.plastic.is_empty() {
+            w.3 = w.3.max((cpu_plastic[i] - gs.plastic[i]).abs());
+        }
+    }
+    let mut failures = Vec::new();
+    for (m, w) in worst.iter().enumerate() {
+        let name = &config.materials[m].name;
+        eprintln!("{name:>13}: |dx|/dx {:.2e}  |dv| {:.2e} m/s  |dF| {:.2e}  |dplastic| {:.2e}", w.0, w.1, w.2, w.3);
+        let f_tol = if name.starts_with("nacc") || name == "sand" { 2e-3 } else { 5e-4 };
+        if !(w.0 < 1e-4 && w.1 < 5e-4 && w.2 < f_tol && w.3 < f_tol) {
+            failures.push(name.clone());
+        }
+    }
+    // the scene must exercise plasticity, or the NACC rows prove nothing
+    let moved: f32 = (0..n).filter(|&i| (250..625).contains(&i)).map(|i| (cpu_plastic[i] - (-0.01)).abs()).sum();
+    assert!(moved > 1e-3, "NACC particles never yielded (Σ|Δα| = {moved})");
+    let de = (fc.diagnostics.kinetic_energy - fg.diagnostics.kinetic_energy).abs() / fc.diagnostics.kinetic_energy;
+    assert!(de < 1e-3, "kinetic energy differs by {de:.2e} relative");
+    assert!(failures.is_empty(), "GPU differs from CPU beyond tolerance for {failures:?}");
+}
+
+#[test]
+fn gpu_return_map_matches_cpu_nacc_project() {
+    let Some(ctx) = context() else { return };
+    let (p0, beta, m) = (1000.0f64, 0.6f64, 2.36f64);
+    let mut inputs = Vec::new();
+    for map in [ReturnMap::PseudoCenter, ReturnMap::Center, ReturnMap::ClosestPoint] {
+        for k in [1.0f32, 2.0, 8.0, f32::INFINITY] {
+            if map != ReturnMap::PseudoCenter && k != 2.0 {
+                continue;
+            }
+            for i in 0..41 {
+                for q in [0.0f32, 10.0, 300.0, 2000.0, 1e5] {
+                    let p_tr = (-1.5 * beta * p0 + 2.7 * p0 * i as f64 / 40.0) as f32;
+                    inputs.push(ProbeInput { p_tr, q_tr: q, p0: p0 as f32, beta: beta as f32, m: m as f32, k, map });
+                }
+            }
+        }
+    }
+    let out = project_on_gpu(&ctx, &inputs).expect("probe");
+    let mut worst = 0.0f64;
+    for (inp, o) in inputs.iter().zip(&out) {
+        let (p, q, case) = nacc::project_with(
+            inp.map,
+            inp.p_tr as f64,
+            inp.q_tr as f64,
+            inp.p0 as f64,
+            inp.beta as f64,
+            inp.m as f64,
+            inp.k as f64,
+        );
+        let code = match case {
+            nacc::Case::Elastic => 0,
+            nacc::Case::TipRight => 1,
+            nacc::Case::TipLeft => 2,
+            nacc::Case::Interior => 3,
+        };
+        assert_eq!(o.case, code, "case for {inp:?}: gpu {o:?}, cpu ({p}, {q}, {case:?})");
+        let err = ((o.p as f64 - p).abs()).max((o.q as f64 - q).abs()) / p0;
+        worst = worst.max(err);
+        assert!(err < 1e-4, "{inp:?}: gpu ({}, {}) vs cpu ({p}, {q}), error {err:.2e} p0", o.p, o.q);
+        if code == 3 {
+            let y = nacc::yield_fn(o.p as f64, o.q as f64, p0, beta, m) / nacc::yield_scale(p0, beta, m);
+            assert!(y.abs() < 1e-4, "gpu interior point off the surface: y = {y:.2e} for {inp:?}");
+        }
+    }
+    eprintln!("return map: {} states, worst |Δ| = {worst:.2e} p0", inputs.len());
+}
+
+fn run_frames(ctx: GpuContext, deterministic: bool, frames: u32) -> (Vec<[f32; 3]>, Vec<[f32; 9]>, String) {
+    let (config, setup) = scene(deterministic, 10, 2e-4);
+    let mut gpu = GpuSolver::with_context(ctx, config, setup).expect("gpu");
+    let mut last = None;
+    for _ in 0..frames {
+        last = Some(gpu.advance_frame().expect("frame"));
+    }
+    let f = last.expect("a frame");
+    (f.positions, f.deformation, gpu.name())
+}
+
+#[test]
+fn deterministic_mode_is_bit_identical_run_to_run() {
+    let Some(ctx) = context() else { return };
+    let a = run_frames(ctx, true, 2);
+    let Some(ctx) = context() else { return };
+    let b = run_frames(ctx, true, 2);
+    assert!(a.2.contains(AtomicsMode::FixedPoint.name()), "{}", a.2);
+    let bits = |v: &[[f32; 3]]| v.iter().flat_map(|p| p.map(f32::to_bits)).collect::<Vec<_>>();
+    assert_eq!(bits(&a.0), bits(&b.0), "positions differ between two deterministic runs");
+    let fbits = |v: &[[f32; 9]]| v.iter().flat_map(|p| p.map(f32::to_bits)).collect::<Vec<_>>();
+    assert_eq!(fbits(&a.1), fbits(&b.1), "F differs between two deterministic runs");
+    // and it is still the same physics as the float-atomics run
+    let Some(ctx) = context() else { return };
+    let c = run_frames(ctx, false, 2);
+    let worst = a.0.iter().zip(&c.0).flat_map(|(p, q)| (0..3).map(move |k| (p[k] - q[k]).abs())).fold(0.0, f32::max);
+    assert!(worst < 1e-4 * DX, "fixed-point and float runs differ by {worst} m");
+}
+
+#[test]
+fn checkpoint_restore_continues_bit_identically() {
+    let Some(ctx) = context() else { return };
+    let (config, setup) = scene(true, 10, 2e-4);
+    let mut a = GpuSolver::with_context(ctx, config.clone(), setup.clone()).expect("gpu");
+    a.advance_frame().expect("frame 1");
+    let ck = a.checkpoint();
+    let fa = a.advance_frame().expect("frame 2");
+    let Some(ctx) = context() else { return };
+    let mut b = GpuSolver::with_context(ctx, config, setup).expect("gpu");
+    b.restore(&ck).expect("restore");
+    assert_eq!(b.frame(), 1);
+    let fb = b.advance_frame().expect("frame 2 after restore");
+    assert_eq!(fa.positions, fb.positions);
+    assert_eq!(fa.deformation, fb.deformation);
+    assert!(b.restore(&ck[..ck.len() - 3]).is_err(), "a truncated checkpoint must be refused");
+}
+
+#[test]
+fn grid_grows_when_particles_spread_out() {
+    let Some(ctx) = context() else { return };
+    // a fast-expanding cloud: the blocks touched grow beyond the first allocation
+    let (mut config, mut setup) = scene(false, 10, 2e-4);
+    config.colliders.clear();
+    config.gravity = [0.0; 3];
+    for (i, v) in setup.velocities.iter_mut().enumerate() {
+        let x = setup.positions[i];
+        *v = [(x[0] - 0.5) * 100.0, (x[1] - 0.5) * 100.0, 0.0];
+    }
+    let mut gpu = GpuSolver::with_context(ctx, config.clone(), setup.clone()).expect("gpu");
+    let before = gpu.capacity_blocks();
+    let mut cpu = CpuSolver::new(config, setup).expect("cpu");
+    for _ in 0..5 {
+        let g = gpu.advance_frame().expect("gpu frame");
+        let c = cpu.advance_frame().expect("cpu frame");
+        let worst = g
+            .positions
+            .iter()
+            .zip(&c.positions)
+            .flat_map(|(p, q)| (0..3).map(move |k| (p[k] - q[k]).abs()))
+            .fold(0.0, f32::max);
+        assert!(worst < 1e-3 * DX, "gpu and cpu differ by {worst} m");
+    }
+    assert!(gpu.capacity_blocks() > before, "capacity stayed at {before} blocks");
+}
