@@ -4,8 +4,9 @@
 //!
 //! Tolerances: both backends run f32 MLS-MPM with the same formulas, but sum grid contributions
 //! in different orders, use different SVDs (nalgebra vs one-sided Jacobi) and the CPU evaluates
-//! the return map in f64. After 20 substeps positions agree to 1e-4 dx, velocities and F to a
-//! few 1e-4 relative (NACC, whose plastic flow amplifies differences, to 2e-3).
+//! the return map in f64. After 20 substeps (measured on lavapipe: ~1e-6) positions must agree to
+//! 2e-5 dx, velocities to 2e-5 m/s, F to 5e-5; NACC's F and α, whose plastic flow amplifies the
+//! f32-vs-f64 return map, to 2e-3 (measured ~4e-4).
 
 use splatbake::scene::{self, BoundaryMode, ReturnMap};
 use splatbake::sim::cpu::CpuSolver;
@@ -157,8 +158,8 @@ fn gpu_matches_cpu_for_every_model_and_return_map() {
     for (m, w) in worst.iter().enumerate() {
         let name = &config.materials[m].name;
         eprintln!("{name:>13}: |dx|/dx {:.2e}  |dv| {:.2e} m/s  |dF| {:.2e}  |dplastic| {:.2e}", w.0, w.1, w.2, w.3);
-        let f_tol = if name.starts_with("nacc") || name == "sand" { 2e-3 } else { 5e-4 };
-        if !(w.0 < 1e-4 && w.1 < 5e-4 && w.2 < f_tol && w.3 < f_tol) {
+        let f_tol = if name.starts_with("nacc") { 2e-3 } else { 5e-5 };
+        if !(w.0 < 2e-5 && w.1 < 2e-5 && w.2 < f_tol && w.3 < f_tol) {
             failures.push(name.clone());
         }
     }
@@ -272,6 +273,9 @@ fn grid_grows_when_particles_spread_out() {
     let (mut config, mut setup) = scene(false, 10, 2e-4);
     config.colliders.clear();
     config.gravity = [0.0; 3];
+    // room to spread without reaching the faces (where deactivation is a coin flip in f32)
+    config.domain_min = [-1.0, -1.0, 0.0];
+    config.domain_max = [2.0, 2.0, 0.5];
     for (i, v) in setup.velocities.iter_mut().enumerate() {
         let x = setup.positions[i];
         *v = [(x[0] - 0.5) * 100.0, (x[1] - 0.5) * 100.0, 0.0];
