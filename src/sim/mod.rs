@@ -41,8 +41,6 @@ pub fn new_backend(
 ) -> Result<Box<dyn Backend>, SimError> {
     match kind {
         BackendKind::Cpu => Ok(Box::new(cpu::CpuSolver::new(config, setup)?)),
-        BackendKind::Gpu => Err(SimError::BackendUnavailable(
-            "gpu backend not built yet: use `backend = \"cpu\"` in [simulation]".into(),
-        )),
+        BackendKind::Gpu => Ok(Box::new(gpu::GpuSolver::new(config, setup)?)),
     }
 }
