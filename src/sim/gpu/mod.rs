@@ -4,6 +4,7 @@
 //! models and NACC return maps), on a sparse grid of 4×4×4-node blocks allocated only where
 //! particles are. Runs on any Vulkan/Metal/DX12 adapter, including Mesa's lavapipe.
 
+pub mod bench;
 pub mod context;
 pub mod layout;
 pub mod pipelines;

@@ -216,7 +216,7 @@ impl GpuSolver {
         let pipes = Pipelines::new(&ctx, mode, params_size).map_err(|e| {
             SimError::BackendUnavailable(format!("gpu backend: shader rejected on `{}`: {e}", ctx.info.name))
         })?;
-        let max_binding = ctx.limits.max_storage_buffer_binding_size as u64;
+        let max_binding = ctx.limits.max_storage_buffer_binding_size;
         let name = ctx.info.name.clone();
         let check = |what: &str, bytes: u64| {
             if bytes > max_binding {
@@ -405,6 +405,24 @@ impl GpuSolver {
 
     /// Submits the substeps `(dt, index in frame)` starting at `self.time`, then reads the stats.
     fn run_batch(&mut self, steps: &[(f64, u32)]) -> Result<BatchStats, SimError> {
+        self.encode_batch(steps);
+        let raw = self.ctx.read_buffer(&self.bufs.stats, (STAT_WORDS * 4) as u64)?;
+        let w: Vec<u32> = bytemuck::pod_collect_to_vec(&raw[..STAT_WORDS * 4]);
+        Ok(BatchStats {
+            active_blocks: w[STAT_ACTIVE_BLOCKS],
+            most_blocks: w[STAT_MAX_ACTIVE].max(w[STAT_ACTIVE_BLOCKS]),
+            overflow: w[STAT_OVERFLOW] != 0,
+            max_speed: f32::from_bits(w[STAT_MAX_SPEED]),
+            batch_max_speed: f32::from_bits(w[STAT_BATCH_MAX_SPEED]),
+            nonfinite: w[STAT_NONFINITE],
+            bad: w[STAT_BAD],
+            bad_material: !w[STAT_BAD_MATERIAL],
+            first_bad_substep: !w[STAT_FIRST_BAD_SUBSTEP],
+        })
+    }
+
+    /// Writes the batch's parameters, resets the stats and submits the kernels (no wait).
+    fn encode_batch(&mut self, steps: &[(f64, u32)]) {
         let mut all = Vec::with_capacity(steps.len() * self.params_stride as usize);
         let mut t = self.time;
         for &(dt, index) in steps {
@@ -449,26 +467,13 @@ impl GpuSolver {
             }
         }
         self.ctx.queue.submit([enc.finish()]);
-        let raw = self.ctx.read_buffer(&self.bufs.stats, (STAT_WORDS * 4) as u64)?;
-        let w: Vec<u32> = bytemuck::pod_collect_to_vec(&raw[..STAT_WORDS * 4]);
-        Ok(BatchStats {
-            active_blocks: w[STAT_ACTIVE_BLOCKS],
-            most_blocks: w[STAT_MAX_ACTIVE].max(w[STAT_ACTIVE_BLOCKS]),
-            overflow: w[STAT_OVERFLOW] != 0,
-            max_speed: f32::from_bits(w[STAT_MAX_SPEED]),
-            batch_max_speed: f32::from_bits(w[STAT_BATCH_MAX_SPEED]),
-            nonfinite: w[STAT_NONFINITE],
-            bad: w[STAT_BAD],
-            bad_material: !w[STAT_BAD_MATERIAL],
-            first_bad_substep: !w[STAT_FIRST_BAD_SUBSTEP],
-        })
     }
 
     /// Reallocates the grid for `blocks` slots (and rebuilds the bind group).
     fn grow(&mut self, blocks: u32) -> Result<(), SimError> {
         let total = self.dims.total_blocks().min(u32::MAX as u64) as u32;
         let capacity = blocks.max(self.capacity).min(total).max(1);
-        let max_binding = self.ctx.limits.max_storage_buffer_binding_size as u64;
+        let max_binding = self.ctx.limits.max_storage_buffer_binding_size;
         let (acc, v, list) = grid_buffers(&self.ctx, self.mode, capacity, max_binding)?;
         self.bufs.grid_acc = acc;
         self.bufs.grid_v = v;
@@ -576,6 +581,66 @@ impl GpuSolver {
 
     fn energies(&self) -> Energies {
         energies(&self.config, &self.host)
+    }
+
+    /// Runs `count` substeps of exactly `dt` outside the frame loop (benchmarks, studies), in
+    /// batches of up to [`MAX_BATCH`]; the state on the host is refreshed at the end.
+    pub fn run_substeps(&mut self, dt: f64, count: u32) -> Result<(), SimError> {
+        let (time0, substeps0) = (self.time, self.substeps);
+        let mut done = 0u32;
+        let mut tries = 0;
+        while done < count {
+            let k = (count - done).min(MAX_BATCH as u32);
+            let steps: Vec<(f64, u32)> = (0..k).map(|i| (dt, done + i)).collect();
+            let stats = self.run_batch(&steps)?;
+            if stats.overflow {
+                // start again from the last state on the host, with room for the blocks asked for
+                tries += 1;
+                if tries > 8 {
+                    return Err(SimError::BackendUnavailable("gpu backend: the sparse grid kept overflowing".into()));
+                }
+                self.grow((stats.most_blocks as f64 * 1.5) as u32 + 8)?;
+                self.upload();
+                self.time = time0;
+                self.substeps = substeps0;
+                done = 0;
+                continue;
+            }
+            if stats.bad > 0 || stats.nonfinite > 0 {
+                return Err(self.unstable(&stats, dt));
+            }
+            if stats.most_blocks as f64 > 0.8 * self.capacity as f64 {
+                self.grow((stats.most_blocks as f64 * 1.5) as u32 + 8)?;
+            }
+            self.active_blocks = stats.active_blocks;
+            self.max_speed = stats.max_speed;
+            self.time += dt * k as f64;
+            self.substeps += k as u64;
+            done += k;
+        }
+        self.download()
+    }
+
+    /// Submits `count` substeps of `dt` and waits, without reading anything back: the kernels'
+    /// own throughput (benchmarks call this after a `run_substeps` that sized the grid).
+    pub fn run_substeps_unchecked(&mut self, dt: f64, count: u32) -> Result<(), SimError> {
+        let mut done = 0u32;
+        while done < count {
+            let k = (count - done).min(MAX_BATCH as u32);
+            let steps: Vec<(f64, u32)> = (0..k).map(|i| (dt, done + i)).collect();
+            self.encode_batch(&steps);
+            self.time += dt * k as f64;
+            done += k;
+        }
+        self.ctx.wait()?;
+        self.substeps += count as u64;
+        Ok(())
+    }
+
+    /// Refreshes the host copy of the particle state from the device.
+    pub fn sync_state(&mut self) -> Result<&HostState, SimError> {
+        self.download()?;
+        Ok(&self.host)
     }
 }
 
@@ -685,6 +750,7 @@ fn energies(config: &SimConfig, h: &HostState) -> Energies {
             models::energy_density(mat, &Matrix3::from_row_slice(&h.f[i])) * h.pos[i][3] as f64
         })
         .collect();
+    let d_quadratic = 0.25 * (config.dx as f64).powi(2);
     let mut e = Energies { min_j: f32::INFINITY, max_j: f32::NEG_INFINITY, ..Default::default() };
     for i in 0..h.pos.len() {
         let m = h.vel[i][3] as f64;
@@ -701,6 +767,12 @@ fn energies(config: &SimConfig, h: &HostState) -> Energies {
         e.angular_momentum[0] += m * (x[1] * v[2] - x[2] * v[1]);
         e.angular_momentum[1] += m * (x[2] * v[0] - x[0] * v[2]);
         e.angular_momentum[2] += m * (x[0] * v[1] - x[1] * v[0]);
+        // APIC's affine part carries spin: L_a += m D ε_abc C_cb with D = dx²/4 (quadratic).
+        let c = h.c[i].map(|c| c as f64);
+        let md = m * d_quadratic;
+        e.angular_momentum[0] += md * (c[7] - c[5]);
+        e.angular_momentum[1] += md * (c[2] - c[6]);
+        e.angular_momentum[2] += md * (c[3] - c[1]);
         let j = Matrix3::from_row_slice(&h.f[i]).determinant();
         e.min_j = e.min_j.min(j);
         e.max_j = e.max_j.max(j);
