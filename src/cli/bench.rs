@@ -3,7 +3,6 @@ use std::time::Instant;
 use anyhow::{bail, Result};
 
 use splatbake::report::progress::ProgressMode;
-use splatbake::scene::BackendKind;
 use splatbake::sim::{bench, cpu::CpuSolver};
 
 /// Benchmarks.
@@ -37,6 +36,9 @@ pub struct MpmArgs {
     pub runs: u32,
     #[arg(long)]
     pub json: bool,
+    /// GPU only: fixed-point grid atomics, bit-identical run to run (measures determinism's cost).
+    #[arg(long)]
+    pub deterministic: bool,
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -52,13 +54,27 @@ pub fn run(args: Args, _progress: ProgressMode) -> Result<()> {
 }
 
 fn mpm(a: MpmArgs) -> Result<()> {
-    if let Backend::Gpu = a.backend {
-        let (config, setup) = bench::jelly_cube(a.particles, 0)?;
-        splatbake::sim::new_backend(BackendKind::Gpu, config, setup)?;
-        bail!("gpu bench is not wired yet");
-    }
     if a.runs == 0 || a.substeps == 0 {
         bail!("--runs and --substeps must be ≥ 1");
+    }
+    if let Backend::Gpu = a.backend {
+        let r = splatbake::sim::gpu::bench::jelly_cube(a.particles, a.substeps, a.runs, a.deterministic)?;
+        if a.json {
+            println!("{}", serde_json::to_string(&r)?);
+        } else {
+            println!(
+                "{}: {} particles × {} substeps: {:.3} M particle-substeps/s (median of {}), {:.0} bytes/particle, \
+                 mean position {:?}",
+                r.backend,
+                r.particles,
+                r.substeps,
+                r.particle_substeps_per_s / 1e6,
+                r.runs,
+                r.bytes_per_particle,
+                r.mean_position
+            );
+        }
+        return Ok(());
     }
     let pool = {
         let mut b = rayon::ThreadPoolBuilder::new();
