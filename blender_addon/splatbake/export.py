@@ -93,11 +93,16 @@ def _object_color(obj):
 
 
 def _rel(path, base_dir):
-    path = bpy.path.abspath(path)
+    """Relative to the scene file when the file is beside or below it (the folder moves as one),
+    absolute otherwise."""
+    path = os.path.abspath(bpy.path.abspath(path))
     try:
-        return os.path.relpath(path, base_dir).replace(os.sep, "/")
+        rel = os.path.relpath(path, base_dir)
     except ValueError:  # another drive on Windows
-        return path.replace(os.sep, "/")
+        rel = path
+    if rel.startswith(".."):
+        rel = path
+    return rel.replace(os.sep, "/")
 
 
 def _safe_name(name):

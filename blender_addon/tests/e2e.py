@@ -95,6 +95,38 @@ st.dx = 0.05
 st.particles_per_cell = 1
 st.out_ply = True
 
+# --- a real capture through the add-on's splat import ---------------------------------------------
+DONUT = os.environ.get("SPLATBAKE_REAL_SPLAT")
+if DONUT:
+    check(bpy.ops.splatbake.import_splat(filepath=DONUT) == {"FINISHED"}, "import_splat failed")
+    donut = next(o for o in scene.objects if o.splatbake.role == "SOURCE" and o.splatbake.source_kind == "SPLAT")
+    check(donut.splatbake.splat_path == DONUT, "splat path not kept")
+    check(any(m.type == "NODES" for m in donut.modifiers), "imported splat has no splat display")
+    from splatbake import ply as sb_ply  # noqa: E402
+
+    raw = sb_ply.read_vertices(DONUT)
+    check(len(donut.data.vertices) == len(raw["x"]), "splat count")
+    for name in ("opacity", "scale_0", "rot_0", "f_dc_2"):
+        a = donut.data.attributes.get(name)
+        check(a is not None, f"imported splat lacks {name}")
+        v = np.zeros(len(a.data))
+        a.data.foreach_get("value", v)
+        check(np.allclose(v, raw[name], atol=1e-6), f"{name} differs from the file")
+    donut.location = (0.0, 0.5, 0.2)
+    donut.scale = (0.5, 0.5, 0.5)
+    splat_scene = os.path.join(WORK, "splat_scene", "scene.toml")
+    check(bpy.ops.splatbake.export_scene(filepath=splat_scene) == {"FINISHED"}, "export with a splat source failed")
+    with open(splat_scene, "rb") as f:
+        sdoc = __import__("tomllib").load(f)
+    entry = next(o for o in sdoc["objects"] if o.get("source", "").endswith(".ply"))
+    check(os.path.normpath(os.path.join(os.path.dirname(splat_scene), entry["source"])) == os.path.normpath(DONUT),
+          f"splat source path {entry['source']}")
+    check(entry["transform"]["translate"] == [0.0, 0.5, 0.2] and abs(entry["transform"]["scale"] - 0.5) < 1e-6,
+          f"splat transform {entry['transform']}")
+    result["splat_import"] = {"splats": len(raw["x"]), "source": entry["source"]}
+    donut.splatbake.role = "NONE"
+    donut.hide_render = True
+
 # --- export and validate with the real binary -------------------------------------------------
 check(bpy.ops.splatbake.export_scene() == {"FINISHED"}, "export_scene failed")
 scene_toml = os.path.join(st.output_dir, "scene.toml")
@@ -246,29 +278,31 @@ result["points"] = len(obj.data.vertices)
 
 # --- cancel and resume (bake mode) --------------------------------------------------------------
 if MODE == "bake":
-    # More frames so there is time to cancel mid-bake; the same job the modal operator runs.
+    # A denser, longer bake so there is time to cancel it mid-way; the same job the modal operator runs.
     cancel_dir = os.path.join(WORK, "cancel")
     st.output_dir = cancel_dir
-    scene.frame_end = 40
+    st.dx, st.particles_per_cell = 0.02, 8
+    scene.frame_end = 12
     path, _ = splatbake.export.write_scene(bpy.context)
     job = sb_bake.BakeJob(BIN, path, cancel_dir)
     deadline = time.time() + 120
-    while time.time() < deadline:
+    while time.time() < deadline and job.proc.poll() is None:
         job.poll()
-        if len(cache_import.ply_frames(cancel_dir)) >= 2:
+        if len(cache_import.ply_frames(cancel_dir)) >= 1:
             break
-        check(job.proc.poll() is None, f"baker ended before it could be cancelled: {job.stderr}")
-        time.sleep(0.02)
+        time.sleep(0.01)
+    check(job.proc.poll() is None, f"baker ended before it could be cancelled: {job.stderr}")
     job.cancel()
     check(job.proc.poll() is not None, "baker still running after cancel")
     kept = len(cache_import.ply_frames(cancel_dir))
-    check(2 <= kept < 40, f"{kept} frames kept after cancel")
+    check(1 <= kept < 12, f"{kept} frames kept after cancel")
     result["kept_after_cancel"] = kept
-    st.resume = True
+    result["cancel_exit"] = job.proc.returncode
     check(bpy.ops.splatbake.bake(resume=True) == {"FINISHED"}, f"resume failed: {sb_bake.LAST_RESULT}")
     check("--resume" in sb_bake.LAST_RESULT["args"], "resume did not pass --resume")
-    check(len(cache_import.ply_frames(cancel_dir)) == 40, "resumed bake did not finish all frames")
+    check(len(cache_import.ply_frames(cancel_dir)) == 12, "resumed bake did not finish all frames")
     scene.frame_end = 4
+    st.dx, st.particles_per_cell = 0.05, 1
     st.output_dir = bake_dir
 
 # --- a baker error is reported verbatim ---------------------------------------------------------
@@ -316,6 +350,12 @@ img = bpy.data.images.load(render_path)
 px = np.array(img.pixels[:]).reshape(-1, 4)
 lit = int((px[:, :3].max(axis=1) > 0.05).sum())
 check(lit > 0.01 * len(px), f"render is blank: {lit} of {len(px)} pixels lit")
+if MODE == "handmade":
+    # The frames' random SH DC colours must reach the pixels (Instancer attributes in the material).
+    chroma = px[:, :3].max(axis=1) - px[:, :3].min(axis=1)
+    lit_mask = px[:, :3].max(axis=1) > 0.05
+    check(float(chroma[lit_mask].mean()) > 0.05, f"splats render grey (mean chroma {chroma[lit_mask].mean():.3f})")
+    result["mean_chroma"] = float(chroma[lit_mask].mean())
 result["render"] = render_path
 result["lit_pixels"] = lit
 result["pixels"] = len(px)
