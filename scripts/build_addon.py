@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Zips blender_addon/splatbake/ into one installable package: dist/splatbake-blender-<version>.zip
+"""Zips blender_addon/splatbake/ into one installable package: target/blender_addon/splatbake-blender-<version>.zip
 (or the path given). The zip holds the `splatbake/` folder, which both Blender's legacy add-on
 installer (bl_info) and the extension installer (blender_manifest.toml) accept."""
 
@@ -15,7 +15,7 @@ PACKAGE = os.path.join(ROOT, "blender_addon", "splatbake")
 def build(out=None):
     with open(os.path.join(PACKAGE, "blender_manifest.toml"), "rb") as f:
         version = tomllib.load(f)["version"]
-    out = out or os.path.join(ROOT, "dist", f"splatbake-blender-{version}.zip")
+    out = out or os.path.join(ROOT, "target", "blender_addon", f"splatbake-blender-{version}.zip")
     os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
     tmp = out + ".tmp"
     with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
