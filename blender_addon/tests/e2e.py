@@ -186,7 +186,10 @@ if MODE == "handmade":
     for k in range(4):
         write_inria_ply(os.path.join(bake_dir, f"frame_{k:04d}.ply"), xyz.astype(np.float32), k)
 else:
-    # Bake through the operator (synchronous execute path).
+    # Bake through the operator (synchronous execute path), with every cache Blender reads.
+    st.out_vdb = True
+    st.out_usd = True
+    bpy.context.preferences.addons["splatbake"].preferences.usd_python = sys.executable
     check(bpy.ops.splatbake.bake() == {"FINISHED"}, f"bake failed: {sb_bake.LAST_RESULT}")
     r = sb_bake.LAST_RESULT
     check(r["returncode"] == 0 and r["events"] > 0, f"bake result: {r}")
@@ -199,6 +202,21 @@ check(len(frames) == 4, f"expected 4 PLY frames, found {[p for _, p in frames]}"
 scene.frame_set(1)
 check(bpy.ops.splatbake.import_cache(directory=bake_dir) == {"FINISHED"}, "import_cache failed")
 obj = next(o for o in scene.objects if o.get("splatbake_cache_dir"))
+if MODE == "bake":
+    vols = [o for o in scene.objects if o.type == "VOLUME"]
+    check(len(vols) == 1, f"expected one VDB volume sequence, got {[o.name for o in vols]}")
+    vol = vols[0].data
+    check(vol.is_sequence and vol.frame_duration == 4, f"volume sequence: {vol.is_sequence} {vol.frame_duration}")
+    scene.frame_set(3)
+    vol.grids.load()
+    check(vol.grids.frame_filepath.endswith("frame_0002.vdb"), f"scene frame 3 shows {vol.grids.frame_filepath}")
+    grids = sorted(g.name for g in vol.grids)
+    check("density" in grids, f"VDB grids {grids}")
+    result["vdb_grids"] = grids
+    usd = [o for o in scene.objects if o.type == "POINTCLOUD"]
+    check(usd, f"no USD points imported: {[(o.name, o.type) for o in scene.objects]}")
+    result["usd_points"] = [len(o.data.points) for o in usd]
+    scene.frame_set(1)
 check(scene.frame_start == 1 and scene.frame_end == 4, f"frame range {scene.frame_start}..{scene.frame_end}")
 check(any(m.type == "NODES" and m.node_group and m.node_group.name == "splatbake splats" for m in obj.modifiers),
       "no splat Geometry Nodes modifier")
