@@ -4,11 +4,14 @@ use clap::{Parser, Subcommand};
 
 use splatbake::report::progress::ProgressMode;
 
+mod bake;
 mod bench;
 mod bench_ply;
 mod convert;
+mod demo;
 mod inspect;
 mod plan;
+mod render;
 mod yield_map;
 
 /// Exit code for a failed run (bad input, unstable simulation, missing tool).
@@ -42,6 +45,10 @@ pub enum Command {
     Plan(plan::Args),
     /// Project NACC trial states with the solver's return map (CSV in, CSV out).
     YieldMap(yield_map::Args),
+    /// Render splats (a PLY or a cache folder) to relit PNG/EXR sequences.
+    Render(render::Args),
+    Bake(bake::Args),
+    Demo(demo::Args),
 }
 
 pub fn run() -> i32 {
@@ -58,7 +65,10 @@ pub fn run() -> i32 {
         Command::Convert(args) => convert::run(args, cli.progress),
         Command::Bench(args) => bench::run(args, cli.progress),
         Command::Plan(args) => plan::run(args, cli.progress),
+        Command::Render(args) => render::run(args, cli.progress),
         Command::YieldMap(args) => yield_map::run(args, cli.progress),
+        Command::Bake(args) => bake::run(args, cli.progress),
+        Command::Demo(args) => demo::run(args, cli.progress),
     };
     match result {
         Ok(()) => 0,
