@@ -164,7 +164,7 @@ pub fn read(path: &Path, hdr: &Header, bytes: &[u8]) -> Result<Cloud, FormatErro
     let vertex_rows = &bytes[vertex_off..vertex_off + n * vr.row_size];
     for (i, row) in vertex_rows.chunks_exact(vr.row_size).enumerate() {
         let ch = &chunk_rows[(i / CHUNK) * cr.row_size..(i / CHUNK + 1) * cr.row_size];
-        let b: Vec<f32> = bounds.iter().map(|&p| get(ch, p)).collect();
+        let b: [f32; 6] = std::array::from_fn(|k| get(ch, bounds[k]));
         let p = get_u32(path, "packed_position", row, pp)?;
         c.positions.push([
             lerp(b[0], b[3], unorm(p >> 21, 11)),
@@ -183,7 +183,7 @@ pub fn read(path: &Path, hdr: &Header, bytes: &[u8]) -> Result<Cloud, FormatErro
         };
         c.rotations.push(super::normalize_quat(q));
         let s = get_u32(path, "packed_scale", row, ps)?;
-        let sb: Vec<f32> = scale_bounds.iter().map(|&p| get(ch, p)).collect();
+        let sb: [f32; 6] = std::array::from_fn(|k| get(ch, scale_bounds[k]));
         c.scales.push([
             lerp(sb[0], sb[3], unorm(s >> 21, 11)).exp(),
             lerp(sb[1], sb[4], unorm(s >> 11, 10)).exp(),

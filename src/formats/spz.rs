@@ -345,6 +345,14 @@ pub fn write_spz<W: Write>(mut w: W, cloud: &Cloud, opts: &SpzWriteOptions) -> R
             problem: "more than 2^32 Gaussians".into(),
         });
     }
+    // Fewer fractional bits when the cloud is too large for 24-bit fixed point at the asked
+    // precision (12 bits covers ±2048 m); readers take the bits from the header.
+    let max_abs = cloud.positions.iter().flatten().filter(|v| v.is_finite()).fold(0f32, |m, v| m.max(v.abs()));
+    let mut opts = *opts;
+    while opts.fractional_bits > 0 && max_abs * (1u32 << opts.fractional_bits) as f32 > ((1 << 23) - 1) as f32 {
+        opts.fractional_bits -= 1;
+    }
+    let opts = &opts;
     let blocks = encode(cloud, opts);
     let flags = if opts.antialiased { FLAG_ANTIALIASED } else { 0 };
     let mut head = Vec::with_capacity(32);
@@ -385,6 +393,25 @@ pub fn write_spz<W: Write>(mut w: W, cloud: &Cloud, opts: &SpzWriteOptions) -> R
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn large_clouds_get_fewer_fractional_bits() {
+        let mut c = Cloud::with_capacity(2, 0);
+        for x in [5000.0f32, -0.125] {
+            c.positions.push([x, 1.0, -2.0]);
+            c.scales.push([0.1; 3]);
+            c.rotations.push([1.0, 0.0, 0.0, 0.0]);
+            c.opacities.push(0.5);
+            c.sh_dc.push([0.0; 3]);
+            c.material_ids.push(0);
+            c.interior.push(false);
+        }
+        let mut bytes = Vec::new();
+        write_spz(&mut bytes, &c, &SpzWriteOptions { version: 4, ..Default::default() }).unwrap();
+        assert_eq!(bytes[13], 10);
+        let back = read_spz_bytes(Path::new("big.spz"), &bytes).unwrap();
+        assert_eq!(back.positions, c.positions);
+    }
 
     #[test]
     fn smallest_three_round_trips_within_quantisation() {
