@@ -125,3 +125,35 @@ fn spz_and_splat_round_trip_within_quantisation() {
         assert!((back.opacities[i] - cloud.opacities[i]).abs() <= 0.5 / 255.0 + 1e-6);
     }
 }
+
+#[test]
+fn cli_inspects_and_converts_between_every_format() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = common::splatbake().args(["inspect", "--json"]).arg(splats("donut_sh0.ply")).output().unwrap();
+    assert!(run.status.success());
+    let v: serde_json::Value = serde_json::from_slice(&run.stdout).unwrap();
+    assert_eq!((v["count"].as_u64(), v["sh_degree"].as_u64()), (Some(45_624), Some(0)));
+    assert_eq!(v["nan"].as_u64(), Some(0));
+    let mut input = splats("guitar.compressed.ply");
+    for (k, name) in ["g.ply", "g.spz", "g.splat", "g_ascii.ply"].iter().enumerate() {
+        let out = dir.path().join(name);
+        let mut cmd = common::splatbake();
+        cmd.args(["--progress", "json", "convert"]).arg(&input).arg("-o").arg(&out);
+        if k == 3 {
+            cmd.args(["--ply-encoding", "ascii"]);
+        }
+        let run = cmd.output().unwrap();
+        assert!(run.status.success(), "{name}: {}", String::from_utf8_lossy(&run.stderr));
+        // --progress json: one JSON object per line with the agreed keys.
+        for line in String::from_utf8_lossy(&run.stdout).lines() {
+            let p: serde_json::Value = serde_json::from_str(line).unwrap();
+            assert!(p.get("stage").is_some() && p.get("done").is_some() && p.get("eta_s").is_some());
+        }
+        assert_eq!(formats::read_cloud(&out).unwrap().len(), 90_854, "{name}");
+        input = out;
+    }
+    for sub in [&["inspect"][..], &["convert"], &["bench", "ply"]] {
+        let help = common::splatbake().args(sub).arg("--help").output().unwrap();
+        assert!(String::from_utf8_lossy(&help.stdout).contains("Examples:"), "{sub:?} --help");
+    }
+}
