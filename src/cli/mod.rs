@@ -6,6 +6,7 @@ use splatbake::report::progress::ProgressMode;
 
 mod bench;
 mod plan;
+mod study;
 mod yield_map;
 
 /// Exit code for a failed run (bad input, unstable simulation, missing tool).
@@ -31,6 +32,8 @@ pub struct Cli {
 #[derive(Subcommand)]
 pub enum Command {
     Plan(plan::Args),
+    /// Error against run time on built-in problems with analytic answers.
+    Study(study::Args),
     /// Benchmarks (`bench mpm`: the solver on the peers' reference jelly cube).
     Bench(bench::Args),
     /// Project NACC trial states with the solver's return map (CSV in, CSV out).
@@ -48,6 +51,7 @@ pub fn run() -> i32 {
     };
     let result = match cli.command {
         Command::Plan(args) => plan::run(args, cli.progress),
+        Command::Study(args) => study::run(args, cli.progress),
         Command::Bench(args) => bench::run(args, cli.progress),
         Command::YieldMap(args) => yield_map::run(args, cli.progress),
     };

@@ -1,3 +1,4 @@
 //! Run reports, progress, and (later) studies of error against run time.
 
 pub mod progress;
+pub mod study;

@@ -65,6 +65,9 @@ pub fn project_velocity(v: [f32; 3], vc: [f64; 3], n: [f64; 3], mode: BoundaryMo
     std::array::from_fn(|a| (out[a] + vc[a]) as f32)
 }
 
+/// Fraction of a cell within which a node counts as touching a collider's surface.
+pub const CONTACT_TOLERANCE: f64 = 1e-3;
+
 /// Applies every collider to one grid node at world position `x` and time `t`.
 pub fn apply(
     colliders: &[ColliderParams],
@@ -94,7 +97,8 @@ pub fn apply(
             _ => {
                 let offset = c.motion.offset(t);
                 if let Some((phi, n)) = sdf(&c.shape, offset, x) {
-                    if phi <= 0.0 {
+                    // A node on the surface counts as inside, despite f32 node coordinates.
+                    if phi <= CONTACT_TOLERANCE * dx as f64 {
                         *v = project_velocity(*v, c.motion.velocity(t), n, c.mode, c.friction);
                     }
                 }

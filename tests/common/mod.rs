@@ -33,7 +33,9 @@ fn clients_required() -> bool {
 pub fn require_client(what: &str, found: Option<PathBuf>) -> Option<PathBuf> {
     match found {
         Some(p) => Some(p),
-        None if clients_required() => panic!("{what} is required (SPLATBAKE_TEST_CLIENTS=1) but was not found; run scripts/test.sh"),
+        None if clients_required() => {
+            panic!("{what} is required (SPLATBAKE_TEST_CLIENTS=1) but was not found; run scripts/test.sh")
+        }
         None => {
             eprintln!("skipping: {what} not found (scripts/test.sh installs it)");
             None
@@ -52,7 +54,8 @@ pub fn python() -> Option<PathBuf> {
 /// Python, if it can import every module in `modules`.
 pub fn python_with(modules: &[&str]) -> Option<PathBuf> {
     let py = python()?;
-    let ok = Command::new(&py).arg("-c").arg(format!("import {}", modules.join(", "))).status().is_ok_and(|s| s.success());
+    let ok =
+        Command::new(&py).arg("-c").arg(format!("import {}", modules.join(", "))).status().is_ok_and(|s| s.success());
     require_client(&format!("Python modules {modules:?}"), ok.then_some(py))
 }
 
@@ -68,6 +71,10 @@ pub fn splat_transform() -> Option<PathBuf> {
 pub fn run_python(py: &Path, script: &str, args: &[&str]) -> String {
     let out = Command::new(py).arg("-c").arg(script).args(args).output().expect("spawn python");
     let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
-    assert!(out.status.success(), "python failed:\nstdout:\n{stdout}\nstderr:\n{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "python failed:\nstdout:\n{stdout}\nstderr:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     stdout
 }

@@ -1,0 +1,133 @@
+//! The solver's subcommands end to end: yield-map, study, bench mpm.
+
+mod common;
+
+use std::io::Write;
+use std::process::Stdio;
+
+use common::splatbake;
+
+fn yield_map(input: &str, extra: &[&str]) -> Vec<(f64, f64, String)> {
+    let mut child = splatbake()
+        .arg("yield-map")
+        .args(extra)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap_or_else(|e| panic!("{e}"));
+    child.stdin.take().map(|mut s| s.write_all(input.as_bytes()));
+    let out = child.wait_with_output().unwrap_or_else(|e| panic!("{e}"));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout).to_string();
+    let mut lines = text.lines();
+    assert_eq!(lines.next(), Some("p,q,case"));
+    lines
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (f[0].parse().unwrap_or(f64::NAN), f[1].parse().unwrap_or(f64::NAN), f[2].to_string())
+        })
+        .collect()
+}
+
+fn y(p: f64, q: f64, p0: f64, beta: f64, m: f64) -> f64 {
+    q * q * (1.0 + 2.0 * beta) + m * m * (p + beta * p0) * (p - p0)
+}
+
+#[test]
+fn yield_map_cases_surface_and_continuity() {
+    let (p0, beta, m) = (1000.0f64, 0.6f64, 2.36f64);
+    let mut input = String::from("p_tr,q_tr,p0,beta,M,k\n");
+    input += "100,10,1000,0.6,2.36,2\n"; // elastic
+    input += "1500,100,1000,0.6,2.36,2\n"; // beyond p0
+    input += "-900,100,1000,0.6,2.36,inf\n"; // beyond −βp0
+    for k in ["2", "inf"] {
+        for i in 0..20 {
+            let p = -600.0 + 1600.0 * (i as f64 + 0.5) / 20.0;
+            input += &format!("{p},5000,1000,0.6,2.36,{k}\n");
+        }
+    }
+    // Just inside and outside the right tip, huge shear.
+    input += "999.999,1e6,1000,0.6,2.36,2\n1000.001,1e6,1000,0.6,2.36,2\n";
+    let rows = yield_map(&input, &[]);
+    assert_eq!(rows.len(), 3 + 40 + 2);
+    assert_eq!(rows[0], (100.0, 10.0, "elastic".into()));
+    assert_eq!((rows[1].0, rows[1].1, rows[1].2.as_str()), (1000.0, 0.0, "tip_right"));
+    assert_eq!((rows[2].0, rows[2].1, rows[2].2.as_str()), (-600.0, 0.0, "tip_left"));
+    let scale = m * m * (0.5 * (1.0 + beta) * p0).powi(2);
+    for r in &rows[3..43] {
+        assert_eq!(r.2, "interior");
+        assert!(y(r.0, r.1, p0, beta, m).abs() / scale < 1e-6, "{r:?} off the surface");
+    }
+    let (a, b) = (&rows[43], &rows[44]);
+    let jump = ((a.0 - b.0).powi(2) + (a.1 - b.1).powi(2)).sqrt() / p0;
+    // Near the tip the ellipse's q grows like 2 p0 √ε (ε = 1e-6 here): the map is continuous.
+    assert!(jump < 5e-3, "finite k must be continuous at the tip: jump {jump}");
+    // The original map (k = ∞) jumps to the apex instead (eq. 8).
+    let c = yield_map("999.999,1e6,1000,0.6,2.36,inf\n", &[]);
+    assert!(((c[0].0 - b.0).powi(2) + (c[0].1 - b.1).powi(2)).sqrt() / p0 > 0.5);
+    let cp = yield_map("500,5000,1000,0.6,2.36,2\n", &["--closest-point"]);
+    assert!(y(cp[0].0, cp[0].1, p0, beta, m).abs() / scale < 1e-6);
+}
+
+#[test]
+fn yield_map_rejects_bad_rows_with_the_line() {
+    let out = splatbake().args(["yield-map", "/nonexistent/trials.csv"]).output().unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(out.status.code(), Some(1));
+    let mut child = splatbake()
+        .arg("yield-map")
+        .stdin(Stdio::piped())
+        .stderr(Stdio::piped())
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap_or_else(|e| panic!("{e}"));
+    child.stdin.take().map(|mut s| s.write_all(b"1,2,3,4,5,6\n1,2,x,4,5,6\n"));
+    let out = child.wait_with_output().unwrap_or_else(|e| panic!("{e}"));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(err.contains("<stdin>:2") && err.contains("p0"), "{err}");
+}
+
+#[test]
+fn study_json_has_rows_order_and_plot() {
+    let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+    let plot = dir.path().join("ff.svg");
+    let out = splatbake()
+        .args(["study", "--builtin", "free_fall", "--json", "--plot"])
+        .arg(&plot)
+        .output()
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{e}"));
+    let rows = v["rows"].as_array().cloned().unwrap_or_default();
+    assert!(rows.len() >= 3);
+    for r in &rows {
+        for k in ["dx", "dt", "wall_s", "error"] {
+            assert!(r[k].as_f64().is_some(), "row lacks {k}: {r}");
+        }
+    }
+    let order = v["observed_order"].as_f64().unwrap_or(f64::NAN);
+    assert!((order - 1.0).abs() < 0.3, "free fall order {order}");
+    let svg = std::fs::read_to_string(&plot).unwrap_or_default();
+    assert!(svg.starts_with("<svg") && svg.contains("<circle"), "plot is not an SVG with points");
+    let list = splatbake().args(["study", "--list"]).output().unwrap_or_else(|e| panic!("{e}"));
+    let list = String::from_utf8_lossy(&list.stdout);
+    for name in ["free_fall", "bar_frequency", "p_wave", "nacc_hydrostatic", "angular_momentum"] {
+        assert!(list.contains(name), "{name} missing from --list");
+    }
+}
+
+#[test]
+fn bench_mpm_json() {
+    let out = splatbake()
+        .args(["bench", "mpm", "--particles", "1000", "--substeps", "5", "--runs", "1", "--json"])
+        .output()
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{e}"));
+    assert!(v["particle_substeps_per_s"].as_f64().is_some_and(|r| r > 0.0));
+    assert!(v["threads"].as_u64().is_some_and(|t| t >= 1));
+    let mean = v["mean_position"].as_array().cloned().unwrap_or_default();
+    assert_eq!(mean.len(), 3);
+    // The cube is centred in x, y and barely moved in 5 substeps (free fall 1.25e-6 m).
+    assert!((mean[0].as_f64().unwrap_or(0.0) - 1.0).abs() < 1e-3);
+}
