@@ -3,6 +3,7 @@
 //! singular values of F (F = U Σ Vᵀ, U and V proper rotations) and τ = U diag(τ_i) Uᵀ.
 
 pub mod nacc;
+pub mod svd;
 
 use nalgebra::{Matrix3, Vector3};
 
@@ -14,32 +15,7 @@ pub const SIGMA_MIN: f32 = 1e-4;
 
 /// SVD with U, V proper rotations (the sign of the smallest singular value absorbs reflections).
 pub fn svd3(f: &Matrix3<f32>) -> (Matrix3<f32>, Vector3<f32>, Matrix3<f32>) {
-    let svd = f.svd(true, true);
-    let (Some(mut u), Some(v_t)) = (svd.u, svd.v_t) else {
-        return (Matrix3::identity(), Vector3::new(1.0, 1.0, 1.0), Matrix3::identity());
-    };
-    let mut v = v_t.transpose();
-    let mut s = svd.singular_values;
-    // Index of the smallest singular value takes any sign flip.
-    let mut k = 0;
-    for i in 1..3 {
-        if s[i] < s[k] {
-            k = i;
-        }
-    }
-    if u.determinant() < 0.0 {
-        for r in 0..3 {
-            u[(r, k)] = -u[(r, k)];
-        }
-        s[k] = -s[k];
-    }
-    if v.determinant() < 0.0 {
-        for r in 0..3 {
-            v[(r, k)] = -v[(r, k)];
-        }
-        s[k] = -s[k];
-    }
-    (u, s, v)
+    svd::svd3_fast(f)
 }
 
 /// Result of the constitutive update of one particle.
