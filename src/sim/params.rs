@@ -71,8 +71,8 @@ impl MaterialParams {
         if !(m.youngs_modulus.is_finite() && m.youngs_modulus > 0.0) {
             return Err(bad("E", format!("must be a positive modulus in Pa, got {}", m.youngs_modulus)));
         }
-        if !(m.nu.is_finite() && (0.0..0.5).contains(&m.nu)) {
-            return Err(bad("nu", format!("must be in [0, 0.5), got {}", m.nu)));
+        if !(m.nu.is_finite() && m.nu > -1.0 && m.nu < 0.5) {
+            return Err(bad("nu", format!("must be in (-1, 0.5), got {}", m.nu)));
         }
         if !(m.rho.is_finite() && m.rho > 0.0) {
             return Err(bad("rho", format!("must be a positive density in kg/m³, got {}", m.rho)));
@@ -498,4 +498,93 @@ pub fn validate_setup(setup: &ParticleSetup, materials: usize) -> Result<(), Sim
         return Err(SimError::InvalidSetup(format!("particle {i} has volume {} (must be > 0)", setup.volumes[i])));
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const SCENE: &str = r#"
+[simulation]
+dx = 0.02
+fps = 30
+frames = 10
+
+[[materials]]
+name = "jelly"
+model = "nacc"
+E = 2000.0
+nu = 0.45
+rho = 1000.0
+friction_angle_deg = 40.0
+return_map = "center"
+
+[[materials]]
+name = "sand"
+model = "drucker_prager"
+E = 3.5e5
+nu = 0.3
+rho = 1600.0
+
+[[objects]]
+name = "cube"
+shape = { kind = "box", size = [0.2, 0.2, 0.2] }
+material = "jelly"
+
+[[colliders]]
+kind = "ground"
+height = -0.5
+mode = "slip"
+
+[[colliders]]
+kind = "blade"
+center = [0.0, 0.0, 0.3]
+half_size = [0.2, 0.001, 0.05]
+path = { keyframes = [[0.0, 0.0, 0.0, 0.3], [0.5, 0.0, 0.0, -0.1]] }
+"#;
+
+    fn setup() -> ParticleSetup {
+        ParticleSetup {
+            positions: vec![[0.0; 3], [0.1, 0.1, 0.1]],
+            velocities: vec![[0.0; 3]; 2],
+            volumes: vec![1e-6; 2],
+            material_ids: vec![0, 1],
+        }
+    }
+
+    #[test]
+    fn resolves_materials_colliders_and_domain() {
+        let scene = crate::scene::parse_scene(SCENE, std::path::Path::new("t.toml")).unwrap_or_else(|e| panic!("{e}"));
+        let c = SimConfig::from_scene(&scene, &setup()).unwrap_or_else(|e| panic!("{e}"));
+        let j = &c.materials[0];
+        let (l, m) = (2000.0 * 0.45 / (1.45 * 0.1), 2000.0 / 2.9);
+        assert!((j.lambda - l).abs() < 1e-2 && (j.mu - m).abs() < 1e-3);
+        assert!((j.bulk - (l + 2.0 * m / 3.0)).abs() < 1e-2);
+        // M = 6 sin φ / (3 − sin φ) at φ = 40°.
+        let s = 40f32.to_radians().sin();
+        assert!((j.m - 6.0 * s / (3.0 - s)).abs() < 1e-5);
+        assert!(j.k.is_infinite() && j.alpha0 == DEFAULT_ALPHA0);
+        assert_eq!(c.colliders.len(), 2);
+        assert!(matches!(c.colliders[1].motion, Motion::Keyframes(_)));
+        // 0.4 m in 0.5 s.
+        assert!((c.max_collider_speed() - 0.8).abs() < 1e-6);
+        let v = c.colliders[1].motion.velocity(0.25);
+        assert!((v[2] + 0.8).abs() < 1e-6);
+        assert!(c.domain_min[2] <= -0.5, "domain must include the ground");
+        assert!((c.frame_duration() - 1.0 / 30.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn errors_name_the_material_and_field() {
+        let mut scene =
+            crate::scene::parse_scene(SCENE, std::path::Path::new("t.toml")).unwrap_or_else(|e| panic!("{e}"));
+        scene.materials[0].nu = 0.5;
+        let e = SimConfig::from_scene(&scene, &setup()).err().map(|e| e.to_string()).unwrap_or_default();
+        assert!(e.contains("jelly") && e.contains("nu"), "{e}");
+        let scene = crate::scene::parse_scene(SCENE, std::path::Path::new("t.toml")).unwrap_or_else(|e| panic!("{e}"));
+        let mut s = setup();
+        s.material_ids[1] = 7;
+        let e = SimConfig::from_scene(&scene, &s).err().map(|e| e.to_string()).unwrap_or_default();
+        assert!(e.contains("material index 7"), "{e}");
+    }
 }
