@@ -3,7 +3,6 @@ use std::time::Instant;
 use anyhow::{bail, Result};
 
 use splatbake::report::progress::ProgressMode;
-use splatbake::scene::BackendKind;
 use splatbake::sim::{bench, cpu::CpuSolver};
 
 /// Benchmarks.
@@ -18,6 +17,9 @@ pub enum What {
     /// The MPM solver on the peers' reference jelly cube (shared/bench/peers/README.md).
     #[command(after_help = "Examples:\n  splatbake bench mpm --particles 100000 --substeps 100 --json")]
     Mpm(MpmArgs),
+    /// PLY read and write throughput (GB/s) for generated splats.
+    #[command(after_help = "Examples:\n  splatbake bench ply --splats 1000000 --sh 3\n  splatbake bench ply --json")]
+    Ply(super::bench_ply::Args),
 }
 
 #[derive(clap::Args)]
@@ -37,6 +39,9 @@ pub struct MpmArgs {
     pub runs: u32,
     #[arg(long)]
     pub json: bool,
+    /// GPU only: fixed-point grid atomics, bit-identical run to run (measures determinism's cost).
+    #[arg(long)]
+    pub deterministic: bool,
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -48,17 +53,32 @@ pub enum Backend {
 pub fn run(args: Args, _progress: ProgressMode) -> Result<()> {
     match args.what {
         What::Mpm(a) => mpm(a),
+        What::Ply(a) => super::bench_ply::run(a, _progress),
     }
 }
 
 fn mpm(a: MpmArgs) -> Result<()> {
-    if let Backend::Gpu = a.backend {
-        let (config, setup) = bench::jelly_cube(a.particles, 0)?;
-        splatbake::sim::new_backend(BackendKind::Gpu, config, setup)?;
-        bail!("gpu bench is not wired yet");
-    }
     if a.runs == 0 || a.substeps == 0 {
         bail!("--runs and --substeps must be ≥ 1");
+    }
+    if let Backend::Gpu = a.backend {
+        let r = splatbake::sim::gpu::bench::jelly_cube(a.particles, a.substeps, a.runs, a.deterministic)?;
+        if a.json {
+            println!("{}", serde_json::to_string(&r)?);
+        } else {
+            println!(
+                "{}: {} particles × {} substeps: {:.3} M particle-substeps/s (median of {}), {:.0} bytes/particle, \
+                 mean position {:?}",
+                r.backend,
+                r.particles,
+                r.substeps,
+                r.particle_substeps_per_s / 1e6,
+                r.runs,
+                r.bytes_per_particle,
+                r.mean_position
+            );
+        }
+        return Ok(());
     }
     let pool = {
         let mut b = rayon::ThreadPoolBuilder::new();
