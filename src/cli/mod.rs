@@ -12,6 +12,7 @@ mod demo;
 mod inspect;
 mod plan;
 mod render;
+mod study;
 mod yield_map;
 
 /// Exit code for a failed run (bad input, unstable simulation, missing tool).
@@ -40,6 +41,8 @@ pub enum Command {
     Inspect(inspect::Args),
     /// Convert between splat formats (.ply, .spz, .splat) by extension.
     Convert(convert::Args),
+    /// Error against run time on built-in problems with analytic answers.
+    Study(study::Args),
     /// Benchmarks (results recorded in BENCHMARKS.md).
     Bench(bench::Args),
     Plan(plan::Args),
@@ -63,6 +66,7 @@ pub fn run() -> i32 {
     let result = match cli.command {
         Command::Inspect(args) => inspect::run(args, cli.progress),
         Command::Convert(args) => convert::run(args, cli.progress),
+        Command::Study(args) => study::run(args, cli.progress),
         Command::Bench(args) => bench::run(args, cli.progress),
         Command::Plan(args) => plan::run(args, cli.progress),
         Command::Render(args) => render::run(args, cli.progress),
