@@ -1,0 +1,314 @@
+//! Every fixture scene and the demo baked at a tiny size, each cache opened by its real client
+//! (Blender for PLY/VDB/USD, OpenVDB's Python module, usd-core's validators, Python mcap with
+//! protobuf decoding, pymcap-cli doctor); resume after SIGKILL is bit-identical; a scene asking
+//! for USD without usd-core fails before simulating; the report lists what the plan left out.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use splatbake::bake::{bake, BakeOptions, UsdPolicy};
+use splatbake::report::progress::ProgressMode;
+use splatbake::scene::{load_scene, OutputFormat, Scene};
+
+fn fixture(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures").join(name)
+}
+
+/// The client Python with everything the cache checks import (None: skip, unless CI).
+fn client_python() -> Option<PathBuf> {
+    common::python_with(&["bpy", "pxr", "mcap", "mcap_protobuf", "foxglove_schemas_protobuf"])
+}
+
+/// Opens every cache in `dir` with its client; returns the script's output.
+const CHECK_CACHES: &str = r#"
+import sys, os, glob, json, struct
+# usd-core's pxr first: bpy bundles an older USD of its own.
+from pxr import Usd, UsdValidation, UsdVol, UsdGeom
+out = sys.argv[1]
+report = json.load(open(os.path.join(out, "report.json")))
+n = report["particles"]
+objects = report["objects"]
+import bpy
+d = os.path.dirname(bpy.__file__)
+while os.path.basename(d) != "5.0":
+    d = os.path.dirname(d)
+sys.path.insert(0, os.path.join(d, "python", "lib", "python3.11", "site-packages"))
+import openvdb
+
+plys = sorted(glob.glob(os.path.join(out, "ply", "*.ply")))
+bpy.ops.wm.read_factory_settings(use_empty=True)
+bpy.ops.wm.ply_import(filepath=plys[-1])
+mesh = bpy.context.selected_objects[0].data
+assert len(mesh.vertices) == n, (len(mesh.vertices), n)
+for a in ("f_dc_0", "opacity", "scale_0", "rot_0", "material_id"):
+    assert a in mesh.attributes, (a, list(mesh.attributes.keys()))
+print("CACHE_PLY", len(plys), len(mesh.vertices))
+
+vdbs = sorted(glob.glob(os.path.join(out, "vdb", "*.vdb")))
+grids, _ = openvdb.readAll(vdbs[-1])
+by = {g.name: g for g in grids}
+assert by["density"].activeVoxelCount() > 0 and by["velocity"].activeVoxelCount() > 0
+bpy.ops.wm.read_factory_settings(use_empty=True)
+folder = os.path.dirname(vdbs[0])
+bpy.ops.object.volume_import(filepath=vdbs[0], files=[{"name": os.path.basename(v)} for v in vdbs], directory=folder + "/")
+vol = bpy.context.selected_objects[0].data
+vol.grids.load()
+assert sorted(g.name for g in vol.grids) == ["density", "velocity"]
+print("VDB", len(vdbs), by["density"].activeVoxelCount(), vol.frame_duration)
+
+from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory
+topics = {}
+with open(os.path.join(out, "bake.mcap"), "rb") as f:
+    for schema, channel, message, proto in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+        topics[channel.topic] = topics.get(channel.topic, 0) + 1
+        if channel.topic == "/splats":
+            assert proto.count == n and len(proto.positions) == 12 * n
+frames = len(plys)
+for o in objects:
+    assert topics["/objects/" + o["name"]] == frames, topics
+assert topics["/splats"] == frames and topics["/diagnostics"] == frames and topics["/splats/static"] == 1
+print("MCAP", sorted(topics.items()))
+
+usd = os.path.join(out, "bake.usdc")
+if os.path.exists(usd):
+    stage = Usd.Stage.Open(usd)
+    fields = [p for p in stage.Traverse() if p.IsA(UsdVol.ParticleField3DGaussianSplat)]
+    points = [p for p in stage.Traverse() if p.IsA(UsdGeom.Points)]
+    assert len(fields) == len(objects) and len(points) == len(objects)
+    assert len(UsdVol.ParticleField3DGaussianSplat(fields[0]).GetPositionsAttr().GetTimeSamples()) == frames
+    ctx = UsdValidation.ValidationContext(UsdValidation.ValidationRegistry().GetOrLoadAllValidators())
+    errors = [e.GetErrorAsString() for e in ctx.Validate(stage) if not e.HasNoError()]
+    assert not errors, errors
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.wm.usd_import(filepath=usd)
+    imported = [o for o in bpy.data.objects if o.type in ("POINTCLOUD", "MESH")]
+    assert len(imported) >= len(objects), [o.name for o in bpy.data.objects]
+    print("USD", len(fields), len(imported))
+print("ALL OK")
+"#;
+
+fn check_caches(py: &Path, out: &Path) -> String {
+    let text = common::run_python(py, CHECK_CACHES, &[out.to_str().unwrap()]);
+    assert!(text.contains("ALL OK"), "{text}");
+    let doctor = py.with_file_name("pymcap-cli");
+    let o = Command::new(&doctor).arg("doctor").arg(out.join("bake.mcap")).output().expect("pymcap-cli");
+    assert!(
+        o.status.success(),
+        "pymcap-cli doctor: {}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    text
+}
+
+/// The fixture at a tiny size: `frames` frames, dx × `coarsen`.
+fn tiny(name: &str, frames: u32, coarsen: f32, usd: bool) -> Scene {
+    let mut scene = load_scene(&fixture(name)).unwrap();
+    scene.simulation.frames = frames;
+    scene.simulation.dx = scene.simulation.dx.map(|dx| dx * coarsen);
+    if !usd {
+        scene.output.formats.retain(|f| *f != OutputFormat::Usd);
+    }
+    scene
+}
+
+fn bake_fixture(name: &str) {
+    let py = client_python();
+    let scene = tiny(name, 3, 1.25, py.is_some());
+    let dir = tempfile::tempdir().unwrap();
+    let opts = BakeOptions {
+        out_dir: dir.path().to_path_buf(),
+        backend: None,
+        frames: None,
+        resume: false,
+        progress: ProgressMode::None,
+        python: py.clone(),
+        usd_policy: UsdPolicy::Require,
+        interrupt: Arc::new(AtomicBool::new(false)),
+    };
+    let report = bake(&scene, &fixture(name), &opts).unwrap();
+    assert_eq!(report.diagnostics.len(), 4);
+    assert!(report.particles > 500, "{} particles", report.particles);
+    assert!(report.plan.iter().any(|s| s.name == "relight" && s.decision == "left out"));
+    assert!(dir.path().join("energy.png").is_file() && dir.path().join("report.txt").is_file());
+    assert!(!dir.path().join(".splatbake").exists(), "state folder left behind");
+    for c in &report.caches {
+        assert_eq!(c.sha256.len(), 64);
+    }
+    if let Some(py) = py {
+        let out = check_caches(&py, dir.path());
+        assert!(out.contains("CACHE_PLY 4 "), "{out}");
+    }
+}
+
+#[test]
+fn jelly_fixture_bakes_and_its_caches_open() {
+    bake_fixture("jelly.toml");
+}
+
+#[test]
+fn watermelon_fixture_bakes_and_its_caches_open() {
+    bake_fixture("watermelon.toml");
+}
+
+#[test]
+fn sand_castle_fixture_bakes_and_its_caches_open() {
+    bake_fixture("sand_castle.toml");
+}
+
+#[test]
+fn kiwi_blade_fixture_bakes_and_its_caches_open() {
+    bake_fixture("kiwi_blade.toml");
+}
+
+#[test]
+fn demo_bakes_prints_where_things_went_and_its_caches_open() {
+    let Some(py) = client_python() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let out = common::splatbake()
+        .args(["--progress", "none", "demo", "-o"])
+        .arg(dir.path())
+        .env("SPLATBAKE_PYTHON", &py)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}{}", String::from_utf8_lossy(&out.stderr));
+    assert!(stdout.contains("Blender") && stdout.contains("Foxglove") && stdout.contains("bake.usdc"), "{stdout}");
+    let text = check_caches(&py, dir.path());
+    let frames: usize =
+        text.lines().find_map(|l| l.strip_prefix("CACHE_PLY ")).unwrap().split(' ').next().unwrap().parse().unwrap();
+    assert!(frames >= 11, "{text}");
+    let report = std::fs::read_to_string(dir.path().join("report.txt")).unwrap();
+    assert!(report.contains("left out") && report.contains("no lights in the scene"), "{report}");
+}
+
+#[test]
+fn demo_leaves_usd_out_without_usd_core_and_bake_refuses_before_simulating() {
+    let dir = tempfile::tempdir().unwrap();
+    let missing = dir.path().join("no-such-python");
+    // bake: fails before simulating, naming the fix, and writes no caches.
+    let scene = dir.path().join("jelly.toml");
+    std::fs::copy(fixture("jelly.toml"), &scene).unwrap();
+    let out_dir = dir.path().join("bake");
+    let out = common::splatbake()
+        .args(["bake"])
+        .arg(&scene)
+        .arg("-o")
+        .arg(&out_dir)
+        .arg("--python")
+        .arg(&missing)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("usd-core==26.11") && stderr.contains("no-such-python"), "{stderr}");
+    assert!(!out_dir.join("ply").exists() && !out_dir.join("report.json").exists());
+    // demo: leaves USD out and says how to turn it on.
+    let demo_dir = dir.path().join("demo");
+    let out = common::splatbake()
+        .args(["--progress", "none", "demo", "-o"])
+        .arg(&demo_dir)
+        .arg("--python")
+        .arg(&missing)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}{}", String::from_utf8_lossy(&out.stderr));
+    assert!(stdout.contains("USD         left out") && stdout.contains("pip install usd-core==26.11"), "{stdout}");
+    assert!(!demo_dir.join("bake.usdc").exists());
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(demo_dir.join("report.json")).unwrap()).unwrap();
+    let usd = report["plan"].as_array().unwrap().iter().find(|s| s["name"] == "cache.usd").unwrap();
+    assert_eq!(usd["decision"], "left out");
+}
+
+/// Messages of an MCAP as (topic, log time, bytes), without the diagnostics channel, whose wall
+/// timings differ from run to run by nature.
+fn mcap_messages(path: &Path) -> Vec<(String, u64, Vec<u8>)> {
+    let bytes = std::fs::read(path).unwrap();
+    mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(|m| m.unwrap())
+        .filter(|m| m.channel.topic != "/diagnostics")
+        .map(|m| (m.channel.topic.clone(), m.log_time, m.data.into_owned()))
+        .collect()
+}
+
+#[test]
+fn resume_after_sigkill_is_bit_identical() {
+    let py = client_python();
+    let dir = tempfile::tempdir().unwrap();
+    let scene = tiny("jelly.toml", 8, 1.25, py.is_some());
+    let scene_path = dir.path().join("jelly_tiny.toml");
+    std::fs::write(&scene_path, toml::to_string(&scene).unwrap()).unwrap();
+    let run = |out: &Path, resume: bool| {
+        let mut c = common::splatbake();
+        c.args(["--progress", "none", "bake"]).arg(&scene_path).arg("-o").arg(out);
+        if let Some(p) = &py {
+            c.arg("--python").arg(p);
+        }
+        if resume {
+            c.arg("--resume");
+        }
+        c
+    };
+    let whole = dir.path().join("whole");
+    let o = run(&whole, false).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+
+    let killed = dir.path().join("killed");
+    let mut child = run(&killed, false).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
+    let started = Instant::now();
+    while !killed.join(".splatbake/frame_0003.state").exists() {
+        assert!(started.elapsed() < Duration::from_secs(120), "bake never reached frame 3");
+        assert!(child.try_wait().unwrap().is_none(), "bake finished before it could be killed");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    child.kill().unwrap(); // SIGKILL on Unix
+    child.wait().unwrap();
+    assert!(!killed.join("report.json").exists(), "the bake was not interrupted");
+    let o = run(&killed, true).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+
+    let a: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(whole.join("report.json")).unwrap()).unwrap();
+    let b: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(killed.join("report.json")).unwrap()).unwrap();
+    // Killed after frame 3's state was stored: the checkpoint is frame 2 or 3.
+    assert!(b["resumed_from_frame"].as_u64().unwrap() >= 2, "{}", b["resumed_from_frame"]);
+    let files = |v: &serde_json::Value| {
+        v["caches"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|c| c["path"] != "bake.mcap")
+            .map(|c| (c["path"].as_str().unwrap().to_string(), c["sha256"].as_str().unwrap().to_string()))
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(files(&a).len(), if py.is_some() { 19 } else { 18 });
+    assert_eq!(files(&a), files(&b), "PLY/VDB/USD hashes differ after resume");
+    assert_eq!(mcap_messages(&whole.join("bake.mcap")), mcap_messages(&killed.join("bake.mcap")));
+    // The resumed files are also not left half-written: no temporaries remain.
+    for entry in walk(&killed) {
+        assert!(!entry.to_string_lossy().ends_with(".tmp"), "temporary left: {}", entry.display());
+    }
+}
+
+fn walk(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(dir).unwrap() {
+        let p = e.unwrap().path();
+        if p.is_dir() {
+            out.extend(walk(&p));
+        } else {
+            out.push(p);
+        }
+    }
+    out
+}
