@@ -10,7 +10,7 @@ say() { printf '\n== %s\n' "$*" >&2; }
 SUDO=""
 [ "$(id -u)" = 0 ] || SUDO="sudo"
 
-APT_PACKAGES=(mesa-vulkan-drivers libvulkan1 libopenvdb-dev libopenvdb-tools libtbb-dev libimath-dev pkg-config)
+APT_PACKAGES=(mesa-vulkan-drivers libvulkan1 libopenvdb-dev libopenvdb-tools libtbb-dev libimath-dev libboost-dev pkg-config)
 missing=()
 for p in "${APT_PACKAGES[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

@@ -311,6 +311,8 @@ pub fn bake(scene: &Scene, scene_path: &Path, opts: &BakeOptions) -> Result<Repo
         if wants(OutputFormat::Vdb) {
             let t = Instant::now();
             cache::vdb::write_frame(&vdb_dir, f, &deformed, &state.velocities, voxel)?;
+            #[cfg(feature = "openvdb")]
+            cache::vdb::points::write_frame(&out.join("vdb_points"), f, &deformed, &state.velocities, voxel)?;
             *wall.entry("cache.vdb".into()).or_default() += t.elapsed().as_secs_f64();
         }
         Ok(())
@@ -403,6 +405,8 @@ pub fn bake(scene: &Scene, scene_path: &Path, opts: &BakeOptions) -> Result<Repo
         }
         if wants(OutputFormat::Vdb) {
             files.push(cache::vdb::frame_path(&vdb_dir, f));
+            #[cfg(feature = "openvdb")]
+            files.push(cache::vdb::points::frame_path(&out.join("vdb_points"), f));
         }
     }
     if wants(OutputFormat::Mcap) {

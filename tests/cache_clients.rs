@@ -283,3 +283,27 @@ print("POINTS", [(o.name, o.type, len(o.data.points) if o.type == "POINTCLOUD" e
     assert!(out.contains("ERRORS 0"), "{out}");
     assert!(out.contains("POINTS [('Points'") && out.contains("216)") && out.contains("27)"), "{out}");
 }
+
+/// Feature `openvdb`: the PointDataGrid bridge, checked with Debian's `vdb_print`.
+#[cfg(feature = "openvdb")]
+#[test]
+fn point_data_grid_opens_in_vdb_print() {
+    let vdb_print = Path::new("/usr/bin/vdb_print");
+    let Some(tool) =
+        common::require_client("vdb_print (libopenvdb-tools)", vdb_print.is_file().then(|| vdb_print.to_path_buf()))
+    else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let (rest, _) = rest_cloud();
+    let (f, cloud, st) = frames(&rest).pop().unwrap();
+    let path = vdb::points::write_frame(dir.path(), f, &cloud, &st.velocities, 0.02).unwrap();
+    let out = Command::new(tool).arg("-l").arg("-m").arg(&path).output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{text}{}", String::from_utf8_lossy(&out.stderr));
+    assert!(text.contains("splats") && text.contains("ptdataidx"), "{text}");
+    // vdb_print reports the point count of a PointDataGrid's active leaves as voxels; at least
+    // one leaf holds points.
+    assert!(text.contains("Number of active voxels"), "{text}");
+    assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1, "temporary left behind");
+}

@@ -28,6 +28,11 @@ impl AtomicFile {
         self.temp.as_file_mut()
     }
 
+    /// Where the temporary is, for writers that open files by path (the OpenVDB bridge).
+    pub fn path(&self) -> &Path {
+        self.temp.path()
+    }
+
     /// Flushes, syncs and renames the temporary onto the target path.
     pub fn commit(self) -> io::Result<()> {
         self.temp.as_file().sync_all()?;

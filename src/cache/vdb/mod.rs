@@ -6,6 +6,8 @@
 //! land on one (a box-filter-like prefilter). Velocity is the density-weighted mean of the
 //! particles' velocities. Each Gaussian is splatted within 3 σ (capped at `MAX_RADIUS_VOXELS`).
 
+#[cfg(feature = "openvdb")]
+pub mod points;
 pub mod writer;
 
 use std::path::{Path, PathBuf};
