@@ -7,8 +7,10 @@
 
 pub mod bake;
 pub mod cache;
+pub mod formats;
 pub mod gaussians;
 pub mod prepare;
+pub mod render;
 pub mod report;
 pub mod scene;
 pub mod sim;

@@ -5,8 +5,14 @@ use clap::{Parser, Subcommand};
 use splatbake::report::progress::ProgressMode;
 
 mod bake;
+mod bench;
+mod bench_ply;
+mod convert;
 mod demo;
+mod inspect;
 mod plan;
+mod render;
+mod yield_map;
 
 /// Exit code for a failed run (bad input, unstable simulation, missing tool).
 pub const EXIT_FAILURE: i32 = 1;
@@ -30,7 +36,17 @@ pub struct Cli {
 
 #[derive(Subcommand)]
 pub enum Command {
+    /// Summarise a splat file: count, SH degree, bounds, ranges, NaN/Inf and degenerate Gaussians.
+    Inspect(inspect::Args),
+    /// Convert between splat formats (.ply, .spz, .splat) by extension.
+    Convert(convert::Args),
+    /// Benchmarks (results recorded in BENCHMARKS.md).
+    Bench(bench::Args),
     Plan(plan::Args),
+    /// Project NACC trial states with the solver's return map (CSV in, CSV out).
+    YieldMap(yield_map::Args),
+    /// Render splats (a PLY or a cache folder) to relit PNG/EXR sequences.
+    Render(render::Args),
     Bake(bake::Args),
     Demo(demo::Args),
 }
@@ -45,7 +61,12 @@ pub fn run() -> i32 {
         }
     };
     let result = match cli.command {
+        Command::Inspect(args) => inspect::run(args, cli.progress),
+        Command::Convert(args) => convert::run(args, cli.progress),
+        Command::Bench(args) => bench::run(args, cli.progress),
         Command::Plan(args) => plan::run(args, cli.progress),
+        Command::Render(args) => render::run(args, cli.progress),
+        Command::YieldMap(args) => yield_map::run(args, cli.progress),
         Command::Bake(args) => bake::run(args, cli.progress),
         Command::Demo(args) => demo::run(args, cli.progress),
     };
