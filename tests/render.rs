@@ -480,3 +480,77 @@ fn relit_cloud_reproduces_colours() {
         assert!((0..3).all(|k| (got[k] - c[k]).abs() < 1e-5));
     }
 }
+
+mod common;
+
+#[test]
+fn render_subcommand_writes_relit_sequences_that_clients_open() {
+    let dir = tempfile::tempdir().unwrap();
+    let cache = dir.path().join("cache");
+    std::fs::create_dir_all(&cache).unwrap();
+    for f in 0..2u32 {
+        let mut cloud = sphere_shell(3000, 0.5, 0.02);
+        for p in &mut cloud.positions {
+            p[0] += 0.3 * f as f32;
+        }
+        splatbake::formats::write_cloud(&cache.join(format!("frame_{f:04}.ply")), &cloud).unwrap();
+    }
+    let scene = dir.path().join("scene.toml");
+    std::fs::write(
+        &scene,
+        "ambient = [0.15, 0.15, 0.15]\n\
+         [[materials]]\nname = \"jelly\"\nmodel = \"fixed_corotated\"\nE = 1e4\nnu = 0.3\nrho = 1000\nshininess = 16\n\
+         [[lights]]\nkind = \"point\"\nposition = [2.0, -2.0, 2.0]\nintensity = 10.0\n\
+         [camera]\nposition = [0.2, -3.0, 0.6]\nlook_at = [0.2, 0.0, 0.0]\nwidth = 160\nheight = 120\n",
+    )
+    .unwrap();
+    let out = dir.path().join("out");
+    let status = common::splatbake()
+        .args(["--progress", "none", "render"])
+        .arg(&cache)
+        .arg("--scene")
+        .arg(&scene)
+        .args(["--lights", "dir:-1,0,-0.3:0.3,0.3,1:0.5", "--exr", "--relit-ply", "-o"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(status.status.success(), "{}", String::from_utf8_lossy(&status.stderr));
+    for f in 0..2 {
+        for name in [format!("frame_{f:04}.png"), format!("frame_{f:04}.exr"), format!("relit/frame_{f:04}.ply")] {
+            assert!(out.join(&name).is_file(), "{name} missing");
+        }
+    }
+    let relit = splatbake::formats::read_cloud(&out.join("relit/frame_0001.ply")).unwrap();
+    assert_eq!((relit.len(), relit.sh_degree), (3000, 0));
+    let f0 = image::open(out.join("frame_0000.png")).unwrap().to_rgb8();
+    let f1 = image::open(out.join("frame_0001.png")).unwrap().to_rgb8();
+    assert_eq!(f0.dimensions(), (160, 120));
+    assert_ne!(f0, f1, "the sphere moves between frames");
+    // The real clients: OpenCV reads the PNG and the EXR (linear float RGBA).
+    if let Some(py) = common::python_with(&["cv2", "numpy"]) {
+        let script = "import os, sys\nos.environ['OPENCV_IO_ENABLE_OPENEXR'] = '1'\nimport cv2\n\
+            png = cv2.imread(sys.argv[1], cv2.IMREAD_UNCHANGED)\n\
+            exr = cv2.imread(sys.argv[2], cv2.IMREAD_UNCHANGED)\n\
+            print(png.shape[1], png.shape[0], exr.shape[2], exr.dtype, float(exr[:, :, 3].max()), float(exr[:, :, 2].max()))";
+        let png = out.join("frame_0000.png");
+        let exr = out.join("frame_0000.exr");
+        let printed = common::run_python(&py, script, &[png.to_str().unwrap(), exr.to_str().unwrap()]);
+        let fields: Vec<&str> = printed.split_whitespace().collect();
+        assert_eq!(&fields[..4], ["160", "120", "4", "float32"], "{printed}");
+        let coverage: f32 = fields[4].parse().unwrap();
+        let red: f32 = fields[5].parse().unwrap();
+        assert!(coverage > 0.99 && red > 0.1, "{printed}");
+    }
+    // A bad light is an error naming the flag, with no output written.
+    let bad_out = dir.path().join("bad");
+    let bad = common::splatbake()
+        .args(["render"])
+        .arg(&cache)
+        .args(["--camera", "0,-3,0:0,0,0", "--lights", "lamp:1,2", "-o"])
+        .arg(&bad_out)
+        .output()
+        .unwrap();
+    assert_eq!(bad.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--lights lamp:1,2"));
+    assert!(!bad_out.exists());
+}
