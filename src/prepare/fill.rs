@@ -116,7 +116,7 @@ pub fn append_interior(cloud: &mut Cloud, points: &[[f32; 3]], h: f32) -> usize 
     first
 }
 
-/// Nearest non-interior Gaussian by a k-d tree (kiddo).
+/// Nearest non-interior (surface) Gaussian by a k-d tree (kiddo).
 pub struct NearestSurface {
     tree: kiddo::KdTree<f32, 3>,
 }
@@ -126,6 +126,17 @@ impl NearestSurface {
         let mut tree = kiddo::KdTree::new();
         for (i, p) in cloud.positions.iter().enumerate() {
             if !cloud.interior[i] && p.iter().all(|v| v.is_finite()) {
+                tree.add(p, i as u64);
+            }
+        }
+        Self { tree }
+    }
+
+    /// The same search over the interior Gaussians instead.
+    pub fn interior_of(cloud: &Cloud) -> Self {
+        let mut tree = kiddo::KdTree::new();
+        for (i, p) in cloud.positions.iter().enumerate() {
+            if cloud.interior[i] && p.iter().all(|v| v.is_finite()) {
                 tree.add(p, i as u64);
             }
         }

@@ -6,6 +6,7 @@ mod error;
 pub mod fill;
 pub mod mesh;
 pub mod objects;
+pub mod texture;
 
 pub use error::AssetError;
 pub use objects::{particles_for_scene, PrepareError, SceneParticles};

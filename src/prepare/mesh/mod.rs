@@ -4,6 +4,11 @@
 mod gltf_import;
 pub mod sample;
 mod texture;
+
+/// sRGB ↔ linear conversions shared with the slice inpainters.
+pub mod texture_srgb {
+    pub use super::texture::{linear_to_srgb8, srgb8_to_linear, srgb_to_linear};
+}
 pub mod winding;
 
 pub use gltf_import::{load_gltf, SUPPORTED_REQUIRED_EXTENSIONS};

@@ -37,6 +37,18 @@ pub fn srgb_to_linear(c: f32) -> f32 {
     }
 }
 
+/// 8-bit sRGB → linear.
+pub fn srgb8_to_linear(v: u8) -> f32 {
+    srgb_to_linear(v as f32 / 255.0)
+}
+
+/// Linear → 8-bit sRGB (clamped).
+pub fn linear_to_srgb8(c: f32) -> u8 {
+    let c = c.clamp(0.0, 1.0);
+    let s = if c <= 0.003_130_8 { 12.92 * c } else { 1.055 * c.powf(1.0 / 2.4) - 0.055 };
+    (s * 255.0 + 0.5) as u8
+}
+
 impl Texture {
     /// Builds a texture from 8-bit sRGB RGBA (alpha is linear).
     pub fn from_srgba8(width: u32, height: u32, rgba: &[u8], wrap: [Wrap; 2]) -> Self {

@@ -1,0 +1,92 @@
+//! Interior texture end to end on the real BoxTextured fixture: fill, then the three inpainters.
+
+mod common;
+
+use splatbake::gaussians::sh::C0;
+use splatbake::gaussians::Cloud;
+use splatbake::prepare::fill::{append_interior, mesh_interior_points};
+use splatbake::prepare::mesh::{load_gltf, sample::sample_surface, sample::SurfaceOptions};
+use splatbake::prepare::texture::{inpainter_from_method, procedural, texture_interior, Recipe, TextureOptions};
+
+fn filled_box(surface_color: Option<[f32; 3]>) -> Cloud {
+    let mesh = load_gltf(&common::real_fixtures().join("gltf/BoxTextured.glb")).unwrap();
+    let (mut cloud, _) = sample_surface(&mesh, &SurfaceOptions::with_spacing(0.04)).unwrap();
+    if let Some(c) = surface_color {
+        cloud.sh_dc.iter_mut().for_each(|dc| *dc = c.map(|v| (v - 0.5) / C0));
+    }
+    let h = 0.1;
+    let points = mesh_interior_points(&mesh, h).unwrap();
+    append_interior(&mut cloud, &points, h);
+    // Start the interior grey so that texturing has to change it.
+    for i in 0..cloud.len() {
+        if cloud.interior[i] {
+            cloud.sh_dc[i] = [0.0; 3];
+        }
+    }
+    cloud
+}
+
+fn quick() -> TextureOptions {
+    TextureOptions { resolution: 32, max_iterations: 3, steps: 3, verbose: true, ..TextureOptions::default() }
+}
+
+fn interior_colors(cloud: &Cloud) -> Vec<([f32; 3], [f32; 3])> {
+    (0..cloud.len())
+        .filter(|&i| cloud.interior[i])
+        .map(|i| (cloud.positions[i], cloud.sh_dc[i].map(|v| 0.5 + C0 * v)))
+        .collect()
+}
+
+#[test]
+fn procedural_watermelon_paints_the_recipe_and_refinement_converges() {
+    let mut cloud = filled_box(None);
+    let bounds = cloud.bounds().unwrap();
+    let mut painter = inpainter_from_method("procedural:watermelon", 3, bounds).unwrap();
+    let report = texture_interior(&mut cloud, painter.as_mut(), &quick()).unwrap();
+    assert!(!report.losses.is_empty() && report.coloured > 0);
+    assert!(report.losses.last().unwrap() <= &report.losses[0]);
+    let colors = interior_colors(&cloud);
+    let err: f32 = colors
+        .iter()
+        .map(|(p, c)| {
+            let want = procedural::color(Recipe::Watermelon, 3, *p, bounds.0, bounds.1);
+            (0..3).map(|k| (c[k] - want[k]).abs()).sum::<f32>() / 3.0
+        })
+        .sum::<f32>()
+        / colors.len() as f32;
+    assert!(err < 0.15, "mean colour error vs the recipe {err}");
+    // Red flesh appears (the box's corners lie in the recipe's pale rind band).
+    assert!(colors.iter().filter(|(_, c)| c[0] > 0.5 && c[1] < 0.3).count() > colors.len() / 10);
+}
+
+#[test]
+fn propagate_diffuses_the_surface_colour_inward() {
+    let mut cloud = filled_box(Some([0.1, 0.6, 0.2]));
+    let bounds = cloud.bounds().unwrap();
+    let mut painter = inpainter_from_method("propagate", 0, bounds).unwrap();
+    texture_interior(&mut cloud, painter.as_mut(), &quick()).unwrap();
+    for (p, c) in interior_colors(&cloud) {
+        assert!((c[1] - 0.6).abs() < 0.15 && c[0] < 0.3, "interior at {p:?} is {c:?}, not the surface green");
+    }
+}
+
+#[test]
+fn external_telea_inpainter_follows_the_protocol() {
+    let Some(py) = common::python_with(&["cv2"]) else { return };
+    let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/inpaint_telea.py");
+    let mut cloud = filled_box(Some([0.7, 0.3, 0.1]));
+    let bounds = cloud.bounds().unwrap();
+    let method = format!("external:{} {}", py.display(), script.display());
+    let mut painter = inpainter_from_method(&method, 0, bounds).unwrap();
+    let opts = TextureOptions { max_iterations: 1, ..quick() };
+    texture_interior(&mut cloud, painter.as_mut(), &opts).unwrap();
+    let colors = interior_colors(&cloud);
+    let mean: [f32; 3] = std::array::from_fn(|k| colors.iter().map(|(_, c)| c[k]).sum::<f32>() / colors.len() as f32);
+    assert!((mean[0] - 0.7).abs() < 0.15 && (mean[1] - 0.3).abs() < 0.15, "mean interior colour {mean:?}");
+
+    // A failing command is an error naming the inpainter, not a panic.
+    let mut broken = inpainter_from_method("external:false", 0, bounds).unwrap();
+    let err = texture_interior(&mut cloud, broken.as_mut(), &opts).unwrap_err().to_string();
+    assert!(err.contains("external:false"), "{err}");
+    assert!(inpainter_from_method("procedural:pizza", 0, bounds).is_err());
+}
