@@ -5,7 +5,9 @@
 //! `formats` → `gaussians::Cloud` → `prepare` → `sim` → `render` → `cache`, steered by `scene`
 //! (the scene file and its plan) and recorded by `report`.
 
+pub mod bake;
 pub mod cache;
+pub mod formats;
 pub mod gaussians;
 pub mod prepare;
 pub mod render;
