@@ -6,6 +6,7 @@ mod error;
 pub mod fill;
 pub mod mesh;
 pub mod objects;
+pub mod segment;
 pub mod texture;
 
 pub use error::AssetError;
