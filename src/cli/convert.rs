@@ -5,14 +5,18 @@ use anyhow::Result;
 use splatbake::formats::{self, ply, spz, WriteOptions};
 use splatbake::report::progress::{Progress, ProgressMode};
 
-/// Convert a splat file to another format, chosen by the output's extension.
+/// Convert a splat file or a glTF/GLB mesh to a splat format, chosen by the output's extension;
+/// optionally filled, interior-textured and segmented (sim-ready).
 #[derive(clap::Args)]
 #[command(after_help = "Formats: .ply (INRIA 3DGS), .spz (Niantic, v2/v3 gzip or v4 zstd), .splat (antimatter15, \
                   SH degree 0 only). Reading also accepts PlayCanvas compressed .ply.\n\
                   NaN/Inf Gaussians are dropped and zero quaternions set to the identity, with a warning.\n\n\
                   Examples:\n  splatbake convert capture.ply -o capture.spz\n  \
                   splatbake convert scene.spz -o scene.ply --ply-encoding ascii\n  \
-                  splatbake convert guitar.compressed.ply -o guitar.splat")]
+                  splatbake convert guitar.compressed.ply -o guitar.splat\n  \
+                  splatbake convert cat.glb -o cat.ply --fill --texture propagate\n  \
+                  splatbake convert melon.glb -o melon.ply --fill --texture procedural:watermelon \
+                  --segment fixtures/watermelon_segments.toml")]
 pub struct Args {
     /// The splat file to read.
     pub input: PathBuf,
@@ -21,6 +25,61 @@ pub struct Args {
     pub output: PathBuf,
     #[command(flatten)]
     pub write: WriteArgs,
+    #[command(flatten)]
+    pub prepare: PrepareArgs,
+}
+
+/// Making a sim-ready cloud (meshes always go through here): fill, interior texture, segments.
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct PrepareArgs {
+    /// Fill the interior with Gaussians (meshes: winding numbers; captures: density + flood fill).
+    #[arg(long)]
+    pub fill: bool,
+    /// Interior texture: propagate, procedural:<watermelon|kiwi|cake|bread>, or external:CMD
+    /// (see docs/prepare.md for the inpainter protocol). Needs --fill.
+    #[arg(long, value_name = "METHOD")]
+    pub texture: Option<String>,
+    /// Prompt passed to an external inpainter.
+    #[arg(long)]
+    pub prompt: Option<String>,
+    /// Segmentation rules (materials, default, [[segments]]), e.g. fixtures/watermelon_segments.toml.
+    #[arg(long, value_name = "RULES.toml")]
+    pub segment: Option<PathBuf>,
+    /// Interior spacing in metres (default: longest extent / 48).
+    #[arg(long)]
+    pub dx: Option<f32>,
+    /// Mesh surface sample spacing in metres (default: about 100k surface Gaussians).
+    #[arg(long)]
+    pub spacing: Option<f32>,
+    /// Boundary density threshold τ_d for capture fills (default 0.3).
+    #[arg(long)]
+    pub tau_d: Option<f32>,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
+impl PrepareArgs {
+    pub fn requested(&self) -> bool {
+        self.fill || self.texture.is_some() || self.segment.is_some()
+    }
+
+    pub fn options(&self, verbose: bool) -> Result<splatbake::prepare::pipeline::PrepareOptions> {
+        let segment = match &self.segment {
+            Some(p) => Some(splatbake::prepare::segment::SegmentFile::load(p)?),
+            None => None,
+        };
+        Ok(splatbake::prepare::pipeline::PrepareOptions {
+            fill: self.fill,
+            dx: self.dx,
+            spacing: self.spacing,
+            texture: self.texture.clone(),
+            prompt: self.prompt.clone(),
+            seed: self.seed,
+            segment,
+            tau_d: self.tau_d,
+            verbose,
+        })
+    }
 }
 
 /// How to write each format.
@@ -61,9 +120,21 @@ impl WriteArgs {
 pub fn run(args: Args, progress: ProgressMode) -> Result<()> {
     // Fail on an unknown output format before reading a large input.
     formats::Format::from_extension(&args.output)?;
-    let read = Progress::new(progress, "read", 1);
-    let cloud = formats::read_cloud(&args.input)?;
-    read.finish(&format!("{} Gaussians", cloud.len()));
+    let cloud = if args.prepare.requested() || splatbake::prepare::pipeline::is_mesh(&args.input) {
+        let opts = args.prepare.options(!matches!(progress, ProgressMode::None))?;
+        let stage = Progress::new(progress, "prepare", 1);
+        let (cloud, report) = splatbake::prepare::pipeline::prepare_file(&args.input, &opts)?;
+        stage.finish(&format!(
+            "{} Gaussians ({} surface, {} interior)",
+            report.gaussians, report.surface, report.interior
+        ));
+        cloud
+    } else {
+        let read = Progress::new(progress, "read", 1);
+        let cloud = formats::read_cloud(&args.input)?;
+        read.finish(&format!("{} Gaussians", cloud.len()));
+        cloud
+    };
     if formats::Format::from_extension(&args.output)? == formats::Format::Splat && cloud.sh_degree > 0 {
         eprintln!(
             "warning: {}: .splat has no SH bands; dropping degree 1..{} for {} Gaussians",
@@ -73,7 +144,9 @@ pub fn run(args: Args, progress: ProgressMode) -> Result<()> {
         );
     }
     let write = Progress::new(progress, "write", 1);
-    formats::write_cloud_with(&args.output, &cloud, &args.write.options())?;
+    let mut options = args.write.options();
+    options.ply.material_id |= args.prepare.segment.is_some();
+    formats::write_cloud_with(&args.output, &cloud, &options)?;
     write.finish(&args.output.display().to_string());
     Ok(())
 }

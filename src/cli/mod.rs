@@ -5,6 +5,7 @@ use clap::{Parser, Subcommand};
 use splatbake::report::progress::ProgressMode;
 
 mod bake;
+mod batch;
 mod bench;
 mod bench_ply;
 mod convert;
@@ -40,6 +41,8 @@ pub enum Command {
     Inspect(inspect::Args),
     /// Convert between splat formats (.ply, .spz, .splat) by extension.
     Convert(convert::Args),
+    /// Prepare a folder or JSONL manifest of meshes/captures (fill, texture, segments), resumable and shardable.
+    Batch(batch::Args),
     /// Benchmarks (results recorded in BENCHMARKS.md).
     Bench(bench::Args),
     Plan(plan::Args),
@@ -63,6 +66,7 @@ pub fn run() -> i32 {
     let result = match cli.command {
         Command::Inspect(args) => inspect::run(args, cli.progress),
         Command::Convert(args) => convert::run(args, cli.progress),
+        Command::Batch(args) => batch::run(args, cli.progress),
         Command::Bench(args) => bench::run(args, cli.progress),
         Command::Plan(args) => plan::run(args, cli.progress),
         Command::Render(args) => render::run(args, cli.progress),

@@ -2,10 +2,12 @@
 //! (`objects`), glTF meshes, surface sampling, interior fill, interior texture, segmentation,
 //! and the batch driver (paper §3.1, §3.2 "Mixed material").
 
+pub mod batch;
 mod error;
 pub mod fill;
 pub mod mesh;
 pub mod objects;
+pub mod pipeline;
 pub mod segment;
 pub mod texture;
 

@@ -1,0 +1,66 @@
+use std::path::PathBuf;
+
+use anyhow::{bail, Result};
+
+use splatbake::prepare::batch::{list_inputs, run_batch, BatchOptions, Shard};
+use splatbake::report::progress::{Progress, ProgressMode};
+
+use super::convert::PrepareArgs;
+
+/// Prepare a whole dataset: every .glb/.gltf/.ply/.spz/.splat in DIR (recursive) or every line
+/// of a JSONL manifest, one output PLY each, with a manifest.jsonl of results.
+#[derive(clap::Args)]
+#[command(after_help = "A bad object is logged (stderr and manifest) and the batch goes on; the exit code is 1 when \
+                  any object failed.\n\nShards: --shard K/N takes items K, K+N, K+2N, … (0 ≤ K < N) and writes \
+                  manifest.K-of-N.jsonl.\n\nExamples:\n  splatbake batch objaverse/ -o out/ --fill --jobs 4\n  \
+                  splatbake batch list.jsonl -o out/ --shard $SLURM_ARRAY_TASK_ID/16 --resume")]
+pub struct Args {
+    /// A folder of inputs or a JSONL manifest (`{"input": "a.glb", "output": "a.ply"}` per line).
+    pub source: PathBuf,
+    /// Output folder.
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Objects prepared at once.
+    #[arg(long, default_value_t = 1)]
+    pub jobs: usize,
+    /// This process's shard `K/N`.
+    #[arg(long, value_parser = Shard::parse)]
+    pub shard: Option<Shard>,
+    /// Skip objects whose output already exists and append to the manifest.
+    #[arg(long)]
+    pub resume: bool,
+    #[command(flatten)]
+    pub prepare: PrepareArgs,
+}
+
+pub fn run(args: Args, progress: ProgressMode) -> Result<()> {
+    let items = list_inputs(&args.source)?;
+    if items.is_empty() {
+        bail!("{}: no inputs found", args.source.display());
+    }
+    let opts = BatchOptions {
+        out_dir: args.output.clone(),
+        jobs: args.jobs,
+        shard: args.shard,
+        resume: args.resume,
+        prepare: args.prepare.options(false)?,
+    };
+    let total = match args.shard {
+        Some(s) => (0..items.len()).filter(|i| i % s.count == s.index).count(),
+        None => items.len(),
+    };
+    let bar = Progress::new(progress, "batch", total as u64);
+    let summary = run_batch(&items, &opts, &|done, _, last| bar.set(done, last))?;
+    bar.finish(&format!(
+        "{} ok, {} failed, {} skipped in {:.1} s → {}",
+        summary.ok,
+        summary.failed,
+        summary.skipped,
+        summary.seconds,
+        summary.manifest.display()
+    ));
+    if summary.failed > 0 {
+        bail!("{} of {} objects failed; see {}", summary.failed, total, summary.manifest.display());
+    }
+    Ok(())
+}

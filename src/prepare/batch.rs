@@ -1,0 +1,274 @@
+//! Many objects: list the inputs (a folder or a JSONL manifest), take this shard's share, skip
+//! finished ones on `--resume`, prepare the rest in parallel, and log one JSON line per object
+//! (counts, timings, or the error) — a bad object never stops the batch.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Mutex;
+use std::time::Instant;
+
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::pipeline::{prepare_file, PrepareOptions};
+use super::AssetError;
+
+/// Input extensions a folder listing picks up.
+pub const INPUT_EXTENSIONS: &[&str] = &["glb", "gltf", "ply", "spz", "splat"];
+
+/// This process's share of the inputs: item `i` belongs to shard `i % count`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Shard {
+    pub index: usize,
+    pub count: usize,
+}
+
+impl Shard {
+    /// `K/N` with `0 ≤ K < N` (Slurm: `--array=0-(N-1)`, `--shard $SLURM_ARRAY_TASK_ID/N`).
+    pub fn parse(text: &str) -> Result<Shard, String> {
+        let (k, n) = text.split_once('/').ok_or_else(|| format!("`{text}`: expected K/N, e.g. 0/4"))?;
+        let index: usize = k.trim().parse().map_err(|_| format!("`{text}`: K is not a number"))?;
+        let count: usize = n.trim().parse().map_err(|_| format!("`{text}`: N is not a number"))?;
+        if count == 0 || index >= count {
+            return Err(format!("`{text}`: need 0 ≤ K < N"));
+        }
+        Ok(Shard { index, count })
+    }
+}
+
+/// One manifest line in (`{"input": "a.glb", "output": "a.ply"}`; `output` optional, relative
+/// paths relative to the manifest).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ManifestItem {
+    input: PathBuf,
+    output: Option<PathBuf>,
+}
+
+/// One object to prepare.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Item {
+    pub input: PathBuf,
+    /// File name of the output inside the output folder.
+    pub output: PathBuf,
+}
+
+/// One result line of `manifest.jsonl`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ResultLine {
+    pub input: String,
+    pub output: String,
+    /// `ok`, `error` or `skipped` (already done, `--resume`).
+    pub status: String,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+    #[serde(default)]
+    pub gaussians: usize,
+    #[serde(default)]
+    pub surface: usize,
+    #[serde(default)]
+    pub interior: usize,
+    #[serde(default)]
+    pub seconds: f64,
+    #[serde(default)]
+    pub fill_s: f64,
+    #[serde(default)]
+    pub texture_s: f64,
+}
+
+/// The inputs of a folder (sorted, recursive) or a JSONL manifest.
+pub fn list_inputs(source: &Path) -> Result<Vec<Item>, AssetError> {
+    let io = |e| AssetError::Io { path: source.to_path_buf(), source: e };
+    let mut items = Vec::new();
+    if source.is_dir() {
+        let mut stack = vec![source.to_path_buf()];
+        let mut files = Vec::new();
+        while let Some(dir) = stack.pop() {
+            for entry in std::fs::read_dir(&dir).map_err(io)? {
+                let path = entry.map_err(io)?.path();
+                if path.is_dir() {
+                    stack.push(path);
+                } else if path
+                    .extension()
+                    .is_some_and(|e| INPUT_EXTENSIONS.contains(&e.to_string_lossy().to_ascii_lowercase().as_str()))
+                {
+                    files.push(path);
+                }
+            }
+        }
+        files.sort();
+        for input in files {
+            let rel = input.strip_prefix(source).unwrap_or(&input).with_extension("ply");
+            // Flatten sub-folders into the name so outputs cannot collide.
+            let name = rel.to_string_lossy().replace(['/', '\\'], "__");
+            items.push(Item { input, output: PathBuf::from(name) });
+        }
+    } else {
+        let text = std::fs::read_to_string(source).map_err(io)?;
+        let base = source.parent().unwrap_or(Path::new("."));
+        for (n, line) in text.lines().enumerate() {
+            if line.trim().is_empty() {
+                continue;
+            }
+            let item: ManifestItem = serde_json::from_str(line)
+                .map_err(|e| AssetError::invalid(format!("{} line {}", source.display(), n + 1), e.to_string()))?;
+            let input = if item.input.is_absolute() { item.input } else { base.join(item.input) };
+            let output = item.output.unwrap_or_else(|| {
+                PathBuf::from(input.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default())
+                    .with_extension("ply")
+            });
+            items.push(Item { input, output });
+        }
+    }
+    Ok(items)
+}
+
+/// Batch settings.
+pub struct BatchOptions {
+    pub out_dir: PathBuf,
+    pub jobs: usize,
+    pub shard: Option<Shard>,
+    pub resume: bool,
+    pub prepare: PrepareOptions,
+}
+
+/// Totals of a batch run.
+#[derive(Debug, Clone, Default)]
+pub struct BatchSummary {
+    pub ok: usize,
+    pub failed: usize,
+    pub skipped: usize,
+    pub manifest: PathBuf,
+    pub seconds: f64,
+}
+
+/// The manifest file of a shard: `manifest.jsonl`, or `manifest.K-of-N.jsonl` for a shard, so
+/// shards never write the same file (`cat manifest*.jsonl` merges them).
+pub fn manifest_path(out_dir: &Path, shard: Option<Shard>) -> PathBuf {
+    match shard {
+        Some(s) if s.count > 1 => out_dir.join(format!("manifest.{}-of-{}.jsonl", s.index, s.count)),
+        _ => out_dir.join("manifest.jsonl"),
+    }
+}
+
+/// Runs the batch; `on_progress(done, total, last_output)` after each object.
+pub fn run_batch(
+    items: &[Item],
+    opts: &BatchOptions,
+    on_progress: &(dyn Fn(u64, u64, &str) + Sync),
+) -> Result<BatchSummary, AssetError> {
+    let start = Instant::now();
+    let io = |path: &Path| {
+        let path = path.to_path_buf();
+        move |e| AssetError::Io { path, source: e }
+    };
+    std::fs::create_dir_all(&opts.out_dir).map_err(io(&opts.out_dir))?;
+    let mine: Vec<&Item> = items
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| opts.shard.is_none_or(|s| i % s.count == s.index))
+        .map(|(_, it)| it)
+        .collect();
+    let manifest = manifest_path(&opts.out_dir, opts.shard);
+    // Without --resume a new run starts a new manifest; with it, results are appended.
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .append(opts.resume)
+        .write(true)
+        .truncate(!opts.resume)
+        .open(&manifest)
+        .map_err(io(&manifest))?;
+    let log = Mutex::new(std::io::LineWriter::new(file));
+    let write_line = |line: &ResultLine| -> Result<(), AssetError> {
+        let text = serde_json::to_string(line).map_err(|e| AssetError::invalid("manifest", e.to_string()))?;
+        let mut w = log.lock().map_err(|_| AssetError::invalid("manifest", "log lock poisoned"))?;
+        writeln!(w, "{text}").map_err(io(&manifest))
+    };
+    let done = AtomicU64::new(0);
+    let total = mine.len() as u64;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(opts.jobs.max(1))
+        .build()
+        .map_err(|e| AssetError::invalid("--jobs", e.to_string()))?;
+    let results: Vec<Result<&'static str, AssetError>> = pool.install(|| {
+        mine.par_iter()
+            .map(|item| {
+                let output = opts.out_dir.join(&item.output);
+                let mut line = ResultLine {
+                    input: item.input.display().to_string(),
+                    output: output.display().to_string(),
+                    status: String::new(),
+                    error: None,
+                    gaussians: 0,
+                    surface: 0,
+                    interior: 0,
+                    seconds: 0.0,
+                    fill_s: 0.0,
+                    texture_s: 0.0,
+                };
+                // Outputs are written atomically, so an existing file is a finished one.
+                let status = if opts.resume && output.is_file() {
+                    line.status = "skipped".into();
+                    "skipped"
+                } else {
+                    let t = Instant::now();
+                    let result = prepare_file(&item.input, &opts.prepare).and_then(|(cloud, report)| {
+                        let mut w = crate::formats::WriteOptions::default();
+                        w.ply.material_id = opts.prepare.segment.is_some();
+                        crate::formats::write_cloud_with(&output, &cloud, &w)
+                            .map_err(|e| AssetError::invalid(output.display().to_string(), e.to_string()))?;
+                        Ok(report)
+                    });
+                    line.seconds = t.elapsed().as_secs_f64();
+                    match result {
+                        Ok(r) => {
+                            line.status = "ok".into();
+                            (line.gaussians, line.surface, line.interior) = (r.gaussians, r.surface, r.interior);
+                            (line.fill_s, line.texture_s) = (r.fill_s, r.texture_s);
+                            "ok"
+                        }
+                        Err(e) => {
+                            line.status = "error".into();
+                            line.error = Some(e.to_string());
+                            eprintln!("batch: {}: {e}", item.input.display());
+                            "error"
+                        }
+                    }
+                };
+                write_line(&line)?;
+                let n = done.fetch_add(1, Ordering::Relaxed) + 1;
+                on_progress(n, total, &item.output.display().to_string());
+                Ok(status)
+            })
+            .collect()
+    });
+    let mut summary = BatchSummary { manifest, ..BatchSummary::default() };
+    for r in results {
+        match r? {
+            "ok" => summary.ok += 1,
+            "skipped" => summary.skipped += 1,
+            _ => summary.failed += 1,
+        }
+    }
+    summary.seconds = start.elapsed().as_secs_f64();
+    Ok(summary)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shards_partition_the_inputs() {
+        assert_eq!(Shard::parse("1/4").unwrap(), Shard { index: 1, count: 4 });
+        assert!(Shard::parse("4/4").is_err() && Shard::parse("x").is_err() && Shard::parse("0/0").is_err());
+        let items: Vec<usize> = (0..10).collect();
+        let mut seen = Vec::new();
+        for k in 0..3 {
+            seen.extend(items.iter().filter(|&&i| i % 3 == k));
+        }
+        seen.sort();
+        assert_eq!(seen, items);
+    }
+}

@@ -1,0 +1,131 @@
+//! One object from file to sim-ready cloud: import (glTF mesh → surface Gaussians, or a splat
+//! capture), interior fill, interior texture, segmentation. Used by `convert` and `batch`.
+
+use std::path::Path;
+use std::time::Instant;
+
+use super::fill::{append_interior, mesh_interior_points, splat_interior, NearestSurface, SplatFillOptions};
+use super::mesh::sample::{sample_surface, SurfaceOptions};
+use super::mesh::{load_gltf, Mesh};
+use super::segment::{segment, GltfLabels, SegmentFile};
+use super::texture::{inpainter_from_method, texture_interior, TextureOptions};
+use super::AssetError;
+use crate::gaussians::Cloud;
+
+/// What to do to one input.
+#[derive(Debug, Clone, Default)]
+pub struct PrepareOptions {
+    pub fill: bool,
+    /// Interior spacing (m); default: the longest extent / 48.
+    pub dx: Option<f32>,
+    /// Mesh surface sample spacing (m); default: about 100k surface Gaussians.
+    pub spacing: Option<f32>,
+    /// `propagate`, `procedural:<recipe>` or `external:<command>`; needs `fill`.
+    pub texture: Option<String>,
+    pub prompt: Option<String>,
+    pub seed: u64,
+    pub segment: Option<SegmentFile>,
+    /// Density threshold τ_d for capture fills.
+    pub tau_d: Option<f32>,
+    /// Print texture losses.
+    pub verbose: bool,
+}
+
+/// Counts and timings of one prepared object.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct PrepareReport {
+    pub gaussians: usize,
+    pub surface: usize,
+    pub interior: usize,
+    pub load_s: f64,
+    pub fill_s: f64,
+    pub texture_s: f64,
+    pub texture_losses: Vec<f32>,
+}
+
+pub fn is_mesh(path: &Path) -> bool {
+    path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).is_some_and(|e| e == "glb" || e == "gltf")
+}
+
+fn longest_extent(lo: [f32; 3], hi: [f32; 3]) -> f32 {
+    (0..3).map(|k| hi[k] - lo[k]).fold(0.0f32, f32::max)
+}
+
+/// Prepares one file.
+pub fn prepare_file(path: &Path, opts: &PrepareOptions) -> Result<(Cloud, PrepareReport), AssetError> {
+    if opts.texture.is_some() && !opts.fill {
+        return Err(AssetError::invalid("--texture", "colours interior Gaussians, so it needs --fill"));
+    }
+    let mut report = PrepareReport::default();
+    let start = Instant::now();
+    let (mut cloud, mesh, mut labels) = if is_mesh(path) {
+        let mesh = load_gltf(path)?;
+        let spacing = opts.spacing.unwrap_or_else(|| (mesh.area() as f32 / 100_000.0).sqrt());
+        let (cloud, surface_labels) =
+            sample_surface(&mesh, &SurfaceOptions { seed: opts.seed, ..SurfaceOptions::with_spacing(spacing) })?;
+        let labels = GltfLabels {
+            material_names: mesh.materials.iter().map(|m| m.name.clone()).collect(),
+            node_names: mesh.node_names.clone(),
+            material: surface_labels.material,
+            node: surface_labels.node,
+        };
+        (cloud, Some(mesh), Some(labels))
+    } else {
+        let cloud = crate::formats::read_cloud(path)
+            .map_err(|e| AssetError::invalid(path.display().to_string(), e.to_string()))?;
+        (cloud, None, None)
+    };
+    report.surface = cloud.len();
+    report.load_s = start.elapsed().as_secs_f64();
+    if opts.fill {
+        let t = Instant::now();
+        let (lo, hi) = cloud.bounds().ok_or_else(|| AssetError::invalid(path.display().to_string(), "no Gaussians"))?;
+        let h = opts.dx.unwrap_or(longest_extent(lo, hi) / 48.0);
+        let points = match &mesh {
+            Some(mesh) => mesh_points(mesh, h)?,
+            None => {
+                let mut fo = SplatFillOptions::with_cell(h);
+                if let Some(tau) = opts.tau_d {
+                    fo.tau_d = tau;
+                }
+                splat_interior(&cloud, &fo)?.interior
+            }
+        };
+        let first = cloud.len();
+        // Interior Gaussians inherit the glTF labels of their nearest surface Gaussian.
+        if let Some(l) = labels.as_mut() {
+            let nearest = NearestSurface::new(&cloud);
+            for &p in &points {
+                let i = nearest.index_of(p).unwrap_or(0);
+                l.material.push(l.material.get(i).copied().unwrap_or(0));
+                l.node.push(l.node.get(i).copied().unwrap_or(0));
+            }
+        }
+        append_interior(&mut cloud, &points, h);
+        report.interior = cloud.len() - first;
+        report.fill_s = t.elapsed().as_secs_f64();
+    }
+    if let Some(method) = &opts.texture {
+        let t = Instant::now();
+        let bounds = cloud.bounds().ok_or_else(|| AssetError::invalid("texture", "empty cloud"))?;
+        let mut painter = inpainter_from_method(method, opts.seed, bounds)?;
+        let texture_opts = TextureOptions {
+            prompt: opts.prompt.clone().unwrap_or_default(),
+            verbose: opts.verbose,
+            ..TextureOptions::default()
+        };
+        let tr = texture_interior(&mut cloud, painter.as_mut(), &texture_opts)?;
+        report.texture_losses = tr.losses;
+        report.texture_s = t.elapsed().as_secs_f64();
+    }
+    if let Some(file) = &opts.segment {
+        segment(&mut cloud, &file.material_names(), &file.default, &file.segments, labels.as_ref())?;
+    }
+    report.gaussians = cloud.len();
+    cloud.validate().map_err(|e| AssetError::invalid(path.display().to_string(), e.to_string()))?;
+    Ok((cloud, report))
+}
+
+fn mesh_points(mesh: &Mesh, h: f32) -> Result<Vec<[f32; 3]>, AssetError> {
+    mesh_interior_points(mesh, h)
+}
