@@ -123,10 +123,29 @@ fn rel(a: f32, b: f32, scale: f32) -> f32 {
 #[test]
 fn gpu_matches_cpu_for_every_model_and_return_map() {
     let Some(ctx) = context() else { return };
+    let mode = if ctx.float_atomics { AtomicsMode::Float } else { AtomicsMode::CompareExchange };
+    parity_for_every_model(ctx, mode);
+}
+
+#[test]
+fn compare_exchange_atomics_match_cpu_too() {
+    let Some(ctx) = context() else { return };
+    parity_for_every_model(ctx, AtomicsMode::CompareExchange);
+}
+
+#[test]
+fn fixed_point_atomics_match_cpu_too() {
+    let Some(ctx) = context() else { return };
+    parity_for_every_model(ctx, AtomicsMode::FixedPoint);
+}
+
+fn parity_for_every_model(ctx: GpuContext, mode: AtomicsMode) {
     let (config, setup) = scene(false, 20, 2e-4);
     let n = setup.len();
     let mut cpu = CpuSolver::new(config.clone(), setup.clone()).expect("cpu");
-    let mut gpu = GpuSolver::with_context(ctx, config.clone(), setup).expect("gpu");
+    let mut gpu = GpuSolver::with_atomics(ctx, config.clone(), setup, Some(mode)).expect("gpu");
+    assert_eq!(gpu.atomics_mode(), mode);
+    eprintln!("{}", gpu.name());
     let fc = cpu.advance_frame().expect("cpu frame");
     let fg = gpu.advance_frame().expect("gpu frame");
     assert_eq!(fc.diagnostics.substeps, fg.diagnostics.substeps, "same substep plan");
@@ -168,7 +187,7 @@ fn gpu_matches_cpu_for_every_model_and_return_map() {
     assert!(moved > 1e-3, "NACC particles never yielded (Σ|Δα| = {moved})");
     let de = (fc.diagnostics.kinetic_energy - fg.diagnostics.kinetic_energy).abs() / fc.diagnostics.kinetic_energy;
     assert!(de < 1e-3, "kinetic energy differs by {de:.2e} relative");
-    assert!(failures.is_empty(), "GPU differs from CPU beyond tolerance for {failures:?}");
+    assert!(failures.is_empty(), "GPU ({mode:?}) differs from CPU beyond tolerance for {failures:?}");
 }
 
 #[test]

@@ -62,8 +62,8 @@ impl GpuContext {
     }
 
     /// The accumulator variant: fixed point when asked for determinism, else native float
-    /// atomics, else compare-exchange. `SPLATBAKE_GPU_ATOMICS=cas|float|fixed` overrides (tests
-    /// use it to run the compare-exchange path on adapters that have float atomics).
+    /// atomics, else compare-exchange. `SPLATBAKE_GPU_ATOMICS=cas|fixed` overrides (to time
+    /// the compare-exchange path on adapters that have float atomics).
     pub fn atomics_mode(&self, deterministic: bool) -> AtomicsMode {
         if deterministic {
             return AtomicsMode::FixedPoint;

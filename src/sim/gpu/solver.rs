@@ -146,7 +146,24 @@ impl GpuSolver {
 
     /// As [`GpuSolver::new`] on an already opened device.
     pub fn with_context(ctx: GpuContext, config: SimConfig, setup: ParticleSetup) -> Result<GpuSolver, SimError> {
+        GpuSolver::with_atomics(ctx, config, setup, None)
+    }
+
+    /// As [`GpuSolver::with_context`], forcing an accumulator variant (tests run the
+    /// compare-exchange path on adapters that have float atomics). `None`: the scene's choice.
+    pub fn with_atomics(
+        ctx: GpuContext,
+        config: SimConfig,
+        setup: ParticleSetup,
+        atomics: Option<AtomicsMode>,
+    ) -> Result<GpuSolver, SimError> {
         validate_setup(&setup, config.materials.len())?;
+        if atomics == Some(AtomicsMode::Float) && !ctx.float_atomics {
+            return Err(SimError::BackendUnavailable(format!(
+                "gpu backend: adapter `{}` has no SHADER_FLOAT32_ATOMIC",
+                ctx.info.name
+            )));
+        }
         config.check_substep()?;
         if !(config.fps.is_finite() && config.fps > 0.0) {
             return Err(SimError::InvalidConfig { field: "simulation.fps", message: "must be positive".into() });
@@ -161,7 +178,7 @@ impl GpuSolver {
             });
         }
         let dims = GridDims::new(&config)?;
-        let mode = ctx.atomics_mode(config.deterministic);
+        let mode = atomics.unwrap_or_else(|| ctx.atomics_mode(config.deterministic));
         let n = setup.len();
         let mut used = vec![false; config.materials.len()];
         for &m in &setup.material_ids {
