@@ -17,6 +17,9 @@ pub enum What {
     /// The MPM solver on the peers' reference jelly cube (shared/bench/peers/README.md).
     #[command(after_help = "Examples:\n  splatbake bench mpm --particles 100000 --substeps 100 --json")]
     Mpm(MpmArgs),
+    /// PLY read and write throughput (GB/s) for generated splats.
+    #[command(after_help = "Examples:\n  splatbake bench ply --splats 1000000 --sh 3\n  splatbake bench ply --json")]
+    Ply(super::bench_ply::Args),
 }
 
 #[derive(clap::Args)]
@@ -50,6 +53,7 @@ pub enum Backend {
 pub fn run(args: Args, _progress: ProgressMode) -> Result<()> {
     match args.what {
         What::Mpm(a) => mpm(a),
+        What::Ply(a) => super::bench_ply::run(a, _progress),
     }
 }
 
