@@ -160,7 +160,7 @@ fn parity_for_every_model(ctx: GpuContext, mode: AtomicsMode) {
     let mut worst = vec![(0.0f32, 0.0f32, 0.0f32, 0.0f32); config.materials.len()];
     let vscale = 1.0f32;
     for i in 0..n {
-        let m = (i / 125) as usize;
+        let m = i / 125;
         let w = &mut worst[m];
         for a in 0..3 {
             w.0 = w.0.max(rel(fc.positions[i][a], fg.positions[i][a], DX));
