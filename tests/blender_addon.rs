@@ -65,7 +65,7 @@ fn end_to_end(mode: &str) -> Option<Value> {
     // The exported scene parses and validates with the crate's own loader.
     let scene_path = work.join("bake/scene.toml");
     let scene = splatbake::scene::load_scene(&scene_path).unwrap_or_else(|e| panic!("exported scene: {e}"));
-    assert_eq!(scene.simulation.frames, 4);
+    assert_eq!(scene.simulation.frames, 3, "frames 1..=4: the initial state and 3 simulated frames");
     assert_eq!(scene.objects.len(), 2);
     assert_eq!(scene.colliders.len(), 2);
     assert_eq!(scene.materials.len(), 3, "jelly, watermelon flesh and seed");

@@ -9,7 +9,8 @@ Choices, so the artist is asked nothing:
   their file and get the object's transform.
 - Colliders are axis-aligned (the schema has no rotated box); moving colliders get a `path`
   sampled at every frame of the scene's range.
-- Frames and fps come from the scene's frame range and render fps; gravity from the scene.
+- Frames and fps come from the scene's frame range and render fps (the first frame is the initial
+  state, cache frame 0; `frames` = last - first), gravity from the scene.
 """
 
 import math
@@ -311,7 +312,8 @@ def _ambient(scene):
     world = scene.world
     if world is None:
         return None
-    if world.use_nodes and world.node_tree:
+    # 5.0 worlds always use nodes (use_nodes is deprecated there).
+    if world.node_tree and (bpy.app.version >= (5, 0, 0) or world.use_nodes):
         for node in world.node_tree.nodes:
             if node.type == "BACKGROUND":
                 c = node.inputs["Color"].default_value
@@ -358,9 +360,11 @@ def build_scene(context, scene_dir):
     scene = context.scene
     st = scene.splatbake
     warnings = []
-    frames = scene.frame_end - scene.frame_start + 1
+    # The baker writes the initial state as cache frame 0 and then `frames` simulated frames, so
+    # the scene's first frame shows the initial state and its last frame the last simulated one.
+    frames = scene.frame_end - scene.frame_start
     if frames < 1:
-        raise ExportError(f"frame range {scene.frame_start}..{scene.frame_end} is empty")
+        raise ExportError(f"frame range {scene.frame_start}..{scene.frame_end} needs at least two frames")
     if st.use_scene_gravity:
         gravity = _vec(scene.gravity) if scene.use_gravity else [0.0, 0.0, 0.0]
     else:

@@ -135,7 +135,7 @@ import tomllib  # noqa: E402
 
 with open(scene_toml, "rb") as f:
     doc = tomllib.load(f)
-check(doc["simulation"]["frames"] == 4 and doc["simulation"]["fps"] == 24.0, f"frames/fps: {doc['simulation']}")
+check(doc["simulation"]["frames"] == 3 and doc["simulation"]["fps"] == 24.0, f"frames/fps: {doc['simulation']}")
 check([o["name"] for o in doc["objects"]] == ["jelly", "melon"], f"objects: {doc['objects']}")
 check(doc["objects"][0]["shape"] == {"kind": "box", "size": [0.2, 0.2, 0.2]}, f"box: {doc['objects'][0]}")
 check(doc["objects"][1]["segments"][0]["by"] == "sphere", f"segments: {doc['objects'][1]}")
@@ -185,6 +185,15 @@ if MODE == "handmade":
     xyz = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3) + [0.0, 0.0, 0.25]
     for k in range(4):
         write_inria_ply(os.path.join(bake_dir, f"frame_{k:04d}.ply"), xyz.astype(np.float32), k)
+    # A relit image sequence, as the baker's png output would leave it.
+    os.makedirs(os.path.join(bake_dir, "images"), exist_ok=True)
+    for k in range(4):
+        im = bpy.data.images.new(f"relit{k}", 8, 6)
+        im.pixels[:] = [k / 4.0, 0.5, 0.2, 1.0] * 48
+        im.filepath_raw = os.path.join(bake_dir, "images", f"frame_{k:04d}.png")
+        im.file_format = "PNG"
+        im.save()
+        bpy.data.images.remove(im)
 else:
     # Bake through the operator (synchronous execute path), with every cache Blender reads.
     st.out_vdb = True
@@ -202,6 +211,11 @@ check(len(frames) == 4, f"expected 4 PLY frames, found {[p for _, p in frames]}"
 scene.frame_set(1)
 check(bpy.ops.splatbake.import_cache(directory=bake_dir) == {"FINISHED"}, "import_cache failed")
 obj = next(o for o in scene.objects if o.get("splatbake_cache_dir"))
+if MODE == "handmade":
+    bgs = list(scene.camera.data.background_images)
+    check(len(bgs) == 1 and bgs[0].image.source == "SEQUENCE", "relit images not set as the camera background")
+    check(bgs[0].image_user.frame_duration == 4 and scene.camera.data.show_background_images, "background sequence length")
+    result["camera_background"] = bgs[0].image.filepath
 if MODE == "bake":
     vols = [o for o in scene.objects if o.type == "VOLUME"]
     check(len(vols) == 1, f"expected one VDB volume sequence, got {[o.name for o in vols]}")
@@ -354,7 +368,7 @@ scene.render.filepath = render_path
 world = scene.world or bpy.data.worlds.new("World")
 scene.world = world
 world.color = (0.0, 0.0, 0.0)
-if world.use_nodes and world.node_tree:
+if world.node_tree:
     bg = next((n for n in world.node_tree.nodes if n.type == "BACKGROUND"), None)
     if bg:
         bg.inputs["Color"].default_value = (0.0, 0.0, 0.0, 1.0)
