@@ -110,6 +110,26 @@ fn addon_exports_imports_and_renders_a_ply_sequence() {
     assert!(error.contains("error"), "the baker's error was not shown: {error}");
 }
 
+/// The whole loop with the real baker: `bpy.ops.splatbake.bake()` (the operator's synchronous
+/// path), JSON progress, a cancel mid-bake (SIGINT, as Esc does) and `--resume`, then the PLY, VDB
+/// and USD caches imported.
+#[test]
+fn addon_bakes_cancels_resumes_and_imports_with_the_real_baker() {
+    let help = common::splatbake().args(["bake", "--help"]).output().expect("spawn splatbake");
+    assert!(help.status.success(), "this test needs the `splatbake bake` subcommand (the bake stage, issue 4)");
+    let Some(result) = end_to_end("bake") else { return };
+    assert!(result["progress_events"].as_u64().unwrap() > 0, "no JSON progress reached the operator");
+    assert_eq!(result["last_progress"]["stage"], "simulate");
+    let kept = result["kept_after_cancel"].as_u64().unwrap();
+    assert!(kept >= 2, "cancel kept {kept} frames");
+    assert!(result["resumed_from_frame"].as_u64().unwrap() >= 1, "resume restarted from scratch");
+    let grids: Vec<&str> = result["vdb_grids"].as_array().unwrap().iter().filter_map(Value::as_str).collect();
+    assert!(grids.contains(&"density"), "VDB grids {grids:?}");
+    let usd_points: u64 = result["usd_points"].as_array().unwrap().iter().filter_map(Value::as_u64).sum();
+    assert_eq!(usd_points, result["points"].as_u64().unwrap(), "USD points vs PLY points");
+    assert!(!result["error_verbatim"].as_str().unwrap().is_empty());
+}
+
 #[test]
 fn addon_installs_as_an_extension_and_its_parts_hold() {
     let Some(py) = common::python_with(&["bpy", "numpy"]) else { return };

@@ -310,31 +310,35 @@ result["points"] = len(obj.data.vertices)
 
 # --- cancel and resume (bake mode) --------------------------------------------------------------
 if MODE == "bake":
-    # A denser, longer bake so there is time to cancel it mid-way; the same job the modal operator runs.
+    # A longer bake of the same small scene, cancelled once frame 1 (and so a checkpoint) exists;
+    # the same job the modal operator runs and stops on Esc.
     cancel_dir = os.path.join(WORK, "cancel")
     st.output_dir = cancel_dir
-    st.dx, st.particles_per_cell = 0.02, 8
-    scene.frame_end = 12
+    st.out_vdb = st.out_usd = False
+    scene.frame_end = 9
     path, _ = splatbake.export.write_scene(bpy.context)
     job = sb_bake.BakeJob(BIN, path, cancel_dir)
     deadline = time.time() + 120
     while time.time() < deadline and job.proc.poll() is None:
         job.poll()
-        if len(cache_import.ply_frames(cancel_dir)) >= 1:
+        if len(cache_import.ply_frames(cancel_dir)) >= 2:
             break
         time.sleep(0.01)
     check(job.proc.poll() is None, f"baker ended before it could be cancelled: {job.stderr}")
     job.cancel()
     check(job.proc.poll() is not None, "baker still running after cancel")
     kept = len(cache_import.ply_frames(cancel_dir))
-    check(1 <= kept < 12, f"{kept} frames kept after cancel")
+    check(2 <= kept < 9, f"{kept} frames kept after cancel")
     result["kept_after_cancel"] = kept
     result["cancel_exit"] = job.proc.returncode
     check(bpy.ops.splatbake.bake(resume=True) == {"FINISHED"}, f"resume failed: {sb_bake.LAST_RESULT}")
     check("--resume" in sb_bake.LAST_RESULT["args"], "resume did not pass --resume")
-    check(len(cache_import.ply_frames(cancel_dir)) == 12, "resumed bake did not finish all frames")
+    check(len(cache_import.ply_frames(cancel_dir)) == 9, "resumed bake did not finish all frames")
+    with open(os.path.join(cancel_dir, "report.json")) as f:
+        resumed_from = json.load(f).get("resumed_from_frame")
+    check(isinstance(resumed_from, int) and resumed_from >= 1, f"the bake restarted instead of resuming: {resumed_from}")
+    result["resumed_from_frame"] = resumed_from
     scene.frame_end = 4
-    st.dx, st.particles_per_cell = 0.05, 1
     st.output_dir = bake_dir
 
 # --- a baker error is reported verbatim ---------------------------------------------------------
