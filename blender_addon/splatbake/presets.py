@@ -1,18 +1,20 @@
 """Material presets from the GaussianFluent paper's Table A1 (plus milk and rigid, which the table
-does not list). Units are the table's: E in Pa, rho as the table gives it (2 for every example)."""
+does not list). E in Pa as in the table. Densities are in kg/m³, the scene file's unit: the table's
+ρ column reads 2 for every row in unstated units, so fruit and jelly take water's 1000 (as the
+built-in demo does), sand 1600, milk 1030, a rigid body 1500."""
 
 # NACC parameters shared by the table's fruit rows: alpha0 -0.04, xi 2, M 2.36.
 _FRUIT = {"model": "nacc", "alpha0": -0.04, "xi": 2.0, "M": 2.36}
 
 PRESETS = {
-    "jelly": {"model": "nacc", "E": 2000.0, "nu": 0.45, "rho": 2.0, "alpha0": -0.5, "beta": 1.0, "xi": 2.0, "M": 2.36},
-    "watermelon_rind": dict(_FRUIT, E=2000.0, nu=0.38, rho=2.0, beta=2.0),
-    "watermelon_flesh": dict(_FRUIT, E=1000.0, nu=0.38, rho=2.0, beta=0.6),
-    "watermelon_seed": dict(_FRUIT, E=1.0e4, nu=0.38, rho=2.0, beta=5.0),
-    "sand": {"model": "nacc", "E": 50.0, "nu": 0.05, "rho": 2.0, "alpha0": -0.04, "beta": 0.01, "xi": 1.0, "M": 2.36},
+    "jelly": {"model": "nacc", "E": 2000.0, "nu": 0.45, "rho": 1000.0, "alpha0": -0.5, "beta": 1.0, "xi": 2.0, "M": 2.36},
+    "watermelon_rind": dict(_FRUIT, E=2000.0, nu=0.38, rho=1000.0, beta=2.0),
+    "watermelon_flesh": dict(_FRUIT, E=1000.0, nu=0.38, rho=1000.0, beta=0.6),
+    "watermelon_seed": dict(_FRUIT, E=1.0e4, nu=0.38, rho=1000.0, beta=5.0),
+    "sand": {"model": "nacc", "E": 50.0, "nu": 0.05, "rho": 1600.0, "alpha0": -0.04, "beta": 0.01, "xi": 1.0, "M": 2.36},
     # Not in Table A1: a weakly compressible fluid and a stiff body in the same units.
-    "milk": {"model": "fluid", "E": 1000.0, "nu": 0.3, "rho": 2.0},
-    "rigid": {"model": "rigid", "E": 1.0e6, "nu": 0.3, "rho": 2.0},
+    "milk": {"model": "fluid", "E": 1000.0, "nu": 0.3, "rho": 1030.0},
+    "rigid": {"model": "rigid", "E": 2.0e4, "nu": 0.3, "rho": 1500.0},
 }
 
 PRESET_ITEMS = [

@@ -46,7 +46,7 @@ def _material_props(cls_annotations):
         model=bpy.props.EnumProperty(name="Model", items=MODEL_ITEMS, default="nacc"),
         youngs_modulus=bpy.props.FloatProperty(name="E (Pa)", default=2000.0, min=1e-6),
         poisson=bpy.props.FloatProperty(name="nu", default=0.45, min=-0.99, max=0.499),
-        density=bpy.props.FloatProperty(name="rho", default=2.0, min=1e-6),
+        density=bpy.props.FloatProperty(name="rho (kg/m³)", default=1000.0, min=1e-6),
         alpha0=bpy.props.FloatProperty(name="alpha0", default=-0.5),
         beta=bpy.props.FloatProperty(name="beta", default=1.0, min=0.0),
         xi=bpy.props.FloatProperty(name="xi", default=2.0),

@@ -315,7 +315,7 @@ if MODE == "bake":
     cancel_dir = os.path.join(WORK, "cancel")
     st.output_dir = cancel_dir
     st.out_vdb = st.out_usd = False
-    scene.frame_end = 9
+    scene.frame_end = 25
     path, _ = splatbake.export.write_scene(bpy.context)
     job = sb_bake.BakeJob(BIN, path, cancel_dir)
     deadline = time.time() + 120
@@ -328,12 +328,12 @@ if MODE == "bake":
     job.cancel()
     check(job.proc.poll() is not None, "baker still running after cancel")
     kept = len(cache_import.ply_frames(cancel_dir))
-    check(2 <= kept < 9, f"{kept} frames kept after cancel")
+    check(2 <= kept < 25, f"{kept} frames kept after cancel")
     result["kept_after_cancel"] = kept
     result["cancel_exit"] = job.proc.returncode
     check(bpy.ops.splatbake.bake(resume=True) == {"FINISHED"}, f"resume failed: {sb_bake.LAST_RESULT}")
     check("--resume" in sb_bake.LAST_RESULT["args"], "resume did not pass --resume")
-    check(len(cache_import.ply_frames(cancel_dir)) == 9, "resumed bake did not finish all frames")
+    check(len(cache_import.ply_frames(cancel_dir)) == 25, "resumed bake did not finish all frames")
     with open(os.path.join(cancel_dir, "report.json")) as f:
         resumed_from = json.load(f).get("resumed_from_frame")
     check(isinstance(resumed_from, int) and resumed_from >= 1, f"the bake restarted instead of resuming: {resumed_from}")

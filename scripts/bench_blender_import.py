@@ -1,0 +1,51 @@
+#!/usr/bin/env python3
+"""Benchmark: how fast the add-on swaps a PLY cache frame in Blender (the frame-change handler's
+work: read the PLY with numpy, write positions and every attribute into the mesh).
+
+    SPLATBAKE_PYTHON=.venv/bin/python $SPLATBAKE_PYTHON scripts/bench_blender_import.py [N_SPLATS]
+
+Writes two N-splat INRIA PLY frames (degree-3 SH, 62 properties + material_id) to a temp folder,
+imports them with `splatbake.import_cache` and times frame changes."""
+
+import os
+import sys
+import tempfile
+import time
+
+import bpy
+import numpy as np
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "blender_addon"))
+import splatbake  # noqa: E402
+
+n = int(sys.argv[1]) if len(sys.argv) > 1 else 1_000_000
+props = ["x", "y", "z", "nx", "ny", "nz"] + [f"f_dc_{i}" for i in range(3)] + [f"f_rest_{i}" for i in range(45)]
+props += ["opacity"] + [f"scale_{i}" for i in range(3)] + [f"rot_{i}" for i in range(4)]
+tmp = tempfile.mkdtemp()
+rng = np.random.default_rng(0)
+for k in range(2):
+    rec = np.zeros(n, dtype=[(p, "<f4") for p in props] + [("material_id", "<i4")])
+    for p in ("x", "y", "z", "f_dc_0", "opacity", "scale_0", "rot_0"):
+        rec[p] = rng.normal(size=n)
+    header = f"ply\nformat binary_little_endian 1.0\nelement vertex {n}\n"
+    header += "".join(f"property float {p}\n" for p in props) + "property int material_id\nend_header\n"
+    with open(os.path.join(tmp, f"frame_{k:04d}.ply"), "wb") as f:
+        f.write(header.encode())
+        f.write(rec.tobytes())
+splatbake.register()
+scene = bpy.context.scene
+scene.frame_start = 1
+t = time.perf_counter()
+r = splatbake.cache_import.import_cache(bpy.context, tmp)
+t_import = time.perf_counter() - t
+swaps = []
+for f in (2, 1, 2, 1):
+    t = time.perf_counter()
+    scene.frame_set(f)
+    swaps.append(time.perf_counter() - t)
+t = time.perf_counter()
+splatbake.ply.read_vertices(os.path.join(tmp, "frame_0000.ply"))
+t_read = time.perf_counter() - t
+mb = os.path.getsize(os.path.join(tmp, "frame_0000.ply")) / 1e6
+print(f"{n} splats, {mb:.0f} MB per frame: import {t_import:.2f} s, PLY read {t_read:.2f} s, "
+      f"frame change {min(swaps):.2f} s (best of {len(swaps)}), {n / min(swaps) / 1e6:.2f} M splats/s")
