@@ -5,6 +5,7 @@
 //! resolved scene, [`state::Particles`] the plain-data state both backends share, and
 //! [`models`] the constitutive math (pure functions, so the GPU parity tests can call them).
 
+pub mod bench;
 pub mod colliders;
 pub mod cpu;
 pub mod error;
@@ -41,8 +42,6 @@ pub fn new_backend(
 ) -> Result<Box<dyn Backend>, SimError> {
     match kind {
         BackendKind::Cpu => Ok(Box::new(cpu::CpuSolver::new(config, setup)?)),
-        BackendKind::Gpu => Err(SimError::BackendUnavailable(
-            "gpu backend not built yet: use `backend = \"cpu\"` in [simulation]".into(),
-        )),
+        BackendKind::Gpu => Ok(Box::new(gpu::GpuSolver::new(config, setup)?)),
     }
 }
