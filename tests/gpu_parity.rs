@@ -17,6 +17,25 @@ use splatbake::sim::models::nacc;
 use splatbake::sim::params::{ColliderParams, ColliderShape, MaterialParams, Motion, SimConfig};
 use splatbake::sim::Backend;
 
+mod common;
+
+#[test]
+fn no_adapter_is_a_clear_error_not_a_panic() {
+    // Metal does not exist on Linux: no adapter at all.
+    if !cfg!(target_os = "linux") {
+        return;
+    }
+    let out = common::splatbake()
+        .args(["bench", "mpm", "--backend", "gpu", "--particles", "1000", "--substeps", "1", "--runs", "1"])
+        .env("WGPU_BACKEND", "metal")
+        .output()
+        .expect("run splatbake");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "must fail without an adapter");
+    assert!(err.contains("no GPU adapter found"), "unclear error: {err}");
+    assert!(!err.contains("panicked"), "panicked: {err}");
+}
+
 fn context() -> Option<GpuContext> {
     match GpuContext::new() {
         Ok(c) => Some(c),

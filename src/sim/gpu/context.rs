@@ -20,17 +20,31 @@ fn unavailable(message: String) -> SimError {
 }
 
 impl GpuContext {
-    /// Opens the first high-performance adapter wgpu finds (`WGPU_ADAPTER_NAME` and
-    /// `WGPU_BACKEND` select another). A clear error when there is none.
+    /// Opens the high-performance adapter (`WGPU_ADAPTER_NAME`, `WGPU_BACKEND` and
+    /// `WGPU_POWER_PREF` select another). A clear error when there is none.
     pub fn new() -> Result<GpuContext, SimError> {
         let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
-        let adapter =
-            pollster::block_on(wgpu::util::initialize_adapter_from_env_or_default(&instance, None)).map_err(|e| {
-                unavailable(format!(
-                    "gpu backend: no GPU adapter found ({e}); install a Vulkan driver (on machines without a GPU, \
+        // A discrete GPU over an integrated one or lavapipe, unless the environment says otherwise.
+        let adapter = pollster::block_on(async {
+            match wgpu::util::initialize_adapter_from_env(&instance, None).await {
+                Ok(a) => Ok(a),
+                Err(_) => {
+                    instance
+                        .request_adapter(&wgpu::RequestAdapterOptions {
+                            power_preference: wgpu::PowerPreference::from_env()
+                                .unwrap_or(wgpu::PowerPreference::HighPerformance),
+                            ..Default::default()
+                        })
+                        .await
+                }
+            }
+        })
+        .map_err(|e| {
+            unavailable(format!(
+                "gpu backend: no GPU adapter found ({e}); install a Vulkan driver (on machines without a GPU, \
                      Mesa's lavapipe: `apt-get install mesa-vulkan-drivers libvulkan1`) or use `backend = \"cpu\"`"
-                ))
-            })?;
+            ))
+        })?;
         let info = adapter.get_info();
         let float_atomics = adapter.features().contains(wgpu::Features::SHADER_FLOAT32_ATOMIC);
         let mut features = wgpu::Features::empty();
