@@ -334,3 +334,40 @@ fn grid_grows_when_particles_spread_out() {
     }
     assert!(gpu.capacity_blocks() > before, "capacity stayed at {before} blocks");
 }
+
+/// `bake --backend gpu` through the whole pipeline (demo scene: NACC jelly with a rigid core hit
+/// by a bullet, a three-material watermelon, automatic substeps) agrees with `--backend cpu`.
+#[test]
+fn bake_with_gpu_backend_matches_cpu_bake() {
+    if context().is_none() {
+        return;
+    }
+    // the demo scene writes USD, which needs usd-core's Python
+    let Some(py) = common::python_with(&["pxr"]) else { return };
+    let scene = concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures/demo.toml");
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut diags = Vec::new();
+    for backend in ["gpu", "cpu"] {
+        let out_dir = dir.path().join(backend);
+        let out = common::splatbake()
+            .args(["bake", scene, "--backend", backend, "--frames", "0..2", "-o"])
+            .arg(&out_dir)
+            .env("SPLATBAKE_PYTHON", &py)
+            .output()
+            .expect("run splatbake bake");
+        assert!(out.status.success(), "{backend} bake failed: {}", String::from_utf8_lossy(&out.stderr));
+        let report: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out_dir.join("report.json")).expect("report.json")).expect("json");
+        assert!(report["backend"].as_str().unwrap_or_default().starts_with(backend), "{}", report["backend"]);
+        diags.push(report["diagnostics"].as_array().cloned().expect("diagnostics"));
+    }
+    let (g, c) = (&diags[0], &diags[1]);
+    assert_eq!(g.len(), c.len());
+    let last = g.len() - 1;
+    assert_eq!(g[last]["substeps"], c[last]["substeps"], "same automatic substep plan");
+    for key in ["kinetic_energy", "elastic_energy", "potential_energy"] {
+        let (a, b) = (g[last][key].as_f64().unwrap_or(f64::NAN), c[last][key].as_f64().unwrap_or(f64::NAN));
+        assert!((a - b).abs() <= 1e-4 * b.abs().max(1e-9), "{key}: gpu {a} vs cpu {b}");
+    }
+    assert!(g[last]["kinetic_energy"].as_f64().unwrap_or(0.0) > 0.0, "nothing moved");
+}
