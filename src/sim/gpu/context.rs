@@ -23,7 +23,11 @@ impl GpuContext {
     /// Opens the high-performance adapter (`WGPU_ADAPTER_NAME`, `WGPU_BACKEND` and
     /// `WGPU_POWER_PREF` select another). A clear error when there is none.
     pub fn new() -> Result<GpuContext, SimError> {
-        let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+        // Vulkan, Metal, DX12 (and WebGPU); not OpenGL, which lacks what the kernels need and
+        // probes window systems on headless machines. `WGPU_BACKEND` still overrides.
+        let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
+        desc.backends = wgpu::Backends::PRIMARY;
+        let instance = wgpu::Instance::new(desc.with_env());
         // A discrete GPU over an integrated one or lavapipe, unless the environment says otherwise.
         let adapter = pollster::block_on(async {
             match wgpu::util::initialize_adapter_from_env(&instance, None).await {
