@@ -204,15 +204,19 @@ mod tests {
         let module = naga::front::wgsl::parse_str(&src).expect("parse");
         let mut layouter = naga::proc::Layouter::default();
         layouter.update(module.to_ctx()).expect("layout");
+        let mut checked = 0;
         for (handle, ty) in module.types.iter() {
             let size = layouter[handle].size as usize;
-            match ty.name.as_deref() {
-                Some("Params") => assert_eq!(size, std::mem::size_of::<GpuParams>()),
-                Some("Material") => assert_eq!(size, std::mem::size_of::<GpuMaterial>()),
-                Some("Collider") => assert_eq!(size, std::mem::size_of::<GpuCollider>()),
-                _ => {}
-            }
+            let want = match ty.name.as_deref() {
+                Some("Params") => std::mem::size_of::<GpuParams>(),
+                Some("Material") => std::mem::size_of::<GpuMaterial>(),
+                Some("Collider") => std::mem::size_of::<GpuCollider>(),
+                _ => continue,
+            };
+            assert_eq!(size, want, "{:?}", ty.name);
+            checked += 1;
         }
+        assert_eq!(checked, 3, "Params, Material and Collider must all be found");
     }
 
     #[test]
