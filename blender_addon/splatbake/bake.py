@@ -1,8 +1,9 @@
 """`splatbake.bake`: runs `splatbake bake SCENE -o DIR --progress json [--resume]`.
 
 Run from the UI (invoke) the operator is modal: a timer polls the baker's JSON progress lines
-into the progress bar, the status bar and the panel, and Esc stops the baker with SIGINT (what
-Ctrl-C does in a terminal) so finished frames stay and `Resume` continues. Called from a script
+into the progress bar, the status bar and the panel, and Esc asks the baker to stop with SIGINT
+(what Ctrl-C does in a terminal): it finishes the frame in hand and exits, finished frames stay
+and `Resume` continues; Blender stays responsive meanwhile, and a second Esc kills the baker. Called from a script
 (`bpy.ops.splatbake.bake()`, execute) it runs the same `BakeJob` to the end and blocks: that is
 what background mode (`blender -b`, the bpy module) uses, since it has no event loop for modal
 operators. The baker is started with an argument list, never through a shell, and its error
@@ -115,19 +116,27 @@ class BakeJob:
                 return code
             time.sleep(poll_s)
 
-    def cancel(self, grace_s=15.0):
-        """Stops the baker as Ctrl-C would (its checkpoints and finished frames stay), then harder."""
+    def request_stop(self):
+        """Asks the baker to stop as Ctrl-C would: it finishes the frame in hand, keeps its
+        checkpoint and finished frames, and exits. Returns at once."""
         self.cancelled = True
-        if self.proc.poll() is not None:
-            return self.proc.returncode
-        try:
+        if self.proc.poll() is None:
             if os.name == "posix":
                 self.proc.send_signal(signal.SIGINT)
             else:
                 self.proc.terminate()
+
+    def kill(self):
+        if self.proc.poll() is None:
+            self.proc.kill()
+
+    def cancel(self, grace_s=60.0):
+        """`request_stop`, then waits for the exit (killing the baker after `grace_s`)."""
+        self.request_stop()
+        try:
             return self.proc.wait(timeout=grace_s)
         except subprocess.TimeoutExpired:
-            self.proc.kill()
+            self.kill()
             return self.proc.wait()
 
     @property
@@ -266,9 +275,14 @@ class SPLATBAKE_OT_bake(bpy.types.Operator):
     def modal(self, context, event):
         job = self._job
         if event.type == "ESC" and event.value == "PRESS":
-            job.cancel()
-            self._end_ui(context)
-            return _finish(self, context, job, job.proc.returncode)
+            if job.cancelled:  # a second Esc: stop waiting for the frame in hand
+                job.kill()
+            else:
+                job.request_stop()
+                context.scene.splatbake.status = "Stopping after the current frame (Esc again kills the baker)"
+                if context.workspace:
+                    context.workspace.status_text_set(f"splatbake: {context.scene.splatbake.status}")
+            return {"RUNNING_MODAL"}
         if event.type != "TIMER":
             return {"PASS_THROUGH"}
         events, code = job.poll()

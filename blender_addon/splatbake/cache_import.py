@@ -16,6 +16,7 @@ import re
 import tomllib
 
 import bpy
+import numpy as np
 from bpy.app.handlers import persistent
 
 from . import display, ply
@@ -71,8 +72,6 @@ def _set_points(mesh, data):
     if len(mesh.vertices) != n:
         mesh.clear_geometry()
         mesh.vertices.add(n)
-    import numpy as np
-
     co = np.empty((n, 3), dtype=np.float32)
     co[:, 0], co[:, 1], co[:, 2] = data["x"], data["y"], data["z"]
     mesh.attributes["position"].data.foreach_set("vector", co.ravel())

@@ -19,6 +19,7 @@ import os
 import subprocess
 import sys
 import time
+import tomllib
 
 import bpy
 import numpy as np
@@ -117,7 +118,7 @@ if DONUT:
     splat_scene = os.path.join(WORK, "splat_scene", "scene.toml")
     check(bpy.ops.splatbake.export_scene(filepath=splat_scene) == {"FINISHED"}, "export with a splat source failed")
     with open(splat_scene, "rb") as f:
-        sdoc = __import__("tomllib").load(f)
+        sdoc = tomllib.load(f)
     entry = next(o for o in sdoc["objects"] if o.get("source", "").endswith(".ply"))
     check(os.path.normpath(os.path.join(os.path.dirname(splat_scene), entry["source"])) == os.path.normpath(DONUT),
           f"splat source path {entry['source']}")
@@ -131,8 +132,6 @@ if DONUT:
 check(bpy.ops.splatbake.export_scene() == {"FINISHED"}, "export_scene failed")
 scene_toml = os.path.join(st.output_dir, "scene.toml")
 check(os.path.isfile(scene_toml), "no scene.toml")
-import tomllib  # noqa: E402
-
 with open(scene_toml, "rb") as f:
     doc = tomllib.load(f)
 check(doc["simulation"]["frames"] == 3 and doc["simulation"]["fps"] == 24.0, f"frames/fps: {doc['simulation']}")
