@@ -90,6 +90,8 @@ fn mpm(a: MpmArgs) -> Result<()> {
     pool.install(|| -> Result<()> {
         let mut rates = Vec::new();
         let mut walls = Vec::new();
+        let mut cores = Vec::new();
+        let mut cpu_rates = Vec::new();
         let mut mean = [0.0f64; 3];
         let mut n = 0;
         for _ in 0..a.runs {
@@ -98,10 +100,14 @@ fn mpm(a: MpmArgs) -> Result<()> {
             let mut solver = CpuSolver::new(config, setup)?;
             // One untimed substep warms caches and allocates the grid, like the peers' JIT warm-up.
             solver.run_substeps(bench::DT, 1)?;
+            let cpu0 = process_cpu_seconds();
             let t0 = Instant::now();
             solver.run_substeps(bench::DT, a.substeps)?;
             let wall = t0.elapsed().as_secs_f64();
+            let cpu = process_cpu_seconds() - cpu0;
             walls.push(wall);
+            cores.push(cpu / wall);
+            cpu_rates.push(n as f64 * a.substeps as f64 / cpu.max(1e-9));
             rates.push(n as f64 * a.substeps as f64 / wall);
             let x = &solver.particles().x;
             mean = [0, 1, 2].map(|c| x.iter().map(|p| p[c] as f64).sum::<f64>() / x.len() as f64);
@@ -122,6 +128,9 @@ fn mpm(a: MpmArgs) -> Result<()> {
                 "particle_substeps_per_s": median.round(),
                 "all_particle_substeps_per_s": rates.iter().map(|r| r.round()).collect::<Vec<_>>(),
                 "wall_s": walls,
+                // Like the peers' `own_cores` and `particle_steps_per_cpu_s_median`: robust to a busy machine.
+                "own_cores": cores,
+                "particle_substeps_per_cpu_s": median_of(&cpu_rates).round(),
                 "mean_position": mean,
                 "particle_state_gb_per_s": median * bytes_per_particle / 1e9,
             });
@@ -137,4 +146,21 @@ fn mpm(a: MpmArgs) -> Result<()> {
         }
         Ok(())
     })
+}
+
+fn median_of(v: &[f64]) -> f64 {
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    s.get(s.len() / 2).copied().unwrap_or(f64::NAN)
+}
+
+/// User + system CPU seconds of this process (all threads).
+fn process_cpu_seconds() -> f64 {
+    // SAFETY: getrusage only writes the struct we pass.
+    let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
+    if unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut ru) } != 0 {
+        return f64::NAN;
+    }
+    let t = |tv: libc::timeval| tv.tv_sec as f64 + tv.tv_usec as f64 * 1e-6;
+    t(ru.ru_utime) + t(ru.ru_stime)
 }
