@@ -135,7 +135,7 @@ import tomllib  # noqa: E402
 
 with open(scene_toml, "rb") as f:
     doc = tomllib.load(f)
-check(doc["simulation"]["frames"] == 4 and doc["simulation"]["fps"] == 24.0, f"frames/fps: {doc['simulation']}")
+check(doc["simulation"]["frames"] == 3 and doc["simulation"]["fps"] == 24.0, f"frames/fps: {doc['simulation']}")
 check([o["name"] for o in doc["objects"]] == ["jelly", "melon"], f"objects: {doc['objects']}")
 check(doc["objects"][0]["shape"] == {"kind": "box", "size": [0.2, 0.2, 0.2]}, f"box: {doc['objects'][0]}")
 check(doc["objects"][1]["segments"][0]["by"] == "sphere", f"segments: {doc['objects'][1]}")
@@ -185,6 +185,15 @@ if MODE == "handmade":
     xyz = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3) + [0.0, 0.0, 0.25]
     for k in range(4):
         write_inria_ply(os.path.join(bake_dir, f"frame_{k:04d}.ply"), xyz.astype(np.float32), k)
+    # A relit image sequence, as the baker's png output would leave it.
+    os.makedirs(os.path.join(bake_dir, "images"), exist_ok=True)
+    for k in range(4):
+        im = bpy.data.images.new(f"relit{k}", 8, 6)
+        im.pixels[:] = [k / 4.0, 0.5, 0.2, 1.0] * 48
+        im.filepath_raw = os.path.join(bake_dir, "images", f"frame_{k:04d}.png")
+        im.file_format = "PNG"
+        im.save()
+        bpy.data.images.remove(im)
 else:
     # Bake through the operator (synchronous execute path), with every cache Blender reads.
     st.out_vdb = True
@@ -202,6 +211,11 @@ check(len(frames) == 4, f"expected 4 PLY frames, found {[p for _, p in frames]}"
 scene.frame_set(1)
 check(bpy.ops.splatbake.import_cache(directory=bake_dir) == {"FINISHED"}, "import_cache failed")
 obj = next(o for o in scene.objects if o.get("splatbake_cache_dir"))
+if MODE == "handmade":
+    bgs = list(scene.camera.data.background_images)
+    check(len(bgs) == 1 and bgs[0].image.source == "SEQUENCE", "relit images not set as the camera background")
+    check(bgs[0].image_user.frame_duration == 4 and scene.camera.data.show_background_images, "background sequence length")
+    result["camera_background"] = bgs[0].image.filepath
 if MODE == "bake":
     vols = [o for o in scene.objects if o.type == "VOLUME"]
     check(len(vols) == 1, f"expected one VDB volume sequence, got {[o.name for o in vols]}")
@@ -296,31 +310,35 @@ result["points"] = len(obj.data.vertices)
 
 # --- cancel and resume (bake mode) --------------------------------------------------------------
 if MODE == "bake":
-    # A denser, longer bake so there is time to cancel it mid-way; the same job the modal operator runs.
+    # A longer bake of the same small scene, cancelled once frame 1 (and so a checkpoint) exists;
+    # the same job the modal operator runs and stops on Esc.
     cancel_dir = os.path.join(WORK, "cancel")
     st.output_dir = cancel_dir
-    st.dx, st.particles_per_cell = 0.02, 8
-    scene.frame_end = 12
+    st.out_vdb = st.out_usd = False
+    scene.frame_end = 25
     path, _ = splatbake.export.write_scene(bpy.context)
     job = sb_bake.BakeJob(BIN, path, cancel_dir)
     deadline = time.time() + 120
     while time.time() < deadline and job.proc.poll() is None:
         job.poll()
-        if len(cache_import.ply_frames(cancel_dir)) >= 1:
+        if len(cache_import.ply_frames(cancel_dir)) >= 2:
             break
         time.sleep(0.01)
     check(job.proc.poll() is None, f"baker ended before it could be cancelled: {job.stderr}")
     job.cancel()
     check(job.proc.poll() is not None, "baker still running after cancel")
     kept = len(cache_import.ply_frames(cancel_dir))
-    check(1 <= kept < 12, f"{kept} frames kept after cancel")
+    check(2 <= kept < 25, f"{kept} frames kept after cancel")
     result["kept_after_cancel"] = kept
     result["cancel_exit"] = job.proc.returncode
     check(bpy.ops.splatbake.bake(resume=True) == {"FINISHED"}, f"resume failed: {sb_bake.LAST_RESULT}")
     check("--resume" in sb_bake.LAST_RESULT["args"], "resume did not pass --resume")
-    check(len(cache_import.ply_frames(cancel_dir)) == 12, "resumed bake did not finish all frames")
+    check(len(cache_import.ply_frames(cancel_dir)) == 25, "resumed bake did not finish all frames")
+    with open(os.path.join(cancel_dir, "report.json")) as f:
+        resumed_from = json.load(f).get("resumed_from_frame")
+    check(isinstance(resumed_from, int) and resumed_from >= 1, f"the bake restarted instead of resuming: {resumed_from}")
+    result["resumed_from_frame"] = resumed_from
     scene.frame_end = 4
-    st.dx, st.particles_per_cell = 0.05, 1
     st.output_dir = bake_dir
 
 # --- a baker error is reported verbatim ---------------------------------------------------------
@@ -354,7 +372,7 @@ scene.render.filepath = render_path
 world = scene.world or bpy.data.worlds.new("World")
 scene.world = world
 world.color = (0.0, 0.0, 0.0)
-if world.use_nodes and world.node_tree:
+if world.node_tree:
     bg = next((n for n in world.node_tree.nodes if n.type == "BACKGROUND"), None)
     if bg:
         bg.inputs["Color"].default_value = (0.0, 0.0, 0.0, 1.0)

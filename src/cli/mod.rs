@@ -5,6 +5,7 @@ use clap::{Parser, Subcommand};
 use splatbake::report::progress::ProgressMode;
 
 mod bake;
+mod batch;
 mod bench;
 mod bench_ply;
 mod convert;
@@ -43,6 +44,8 @@ pub enum Command {
     Convert(convert::Args),
     /// Error against run time on built-in problems with analytic answers.
     Study(study::Args),
+    /// Prepare a folder or JSONL manifest of meshes/captures (fill, texture, segments), resumable and shardable.
+    Batch(batch::Args),
     /// Benchmarks (results recorded in BENCHMARKS.md).
     Bench(bench::Args),
     Plan(plan::Args),
@@ -67,6 +70,7 @@ pub fn run() -> i32 {
         Command::Inspect(args) => inspect::run(args, cli.progress),
         Command::Convert(args) => convert::run(args, cli.progress),
         Command::Study(args) => study::run(args, cli.progress),
+        Command::Batch(args) => batch::run(args, cli.progress),
         Command::Bench(args) => bench::run(args, cli.progress),
         Command::Plan(args) => plan::run(args, cli.progress),
         Command::Render(args) => render::run(args, cli.progress),
