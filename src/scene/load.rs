@@ -63,7 +63,28 @@ fn line_column(source: &str, offset: usize) -> (usize, usize) {
 /// [`resolve_source`] against the scene file's folder.
 pub fn load_scene(path: &Path) -> Result<Scene, SceneError> {
     let text = std::fs::read_to_string(path).map_err(|source| SceneError::Read { path: path.to_path_buf(), source })?;
-    parse_scene(&text, path)
+    let scene = parse_scene(&text, path)?;
+    check_sources_exist(&scene, &text, path)?;
+    Ok(scene)
+}
+
+/// A scene that names a missing file fails here, before any stage runs.
+fn check_sources_exist(scene: &Scene, text: &str, path: &Path) -> Result<(), SceneError> {
+    for (i, o) in scene.objects.iter().enumerate() {
+        let Some(source) = &o.source else { continue };
+        let resolved = resolve_source(path, source);
+        if !resolved.is_file() {
+            let (line, column) = locate(text, &[Seg::Key("objects"), Seg::Index(i), Seg::Key("source")]);
+            return Err(SceneError::Invalid {
+                path: path.to_path_buf(),
+                line,
+                column,
+                key: format!("objects[{i}].source"),
+                message: format!("source file {} does not exist", resolved.display()),
+            });
+        }
+    }
+    Ok(())
 }
 
 /// A source path of the scene resolved against the scene file's folder.
@@ -315,6 +336,17 @@ material = "jelly"
         assert!(err.contains("s.toml"), "{err}");
         assert!(err.contains("line 8"), "{err}");
         assert!(err.contains("density"), "{err}");
+    }
+
+    #[test]
+    fn missing_source_file_is_located() {
+        let dir = tempfile::tempdir().unwrap();
+        let scene = dir.path().join("s.toml");
+        let text = MINIMAL.replace("shape = { kind = \"box\", size = [0.2, 0.2, 0.2] }", "source = \"nope.ply\"");
+        std::fs::write(&scene, text).unwrap();
+        let err = load_scene(&scene).unwrap_err().to_string();
+        assert!(err.contains("s.toml:11:10:"), "{err}");
+        assert!(err.contains("nope.ply does not exist"), "{err}");
     }
 
     #[test]
