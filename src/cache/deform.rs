@@ -46,12 +46,10 @@ pub fn deform_gaussian(scales: [f32; 3], rotation: [f32; 4], f: &Matrix3<f32>) -
     ([sigma[0], sigma[1], sigma[2]], matrix_to_quat(&u))
 }
 
-/// Rotates the degree-1 coefficients of one Gaussian (layout `[coeff][channel]`) by `r`.
-///
-/// Degree-1 real SH in the 3DGS convention are `(-y, z, -x)` times C1, so the coefficient triple
-/// `(c0, c1, c2)` is a vector `v = (-c2, -c0, c1)` in xyz; rotating the radiance field by `r` maps
-/// `v` to `r v`. Higher degrees are left to `gaussians::sh` (the formats stage's rotation) and
-/// kept unrotated here.
+/// Rotates the degree-1 coefficients of one Gaussian (layout `[coeff][channel]`) by `r`, in
+/// closed form: degree-1 real SH in the 3DGS convention are `(-y, z, -x)` times C1, so the
+/// coefficient triple `(c0, c1, c2)` is a vector `v = (-c2, -c0, c1)` in xyz, and rotating the
+/// radiance field by `r` maps `v` to `r v`. Kept as an independent check of the band rotation.
 pub fn rotate_sh_degree1(rest: &mut [f32], r: &Matrix3<f32>) {
     if rest.len() < 9 {
         return;
@@ -66,16 +64,22 @@ pub fn rotate_sh_degree1(rest: &mut [f32], r: &Matrix3<f32>) {
     }
 }
 
-/// Rotates the view-dependent SH of every Gaussian by its particle's polar rotation.
+/// Rotates the view-dependent SH (all degrees) of every Gaussian by its particle's polar
+/// rotation, with the formats stage's band rotation (`gaussians::sh::rotate_rest_each`).
 pub fn rotate_sh(cloud: &mut Cloud, rotations: &[[f32; 4]]) {
-    let n = cloud.sh_rest_per_channel() * 3;
-    if n == 0 {
+    if cloud.sh_rest_per_channel() == 0 {
         return;
     }
-    for (i, q) in rotations.iter().enumerate().take(cloud.len()) {
-        let r = quat_to_matrix(*q);
-        rotate_sh_degree1(&mut cloud.sh_rest[i * n..(i + 1) * n], &r);
-    }
+    let n = rotations.len().min(cloud.len());
+    let matrices: Vec<[[f32; 3]; 3]> = rotations[..n]
+        .iter()
+        .map(|q| {
+            let m = quat_to_matrix(*q);
+            [[m[(0, 0)], m[(0, 1)], m[(0, 2)]], [m[(1, 0)], m[(1, 1)], m[(1, 2)]], [m[(2, 0)], m[(2, 1)], m[(2, 2)]]]
+        })
+        .collect();
+    let per = cloud.sh_rest_per_channel() * 3;
+    crate::gaussians::sh::rotate_rest_each(cloud.sh_degree, &mut cloud.sh_rest[..n * per], &matrices);
 }
 
 /// The rest cloud deformed by one frame's state: positions from the particles, covariances
@@ -124,6 +128,36 @@ mod tests {
         assert!((sorted[0] - 0.01).abs() < 1e-7 && (sorted[2] - 0.03).abs() < 1e-7);
         let got = covariance(s, q);
         assert!((got - covariance([0.01, 0.02, 0.03], [1.0, 0.0, 0.0, 0.0])).abs().max() < 1e-9);
+    }
+
+    #[test]
+    fn band_rotation_agrees_with_the_closed_form_degree_1_and_keeps_degree_3_radiance() {
+        let mut cloud = Cloud::with_capacity(1, 3);
+        cloud.positions.push([0.0; 3]);
+        cloud.scales.push([0.01; 3]);
+        cloud.rotations.push([1.0, 0.0, 0.0, 0.0]);
+        cloud.opacities.push(1.0);
+        cloud.sh_dc.push([0.1, 0.2, 0.3]);
+        let rest: Vec<f32> = (0..45).map(|k| ((k * 37 % 17) as f32 - 8.0) / 20.0).collect();
+        cloud.sh_rest.extend_from_slice(&rest);
+        cloud.material_ids.push(0);
+        cloud.interior.push(false);
+        let q = [0.8, 0.2, 0.5, -0.1];
+        let r = quat_to_matrix(q);
+        let mut rotated = cloud.clone();
+        rotate_sh(&mut rotated, &[q]);
+        let mut closed = rest[..9].to_vec();
+        rotate_sh_degree1(&mut closed, &r);
+        for k in 0..9 {
+            assert!((rotated.sh_rest[k] - closed[k]).abs() < 1e-4, "coefficient {k}");
+        }
+        let d = nalgebra::Vector3::new(0.48, -0.6, 0.64);
+        let back = r.transpose() * d;
+        let a = crate::gaussians::sh::evaluate(3, [0.0; 3], &rotated.sh_rest, [d.x, d.y, d.z]);
+        let b = crate::gaussians::sh::evaluate(3, [0.0; 3], &rest, [back.x, back.y, back.z]);
+        for c in 0..3 {
+            assert!((a[c] - b[c]).abs() < 1e-3, "{a:?} vs {b:?}");
+        }
     }
 
     #[test]

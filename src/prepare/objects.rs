@@ -179,12 +179,11 @@ pub fn object_cloud(
 }
 
 fn load_source(index: usize, object: &Object, path: &Path) -> Result<Cloud, PrepareError> {
-    // WIP until the formats stage merges: then `crate::formats::read_cloud(path)`.
-    Err(PrepareError::Source {
+    crate::formats::read_cloud(path).map_err(|e| PrepareError::Source {
         index,
         object: object.name.clone(),
         path: path.to_path_buf(),
-        message: "splat sources need formats::read_cloud, which this build does not have yet".into(),
+        message: e.to_string(),
     })
 }
 
