@@ -312,3 +312,75 @@ fn walk(dir: &Path) -> Vec<PathBuf> {
     }
     out
 }
+
+#[test]
+fn sigint_finalises_the_mcap_and_resume_completes() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = tiny("jelly.toml", 8, 1.25, false);
+    let scene_path = dir.path().join("jelly_tiny.toml");
+    std::fs::write(&scene_path, toml::to_string(&scene).unwrap()).unwrap();
+    let out = dir.path().join("out");
+    let bake_cmd = |resume: bool| {
+        let mut c = common::splatbake();
+        c.args(["--progress", "none", "bake"]).arg(&scene_path).arg("-o").arg(&out);
+        if resume {
+            c.arg("--resume");
+        }
+        c
+    };
+    let child = bake_cmd(false).stdout(Stdio::null()).stderr(Stdio::piped()).spawn().unwrap();
+    let started = Instant::now();
+    while !out.join(".splatbake/frame_0002.state").exists() {
+        assert!(started.elapsed() < Duration::from_secs(120), "bake never reached frame 2");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    // SAFETY: sending a signal to our own child process.
+    assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGINT) }, 0);
+    let o = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("interrupted after frame") && stderr.contains("--resume"), "{stderr}");
+    let partial = mcap_messages(&out.join("bake.mcap"));
+    let frames = partial.iter().filter(|m| m.0 == "/splats").count();
+    assert!((3..9).contains(&frames), "{frames} frames in the finalised MCAP");
+    let o = bake_cmd(true).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(mcap_messages(&out.join("bake.mcap")).iter().filter(|m| m.0 == "/splats").count(), 9);
+}
+
+#[test]
+fn a_real_splat_capture_bakes_with_its_gaussians_kept() {
+    let source = common::real_fixtures().join("splats/donut_sh0.ply");
+    let input = splatbake::formats::read_cloud(&source).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let (lo, hi) = input.bounds().unwrap();
+    let extent = (0..3).map(|a| hi[a] - lo[a]).fold(0.0f32, f32::max);
+    let text = format!(
+        "[simulation]\ndx = {dx}\nframes = 2\n[[materials]]\nname = \"dough\"\nmodel = \"fixed_corotated\"\nE = 5000.0\nnu = 0.3\nrho = 800.0\n\
+         [[objects]]\nname = \"donut\"\nsource = \"{src}\"\nmaterial = \"dough\"\nvelocity = [0.0, 0.0, -1.0]\n\
+         [output]\nformats = [\"ply\", \"mcap\"]\n",
+        dx = extent / 24.0,
+        src = source.display()
+    );
+    let scene_path = dir.path().join("donut.toml");
+    std::fs::write(&scene_path, text).unwrap();
+    let out = dir.path().join("out");
+    let o =
+        common::splatbake().args(["--progress", "none", "bake"]).arg(&scene_path).arg("-o").arg(&out).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let first = splatbake::formats::read_cloud(&out.join("ply/frame_0000.ply")).unwrap();
+    assert_eq!(first.len(), input.len());
+    // Frame 0 is the capture itself (same centres, scales and colours).
+    for i in (0..input.len()).step_by(997) {
+        for a in 0..3 {
+            assert!((first.positions[i][a] - input.positions[i][a]).abs() < 1e-6);
+            assert!((first.scales[i][a] - input.scales[i][a]).abs() <= 1e-5 * input.scales[i][a].max(1e-3));
+            assert_eq!(first.sh_dc[i][a], input.sh_dc[i][a]);
+        }
+    }
+    let last = splatbake::formats::read_cloud(&out.join("ply/frame_0002.ply")).unwrap();
+    let mean_dz: f64 =
+        (0..last.len()).map(|i| (last.positions[i][2] - input.positions[i][2]) as f64).sum::<f64>() / last.len() as f64;
+    // Falling at 1 m/s plus gravity for 2/24 s: about -0.117 m.
+    assert!((mean_dz + 0.117).abs() < 0.02, "mean dz {mean_dz}");
+}

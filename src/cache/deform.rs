@@ -34,16 +34,40 @@ pub fn matrix_from_row_major(f: &[f32; 9]) -> Matrix3<f32> {
 /// The deformed Gaussian's `(scales, rotation)` for rest `scales`, rest `rotation` and
 /// deformation gradient `f`.
 pub fn deform_gaussian(scales: [f32; 3], rotation: [f32; 4], f: &Matrix3<f32>) -> ([f32; 3], [f32; 4]) {
-    let m = f * quat_to_matrix(rotation) * Matrix3::from_diagonal(&nalgebra::Vector3::from(scales));
+    // The rest state stays bit-exact (frame 0 of every cache is the input).
+    if *f == Matrix3::identity() {
+        return (scales, rotation);
+    }
+    let r = quat_to_matrix(rotation);
+    let a = f * r;
+    let m = a * Matrix3::from_diagonal(&nalgebra::Vector3::from(scales));
     let svd = m.svd(true, false);
-    let (Some(mut u), sigma) = (svd.u, svd.singular_values) else {
+    let (Some(u), sigma) = (svd.u, svd.singular_values) else {
         return (scales, rotation);
     };
-    // A reflection in U only flips the sign of an axis, which a Gaussian does not see.
-    if u.determinant() < 0.0 {
-        u.set_column(2, &(-u.column(2)));
+    // The SVD sorts singular values; match each rest axis k to the singular direction closest to
+    // F r_k (greedily), so a Gaussian's axes keep their order and orientation from frame to frame.
+    let mut used = [false; 3];
+    let mut out_u = Matrix3::zeros();
+    let mut out_s = [0.0f32; 3];
+    for k in 0..3 {
+        let ak = a.column(k);
+        let mut best = (0usize, -1.0f32, 1.0f32);
+        for j in (0..3).filter(|&j| !used[j]) {
+            let d = u.column(j).dot(&ak);
+            if d.abs() > best.1 {
+                best = (j, d.abs(), if d < 0.0 { -1.0 } else { 1.0 });
+            }
+        }
+        used[best.0] = true;
+        out_u.set_column(k, &(u.column(best.0) * best.2));
+        out_s[k] = sigma[best.0];
     }
-    ([sigma[0], sigma[1], sigma[2]], matrix_to_quat(&u))
+    // A reflection only flips the sign of an axis, which a Gaussian does not see.
+    if out_u.determinant() < 0.0 {
+        out_u.set_column(2, &(-out_u.column(2)));
+    }
+    (out_s, matrix_to_quat(&out_u))
 }
 
 /// Rotates the degree-1 coefficients of one Gaussian (layout `[coeff][channel]`) by `r`, in
@@ -121,13 +145,22 @@ mod tests {
     }
 
     #[test]
-    fn identity_keeps_the_gaussian() {
-        let (s, q) = deform_gaussian([0.01, 0.02, 0.03], [1.0, 0.0, 0.0, 0.0], &Matrix3::identity());
-        let mut sorted = s;
-        sorted.sort_by(f32::total_cmp);
-        assert!((sorted[0] - 0.01).abs() < 1e-7 && (sorted[2] - 0.03).abs() < 1e-7);
-        let got = covariance(s, q);
-        assert!((got - covariance([0.01, 0.02, 0.03], [1.0, 0.0, 0.0, 0.0])).abs().max() < 1e-9);
+    fn identity_keeps_the_gaussian_and_small_deformations_keep_its_axis_order() {
+        let q = [0.9, 0.1, -0.3, 0.2];
+        let (s, q2) = deform_gaussian([0.01, 0.02, 0.03], q, &Matrix3::identity());
+        assert_eq!((s, q2), ([0.01, 0.02, 0.03], q));
+        // A slight stretch along x: the scales stay in rest order, near the rest values.
+        let f = Matrix3::new(1.01, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0);
+        let (s, q3) = deform_gaussian([0.01, 0.02, 0.03], q, &f);
+        for k in 0..3 {
+            assert!((s[k] - [0.01, 0.02, 0.03][k]).abs() < 0.001, "{s:?}");
+        }
+        let qn = {
+            let n = (q.iter().map(|v| v * v).sum::<f32>()).sqrt();
+            q.map(|v| v / n)
+        };
+        let dot: f32 = (0..4).map(|i| qn[i] * q3[i]).sum();
+        assert!(dot.abs() > 0.999, "{q3:?} vs {qn:?}");
     }
 
     #[test]
