@@ -34,24 +34,46 @@ pub fn matrix_from_row_major(f: &[f32; 9]) -> Matrix3<f32> {
 /// The deformed Gaussian's `(scales, rotation)` for rest `scales`, rest `rotation` and
 /// deformation gradient `f`.
 pub fn deform_gaussian(scales: [f32; 3], rotation: [f32; 4], f: &Matrix3<f32>) -> ([f32; 3], [f32; 4]) {
-    let m = f * quat_to_matrix(rotation) * Matrix3::from_diagonal(&nalgebra::Vector3::from(scales));
+    // The rest state stays bit-exact (frame 0 of every cache is the input).
+    if *f == Matrix3::identity() {
+        return (scales, rotation);
+    }
+    let r = quat_to_matrix(rotation);
+    let a = f * r;
+    let m = a * Matrix3::from_diagonal(&nalgebra::Vector3::from(scales));
     let svd = m.svd(true, false);
-    let (Some(mut u), sigma) = (svd.u, svd.singular_values) else {
+    let (Some(u), sigma) = (svd.u, svd.singular_values) else {
         return (scales, rotation);
     };
-    // A reflection in U only flips the sign of an axis, which a Gaussian does not see.
-    if u.determinant() < 0.0 {
-        u.set_column(2, &(-u.column(2)));
+    // The SVD sorts singular values; match each rest axis k to the singular direction closest to
+    // F r_k (greedily), so a Gaussian's axes keep their order and orientation from frame to frame.
+    let mut used = [false; 3];
+    let mut out_u = Matrix3::zeros();
+    let mut out_s = [0.0f32; 3];
+    for k in 0..3 {
+        let ak = a.column(k);
+        let mut best = (0usize, -1.0f32, 1.0f32);
+        for j in (0..3).filter(|&j| !used[j]) {
+            let d = u.column(j).dot(&ak);
+            if d.abs() > best.1 {
+                best = (j, d.abs(), if d < 0.0 { -1.0 } else { 1.0 });
+            }
+        }
+        used[best.0] = true;
+        out_u.set_column(k, &(u.column(best.0) * best.2));
+        out_s[k] = sigma[best.0];
     }
-    ([sigma[0], sigma[1], sigma[2]], matrix_to_quat(&u))
+    // A reflection only flips the sign of an axis, which a Gaussian does not see.
+    if out_u.determinant() < 0.0 {
+        out_u.set_column(2, &(-out_u.column(2)));
+    }
+    (out_s, matrix_to_quat(&out_u))
 }
 
-/// Rotates the degree-1 coefficients of one Gaussian (layout `[coeff][channel]`) by `r`.
-///
-/// Degree-1 real SH in the 3DGS convention are `(-y, z, -x)` times C1, so the coefficient triple
-/// `(c0, c1, c2)` is a vector `v = (-c2, -c0, c1)` in xyz; rotating the radiance field by `r` maps
-/// `v` to `r v`. Higher degrees are left to `gaussians::sh` (the formats stage's rotation) and
-/// kept unrotated here.
+/// Rotates the degree-1 coefficients of one Gaussian (layout `[coeff][channel]`) by `r`, in
+/// closed form: degree-1 real SH in the 3DGS convention are `(-y, z, -x)` times C1, so the
+/// coefficient triple `(c0, c1, c2)` is a vector `v = (-c2, -c0, c1)` in xyz, and rotating the
+/// radiance field by `r` maps `v` to `r v`. Kept as an independent check of the band rotation.
 pub fn rotate_sh_degree1(rest: &mut [f32], r: &Matrix3<f32>) {
     if rest.len() < 9 {
         return;
@@ -66,16 +88,22 @@ pub fn rotate_sh_degree1(rest: &mut [f32], r: &Matrix3<f32>) {
     }
 }
 
-/// Rotates the view-dependent SH of every Gaussian by its particle's polar rotation.
+/// Rotates the view-dependent SH (all degrees) of every Gaussian by its particle's polar
+/// rotation, with the formats stage's band rotation (`gaussians::sh::rotate_rest_each`).
 pub fn rotate_sh(cloud: &mut Cloud, rotations: &[[f32; 4]]) {
-    let n = cloud.sh_rest_per_channel() * 3;
-    if n == 0 {
+    if cloud.sh_rest_per_channel() == 0 {
         return;
     }
-    for (i, q) in rotations.iter().enumerate().take(cloud.len()) {
-        let r = quat_to_matrix(*q);
-        rotate_sh_degree1(&mut cloud.sh_rest[i * n..(i + 1) * n], &r);
-    }
+    let n = rotations.len().min(cloud.len());
+    let matrices: Vec<[[f32; 3]; 3]> = rotations[..n]
+        .iter()
+        .map(|q| {
+            let m = quat_to_matrix(*q);
+            [[m[(0, 0)], m[(0, 1)], m[(0, 2)]], [m[(1, 0)], m[(1, 1)], m[(1, 2)]], [m[(2, 0)], m[(2, 1)], m[(2, 2)]]]
+        })
+        .collect();
+    let per = cloud.sh_rest_per_channel() * 3;
+    crate::gaussians::sh::rotate_rest_each(cloud.sh_degree, &mut cloud.sh_rest[..n * per], &matrices);
 }
 
 /// The rest cloud deformed by one frame's state: positions from the particles, covariances
@@ -117,13 +145,52 @@ mod tests {
     }
 
     #[test]
-    fn identity_keeps_the_gaussian() {
-        let (s, q) = deform_gaussian([0.01, 0.02, 0.03], [1.0, 0.0, 0.0, 0.0], &Matrix3::identity());
-        let mut sorted = s;
-        sorted.sort_by(f32::total_cmp);
-        assert!((sorted[0] - 0.01).abs() < 1e-7 && (sorted[2] - 0.03).abs() < 1e-7);
-        let got = covariance(s, q);
-        assert!((got - covariance([0.01, 0.02, 0.03], [1.0, 0.0, 0.0, 0.0])).abs().max() < 1e-9);
+    fn identity_keeps_the_gaussian_and_small_deformations_keep_its_axis_order() {
+        let q = [0.9, 0.1, -0.3, 0.2];
+        let (s, q2) = deform_gaussian([0.01, 0.02, 0.03], q, &Matrix3::identity());
+        assert_eq!((s, q2), ([0.01, 0.02, 0.03], q));
+        // A slight stretch along x: the scales stay in rest order, near the rest values.
+        let f = Matrix3::new(1.01, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0);
+        let (s, q3) = deform_gaussian([0.01, 0.02, 0.03], q, &f);
+        for k in 0..3 {
+            assert!((s[k] - [0.01, 0.02, 0.03][k]).abs() < 0.001, "{s:?}");
+        }
+        let qn = {
+            let n = (q.iter().map(|v| v * v).sum::<f32>()).sqrt();
+            q.map(|v| v / n)
+        };
+        let dot: f32 = (0..4).map(|i| qn[i] * q3[i]).sum();
+        assert!(dot.abs() > 0.999, "{q3:?} vs {qn:?}");
+    }
+
+    #[test]
+    fn band_rotation_agrees_with_the_closed_form_degree_1_and_keeps_degree_3_radiance() {
+        let mut cloud = Cloud::with_capacity(1, 3);
+        cloud.positions.push([0.0; 3]);
+        cloud.scales.push([0.01; 3]);
+        cloud.rotations.push([1.0, 0.0, 0.0, 0.0]);
+        cloud.opacities.push(1.0);
+        cloud.sh_dc.push([0.1, 0.2, 0.3]);
+        let rest: Vec<f32> = (0..45).map(|k| ((k * 37 % 17) as f32 - 8.0) / 20.0).collect();
+        cloud.sh_rest.extend_from_slice(&rest);
+        cloud.material_ids.push(0);
+        cloud.interior.push(false);
+        let q = [0.8, 0.2, 0.5, -0.1];
+        let r = quat_to_matrix(q);
+        let mut rotated = cloud.clone();
+        rotate_sh(&mut rotated, &[q]);
+        let mut closed = rest[..9].to_vec();
+        rotate_sh_degree1(&mut closed, &r);
+        for k in 0..9 {
+            assert!((rotated.sh_rest[k] - closed[k]).abs() < 1e-4, "coefficient {k}");
+        }
+        let d = nalgebra::Vector3::new(0.48, -0.6, 0.64);
+        let back = r.transpose() * d;
+        let a = crate::gaussians::sh::evaluate(3, [0.0; 3], &rotated.sh_rest, [d.x, d.y, d.z]);
+        let b = crate::gaussians::sh::evaluate(3, [0.0; 3], &rest, [back.x, back.y, back.z]);
+        for c in 0..3 {
+            assert!((a[c] - b[c]).abs() < 1e-3, "{a:?} vs {b:?}");
+        }
     }
 
     #[test]
