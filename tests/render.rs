@@ -323,6 +323,7 @@ fn large_gaussians_warn_and_isolated_ones_fall_back() {
 }
 
 /// Eq. 12 written out for one Gaussian and one point light without shadows.
+#[allow(clippy::too_many_arguments)] // eq. 12 has this many inputs
 fn eq12(
     c0: [f32; 3],
     ia: [f32; 3],
@@ -553,4 +554,33 @@ fn render_subcommand_writes_relit_sequences_that_clients_open() {
     assert_eq!(bad.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("--lights lamp:1,2"));
     assert!(!bad_out.exists());
+}
+
+#[test]
+fn shadow_fixture_scene_shows_the_blocks_shadow() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/render_shadow.toml");
+    let scene = splatbake::scene::load_scene(&path).unwrap();
+    let (cloud, _) = splatbake::prepare::objects::particles_for_scene(&scene, &path).unwrap();
+    let camera = Camera::from_scene(scene.camera.as_ref().unwrap()).unwrap();
+    let lighting = splatbake::render::Lighting::from_scene(&scene).unwrap();
+    let frame = splatbake::render::render_frame(&cloud, &camera, Some(&lighting), [0.0; 3]).unwrap();
+    let mean_red = |x0: f32, x1: f32, y0: f32, y1: f32| {
+        let (a, b) = (camera.project(camera.to_camera([x0, y1, 0.0])), camera.project(camera.to_camera([x1, y0, 0.0])));
+        let mut sum = 0.0;
+        let mut n = 0;
+        for y in a[1] as u32..b[1] as u32 {
+            for x in a[0] as u32..b[0] as u32 {
+                sum += frame.image.get(x, y)[0];
+                n += 1;
+            }
+        }
+        sum / n as f32
+    };
+    // The block spans x, y ∈ [−0.1, 0.1] at z ∈ [0.3, 0.5]; light along (1, 0, −1) puts its
+    // shadow on the ground at x ∈ [0.3, 0.5]. Eq. 12 in full shadow: c0 · I_a = 0.8 · 0.2.
+    let shadow = mean_red(0.33, 0.47, -0.07, 0.07);
+    let lit = mean_red(-0.6, -0.3, -0.5, -0.3);
+    assert!((shadow - 0.16).abs() < 0.1 * 0.16, "shadowed ground {shadow}, eq. 12 gives 0.16");
+    // Lit ground: c0 (I_a + D + S) with D = cos 45°, so at least 0.8 · 0.907.
+    assert!(lit > 0.8 * 0.9 - 0.03, "lit ground {lit}");
 }

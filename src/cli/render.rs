@@ -15,12 +15,14 @@ use splatbake::scene::{load_scene, Light};
 #[derive(clap::Args)]
 #[command(after_help = "Examples:\n  splatbake render capture.ply --camera 0,-3,1:0,0,0.4:40 -o out\n  \
     splatbake render bake/ply --scene fixtures/jelly.toml --exr -o frames\n  \
+    splatbake render --scene fixtures/render_shadow.toml -o shadow\n  \
     splatbake render capture.ply --camera 2,2,2:0,0,0 --lights point:2,-2,3:1,1,1:8 --lights dir:0,0,-1 -o out\n\n\
     Lights: point:X,Y,Z[:R,G,B[:INTENSITY]]  dir:DX,DY,DZ[:R,G,B[:INTENSITY]]\n        \
     spot:X,Y,Z:DX,DY,DZ:CONE_DEG[:R,G,B[:INTENSITY]]   (shadows on; --no-shadows turns them off)")]
 pub struct Args {
-    /// A splat file (.ply, .spz, .splat) or a folder of per-frame `frame_*.ply`.
-    pub input: PathBuf,
+    /// A splat file (.ply, .spz, .splat) or a folder of per-frame `frame_*.ply`; without it, the
+    /// `--scene`'s objects are seeded and rendered as they start.
+    pub input: Option<PathBuf>,
     /// `px,py,pz:tx,ty,tz[:fov_deg]` (Z up); default: the scene's camera.
     #[arg(long)]
     pub camera: Option<String>,
@@ -120,12 +122,12 @@ fn without_shadows(light: Light) -> Light {
 }
 
 /// The frames to render: `(frame number, file)`, from a file or a cache folder.
-fn frames(input: &Path) -> Result<Vec<(u32, PathBuf)>> {
+fn frames(input: &Path) -> Result<Vec<(u32, Option<PathBuf>)>> {
     if !input.is_dir() {
         if !input.is_file() {
             bail!("{}: no such file or folder", input.display());
         }
-        return Ok(vec![(0, input.to_path_buf())]);
+        return Ok(vec![(0, Some(input.to_path_buf()))]);
     }
     let mut frames = Vec::new();
     for entry in std::fs::read_dir(input).with_context(|| format!("reading {}", input.display()))? {
@@ -133,7 +135,7 @@ fn frames(input: &Path) -> Result<Vec<(u32, PathBuf)>> {
         let name = path.file_name().and_then(|n| n.to_str()).unwrap_or_default();
         if let Some(number) = name.strip_prefix("frame_").and_then(|n| n.strip_suffix(".ply")) {
             if let Ok(f) = number.parse::<u32>() {
-                frames.push((f, path.clone()));
+                frames.push((f, Some(path.clone())));
             }
         }
     }
@@ -182,7 +184,11 @@ pub fn run(args: Args, progress: ProgressMode) -> Result<()> {
         }
     }
     let background = vec3(&args.background, "--background")?;
-    let frames = frames(&args.input)?;
+    let frames = match (&args.input, &args.scene) {
+        (Some(input), _) => frames(input)?,
+        (None, Some(_)) => vec![(0, None)],
+        (None, None) => bail!("nothing to render: give a splat file, a cache folder or a --scene"),
+    };
     std::fs::create_dir_all(&args.output).with_context(|| format!("creating {}", args.output.display()))?;
     let relit_dir = args.output.join("relit");
     if args.relit_ply {
@@ -194,10 +200,19 @@ pub fn run(args: Args, progress: ProgressMode) -> Result<()> {
     let bar = Progress::new(progress, "render", frames.len() as u64);
     let mut warned = false;
     for (done, (frame, path)) in frames.iter().enumerate() {
-        let cloud = splatbake::formats::read_cloud(path).with_context(|| format!("reading {}", path.display()))?;
+        let (cloud, source) = match (path, &scene, &args.scene) {
+            (Some(path), _, _) => (
+                splatbake::formats::read_cloud(path).with_context(|| format!("reading {}", path.display()))?,
+                path.clone(),
+            ),
+            (None, Some(scene), Some(scene_path)) => {
+                (splatbake::prepare::objects::particles_for_scene(scene, scene_path)?.0, scene_path.clone())
+            }
+            _ => bail!("nothing to render"),
+        };
         let rendered = render_frame(&cloud, &camera, lighting.as_ref(), background)?;
         if let (Some(w), false) = (&rendered.warning, warned) {
-            eprintln!("warning: {}: {w}", path.display());
+            eprintln!("warning: {}: {w}", source.display());
             warned = true;
         }
         images::write_png(&images::frame_path(&args.output, *frame, "png"), &rendered.image)?;

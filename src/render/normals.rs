@@ -27,7 +27,7 @@ pub struct NormalOptions {
 
 impl Default for NormalOptions {
     fn default() -> Self {
-        Self { k: 16, min_neighbours: 5, max_distance: None, warn_scale_ratio: 3.0 }
+        Self { k: 32, min_neighbours: 5, max_distance: None, warn_scale_ratio: 3.0 }
     }
 }
 
@@ -81,11 +81,18 @@ fn shortest_axis(scale: [f32; 3], rotation: [f32; 4]) -> [f32; 3] {
     [r[0][a], r[1][a], r[2][a]]
 }
 
+fn smoothstep(lo: f32, hi: f32, x: f32) -> f32 {
+    let t = ((x - lo) / (hi - lo)).clamp(0.0, 1.0);
+    t * t * (3.0 - 2.0 * t)
+}
+
 struct Local {
     normal: [f32; 3],
     /// Signed outwardness cue: n · (p − neighbourhood centroid) over the in-plane spread.
     cue: f32,
     fallback: bool,
+    /// The neighbourhood is not flat (inside a filled volume): the plane fit means nothing.
+    bulk: bool,
 }
 
 pub fn estimate_normals_with(cloud: &Cloud, opts: &NormalOptions) -> NormalEstimate {
@@ -140,7 +147,7 @@ pub fn estimate_normals_with(cloud: &Cloud, opts: &NormalOptions) -> NormalEstim
             let fallback = || {
                 let scale = cloud.scales.get(i).copied().unwrap_or([1.0; 3]);
                 let rot = cloud.rotations.get(i).copied().unwrap_or([1.0, 0.0, 0.0, 0.0]);
-                Local { normal: shortest_axis(scale, rot), cue: 0.0, fallback: true }
+                Local { normal: shortest_axis(scale, rot), cue: 0.0, fallback: true, bulk: false }
             };
             let nn = tree.nearest_n::<SquaredEuclidean>(&p, k_ties);
             let kth = nn.get(k - 1).map_or(f32::INFINITY, |x| x.distance * (1.0 + 1e-4) + 1e-12);
@@ -165,15 +172,29 @@ pub fn estimate_normals_with(cloud: &Cloud, opts: &NormalOptions) -> NormalEstim
             let eig = SymmetricEigen::new(cov / near.len() as f32);
             let mut order = [0usize, 1, 2];
             order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
-            let (l_min, l_mid) = (eig.eigenvalues[order[0]], eig.eigenvalues[order[1]]);
+            let (l_min, l_mid, l_max) =
+                (eig.eigenvalues[order[0]], eig.eigenvalues[order[1]], eig.eigenvalues[order[2]]);
             // Collinear neighbours (a thin filament) do not define a plane.
-            if !(l_mid > 1e-12) || !(l_min <= 0.5 * l_mid) {
+            if !(l_mid > 1e-12) || !(l_mid > 0.05 * l_max) {
                 return fallback();
             }
             let v = eig.eigenvectors.column(order[0]);
-            let normal = [v[0], v[1], v[2]];
+            let pca = [v[0], v[1], v[2]];
             let offset = sub(p, [c[0], c[1], c[2]]);
-            Local { normal, cue: dot(normal, offset) / l_mid.sqrt(), fallback: false }
+            let cue = dot(pca, offset) / l_mid.sqrt();
+            // On the surface of a filled volume the neighbourhood is a half ball: its centroid
+            // offset (the density gradient, a first moment) is a steadier normal than the plane
+            // fit (a second moment) when centres are randomly seeded, so blend towards it where
+            // the asymmetry is strong. Surface-only captures have cue ≈ 0 and keep pure PCA.
+            let w = smoothstep(0.3, 0.8, cue.abs());
+            let normal = match normalize(offset) {
+                Some(g) if w > 0.0 => {
+                    let s = cue.signum();
+                    normalize([0, 1, 2].map(|a| (1.0 - w) * s * pca[a] + w * g[a])).unwrap_or(pca)
+                }
+                _ => pca,
+            };
+            Local { normal, cue: if w > 0.0 { cue.abs() } else { cue }, fallback: false, bulk: l_min > 0.25 * l_mid }
         })
         .collect();
 
@@ -194,12 +215,21 @@ pub fn estimate_normals_with(cloud: &Cloud, opts: &NormalOptions) -> NormalEstim
             }
             let l = &local[i];
             let nn = tree.nearest_n::<SquaredEuclidean>(&positions[i], k_nz);
-            let vote: f32 = nn
-                .iter()
-                .filter(|x| x.distance <= max_d2)
-                .filter_map(|x| oriented[x.item as usize])
-                .map(|o| dot(o, l.normal).signum())
-                .sum();
+            let confident = nn.iter().filter(|x| x.distance <= max_d2).filter_map(|x| oriented[x.item as usize]);
+            if l.bulk && !l.fallback {
+                // Just under a surface (seen through the gaps between surface Gaussians) a
+                // bulk Gaussian shades like the surface above it.
+                let mut sum = [0.0f32; 3];
+                for o in confident.clone() {
+                    for a in 0..3 {
+                        sum[a] += o[a];
+                    }
+                }
+                if let Some(avg) = normalize(sum) {
+                    return avg;
+                }
+            }
+            let vote: f32 = confident.map(|o| dot(o, l.normal).signum()).sum();
             let sign = if vote != 0.0 { vote.signum() } else { dot(l.normal, sub(positions[i], centroid)).signum() };
             let s = if sign == 0.0 { 1.0 } else { sign };
             normalize(l.normal.map(|x| x * s)).unwrap_or([0.0, 0.0, 1.0])
