@@ -1,3 +1,5 @@
 //! Run reports, progress, and (later) studies of error against run time.
 
 pub mod progress;
+pub mod run;
+pub mod study;
