@@ -1,0 +1,152 @@
+//! `convert` with fill/texture/segments and `batch` (corrupt file, resume, shards, Ray) end to end.
+
+mod common;
+
+use std::path::Path;
+
+use splatbake::formats::read_cloud;
+
+fn fixture(rel: &str) -> std::path::PathBuf {
+    common::real_fixtures().join(rel)
+}
+
+#[test]
+fn convert_a_glb_to_a_filled_textured_segmented_ply() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("box.ply");
+    let rules = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/watermelon_segments.toml");
+    let status = common::splatbake()
+        .args(["--progress", "none", "convert"])
+        .arg(fixture("gltf/BoxTextured.glb"))
+        .arg("-o")
+        .arg(&out)
+        .args(["--fill", "--dx", "0.1", "--spacing", "0.05", "--texture", "procedural:watermelon", "--segment"])
+        .arg(&rules)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let cloud = read_cloud(&out).unwrap();
+    // 10³ interior points of the unit box at dx 0.1, plus ~6/0.05² surface samples.
+    assert!(cloud.len() > 3000, "{}", cloud.len());
+    let mut ids: Vec<u32> = cloud.material_ids.clone();
+    ids.sort();
+    ids.dedup();
+    assert!(ids.contains(&0) && ids.contains(&1), "material ids {ids:?}");
+}
+
+#[test]
+fn convert_reports_a_missing_extension_and_leaves_no_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("draco.gltf");
+    std::fs::write(&input, r#"{"asset":{"version":"2.0"},"extensionsRequired":["KHR_draco_mesh_compression"]}"#)
+        .unwrap();
+    let out = dir.path().join("o.ply");
+    let o =
+        common::splatbake().args(["--progress", "none", "convert"]).arg(&input).arg("-o").arg(&out).output().unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("KHR_draco_mesh_compression"), "{err}");
+    assert!(!out.exists());
+}
+
+fn dataset(dir: &Path) {
+    for name in ["BoxTextured.glb", "BoxVertexColors.glb", "icosahedron.glb"] {
+        std::fs::copy(fixture(&format!("gltf/{name}")), dir.join(name)).unwrap();
+    }
+    // A corrupt object in the middle of the sorted listing.
+    std::fs::write(dir.join("Broken.glb"), b"glTF\x02\x00\x00\x00not really").unwrap();
+}
+
+fn manifest(path: &Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(path).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect()
+}
+
+#[test]
+fn batch_survives_a_corrupt_file_and_resumes() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("in");
+    std::fs::create_dir(&input).unwrap();
+    dataset(&input);
+    let out = dir.path().join("out");
+    let run = |extra: &[&str]| {
+        common::splatbake()
+            .args(["--progress", "none", "batch"])
+            .arg(&input)
+            .arg("-o")
+            .arg(&out)
+            .args(["--jobs", "2", "--fill"])
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let first = run(&[]);
+    assert_eq!(first.status.code(), Some(1), "one object failed, so the batch reports failure");
+    let lines = manifest(&out.join("manifest.jsonl"));
+    assert_eq!(lines.len(), 4);
+    let broken = lines.iter().find(|l| l["input"].as_str().unwrap().ends_with("Broken.glb")).unwrap();
+    assert_eq!(broken["status"], "error");
+    assert!(broken["error"].as_str().unwrap().contains("Broken.glb"));
+    let ok: Vec<_> = lines.iter().filter(|l| l["status"] == "ok").collect();
+    assert_eq!(ok.len(), 3);
+    for l in &ok {
+        assert!(l["interior"].as_u64().unwrap() > 0 && l["seconds"].as_f64().unwrap() > 0.0);
+        assert!(Path::new(l["output"].as_str().unwrap()).is_file());
+    }
+    // Resume after fixing the broken file: finished objects are skipped, the fixed one runs.
+    std::fs::copy(fixture("gltf/BoxTextured.glb"), input.join("Broken.glb")).unwrap();
+    let second = run(&["--resume"]);
+    assert!(second.status.success(), "{}", String::from_utf8_lossy(&second.stderr));
+    let lines = manifest(&out.join("manifest.jsonl"));
+    assert_eq!(lines.len(), 8);
+    let tail = &lines[4..];
+    assert_eq!(tail.iter().filter(|l| l["status"] == "skipped").count(), 3);
+    assert_eq!(tail.iter().filter(|l| l["status"] == "ok").count(), 1);
+}
+
+#[test]
+fn shards_cover_the_dataset_once_and_ray_drives_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("in");
+    std::fs::create_dir(&input).unwrap();
+    dataset(&input);
+    std::fs::remove_file(input.join("Broken.glb")).unwrap();
+    let out = dir.path().join("out");
+    for k in 0..2 {
+        let s = common::splatbake()
+            .args(["--progress", "none", "batch"])
+            .arg(&input)
+            .arg("-o")
+            .arg(&out)
+            .args(["--shard", &format!("{k}/2")])
+            .status()
+            .unwrap();
+        assert!(s.success());
+    }
+    let a = manifest(&out.join("manifest.0-of-2.jsonl"));
+    let b = manifest(&out.join("manifest.1-of-2.jsonl"));
+    assert_eq!(a.len() + b.len(), 3);
+    let mut inputs: Vec<String> = a.iter().chain(&b).map(|l| l["input"].as_str().unwrap().to_string()).collect();
+    inputs.sort();
+    inputs.dedup();
+    assert_eq!(inputs.len(), 3);
+
+    let Some(py) = common::python_with(&["ray"]) else { return };
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/ray_batch.py");
+    let ray_out = dir.path().join("ray");
+    let o = std::process::Command::new(py)
+        .arg(&script)
+        .arg(&input)
+        .arg(&ray_out)
+        .args(["--shards", "2", "--num-cpus", "2", "--splatbake", env!("CARGO_BIN_EXE_splatbake")])
+        .output()
+        .unwrap();
+    assert!(
+        o.status.success(),
+        "ray driver failed:\n{}\n{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let merged = manifest(&ray_out.join("manifest.jsonl"));
+    assert_eq!(merged.len(), 3);
+    assert!(merged.iter().all(|l| l["status"] == "ok"));
+}
