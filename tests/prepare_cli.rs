@@ -20,7 +20,8 @@ fn convert_a_glb_to_a_filled_textured_segmented_ply() {
         .arg(fixture("gltf/BoxTextured.glb"))
         .arg("-o")
         .arg(&out)
-        .args(["--fill", "--dx", "0.1", "--spacing", "0.05", "--texture", "procedural:watermelon", "--segment"])
+        .args(["--fill", "--dx", "0.1", "--spacing", "0.05", "--texture", "procedural:watermelon"])
+        .args(["--slices", "10", "--texture-iterations", "1", "--segment"])
         .arg(&rules)
         .status()
         .unwrap();

@@ -48,7 +48,7 @@ pub struct PrepareArgs {
     /// Interior spacing in metres (default: longest extent / 48).
     #[arg(long)]
     pub dx: Option<f32>,
-    /// Mesh surface sample spacing in metres (default: about 100k surface Gaussians).
+    /// Mesh surface sample spacing in metres (default: about 50k surface Gaussians).
     #[arg(long)]
     pub spacing: Option<f32>,
     /// Boundary density threshold τ_d for capture fills (default 0.3).
@@ -56,6 +56,12 @@ pub struct PrepareArgs {
     pub tau_d: Option<f32>,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Texture slices per axis (the paper uses 40).
+    #[arg(long, default_value_t = 40)]
+    pub slices: usize,
+    /// Texture refinement iterations at most (stops earlier on convergence).
+    #[arg(long, default_value_t = 5)]
+    pub texture_iterations: usize,
 }
 
 impl PrepareArgs {
@@ -77,6 +83,8 @@ impl PrepareArgs {
             seed: self.seed,
             segment,
             tau_d: self.tau_d,
+            slices: self.slices,
+            texture_iterations: self.texture_iterations,
             verbose,
         })
     }

@@ -260,15 +260,11 @@ mod tests {
     use super::*;
 
     #[test]
-    fn shards_partition_the_inputs() {
+    fn shard_specs_parse_and_name_their_manifests() {
         assert_eq!(Shard::parse("1/4").unwrap(), Shard { index: 1, count: 4 });
         assert!(Shard::parse("4/4").is_err() && Shard::parse("x").is_err() && Shard::parse("0/0").is_err());
-        let items: Vec<usize> = (0..10).collect();
-        let mut seen = Vec::new();
-        for k in 0..3 {
-            seen.extend(items.iter().filter(|&&i| i % 3 == k));
-        }
-        seen.sort();
-        assert_eq!(seen, items);
+        let dir = Path::new("out");
+        assert_eq!(manifest_path(dir, None), dir.join("manifest.jsonl"));
+        assert_eq!(manifest_path(dir, Some(Shard { index: 2, count: 8 })), dir.join("manifest.2-of-8.jsonl"));
     }
 }

@@ -255,9 +255,8 @@ fn splat_one(
     let lo = grid.cell_of([p[0] - radius, p[1] - radius, p[2] - radius]);
     let hi = grid.cell_of([p[0] + radius, p[1] + radius, p[2] + radius]);
     let clamp = |v: i64, a: usize| v.clamp(0, grid.n[a] as i64 - 1) as usize;
-    if hi.iter().zip(&grid.n).any(|(&h, &n)| h < 0 || h >= n as i64 + 1)
-        && lo.iter().zip(&grid.n).any(|(&l, &n)| l >= n as i64)
-    {
+    // Entirely outside the grid on some axis: nothing to add.
+    if (0..3).any(|a| hi[a] < 0 || lo[a] >= grid.n[a] as i64) {
         return;
     }
     for k in clamp(lo[2], 2)..=clamp(hi[2], 2) {

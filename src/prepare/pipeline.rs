@@ -18,7 +18,7 @@ pub struct PrepareOptions {
     pub fill: bool,
     /// Interior spacing (m); default: the longest extent / 48.
     pub dx: Option<f32>,
-    /// Mesh surface sample spacing (m); default: about 100k surface Gaussians.
+    /// Mesh surface sample spacing (m); default: about 50k surface Gaussians.
     pub spacing: Option<f32>,
     /// `propagate`, `procedural:<recipe>` or `external:<command>`; needs `fill`.
     pub texture: Option<String>,
@@ -27,6 +27,9 @@ pub struct PrepareOptions {
     pub segment: Option<SegmentFile>,
     /// Density threshold τ_d for capture fills.
     pub tau_d: Option<f32>,
+    /// Texture slices per axis (0: the default 40) and refinement iterations at most.
+    pub slices: usize,
+    pub texture_iterations: usize,
     /// Print texture losses.
     pub verbose: bool,
 }
@@ -60,7 +63,7 @@ pub fn prepare_file(path: &Path, opts: &PrepareOptions) -> Result<(Cloud, Prepar
     let start = Instant::now();
     let (mut cloud, mesh, mut labels) = if is_mesh(path) {
         let mesh = load_gltf(path)?;
-        let spacing = opts.spacing.unwrap_or_else(|| (mesh.area() as f32 / 100_000.0).sqrt());
+        let spacing = opts.spacing.unwrap_or_else(|| (mesh.area() as f32 / 50_000.0).sqrt());
         let (cloud, surface_labels) =
             sample_surface(&mesh, &SurfaceOptions { seed: opts.seed, ..SurfaceOptions::with_spacing(spacing) })?;
         let labels = GltfLabels {
@@ -109,10 +112,13 @@ pub fn prepare_file(path: &Path, opts: &PrepareOptions) -> Result<(Cloud, Prepar
         let t = Instant::now();
         let bounds = cloud.bounds().ok_or_else(|| AssetError::invalid("texture", "empty cloud"))?;
         let mut painter = inpainter_from_method(method, opts.seed, bounds)?;
+        let defaults = TextureOptions::default();
         let texture_opts = TextureOptions {
             prompt: opts.prompt.clone().unwrap_or_default(),
             verbose: opts.verbose,
-            ..TextureOptions::default()
+            slices_per_axis: if opts.slices == 0 { defaults.slices_per_axis } else { opts.slices },
+            max_iterations: opts.texture_iterations,
+            ..defaults
         };
         let tr = texture_interior(&mut cloud, painter.as_mut(), &texture_opts)?;
         report.texture_losses = tr.losses;
