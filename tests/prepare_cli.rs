@@ -151,3 +151,19 @@ fn shards_cover_the_dataset_once_and_ray_drives_them() {
     assert_eq!(merged.len(), 3);
     assert!(merged.iter().all(|l| l["status"] == "ok"));
 }
+
+#[test]
+fn a_scene_object_with_a_glb_source_is_sampled_and_filled() {
+    let glb = fixture("gltf/BoxTextured.glb");
+    let text = format!(
+        "[simulation]\ndx = 0.1\nparticles_per_cell = 1\n[[materials]]\nname = \"m\"\nmodel = \"fixed_corotated\"\nE = 1000.0\n\
+         nu = 0.3\nrho = 1000.0\n[[objects]]\nname = \"box\"\nsource = {:?}\nmaterial = \"m\"\nfill = true\n\
+         texture = {{ method = \"propagate\" }}\n",
+        glb.display().to_string()
+    );
+    let scene = splatbake::scene::parse_scene(&text, Path::new("scene.toml")).unwrap();
+    let p = splatbake::prepare::scene_particles(&scene, Path::new("scene.toml")).unwrap();
+    let interior = p.cloud.interior.iter().filter(|&&b| b).count();
+    assert_eq!(interior, 1000, "10³ interior particles of the unit box at dx 0.1");
+    assert!(p.cloud.len() > interior);
+}

@@ -173,18 +173,27 @@ pub fn object_cloud(
     }
     if let Some(source) = &object.source {
         let path = crate::scene::resolve_source(scene_path, source);
-        return load_source(index, object, &path);
+        return load_source(index, object, &path, world_spacing / object.transform.scale.max(1e-12));
     }
     Err(PrepareError::NoGeometry { index, object: object.name.clone() })
 }
 
-fn load_source(index: usize, object: &Object, path: &Path) -> Result<Cloud, PrepareError> {
-    // WIP until the formats stage merges: then `crate::formats::read_cloud(path)`.
-    Err(PrepareError::Source {
+/// A mesh or splat file through the prepare pipeline: surface sampling (meshes), `fill` at the
+/// particle spacing, and the object's interior `texture`.
+fn load_source(index: usize, object: &Object, path: &Path, spacing: f32) -> Result<Cloud, PrepareError> {
+    let opts = crate::prepare::pipeline::PrepareOptions {
+        fill: object.fill,
+        dx: Some(spacing),
+        texture: object.texture.as_ref().map(|t| t.method.clone()),
+        prompt: object.texture.as_ref().and_then(|t| t.prompt.clone()),
+        seed: object.texture.as_ref().map(|t| t.seed).unwrap_or(0),
+        ..Default::default()
+    };
+    crate::prepare::pipeline::prepare_file(path, &opts).map(|(cloud, _)| cloud).map_err(|e| PrepareError::Source {
         index,
         object: object.name.clone(),
         path: path.to_path_buf(),
-        message: "splat sources need formats::read_cloud, which this build does not have yet".into(),
+        message: e.to_string(),
     })
 }
 
