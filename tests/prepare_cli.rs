@@ -157,8 +157,7 @@ fn a_scene_object_with_a_glb_source_is_sampled_and_filled() {
     let glb = fixture("gltf/BoxTextured.glb");
     let text = format!(
         "[simulation]\ndx = 0.1\nparticles_per_cell = 1\n[[materials]]\nname = \"m\"\nmodel = \"fixed_corotated\"\nE = 1000.0\n\
-         nu = 0.3\nrho = 1000.0\n[[objects]]\nname = \"box\"\nsource = {:?}\nmaterial = \"m\"\nfill = true\n\
-         texture = {{ method = \"propagate\" }}\n",
+         nu = 0.3\nrho = 1000.0\n[[objects]]\nname = \"box\"\nsource = {:?}\nmaterial = \"m\"\nfill = true\n",
         glb.display().to_string()
     );
     let scene = splatbake::scene::parse_scene(&text, Path::new("scene.toml")).unwrap();
