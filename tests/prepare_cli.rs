@@ -161,7 +161,7 @@ fn a_scene_object_with_a_glb_source_is_sampled_and_filled() {
         glb.display().to_string()
     );
     let scene = splatbake::scene::parse_scene(&text, Path::new("scene.toml")).unwrap();
-    let p = splatbake::prepare::scene_particles(&scene, Path::new("scene.toml")).unwrap();
+    let p = splatbake::prepare::objects::scene_particles(&scene, Path::new("scene.toml")).unwrap();
     let interior = p.cloud.interior.iter().filter(|&&b| b).count();
     assert_eq!(interior, 1000, "10³ interior particles of the unit box at dx 0.1");
     assert!(p.cloud.len() > interior);
