@@ -131,3 +131,74 @@ fn bench_mpm_json() {
     // The cube is centred in x, y and barely moved in 5 substeps (free fall 1.25e-6 m).
     assert!((mean[0].as_f64().unwrap_or(0.0) - 1.0).abs() < 1e-3);
 }
+
+/// A jelly cube thrown spinning onto the ground: small enough for a four-level ladder in seconds.
+const TINY_SCENE: &str = r#"
+[simulation]
+dx = 0.04
+fps = 50.0
+frames = 4
+
+[[materials]]
+name = "jelly"
+model = "fixed_corotated"
+E = 20000.0
+nu = 0.3
+rho = 1000.0
+
+[[objects]]
+name = "cube"
+shape = { kind = "box", size = [0.24, 0.24, 0.24] }
+material = "jelly"
+transform = { translate = [0.0, 0.0, 0.2] }
+velocity = [0.5, 0.0, -1.5]
+angular_velocity = [0.0, 0.0, 3.0]
+
+[[colliders]]
+kind = "ground"
+mode = "sticky"
+"#;
+
+#[test]
+fn study_of_a_scene_uses_the_finest_run_as_reference() {
+    let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+    let scene = dir.path().join("tiny.toml");
+    std::fs::write(&scene, TINY_SCENE).unwrap_or_else(|e| panic!("{e}"));
+    let plot = dir.path().join("tiny.svg");
+    let out = splatbake()
+        .args(["study", "--json", "--plot"])
+        .arg(&plot)
+        .arg(&scene)
+        .output()
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(v["reference"], "finest run");
+    let rows = v["rows"].as_array().cloned().unwrap_or_default();
+    assert_eq!(rows.len(), 4, "{v}");
+    let f = |r: &serde_json::Value, k: &str| r[k].as_f64().unwrap_or(f64::NAN);
+    // dx falls by √2 per level and ends at the scene's own dx; dt follows the CFL rule.
+    for w in rows.windows(2) {
+        assert!((f(&w[0], "dx") / f(&w[1], "dx") - 2f64.sqrt()).abs() < 1e-4, "{v}");
+        assert!(f(&w[1], "dt") <= f(&w[0], "dt") * 1.0001, "dt must not grow as dx falls: {v}");
+        assert!(w[1]["particles"].as_u64() > w[0]["particles"].as_u64(), "{v}");
+    }
+    assert!((f(&rows[3], "dx") - 0.04).abs() < 1e-6, "{v}");
+    // The reference agrees with itself exactly; the coarser runs carry a real, falling error.
+    assert_eq!(f(&rows[3], "error"), 0.0);
+    assert_eq!(f(&rows[3], "com_error"), 0.0);
+    let errors: Vec<f64> = rows[..3].iter().map(|r| f(r, "error")).collect();
+    assert!(errors.iter().all(|e| *e > 1e-4 && *e < 1.0), "{v}");
+    assert!(errors[2] < errors[0], "error should fall towards the reference: {v}");
+    assert!(rows[..3].iter().all(|r| f(r, "com_error") > 0.0), "{v}");
+    assert!(v["observed_order"].as_f64().is_some_and(f64::is_finite), "{v}");
+    let svg = std::fs::read_to_string(&plot).unwrap_or_default();
+    assert!(svg.starts_with("<svg"), "no plot written");
+    // The text table names the reference too.
+    let text = splatbake().args(["study", "--levels", "3", "--frames", "1", "--plot"]).arg(&plot).arg(&scene).output();
+    let text = text.unwrap_or_else(|e| panic!("{e}"));
+    assert!(text.status.success(), "{}", String::from_utf8_lossy(&text.stderr));
+    assert!(String::from_utf8_lossy(&text.stdout).contains("reference: finest run"));
+    let bad = splatbake().args(["study", "--levels", "2"]).arg(&scene).output().unwrap_or_else(|e| panic!("{e}"));
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("at least 3 levels"));
+}

@@ -3,13 +3,24 @@ use std::path::PathBuf;
 use anyhow::{bail, Result};
 
 use splatbake::report::progress::ProgressMode;
-use splatbake::report::study;
+use splatbake::report::{scene_study, study};
+use splatbake::scene::load_scene;
 
-/// Error against run time: built-in problems with analytic answers over a ladder of resolutions.
+/// Error against run time over a ladder of resolutions: built-in problems with analytic answers,
+/// or a user scene with its finest run (the scene's own dx) as the reference.
 #[derive(clap::Args)]
 #[command(after_help = "Examples:\n  splatbake study --list\n  splatbake study --builtin bar_frequency\n  \
-                  splatbake study --builtin free_fall --json --plot free_fall.svg")]
+                  splatbake study --builtin free_fall --json --plot free_fall.svg\n  \
+                  splatbake study fixtures/jelly.toml --frames 5 --levels 4")]
 pub struct Args {
+    /// A scene to study: runs it at coarser dx (factor √2 per level) up to its own dx, the reference.
+    pub scene: Option<PathBuf>,
+    /// Resolutions in the scene ladder (at least 3).
+    #[arg(long, default_value_t = 4)]
+    pub levels: usize,
+    /// Frames per scene run (default: the scene's `simulation.frames`).
+    #[arg(long)]
+    pub frames: Option<u32>,
     /// List the built-in problems.
     #[arg(long)]
     pub list: bool,
@@ -19,7 +30,8 @@ pub struct Args {
     /// Print JSON (`rows` with dx, dt, wall_s, error; `observed_order`).
     #[arg(long)]
     pub json: bool,
-    /// Where to write the error-vs-run-time plot (SVG); default `study_<name>.svg`.
+    /// Where to write the error-vs-run-time plot (SVG); default `study_<name>.svg`
+    /// (`study_<scene stem>.svg` for a scene).
     #[arg(long)]
     pub plot: Option<PathBuf>,
 }
@@ -31,10 +43,16 @@ pub fn run(args: Args, _progress: ProgressMode) -> Result<()> {
         }
         return Ok(());
     }
-    let Some(name) = args.builtin else {
-        bail!("give --list or --builtin NAME (user scenes need the bake stage's particle seeding)");
+    let (s, name) = match (&args.scene, &args.builtin) {
+        (Some(_), Some(_)) => bail!("give either a scene or --builtin NAME, not both"),
+        (Some(path), None) => {
+            let scene = load_scene(path)?;
+            let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "scene".into());
+            (scene_study::run_scene(&scene, path, args.levels, args.frames)?, stem)
+        }
+        (None, Some(name)) => (study::run_builtin(name)?, name.clone()),
+        (None, None) => bail!("give --list, --builtin NAME or a SCENE.toml"),
     };
-    let s = study::run_builtin(&name)?;
     let plot = args.plot.unwrap_or_else(|| PathBuf::from(format!("study_{name}.svg")));
     s.write_plot(&plot)?;
     if args.json {

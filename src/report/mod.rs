@@ -2,4 +2,5 @@
 
 pub mod progress;
 pub mod run;
+pub mod scene_study;
 pub mod study;

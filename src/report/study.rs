@@ -35,8 +35,11 @@ pub struct Row {
     pub substeps: u64,
     pub particles: usize,
     pub wall_s: f64,
-    /// Relative error against the analytic answer.
+    /// Relative error against the analytic answer (user scenes: against the finest run).
     pub error: f64,
+    /// User scenes only: relative error of the objects' centre-of-mass trajectories.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub com_error: Option<f64>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -184,7 +187,7 @@ fn free_fall(level: usize) -> Result<Row, StudyError> {
     let t = s.time();
     let exact = z0 - 0.5 * 9.81 * t * t;
     let err = (mean(&f.positions, 2) - exact).abs() / (0.5 * 9.81 * t * t);
-    Ok(Row { dx: dx as f64, dt, substeps: s.substeps(), particles: n, wall_s: wall, error: err })
+    Ok(Row { dx: dx as f64, dt, substeps: s.substeps(), particles: n, wall_s: wall, error: err, com_error: None })
 }
 
 fn bar(level: usize, confined: bool) -> Result<Row, StudyError> {
@@ -246,7 +249,15 @@ fn bar(level: usize, confined: bool) -> Result<Row, StudyError> {
         return Err(StudyError::Measure(format!("bar at dx {dx}: fewer than two velocity zero crossings")));
     }
     let measured = 1.0 / (2.0 * (crossings[1] - crossings[0]));
-    Ok(Row { dx: dx as f64, dt, substeps: s.substeps(), particles: n, wall_s, error: (measured - freq).abs() / freq })
+    Ok(Row {
+        dx: dx as f64,
+        dt,
+        substeps: s.substeps(),
+        particles: n,
+        wall_s,
+        error: (measured - freq).abs() / freq,
+        com_error: None,
+    })
 }
 
 fn nacc_hydrostatic(level: usize) -> Result<Row, StudyError> {
@@ -284,6 +295,7 @@ fn nacc_hydrostatic(level: usize) -> Result<Row, StudyError> {
         particles: 1,
         wall_s: start.elapsed().as_secs_f64(),
         error: (p - p0).abs() / p0,
+        com_error: None,
     })
 }
 
@@ -315,6 +327,7 @@ fn spinning(level: usize) -> Result<Row, StudyError> {
         particles: n,
         wall_s: start.elapsed().as_secs_f64(),
         error: ((l - l0) / l0).abs(),
+        com_error: None,
     })
 }
 
@@ -363,9 +376,13 @@ impl Study {
         );
         for r in &self.rows {
             s += &format!(
-                "{:>12.4e} {:>12.4e} {:>9} {:>9} {:>10.3} {:>12.4e}\n",
+                "{:>12.4e} {:>12.4e} {:>9} {:>9} {:>10.3} {:>12.4e}",
                 r.dx, r.dt, r.substeps, r.particles, r.wall_s, r.error
             );
+            if let Some(c) = r.com_error {
+                s += &format!("  com_error {c:.4e}");
+            }
+            s += "\n";
         }
         s += &format!("observed order {:.2} (expected ≈ {})\n", self.observed_order, self.expected_order);
         s
@@ -418,7 +435,15 @@ mod tests {
     fn order_of_an_exact_power_law() {
         let rows: Vec<Row> = [0.1, 0.05, 0.025]
             .iter()
-            .map(|&dx| Row { dx, dt: dx, substeps: 1, particles: 1, wall_s: 1.0, error: 3.0 * dx * dx })
+            .map(|&dx| Row {
+                dx,
+                dt: dx,
+                substeps: 1,
+                particles: 1,
+                wall_s: 1.0,
+                error: 3.0 * dx * dx,
+                com_error: None,
+            })
             .collect();
         assert!((observed_order(&rows) - 2.0).abs() < 1e-12);
     }
