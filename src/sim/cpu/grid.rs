@@ -59,12 +59,23 @@ pub struct ParticleBlock {
     pub end: usize,
 }
 
-/// What went wrong in a block during P2G: count of bad particles and the first one's material.
+/// What went wrong in a block during P2G: count of bad particles and the first one's material;
+/// and the block's elastic energy Σ V⁰ψ(F) for the per-substep energy guard.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct BlockHealth {
     pub bad: u32,
     pub material: u32,
     pub non_finite: bool,
+    pub elastic: f64,
+}
+
+/// Per-block reductions of G2P: the largest speed, and kinetic and potential energy of the new
+/// state (potential measured from the domain's low corner along −g, as `CpuSolver::energies`).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct G2pSums {
+    pub vmax: f32,
+    pub kinetic: f64,
+    pub potential: f64,
 }
 
 #[derive(Default)]
@@ -184,6 +195,7 @@ impl SparseGrid {
                         health.non_finite |= !finite;
                     }
                     view.f[i] = arr9(&up.f);
+                    health.elastic += up.psi * view.volume0[i] as f64;
                     let m = view.mass[i];
                     let affine = up.tau * (stress_scale * view.volume0[i]) + c * m;
                     let x = view.x[i];
@@ -275,8 +287,10 @@ impl SparseGrid {
     }
 
     /// G2P: APIC velocity and affine matrix from the grid, then advection. Returns the largest
-    /// particle speed.
-    pub fn g2p(&self, p: &mut Particles, blocks: &[ParticleBlock], cfg: &SimConfig, dt: f32) -> f32 {
+    /// particle speed and the new state's kinetic and potential energy (summed per block, then
+    /// over blocks in order, so the sums are deterministic).
+    pub fn g2p(&self, p: &mut Particles, blocks: &[ParticleBlock], cfg: &SimConfig, dt: f32) -> G2pSums {
+        let g = cfg.gravity.map(|c| c as f64);
         let origin = cfg.domain_min;
         let dx = cfg.dx;
         let inv_dx = 1.0 / dx;
@@ -307,7 +321,7 @@ impl SparseGrid {
                         }
                     }
                 }
-                let mut vmax = 0.0f32;
+                let mut sums = G2pSums::default();
                 for i in 0..view.x.len() {
                     let x = view.x[i];
                     let base = base_node(&x, &origin, inv_dx);
@@ -335,12 +349,22 @@ impl SparseGrid {
                     c *= apic;
                     view.v[i] = [v.x, v.y, v.z];
                     view.c[i] = arr9(&c);
-                    view.x[i] = [x[0] + dt * v.x, x[1] + dt * v.y, x[2] + dt * v.z];
+                    let xn = [x[0] + dt * v.x, x[1] + dt * v.y, x[2] + dt * v.z];
+                    view.x[i] = xn;
                     let s = v.norm();
-                    vmax = if s.is_nan() { f32::INFINITY } else { vmax.max(s) };
+                    sums.vmax = if s.is_nan() { f32::INFINITY } else { sums.vmax.max(s) };
+                    let m = view.mass[i] as f64;
+                    sums.kinetic += 0.5 * m * ((v.x as f64).powi(2) + (v.y as f64).powi(2) + (v.z as f64).powi(2));
+                    sums.potential -= m * (0..3).map(|a| g[a] * (xn[a] - origin[a]) as f64).sum::<f64>();
                 }
-                vmax
+                sums
             })
-            .reduce(|| 0.0, f32::max)
+            .collect::<Vec<_>>()
+            .into_iter()
+            .fold(G2pSums::default(), |a, b| G2pSums {
+                vmax: a.vmax.max(b.vmax),
+                kinetic: a.kinetic + b.kinetic,
+                potential: a.potential + b.potential,
+            })
     }
 }

@@ -33,6 +33,11 @@ pub struct CpuSolver {
     energy0: f64,
     /// True when moving colliders may add energy (the growth guard is off then).
     energy_can_grow: bool,
+    /// Potential + elastic energy of deactivated (escaped) particles: they leave the per-substep
+    /// sums of P2G/G2P but stay in [`CpuSolver::energies`], and the two must agree.
+    frozen_energy: f64,
+    /// Total energy the guard saw after the latest substep.
+    substep_energy: f64,
     grid: SparseGrid,
     blocks: Vec<ParticleBlock>,
     keys: Vec<u64>,
@@ -106,6 +111,8 @@ impl CpuSolver {
             used,
             energy0: 0.0,
             energy_can_grow,
+            frozen_energy: 0.0,
+            substep_energy: 0.0,
             grid: SparseGrid::default(),
             blocks: Vec::new(),
             keys: Vec::new(),
@@ -148,8 +155,10 @@ impl CpuSolver {
         }
     }
 
-    /// Freezes particles whose stencil would leave the domain (one cell inside each face).
-    fn deactivate_escaped(&mut self) {
+    /// Freezes particles whose stencil would leave the domain (one cell inside each face);
+    /// returns the kinetic energy that freezing took away.
+    fn deactivate_escaped(&mut self) -> f64 {
+        let mut removed_kinetic = 0.0;
         let lo = self.config.domain_min;
         let hi = self.config.domain_max;
         let dx = self.config.dx;
@@ -160,10 +169,14 @@ impl CpuSolver {
             let x = self.p.x[i];
             if (0..3).any(|a| !(x[a] >= lo[a] + dx && x[a] <= hi[a] - dx)) {
                 self.p.active[i] = 0;
+                let v = self.p.v[i];
+                removed_kinetic += 0.5 * self.p.mass[i] as f64 * v.iter().map(|&c| (c as f64).powi(2)).sum::<f64>();
                 self.p.v[i] = [0.0; 3];
                 self.p.c[i] = [0.0; 9];
+                self.frozen_energy += self.resting_energy(i);
             }
         }
+        removed_kinetic
     }
 
     /// Sorts particles by block (stable, so ties keep their order) and finds the block runs.
@@ -237,7 +250,8 @@ impl CpuSolver {
         }
         let pkeys: Vec<u64> = self.blocks.iter().map(|b| b.key).collect();
         self.grid.reduce_and_update(&pkeys, &self.config, dtf, self.time + dt);
-        let vmax = self.grid.g2p(&mut self.p, &self.blocks, &self.config, dtf);
+        let sums = self.grid.g2p(&mut self.p, &self.blocks, &self.config, dtf);
+        let vmax = sums.vmax;
         self.time += dt;
         self.substeps += 1;
         if !vmax.is_finite() {
@@ -254,8 +268,29 @@ impl CpuSolver {
             });
         }
         self.max_speed = vmax;
-        self.deactivate_escaped();
-        Ok(())
+        // The state now has F from this P2G and x, v from this G2P, the pairing `energies()`
+        // sees, so this is the frame-end check run every substep at the cost of two sums.
+        // Particles frozen now are still in the sums with their kinetic energy, which freezing removes.
+        let frozen_before = self.frozen_energy;
+        let removed_kinetic = self.deactivate_escaped();
+        let elastic: f64 = health.iter().map(|h| h.elastic).sum();
+        self.substep_energy = elastic + sums.kinetic + sums.potential + frozen_before - removed_kinetic;
+        self.energy_guard(self.substep_energy, substep_in_frame)
+    }
+
+    /// Potential + elastic energy of particle `i` (for particles leaving the per-substep sums).
+    fn resting_energy(&self, i: usize) -> f64 {
+        let g = self.config.gravity;
+        let lo = self.config.domain_min;
+        let m = self.p.mass[i] as f64;
+        let x = self.p.x[i];
+        let mat = &self.config.materials[self.p.material[i] as usize];
+        let elastic = models::energy_density(mat, &Matrix3::from_row_slice(&self.p.f[i])) * self.p.volume0[i] as f64;
+        elastic - m * (0..3).map(|a| g[a] as f64 * (x[a] - lo[a]) as f64).sum::<f64>()
+    }
+
+    fn frozen_energy_of_inactive(&self) -> f64 {
+        (0..self.p.len()).filter(|&i| self.p.active[i] == 0).map(|i| self.resting_energy(i)).sum()
     }
 
     /// Energies, momenta and det F range of the current state (sequential: fixed order).
@@ -327,18 +362,18 @@ impl CpuSolver {
         out
     }
 
-    fn energy_guard(&self, e: &Energies) -> Result<(), SimError> {
+    /// Stops the run when the total energy grew beyond the tolerance with nothing adding energy.
+    fn energy_guard(&self, total: f64, substep: u32) -> Result<(), SimError> {
         if self.energy_can_grow {
             return Ok(());
         }
-        let total = e.total();
         let limit = self.energy0 * (1.0 + ENERGY_GROWTH_TOLERANCE) + 1e-12;
         if total > limit {
             let (m, _) = self.config.stiffest(&self.used).unwrap_or((0, 0.0));
             let count = self.p.material.iter().filter(|&&x| x as usize == m).count();
             return Err(SimError::Unstable {
                 frame: self.frame,
-                substep: 0,
+                substep,
                 material: self.config.materials[m].name.clone(),
                 particles: count,
                 cause: format!(
@@ -386,7 +421,7 @@ impl Backend for CpuSolver {
         }
         self.frame += 1;
         let e = self.energies();
-        self.energy_guard(&e)?;
+        self.energy_guard(e.total(), count.saturating_sub(1))?;
         let diagnostics = FrameDiagnostics {
             frame: self.frame,
             time: self.time,
@@ -478,6 +513,7 @@ impl Backend for CpuSolver {
         self.time = time;
         self.max_speed = max_speed;
         self.energy0 = energy0;
+        self.frozen_energy = self.frozen_energy_of_inactive();
         Ok(())
     }
 

@@ -144,3 +144,45 @@ fn too_large_fixed_substep_is_refused() {
     let err = CpuSolver::new(cfg, cube([0.5; 3], 2, 0.05, 0)).err().map(|e| e.to_string()).unwrap_or_default();
     assert!(err.contains("stable bound"), "{err}");
 }
+
+/// The per-substep energy (P2G's Σ V⁰ψ plus G2P's kinetic and potential sums, plus frozen
+/// particles) is the same quantity `energies()` computes with a full pass at the frame end.
+#[test]
+fn per_substep_energy_matches_the_full_pass() {
+    for (model, v0) in [(ModelKind::Nacc, 0.3f32), (ModelKind::FixedCorotated, 3.0)] {
+        let cfg = config(0.05, vec![material(model, 2e4, 0.3, 1000.0)], [0.0, 0.0, -9.81]);
+        // The fast cube runs into the domain's +x face, so particles freeze on the way.
+        let mut setup = cube([0.8, 0.5, 0.5], 6, 0.05, 0);
+        for (p, v) in setup.positions.iter().zip(setup.velocities.iter_mut()) {
+            *v = [v0, -(p[0] - 0.8) * 2.0, 0.0];
+        }
+        let mut s = CpuSolver::new(cfg, setup).unwrap_or_else(|e| panic!("{e}"));
+        for _ in 0..4 {
+            s.advance_frame().unwrap_or_else(|e| panic!("{e}"));
+            let full = s.energies().total();
+            assert!((s.substep_energy - full).abs() <= 1e-5 * full.abs(), "{model:?}: {} vs {full}", s.substep_energy);
+        }
+        if v0 > 1.0 {
+            assert!(s.escaped() > 0, "the fast cube should have left the domain in part");
+        }
+    }
+}
+
+/// The growth guard runs every substep: with the reference energy lowered, the bake stops after
+/// the first substep of the frame, naming it, not at the frame's end.
+#[test]
+fn energy_growth_stops_the_run_in_the_substep() {
+    let cfg = config(0.05, vec![material(ModelKind::FixedCorotated, 1e4, 0.3, 1000.0)], [0.0; 3]);
+    let mut setup = cube([0.5; 3], 6, 0.05, 0);
+    setup.velocities.iter_mut().for_each(|v| *v = [0.5, 0.0, 0.0]);
+    let mut s = CpuSolver::new(cfg, setup).unwrap_or_else(|e| panic!("{e}"));
+    assert!(s.next_substep() < 0.5 / s.config().fps as f64, "the frame must need several substeps");
+    s.energy0 *= 0.9;
+    match s.advance_frame() {
+        Err(e @ SimError::Unstable { frame: 0, substep: 0, .. }) => {
+            assert!(e.to_string().contains("total energy grew"), "{e}");
+            assert_eq!(s.substeps(), 1, "the guard must fire in the substep, not at the frame end");
+        }
+        other => panic!("expected an energy-growth error in substep 0, got {:?}", other.map(|f| f.diagnostics)),
+    }
+}

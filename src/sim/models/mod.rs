@@ -26,6 +26,9 @@ pub struct Update {
     pub tau: Matrix3<f32>,
     /// det F after plasticity.
     pub j: f32,
+    /// Elastic energy density ψ of the new F (J/m³), from the principal values the update already
+    /// has, so the per-substep energy guard costs no second SVD.
+    pub psi: f64,
 }
 
 fn from_principal(u: &Matrix3<f32>, d: &Vector3<f32>) -> Matrix3<f32> {
@@ -42,21 +45,24 @@ pub fn update(mat: &MaterialParams, f_trial: &Matrix3<f32>, plastic: &mut f32) -
             // Only volume matters; F is reset to J^{1/3} I so no shear stress ever builds up.
             let j = f_trial.determinant().max(SIGMA_MIN * SIGMA_MIN * SIGMA_MIN);
             let tau = mat.bulk * (j - 1.0) * j;
-            Update { f: Matrix3::identity() * j.cbrt(), tau: Matrix3::identity() * tau, j }
+            let psi = 0.5 * mat.bulk as f64 * (j as f64 - 1.0).powi(2);
+            Update { f: Matrix3::identity() * j.cbrt(), tau: Matrix3::identity() * tau, j, psi }
         }
         ModelKind::FixedCorotated | ModelKind::Rigid => {
             let (u, s, v) = svd3(f_trial);
             let j = s.x * s.y * s.z;
             let d = s.map(|si| 2.0 * mu * (si - 1.0) * si + lambda * (j - 1.0) * j);
             let _ = v;
-            Update { f: *f_trial, tau: from_principal(&u, &d), j }
+            let psi = principal_energy_density(mat, &s.map(|x| x as f64));
+            Update { f: *f_trial, tau: from_principal(&u, &d), j, psi }
         }
         ModelKind::NeoHookean => {
             let (u, s, _) = svd3(f_trial);
             let j = (s.x * s.y * s.z).max(SIGMA_MIN * SIGMA_MIN * SIGMA_MIN);
             let lnj = j.ln();
             let d = s.map(|si| mu * (si * si - 1.0) + lambda * lnj);
-            Update { f: *f_trial, tau: from_principal(&u, &d), j }
+            let psi = principal_energy_density(mat, &s.map(|x| x as f64));
+            Update { f: *f_trial, tau: from_principal(&u, &d), j, psi }
         }
         ModelKind::DruckerPrager => {
             let (u, s, v) = svd3(f_trial);
@@ -78,7 +84,8 @@ pub fn update(mat: &MaterialParams, f_trial: &Matrix3<f32>, plastic: &mut f32) -
             let f = u * Matrix3::from_diagonal(&sig) * v.transpose();
             let tr = eps.sum();
             let d = eps.map(|e| 2.0 * mu * e + lambda * tr);
-            Update { f, tau: from_principal(&u, &d), j: sig.x * sig.y * sig.z }
+            let psi = log_strain_energy_density(mat, &eps.map(|e| e as f64));
+            Update { f, tau: from_principal(&u, &d), j: sig.x * sig.y * sig.z, psi }
         }
         ModelKind::Nacc => {
             let (u, s, v) = svd3(f_trial);
@@ -107,45 +114,57 @@ pub fn update(mat: &MaterialParams, f_trial: &Matrix3<f32>, plastic: &mut f32) -
             let dev = eps - Vector3::repeat(tr / 3.0);
             let vol = 0.5 * mat.bulk * (j * j - 1.0);
             let d = dev.map(|e| 2.0 * mu * e + vol);
-            Update { f, tau: from_principal(&u, &d), j }
+            let psi = log_strain_energy_density(mat, &eps.map(|e| e as f64));
+            Update { f, tau: from_principal(&u, &d), j, psi }
         }
     }
 }
 
 /// Elastic energy density ψ(F) per reference volume (J/m³), matching the stresses of [`update`].
 pub fn energy_density(mat: &MaterialParams, f: &Matrix3<f32>) -> f64 {
-    let mu = mat.mu as f64;
-    let lambda = mat.lambda as f64;
-    let kappa = mat.bulk as f64;
     match mat.model {
         ModelKind::Fluid => {
             let j = f.determinant() as f64;
-            0.5 * kappa * (j - 1.0).powi(2)
+            0.5 * mat.bulk as f64 * (j - 1.0).powi(2)
         }
         _ => {
             let (_, s, _) = svd3(f);
-            let s = s.map(|x| x as f64);
-            let j = s.x * s.y * s.z;
-            match mat.model {
-                ModelKind::FixedCorotated | ModelKind::Rigid => {
-                    mu * s.map(|x| (x - 1.0).powi(2)).sum() + 0.5 * lambda * (j - 1.0).powi(2)
-                }
-                ModelKind::NeoHookean => {
-                    let lnj = j.max(1e-12).ln();
-                    0.5 * mu * (s.map(|x| x * x).sum() - 3.0) - mu * lnj + 0.5 * lambda * lnj * lnj
-                }
-                ModelKind::DruckerPrager => {
-                    let e = s.map(|x| x.max(SIGMA_MIN as f64).ln());
-                    mu * e.norm_squared() + 0.5 * lambda * e.sum().powi(2)
-                }
-                _ => {
-                    let e = s.map(|x| x.max(SIGMA_MIN as f64).ln());
-                    let tr = e.sum();
-                    let dev = e - nalgebra::Vector3::repeat(tr / 3.0);
-                    let j = tr.exp();
-                    mu * dev.norm_squared() + 0.25 * kappa * (j * j - 1.0 - 2.0 * tr)
-                }
-            }
+            principal_energy_density(mat, &s.map(|x| x as f64))
+        }
+    }
+}
+
+/// ψ from the singular values of F (every model but the fluid, whose ψ depends on J alone).
+fn principal_energy_density(mat: &MaterialParams, s: &Vector3<f64>) -> f64 {
+    let mu = mat.mu as f64;
+    let lambda = mat.lambda as f64;
+    let j = s.x * s.y * s.z;
+    match mat.model {
+        ModelKind::FixedCorotated | ModelKind::Rigid => {
+            mu * s.map(|x| (x - 1.0).powi(2)).sum() + 0.5 * lambda * (j - 1.0).powi(2)
+        }
+        ModelKind::NeoHookean => {
+            let lnj = j.max(1e-12).ln();
+            0.5 * mu * (s.map(|x| x * x).sum() - 3.0) - mu * lnj + 0.5 * lambda * lnj * lnj
+        }
+        ModelKind::Fluid => 0.5 * mat.bulk as f64 * (j - 1.0).powi(2),
+        ModelKind::DruckerPrager | ModelKind::Nacc => {
+            log_strain_energy_density(mat, &s.map(|x| x.max(SIGMA_MIN as f64).ln()))
+        }
+    }
+}
+
+/// ψ from the principal log strains (Drucker–Prager's Hencky energy, NACC's split energy).
+fn log_strain_energy_density(mat: &MaterialParams, e: &Vector3<f64>) -> f64 {
+    let mu = mat.mu as f64;
+    let tr = e.sum();
+    match mat.model {
+        ModelKind::DruckerPrager => mu * e.norm_squared() + 0.5 * mat.lambda as f64 * tr * tr,
+        _ => {
+            let dev = e - Vector3::repeat(tr / 3.0);
+            // (J² − 1 − 2 ln J)/4 with J = e^tr, via exp_m1 so small strains keep their digits.
+            let jm1 = (2.0 * tr).exp_m1();
+            mu * dev.norm_squared() + 0.25 * mat.bulk as f64 * (jm1 - 2.0 * tr)
         }
     }
 }
