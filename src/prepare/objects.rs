@@ -103,7 +103,7 @@ pub fn scene_particles(scene: &Scene, scene_path: &Path) -> Result<SceneParticle
         }
         local.material_ids.iter_mut().for_each(|m| *m = material);
         apply_segments(scene, index, object, &mut local)?;
-        let world = transform_cloud(&local, object);
+        let world = transform_cloud(&local, object, source_frame(object));
         if world.sh_degree != cloud.sh_degree {
             cloud = raise_sh_degree(&cloud, world.sh_degree.max(cloud.sh_degree));
         }
@@ -313,12 +313,28 @@ pub fn apply_segments(scene: &Scene, index: usize, object: &Object, cloud: &mut 
 
 /// The object's transform: scale, rotate (Euler X then Y then Z, degrees), translate. Scales
 /// the Gaussians and rotates their orientations with the object.
-fn transform_cloud(local: &Cloud, object: &Object) -> Cloud {
+/// The rotation from a source file's axes into the scene's Z-up frame: glTF is +Y up by its
+/// specification, so meshes turn +90° about X; splat files keep their axes (captures have no
+/// agreed up; `transform.rotate_deg` orients them).
+fn source_frame(object: &Object) -> Rotation3<f32> {
+    let is_gltf = object.source.as_deref().is_some_and(|s| {
+        let s = s.to_ascii_lowercase();
+        s.ends_with(".glb") || s.ends_with(".gltf")
+    });
+    if is_gltf {
+        Rotation3::from_axis_angle(&Vector3::x_axis(), std::f32::consts::FRAC_PI_2)
+    } else {
+        Rotation3::identity()
+    }
+}
+
+fn transform_cloud(local: &Cloud, object: &Object, source_frame: Rotation3<f32>) -> Cloud {
     let t = &object.transform;
     let [rx, ry, rz] = t.rotate_deg.map(f32::to_radians);
     let rot = Rotation3::from_axis_angle(&Vector3::z_axis(), rz)
         * Rotation3::from_axis_angle(&Vector3::y_axis(), ry)
-        * Rotation3::from_axis_angle(&Vector3::x_axis(), rx);
+        * Rotation3::from_axis_angle(&Vector3::x_axis(), rx)
+        * source_frame;
     let q = nalgebra::UnitQuaternion::from_rotation_matrix(&rot);
     let mut out = local.clone();
     for i in 0..out.len() {
@@ -394,6 +410,28 @@ E = 10000.0
 nu = 0.4
 rho = 1000.0
 "#;
+
+    #[test]
+    fn gltf_sources_turn_from_y_up_into_the_scene_z_up_frame() {
+        let tree = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/fixtures/real/gltf/low-poly-tree.glb");
+        if !tree.is_file() {
+            eprintln!("skipping: {} not found", tree.display());
+            return;
+        }
+        let text =
+            format!("{BASE}[[objects]]\nname = \"tree\"\nsource = \"{}\"\nmaterial = \"flesh\"\n", tree.display());
+        let s = scene(&text);
+        let object = &s.objects[0];
+        let local = object_cloud(Path::new("t.toml"), 0, object, 0.05).unwrap();
+        let (lo, hi) = local.bounds().unwrap();
+        let world = transform_cloud(&local, object, source_frame(object));
+        let (wlo, whi) = world.bounds().unwrap();
+        // The file's up axis (+Y) becomes the scene's +Z, and the file's +Z becomes -Y.
+        assert!((whi[2] - hi[1]).abs() < 1e-4 && (wlo[2] - lo[1]).abs() < 1e-4, "{wlo:?} {whi:?} vs {lo:?} {hi:?}");
+        assert!((wlo[1] + hi[2]).abs() < 1e-4 && (whi[1] + lo[2]).abs() < 1e-4, "{wlo:?} {whi:?} vs {lo:?} {hi:?}");
+        // A tree is taller than it is wide.
+        assert!(whi[2] - wlo[2] > whi[0] - wlo[0], "{wlo:?} {whi:?}");
+    }
 
     #[test]
     fn a_sphere_is_seeded_with_the_cell_volume_and_spins_about_its_centre() {
