@@ -1,12 +1,13 @@
 //! `splatbake bake`: plan → load → simulate → caches, with a run report, per-frame checkpoints
 //! for `--resume`, and atomic files throughout.
 //!
-//! Output folder layout: `ply/frame_NNNN.ply`, `vdb/frame_NNNN.vdb`, `bake.mcap`, `bake.usdc`,
-//! `report.json`, `report.txt`, `energy.png`, `momentum.png`, and while a bake is unfinished
+//! Output folder layout: `ply/frame_NNNN.ply`, `vdb/frame_NNNN.vdb`, `images/frame_NNNN.png|exr`
+//! (relit renders from the scene camera), `relit/frame_NNNN.ply` (relit colours in SH DC, for
+//! tools that cannot shade), `bake.mcap`, `bake.usdc`, `report.json`, `report.txt`, `energy.png`, `momentum.png`, and while a bake is unfinished
 //! `.splatbake/` (the solver checkpoint after the last complete frame and every frame's state).
 //!
 //! Resume and integrity: after frame k the bake writes frame k's state, then its PLY/VDB files,
-//! then the solver checkpoint — each atomically. A bake killed at any moment resumes from the
+//! (and its normals → relight → images) then the solver checkpoint — each atomically. A bake killed at any moment resumes from the
 //! last checkpoint and recomputes at most one frame, whose files come out bit-identical (the
 //! solver restores bit-identically). MCAP and USD are single files for the whole bake: they are
 //! written at the end from the stored per-frame states, so a resumed bake rewrites them whole.
@@ -26,6 +27,9 @@ use thiserror::Error;
 use crate::cache::{self, deform::deform_cloud, ObjectSpan};
 use crate::gaussians::Cloud;
 use crate::prepare::objects::{scene_particles, PrepareError};
+use crate::render::normals::estimate_normals_with;
+use crate::render::relight::relight_with;
+use crate::render::{images, rasterize, Camera, Lighting, RenderError, RenderOptions};
 use crate::report::progress::{Progress, ProgressMode};
 use crate::scene::{BackendKind, OutputFormat, Plan, Scene, Stage, StageDecision};
 use crate::sim::frames::{FrameDiagnostics, FrameState};
@@ -46,6 +50,8 @@ pub enum BakeError {
     Vdb(#[from] cache::vdb::VdbError),
     #[error(transparent)]
     Ply(#[from] cache::ply_seq::PlySeqError),
+    #[error(transparent)]
+    Render(#[from] RenderError),
     #[error("{path}: {source}")]
     Io {
         path: PathBuf,
@@ -104,7 +110,8 @@ pub struct Report {
     pub frames_written: (u32, u32),
     pub resumed_from_frame: Option<u32>,
     pub plan: Vec<ReportStage>,
-    /// Wall time per stage (s): load, simulate, cache.ply, cache.vdb, cache.mcap, cache.usd, report.
+    /// Wall time per stage (s): load, simulate, normals, relight, render, cache.ply, cache.relit_ply,
+    /// cache.vdb, cache.mcap, cache.usd.
     pub stage_wall_s: BTreeMap<String, f64>,
     pub total_substeps: u64,
     pub stability: Stability,
@@ -239,16 +246,14 @@ pub fn bake(scene: &Scene, scene_path: &Path, opts: &BakeOptions) -> Result<Repo
             }
         }
     }
-    for (stage, reason) in [
-        ("render_images", "rendering is not part of this build's bake"),
-        ("relight", "relighting is not part of this build's bake"),
-        ("normals", "normals are only needed for relighting"),
-    ] {
-        if plan.runs(stage) {
-            set_stage(&mut plan, stage, StageDecision::LeftOut, reason.into());
-            notes.push(format!("{stage}: {reason}"));
-        }
-    }
+    // Camera and lighting are checked before anything is simulated.
+    let camera = match (&scene.camera, plan.runs("relight") || plan.runs("render_images")) {
+        (Some(cam), true) => Some(Camera::from_scene(cam)?),
+        _ => None,
+    };
+    let lighting = if plan.runs("relight") { Lighting::from_scene(&scene) } else { None };
+    let png = plan.runs("render_images") && wants(OutputFormat::Png);
+    let exr = plan.runs("render_images") && wants(OutputFormat::Exr);
 
     let out = &opts.out_dir;
     let state_dir = out.join(STATE_DIR);
@@ -298,6 +303,9 @@ pub fn bake(scene: &Scene, scene_path: &Path, opts: &BakeOptions) -> Result<Repo
     let ply_dir = out.join("ply");
     let vdb_dir = out.join("vdb");
     let voxel = scene.output.vdb_voxel.unwrap_or(particles.dx);
+    let images_dir = out.join("images");
+    let relit_dir = out.join("relit");
+    let normal_warning = std::cell::Cell::new(None);
     let write_frame_files = |f: u32, state: &FrameState, wall: &mut BTreeMap<String, f64>| -> Result<(), BakeError> {
         if f < first {
             return Ok(());
@@ -314,6 +322,46 @@ pub fn bake(scene: &Scene, scene_path: &Path, opts: &BakeOptions) -> Result<Repo
             #[cfg(feature = "openvdb")]
             cache::vdb::points::write_frame(&out.join("vdb_points"), f, &deformed, &state.velocities, voxel)?;
             *wall.entry("cache.vdb".into()).or_default() += t.elapsed().as_secs_f64();
+        }
+        // Normals are recomputed from this frame's centres: fracture exposes new surfaces.
+        let colors = match (&lighting, &camera) {
+            (Some(lighting), Some(camera)) => {
+                let t = Instant::now();
+                let estimate = estimate_normals_with(&deformed, &lighting.normals);
+                *wall.entry("normals".into()).or_default() += t.elapsed().as_secs_f64();
+                if let (Some(w), None) = (estimate.warning, normal_warning.take()) {
+                    normal_warning.set(Some(format!("normals (frame {f}): {w}")));
+                }
+                let t = Instant::now();
+                let colors = relight_with(
+                    &deformed,
+                    &estimate.normals,
+                    &lighting.lights,
+                    lighting.ambient,
+                    camera.position,
+                    &lighting.shininess_per_material,
+                    &lighting.relight,
+                )?;
+                *wall.entry("relight".into()).or_default() += t.elapsed().as_secs_f64();
+                let t = Instant::now();
+                cache::ply_seq::write_frame(&relit_dir, f, &images::relit_cloud(&deformed, &colors)?)?;
+                *wall.entry("cache.relit_ply".into()).or_default() += t.elapsed().as_secs_f64();
+                Some(colors)
+            }
+            _ => None,
+        };
+        if let (true, Some(camera)) = (png || exr, &camera) {
+            let t = Instant::now();
+            let opts = RenderOptions { colors: colors.as_deref(), ..Default::default() };
+            let image = rasterize(&deformed, camera, &opts);
+            std::fs::create_dir_all(&images_dir).map_err(io_err(&images_dir))?;
+            if png {
+                images::write_png(&images::frame_path(&images_dir, f, "png"), &image)?;
+            }
+            if exr {
+                images::write_exr(&images::frame_path(&images_dir, f, "exr"), &image)?;
+            }
+            *wall.entry("render".into()).or_default() += t.elapsed().as_secs_f64();
         }
         Ok(())
     };
@@ -397,6 +445,7 @@ pub fn bake(scene: &Scene, scene_path: &Path, opts: &BakeOptions) -> Result<Repo
 
     // Report.
     let t = Instant::now();
+    notes.extend(normal_warning.take());
     let mut caches = Vec::new();
     let mut files = Vec::new();
     for f in first..end {
@@ -407,6 +456,15 @@ pub fn bake(scene: &Scene, scene_path: &Path, opts: &BakeOptions) -> Result<Repo
             files.push(cache::vdb::frame_path(&vdb_dir, f));
             #[cfg(feature = "openvdb")]
             files.push(cache::vdb::points::frame_path(&out.join("vdb_points"), f));
+        }
+        if lighting.is_some() {
+            files.push(cache::ply_seq::frame_path(&relit_dir, f));
+        }
+        if png {
+            files.push(images::frame_path(&images_dir, f, "png"));
+        }
+        if exr {
+            files.push(images::frame_path(&images_dir, f, "exr"));
         }
     }
     if wants(OutputFormat::Mcap) {

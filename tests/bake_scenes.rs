@@ -135,7 +135,15 @@ fn bake_fixture(name: &str) {
     let report = bake(&scene, &fixture(name), &opts).unwrap();
     assert_eq!(report.diagnostics.len(), 4);
     assert!(report.particles > 500, "{} particles", report.particles);
-    assert!(report.plan.iter().any(|s| s.name == "relight" && s.decision == "left out"));
+    // No lights in the fixtures: relighting and its normals are left out, with the reason.
+    for stage in ["relight", "normals"] {
+        let s = report.plan.iter().find(|s| s.name == stage).unwrap();
+        assert_eq!(s.decision, "left out", "{stage}");
+        assert!(s.reason.contains("no lights"), "{stage}: {}", s.reason);
+    }
+    assert!(!report.stage_wall_s.contains_key("relight") && !dir.path().join("relit").exists());
+    let text = std::fs::read_to_string(dir.path().join("report.txt")).unwrap();
+    assert!(text.contains("no lights in the scene"), "{text}");
     assert!(dir.path().join("energy.png").is_file() && dir.path().join("report.txt").is_file());
     assert!(!dir.path().join(".splatbake").exists(), "state folder left behind");
     for c in &report.caches {
@@ -184,8 +192,49 @@ fn demo_bakes_prints_where_things_went_and_its_caches_open() {
     let frames: usize =
         text.lines().find_map(|l| l.strip_prefix("CACHE_PLY ")).unwrap().split(' ').next().unwrap().parse().unwrap();
     assert!(frames >= 11, "{text}");
-    let report = std::fs::read_to_string(dir.path().join("report.txt")).unwrap();
-    assert!(report.contains("left out") && report.contains("no lights in the scene"), "{report}");
+    // The relit image sequence from the scene camera: every frame, hashed in the report.
+    assert!(stdout.contains("images/frame_NNNN.png"), "{stdout}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("report.json")).unwrap()).unwrap();
+    let frames_written = report["frames_written"][1].as_u64().unwrap() as usize;
+    let hashed = |prefix: &str| {
+        report["caches"].as_array().unwrap().iter().filter(|c| c["path"].as_str().unwrap().starts_with(prefix)).count()
+    };
+    assert_eq!(hashed("images/"), frames_written);
+    assert_eq!(hashed("relit/"), frames_written);
+    for f in 0..frames_written {
+        assert!(dir.path().join(format!("images/frame_{f:04}.png")).is_file(), "frame {f}");
+    }
+    for stage in ["normals", "relight", "render_images"] {
+        let s = report["plan"].as_array().unwrap().iter().find(|s| s["name"] == stage).unwrap();
+        assert_eq!(s["decision"], "ran", "{stage}");
+    }
+    for stage in ["normals", "relight", "render"] {
+        assert!(report["stage_wall_s"][stage].as_f64().unwrap() > 0.0, "{stage}");
+    }
+    // A frame is not blank: OpenCV opens it at the camera's size, objects cover part of it and
+    // are lit (bright pixels beside shaded ones), over the black background.
+    if let Some(cv) = common::python_with(&["cv2"]) {
+        let png = dir.path().join(format!("images/frame_{:04}.png", frames_written / 2));
+        let text = common::run_python(
+            &cv,
+            r#"
+import sys, cv2, numpy as np
+img = cv2.imread(sys.argv[1], cv2.IMREAD_COLOR)
+assert img is not None, "OpenCV could not read the PNG"
+lum = img.astype(np.float32).mean(axis=2)
+covered = (lum > 8).mean()
+print("PNG", img.shape[1], img.shape[0], f"{covered:.4f}", f"{np.percentile(lum[lum > 8], 95):.1f}", f"{lum[lum > 8].std():.1f}")
+"#,
+            &[png.to_str().unwrap()],
+        );
+        let line = text.lines().find_map(|l| l.strip_prefix("PNG ")).unwrap_or_else(|| panic!("{text}"));
+        let v: Vec<f64> = line.split(' ').map(|x| x.parse().unwrap()).collect();
+        assert_eq!((v[0], v[1]), (640.0, 360.0), "{text}");
+        assert!(v[2] > 0.03 && v[2] < 0.8, "objects cover {} of the frame", v[2]);
+        assert!(v[3] > 80.0, "brightest object pixels too dark: {text}");
+        assert!(v[4] > 5.0, "no shading variation: {text}");
+    }
 }
 
 #[test]
@@ -244,7 +293,24 @@ fn mcap_messages(path: &Path) -> Vec<(String, u64, Vec<u8>)> {
 fn resume_after_sigkill_is_bit_identical() {
     let py = client_python();
     let dir = tempfile::tempdir().unwrap();
-    let scene = tiny("jelly.toml", 8, 1.25, py.is_some());
+    let mut scene = tiny("jelly.toml", 8, 1.25, py.is_some());
+    // Relit, shadowed images and relit splats must come out bit-identical too.
+    let lit: Scene = toml::from_str(
+        r#"
+ambient = [0.1, 0.1, 0.1]
+[[lights]]
+kind = "directional"
+direction = [1.0, 0.35, -0.7]
+[camera]
+position = [0.0, -1.0, 0.4]
+look_at = [0.0, 0.0, 0.1]
+width = 160
+height = 90
+"#,
+    )
+    .unwrap();
+    (scene.lights, scene.ambient, scene.camera) = (lit.lights, lit.ambient, lit.camera);
+    scene.output.formats.extend([OutputFormat::Png, OutputFormat::Exr]);
     let scene_path = dir.path().join("jelly_tiny.toml");
     std::fs::write(&scene_path, toml::to_string(&scene).unwrap()).unwrap();
     let run = |out: &Path, resume: bool| {
@@ -291,8 +357,14 @@ fn resume_after_sigkill_is_bit_identical() {
             .map(|c| (c["path"].as_str().unwrap().to_string(), c["sha256"].as_str().unwrap().to_string()))
             .collect::<Vec<_>>()
     };
-    assert_eq!(files(&a).len(), if py.is_some() { 19 } else { 18 });
-    assert_eq!(files(&a), files(&b), "PLY/VDB/USD hashes differ after resume");
+    // Per frame (0..=8): PLY, VDB, relit PLY, PNG, EXR, and with `--features openvdb` the VDB
+    // point grid; once per bake: USD (when usd-core is there). MCAP is compared message by message.
+    let per_frame = 5 + usize::from(cfg!(feature = "openvdb"));
+    assert_eq!(files(&a).len(), 9 * per_frame + usize::from(py.is_some()), "{:?}", files(&a));
+    for prefix in ["images/frame_0008.png", "images/frame_0008.exr", "relit/frame_0008.ply"] {
+        assert!(files(&a).iter().any(|(p, _)| p == prefix), "{prefix} not hashed");
+    }
+    assert_eq!(files(&a), files(&b), "PLY/VDB/USD/image hashes differ after resume");
     assert_eq!(mcap_messages(&whole.join("bake.mcap")), mcap_messages(&killed.join("bake.mcap")));
     // The resumed files are also not left half-written: no temporaries remain.
     for entry in walk(&killed) {

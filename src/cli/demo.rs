@@ -50,6 +50,12 @@ pub fn run(args: Args, progress: ProgressMode) -> Result<()> {
     if has("ply/") {
         println!("  PLY frames  {o}/ply/frame_NNNN.ply — Blender: File > Import > Stanford PLY (or the splatbake add-on's cache import)");
     }
+    if has("images/") {
+        println!("  images      {o}/images/frame_NNNN.png — relit sRGB frames from the scene camera; any viewer or compositor");
+    }
+    if has("relit/") {
+        println!("  relit PLY   {o}/relit/frame_NNNN.ply — relit colours baked into SH DC, for splat viewers that cannot shade");
+    }
     if has("vdb/") {
         println!("  VDB volume  {o}/vdb/frame_NNNN.vdb — Blender: Add > Volume > Import OpenVDB, select all frames (a sequence)");
     }

@@ -46,15 +46,18 @@ pub fn write_png(path: &Path, image: &Image) -> Result<(), RenderError> {
     .map_err(|e| with_path(e, path))
 }
 
-/// Linear RGBA f32 EXR (alpha = coverage).
+/// Linear RGBA f32 EXR (alpha = coverage). Blocks are written in increasing order: exr's
+/// default (`LineOrder::Unspecified`) writes them as its threads finish, so the same image could
+/// give different bytes, and `bake --resume` promises bit-identical files.
 pub fn write_exr(path: &Path, image: &Image) -> Result<(), RenderError> {
-    use exr::prelude::{Image as ExrImage, SpecificChannels, Vec2, WritableImage};
+    use exr::prelude::{Encoding, Image as ExrImage, LineOrder, SpecificChannels, Vec2, WritableImage};
     let w = image.width as usize;
     let channels = SpecificChannels::rgba(|Vec2(x, y): Vec2<usize>| {
         let p = image.pixels[y * w + x];
         (p[0], p[1], p[2], p[3])
     });
-    let exr_image = ExrImage::from_channels((w, image.height as usize), channels);
+    let encoding = Encoding { line_order: LineOrder::Increasing, ..Encoding::FAST_LOSSLESS };
+    let exr_image = ExrImage::from_encoded_channels((w, image.height as usize), encoding, channels);
     write_atomically(path, |w| encode(path, w, |w| exr_image.write().to_buffered(w).map_err(|e| e.to_string())))
         .map_err(|e| with_path(e, path))
 }

@@ -117,9 +117,9 @@ pub fn write_report(out: &Path, report: &Report, total_s: f64) -> Result<(), Bak
     }
     t.push_str("\nwall time (s):\n");
     for (k, v) in &report.stage_wall_s {
-        t.push_str(&format!("  {k:<12} {v:.3}\n"));
+        t.push_str(&format!("  {k:<16} {v:.3}\n"));
     }
-    t.push_str(&format!("  {:<12} {total_s:.3}\n", "total"));
+    t.push_str(&format!("  {:<16} {total_s:.3}\n", "total"));
     let s = &report.stability;
     t.push_str(&format!(
         "\nstability: det F in [{:.4}, {:.4}], max speed {:.3} m/s, energy drift {:+.2}%\n",
@@ -133,16 +133,19 @@ pub fn write_report(out: &Path, report: &Report, total_s: f64) -> Result<(), Bak
         energy_range.0, energy_range.1, momentum_range.0, momentum_range.1
     ));
     t.push_str(&format!("\ncaches ({} files, SHA-256 in report.json):\n", report.caches.len()));
-    for c in report.caches.iter().filter(|c| !c.path.starts_with("ply/") && !c.path.starts_with("vdb/")) {
-        t.push_str(&format!("  {}  {} bytes  {}\n", c.path, c.bytes, &c.sha256[..16]));
+    // Per-frame sequences (`ply/`, `vdb/`, `images/`, `relit/`, ...) as one line a folder and extension.
+    let mut sequences: std::collections::BTreeMap<String, usize> = Default::default();
+    for c in &report.caches {
+        match c.path.split_once('/') {
+            Some((dir, name)) => {
+                let ext = name.rsplit_once('.').map(|(_, e)| e).unwrap_or("");
+                *sequences.entry(format!("{dir}/frame_NNNN.{ext}")).or_default() += 1;
+            }
+            None => t.push_str(&format!("  {}  {} bytes  {}\n", c.path, c.bytes, &c.sha256[..16])),
+        }
     }
-    let plys = report.caches.iter().filter(|c| c.path.starts_with("ply/")).count();
-    let vdbs = report.caches.iter().filter(|c| c.path.starts_with("vdb/")).count();
-    if plys > 0 {
-        t.push_str(&format!("  ply/frame_NNNN.ply  {plys} frames\n"));
-    }
-    if vdbs > 0 {
-        t.push_str(&format!("  vdb/frame_NNNN.vdb  {vdbs} frames\n"));
+    for (pattern, frames) in sequences {
+        t.push_str(&format!("  {pattern}  {frames} frames\n"));
     }
     for n in &report.notes {
         t.push_str(&format!("note: {n}\n"));

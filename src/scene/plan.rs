@@ -129,33 +129,40 @@ impl Plan {
 
         let wants = |f: OutputFormat| scene.output.formats.contains(&f);
         let images = wants(OutputFormat::Png) || wants(OutputFormat::Exr);
-        let relight = !scene.lights.is_empty();
+        let camera = scene.camera.is_some();
+        // Eq. 12's specular term needs a view point, so relighting needs the scene camera too.
+        let lights = !scene.lights.is_empty();
+        let relight = lights && camera;
+        let why_not = if lights { "the scene has lights but no camera (eq. 12 needs a view point)" } else { "" };
         add(
             "normals",
             relight,
-            if relight {
-                "PCA normals every frame for relighting".into()
-            } else {
-                "no lights: normals are not needed".into()
+            match (relight, lights) {
+                (true, _) => "PCA normals every frame for relighting".into(),
+                (false, false) => "no lights: normals are not needed".into(),
+                (false, true) => format!("{why_not}: normals are not needed"),
             },
         );
         add(
             "relight",
             relight,
-            if relight {
-                format!("{} lights, Blinn-Phong (eq. 12) with shadows", scene.lights.len())
-            } else {
-                "no lights in the scene".into()
+            match (relight, lights) {
+                (true, _) => format!(
+                    "{} lights, Blinn-Phong (eq. 12) with shadows; relit splats in relit/frame_NNNN.ply",
+                    scene.lights.len()
+                ),
+                (false, false) => "no lights in the scene".into(),
+                (false, true) => why_not.into(),
             },
         );
-        let camera = scene.camera.is_some();
         add(
             "render_images",
             images && camera,
             match (images, camera) {
                 (false, _) => "no png/exr output requested".into(),
                 (true, false) => "png/exr requested but the scene has no camera".into(),
-                (true, true) => "image sequence from the scene camera".into(),
+                (true, true) if relight => "relit image sequence from the scene camera in images/".into(),
+                (true, true) => "image sequence from the scene camera in images/ (unlit: SH colours)".into(),
             },
         );
         for (name, format, what) in [
@@ -223,5 +230,36 @@ material = "jelly"
         assert!(!plan.runs("cache.vdb"));
         assert!(plan.runs("cache.ply"));
         assert!(plan.to_text().contains("no lights in the scene"));
+    }
+
+    #[test]
+    fn relighting_needs_lights_and_a_camera() {
+        let base = r#"
+[[materials]]
+name = "jelly"
+model = "fixed_corotated"
+E = 2000.0
+nu = 0.45
+rho = 1000.0
+[[objects]]
+name = "cube"
+shape = { kind = "box", size = [0.2, 0.2, 0.2] }
+material = "jelly"
+[[lights]]
+kind = "point"
+position = [1.0, -1.0, 2.0]
+[output]
+formats = ["ply", "png"]
+"#;
+        let no_camera = Plan::for_scene(&parse_scene(base, Path::new("s.toml")).unwrap());
+        for stage in ["normals", "relight", "render_images"] {
+            assert!(!no_camera.runs(stage), "{stage}");
+        }
+        assert!(no_camera.to_text().contains("lights but no camera"));
+        let with_camera = format!("{base}[camera]\nposition = [0.0, -2.0, 0.5]\nlook_at = [0.0, 0.0, 0.1]\n");
+        let plan = Plan::for_scene(&parse_scene(&with_camera, Path::new("s.toml")).unwrap());
+        for stage in ["normals", "relight", "render_images"] {
+            assert!(plan.runs(stage), "{stage}");
+        }
     }
 }
