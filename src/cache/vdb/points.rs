@@ -73,6 +73,23 @@ pub fn write_frame(
         let message = unsafe { std::ffi::CStr::from_ptr(err.as_ptr()) }.to_string_lossy().into_owned();
         return Err(io(std::io::Error::other(format!("OpenVDB: {message}"))));
     }
+    fix_uuid(tmp.path(), frame as u64 + 1).map_err(io)?;
     tmp.commit().map_err(io)?;
     Ok(path)
+}
+
+/// OpenVDB stamps every file with a random UUID, so the same frame would give different bytes and
+/// `bake --resume` could not be bit-identical; replace it with the deterministic one the native
+/// writer uses (OpenVDB only compares UUIDs, it never interprets them).
+fn fix_uuid(path: &Path, seed: u64) -> std::io::Result<()> {
+    use std::io::{Read, Seek, SeekFrom, Write};
+    let mut f = std::fs::OpenOptions::new().read(true).write(true).open(path)?;
+    let mut old = [0u8; 36];
+    f.seek(SeekFrom::Start(super::writer::UUID_OFFSET))?;
+    f.read_exact(&mut old)?;
+    if [8, 13, 18, 23].iter().any(|&i| old[i] != b'-') {
+        return Err(std::io::Error::other("unexpected .vdb header: no UUID where OpenVDB writes it"));
+    }
+    f.seek(SeekFrom::Start(super::writer::UUID_OFFSET))?;
+    f.write_all(super::writer::uuid(seed).as_bytes())
 }

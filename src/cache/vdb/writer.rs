@@ -263,7 +263,7 @@ fn write_grid<T: VoxelValue>(out: &mut Vec<u8>, grid: &Grid<T>) -> std::io::Resu
 
 /// A deterministic UUID-shaped string (OpenVDB only compares it; bit-identical re-bakes need it
 /// fixed), derived from `seed`.
-fn uuid(seed: u64) -> String {
+pub(crate) fn uuid(seed: u64) -> String {
     let a = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15);
     let b = a.rotate_left(29) ^ 0xD1B5_4A32_D192_ED03;
     format!(
@@ -276,6 +276,10 @@ fn uuid(seed: u64) -> String {
     )
 }
 
+/// Where the 36-character UUID sits in a `.vdb` header: after the magic (8 bytes), the file
+/// version, the library major/minor (4 bytes each) and the has-offsets flag (1 byte).
+pub(crate) const UUID_OFFSET: u64 = 21;
+
 /// One float grid and one vec3s grid (either may be empty) as a complete `.vdb` file.
 pub fn vdb_bytes(floats: &[&Grid<f32>], vectors: &[&Grid<[f32; 3]>], seed: u64) -> std::io::Result<Vec<u8>> {
     let mut out = Vec::new();
@@ -284,6 +288,7 @@ pub fn vdb_bytes(floats: &[&Grid<f32>], vectors: &[&Grid<[f32; 3]>], seed: u64) 
     put_u32(&mut out, 10);
     put_u32(&mut out, 0);
     out.push(1); // has grid offsets
+    debug_assert_eq!(out.len() as u64, UUID_OFFSET);
     out.extend_from_slice(uuid(seed).as_bytes());
     put_u32(&mut out, 0); // file metadata: none
     put_u32(&mut out, (floats.len() + vectors.len()) as u32);
