@@ -51,5 +51,5 @@ say "cargo clippy (default features and --features openvdb)"
 cargo clippy --all-targets -- -D warnings
 cargo clippy --all-targets --features openvdb -- -D warnings
 say "cargo test --features openvdb"
-cargo test --features openvdb -- --test-threads=2
+cargo test --features openvdb --no-fail-fast -- --test-threads=2
 say "all tests passed"

@@ -371,3 +371,48 @@ fn bake_with_gpu_backend_matches_cpu_bake() {
     }
     assert!(g[last]["kinetic_energy"].as_f64().unwrap_or(0.0) > 0.0, "nothing moved");
 }
+
+/// `study SCENE --backend gpu` runs the ladder on the GPU and lands on the CPU study's numbers.
+#[test]
+fn scene_study_on_the_gpu_matches_the_cpu_study() {
+    if context().is_none() {
+        return;
+    }
+    let dir = tempfile::tempdir().expect("tempdir");
+    let scene = dir.path().join("tiny.toml");
+    std::fs::write(
+        &scene,
+        "[simulation]\ndx = 0.04\nfps = 50.0\nframes = 2\n\n[[materials]]\nname = \"jelly\"\n\
+         model = \"fixed_corotated\"\nE = 20000.0\nnu = 0.3\nrho = 1000.0\n\n[[objects]]\nname = \"cube\"\n\
+         shape = { kind = \"box\", size = [0.24, 0.24, 0.24] }\nmaterial = \"jelly\"\n\
+         transform = { translate = [0.0, 0.0, 0.2] }\nvelocity = [0.5, 0.0, -1.5]\n\n\
+         [[colliders]]\nkind = \"ground\"\nmode = \"sticky\"\n",
+    )
+    .expect("write scene");
+    let mut studies = Vec::new();
+    for backend in ["gpu", "cpu"] {
+        let out = common::splatbake()
+            .args(["study", "--json", "--levels", "3", "--backend", backend, "--plot"])
+            .arg(dir.path().join(format!("{backend}.svg")))
+            .arg(&scene)
+            .output()
+            .expect("run splatbake study");
+        assert!(out.status.success(), "{backend} study failed: {}", String::from_utf8_lossy(&out.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("study json");
+        assert!(v["description"].as_str().unwrap_or_default().contains(&format!("on the {backend} backend")), "{v}");
+        studies.push(v);
+    }
+    let (g, c) = (&studies[0]["rows"], &studies[1]["rows"]);
+    for level in 0..3 {
+        assert_eq!(g[level]["substeps"], c[level]["substeps"], "level {level}: same substep plan");
+        let (a, b) = (g[level]["error"].as_f64().unwrap_or(f64::NAN), c[level]["error"].as_f64().unwrap_or(f64::NAN));
+        // Relative displacement errors of order 0.1–1; the backends agree to ~1e-6 per substep.
+        assert!((a - b).abs() <= 1e-3, "level {level}: gpu error {a} vs cpu {b}");
+    }
+    let builtin = common::splatbake()
+        .args(["study", "--builtin", "free_fall", "--backend", "gpu"])
+        .output()
+        .expect("run splatbake study");
+    assert!(!builtin.status.success(), "built-ins are CPU-only and must say so");
+    assert!(String::from_utf8_lossy(&builtin.stderr).contains("CPU reference backend"));
+}

@@ -62,7 +62,12 @@ def _pick(groups, preferred):
 
 
 def ply_frames(directory):
-    picked = _pick(_sequences(directory, ".ply"), "frame_")
+    """The bake's splat frames: `ply/` (the simulated splats) before `relit/` (colours baked in)."""
+    groups = _sequences(directory, ".ply")
+    for key in sorted(groups):
+        if os.path.basename(key[0]) == "ply":
+            return groups[key]
+    picked = _pick(groups, "frame_")
     return picked[1] if picked else []
 
 
@@ -170,6 +175,10 @@ def import_vdb_sequences(context, directory, coll):
     objs = []
     start = context.scene.frame_start
     for (folder, prefix), files in sorted(_sequences(directory, ".vdb").items()):
+        if os.path.basename(folder) == "vdb_points":
+            # PointDataGrids (written with --features openvdb) are for Houdini: Blender's volume
+            # object renders only the density/velocity grids in vdb/.
+            continue
         vol = bpy.data.volumes.new(f"{prefix.rstrip('_') or 'volume'}")
         vol.filepath = files[0][1]
         if len(files) > 1:

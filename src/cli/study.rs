@@ -4,14 +4,15 @@ use anyhow::{bail, Result};
 
 use splatbake::report::progress::ProgressMode;
 use splatbake::report::{scene_study, study};
-use splatbake::scene::load_scene;
+use splatbake::scene::{load_scene, BackendKind};
 
 /// Error against run time over a ladder of resolutions: built-in problems with analytic answers,
 /// or a user scene with its finest run (the scene's own dx) as the reference.
 #[derive(clap::Args)]
 #[command(after_help = "Examples:\n  splatbake study --list\n  splatbake study --builtin bar_frequency\n  \
                   splatbake study --builtin free_fall --json --plot free_fall.svg\n  \
-                  splatbake study fixtures/jelly.toml --frames 5 --levels 4")]
+                  splatbake study fixtures/jelly.toml --frames 5 --levels 4\n  \
+                  splatbake study fixtures/jelly.toml --frames 3 --backend gpu")]
 pub struct Args {
     /// A scene to study: runs it at coarser dx (factor √2 per level) up to its own dx, the reference.
     pub scene: Option<PathBuf>,
@@ -30,10 +31,20 @@ pub struct Args {
     /// Print JSON (`rows` with dx, dt, wall_s, error; `observed_order`).
     #[arg(long)]
     pub json: bool,
+    /// Backend for a scene study (default: the scene's `simulation.backend`); built-in problems
+    /// always run on the CPU reference backend.
+    #[arg(long, value_enum)]
+    pub backend: Option<StudyBackend>,
     /// Where to write the error-vs-run-time plot (SVG); default `study_<name>.svg`
     /// (`study_<scene stem>.svg` for a scene).
     #[arg(long)]
     pub plot: Option<PathBuf>,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+pub enum StudyBackend {
+    Cpu,
+    Gpu,
 }
 
 pub fn run(args: Args, _progress: ProgressMode) -> Result<()> {
@@ -46,11 +57,21 @@ pub fn run(args: Args, _progress: ProgressMode) -> Result<()> {
     let (s, name) = match (&args.scene, &args.builtin) {
         (Some(_), Some(_)) => bail!("give either a scene or --builtin NAME, not both"),
         (Some(path), None) => {
-            let scene = load_scene(path)?;
+            let mut scene = load_scene(path)?;
+            match args.backend {
+                Some(StudyBackend::Cpu) => scene.simulation.backend = BackendKind::Cpu,
+                Some(StudyBackend::Gpu) => scene.simulation.backend = BackendKind::Gpu,
+                None => {}
+            }
             let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "scene".into());
             (scene_study::run_scene(&scene, path, args.levels, args.frames)?, stem)
         }
-        (None, Some(name)) => (study::run_builtin(name)?, name.clone()),
+        (None, Some(name)) => {
+            if let Some(StudyBackend::Gpu) = args.backend {
+                bail!("built-in problems run on the CPU reference backend; study a scene file with --backend gpu");
+            }
+            (study::run_builtin(name)?, name.clone())
+        }
         (None, None) => bail!("give --list, --builtin NAME or a SCENE.toml"),
     };
     let plot = args.plot.unwrap_or_else(|| PathBuf::from(format!("study_{name}.svg")));

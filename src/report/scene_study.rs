@@ -25,7 +25,6 @@ use thiserror::Error;
 use crate::prepare::objects::{scene_dx, scene_particles};
 use crate::prepare::PrepareError;
 use crate::scene::Scene;
-use crate::sim::cpu::CpuSolver;
 use crate::sim::{Backend, SimConfig, SimError};
 
 use super::study::{observed_order, Row, Study};
@@ -107,10 +106,17 @@ pub fn run_scene(
     Ok(Study {
         name,
         description: format!(
-            "user scene, {} frames, {} levels from dx {:.4e} to {:.4e}; error = RMS difference of the final \
+            "user scene on the {} backend, {} frames, {} levels from dx {:.4e} to {:.4e}; error = RMS difference of the final \
              displacement field at the reference's material points, relative to its RMS (com_error: the \
              objects' centre-of-mass trajectories)",
-            scene.simulation.frames, levels, rows[0].dx, finest
+            match scene.simulation.backend {
+                crate::scene::BackendKind::Cpu => "cpu",
+                crate::scene::BackendKind::Gpu => "gpu",
+            },
+            scene.simulation.frames,
+            levels,
+            rows[0].dx,
+            finest
         ),
         reference: "finest run".into(),
         rows,
@@ -136,12 +142,15 @@ fn run_level(scene: &Scene, scene_path: &Path, dx: f32) -> Result<Run, SceneStud
         .collect();
     let n = p.setup.len();
     let start = Instant::now();
-    let mut solver = CpuSolver::new(config, p.setup).map_err(sim)?;
+    // The scene's backend (`--backend` overrides it): a study can measure the GPU backend too.
+    let mut solver = crate::sim::new_backend(scene.simulation.backend, config, p.setup).map_err(sim)?;
+    let mut substeps = 0u64;
     let mut dt = 0.0f64;
     let mut com = Vec::new();
     let mut last = Vec::new();
     for _ in 0..scene.simulation.frames {
         let f = solver.advance_frame().map_err(sim)?;
+        substeps += f.diagnostics.substeps as u64;
         dt = dt.max(f.diagnostics.dt);
         com.push(
             p.objects.iter().map(|o| centre_of_mass(&f.positions[o.range.clone()], &masses[o.range.clone()])).collect(),
@@ -158,7 +167,7 @@ fn run_level(scene: &Scene, scene_path: &Path, dx: f32) -> Result<Run, SceneStud
             last: last[o.range.clone()].to_vec(),
         })
         .collect();
-    let row = Row { dx: dx as f64, dt, substeps: solver.substeps(), particles: n, wall_s, error: 0.0, com_error: None };
+    let row = Row { dx: dx as f64, dt, substeps, particles: n, wall_s, error: 0.0, com_error: None };
     Ok(Run { row, objects, com })
 }
 
