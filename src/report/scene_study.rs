@@ -25,7 +25,7 @@ use thiserror::Error;
 use crate::prepare::objects::{scene_dx, scene_particles};
 use crate::prepare::PrepareError;
 use crate::scene::Scene;
-use crate::sim::{Backend, SimConfig, SimError};
+use crate::sim::{SimConfig, SimError};
 
 use super::study::{observed_order, Row, Study};
 
