@@ -54,6 +54,13 @@ pub struct PrepareArgs {
     /// Boundary density threshold τ_d for capture fills (default 0.3).
     #[arg(long)]
     pub tau_d: Option<f32>,
+    /// Opacity-refinement steps after a capture fill (paper §3.1.1; 0 turns it off). Stops
+    /// earlier once the render loss stops falling.
+    #[arg(long, default_value_t = 30)]
+    pub refine_steps: usize,
+    /// ε_α: new capture-fill Gaussians whose refined opacity is below this are pruned.
+    #[arg(long, default_value_t = 0.01)]
+    pub prune_alpha: f32,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Texture slices per axis (the paper uses 40).
@@ -83,6 +90,8 @@ impl PrepareArgs {
             seed: self.seed,
             segment,
             tau_d: self.tau_d,
+            refine_steps: Some(self.refine_steps),
+            prune_alpha: Some(self.prune_alpha),
             slices: self.slices,
             texture_iterations: self.texture_iterations,
             verbose,

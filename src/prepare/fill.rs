@@ -342,7 +342,7 @@ pub fn splat_interior(cloud: &Cloud, opts: &SplatFillOptions) -> Result<SplatFil
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::prepare::mesh::sample::frame_quaternion;
     use crate::prepare::mesh::winding::tests::icosphere;
@@ -415,7 +415,7 @@ mod tests {
     }
 
     /// Flat surface Gaussians on a sphere of radius `r` (a synthetic capture).
-    fn sphere_capture(r: f32, spacing: f32) -> Cloud {
+    pub(crate) fn sphere_capture(r: f32, spacing: f32) -> Cloud {
         let n = (4.0 * std::f32::consts::PI * r * r / (spacing * spacing)) as usize;
         let mut cloud = Cloud::with_capacity(n, 0);
         for i in 0..n {

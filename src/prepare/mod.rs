@@ -8,6 +8,7 @@ pub mod fill;
 pub mod mesh;
 pub mod objects;
 pub mod pipeline;
+pub mod refine;
 pub mod segment;
 pub mod texture;
 

@@ -7,6 +7,7 @@ use std::time::Instant;
 use super::fill::{append_interior, mesh_interior_points, splat_interior, NearestSurface, SplatFillOptions};
 use super::mesh::sample::{sample_surface, SurfaceOptions};
 use super::mesh::{load_gltf, Mesh};
+use super::refine::{refine_interior_opacity, RefineOptions};
 use super::segment::{segment, GltfLabels, SegmentFile};
 use super::texture::{inpainter_from_method, texture_interior, TextureOptions};
 use super::AssetError;
@@ -27,6 +28,10 @@ pub struct PrepareOptions {
     pub segment: Option<SegmentFile>,
     /// Density threshold τ_d for capture fills.
     pub tau_d: Option<f32>,
+    /// Opacity-refinement steps for capture fills (`None`: [`RefineOptions::default`], 30).
+    pub refine_steps: Option<usize>,
+    /// ε_α: new capture-fill Gaussians below this opacity are pruned (`None`: 0.01).
+    pub prune_alpha: Option<f32>,
     /// Texture slices per axis (0: the default 40) and refinement iterations at most.
     pub slices: usize,
     pub texture_iterations: usize,
@@ -44,6 +49,10 @@ pub struct PrepareReport {
     pub fill_s: f64,
     pub texture_s: f64,
     pub texture_losses: Vec<f32>,
+    /// Capture fills: render loss before and after each opacity-refinement step.
+    pub refine_losses: Vec<f32>,
+    /// Capture fills: new Gaussians pruned below ε_α.
+    pub pruned: usize,
 }
 
 pub fn is_mesh(path: &Path) -> bool {
@@ -84,9 +93,11 @@ pub fn prepare_file(path: &Path, opts: &PrepareOptions) -> Result<(Cloud, Prepar
         let t = Instant::now();
         let (lo, hi) = cloud.bounds().ok_or_else(|| AssetError::invalid(path.display().to_string(), "no Gaussians"))?;
         let h = opts.dx.unwrap_or(longest_extent(lo, hi) / 48.0);
+        let mut original = None;
         let points = match &mesh {
             Some(mesh) => mesh_points(mesh, h)?,
             None => {
+                original = Some(cloud.clone());
                 let mut fo = SplatFillOptions::with_cell(h);
                 if let Some(tau) = opts.tau_d {
                     fo.tau_d = tau;
@@ -105,6 +116,19 @@ pub fn prepare_file(path: &Path, opts: &PrepareOptions) -> Result<(Cloud, Prepar
             }
         }
         append_interior(&mut cloud, &points, h);
+        // Captures: the new Gaussians must not change how the capture looks (§3.1.1).
+        if let Some(original) = &original {
+            let defaults = RefineOptions::default();
+            let refine = RefineOptions {
+                steps: opts.refine_steps.unwrap_or(defaults.steps),
+                prune_alpha: opts.prune_alpha.unwrap_or(defaults.prune_alpha),
+                verbose: opts.verbose,
+                ..defaults
+            };
+            let rr = refine_interior_opacity(original, &mut cloud, first, &refine)?;
+            report.refine_losses = rr.losses;
+            report.pruned = rr.pruned;
+        }
         report.interior = cloud.len() - first;
         report.fill_s = t.elapsed().as_secs_f64();
     }

@@ -1,0 +1,332 @@
+//! Opacity-only refinement of a capture fill (paper §3.1.1): the new interior Gaussians must not
+//! change how the capture looks. The original capture is rendered from views on a sphere around
+//! it, the filled cloud from the same views, and only the logit opacities of the new Gaussians
+//! are fitted (Adam) to the L2 image difference; the captured Gaussians stay fixed. New Gaussians
+//! that end below ε_α are pruned. Hidden interior Gaussians get no gradient (the front-to-back
+//! compositing never reaches them), so the interior stays filled.
+
+use super::AssetError;
+use crate::gaussians::Cloud;
+use crate::render::{rasterize, rasterize_backward, Camera, Image, RenderOptions};
+
+/// Parameters of the refinement.
+#[derive(Debug, Clone, Copy)]
+pub struct RefineOptions {
+    /// Gradient steps at most (0: no refinement, pruning only).
+    pub steps: usize,
+    /// New Gaussians with opacity below this are removed (ε_α).
+    pub prune_alpha: f32,
+    /// Orthographic views on a Fibonacci sphere around the capture.
+    pub views: usize,
+    /// Square render size in pixels.
+    pub resolution: u32,
+    /// Adam step size on logit opacity (each step moves a logit by about this much).
+    pub learning_rate: f32,
+    /// Stop once a step lowers the loss by less than this fraction.
+    pub tolerance: f32,
+    /// Print the loss per step.
+    pub verbose: bool,
+}
+
+/// Defaults: 30 steps, ε_α = 0.01, 8 views of 128², Adam step 0.5, 10⁻³ relative tolerance.
+impl Default for RefineOptions {
+    fn default() -> Self {
+        Self {
+            steps: 30,
+            prune_alpha: 0.01,
+            views: 8,
+            resolution: 128,
+            learning_rate: 0.5,
+            tolerance: 1e-3,
+            verbose: false,
+        }
+    }
+}
+
+/// What the refinement did.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct RefineReport {
+    /// Render loss before the first step and after each step.
+    pub losses: Vec<f32>,
+    /// The loss of the kept opacities (the lowest seen, so never above `losses[0]`).
+    pub final_loss: f32,
+    pub pruned: usize,
+}
+
+/// Logit opacities are kept inside this band so that σ'(x) never vanishes entirely.
+const LOGIT_LIMIT: f32 = 6.0;
+/// Convergence needs this many steps in a row that improve the loss by less than the tolerance
+/// (a saturated sigmoid makes the first steps small).
+const PATIENCE: usize = 3;
+
+/// Refines the opacities of Gaussians `first_new..` of `cloud` against `original` (the capture
+/// before filling: `cloud[..first_new]` must be the same Gaussians), then prunes the new ones
+/// below `opts.prune_alpha`.
+pub fn refine_interior_opacity(
+    original: &Cloud,
+    cloud: &mut Cloud,
+    first_new: usize,
+    opts: &RefineOptions,
+) -> Result<RefineReport, AssetError> {
+    let mut report = RefineReport::default();
+    if !(0.0..1.0).contains(&opts.prune_alpha) {
+        return Err(AssetError::invalid("--prune-alpha", format!("{} is not in [0, 1)", opts.prune_alpha)));
+    }
+    if first_new > cloud.len() || original.len() != first_new {
+        return Err(AssetError::invalid(
+            "opacity refinement",
+            format!("{} original Gaussians but the new ones start at {first_new}", original.len()),
+        ));
+    }
+    if first_new < cloud.len() && opts.steps > 0 {
+        let cameras = views_around(original, opts.views.max(1), opts.resolution.max(16))?;
+        fit_opacities(original, cloud, first_new, &cameras, opts, &mut report)?;
+    }
+    report.pruned = prune_new(cloud, first_new, opts.prune_alpha);
+    Ok(report)
+}
+
+/// Orthographic cameras on a Fibonacci sphere, each framing the capture's bounding sphere.
+pub fn views_around(cloud: &Cloud, views: usize, resolution: u32) -> Result<Vec<Camera>, AssetError> {
+    let (lo, hi) = cloud.bounds().ok_or_else(|| AssetError::invalid("opacity refinement", "the capture is empty"))?;
+    let centre: [f32; 3] = std::array::from_fn(|k| 0.5 * (lo[k] + hi[k]));
+    let radius = 0.5 * (0..3).map(|k| (hi[k] - lo[k]).powi(2)).sum::<f32>().sqrt();
+    let radius = if radius > 0.0 { radius } else { 1.0 };
+    let golden = std::f32::consts::PI * (3.0 - 5f32.sqrt());
+    (0..views)
+        .map(|i| {
+            let z = 1.0 - (2.0 * i as f32 + 1.0) / views as f32;
+            let rho = (1.0 - z * z).max(0.0).sqrt();
+            let phi = i as f32 * golden;
+            let dir = [rho * phi.cos(), rho * phi.sin(), z];
+            let position: [f32; 3] = std::array::from_fn(|k| centre[k] + 3.0 * radius * dir[k]);
+            let up = if dir[2].abs() < 0.9 { [0.0, 0.0, 1.0] } else { [0.0, 1.0, 0.0] };
+            Camera::orthographic(position, centre, up, 2.2 * radius, resolution, resolution)
+                .map_err(|e| AssetError::invalid("opacity refinement", e.to_string()))
+        })
+        .collect()
+}
+
+fn sigmoid(x: f32) -> f32 {
+    1.0 / (1.0 + (-x).exp())
+}
+
+fn logit(a: f32) -> f32 {
+    let a = a.clamp(sigmoid(-LOGIT_LIMIT), sigmoid(LOGIT_LIMIT));
+    (a / (1.0 - a)).ln()
+}
+
+/// Mean squared RGBA difference over all pixels of all views, and its gradient per pixel.
+fn loss_and_gradient(renders: &[Image], targets: &[Image]) -> (f32, Vec<Vec<[f32; 4]>>) {
+    let pixels: usize = targets.iter().map(|t| t.pixels.len()).sum();
+    let scale = 1.0 / pixels.max(1) as f32;
+    let mut loss = 0.0f64;
+    let grads = renders
+        .iter()
+        .zip(targets)
+        .map(|(r, t)| {
+            r.pixels
+                .iter()
+                .zip(&t.pixels)
+                .map(|(a, b)| {
+                    std::array::from_fn(|c| {
+                        let d = a[c] - b[c];
+                        loss += (d * d * scale) as f64;
+                        2.0 * d * scale
+                    })
+                })
+                .collect()
+        })
+        .collect();
+    (loss as f32, grads)
+}
+
+fn fit_opacities(
+    original: &Cloud,
+    cloud: &mut Cloud,
+    first_new: usize,
+    cameras: &[Camera],
+    opts: &RefineOptions,
+    report: &mut RefineReport,
+) -> Result<(), AssetError> {
+    let render_opts = RenderOptions::default();
+    let targets: Vec<Image> = cameras.iter().map(|c| rasterize(original, c, &render_opts)).collect();
+    let n_new = cloud.len() - first_new;
+    let mut logits: Vec<f32> = cloud.opacities[first_new..].iter().map(|&a| logit(a)).collect();
+    let mut m = vec![0.0f32; n_new];
+    let mut v = vec![0.0f32; n_new];
+    let (beta1, beta2, eps) = (0.9f32, 0.999f32, 1e-8f32);
+    let mut best = (f32::INFINITY, cloud.opacities[first_new..].to_vec());
+    let mut small_steps = 0;
+    for step in 0..=opts.steps {
+        let renders: Vec<Image> = cameras.iter().map(|c| rasterize(cloud, c, &render_opts)).collect();
+        let (loss, grads) = loss_and_gradient(&renders, &targets);
+        if opts.verbose {
+            eprintln!("opacity refinement step {step}: loss {loss:.6e}");
+        }
+        report.losses.push(loss);
+        let previous = best.0;
+        if loss < best.0 {
+            best = (loss, cloud.opacities[first_new..].to_vec());
+        }
+        if step > 0 && previous.is_finite() && (previous - loss) <= opts.tolerance * previous {
+            small_steps += 1;
+        } else {
+            small_steps = 0;
+        }
+        let converged = small_steps >= PATIENCE;
+        if step == opts.steps || loss <= f32::EPSILON || converged {
+            break;
+        }
+        let mut d_logit = vec![0.0f32; n_new];
+        for (camera, grad) in cameras.iter().zip(&grads) {
+            let (d_opacity, _) = rasterize_backward(cloud, camera, &render_opts, grad)
+                .map_err(|e| AssetError::invalid("opacity refinement", e.to_string()))?;
+            for (d, (&g, x)) in d_logit.iter_mut().zip(d_opacity[first_new..].iter().zip(&logits)) {
+                // σ'(x) of the logit, not of the stored opacity (1.0 for fresh fills, σ' = 0).
+                let a = sigmoid(*x);
+                *d += g * a * (1.0 - a);
+            }
+        }
+        let t = (step + 1) as i32;
+        let (c1, c2) = (1.0 - beta1.powi(t), 1.0 - beta2.powi(t));
+        for i in 0..n_new {
+            let g = d_logit[i];
+            m[i] = beta1 * m[i] + (1.0 - beta1) * g;
+            v[i] = beta2 * v[i] + (1.0 - beta2) * g * g;
+            if g != 0.0 || m[i] != 0.0 {
+                let update = opts.learning_rate * (m[i] / c1) / ((v[i] / c2).sqrt() + eps);
+                logits[i] = (logits[i] - update).clamp(-LOGIT_LIMIT, LOGIT_LIMIT);
+                cloud.opacities[first_new + i] = sigmoid(logits[i]);
+            }
+        }
+    }
+    cloud.opacities[first_new..].copy_from_slice(&best.1);
+    report.final_loss = best.0;
+    Ok(())
+}
+
+/// Removes the Gaussians at or after `first_new` whose opacity is below `threshold`; the ones
+/// before stay untouched. Returns how many were removed.
+pub fn prune_new(cloud: &mut Cloud, first_new: usize, threshold: f32) -> usize {
+    let keep: Vec<bool> = (0..cloud.len()).map(|i| i < first_new || cloud.opacities[i] >= threshold).collect();
+    let removed = keep.iter().filter(|&&k| !k).count();
+    if removed == 0 {
+        return 0;
+    }
+    let rest = cloud.sh_rest_per_channel() * 3;
+    let mut w = first_new;
+    for r in first_new..cloud.len() {
+        if !keep[r] {
+            continue;
+        }
+        cloud.positions[w] = cloud.positions[r];
+        cloud.scales[w] = cloud.scales[r];
+        cloud.rotations[w] = cloud.rotations[r];
+        cloud.opacities[w] = cloud.opacities[r];
+        cloud.sh_dc[w] = cloud.sh_dc[r];
+        cloud.sh_rest.copy_within(r * rest..(r + 1) * rest, w * rest);
+        cloud.material_ids[w] = cloud.material_ids[r];
+        cloud.interior[w] = cloud.interior[r];
+        if let Some(n) = cloud.normals.as_mut() {
+            n[w] = n[r];
+        }
+        w += 1;
+    }
+    cloud.positions.truncate(w);
+    cloud.scales.truncate(w);
+    cloud.rotations.truncate(w);
+    cloud.opacities.truncate(w);
+    cloud.sh_dc.truncate(w);
+    cloud.sh_rest.truncate(w * rest);
+    cloud.material_ids.truncate(w);
+    cloud.interior.truncate(w);
+    if let Some(n) = cloud.normals.as_mut() {
+        n.truncate(w);
+    }
+    removed
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::prepare::fill::tests::sphere_capture;
+    use crate::prepare::fill::{append_interior, splat_interior, SplatFillOptions};
+    use crate::prepare::mesh::norm;
+
+    #[test]
+    fn refinement_lowers_the_loss_prunes_spurious_fill_and_keeps_the_interior() {
+        let (r, cell) = (0.5, 0.04);
+        let original = sphere_capture(r, 0.02);
+        let fill = splat_interior(&original, &SplatFillOptions::with_cell(cell)).unwrap();
+        let mut cloud = original.clone();
+        let first = cloud.len();
+        // The true fill plus spurious "interior" Gaussians outside the capture, which the
+        // renders of the original do not show: refinement must fade them and pruning drop them.
+        let spurious: Vec<[f32; 3]> = (0..24)
+            .map(|i| {
+                let a = i as f32 * std::f32::consts::TAU / 24.0;
+                [0.8 * a.cos(), 0.8 * a.sin(), 0.1 * (i % 3) as f32 - 0.1]
+            })
+            .collect();
+        let mut points = fill.interior.clone();
+        points.extend(&spurious);
+        append_interior(&mut cloud, &points, cell);
+        let opts = RefineOptions { verbose: true, ..RefineOptions::default() };
+        let report = refine_interior_opacity(&original, &mut cloud, first, &opts).unwrap();
+        assert!(report.losses.len() >= 2);
+        assert!(report.final_loss <= report.losses[0]);
+        assert!(report.final_loss < 0.2 * report.losses[0], "losses {:?}", report.losses);
+        // The captured Gaussians are untouched.
+        assert_eq!(cloud.positions[..first], original.positions[..]);
+        assert_eq!(cloud.opacities[..first], original.opacities[..]);
+        // Every spurious Gaussian is gone and nothing new outside the capture remains.
+        assert_eq!(report.pruned, spurious.len(), "pruned {}", report.pruned);
+        assert!(cloud.positions[first..].iter().all(|&p| norm(p) < r));
+        // Hidden interior Gaussians keep their opacity: no holes deeper than two cells.
+        let g = fill.grid;
+        let kept: std::collections::HashSet<[i64; 3]> = cloud.positions[first..]
+            .iter()
+            .zip(&cloud.opacities[first..])
+            .filter(|(_, &a)| a > 0.9)
+            .map(|(&p, _)| g.cell_of(p))
+            .collect();
+        let mut deep = 0;
+        for k in 0..g.n[2] {
+            for j in 0..g.n[1] {
+                for i in 0..g.n[0] {
+                    let c = g.center(i, j, k);
+                    if norm(c) < r - 2.0 * cell {
+                        deep += 1;
+                        assert!(kept.contains(&[i as i64, j as i64, k as i64]), "hole at {c:?}");
+                    }
+                }
+            }
+        }
+        assert!(deep > 500, "{deep} deep cells");
+    }
+
+    #[test]
+    fn pruning_removes_only_new_gaussians_below_the_threshold() {
+        let mut cloud = sphere_capture(0.5, 0.1);
+        let first = cloud.len();
+        cloud.opacities[0] = 0.001; // an original below ε_α stays
+        let points: Vec<[f32; 3]> = (0..10).map(|i| [0.02 * i as f32, 0.0, 0.0]).collect();
+        append_interior(&mut cloud, &points, 0.05);
+        let alphas = [0.5, 0.004, 0.01, 0.009, 1.0, 0.0, 0.2, 0.0099, 0.03, 0.011];
+        cloud.opacities[first..].copy_from_slice(&alphas);
+        let before = cloud.clone();
+        let removed = prune_new(&mut cloud, first, 0.01);
+        assert_eq!(removed, 4);
+        cloud.validate().unwrap();
+        assert_eq!(cloud.positions[..first], before.positions[..first]);
+        assert_eq!(cloud.opacities[0], 0.001);
+        let expect: Vec<([f32; 3], f32)> = points.iter().copied().zip(alphas).filter(|&(_, a)| a >= 0.01).collect();
+        let got: Vec<([f32; 3], f32)> =
+            cloud.positions[first..].iter().copied().zip(cloud.opacities[first..].iter().copied()).collect();
+        assert_eq!(got, expect);
+        // Bad thresholds are errors, not silent removal of everything.
+        let opts = RefineOptions { prune_alpha: f32::NAN, ..RefineOptions::default() };
+        assert!(refine_interior_opacity(&before.clone(), &mut before.clone(), before.len(), &opts).is_err());
+    }
+}
