@@ -166,3 +166,42 @@ fn a_scene_object_with_a_glb_source_is_sampled_and_filled() {
     assert_eq!(interior, 1000, "10³ interior particles of the unit box at dx 0.1");
     assert!(p.cloud.len() > interior);
 }
+
+#[test]
+fn convert_refines_and_prunes_a_capture_fill() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = fixture("splats/guitar.compressed.ply");
+    let original = read_cloud(&input).unwrap();
+    let out = dir.path().join("filled.ply");
+    let run = |prune: &str| {
+        common::splatbake()
+            .args(["--progress", "json", "convert"])
+            .arg(&input)
+            .arg("-o")
+            .arg(&out)
+            .args(["--fill", "--dx", "0.02", "--refine-steps", "3", "--prune-alpha", prune])
+            .output()
+            .unwrap()
+    };
+    let ok = run("0.999");
+    let stderr = String::from_utf8_lossy(&ok.stderr);
+    assert!(ok.status.success(), "{stderr}");
+    assert!(stderr.contains("opacity refinement step 0: loss"), "{stderr}");
+    // The progress summary (JSON lines on stdout) reports the refinement.
+    let stdout = String::from_utf8_lossy(&ok.stdout);
+    assert!(stdout.contains("opacity refinement") && stdout.contains("pruned"), "{stdout}");
+    let filled = read_cloud(&out).unwrap();
+    let n = original.len();
+    assert!(filled.len() >= n);
+    // The captured Gaussians come through unchanged; what is left of the fill is opaque enough.
+    for i in 0..n {
+        assert!((filled.opacities[i] - original.opacities[i]).abs() < 1e-4, "Gaussian {i}");
+    }
+    assert!(filled.opacities[n..].iter().all(|&a| a >= 0.999 - 1e-4));
+    // A threshold outside [0, 1) is refused by name, with no output.
+    std::fs::remove_file(&out).unwrap();
+    let bad = run("1.5");
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--prune-alpha"));
+    assert!(!out.exists());
+}

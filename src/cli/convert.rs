@@ -141,10 +141,17 @@ pub fn run(args: Args, progress: ProgressMode) -> Result<()> {
         let opts = args.prepare.options(!matches!(progress, ProgressMode::None))?;
         let stage = Progress::new(progress, "prepare", 1);
         let (cloud, report) = splatbake::prepare::pipeline::prepare_file(&args.input, &opts)?;
-        stage.finish(&format!(
-            "{} Gaussians ({} surface, {} interior)",
-            report.gaussians, report.surface, report.interior
-        ));
+        let mut summary =
+            format!("{} Gaussians ({} surface, {} interior)", report.gaussians, report.surface, report.interior);
+        let best = report.refine_losses.iter().copied().reduce(f32::min);
+        if let (Some(first), Some(last)) = (report.refine_losses.first(), best) {
+            summary += &format!(
+                "; opacity refinement {} steps, loss {first:.3e} → {last:.3e}, {} pruned",
+                report.refine_losses.len() - 1,
+                report.pruned
+            );
+        }
+        stage.finish(&summary);
         cloud
     } else {
         let read = Progress::new(progress, "read", 1);

@@ -113,6 +113,11 @@ pub fn append_interior(cloud: &mut Cloud, points: &[[f32; 3]], h: f32) -> usize 
             n.push([0.0; 3]);
         }
     }
+    // Extra per-Gaussian attributes of a capture (e.g. a trainer's own channels) have no value
+    // for Gaussians it never saw: 0 keeps every array the cloud's length.
+    for extra in &mut cloud.extras {
+        extra.values.resize(cloud.positions.len(), 0.0);
+    }
     first
 }
 

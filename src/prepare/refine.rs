@@ -188,6 +188,10 @@ fn fit_opacities(
                 *d += g * a * (1.0 - a);
             }
         }
+        // Every new Gaussian hidden (or clipped): no step can change any render.
+        if d_logit.iter().all(|&g| g == 0.0) {
+            break;
+        }
         let t = (step + 1) as i32;
         let (c1, c2) = (1.0 - beta1.powi(t), 1.0 - beta2.powi(t));
         for i in 0..n_new {
@@ -231,6 +235,11 @@ pub fn prune_new(cloud: &mut Cloud, first_new: usize, threshold: f32) -> usize {
         if let Some(n) = cloud.normals.as_mut() {
             n[w] = n[r];
         }
+        for extra in &mut cloud.extras {
+            if let Some(&v) = extra.values.get(r) {
+                extra.values[w] = v;
+            }
+        }
         w += 1;
     }
     cloud.positions.truncate(w);
@@ -243,6 +252,9 @@ pub fn prune_new(cloud: &mut Cloud, first_new: usize, threshold: f32) -> usize {
     cloud.interior.truncate(w);
     if let Some(n) = cloud.normals.as_mut() {
         n.truncate(w);
+    }
+    for extra in &mut cloud.extras {
+        extra.values.truncate(w);
     }
     removed
 }
@@ -311,6 +323,8 @@ mod tests {
         let mut cloud = sphere_capture(0.5, 0.1);
         let first = cloud.len();
         cloud.opacities[0] = 0.001; // an original below ε_α stays
+        let extra: Vec<f32> = (0..first).map(|i| i as f32).collect();
+        cloud.extras.push(crate::gaussians::ExtraAttribute { name: "f_trainer".into(), values: extra });
         let points: Vec<[f32; 3]> = (0..10).map(|i| [0.02 * i as f32, 0.0, 0.0]).collect();
         append_interior(&mut cloud, &points, 0.05);
         let alphas = [0.5, 0.004, 0.01, 0.009, 1.0, 0.0, 0.2, 0.0099, 0.03, 0.011];
@@ -325,6 +339,9 @@ mod tests {
         let got: Vec<([f32; 3], f32)> =
             cloud.positions[first..].iter().copied().zip(cloud.opacities[first..].iter().copied()).collect();
         assert_eq!(got, expect);
+        // Per-Gaussian extras stay aligned: originals keep theirs, kept new ones carry 0.
+        assert_eq!(cloud.extras[0].values[..first], before.extras[0].values[..first]);
+        assert!(cloud.extras[0].values[first..].iter().all(|&v| v == 0.0));
         // Bad thresholds are errors, not silent removal of everything.
         let opts = RefineOptions { prune_alpha: f32::NAN, ..RefineOptions::default() };
         assert!(refine_interior_opacity(&before.clone(), &mut before.clone(), before.len(), &opts).is_err());
