@@ -54,6 +54,13 @@ pub struct PrepareArgs {
     /// Boundary density threshold τ_d for capture fills (default 0.3).
     #[arg(long)]
     pub tau_d: Option<f32>,
+    /// Opacity-refinement steps after a capture fill (paper §3.1.1; 0 turns it off). Stops
+    /// earlier once the render loss stops falling.
+    #[arg(long, default_value_t = 30)]
+    pub refine_steps: usize,
+    /// ε_α: new capture-fill Gaussians whose refined opacity is below this are pruned.
+    #[arg(long, default_value_t = 0.01)]
+    pub prune_alpha: f32,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Texture slices per axis (the paper uses 40).
@@ -83,6 +90,8 @@ impl PrepareArgs {
             seed: self.seed,
             segment,
             tau_d: self.tau_d,
+            refine_steps: Some(self.refine_steps),
+            prune_alpha: Some(self.prune_alpha),
             slices: self.slices,
             texture_iterations: self.texture_iterations,
             verbose,
@@ -132,10 +141,17 @@ pub fn run(args: Args, progress: ProgressMode) -> Result<()> {
         let opts = args.prepare.options(!matches!(progress, ProgressMode::None))?;
         let stage = Progress::new(progress, "prepare", 1);
         let (cloud, report) = splatbake::prepare::pipeline::prepare_file(&args.input, &opts)?;
-        stage.finish(&format!(
-            "{} Gaussians ({} surface, {} interior)",
-            report.gaussians, report.surface, report.interior
-        ));
+        let mut summary =
+            format!("{} Gaussians ({} surface, {} interior)", report.gaussians, report.surface, report.interior);
+        let best = report.refine_losses.iter().copied().reduce(f32::min);
+        if let (Some(first), Some(last)) = (report.refine_losses.first(), best) {
+            summary += &format!(
+                "; opacity refinement {} steps, loss {first:.3e} → {last:.3e}, {} pruned",
+                report.refine_losses.len() - 1,
+                report.pruned
+            );
+        }
+        stage.finish(&summary);
         cloud
     } else {
         let read = Progress::new(progress, "read", 1);
