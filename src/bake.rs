@@ -272,6 +272,13 @@ pub fn bake(scene: &Scene, scene_path: &Path, opts: &BakeOptions) -> Result<Repo
     let mut backend = new_backend(scene.simulation.backend, config, particles.setup)?;
     *stage_wall.entry("load".into()).or_default() += t.elapsed().as_secs_f64();
 
+    // A run killed mid-write (SIGKILL) leaves its temporaries; no cache file is ever half-written
+    // under its real name, but the litter goes before this run writes anything.
+    let stale = crate::util::atomic::remove_stale_temporaries(out).map_err(io_err(out))?;
+    if stale > 0 {
+        notes.push(format!("removed {stale} temporary file(s) left by an interrupted bake"));
+    }
+
     // Resume.
     let fp = fingerprint(&scene, (first, end));
     let checkpoint_path = state_dir.join("checkpoint.bin");

@@ -57,6 +57,33 @@ pub fn write_atomically<E: From<io::Error>>(
     Ok(())
 }
 
+/// Removes the temporaries [`AtomicFile`] leaves behind when its process is killed (SIGKILL runs
+/// no destructor): files named `.{name}.{random}.tmp` anywhere below `dir`. Returns how many.
+pub fn remove_stale_temporaries(dir: &Path) -> io::Result<usize> {
+    let mut removed = 0;
+    let entries = match std::fs::read_dir(dir) {
+        Ok(e) => e,
+        Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(0),
+        Err(e) => return Err(e),
+    };
+    for entry in entries {
+        let entry = entry?;
+        let path = entry.path();
+        let kind = entry.file_type()?;
+        if kind.is_dir() {
+            removed += remove_stale_temporaries(&path)?;
+        } else if kind.is_file() {
+            let name = entry.file_name();
+            let name = name.to_string_lossy();
+            if name.starts_with('.') && name.ends_with(".tmp") {
+                std::fs::remove_file(&path)?;
+                removed += 1;
+            }
+        }
+    }
+    Ok(removed)
+}
+
 /// Writes a whole byte buffer atomically.
 pub fn write_bytes_atomically(target: impl AsRef<Path>, bytes: &[u8]) -> io::Result<()> {
     write_atomically(target, |w| w.write_all(bytes))
@@ -77,6 +104,18 @@ mod tests {
         assert!(result.is_err());
         assert!(!target.exists());
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0);
+    }
+
+    #[test]
+    fn stale_temporaries_of_a_killed_writer_are_removed() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::create_dir(dir.path().join("ply")).unwrap();
+        let stale = dir.path().join("ply/.frame_0003.ply.gZeyrG.tmp");
+        std::fs::write(&stale, b"half").unwrap();
+        std::fs::write(dir.path().join("ply/frame_0002.ply"), b"whole").unwrap();
+        assert_eq!(remove_stale_temporaries(dir.path()).unwrap(), 1);
+        assert!(!stale.exists());
+        assert!(dir.path().join("ply/frame_0002.ply").exists());
     }
 
     #[test]
