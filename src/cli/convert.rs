@@ -137,7 +137,7 @@ impl WriteArgs {
 pub fn run(args: Args, progress: ProgressMode) -> Result<()> {
     // Fail on an unknown output format before reading a large input.
     formats::Format::from_extension(&args.output)?;
-    let cloud = if args.prepare.requested() || splatbake::prepare::pipeline::is_mesh(&args.input) {
+    let cloud = if args.prepare.requested() || splatbake::formats::is_mesh_path(&args.input) {
         let opts = args.prepare.options(!matches!(progress, ProgressMode::None))?;
         let stage = Progress::new(progress, "prepare", 1);
         let (cloud, report) = splatbake::prepare::pipeline::prepare_file(&args.input, &opts)?;

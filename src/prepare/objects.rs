@@ -317,11 +317,7 @@ pub fn apply_segments(scene: &Scene, index: usize, object: &Object, cloud: &mut 
 /// specification, so meshes turn +90° about X; splat files keep their axes (captures have no
 /// agreed up; `transform.rotate_deg` orients them).
 fn source_frame(object: &Object) -> Rotation3<f32> {
-    let is_gltf = object.source.as_deref().is_some_and(|s| {
-        let s = s.to_ascii_lowercase();
-        s.ends_with(".glb") || s.ends_with(".gltf")
-    });
-    if is_gltf {
+    if object.source.as_deref().is_some_and(|s| crate::formats::is_mesh_path(Path::new(s))) {
         Rotation3::from_axis_angle(&Vector3::x_axis(), std::f32::consts::FRAC_PI_2)
     } else {
         Rotation3::identity()

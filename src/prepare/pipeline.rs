@@ -55,10 +55,6 @@ pub struct PrepareReport {
     pub pruned: usize,
 }
 
-pub fn is_mesh(path: &Path) -> bool {
-    path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).is_some_and(|e| e == "glb" || e == "gltf")
-}
-
 fn longest_extent(lo: [f32; 3], hi: [f32; 3]) -> f32 {
     (0..3).map(|k| hi[k] - lo[k]).fold(0.0f32, f32::max)
 }
@@ -70,7 +66,7 @@ pub fn prepare_file(path: &Path, opts: &PrepareOptions) -> Result<(Cloud, Prepar
     }
     let mut report = PrepareReport::default();
     let start = Instant::now();
-    let (mut cloud, mesh, mut labels) = if is_mesh(path) {
+    let (mut cloud, mesh, mut labels) = if crate::formats::is_mesh_path(path) {
         let mesh = load_gltf(path)?;
         let spacing = opts.spacing.unwrap_or_else(|| (mesh.area() as f32 / 50_000.0).sqrt());
         let (cloud, surface_labels) =

@@ -39,10 +39,7 @@ impl Plan {
             scene.objects.iter().filter(|o| pred(o)).map(|o| o.name.as_str()).collect::<Vec<_>>()
         };
         let is_mesh = |o: &super::Object| {
-            o.source.as_deref().is_some_and(|s| {
-                let s = s.to_ascii_lowercase();
-                s.ends_with(".glb") || s.ends_with(".gltf")
-            })
+            o.source.as_deref().is_some_and(|s| crate::formats::is_mesh_path(std::path::Path::new(s)))
         };
 
         let meshes = names(&is_mesh);
