@@ -73,6 +73,21 @@ impl Cloud {
         self.positions.len()
     }
 
+    /// Room for `n` more Gaussians in every array (one growth instead of many for big appends).
+    pub fn reserve(&mut self, n: usize) {
+        self.positions.reserve(n);
+        self.scales.reserve(n);
+        self.rotations.reserve(n);
+        self.opacities.reserve(n);
+        self.sh_dc.reserve(n);
+        self.sh_rest.reserve(n * self.sh_rest_per_channel() * 3);
+        if let Some(normals) = self.normals.as_mut() {
+            normals.reserve(n);
+        }
+        self.material_ids.reserve(n);
+        self.interior.reserve(n);
+    }
+
     pub fn is_empty(&self) -> bool {
         self.positions.is_empty()
     }

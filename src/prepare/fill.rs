@@ -6,6 +6,7 @@ use rayon::prelude::*;
 
 use super::mesh::winding::WindingNumber;
 use super::mesh::Mesh;
+use super::nearest::NearestSurface;
 use super::AssetError;
 use crate::gaussians::Cloud;
 
@@ -93,21 +94,21 @@ pub fn mesh_interior_points(mesh: &Mesh, h: f32) -> Result<Vec<[f32; 3]>, AssetE
 
 /// Appends interior Gaussians at `points` to `cloud`: spherical, σ = ½·h (so neighbours overlap
 /// at one σ), opaque, coloured like the nearest surface Gaussian until a texture step recolours
-/// them, flagged `interior`. Returns the index of the first new Gaussian.
-pub fn append_interior(cloud: &mut Cloud, points: &[[f32; 3]], h: f32) -> usize {
-    let first = cloud.len();
-    let nearest = NearestSurface::new(cloud);
+/// them, flagged `interior`. Returns that nearest surface Gaussian of each new one (exact within
+/// four spacings of the surface, to about √3 spacings deeper: see [`NearestSurface`]).
+pub fn append_interior(cloud: &mut Cloud, points: &[[f32; 3]], h: f32) -> Vec<Option<usize>> {
+    let nearest: Vec<Option<usize>> =
+        NearestSurface::surface_of(cloud, h).nearest_all(points).into_iter().map(|n| n.map(|n| n.index)).collect();
     let rest = cloud.sh_rest_per_channel() * 3;
-    for &p in points {
-        let dc = nearest.index_of(p).map(|i| cloud.sh_dc[i]).unwrap_or([0.0; 3]);
-        let material = nearest.index_of(p).map(|i| cloud.material_ids[i]).unwrap_or(0);
+    cloud.reserve(points.len());
+    for (&p, near) in points.iter().zip(&nearest) {
         cloud.positions.push(p);
         cloud.scales.push([0.5 * h; 3]);
         cloud.rotations.push([1.0, 0.0, 0.0, 0.0]);
         cloud.opacities.push(1.0);
-        cloud.sh_dc.push(dc);
+        cloud.sh_dc.push(near.map(|i| cloud.sh_dc[i]).unwrap_or([0.0; 3]));
         cloud.sh_rest.extend(std::iter::repeat_n(0.0, rest));
-        cloud.material_ids.push(material);
+        cloud.material_ids.push(near.map(|i| cloud.material_ids[i]).unwrap_or(0));
         cloud.interior.push(true);
         if let Some(n) = cloud.normals.as_mut() {
             n.push([0.0; 3]);
@@ -118,49 +119,7 @@ pub fn append_interior(cloud: &mut Cloud, points: &[[f32; 3]], h: f32) -> usize 
     for extra in &mut cloud.extras {
         extra.values.resize(cloud.positions.len(), 0.0);
     }
-    first
-}
-
-/// Nearest non-interior (surface) Gaussian by a k-d tree (kiddo).
-pub struct NearestSurface {
-    tree: kiddo::KdTree<f32, 3>,
-}
-
-impl NearestSurface {
-    pub fn new(cloud: &Cloud) -> Self {
-        let mut tree = kiddo::KdTree::new();
-        for (i, p) in cloud.positions.iter().enumerate() {
-            if !cloud.interior[i] && p.iter().all(|v| v.is_finite()) {
-                tree.add(p, i as u64);
-            }
-        }
-        Self { tree }
-    }
-
-    /// The same search over the interior Gaussians instead.
-    pub fn interior_of(cloud: &Cloud) -> Self {
-        let mut tree = kiddo::KdTree::new();
-        for (i, p) in cloud.positions.iter().enumerate() {
-            if cloud.interior[i] && p.iter().all(|v| v.is_finite()) {
-                tree.add(p, i as u64);
-            }
-        }
-        Self { tree }
-    }
-
-    pub fn index_of(&self, p: [f32; 3]) -> Option<usize> {
-        if self.tree.size() == 0 {
-            return None;
-        }
-        Some(self.tree.nearest_one::<kiddo::SquaredEuclidean>(&p).item as usize)
-    }
-
-    pub fn distance(&self, p: [f32; 3]) -> Option<f32> {
-        if self.tree.size() == 0 {
-            return None;
-        }
-        Some(self.tree.nearest_one::<kiddo::SquaredEuclidean>(&p).distance.sqrt())
-    }
+    nearest
 }
 
 /// Parameters of the capture fill.

@@ -6,6 +6,7 @@ pub mod batch;
 mod error;
 pub mod fill;
 pub mod mesh;
+pub mod nearest;
 pub mod objects;
 pub mod pipeline;
 pub mod refine;

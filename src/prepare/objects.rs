@@ -2,16 +2,15 @@
 //! initial motion and segment rules, and returns one Gaussian per particle (Gaussian `i` is
 //! particle `i`, objects are contiguous in scene order).
 //!
-//! Extension points for the prepare stage: [`object_cloud`] returns an object's Gaussians in
-//! its local frame (meshes and `fill` go there), [`apply_segments`] assigns materials (colour,
-//! k-means and glTF rules go there).
+//! [`object_cloud`] returns an object's Gaussians in its local frame (shapes are seeded; mesh and
+//! splat sources go through the prepare pipeline: sampling, `fill`, `texture`) and
+//! [`apply_segments`] assigns materials by every rule `convert --segment` knows.
 //!
 //! Segment rules `box` and `sphere` are in the object's local frame (before its transform), so a
 //! rule stays right when the object is moved; `depth` is in metres below the object's surface.
 
 use std::path::{Path, PathBuf};
 
-use kiddo::{KdTree, SquaredEuclidean};
 use nalgebra::{Rotation3, Vector3};
 use rand::Rng;
 use rand::SeedableRng;
@@ -19,6 +18,7 @@ use thiserror::Error;
 
 use crate::cache::ObjectSpan;
 use crate::gaussians::{sh::C0, Cloud};
+use crate::prepare::segment::GltfLabels;
 use crate::scene::{Object, Scene, SegmentRule, Shape};
 use crate::sim::frames::ParticleSetup;
 
@@ -30,10 +30,8 @@ pub enum PrepareError {
     NoGeometry { index: usize, object: String },
     #[error("objects[{index}] `{object}`: {path}: {message}")]
     Source { index: usize, object: String, path: PathBuf, message: String },
-    #[error(
-        "objects[{index}] `{object}`: segment rule `{rule}` is handled by the prepare stage, which is not built in"
-    )]
-    UnsupportedRule { index: usize, object: String, rule: &'static str },
+    #[error("objects[{index}] `{object}`: segments: {message}")]
+    Segment { index: usize, object: String, message: String },
     #[error(
         "objects[{index}] `{object}`: seeding gives no particles (shape smaller than the particle spacing {spacing} m)"
     )]
@@ -97,12 +95,12 @@ pub fn scene_particles(scene: &Scene, scene_path: &Path) -> Result<SceneParticle
     let mut objects = Vec::new();
     for (index, object) in scene.objects.iter().enumerate() {
         let material = material_index(scene, index, object, &object.material)?;
-        let mut local = object_cloud(scene_path, index, object, spacing)?;
+        let (mut local, labels) = object_cloud(scene_path, index, object, spacing)?;
         if local.is_empty() {
             return Err(PrepareError::Empty { index, object: object.name.clone(), spacing });
         }
         local.material_ids.iter_mut().for_each(|m| *m = material);
-        apply_segments(scene, index, object, &mut local)?;
+        apply_segments(scene, index, object, &mut local, labels.as_ref())?;
         let world = transform_cloud(&local, object, source_frame(object));
         if world.sh_degree != cloud.sh_degree {
             cloud = raise_sh_degree(&cloud, world.sh_degree.max(cloud.sh_degree));
@@ -159,17 +157,18 @@ pub fn shape_sdf(shape: &Shape, p: [f32; 3]) -> f32 {
     }
 }
 
-/// An object's Gaussians in its local frame (before the transform), material ids unset.
+/// An object's Gaussians in its local frame (before the transform), material ids unset, and
+/// the glTF material and node of each when the source is a glTF/GLB file.
 pub fn object_cloud(
     scene_path: &Path,
     index: usize,
     object: &Object,
     world_spacing: f32,
-) -> Result<Cloud, PrepareError> {
+) -> Result<(Cloud, Option<GltfLabels>), PrepareError> {
     if let Some(shape) = &object.shape {
         // Seed at the world spacing: divide by the object's scale in local units.
         let spacing = world_spacing / object.transform.scale.max(1e-12);
-        return seed_shape(index, object, shape, spacing);
+        return seed_shape(index, object, shape, spacing).map(|c| (c, None));
     }
     if let Some(source) = &object.source {
         let path = crate::scene::resolve_source(scene_path, source);
@@ -180,7 +179,12 @@ pub fn object_cloud(
 
 /// A mesh or splat file through the prepare pipeline: surface sampling (meshes), `fill` at the
 /// particle spacing, and the object's interior `texture`.
-fn load_source(index: usize, object: &Object, path: &Path, spacing: f32) -> Result<Cloud, PrepareError> {
+fn load_source(
+    index: usize,
+    object: &Object,
+    path: &Path,
+    spacing: f32,
+) -> Result<(Cloud, Option<GltfLabels>), PrepareError> {
     let opts = crate::prepare::pipeline::PrepareOptions {
         fill: object.fill,
         dx: Some(spacing),
@@ -189,11 +193,8 @@ fn load_source(index: usize, object: &Object, path: &Path, spacing: f32) -> Resu
         seed: object.texture.as_ref().map(|t| t.seed).unwrap_or(0),
         ..Default::default()
     };
-    crate::prepare::pipeline::prepare_file(path, &opts).map(|(cloud, _)| cloud).map_err(|e| PrepareError::Source {
-        index,
-        object: object.name.clone(),
-        path: path.to_path_buf(),
-        message: e.to_string(),
+    crate::prepare::pipeline::prepare_labelled(path, &opts).map(|p| (p.cloud, p.labels)).map_err(|e| {
+        PrepareError::Source { index, object: object.name.clone(), path: path.to_path_buf(), message: e.to_string() }
     })
 }
 
@@ -242,73 +243,52 @@ fn seed_shape(index: usize, object: &Object, shape: &Shape, spacing: f32) -> Res
     Ok(cloud)
 }
 
-/// Applies `box`, `sphere` and `depth` rules in order (later rules win).
-pub fn apply_segments(scene: &Scene, index: usize, object: &Object, cloud: &mut Cloud) -> Result<(), PrepareError> {
-    if object.segments.is_empty() {
-        return Ok(());
-    }
-    let mut surface_tree: Option<KdTree<f32, 3>> = None;
+/// Applies the object's segment rules in order (later rules win): `box` and `sphere` in the
+/// local frame; `depth` in metres below the surface (shapes: their exact signed distance;
+/// sources: the nearest surface Gaussian); `color`, `kmeans` on the base colour; `gltf_material`
+/// and `gltf_node` on the labels a glTF source carries.
+pub fn apply_segments(
+    scene: &Scene,
+    index: usize,
+    object: &Object,
+    cloud: &mut Cloud,
+    labels: Option<&GltfLabels>,
+) -> Result<(), PrepareError> {
+    let to_local = 1.0 / object.transform.scale.max(1e-12);
     for rule in &object.segments {
         let material = material_index(scene, index, object, rule.material())?;
-        match rule {
-            SegmentRule::Box { min, max, .. } => {
-                for i in 0..cloud.len() {
-                    let p = cloud.positions[i];
-                    if (0..3).all(|a| p[a] >= min[a] && p[a] <= max[a]) {
-                        cloud.material_ids[i] = material;
-                    }
-                }
+        let selected = match (rule, &object.shape) {
+            (SegmentRule::Depth { max_depth, .. }, Some(shape)) => {
+                let depth = max_depth * to_local;
+                cloud.positions.iter().map(|&p| -shape_sdf(shape, p) <= depth).collect()
             }
-            SegmentRule::Sphere { center, radius, .. } => {
-                for i in 0..cloud.len() {
-                    if (Vector3::from(cloud.positions[i]) - Vector3::from(*center)).norm() <= *radius {
-                        cloud.material_ids[i] = material;
-                    }
-                }
+            (SegmentRule::Depth { material, max_depth }, None) => {
+                let local = SegmentRule::Depth { material: material.clone(), max_depth: max_depth * to_local };
+                select_rule(index, object, cloud, &local, labels)?
             }
-            SegmentRule::Depth { max_depth, .. } => {
-                let local_depth = max_depth / object.transform.scale.max(1e-12);
-                if let Some(shape) = &object.shape {
-                    for i in 0..cloud.len() {
-                        if -shape_sdf(shape, cloud.positions[i]) <= local_depth {
-                            cloud.material_ids[i] = material;
-                        }
-                    }
-                } else {
-                    // Captures: depth below the nearest surface (non-interior) Gaussian.
-                    let tree = surface_tree.get_or_insert_with(|| {
-                        let mut t: KdTree<f32, 3> = KdTree::new();
-                        for i in 0..cloud.len() {
-                            if !cloud.interior[i] {
-                                t.add(&cloud.positions[i], i as u64);
-                            }
-                        }
-                        t
-                    });
-                    for i in 0..cloud.len() {
-                        let d = if cloud.interior[i] {
-                            tree.nearest_one::<SquaredEuclidean>(&cloud.positions[i]).distance.sqrt()
-                        } else {
-                            0.0
-                        };
-                        if d <= local_depth {
-                            cloud.material_ids[i] = material;
-                        }
-                    }
-                }
-            }
-            other => {
-                let rule = match other {
-                    SegmentRule::Color { .. } => "color",
-                    SegmentRule::Kmeans { .. } => "kmeans",
-                    SegmentRule::GltfMaterial { .. } => "gltf_material",
-                    _ => "gltf_node",
-                };
-                return Err(PrepareError::UnsupportedRule { index, object: object.name.clone(), rule });
+            _ => select_rule(index, object, cloud, rule, labels)?,
+        };
+        for (id, sel) in cloud.material_ids.iter_mut().zip(selected) {
+            if sel {
+                *id = material;
             }
         }
     }
     Ok(())
+}
+
+fn select_rule(
+    index: usize,
+    object: &Object,
+    cloud: &Cloud,
+    rule: &SegmentRule,
+    labels: Option<&GltfLabels>,
+) -> Result<Vec<bool>, PrepareError> {
+    crate::prepare::segment::select(cloud, rule, labels).map_err(|e| PrepareError::Segment {
+        index,
+        object: object.name.clone(),
+        message: e.to_string(),
+    })
 }
 
 /// The object's transform: scale, rotate (Euler X then Y then Z, degrees), translate. Scales
@@ -418,7 +398,7 @@ rho = 1000.0
             format!("{BASE}[[objects]]\nname = \"tree\"\nsource = \"{}\"\nmaterial = \"flesh\"\n", tree.display());
         let s = scene(&text);
         let object = &s.objects[0];
-        let local = object_cloud(Path::new("t.toml"), 0, object, 0.05).unwrap();
+        let (local, _) = object_cloud(Path::new("t.toml"), 0, object, 0.05).unwrap();
         let (lo, hi) = local.bounds().unwrap();
         let world = transform_cloud(&local, object, source_frame(object));
         let (wlo, whi) = world.bounds().unwrap();

@@ -4,7 +4,7 @@
 use std::path::Path;
 use std::time::Instant;
 
-use super::fill::{append_interior, mesh_interior_points, splat_interior, NearestSurface, SplatFillOptions};
+use super::fill::{append_interior, mesh_interior_points, splat_interior, SplatFillOptions};
 use super::mesh::sample::{sample_surface, SurfaceOptions};
 use super::mesh::{load_gltf, Mesh};
 use super::refine::{refine_interior_opacity, RefineOptions};
@@ -59,8 +59,20 @@ fn longest_extent(lo: [f32; 3], hi: [f32; 3]) -> f32 {
     (0..3).map(|k| hi[k] - lo[k]).fold(0.0f32, f32::max)
 }
 
+/// One prepared object and, for glTF inputs, the material and node each Gaussian came from.
+pub struct Prepared {
+    pub cloud: Cloud,
+    pub report: PrepareReport,
+    pub labels: Option<GltfLabels>,
+}
+
 /// Prepares one file.
 pub fn prepare_file(path: &Path, opts: &PrepareOptions) -> Result<(Cloud, PrepareReport), AssetError> {
+    prepare_labelled(path, opts).map(|p| (p.cloud, p.report))
+}
+
+/// As [`prepare_file`], keeping the glTF labels (scene objects apply their own segment rules).
+pub fn prepare_labelled(path: &Path, opts: &PrepareOptions) -> Result<Prepared, AssetError> {
     if opts.texture.is_some() && !opts.fill {
         return Err(AssetError::invalid("--texture", "colours interior Gaussians, so it needs --fill"));
     }
@@ -102,16 +114,15 @@ pub fn prepare_file(path: &Path, opts: &PrepareOptions) -> Result<(Cloud, Prepar
             }
         };
         let first = cloud.len();
+        let nearest = append_interior(&mut cloud, &points, h);
         // Interior Gaussians inherit the glTF labels of their nearest surface Gaussian.
         if let Some(l) = labels.as_mut() {
-            let nearest = NearestSurface::new(&cloud);
-            for &p in &points {
-                let i = nearest.index_of(p).unwrap_or(0);
+            for near in nearest {
+                let i = near.unwrap_or(0);
                 l.material.push(l.material.get(i).copied().unwrap_or(0));
                 l.node.push(l.node.get(i).copied().unwrap_or(0));
             }
         }
-        append_interior(&mut cloud, &points, h);
         // Captures: the new Gaussians must not change how the capture looks (§3.1.1).
         if let Some(original) = &original {
             let defaults = RefineOptions::default();
@@ -149,7 +160,7 @@ pub fn prepare_file(path: &Path, opts: &PrepareOptions) -> Result<(Cloud, Prepar
     }
     report.gaussians = cloud.len();
     cloud.validate().map_err(|e| AssetError::invalid(path.display().to_string(), e.to_string()))?;
-    Ok((cloud, report))
+    Ok(Prepared { cloud, report, labels })
 }
 
 fn mesh_points(mesh: &Mesh, h: f32) -> Result<Vec<[f32; 3]>, AssetError> {

@@ -10,7 +10,7 @@ use std::path::Path;
 use rand::{Rng, SeedableRng};
 use serde::Deserialize;
 
-use super::fill::NearestSurface;
+use super::nearest::NearestSurface;
 use super::AssetError;
 use crate::gaussians::sh::C0;
 use crate::gaussians::Cloud;
@@ -69,52 +69,9 @@ pub fn segment(
 ) -> Result<(), AssetError> {
     let default = index_of(materials, default, "material")?;
     cloud.material_ids.iter_mut().for_each(|m| *m = default);
-    let mut depth: Option<Vec<f32>> = None;
     for rule in rules {
         let material = index_of(materials, rule.material(), "material")?;
-        let selected: Vec<bool> = match rule {
-            SegmentRule::Box { min, max, .. } => {
-                cloud.positions.iter().map(|p| (0..3).all(|a| p[a] >= min[a] && p[a] <= max[a])).collect()
-            }
-            SegmentRule::Sphere { center, radius, .. } => cloud
-                .positions
-                .iter()
-                .map(|p| (0..3).map(|a| (p[a] - center[a]).powi(2)).sum::<f32>() <= radius * radius)
-                .collect(),
-            SegmentRule::Depth { max_depth, .. } => {
-                let d = depth.get_or_insert_with(|| depth_below_surface(cloud));
-                d.iter().map(|&d| d <= *max_depth).collect()
-            }
-            SegmentRule::Color { color, tolerance, .. } => cloud
-                .sh_dc
-                .iter()
-                .map(|&dc| {
-                    let c = base_color(dc);
-                    (0..3).map(|k| (c[k] - color[k]).powi(2)).sum::<f32>().sqrt() <= *tolerance
-                })
-                .collect(),
-            SegmentRule::Kmeans { clusters, cluster, .. } => {
-                if *clusters == 0 || cluster >= clusters {
-                    return Err(AssetError::Segment {
-                        message: format!("kmeans: cluster {cluster} is not in 0..{clusters}"),
-                    });
-                }
-                let colors: Vec<[f32; 3]> = cloud.sh_dc.iter().map(|&dc| base_color(dc)).collect();
-                let assignment = kmeans(&colors, *clusters as usize, 0);
-                assignment.iter().map(|&a| a == *cluster as usize).collect()
-            }
-            SegmentRule::GltfMaterial { name, .. } | SegmentRule::GltfNode { name, .. } => {
-                let labels = labels.ok_or_else(|| AssetError::Segment {
-                    message: format!("rule for glTF name `{name}` needs a glTF/GLB input"),
-                })?;
-                let (names, ids, what) = match rule {
-                    SegmentRule::GltfMaterial { .. } => (&labels.material_names, &labels.material, "glTF material"),
-                    _ => (&labels.node_names, &labels.node, "glTF node"),
-                };
-                let wanted = index_of(names, name, what)?;
-                ids.iter().map(|&m| m == wanted).collect()
-            }
-        };
+        let selected = select(cloud, rule, labels)?;
         for (id, sel) in cloud.material_ids.iter_mut().zip(selected) {
             if sel {
                 *id = material;
@@ -124,11 +81,64 @@ pub fn segment(
     Ok(())
 }
 
-/// Distance to the nearest surface Gaussian for interior Gaussians, 0 on the surface.
-fn depth_below_surface(cloud: &Cloud) -> Vec<f32> {
-    let surface = NearestSurface::new(cloud);
+/// Which Gaussians one rule selects (`box`, `sphere` and `depth` in the cloud's own units).
+pub fn select(cloud: &Cloud, rule: &SegmentRule, labels: Option<&GltfLabels>) -> Result<Vec<bool>, AssetError> {
+    Ok(match rule {
+        SegmentRule::Box { min, max, .. } => {
+            cloud.positions.iter().map(|p| (0..3).all(|a| p[a] >= min[a] && p[a] <= max[a])).collect()
+        }
+        SegmentRule::Sphere { center, radius, .. } => cloud
+            .positions
+            .iter()
+            .map(|p| (0..3).map(|a| (p[a] - center[a]).powi(2)).sum::<f32>() <= radius * radius)
+            .collect(),
+        SegmentRule::Depth { max_depth, .. } => within_depth(cloud, *max_depth),
+        SegmentRule::Color { color, tolerance, .. } => cloud
+            .sh_dc
+            .iter()
+            .map(|&dc| {
+                let c = base_color(dc);
+                (0..3).map(|k| (c[k] - color[k]).powi(2)).sum::<f32>().sqrt() <= *tolerance
+            })
+            .collect(),
+        SegmentRule::Kmeans { clusters, cluster, .. } => {
+            if *clusters == 0 || cluster >= clusters {
+                return Err(AssetError::Segment {
+                    message: format!("kmeans: cluster {cluster} is not in 0..{clusters}"),
+                });
+            }
+            let colors: Vec<[f32; 3]> = cloud.sh_dc.iter().map(|&dc| base_color(dc)).collect();
+            let assignment = kmeans(&colors, *clusters as usize, 0);
+            assignment.iter().map(|&a| a == *cluster as usize).collect()
+        }
+        SegmentRule::GltfMaterial { name, .. } | SegmentRule::GltfNode { name, .. } => {
+            let labels = labels.ok_or_else(|| AssetError::Segment {
+                message: format!("rule for glTF name `{name}` needs a glTF/GLB input"),
+            })?;
+            let (names, ids, what) = match rule {
+                SegmentRule::GltfMaterial { .. } => (&labels.material_names, &labels.material, "glTF material"),
+                _ => (&labels.node_names, &labels.node, "glTF node"),
+            };
+            let wanted = index_of(names, name, what)?;
+            if ids.len() != cloud.len() {
+                return Err(AssetError::Segment {
+                    message: format!("{what} labels cover {} of {} Gaussians", ids.len(), cloud.len()),
+                });
+            }
+            ids.iter().map(|&m| m == wanted).collect()
+        }
+    })
+}
+
+/// Which Gaussians lie at most `max_depth` below the nearest surface Gaussian (the surface
+/// itself is depth 0; interior Gaussians of a cloud with no surface count as depth 0). A bounded,
+/// exact search: deep Gaussians find nothing within `max_depth` and cost little.
+pub fn within_depth(cloud: &Cloud, max_depth: f32) -> Vec<bool> {
+    use rayon::prelude::*;
+    let surface = NearestSurface::surface_of(cloud, max_depth);
     (0..cloud.len())
-        .map(|i| if cloud.interior[i] { surface.distance(cloud.positions[i]).unwrap_or(0.0) } else { 0.0 })
+        .into_par_iter()
+        .map(|i| !cloud.interior[i] || surface.is_empty() || surface.within(cloud.positions[i], max_depth).is_some())
         .collect()
 }
 

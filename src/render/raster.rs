@@ -58,6 +58,9 @@ pub(crate) struct Splat {
     pub conic: [f32; 3],
     pub depth: f32,
     pub opacity: f32,
+    /// `ln(MIN_ALPHA / opacity)`: below this exponent the splat adds nothing, so most pixels of
+    /// a tile reject a small splat without evaluating `exp`.
+    pub min_power: f32,
     pub color: [f32; 3],
     /// Bit c set when channel c was clamped at 0 (no colour gradient flows there).
     pub clamped: u8,
@@ -222,7 +225,18 @@ pub(crate) fn project_all(cloud: &Cloud, camera: &Camera, colors: Colors) -> Vec
                 Colors::Given(c) => (c[i], 0),
                 _ => ([0.0; 3], 7),
             };
-            Some(Splat { index: i as u32, mean, conic, depth, opacity, color, clamped, tiles: [x0, y0, x1, y1] })
+            let min_power = (MIN_ALPHA / opacity).ln();
+            Some(Splat {
+                index: i as u32,
+                mean,
+                conic,
+                depth,
+                opacity,
+                min_power,
+                color,
+                clamped,
+                tiles: [x0, y0, x1, y1],
+            })
         })
         .collect()
 }
@@ -238,6 +252,12 @@ pub(crate) struct Bins {
 impl Bins {
     pub fn tile(&self, t: usize) -> &[u32] {
         &self.lists[self.offsets[t]..self.offsets[t + 1]]
+    }
+
+    /// Tile `t`'s splats, copied front to back into one contiguous array: every pixel of the
+    /// tile walks the list, so one gather per tile replaces a random read per pixel and splat.
+    pub fn gather(&self, splats: &[Splat], t: usize) -> Vec<Splat> {
+        self.tile(t).iter().map(|&k| splats[k as usize]).collect()
     }
 }
 
@@ -292,7 +312,8 @@ pub(crate) fn splat_alpha(s: &Splat, px: f32, py: f32) -> Option<(f32, f32)> {
     let dx = px - s.mean[0];
     let dy = py - s.mean[1];
     let power = -0.5 * (s.conic[0] * dx * dx + s.conic[2] * dy * dy) - s.conic[1] * dx * dy;
-    if power > 0.0 {
+    // The margin keeps this cheap test strictly conservative: the exact test below decides.
+    if power > 0.0 || power < s.min_power - 1e-3 {
         return None;
     }
     let g = power.exp();
@@ -322,15 +343,14 @@ pub fn rasterize(cloud: &Cloud, camera: &Camera, opts: &RenderOptions) -> Image 
         .into_par_iter()
         .map(|t| {
             let (x0, y0, x1, y1) = tile_pixels(&bins, camera, t);
-            let list = bins.tile(t);
+            let local = bins.gather(&splats, t);
             let mut out = Vec::with_capacity(((x1 - x0) * (y1 - y0)) as usize);
             for y in y0..y1 {
                 for x in x0..x1 {
                     let (px, py) = (x as f32 + 0.5, y as f32 + 0.5);
                     let mut t_acc = 1.0f32;
                     let mut c = [0.0f32; 3];
-                    for &k in list {
-                        let s = &splats[k as usize];
+                    for s in &local {
                         let Some((alpha, _)) = splat_alpha(s, px, py) else { continue };
                         let next = t_acc * (1.0 - alpha);
                         if next < MIN_TRANSMITTANCE {
@@ -388,10 +408,16 @@ pub fn rasterize_backward(
             |mut acc, t| {
                 let (x0, y0, x1, y1) = tile_pixels(&bins, camera, t);
                 let list = bins.tile(t);
+                let mut local: Option<Vec<Splat>> = None;
                 for y in y0..y1 {
                     for x in x0..x1 {
                         let d_pix = d_loss_d_pixel[y as usize * camera.width as usize + x as usize];
-                        backward_pixel(&splats, list, x as f32 + 0.5, y as f32 + 0.5, bg, d_pix, &mut acc);
+                        // A pixel the loss does not see (masked out, or already matching) adds nothing.
+                        if d_pix == [0.0; 4] {
+                            continue;
+                        }
+                        let local = local.get_or_insert_with(|| bins.gather(&splats, t));
+                        backward_pixel(local, list, x as f32 + 0.5, y as f32 + 0.5, bg, d_pix, &mut acc);
                     }
                 }
                 acc
@@ -423,9 +449,10 @@ pub fn rasterize_backward(
 }
 
 /// Backward pass of one pixel: replays the forward pass to find the final transmittance and the
-/// last contributor, then walks back to front (the reference rasteriser's scheme).
+/// last contributor, then walks back to front (the reference rasteriser's scheme). `local` is
+/// the tile's gathered splats; `list[pos]` is where splat `local[pos]` accumulates.
 fn backward_pixel(
-    splats: &[Splat],
+    local: &[Splat],
     list: &[u32],
     px: f32,
     py: f32,
@@ -435,8 +462,7 @@ fn backward_pixel(
 ) {
     let mut t_acc = 1.0f32;
     let mut last = 0usize;
-    for (pos, &k) in list.iter().enumerate() {
-        let s = &splats[k as usize];
+    for (pos, s) in local.iter().enumerate() {
         let Some((alpha, _)) = splat_alpha(s, px, py) else { continue };
         let next = t_acc * (1.0 - alpha);
         if next < MIN_TRANSMITTANCE {
@@ -450,8 +476,7 @@ fn backward_pixel(
     // just after it: C_behind / T_{k+1}.
     let mut behind = bg;
     let mut t_after = t_final;
-    for &k in list[..last].iter().rev() {
-        let s = &splats[k as usize];
+    for (s, &k) in local[..last].iter().zip(&list[..last]).rev() {
         let Some((alpha, g)) = splat_alpha(s, px, py) else { continue };
         let t_before = t_after / (1.0 - alpha);
         let mut d_alpha = 0.0;

@@ -188,15 +188,14 @@ impl LayerMap {
             .into_par_iter()
             .map(|tile| {
                 let (x0, y0, x1, y1) = tile_pixels(&bins, &camera, tile);
-                let list = bins.tile(tile);
+                let local = bins.gather(&splats, tile);
                 let mut out = Vec::with_capacity(((x1 - x0) * (y1 - y0)) as usize * layers);
                 for y in y0..y1 {
                     for x in x0..x1 {
                         let (px, py) = (x as f32 + 0.5, y as f32 + 0.5);
                         let mut t_acc = 1.0f32;
                         let mut layer = 0usize;
-                        for &k in list {
-                            let s = &splats[k as usize];
+                        for s in &local {
                             while layer < layers && s.depth >= lo + (layer + 1) as f32 * layer_depth {
                                 out.push(t_acc);
                                 layer += 1;

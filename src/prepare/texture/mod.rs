@@ -8,6 +8,8 @@ mod external;
 pub mod procedural;
 mod propagate;
 
+use rayon::prelude::*;
+
 use crate::gaussians::sh::C0;
 use crate::gaussians::Cloud;
 use crate::render::{rasterize, rasterize_backward, Axis, Camera, RenderOptions};
@@ -16,7 +18,7 @@ pub use external::External;
 pub use procedural::Recipe;
 pub use propagate::Propagate;
 
-use super::fill::NearestSurface;
+use super::nearest::NearestSurface;
 use super::AssetError;
 
 /// One slice handed to an inpainter.
@@ -184,11 +186,12 @@ pub fn texture_interior(
         cloud.sh_rest[i * rest..(i + 1) * rest].iter_mut().for_each(|v| *v = 0.0);
     }
     // Coarse initialisation: the X slices, inpainted at full strength, eq. 3.
+    // Interior Gaussians have σ = half their spacing (fill::append_interior).
+    let spacing = 2.0 * interior.iter().map(|&i| cloud.scales[i][0]).fold(0.0f32, f32::max);
     let trees = Trees {
-        surface: NearestSurface::new(cloud),
-        interior: NearestSurface::interior_of(cloud),
-        // Interior Gaussians have σ = half their spacing (fill::append_interior).
-        spacing: 2.0 * interior.iter().map(|&i| cloud.scales[i][0]).fold(0.0f32, f32::max),
+        surface: NearestSurface::surface_of(cloud, spacing),
+        interior: NearestSurface::interior_of(cloud, spacing),
+        spacing,
     };
     let x_views: Vec<&SliceView> = views.iter().filter(|v| v.axis == 0).collect();
     let slices: Vec<Slice> = x_views.iter().map(|v| make_slice(cloud, v, &trees)).collect();
@@ -275,31 +278,23 @@ fn make_slice(cloud: &Cloud, view: &SliceView, trees: &Trees) -> Slice {
         }
     }
     // Mask: cut-plane points near an interior Gaussian and not on the skin (nearer than half an
-    // interior spacing to a surface Gaussian).
-    let mask: Vec<bool> = world
-        .iter()
-        .map(|&x| {
-            let near_interior = interior.distance(x).is_some_and(|d| d <= 0.75 * spacing);
-            let off_skin = surface.distance(x).is_none_or(|d| d > 0.5 * spacing);
-            near_interior && off_skin
-        })
-        .collect();
-    let rgb = image
-        .pixels
-        .iter()
-        .zip(&world)
-        .zip(&mask)
-        .map(|((p, &x), &m)| {
-            if !m {
-                if let (Some(i), Some(d)) = (surface.index_of(x), surface.distance(x)) {
-                    if d <= rim {
-                        return cloud.sh_dc[i].map(|v| (0.5 + C0 * v).clamp(0.0, 1.0));
-                    }
-                }
+    // interior spacing to a surface Gaussian). Every query is bounded by `rim`, so deep pixels
+    // (no surface point near) cost a few tree nodes, not a walk over the whole surface.
+    let pixels: Vec<(bool, [f32; 3])> = world
+        .par_iter()
+        .zip(&image.pixels)
+        .map(|(&x, p)| {
+            let skin = surface.within(x, rim);
+            let near_interior = interior.within(x, 0.75 * spacing).is_some();
+            let off_skin = skin.is_none_or(|n| n.distance > 0.5 * spacing);
+            let masked = near_interior && off_skin;
+            match skin {
+                Some(n) if !masked => (false, cloud.sh_dc[n.index].map(|v| (0.5 + C0 * v).clamp(0.0, 1.0))),
+                _ => (masked, [p[0], p[1], p[2]]),
             }
-            [p[0], p[1], p[2]]
         })
         .collect();
+    let (mask, rgb) = pixels.into_iter().unzip();
     Slice { width: w, height: h, rgb, mask, world }
 }
 
