@@ -43,8 +43,10 @@ fn procedural_watermelon_paints_the_recipe_and_refinement_converges() {
     let bounds = cloud.bounds().unwrap();
     let mut painter = inpainter_from_method("procedural:watermelon", 3, bounds).unwrap();
     let report = texture_interior(&mut cloud, painter.as_mut(), &quick()).unwrap();
-    assert!(!report.losses.is_empty() && report.coloured > 0);
-    assert!(report.losses.last().unwrap() <= &report.losses[0]);
+    // Refinement runs past its first iteration (it once stopped there: ∞ − loss ≤ tol·∞) and
+    // lowers the slice loss every iteration.
+    assert!(report.losses.len() >= 2 && report.coloured > 0, "losses {:?}", report.losses);
+    assert!(report.losses.windows(2).all(|w| w[1] < w[0]), "losses {:?}", report.losses);
     let colors = interior_colors(&cloud);
     let err: f32 = colors
         .iter()
@@ -54,7 +56,10 @@ fn procedural_watermelon_paints_the_recipe_and_refinement_converges() {
         })
         .sum::<f32>()
         / colors.len() as f32;
-    assert!(err < 0.15, "mean colour error vs the recipe {err}");
+    // Refinement fits the slice renders (which blend a few layers behind each cut), not each
+    // Gaussian's own colour, so the per-Gaussian error vs the recipe grows slightly with
+    // iterations (under 0.15 after one, 0.151 after three at this 10-cell resolution).
+    assert!(err < 0.16, "mean colour error vs the recipe {err}");
     // Red flesh appears (the box's corners lie in the recipe's pale rind band).
     assert!(colors.iter().filter(|(_, c)| c[0] > 0.5 && c[1] < 0.3).count() > colors.len() / 10);
 }

@@ -93,7 +93,7 @@ impl PrepareArgs {
             refine_steps: Some(self.refine_steps),
             prune_alpha: Some(self.prune_alpha),
             slices: self.slices,
-            texture_iterations: self.texture_iterations,
+            texture_iterations: Some(self.texture_iterations),
             verbose,
         })
     }

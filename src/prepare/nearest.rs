@@ -90,11 +90,11 @@ impl NearestSurface {
 
     /// The nearest point: exact when it is within the exact radius, else from the seed field.
     pub fn nearest(&self, p: [f32; 3]) -> Option<Nearest> {
-        self.within(p, self.exact_radius).or_else(|| self.from_field(p))
+        self.within(p, self.exact_radius).or_else(|| self.seeded(p))
     }
 
     /// The field's answer (for points with nothing within the exact radius).
-    fn from_field(&self, p: [f32; 3]) -> Option<Nearest> {
+    fn seeded(&self, p: [f32; 3]) -> Option<Nearest> {
         if self.tree.is_none() || p.iter().any(|v| !v.is_finite()) {
             return None;
         }
@@ -120,7 +120,7 @@ impl NearestSurface {
         if self.tree.is_some() && exact.iter().any(|n| n.is_none()) {
             self.field();
         }
-        exact.into_par_iter().zip(points).map(|(hit, &p)| hit.or_else(|| self.from_field(p))).collect()
+        exact.into_par_iter().zip(points).map(|(hit, &p)| hit.or_else(|| self.seeded(p))).collect()
     }
 
     fn field(&self) -> &SeedField {

@@ -32,9 +32,10 @@ pub struct PrepareOptions {
     pub refine_steps: Option<usize>,
     /// ε_α: new capture-fill Gaussians below this opacity are pruned (`None`: 0.01).
     pub prune_alpha: Option<f32>,
-    /// Texture slices per axis (0: the default 40) and refinement iterations at most.
+    /// Texture slices per axis (0: the default 40).
     pub slices: usize,
-    pub texture_iterations: usize,
+    /// Texture refinement iterations at most (`None`: [`TextureOptions::default`], 5).
+    pub texture_iterations: Option<usize>,
     /// Print texture losses.
     pub verbose: bool,
 }
@@ -148,7 +149,7 @@ pub fn prepare_labelled(path: &Path, opts: &PrepareOptions) -> Result<Prepared, 
             prompt: opts.prompt.clone().unwrap_or_default(),
             verbose: opts.verbose,
             slices_per_axis: if opts.slices == 0 { defaults.slices_per_axis } else { opts.slices },
-            max_iterations: opts.texture_iterations,
+            max_iterations: opts.texture_iterations.unwrap_or(defaults.max_iterations),
             ..defaults
         };
         let tr = texture_interior(&mut cloud, painter.as_mut(), &texture_opts)?;

@@ -174,6 +174,11 @@ pub(crate) enum Colors<'a> {
 
 /// Projects every Gaussian; Gaussians that are clipped, transparent or off-screen are dropped.
 pub(crate) fn project_all(cloud: &Cloud, camera: &Camera, colors: Colors) -> Vec<Splat> {
+    project_some(cloud, camera, colors, None)
+}
+
+/// As [`project_all`] over the Gaussians `only` lists (ascending; all when `None`).
+pub(crate) fn project_some(cloud: &Cloud, camera: &Camera, colors: Colors, only: Option<&[u32]>) -> Vec<Splat> {
     let n = cloud.len();
     let tiles_x = camera.width.div_ceil(TILE);
     let tiles_y = camera.height.div_ceil(TILE);
@@ -183,10 +188,18 @@ pub(crate) fn project_all(cloud: &Cloud, camera: &Camera, colors: Colors) -> Vec
         Colors::Given(c) if c.len() != n => Colors::Sh { max_degree: 3 },
         other => other,
     };
-    (0..n)
-        .into_par_iter()
+    let all: Vec<u32>;
+    let ids = match only {
+        Some(ids) => ids,
+        None => {
+            all = (0..n as u32).collect();
+            &all
+        }
+    };
+    ids.par_iter()
         .with_min_len(1024)
-        .filter_map(|i| {
+        .filter_map(|&i| {
+            let i = i as usize;
             let opacity = *cloud.opacities.get(i)?;
             if !(opacity >= MIN_ALPHA) {
                 return None;
@@ -331,11 +344,17 @@ pub(crate) fn tile_pixels(bins: &Bins, camera: &Camera, t: usize) -> (u32, u32, 
 /// Renders `cloud` seen by `camera` (see [`RenderOptions`]). Expects a validated cloud; arrays of
 /// the wrong length render only the Gaussians they fully describe.
 pub fn rasterize(cloud: &Cloud, camera: &Camera, opts: &RenderOptions) -> Image {
+    rasterize_only(cloud, camera, opts, None)
+}
+
+/// As [`rasterize`], drawing only the Gaussians `only` lists (ascending indices): a caller that
+/// knows which Gaussians can reach the image (a slab behind a slice's cut) skips projecting the rest.
+pub fn rasterize_only(cloud: &Cloud, camera: &Camera, opts: &RenderOptions, only: Option<&[u32]>) -> Image {
     let colors = match opts.colors {
         Some(c) => Colors::Given(c),
         None => Colors::Sh { max_degree: opts.max_sh_degree.unwrap_or(3) },
     };
-    let splats = project_all(cloud, camera, colors);
+    let splats = project_some(cloud, camera, colors, only);
     let bins = bin(&splats, camera);
     let n_tiles = (bins.tiles_x * bins.tiles_y) as usize;
     let bg = opts.background;
@@ -389,12 +408,24 @@ pub fn rasterize_backward(
     opts: &RenderOptions,
     d_loss_d_pixel: &[[f32; 4]],
 ) -> Result<(Vec<f32>, Vec<[f32; 3]>), super::RenderError> {
+    rasterize_backward_only(cloud, camera, opts, d_loss_d_pixel, None)
+}
+
+/// As [`rasterize_backward`] for the image of [`rasterize_only`] with the same `only`; Gaussians
+/// not listed get zero gradients.
+pub fn rasterize_backward_only(
+    cloud: &Cloud,
+    camera: &Camera,
+    opts: &RenderOptions,
+    d_loss_d_pixel: &[[f32; 4]],
+    only: Option<&[u32]>,
+) -> Result<(Vec<f32>, Vec<[f32; 3]>), super::RenderError> {
     let expected = camera.width as usize * camera.height as usize;
     if d_loss_d_pixel.len() != expected {
         return Err(super::RenderError::Gradient { got: d_loss_d_pixel.len(), expected });
     }
     let n = cloud.len();
-    let splats = project_all(cloud, camera, Colors::Sh { max_degree: opts.max_sh_degree.unwrap_or(3) });
+    let splats = project_some(cloud, camera, Colors::Sh { max_degree: opts.max_sh_degree.unwrap_or(3) }, only);
     let bins = bin(&splats, camera);
     let n_tiles = (bins.tiles_x * bins.tiles_y) as usize;
     let bg = opts.background;

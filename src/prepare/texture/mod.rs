@@ -12,7 +12,7 @@ use rayon::prelude::*;
 
 use crate::gaussians::sh::C0;
 use crate::gaussians::Cloud;
-use crate::render::{rasterize, rasterize_backward, Axis, Camera, RenderOptions};
+use crate::render::{rasterize_backward_only, rasterize_only, Axis, Camera, RenderOptions};
 
 pub use external::External;
 pub use procedural::Recipe;
@@ -144,7 +144,16 @@ struct SliceView {
     camera: Camera,
     /// Interior Gaussians whose centres lie within half a slab of the cut, and their pixel.
     members: Vec<(usize, [f32; 2])>,
+    /// Every Gaussian whose centre lies from one spacing before the cut to
+    /// [`SLAB_DEPTH_SPACINGS`] behind it (ascending): all that the slice's interior pixels see.
+    visible: Vec<u32>,
 }
+
+/// How deep behind a cut the slice renders look. The interior grid (σ = ½ spacing, opaque)
+/// leaves a transmittance of at most ~0.16 per layer, so 8 layers leave < 10⁻⁵: farther
+/// Gaussians cannot change an interior pixel, and skipping them makes a slice render cost a
+/// slab's Gaussians instead of the whole cloud's.
+const SLAB_DEPTH_SPACINGS: f32 = 8.0;
 
 /// Colours the interior Gaussians (`cloud.interior`) of a filled cloud.
 pub fn texture_interior(
@@ -161,6 +170,8 @@ pub fn texture_interior(
     let extent = (0..3).map(|k| hi[k] - lo[k]).fold(0.0f32, f32::max).max(1e-6);
     let ppm = opts.resolution as f32 / extent;
     let n = opts.slices_per_axis.max(1);
+    // Interior Gaussians have σ = half their spacing (fill::append_interior).
+    let spacing = 2.0 * interior.iter().map(|&i| cloud.scales[i][0]).fold(0.0f32, f32::max);
     let mut views = Vec::with_capacity(3 * n);
     for axis in 0..3 {
         let slab = (hi[axis] - lo[axis]) / n as f32;
@@ -177,7 +188,11 @@ pub fn texture_interior(
                 })
                 .map(|&i| (i, camera.project(camera.to_camera(cloud.positions[i]))))
                 .collect();
-            views.push(SliceView { axis, cut, camera, members });
+            let (near, far) = (cut - spacing, cut + SLAB_DEPTH_SPACINGS * spacing);
+            let visible = (0..cloud.len() as u32)
+                .filter(|&i| (near..=far).contains(&cloud.positions[i as usize][axis]))
+                .collect();
+            views.push(SliceView { axis, cut, camera, members, visible });
         }
     }
     // Higher SH orders of interior Gaussians are zero (isotropic appearance).
@@ -186,8 +201,6 @@ pub fn texture_interior(
         cloud.sh_rest[i * rest..(i + 1) * rest].iter_mut().for_each(|v| *v = 0.0);
     }
     // Coarse initialisation: the X slices, inpainted at full strength, eq. 3.
-    // Interior Gaussians have σ = half their spacing (fill::append_interior).
-    let spacing = 2.0 * interior.iter().map(|&i| cloud.scales[i][0]).fold(0.0f32, f32::max);
     let trees = Trees {
         surface: NearestSurface::surface_of(cloud, spacing),
         interior: NearestSurface::interior_of(cloud, spacing),
@@ -221,7 +234,8 @@ pub fn texture_interior(
         if opts.verbose {
             eprintln!("texture: iteration {} slice loss {loss:.6}", iteration + 1);
         }
-        if (previous - loss).abs() <= opts.tolerance * previous.max(1e-12) {
+        // (The first iteration has nothing to compare with: ∞ − loss ≤ tol·∞ would hold.)
+        if previous.is_finite() && (previous - loss).abs() <= opts.tolerance * previous.max(1e-12) {
             break;
         }
         previous = loss;
@@ -252,7 +266,7 @@ fn make_slice(cloud: &Cloud, view: &SliceView, trees: &Trees) -> Slice {
     let (surface, interior, spacing) = (&trees.surface, &trees.interior, trees.spacing);
     let rim = 1.5 * spacing;
     let cam = &view.camera;
-    let image = rasterize(cloud, cam, &RenderOptions::default());
+    let image = rasterize_only(cloud, cam, &RenderOptions::default(), Some(&view.visible));
     let (w, h) = (cam.width, cam.height);
     // Pixel → world on the cut plane, by inverting the projection's affine map.
     let origin = cam.project(cam.to_camera([0.0; 3]));
@@ -326,7 +340,7 @@ fn slice_loss_and_gradient(
     let mut loss = 0.0f64;
     let opts = RenderOptions::default();
     for ((view, slice), target) in views.iter().zip(slices).zip(targets) {
-        let image = rasterize(cloud, &view.camera, &opts);
+        let image = rasterize_only(cloud, &view.camera, &opts, Some(&view.visible));
         let mut d_pixel = vec![[0.0f32; 4]; image.pixels.len()];
         for (i, p) in image.pixels.iter().enumerate() {
             if slice.mask[i] {
@@ -337,7 +351,7 @@ fn slice_loss_and_gradient(
                 }
             }
         }
-        let (_, d_dc) = rasterize_backward(cloud, &view.camera, &opts, &d_pixel)
+        let (_, d_dc) = rasterize_backward_only(cloud, &view.camera, &opts, &d_pixel, Some(&view.visible))
             .map_err(|e| AssetError::invalid("texture gradient", e.to_string()))?;
         for (g, d) in grad.iter_mut().zip(&d_dc) {
             for k in 0..3 {
