@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # The one test command. On a fresh Debian machine it installs what the tests need — Debian
 # packages (Mesa lavapipe for wgpu, OpenVDB), a Python venv with the real clients (Blender's bpy,
-# usd-core, mcap, pymcap-cli, OpenCV, Ray), npm's @playcanvas/splat-transform — then runs
-# cargo fmt, clippy and every test with those clients required (a missing client fails the run).
+# usd-core, mcap, pymcap-cli, OpenCV, Ray), npm's @playcanvas/splat-transform and
+# @gltf-transform/cli (Google's Draco encoder, for Draco inputs) — then runs cargo fmt, clippy
+# and every test with those clients required (a missing client fails the run).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ROOT=$PWD
@@ -34,7 +35,7 @@ if [ ! -x .venv/bin/python ] || [ "$(cat "$STAMP" 2>/dev/null)" != "$want" ]; th
   echo "$want" > "$STAMP"
 fi
 
-if [ ! -x node_modules/.bin/splat-transform ]; then
+if [ ! -x node_modules/.bin/splat-transform ] || [ ! -x node_modules/.bin/gltf-transform ]; then
   say "installing npm test clients"
   npm install --no-audit --no-fund --loglevel=error
 fi

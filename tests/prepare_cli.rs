@@ -38,15 +38,14 @@ fn convert_a_glb_to_a_filled_textured_segmented_ply() {
 #[test]
 fn convert_reports_a_missing_extension_and_leaves_no_output() {
     let dir = tempfile::tempdir().unwrap();
-    let input = dir.path().join("draco.gltf");
-    std::fs::write(&input, r#"{"asset":{"version":"2.0"},"extensionsRequired":["KHR_draco_mesh_compression"]}"#)
-        .unwrap();
+    let input = dir.path().join("meshopt.gltf");
+    std::fs::write(&input, r#"{"asset":{"version":"2.0"},"extensionsRequired":["EXT_meshopt_compression"]}"#).unwrap();
     let out = dir.path().join("o.ply");
     let o =
         common::splatbake().args(["--progress", "none", "convert"]).arg(&input).arg("-o").arg(&out).output().unwrap();
     assert_eq!(o.status.code(), Some(1));
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("KHR_draco_mesh_compression"), "{err}");
+    assert!(err.contains("EXT_meshopt_compression") && err.contains("meshopt.gltf"), "{err}");
     assert!(!out.exists());
 }
 
@@ -204,4 +203,22 @@ fn convert_refines_and_prunes_a_capture_fill() {
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("--prune-alpha"));
     assert!(!out.exists());
+}
+
+/// A missing input is reported once, with the file named (the OS error is not repeated).
+#[test]
+fn a_missing_input_is_reported_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let missing = dir.path().join("nowhere.glb");
+    let o = common::splatbake()
+        .args(["--progress", "none", "convert"])
+        .arg(&missing)
+        .arg("-o")
+        .arg(dir.path().join("o.ply"))
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("nowhere.glb"), "{err}");
+    assert_eq!(err.matches("No such file or directory").count(), 1, "{err}");
 }

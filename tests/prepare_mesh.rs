@@ -78,16 +78,16 @@ fn skinned_fox_is_imported_in_bind_pose_at_its_authored_size() {
 #[test]
 fn unsupported_required_extensions_and_garbage_give_clear_errors() {
     let dir = tempfile::tempdir().unwrap();
-    let draco = dir.path().join("draco.gltf");
+    let meshopt = dir.path().join("meshopt.gltf");
     std::fs::write(
-        &draco,
-        r#"{"asset":{"version":"2.0"},"extensionsUsed":["KHR_draco_mesh_compression"],"extensionsRequired":["KHR_draco_mesh_compression"]}"#,
+        &meshopt,
+        r#"{"asset":{"version":"2.0"},"extensionsUsed":["EXT_meshopt_compression"],"extensionsRequired":["EXT_meshopt_compression"]}"#,
     )
     .unwrap();
-    let err = load_gltf(&draco).unwrap_err();
+    let err = load_gltf(&meshopt).unwrap_err();
     assert!(matches!(err, AssetError::UnsupportedExtension { .. }));
     let msg = err.to_string();
-    assert!(msg.contains("KHR_draco_mesh_compression") && msg.contains("draco.gltf"), "{msg}");
+    assert!(msg.contains("EXT_meshopt_compression") && msg.contains("meshopt.gltf"), "{msg}");
 
     let garbage = dir.path().join("bad.glb");
     std::fs::write(&garbage, b"glTF\x02\x00\x00\x00garbage-garbage").unwrap();
@@ -98,4 +98,103 @@ fn unsupported_required_extensions_and_garbage_give_clear_errors() {
     std::fs::write(&bad_index, r#"{"asset":{"version":"2.0"},"scenes":[{"nodes":[5]}]}"#).unwrap();
     let msg = load_gltf(&bad_index).unwrap_err().to_string();
     assert!(msg.contains("scenes[0].nodes[0]"), "{msg}");
+}
+
+/// `KHR_draco_mesh_compression`: every real GLB fixture compressed by Google's Draco encoder (the
+/// `draco3dgltf` build inside `@gltf-transform/cli`, edgebreaker and sequential) imports like its
+/// original: the same triangles per material, the same area and bounds up to the 14-bit position
+/// quantization, and the same sampled colours up to the 12-bit UV and 8-bit colour quantization.
+#[test]
+fn draco_compressed_fixtures_import_like_their_originals() {
+    let Some(tool) = common::gltf_transform() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let fixtures: Vec<PathBuf> =
+        gltf_fixtures().into_iter().filter(|p| p.extension().is_some_and(|x| x == "glb")).collect();
+    assert!(fixtures.len() >= 6);
+    for (k, original) in fixtures.iter().enumerate() {
+        let method = if k % 2 == 0 { "edgebreaker" } else { "sequential" };
+        let compressed = dir.path().join(format!("{k}.draco.glb"));
+        let out = std::process::Command::new(&tool)
+            .arg("draco")
+            .arg(original)
+            .arg(&compressed)
+            .args(["--method", method])
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "gltf-transform draco: {}", String::from_utf8_lossy(&out.stderr));
+        let bytes = std::fs::read(&compressed).unwrap();
+        assert!(
+            bytes.windows(26).any(|w| w == b"KHR_draco_mesh_compression"),
+            "{} was not Draco-compressed",
+            original.display()
+        );
+        let a = load_gltf(original).unwrap();
+        let b = load_gltf(&compressed).unwrap_or_else(|e| panic!("{} ({method}): {e}", original.display()));
+        let name = original.file_name().unwrap().to_string_lossy().to_string();
+        assert_eq!(a.triangles.len(), b.triangles.len(), "{name}: triangles");
+        let per_material = |m: &splatbake::prepare::mesh::Mesh| {
+            let mut counts = vec![0usize; m.materials.len()];
+            m.triangle_material.iter().for_each(|&t| counts[t as usize] += 1);
+            counts
+        };
+        assert_eq!(per_material(&a), per_material(&b), "{name}: triangles per material");
+        let (lo, hi) = a.bounds().unwrap();
+        let (lo2, hi2) = b.bounds().unwrap();
+        let extent = (0..3).map(|k| hi[k] - lo[k]).fold(0.0f32, f32::max);
+        for k in 0..3 {
+            let tol = 2.0 * extent / 16384.0;
+            assert!((lo[k] - lo2[k]).abs() <= tol && (hi[k] - hi2[k]).abs() <= tol, "{name}: bounds");
+        }
+        assert!((b.area() / a.area() - 1.0).abs() < 5e-3, "{name}: area {} vs {}", b.area(), a.area());
+        let spacing = (a.area() as f32 / 20_000.0).sqrt();
+        let mean = |m: &splatbake::prepare::mesh::Mesh| {
+            let (cloud, _) = sample_surface(m, &SurfaceOptions::with_spacing(spacing)).unwrap();
+            let n = cloud.len() as f32;
+            cloud.sh_dc.iter().fold([0.0f32; 3], |acc, dc| std::array::from_fn(|c| acc[c] + dc[c] / n))
+        };
+        let (ca, cb) = (mean(&a), mean(&b));
+        for c in 0..3 {
+            assert!((ca[c] - cb[c]).abs() < 0.05, "{name}: mean SH DC {ca:?} vs {cb:?}");
+        }
+    }
+    // A damaged Draco stream is an error naming the file and the primitive, not a panic.
+    let compressed = dir.path().join("0.draco.glb");
+    let mut bytes = std::fs::read(&compressed).unwrap();
+    let at = bytes.windows(5).position(|w| w == b"DRACO").expect("a Draco stream in the GLB");
+    let end = (at + 64).min(bytes.len());
+    for b in &mut bytes[at + 5..end] {
+        *b ^= 0x5a;
+    }
+    let damaged = dir.path().join("damaged.glb");
+    std::fs::write(&damaged, &bytes).unwrap();
+    let msg = load_gltf(&damaged).unwrap_err().to_string();
+    assert!(msg.contains("damaged.glb") && msg.contains("KHR_draco_mesh_compression"), "{msg}");
+    // Seeded random damage to the streams of two fixtures (bytes flipped, streams truncated):
+    // every load ends, as a mesh or as an error, never as a panic.
+    let mut state = 0x9e37_79b9_7f4a_7c15u64;
+    let mut next = move |n: usize| {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        (state % n as u64) as usize
+    };
+    for k in [0usize, 1] {
+        let clean = std::fs::read(dir.path().join(format!("{k}.draco.glb"))).unwrap();
+        let start = clean.windows(5).position(|w| w == b"DRACO").unwrap();
+        for trial in 0..60 {
+            let mut bytes = clean.clone();
+            if trial % 2 == 0 {
+                for _ in 0..1 + next(8) {
+                    let at = start + next(bytes.len() - start);
+                    bytes[at] = next(256) as u8;
+                }
+            } else {
+                bytes.truncate(start + next(clean.len() - start));
+            }
+            std::fs::write(&damaged, &bytes).unwrap();
+            if let Err(e) = load_gltf(&damaged) {
+                assert!(e.to_string().contains("damaged.glb"), "{e}");
+            }
+        }
+    }
 }

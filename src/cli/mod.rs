@@ -81,8 +81,23 @@ pub fn run() -> i32 {
     match result {
         Ok(()) => 0,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", error_chain(&e));
             EXIT_FAILURE
         }
     }
+}
+
+/// The error and its causes, each said once: library errors put their cause in their own
+/// message (so `to_string` alone is complete, e.g. in a batch manifest) and also expose it as
+/// `source`, which `{:#}` would print a second time.
+fn error_chain(e: &anyhow::Error) -> String {
+    let mut message = e.to_string();
+    for cause in e.chain().skip(1) {
+        let text = cause.to_string();
+        if !message.contains(&text) {
+            message.push_str(": ");
+            message.push_str(&text);
+        }
+    }
+    message
 }

@@ -19,7 +19,17 @@ impl AtomicFile {
             _ => PathBuf::from("."),
         };
         let name = target.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-        let temp = tempfile::Builder::new().prefix(&format!(".{name}.")).suffix(".tmp").tempfile_in(dir)?;
+        let prefix = format!(".{name}.");
+        let mut builder = tempfile::Builder::new();
+        builder.prefix(&prefix).suffix(".tmp");
+        // Temporaries are private (0600) by default; the committed file should have the mode any
+        // new file gets (0666 less the umask), or other users and tools could not read our caches.
+        #[cfg(unix)]
+        {
+            use std::os::unix::fs::PermissionsExt;
+            builder.permissions(std::fs::Permissions::from_mode(0o666));
+        }
+        let temp = builder.tempfile_in(dir)?;
         Ok(Self { target, temp })
     }
 
@@ -124,5 +134,20 @@ mod tests {
         let target = dir.path().join("out.bin");
         write_bytes_atomically(&target, b"hello").unwrap();
         assert_eq!(std::fs::read(&target).unwrap(), b"hello");
+    }
+
+    /// The committed file has an ordinary file's mode (as `File::create` would give it under the
+    /// same umask), not the temporary's private 0600.
+    #[cfg(unix)]
+    #[test]
+    fn committed_file_has_the_mode_of_a_new_file() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = tempfile::tempdir().unwrap();
+        let ours = dir.path().join("ours.bin");
+        write_bytes_atomically(&ours, b"x").unwrap();
+        let plain = dir.path().join("plain.bin");
+        std::fs::write(&plain, b"x").unwrap();
+        let mode = |p: &Path| std::fs::metadata(p).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode(&ours), mode(&plain));
     }
 }

@@ -67,6 +67,12 @@ pub fn splat_transform() -> Option<PathBuf> {
     require_client("@playcanvas/splat-transform", p.is_file().then_some(p))
 }
 
+/// `gltf-transform` from npm (`@gltf-transform/cli`, which carries Google's Draco encoder).
+pub fn gltf_transform() -> Option<PathBuf> {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("node_modules/.bin/gltf-transform");
+    require_client("@gltf-transform/cli", p.is_file().then_some(p))
+}
+
 /// Runs a Python snippet with the client venv; panics with its output on failure.
 pub fn run_python(py: &Path, script: &str, args: &[&str]) -> String {
     let out = Command::new(py).arg("-c").arg(script).args(args).output().expect("spawn python");

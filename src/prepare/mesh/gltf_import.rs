@@ -1,7 +1,7 @@
 //! glTF 2.0 / GLB import: the default scene's node tree with world transforms, every triangle
 //! primitive (lists, strips, fans), base colour factor × texture (PNG, JPEG, WebP through
 //! `EXT_texture_webp`), `KHR_texture_transform`, texture-coordinate sets, `COLOR_0`, and skinned
-//! meshes in their bind pose.
+//! meshes in their bind pose; `KHR_draco_mesh_compression` primitives through [`super::draco`].
 
 use std::path::Path;
 
@@ -9,6 +9,7 @@ use gltf::json::validation::Validate;
 use gltf::mesh::Mode;
 use nalgebra::{Matrix4, Vector4};
 
+use super::draco;
 use super::texture::{Texture, Wrap};
 use super::{Mesh, MeshMaterial};
 use crate::prepare::AssetError;
@@ -18,6 +19,7 @@ use crate::prepare::AssetError;
 pub const SUPPORTED_REQUIRED_EXTENSIONS: &[&str] = &[
     "KHR_texture_transform",
     "EXT_texture_webp",
+    "KHR_draco_mesh_compression",
     "KHR_materials_emissive_strength",
     "KHR_materials_unlit",
     "KHR_materials_clearcoat",
@@ -36,9 +38,6 @@ const MAX_NODE_DEPTH: usize = 256;
 
 fn hint_for(extension: &str) -> String {
     match extension {
-        "KHR_draco_mesh_compression" => "; decompress it first (e.g. `gltf-transform copy` or a Blender re-export \
-             without Draco) — no Draco decoder is linked into splatbake"
-            .into(),
         "EXT_meshopt_compression" => "; decompress it first (e.g. with `gltf-transform copy`)".into(),
         "KHR_mesh_quantization" => "; dequantize it first (`gltf-transform dequantize`)".into(),
         _ => String::new(),
@@ -92,31 +91,25 @@ fn check_required_extensions(path: &Path, gltf: &gltf::Gltf) -> Result<(), Asset
             });
         }
     }
-    // Draco primitives in a file that forgot to list the extension as required.
-    for mesh in gltf.meshes() {
-        for prim in mesh.primitives() {
-            if prim.extension_value("KHR_draco_mesh_compression").is_some()
-                && prim.get(&gltf::Semantic::Positions).is_none()
-            {
-                return Err(AssetError::UnsupportedExtension {
-                    path: path.to_path_buf(),
-                    extension: "KHR_draco_mesh_compression".into(),
-                    hint: hint_for("KHR_draco_mesh_compression"),
-                });
-            }
-        }
-    }
     Ok(())
 }
 
 /// The gltf crate's index validation (so no lookup can panic), minus its own list of required
-/// extensions, which [`check_required_extensions`] replaces.
+/// extensions, which [`check_required_extensions`] replaces, and minus "missing data" on the
+/// accessors of Draco primitives (they describe the decoded data and have no buffer view).
 fn validate(path: &Path, doc: &gltf::Document) -> Result<(), AssetError> {
     let root = doc.as_json();
+    let draco_views: std::collections::HashSet<String> = doc
+        .meshes()
+        .flat_map(|m| m.primitives())
+        .filter(|p| p.extension_value("KHR_draco_mesh_compression").is_some())
+        .flat_map(|p| p.attributes().map(|(_, a)| a.index()).chain(p.indices().map(|a| a.index())).collect::<Vec<_>>())
+        .map(|a| format!("accessors[{a}].bufferView"))
+        .collect();
     let mut first: Option<(String, String)> = None;
     root.validate(root, gltf::json::Path::new, &mut |field, error| {
         let field = field().to_string();
-        if first.is_none() && !field.starts_with("extensionsRequired") {
+        if first.is_none() && !field.starts_with("extensionsRequired") && !draco_views.contains(&field) {
             first = Some((field, error.to_string()));
         }
     });
@@ -282,38 +275,19 @@ impl Importer<'_> {
             self.mesh.skipped_primitives += 1;
             return Ok(());
         }
-        if let Some(acc) = prim.get(&gltf::Semantic::Positions) {
-            if acc.data_type() != gltf::accessor::DataType::F32 || acc.normalized() {
-                return Err(self.field_error(format!("{field}.attributes.POSITION"), "positions must be float32"));
-            }
-        }
-        let buffers = self.buffers;
-        let reader = prim.reader(|b| buffers.get(b.index()).map(|d| &d.0[..]));
-        let positions: Vec<[f32; 3]> = reader
-            .read_positions()
-            .ok_or_else(|| self.field_error(format!("{field}.attributes.POSITION"), "missing or unreadable"))?
-            .collect();
-        let n = positions.len();
         let gltf_material = prim.material();
         let material = gltf_material.index().map(|i| i as u32).unwrap_or(self.default_material);
         let info = gltf_material.pbr_metallic_roughness().base_color_texture();
         let tt = info.as_ref().and_then(|i| i.texture_transform());
         let set = tt.as_ref().and_then(|t| t.tex_coord()).or(info.as_ref().map(|i| i.tex_coord())).unwrap_or(0);
-        let uvs: Vec<[f32; 2]> = match reader.read_tex_coords(set) {
-            Some(t) => t.into_f32().collect(),
-            None => vec![[0.0; 2]; n],
+        let (positions, uvs, colors, indices) = match prim.extension_value("KHR_draco_mesh_compression") {
+            Some(ext) => self.draco_primitive(ext, &field, set)?,
+            None => self.plain_primitive(prim, &field, set)?,
         };
-        let colors: Vec<[f32; 4]> = match reader.read_colors(0) {
-            Some(c) => c.into_rgba_f32().collect(),
-            None => vec![[1.0; 4]; n],
-        };
+        let n = positions.len();
         if uvs.len() != n || colors.len() != n {
             return Err(self.field_error(field, "attribute counts differ from POSITION's"));
         }
-        let indices: Vec<u32> = match reader.read_indices() {
-            Some(i) => i.into_u32().collect(),
-            None => (0..n as u32).collect(),
-        };
         if let Some(&bad) = indices.iter().find(|&&i| i as usize >= n) {
             return Err(self.field_error(format!("{field}.indices"), format!("index {bad} ≥ vertex count {n}")));
         }
@@ -338,6 +312,67 @@ impl Importer<'_> {
             self.mesh.triangle_node.push(node_id);
         }
         Ok(())
+    }
+}
+
+type Attributes = (Vec<[f32; 3]>, Vec<[f32; 2]>, Vec<[f32; 4]>, Vec<u32>);
+
+impl Importer<'_> {
+    /// Positions, the material's UV set, COLOR_0 (white when absent) and indices from accessors.
+    fn plain_primitive(&self, prim: &gltf::Primitive, field: &str, set: u32) -> Result<Attributes, AssetError> {
+        if let Some(acc) = prim.get(&gltf::Semantic::Positions) {
+            if acc.data_type() != gltf::accessor::DataType::F32 || acc.normalized() {
+                return Err(self.field_error(format!("{field}.attributes.POSITION"), "positions must be float32"));
+            }
+        }
+        let buffers = self.buffers;
+        let reader = prim.reader(|b| buffers.get(b.index()).map(|d| &d.0[..]));
+        let positions: Vec<[f32; 3]> = reader
+            .read_positions()
+            .ok_or_else(|| self.field_error(format!("{field}.attributes.POSITION"), "missing or unreadable"))?
+            .collect();
+        let n = positions.len();
+        let uvs: Vec<[f32; 2]> = match reader.read_tex_coords(set) {
+            Some(t) => t.into_f32().collect(),
+            None => vec![[0.0; 2]; n],
+        };
+        let colors: Vec<[f32; 4]> = match reader.read_colors(0) {
+            Some(c) => c.into_rgba_f32().collect(),
+            None => vec![[1.0; 4]; n],
+        };
+        let indices: Vec<u32> = match reader.read_indices() {
+            Some(i) => i.into_u32().collect(),
+            None => (0..n as u32).collect(),
+        };
+        Ok((positions, uvs, colors, indices))
+    }
+
+    /// The same from a `KHR_draco_mesh_compression` buffer view (see [`super::draco`]).
+    fn draco_primitive(&self, ext: &serde_json::Value, field: &str, set: u32) -> Result<Attributes, AssetError> {
+        let ext_field = format!("{field}.extensions.KHR_draco_mesh_compression");
+        let view_index = draco::buffer_view(ext).map_err(|m| self.field_error(ext_field.clone(), m))?;
+        let view = self.doc.views().nth(view_index).ok_or_else(|| {
+            self.field_error(format!("{ext_field}.bufferView"), format!("buffer view {view_index} does not exist"))
+        })?;
+        let buffer = self
+            .buffers
+            .get(view.buffer().index())
+            .ok_or_else(|| self.field_error(format!("bufferViews[{view_index}].buffer"), "buffer missing"))?;
+        let (start, len) = (view.offset(), view.length());
+        let bytes = buffer.get(start..start.saturating_add(len)).ok_or_else(|| {
+            self.field_error(
+                format!("bufferViews[{view_index}]"),
+                format!("bytes {start}..{} exceed buffer length {}", start.saturating_add(len), buffer.len()),
+            )
+        })?;
+        let d = draco::decode(bytes, ext, set).map_err(|m| self.field_error(ext_field, m))?;
+        let n = d.positions.len();
+        Ok((
+            d.positions,
+            d.uvs.unwrap_or_else(|| vec![[0.0; 2]; n]),
+            d.colors.unwrap_or_else(|| vec![[1.0; 4]; n]),
+            d.indices,
+        ))
     }
 }
 

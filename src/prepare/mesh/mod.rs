@@ -1,6 +1,7 @@
 //! Triangle meshes in world space with what the later stages need: base colour (factor ×
 //! texture × vertex colour), material and node names per triangle.
 
+mod draco;
 mod gltf_import;
 pub mod sample;
 mod texture;
