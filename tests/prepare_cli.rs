@@ -222,3 +222,63 @@ fn a_missing_input_is_reported_once() {
     assert!(err.contains("nowhere.glb"), "{err}");
     assert_eq!(err.matches("No such file or directory").count(), 1, "{err}");
 }
+
+/// Scene objects take every segment rule `convert --segment` knows: glTF material and node names
+/// (labels carried from the source through the fill to the particles), colour and k-means; the
+/// result equals the library's own selection on the same prepared cloud.
+#[test]
+fn scene_objects_segment_by_gltf_names_and_colour() {
+    use splatbake::prepare::pipeline::{prepare_labelled, PrepareOptions};
+    use splatbake::prepare::segment::select;
+    use splatbake::scene::SegmentRule;
+    let glb = fixture("gltf/icosahedron.glb");
+    let material = |name: &str| {
+        format!("[[materials]]\nname = \"{name}\"\nmodel = \"fixed_corotated\"\nE = 1000.0\nnu = 0.3\nrho = 1000.0\n")
+    };
+    let text = format!(
+        "[simulation]\ndx = 0.5\nparticles_per_cell = 1\n{}{}{}{}[[objects]]\nname = \"ico\"\nsource = {:?}\n\
+         material = \"a\"\nfill = true\n\
+         [[objects.segments]]\nby = \"kmeans\"\nclusters = 2\ncluster = 0\nmaterial = \"d\"\n\
+         [[objects.segments]]\nby = \"gltf_material\"\nname = \"material2\"\nmaterial = \"b\"\n\
+         [[objects.segments]]\nby = \"gltf_node\"\nname = \"Object_2\"\nmaterial = \"c\"\n",
+        material("a"),
+        material("b"),
+        material("c"),
+        material("d"),
+        glb.display().to_string()
+    );
+    let scene = splatbake::scene::parse_scene(&text, Path::new("scene.toml")).unwrap();
+    let p = splatbake::prepare::objects::scene_particles(&scene, Path::new("scene.toml")).unwrap();
+    // The same object through the library: the scene's particle spacing is its dx here.
+    let opts = PrepareOptions { fill: true, dx: Some(0.5), ..Default::default() };
+    let prepared = prepare_labelled(&glb, &opts).unwrap();
+    assert_eq!(prepared.cloud.len(), p.cloud.len());
+    let labels = prepared.labels.as_ref().unwrap();
+    let mut want = vec![0u32; prepared.cloud.len()];
+    let rules: Vec<(SegmentRule, u32)> = scene.objects[0].segments.iter().cloned().zip([3, 1, 2]).collect();
+    for (rule, id) in &rules {
+        for (w, s) in want.iter_mut().zip(select(&prepared.cloud, rule, Some(labels)).unwrap()) {
+            if s {
+                *w = *id;
+            }
+        }
+    }
+    assert_eq!(p.setup.material_ids, want);
+    let count = |id: u32| want.iter().filter(|&&m| m == id).count();
+    // The icosahedron's two nodes are two shells: Object_2 (outer, material3) and Object_3
+    // (inner, material2); the inside is nearer the inner shell.
+    assert!(count(1) > 0 && count(2) > 0, "b {} c {}", count(1), count(2));
+    // Interior particles carry labels too (inherited from their nearest surface Gaussian).
+    let interior_labelled = (0..want.len()).filter(|&i| p.cloud.interior[i] && want[i] != 0).count();
+    assert!(interior_labelled > 0);
+
+    // A glTF rule on an object without glTF labels names the object and the rule's problem.
+    let text = format!(
+        "[simulation]\ndx = 0.1\n{}[[objects]]\nname = \"cube\"\nshape = {{ kind = \"box\", size = [0.5, 0.5, 0.5] }}\n\
+         material = \"a\"\n[[objects.segments]]\nby = \"gltf_node\"\nname = \"x\"\nmaterial = \"a\"\n",
+        material("a")
+    );
+    let scene = splatbake::scene::parse_scene(&text, Path::new("scene.toml")).unwrap();
+    let msg = splatbake::prepare::objects::scene_particles(&scene, Path::new("scene.toml")).err().unwrap().to_string();
+    assert!(msg.contains("cube") && msg.contains("glTF"), "{msg}");
+}
