@@ -17,9 +17,9 @@ START=$(date +%s.%N)
 "$BIN" --progress none batch "$WORK/in" -o "$WORK/out" --jobs "$JOBS" --fill
 END=$(date +%s.%N)
 echo "batch --fill: $N objects in $(echo "$END - $START" | bc) s = $(echo "60 * $N / ($END - $START)" | bc -l | cut -c1-6) objects/min (jobs $JOBS)"
-"$BIN" --progress none batch "$WORK/in" -o "$WORK/out_tex" --jobs "$JOBS" --fill --texture propagate --texture-iterations 2
+"$BIN" --progress none batch "$WORK/in" -o "$WORK/out_tex" --jobs "$JOBS" --fill --texture propagate
 END2=$(date +%s.%N)
-echo "batch --fill --texture propagate: $(echo "60 * $N / ($END2 - $END)" | bc -l | cut -c1-6) objects/min"
+echo "batch --fill --texture propagate (defaults: 40 slices/axis, up to 5 iterations): $(echo "60 * $N / ($END2 - $END)" | bc -l | cut -c1-6) objects/min"
 # A 1M-splat capture: flat Gaussians on a unit sphere (INRIA PLY: log scales, logit opacity).
 "$PY" - "$WORK/big.ply" <<'PYEOF'
 import sys, numpy as np

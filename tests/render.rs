@@ -9,7 +9,10 @@ use rand_pcg::Pcg64;
 use splatbake::gaussians::{sh, Cloud};
 use splatbake::render::normals::{estimate_normals_with, NormalOptions};
 use splatbake::render::relight::{light_visibility, relight_with, RelightOptions, ShadowOptions};
-use splatbake::render::{images, rasterize, rasterize_backward, Camera, Image, Projection, RenderOptions};
+use splatbake::render::{
+    images, rasterize, rasterize_and_backward, rasterize_backward, rasterize_backward_only, rasterize_only, Camera,
+    Image, Projection, RenderOptions,
+};
 use splatbake::scene::Light;
 
 fn push(cloud: &mut Cloud, p: [f32; 3], s: [f32; 3], q: [f32; 4], o: f32, dc: [f32; 3]) {
@@ -249,6 +252,44 @@ fn backward_matches_finite_differences() {
     }
     assert_eq!(checked, 40);
     assert!(rasterize_backward(&cloud, &cam, &opts, &weights[1..]).is_err());
+}
+
+/// The one-projection forward+backward equals the separate passes bit for bit; with a pixel mask
+/// it composites only the masked pixels (the rest stay zero) and their gradients are unchanged;
+/// a subset renders like a cloud of just those Gaussians.
+#[test]
+fn combined_masked_and_subset_passes_match_the_separate_ones() {
+    let cloud = random_cloud(60, 1, 5);
+    let cam = Camera::perspective([0.0, -3.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 1.0], 40.0, 64, 48).unwrap();
+    let opts = RenderOptions { background: [0.1, 0.2, 0.3], ..Default::default() };
+    let mut rng = Pcg64::seed_from_u64(9);
+    let weights: Vec<[f32; 4]> = (0..64 * 48).map(|_| [0; 4].map(|_: i32| rng.random_range(-1.0..1.0f32))).collect();
+    let image = rasterize(&cloud, &cam, &opts);
+    let (d_op, d_dc) = rasterize_backward(&cloud, &cam, &opts, &weights).unwrap();
+    let both = rasterize_and_backward(&cloud, &cam, &opts, None, None, |_| weights.clone()).unwrap();
+    assert_eq!(both.image.pixels, image.pixels);
+    assert_eq!((both.d_opacity, both.d_dc), (d_op, d_dc));
+    // Masked: a checkerboard of 8×8 blocks (whole tiles and parts of tiles left out).
+    let mask: Vec<bool> = (0..64 * 48).map(|i| ((i % 64) / 8 + (i / 64) / 8) % 2 == 0).collect();
+    let masked_weights: Vec<[f32; 4]> =
+        weights.iter().zip(&mask).map(|(w, &m)| if m { *w } else { [0.0; 4] }).collect();
+    let masked = rasterize_and_backward(&cloud, &cam, &opts, None, Some(&mask), |_| masked_weights.clone()).unwrap();
+    for (i, (&m, p)) in mask.iter().zip(&masked.image.pixels).enumerate() {
+        assert_eq!(*p, if m { image.pixels[i] } else { [0.0; 4] });
+    }
+    let (d_op, d_dc) = rasterize_backward(&cloud, &cam, &opts, &masked_weights).unwrap();
+    assert_eq!((masked.d_opacity, masked.d_dc), (d_op, d_dc));
+    // A subset renders as the cloud of only those Gaussians; the others get no gradient.
+    let only: Vec<u32> = (0..60).filter(|i| i % 3 != 0).collect();
+    let mut sub = Cloud::with_capacity(only.len(), cloud.sh_degree);
+    only.iter().for_each(|&i| sub.push_from(&cloud, i as usize));
+    assert_eq!(rasterize_only(&cloud, &cam, &opts, Some(&only)).pixels, rasterize(&sub, &cam, &opts).pixels);
+    let (d_op, _) = rasterize_backward_only(&cloud, &cam, &opts, &weights, Some(&only)).unwrap();
+    let (d_sub, _) = rasterize_backward(&sub, &cam, &opts, &weights).unwrap();
+    for (k, &i) in only.iter().enumerate() {
+        assert_eq!(d_op[i as usize], d_sub[k]);
+    }
+    assert!((0..60).filter(|i| i % 3 == 0).all(|i| d_op[i] == 0.0));
 }
 
 fn angle_deg(a: [f32; 3], b: [f32; 3]) -> f32 {

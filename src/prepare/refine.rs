@@ -7,7 +7,7 @@
 
 use super::AssetError;
 use crate::gaussians::Cloud;
-use crate::render::{rasterize, rasterize_backward, Camera, Image, RenderOptions};
+use crate::render::{rasterize, rasterize_and_backward, Camera, Image, RenderOptions};
 
 /// Parameters of the refinement.
 #[derive(Debug, Clone, Copy)]
@@ -116,29 +116,23 @@ fn logit(a: f32) -> f32 {
     (a / (1.0 - a)).ln()
 }
 
-/// Mean squared RGBA difference over all pixels of all views, and its gradient per pixel.
-fn loss_and_gradient(renders: &[Image], targets: &[Image]) -> (f32, Vec<Vec<[f32; 4]>>) {
-    let pixels: usize = targets.iter().map(|t| t.pixels.len()).sum();
-    let scale = 1.0 / pixels.max(1) as f32;
+/// One view's share of the mean squared RGBA difference over all pixels of all views (`scale` =
+/// 1 / all pixels), and its gradient per pixel.
+fn view_loss_and_gradient(render: &Image, target: &Image, scale: f32) -> (f64, Vec<[f32; 4]>) {
     let mut loss = 0.0f64;
-    let grads = renders
+    let grad = render
+        .pixels
         .iter()
-        .zip(targets)
-        .map(|(r, t)| {
-            r.pixels
-                .iter()
-                .zip(&t.pixels)
-                .map(|(a, b)| {
-                    std::array::from_fn(|c| {
-                        let d = a[c] - b[c];
-                        loss += (d * d * scale) as f64;
-                        2.0 * d * scale
-                    })
-                })
-                .collect()
+        .zip(&target.pixels)
+        .map(|(a, b)| {
+            std::array::from_fn(|c| {
+                let d = a[c] - b[c];
+                loss += (d * d * scale) as f64;
+                2.0 * d * scale
+            })
         })
         .collect();
-    (loss as f32, grads)
+    (loss, grad)
 }
 
 fn fit_opacities(
@@ -158,9 +152,28 @@ fn fit_opacities(
     let (beta1, beta2, eps) = (0.9f32, 0.999f32, 1e-8f32);
     let mut best = (f32::INFINITY, cloud.opacities[first_new..].to_vec());
     let mut small_steps = 0;
+    let pixels: usize = targets.iter().map(|t| t.pixels.len()).sum();
+    let scale = 1.0 / pixels.max(1) as f32;
     for step in 0..=opts.steps {
-        let renders: Vec<Image> = cameras.iter().map(|c| rasterize(cloud, c, &render_opts)).collect();
-        let (loss, grads) = loss_and_gradient(&renders, &targets);
+        // Render, loss and backward per view through one projection (the last step's backward is
+        // wasted, which costs less than projecting every view twice).
+        let mut loss = 0.0f64;
+        let mut d_logit = vec![0.0f32; n_new];
+        for (camera, target) in cameras.iter().zip(&targets) {
+            let d_opacity = rasterize_and_backward(cloud, camera, &render_opts, None, None, |image| {
+                let (l, g) = view_loss_and_gradient(image, target, scale);
+                loss += l;
+                g
+            })
+            .map_err(|e| AssetError::invalid("opacity refinement", e.to_string()))?
+            .d_opacity;
+            for (d, (&g, x)) in d_logit.iter_mut().zip(d_opacity[first_new..].iter().zip(&logits)) {
+                // σ'(x) of the logit, not of the stored opacity (1.0 for fresh fills, σ' = 0).
+                let a = sigmoid(*x);
+                *d += g * a * (1.0 - a);
+            }
+        }
+        let loss = loss as f32;
         if opts.verbose {
             eprintln!("opacity refinement step {step}: loss {loss:.6e}");
         }
@@ -177,16 +190,6 @@ fn fit_opacities(
         let converged = small_steps >= PATIENCE;
         if step == opts.steps || loss <= f32::EPSILON || converged {
             break;
-        }
-        let mut d_logit = vec![0.0f32; n_new];
-        for (camera, grad) in cameras.iter().zip(&grads) {
-            let (d_opacity, _) = rasterize_backward(cloud, camera, &render_opts, grad)
-                .map_err(|e| AssetError::invalid("opacity refinement", e.to_string()))?;
-            for (d, (&g, x)) in d_logit.iter_mut().zip(d_opacity[first_new..].iter().zip(&logits)) {
-                // σ'(x) of the logit, not of the stored opacity (1.0 for fresh fills, σ' = 0).
-                let a = sigmoid(*x);
-                *d += g * a * (1.0 - a);
-            }
         }
         // Every new Gaussian hidden (or clipped): no step can change any render.
         if d_logit.iter().all(|&g| g == 0.0) {

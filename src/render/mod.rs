@@ -14,7 +14,10 @@ pub mod relight;
 
 pub use camera::{Axis, Camera, Projection};
 pub use frame::{render_frame, Lighting, RenderedFrame};
-pub use raster::{rasterize, rasterize_backward, rasterize_backward_only, rasterize_only, Image, RenderOptions};
+pub use raster::{
+    rasterize, rasterize_and_backward, rasterize_backward, rasterize_backward_only, rasterize_only, Image,
+    RenderOptions,
+};
 
 use std::path::PathBuf;
 

@@ -356,31 +356,45 @@ pub fn rasterize_only(cloud: &Cloud, camera: &Camera, opts: &RenderOptions, only
     };
     let splats = project_some(cloud, camera, colors, only);
     let bins = bin(&splats, camera);
+    blend(&splats, &bins, camera, opts.background, None)
+}
+
+/// Front-to-back compositing of projected, binned splats; with `mask`, only the pixels it marks
+/// are composited (the others stay transparent black) and tiles without one are skipped.
+fn blend(splats: &[Splat], bins: &Bins, camera: &Camera, bg: [f32; 3], mask: Option<&[bool]>) -> Image {
     let n_tiles = (bins.tiles_x * bins.tiles_y) as usize;
-    let bg = opts.background;
+    let width = camera.width as usize;
     let tiles: Vec<Vec<[f32; 4]>> = (0..n_tiles)
         .into_par_iter()
         .map(|t| {
-            let (x0, y0, x1, y1) = tile_pixels(&bins, camera, t);
-            let local = bins.gather(&splats, t);
-            let mut out = Vec::with_capacity(((x1 - x0) * (y1 - y0)) as usize);
+            let (x0, y0, x1, y1) = tile_pixels(bins, camera, t);
+            let wanted = |x: u32, y: u32| mask.is_none_or(|m| m[y as usize * width + x as usize]);
+            let mut out = vec![[0.0f32; 4]; ((x1 - x0) * (y1 - y0)) as usize];
+            if !(y0..y1).any(|y| (x0..x1).any(|x| wanted(x, y))) {
+                return out;
+            }
+            let local = bins.gather(splats, t);
+            let mut k = 0;
             for y in y0..y1 {
                 for x in x0..x1 {
-                    let (px, py) = (x as f32 + 0.5, y as f32 + 0.5);
-                    let mut t_acc = 1.0f32;
-                    let mut c = [0.0f32; 3];
-                    for s in &local {
-                        let Some((alpha, _)) = splat_alpha(s, px, py) else { continue };
-                        let next = t_acc * (1.0 - alpha);
-                        if next < MIN_TRANSMITTANCE {
-                            break;
+                    if wanted(x, y) {
+                        let (px, py) = (x as f32 + 0.5, y as f32 + 0.5);
+                        let mut t_acc = 1.0f32;
+                        let mut c = [0.0f32; 3];
+                        for s in &local {
+                            let Some((alpha, _)) = splat_alpha(s, px, py) else { continue };
+                            let next = t_acc * (1.0 - alpha);
+                            if next < MIN_TRANSMITTANCE {
+                                break;
+                            }
+                            for ch in 0..3 {
+                                c[ch] += s.color[ch] * alpha * t_acc;
+                            }
+                            t_acc = next;
                         }
-                        for ch in 0..3 {
-                            c[ch] += s.color[ch] * alpha * t_acc;
-                        }
-                        t_acc = next;
+                        out[k] = [c[0] + t_acc * bg[0], c[1] + t_acc * bg[1], c[2] + t_acc * bg[2], 1.0 - t_acc];
                     }
-                    out.push([c[0] + t_acc * bg[0], c[1] + t_acc * bg[1], c[2] + t_acc * bg[2], 1.0 - t_acc]);
+                    k += 1;
                 }
             }
             out
@@ -388,14 +402,54 @@ pub fn rasterize_only(cloud: &Cloud, camera: &Camera, opts: &RenderOptions, only
         .collect();
     let mut image = Image::new(camera.width, camera.height);
     for (t, pixels) in tiles.into_iter().enumerate() {
-        let (x0, y0, x1, _) = tile_pixels(&bins, camera, t);
+        let (x0, y0, x1, _) = tile_pixels(bins, camera, t);
         let w = (x1 - x0) as usize;
         for (k, p) in pixels.into_iter().enumerate() {
             let (x, y) = (x0 as usize + k % w, y0 as usize + k / w);
-            image.pixels[y * camera.width as usize + x] = p;
+            image.pixels[y * width + x] = p;
         }
     }
     image
+}
+
+/// Forward and backward through one projection (a fitting loop's step): renders the pixels
+/// `mask` marks (all when `None`) of the Gaussians `only` lists, asks `loss_gradient` for
+/// ∂loss/∂RGBA of every pixel of that image (zero where it does not care), and returns the image
+/// with the gradients of [`rasterize_backward_only`]. Projecting once instead of twice, and
+/// compositing only the pixels a masked loss reads, is what makes the interior-texture
+/// refinement affordable.
+pub fn rasterize_and_backward(
+    cloud: &Cloud,
+    camera: &Camera,
+    opts: &RenderOptions,
+    only: Option<&[u32]>,
+    mask: Option<&[bool]>,
+    loss_gradient: impl FnOnce(&Image) -> Vec<[f32; 4]>,
+) -> Result<RenderedWithGradients, super::RenderError> {
+    let expected = camera.width as usize * camera.height as usize;
+    if let Some(m) = mask {
+        if m.len() != expected {
+            return Err(super::RenderError::Gradient { got: m.len(), expected });
+        }
+    }
+    let splats = project_some(cloud, camera, Colors::Sh { max_degree: opts.max_sh_degree.unwrap_or(3) }, only);
+    let bins = bin(&splats, camera);
+    let image = blend(&splats, &bins, camera, opts.background, mask);
+    let d_pixel = loss_gradient(&image);
+    if d_pixel.len() != expected {
+        return Err(super::RenderError::Gradient { got: d_pixel.len(), expected });
+    }
+    let (d_opacity, d_dc) = backward(cloud.len(), &splats, &bins, camera, opts.background, &d_pixel);
+    Ok(RenderedWithGradients { image, d_opacity, d_dc })
+}
+
+/// What [`rasterize_and_backward`] returns: the (masked) image and ∂loss/∂opacity and ∂loss/∂SH DC
+/// per Gaussian of the cloud.
+#[derive(Debug, Clone)]
+pub struct RenderedWithGradients {
+    pub image: Image,
+    pub d_opacity: Vec<f32>,
+    pub d_dc: Vec<[f32; 3]>,
 }
 
 /// Gradients of a scalar loss with respect to each Gaussian's opacity and SH DC coefficients,
@@ -424,11 +478,25 @@ pub fn rasterize_backward_only(
     if d_loss_d_pixel.len() != expected {
         return Err(super::RenderError::Gradient { got: d_loss_d_pixel.len(), expected });
     }
-    let n = cloud.len();
     let splats = project_some(cloud, camera, Colors::Sh { max_degree: opts.max_sh_degree.unwrap_or(3) }, only);
     let bins = bin(&splats, camera);
+    Ok(backward(cloud.len(), &splats, &bins, camera, opts.background, d_loss_d_pixel))
+}
+
+/// The backward pass over projected, binned splats: ∂loss/∂opacity and ∂loss/∂SH DC for each of
+/// `n` Gaussians.
+fn backward(
+    n: usize,
+    splats: &[Splat],
+    bins: &Bins,
+    camera: &Camera,
+    bg: [f32; 3],
+    d_loss_d_pixel: &[[f32; 4]],
+) -> (Vec<f32>, Vec<[f32; 3]>) {
+    if d_loss_d_pixel.iter().all(|d| *d == [0.0; 4]) {
+        return (vec![0.0; n], vec![[0.0; 3]; n]);
+    }
     let n_tiles = (bins.tiles_x * bins.tiles_y) as usize;
-    let bg = opts.background;
     // Gradients per projected splat: [d_opacity, d_color r, g, b].
     let chunk = n_tiles.div_ceil(4 * rayon::current_num_threads().max(1)).max(1);
     let grads = (0..n_tiles)
@@ -437,7 +505,7 @@ pub fn rasterize_backward_only(
         .fold(
             || vec![[0.0f32; 4]; splats.len()],
             |mut acc, t| {
-                let (x0, y0, x1, y1) = tile_pixels(&bins, camera, t);
+                let (x0, y0, x1, y1) = tile_pixels(bins, camera, t);
                 let list = bins.tile(t);
                 let mut local: Option<Vec<Splat>> = None;
                 for y in y0..y1 {
@@ -447,7 +515,7 @@ pub fn rasterize_backward_only(
                         if d_pix == [0.0; 4] {
                             continue;
                         }
-                        let local = local.get_or_insert_with(|| bins.gather(&splats, t));
+                        let local = local.get_or_insert_with(|| bins.gather(splats, t));
                         backward_pixel(local, list, x as f32 + 0.5, y as f32 + 0.5, bg, d_pix, &mut acc);
                     }
                 }
@@ -476,7 +544,7 @@ pub fn rasterize_backward_only(
             }
         }
     }
-    Ok((d_opacity, d_dc))
+    (d_opacity, d_dc)
 }
 
 /// Backward pass of one pixel: replays the forward pass to find the final transmittance and the

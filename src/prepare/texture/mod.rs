@@ -12,7 +12,7 @@ use rayon::prelude::*;
 
 use crate::gaussians::sh::C0;
 use crate::gaussians::Cloud;
-use crate::render::{rasterize_backward_only, rasterize_only, Axis, Camera, RenderOptions};
+use crate::render::{rasterize_and_backward, rasterize_only, Axis, Camera, RenderOptions};
 
 pub use external::External;
 pub use procedural::Recipe;
@@ -340,19 +340,23 @@ fn slice_loss_and_gradient(
     let mut loss = 0.0f64;
     let opts = RenderOptions::default();
     for ((view, slice), target) in views.iter().zip(slices).zip(targets) {
-        let image = rasterize_only(cloud, &view.camera, &opts, Some(&view.visible));
-        let mut d_pixel = vec![[0.0f32; 4]; image.pixels.len()];
-        for (i, p) in image.pixels.iter().enumerate() {
-            if slice.mask[i] {
-                for k in 0..3 {
-                    let e = p[k] - target[i][k];
-                    loss += (e * e * norm) as f64;
-                    d_pixel[i][k] = 2.0 * e * norm;
+        // One projection for both passes; only the masked pixels are composited.
+        let d_dc =
+            rasterize_and_backward(cloud, &view.camera, &opts, Some(&view.visible), Some(&slice.mask), |image| {
+                let mut d_pixel = vec![[0.0f32; 4]; image.pixels.len()];
+                for (i, p) in image.pixels.iter().enumerate() {
+                    if slice.mask[i] {
+                        for k in 0..3 {
+                            let e = p[k] - target[i][k];
+                            loss += (e * e * norm) as f64;
+                            d_pixel[i][k] = 2.0 * e * norm;
+                        }
+                    }
                 }
-            }
-        }
-        let (_, d_dc) = rasterize_backward_only(cloud, &view.camera, &opts, &d_pixel, Some(&view.visible))
-            .map_err(|e| AssetError::invalid("texture gradient", e.to_string()))?;
+                d_pixel
+            })
+            .map_err(|e| AssetError::invalid("texture gradient", e.to_string()))?
+            .d_dc;
         for (g, d) in grad.iter_mut().zip(&d_dc) {
             for k in 0..3 {
                 g[k] += d[k];
