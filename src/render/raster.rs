@@ -61,6 +61,9 @@ pub(crate) struct Splat {
     /// `ln(MIN_ALPHA / opacity)`: below this exponent the splat adds nothing, so most pixels of
     /// a tile reject a small splat without evaluating `exp`.
     pub min_power: f32,
+    /// Half-widths of the box outside which the splat's alpha is below [`MIN_ALPHA`] (with a
+    /// small safety margin), for culling it from pixel blocks it cannot reach.
+    pub reach: [f32; 2],
     pub color: [f32; 3],
     /// Bit c set when channel c was clamped at 0 (no colour gradient flows there).
     pub clamped: u8,
@@ -239,6 +242,10 @@ pub(crate) fn project_some(cloud: &Cloud, camera: &Camera, colors: Colors, only:
                 _ => ([0.0; 3], 7),
             };
             let min_power = (MIN_ALPHA / opacity).ln();
+            // The exact (unclamped) level set of alpha = MIN_ALPHA, widened a little: culling by
+            // it must never drop a pixel the per-pixel test would keep.
+            let q_exact = -2.0 * min_power;
+            let reach = [cov[0], cov[2]].map(|c| (q_exact * c).sqrt() * 1.001 + 1e-3);
             Some(Splat {
                 index: i as u32,
                 mean,
@@ -246,6 +253,7 @@ pub(crate) fn project_some(cloud: &Cloud, camera: &Camera, colors: Colors, only:
                 depth,
                 opacity,
                 min_power,
+                reach,
                 color,
                 clamped,
                 tiles: [x0, y0, x1, y1],
@@ -341,6 +349,26 @@ pub(crate) fn tile_pixels(bins: &Bins, camera: &Camera, t: usize) -> (u32, u32, 
     (tx * TILE, ty * TILE, ((tx + 1) * TILE).min(camera.width), ((ty + 1) * TILE).min(camera.height))
 }
 
+/// Pixel blocks of this side within a tile: each pixel walks only the splats that can reach its
+/// block, not the tile's whole list (for small splats a fraction of it).
+const BLOCK: u32 = 4;
+
+/// The `BLOCK`×`BLOCK` pixel blocks `(x0, y0, x1, y1)` of a tile rectangle.
+fn blocks(x0: u32, y0: u32, x1: u32, y1: u32) -> impl Iterator<Item = (u32, u32, u32, u32)> {
+    (y0..y1).step_by(BLOCK as usize).flat_map(move |by| {
+        (x0..x1).step_by(BLOCK as usize).map(move |bx| (bx, by, (bx + BLOCK).min(x1), (by + BLOCK).min(y1)))
+    })
+}
+
+/// Whether splat `s` can reach a pixel centre of the block.
+#[inline]
+fn reaches(s: &Splat, x0: u32, y0: u32, x1: u32, y1: u32) -> bool {
+    s.mean[0] + s.reach[0] >= x0 as f32 + 0.5
+        && s.mean[0] - s.reach[0] <= x1 as f32 - 0.5
+        && s.mean[1] + s.reach[1] >= y0 as f32 + 0.5
+        && s.mean[1] - s.reach[1] <= y1 as f32 - 0.5
+}
+
 /// Renders `cloud` seen by `camera` (see [`RenderOptions`]). Expects a validated cloud; arrays of
 /// the wrong length render only the Gaussians they fully describe.
 pub fn rasterize(cloud: &Cloud, camera: &Camera, opts: &RenderOptions) -> Image {
@@ -374,14 +402,23 @@ fn blend(splats: &[Splat], bins: &Bins, camera: &Camera, bg: [f32; 3], mask: Opt
                 return out;
             }
             let local = bins.gather(splats, t);
-            let mut k = 0;
-            for y in y0..y1 {
-                for x in x0..x1 {
-                    if wanted(x, y) {
+            let tw = (x1 - x0) as usize;
+            let mut block: Vec<&Splat> = Vec::with_capacity(local.len());
+            for (bx0, by0, bx1, by1) in blocks(x0, y0, x1, y1) {
+                if !(by0..by1).any(|y| (bx0..bx1).any(|x| wanted(x, y))) {
+                    continue;
+                }
+                block.clear();
+                block.extend(local.iter().filter(|s| reaches(s, bx0, by0, bx1, by1)));
+                for y in by0..by1 {
+                    for x in bx0..bx1 {
+                        if !wanted(x, y) {
+                            continue;
+                        }
                         let (px, py) = (x as f32 + 0.5, y as f32 + 0.5);
                         let mut t_acc = 1.0f32;
                         let mut c = [0.0f32; 3];
-                        for s in &local {
+                        for s in &block {
                             let Some((alpha, _)) = splat_alpha(s, px, py) else { continue };
                             let next = t_acc * (1.0 - alpha);
                             if next < MIN_TRANSMITTANCE {
@@ -392,9 +429,9 @@ fn blend(splats: &[Splat], bins: &Bins, camera: &Camera, bg: [f32; 3], mask: Opt
                             }
                             t_acc = next;
                         }
-                        out[k] = [c[0] + t_acc * bg[0], c[1] + t_acc * bg[1], c[2] + t_acc * bg[2], 1.0 - t_acc];
+                        out[(y - y0) as usize * tw + (x - x0) as usize] =
+                            [c[0] + t_acc * bg[0], c[1] + t_acc * bg[1], c[2] + t_acc * bg[2], 1.0 - t_acc];
                     }
-                    k += 1;
                 }
             }
             out
@@ -507,16 +544,38 @@ fn backward(
             |mut acc, t| {
                 let (x0, y0, x1, y1) = tile_pixels(bins, camera, t);
                 let list = bins.tile(t);
+                let d_at = |x: u32, y: u32| d_loss_d_pixel[y as usize * camera.width as usize + x as usize];
                 let mut local: Option<Vec<Splat>> = None;
-                for y in y0..y1 {
-                    for x in x0..x1 {
-                        let d_pix = d_loss_d_pixel[y as usize * camera.width as usize + x as usize];
-                        // A pixel the loss does not see (masked out, or already matching) adds nothing.
-                        if d_pix == [0.0; 4] {
-                            continue;
+                let (mut block, mut block_list) = (Vec::new(), Vec::new());
+                for (bx0, by0, bx1, by1) in blocks(x0, y0, x1, y1) {
+                    // Pixels the loss does not see (masked out, or already matching) add nothing.
+                    if (by0..by1).all(|y| (bx0..bx1).all(|x| d_at(x, y) == [0.0; 4])) {
+                        continue;
+                    }
+                    let local = local.get_or_insert_with(|| bins.gather(splats, t));
+                    block.clear();
+                    block_list.clear();
+                    for (s, &k) in local.iter().zip(list) {
+                        if reaches(s, bx0, by0, bx1, by1) {
+                            block.push(*s);
+                            block_list.push(k);
                         }
-                        let local = local.get_or_insert_with(|| bins.gather(splats, t));
-                        backward_pixel(local, list, x as f32 + 0.5, y as f32 + 0.5, bg, d_pix, &mut acc);
+                    }
+                    for y in by0..by1 {
+                        for x in bx0..bx1 {
+                            let d_pix = d_at(x, y);
+                            if d_pix != [0.0; 4] {
+                                backward_pixel(
+                                    &block,
+                                    &block_list,
+                                    x as f32 + 0.5,
+                                    y as f32 + 0.5,
+                                    bg,
+                                    d_pix,
+                                    &mut acc,
+                                );
+                            }
+                        }
                     }
                 }
                 acc

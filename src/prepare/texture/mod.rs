@@ -54,7 +54,7 @@ impl Inpainter for Procedural {
     fn inpaint(&mut self, slices: &[Slice], _prompt: &str, _strength: f32) -> Result<Vec<Vec<[f32; 3]>>, AssetError> {
         let (lo, hi) = self.bounds;
         Ok(slices
-            .iter()
+            .par_iter()
             .map(|s| {
                 (0..s.rgb.len())
                     .map(|i| {

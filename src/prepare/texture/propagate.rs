@@ -1,6 +1,8 @@
 //! `propagate`: surface colours diffused inward — per slice, the masked region is the harmonic
 //! (Laplace) fill of the colours on its border, by Jacobi iterations.
 
+use rayon::prelude::*;
+
 use super::{Inpainter, Slice};
 use crate::prepare::AssetError;
 
@@ -20,7 +22,7 @@ impl Inpainter for Propagate {
         "propagate".into()
     }
     fn inpaint(&mut self, slices: &[Slice], _prompt: &str, _strength: f32) -> Result<Vec<Vec<[f32; 3]>>, AssetError> {
-        Ok(slices.iter().map(|s| diffuse(s, self.iterations)).collect())
+        Ok(slices.par_iter().map(|s| diffuse(s, self.iterations)).collect())
     }
 }
 
