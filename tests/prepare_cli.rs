@@ -205,22 +205,24 @@ fn convert_refines_and_prunes_a_capture_fill() {
     assert!(!out.exists());
 }
 
-/// A missing input is reported once, with the file named (the OS error is not repeated).
+/// A missing input, mesh or capture, is reported once: the file named once, the OS error once.
 #[test]
 fn a_missing_input_is_reported_once() {
     let dir = tempfile::tempdir().unwrap();
-    let missing = dir.path().join("nowhere.glb");
-    let o = common::splatbake()
-        .args(["--progress", "none", "convert"])
-        .arg(&missing)
-        .arg("-o")
-        .arg(dir.path().join("o.ply"))
-        .output()
-        .unwrap();
-    assert_eq!(o.status.code(), Some(1));
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("nowhere.glb"), "{err}");
-    assert_eq!(err.matches("No such file or directory").count(), 1, "{err}");
+    for name in ["nowhere.glb", "nowhere.ply"] {
+        let missing = dir.path().join(name);
+        let o = common::splatbake()
+            .args(["--progress", "none", "convert"])
+            .arg(&missing)
+            .args(["--fill", "-o"])
+            .arg(dir.path().join("o.ply"))
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(1));
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(err.matches(name).count(), 1, "{err}");
+        assert_eq!(err.matches("No such file or directory").count(), 1, "{err}");
+    }
 }
 
 /// Scene objects take every segment rule `convert --segment` knows: glTF material and node names

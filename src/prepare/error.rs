@@ -27,6 +27,9 @@ pub enum AssetError {
     Inpaint { inpainter: String, message: String },
     #[error("segmentation: {message}")]
     Segment { message: String },
+    /// A splat file that does not read; the format error names the file and field itself.
+    #[error(transparent)]
+    Format(#[from] crate::formats::FormatError),
 }
 
 impl AssetError {

@@ -92,8 +92,7 @@ pub fn prepare_labelled(path: &Path, opts: &PrepareOptions) -> Result<Prepared, 
         };
         (cloud, Some(mesh), Some(labels))
     } else {
-        let cloud = crate::formats::read_cloud(path)
-            .map_err(|e| AssetError::invalid(path.display().to_string(), e.to_string()))?;
+        let cloud = crate::formats::read_cloud(path)?;
         (cloud, None, None)
     };
     report.surface = cloud.len();
