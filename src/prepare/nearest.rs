@@ -64,12 +64,6 @@ impl NearestSurface {
         Self { ids, positions, tree, exact_radius: 4.0 * cell, field_cell: cell, field: OnceLock::new() }
     }
 
-    /// Queries whose nearest point is at most `radius` away are answered exactly.
-    pub fn with_exact_radius(mut self, radius: f32) -> Self {
-        self.exact_radius = radius.max(0.0);
-        self
-    }
-
     pub fn exact_radius(&self) -> f32 {
         self.exact_radius
     }

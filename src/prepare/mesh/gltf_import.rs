@@ -280,9 +280,10 @@ impl Importer<'_> {
         let info = gltf_material.pbr_metallic_roughness().base_color_texture();
         let tt = info.as_ref().and_then(|i| i.texture_transform());
         let set = tt.as_ref().and_then(|t| t.tex_coord()).or(info.as_ref().map(|i| i.tex_coord())).unwrap_or(0);
-        let (positions, uvs, colors, indices) = match prim.extension_value("KHR_draco_mesh_compression") {
-            Some(ext) => self.draco_primitive(ext, &field, set)?,
-            None => self.plain_primitive(prim, &field, set)?,
+        // A Draco mesh decodes to a triangle list whatever mode the primitive names.
+        let ((positions, uvs, colors, indices), mode) = match prim.extension_value("KHR_draco_mesh_compression") {
+            Some(ext) => (self.draco_primitive(ext, &field, set)?, Mode::Triangles),
+            None => (self.plain_primitive(prim, &field, set)?, mode),
         };
         let n = positions.len();
         if uvs.len() != n || colors.len() != n {
