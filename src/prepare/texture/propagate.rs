@@ -1,5 +1,6 @@
 //! `propagate`: surface colours diffused inward — per slice, the masked region is the harmonic
-//! (Laplace) fill of the colours on its border, by Jacobi iterations.
+//! (Laplace) fill of the colours on its border, by red-black successive over-relaxation (SOR),
+//! which converges in O(side) sweeps where Jacobi needs O(side²).
 
 use rayon::prelude::*;
 
@@ -8,6 +9,7 @@ use crate::prepare::AssetError;
 
 #[derive(Debug, Clone)]
 pub struct Propagate {
+    /// Sweeps at most; a fill stops earlier once no pixel moves by more than [`TOLERANCE`].
     pub iterations: usize,
 }
 
@@ -16,6 +18,9 @@ impl Default for Propagate {
         Self { iterations: 400 }
     }
 }
+
+/// Convergence: the largest change of any channel in one sweep.
+const TOLERANCE: f32 = 1e-5;
 
 impl Inpainter for Propagate {
     fn name(&self) -> String {
@@ -58,27 +63,38 @@ fn diffuse(s: &Slice, iterations: usize) -> Vec<[f32; 3]> {
             img[i] = mean;
         }
     }
-    let mut next = img.clone();
+    // The optimal SOR factor for the Laplacian on a square of this side.
+    let side = w.max(h).max(2) as f32;
+    let omega = 2.0 / (1.0 + (std::f32::consts::PI / side).sin());
     for _ in 0..iterations {
-        for y in 0..h {
-            for x in 0..w {
-                let i = y * w + x;
-                if !s.mask[i] {
-                    continue;
-                }
-                let mut acc = [0.0f32; 3];
-                let mut n = 0.0;
-                for (nx, ny) in neighbours(x, y, w, h) {
-                    let j = ny * w + nx;
-                    for k in 0..3 {
-                        acc[k] += img[j][k];
+        let mut largest = 0.0f32;
+        for colour in 0..2 {
+            for y in 0..h {
+                for x in ((y + colour) % 2..w).step_by(2) {
+                    let i = y * w + x;
+                    if !s.mask[i] {
+                        continue;
                     }
-                    n += 1.0;
+                    let mut acc = [0.0f32; 3];
+                    let mut n = 0.0;
+                    for (nx, ny) in neighbours(x, y, w, h) {
+                        let j = ny * w + nx;
+                        for k in 0..3 {
+                            acc[k] += img[j][k];
+                        }
+                        n += 1.0;
+                    }
+                    for k in 0..3 {
+                        let change = omega * (acc[k] / n - img[i][k]);
+                        img[i][k] += change;
+                        largest = largest.max(change.abs());
+                    }
                 }
-                next[i] = acc.map(|v| v / n);
             }
         }
-        std::mem::swap(&mut img, &mut next);
+        if largest < TOLERANCE {
+            break;
+        }
     }
     img
 }
@@ -98,4 +114,36 @@ fn neighbours(x: usize, y: usize, w: usize, h: usize) -> impl Iterator<Item = (u
         out[3] = (x, y + 1);
     }
     out.into_iter().filter(|p| p.0 != usize::MAX)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A linear border colour has a linear harmonic fill: the result must be that plane (400
+    /// Jacobi sweeps from the mean, as before, were still 0.041 off on this 56-pixel disc).
+    #[test]
+    fn fills_a_disc_with_the_harmonic_extension_of_its_border() {
+        let (w, h) = (64usize, 64usize);
+        let plane = |x: usize, y: usize| [0.2 + 0.01 * x as f32, 0.9 - 0.012 * y as f32, 0.5];
+        let mut rgb = Vec::new();
+        let mut mask = Vec::new();
+        for y in 0..h {
+            for x in 0..w {
+                let inside = (x as f32 - 31.5).powi(2) + (y as f32 - 31.5).powi(2) < 28.0f32.powi(2);
+                mask.push(inside);
+                rgb.push(if inside { [0.0; 3] } else { plane(x, y) });
+            }
+        }
+        let slice = Slice { width: w as u32, height: h as u32, rgb, mask, world: vec![[0.0; 3]; w * h] };
+        let filled = diffuse(&slice, Propagate::default().iterations);
+        let worst = (0..w * h)
+            .filter(|&i| slice.mask[i])
+            .map(|i| {
+                let want = plane(i % w, i / w);
+                (0..3).map(|k| (filled[i][k] - want[k]).abs()).fold(0.0f32, f32::max)
+            })
+            .fold(0.0f32, f32::max);
+        assert!(worst < 2e-3, "harmonic fill off by {worst}");
+    }
 }
