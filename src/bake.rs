@@ -27,8 +27,6 @@ use thiserror::Error;
 use crate::cache::{self, deform::deform_cloud, ObjectSpan};
 use crate::gaussians::Cloud;
 use crate::prepare::objects::{scene_particles, PrepareError};
-use crate::render::normals::estimate_normals_with;
-use crate::render::relight::relight_with;
 use crate::render::{images, rasterize, Camera, Lighting, RenderError, RenderOptions};
 use crate::report::progress::{Progress, ProgressMode};
 use crate::scene::{BackendKind, OutputFormat, Plan, Scene, Stage, StageDecision};
@@ -333,23 +331,13 @@ pub fn bake(scene: &Scene, scene_path: &Path, opts: &BakeOptions) -> Result<Repo
         // Normals are recomputed from this frame's centres: fracture exposes new surfaces.
         let colors = match (&lighting, &camera) {
             (Some(lighting), Some(camera)) => {
-                let t = Instant::now();
-                let estimate = estimate_normals_with(&deformed, &lighting.normals);
-                *wall.entry("normals".into()).or_default() += t.elapsed().as_secs_f64();
-                if let (Some(w), None) = (estimate.warning, normal_warning.take()) {
+                let relit = lighting.relight(&deformed, camera.position)?;
+                *wall.entry("normals".into()).or_default() += relit.normals_s;
+                *wall.entry("relight".into()).or_default() += relit.relight_s;
+                if let (Some(w), None) = (relit.warning, normal_warning.take()) {
                     normal_warning.set(Some(format!("normals (frame {f}): {w}")));
                 }
-                let t = Instant::now();
-                let colors = relight_with(
-                    &deformed,
-                    &estimate.normals,
-                    &lighting.lights,
-                    lighting.ambient,
-                    camera.position,
-                    &lighting.shininess_per_material,
-                    &lighting.relight,
-                )?;
-                *wall.entry("relight".into()).or_default() += t.elapsed().as_secs_f64();
+                let colors = relit.colors;
                 let t = Instant::now();
                 cache::ply_seq::write_frame(&relit_dir, f, &images::relit_cloud(&deformed, &colors)?)?;
                 *wall.entry("cache.relit_ply".into()).or_default() += t.elapsed().as_secs_f64();

@@ -98,14 +98,6 @@ impl NearestSurface {
         Some(Nearest { index: self.ids[seed as usize], distance })
     }
 
-    pub fn index_of(&self, p: [f32; 3]) -> Option<usize> {
-        self.nearest(p).map(|n| n.index)
-    }
-
-    pub fn distance(&self, p: [f32; 3]) -> Option<f32> {
-        self.nearest(p).map(|n| n.distance)
-    }
-
     /// [`Self::nearest`] for many points in parallel. The seed field, when any point needs it, is
     /// built between the exact and the deep queries, so its own parallel passes have every thread
     /// (built lazily inside the parallel loop, the other threads would wait on it).

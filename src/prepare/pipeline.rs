@@ -5,8 +5,8 @@ use std::path::Path;
 use std::time::Instant;
 
 use super::fill::{append_interior, mesh_interior_points, splat_interior, SplatFillOptions};
+use super::mesh::load_gltf;
 use super::mesh::sample::{sample_surface, SurfaceOptions};
-use super::mesh::{load_gltf, Mesh};
 use super::refine::{refine_interior_opacity, RefineOptions};
 use super::segment::{segment, GltfLabels, SegmentFile};
 use super::texture::{inpainter_from_method, texture_interior, TextureOptions};
@@ -103,7 +103,7 @@ pub fn prepare_labelled(path: &Path, opts: &PrepareOptions) -> Result<Prepared, 
         let h = opts.dx.unwrap_or(longest_extent(lo, hi) / 48.0);
         let mut original = None;
         let points = match &mesh {
-            Some(mesh) => mesh_points(mesh, h)?,
+            Some(mesh) => mesh_interior_points(mesh, h)?,
             None => {
                 original = Some(cloud.clone());
                 let mut fo = SplatFillOptions::with_cell(h);
@@ -161,8 +161,4 @@ pub fn prepare_labelled(path: &Path, opts: &PrepareOptions) -> Result<Prepared, 
     report.gaussians = cloud.len();
     cloud.validate().map_err(|e| AssetError::invalid(path.display().to_string(), e.to_string()))?;
     Ok(Prepared { cloud, report, labels })
-}
-
-fn mesh_points(mesh: &Mesh, h: f32) -> Result<Vec<[f32; 3]>, AssetError> {
-    mesh_interior_points(mesh, h)
 }

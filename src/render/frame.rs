@@ -35,6 +35,25 @@ impl Lighting {
         })
     }
 
+    /// Eq. 12 colours of `cloud` seen from `eye`, with normals recomputed from its centres (fracture
+    /// exposes new surfaces), and how long each of the two steps took.
+    pub fn relight(&self, cloud: &Cloud, eye: [f32; 3]) -> Result<Relit, RenderError> {
+        let t = std::time::Instant::now();
+        let estimate = estimate_normals_with(cloud, &self.normals);
+        let normals_s = t.elapsed().as_secs_f64();
+        let t = std::time::Instant::now();
+        let colors = relight_with(
+            cloud,
+            &estimate.normals,
+            &self.lights,
+            self.ambient,
+            eye,
+            &self.shininess_per_material,
+            &self.relight,
+        )?;
+        Ok(Relit { colors, warning: estimate.warning, normals_s, relight_s: t.elapsed().as_secs_f64() })
+    }
+
     pub fn new(lights: Vec<Light>, ambient: [f32; 3]) -> Lighting {
         Lighting {
             lights,
@@ -44,6 +63,15 @@ impl Lighting {
             normals: NormalOptions::default(),
         }
     }
+}
+
+/// What [`Lighting::relight`] returns.
+#[derive(Debug, Clone)]
+pub struct Relit {
+    pub colors: Vec<[f32; 3]>,
+    pub warning: Option<NormalWarning>,
+    pub normals_s: f64,
+    pub relight_s: f64,
 }
 
 #[derive(Debug, Clone)]
@@ -66,16 +94,7 @@ pub fn render_frame(
         let image = rasterize(cloud, camera, &RenderOptions { background, ..Default::default() });
         return Ok(RenderedFrame { image, colors: None, warning: None });
     };
-    let estimate = estimate_normals_with(cloud, &lighting.normals);
-    let colors = relight_with(
-        cloud,
-        &estimate.normals,
-        &lighting.lights,
-        lighting.ambient,
-        camera.position,
-        &lighting.shininess_per_material,
-        &lighting.relight,
-    )?;
+    let Relit { colors, warning, .. } = lighting.relight(cloud, camera.position)?;
     let image = rasterize(cloud, camera, &RenderOptions { background, colors: Some(&colors), max_sh_degree: None });
-    Ok(RenderedFrame { image, colors: Some(colors), warning: estimate.warning })
+    Ok(RenderedFrame { image, colors: Some(colors), warning })
 }

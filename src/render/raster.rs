@@ -191,75 +191,67 @@ pub(crate) fn project_some(cloud: &Cloud, camera: &Camera, colors: Colors, only:
         Colors::Given(c) if c.len() != n => Colors::Sh { max_degree: 3 },
         other => other,
     };
-    let all: Vec<u32>;
-    let ids = match only {
-        Some(ids) => ids,
-        None => {
-            all = (0..n as u32).collect();
-            &all
+    let project = |i: usize| -> Option<Splat> {
+        let opacity = *cloud.opacities.get(i)?;
+        if !(opacity >= MIN_ALPHA) {
+            return None;
         }
-    };
-    ids.par_iter()
-        .with_min_len(1024)
-        .filter_map(|&i| {
-            let i = i as usize;
-            let opacity = *cloud.opacities.get(i)?;
-            if !(opacity >= MIN_ALPHA) {
-                return None;
-            }
-            let (mean, cov, depth) =
-                project_gaussian(camera, cloud.positions[i], *cloud.scales.get(i)?, *cloud.rotations.get(i)?)?;
-            let q = cutoff_q(opacity);
-            let half_x = (q * cov[0]).sqrt();
-            let half_y = (q * cov[2]).sqrt();
-            // Pixel centres sit at +0.5; a tile is covered when any centre lies in the box.
-            let x0 = ((mean[0] - half_x - 0.5).ceil().max(0.0) as u32) / TILE;
-            let y0 = ((mean[1] - half_y - 0.5).ceil().max(0.0) as u32) / TILE;
-            let x1 = (((mean[0] + half_x - 0.5).floor() + 1.0).max(0.0) as u32).div_ceil(TILE).min(tiles_x);
-            let y1 = (((mean[1] + half_y - 0.5).floor() + 1.0).max(0.0) as u32).div_ceil(TILE).min(tiles_y);
-            if x0 >= x1 || y0 >= y1 || mean[0] + half_x < 0.0 || mean[1] + half_y < 0.0 {
-                return None;
-            }
-            let det = cov[0] * cov[2] - cov[1] * cov[1];
-            let conic = [cov[2] / det, -cov[1] / det, cov[0] / det];
-            let (color, clamped) = match colors {
-                Colors::Sh { max_degree } if sh_ok => {
-                    let degree = cloud.sh_degree.min(max_degree).min(3);
-                    let rest = &cloud.sh_rest[i * rest_len..(i + 1) * rest_len];
-                    let raw = sh::evaluate(degree, cloud.sh_dc[i], rest, camera.view_direction(cloud.positions[i]));
-                    let mut clamped = 0u8;
-                    let mut c = [0.0; 3];
-                    for ch in 0..3 {
-                        if raw[ch] < 0.0 {
-                            clamped |= 1 << ch;
-                        } else {
-                            c[ch] = raw[ch];
-                        }
+        let (mean, cov, depth) =
+            project_gaussian(camera, cloud.positions[i], *cloud.scales.get(i)?, *cloud.rotations.get(i)?)?;
+        let q = cutoff_q(opacity);
+        let half_x = (q * cov[0]).sqrt();
+        let half_y = (q * cov[2]).sqrt();
+        // Pixel centres sit at +0.5; a tile is covered when any centre lies in the box.
+        let x0 = ((mean[0] - half_x - 0.5).ceil().max(0.0) as u32) / TILE;
+        let y0 = ((mean[1] - half_y - 0.5).ceil().max(0.0) as u32) / TILE;
+        let x1 = (((mean[0] + half_x - 0.5).floor() + 1.0).max(0.0) as u32).div_ceil(TILE).min(tiles_x);
+        let y1 = (((mean[1] + half_y - 0.5).floor() + 1.0).max(0.0) as u32).div_ceil(TILE).min(tiles_y);
+        if x0 >= x1 || y0 >= y1 || mean[0] + half_x < 0.0 || mean[1] + half_y < 0.0 {
+            return None;
+        }
+        let det = cov[0] * cov[2] - cov[1] * cov[1];
+        let conic = [cov[2] / det, -cov[1] / det, cov[0] / det];
+        let (color, clamped) = match colors {
+            Colors::Sh { max_degree } if sh_ok => {
+                let degree = cloud.sh_degree.min(max_degree).min(3);
+                let rest = &cloud.sh_rest[i * rest_len..(i + 1) * rest_len];
+                let raw = sh::evaluate(degree, cloud.sh_dc[i], rest, camera.view_direction(cloud.positions[i]));
+                let mut clamped = 0u8;
+                let mut c = [0.0; 3];
+                for ch in 0..3 {
+                    if raw[ch] < 0.0 {
+                        clamped |= 1 << ch;
+                    } else {
+                        c[ch] = raw[ch];
                     }
-                    (c, clamped)
                 }
-                Colors::Given(c) => (c[i], 0),
-                _ => ([0.0; 3], 7),
-            };
-            let min_power = (MIN_ALPHA / opacity).ln();
-            // The exact (unclamped) level set of alpha = MIN_ALPHA, widened a little: culling by
-            // it must never drop a pixel the per-pixel test would keep.
-            let q_exact = -2.0 * min_power;
-            let reach = [cov[0], cov[2]].map(|c| (q_exact * c).sqrt() * 1.001 + 1e-3);
-            Some(Splat {
-                index: i as u32,
-                mean,
-                conic,
-                depth,
-                opacity,
-                min_power,
-                reach,
-                color,
-                clamped,
-                tiles: [x0, y0, x1, y1],
-            })
+                (c, clamped)
+            }
+            Colors::Given(c) => (c[i], 0),
+            _ => ([0.0; 3], 7),
+        };
+        let min_power = (MIN_ALPHA / opacity).ln();
+        // The exact (unclamped) level set of alpha = MIN_ALPHA, widened a little: culling by
+        // it must never drop a pixel the per-pixel test would keep.
+        let q_exact = -2.0 * min_power;
+        let reach = [cov[0], cov[2]].map(|c| (q_exact * c).sqrt() * 1.001 + 1e-3);
+        Some(Splat {
+            index: i as u32,
+            mean,
+            conic,
+            depth,
+            opacity,
+            min_power,
+            reach,
+            color,
+            clamped,
+            tiles: [x0, y0, x1, y1],
         })
-        .collect()
+    };
+    match only {
+        Some(ids) => ids.par_iter().with_min_len(1024).filter_map(|&i| project(i as usize)).collect(),
+        None => (0..n).into_par_iter().with_min_len(1024).filter_map(project).collect(),
+    }
 }
 
 /// Per-tile lists of splat indices (into the projected `Vec<Splat>`), each sorted front to back.
