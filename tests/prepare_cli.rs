@@ -284,3 +284,37 @@ fn scene_objects_segment_by_gltf_names_and_colour() {
     let msg = splatbake::prepare::objects::scene_particles(&scene, Path::new("scene.toml")).err().unwrap().to_string();
     assert!(msg.contains("cube") && msg.contains("glTF"), "{msg}");
 }
+
+/// A prepared cloud (a GLB filled, textured and segmented) is read by PlayCanvas'
+/// splat-transform with every Gaussian and the same positions as our own reader.
+#[test]
+fn splat_transform_reads_a_prepared_cloud() {
+    let Some(tool) = common::splat_transform() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("box.ply");
+    let segments = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/watermelon_segments.toml");
+    let o = common::splatbake()
+        .args(["--progress", "none", "convert"])
+        .arg(fixture("gltf/BoxTextured.glb"))
+        .arg("-o")
+        .arg(&out)
+        .args(["--fill", "--dx", "0.1", "--texture", "procedural:watermelon", "--slices", "8", "--segment"])
+        .arg(&segments)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let ours = read_cloud(&out).unwrap();
+    assert!(ours.interior.iter().any(|&b| b) && ours.material_ids.iter().any(|&m| m != 0));
+    let csv = dir.path().join("box.csv");
+    let run = std::process::Command::new(&tool).arg("-w").arg(&out).arg(&csv).output().unwrap();
+    assert!(run.status.success(), "splat-transform: {}", String::from_utf8_lossy(&run.stderr));
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let mut lines = text.lines();
+    let names: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let x = names.iter().position(|n| *n == "x").unwrap();
+    let rows: Vec<f64> = lines.map(|l| l.split(',').nth(x).unwrap().parse().unwrap()).collect();
+    assert_eq!(rows.len(), ours.len());
+    for (theirs, mine) in rows.iter().zip(&ours.positions) {
+        assert!((theirs - mine[0] as f64).abs() < 1e-5, "x {theirs} vs {}", mine[0]);
+    }
+}
