@@ -5,6 +5,13 @@
 //! `formats` → `gaussians::Cloud` → `prepare` → `sim` → `render` → `cache`, steered by `scene`
 //! (the scene file and its plan) and recorded by `report`.
 
+// Library code reports through return values, errors or the `log` facade: no unwrap, expect,
+// panic or stderr printing outside tests (rerun's CODE_STYLE). Tests may.
+#![cfg_attr(
+    not(test),
+    deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::print_stderr, clippy::wildcard_imports)
+)]
+
 pub mod bake;
 pub mod cache;
 pub mod formats;

@@ -8,7 +8,7 @@
 //! 2e-5 dx, velocities to 2e-5 m/s, F to 5e-5; NACC's F and α, whose plastic flow amplifies the
 //! f32-vs-f64 return map, to 2e-3 (measured ~4e-4).
 
-use splatbake::scene::{self, BoundaryMode, ReturnMap};
+use splatbake::scene;
 use splatbake::sim::cpu::CpuSolver;
 use splatbake::sim::frames::ParticleSetup;
 use splatbake::sim::gpu::probe::{project_on_gpu, ProbeInput};
@@ -16,6 +16,7 @@ use splatbake::sim::gpu::{AtomicsMode, GpuContext, GpuSolver};
 use splatbake::sim::models::nacc;
 use splatbake::sim::params::{ColliderParams, ColliderShape, MaterialParams, Motion, SimConfig};
 use splatbake::sim::Backend;
+use splatbake::sim::{BoundaryMode, ReturnMap};
 
 mod common;
 
@@ -51,7 +52,7 @@ fn context() -> Option<GpuContext> {
 
 fn material(toml_text: &str) -> MaterialParams {
     let m: scene::Material = toml::from_str(toml_text).expect("material toml");
-    MaterialParams::from_scene(&m).expect("material")
+    splatbake::scene::solver::material_params(&m).expect("material")
 }
 
 /// One material per model and return map, E low enough that 20 substeps of 2e-4 s are stable.

@@ -2,10 +2,12 @@
 //! finite state and no spurious energy growth (> 1 % where nothing adds energy), or — where the
 //! request cannot be met — fail with the solver's clear error. Particle counts stay tiny.
 
-use splatbake::scene::{self, BoundaryMode, ModelKind, ReturnMap};
+use splatbake::scene::{self, ModelKind, ReturnMap};
 use splatbake::sim::cpu::CpuSolver;
 use splatbake::sim::frames::{FrameDiagnostics, ParticleSetup};
-use splatbake::sim::{Backend, ColliderParams, ColliderShape, MaterialParams, Motion, SimConfig, SimError};
+use splatbake::sim::{
+    Backend, BoundaryMode, ColliderParams, ColliderShape, MaterialParams, Motion, SimConfig, SimError,
+};
 
 fn mat(name: &str, model: ModelKind, e: f32, nu: f32, rho: f32) -> scene::Material {
     scene::Material {
@@ -26,7 +28,7 @@ fn mat(name: &str, model: ModelKind, e: f32, nu: f32, rho: f32) -> scene::Materi
 }
 
 fn resolve(m: scene::Material) -> MaterialParams {
-    MaterialParams::from_scene(&m).unwrap_or_else(|e| panic!("{e}"))
+    scene::solver::material_params(&m).unwrap_or_else(|e| panic!("{e}"))
 }
 
 fn config(dx: f32, fps: f32, materials: Vec<MaterialParams>, colliders: Vec<ColliderParams>) -> SimConfig {

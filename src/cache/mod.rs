@@ -9,9 +9,4 @@ pub mod protobuf;
 pub mod usd;
 pub mod vdb;
 
-/// The Gaussians of one scene object: a contiguous range of the cloud (and of the particles).
-#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-pub struct ObjectSpan {
-    pub name: String,
-    pub range: std::ops::Range<usize>,
-}
+pub use crate::gaussians::ObjectSpan;

@@ -11,6 +11,7 @@ mod bench_ply;
 mod convert;
 mod demo;
 mod inspect;
+mod log;
 mod plan;
 mod render;
 mod study;
@@ -66,6 +67,7 @@ pub fn run() -> i32 {
             return code;
         }
     };
+    log::install(cli.progress);
     let result = match cli.command {
         Command::Inspect(args) => inspect::run(args, cli.progress),
         Command::Convert(args) => convert::run(args, cli.progress),

@@ -116,19 +116,19 @@ impl Format {
     }
 }
 
-/// Reads a splat file (format by magic bytes, then extension) and repairs what can be
-/// repaired, with a warning on stderr that says how many Gaussians were affected.
 /// True for glTF/GLB mesh files (by extension): they go through `prepare`'s surface sampling,
 /// not through the splat readers here.
 pub fn is_mesh_path(path: &Path) -> bool {
     path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).is_some_and(|e| e == "glb" || e == "gltf")
 }
 
+/// Reads a splat file (format by magic bytes, then extension) and repairs what can be
+/// repaired, with a warning (through `log`) that says how many Gaussians were affected.
 pub fn read_cloud(path: &Path) -> Result<Cloud, FormatError> {
     let mut cloud = read_cloud_unrepaired(path)?;
     let report = repair(&mut cloud);
     if let Some(message) = report.message() {
-        eprintln!("warning: {}: {message}", path.display());
+        log::warn!("{}: {message}", path.display());
     }
     Ok(cloud)
 }

@@ -231,7 +231,7 @@ pub fn run_batch(
                         Err(e) => {
                             line.status = "error".into();
                             line.error = Some(e.to_string());
-                            eprintln!("batch: {}: {e}", item.input.display());
+                            log::warn!("batch: {}: {e}", item.input.display());
                             "error"
                         }
                     }

@@ -8,6 +8,7 @@ use super::mesh::winding::WindingNumber;
 use super::mesh::Mesh;
 use super::nearest::NearestSurface;
 use super::AssetError;
+use crate::gaussians::geometry::rotated_diagonal;
 use crate::gaussians::Cloud;
 
 /// Refuse grids larger than this many points (about 2 GB of density floats at 512³).
@@ -153,20 +154,12 @@ pub struct SplatFill {
 
 /// Σ⁻¹ = R diag(1/s²) Rᵀ of a Gaussian with scales floored to `min_scale`.
 fn inverse_covariance(q: [f32; 4], s: [f32; 3], min_scale: f32) -> [[f32; 3]; 3] {
-    let [w, x, y, z] = q;
-    let len = (w * w + x * x + y * y + z * z).sqrt();
-    let (w, x, y, z) =
-        if len > 0.0 && len.is_finite() { (w / len, x / len, y / len, z / len) } else { (1.0, 0.0, 0.0, 0.0) };
-    let r = [
-        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
-        [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)],
-        [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)],
-    ];
     let inv: [f32; 3] = std::array::from_fn(|a| {
         let v = if s[a].is_finite() { s[a].max(min_scale) } else { min_scale };
         1.0 / (v * v)
     });
-    std::array::from_fn(|i| std::array::from_fn(|j| (0..3).map(|a| r[i][a] * inv[a] * r[j][a]).sum()))
+    let m = rotated_diagonal(q, inv);
+    std::array::from_fn(|i| std::array::from_fn(|j| m[(i, j)]))
 }
 
 /// The density field d(x) of eq. 2 at every cell centre, each Gaussian evaluated only within

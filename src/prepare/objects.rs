@@ -16,7 +16,7 @@ use rand::Rng;
 use rand::SeedableRng;
 use thiserror::Error;
 
-use crate::cache::ObjectSpan;
+use crate::gaussians::ObjectSpan;
 use crate::gaussians::{sh::C0, Cloud};
 use crate::prepare::segment::GltfLabels;
 use crate::scene::{Object, Scene, SegmentRule, Shape};
@@ -328,7 +328,7 @@ fn transform_cloud(local: &Cloud, object: &Object, source_frame: Rotation3<f32>)
             *n = [v.x, v.y, v.z];
         }
     }
-    crate::cache::deform::rotate_sh(&mut out, &vec![[q.w, q.i, q.j, q.k]; local.len()]);
+    crate::gaussians::geometry::rotate_sh_all(&mut out, [q.w, q.i, q.j, q.k]);
     out
 }
 

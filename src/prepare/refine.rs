@@ -175,7 +175,7 @@ fn fit_opacities(
         }
         let loss = loss as f32;
         if opts.verbose {
-            eprintln!("opacity refinement step {step}: loss {loss:.6e}");
+            log::info!("opacity refinement step {step}: loss {loss:.6e}");
         }
         report.losses.push(loss);
         let previous = best.0;

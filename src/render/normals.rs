@@ -7,10 +7,10 @@ use nalgebra::{Matrix3, SymmetricEigen, Vector3};
 use rayon::prelude::*;
 use std::num::NonZeroUsize;
 
+use crate::gaussians::geometry::quat_to_rows;
 use crate::gaussians::Cloud;
 
 use super::camera::{dot, normalize, sub};
-use super::raster::quat_to_matrix;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct NormalOptions {
@@ -76,7 +76,7 @@ fn median(mut v: Vec<f32>) -> f32 {
 }
 
 fn shortest_axis(scale: [f32; 3], rotation: [f32; 4]) -> [f32; 3] {
-    let r = quat_to_matrix(rotation);
+    let r = quat_to_rows(rotation);
     let a = (0..3).min_by(|&a, &b| scale[a].total_cmp(&scale[b])).unwrap_or(2);
     [r[0][a], r[1][a], r[2][a]]
 }

@@ -4,6 +4,7 @@
 
 use rayon::prelude::*;
 
+use crate::gaussians::geometry::covariance;
 use crate::gaussians::{sh, Cloud};
 
 use super::camera::{Camera, Projection};
@@ -69,38 +70,6 @@ pub(crate) struct Splat {
     pub clamped: u8,
     /// Covered tiles `[x0, y0, x1, y1)`.
     pub tiles: [u32; 4],
-}
-
-/// Quaternion `[w, x, y, z]` → rotation matrix (normalised; identity for a zero quaternion).
-pub(crate) fn quat_to_matrix(q: [f32; 4]) -> [[f32; 3]; 3] {
-    let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
-    if !(n > 1e-12) || !n.is_finite() {
-        return [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
-    }
-    let (w, x, y, z) = (q[0] / n, q[1] / n, q[2] / n, q[3] / n);
-    [
-        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
-        [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)],
-        [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)],
-    ]
-}
-
-/// World-space covariance R S Sᵀ Rᵀ, symmetric, as a full matrix.
-pub(crate) fn covariance(scale: [f32; 3], rotation: [f32; 4]) -> [[f32; 3]; 3] {
-    let r = quat_to_matrix(rotation);
-    let mut m = [[0.0f32; 3]; 3];
-    for i in 0..3 {
-        for j in 0..3 {
-            m[i][j] = r[i][j] * scale[j];
-        }
-    }
-    let mut s = [[0.0f32; 3]; 3];
-    for i in 0..3 {
-        for j in 0..3 {
-            s[i][j] = m[i][0] * m[j][0] + m[i][1] * m[j][1] + m[i][2] * m[j][2];
-        }
-    }
-    s
 }
 
 /// The squared Mahalanobis radius beyond which `opacity · exp(−q/2)` drops under [`MIN_ALPHA`],

@@ -2,12 +2,92 @@
 //! `energy.png` / `momentum.png` curves. plotters has no fonts in this build, so the PNGs are
 //! plain curves on a white background — axes and legend are described in `report.txt`.
 
-use std::path::Path;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
 
 use plotters::prelude::*;
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
 
-use crate::bake::{BakeError, Report};
+use crate::gaussians::ObjectSpan;
 use crate::sim::frames::FrameDiagnostics;
+use crate::util::atomic::write_bytes_atomically;
+
+/// A report file that could not be written (or serialised), naming the file.
+#[derive(Debug, Error)]
+#[error("{}: {source}", path.display())]
+pub struct ReportError {
+    pub path: PathBuf,
+    #[source]
+    pub source: std::io::Error,
+}
+
+/// One cache file in the report.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct CacheFile {
+    pub path: String,
+    pub bytes: u64,
+    pub sha256: String,
+}
+
+/// Everything a bake did: `report.json` is this, plus the total time and the plots' ranges.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Report {
+    pub splatbake: String,
+    pub scene: String,
+    pub backend: String,
+    pub particles: usize,
+    pub objects: Vec<ObjectSpan>,
+    pub dx: f32,
+    pub fps: f32,
+    pub frames_written: (u32, u32),
+    pub resumed_from_frame: Option<u32>,
+    pub plan: Vec<ReportStage>,
+    /// Wall time per stage (s): load, simulate, normals, relight, render, cache.ply, cache.relit_ply,
+    /// cache.vdb, cache.mcap, cache.usd.
+    pub stage_wall_s: BTreeMap<String, f64>,
+    pub total_substeps: u64,
+    pub stability: Stability,
+    pub diagnostics: Vec<FrameDiagnostics>,
+    pub caches: Vec<CacheFile>,
+    pub notes: Vec<String>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ReportStage {
+    pub name: String,
+    pub decision: String,
+    pub reason: String,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Stability {
+    pub min_j: f32,
+    pub max_j: f32,
+    pub max_speed: f32,
+    /// Relative change of the total energy (kinetic + potential + elastic) first to last frame.
+    pub energy_drift: f64,
+}
+
+impl Stability {
+    /// det F range, top speed and energy drift over the simulated frames (`diagnostics[0]` is
+    /// the rest state).
+    pub fn of(diagnostics: &[FrameDiagnostics]) -> Stability {
+        let energy = |d: &FrameDiagnostics| d.kinetic_energy + d.potential_energy + d.elastic_energy;
+        let (e0, e1) = (diagnostics.get(1).map(energy).unwrap_or(0.0), diagnostics.last().map(energy).unwrap_or(0.0));
+        let simulated = &diagnostics[1.min(diagnostics.len())..];
+        Stability {
+            min_j: simulated.iter().map(|d| d.min_j).fold(f32::INFINITY, f32::min),
+            max_j: simulated.iter().map(|d| d.max_j).fold(f32::NEG_INFINITY, f32::max),
+            max_speed: simulated.iter().map(|d| d.max_speed).fold(0.0, f32::max),
+            energy_drift: if e0.abs() > 0.0 { (e1 - e0) / e0.abs() } else { 0.0 },
+        }
+    }
+}
+
+fn write_file(path: &Path, bytes: &[u8]) -> Result<(), ReportError> {
+    write_bytes_atomically(path, bytes).map_err(|source| ReportError { path: path.to_path_buf(), source })
+}
 
 const W: u32 = 640;
 const H: u32 = 360;
@@ -54,17 +134,17 @@ fn plot(path: &Path, series: &[(RGBColor, Vec<f64>)]) -> Result<(f64, f64), Stri
     Ok((lo, hi))
 }
 
-fn curves(path: &Path, series: &[(RGBColor, Vec<f64>)]) -> Result<(f64, f64), BakeError> {
+fn curves(path: &Path, series: &[(RGBColor, Vec<f64>)]) -> Result<(f64, f64), ReportError> {
     // Draw to a temporary name, then rename, like every other output.
     let tmp = path.with_extension("tmp.png");
     let range =
-        plot(&tmp, series).map_err(|m| BakeError::Io { path: path.to_path_buf(), source: std::io::Error::other(m) })?;
-    std::fs::rename(&tmp, path).map_err(|source| BakeError::Io { path: path.to_path_buf(), source })?;
+        plot(&tmp, series).map_err(|m| ReportError { path: path.to_path_buf(), source: std::io::Error::other(m) })?;
+    std::fs::rename(&tmp, path).map_err(|source| ReportError { path: path.to_path_buf(), source })?;
     Ok(range)
 }
 
 /// Writes report.json, report.txt, energy.png and momentum.png into `out`.
-pub fn write_report(out: &Path, report: &Report, total_s: f64) -> Result<(), BakeError> {
+pub fn write_report(out: &Path, report: &Report, total_s: f64) -> Result<(), ReportError> {
     let d: &[FrameDiagnostics] = &report.diagnostics;
     let pick = |f: &dyn Fn(&FrameDiagnostics) -> f64| d.iter().map(f).collect::<Vec<_>>();
     let energy_range = curves(
@@ -84,8 +164,8 @@ pub fn write_report(out: &Path, report: &Report, total_s: f64) -> Result<(), Bak
             (RGBColor(40, 110, 220), pick(&|x| x.momentum[2])),
         ],
     )?;
-    let mut json = serde_json::to_value(report)
-        .map_err(|e| BakeError::Io { path: out.join("report.json"), source: std::io::Error::other(e) })?;
+    let json_error = |e: serde_json::Error| ReportError { path: out.join("report.json"), source: e.into() };
+    let mut json = serde_json::to_value(report).map_err(json_error)?;
     json["total_wall_s"] = serde_json::json!(total_s);
     json["plots"] = serde_json::json!({
         "energy.png": {"x": "frame", "y_range_J": [energy_range.0, energy_range.1],
@@ -93,8 +173,8 @@ pub fn write_report(out: &Path, report: &Report, total_s: f64) -> Result<(), Bak
         "momentum.png": {"x": "frame", "y_range_kg_m_per_s": [momentum_range.0, momentum_range.1],
                          "curves": {"red": "x", "green": "y", "blue": "z"}},
     });
-    let text = serde_json::to_string_pretty(&json).unwrap_or_default();
-    crate::bake::write_file(&out.join("report.json"), text.as_bytes())?;
+    let text = serde_json::to_string_pretty(&json).map_err(json_error)?;
+    write_file(&out.join("report.json"), text.as_bytes())?;
 
     let mut t = String::new();
     t.push_str(&format!("splatbake {} — {}\n", report.splatbake, report.scene));
@@ -150,6 +230,6 @@ pub fn write_report(out: &Path, report: &Report, total_s: f64) -> Result<(), Bak
     for n in &report.notes {
         t.push_str(&format!("note: {n}\n"));
     }
-    crate::bake::write_file(&out.join("report.txt"), t.as_bytes())?;
+    write_file(&out.join("report.txt"), t.as_bytes())?;
     Ok(())
 }

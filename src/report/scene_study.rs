@@ -25,7 +25,7 @@ use thiserror::Error;
 use crate::prepare::objects::{scene_dx, scene_particles};
 use crate::prepare::PrepareError;
 use crate::scene::Scene;
-use crate::sim::{SimConfig, SimError};
+use crate::sim::SimError;
 
 use super::study::{observed_order, Row, Study};
 
@@ -131,7 +131,7 @@ fn run_level(scene: &Scene, scene_path: &Path, dx: f32) -> Result<Run, SceneStud
     scene.simulation.dx = Some(dx);
     let p = scene_particles(&scene, scene_path).map_err(|source| SceneStudyError::Prepare { scene: name(), source })?;
     let sim = |source| SceneStudyError::Sim { scene: name(), source };
-    let config = SimConfig::from_scene(&scene, &p.setup).map_err(sim)?;
+    let config = crate::scene::solver::sim_config(&scene, &p.setup).map_err(sim)?;
     let initial = p.setup.positions.clone();
     let masses: Vec<f64> = p
         .setup
@@ -143,7 +143,7 @@ fn run_level(scene: &Scene, scene_path: &Path, dx: f32) -> Result<Run, SceneStud
     let n = p.setup.len();
     let start = Instant::now();
     // The scene's backend (`--backend` overrides it): a study can measure the GPU backend too.
-    let mut solver = crate::sim::new_backend(scene.simulation.backend, config, p.setup).map_err(sim)?;
+    let mut solver = crate::sim::new_backend(scene.simulation.backend.into(), config, p.setup).map_err(sim)?;
     let mut substeps = 0u64;
     let mut dt = 0.0f64;
     let mut com = Vec::new();

@@ -7,11 +7,13 @@ use std::time::Instant;
 use serde::Serialize;
 use thiserror::Error;
 
-use crate::scene::{self, BoundaryMode, ModelKind};
 use crate::sim::cpu::CpuSolver;
 use crate::sim::frames::ParticleSetup;
 use crate::sim::models;
-use crate::sim::{Backend, ColliderParams, ColliderShape, MaterialParams, Motion, SimConfig, SimError};
+use crate::sim::{
+    Backend, BoundaryMode, ColliderParams, ColliderShape, MaterialParams, MaterialSpec, ModelKind, Motion, SimConfig,
+    SimError,
+};
 
 #[derive(Debug, Error)]
 pub enum StudyError {
@@ -107,21 +109,7 @@ pub fn builtins() -> Vec<Builtin> {
 }
 
 fn material(model: ModelKind, e: f32, nu: f32, rho: f32) -> Result<MaterialParams, SimError> {
-    MaterialParams::from_scene(&scene::Material {
-        name: "study".into(),
-        model,
-        youngs_modulus: e,
-        nu,
-        rho,
-        alpha0: None,
-        beta: None,
-        xi: None,
-        m: None,
-        friction_angle_deg: None,
-        return_map: Default::default(),
-        k: 2.0,
-        shininess: 32.0,
-    })
+    MaterialParams::resolve(&MaterialSpec::new("study", model, e, nu, rho))
 }
 
 fn config(dx: f32, fps: f32, m: MaterialParams, colliders: Vec<ColliderParams>, gravity: [f32; 3]) -> SimConfig {

@@ -105,11 +105,29 @@ pub fn parse_scene(text: &str, path: &Path) -> Result<Scene, SceneError> {
     Ok(scene)
 }
 
+/// Builds the error for a bad value, with the line and column of its key in the file.
+struct Fail<'a> {
+    text: &'a str,
+    path: &'a Path,
+}
+
+impl Fail<'_> {
+    fn at(&self, segs: &[Seg], key: String, message: String) -> Result<(), SceneError> {
+        let (line, column) = locate(self.text, segs);
+        Err(SceneError::Invalid { path: self.path.to_path_buf(), line, column, key, message })
+    }
+}
+
 fn validate(scene: &Scene, text: &str, path: &Path) -> Result<(), SceneError> {
-    let fail = |segs: &[Seg], key: String, message: String| {
-        let (line, column) = locate(text, segs);
-        Err(SceneError::Invalid { path: path.to_path_buf(), line, column, key, message })
-    };
+    let fail = Fail { text, path };
+    validate_simulation(scene, &fail)?;
+    validate_materials(scene, &fail)?;
+    validate_objects(scene, &fail)?;
+    validate_colliders_lights_camera(scene, &fail)
+}
+
+fn validate_simulation(scene: &Scene, fail: &Fail) -> Result<(), SceneError> {
+    let fail = |segs: &[Seg], key: String, message: String| fail.at(segs, key, message);
     let sim = &scene.simulation;
     if let Some(dx) = sim.dx {
         if !(dx.is_finite() && dx > 0.0) {
@@ -159,7 +177,11 @@ fn validate(scene: &Scene, text: &str, path: &Path) -> Result<(), SceneError> {
             "must be finite".into(),
         );
     }
+    Ok(())
+}
 
+fn validate_materials(scene: &Scene, fail: &Fail) -> Result<(), SceneError> {
+    let fail = |segs: &[Seg], key: String, message: String| fail.at(segs, key, message);
     for (i, m) in scene.materials.iter().enumerate() {
         let at = |key: &'static str| [Seg::Key("materials"), Seg::Index(i), Seg::Key(key)];
         let name = |key: &str| format!("materials[{i}].{key}");
@@ -200,7 +222,11 @@ fn validate(scene: &Scene, text: &str, path: &Path) -> Result<(), SceneError> {
             }
         }
     }
+    Ok(())
+}
 
+fn validate_objects(scene: &Scene, fail: &Fail) -> Result<(), SceneError> {
+    let fail = |segs: &[Seg], key: String, message: String| fail.at(segs, key, message);
     let material_known = |n: &str| scene.materials.iter().any(|m| m.name == n);
     let known_list = || scene.materials.iter().map(|m| m.name.as_str()).collect::<Vec<_>>().join(", ");
     for (i, o) in scene.objects.iter().enumerate() {
@@ -255,7 +281,11 @@ fn validate(scene: &Scene, text: &str, path: &Path) -> Result<(), SceneError> {
             }
         }
     }
+    Ok(())
+}
 
+fn validate_colliders_lights_camera(scene: &Scene, fail: &Fail) -> Result<(), SceneError> {
+    let fail = |segs: &[Seg], key: String, message: String| fail.at(segs, key, message);
     for (i, c) in scene.colliders.iter().enumerate() {
         let path = match c {
             Collider::Sphere { radius, path, .. } => {

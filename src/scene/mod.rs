@@ -4,6 +4,7 @@
 mod load;
 pub mod plan;
 mod schema;
+pub mod solver;
 
 pub use load::{load_scene, parse_scene, resolve_source, SceneError};
 pub use plan::{Plan, Stage, StageDecision};

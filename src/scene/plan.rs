@@ -25,6 +25,23 @@ pub struct Plan {
     pub stages: Vec<Stage>,
 }
 
+/// One stage per cache format, run when `[output].formats` asks for it.
+fn cache_stages(scene: &Scene, stages: &mut Vec<Stage>) {
+    for (name, format, what) in [
+        ("cache.ply", OutputFormat::Ply, "PLY sequence"),
+        ("cache.mcap", OutputFormat::Mcap, "MCAP"),
+        ("cache.vdb", OutputFormat::Vdb, "OpenVDB density/velocity (density splatting)"),
+        ("cache.usd", OutputFormat::Usd, "USD"),
+    ] {
+        let on = scene.output.formats.contains(&format);
+        stages.push(Stage {
+            name,
+            decision: if on { StageDecision::Runs } else { StageDecision::LeftOut },
+            reason: if on { format!("{what} requested") } else { format!("{what} not requested in [output].formats") },
+        });
+    }
+}
+
 impl Plan {
     pub fn for_scene(scene: &Scene) -> Plan {
         let mut stages = Vec::new();
@@ -162,19 +179,7 @@ impl Plan {
                 (true, true) => "image sequence from the scene camera in images/ (unlit: SH colours)".into(),
             },
         );
-        for (name, format, what) in [
-            ("cache.ply", OutputFormat::Ply, "PLY sequence"),
-            ("cache.mcap", OutputFormat::Mcap, "MCAP"),
-            ("cache.vdb", OutputFormat::Vdb, "OpenVDB density/velocity (density splatting)"),
-            ("cache.usd", OutputFormat::Usd, "USD"),
-        ] {
-            let on = wants(format);
-            add(
-                name,
-                on,
-                if on { format!("{what} requested") } else { format!("{what} not requested in [output].formats") },
-            );
-        }
+        cache_stages(scene, &mut stages);
         Plan { stages }
     }
 

@@ -5,9 +5,10 @@
 
 use rand::{Rng, SeedableRng};
 
-use crate::scene::{self, BoundaryMode, ModelKind};
 use crate::sim::frames::ParticleSetup;
-use crate::sim::params::{ColliderParams, ColliderShape, MaterialParams, Motion, SimConfig};
+use crate::sim::params::{
+    BoundaryMode, ColliderParams, ColliderShape, MaterialParams, MaterialSpec, ModelKind, Motion, SimConfig,
+};
 use crate::sim::SimError;
 
 pub const GRID_LIM: f32 = 2.0;
@@ -15,21 +16,7 @@ pub const N_GRID: u32 = 100;
 pub const DT: f64 = 1e-4;
 
 pub fn jelly_material() -> Result<MaterialParams, SimError> {
-    MaterialParams::from_scene(&scene::Material {
-        name: "jelly".into(),
-        model: ModelKind::FixedCorotated,
-        youngs_modulus: 1e4,
-        nu: 0.3,
-        rho: 2000.0,
-        alpha0: None,
-        beta: None,
-        xi: None,
-        m: None,
-        friction_angle_deg: None,
-        return_map: Default::default(),
-        k: 2.0,
-        shininess: 32.0,
-    })
+    MaterialParams::resolve(&MaterialSpec::new("jelly", ModelKind::FixedCorotated, 1e4, 0.3, 2000.0))
 }
 
 /// The reference scene with about `n_target` particles (a cube of round(∛n)³).

@@ -1,7 +1,7 @@
 //! Grid boundary conditions of colliders: signed distance, normal and the velocity projection
 //! (sticky, slip, separate) with Coulomb friction, relative to a kinematic collider's velocity.
 
-use crate::scene::BoundaryMode;
+use crate::sim::params::BoundaryMode;
 use crate::sim::params::{ColliderParams, ColliderShape};
 
 /// Signed distance (negative inside) and outward unit normal of a collider at `x`, with the

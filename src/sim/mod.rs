@@ -6,19 +6,30 @@
 //! [`models`] the constitutive math (pure functions, so the GPU parity tests can call them).
 
 pub mod bench;
+pub mod checkpoint;
 pub mod colliders;
 pub mod cpu;
 pub mod error;
 pub mod frames;
 pub mod gpu;
+pub mod host;
 pub mod models;
 pub mod params;
 pub mod state;
 
 pub use error::SimError;
-pub use params::{ColliderParams, ColliderShape, MaterialParams, Motion, SimConfig};
+pub use params::{
+    BoundaryMode, ColliderParams, ColliderShape, MaterialParams, MaterialSpec, ModelKind, Motion, ReturnMap, SimConfig,
+    SimSettings,
+};
 
-use crate::scene::BackendKind;
+/// Which backend runs the solver.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum BackendKind {
+    #[default]
+    Cpu,
+    Gpu,
+}
 
 /// A simulation backend. Object safe: the bake holds a `Box<dyn Backend>`.
 pub trait Backend {

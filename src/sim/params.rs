@@ -1,7 +1,7 @@
-//! Simulation parameters resolved from the scene: materials with Lamé constants, colliders with
-//! their motion, and the grid, domain and time-stepping settings.
+//! The solver's own parameter types: materials with Lamé constants, colliders with their motion,
+//! and the grid, domain and time-stepping settings. The solver knows nothing of the scene file:
+//! `crate::scene::solver` converts a scene into these.
 
-use crate::scene::{self, BoundaryMode, ModelKind, ReturnMap};
 use crate::sim::error::SimError;
 use crate::sim::frames::ParticleSetup;
 
@@ -12,6 +12,84 @@ pub const DEFAULT_XI: f32 = 2.0;
 pub const DEFAULT_M: f32 = 2.36;
 /// Drucker–Prager default friction angle (dry sand).
 pub const DEFAULT_FRICTION_ANGLE_DEG: f32 = 30.0;
+
+/// The constitutive model of a material.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ModelKind {
+    /// Fixed-corotated elasticity ("jelly").
+    FixedCorotated,
+    NeoHookean,
+    /// Non-associated Cam-Clay (CD-MPM) with the chosen return map.
+    Nacc,
+    /// Drucker–Prager sand.
+    DruckerPrager,
+    /// Weakly compressible fluid (milk, water).
+    Fluid,
+    /// Rigid / very stiff material (a sugar core, a bullet).
+    Rigid,
+}
+
+/// How NACC returns a trial stress outside the yield surface.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum ReturnMap {
+    /// The paper's continuous map (eq. 10 / A20) with exponent `k`.
+    #[default]
+    PseudoCenter,
+    /// The original CD-MPM map (k = ∞).
+    Center,
+    /// Appendix B.2's normal (closest point) return.
+    ClosestPoint,
+}
+
+/// What a collider does to the grid velocity it touches.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum BoundaryMode {
+    /// Velocity set to the collider's.
+    #[default]
+    Sticky,
+    /// Normal component removed, tangential kept (with friction).
+    Slip,
+    /// Only the inward normal component removed (with Coulomb friction).
+    Separate,
+}
+
+/// A material as a user gives it: optional fields take the Table A1 defaults in
+/// [`MaterialParams::resolve`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct MaterialSpec {
+    pub name: String,
+    pub model: ModelKind,
+    pub youngs: f32,
+    pub nu: f32,
+    pub rho: f32,
+    pub alpha0: Option<f32>,
+    pub beta: Option<f32>,
+    pub xi: Option<f32>,
+    pub m: Option<f32>,
+    pub friction_angle_deg: Option<f32>,
+    pub return_map: ReturnMap,
+    pub k: f32,
+}
+
+impl MaterialSpec {
+    /// An elastic (or any model's default-parameter) material.
+    pub fn new(name: &str, model: ModelKind, youngs: f32, nu: f32, rho: f32) -> MaterialSpec {
+        MaterialSpec {
+            name: name.into(),
+            model,
+            youngs,
+            nu,
+            rho,
+            alpha0: None,
+            beta: None,
+            xi: None,
+            m: None,
+            friction_angle_deg: None,
+            return_map: ReturnMap::PseudoCenter,
+            k: 2.0,
+        }
+    }
+}
 
 /// A material with every parameter the constitutive models need, resolved and validated.
 #[derive(Debug, Clone, PartialEq)]
@@ -61,15 +139,15 @@ pub fn friction_angle_to_dp_alpha(friction_angle_deg: f32) -> f32 {
 }
 
 impl MaterialParams {
-    /// Resolves and validates a scene material; errors name the material and the field.
-    pub fn from_scene(m: &scene::Material) -> Result<MaterialParams, SimError> {
+    /// Resolves and validates a material; errors name the material and the field.
+    pub fn resolve(m: &MaterialSpec) -> Result<MaterialParams, SimError> {
         let bad = |field: &'static str, message: String| SimError::InvalidMaterial {
             material: m.name.clone(),
             field,
             message,
         };
-        if !(m.youngs_modulus.is_finite() && m.youngs_modulus > 0.0) {
-            return Err(bad("E", format!("must be a positive modulus in Pa, got {}", m.youngs_modulus)));
+        if !(m.youngs.is_finite() && m.youngs > 0.0) {
+            return Err(bad("E", format!("must be a positive modulus in Pa, got {}", m.youngs)));
         }
         if !(m.nu.is_finite() && m.nu > -1.0 && m.nu < 0.5) {
             return Err(bad("nu", format!("must be in (-1, 0.5), got {}", m.nu)));
@@ -77,7 +155,7 @@ impl MaterialParams {
         if !(m.rho.is_finite() && m.rho > 0.0) {
             return Err(bad("rho", format!("must be a positive density in kg/m³, got {}", m.rho)));
         }
-        let (lambda, mu) = lame(m.youngs_modulus, m.nu);
+        let (lambda, mu) = lame(m.youngs, m.nu);
         let bulk = lambda + 2.0 * mu / 3.0;
         let alpha0 = m.alpha0.unwrap_or(DEFAULT_ALPHA0);
         let beta = m.beta.unwrap_or(DEFAULT_BETA);
@@ -113,7 +191,7 @@ impl MaterialParams {
         Ok(MaterialParams {
             name: m.name.clone(),
             model: m.model,
-            youngs: m.youngs_modulus,
+            youngs: m.youngs,
             nu: m.nu,
             rho: m.rho,
             lambda,
@@ -231,74 +309,60 @@ pub struct ColliderParams {
     pub motion: Motion,
 }
 
-impl ColliderParams {
-    fn from_scene(c: &scene::Collider, index: usize) -> Result<ColliderParams, SimError> {
-        let motion = |velocity: &[f32; 3], path: &Option<scene::Path>| -> Result<Motion, SimError> {
-            if let Some(p) = path {
-                if p.keyframes.is_empty() {
-                    return Err(SimError::InvalidConfig {
-                        field: "colliders.path.keyframes",
-                        message: format!("collider {index}: needs at least one keyframe"),
-                    });
-                }
-                if p.keyframes.windows(2).any(|w| w[1][0].partial_cmp(&w[0][0]) != Some(std::cmp::Ordering::Greater)) {
-                    return Err(SimError::InvalidConfig {
-                        field: "colliders.path.keyframes",
-                        message: format!("collider {index}: keyframe times must increase"),
-                    });
-                }
-                return Ok(Motion::Keyframes(p.keyframes.clone()));
+impl Motion {
+    /// A collider's motion from a constant velocity or `(t, x, y, z)` keyframes (which win);
+    /// `index` names the collider in errors.
+    pub fn resolve(velocity: &[f32; 3], keyframes: Option<&[[f32; 4]]>, index: usize) -> Result<Motion, SimError> {
+        if let Some(k) = keyframes {
+            if k.is_empty() {
+                return Err(SimError::InvalidConfig {
+                    field: "colliders.path.keyframes",
+                    message: format!("collider {index}: needs at least one keyframe"),
+                });
             }
-            Ok(if velocity.iter().any(|&v| v != 0.0) {
-                Motion::Constant { velocity: *velocity }
-            } else {
-                Motion::Static
-            })
-        };
-        let check_friction = |f: f32| {
-            if f.is_finite() && f >= 0.0 {
-                Ok(f)
-            } else {
-                Err(SimError::InvalidConfig {
-                    field: "colliders.friction",
-                    message: format!("collider {index}: must be ≥ 0, got {f}"),
-                })
+            if k.windows(2).any(|w| w[1][0].partial_cmp(&w[0][0]) != Some(std::cmp::Ordering::Greater)) {
+                return Err(SimError::InvalidConfig {
+                    field: "colliders.path.keyframes",
+                    message: format!("collider {index}: keyframe times must increase"),
+                });
             }
-        };
-        Ok(match c {
-            scene::Collider::Ground { height, mode, friction } => ColliderParams {
-                shape: ColliderShape::Ground { height: *height },
-                mode: *mode,
-                friction: check_friction(*friction)?,
-                motion: Motion::Static,
-            },
-            scene::Collider::Walls { mode, friction } => ColliderParams {
-                shape: ColliderShape::Walls,
-                mode: *mode,
-                friction: check_friction(*friction)?,
-                motion: Motion::Static,
-            },
-            scene::Collider::Sphere { center, radius, mode, friction, velocity, path } => ColliderParams {
-                shape: ColliderShape::Sphere { center: *center, radius: *radius },
-                mode: *mode,
-                friction: check_friction(*friction)?,
-                motion: motion(velocity, path)?,
-            },
-            scene::Collider::Box { center, half_size, mode, friction, velocity, path } => ColliderParams {
-                shape: ColliderShape::Box { center: *center, half_size: *half_size },
-                mode: *mode,
-                friction: check_friction(*friction)?,
-                motion: motion(velocity, path)?,
-            },
-            // A blade cuts: material in its way takes its velocity (sticky, no friction).
-            scene::Collider::Blade { center, half_size, velocity, path } => ColliderParams {
-                shape: ColliderShape::Box { center: *center, half_size: *half_size },
-                mode: BoundaryMode::Sticky,
-                friction: 0.0,
-                motion: motion(velocity, path)?,
-            },
-        })
+            return Ok(Motion::Keyframes(k.to_vec()));
+        }
+        Ok(if velocity.iter().any(|&v| v != 0.0) { Motion::Constant { velocity: *velocity } } else { Motion::Static })
     }
+}
+
+impl ColliderParams {
+    /// A collider with its friction checked (finite, ≥ 0); `index` names it in errors.
+    pub fn new(
+        shape: ColliderShape,
+        mode: BoundaryMode,
+        friction: f32,
+        motion: Motion,
+        index: usize,
+    ) -> Result<ColliderParams, SimError> {
+        if !(friction.is_finite() && friction >= 0.0) {
+            return Err(SimError::InvalidConfig {
+                field: "colliders.friction",
+                message: format!("collider {index}: must be ≥ 0, got {friction}"),
+            });
+        }
+        Ok(ColliderParams { shape, mode, friction, motion })
+    }
+}
+
+/// Grid and time-stepping settings as given; [`SimConfig::resolve`] fills in what is left out.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimSettings {
+    pub dx: Option<f32>,
+    pub domain_min: Option<[f32; 3]>,
+    pub domain_max: Option<[f32; 3]>,
+    pub gravity: [f32; 3],
+    pub fps: f32,
+    pub frames: u32,
+    pub cfl: f32,
+    pub substep: Option<f32>,
+    pub deterministic: bool,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -317,19 +381,16 @@ pub struct SimConfig {
 }
 
 impl SimConfig {
-    /// Resolves the scene's simulation block for these particles. Without `dx` the grid spacing
-    /// follows the particles' volume at 8 per cell; without a domain it is the particles' and
-    /// colliders' bounds plus a margin (the grid is sparse, so a generous domain costs nothing).
-    pub fn from_scene(scene: &scene::Scene, setup: &ParticleSetup) -> Result<SimConfig, SimError> {
-        validate_setup(setup, scene.materials.len())?;
-        let materials = scene.materials.iter().map(MaterialParams::from_scene).collect::<Result<Vec<_>, _>>()?;
-        let colliders = scene
-            .colliders
-            .iter()
-            .enumerate()
-            .map(|(i, c)| ColliderParams::from_scene(c, i))
-            .collect::<Result<Vec<_>, _>>()?;
-        let sim = &scene.simulation;
+    /// Resolves the settings for these particles. Without `dx` the grid spacing follows the
+    /// particles' volume at 8 per cell; without a domain it is the particles' and colliders'
+    /// bounds plus a margin (the grid is sparse, so a generous domain costs nothing).
+    pub fn resolve(
+        sim: &SimSettings,
+        materials: Vec<MaterialParams>,
+        colliders: Vec<ColliderParams>,
+        setup: &ParticleSetup,
+    ) -> Result<SimConfig, SimError> {
+        validate_setup(setup, materials.len())?;
         let dx = match sim.dx {
             Some(dx) => dx,
             None => {
@@ -504,45 +565,6 @@ pub fn validate_setup(setup: &ParticleSetup, materials: usize) -> Result<(), Sim
 mod tests {
     use super::*;
 
-    const SCENE: &str = r#"
-[simulation]
-dx = 0.02
-fps = 30
-frames = 10
-
-[[materials]]
-name = "jelly"
-model = "nacc"
-E = 2000.0
-nu = 0.45
-rho = 1000.0
-friction_angle_deg = 40.0
-return_map = "center"
-
-[[materials]]
-name = "sand"
-model = "drucker_prager"
-E = 3.5e5
-nu = 0.3
-rho = 1600.0
-
-[[objects]]
-name = "cube"
-shape = { kind = "box", size = [0.2, 0.2, 0.2] }
-material = "jelly"
-
-[[colliders]]
-kind = "ground"
-height = -0.5
-mode = "slip"
-
-[[colliders]]
-kind = "blade"
-center = [0.0, 0.0, 0.3]
-half_size = [0.2, 0.001, 0.05]
-path = { keyframes = [[0.0, 0.0, 0.0, 0.3], [0.5, 0.0, 0.0, -0.1]] }
-"#;
-
     fn setup() -> ParticleSetup {
         ParticleSetup {
             positions: vec![[0.0; 3], [0.1, 0.1, 0.1]],
@@ -552,10 +574,43 @@ path = { keyframes = [[0.0, 0.0, 0.0, 0.3], [0.5, 0.0, 0.0, -0.1]] }
         }
     }
 
+    fn settings() -> SimSettings {
+        SimSettings {
+            dx: Some(0.02),
+            domain_min: None,
+            domain_max: None,
+            gravity: [0.0, 0.0, -9.81],
+            fps: 30.0,
+            frames: 10,
+            cfl: 0.4,
+            substep: None,
+            deterministic: false,
+        }
+    }
+
     #[test]
     fn resolves_materials_colliders_and_domain() {
-        let scene = crate::scene::parse_scene(SCENE, std::path::Path::new("t.toml")).unwrap_or_else(|e| panic!("{e}"));
-        let c = SimConfig::from_scene(&scene, &setup()).unwrap_or_else(|e| panic!("{e}"));
+        let jelly = MaterialSpec {
+            friction_angle_deg: Some(40.0),
+            return_map: ReturnMap::Center,
+            ..MaterialSpec::new("jelly", ModelKind::Nacc, 2000.0, 0.45, 1000.0)
+        };
+        let sand = MaterialSpec::new("sand", ModelKind::DruckerPrager, 3.5e5, 0.3, 1600.0);
+        let materials = vec![MaterialParams::resolve(&jelly).unwrap(), MaterialParams::resolve(&sand).unwrap()];
+        let blade_path = [[0.0, 0.0, 0.0, 0.3], [0.5, 0.0, 0.0, -0.1]];
+        let colliders = vec![
+            ColliderParams::new(ColliderShape::Ground { height: -0.5 }, BoundaryMode::Slip, 0.5, Motion::Static, 0)
+                .unwrap(),
+            ColliderParams::new(
+                ColliderShape::Box { center: [0.0, 0.0, 0.3], half_size: [0.2, 0.001, 0.05] },
+                BoundaryMode::Sticky,
+                0.0,
+                Motion::resolve(&[0.0; 3], Some(&blade_path), 1).unwrap(),
+                1,
+            )
+            .unwrap(),
+        ];
+        let c = SimConfig::resolve(&settings(), materials, colliders, &setup()).unwrap();
         let j = &c.materials[0];
         let (l, m) = (2000.0 * 0.45 / (1.45 * 0.1), 2000.0 / 2.9);
         assert!((j.lambda - l).abs() < 1e-2 && (j.mu - m).abs() < 1e-3);
@@ -564,7 +619,6 @@ path = { keyframes = [[0.0, 0.0, 0.0, 0.3], [0.5, 0.0, 0.0, -0.1]] }
         let s = 40f32.to_radians().sin();
         assert!((j.m - 6.0 * s / (3.0 - s)).abs() < 1e-5);
         assert!(j.k.is_infinite() && j.alpha0 == DEFAULT_ALPHA0);
-        assert_eq!(c.colliders.len(), 2);
         assert!(matches!(c.colliders[1].motion, Motion::Keyframes(_)));
         // 0.4 m in 0.5 s.
         assert!((c.max_collider_speed() - 0.8).abs() < 1e-6);
@@ -576,15 +630,15 @@ path = { keyframes = [[0.0, 0.0, 0.0, 0.3], [0.5, 0.0, 0.0, -0.1]] }
 
     #[test]
     fn errors_name_the_material_and_field() {
-        let mut scene =
-            crate::scene::parse_scene(SCENE, std::path::Path::new("t.toml")).unwrap_or_else(|e| panic!("{e}"));
-        scene.materials[0].nu = 0.5;
-        let e = SimConfig::from_scene(&scene, &setup()).err().map(|e| e.to_string()).unwrap_or_default();
+        let bad = MaterialSpec::new("jelly", ModelKind::Nacc, 2000.0, 0.5, 1000.0);
+        let e = MaterialParams::resolve(&bad).err().map(|e| e.to_string()).unwrap_or_default();
         assert!(e.contains("jelly") && e.contains("nu"), "{e}");
-        let scene = crate::scene::parse_scene(SCENE, std::path::Path::new("t.toml")).unwrap_or_else(|e| panic!("{e}"));
+        let ok = MaterialParams::resolve(&MaterialSpec::new("jelly", ModelKind::Nacc, 2000.0, 0.4, 1000.0)).unwrap();
         let mut s = setup();
         s.material_ids[1] = 7;
-        let e = SimConfig::from_scene(&scene, &s).err().map(|e| e.to_string()).unwrap_or_default();
+        let e = SimConfig::resolve(&settings(), vec![ok], vec![], &s).err().map(|e| e.to_string()).unwrap_or_default();
         assert!(e.contains("material index 7"), "{e}");
+        let e = Motion::resolve(&[0.0; 3], Some(&[[0.1, 0.0, 0.0, 0.0], [0.1, 1.0, 0.0, 0.0]]), 3).unwrap_err();
+        assert!(e.to_string().contains("collider 3"), "{e}");
     }
 }

@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 use nalgebra::{Matrix3, Vector3};
 use thiserror::Error;
 
-use super::deform::quat_to_matrix;
+use crate::gaussians::geometry::rotated_diagonal;
 use crate::gaussians::Cloud;
 use crate::util::atomic::write_bytes_atomically;
 use writer::Grid;
@@ -55,9 +55,7 @@ pub fn splat_grids(
         if opacity <= 0.0 {
             continue;
         }
-        let r = quat_to_matrix(cloud.rotations[i]);
-        let s = Vector3::from(cloud.scales[i]).map(|v| v * v);
-        let cov = r * Matrix3::from_diagonal(&s) * r.transpose() + Matrix3::identity() * widen;
+        let cov = rotated_diagonal(cloud.rotations[i], cloud.scales[i].map(|v| v * v)) + Matrix3::identity() * widen;
         let Some(inv) = cov.try_inverse() else { continue };
         let mu = Vector3::from(cloud.positions[i]);
         let v = velocities.get(i).copied().unwrap_or([0.0; 3]);

@@ -232,7 +232,7 @@ pub fn texture_interior(
         }
         report.losses.push(loss);
         if opts.verbose {
-            eprintln!("texture: iteration {} slice loss {loss:.6}", iteration + 1);
+            log::info!("texture: iteration {} slice loss {loss:.6}", iteration + 1);
         }
         // (The first iteration has nothing to compare with: ∞ − loss ≤ tol·∞ would hold.)
         if previous.is_finite() && (previous - loss).abs() <= opts.tolerance * previous.max(1e-12) {

@@ -145,8 +145,7 @@ fn arr9(m: &Matrix3<f32>) -> [f32; 9] {
 }
 
 /// Bounds on det F beyond which a particle counts as exploded or collapsed.
-pub const J_MAX: f32 = 1e4;
-pub const J_MIN: f32 = 1e-6;
+pub use crate::sim::host::{J_MAX, J_MIN};
 
 impl SparseGrid {
     /// Allocates the blocks the particle blocks touch (each block and its +1 neighbours).

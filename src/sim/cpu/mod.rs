@@ -8,17 +8,17 @@ use std::time::Instant;
 use nalgebra::Matrix3;
 use rayon::prelude::*;
 
+use crate::sim::checkpoint::{CheckpointReader, CheckpointWriter};
 use crate::sim::error::SimError;
 use crate::sim::frames::{FrameDiagnostics, FrameState, ParticleSetup};
+pub use crate::sim::host::{Energies, ENERGY_GROWTH_TOLERANCE};
+use crate::sim::host::{EnergyGuard, ParticleView};
 use crate::sim::models;
 use crate::sim::params::{validate_setup, SimConfig};
 use crate::sim::state::{Particles, IDENTITY};
 use crate::sim::Backend;
 
 use grid::{ParticleBlock, SparseGrid};
-
-/// Energy may grow by at most this fraction of the initial total where nothing can add energy.
-pub const ENERGY_GROWTH_TOLERANCE: f64 = 0.01;
 
 pub struct CpuSolver {
     config: SimConfig,
@@ -29,10 +29,8 @@ pub struct CpuSolver {
     max_speed: f32,
     /// Materials that have particles (only they limit the substep).
     used: Vec<bool>,
-    /// Total energy at the start, the reference of the energy-growth guard.
-    energy0: f64,
-    /// True when moving colliders may add energy (the growth guard is off then).
-    energy_can_grow: bool,
+    /// The energy-growth guard, checked every substep and at every frame's end.
+    pub(crate) guard: EnergyGuard,
     /// Potential + elastic energy of deactivated (escaped) particles: they leave the per-substep
     /// sums of P2G/G2P but stay in [`CpuSolver::energies`], and the two must agree.
     frozen_energy: f64,
@@ -41,24 +39,6 @@ pub struct CpuSolver {
     grid: SparseGrid,
     blocks: Vec<ParticleBlock>,
     keys: Vec<u64>,
-}
-
-/// Energies and momenta of a state.
-#[derive(Debug, Clone, Copy, Default)]
-pub struct Energies {
-    pub kinetic: f64,
-    pub potential: f64,
-    pub elastic: f64,
-    pub momentum: [f64; 3],
-    pub angular_momentum: [f64; 3],
-    pub min_j: f32,
-    pub max_j: f32,
-}
-
-impl Energies {
-    pub fn total(&self) -> f64 {
-        self.kinetic + self.potential + self.elastic
-    }
 }
 
 impl CpuSolver {
@@ -99,7 +79,7 @@ impl CpuSolver {
             id: (0..n as u32).collect(),
             active: vec![1; n],
         };
-        let energy_can_grow = config.colliders.iter().any(|c| c.motion.is_moving());
+        let guard = EnergyGuard::new(&config, 0.0);
         let max_speed = p.v.iter().map(|v| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()).fold(0.0, f32::max);
         let mut s = CpuSolver {
             config,
@@ -109,8 +89,7 @@ impl CpuSolver {
             substeps: 0,
             max_speed,
             used,
-            energy0: 0.0,
-            energy_can_grow,
+            guard,
             frozen_energy: 0.0,
             substep_energy: 0.0,
             grid: SparseGrid::default(),
@@ -118,7 +97,7 @@ impl CpuSolver {
             keys: Vec::new(),
         };
         s.deactivate_escaped();
-        s.energy0 = s.energies().total();
+        s.guard.energy0 = s.energies().total();
         Ok(s)
     }
 
@@ -294,50 +273,17 @@ impl CpuSolver {
     }
 
     /// Energies, momenta and det F range of the current state (sequential: fixed order).
-    #[allow(clippy::needless_range_loop)]
     pub fn energies(&self) -> Energies {
-        let g = self.config.gravity;
-        let lo = self.config.domain_min;
-        let elastic: Vec<f64> = (0..self.p.len())
-            .into_par_iter()
-            .map(|i| {
-                let mat = &self.config.materials[self.p.material[i] as usize];
-                models::energy_density(mat, &Matrix3::from_row_slice(&self.p.f[i])) * self.p.volume0[i] as f64
-            })
-            .collect();
-        let d_quadratic = 0.25 * (self.config.dx as f64).powi(2);
-        let mut e = Energies { min_j: f32::INFINITY, max_j: f32::NEG_INFINITY, ..Default::default() };
-        for i in 0..self.p.len() {
-            let m = self.p.mass[i] as f64;
-            let x = self.p.x[i];
-            let v = self.p.v[i];
-            let v2 = (v[0] as f64).powi(2) + (v[1] as f64).powi(2) + (v[2] as f64).powi(2);
-            e.kinetic += 0.5 * m * v2;
-            // Height above the domain's low corner along −g, so the potential is ≥ 0.
-            e.potential -= m * (0..3).map(|a| g[a] as f64 * (x[a] - lo[a]) as f64).sum::<f64>();
-            e.elastic += elastic[i];
-            for a in 0..3 {
-                e.momentum[a] += m * v[a] as f64;
-            }
-            let (x, v) = (x.map(|c| c as f64), v.map(|c| c as f64));
-            e.angular_momentum[0] += m * (x[1] * v[2] - x[2] * v[1]);
-            e.angular_momentum[1] += m * (x[2] * v[0] - x[0] * v[2]);
-            e.angular_momentum[2] += m * (x[0] * v[1] - x[1] * v[0]);
-            // APIC's affine part carries spin: L_a += m D ε_abc C_cb with D = dx²/4 (quadratic).
-            let c = self.p.c[i].map(|c| c as f64);
-            let md = m * d_quadratic;
-            e.angular_momentum[0] += md * (c[7] - c[5]);
-            e.angular_momentum[1] += md * (c[2] - c[6]);
-            e.angular_momentum[2] += md * (c[3] - c[1]);
-            let j = Matrix3::from_row_slice(&self.p.f[i]).determinant();
-            e.min_j = e.min_j.min(j);
-            e.max_j = e.max_j.max(j);
-        }
-        if self.p.is_empty() {
-            e.min_j = 1.0;
-            e.max_j = 1.0;
-        }
-        e
+        let p = &self.p;
+        crate::sim::host::energies(&self.config, p.len(), |i| ParticleView {
+            x: p.x[i],
+            v: p.v[i],
+            f: &p.f[i],
+            c: &p.c[i],
+            mass: p.mass[i],
+            volume0: p.volume0[i],
+            material: p.material[i] as usize,
+        })
     }
 
     #[allow(clippy::needless_range_loop)]
@@ -364,40 +310,22 @@ impl CpuSolver {
 
     /// Stops the run when the total energy grew beyond the tolerance with nothing adding energy.
     fn energy_guard(&self, total: f64, substep: u32) -> Result<(), SimError> {
-        if self.energy_can_grow {
-            return Ok(());
-        }
-        let limit = self.energy0 * (1.0 + ENERGY_GROWTH_TOLERANCE) + 1e-12;
-        if total > limit {
-            let (m, _) = self.config.stiffest(&self.used).unwrap_or((0, 0.0));
-            let count = self.p.material.iter().filter(|&&x| x as usize == m).count();
-            return Err(SimError::Unstable {
-                frame: self.frame,
-                substep,
-                material: self.config.materials[m].name.clone(),
-                particles: count,
-                cause: format!(
-                    "total energy grew {:.2} % (from {:.4e} J to {:.4e} J) with nothing adding energy; likely cause: \
-                     substep too large for the stiffest material (lower `simulation.cfl` or `substep`)",
-                    100.0 * (total / self.energy0 - 1.0),
-                    self.energy0,
-                    total
-                ),
-            });
-        }
-        Ok(())
+        let material = &self.p.material;
+        self.guard.check(total, (self.frame, substep), &self.config, &self.used, |m| {
+            material.iter().filter(|&&x| x as usize == m).count()
+        })
     }
 }
 
 fn initial_plastic(config: &SimConfig, material: u32) -> f32 {
     let m = &config.materials[material as usize];
     match m.model {
-        crate::scene::ModelKind::Nacc => m.alpha0,
+        crate::sim::params::ModelKind::Nacc => m.alpha0,
         _ => 0.0,
     }
 }
 
-const MAGIC: &[u8; 8] = b"SBCKPT01";
+const KIND: &[u8; 4] = b"CPU ";
 
 impl Backend for CpuSolver {
     fn advance_frame(&mut self) -> Result<FrameState, SimError> {
@@ -447,63 +375,48 @@ impl Backend for CpuSolver {
 
     fn checkpoint(&self) -> Vec<u8> {
         let p = &self.p;
-        let mut out = Vec::with_capacity(64 + p.len() * 128);
-        out.extend_from_slice(MAGIC);
-        out.extend_from_slice(&(p.len() as u64).to_le_bytes());
-        out.extend_from_slice(&self.frame.to_le_bytes());
-        out.extend_from_slice(&self.substeps.to_le_bytes());
-        out.extend_from_slice(&self.time.to_le_bytes());
-        out.extend_from_slice(&self.max_speed.to_le_bytes());
-        out.extend_from_slice(&self.energy0.to_le_bytes());
-        out.extend_from_slice(bytemuck::cast_slice(&p.x));
-        out.extend_from_slice(bytemuck::cast_slice(&p.v));
-        out.extend_from_slice(bytemuck::cast_slice(&p.f));
-        out.extend_from_slice(bytemuck::cast_slice(&p.c));
-        out.extend_from_slice(bytemuck::cast_slice(&p.plastic));
-        out.extend_from_slice(bytemuck::cast_slice(&p.mass));
-        out.extend_from_slice(bytemuck::cast_slice(&p.volume0));
-        out.extend_from_slice(bytemuck::cast_slice(&p.material));
-        out.extend_from_slice(bytemuck::cast_slice(&p.id));
-        out.extend_from_slice(&p.active);
-        out
+        CheckpointWriter::new(KIND, p.len() * 128)
+            .u32(self.frame)
+            .u64(self.substeps)
+            .f64(self.time)
+            .f32(self.max_speed)
+            .f64(self.guard.energy0)
+            .pods(&p.x)
+            .pods(&p.v)
+            .pods(&p.f)
+            .pods(&p.c)
+            .pods(&p.plastic)
+            .pods(&p.mass)
+            .pods(&p.volume0)
+            .pods(&p.material)
+            .pods(&p.id)
+            .pods(&p.active)
+            .finish()
     }
 
     fn restore(&mut self, bytes: &[u8]) -> Result<(), SimError> {
-        let mut r = Reader { b: bytes, at: 0 };
-        if r.take(8)? != MAGIC {
-            return Err(SimError::Checkpoint("not a splatbake CPU checkpoint (bad magic)".into()));
-        }
-        let n = u64::from_le_bytes(r.arr()?) as usize;
-        if n != self.p.len() {
-            return Err(SimError::Checkpoint(format!(
-                "checkpoint has {n} particles but the scene has {}",
-                self.p.len()
-            )));
-        }
-        // Exact size check before touching the arrays.
-        let expected = 8 + 8 + 4 + 8 + 8 + 4 + 8 + n * (12 + 12 + 36 + 36 + 4 + 4 + 4 + 4 + 4 + 1);
-        if bytes.len() != expected {
-            return Err(SimError::Checkpoint(format!("{} bytes, expected {expected}", bytes.len())));
-        }
-        let frame = u32::from_le_bytes(r.arr()?);
-        let substeps = u64::from_le_bytes(r.arr()?);
-        let time = f64::from_le_bytes(r.arr()?);
-        let max_speed = f32::from_le_bytes(r.arr()?);
-        let energy0 = f64::from_le_bytes(r.arr()?);
+        let mut r = CheckpointReader::new(bytes, KIND)?;
+        let n = Some(self.p.len());
+        let frame = r.u32()?;
+        let substeps = r.u64()?;
+        let time = r.f64()?;
+        let max_speed = r.f32()?;
+        let energy0 = r.f64()?;
         let mut p = Particles {
-            x: r.pod(n)?,
-            v: r.pod(n)?,
-            f: r.pod(n)?,
-            c: r.pod(n)?,
-            plastic: r.pod(n)?,
-            mass: r.pod(n)?,
-            volume0: r.pod(n)?,
-            material: r.pod(n)?,
-            id: r.pod(n)?,
-            active: r.take(n)?.to_vec(),
+            x: r.pods("x", n)?,
+            v: r.pods("v", n)?,
+            f: r.pods("F", n)?,
+            c: r.pods("C", n)?,
+            plastic: r.pods("plastic", n)?,
+            mass: r.pods("mass", n)?,
+            volume0: r.pods("volume0", n)?,
+            material: r.pods("material", n)?,
+            id: r.pods("id", n)?,
+            active: r.pods("active", n)?,
         };
+        r.finish()?;
         if p.material.iter().any(|&m| m as usize >= self.config.materials.len())
-            || p.id.iter().any(|&i| i as usize >= n)
+            || p.id.iter().any(|&i| i as usize >= p.len())
         {
             return Err(SimError::Checkpoint("material or particle index out of range".into()));
         }
@@ -512,40 +425,13 @@ impl Backend for CpuSolver {
         self.substeps = substeps;
         self.time = time;
         self.max_speed = max_speed;
-        self.energy0 = energy0;
+        self.guard.energy0 = energy0;
         self.frozen_energy = self.frozen_energy_of_inactive();
         Ok(())
     }
 
     fn name(&self) -> String {
         format!("cpu ({} threads)", rayon::current_num_threads())
-    }
-}
-
-struct Reader<'a> {
-    b: &'a [u8],
-    at: usize,
-}
-
-impl<'a> Reader<'a> {
-    fn take(&mut self, n: usize) -> Result<&'a [u8], SimError> {
-        let end = self
-            .at
-            .checked_add(n)
-            .filter(|&e| e <= self.b.len())
-            .ok_or_else(|| SimError::Checkpoint(format!("truncated at byte {} (need {n} more)", self.at)))?;
-        let s = &self.b[self.at..end];
-        self.at = end;
-        Ok(s)
-    }
-    fn arr<const N: usize>(&mut self) -> Result<[u8; N], SimError> {
-        let mut a = [0u8; N];
-        a.copy_from_slice(self.take(N)?);
-        Ok(a)
-    }
-    fn pod<T: bytemuck::Pod>(&mut self, n: usize) -> Result<Vec<T>, SimError> {
-        let bytes = self.take(n * std::mem::size_of::<T>())?;
-        Ok(bytemuck::pod_collect_to_vec(bytes))
     }
 }
 

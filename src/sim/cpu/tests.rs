@@ -2,26 +2,13 @@
 //! conservation of a free body, bit-identical runs and checkpoint/restore.
 
 use super::*;
-use crate::scene::{self, ModelKind};
-use crate::sim::params::{ColliderParams, ColliderShape, MaterialParams, Motion};
+use crate::sim::params::{
+    BoundaryMode, ColliderParams, ColliderShape, MaterialParams, MaterialSpec, ModelKind, Motion,
+};
 
 pub(crate) fn material(model: ModelKind, e: f32, nu: f32, rho: f32) -> MaterialParams {
-    MaterialParams::from_scene(&scene::Material {
-        name: format!("{model:?}"),
-        model,
-        youngs_modulus: e,
-        nu,
-        rho,
-        alpha0: None,
-        beta: None,
-        xi: None,
-        m: None,
-        friction_angle_deg: None,
-        return_map: Default::default(),
-        k: 2.0,
-        shininess: 32.0,
-    })
-    .unwrap_or_else(|e| panic!("{e}"))
+    MaterialParams::resolve(&MaterialSpec::new(&format!("{model:?}"), model, e, nu, rho))
+        .unwrap_or_else(|e| panic!("{e}"))
 }
 
 /// A cube of `n³` particles at spacing dx/2 centred at `center`.
@@ -115,7 +102,7 @@ fn checkpoint_restore_continues_bit_identically() {
     let mut cfg = cfg;
     cfg.colliders.push(ColliderParams {
         shape: ColliderShape::Ground { height: 0.3 },
-        mode: scene::BoundaryMode::Separate,
+        mode: BoundaryMode::Separate,
         friction: 0.3,
         motion: Motion::Static,
     });
@@ -177,7 +164,7 @@ fn energy_growth_stops_the_run_in_the_substep() {
     setup.velocities.iter_mut().for_each(|v| *v = [0.5, 0.0, 0.0]);
     let mut s = CpuSolver::new(cfg, setup).unwrap_or_else(|e| panic!("{e}"));
     assert!(s.next_substep() < 0.5 / s.config().fps as f64, "the frame must need several substeps");
-    s.energy0 *= 0.9;
+    s.guard.energy0 *= 0.9;
     match s.advance_frame() {
         Err(e @ SimError::Unstable { frame: 0, substep: 0, .. }) => {
             assert!(e.to_string().contains("total energy grew"), "{e}");

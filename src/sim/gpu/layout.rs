@@ -3,8 +3,8 @@
 
 use bytemuck::{Pod, Zeroable};
 
-use crate::scene::{BoundaryMode, ModelKind, ReturnMap};
 use crate::sim::error::SimError;
+use crate::sim::params::{BoundaryMode, ModelKind, ReturnMap};
 use crate::sim::params::{ColliderParams, ColliderShape, MaterialParams, SimConfig};
 
 /// As `MAX_COLLIDERS` in common.wgsl.

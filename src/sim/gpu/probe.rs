@@ -3,8 +3,8 @@
 
 use wgpu::util::DeviceExt;
 
-use crate::scene::ReturnMap;
 use crate::sim::error::SimError;
+use crate::sim::params::ReturnMap;
 
 use super::context::GpuContext;
 use super::layout::{return_map_code, shader_k};

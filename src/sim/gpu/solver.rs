@@ -10,28 +10,26 @@
 
 use std::time::Instant;
 
-use nalgebra::Matrix3;
-use rayon::prelude::*;
-
+use crate::sim::checkpoint::{CheckpointReader, CheckpointWriter};
 use crate::sim::error::SimError;
 use crate::sim::frames::{FrameDiagnostics, FrameState, ParticleSetup};
-use crate::sim::models;
+pub use crate::sim::host::{Energies, ENERGY_GROWTH_TOLERANCE, J_MAX, J_MIN};
+use crate::sim::host::{EnergyGuard, ParticleView};
 use crate::sim::params::{validate_setup, SimConfig};
 use crate::sim::state::IDENTITY;
 use crate::sim::Backend;
 
 use super::context::GpuContext;
-use super::layout::*;
+use super::layout::{
+    fixed_point_scales, pack_collider, GpuCollider, GpuMaterial, GpuParams, GridDims, BLOCK, INACTIVE, MAX_COLLIDERS,
+    STAT_ACTIVE_BLOCKS, STAT_BAD, STAT_BAD_MATERIAL, STAT_BATCH_MAX_SPEED, STAT_FIRST_BAD_SUBSTEP, STAT_MAX_ACTIVE,
+    STAT_MAX_SPEED, STAT_NONFINITE, STAT_OVERFLOW, STAT_WORDS,
+};
 use super::pipelines::{self, groups, groups_for_threads, Pipelines};
 use super::shaders::AtomicsMode;
 
-/// Energy may grow by at most this fraction where nothing can add energy (as the CPU backend).
-pub const ENERGY_GROWTH_TOLERANCE: f64 = 0.01;
 /// Most substeps in one submission (the per-substep parameters live in one uniform buffer).
 pub const MAX_BATCH: usize = 256;
-/// det F bounds of the stability guard (as the CPU backend and p2g.wgsl).
-pub const J_MIN: f32 = 1e-6;
-pub const J_MAX: f32 = 1e4;
 
 /// Particle state as the kernels store it, in setup order.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -63,24 +61,6 @@ struct Buffers {
     grid_acc: wgpu::Buffer,
     grid_v: wgpu::Buffer,
     rotation: wgpu::Buffer,
-}
-
-/// Energies and momenta of a state (as the CPU backend computes them).
-#[derive(Debug, Clone, Copy, Default)]
-struct Energies {
-    kinetic: f64,
-    potential: f64,
-    elastic: f64,
-    momentum: [f64; 3],
-    angular_momentum: [f64; 3],
-    min_j: f32,
-    max_j: f32,
-}
-
-impl Energies {
-    fn total(&self) -> f64 {
-        self.kinetic + self.potential + self.elastic
-    }
 }
 
 /// What a batch reported back.
@@ -118,8 +98,7 @@ pub struct GpuSolver {
     max_speed: f32,
     active_blocks: u32,
     used: Vec<bool>,
-    energy0: f64,
-    energy_can_grow: bool,
+    guard: EnergyGuard,
 }
 
 fn storage(ctx: &GpuContext, label: &str, size: u64, extra: wgpu::BufferUsages) -> wgpu::Buffer {
@@ -157,26 +136,7 @@ impl GpuSolver {
         setup: ParticleSetup,
         atomics: Option<AtomicsMode>,
     ) -> Result<GpuSolver, SimError> {
-        validate_setup(&setup, config.materials.len())?;
-        if atomics == Some(AtomicsMode::Float) && !ctx.float_atomics {
-            return Err(SimError::BackendUnavailable(format!(
-                "gpu backend: adapter `{}` has no SHADER_FLOAT32_ATOMIC",
-                ctx.info.name
-            )));
-        }
-        config.check_substep()?;
-        if !(config.fps.is_finite() && config.fps > 0.0) {
-            return Err(SimError::InvalidConfig { field: "simulation.fps", message: "must be positive".into() });
-        }
-        if config.colliders.len() > MAX_COLLIDERS {
-            return Err(SimError::InvalidConfig {
-                field: "colliders",
-                message: format!(
-                    "gpu backend: at most {MAX_COLLIDERS} colliders, the scene has {}",
-                    config.colliders.len()
-                ),
-            });
-        }
+        check_setup(&ctx, &config, &setup, atomics)?;
         let dims = GridDims::new(&config)?;
         let mode = atomics.unwrap_or_else(|| ctx.atomics_mode(config.deterministic));
         let n = setup.len();
@@ -187,43 +147,10 @@ impl GpuSolver {
         let has_plastic = setup.material_ids.iter().any(|&m| {
             matches!(
                 config.materials[m as usize].model,
-                crate::scene::ModelKind::Nacc | crate::scene::ModelKind::DruckerPrager
+                crate::sim::params::ModelKind::Nacc | crate::sim::params::ModelKind::DruckerPrager
             )
         });
-        let mut host = HostState {
-            pos: (0..n)
-                .map(|i| {
-                    let p = setup.positions[i];
-                    [p[0], p[1], p[2], setup.volumes[i]]
-                })
-                .collect(),
-            vel: (0..n)
-                .map(|i| {
-                    let v = setup.velocities[i];
-                    let m = setup.volumes[i] * config.materials[setup.material_ids[i] as usize].rho;
-                    [v[0], v[1], v[2], m]
-                })
-                .collect(),
-            material: setup.material_ids.clone(),
-            f: vec![IDENTITY; n],
-            c: vec![[0.0; 9]; n],
-            plastic: if has_plastic {
-                setup
-                    .material_ids
-                    .iter()
-                    .map(|&m| {
-                        let mat = &config.materials[m as usize];
-                        if mat.model == crate::scene::ModelKind::Nacc {
-                            mat.alpha0
-                        } else {
-                            0.0
-                        }
-                    })
-                    .collect()
-            } else {
-                Vec::new()
-            },
-        };
+        let mut host = host_state(&config, &setup, has_plastic);
         deactivate_escaped(&config, &mut host);
         let min_mass = host.vel.iter().map(|v| v[3]).fold(f32::INFINITY, f32::min);
         let scales = if mode == AtomicsMode::FixedPoint { fixed_point_scales(min_mass) } else { [1.0; 4] };
@@ -246,47 +173,12 @@ impl GpuSolver {
         let total_blocks = dims.total_blocks();
         check("the block table", total_blocks * 4)?;
         let materials: Vec<GpuMaterial> = config.materials.iter().map(GpuMaterial::from_params).collect();
-        let usage_none = wgpu::BufferUsages::empty();
-        let params = ctx.device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("params"),
-            size: params_stride * MAX_BATCH as u64,
-            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
-        let nn = n as u64;
-        let bufs_particles = (
-            storage(&ctx, "materials", (materials.len() * 64) as u64, usage_none),
-            storage(&ctx, "pos", nn * 16, usage_none),
-            storage(&ctx, "vel", nn * 16, usage_none),
-            storage(&ctx, "material_id", nn * 4, usage_none),
-            storage(&ctx, "defgrad", nn * 36, usage_none),
-            storage(&ctx, "affine", nn * 36, usage_none),
-            storage(&ctx, "plastic", if has_plastic { nn * 4 } else { 4 }, usage_none),
-            storage(&ctx, "block_table", total_blocks * 4, usage_none),
-            storage(&ctx, "stats", (STAT_WORDS * 4) as u64, usage_none),
-            storage(&ctx, "rotation", nn * 16, usage_none),
-        );
         let capacity = initial_capacity(&config, &dims, &host);
-        let (grid_acc, grid_v, block_list) = grid_buffers(&ctx, mode, capacity, max_binding)?;
-        let bufs = Buffers {
-            params,
-            materials: bufs_particles.0,
-            pos: bufs_particles.1,
-            vel: bufs_particles.2,
-            material: bufs_particles.3,
-            defgrad: bufs_particles.4,
-            affine: bufs_particles.5,
-            plastic: bufs_particles.6,
-            block_table: bufs_particles.7,
-            block_list,
-            stats: bufs_particles.8,
-            grid_acc,
-            grid_v,
-            rotation: bufs_particles.9,
-        };
+        let sizes = BufferSizes { particles: n as u64, materials: materials.len() as u64, total_blocks, has_plastic };
+        let bufs = Buffers::new(&ctx, mode, params_stride, &sizes, capacity, max_binding)?;
         ctx.queue.write_buffer(&bufs.materials, 0, bytemuck::cast_slice(&materials));
         let bind_group = make_bind_group(&ctx, &pipes, &bufs, params_size);
-        let energy_can_grow = config.colliders.iter().any(|c| c.motion.is_moving());
+        let guard = EnergyGuard::new(&config, 0.0);
         let max_speed = host.vel.iter().map(|v| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()).fold(0.0, f32::max);
         let mut s = GpuSolver {
             ctx,
@@ -308,11 +200,10 @@ impl GpuSolver {
             max_speed,
             active_blocks: 0,
             used,
-            energy0: 0.0,
-            energy_can_grow,
+            guard,
         };
         s.upload();
-        s.energy0 = s.energies().total();
+        s.guard.energy0 = s.energies().total();
         Ok(s)
     }
 
@@ -597,7 +488,16 @@ impl GpuSolver {
     }
 
     fn energies(&self) -> Energies {
-        energies(&self.config, &self.host)
+        let h = &self.host;
+        crate::sim::host::energies(&self.config, h.pos.len(), |i| ParticleView {
+            x: [h.pos[i][0], h.pos[i][1], h.pos[i][2]],
+            v: [h.vel[i][0], h.vel[i][1], h.vel[i][2]],
+            f: &h.f[i],
+            c: &h.c[i],
+            mass: h.vel[i][3],
+            volume0: h.pos[i][3],
+            material: (h.material[i] & !INACTIVE) as usize,
+        })
     }
 
     /// Runs `count` substeps of exactly `dt` outside the frame loop (benchmarks, studies), in
@@ -661,8 +561,125 @@ impl GpuSolver {
     }
 }
 
+/// The checks a GPU run needs before anything is allocated.
+fn check_setup(
+    ctx: &GpuContext,
+    config: &SimConfig,
+    setup: &ParticleSetup,
+    atomics: Option<AtomicsMode>,
+) -> Result<(), SimError> {
+    validate_setup(setup, config.materials.len())?;
+    if atomics == Some(AtomicsMode::Float) && !ctx.float_atomics {
+        return Err(SimError::BackendUnavailable(format!(
+            "gpu backend: adapter `{}` has no SHADER_FLOAT32_ATOMIC",
+            ctx.info.name
+        )));
+    }
+    config.check_substep()?;
+    if !(config.fps.is_finite() && config.fps > 0.0) {
+        return Err(SimError::InvalidConfig { field: "simulation.fps", message: "must be positive".into() });
+    }
+    if config.colliders.len() > MAX_COLLIDERS {
+        return Err(SimError::InvalidConfig {
+            field: "colliders",
+            message: format!(
+                "gpu backend: at most {MAX_COLLIDERS} colliders, the scene has {}",
+                config.colliders.len()
+            ),
+        });
+    }
+    Ok(())
+}
+
+/// The particle state in the kernels' layout, in setup order.
+fn host_state(config: &SimConfig, setup: &ParticleSetup, has_plastic: bool) -> HostState {
+    let n = setup.len();
+    HostState {
+        pos: (0..n)
+            .map(|i| {
+                let p = setup.positions[i];
+                [p[0], p[1], p[2], setup.volumes[i]]
+            })
+            .collect(),
+        vel: (0..n)
+            .map(|i| {
+                let v = setup.velocities[i];
+                let m = setup.volumes[i] * config.materials[setup.material_ids[i] as usize].rho;
+                [v[0], v[1], v[2], m]
+            })
+            .collect(),
+        material: setup.material_ids.clone(),
+        f: vec![IDENTITY; n],
+        c: vec![[0.0; 9]; n],
+        plastic: if has_plastic {
+            setup
+                .material_ids
+                .iter()
+                .map(|&m| {
+                    let mat = &config.materials[m as usize];
+                    if mat.model == crate::sim::params::ModelKind::Nacc {
+                        mat.alpha0
+                    } else {
+                        0.0
+                    }
+                })
+                .collect()
+        } else {
+            Vec::new()
+        },
+    }
+}
+
+/// How big the particle and block buffers are.
+struct BufferSizes {
+    particles: u64,
+    materials: u64,
+    total_blocks: u64,
+    has_plastic: bool,
+}
+
+impl Buffers {
+    fn new(
+        ctx: &GpuContext,
+        mode: AtomicsMode,
+        params_stride: u64,
+        sizes: &BufferSizes,
+        capacity: u32,
+        max_binding: u64,
+    ) -> Result<Buffers, SimError> {
+        let none = wgpu::BufferUsages::empty();
+        let nn = sizes.particles;
+        let params = ctx.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("params"),
+            size: params_stride * MAX_BATCH as u64,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let (grid_acc, grid_v, block_list) = grid_buffers(ctx, mode, capacity, max_binding)?;
+        Ok(Buffers {
+            params,
+            materials: storage(ctx, "materials", sizes.materials * 64, none),
+            pos: storage(ctx, "pos", nn * 16, none),
+            vel: storage(ctx, "vel", nn * 16, none),
+            material: storage(ctx, "material_id", nn * 4, none),
+            defgrad: storage(ctx, "defgrad", nn * 36, none),
+            affine: storage(ctx, "affine", nn * 36, none),
+            plastic: storage(ctx, "plastic", if sizes.has_plastic { nn * 4 } else { 4 }, none),
+            block_table: storage(ctx, "block_table", sizes.total_blocks * 4, none),
+            block_list,
+            stats: storage(ctx, "stats", (STAT_WORDS * 4) as u64, none),
+            grid_acc,
+            grid_v,
+            rotation: storage(ctx, "rotation", nn * 16, none),
+        })
+    }
+}
+
 fn make_bind_group(ctx: &GpuContext, pipes: &Pipelines, b: &Buffers, params_size: u64) -> wgpu::BindGroup {
-    use pipelines::*;
+    use pipelines::{
+        B_AFFINE, B_BLOCK_LIST, B_BLOCK_TABLE, B_DEFGRAD, B_GRID_ACC, B_GRID_V, B_MATERIALS, B_MATERIAL_ID, B_PARAMS,
+        B_PLASTIC, B_POS, B_ROTATION, B_STATS, B_VEL,
+    };
     fn whole(binding: u32, buf: &wgpu::Buffer) -> wgpu::BindGroupEntry<'_> {
         wgpu::BindGroupEntry { binding, resource: buf.as_entire_binding() }
     }
@@ -757,51 +774,7 @@ fn deactivate_escaped(config: &SimConfig, host: &mut HostState) {
     }
 }
 
-fn energies(config: &SimConfig, h: &HostState) -> Energies {
-    let g = config.gravity;
-    let lo = config.domain_min;
-    let elastic: Vec<f64> = (0..h.pos.len())
-        .into_par_iter()
-        .map(|i| {
-            let mat = &config.materials[(h.material[i] & !INACTIVE) as usize];
-            models::energy_density(mat, &Matrix3::from_row_slice(&h.f[i])) * h.pos[i][3] as f64
-        })
-        .collect();
-    let d_quadratic = 0.25 * (config.dx as f64).powi(2);
-    let mut e = Energies { min_j: f32::INFINITY, max_j: f32::NEG_INFINITY, ..Default::default() };
-    for i in 0..h.pos.len() {
-        let m = h.vel[i][3] as f64;
-        let x = [h.pos[i][0], h.pos[i][1], h.pos[i][2]];
-        let v = [h.vel[i][0], h.vel[i][1], h.vel[i][2]];
-        let v2 = (v[0] as f64).powi(2) + (v[1] as f64).powi(2) + (v[2] as f64).powi(2);
-        e.kinetic += 0.5 * m * v2;
-        e.potential -= m * (0..3).map(|a| g[a] as f64 * (x[a] - lo[a]) as f64).sum::<f64>();
-        e.elastic += elastic[i];
-        for a in 0..3 {
-            e.momentum[a] += m * v[a] as f64;
-        }
-        let (x, v) = (x.map(|c| c as f64), v.map(|c| c as f64));
-        e.angular_momentum[0] += m * (x[1] * v[2] - x[2] * v[1]);
-        e.angular_momentum[1] += m * (x[2] * v[0] - x[0] * v[2]);
-        e.angular_momentum[2] += m * (x[0] * v[1] - x[1] * v[0]);
-        // APIC's affine part carries spin: L_a += m D ε_abc C_cb with D = dx²/4 (quadratic).
-        let c = h.c[i].map(|c| c as f64);
-        let md = m * d_quadratic;
-        e.angular_momentum[0] += md * (c[7] - c[5]);
-        e.angular_momentum[1] += md * (c[2] - c[6]);
-        e.angular_momentum[2] += md * (c[3] - c[1]);
-        let j = Matrix3::from_row_slice(&h.f[i]).determinant();
-        e.min_j = e.min_j.min(j);
-        e.max_j = e.max_j.max(j);
-    }
-    if h.pos.is_empty() {
-        e.min_j = 1.0;
-        e.max_j = 1.0;
-    }
-    e
-}
-
-const MAGIC: &[u8; 8] = b"SBGPCK01";
+const KIND: &[u8; 4] = b"GPU ";
 
 impl Backend for GpuSolver {
     fn advance_frame(&mut self) -> Result<FrameState, SimError> {
@@ -829,27 +802,10 @@ impl Backend for GpuSolver {
         self.download()?;
         self.frame += 1;
         let e = self.energies();
-        if !self.energy_can_grow {
-            let total = e.total();
-            let limit = self.energy0 * (1.0 + ENERGY_GROWTH_TOLERANCE) + 1e-12;
-            if total > limit {
-                let (m, _) = self.config.stiffest(&self.used).unwrap_or((0, 0.0));
-                let count = self.host.material.iter().filter(|&&x| (x & !INACTIVE) as usize == m).count();
-                return Err(SimError::Unstable {
-                    frame: self.frame,
-                    substep: 0,
-                    material: self.config.materials[m].name.clone(),
-                    particles: count,
-                    cause: format!(
-                        "total energy grew {:.2} % (from {:.4e} J to {:.4e} J) with nothing adding energy; likely \
-                         cause: substep too large for the stiffest material (lower `simulation.cfl` or `substep`)",
-                        100.0 * (total / self.energy0 - 1.0),
-                        self.energy0,
-                        total
-                    ),
-                });
-            }
-        }
+        let material = &self.host.material;
+        self.guard.check(e.total(), (self.frame, 0), &self.config, &self.used, |m| {
+            material.iter().filter(|&&x| (x & !INACTIVE) as usize == m).count()
+        })?;
         let rotation = self.rotations()?;
         let h = &self.host;
         Ok(FrameState {
@@ -882,72 +838,52 @@ impl Backend for GpuSolver {
 
     fn checkpoint(&self) -> Vec<u8> {
         let h = &self.host;
-        let mut out = Vec::with_capacity(64 + h.pos.len() * 120);
-        out.extend_from_slice(MAGIC);
-        out.extend_from_slice(&(h.pos.len() as u64).to_le_bytes());
-        out.push(self.has_plastic as u8);
-        out.extend_from_slice(&self.frame.to_le_bytes());
-        out.extend_from_slice(&self.substeps.to_le_bytes());
-        out.extend_from_slice(&self.time.to_le_bytes());
-        out.extend_from_slice(&self.max_speed.to_le_bytes());
-        out.extend_from_slice(&self.energy0.to_le_bytes());
-        out.extend_from_slice(bytemuck::cast_slice(&h.pos));
-        out.extend_from_slice(bytemuck::cast_slice(&h.vel));
-        out.extend_from_slice(bytemuck::cast_slice(&h.material));
-        out.extend_from_slice(bytemuck::cast_slice(&h.f));
-        out.extend_from_slice(bytemuck::cast_slice(&h.c));
-        out.extend_from_slice(bytemuck::cast_slice(&h.plastic));
-        out
+        CheckpointWriter::new(KIND, h.pos.len() * 120)
+            .u8(self.has_plastic as u8)
+            .u32(self.frame)
+            .u64(self.substeps)
+            .f64(self.time)
+            .f32(self.max_speed)
+            .f64(self.guard.energy0)
+            .pods(&h.pos)
+            .pods(&h.vel)
+            .pods(&h.material)
+            .pods(&h.f)
+            .pods(&h.c)
+            .pods(&h.plastic)
+            .finish()
     }
 
     fn restore(&mut self, bytes: &[u8]) -> Result<(), SimError> {
-        let bad = |m: String| SimError::Checkpoint(m);
-        let header = 8 + 8 + 1 + 4 + 8 + 8 + 4 + 8;
-        if bytes.len() < header || &bytes[..8] != MAGIC {
-            return Err(bad("not a splatbake GPU checkpoint (bad magic or truncated header)".into()));
-        }
-        let u64_at = |at: usize| u64::from_le_bytes(bytes[at..at + 8].try_into().unwrap_or([0; 8]));
-        let n = u64_at(8) as usize;
-        if n != self.n {
-            return Err(bad(format!("checkpoint has {n} particles but the scene has {}", self.n)));
-        }
-        let plastic = bytes[16] != 0;
+        let mut r = CheckpointReader::new(bytes, KIND)?;
+        let plastic = r.u8()? != 0;
         if plastic != self.has_plastic {
-            return Err(bad("checkpoint's plastic state does not match the scene's materials".into()));
+            return Err(SimError::Checkpoint("checkpoint's plastic state does not match the scene's materials".into()));
         }
-        let per = 16 + 16 + 4 + 36 + 36 + if plastic { 4 } else { 0 };
-        let expected = header + n * per;
-        if bytes.len() != expected {
-            return Err(bad(format!("{} bytes, expected {expected}", bytes.len())));
-        }
-        let frame = u32::from_le_bytes(bytes[17..21].try_into().unwrap_or([0; 4]));
-        let substeps = u64_at(21);
-        let time = f64::from_le_bytes(bytes[29..37].try_into().unwrap_or([0; 8]));
-        let max_speed = f32::from_le_bytes(bytes[37..41].try_into().unwrap_or([0; 4]));
-        let energy0 = f64::from_le_bytes(bytes[41..49].try_into().unwrap_or([0; 8]));
-        let mut at = header;
-        let mut take = |len: usize| {
-            let s = &bytes[at..at + len];
-            at += len;
-            s
-        };
+        let n = Some(self.n);
+        let frame = r.u32()?;
+        let substeps = r.u64()?;
+        let time = r.f64()?;
+        let max_speed = r.f32()?;
+        let energy0 = r.f64()?;
         let host = HostState {
-            pos: bytemuck::pod_collect_to_vec(take(n * 16)),
-            vel: bytemuck::pod_collect_to_vec(take(n * 16)),
-            material: bytemuck::pod_collect_to_vec(take(n * 4)),
-            f: bytemuck::pod_collect_to_vec(take(n * 36)),
-            c: bytemuck::pod_collect_to_vec(take(n * 36)),
-            plastic: if plastic { bytemuck::pod_collect_to_vec(take(n * 4)) } else { Vec::new() },
+            pos: r.pods("position", n)?,
+            vel: r.pods("velocity", n)?,
+            material: r.pods("material", n)?,
+            f: r.pods("F", n)?,
+            c: r.pods("C", n)?,
+            plastic: r.pods("plastic", if plastic { n } else { Some(0) })?,
         };
+        r.finish()?;
         if host.material.iter().any(|&m| (m & !INACTIVE) as usize >= self.config.materials.len()) {
-            return Err(bad("material index out of range".into()));
+            return Err(SimError::Checkpoint("material index out of range".into()));
         }
         self.host = host;
         self.frame = frame;
         self.substeps = substeps;
         self.time = time;
         self.max_speed = max_speed;
-        self.energy0 = energy0;
+        self.guard.energy0 = energy0;
         self.upload();
         Ok(())
     }

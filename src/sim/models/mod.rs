@@ -7,8 +7,8 @@ pub mod svd;
 
 use nalgebra::{Matrix3, Vector3};
 
-use crate::scene::ModelKind;
 use crate::sim::params::MaterialParams;
+use crate::sim::params::ModelKind;
 
 /// Smallest singular value kept, so log strains and J stay finite under near-collapse.
 pub const SIGMA_MIN: f32 = 1e-4;

@@ -162,7 +162,7 @@ pub fn project_closest_point(p_tr: f64, q_tr: f64, p0: f64, beta: f64, m: f64) -
 
 /// Dispatches on the material's return-map kind.
 pub fn project_with(
-    map: crate::scene::ReturnMap,
+    map: crate::sim::params::ReturnMap,
     p_tr: f64,
     q_tr: f64,
     p0: f64,
@@ -171,9 +171,9 @@ pub fn project_with(
     k: f64,
 ) -> (f64, f64, Case) {
     match map {
-        crate::scene::ReturnMap::PseudoCenter => project(p_tr, q_tr, p0, beta, m, k),
-        crate::scene::ReturnMap::Center => project(p_tr, q_tr, p0, beta, m, f64::INFINITY),
-        crate::scene::ReturnMap::ClosestPoint => project_closest_point(p_tr, q_tr, p0, beta, m),
+        crate::sim::params::ReturnMap::PseudoCenter => project(p_tr, q_tr, p0, beta, m, k),
+        crate::sim::params::ReturnMap::Center => project(p_tr, q_tr, p0, beta, m, f64::INFINITY),
+        crate::sim::params::ReturnMap::ClosestPoint => project_closest_point(p_tr, q_tr, p0, beta, m),
     }
 }
 

@@ -1,0 +1,138 @@
+//! The files a bake writes for every frame as it goes: PLY, VDB, relit PLY and images.
+
+use std::cell::Cell;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use crate::cache::{self, deform::deform_cloud};
+use crate::gaussians::Cloud;
+use crate::render::{images, rasterize, Camera, Lighting, RenderOptions};
+use crate::sim::frames::FrameState;
+
+use super::BakeError;
+
+/// Wall time per stage name, summed over frames.
+pub type StageTimes = BTreeMap<String, f64>;
+
+/// Adds the time since `t` to `name`.
+pub fn timed(times: &mut StageTimes, name: &str, t: Instant) {
+    *times.entry(name.into()).or_default() += t.elapsed().as_secs_f64();
+}
+
+/// What the plan decided to write per frame.
+pub struct FrameOutputs {
+    pub ply: bool,
+    pub vdb: bool,
+    pub png: bool,
+    pub exr: bool,
+    pub camera: Option<Camera>,
+    pub lighting: Option<Lighting>,
+    /// VDB voxel size (m).
+    pub voxel: f32,
+}
+
+/// Writes one frame's files under `out`; frames before `first` are simulated only.
+pub struct FrameWriter<'a> {
+    pub out: &'a Path,
+    pub rest: &'a Cloud,
+    pub outputs: &'a FrameOutputs,
+    pub first: u32,
+    /// The first normals warning, reported once.
+    pub normal_warning: Cell<Option<String>>,
+}
+
+impl FrameWriter<'_> {
+    pub fn ply_dir(&self) -> PathBuf {
+        self.out.join("ply")
+    }
+    pub fn vdb_dir(&self) -> PathBuf {
+        self.out.join("vdb")
+    }
+    pub fn images_dir(&self) -> PathBuf {
+        self.out.join("images")
+    }
+    pub fn relit_dir(&self) -> PathBuf {
+        self.out.join("relit")
+    }
+
+    pub fn write(&self, f: u32, state: &FrameState, wall: &mut StageTimes) -> Result<(), BakeError> {
+        if f < self.first {
+            return Ok(());
+        }
+        let o = self.outputs;
+        let deformed = deform_cloud(self.rest, state);
+        if o.ply {
+            let t = Instant::now();
+            cache::ply_seq::write_frame(&self.ply_dir(), f, &deformed)?;
+            timed(wall, "cache.ply", t);
+        }
+        if o.vdb {
+            let t = Instant::now();
+            cache::vdb::write_frame(&self.vdb_dir(), f, &deformed, &state.velocities, o.voxel)?;
+            #[cfg(feature = "openvdb")]
+            cache::vdb::points::write_frame(&self.out.join("vdb_points"), f, &deformed, &state.velocities, o.voxel)?;
+            timed(wall, "cache.vdb", t);
+        }
+        let colors = self.relight(f, &deformed, wall)?;
+        if let (true, Some(camera)) = (o.png || o.exr, &o.camera) {
+            let t = Instant::now();
+            let opts = RenderOptions { colors: colors.as_deref(), ..Default::default() };
+            let image = rasterize(&deformed, camera, &opts);
+            let dir = self.images_dir();
+            std::fs::create_dir_all(&dir).map_err(|source| BakeError::Io { path: dir.clone(), source })?;
+            if o.png {
+                images::write_png(&images::frame_path(&dir, f, "png"), &image)?;
+            }
+            if o.exr {
+                images::write_exr(&images::frame_path(&dir, f, "exr"), &image)?;
+            }
+            timed(wall, "render", t);
+        }
+        Ok(())
+    }
+
+    /// Relit colours of this frame (and its relit PLY), with normals recomputed from this
+    /// frame's centres: fracture exposes new surfaces.
+    fn relight(&self, f: u32, deformed: &Cloud, wall: &mut StageTimes) -> Result<Option<Vec<[f32; 3]>>, BakeError> {
+        let (Some(lighting), Some(camera)) = (&self.outputs.lighting, &self.outputs.camera) else {
+            return Ok(None);
+        };
+        let relit = lighting.relight(deformed, camera.position)?;
+        *wall.entry("normals".into()).or_default() += relit.normals_s;
+        *wall.entry("relight".into()).or_default() += relit.relight_s;
+        if let (Some(w), None) = (relit.warning, self.normal_warning.take()) {
+            self.normal_warning.set(Some(format!("normals (frame {f}): {w}")));
+        }
+        let t = Instant::now();
+        cache::ply_seq::write_frame(&self.relit_dir(), f, &images::relit_cloud(deformed, &relit.colors)?)?;
+        timed(wall, "cache.relit_ply", t);
+        Ok(Some(relit.colors))
+    }
+
+    /// Every per-frame file this bake wrote, in frame order.
+    pub fn files(&self, end: u32) -> Vec<PathBuf> {
+        let o = self.outputs;
+        let mut files = Vec::new();
+        for f in self.first..end {
+            if o.ply {
+                files.push(cache::ply_seq::frame_path(&self.ply_dir(), f));
+            }
+            if o.vdb {
+                files.push(cache::vdb::frame_path(&self.vdb_dir(), f));
+                #[cfg(feature = "openvdb")]
+                files.push(cache::vdb::points::frame_path(&self.out.join("vdb_points"), f));
+            }
+            if o.lighting.is_some() {
+                files.push(cache::ply_seq::frame_path(&self.relit_dir(), f));
+            }
+            if o.png {
+                files.push(images::frame_path(&self.images_dir(), f, "png"));
+            }
+            if o.exr {
+                files.push(images::frame_path(&self.images_dir(), f, "exr"));
+            }
+        }
+        files
+    }
+}

@@ -1,0 +1,328 @@
+//! `splatbake bake`: plan → load → simulate → caches, with a run report, per-frame checkpoints
+//! for `--resume`, and atomic files throughout.
+//!
+//! Output folder layout: `ply/frame_NNNN.ply`, `vdb/frame_NNNN.vdb`, `images/frame_NNNN.png|exr`
+//! (relit renders from the scene camera), `relit/frame_NNNN.ply` (relit colours in SH DC, for
+//! tools that cannot shade), `bake.mcap`, `bake.usdc`, `report.json`, `report.txt`, `energy.png`, `momentum.png`, and while a bake is unfinished
+//! `.splatbake/` (the solver checkpoint after the last complete frame and every frame's state).
+//!
+//! Resume and integrity: after frame k the bake writes frame k's state, then its PLY/VDB files,
+//! (and its normals → relight → images) then the solver checkpoint — each atomically. A bake killed at any moment resumes from the
+//! last checkpoint and recomputes at most one frame, whose files come out bit-identical (the
+//! solver restores bit-identically). MCAP and USD are single files for the whole bake: they are
+//! written at the end from the stored per-frame states, so a resumed bake rewrites them whole.
+//! On SIGINT the bake stops after the current frame and finalises an MCAP of the frames so far.
+
+mod frame_files;
+mod resume;
+mod whole;
+
+use std::cell::Cell;
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Instant;
+
+use sha2::{Digest, Sha256};
+use thiserror::Error;
+
+use crate::cache;
+use crate::gaussians::{Cloud, ObjectSpan};
+use crate::prepare::objects::{scene_particles, PrepareError, SceneParticles};
+use crate::render::{Camera, Lighting, RenderError};
+use crate::report::progress::{Progress, ProgressMode};
+pub use crate::report::run::{CacheFile, Report, ReportStage, Stability};
+use crate::scene::{BackendKind, OutputFormat, Plan, Scene, Stage, StageDecision};
+use crate::sim::{new_backend, Backend, SimError};
+use crate::util::atomic::write_bytes_atomically;
+
+use frame_files::{timed, FrameOutputs, FrameWriter, StageTimes};
+use resume::StateStore;
+
+#[derive(Debug, Error)]
+pub enum BakeError {
+    #[error(transparent)]
+    Prepare(#[from] PrepareError),
+    #[error(transparent)]
+    Sim(#[from] SimError),
+    #[error(transparent)]
+    Usd(#[from] cache::usd::UsdError),
+    #[error(transparent)]
+    Mcap(#[from] cache::mcap::McapCacheError),
+    #[error(transparent)]
+    Vdb(#[from] cache::vdb::VdbError),
+    #[error(transparent)]
+    Ply(#[from] cache::ply_seq::PlySeqError),
+    #[error(transparent)]
+    Render(#[from] RenderError),
+    #[error(transparent)]
+    Report(#[from] crate::report::run::ReportError),
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("--frames {start}..{end}: {message}")]
+    Frames { start: u32, end: u32, message: String },
+    #[error("{path}: cannot resume: {message}")]
+    Resume { path: PathBuf, message: String },
+    #[error(
+        "interrupted after frame {frame}; the caches so far are complete (MCAP finalised); continue with --resume"
+    )]
+    Interrupted { frame: u32 },
+}
+
+/// What to do when the scene asks for USD and `pxr` is missing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum UsdPolicy {
+    /// Fail before simulating (the `bake` command).
+    Require,
+    /// Leave USD out and say how to turn it on (the `demo`).
+    SkipIfMissing,
+}
+
+pub struct BakeOptions {
+    pub out_dir: PathBuf,
+    pub backend: Option<BackendKind>,
+    /// Frames to write, `start..end` (end exclusive; frame 0 is the rest state).
+    pub frames: Option<(u32, u32)>,
+    pub resume: bool,
+    pub progress: ProgressMode,
+    pub python: Option<PathBuf>,
+    pub usd_policy: UsdPolicy,
+    /// Set by a SIGINT handler: stop after the current frame and finalise.
+    pub interrupt: Arc<AtomicBool>,
+}
+
+fn io_err(path: &Path) -> impl Fn(std::io::Error) -> BakeError + '_ {
+    move |source| BakeError::Io { path: path.to_path_buf(), source }
+}
+
+/// Runs the whole bake — plan, load, resume, simulate, whole-bake caches, report — and returns
+/// the report (also written to `report.json` / `report.txt`).
+pub fn bake(scene: &Scene, scene_path: &Path, opts: &BakeOptions) -> Result<Report, BakeError> {
+    let started = Instant::now();
+    let mut scene = scene.clone();
+    if let Some(kind) = opts.backend {
+        scene.simulation.backend = kind;
+    }
+    let (first, end) = frame_range(&scene, opts.frames)?;
+    let mut planned = plan_stage(&scene, opts)?;
+    let out = &opts.out_dir;
+    let mut wall = StageTimes::new();
+
+    let t = Instant::now();
+    let (loaded, mut backend) = load_stage(&mut scene, scene_path)?;
+    timed(&mut wall, "load", t);
+    planned.outputs.voxel = scene.output.vdb_voxel.unwrap_or(loaded.dx);
+
+    // A run killed mid-write (SIGKILL) leaves its temporaries; no cache file is ever half-written
+    // under its real name, but the litter goes before this run writes anything.
+    let stale = crate::util::atomic::remove_stale_temporaries(out).map_err(io_err(out))?;
+    if stale > 0 {
+        planned.notes.push(format!("removed {stale} temporary file(s) left by an interrupted bake"));
+    }
+    let store = StateStore::create(out, resume::fingerprint(&scene, (first, end)))?;
+    let resumed_from = if opts.resume { store.resume(backend.as_mut())? } else { None };
+    if opts.resume && resumed_from.is_none() {
+        planned.notes.push("--resume: no checkpoint found, baking from the start".into());
+    }
+
+    let writer =
+        FrameWriter { out, rest: &loaded.cloud, outputs: &planned.outputs, first, normal_warning: Cell::new(None) };
+    if resumed_from.is_none() {
+        let s0 = resume::rest_state(&loaded.cloud, &loaded.velocities);
+        store.write_state(0, &s0)?;
+        writer.write(0, &s0, &mut wall)?;
+    }
+    let interrupted_at = simulate_stage(backend.as_mut(), &store, &writer, end - 1, opts, &mut wall)?;
+    let whole = whole::WholeBake { out, scene: &scene, rest: &loaded.cloud, objects: &loaded.objects, first };
+    let diagnostics = whole.write(&store, backend.frame(), planned.usd, opts, interrupted_at, &mut wall)?;
+    planned.notes.extend(writer.normal_warning.take());
+
+    let t = Instant::now();
+    let mut files = writer.files(end);
+    files.extend(whole.files(planned.usd));
+    let report = Report {
+        splatbake: env!("CARGO_PKG_VERSION").into(),
+        scene: scene_path.display().to_string(),
+        backend: backend.name(),
+        particles: loaded.cloud.len(),
+        objects: loaded.objects.clone(),
+        dx: loaded.dx,
+        fps: scene.simulation.fps,
+        frames_written: (first, end),
+        resumed_from_frame: resumed_from,
+        plan: report_plan(&planned.plan),
+        stage_wall_s: wall,
+        total_substeps: diagnostics.iter().map(|d| d.substeps as u64).sum(),
+        stability: Stability::of(&diagnostics),
+        diagnostics,
+        caches: cache_files(out, &files)?,
+        notes: planned.notes,
+    };
+    crate::report::run::write_report(out, &report, started.elapsed().as_secs_f64() + t.elapsed().as_secs_f64())?;
+    store.remove()?;
+    Ok(report)
+}
+
+/// `start..end` of the frames to write (frame 0 is the rest state).
+fn frame_range(scene: &Scene, frames: Option<(u32, u32)>) -> Result<(u32, u32), BakeError> {
+    let total = scene.simulation.frames;
+    let (first, end) = frames.unwrap_or((0, total + 1));
+    if first >= end || end > total + 1 {
+        return Err(BakeError::Frames {
+            start: first,
+            end,
+            message: format!("must be a non-empty range within 0..{} (frame 0 is the rest state)", total + 1),
+        });
+    }
+    Ok((first, end))
+}
+
+/// The plan with what this machine can do folded in, and the per-frame outputs it asks for.
+struct Planned {
+    plan: Plan,
+    notes: Vec<String>,
+    usd: bool,
+    outputs: FrameOutputs,
+}
+
+/// Plans the stages and checks camera, lighting and USD before anything is simulated.
+fn plan_stage(scene: &Scene, opts: &BakeOptions) -> Result<Planned, BakeError> {
+    let mut plan = Plan::for_scene(scene);
+    let mut notes = Vec::new();
+    let wants = |f: OutputFormat| scene.output.formats.contains(&f);
+    let mut usd = wants(OutputFormat::Usd);
+    if usd {
+        let python = cache::usd::python_interpreter(opts.python.as_deref());
+        if let Err(e) = cache::usd::check_python(&python) {
+            match opts.usd_policy {
+                UsdPolicy::Require => return Err(e.into()),
+                UsdPolicy::SkipIfMissing => {
+                    usd = false;
+                    let reason = format!("left out: {e}");
+                    notes.push(reason.clone());
+                    set_stage(&mut plan, "cache.usd", StageDecision::LeftOut, reason);
+                }
+            }
+        }
+    }
+    let images = plan.runs("render_images");
+    let camera = match (&scene.camera, plan.runs("relight") || images) {
+        (Some(cam), true) => Some(Camera::from_scene(cam)?),
+        _ => None,
+    };
+    let outputs = FrameOutputs {
+        ply: wants(OutputFormat::Ply),
+        vdb: wants(OutputFormat::Vdb),
+        png: images && wants(OutputFormat::Png),
+        exr: images && wants(OutputFormat::Exr),
+        camera,
+        lighting: if plan.runs("relight") { Lighting::from_scene(scene) } else { None },
+        voxel: 0.0,
+    };
+    Ok(Planned { plan, notes, usd, outputs })
+}
+
+/// The rest cloud and what the bake keeps of the particle setup the solver took.
+struct Loaded {
+    cloud: Cloud,
+    objects: Vec<ObjectSpan>,
+    dx: f32,
+    velocities: Vec<[f32; 3]>,
+}
+
+/// Loads the scene's particles (dx is fixed from here on) and builds the solver.
+fn load_stage(scene: &mut Scene, scene_path: &Path) -> Result<(Loaded, Box<dyn Backend>), BakeError> {
+    let SceneParticles { cloud, setup, objects, dx } = scene_particles(scene, scene_path)?;
+    scene.simulation.dx = Some(dx);
+    let config = crate::scene::solver::sim_config(scene, &setup)?;
+    let velocities = setup.velocities.clone();
+    let backend = new_backend(scene.simulation.backend.into(), config, setup)?;
+    Ok((Loaded { cloud, objects, dx, velocities }, backend))
+}
+
+/// Advances to frame `last`, writing each frame's state, files and the checkpoint; returns the
+/// frame after which a SIGINT stopped it.
+fn simulate_stage(
+    backend: &mut dyn Backend,
+    store: &StateStore,
+    writer: &FrameWriter,
+    last: u32,
+    opts: &BakeOptions,
+    wall: &mut StageTimes,
+) -> Result<Option<u32>, BakeError> {
+    let progress = Progress::new(opts.progress, "simulate", last as u64);
+    progress.set(backend.frame() as u64, "");
+    let mut interrupted_at = None;
+    while backend.frame() < last {
+        let t = Instant::now();
+        let state = backend.advance_frame()?;
+        timed(wall, "simulate", t);
+        let f = backend.frame();
+        store.write_state(f, &state)?;
+        writer.write(f, &state, wall)?;
+        store.write_checkpoint(backend)?;
+        progress.set(f as u64, &format!("{} substeps", state.diagnostics.substeps));
+        if opts.interrupt.load(Ordering::SeqCst) {
+            interrupted_at = Some(f);
+            break;
+        }
+    }
+    progress.finish("done");
+    Ok(interrupted_at)
+}
+
+fn report_plan(plan: &Plan) -> Vec<ReportStage> {
+    plan.stages
+        .iter()
+        .map(|s| ReportStage {
+            name: s.name.to_string(),
+            decision: match s.decision {
+                StageDecision::Runs => "ran".into(),
+                StageDecision::LeftOut => "left out".into(),
+            },
+            reason: s.reason.clone(),
+        })
+        .collect()
+}
+
+/// Size and SHA-256 of every file, with paths relative to `out`.
+fn cache_files(out: &Path, files: &[PathBuf]) -> Result<Vec<CacheFile>, BakeError> {
+    files
+        .iter()
+        .map(|path| {
+            let bytes = std::fs::metadata(path).map_err(io_err(path))?.len();
+            let rel = path.strip_prefix(out).unwrap_or(path).display().to_string();
+            Ok(CacheFile { path: rel, bytes, sha256: sha256_file(path)? })
+        })
+        .collect()
+}
+
+fn sha256_file(path: &Path) -> Result<String, BakeError> {
+    let mut f = std::fs::File::open(path).map_err(io_err(path))?;
+    let mut h = Sha256::new();
+    let mut buf = vec![0u8; 1 << 20];
+    loop {
+        let n = f.read(&mut buf).map_err(io_err(path))?;
+        if n == 0 {
+            break;
+        }
+        h.update(&buf[..n]);
+    }
+    Ok(h.finalize().iter().map(|b| format!("{b:02x}")).collect())
+}
+
+fn set_stage(plan: &mut Plan, name: &str, decision: StageDecision, reason: String) {
+    if let Some(s) = plan.stages.iter_mut().find(|s| s.name == name) {
+        *s = Stage { name: s.name, decision, reason };
+    }
+}
+
+/// Writes `bytes` to `path` atomically, naming the file in the error.
+pub fn write_file(path: &Path, bytes: &[u8]) -> Result<(), BakeError> {
+    write_bytes_atomically(path, bytes).map_err(io_err(path))
+}

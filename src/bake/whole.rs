@@ -1,0 +1,97 @@
+//! Caches that are one file for the whole bake (MCAP, USD), written at the end from the stored
+//! per-frame states, so a resumed bake rewrites them whole.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use crate::cache::{self, deform::deform_cloud};
+use crate::gaussians::{Cloud, ObjectSpan};
+use crate::scene::{OutputFormat, Scene};
+use crate::sim::frames::FrameDiagnostics;
+
+use super::frame_files::{timed, StageTimes};
+use super::resume::StateStore;
+use super::{BakeError, BakeOptions};
+
+pub struct WholeBake<'a> {
+    pub out: &'a Path,
+    pub scene: &'a Scene,
+    pub rest: &'a Cloud,
+    pub objects: &'a [ObjectSpan],
+    pub first: u32,
+}
+
+impl WholeBake<'_> {
+    fn mcap(&self) -> bool {
+        self.scene.output.formats.contains(&OutputFormat::Mcap)
+    }
+
+    /// Reads frames `0..=done` back and writes MCAP and USD; returns every frame's diagnostics.
+    /// After a SIGINT (`interrupted_at`) the MCAP of the frames so far is finalised and the bake
+    /// stops with [`BakeError::Interrupted`].
+    pub fn write(
+        &self,
+        store: &StateStore,
+        done: u32,
+        usd: bool,
+        opts: &BakeOptions,
+        interrupted_at: Option<u32>,
+        wall: &mut StageTimes,
+    ) -> Result<Vec<FrameDiagnostics>, BakeError> {
+        let n = self.rest.len();
+        let mut diagnostics = Vec::new();
+        let mut mcap = if self.mcap() {
+            Some(cache::mcap::McapCache::create(&self.out.join("bake.mcap"), self.objects)?)
+        } else {
+            None
+        };
+        let mut staging = if usd { Some(cache::usd::UsdStaging::new(self.out)?) } else { None };
+        for f in 0..=done {
+            let state = store.read_state(f, n)?;
+            diagnostics.push(state.diagnostics.clone());
+            if f < self.first {
+                continue;
+            }
+            let deformed = deform_cloud(self.rest, &state);
+            let time = f as f64 / self.scene.simulation.fps as f64;
+            if let Some(m) = mcap.as_mut() {
+                let t = Instant::now();
+                m.write_frame(f, time, &deformed, &state)?;
+                timed(wall, "cache.mcap", t);
+            }
+            if let Some(s) = staging.as_mut() {
+                let t = Instant::now();
+                s.add_frame(f, &deformed, &state.velocities)?;
+                timed(wall, "cache.usd", t);
+            }
+        }
+        if let Some(m) = mcap {
+            let t = Instant::now();
+            m.finish()?;
+            timed(wall, "cache.mcap", t);
+        }
+        if let Some(frame) = interrupted_at {
+            return Err(BakeError::Interrupted { frame });
+        }
+        if let Some(s) = staging {
+            let t = Instant::now();
+            let python = cache::usd::python_interpreter(opts.python.as_deref());
+            let fps = self.scene.simulation.fps;
+            s.finish(&python, &self.out.join("bake.usdc"), fps, n, self.rest.sh_degree, self.objects)?;
+            timed(wall, "cache.usd", t);
+        }
+        Ok(diagnostics)
+    }
+
+    /// The whole-bake files this bake wrote.
+    pub fn files(&self, usd: bool) -> Vec<PathBuf> {
+        let mut files = Vec::new();
+        if self.mcap() {
+            files.push(self.out.join("bake.mcap"));
+        }
+        if usd {
+            files.push(self.out.join("bake.usdc"));
+        }
+        files
+    }
+}

@@ -1,0 +1,195 @@
+//! The scene file's simulation blocks turned into the solver's own parameter types, so that
+//! `crate::sim` never sees the file schema.
+
+use crate::sim::frames::ParticleSetup;
+use crate::sim::{self, ColliderParams, ColliderShape, MaterialParams, MaterialSpec, Motion, SimConfig, SimError};
+
+use super::schema::{BackendKind, BoundaryMode, Collider, Material, ModelKind, ReturnMap, Scene};
+
+impl From<ModelKind> for sim::ModelKind {
+    fn from(m: ModelKind) -> Self {
+        match m {
+            ModelKind::FixedCorotated => sim::ModelKind::FixedCorotated,
+            ModelKind::NeoHookean => sim::ModelKind::NeoHookean,
+            ModelKind::Nacc => sim::ModelKind::Nacc,
+            ModelKind::DruckerPrager => sim::ModelKind::DruckerPrager,
+            ModelKind::Fluid => sim::ModelKind::Fluid,
+            ModelKind::Rigid => sim::ModelKind::Rigid,
+        }
+    }
+}
+
+impl From<ReturnMap> for sim::ReturnMap {
+    fn from(r: ReturnMap) -> Self {
+        match r {
+            ReturnMap::PseudoCenter => sim::ReturnMap::PseudoCenter,
+            ReturnMap::Center => sim::ReturnMap::Center,
+            ReturnMap::ClosestPoint => sim::ReturnMap::ClosestPoint,
+        }
+    }
+}
+
+impl From<BoundaryMode> for sim::BoundaryMode {
+    fn from(b: BoundaryMode) -> Self {
+        match b {
+            BoundaryMode::Sticky => sim::BoundaryMode::Sticky,
+            BoundaryMode::Slip => sim::BoundaryMode::Slip,
+            BoundaryMode::Separate => sim::BoundaryMode::Separate,
+        }
+    }
+}
+
+impl From<BackendKind> for sim::BackendKind {
+    fn from(b: BackendKind) -> Self {
+        match b {
+            BackendKind::Cpu => sim::BackendKind::Cpu,
+            BackendKind::Gpu => sim::BackendKind::Gpu,
+        }
+    }
+}
+
+/// The solver's view of a scene material (the shininess is the renderer's).
+pub fn material_spec(m: &Material) -> MaterialSpec {
+    MaterialSpec {
+        name: m.name.clone(),
+        model: m.model.into(),
+        youngs: m.youngs_modulus,
+        nu: m.nu,
+        rho: m.rho,
+        alpha0: m.alpha0,
+        beta: m.beta,
+        xi: m.xi,
+        m: m.m,
+        friction_angle_deg: m.friction_angle_deg,
+        return_map: m.return_map.into(),
+        k: m.k,
+    }
+}
+
+/// Resolves and validates one scene material; errors name the material and the field.
+pub fn material_params(m: &Material) -> Result<MaterialParams, SimError> {
+    MaterialParams::resolve(&material_spec(m))
+}
+
+/// A scene collider as the solver's collider; `index` names it in errors.
+pub fn collider_params(c: &Collider, index: usize) -> Result<ColliderParams, SimError> {
+    match c {
+        Collider::Ground { height, mode, friction } => ColliderParams::new(
+            ColliderShape::Ground { height: *height },
+            (*mode).into(),
+            *friction,
+            Motion::Static,
+            index,
+        ),
+        Collider::Walls { mode, friction } => {
+            ColliderParams::new(ColliderShape::Walls, (*mode).into(), *friction, Motion::Static, index)
+        }
+        Collider::Sphere { center, radius, mode, friction, velocity, path } => ColliderParams::new(
+            ColliderShape::Sphere { center: *center, radius: *radius },
+            (*mode).into(),
+            *friction,
+            Motion::resolve(velocity, keyframes(path), index)?,
+            index,
+        ),
+        Collider::Box { center, half_size, mode, friction, velocity, path } => ColliderParams::new(
+            ColliderShape::Box { center: *center, half_size: *half_size },
+            (*mode).into(),
+            *friction,
+            Motion::resolve(velocity, keyframes(path), index)?,
+            index,
+        ),
+        // A blade cuts: material in its way takes its velocity (sticky, no friction).
+        Collider::Blade { center, half_size, velocity, path } => ColliderParams::new(
+            ColliderShape::Box { center: *center, half_size: *half_size },
+            sim::BoundaryMode::Sticky,
+            0.0,
+            Motion::resolve(velocity, keyframes(path), index)?,
+            index,
+        ),
+    }
+}
+
+/// The scene's simulation block, materials and colliders resolved for these particles.
+pub fn sim_config(scene: &Scene, setup: &ParticleSetup) -> Result<SimConfig, SimError> {
+    let materials = scene.materials.iter().map(material_params).collect::<Result<Vec<_>, _>>()?;
+    let colliders =
+        scene.colliders.iter().enumerate().map(|(i, c)| collider_params(c, i)).collect::<Result<Vec<_>, _>>()?;
+    let s = &scene.simulation;
+    let settings = sim::SimSettings {
+        dx: s.dx,
+        domain_min: s.domain_min,
+        domain_max: s.domain_max,
+        gravity: s.gravity,
+        fps: s.fps,
+        frames: s.frames,
+        cfl: s.cfl,
+        substep: s.substep,
+        deterministic: s.deterministic,
+    };
+    SimConfig::resolve(&settings, materials, colliders, setup)
+}
+
+fn keyframes(path: &Option<super::schema::Path>) -> Option<&[[f32; 4]]> {
+    path.as_ref().map(|p| p.keyframes.as_slice())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const SCENE: &str = r#"
+[simulation]
+dx = 0.02
+fps = 30
+
+[[materials]]
+name = "jelly"
+model = "nacc"
+E = 2000.0
+nu = 0.45
+rho = 1000.0
+friction_angle_deg = 40.0
+return_map = "center"
+
+[[objects]]
+name = "cube"
+shape = { kind = "box", size = [0.2, 0.2, 0.2] }
+material = "jelly"
+
+[[colliders]]
+kind = "ground"
+height = -0.5
+mode = "slip"
+
+[[colliders]]
+kind = "blade"
+center = [0.0, 0.0, 0.3]
+half_size = [0.2, 0.001, 0.05]
+path = { keyframes = [[0.0, 0.0, 0.0, 0.3], [0.5, 0.0, 0.0, -0.1]] }
+"#;
+
+    #[test]
+    fn a_scene_becomes_the_solver_config_field_for_field() {
+        let scene = super::super::parse_scene(SCENE, std::path::Path::new("t.toml")).unwrap();
+        let setup = ParticleSetup {
+            positions: vec![[0.0; 3]],
+            velocities: vec![[0.0; 3]],
+            volumes: vec![1e-6],
+            material_ids: vec![0],
+        };
+        let c = sim_config(&scene, &setup).unwrap();
+        assert_eq!(c.dx, 0.02);
+        assert_eq!(c.fps, 30.0);
+        let m = &c.materials[0];
+        assert_eq!((m.model, m.return_map), (sim::ModelKind::Nacc, sim::ReturnMap::Center));
+        assert_eq!(c.colliders[0].mode, sim::BoundaryMode::Slip);
+        assert_eq!(c.colliders[0].shape, ColliderShape::Ground { height: -0.5 });
+        // A blade is a sticky, frictionless box on its path.
+        assert_eq!((c.colliders[1].mode, c.colliders[1].friction), (sim::BoundaryMode::Sticky, 0.0));
+        assert!(matches!(c.colliders[1].motion, Motion::Keyframes(ref k) if k.len() == 2));
+        let mut bad = scene.clone();
+        bad.materials[0].nu = 0.5;
+        let e = sim_config(&bad, &setup).unwrap_err().to_string();
+        assert!(e.contains("jelly") && e.contains("nu"), "{e}");
+    }
+}
