@@ -51,6 +51,8 @@ cargo fmt --all -- --check
 say "cargo clippy (default features and --features openvdb)"
 cargo clippy --all-targets -- -D warnings
 cargo clippy --all-targets --features openvdb -- -D warnings
+say "cargo test (default features: unit tests and the cache clients, without the OpenVDB bridge)"
+cargo test --no-fail-fast --lib --test cache_clients -- --test-threads=2
 say "cargo test --features openvdb"
 cargo test --features openvdb --no-fail-fast -- --test-threads=2
 say "all tests passed"

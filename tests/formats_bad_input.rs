@@ -453,3 +453,26 @@ fn random_corruption_never_panics() {
     // Both outcomes occur: corruption in value bytes still reads, in structure it errors.
     assert!(outcomes[0] > 0 && outcomes[1] > 0, "{outcomes:?}");
 }
+
+/// Data after the declared elements (a second header glued on, as concatenating tools leave
+/// it) is not silence: the read warns with the byte count, and the declared Gaussians convert.
+#[test]
+fn trailing_data_after_the_elements_is_a_counted_warning() {
+    let dir = tempfile::tempdir().unwrap();
+    let first = ply_bytes(&cloud(3, 0), ply::PlyEncoding::BinaryLittleEndian);
+    let second = ply_bytes(&cloud(2, 0), ply::PlyEncoding::BinaryLittleEndian);
+    let input = dir.path().join("glued.ply");
+    std::fs::write(&input, [first.as_slice(), second.as_slice()].concat()).unwrap();
+    let out = dir.path().join("out.ply");
+    let run = common::splatbake().args(["--progress", "none", "convert"]).arg(&input).arg("-o").arg(&out).output();
+    let run = run.unwrap();
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(run.status.success(), "{stderr}");
+    let expected = format!("{} bytes of trailing data", second.len());
+    assert!(stderr.contains("glued.ply") && stderr.contains(&expected), "{stderr}");
+    assert_eq!(splatbake::formats::read_cloud(&out).unwrap().len(), 3);
+    // A file that ends where its header says warns about nothing.
+    std::fs::write(&input, &first).unwrap();
+    let run = common::splatbake().args(["--progress", "none", "convert"]).arg(&input).arg("-o").arg(&out).output();
+    assert!(!String::from_utf8_lossy(&run.unwrap().stderr).contains("trailing"));
+}

@@ -80,13 +80,35 @@ fn minimal_files_agree_on_the_same_four_splats() {
         }
     }
     // The v2 fixtures (gzip and raw NGSP) store the positions without the RDF→RUB flip, so
-    // after our RUB→RDF conversion z comes out mirrored; the count and x are the check here.
+    // after our RUB→RDF conversion z comes out mirrored against the .splat: the files differ,
+    // not the readers. splat-transform decides it: it reads every version in SPZ's own RUB
+    // axes, and ours equals its reading under the one fixed RUB→RDF map (x, −y, −z).
     for name in ["minimal-v2.spz", "minimal-raw.spz"] {
         let c = formats::read_cloud(&minimal(name)).unwrap();
         assert_eq!(c.len(), 4, "{name}");
-        let xs: Vec<f32> = c.positions.iter().map(|p| p[0]).collect();
-        assert_eq!(xs, vec![-1.0, 0.0, -1.0, 0.0]);
+        assert_eq!(c.positions, vec![[-1.0, 0.0, 1.0], [0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 0.0]], "{name}");
         assert!(finite(&c));
+    }
+    let Some(tool) = common::splat_transform() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    for name in ["minimal-v2.spz", "minimal-raw.spz", "minimal-v3.spz", "minimal-v4.spz"] {
+        let csv = dir.path().join(format!("{name}.csv"));
+        let run = std::process::Command::new(&tool).arg("-w").arg(minimal(name)).arg(&csv).output().unwrap();
+        assert!(run.status.success(), "splat-transform {name}: {}", String::from_utf8_lossy(&run.stderr));
+        let text = std::fs::read_to_string(&csv).unwrap();
+        let theirs: Vec<[f32; 3]> = text
+            .lines()
+            .skip(1)
+            .map(|l| {
+                let v: Vec<f32> = l.split(',').take(3).map(|x| x.parse().unwrap()).collect();
+                [v[0], -v[1], -v[2]]
+            })
+            .collect();
+        let ours = formats::read_cloud(&minimal(name)).unwrap().positions;
+        assert_eq!(theirs.len(), ours.len(), "{name}");
+        for (a, b) in theirs.iter().zip(&ours) {
+            assert!((0..3).all(|k| (a[k] - b[k]).abs() < 1e-3), "{name}: splat-transform {a:?} vs ours {b:?}");
+        }
     }
 }
 

@@ -227,12 +227,10 @@ fn a_missing_input_is_reported_once() {
 
 /// Scene objects take every segment rule `convert --segment` knows: glTF material and node names
 /// (labels carried from the source through the fill to the particles), colour and k-means; the
-/// result equals the library's own selection on the same prepared cloud.
+/// result equals an independent expectation from the labels and a 2-means of the test's own.
 #[test]
 fn scene_objects_segment_by_gltf_names_and_colour() {
     use splatbake::prepare::pipeline::{prepare_labelled, PrepareOptions};
-    use splatbake::prepare::segment::select;
-    use splatbake::scene::SegmentRule;
     let glb = fixture("gltf/icosahedron.glb");
     let material = |name: &str| {
         format!("[[materials]]\nname = \"{name}\"\nmodel = \"fixed_corotated\"\nE = 1000.0\nnu = 0.3\nrho = 1000.0\n")
@@ -256,15 +254,24 @@ fn scene_objects_segment_by_gltf_names_and_colour() {
     let prepared = prepare_labelled(&glb, &opts).unwrap();
     assert_eq!(prepared.cloud.len(), p.cloud.len());
     let labels = prepared.labels.as_ref().unwrap();
-    let mut want = vec![0u32; prepared.cloud.len()];
-    let rules: Vec<(SegmentRule, u32)> = scene.objects[0].segments.iter().cloned().zip([3, 1, 2]).collect();
-    for (rule, id) in &rules {
-        for (w, s) in want.iter_mut().zip(select(&prepared.cloud, rule, Some(labels)).unwrap()) {
-            if s {
-                *w = *id;
+    // The expectation is built without the library's `select`: an independent Lloyd 2-means on
+    // the base colours (dark cluster first), then the glTF labels by name; later rules win.
+    let dark = two_means_dark_cluster(&prepared.cloud.sh_dc);
+    let index = |names: &[String], n: &str| names.iter().position(|x| x == n).unwrap() as u32;
+    let (material2, object2) = (index(&labels.material_names, "material2"), index(&labels.node_names, "Object_2"));
+    let want: Vec<u32> = (0..prepared.cloud.len())
+        .map(|i| {
+            if labels.node[i] == object2 {
+                2
+            } else if labels.material[i] == material2 {
+                1
+            } else if dark[i] {
+                3
+            } else {
+                0
             }
-        }
-    }
+        })
+        .collect();
     assert_eq!(p.setup.material_ids, want);
     let count = |id: u32| want.iter().filter(|&&m| m == id).count();
     // The icosahedron's two nodes are two shells: Object_2 (outer, material3) and Object_3
@@ -283,6 +290,36 @@ fn scene_objects_segment_by_gltf_names_and_colour() {
     let scene = splatbake::scene::parse_scene(&text, Path::new("scene.toml")).unwrap();
     let msg = splatbake::prepare::objects::scene_particles(&scene, Path::new("scene.toml")).err().unwrap().to_string();
     assert!(msg.contains("cube") && msg.contains("glTF"), "{msg}");
+}
+
+/// Lloyd's 2-means on the display colours 0.5 + C0·f_dc (clamped), seeded with the darkest and
+/// brightest Gaussians; true for the darker cluster's members.
+fn two_means_dark_cluster(dc: &[[f32; 3]]) -> Vec<bool> {
+    let color: Vec<[f64; 3]> =
+        dc.iter().map(|d| d.map(|v| (0.5 + 0.28209479177387814 * v as f64).clamp(0.0, 1.0))).collect();
+    let lum = |c: &[f64; 3]| 0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2];
+    let by_lum = |a: &&[f64; 3], b: &&[f64; 3]| lum(a).total_cmp(&lum(b));
+    let mut centres = [*color.iter().min_by(by_lum).unwrap(), *color.iter().max_by(by_lum).unwrap()];
+    let d2 = |a: &[f64; 3], b: &[f64; 3]| (0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f64>();
+    let mut dark = vec![false; color.len()];
+    for _ in 0..200 {
+        let next: Vec<bool> = color.iter().map(|c| d2(c, &centres[0]) <= d2(c, &centres[1])).collect();
+        for (k, centre) in centres.iter_mut().enumerate() {
+            let members: Vec<&[f64; 3]> =
+                color.iter().zip(&next).filter(|(_, &d)| d == (k == 0)).map(|(c, _)| c).collect();
+            if !members.is_empty() {
+                *centre = std::array::from_fn(|a| members.iter().map(|c| c[a]).sum::<f64>() / members.len() as f64);
+            }
+        }
+        if next == dark {
+            break;
+        }
+        dark = next;
+    }
+    if lum(&centres[0]) > lum(&centres[1]) {
+        dark.iter_mut().for_each(|d| *d = !*d);
+    }
+    dark
 }
 
 /// A prepared cloud (a GLB filled, textured and segmented) is read by PlayCanvas'
@@ -311,10 +348,23 @@ fn splat_transform_reads_a_prepared_cloud() {
     let text = std::fs::read_to_string(&csv).unwrap();
     let mut lines = text.lines();
     let names: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let x = names.iter().position(|n| *n == "x").unwrap();
-    let rows: Vec<f64> = lines.map(|l| l.split(',').nth(x).unwrap().parse().unwrap()).collect();
+    let column = |name: &str| names.iter().position(|n| *n == name).unwrap_or_else(|| panic!("no column {name}"));
+    let rows: Vec<Vec<f64>> = lines.map(|l| l.split(',').map(|v| v.parse().unwrap()).collect()).collect();
     assert_eq!(rows.len(), ours.len());
-    for (theirs, mine) in rows.iter().zip(&ours.positions) {
-        assert!((theirs - mine[0] as f64).abs() < 1e-5, "x {theirs} vs {}", mine[0]);
+    let near = |a: f64, b: f32, what: &str, i: usize| {
+        assert!((a - b as f64).abs() <= 1e-5 * (1.0 + a.abs()), "Gaussian {i} {what}: splat-transform {a} vs ours {b}")
+    };
+    let sigmoid = |x: f64| 1.0 / (1.0 + (-x).exp());
+    for (i, row) in rows.iter().enumerate() {
+        for a in 0..3 {
+            near(row[column(["x", "y", "z"][a])], ours.positions[i][a], "position", i);
+            near(row[column(&format!("f_dc_{a}"))], ours.sh_dc[i][a], "f_dc", i);
+            near(row[column(&format!("scale_{a}"))].exp(), ours.scales[i][a], "scale", i);
+        }
+        near(sigmoid(row[column("opacity")]), ours.opacities[i], "opacity", i);
+        let q: Vec<f64> = (0..4).map(|k| row[column(&format!("rot_{k}"))]).collect();
+        let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let dot: f64 = (0..4).map(|k| q[k] / norm * ours.rotations[i][k] as f64).sum();
+        assert!(dot.abs() > 1.0 - 1e-5, "Gaussian {i} rotation: {q:?} vs {:?}", ours.rotations[i]);
     }
 }

@@ -184,14 +184,20 @@ fn study_of_a_scene_uses_the_finest_run_as_reference() {
         assert!(w[1]["particles"].as_u64() > w[0]["particles"].as_u64(), "{v}");
     }
     assert!((f(&rows[3], "dx") - 0.04).abs() < 1e-6, "{v}");
-    // The reference agrees with itself exactly; the coarser runs carry a real, falling error.
-    assert_eq!(f(&rows[3], "error"), 0.0);
-    assert_eq!(f(&rows[3], "com_error"), 0.0);
+    // The coarser runs carry a real, falling error against the reference.
     let errors: Vec<f64> = rows[..3].iter().map(|r| f(r, "error")).collect();
     assert!(errors.iter().all(|e| *e > 1e-4 && *e < 1.0), "{v}");
     assert!(errors[2] < errors[0], "error should fall towards the reference: {v}");
     assert!(rows[..3].iter().all(|r| f(r, "com_error") > 0.0), "{v}");
-    assert!(v["observed_order"].as_f64().is_some_and(f64::is_finite), "{v}");
+    // The observed order is the least-squares slope of log error against log dx over the rows
+    // that carry an error, recomputed here from the printed rows.
+    let pts: Vec<(f64, f64)> = rows[..3].iter().map(|r| (f(r, "dx").ln(), f(r, "error").ln())).collect();
+    let (mx, my) = (pts.iter().map(|p| p.0).sum::<f64>() / 3.0, pts.iter().map(|p| p.1).sum::<f64>() / 3.0);
+    let slope =
+        pts.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum::<f64>() / pts.iter().map(|p| (p.0 - mx).powi(2)).sum::<f64>();
+    let reported = v["observed_order"].as_f64().unwrap_or(f64::NAN);
+    assert!((reported - slope).abs() < 1e-6 * slope.abs().max(1.0), "order {reported} vs the rows' slope {slope}: {v}");
+    assert!(slope > 0.0, "the error must fall with dx: {v}");
     let svg = std::fs::read_to_string(&plot).unwrap_or_default();
     assert!(svg.starts_with("<svg"), "no plot written");
     // The text table names the reference too.

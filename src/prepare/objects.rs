@@ -390,10 +390,9 @@ rho = 1000.0
     #[test]
     fn gltf_sources_turn_from_y_up_into_the_scene_z_up_frame() {
         let tree = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/fixtures/real/gltf/low-poly-tree.glb");
-        if !tree.is_file() {
-            eprintln!("skipping: {} not found", tree.display());
-            return;
-        }
+        // The shared real fixtures are part of every checkout's surroundings (CI copies them):
+        // a missing one is a failure, never a skip.
+        assert!(tree.is_file(), "real fixture {} not found", tree.display());
         let text =
             format!("{BASE}[[objects]]\nname = \"tree\"\nsource = \"{}\"\nmaterial = \"flesh\"\n", tree.display());
         let s = scene(&text);

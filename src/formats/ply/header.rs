@@ -152,6 +152,15 @@ impl Header {
         Ok(None)
     }
 
+    /// Where the declared elements of a binary file end, when every element has fixed-size
+    /// rows (the end of a list-bearing file is only known after reading it).
+    pub fn binary_end(&self) -> Option<usize> {
+        if matches!(self.encoding, Encoding::Ascii) {
+            return None;
+        }
+        self.elements.iter().try_fold(self.body_offset, |at, e| e.count.checked_mul(e.row_size()?)?.checked_add(at))
+    }
+
     /// For ASCII (or list-bearing) files: every value takes at least one character and one
     /// separator, so counts claiming more than that are rejected before reading.
     pub fn check_min_sizes(&self, path: &Path, file_len: usize) -> Result<(), FormatError> {

@@ -389,6 +389,9 @@ pub fn read_ply_bytes(path: &Path, bytes: &[u8]) -> Result<Cloud, FormatError> {
         return crate::formats::compressed_ply::read(path, &hdr, bytes);
     }
     let plan = plan(path, vertex)?;
+    if let Some(extra) = hdr.binary_end().map(|end| bytes.len().saturating_sub(end)).filter(|&b| b > 0) {
+        log::warn!("{}: {extra} bytes of trailing data after the declared elements (ignored)", path.display());
+    }
     let binary = !matches!(hdr.encoding, Encoding::Ascii);
     let offset = if binary { hdr.binary_offset_of(path, "vertex", bytes.len())? } else { None };
     match offset {

@@ -10,6 +10,7 @@ pub mod layout;
 pub mod pipelines;
 pub mod probe;
 pub mod shaders;
+mod shared_constants;
 pub mod solver;
 
 pub use context::GpuContext;

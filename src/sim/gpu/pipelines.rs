@@ -46,7 +46,7 @@ fn storage_entry(binding: u32, read_only: bool) -> wgpu::BindGroupLayoutEntry {
 }
 
 /// Compiles a module through naga's WGSL front end (the same validation the tests run).
-pub fn module(ctx: &GpuContext, entry: &str, mode: AtomicsMode) -> Result<wgpu::ShaderModule, String> {
+pub fn module(ctx: &GpuContext, entry: &str, mode: AtomicsMode) -> Result<wgpu::ShaderModule, shaders::ShaderError> {
     let src = shaders::compose(entry, mode)?;
     shaders::validate(&src, mode)?;
     Ok(ctx.device.create_shader_module(wgpu::ShaderModuleDescriptor {
@@ -72,7 +72,7 @@ pub fn pipeline(
 }
 
 impl Pipelines {
-    pub fn new(ctx: &GpuContext, mode: AtomicsMode, params_size: u64) -> Result<Pipelines, String> {
+    pub fn new(ctx: &GpuContext, mode: AtomicsMode, params_size: u64) -> Result<Pipelines, shaders::ShaderError> {
         let mut entries = vec![wgpu::BindGroupLayoutEntry {
             binding: B_PARAMS,
             visibility: wgpu::ShaderStages::COMPUTE,

@@ -71,12 +71,25 @@ pub const MODULES: &[(&str, &[&str])] = &[
     ("nacc_probe.wgsl", &["nacc_probe"]),
 ];
 
+/// Why a kernel module could not be built: the composed WGSL names the place.
+#[derive(Debug, thiserror::Error)]
+pub enum ShaderError {
+    #[error("shader {0} not found")]
+    NotFound(String),
+    #[error("shader include nesting too deep at {0}")]
+    TooDeep(String),
+    #[error("WGSL parse error:\n{0}")]
+    Parse(String),
+    #[error("WGSL validation error:\n{0}")]
+    Invalid(String),
+}
+
 fn source(name: &str) -> Option<&'static str> {
     SOURCES.iter().find(|(n, _)| *n == name).map(|(_, s)| *s)
 }
 
 /// The module `entry` with its includes resolved for `mode`.
-pub fn compose(entry: &str, mode: AtomicsMode) -> Result<String, String> {
+pub fn compose(entry: &str, mode: AtomicsMode) -> Result<String, ShaderError> {
     let mut out = String::new();
     let mut seen = HashSet::new();
     append(entry, mode, &mut seen, &mut out, 0)?;
@@ -89,15 +102,15 @@ fn append(
     seen: &mut HashSet<String>,
     out: &mut String,
     depth: u32,
-) -> Result<(), String> {
+) -> Result<(), ShaderError> {
     let resolved = if name == "atomics.wgsl" { mode.source_name() } else { name };
     if !seen.insert(resolved.to_string()) {
         return Ok(());
     }
     if depth > 16 {
-        return Err(format!("shader include nesting too deep at {resolved}"));
+        return Err(ShaderError::TooDeep(resolved.to_string()));
     }
-    let text = source(resolved).ok_or_else(|| format!("shader {resolved} not found"))?;
+    let text = source(resolved).ok_or_else(|| ShaderError::NotFound(resolved.to_string()))?;
     for line in text.lines() {
         if let Some(rest) = line.trim().strip_prefix("//#include") {
             let inc = rest.trim().trim_matches('"');
@@ -111,15 +124,15 @@ fn append(
 }
 
 /// Parses and validates a composed module with naga, with the capabilities `mode` needs.
-pub fn validate(source: &str, mode: AtomicsMode) -> Result<naga::Module, String> {
-    let module = naga::front::wgsl::parse_str(source).map_err(|e| e.emit_to_string(source))?;
+pub fn validate(source: &str, mode: AtomicsMode) -> Result<naga::Module, ShaderError> {
+    let module = naga::front::wgsl::parse_str(source).map_err(|e| ShaderError::Parse(e.emit_to_string(source)))?;
     let mut caps = naga::valid::Capabilities::default();
     if mode == AtomicsMode::Float {
         caps |= naga::valid::Capabilities::SHADER_FLOAT32_ATOMIC;
     }
     naga::valid::Validator::new(naga::valid::ValidationFlags::all(), caps)
         .validate(&module)
-        .map_err(|e| e.emit_to_string(source))?;
+        .map_err(|e| ShaderError::Invalid(e.emit_to_string(source)))?;
     Ok(module)
 }
 
