@@ -57,9 +57,16 @@ fn procedural_watermelon_paints_the_recipe_and_refinement_converges() {
         .sum::<f32>()
         / colors.len() as f32;
     // Refinement fits the slice renders (which blend a few layers behind each cut), not each
-    // Gaussian's own colour, so the per-Gaussian error vs the recipe grows slightly with
-    // iterations (under 0.15 after one, 0.151 after three at this 10-cell resolution).
-    assert!(err < 0.16, "mean colour error vs the recipe {err}");
+    // Gaussian's own colour, so the per-Gaussian error is judged against what knowing nothing
+    // of the recipe's pattern gives: one flat colour, the recipe's own mean. The interior must
+    // carry the pattern: at least a fifth of the way from that baseline to the recipe (measured
+    // 0.151 against a baseline of 0.205 at this 10-cell resolution, after three iterations).
+    let want: Vec<[f32; 3]> =
+        colors.iter().map(|(p, _)| procedural::color(Recipe::Watermelon, 3, *p, bounds.0, bounds.1)).collect();
+    let mean: [f32; 3] = std::array::from_fn(|k| want.iter().map(|c| c[k]).sum::<f32>() / want.len() as f32);
+    let flat: f32 =
+        want.iter().map(|w| (0..3).map(|k| (mean[k] - w[k]).abs()).sum::<f32>() / 3.0).sum::<f32>() / want.len() as f32;
+    assert!(err < 0.8 * flat, "mean colour error vs the recipe {err}, a flat colour gives {flat}");
     // Red flesh appears (the box's corners lie in the recipe's pale rind band).
     assert!(colors.iter().filter(|(_, c)| c[0] > 0.5 && c[1] < 0.3).count() > colors.len() / 10);
 }

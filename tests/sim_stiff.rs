@@ -198,17 +198,13 @@ fn near_collapse_compression_by_a_press() {
         motion: Motion::Keyframes(vec![[0.0, 0.0, 0.0, 0.3], [0.1, 0.0, 0.0, 0.14], [1.0, 0.0, 0.0, 0.14]]),
     };
     let cfg = config(0.04, 50.0, vec![m], vec![ground(0.0, BoundaryMode::Sticky), press]);
-    match run(cfg, cube([0.0, 0.0, 0.1], 0.1, 0.02), 6) {
-        Ok(o) => {
-            let d = o.frames.last().map(|d| d.min_j).unwrap_or(1.0);
-            assert!(d < 0.6, "press did not compress: min J {d}");
-        }
-        Err(e @ SimError::Unstable { .. }) => {
-            let s = e.to_string();
-            assert!(s.contains("foam") && s.contains("likely cause"), "{s}");
-        }
-        Err(e) => panic!("{e}"),
-    }
+    // The automatic substep follows the press (a kinematic collider moving 1.6 m/s): the run
+    // must finish, compressed but not inverted, and no particle may pass through the ground.
+    let o = ok(run(cfg, cube([0.0, 0.0, 0.1], 0.1, 0.02), 6));
+    let d = o.frames.last().map(|d| d.min_j).unwrap_or(1.0);
+    assert!(d < 0.6 && d > 0.0, "press did not compress (or inverted): min J {d}");
+    let lowest = o.solver.particles().x.iter().map(|p| p[2]).fold(f32::INFINITY, f32::min);
+    assert!(lowest > -0.04, "pressed through the ground: z = {lowest}");
 }
 
 #[test]
@@ -333,9 +329,12 @@ fn high_speed_impact_on_sticky_ground() {
     let cfg = config(0.04, 500.0, vec![m], vec![ground(0.0, BoundaryMode::Sticky)]);
     let mut setup = cube([0.0, 0.0, 0.14], 0.1, 0.02);
     setup.velocities.iter_mut().for_each(|v| *v = [0.0, 0.0, -50.0]);
-    match run(cfg, setup, 3) {
-        Ok(o) => assert_passive(&o),
-        Err(e @ SimError::Unstable { .. }) => assert!(e.to_string().contains("likely cause"), "{e}"),
-        Err(e) => panic!("{e}"),
-    }
+    // 50 m/s sets the substep (CFL on the particle speed): the run must finish, lose energy to
+    // the sticky ground rather than gain it, and stop the cube at the ground.
+    let o = ok(run(cfg, setup, 3));
+    assert_passive(&o);
+    let lowest = o.solver.particles().x.iter().map(|p| p[2]).fold(f32::INFINITY, f32::min);
+    assert!(lowest > -0.04, "went through the ground: z = {lowest}");
+    let last = o.frames.last().unwrap();
+    assert!(last.max_speed < 50.0, "the ground did not slow the cube: {} m/s", last.max_speed);
 }

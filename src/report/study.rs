@@ -437,14 +437,29 @@ mod tests {
     }
 
     /// Every built-in converges: error falls level to level and the observed order is near the
-    /// expected one (±0.45: the coarse levels of a 3-level ladder are pre-asymptotic).
+    /// expected one, judged on the finest pair (the coarse levels of a 3-level ladder are
+    /// pre-asymptotic).
     #[test]
     fn every_builtin_converges_at_its_order() {
         for b in builtins() {
             let s = run_builtin(b.name).unwrap_or_else(|e| panic!("{}: {e}", b.name));
             assert_eq!(s.rows.len(), LEVELS);
             assert!(s.rows.windows(2).all(|w| w[1].error < w[0].error), "{}", s.to_text());
-            assert!((s.observed_order - s.expected_order).abs() < 0.45, "{}", s.to_text());
+            // The local order of the two finest levels is near the expected one (measured:
+            // 0.97–1.09 for the first-order studies, 1.83 for the second-order one), and the
+            // coarse pair is no closer: the ladder approaches the asymptotic rate from below.
+            let local = |a: &Row, b: &Row| (a.error / b.error).ln() / (a.dx / b.dx).ln();
+            let (coarse, fine) = (local(&s.rows[0], &s.rows[1]), local(&s.rows[1], &s.rows[2]));
+            assert!((fine - s.expected_order).abs() < 0.2, "finest-pair order {fine:.3}\n{}", s.to_text());
+            assert!(
+                (fine - s.expected_order).abs() <= (coarse - s.expected_order).abs() + 0.05,
+                "orders {coarse:.3} then {fine:.3} move away from {}\n{}",
+                s.expected_order,
+                s.to_text()
+            );
+            if s.expected_order == 1.0 {
+                assert!((s.observed_order - 1.0).abs() < 0.15, "{}", s.to_text());
+            }
             assert!(s.rows.last().is_some_and(|r| r.error < 0.05), "{}", s.to_text());
         }
     }

@@ -5,14 +5,16 @@
 //! particles are. Runs on any Vulkan/Metal/DX12 adapter, including Mesa's lavapipe.
 
 pub mod bench;
+pub mod buffers;
 pub mod context;
+pub mod kernels;
 pub mod layout;
-pub mod pipelines;
-pub mod probe;
 pub mod shaders;
 mod shared_constants;
 pub mod solver;
 
 pub use context::GpuContext;
+/// The NACC probe kernel, under its historical name.
+pub use kernels::nacc_probe as probe;
 pub use shaders::AtomicsMode;
 pub use solver::GpuSolver;

@@ -19,13 +19,14 @@ use crate::sim::params::{validate_setup, SimConfig};
 use crate::sim::state::IDENTITY;
 use crate::sim::Backend;
 
+use super::buffers::{grid_buffers, too_big, BufferSizes, Buffers};
 use super::context::GpuContext;
+use super::kernels::{groups, groups_for_threads, BindGroups, Kernels};
 use super::layout::{
     fixed_point_scales, pack_collider, GpuCollider, GpuMaterial, GpuParams, GridDims, BLOCK, INACTIVE, MAX_COLLIDERS,
     STAT_ACTIVE_BLOCKS, STAT_BAD, STAT_BAD_MATERIAL, STAT_BATCH_MAX_SPEED, STAT_FIRST_BAD_SUBSTEP, STAT_MAX_ACTIVE,
     STAT_MAX_SPEED, STAT_NONFINITE, STAT_OVERFLOW, STAT_WORDS,
 };
-use super::pipelines::{self, groups, groups_for_threads, Pipelines};
 use super::shaders::AtomicsMode;
 
 /// Most substeps in one submission (the per-substep parameters live in one uniform buffer).
@@ -44,23 +45,6 @@ pub struct HostState {
     pub c: Vec<[f32; 9]>,
     /// NACC α / Drucker–Prager volume correction; empty when no material has plastic state
     pub plastic: Vec<f32>,
-}
-
-struct Buffers {
-    params: wgpu::Buffer,
-    materials: wgpu::Buffer,
-    pos: wgpu::Buffer,
-    vel: wgpu::Buffer,
-    material: wgpu::Buffer,
-    defgrad: wgpu::Buffer,
-    affine: wgpu::Buffer,
-    plastic: wgpu::Buffer,
-    block_table: wgpu::Buffer,
-    block_list: wgpu::Buffer,
-    stats: wgpu::Buffer,
-    grid_acc: wgpu::Buffer,
-    grid_v: wgpu::Buffer,
-    rotation: wgpu::Buffer,
 }
 
 /// What a batch reported back.
@@ -83,9 +67,9 @@ pub struct GpuSolver {
     mode: AtomicsMode,
     dims: GridDims,
     n: usize,
-    pipes: Pipelines,
+    kernels: Kernels,
     bufs: Buffers,
-    bind_group: wgpu::BindGroup,
+    groups: BindGroups,
     /// grid block slots allocated
     capacity: u32,
     params_stride: u64,
@@ -99,22 +83,6 @@ pub struct GpuSolver {
     active_blocks: u32,
     used: Vec<bool>,
     guard: EnergyGuard,
-}
-
-fn storage(ctx: &GpuContext, label: &str, size: u64, extra: wgpu::BufferUsages) -> wgpu::Buffer {
-    ctx.device.create_buffer(&wgpu::BufferDescriptor {
-        label: Some(label),
-        size: size.max(16).div_ceil(16) * 16,
-        usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::COPY_SRC | extra,
-        mapped_at_creation: false,
-    })
-}
-
-fn too_big(what: &str, bytes: u64, limit: u64, adapter: &str) -> SimError {
-    SimError::BackendUnavailable(format!(
-        "gpu backend: {what} needs a {bytes}-byte buffer but adapter `{adapter}` allows {limit} bytes per binding; \
-         use fewer particles, a coarser dx, or `backend = \"cpu\"`"
-    ))
 }
 
 impl GpuSolver {
@@ -157,7 +125,7 @@ impl GpuSolver {
         let align = ctx.limits.min_uniform_buffer_offset_alignment as u64;
         let params_size = std::mem::size_of::<GpuParams>() as u64;
         let params_stride = params_size.div_ceil(align) * align;
-        let pipes = Pipelines::new(&ctx, mode, params_size).map_err(|e| {
+        let kernels = Kernels::new(&ctx, mode, params_size).map_err(|e| {
             SimError::BackendUnavailable(format!("gpu backend: shader rejected on `{}`: {e}", ctx.info.name))
         })?;
         let max_binding = ctx.limits.max_storage_buffer_binding_size;
@@ -177,7 +145,7 @@ impl GpuSolver {
         let sizes = BufferSizes { particles: n as u64, materials: materials.len() as u64, total_blocks, has_plastic };
         let bufs = Buffers::new(&ctx, mode, params_stride, &sizes, capacity, max_binding)?;
         ctx.queue.write_buffer(&bufs.materials, 0, bytemuck::cast_slice(&materials));
-        let bind_group = make_bind_group(&ctx, &pipes, &bufs, params_size);
+        let groups = kernels.bind(&ctx, &bufs, params_size);
         let guard = EnergyGuard::new(&config, 0.0);
         let max_speed = host.vel.iter().map(|v| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()).fold(0.0, f32::max);
         let mut s = GpuSolver {
@@ -186,9 +154,9 @@ impl GpuSolver {
             mode,
             dims,
             n,
-            pipes,
+            kernels,
             bufs,
-            bind_group,
+            groups,
             capacity,
             params_stride,
             scales,
@@ -284,10 +252,7 @@ impl GpuSolver {
         {
             let mut pass =
                 enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("frame"), timestamp_writes: None });
-            pass.set_bind_group(0, &self.bind_group, &[0]);
-            pass.set_pipeline(&self.pipes.polar_quaternions);
-            let (x, y) = groups_for_threads(n);
-            pass.dispatch_workgroups(x, y, 1);
+            self.kernels.frame.kernel.dispatch(&mut pass, &self.groups.polar_quaternions, 0, groups_for_threads(n));
         }
         self.ctx.queue.submit([enc.finish()]);
         Ok(bytemuck::pod_collect_to_vec(&self.ctx.read_buffer(&self.bufs.rotation, n * 16)?[..(n * 16) as usize]))
@@ -354,24 +319,17 @@ impl GpuSolver {
                 .begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("substeps"), timestamp_writes: None });
             for (i, _) in steps.iter().enumerate() {
                 let offset = (i as u64 * self.params_stride) as u32;
-                pass.set_bind_group(0, &self.bind_group, &[offset]);
-                pass.set_pipeline(&self.pipes.clear_blocks);
-                pass.dispatch_workgroups(tx, ty, 1);
+                let (k, g) = (&self.kernels, &self.groups);
+                k.blocks.clear_blocks.dispatch(&mut pass, &g.clear_blocks, offset, (tx, ty));
                 if n == 0 {
                     continue;
                 }
-                pass.set_pipeline(&self.pipes.mark_blocks);
-                pass.dispatch_workgroups(px, py, 1);
-                pass.set_pipeline(&self.pipes.compact_blocks);
-                pass.dispatch_workgroups(tx, ty, 1);
-                pass.set_pipeline(&self.pipes.clear_grid);
-                pass.dispatch_workgroups(bx, by, 1);
-                pass.set_pipeline(&self.pipes.p2g);
-                pass.dispatch_workgroups(px, py, 1);
-                pass.set_pipeline(&self.pipes.grid_update);
-                pass.dispatch_workgroups(bx, by, 1);
-                pass.set_pipeline(&self.pipes.g2p);
-                pass.dispatch_workgroups(px, py, 1);
+                k.blocks.mark_blocks.dispatch(&mut pass, &g.mark_blocks, offset, (px, py));
+                k.blocks.compact_blocks.dispatch(&mut pass, &g.compact_blocks, offset, (tx, ty));
+                k.blocks.clear_grid.dispatch(&mut pass, &g.clear_grid, offset, (bx, by));
+                k.p2g.kernel.dispatch(&mut pass, &g.p2g, offset, (px, py));
+                k.grid_update.kernel.dispatch(&mut pass, &g.grid_update, offset, (bx, by));
+                k.g2p.kernel.dispatch(&mut pass, &g.g2p, offset, (px, py));
             }
         }
         self.ctx.queue.submit([enc.finish()]);
@@ -387,7 +345,7 @@ impl GpuSolver {
         self.bufs.grid_v = v;
         self.bufs.block_list = list;
         self.capacity = capacity;
-        self.bind_group = make_bind_group(&self.ctx, &self.pipes, &self.bufs, std::mem::size_of::<GpuParams>() as u64);
+        self.groups = self.kernels.bind(&self.ctx, &self.bufs, std::mem::size_of::<GpuParams>() as u64);
         Ok(())
     }
 
@@ -628,107 +586,6 @@ fn host_state(config: &SimConfig, setup: &ParticleSetup, has_plastic: bool) -> H
             Vec::new()
         },
     }
-}
-
-/// How big the particle and block buffers are.
-struct BufferSizes {
-    particles: u64,
-    materials: u64,
-    total_blocks: u64,
-    has_plastic: bool,
-}
-
-impl Buffers {
-    fn new(
-        ctx: &GpuContext,
-        mode: AtomicsMode,
-        params_stride: u64,
-        sizes: &BufferSizes,
-        capacity: u32,
-        max_binding: u64,
-    ) -> Result<Buffers, SimError> {
-        let none = wgpu::BufferUsages::empty();
-        let nn = sizes.particles;
-        let params = ctx.device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("params"),
-            size: params_stride * MAX_BATCH as u64,
-            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
-        let (grid_acc, grid_v, block_list) = grid_buffers(ctx, mode, capacity, max_binding)?;
-        Ok(Buffers {
-            params,
-            materials: storage(ctx, "materials", sizes.materials * 64, none),
-            pos: storage(ctx, "pos", nn * 16, none),
-            vel: storage(ctx, "vel", nn * 16, none),
-            material: storage(ctx, "material_id", nn * 4, none),
-            defgrad: storage(ctx, "defgrad", nn * 36, none),
-            affine: storage(ctx, "affine", nn * 36, none),
-            plastic: storage(ctx, "plastic", if sizes.has_plastic { nn * 4 } else { 4 }, none),
-            block_table: storage(ctx, "block_table", sizes.total_blocks * 4, none),
-            block_list,
-            stats: storage(ctx, "stats", (STAT_WORDS * 4) as u64, none),
-            grid_acc,
-            grid_v,
-            rotation: storage(ctx, "rotation", nn * 16, none),
-        })
-    }
-}
-
-fn make_bind_group(ctx: &GpuContext, pipes: &Pipelines, b: &Buffers, params_size: u64) -> wgpu::BindGroup {
-    use pipelines::{
-        B_AFFINE, B_BLOCK_LIST, B_BLOCK_TABLE, B_DEFGRAD, B_GRID_ACC, B_GRID_V, B_MATERIALS, B_MATERIAL_ID, B_PARAMS,
-        B_PLASTIC, B_POS, B_ROTATION, B_STATS, B_VEL,
-    };
-    fn whole(binding: u32, buf: &wgpu::Buffer) -> wgpu::BindGroupEntry<'_> {
-        wgpu::BindGroupEntry { binding, resource: buf.as_entire_binding() }
-    }
-    ctx.device.create_bind_group(&wgpu::BindGroupDescriptor {
-        label: Some("mpm"),
-        layout: &pipes.layout,
-        entries: &[
-            wgpu::BindGroupEntry {
-                binding: B_PARAMS,
-                resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
-                    buffer: &b.params,
-                    offset: 0,
-                    size: wgpu::BufferSize::new(params_size),
-                }),
-            },
-            whole(B_MATERIALS, &b.materials),
-            whole(B_POS, &b.pos),
-            whole(B_VEL, &b.vel),
-            whole(B_MATERIAL_ID, &b.material),
-            whole(B_DEFGRAD, &b.defgrad),
-            whole(B_AFFINE, &b.affine),
-            whole(B_PLASTIC, &b.plastic),
-            whole(B_BLOCK_TABLE, &b.block_table),
-            whole(B_BLOCK_LIST, &b.block_list),
-            whole(B_STATS, &b.stats),
-            whole(B_GRID_ACC, &b.grid_acc),
-            whole(B_GRID_V, &b.grid_v),
-            whole(B_ROTATION, &b.rotation),
-        ],
-    })
-}
-
-fn grid_buffers(
-    ctx: &GpuContext,
-    mode: AtomicsMode,
-    capacity: u32,
-    max_binding: u64,
-) -> Result<(wgpu::Buffer, wgpu::Buffer, wgpu::Buffer), SimError> {
-    let nodes = capacity as u64 * 64;
-    let acc = nodes * mode.words_per_node() * 4;
-    if acc > max_binding {
-        return Err(too_big("the sparse grid", acc, max_binding, &ctx.info.name));
-    }
-    let e = wgpu::BufferUsages::empty();
-    Ok((
-        storage(ctx, "grid_acc", acc, e),
-        storage(ctx, "grid_v", nodes * 16, e),
-        storage(ctx, "block_list", capacity as u64 * 4, e),
-    ))
 }
 
 /// Blocks the active particles' stencils touch now, with room to move.

@@ -1,15 +1,14 @@
-//! Runs the GPU's NACC return map on a list of trial states, for parity with the CPU's
-//! `sim::models::nacc` (tests, and `yield-map` comparisons).
+//! Host side of `shaders/nacc_probe.wgsl`: runs the GPU's NACC return map on a list of trial
+//! states, for parity with its CPU twin `sim::models::nacc` (tests, and `yield-map` comparisons).
 
 use wgpu::util::DeviceExt;
 
 use crate::sim::error::SimError;
 use crate::sim::params::ReturnMap;
 
-use super::context::GpuContext;
-use super::layout::{return_map_code, shader_k};
-use super::pipelines;
-use super::shaders::AtomicsMode;
+use crate::sim::gpu::context::GpuContext;
+use crate::sim::gpu::layout::{return_map_code, shader_k};
+use crate::sim::gpu::shaders::AtomicsMode;
 
 /// One trial state and the map to apply.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -37,9 +36,17 @@ pub fn project_on_gpu(ctx: &GpuContext, inputs: &[ProbeInput]) -> Result<Vec<Pro
     if inputs.is_empty() {
         return Ok(Vec::new());
     }
-    let module = pipelines::module(ctx, "nacc_probe.wgsl", AtomicsMode::CompareExchange)
+    let module = super::module(ctx, "nacc_probe.wgsl", AtomicsMode::CompareExchange)
         .map_err(|e| SimError::BackendUnavailable(format!("gpu backend: nacc probe shader: {e}")))?;
-    let pipe = pipelines::pipeline(ctx, None, &module, "nacc_probe");
+    // Two buffers of its own (trial states in, projections out): the layout comes from the shader.
+    let pipe = ctx.device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+        label: Some("nacc_probe"),
+        layout: None,
+        module: &module,
+        entry_point: Some("nacc_probe"),
+        compilation_options: Default::default(),
+        cache: None,
+    });
     let data: Vec<[f32; 4]> = inputs
         .iter()
         .flat_map(|i| [[i.p_tr, i.q_tr, i.p0, i.beta], [i.m, shader_k(i.k), return_map_code(i.map) as f32, 0.0]])

@@ -1,0 +1,127 @@
+//! The solver's GPU buffers: particle state, the sparse grid and the per-substep parameters.
+
+use crate::sim::error::SimError;
+
+use super::context::GpuContext;
+use super::kernels::Slot;
+use super::layout::STAT_WORDS;
+use super::shaders::AtomicsMode;
+use super::solver::MAX_BATCH;
+
+/// Every buffer the MPM kernels bind, by name.
+pub struct Buffers {
+    pub params: wgpu::Buffer,
+    pub materials: wgpu::Buffer,
+    pub pos: wgpu::Buffer,
+    pub vel: wgpu::Buffer,
+    pub material: wgpu::Buffer,
+    pub defgrad: wgpu::Buffer,
+    pub affine: wgpu::Buffer,
+    pub plastic: wgpu::Buffer,
+    pub block_table: wgpu::Buffer,
+    pub block_list: wgpu::Buffer,
+    pub stats: wgpu::Buffer,
+    pub grid_acc: wgpu::Buffer,
+    pub grid_v: wgpu::Buffer,
+    pub rotation: wgpu::Buffer,
+}
+
+/// How big the particle and block buffers are.
+pub struct BufferSizes {
+    pub particles: u64,
+    pub materials: u64,
+    pub total_blocks: u64,
+    pub has_plastic: bool,
+}
+
+impl Buffers {
+    pub fn new(
+        ctx: &GpuContext,
+        mode: AtomicsMode,
+        params_stride: u64,
+        sizes: &BufferSizes,
+        capacity: u32,
+        max_binding: u64,
+    ) -> Result<Buffers, SimError> {
+        let none = wgpu::BufferUsages::empty();
+        let nn = sizes.particles;
+        let params = ctx.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("params"),
+            size: params_stride * MAX_BATCH as u64,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let (grid_acc, grid_v, block_list) = grid_buffers(ctx, mode, capacity, max_binding)?;
+        Ok(Buffers {
+            params,
+            materials: storage(ctx, "materials", sizes.materials * 64, none),
+            pos: storage(ctx, "pos", nn * 16, none),
+            vel: storage(ctx, "vel", nn * 16, none),
+            material: storage(ctx, "material_id", nn * 4, none),
+            defgrad: storage(ctx, "defgrad", nn * 36, none),
+            affine: storage(ctx, "affine", nn * 36, none),
+            plastic: storage(ctx, "plastic", if sizes.has_plastic { nn * 4 } else { 4 }, none),
+            block_table: storage(ctx, "block_table", sizes.total_blocks * 4, none),
+            block_list,
+            stats: storage(ctx, "stats", (STAT_WORDS * 4) as u64, none),
+            grid_acc,
+            grid_v,
+            rotation: storage(ctx, "rotation", nn * 16, none),
+        })
+    }
+
+    /// The buffer bound at `slot`.
+    pub fn get(&self, slot: Slot) -> &wgpu::Buffer {
+        match slot {
+            Slot::Params => &self.params,
+            Slot::Materials => &self.materials,
+            Slot::Pos => &self.pos,
+            Slot::Vel => &self.vel,
+            Slot::MaterialId => &self.material,
+            Slot::Defgrad => &self.defgrad,
+            Slot::Affine => &self.affine,
+            Slot::Plastic => &self.plastic,
+            Slot::BlockTable => &self.block_table,
+            Slot::BlockList => &self.block_list,
+            Slot::Stats => &self.stats,
+            Slot::GridAcc => &self.grid_acc,
+            Slot::GridV => &self.grid_v,
+            Slot::Rotation => &self.rotation,
+        }
+    }
+}
+
+pub fn storage(ctx: &GpuContext, label: &str, size: u64, extra: wgpu::BufferUsages) -> wgpu::Buffer {
+    ctx.device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some(label),
+        size: size.max(16).div_ceil(16) * 16,
+        usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::COPY_SRC | extra,
+        mapped_at_creation: false,
+    })
+}
+
+pub fn grid_buffers(
+    ctx: &GpuContext,
+    mode: AtomicsMode,
+    capacity: u32,
+    max_binding: u64,
+) -> Result<(wgpu::Buffer, wgpu::Buffer, wgpu::Buffer), SimError> {
+    let nodes = capacity as u64 * 64;
+    let acc = nodes * mode.words_per_node() * 4;
+    if acc > max_binding {
+        return Err(too_big("the sparse grid", acc, max_binding, &ctx.info.name));
+    }
+    let e = wgpu::BufferUsages::empty();
+    Ok((
+        storage(ctx, "grid_acc", acc, e),
+        storage(ctx, "grid_v", nodes * 16, e),
+        storage(ctx, "block_list", capacity as u64 * 4, e),
+    ))
+}
+
+pub fn too_big(what: &str, bytes: u64, limit: u64, adapter: &str) -> SimError {
+    SimError::BackendUnavailable(format!(
+        "gpu backend: {what} needs a {bytes}-byte buffer but adapter `{adapter}` allows {limit} bytes per binding; \
+         use fewer particles, a coarser dx, or `backend = \"cpu\"`"
+    ))
+}
