@@ -1,8 +1,11 @@
 """`splatbake.import_cache(directory=...)`: a bake's output folder back into Blender.
 
-- PLY sequence (`frame_NNNN.ply`): one mesh object of points carrying every PLY property as a
-  point attribute (`opacity`, `scale_*`, `rot_*`, `f_dc_*`, `f_rest_*`, normals, `material_id`
-  as an integer), reloaded on frame change by a handler, shown by the splat Geometry Nodes setup.
+- PLY sequence (`frame_NNNN.ply`), reloaded on frame change by a handler:
+  - Blender 5.3+: one native Gaussian-splat `POINTCLOUD` holding what Blender's own
+    `wm.ply_import` makes of each frame (`native.py`), swapped with `foreach_set`.
+  - Blender 5.0-5.2: one mesh object of points carrying every PLY property as a point attribute
+    (`opacity`, `scale_*`, `rot_*`, `f_dc_*`, `f_rest_*`, normals, `material_id` as an integer),
+    shown by the splat Geometry Nodes setup.
 - VDB sequence: a volume object per grid-file series, as a Blender volume sequence.
 - USD: imported with Blender's USD importer (the baker writes a UsdGeomPoints beside its
   ParticleField for Blender), into its own collection.
@@ -19,7 +22,7 @@ import bpy
 import numpy as np
 from bpy.app.handlers import persistent
 
-from . import display, ply
+from . import display, native, ply
 
 DIR_KEY = "splatbake_cache_dir"
 START_KEY = "splatbake_cache_start"
@@ -106,7 +109,11 @@ def load_frame(obj, scene_frame):
     index = min(max(scene_frame - int(obj.get(START_KEY, 1)), 0), len(frames) - 1)
     if obj.get(LOADED_KEY) == index:
         return index
-    _set_points(obj.data, ply.read_vertices(frames[index][1]))
+    path = frames[index][1]
+    if obj.type == "POINTCLOUD":
+        native.set_attributes(obj.data, native.attributes_from_ply(ply.read_vertices(path), path))
+    else:
+        _set_points(obj.data, ply.read_vertices(path))
     obj[LOADED_KEY] = index
     return index
 
@@ -114,10 +121,10 @@ def load_frame(obj, scene_frame):
 @persistent
 def on_frame_change(scene, depsgraph=None):
     for obj in scene.objects:
-        if obj.get(DIR_KEY) and obj.type == "MESH":
+        if obj.get(DIR_KEY) and obj.type in ("MESH", "POINTCLOUD"):
             try:
                 load_frame(obj, scene.frame_current)
-            except (ply.PlyError, OSError) as e:
+            except (ply.PlyError, native.SplatError, OSError) as e:
                 print(f"splatbake: {obj.name}: {e}")
 
 
@@ -160,14 +167,21 @@ def import_ply_sequence(context, directory, coll):
         return None, 0
     _SEQUENCES[directory] = frames
     name = os.path.basename(os.path.normpath(directory)) or "splatbake"
-    mesh = bpy.data.meshes.new(f"{name} splats")
-    obj = bpy.data.objects.new(f"{name} splats", mesh)
+    first = frames[0][1]
+    if native.available():
+        attrs = native.attributes_from_ply(ply.read_vertices(first), first)
+        data = bpy.data.pointclouds.new(f"{name} splats")
+        native.set_attributes(data, attrs)
+    else:
+        data = bpy.data.meshes.new(f"{name} splats")
+        _set_points(data, ply.read_vertices(first))
+    obj = bpy.data.objects.new(f"{name} splats", data)
     coll.objects.link(obj)
     obj[DIR_KEY] = directory
     obj[START_KEY] = context.scene.frame_start
-    _set_points(mesh, ply.read_vertices(frames[0][1]))
     obj[LOADED_KEY] = 0
-    display.add_splat_display(obj)
+    if not native.available():
+        display.add_splat_display(obj)
     return obj, len(frames)
 
 
@@ -224,7 +238,7 @@ def import_images(context, directory):
     cam = scene.camera
     if cam is not None and cam.type == "CAMERA":
         cam.data.show_background_images = True
-        bg = cam.data.background_images.new()
+        bg = next((b for b in cam.data.background_images if b.image == image), None) or cam.data.background_images.new()
         bg.image = image
         bg.image_user.frame_duration = len(files)
         bg.image_user.frame_start = scene.frame_start
@@ -232,7 +246,8 @@ def import_images(context, directory):
         bg.image_user.use_auto_refresh = True
         return image
     editor = scene.sequence_editor or scene.sequence_editor_create()
-    strips = getattr(editor, "strips", None) or editor.sequences
+    # `strips` since 4.4 (an empty collection is falsy, so no `or`); `sequences` is gone in 5.3.
+    strips = editor.strips if hasattr(editor, "strips") else editor.sequences
     strip = strips.new_image(name=image.name, filepath=files[0][1], channel=1, frame_start=scene.frame_start)
     for _, path in files[1:]:
         strip.elements.append(os.path.basename(path))
@@ -282,7 +297,7 @@ class SPLATBAKE_OT_import_cache(bpy.types.Operator):
     def execute(self, context):
         try:
             r = import_cache(context, self.directory)
-        except (FileNotFoundError, ply.PlyError, OSError, RuntimeError) as e:
+        except (FileNotFoundError, ply.PlyError, native.SplatError, OSError, RuntimeError) as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
         parts = []
@@ -299,8 +314,8 @@ class SPLATBAKE_OT_import_cache(bpy.types.Operator):
 
 
 class SPLATBAKE_OT_import_splat(bpy.types.Operator):
-    """Import a Gaussian-splat PLY (Blender's PLY importer keeps its properties as attributes),
-    show it as splats and mark it as a splatbake source"""
+    """Import a Gaussian-splat PLY with Blender's PLY importer (5.3+: a native splat object; 5.0-5.2:
+    a mesh keeping every property as an attribute, shown as splats) and mark it as a source"""
 
     bl_idname = "splatbake.import_splat"
     bl_label = "Import splat PLY"
@@ -320,21 +335,48 @@ class SPLATBAKE_OT_import_splat(bpy.types.Operator):
             return {"CANCELLED"}
         before = set(bpy.data.objects)
         result = bpy.ops.wm.ply_import(filepath=path)
-        new = [o for o in set(bpy.data.objects) - before if o.type == "MESH"]
+        new = [o for o in set(bpy.data.objects) - before if o.type in ("MESH", "POINTCLOUD")]
         if result != {"FINISHED"} or not new:
             self.report({"ERROR"}, f"{path}: Blender's PLY importer read nothing")
             return {"CANCELLED"}
         obj = new[0]
+        if native.available() and not native.is_native_splat(obj):
+            self.report({"ERROR"}, f"{path}: not a Gaussian-splat PLY (Blender imported it as {obj.type.lower()})")
+            return {"CANCELLED"}
         st = obj.splatbake
         st.role = "SOURCE"
         st.source_kind = "SPLAT"
         st.splat_path = path
-        display.add_splat_display(obj)
-        self.report({"INFO"}, f"Imported {len(obj.data.vertices)} splats from {path}")
+        if obj.type == "MESH":
+            display.add_splat_display(obj)
+        count = len(obj.data.points) if obj.type == "POINTCLOUD" else len(obj.data.vertices)
+        self.report({"INFO"}, f"Imported {count} splats from {path}")
         return {"FINISHED"}
 
 
-classes = (SPLATBAKE_OT_import_cache, SPLATBAKE_OT_import_splat)
+class SPLATBAKE_OT_relit_background(bpy.types.Operator):
+    """Show the bake's relit image sequence behind the active camera (a sequencer strip without one)"""
+
+    bl_idname = "splatbake.relit_background"
+    bl_label = "Relit images as camera background"
+    bl_options = {"REGISTER", "UNDO"}
+
+    directory: bpy.props.StringProperty(name="Bake folder", subtype="DIR_PATH")
+
+    def execute(self, context):
+        directory = os.path.abspath(bpy.path.abspath(self.directory))
+        if not os.path.isdir(directory):
+            self.report({"ERROR"}, f"{directory}: no such bake folder")
+            return {"CANCELLED"}
+        image = import_images(context, directory)
+        if image is None:
+            self.report({"ERROR"}, f"{directory}: no relit image sequence (bake with Images on)")
+            return {"CANCELLED"}
+        self.report({"INFO"}, f"Background: {image.filepath}")
+        return {"FINISHED"}
+
+
+classes = (SPLATBAKE_OT_import_cache, SPLATBAKE_OT_import_splat, SPLATBAKE_OT_relit_background)
 
 
 def register_handlers():

@@ -7,6 +7,9 @@ Choices, so the artist is asked nothing:
   kept so per-part materials can select by glTF material name); their scene transform is identity.
 - Built-in shapes (box, sphere, cylinder) are sized from the object's dimensions; splat PLYs keep
   their file and get the object's transform.
+- Native splat objects (Blender 5.3+: imported, edited, duplicated) are written from their current
+  attributes to `splats/<object>.ply` beside the scene file with the world transform applied
+  (positions, covariances, every SH band rotated; `native.py`); their scene transform is identity.
 - Colliders are axis-aligned (the schema has no rotated box); moving colliders get a `path`
   sampled at every frame of the scene's range.
 - Frames and fps come from the scene's frame range and render fps (the first frame is the initial
@@ -15,11 +18,13 @@ Choices, so the artist is asked nothing:
 
 import math
 import os
+import subprocess
+import tempfile
 
 import bpy
 from mathutils import Vector
 
-from . import toml_writer
+from . import native, prefs, toml_writer
 from .presets import PRESETS
 
 
@@ -137,6 +142,44 @@ def export_glb(context, obj, path):
         view_layer.objects.active = previous_active
 
 
+def write_native_ply(context, objects, path, warnings):
+    """Native splat objects, world transforms applied, as one 3DGS PLY; returns the splat count."""
+    parts = []
+    for obj in objects:
+        try:
+            parts.append(
+                native.transformed_columns(native.evaluated_data(context, obj), obj.matrix_world, warnings, obj.name)
+            )
+        except native.SplatError as e:
+            raise ExportError(str(e)) from None
+    return native.write_ply(path, native.merge_columns(parts))
+
+
+def export_splats(context, objects, path):
+    """Writes native splat objects to `path`: PLY directly; SPZ and KHR_gaussian_splatting glTF
+    through the splatbake binary's `convert` from a temporary PLY. Returns (count, warnings)."""
+    ext = os.path.splitext(path)[1].lower()
+    if ext not in (".ply", ".spz", ".glb", ".gltf"):
+        raise ExportError(f"{path}: unknown splat format {ext or '(none)'!r}; use .ply, .spz, .glb or .gltf")
+    if not objects:
+        raise ExportError("no native Gaussian-splat object is selected")
+    warnings = []
+    if ext == ".ply":
+        return write_native_ply(context, objects, path, warnings), warnings
+    binary = prefs.find_binary(context)
+    if not binary:
+        raise ExportError(f"{path}: writing {ext} needs the splatbake binary (set it in the add-on preferences)")
+    with tempfile.TemporaryDirectory(prefix="splatbake-export-") as tmp:
+        ply_path = os.path.join(tmp, "splats.ply")
+        count = write_native_ply(context, objects, ply_path, warnings)
+        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+        run = subprocess.run([binary, "convert", ply_path, "-o", path], capture_output=True, text=True)
+    if run.returncode != 0:
+        raise ExportError(f"{path}: splatbake convert failed: {run.stderr.strip() or run.stdout.strip()}")
+    warnings += [line.strip() for line in run.stderr.splitlines() if "warning" in line.lower()]
+    return count, warnings
+
+
 def _velocity_from_animation(scene, obj, fps):
     """The object's velocity at the first frame, by a one-frame finite difference."""
     if not (obj.animation_data and obj.animation_data.action):
@@ -157,7 +200,12 @@ def _source_entry(context, obj, scene_dir, materials, warnings):
     materials.setdefault(mat_name, mat)
     entry = {"name": obj.name}
     kind = st.source_kind
-    if kind == "MESH":
+    if native.is_native_splat(obj):
+        rel = f"splats/{_safe_name(obj.name)}.ply"
+        write_native_ply(context, [obj], os.path.join(scene_dir, rel), warnings)
+        entry["source"] = rel
+        kind = "SPLAT"
+    elif kind == "MESH":
         if obj.type != "MESH":
             raise ExportError(f"{obj.name}: source 'Mesh (GLB)' needs a mesh object, not {obj.type.lower()}")
         rel = f"meshes/{_safe_name(obj.name)}.glb"
@@ -456,4 +504,39 @@ class SPLATBAKE_OT_export_scene(bpy.types.Operator):
         return {"FINISHED"}
 
 
-classes = (SPLATBAKE_OT_export_scene,)
+class SPLATBAKE_OT_export_splats(bpy.types.Operator):
+    """Write the selected native Gaussian-splat objects (world transforms applied) to a PLY, SPZ or
+    KHR_gaussian_splatting glTF file"""
+
+    bl_idname = "splatbake.export_splats"
+    bl_label = "Export Gaussian splats"
+    bl_options = {"REGISTER"}
+
+    filepath: bpy.props.StringProperty(name="File", subtype="FILE_PATH", default="")
+    filter_glob: bpy.props.StringProperty(default="*.ply;*.spz;*.glb;*.gltf", options={"HIDDEN"})
+
+    @classmethod
+    def poll(cls, context):
+        return any(native.is_native_splat(o) for o in context.selected_objects)
+
+    def invoke(self, context, event):
+        if not self.filepath:
+            self.filepath = "splats.ply"
+        context.window_manager.fileselect_add(self)
+        return {"RUNNING_MODAL"}
+
+    def execute(self, context):
+        objects = sorted((o for o in context.selected_objects if native.is_native_splat(o)), key=lambda o: o.name)
+        path = bpy.path.abspath(self.filepath)
+        try:
+            count, warnings = export_splats(context, objects, path)
+        except (ExportError, OSError) as e:
+            self.report({"ERROR"}, str(e))
+            return {"CANCELLED"}
+        for w in warnings:
+            self.report({"WARNING"}, w)
+        self.report({"INFO"}, f"Wrote {count} splats from {len(objects)} object(s) to {path}")
+        return {"FINISHED"}
+
+
+classes = (SPLATBAKE_OT_export_scene, SPLATBAKE_OT_export_splats)

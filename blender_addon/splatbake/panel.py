@@ -2,6 +2,8 @@
 
 import bpy
 
+from . import native
+
 
 def _material_fields(layout, settings):
     layout.prop(settings, "preset")
@@ -74,12 +76,22 @@ class SPLATBAKE_PT_object(_Panel, bpy.types.Panel):
             return
         st = obj.splatbake
         layout.label(text=obj.name, icon="OBJECT_DATA")
+        is_native = native.is_native_splat(obj)
+        if is_native:
+            count, degree = native.summary(obj)
+            box = layout.box()
+            box.label(text=f"Gaussian splats (Blender): {count:,}", icon="POINTCLOUD_DATA")
+            box.label(text=f"SH degree {degree}")
+            box.operator("splatbake.export_splats", icon="EXPORT")
         layout.prop(st, "role", expand=True)
         if st.role == "SOURCE":
-            layout.prop(st, "source_kind")
-            if st.source_kind == "SPLAT":
+            if is_native:
+                layout.label(text="Exported from its current attributes (world transform applied)")
+            else:
+                layout.prop(st, "source_kind")
+            if st.source_kind == "SPLAT" and not is_native:
                 layout.prop(st, "splat_path")
-            if st.source_kind in ("MESH", "SPLAT"):
+            if st.source_kind in ("MESH", "SPLAT") or is_native:
                 layout.prop(st, "fill")
             _material_fields(layout, st)
             layout.prop(st, "velocity")
@@ -146,6 +158,12 @@ class SPLATBAKE_PT_bake(_Panel, bpy.types.Panel):
             layout.prop(st, "progress", text=st.status[:60], slider=True)
         op = layout.operator("splatbake.import_cache", icon="IMPORT")
         op.directory = bpy.path.abspath(st.output_dir)
+        op = layout.operator("splatbake.relit_background", icon="IMAGE_BACKGROUND")
+        op.directory = bpy.path.abspath(st.output_dir)
+        splats = [o for o in scene.objects if native.is_native_splat(o)]
+        if splats:
+            total = sum(len(o.data.points) for o in splats)
+            layout.label(text=f"{len(splats)} native splat object(s), {total:,} splats", icon="POINTCLOUD_DATA")
 
 
 classes = (

@@ -39,13 +39,18 @@ check(bpy.ops.preferences.addon_install(filepath=ZIP, overwrite=True) == {"FINIS
 check(bpy.ops.preferences.addon_enable(module="splatbake") == {"FINISHED"}, "addon_enable failed")
 check("splatbake" in bpy.context.preferences.addons, "add-on not enabled")
 import splatbake  # noqa: E402  (the installed copy, from BLENDER_USER_RESOURCES)
-from splatbake import bake as sb_bake, cache_import, prefs  # noqa: E402
+from splatbake import bake as sb_bake, cache_import, native, prefs  # noqa: E402
 
 check(os.path.realpath(splatbake.__file__).startswith(os.path.realpath(os.environ["BLENDER_USER_RESOURCES"])),
       f"imported the add-on from {splatbake.__file__}, not the installed copy")
 os.environ["SPLATBAKE_BIN"] = BIN
 check(prefs.find_binary(bpy.context) == BIN, "SPLATBAKE_BIN not honoured")
 result["bl_info_version"] = list(splatbake.bl_info["version"])
+# Blender 5.3+ imports splats natively (POINTCLOUD of type GAUSSIAN_SPLAT); 5.0-5.2 as a mesh + GN.
+NATIVE = bpy.app.version >= (5, 3, 0)
+check(native.available() == NATIVE, f"native path chosen wrongly for {bpy.app.version}")
+result["native"] = NATIVE
+result["blender"] = list(bpy.app.version)
 
 # --- a small scene: a jelly cube and a two-material sphere above the ground, a moving bullet -----
 for o in list(bpy.data.objects):
@@ -102,17 +107,24 @@ if DONUT:
     check(bpy.ops.splatbake.import_splat(filepath=DONUT) == {"FINISHED"}, "import_splat failed")
     donut = next(o for o in scene.objects if o.splatbake.role == "SOURCE" and o.splatbake.source_kind == "SPLAT")
     check(donut.splatbake.splat_path == DONUT, "splat path not kept")
-    check(any(m.type == "NODES" for m in donut.modifiers), "imported splat has no splat display")
     from splatbake import ply as sb_ply  # noqa: E402
 
     raw = sb_ply.read_vertices(DONUT)
-    check(len(donut.data.vertices) == len(raw["x"]), "splat count")
-    for name in ("opacity", "scale_0", "rot_0", "f_dc_2"):
-        a = donut.data.attributes.get(name)
-        check(a is not None, f"imported splat lacks {name}")
-        v = np.zeros(len(a.data))
-        a.data.foreach_get("value", v)
-        check(np.allclose(v, raw[name], atol=1e-6), f"{name} differs from the file")
+    if NATIVE:
+        check(native.is_native_splat(donut) and not donut.modifiers, "5.3: the splat is not Blender's native splat")
+        check(len(donut.data.points) == len(raw["x"]), "splat count")
+        base = native.read_attribute(donut.data, "radiance:base")
+        check(np.allclose(base[:, 3], 1 / (1 + np.exp(-raw["opacity"].astype(np.float64))), atol=1e-6), "opacity")
+        check(np.allclose(base[:, 2], raw["f_dc_2"], atol=1e-6), "f_dc_2")
+    else:
+        check(any(m.type == "NODES" for m in donut.modifiers), "imported splat has no splat display")
+        check(len(donut.data.vertices) == len(raw["x"]), "splat count")
+        for name in ("opacity", "scale_0", "rot_0", "f_dc_2"):
+            a = donut.data.attributes.get(name)
+            check(a is not None, f"imported splat lacks {name}")
+            v = np.zeros(len(a.data))
+            a.data.foreach_get("value", v)
+            check(np.allclose(v, raw[name], atol=1e-6), f"{name} differs from the file")
     donut.location = (0.0, 0.5, 0.2)
     donut.scale = (0.5, 0.5, 0.5)
     splat_scene = os.path.join(WORK, "splat_scene", "scene.toml")
@@ -120,10 +132,18 @@ if DONUT:
     with open(splat_scene, "rb") as f:
         sdoc = tomllib.load(f)
     entry = next(o for o in sdoc["objects"] if o.get("source", "").endswith(".ply"))
-    check(os.path.normpath(os.path.join(os.path.dirname(splat_scene), entry["source"])) == os.path.normpath(DONUT),
-          f"splat source path {entry['source']}")
-    check(entry["transform"]["translate"] == [0.0, 0.5, 0.2] and abs(entry["transform"]["scale"] - 0.5) < 1e-6,
-          f"splat transform {entry['transform']}")
+    source = os.path.normpath(os.path.join(os.path.dirname(splat_scene), entry["source"]))
+    if NATIVE:
+        # The object's current attributes, world transform applied, beside the scene file.
+        check(entry["source"] == f"splats/{donut.name}.ply" and "transform" not in entry, f"native splat entry {entry}")
+        out = sb_ply.read_vertices(source)
+        check(len(out["x"]) == len(raw["x"]), "native export count")
+        check(np.allclose(out["y"], raw["y"] * 0.5 + 0.5, atol=1e-6), "native export: world transform not applied")
+        check(np.allclose(out["scale_0"], raw["scale_0"] + np.log(0.5), atol=1e-5), "native export: scales")
+    else:
+        check(source == os.path.normpath(DONUT), f"splat source path {entry['source']}")
+        check(entry["transform"]["translate"] == [0.0, 0.5, 0.2] and abs(entry["transform"]["scale"] - 0.5) < 1e-6,
+              f"splat transform {entry['transform']}")
     result["splat_import"] = {"splats": len(raw["x"]), "source": entry["source"]}
     donut.splatbake.role = "NONE"
     donut.hide_render = True
@@ -226,13 +246,32 @@ if MODE == "bake":
     grids = sorted(g.name for g in vol.grids)
     check("density" in grids, f"VDB grids {grids}")
     result["vdb_grids"] = grids
-    usd = [o for o in scene.objects if o.type == "POINTCLOUD"]
+    usd = [o for o in scene.objects if o.type == "POINTCLOUD" and not o.get("splatbake_cache_dir")]
     check(usd, f"no USD points imported: {[(o.name, o.type) for o in scene.objects]}")
     result["usd_points"] = [len(o.data.points) for o in usd]
     scene.frame_set(1)
 check(scene.frame_start == 1 and scene.frame_end == 4, f"frame range {scene.frame_start}..{scene.frame_end}")
-check(any(m.type == "NODES" and m.node_group and m.node_group.name == "splatbake splats" for m in obj.modifiers),
-      "no splat Geometry Nodes modifier")
+if NATIVE:
+    check(native.is_native_splat(obj) and not obj.modifiers, f"5.3: the cache is not a native splat ({obj.type})")
+else:
+    check(any(m.type == "NODES" and m.node_group and m.node_group.name == "splatbake splats" for m in obj.modifiers),
+          "no splat Geometry Nodes modifier")
+
+_WIDTH = {"FLOAT": ("value", 1), "INT": ("value", 1), "FLOAT_VECTOR": ("vector", 3), "FLOAT4": ("vector", 4),
+          "QUATERNION": ("value", 4)}
+
+
+def attributes_of(data):
+    """{name: (type, (n, k) array)} of every point attribute, read here without the add-on."""
+    out = {}
+    for a in data.attributes:
+        if a.domain != "POINT" or a.name.startswith(".") or a.data_type not in _WIDTH:
+            continue
+        key, k = _WIDTH[a.data_type]
+        v = np.zeros(len(a.data) * k, dtype=np.int64 if a.data_type == "INT" else np.float64)
+        a.data.foreach_get(key, v)
+        out[a.name] = (a.data_type, v.reshape(-1, k))
+    return out
 
 
 def reference(path):
@@ -240,33 +279,22 @@ def reference(path):
     before = set(bpy.data.objects)
     check(bpy.ops.wm.ply_import(filepath=path) == {"FINISHED"}, f"wm.ply_import {path}")
     ref = next(iter(set(bpy.data.objects) - before))
-    out = {}
-    for a in ref.data.attributes:
-        if a.domain != "POINT" or a.name.startswith("."):
-            continue
-        if a.data_type in ("FLOAT", "INT"):
-            v = np.zeros(len(a.data), dtype=np.float64 if a.data_type == "FLOAT" else np.int64)
-            a.data.foreach_get("value", v)
-            out[a.name] = v
-    co = np.zeros(len(ref.data.vertices) * 3)
-    ref.data.attributes["position"].data.foreach_get("vector", co)
-    out["position"] = co.reshape(-1, 3)
-    mesh = ref.data
+    out = attributes_of(ref.data)
+    out["position"] = out["position"][1]
+    data = ref.data
     bpy.data.objects.remove(ref)
-    bpy.data.meshes.remove(mesh)
+    (bpy.data.pointclouds if ref_type_is_pc(data) else bpy.data.meshes).remove(data)
     return out
 
 
+def ref_type_is_pc(data):
+    return isinstance(data, bpy.types.PointCloud)
+
+
 def ours(o):
-    out = {}
-    for a in o.data.attributes:
-        if a.domain == "POINT" and a.data_type in ("FLOAT", "INT") and not a.name.startswith("."):
-            v = np.zeros(len(a.data), dtype=np.float64 if a.data_type == "FLOAT" else np.int64)
-            a.data.foreach_get("value", v)
-            out[a.name] = (a.data_type, v)
-    co = np.zeros(len(o.data.vertices) * 3)
-    o.data.attributes["position"].data.foreach_get("vector", co)
-    return out, co.reshape(-1, 3)
+    out = attributes_of(o.data)
+    co = out.pop("position")[1]
+    return out, co
 
 
 def header_props(path):
@@ -288,24 +316,36 @@ for k in (0, 3, 1):
     path = frames[k][1]
     attrs, co = ours(obj)
     props = header_props(path)
-    missing = [p for p in props if p not in ("x", "y", "z") and p not in attrs]
-    check(not missing, f"attributes missing for {missing}")
-    check("material_id" in attrs and attrs["material_id"][0] == "INT", "material_id is not an integer attribute")
-    for needed in ("opacity", "scale_0", "scale_1", "scale_2", "rot_0", "rot_1", "rot_2", "rot_3", "f_dc_0", "f_dc_1", "f_dc_2"):
-        check(needed in attrs, f"{needed} missing")
+    if NATIVE:
+        for needed in ("radiance:base", "scale", "rotation", "material_id"):
+            check(needed in attrs, f"{needed} missing: {sorted(attrs)}")
+    else:
+        missing = [p for p in props if p not in ("x", "y", "z") and p not in attrs]
+        check(not missing, f"attributes missing for {missing}")
+        check("material_id" in attrs and attrs["material_id"][0] == "INT", "material_id is not an integer attribute")
+        for needed in ("opacity", "scale_0", "scale_1", "scale_2", "rot_0", "rot_1", "rot_2", "rot_3", "f_dc_0",
+                       "f_dc_1", "f_dc_2"):
+            check(needed in attrs, f"{needed} missing")
     ref = reference(path)
     check(len(ref["position"]) == len(co), f"point count {len(co)} vs Blender's importer {len(ref['position'])}")
     check(np.allclose(ref["position"], co, atol=1e-6), f"positions of frame {k} differ from Blender's importer")
+    if NATIVE:
+        # Attribute for attribute: the same names, types and values as Blender's own import.
+        check(sorted(ref) == sorted(list(attrs) + ["position"]), f"attributes {sorted(attrs)} vs Blender's {sorted(ref)}")
     n_cmp = 0
-    for name, (_, v) in attrs.items():
+    for name, (kind, v) in attrs.items():
         if name in ref:
-            check(np.allclose(ref[name], v, atol=1e-6), f"{name} of frame {k} differs from Blender's importer")
+            if NATIVE:
+                check(ref[name][0] == kind, f"{name}: {kind} vs Blender's {ref[name][0]}")
+            r = ref[name][1]
+            check(r.shape == v.shape and np.allclose(r, v, rtol=1e-6, atol=1e-6),
+                  f"{name} of frame {k} differs from Blender's importer (max {np.abs(r - v).max()})")
             n_cmp += 1
-    check(n_cmp >= 10, f"only {n_cmp} attributes shared with Blender's importer: {sorted(ref)}")
+    check(n_cmp >= (4 if NATIVE else 10), f"only {n_cmp} attributes shared with Blender's importer: {sorted(ref)}")
     compared.append({"frame": k, "points": len(co), "attributes_compared": n_cmp})
 result["compared"] = compared
 result["attributes"] = sorted(ours(obj)[0])
-result["points"] = len(obj.data.vertices)
+result["points"] = len(obj.data.points if NATIVE else obj.data.vertices)
 
 # --- cancel and resume (bake mode) --------------------------------------------------------------
 if MODE == "bake":
