@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The one test command. On a fresh Debian machine it installs what the tests need — Debian
-# packages (Mesa lavapipe for wgpu, OpenVDB), a Python venv with the real clients (Blender's bpy,
-# usd-core, mcap, pymcap-cli, OpenCV, Ray), npm's @playcanvas/splat-transform and
+# packages (Mesa lavapipe for wgpu, OpenVDB), a Python venv with the real clients (Blender's bpy
+# 5.0.1, usd-core, mcap, pymcap-cli, OpenCV, Ray), a second venv on pyenv's Python 3.13 with
+# bpy 5.3.1 (the add-on tests run in both Blenders), npm's @playcanvas/splat-transform and
 # @gltf-transform/cli (Google's Draco encoder, for Draco inputs) — then runs cargo fmt, clippy
 # and every test with those clients required (a missing client fails the run).
 set -euo pipefail
@@ -35,6 +36,25 @@ if [ ! -x .venv/bin/python ] || [ "$(cat "$STAMP" 2>/dev/null)" != "$want" ]; th
   echo "$want" > "$STAMP"
 fi
 
+# A second client venv for Blender 5.3.1 (bpy 5.3 needs Python 3.13): the add-on tests run in both
+# Blender 5.0.1 and 5.3.1. pyenv's 3.13 interpreter is required; without it the run fails.
+PY313=${PYTHON313:-$(PYENV_VERSION=3.13.0 pyenv which python3.13 2>/dev/null || true)}
+if [ -z "$PY313" ] || ! "$PY313" -c 'import sys; assert sys.version_info[:2] == (3, 13)' 2>/dev/null; then
+  echo "error: Python 3.13 not found (PYTHON313, or pyenv's 3.13.0); the Blender 5.3.1 tests need it" >&2
+  exit 1
+fi
+REQ313=scripts/requirements-blender53.txt
+STAMP313=.venv313/.requirements.sha256
+want313=$(sha256sum "$REQ313" | cut -d' ' -f1)
+if [ ! -x .venv313/bin/python ] || [ "$(cat "$STAMP313" 2>/dev/null)" != "$want313" ]; then
+  say "creating the Blender 5.3 venv (.venv313) from $REQ313 with $PY313"
+  rm -rf .venv313
+  "$PY313" -m venv .venv313
+  .venv313/bin/pip install -q --upgrade pip
+  .venv313/bin/pip install -q -r "$REQ313"
+  echo "$want313" > "$STAMP313"
+fi
+
 if [ ! -x node_modules/.bin/splat-transform ] || [ ! -x node_modules/.bin/gltf-transform ]; then
   say "installing npm test clients"
   npm install --no-audit --no-fund --loglevel=error
@@ -42,6 +62,7 @@ fi
 
 export SPLATBAKE_TEST_CLIENTS=1
 export SPLATBAKE_PYTHON="$ROOT/.venv/bin/python"
+export SPLATBAKE_PYTHON313="$ROOT/.venv313/bin/python"
 export SPLATBAKE_SPLAT_TRANSFORM="$ROOT/node_modules/.bin/splat-transform"
 export PATH="$ROOT/.venv/bin:$PATH"
 export BLENDER_USER_RESOURCES="$(mktemp -d)"

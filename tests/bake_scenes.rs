@@ -33,11 +33,15 @@ out = sys.argv[1]
 report = json.load(open(os.path.join(out, "report.json")))
 n = report["particles"]
 objects = report["objects"]
-import bpy
+import bpy, re
+# bpy.__file__ is .../bpy/<major.minor>/scripts/modules/bpy/__init__.py, whichever Blender it is;
+# its bundled Python's site-packages (with openvdb) is under that version folder.
 d = os.path.dirname(bpy.__file__)
-while os.path.basename(d) != "5.0":
+while not re.fullmatch(r"\d+\.\d+", os.path.basename(d)):
+    if os.path.dirname(d) == d:
+        raise SystemExit(f"no Blender version folder above {bpy.__file__}")
     d = os.path.dirname(d)
-sys.path.insert(0, os.path.join(d, "python", "lib", "python3.11", "site-packages"))
+sys.path.insert(0, os.path.join(d, "python", "lib", f"python{sys.version_info[0]}.{sys.version_info[1]}", "site-packages"))
 import openvdb
 
 plys = sorted(glob.glob(os.path.join(out, "ply", "*.ply")))

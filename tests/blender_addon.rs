@@ -1,4 +1,6 @@
-//! The Blender add-on in real Blender (the `bpy` 5.0.1 wheel in the client venv).
+//! The Blender add-on in real Blender: every test runs in both `bpy` 5.0.1 (the client venv,
+//! Python 3.11: splats as a mesh + Geometry Nodes) and `bpy` 5.3.1 (`.venv313`, Python 3.13:
+//! Blender's native Gaussian splats), see `common::blender_pythons`.
 //!
 //! Each test builds the add-on zip with `scripts/build_addon.py`, points `BLENDER_USER_RESOURCES`
 //! at a temporary folder (so nothing touches the user's Blender), and runs a driver script from
@@ -33,6 +35,8 @@ fn run_driver(py: &Path, script: &str, args: &[&Path], user: &Path) -> Value {
         .env("BLENDER_USER_RESOURCES", user)
         .env("SPLATBAKE_BIN", env!("CARGO_BIN_EXE_splatbake"))
         .env("SPLATBAKE_REAL_SPLAT", common::real_fixtures().join("splats/donut_sh0.ply"))
+        // The baker's USD writer needs usd-core, which only the 5.0.1 client venv carries.
+        .env("SPLATBAKE_USD_PYTHON", common::python().unwrap_or_default())
         .output()
         .expect("spawn the client python");
     let stdout = String::from_utf8_lossy(&out.stdout);
@@ -46,9 +50,13 @@ fn run_driver(py: &Path, script: &str, args: &[&Path], user: &Path) -> Value {
     serde_json::from_str(line).expect("RESULT is JSON")
 }
 
-/// Runs `e2e.py` in `mode` and re-checks what it produced from Rust.
-fn end_to_end(mode: &str) -> Option<Value> {
-    let py = common::python_with(&["bpy", "numpy"])?;
+/// Runs `e2e.py` in `mode` in every Blender and re-checks what each produced from Rust.
+fn end_to_end(mode: &str) -> Vec<Value> {
+    common::blender_pythons().iter().map(|py| end_to_end_in(py, mode)).collect()
+}
+
+fn end_to_end_in(py: &Path, mode: &str) -> Value {
+    let py = py.to_path_buf();
     let tmp = tempfile::tempdir().expect("tempdir");
     let zip = build_zip(&py, tmp.path());
     let work = tmp.path().join("work");
@@ -70,27 +78,40 @@ fn end_to_end(mode: &str) -> Option<Value> {
     assert_eq!(scene.colliders.len(), 2);
     assert_eq!(scene.materials.len(), 3, "jelly, watermelon flesh and seed");
 
-    // Every attribute of the INRIA layout arrived, material_id included, on every checked frame.
+    // Every attribute arrived, material_id included, on every checked frame: the INRIA layout
+    // (5.0: a mesh's attributes) or Blender's native splat attributes (5.3).
     let attrs: Vec<&str> = result["attributes"].as_array().unwrap().iter().filter_map(Value::as_str).collect();
-    for a in [
-        "opacity",
-        "scale_0",
-        "scale_1",
-        "scale_2",
-        "rot_0",
-        "rot_1",
-        "rot_2",
-        "rot_3",
-        "f_dc_0",
-        "f_dc_1",
-        "f_dc_2",
-        "material_id",
-    ] {
-        assert!(attrs.contains(&a), "attribute {a} missing: {attrs:?}");
+    let native = result["native"].as_bool().unwrap();
+    let blender = &result["blender"];
+    assert_eq!(native, blender[0].as_u64() == Some(5) && blender[1].as_u64().unwrap() >= 3, "path for {blender}");
+    let expected: &[&str] = if native {
+        &["radiance:base", "scale", "rotation", "radiance:sh_0", "material_id"]
+    } else {
+        &[
+            "opacity",
+            "scale_0",
+            "scale_1",
+            "scale_2",
+            "rot_0",
+            "rot_1",
+            "rot_2",
+            "rot_3",
+            "f_dc_0",
+            "f_dc_1",
+            "f_dc_2",
+            "material_id",
+        ]
+    };
+    for a in expected {
+        if *a == "radiance:sh_0" && mode == "bake" {
+            continue; // the baked shapes carry no higher SH bands
+        }
+        assert!(attrs.contains(a), "Blender {blender}: attribute {a} missing: {attrs:?}");
     }
     let compared = result["compared"].as_array().unwrap();
     assert_eq!(compared.len(), 3);
-    assert!(compared.iter().all(|c| c["attributes_compared"].as_u64().unwrap() >= 10));
+    let least = if native { 4 } else { 10 };
+    assert!(compared.iter().all(|c| c["attributes_compared"].as_u64().unwrap() >= least), "{compared:?}");
 
     // The headless render is not blank, read back independently of Blender.
     let img = image::open(work.join("render.png")).expect("render.png").to_rgb8();
@@ -98,16 +119,17 @@ fn end_to_end(mode: &str) -> Option<Value> {
     let total = (img.width() * img.height()) as usize;
     assert!(lit * 100 > total, "render is blank: {lit} of {total} pixels lit");
     assert!(lit * 2 < total, "render is all lit ({lit} of {total}): the background did not render black");
-    Some(result)
+    result
 }
 
 #[test]
 fn addon_exports_imports_and_renders_a_ply_sequence() {
-    let Some(result) = end_to_end("handmade") else { return };
-    assert_eq!(result["points"], 216);
-    assert_eq!(result["splat_import"]["splats"], 45624, "the real capture imported through the add-on");
-    let error = result["error_verbatim"].as_str().unwrap();
-    assert!(error.contains("error"), "the baker's error was not shown: {error}");
+    for result in end_to_end("handmade") {
+        assert_eq!(result["points"], 216);
+        assert_eq!(result["splat_import"]["splats"], 45624, "the real capture imported through the add-on");
+        let error = result["error_verbatim"].as_str().unwrap();
+        assert!(error.contains("error"), "the baker's error was not shown: {error}");
+    }
 }
 
 /// The whole loop with the real baker: `bpy.ops.splatbake.bake()` (the operator's synchronous
@@ -117,7 +139,12 @@ fn addon_exports_imports_and_renders_a_ply_sequence() {
 fn addon_bakes_cancels_resumes_and_imports_with_the_real_baker() {
     let help = common::splatbake().args(["bake", "--help"]).output().expect("spawn splatbake");
     assert!(help.status.success(), "this test needs the `splatbake bake` subcommand (the bake stage, issue 4)");
-    let Some(result) = end_to_end("bake") else { return };
+    for result in end_to_end("bake") {
+        check_bake(&result);
+    }
+}
+
+fn check_bake(result: &Value) {
     assert!(result["progress_events"].as_u64().unwrap() > 0, "no JSON progress reached the operator");
     assert_eq!(result["last_progress"]["stage"], "simulate");
     let kept = result["kept_after_cancel"].as_u64().unwrap();
@@ -132,11 +159,71 @@ fn addon_bakes_cancels_resumes_and_imports_with_the_real_baker() {
 
 #[test]
 fn addon_installs_as_an_extension_and_its_parts_hold() {
-    let Some(py) = common::python_with(&["bpy", "numpy"]) else { return };
+    for py in common::blender_pythons() {
+        let tmp = tempfile::tempdir().expect("tempdir");
+        let zip = build_zip(&py, tmp.path());
+        let work = tmp.path().join("work");
+        let user = tmp.path().join("blender-user");
+        let result = run_driver(&py, "unit.py", &[&zip, &work], &user);
+        assert_eq!(result["extension"], "bl_ext.user_default.splatbake");
+    }
+}
+
+fn matrix3(v: &Value) -> [[f32; 3]; 3] {
+    let m = |r: usize, c: usize| v[r][c].as_f64().unwrap() as f32;
+    [[m(0, 0), m(0, 1), m(0, 2)], [m(1, 0), m(1, 1), m(1, 2)], [m(2, 0), m(2, 1), m(2, 2)]]
+}
+
+fn mul(a: &[[f32; 3]; 3], d: [f32; 3]) -> [f32; 3] {
+    [0, 1, 2].map(|r| a[r][0] * d[0] + a[r][1] * d[1] + a[r][2] * d[2])
+}
+
+/// Blender 5.3's native splats both ways (`native.py`): import equal to Blender's own, export of
+/// edited, duplicated and transformed objects. Re-checked here with the crate's reader and its
+/// own SH evaluator: the exported radiance seen from `A d` is the source's seen from `d`, for
+/// every band up to degree 3 (a turned and mirrored object), and the positions moved by `A`.
+#[test]
+fn addon_native_splats_import_like_blender_and_export_edits_in_blender_5_3() {
+    let Some(py) = common::python313() else { return };
     let tmp = tempfile::tempdir().expect("tempdir");
     let zip = build_zip(&py, tmp.path());
     let work = tmp.path().join("work");
     let user = tmp.path().join("blender-user");
-    let result = run_driver(&py, "unit.py", &[&zip, &work], &user);
-    assert_eq!(result["extension"], "bl_ext.user_default.splatbake");
+    let bin = PathBuf::from(env!("CARGO_BIN_EXE_splatbake"));
+    let result = run_driver(&py, "native.py", &[&zip, &work, &bin], &user);
+    let import = result["import"].as_array().unwrap();
+    assert_eq!(import.len(), 3);
+    assert!(import.iter().all(|c| c["attributes"].as_u64().unwrap() >= 19), "degree 3 + material_id: {import:?}");
+
+    let edited = splatbake::formats::read_cloud(Path::new(result["edited"]["ply"].as_str().unwrap())).unwrap();
+    assert_eq!(edited.len(), result["edited"]["points"].as_u64().unwrap() as usize, "exactly the edited points");
+
+    let turned = &result["turned"];
+    let src = splatbake::formats::read_cloud(Path::new(turned["source"].as_str().unwrap())).unwrap();
+    let out = splatbake::formats::read_cloud(Path::new(turned["ply"].as_str().unwrap())).unwrap();
+    assert_eq!((src.len(), src.sh_degree, out.sh_degree), (out.len(), 3, 3));
+    let a = matrix3(&turned["matrix"]);
+    let t = [0, 1, 2].map(|r| turned["matrix"][r][3].as_f64().unwrap() as f32);
+    let per = src.sh_rest_per_channel() * 3;
+    let dirs = [[0.0, 0.0, 1.0], [0.6, -0.8, 0.0], [-0.48, 0.6, 0.64], [0.36, 0.48, -0.8]];
+    let mut worst = 0.0f32;
+    for i in 0..src.len() {
+        let p = mul(&a, src.positions[i]);
+        for k in 0..3 {
+            assert!((p[k] + t[k] - out.positions[i][k]).abs() < 1e-5, "position {i}");
+        }
+        for d in dirs {
+            let before = splatbake::gaussians::sh::evaluate(3, src.sh_dc[i], &src.sh_rest[i * per..(i + 1) * per], d);
+            let after =
+                splatbake::gaussians::sh::evaluate(3, out.sh_dc[i], &out.sh_rest[i * per..(i + 1) * per], mul(&a, d));
+            for c in 0..3 {
+                worst = worst.max((before[c] - after[c]).abs());
+            }
+        }
+    }
+    assert!(worst < 1e-4, "exported SH seen from A d differs from the source's from d by {worst}");
+    // And the bands really turned: the unrotated coefficients would not pass.
+    let moved = (0..src.len()).any(|i| (src.sh_rest[i * per] - out.sh_rest[i * per]).abs() > 1e-3);
+    assert!(moved, "SH coefficients unchanged by the rotation");
+    assert!(Path::new(result["spz"].as_str().unwrap()).is_file());
 }

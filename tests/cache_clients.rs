@@ -165,11 +165,14 @@ print("COUNTS", sorted(counts.items()))
 }
 
 fn blender_openvdb_path(py: &Path) -> String {
-    // bpy.__file__ is .../site-packages/bpy/5.0/scripts/modules/bpy/__init__.py; the bundled
-    // Python's site-packages (with openvdb) is .../bpy/5.0/python/lib/python3.11/site-packages.
-    let script = "import bpy, os; d = os.path.dirname(bpy.__file__)\n\
-                  while os.path.basename(d) != '5.0': d = os.path.dirname(d)\n\
-                  print(os.path.join(d, 'python', 'lib', 'python3.11', 'site-packages'))";
+    // bpy.__file__ is .../site-packages/bpy/<major.minor>/scripts/modules/bpy/__init__.py (5.0,
+    // 5.3, ...); the bundled Python's site-packages (with openvdb) is
+    // .../bpy/<major.minor>/python/lib/python<X.Y>/site-packages. The walk stops at the root.
+    let script = "import bpy, os, re, sys; d = os.path.dirname(bpy.__file__)\n\
+                  while not re.fullmatch(r'\\d+\\.\\d+', os.path.basename(d)):\n    \
+                  assert os.path.dirname(d) != d, 'no Blender version folder above ' + bpy.__file__\n    \
+                  d = os.path.dirname(d)\n\
+                  print(os.path.join(d, 'python', 'lib', 'python%d.%d' % sys.version_info[:2], 'site-packages'))";
     let out = common::run_python(py, script, &[]);
     out.lines().last().unwrap_or_default().trim().to_string()
 }

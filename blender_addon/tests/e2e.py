@@ -217,7 +217,8 @@ else:
     # Bake through the operator (synchronous execute path), with every cache Blender reads.
     st.out_vdb = True
     st.out_usd = True
-    bpy.context.preferences.addons["splatbake"].preferences.usd_python = sys.executable
+    usd_python = os.environ.get("SPLATBAKE_USD_PYTHON") or sys.executable
+    bpy.context.preferences.addons["splatbake"].preferences.usd_python = usd_python
     check(bpy.ops.splatbake.bake() == {"FINISHED"}, f"bake failed: {sb_bake.LAST_RESULT}")
     r = sb_bake.LAST_RESULT
     check(r["returncode"] == 0 and r["events"] > 0, f"bake result: {r}")

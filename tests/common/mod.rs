@@ -51,6 +51,23 @@ pub fn python() -> Option<PathBuf> {
     require_client("the client Python venv", p.is_file().then_some(p))
 }
 
+/// The Blender 5.3.1 Python (`SPLATBAKE_PYTHON313`, else `.venv313/bin/python`): bpy 5.3 needs
+/// Python 3.13, so it has a venv of its own (scripts/test.sh makes it from pyenv's 3.13).
+pub fn python313() -> Option<PathBuf> {
+    let p = std::env::var_os("SPLATBAKE_PYTHON313")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join(".venv313/bin/python"));
+    let ok = p.is_file()
+        && Command::new(&p).args(["-c", "import bpy, numpy; assert bpy.app.version >= (5, 3, 0)"]).status().is_ok_and(|s| s.success());
+    require_client("Blender 5.3 (bpy 5.3.1 in the Python 3.13 venv)", ok.then_some(p))
+}
+
+/// Every Blender the add-on is tested in: 5.0.1 (the client venv) and 5.3.1 (`python313`).
+/// Each is required under `SPLATBAKE_TEST_CLIENTS=1`; otherwise the missing ones are skipped.
+pub fn blender_pythons() -> Vec<PathBuf> {
+    [python_with(&["bpy", "numpy"]), python313()].into_iter().flatten().collect()
+}
+
 /// Python, if it can import every module in `modules`.
 pub fn python_with(modules: &[&str]) -> Option<PathBuf> {
     let py = python()?;
