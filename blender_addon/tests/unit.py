@@ -28,11 +28,12 @@ r = bpy.ops.extensions.package_install_files(filepath=ZIP, repo="user_default", 
 check(r == {"FINISHED"}, f"extension install: {r}")
 key = "bl_ext.user_default.splatbake"
 check(key in bpy.context.preferences.addons, f"extension not enabled: {list(bpy.context.preferences.addons.keys())}")
-for op in ("export_scene", "bake", "import_cache", "import_splat"):
+for op in ("export_scene", "export_splats", "bake", "import_cache", "import_splat", "relit_background"):
     check(hasattr(bpy.ops.splatbake, op), f"operator splatbake.{op} missing")
 prefs = importlib.import_module(key + ".prefs")
 toml_writer = importlib.import_module(key + ".toml_writer")
 ply = importlib.import_module(key + ".ply")
+native = importlib.import_module(key + ".native")
 
 # Binary lookup: SPLATBAKE_BIN, then the preference, then PATH.
 os.environ.pop("SPLATBAKE_BIN", None)
@@ -111,5 +112,44 @@ try:
     raise AssertionError("a non-PLY was read")
 except ply.PlyError as e:
     check("not a PLY" in str(e), f"message: {e}")
+
+# SH band rotation (the export's): degree 1 against its closed form, the 3DGS basis (-y, z, -x)·C1
+# makes (c0, c1, c2) the vector v = (-c2, -c0, c1) and a turn R maps v to R v; all bands by the
+# field property f'(R d) = f(d), written here with its own basis (sign conventions of sh_utils).
+rng = np.random.default_rng(5)
+q = rng.normal(size=4)
+q /= np.linalg.norm(q)
+R = native.quat_to_matrix(q[None])[0]
+check(np.allclose(R @ R.T, np.eye(3), atol=1e-12) and abs(np.linalg.det(R) - 1) < 1e-12, "quat_to_matrix")
+check(np.allclose(np.abs(native.matrix_to_quat(R[None])[0] @ q), 1.0), "matrix_to_quat round trip")
+c = rng.normal(size=3)
+v = np.array([-c[2], -c[0], c[1]])
+w = R @ v
+c1 = c @ native.sh_rotation(R, 3)
+check(np.allclose(c1, [-w[1], w[2], -w[0]], atol=1e-12), f"degree-1 rotation {c1} vs closed form")
+
+
+def field(coef, d):
+    x, y, z = d
+    C1, C2, C3 = 0.4886025119029199, [1.0925484305920792, -1.0925484305920792, 0.31539156525252005,
+                                       -1.0925484305920792, 0.5462742152960396], [
+        -0.5900435899266435, 2.890611442640554, -0.4570457994644658, 0.3731763325901154, -0.4570457994644658,
+        1.445305721320277, -0.5900435899266435]
+    basis = [-C1 * y, C1 * z, -C1 * x, C2[0] * x * y, C2[1] * y * z, C2[2] * (2 * z * z - x * x - y * y),
+             C2[3] * x * z, C2[4] * (x * x - y * y), C3[0] * y * (3 * x * x - y * y), C3[1] * x * y * z,
+             C3[2] * y * (4 * z * z - x * x - y * y), C3[3] * z * (2 * z * z - 3 * x * x - 3 * y * y),
+             C3[4] * x * (4 * z * z - x * x - y * y), C3[5] * z * (x * x - y * y), C3[6] * x * (x * x - 3 * y * y)]
+    return float(np.dot(coef, basis))
+
+
+coef = rng.normal(size=15)
+for Q in (R, -R):  # a turn, and a turn with a point reflection (a mirrored object)
+    turned = coef @ native.sh_rotation(Q, 15)
+    for _ in range(5):
+        d = rng.normal(size=3)
+        d /= np.linalg.norm(d)
+        check(abs(field(turned, Q @ d) - field(coef, d)) < 1e-9, "degree-3 SH rotation breaks f'(Q d) = f(d)")
+check(native.coefficients_for(2) == 0 and native.coefficients_for(8) == 8 and native.coefficients_for(15) == 15,
+      "complete SH bands")
 
 print("RESULT " + json.dumps({"extension": key, "truncated_message": truncated_message}))
