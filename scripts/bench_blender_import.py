@@ -1,13 +1,17 @@
 #!/usr/bin/env python3
 """Benchmark: how fast the add-on swaps a PLY cache frame in Blender (the frame-change handler's
-work: read the PLY with numpy, write positions and every attribute into the mesh).
+work: read the PLY with numpy, write every attribute with foreach_set), against Blender's own
+`wm.ply_import` of the same file.
 
-    SPLATBAKE_PYTHON=.venv/bin/python $SPLATBAKE_PYTHON scripts/bench_blender_import.py [N_SPLATS]
+    .venv313/bin/python scripts/bench_blender_import.py [N_SPLATS]   # Blender 5.3: native splats
+    .venv/bin/python scripts/bench_blender_import.py [N_SPLATS]      # Blender 5.0: mesh + GN path
 
 Writes two N-splat INRIA PLY frames (degree-3 SH, 62 properties + material_id) to a temp folder,
-imports them with `splatbake.import_cache` and times frame changes."""
+imports them with `splatbake.import_cache`, times frame changes (best of 4, A-B-A-B), then times
+`wm.ply_import` of frame 0 (best of 2; on 5.3 it makes the same native object)."""
 
 import os
+import shutil
 import sys
 import tempfile
 import time
@@ -25,13 +29,14 @@ tmp = tempfile.mkdtemp()
 rng = np.random.default_rng(0)
 for k in range(2):
     rec = np.zeros(n, dtype=[(p, "<f4") for p in props] + [("material_id", "<i4")])
-    for p in ("x", "y", "z", "f_dc_0", "opacity", "scale_0", "rot_0"):
+    for p in ("x", "y", "z", "f_dc_0", "opacity", "scale_0", "rot_0", "f_rest_7"):
         rec[p] = rng.normal(size=n)
     header = f"ply\nformat binary_little_endian 1.0\nelement vertex {n}\n"
     header += "".join(f"property float {p}\n" for p in props) + "property int material_id\nend_header\n"
     with open(os.path.join(tmp, f"frame_{k:04d}.ply"), "wb") as f:
         f.write(header.encode())
         f.write(rec.tobytes())
+    del rec
 splatbake.register()
 scene = bpy.context.scene
 scene.frame_start = 1
@@ -46,6 +51,20 @@ for f in (2, 1, 2, 1):
 t = time.perf_counter()
 splatbake.ply.read_vertices(os.path.join(tmp, "frame_0000.ply"))
 t_read = time.perf_counter() - t
+blender = []
+for _ in range(2):
+    before = set(bpy.data.objects)
+    t = time.perf_counter()
+    bpy.ops.wm.ply_import(filepath=os.path.join(tmp, "frame_0000.ply"))
+    blender.append(time.perf_counter() - t)
+    for o in set(bpy.data.objects) - before:
+        bpy.data.objects.remove(o)
 mb = os.path.getsize(os.path.join(tmp, "frame_0000.ply")) / 1e6
-print(f"{n} splats, {mb:.0f} MB per frame: import {t_import:.2f} s, PLY read {t_read:.2f} s, "
-      f"frame change {min(swaps):.2f} s (best of {len(swaps)}), {n / min(swaps) / 1e6:.2f} M splats/s")
+kind = "native splats" if splatbake.native.available() else "mesh + Geometry Nodes"
+print(
+    f"Blender {bpy.app.version_string} ({kind}): {n} splats, {mb:.0f} MB per frame: import {t_import:.2f} s, "
+    f"PLY read {t_read:.2f} s, frame change {min(swaps):.2f} s (best of {len(swaps)}: "
+    f"{', '.join(f'{s:.2f}' for s in swaps)}), {n / min(swaps) / 1e6:.2f} M splats/s; "
+    f"Blender's wm.ply_import of the same file {min(blender):.2f} s (best of {len(blender)})"
+)
+shutil.rmtree(tmp)
