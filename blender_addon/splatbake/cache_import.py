@@ -7,8 +7,9 @@
     (`opacity`, `scale_*`, `rot_*`, `f_dc_*`, `f_rest_*`, normals, `material_id` as an integer),
     shown by the splat Geometry Nodes setup.
 - VDB sequence: a volume object per grid-file series, as a Blender volume sequence.
-- USD: imported with Blender's USD importer (the baker writes a UsdGeomPoints beside its
-  ParticleField for Blender), into its own collection.
+- USD: imported with Blender's USD importer, into its own collection. Blender 5.3 reads the
+  ParticleField3DGaussianSplat as a native splat object (its UsdGeomPoints twin is hidden);
+  5.0-5.2 read only the UsdGeomPoints the baker writes beside it.
 - Relit image sequence: the active camera's background (or a sequencer strip without a camera).
 - The scene's frame range becomes the bake's (fps too, when the bake's scene file says).
 """
@@ -215,11 +216,19 @@ def import_usd(context, directory, coll):
             continue
         before = set(bpy.data.objects)
         bpy.ops.wm.usd_import(filepath=os.path.join(directory, name), set_frame_range=False)
-        for obj in set(bpy.data.objects) - before:
+        new = set(bpy.data.objects) - before
+        for obj in new:
             for c in list(obj.users_collection):
                 c.objects.unlink(obj)
             coll.objects.link(obj)
             objs.append(obj)
+        # Blender 5.3 reads the ParticleField as a native splat object (time samples through a
+        # Mesh Sequence Cache modifier); its UsdGeomPoints twin (for 5.0) would draw the same
+        # particles again as plain points, so it is kept (velocities, material_id) but hidden.
+        for obj in new:
+            if obj.type == "POINTCLOUD" and not native.is_native_splat(obj) and obj.parent is not None:
+                if any(native.is_native_splat(c) for c in obj.parent.children):
+                    obj.hide_viewport = obj.hide_render = True
     return objs
 
 

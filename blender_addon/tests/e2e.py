@@ -248,6 +248,12 @@ if MODE == "bake":
     check("density" in grids, f"VDB grids {grids}")
     result["vdb_grids"] = grids
     usd = [o for o in scene.objects if o.type == "POINTCLOUD" and not o.get("splatbake_cache_dir")]
+    if NATIVE:
+        # 5.3 reads the ParticleField as native splats; the UsdGeomPoints twins are hidden.
+        twins = [o for o in usd if not native.is_native_splat(o)]
+        check(all(o.hide_render and o.hide_viewport for o in twins), "the USD points twins are not hidden")
+        usd = [o for o in usd if native.is_native_splat(o)]
+        check(all(any(m.type == "MESH_SEQUENCE_CACHE" for m in o.modifiers) for o in usd), "USD splats not animated")
     check(usd, f"no USD points imported: {[(o.name, o.type) for o in scene.objects]}")
     result["usd_points"] = [len(o.data.points) for o in usd]
     scene.frame_set(1)
