@@ -270,10 +270,15 @@ def import_cache(context, directory):
         raise FileNotFoundError(f"{directory}: no such bake folder")
     scene = context.scene
     coll = _collection(scene, f"splatbake {os.path.basename(os.path.normpath(directory))}")
-    splats, n = import_ply_sequence(context, directory, coll)
-    volumes = import_vdb_sequences(context, directory, coll)
-    usd = import_usd(context, directory, coll)
-    image = import_images(context, directory)
+    try:
+        splats, n = import_ply_sequence(context, directory, coll)
+        volumes = import_vdb_sequences(context, directory, coll)
+        usd = import_usd(context, directory, coll)
+        image = import_images(context, directory)
+    except Exception:
+        if not coll.objects and not coll.children:  # a refused import leaves nothing behind
+            bpy.data.collections.remove(coll)
+        raise
     if not (splats or volumes or usd or image):
         raise FileNotFoundError(f"{directory}: no PLY, VDB, USD or image sequence found")
     frames = n or max((v.data.frame_duration for v in volumes), default=0)

@@ -10,8 +10,11 @@ it by the tests, attribute for attribute):
 - `rotation` (QUATERNION, `value` key): rot_0..3 (w, x, y, z) normalised; a zero one is (1, 0, 0, 0).
 - `radiance:sh_k` (FLOAT_VECTOR) for k below the last complete SH band: (f_rest[k],
   f_rest[K + k], f_rest[2K + k]) with K = f_rest count / 3 (INRIA's channel-major layout).
-- nx, ny, nz are dropped; every other property becomes a FLOAT attribute (ints included).
-A PLY without the splat properties is not a splat to Blender (it makes a mesh of it).
+- nx, ny, nz, red, green, blue, alpha, s and t are dropped (Blender's mesh normals, colour and
+  UV names; u, v and texture_* are kept); every other property becomes a FLOAT attribute, of
+  any PLY type (ints included).
+A PLY without the splat properties, or with both s and t (texture coordinates), is not a splat
+to Blender (it makes a mesh of it).
 
 This module converts both ways: a PLY frame into those attributes (the import and the per-frame
 swap), and a native object's current attributes back into 3DGS PLY columns with a transform
@@ -25,7 +28,7 @@ import numpy as np
 SPLAT_PROPS = ("x", "y", "z", "f_dc_0", "f_dc_1", "f_dc_2", "opacity") + tuple(f"scale_{i}" for i in range(3)) + tuple(
     f"rot_{i}" for i in range(4)
 )
-DROPPED = ("nx", "ny", "nz")
+DROPPED = ("nx", "ny", "nz", "red", "green", "blue", "alpha", "s", "t")
 # Attribute name -> (data type, foreach key, components).
 CORE = {
     "position": ("FLOAT_VECTOR", "vector", 3),
@@ -69,6 +72,8 @@ def attributes_from_ply(data, path):
     missing = [p for p in SPLAT_PROPS if p not in data]
     if missing:
         raise SplatError(f"{path}: not a Gaussian-splat PLY, it lacks {', '.join(missing)}")
+    if "s" in data and "t" in data:
+        raise SplatError(f"{path}: has texture coordinates s and t, which make Blender read it as a mesh, not splats")
     f32 = lambda name: np.asarray(data[name], dtype=np.float32)  # noqa: E731
     out = {"position": ("FLOAT_VECTOR", "vector", np.stack([f32("x"), f32("y"), f32("z")], axis=1))}
     with np.errstate(over="ignore"):

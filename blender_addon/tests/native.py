@@ -53,18 +53,20 @@ PROPS = ["x", "y", "z", "nx", "ny", "nz"] + [f"f_dc_{i}" for i in range(3)] + [f
 PROPS += ["opacity"] + [f"scale_{i}" for i in range(3)] + [f"rot_{i}" for i in range(4)]
 
 
-def write_ply(path, n, seed):
-    """A degree-3 INRIA PLY with normals and an int material_id, written without the add-on."""
+def write_ply(path, n, seed, extras=()):
+    """A degree-3 INRIA PLY with normals, an int material_id and float `extras`, written without
+    the add-on."""
     rng = np.random.default_rng(seed)
-    rec = np.zeros(n, dtype=[(p, "<f4") for p in PROPS] + [("material_id", "<i4")])
-    for p in PROPS:
+    props = PROPS + list(extras)
+    rec = np.zeros(n, dtype=[(p, "<f4") for p in props] + [("material_id", "<i4")])
+    for p in props:
         rec[p] = rng.normal(0.0, 0.3, n)
     rec["opacity"] = rng.normal(1.0, 1.0, n)
     for i in range(3):
         rec[f"scale_{i}"] = rng.uniform(-4.5, -3.0, n)
     rec["material_id"] = np.arange(n) % 3
     header = f"ply\nformat binary_little_endian 1.0\nelement vertex {n}\n"
-    header += "".join(f"property float {p}\n" for p in PROPS) + "property int material_id\nend_header\n"
+    header += "".join(f"property float {p}\n" for p in props) + "property int material_id\nend_header\n"
     os.makedirs(os.path.dirname(path), exist_ok=True)
     with open(path, "wb") as f:
         f.write(header.encode("ascii"))
@@ -116,7 +118,8 @@ def same_as_blender(obj, path, what):
 cache = os.path.join(WORK, "cache")
 counts = [300, 300, 200]
 for k, n in enumerate(counts):
-    write_ply(os.path.join(cache, "ply", f"frame_{k:04d}.ply"), n, k)
+    # Names Blender's importer drops (colour, UV s/t) or keeps (u, texture_u, vel_x) on a splat.
+    write_ply(os.path.join(cache, "ply", f"frame_{k:04d}.ply"), n, k, ["red", "alpha", "s", "u", "texture_u", "vel_x"])
 os.makedirs(os.path.join(cache, "images"), exist_ok=True)
 for k in range(3):
     im = bpy.data.images.new(f"relit{k}", 8, 6)
@@ -141,6 +144,26 @@ check(native.summary(obj) == (300, 3), f"panel summary {native.summary(obj)}")
 strips = list(scene.sequence_editor.strips)
 check(len(strips) == 1 and len(strips[0].elements) == 3, f"sequencer strips {[(s.name, len(s.elements)) for s in strips]}")
 result["import"] = compared
+
+# Bad input: a frame that is no splat to Blender is refused with its file and field named, and
+# nothing is left behind.
+bad = os.path.join(WORK, "bad")
+os.makedirs(bad, exist_ok=True)
+with open(os.path.join(bad, "frame_0000.ply"), "wb") as f:
+    f.write(b"ply\nformat binary_little_endian 1.0\nelement vertex 1\nproperty float x\nproperty float y\n"
+            b"property float z\nproperty float f_dc_0\nend_header\n" + np.zeros(4, "<f4").tobytes())
+objects_before = (len(bpy.data.objects), len(bpy.data.collections))
+try:
+    bpy.ops.splatbake.import_cache(directory=bad)
+    raise AssertionError("a PLY without splat properties was imported")
+except RuntimeError as e:
+    check("frame_0000.ply" in str(e) and "lacks" in str(e) and "opacity" in str(e), f"message: {e}")
+check((len(bpy.data.objects), len(bpy.data.collections)) == objects_before, "a refused import left something")
+try:
+    native.attributes_from_ply({p: np.zeros(1, np.float32) for p in native.SPLAT_PROPS + ("s", "t")}, "uv.ply")
+    raise AssertionError("s/t accepted")
+except native.SplatError as e:
+    check("uv.ply" in str(e) and "s and t" in str(e), f"message: {e}")
 
 # The relit sequence behind a camera (the panel's button).
 cam = bpy.data.objects.new("cam", bpy.data.cameras.new("cam"))
