@@ -22,7 +22,7 @@ import subprocess
 import tempfile
 
 import bpy
-from mathutils import Vector
+from mathutils import Matrix, Vector
 
 from . import native, prefs, toml_writer
 from .presets import PRESETS
@@ -142,14 +142,21 @@ def export_glb(context, obj, path):
         view_layer.objects.active = previous_active
 
 
-def write_native_ply(context, objects, path, warnings):
-    """Native splat objects, world transforms applied, as one 3DGS PLY; returns the splat count."""
+# Blender's Z-up world into the PLY frame that `splatbake convert` turns into the Y-up (RUB) of SPZ
+# and glTF: R_x(+90°), (x, y, z) -> (x, -z, y). Blender 5.3's SPZ and glTF importers undo exactly
+# this (Y-up -> Z-up) while its PLY importer takes PLY axes as they are, so every format
+# re-imports in Blender where it was (checked for PLY and SPZ by the tests).
+Y_UP = Matrix(((1.0, 0.0, 0.0, 0.0), (0.0, 0.0, -1.0, 0.0), (0.0, 1.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0)))
+
+
+def write_native_ply(context, objects, path, warnings, axes=None):
+    """Native splat objects, world transforms (then `axes`) applied, as one 3DGS PLY; returns the
+    splat count."""
     parts = []
     for obj in objects:
+        matrix = obj.matrix_world if axes is None else axes @ obj.matrix_world
         try:
-            parts.append(
-                native.transformed_columns(native.evaluated_data(context, obj), obj.matrix_world, warnings, obj.name)
-            )
+            parts.append(native.transformed_columns(native.evaluated_data(context, obj), matrix, warnings, obj.name))
         except native.SplatError as e:
             raise ExportError(str(e)) from None
     return native.write_ply(path, native.merge_columns(parts))
@@ -171,7 +178,7 @@ def export_splats(context, objects, path):
         raise ExportError(f"{path}: writing {ext} needs the splatbake binary (set it in the add-on preferences)")
     with tempfile.TemporaryDirectory(prefix="splatbake-export-") as tmp:
         ply_path = os.path.join(tmp, "splats.ply")
-        count = write_native_ply(context, objects, ply_path, warnings)
+        count = write_native_ply(context, objects, ply_path, warnings, axes=Y_UP)
         os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
         run = subprocess.run([binary, "convert", ply_path, "-o", path], capture_output=True, text=True)
     if run.returncode != 0:

@@ -296,7 +296,27 @@ check(native.is_native_splat(back) and len(back.data.points) == KEEP + 64, f"Ble
 pos = attributes_of(back.data)["position"][1]
 mpos = np.stack([m["x"], m["y"], m["z"]], 1)
 check(np.abs(pos - mpos).max() < 2e-3, f"SPZ positions off by {np.abs(pos - mpos).max()}")
+# Blender's SPZ importer turns SPZ's Y-up into Z-up, which the export undid: the same ellipsoids
+# (covariances within SPZ's 8-bit log-scale steps; a quaternion may differ by axis signs, which no
+# Gaussian shows).
+spz_attrs = attributes_of(back.data)
+
+
+def covariance(q, s):
+    r = Quaternion(q).normalized().to_matrix()
+    m = r @ Matrix.Diagonal(Vector(s))
+    return np.array(m @ m.transposed())
+
+
+worst = 0.0
+for i in range(0, KEEP + 64, 37):
+    want = covariance([m[f"rot_{j}"][i] for j in range(4)], [math.exp(m[f"scale_{j}"][i]) for j in range(3)])
+    got = covariance(spz_attrs["rotation"][1][i], spz_attrs["scale"][1][i])
+    worst = max(worst, float(np.abs(got - want).max() / np.abs(want).max()))
+check(worst < 0.15, f"SPZ covariances do not re-import where they were (relative error {worst})")
 bpy.data.objects.remove(back)
+for o in scene.objects:
+    o.select_set(o in (dup, turned))
 try:
     bpy.ops.splatbake.export_splats(filepath=os.path.join(WORK, "out", "selection.xyz"))
     raise AssertionError("an unknown extension was written")
