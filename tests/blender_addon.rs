@@ -154,6 +154,10 @@ fn check_bake(result: &Value) {
     assert!(grids.contains(&"density"), "VDB grids {grids:?}");
     let usd_points: u64 = result["usd_points"].as_array().unwrap().iter().filter_map(Value::as_u64).sum();
     assert_eq!(usd_points, result["points"].as_u64().unwrap(), "USD points vs PLY points");
+    if result["native"].as_bool().unwrap() {
+        // Blender 5.3 reads the ParticleField itself; its last sample matched the last PLY frame.
+        assert_eq!(result["usd_native_last_frame"], true);
+    }
     assert!(!result["error_verbatim"].as_str().unwrap().is_empty());
 }
 

@@ -39,7 +39,7 @@ check(bpy.ops.preferences.addon_install(filepath=ZIP, overwrite=True) == {"FINIS
 check(bpy.ops.preferences.addon_enable(module="splatbake") == {"FINISHED"}, "addon_enable failed")
 check("splatbake" in bpy.context.preferences.addons, "add-on not enabled")
 import splatbake  # noqa: E402  (the installed copy, from BLENDER_USER_RESOURCES)
-from splatbake import bake as sb_bake, cache_import, native, prefs  # noqa: E402
+from splatbake import bake as sb_bake, cache_import, native, ply, prefs  # noqa: E402
 
 check(os.path.realpath(splatbake.__file__).startswith(os.path.realpath(os.environ["BLENDER_USER_RESOURCES"])),
       f"imported the add-on from {splatbake.__file__}, not the installed copy")
@@ -247,14 +247,26 @@ if MODE == "bake":
     grids = sorted(g.name for g in vol.grids)
     check("density" in grids, f"VDB grids {grids}")
     result["vdb_grids"] = grids
-    usd = [o for o in scene.objects if o.type == "POINTCLOUD" and not o.get("splatbake_cache_dir")]
+    usd = [o for o in scene.objects
+           if o.type == "POINTCLOUD" and not o.get("splatbake_cache_dir") and not o.splatbake.splat_path]
     if NATIVE:
         # 5.3 reads the ParticleField as native splats; the UsdGeomPoints twins are hidden.
         twins = [o for o in usd if not native.is_native_splat(o)]
         check(all(o.hide_render and o.hide_viewport for o in twins), "the USD points twins are not hidden")
         usd = [o for o in usd if native.is_native_splat(o)]
-        check(all(any(m.type == "MESH_SEQUENCE_CACHE" for m in o.modifiers) for o in usd), "USD splats not animated")
+        check(all(any(m.type == "MESH_SEQUENCE_CACHE" for m in o.modifiers) for o in usd),
+              f"USD splats not animated: {[(o.name, [m.type for m in o.modifiers], o.parent and o.parent.name) for o in usd]}")
     check(usd, f"no USD points imported: {[(o.name, o.type) for o in scene.objects]}")
+    if NATIVE:
+        # The ParticleField's last time sample is the last PLY frame, splat for splat.
+        scene.frame_set(4)
+        dg = bpy.context.evaluated_depsgraph_get()
+        got = np.concatenate([native.read_attribute(o.evaluated_get(dg).data, "position") for o in usd])
+        raw = ply.read_vertices(cache_import.ply_frames(bake_dir)[-1][1])
+        want = np.stack([raw["x"], raw["y"], raw["z"]], 1)
+        got, want = got[np.lexsort(got.T)], want[np.lexsort(want.T)]
+        check(got.shape == want.shape and np.allclose(got, want, atol=1e-5), "USD splats at the last frame != last PLY")
+        result["usd_native_last_frame"] = True
     result["usd_points"] = [len(o.data.points) for o in usd]
     scene.frame_set(1)
 check(scene.frame_start == 1 and scene.frame_end == 4, f"frame range {scene.frame_start}..{scene.frame_end}")

@@ -58,7 +58,10 @@ pub fn python313() -> Option<PathBuf> {
         .map(PathBuf::from)
         .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join(".venv313/bin/python"));
     let ok = p.is_file()
-        && Command::new(&p).args(["-c", "import bpy, numpy; assert bpy.app.version >= (5, 3, 0)"]).status().is_ok_and(|s| s.success());
+        && Command::new(&p)
+            .args(["-c", "import bpy, numpy; assert bpy.app.version >= (5, 3, 0)"])
+            .status()
+            .is_ok_and(|s| s.success());
     require_client("Blender 5.3 (bpy 5.3.1 in the Python 3.13 venv)", ok.then_some(p))
 }
 
