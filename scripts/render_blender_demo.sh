@@ -2,7 +2,8 @@
 # Renders the Blender guide's picture (docs/img/blender_demo_frame.png): bakes `splatbake demo`,
 # imports it with the add-on in real Blender (the bpy wheel) and renders its last frame with
 # Cycles on the CPU. Env: SPLATBAKE_BIN (default target/release/splatbake), SPLATBAKE_PYTHON
-# (default .venv/bin/python), OUT (default docs/img/blender_demo_frame.png).
+# (default .venv/bin/python; .venv313/bin/python renders Blender 5.3's native splats), OUT (default
+# docs/img/blender_demo_frame.png).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 BIN=${SPLATBAKE_BIN:-target/release/splatbake}

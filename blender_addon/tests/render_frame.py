@@ -33,7 +33,7 @@ scene.frame_set(frame)
 for v in r["volumes"]:
     v.hide_render = True  # the splats are the picture; volumes would hide them
 
-co = np.zeros(len(obj.data.vertices) * 3)
+co = np.zeros(len(obj.data.attributes["position"].data) * 3)  # a mesh (5.0) or native splats (5.3)
 obj.data.attributes["position"].data.foreach_get("vector", co)
 co = co.reshape(-1, 3)
 lo, hi = np.percentile(co, 1, axis=0), np.percentile(co, 99, axis=0)
