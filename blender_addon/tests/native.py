@@ -7,7 +7,7 @@ tests/blender_addon.rs:
   `splatbake.import_cache` as one native splat object equal, attribute for attribute, to Blender's
   own `wm.ply_import` of the first frame, and after `frame_set` of the last one (and back).
 - Export: the real capture imported with `splatbake.import_splat`, duplicated, resized to fewer
-  points and transformed, plus a degree-3 splat turned and mirrored, go out through
+  points and transformed, or with points deleted by a Geometry Nodes modifier, plus a degree-3 splat turned and mirrored, go out through
   `splatbake.export_scene` as PLYs beside the scene (world transform applied), which
   `splatbake plan` accepts and Blender's own importer reads back; `splatbake.export_splats`
   writes PLY and SPZ (via `splatbake convert`), read back with Blender's `wm.spz_import`.
@@ -280,6 +280,37 @@ for i in range(0, 50, 7):
     err = max(abs(want[a][b] - got[a][b]) for a in range(3) for b in range(3))
     check(err < 1e-5 * max(abs(want[a][a]) for a in range(3)), f"covariance of splat {i} off by {err}")
 result["squashed_warning"] = warnings[0]
+
+# --- points deleted by a Geometry Nodes modifier: the export is the evaluated object --------------
+cut = donut.copy()
+cut.data = donut.data.copy()
+cut.name = "cut"
+scene.collection.objects.link(cut)
+ng = bpy.data.node_groups.new("splatbake test cut", "GeometryNodeTree")
+ng.interface.new_socket("Geometry", in_out="INPUT", socket_type="NodeSocketGeometry")
+ng.interface.new_socket("Geometry", in_out="OUTPUT", socket_type="NodeSocketGeometry")
+gi, go = ng.nodes.new("NodeGroupInput"), ng.nodes.new("NodeGroupOutput")
+delete = ng.nodes.new("GeometryNodeDeleteGeometry")
+delete.domain = "POINT"
+sep = ng.nodes.new("ShaderNodeSeparateXYZ")
+above = ng.nodes.new("FunctionNodeCompare")
+above.data_type, above.operation = "FLOAT", "GREATER_THAN"
+above.inputs[1].default_value = 0.03
+ng.links.new(gi.outputs[0], delete.inputs["Geometry"])
+ng.links.new(ng.nodes.new("GeometryNodeInputPosition").outputs[0], sep.inputs[0])
+ng.links.new(sep.outputs[2], above.inputs[0])
+ng.links.new(above.outputs[0], delete.inputs["Selection"])
+ng.links.new(delete.outputs[0], go.inputs[0])
+cut.modifiers.new("cut", "NODES").node_group = ng
+bpy.context.view_layer.update()
+cut_ply = os.path.join(WORK, "cut.ply")
+n, _ = sb_export.export_splats(bpy.context, [cut], cut_ply)
+z = attributes_of(donut.data)["position"][1][:, 2]
+kept = int((z <= np.float32(0.03)).sum())
+cp = ply.read_vertices(cut_ply)
+check(n == kept == len(cp["x"]) and 0 < kept < len(z), f"cut: exported {n}, kept {kept} of {len(z)}")
+check(float(cp["z"].max()) <= 0.03 + 1e-6, "cut: a deleted point was exported")
+result["cut"] = {"kept": kept, "of": len(z)}
 
 # --- export_splats: the selection to PLY and (through `splatbake convert`) SPZ --------------------------
 for o in scene.objects:
