@@ -10,6 +10,8 @@ mode has no event loop for the modal one), then cancelled mid-bake through the s
 modal operator uses and resumed. Both modes install the zip with `preferences.addon_install`,
 export a scene and validate it with `splatbake plan`, import the cache, compare every attribute
 with Blender's own PLY importer, step frames, and render one frame with Cycles on the CPU.
+Runs in Blender 5.0.1 (the mesh + Geometry Nodes path) and 5.3.1 (native splats: the cache must
+equal `wm.ply_import` attribute for attribute, and the USD ParticleField is read by Blender).
 Prints `RESULT {json}` last; any failed check raises.
 """
 
