@@ -27,7 +27,7 @@ use thiserror::Error;
 use crate::cache::{self, deform::deform_cloud, ObjectSpan};
 use crate::gaussians::Cloud;
 use crate::prepare::objects::{scene_particles, PrepareError};
-use crate::render::{images, rasterize, Camera, Lighting, RenderError, RenderOptions};
+use crate::render::{images, Camera, Lighting, RenderError};
 use crate::report::progress::{Progress, ProgressMode};
 use crate::scene::{BackendKind, OutputFormat, Plan, Scene, Stage, StageDecision};
 use crate::sim::frames::{FrameDiagnostics, FrameState};
@@ -264,6 +264,7 @@ pub fn bake(scene: &Scene, scene_path: &Path, opts: &BakeOptions) -> Result<Repo
     scene.simulation.dx = Some(particles.dx);
     let rest = particles.cloud;
     let objects = particles.objects;
+    let frame_images = crate::render::output::FrameImages::from_scene(&scene, &object_ranges(&objects))?;
     let n = rest.len();
     let config = SimConfig::from_scene(&scene, &particles.setup)?;
     let initial_velocities = particles.setup.velocities.clone();
@@ -311,10 +312,13 @@ pub fn bake(scene: &Scene, scene_path: &Path, opts: &BakeOptions) -> Result<Repo
     let images_dir = out.join("images");
     let relit_dir = out.join("relit");
     let normal_warning = std::cell::Cell::new(None);
+    let (scene_camera, fps) = (scene.camera.clone(), scene.simulation.fps);
+    let display_limits = crate::render::display::DisplayLimits::from_settings(&scene.render);
     let write_frame_files = |f: u32, state: &FrameState, wall: &mut BTreeMap<String, f64>| -> Result<(), BakeError> {
         if f < first {
             return Ok(());
         }
+        let camera = crate::render::output::frame_camera(scene_camera.as_ref(), camera.is_some(), f, fps, out)?;
         let deformed = deform_cloud(&rest, state);
         if wants(OutputFormat::Ply) {
             let t = Instant::now();
@@ -328,10 +332,12 @@ pub fn bake(scene: &Scene, scene_path: &Path, opts: &BakeOptions) -> Result<Repo
             cache::vdb::points::write_frame(&out.join("vdb_points"), f, &deformed, &state.velocities, voxel)?;
             *wall.entry("cache.vdb".into()).or_default() += t.elapsed().as_secs_f64();
         }
+        // What is shown (relit, drawn, relit caches) has its needles capped; caches above keep F.
+        let deformed = display_limits.apply(deformed, &rest);
         // Normals are recomputed from this frame's centres: fracture exposes new surfaces.
         let colors = match (&lighting, &camera) {
             (Some(lighting), Some(camera)) => {
-                let relit = lighting.relight(&deformed, camera.position)?;
+                let relit = lighting.relight(&deformed, camera)?;
                 *wall.entry("normals".into()).or_default() += relit.normals_s;
                 *wall.entry("relight".into()).or_default() += relit.relight_s;
                 if let (Some(w), None) = (relit.warning, normal_warning.take()) {
@@ -347,15 +353,9 @@ pub fn bake(scene: &Scene, scene_path: &Path, opts: &BakeOptions) -> Result<Repo
         };
         if let (true, Some(camera)) = (png || exr, &camera) {
             let t = Instant::now();
-            let opts = RenderOptions { colors: colors.as_deref(), ..Default::default() };
-            let image = rasterize(&deformed, camera, &opts);
             std::fs::create_dir_all(&images_dir).map_err(io_err(&images_dir))?;
-            if png {
-                images::write_png(&images::frame_path(&images_dir, f, "png"), &image)?;
-            }
-            if exr {
-                images::write_exr(&images::frame_path(&images_dir, f, "exr"), &image)?;
-            }
+            let velocities = Some(state.velocities.as_slice());
+            frame_images.write(&images_dir, f, &deformed, camera, colors.as_deref(), velocities, png, exr)?;
             *wall.entry("render".into()).or_default() += t.elapsed().as_secs_f64();
         }
         Ok(())
@@ -421,6 +421,9 @@ pub fn bake(scene: &Scene, scene_path: &Path, opts: &BakeOptions) -> Result<Repo
         if let Some(s) = staging.as_mut() {
             let t = Instant::now();
             s.add_frame(f, &deformed, &state.velocities)?;
+            if let Some(c) = &scene.camera {
+                s.add_camera(Camera::from_scene_at(c, time as f32)?.export(f, time));
+            }
             *stage_wall.entry("cache.usd".into()).or_default() += t.elapsed().as_secs_f64();
         }
     }
@@ -525,4 +528,9 @@ fn set_stage(plan: &mut Plan, name: &str, decision: StageDecision, reason: Strin
 /// Writes `bytes` to `path` atomically, naming the file in the error.
 pub fn write_file(path: &Path, bytes: &[u8]) -> Result<(), BakeError> {
     write_bytes_atomically(path, bytes).map_err(io_err(path))
+}
+
+/// Object names and Gaussian ranges for the images' Cryptomatte pass.
+fn object_ranges(objects: &[crate::cache::ObjectSpan]) -> Vec<(String, std::ops::Range<usize>)> {
+    objects.iter().map(|o| (o.name.clone(), o.range.clone())).collect()
 }

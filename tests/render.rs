@@ -6,7 +6,7 @@ use nalgebra::{Matrix2, Matrix3, UnitQuaternion, Vector2, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 
-use splatbake::gaussians::{sh, Cloud};
+use splatbake::gaussians::{color, sh, Cloud};
 use splatbake::render::normals::{estimate_normals_with, NormalOptions};
 use splatbake::render::relight::{light_visibility, relight_with, RelightOptions, ShadowOptions};
 use splatbake::render::{
@@ -398,7 +398,8 @@ fn lit_sphere_matches_eq12() {
     let shin = [20.0];
     let no_shadow = RelightOptions { disable_shadows: true, ..Default::default() };
     let c0 = 0.5 + sh::C0 * 0.5;
-    let base = [c0, 0.5 + sh::C0 * 0.1, 0.5 - sh::C0 * 0.5];
+    // Eq. 12 in linear light: c0 is the display-referred SH colour decoded from sRGB.
+    let base = [c0, 0.5 + sh::C0 * 0.1, 0.5 - sh::C0 * 0.5].map(color::srgb_to_linear);
     let il = [4.0, 3.6, 3.2];
     let lit = relight_with(&cloud, &exact, &lights, ia, eye, &shin, &no_shadow).unwrap();
     for (i, c) in lit.iter().enumerate() {
@@ -496,14 +497,18 @@ fn png_and_exr_round_trip() {
     assert_eq!(decoded.dimensions(), (96, 64));
     let centre = image.get(48, 32);
     let px = decoded.get_pixel(48, 32);
-    assert!((px[0] as f32 / 255.0 - images::linear_to_srgb(centre[0])).abs() < 1.0 / 255.0);
+    // Frames are display-referred: the PNG stores them as they are (straight alpha), no second encode.
+    assert!((px[0] as f32 / 255.0 - centre[0] / centre[3]).abs() < 1.0 / 255.0);
     let read = exr::prelude::read_first_rgba_layer_from_file(
         &exr,
         |res, _| vec![[0.0f32; 4]; res.width() * res.height()],
         |buf, pos, (r, g, b, a): (f32, f32, f32, f32)| buf[pos.y() * 96 + pos.x()] = [r, g, b, a],
     )
     .unwrap();
-    assert_eq!(read.layer_data.channel_data.pixels, image.pixels);
+    // EXRs are scene-linear: un-premultiplied, decoded from sRGB, premultiplied again.
+    assert_eq!(read.layer_data.channel_data.pixels, images::to_scene_linear(&image).pixels);
+    let lin = read.layer_data.channel_data.pixels[32 * 96 + 48];
+    assert!((lin[0] / lin[3] - color::srgb_to_linear(centre[0] / centre[3])).abs() < 1e-5);
     // A missing folder is an error naming the file, and nothing is left behind.
     let bad = dir.path().join("missing/frame.png");
     let err = images::write_png(&bad, &image).unwrap_err().to_string();
@@ -604,14 +609,16 @@ fn shadow_fixture_scene_shows_the_blocks_shadow() {
     let (cloud, _) = splatbake::prepare::objects::particles_for_scene(&scene, &path).unwrap();
     let camera = Camera::from_scene(scene.camera.as_ref().unwrap()).unwrap();
     let lighting = splatbake::render::Lighting::from_scene(&scene).unwrap();
-    let frame = splatbake::render::render_frame(&cloud, &camera, Some(&lighting), [0.0; 3]).unwrap();
+    let frame = splatbake::render::render_frame(&cloud, &camera, Some(&lighting)).unwrap();
     let mean_red = |x0: f32, x1: f32, y0: f32, y1: f32| {
         let (a, b) = (camera.project(camera.to_camera([x0, y1, 0.0])), camera.project(camera.to_camera([x1, y0, 0.0])));
         let mut sum = 0.0;
         let mut n = 0;
         for y in a[1] as u32..b[1] as u32 {
             for x in a[0] as u32..b[0] as u32 {
-                sum += frame.image.get(x, y)[0];
+                // Frames are display-referred; eq. 12's values are linear.
+                let p = frame.image.get(x, y);
+                sum += color::srgb_to_linear(p[0] / p[3]);
                 n += 1;
             }
         }

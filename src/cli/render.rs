@@ -23,7 +23,8 @@ pub struct Args {
     /// A splat file (.ply, .spz, .splat) or a folder of per-frame `frame_*.ply`; without it, the
     /// `--scene`'s objects are seeded and rendered as they start.
     pub input: Option<PathBuf>,
-    /// `px,py,pz:tx,ty,tz[:fov_deg]` (Z up); default: the scene's camera.
+    /// `px,py,pz:tx,ty,tz[:fov_deg[:ux,uy,uz]]` (up default +Z; captures are often Y-down:
+    /// `:0,-1,0`); default: the scene's camera.
     #[arg(long)]
     pub camera: Option<String>,
     /// Scene file for the camera, lights, ambient and material shininess.
@@ -39,10 +40,11 @@ pub struct Args {
     pub width: Option<u32>,
     #[arg(long)]
     pub height: Option<u32>,
-    /// Background colour `r,g,b` (linear).
-    #[arg(long, default_value = "0,0,0")]
-    pub background: String,
-    /// Also write linear EXR frames.
+    /// Composite the PNGs over this colour `r,g,b` (scene-linear); default: transparent
+    /// (RGBA, straight alpha). EXRs stay premultiplied over nothing.
+    #[arg(long)]
+    pub background: Option<String>,
+    /// Also write scene-linear EXR frames.
     #[arg(long)]
     pub exr: bool,
     /// Also write relit splat caches (colours baked into SH DC) under `DIR/relit/`.
@@ -151,12 +153,14 @@ pub fn run(args: Args, progress: ProgressMode) -> Result<()> {
     let mut camera = match (&args.camera, scene.as_ref().and_then(|s| s.camera.as_ref())) {
         (Some(text), _) => {
             let parts: Vec<&str> = text.split(':').collect();
-            if !(2..=3).contains(&parts.len()) {
-                bail!("--camera `{text}`: expected px,py,pz:tx,ty,tz[:fov_deg]");
+            if !(2..=4).contains(&parts.len()) {
+                bail!("--camera `{text}`: expected px,py,pz:tx,ty,tz[:fov_deg[:ux,uy,uz]]");
             }
             let fov = parts.get(2).map(|f| floats(f, 1, "--camera fov").map(|v| v[0])).transpose()?.unwrap_or(40.0);
+            let up = parts.get(3).map(|u| vec3(u, "--camera up")).transpose()?.unwrap_or([0.0, 0.0, 1.0]);
             let (w, h) = (args.width.unwrap_or(1280), args.height.unwrap_or(720));
-            Camera::perspective(vec3(parts[0], "--camera")?, vec3(parts[1], "--camera")?, [0.0, 0.0, 1.0], fov, w, h)?
+            Camera::perspective(vec3(parts[0], "--camera")?, vec3(parts[1], "--camera")?, up, fov, w, h)
+                .with_context(|| format!("--camera `{text}`"))?
         }
         (None, Some(cam)) => {
             let mut cam = cam.clone();
@@ -183,7 +187,7 @@ pub fn run(args: Args, progress: ProgressMode) -> Result<()> {
             lighting.lights = lighting.lights.drain(..).map(without_shadows).collect();
         }
     }
-    let background = vec3(&args.background, "--background")?;
+    let background = args.background.as_deref().map(|b| vec3(b, "--background")).transpose()?;
     let frames = match (&args.input, &args.scene) {
         (Some(input), _) => frames(input)?,
         (None, Some(_)) => vec![(0, None)],
@@ -210,12 +214,12 @@ pub fn run(args: Args, progress: ProgressMode) -> Result<()> {
             }
             _ => bail!("nothing to render"),
         };
-        let rendered = render_frame(&cloud, &camera, lighting.as_ref(), background)?;
+        let rendered = render_frame(&cloud, &camera, lighting.as_ref())?;
         if let (Some(w), false) = (&rendered.warning, warned) {
             eprintln!("warning: {}: {w}", source.display());
             warned = true;
         }
-        images::write_png(&images::frame_path(&args.output, *frame, "png"), &rendered.image)?;
+        images::write_png_over(&images::frame_path(&args.output, *frame, "png"), &rendered.image, background)?;
         if args.exr {
             images::write_exr(&images::frame_path(&args.output, *frame, "exr"), &rendered.image)?;
         }

@@ -4,6 +4,7 @@
 //! boundaries (`formats/`), so every stage after loading works with plain metres and [0, 1].
 
 mod cloud;
+pub mod color;
 pub mod sh;
 
 pub use cloud::{Cloud, CloudError, ExtraAttribute};

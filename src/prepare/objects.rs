@@ -17,7 +17,7 @@ use rand::SeedableRng;
 use thiserror::Error;
 
 use crate::cache::ObjectSpan;
-use crate::gaussians::{sh::C0, Cloud};
+use crate::gaussians::Cloud;
 use crate::prepare::segment::GltfLabels;
 use crate::scene::{Object, Scene, SegmentRule, Shape};
 use crate::sim::frames::ParticleSetup;
@@ -28,6 +28,8 @@ pub enum PrepareError {
     UnknownMaterial { index: usize, object: String, material: String },
     #[error("objects[{index}] `{object}`: needs `shape` or `source`")]
     NoGeometry { index: usize, object: String },
+    #[error("objects[{index}] `{object}`: color_space applies to splat sources only ({why})")]
+    ColorSpace { index: usize, object: String, why: &'static str },
     #[error("objects[{index}] `{object}`: {path}: {message}")]
     Source { index: usize, object: String, path: PathBuf, message: String },
     #[error("objects[{index}] `{object}`: segments: {message}")]
@@ -165,6 +167,15 @@ pub fn object_cloud(
     object: &Object,
     world_spacing: f32,
 ) -> Result<(Cloud, Option<GltfLabels>), PrepareError> {
+    let declared = object.color_space.is_some();
+    if declared && object.shape.is_some() {
+        let why = "a shape's `color` is linear";
+        return Err(PrepareError::ColorSpace { index, object: object.name.clone(), why });
+    }
+    if declared && object.source.as_deref().is_some_and(|s| crate::formats::is_mesh_path(Path::new(s))) {
+        let why = "glTF textures are sRGB, factors and COLOR_0 linear";
+        return Err(PrepareError::ColorSpace { index, object: object.name.clone(), why });
+    }
     if let Some(shape) = &object.shape {
         // Seed at the world spacing: divide by the object's scale in local units.
         let spacing = world_spacing / object.transform.scale.max(1e-12);
@@ -172,7 +183,11 @@ pub fn object_cloud(
     }
     if let Some(source) = &object.source {
         let path = crate::scene::resolve_source(scene_path, source);
-        return load_source(index, object, &path, world_spacing / object.transform.scale.max(1e-12));
+        let (mut cloud, labels) = load_source(index, object, &path, world_spacing / object.transform.scale.max(1e-12))?;
+        if object.color_space == Some(crate::gaussians::color::ColorSpace::Linear) {
+            crate::gaussians::color::linear_cloud_to_display(&mut cloud);
+        }
+        return Ok((cloud, labels));
     }
     Err(PrepareError::NoGeometry { index, object: object.name.clone() })
 }
@@ -214,7 +229,7 @@ fn seed_shape(index: usize, object: &Object, shape: &Shape, spacing: f32) -> Res
     }
     let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(0x5eed_0000 + index as u64);
     let color = object.color.unwrap_or([0.8, 0.8, 0.8]);
-    let dc = color.map(|c| (c - 0.5) / C0);
+    let dc = crate::gaussians::color::dc_from_linear(color);
     let mut cloud = Cloud::with_capacity(total as usize, 0);
     let offset = half.map(|h| -h);
     for i in 0..counts[0] {

@@ -12,7 +12,6 @@ use serde::Deserialize;
 
 use super::nearest::NearestSurface;
 use super::AssetError;
-use crate::gaussians::sh::C0;
 use crate::gaussians::Cloud;
 use crate::scene::{Material, SegmentRule};
 
@@ -54,9 +53,9 @@ fn index_of(names: &[String], name: &str, what: &str) -> Result<u32, AssetError>
     })
 }
 
-/// Linear RGB of a Gaussian's DC term.
+/// Linear RGB of a Gaussian's DC term (its display colour decoded from sRGB, clamped to [0, 1]).
 pub fn base_color(dc: [f32; 3]) -> [f32; 3] {
-    dc.map(|v| (0.5 + C0 * v).clamp(0.0, 1.0))
+    crate::gaussians::color::linear_from_dc(dc).map(|v| v.clamp(0.0, 1.0))
 }
 
 /// Assigns `cloud.material_ids` from `default` and the rules.
@@ -215,7 +214,7 @@ mod tests {
             scales: vec![[0.01; 3]; n],
             rotations: vec![[1.0, 0.0, 0.0, 0.0]; n],
             opacities: vec![1.0; n],
-            sh_dc: colors.iter().map(|c| c.map(|v| (v - 0.5) / C0)).collect(),
+            sh_dc: colors.iter().map(|c| crate::gaussians::color::dc_from_linear(*c)).collect(),
             material_ids: vec![0; n],
             interior: interior.to_vec(),
             ..Cloud::default()

@@ -130,8 +130,20 @@ impl Camera {
         })
     }
 
-    /// The camera of a scene file.
+    /// The camera of a scene file (at its first keyframe when it has a path).
     pub fn from_scene(cam: &scene::Camera) -> Result<Camera, RenderError> {
+        Camera::from_scene_at(cam, f32::NEG_INFINITY)
+    }
+
+    /// The camera of a scene file at time `t` (seconds): its path's interpolated position and
+    /// look-at, else its fixed pose.
+    pub fn from_scene_at(cam: &scene::Camera, t: f32) -> Result<Camera, RenderError> {
+        let mut cam = cam.clone();
+        if let Some((position, look_at)) = cam.path.as_ref().and_then(|p| p.at(t)) {
+            cam.position = position;
+            cam.look_at = look_at;
+        }
+        let cam = &cam;
         match cam.projection {
             scene::Projection::Perspective => {
                 Camera::perspective(cam.position, cam.look_at, cam.up, cam.fov_deg, cam.width, cam.height)
@@ -217,6 +229,53 @@ impl Camera {
 
     pub fn forward(&self) -> [f32; 3] {
         self.rotation[2]
+    }
+
+    /// The 4×4 world → camera matrix (row-major, OpenCV axes: x right, y down, z forward).
+    pub fn world_to_camera(&self) -> [[f32; 4]; 4] {
+        let r = self.rotation;
+        let t = [0, 1, 2].map(|i| -dot(r[i], self.position));
+        [
+            [r[0][0], r[0][1], r[0][2], t[0]],
+            [r[1][0], r[1][1], r[1][2], t[1]],
+            [r[2][0], r[2][1], r[2][2], t[2]],
+            [0.0, 0.0, 0.0, 1.0],
+        ]
+    }
+
+    /// The camera as `camera.json` records it for a compositor: intrinsics (pixels, principal
+    /// point, the pixel `(i, j)` covering `[i, i+1) × [j, j+1)`), world → camera (OpenCV axes)
+    /// and its inverse, the frame and its time in seconds. `u = fx·x/z + cx`, `v = fy·y/z + cy`
+    /// (orthographic: `u = s·x + cx`).
+    pub fn export(&self, frame: u32, time: f64) -> serde_json::Value {
+        let (cx, cy) = (0.5 * self.width as f32, 0.5 * self.height as f32);
+        let intrinsics = match self.projection {
+            Projection::Perspective { fx, fy } => serde_json::json!({
+                "projection": "perspective", "fx": fx, "fy": fy, "cx": cx, "cy": cy,
+                "fov_y_deg": (2.0 * (0.5 * self.height as f32 / fy).atan()).to_degrees(),
+            }),
+            Projection::Orthographic { pixels_per_metre } => serde_json::json!({
+                "projection": "orthographic", "pixels_per_metre": pixels_per_metre, "cx": cx, "cy": cy,
+            }),
+        };
+        let r = self.rotation;
+        let camera_to_world = [
+            [r[0][0], r[1][0], r[2][0], self.position[0]],
+            [r[0][1], r[1][1], r[2][1], self.position[1]],
+            [r[0][2], r[1][2], r[2][2], self.position[2]],
+            [0.0, 0.0, 0.0, 1.0],
+        ];
+        serde_json::json!({
+            "frame": frame,
+            "time": time,
+            "width": self.width,
+            "height": self.height,
+            "intrinsics": intrinsics,
+            "axes": "opencv: x right, y down, z forward",
+            "world_to_camera": self.world_to_camera(),
+            "camera_to_world": camera_to_world,
+            "near": if self.near.is_finite() { Some(self.near) } else { None },
+        })
     }
 }
 

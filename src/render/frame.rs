@@ -1,13 +1,15 @@
-//! One frame, end to end: normals → eq. 12 colours → image. The call the `render` subcommand and
-//! the bake use per frame (relighting is left out when there are no lights).
+//! One frame, end to end: normals → eq. 12 colours (linear light) → display encoding → image.
+//! The call the `render` subcommand and the bake use per frame (relighting is left out when there
+//! are no lights). Gaussians are composited in the display-referred space they were captured and
+//! trained in, so an unlit frame is exactly what a 3DGS viewer shows.
 
-use crate::gaussians::Cloud;
+use crate::gaussians::{color, Cloud};
 use crate::scene::{Light, Scene};
 
 use super::normals::{estimate_normals_with, NormalOptions, NormalWarning};
 use super::raster::{rasterize, Image, RenderOptions};
 use super::relight::{relight_with, RelightOptions, DEFAULT_SHININESS};
-use super::{Camera, RenderError};
+use super::{Camera, Projection, RenderError};
 
 /// Ambient light I_a when a scene has lights but sets none.
 pub const DEFAULT_AMBIENT: [f32; 3] = [0.1, 0.1, 0.1];
@@ -35,23 +37,30 @@ impl Lighting {
         })
     }
 
-    /// Eq. 12 colours of `cloud` seen from `eye`, with normals recomputed from its centres (fracture
-    /// exposes new surfaces), and how long each of the two steps took.
-    pub fn relight(&self, cloud: &Cloud, eye: [f32; 3]) -> Result<Relit, RenderError> {
+    /// Eq. 12 colours of `cloud` seen by `camera` (its view direction picks the SH colour c0),
+    /// with normals recomputed from its centres (fracture exposes new surfaces), and how long each
+    /// of the two steps took.
+    pub fn relight(&self, cloud: &Cloud, camera: &Camera) -> Result<Relit, RenderError> {
+        let eye = camera.position;
+        let mut options = self.relight;
+        if let Projection::Orthographic { .. } = camera.projection {
+            options.view_axis = Some(camera.forward());
+        }
         let t = std::time::Instant::now();
         let estimate = estimate_normals_with(cloud, &self.normals);
         let normals_s = t.elapsed().as_secs_f64();
         let t = std::time::Instant::now();
-        let colors = relight_with(
+        let linear = relight_with(
             cloud,
             &estimate.normals,
             &self.lights,
             self.ambient,
             eye,
             &self.shininess_per_material,
-            &self.relight,
+            &options,
         )?;
-        Ok(Relit { colors, warning: estimate.warning, normals_s, relight_s: t.elapsed().as_secs_f64() })
+        let colors = linear.iter().map(|c| c.map(color::linear_to_srgb)).collect();
+        Ok(Relit { colors, linear, warning: estimate.warning, normals_s, relight_s: t.elapsed().as_secs_f64() })
     }
 
     pub fn new(lights: Vec<Light>, ambient: [f32; 3]) -> Lighting {
@@ -68,7 +77,11 @@ impl Lighting {
 /// What [`Lighting::relight`] returns.
 #[derive(Debug, Clone)]
 pub struct Relit {
+    /// Eq. 12 per Gaussian encoded for display (sRGB, not clamped): what is composited and what
+    /// relit splat caches store.
     pub colors: Vec<[f32; 3]>,
+    /// Eq. 12 per Gaussian in scene-linear light.
+    pub linear: Vec<[f32; 3]>,
     pub warning: Option<NormalWarning>,
     pub normals_s: f64,
     pub relight_s: f64,
@@ -76,8 +89,10 @@ pub struct Relit {
 
 #[derive(Debug, Clone)]
 pub struct RenderedFrame {
+    /// Display-referred, premultiplied, over a transparent background (write it with
+    /// `images::write_png*` / `write_exr*`, which encode once).
     pub image: Image,
-    /// Relit per-Gaussian colours (for relit splat caches); `None` without lighting.
+    /// Relit per-Gaussian display colours (for relit splat caches); `None` without lighting.
     pub colors: Option<Vec<[f32; 3]>>,
     pub warning: Option<NormalWarning>,
 }
@@ -88,13 +103,12 @@ pub fn render_frame(
     cloud: &Cloud,
     camera: &Camera,
     lighting: Option<&Lighting>,
-    background: [f32; 3],
 ) -> Result<RenderedFrame, RenderError> {
     let Some(lighting) = lighting else {
-        let image = rasterize(cloud, camera, &RenderOptions { background, ..Default::default() });
+        let image = rasterize(cloud, camera, &RenderOptions::default());
         return Ok(RenderedFrame { image, colors: None, warning: None });
     };
-    let Relit { colors, warning, .. } = lighting.relight(cloud, camera.position)?;
-    let image = rasterize(cloud, camera, &RenderOptions { background, colors: Some(&colors), max_sh_degree: None });
+    let Relit { colors, warning, .. } = lighting.relight(cloud, camera)?;
+    let image = rasterize(cloud, camera, &RenderOptions { colors: Some(&colors), ..Default::default() });
     Ok(RenderedFrame { image, colors: Some(colors), warning })
 }

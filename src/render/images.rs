@@ -1,24 +1,23 @@
-//! Image and relit-cache output: PNG (8-bit sRGB, opaque over the render background), EXR
-//! (linear f32 RGBA), and clouds whose SH DC carries per-frame relit colours for tools that cannot
-//! shade. Every file is written to a temporary and renamed into place.
+//! Image and relit-cache output. The frames the rasteriser composites are display-referred
+//! (premultiplied sRGB, the 3DGS convention; see docs/render.md "Colour"); each output encodes
+//! once from there: PNG is 8-bit sRGB RGBA with straight alpha (transparent where nothing is
+//! drawn, or composited over a background), EXR is scene-linear Rec.709, premultiplied, with the
+//! `chromaticities` attribute. Relit clouds carry display-referred colours in SH DC, as captures
+//! do. Every file is written to a temporary and renamed into place.
 
 use std::io::{Seek, Write};
 use std::path::{Path, PathBuf};
 
-use crate::gaussians::{sh, Cloud};
+use crate::gaussians::{color, sh, Cloud};
 use crate::util::atomic::write_atomically;
 
 use super::raster::Image;
 use super::RenderError;
 
-/// Linear → sRGB transfer function (IEC 61966-2-1).
+/// Linear → sRGB transfer function (IEC 61966-2-1), clamped to [0, 1] (NaN → 0).
 pub fn linear_to_srgb(x: f32) -> f32 {
     let x = if x.is_finite() { x.clamp(0.0, 1.0) } else { 0.0 };
-    if x <= 0.003_130_8 {
-        12.92 * x
-    } else {
-        1.055 * x.powf(1.0 / 2.4) - 0.055
-    }
+    color::linear_to_srgb(x)
 }
 
 /// `dir/frame_0007.png` style names, the layout DCC tools read as a sequence.
@@ -26,19 +25,58 @@ pub fn frame_path(dir: &Path, frame: u32, extension: &str) -> PathBuf {
     dir.join(format!("frame_{frame:04}.{extension}"))
 }
 
-/// 8-bit sRGB bytes of an image (RGB, background composited).
-pub fn to_srgb8(image: &Image) -> Vec<u8> {
-    let mut out = Vec::with_capacity(image.pixels.len() * 3);
+fn byte(v: f32) -> u8 {
+    let v = if v.is_finite() { v.clamp(0.0, 1.0) } else { 0.0 };
+    (v * 255.0 + 0.5) as u8
+}
+
+/// 8-bit RGBA of a display-referred premultiplied image: straight alpha, or (with
+/// `background`, a linear colour) composited over it and opaque.
+pub fn to_srgba8(image: &Image, background: Option<[f32; 3]>) -> Vec<u8> {
+    let bg = background.map(|b| b.map(linear_to_srgb));
+    let mut out = Vec::with_capacity(image.pixels.len() * 4);
     for p in &image.pixels {
-        for &c in &p[..3] {
-            out.push((linear_to_srgb(c) * 255.0 + 0.5) as u8);
+        let a = p[3].clamp(0.0, 1.0);
+        match bg {
+            Some(bg) => {
+                for ch in 0..3 {
+                    out.push(byte(p[ch] + (1.0 - a) * bg[ch]));
+                }
+                out.push(255);
+            }
+            None => {
+                for ch in 0..3 {
+                    out.push(if a > 0.0 { byte(p[ch] / a) } else { 0 });
+                }
+                out.push(byte(a));
+            }
         }
     }
     out
 }
 
-pub fn write_png(path: &Path, image: &Image) -> Result<(), RenderError> {
-    let buffer = image::RgbImage::from_raw(image.width, image.height, to_srgb8(image))
+/// The scene-linear, premultiplied version of a display-referred premultiplied image: each pixel
+/// is un-premultiplied, decoded from sRGB and premultiplied again (values above 1 are kept).
+pub fn to_scene_linear(image: &Image) -> Image {
+    let pixels = image
+        .pixels
+        .iter()
+        .map(|p| {
+            let a = p[3];
+            if !(a > 0.0) {
+                return [0.0; 4];
+            }
+            let lin = [0, 1, 2].map(|ch| color::srgb_to_linear((p[ch] / a).max(0.0)) * a);
+            [lin[0], lin[1], lin[2], a]
+        })
+        .collect();
+    Image { width: image.width, height: image.height, pixels }
+}
+
+/// Writes a display-referred frame as an sRGB PNG: RGBA with straight alpha, or opaque over
+/// `background` (linear RGB) when one is given.
+pub fn write_png_over(path: &Path, image: &Image, background: Option<[f32; 3]>) -> Result<(), RenderError> {
+    let buffer = image::RgbaImage::from_raw(image.width, image.height, to_srgba8(image, background))
         .ok_or_else(|| RenderError::Encode { path: path.to_path_buf(), message: "image size mismatch".into() })?;
     write_atomically(path, |w| {
         encode(path, w, |w| buffer.write_to(w, image::ImageFormat::Png).map_err(|e| e.to_string()))
@@ -46,20 +84,72 @@ pub fn write_png(path: &Path, image: &Image) -> Result<(), RenderError> {
     .map_err(|e| with_path(e, path))
 }
 
-/// Linear RGBA f32 EXR (alpha = coverage). Blocks are written in increasing order: exr's
-/// default (`LineOrder::Unspecified`) writes them as its threads finish, so the same image could
-/// give different bytes, and `bake --resume` promises bit-identical files.
-pub fn write_exr(path: &Path, image: &Image) -> Result<(), RenderError> {
-    use exr::prelude::{Encoding, Image as ExrImage, LineOrder, SpecificChannels, Vec2, WritableImage};
-    let w = image.width as usize;
-    let channels = SpecificChannels::rgba(|Vec2(x, y): Vec2<usize>| {
-        let p = image.pixels[y * w + x];
-        (p[0], p[1], p[2], p[3])
-    });
+/// [`write_png_over`] with a transparent background.
+pub fn write_png(path: &Path, image: &Image) -> Result<(), RenderError> {
+    write_png_over(path, image, None)
+}
+
+/// Rec.709 primaries and the D65 white point (ITU-R BT.709), the EXR `chromaticities` of
+/// scene-linear sRGB.
+pub fn rec709_chromaticities() -> exr::meta::attribute::Chromaticities {
+    use exr::prelude::Vec2;
+    exr::meta::attribute::Chromaticities {
+        red: Vec2(0.64, 0.33),
+        green: Vec2(0.30, 0.60),
+        blue: Vec2(0.15, 0.06),
+        white: Vec2(0.3127, 0.3290),
+    }
+}
+
+/// Extra named float channels of a frame's EXR (AOVs), one value per pixel.
+pub type ExrChannels = Vec<(String, Vec<f32>)>;
+
+/// Writes a display-referred frame as a scene-linear EXR: premultiplied `R,G,B,A` (f32) plus
+/// `extra` channels, with Rec.709 `chromaticities` and `attributes` (string header attributes,
+/// e.g. Cryptomatte metadata). Blocks are written in increasing order: exr's default
+/// (`LineOrder::Unspecified`) writes them as its threads finish, so the same image could give
+/// different bytes, and `bake --resume` promises bit-identical files.
+pub fn write_exr_with(
+    path: &Path,
+    image: &Image,
+    extra: &ExrChannels,
+    attributes: &[(String, String)],
+) -> Result<(), RenderError> {
+    use exr::prelude::{
+        AnyChannel, AnyChannels, AttributeValue, Encoding, FlatSamples, Image as ExrImage, Layer, LayerAttributes,
+        LineOrder, SmallVec, Text, WritableImage,
+    };
+    let (w, h) = (image.width as usize, image.height as usize);
+    let linear = to_scene_linear(image);
+    let mut list: Vec<AnyChannel<FlatSamples>> = ["R", "G", "B", "A"]
+        .iter()
+        .enumerate()
+        .map(|(ch, name)| AnyChannel::new(*name, FlatSamples::F32(linear.pixels.iter().map(|p| p[ch]).collect())))
+        .collect();
+    for (name, values) in extra {
+        if values.len() != w * h {
+            return Err(RenderError::Encode {
+                path: path.to_path_buf(),
+                message: format!("channel {name} has {} values for {w}x{h} pixels", values.len()),
+            });
+        }
+        list.push(AnyChannel::new(name.as_str(), FlatSamples::F32(values.clone())));
+    }
     let encoding = Encoding { line_order: LineOrder::Increasing, ..Encoding::FAST_LOSSLESS };
-    let exr_image = ExrImage::from_encoded_channels((w, image.height as usize), encoding, channels);
+    let mut layer_attributes = LayerAttributes::default();
+    for (key, value) in attributes {
+        layer_attributes.other.insert(Text::from(key.as_str()), AttributeValue::Text(Text::from(value.as_str())));
+    }
+    let layer = Layer::new((w, h), layer_attributes, encoding, AnyChannels::sort(SmallVec::from_vec(list)));
+    let mut exr_image = ExrImage::from_layer(layer);
+    exr_image.attributes.chromaticities = Some(rec709_chromaticities());
     write_atomically(path, |w| encode(path, w, |w| exr_image.write().to_buffered(w).map_err(|e| e.to_string())))
         .map_err(|e| with_path(e, path))
+}
+
+/// [`write_exr_with`] with `R,G,B,A` only.
+pub fn write_exr(path: &Path, image: &Image) -> Result<(), RenderError> {
+    write_exr_with(path, image, &Vec::new(), &[])
 }
 
 /// I/O errors from the atomic writer carry no path; name the file here.
@@ -84,8 +174,9 @@ impl From<std::io::Error> for RenderError {
     }
 }
 
-/// A copy of `cloud` whose SH DC reproduces `colors` (linear RGB) and whose higher SH bands are
-/// zeroed (degree 0), so any splat viewer shows the relit frame.
+/// A copy of `cloud` whose SH DC reproduces `colors` (display-referred sRGB, what
+/// [`super::frame::Relit::colors`] holds: the captures' convention) and whose higher SH bands are
+/// zeroed (degree 0), so any splat viewer shows the relit frame as splatbake draws it.
 pub fn relit_cloud(cloud: &Cloud, colors: &[[f32; 3]]) -> Result<Cloud, RenderError> {
     if colors.len() != cloud.len() {
         return Err(RenderError::Relight(format!("{} colours for {} Gaussians", colors.len(), cloud.len())));

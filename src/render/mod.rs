@@ -5,10 +5,14 @@
 // `!(x > 0.0)` is deliberate: it rejects NaN as well; per-channel index loops read as the maths.
 #![allow(clippy::neg_cmp_op_on_partial_ord, clippy::nonminimal_bool, clippy::needless_range_loop)]
 
+pub mod aov;
 pub mod camera;
+pub mod cryptomatte;
+pub mod display;
 pub mod frame;
 pub mod images;
 pub mod normals;
+pub mod output;
 pub mod raster;
 pub mod relight;
 

@@ -19,8 +19,9 @@ pub const MIN_TRANSMITTANCE: f32 = 1e-4;
 /// Screen-space low-pass filter added to every 2D covariance (pixels²), the anti-aliasing term.
 pub const LOW_PASS: f32 = 0.3;
 
-/// Linear RGBA image; `alpha` is coverage (1 − final transmittance) and RGB already includes the
-/// background behind the uncovered part.
+/// RGBA image; `alpha` is coverage (1 − final transmittance) and RGB, in the colours' own space
+/// (display-referred for frames: SH colours as captured), already includes the background behind
+/// the uncovered part (premultiplied when the background is black).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Image {
     pub width: u32,
@@ -40,7 +41,7 @@ impl Image {
 /// What the rasteriser draws.
 #[derive(Debug, Clone, Default)]
 pub struct RenderOptions<'a> {
-    /// Linear RGB behind the splats.
+    /// RGB behind the splats, in the colours' space (black: a premultiplied image).
     pub background: [f32; 3],
     /// Per-Gaussian colours that replace SH evaluation (relit colours); must have `cloud.len()`
     /// entries, otherwise SH colours are used.
@@ -346,7 +347,7 @@ pub(crate) fn tile_pixels(bins: &Bins, camera: &Camera, t: usize) -> (u32, u32, 
 const BLOCK: u32 = 4;
 
 /// The `BLOCK`×`BLOCK` pixel blocks `(x0, y0, x1, y1)` of a tile rectangle.
-fn blocks(x0: u32, y0: u32, x1: u32, y1: u32) -> impl Iterator<Item = (u32, u32, u32, u32)> {
+pub(crate) fn blocks(x0: u32, y0: u32, x1: u32, y1: u32) -> impl Iterator<Item = (u32, u32, u32, u32)> {
     (y0..y1).step_by(BLOCK as usize).flat_map(move |by| {
         (x0..x1).step_by(BLOCK as usize).map(move |bx| (bx, by, (bx + BLOCK).min(x1), (by + BLOCK).min(y1)))
     })
@@ -354,7 +355,7 @@ fn blocks(x0: u32, y0: u32, x1: u32, y1: u32) -> impl Iterator<Item = (u32, u32,
 
 /// Whether splat `s` can reach a pixel centre of the block.
 #[inline]
-fn reaches(s: &Splat, x0: u32, y0: u32, x1: u32, y1: u32) -> bool {
+pub(crate) fn reaches(s: &Splat, x0: u32, y0: u32, x1: u32, y1: u32) -> bool {
     s.mean[0] + s.reach[0] >= x0 as f32 + 0.5
         && s.mean[0] - s.reach[0] <= x1 as f32 - 0.5
         && s.mean[1] + s.reach[1] >= y0 as f32 + 0.5

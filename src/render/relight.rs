@@ -1,4 +1,5 @@
-//! Blinn-Phong relighting exactly as paper eq. 12:
+//! Blinn-Phong relighting exactly as paper eq. 12, in scene-linear light (c0 is the Gaussian's
+//! display-referred SH colour seen from the camera, decoded from sRGB; the result is linear):
 //! L_i = c0 ⊙ I_a + Σ_m T_{i,m} (c0 ⊙ I_{L,m}) (D_m + S_m) / r_m²,
 //! D_m = max(n·l, 0), S_m = max(n·h, 0)^p, h = (l + v)/|l + v|.
 //! T_{i,m} comes from a transmittance map splatted from light m (an opacity shadow map: the
@@ -7,7 +8,7 @@
 
 use rayon::prelude::*;
 
-use crate::gaussians::{sh, Cloud};
+use crate::gaussians::{color, sh, Cloud};
 use crate::scene::Light;
 
 use super::camera::{cross, dot, norm, normalize, sub, Camera};
@@ -37,14 +38,32 @@ pub struct RelightOptions {
     pub shadows: ShadowOptions,
     /// Ignore every light's `shadows` flag and use T = 1 (for checks against eq. 12 alone).
     pub disable_shadows: bool,
+    /// The SH view direction of an orthographic camera (its axis); `None`: from `camera_pos`
+    /// to each Gaussian, as a perspective camera sees it.
+    pub view_axis: Option<[f32; 3]>,
 }
 
 /// Shininess used for material ids the table does not cover (the scene default).
 pub const DEFAULT_SHININESS: f32 = 32.0;
 
-/// Base colour c0 of each Gaussian: its SH DC colour, clamped at 0.
-pub fn base_colors(cloud: &Cloud) -> Vec<[f32; 3]> {
-    cloud.sh_dc.iter().map(|dc| dc.map(|d| (0.5 + sh::C0 * d).max(0.0))).collect()
+/// Base colour c0 of each Gaussian in linear light: its SH colour seen from `camera_pos` (or
+/// along `view_axis`) with every band it has, clamped at 0 as the rasteriser clamps it, then
+/// decoded from display-referred sRGB. Ambient light 1 alone therefore re-encodes to exactly
+/// what the unlit render shows.
+pub fn linear_base_colors(cloud: &Cloud, camera_pos: [f32; 3], view_axis: Option<[f32; 3]>) -> Vec<[f32; 3]> {
+    let per = cloud.sh_rest_per_channel() * 3;
+    let rest_ok = cloud.sh_rest.len() == cloud.len() * per;
+    let degree = if rest_ok { cloud.sh_degree.min(3) } else { 0 };
+    (0..cloud.len())
+        .into_par_iter()
+        .with_min_len(4096)
+        .map(|i| {
+            let p = cloud.positions[i];
+            let d = view_axis.or_else(|| normalize(sub(p, camera_pos))).unwrap_or([0.0, 0.0, 1.0]);
+            let rest = if rest_ok { &cloud.sh_rest[i * per..(i + 1) * per] } else { &[][..] };
+            sh::evaluate(degree, cloud.sh_dc[i], rest, d).map(|c| color::srgb_to_linear(c.max(0.0)))
+        })
+        .collect()
 }
 
 /// Per-Gaussian relit colour (eq. 12) with default shadow settings.
@@ -101,7 +120,7 @@ fn light_casts_shadows(light: &Light) -> bool {
     }
 }
 
-/// Eq. 12 for every Gaussian.
+/// Eq. 12 for every Gaussian, in linear light (encode with [`color::linear_to_srgb`] to draw).
 pub fn relight_with(
     cloud: &Cloud,
     normals: &[[f32; 3]],
@@ -129,7 +148,7 @@ pub fn relight_with(
                 .transpose()
         })
         .collect::<Result<_, _>>()?;
-    let base = base_colors(cloud);
+    let base = linear_base_colors(cloud, camera_pos, opts.view_axis);
     Ok((0..n)
         .into_par_iter()
         .with_min_len(1024)
@@ -360,4 +379,27 @@ pub fn light_visibility(cloud: &Cloud, light: &Light, opts: &ShadowOptions) -> R
 /// Unit vector perpendicular to `d` (used by tests and callers building light frames).
 pub fn perpendicular(d: [f32; 3]) -> [f32; 3] {
     normalize(cross(d, any_up(d))).unwrap_or([1.0, 0.0, 0.0])
+}
+
+/// Transmittance towards `light` at arbitrary world points (the shadow catcher's ground), read
+/// from the same maps as [`light_visibility`] with no self-shadowing bias; 1 outside every view.
+pub fn transmittance_at(
+    cloud: &Cloud,
+    light: &Light,
+    opts: &ShadowOptions,
+    points: &[[f32; 3]],
+) -> Result<Vec<f32>, RenderError> {
+    if !light_casts_shadows(light) {
+        return Ok(vec![1.0; points.len()]);
+    }
+    let layers = opts.layers.clamp(2, 256);
+    let maps: Vec<LayerMap> =
+        light_views(cloud, light, opts)?.into_iter().filter_map(|cam| LayerMap::build(cloud, cam, layers)).collect();
+    Ok(points.par_iter().with_min_len(4096).map(|p| maps.iter().find_map(|m| m.lookup(*p, 0.0)).unwrap_or(1.0)).collect())
+}
+
+/// Unshadowed irradiance weight of `light` on a +Z-facing plane at `p`: max(n·l, 0) × the
+/// light's mean colour·intensity × falloff (eq. 12's diffuse term without c0).
+pub fn irradiance_on_ground(light: &Light, p: [f32; 3]) -> f32 {
+    light_at(light, p).map_or(0.0, |(l, il, falloff)| l[2].max(0.0) * falloff * (il[0] + il[1] + il[2]) / 3.0)
 }

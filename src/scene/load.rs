@@ -292,6 +292,17 @@ fn validate(scene: &Scene, text: &str, path: &Path) -> Result<(), SceneError> {
             }
         }
     }
+    for (key, value) in [("max_anisotropy", scene.render.max_anisotropy), ("max_stretch", scene.render.max_stretch)] {
+        if let Some(v) = value {
+            if !(v >= 1.0) {
+                return fail(
+                    &[Seg::Key("render"), Seg::Key(key)],
+                    format!("render.{key}"),
+                    format!("must be at least 1 (`inf` turns it off), got {v}"),
+                );
+            }
+        }
+    }
     if let Some(cam) = &scene.camera {
         if cam.width == 0 || cam.height == 0 || cam.width > 16384 || cam.height > 16384 {
             return fail(
@@ -299,6 +310,19 @@ fn validate(scene: &Scene, text: &str, path: &Path) -> Result<(), SceneError> {
                 "camera.width".into(),
                 format!("image size {}x{} must be within 1..=16384", cam.width, cam.height),
             );
+        }
+        if let Some(path) = &cam.path {
+            let k = &path.keyframes;
+            let bad = k.is_empty()
+                || k.iter().flatten().any(|v| !v.is_finite())
+                || k.windows(2).any(|w| !(w[1][0] > w[0][0]));
+            if bad {
+                return fail(
+                    &[Seg::Key("camera"), Seg::Key("path")],
+                    "camera.path.keyframes".into(),
+                    "needs at least one [t, px, py, pz, tx, ty, tz] row, finite, times increasing".into(),
+                );
+            }
         }
     }
     Ok(())

@@ -52,6 +52,24 @@ pub struct Scene {
     pub camera: Option<Camera>,
     #[serde(default)]
     pub output: Output,
+    #[serde(default)]
+    pub render: RenderSettings,
+}
+
+/// Display-side render settings; none of them changes the simulated state.
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct RenderSettings {
+    /// Render the splats' shadows onto the `ground` collider's plane as the EXR's `shadow`
+    /// channel (needs a ground collider and a light).
+    #[serde(default)]
+    pub shadow_catcher: bool,
+    /// Display-side cap on a Gaussian's largest axis over its middle one (default 8; `inf`
+    /// turns it off). The simulation and the splat caches keep the true shape.
+    pub max_anisotropy: Option<f32>,
+    /// Display-side cap on a Gaussian's largest axis over its largest rest axis, the stretch of
+    /// F shown (default 3; `inf` turns it off).
+    pub max_stretch: Option<f32>,
 }
 
 #[derive(Debug, Clone, Copy, Default, Serialize, Deserialize, PartialEq, Eq)]
@@ -299,6 +317,10 @@ pub struct Object {
     pub texture: Option<Texture>,
     #[serde(default)]
     pub segments: Vec<SegmentRule>,
+    /// How a splat `source` stores colour: `srgb_display` (the 3DGS convention, the default) or
+    /// `linear`; converted once on load. Meshes follow glTF's rules and shapes' `color` is
+    /// linear, so neither takes it.
+    pub color_space: Option<crate::gaussians::color::ColorSpace>,
 }
 
 #[derive(Debug, Clone, Copy, Default, Serialize, Deserialize, PartialEq, Eq)]
@@ -438,6 +460,37 @@ pub struct Camera {
     pub width: u32,
     #[serde(default = "default_height")]
     pub height: u32,
+    /// Keyframes `[[t, px, py, pz, tx, ty, tz], ...]` (seconds, increasing): position and
+    /// look-at interpolated linearly, held before the first and after the last; they replace
+    /// `position` and `look_at` for every frame.
+    pub path: Option<CameraPath>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct CameraPath {
+    pub keyframes: Vec<[f32; 7]>,
+}
+
+impl CameraPath {
+    /// Position and look-at at time `t`; `None` without keyframes.
+    pub fn at(&self, t: f32) -> Option<([f32; 3], [f32; 3])> {
+        let k = &self.keyframes;
+        let pose = |r: &[f32; 7]| ([r[1], r[2], r[3]], [r[4], r[5], r[6]]);
+        let first = k.first()?;
+        if t <= first[0] || k.len() == 1 {
+            return Some(pose(first));
+        }
+        for w in k.windows(2) {
+            let (a, b) = (&w[0], &w[1]);
+            if t <= b[0] {
+                let s = if b[0] > a[0] { (t - a[0]) / (b[0] - a[0]) } else { 1.0 };
+                let lerp = |i: usize| a[i] + s * (b[i] - a[i]);
+                return Some(([lerp(1), lerp(2), lerp(3)], [lerp(4), lerp(5), lerp(6)]));
+            }
+        }
+        k.last().map(pose)
+    }
 }
 
 fn default_up() -> [f32; 3] {

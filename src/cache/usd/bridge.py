@@ -74,6 +74,43 @@ def extent(positions, scales):
     return Vt.Vec3fArray([Gf.Vec3f(*map(float, lo)), Gf.Vec3f(*map(float, hi))])
 
 
+def write_camera(stage, cameras):
+    """/World/Camera: a UsdGeomCamera with a time-sampled transform and focal length from
+    splatbake's per-frame camera records (OpenCV axes; USD cameras look down -Z with +Y up)."""
+    if not cameras:
+        return
+    cam = UsdGeom.Camera.Define(stage, "/World/Camera")
+    op = cam.AddTransformOp()
+    # Apertures in tenths of a scene unit as USD expects (mm by convention); 24 mm tall.
+    vertical = 24.0
+    for c in cameras:
+        t = Usd.TimeCode(c["frame"])
+        m = c["camera_to_world"]
+        # USD matrices are row-vector (translation in the last row); flip y and z of the
+        # OpenCV camera axes to USD's (x right, y up, z backwards).
+        flip = [1.0, -1.0, -1.0]
+        rows = [[m[r][k] * flip[k] for r in range(3)] + [0.0] for k in range(3)]
+        rows.append([m[0][3], m[1][3], m[2][3], 1.0])
+        op.Set(Gf.Matrix4d(rows), t)
+        intr = c["intrinsics"]
+        w, h = c["width"], c["height"]
+        if intr["projection"] == "perspective":
+            cam.CreateProjectionAttr().Set(UsdGeom.Tokens.perspective)
+            cam.CreateFocalLengthAttr().Set(float(intr["fy"]) * vertical / h, t)
+            cam.CreateHorizontalApertureAttr().Set(vertical * w / h * float(intr["fy"]) / float(intr["fx"]))
+        else:
+            cam.CreateProjectionAttr().Set(UsdGeom.Tokens.orthographic)
+            # Orthographic apertures are the view size in tenths of a scene unit.
+            cam.CreateHorizontalApertureAttr().Set(10.0 * w / float(intr["pixels_per_metre"]), t)
+            vertical_o = 10.0 * h / float(intr["pixels_per_metre"])
+            cam.CreateVerticalApertureAttr().Set(vertical_o, t)
+        if intr["projection"] == "perspective":
+            cam.CreateVerticalApertureAttr().Set(vertical)
+        near = c.get("near") or 0.01
+        cam.CreateClippingRangeAttr().Set(Gf.Vec2f(max(near, 1e-4), 1.0e6))
+    cam.GetPrim().SetCustomDataByKey("splatbake:axes", "usd camera: -Z forward, +Y up")
+
+
 def main():
     staging = sys.argv[1]
     with open(os.path.join(staging, "manifest.json")) as f:
@@ -160,6 +197,7 @@ def main():
             points.CreateWidthsAttr().Set(floats(widths), t)
             points.CreateVelocitiesAttr().Set(vec3f(vel[a:b]), t)
             points.CreateExtentAttr().Set(extent(p, s), t)
+    write_camera(stage, m.get("cameras") or [])
     stage.GetRootLayer().Save()
     del stage
     os.replace(tmp, target)

@@ -64,6 +64,8 @@ pub fn check_python(python: &Path) -> Result<(), UsdError> {
 pub struct UsdStaging {
     dir: tempfile::TempDir,
     frames: Vec<u32>,
+    /// Per-frame camera records (`render::Camera::export`), written as a UsdGeomCamera.
+    cameras: Vec<serde_json::Value>,
 }
 
 fn write_raw<T: bytemuck::Pod>(dir: &Path, name: &str, values: &[T]) -> Result<(), UsdError> {
@@ -78,7 +80,7 @@ impl UsdStaging {
             .prefix(".usd-staging.")
             .tempdir_in(out_dir)
             .map_err(|source| UsdError::Io { path: out_dir.to_path_buf(), source })?;
-        Ok(Self { dir, frames: Vec::new() })
+        Ok(Self { dir, frames: Vec::new(), cameras: Vec::new() })
     }
 
     pub fn add_frame(&mut self, frame: u32, deformed: &Cloud, velocities: &[[f32; 3]]) -> Result<(), UsdError> {
@@ -100,6 +102,11 @@ impl UsdStaging {
         Ok(())
     }
 
+    /// Adds the scene camera of one frame (a `render::Camera::export` record).
+    pub fn add_camera(&mut self, record: serde_json::Value) {
+        self.cameras.push(record);
+    }
+
     /// Runs the bridge: writes `output` (`.usdc`) atomically.
     pub fn finish(
         self,
@@ -118,6 +125,7 @@ impl UsdStaging {
             "count": count,
             "sh_degree": sh_degree,
             "frames": self.frames.iter().map(|f| serde_json::json!({"frame": f})).collect::<Vec<_>>(),
+            "cameras": self.cameras,
             "objects": objects.iter().map(|o| serde_json::json!({"name": o.name, "start": o.range.start, "end": o.range.end})).collect::<Vec<_>>(),
         });
         let manifest_path = d.join("manifest.json");

@@ -6,7 +6,6 @@ use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 
 use super::{cross, norm, sub, triangle_area, Mesh};
-use crate::gaussians::sh::C0;
 use crate::gaussians::Cloud;
 use crate::prepare::AssetError;
 
@@ -86,7 +85,9 @@ pub fn sample_surface(mesh: &Mesh, opts: &SurfaceOptions) -> Result<(Cloud, Surf
             cloud.scales.push([h * opts.tangent_scale, h * opts.tangent_scale, (h * opts.normal_scale).max(1e-7)]);
             cloud.rotations.push(rotation);
             cloud.opacities.push(color[3].clamp(0.0, 1.0));
-            cloud.sh_dc.push(std::array::from_fn(|k| (color[k] - 0.5) / C0));
+            // Base colours are linear (glTF: sRGB textures decoded, factors and COLOR_0 linear);
+            // SH holds the captures' display-referred convention.
+            cloud.sh_dc.push(crate::gaussians::color::dc_from_linear([color[0], color[1], color[2]]));
             cloud.material_ids.push(0);
             cloud.interior.push(false);
             normals.push(n);
@@ -138,8 +139,9 @@ mod tests {
         assert!((q / n - 0.25).abs() < 0.02, "quadrant fraction {}", q / n);
         for (i, p) in cloud.positions.iter().enumerate() {
             assert!(p[2].abs() < 1e-6);
-            let c = 0.5 + C0 * cloud.sh_dc[i][0];
-            assert!((c - 0.8).abs() < 1e-5);
+            // Linear base colour 0.8, stored sRGB-encoded as captures store it.
+            let c = crate::gaussians::color::linear_from_dc(cloud.sh_dc[i])[0];
+            assert!((c - 0.8).abs() < 1e-5, "{c}");
             // The thin axis (local z) maps to the world normal.
             let [w, x, y, z] = cloud.rotations[i];
             let nz = 1.0 - 2.0 * (x * x + y * y);

@@ -11,7 +11,6 @@ use std::path::Path;
 use std::process::Command;
 
 use super::{Inpainter, Slice};
-use crate::prepare::mesh::texture_srgb::{linear_to_srgb8, srgb8_to_linear};
 use crate::prepare::AssetError;
 
 pub struct External {
@@ -41,7 +40,8 @@ impl Inpainter for External {
             let image = dir.path().join(format!("{n:04}_image.png"));
             let mask = dir.path().join(format!("{n:04}_mask.png"));
             let output = dir.path().join(format!("{n:04}_out.png"));
-            let rgb: Vec<u8> = s.rgb.iter().flat_map(|c| c.map(linear_to_srgb8)).collect();
+            // Slices hold display-referred SH colours already: quantise, do not encode again.
+            let rgb: Vec<u8> = s.rgb.iter().flat_map(|c| c.map(|v| (v.clamp(0.0, 1.0) * 255.0 + 0.5) as u8)).collect();
             image::save_buffer(&image, &rgb, s.width, s.height, image::ExtendedColorType::Rgb8)
                 .map_err(|e| self.error(format!("writing {}: {e}", image.display())))?;
             let m: Vec<u8> = s.mask.iter().map(|&b| if b { 255 } else { 0 }).collect();
@@ -86,6 +86,6 @@ impl External {
                 s.height
             )));
         }
-        Ok(img.pixels().map(|p| p.0.map(srgb8_to_linear)).collect())
+        Ok(img.pixels().map(|p| p.0.map(|v| v as f32 / 255.0)).collect())
     }
 }
