@@ -233,6 +233,7 @@ fn bake_writes_compositing_passes_that_clients_read() {
     let out = bake(dir.path());
     let printed = common::run_python(&py, CHECK, &[out.to_str().unwrap()]);
     assert!(printed.contains("OK"), "{printed}");
+    eprintln!("{printed}");
     // Blender's compositor: an Image node on the EXR exposes its passes.
     let script = r#"
 import sys, bpy
@@ -248,7 +249,8 @@ print("PASSES", sorted(o.name for o in node.outputs if o.enabled))
     let exr = out.join("images/frame_0000.exr");
     let printed = common::run_python(&py, script, &["--", exr.to_str().unwrap()]);
     assert!(printed.contains("TYPE MULTILAYER"), "{printed}");
-    for pass in ["Z", "N", "motion", "CryptoObject00", "CryptoMaterial00", "shadow"] {
+    // Blender names the `Z` channel its Depth pass.
+    for pass in ["Combined", "Alpha", "Depth", "N", "motion", "CryptoObject00", "CryptoMaterial00", "shadow"] {
         assert!(printed.contains(&format!("'{pass}'")), "Blender does not show the {pass} pass: {printed}");
     }
 }

@@ -64,7 +64,8 @@ mod tests {
     fn rest_shapes_are_untouched_and_needles_are_capped() {
         let limits = DisplayLimits::default();
         let rest = [0.01, 0.01, 0.002];
-        assert_eq!(limits.cap(rest, rest), 0.01);
+        let at_rest = Cloud { scales: vec![rest], ..Cloud::default() };
+        assert_eq!(limits.apply(at_rest.clone(), &at_rest).scales, at_rest.scales);
         // A needle: stretched 10× along one axis, squeezed across.
         let needle = [0.1, 0.004, 0.002];
         assert!((limits.cap(needle, rest) - 0.03).abs() < 1e-7);
