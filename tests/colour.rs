@@ -247,20 +247,14 @@ fn mean_abs_255(a: &[[f64; 3]], b: &[[f64; 3]]) -> (f64, usize) {
 }
 
 /// Checks splatbake's unlit PNG of `render_input` against the reference of `reference_ply`.
-fn check_unlit(
-    name: &str,
-    render_input: &Path,
-    reference_ply: &Path,
-    eye: [f64; 3],
-    target: [f64; 3],
-    up: [f64; 3],
-) {
+fn check_unlit(name: &str, render_input: &Path, reference_ply: &Path, eye: [f64; 3], target: [f64; 3], up: [f64; 3]) {
     let (w, h, fov) = (128, 96, 40.0);
     let cam = RefCamera::new(eye, target, up, fov, w, h);
     let reference = reference_render(&parse_ply(reference_ply), &cam);
     let covered = reference.iter().filter(|c| c.iter().any(|&v| v > 0.05)).count();
     assert!(covered > w * h / 10, "{name}: the camera must see the capture ({covered} pixels)");
-    let reference: Vec<[f64; 3]> = reference.iter().map(|c| c.map(|v| (v.clamp(0.0, 1.0) * 255.0).round() / 255.0)).collect();
+    let reference: Vec<[f64; 3]> =
+        reference.iter().map(|c| c.map(|v| (v.clamp(0.0, 1.0) * 255.0).round() / 255.0)).collect();
     let v = |a: [f64; 3]| a.map(|x| x.to_string()).join(",");
     let camera = format!("{}:{}:{fov}:{}", v(eye), v(target), v(up));
     let dir = tempfile::tempdir().unwrap();

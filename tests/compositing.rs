@@ -268,7 +268,8 @@ fn bad_render_settings_are_refused_naming_the_key() {
         let scene = dir.path().join("bad.toml");
         std::fs::write(&scene, SCENE.replace(from, to)).unwrap();
         let out = dir.path().join("bad_out");
-        let o = common::splatbake().args(["--progress", "none", "bake"]).arg(&scene).arg("-o").arg(&out).output().unwrap();
+        let o =
+            common::splatbake().args(["--progress", "none", "bake"]).arg(&scene).arg("-o").arg(&out).output().unwrap();
         let err = String::from_utf8_lossy(&o.stderr);
         assert_eq!(o.status.code(), Some(1), "{key}: {err}");
         assert!(err.contains(key), "{key}: {err}");

@@ -138,14 +138,8 @@ pub fn render_passes(cloud: &Cloud, camera: &Camera, inputs: &AovInputs) -> Resu
     let splats = project_all(cloud, camera, colors);
     let bins = bin(&splats, camera);
     let n_tiles = (bins.tiles_x * bins.tiles_y) as usize;
-    let blank = Pixel {
-        rgba: [0.0; 4],
-        z: 0.0,
-        n: [0.0; 3],
-        motion: [0.0; 2],
-        objects: Ids::EMPTY,
-        materials: Ids::EMPTY,
-    };
+    let blank =
+        Pixel { rgba: [0.0; 4], z: 0.0, n: [0.0; 3], motion: [0.0; 2], objects: Ids::EMPTY, materials: Ids::EMPTY };
     let tiles: Vec<Vec<Pixel>> = (0..n_tiles)
         .into_par_iter()
         .map(|t| {

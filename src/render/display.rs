@@ -8,9 +8,9 @@ use crate::scene::RenderSettings;
 
 /// Default `[render] max_stretch`: the largest axis may grow to this many times the Gaussian's
 /// largest rest axis.
-pub const DEFAULT_MAX_STRETCH: f32 = 3.0;
+pub const DEFAULT_MAX_STRETCH: f32 = 2.0;
 /// Default `[render] max_anisotropy`: the largest axis may be this many times the middle one.
-pub const DEFAULT_MAX_ANISOTROPY: f32 = 8.0;
+pub const DEFAULT_MAX_ANISOTROPY: f32 = 4.0;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DisplayLimits {
@@ -68,11 +68,11 @@ mod tests {
         assert_eq!(limits.apply(at_rest.clone(), &at_rest).scales, at_rest.scales);
         // A needle: stretched 10× along one axis, squeezed across.
         let needle = [0.1, 0.004, 0.002];
-        assert!((limits.cap(needle, rest) - 0.03).abs() < 1e-7);
+        assert!((limits.cap(needle, rest) - 0.016).abs() < 1e-7);
         let cloud = Cloud { scales: vec![needle], ..Cloud::default() };
         let rest_cloud = Cloud { scales: vec![rest], ..Cloud::default() };
         let shown = limits.apply(cloud, &rest_cloud);
-        assert!((shown.scales[0][0] - 0.03).abs() < 1e-7, "{:?}", shown.scales[0]);
+        assert!((shown.scales[0][0] - 0.016).abs() < 1e-7, "{:?}", shown.scales[0]);
         assert_eq!(&shown.scales[0][1..], &[0.004, 0.002]);
         // `inf` turns both limits off.
         let off = DisplayLimits { max_stretch: f32::INFINITY, max_anisotropy: f32::INFINITY };

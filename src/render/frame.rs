@@ -99,11 +99,7 @@ pub struct RenderedFrame {
 
 /// Renders one frame, relit when `lighting` is given (normals recomputed from this frame's
 /// centres, because fracture exposes new surfaces).
-pub fn render_frame(
-    cloud: &Cloud,
-    camera: &Camera,
-    lighting: Option<&Lighting>,
-) -> Result<RenderedFrame, RenderError> {
+pub fn render_frame(cloud: &Cloud, camera: &Camera, lighting: Option<&Lighting>) -> Result<RenderedFrame, RenderError> {
     let Some(lighting) = lighting else {
         let image = rasterize(cloud, camera, &RenderOptions::default());
         return Ok(RenderedFrame { image, colors: None, warning: None });

@@ -137,6 +137,11 @@ impl FrameImages {
         if png {
             images::write_png(&images::frame_path(dir, frame, "png"), &passes.image)?;
         }
-        images::write_exr_with(&images::frame_path(dir, frame, "exr"), &passes.image, &passes.channels, &passes.attributes)
+        images::write_exr_with(
+            &images::frame_path(dir, frame, "exr"),
+            &passes.image,
+            &passes.channels,
+            &passes.attributes,
+        )
     }
 }

@@ -395,7 +395,11 @@ pub fn transmittance_at(
     let layers = opts.layers.clamp(2, 256);
     let maps: Vec<LayerMap> =
         light_views(cloud, light, opts)?.into_iter().filter_map(|cam| LayerMap::build(cloud, cam, layers)).collect();
-    Ok(points.par_iter().with_min_len(4096).map(|p| maps.iter().find_map(|m| m.lookup(*p, 0.0)).unwrap_or(1.0)).collect())
+    Ok(points
+        .par_iter()
+        .with_min_len(4096)
+        .map(|p| maps.iter().find_map(|m| m.lookup(*p, 0.0)).unwrap_or(1.0))
+        .collect())
 }
 
 /// Unshadowed irradiance weight of `light` on a +Z-facing plane at `p`: max(n·l, 0) × the

@@ -64,11 +64,11 @@ pub struct RenderSettings {
     /// channel (needs a ground collider and a light).
     #[serde(default)]
     pub shadow_catcher: bool,
-    /// Display-side cap on a Gaussian's largest axis over its middle one (default 8; `inf`
+    /// Display-side cap on a Gaussian's largest axis over its middle one (default 4; `inf`
     /// turns it off). The simulation and the splat caches keep the true shape.
     pub max_anisotropy: Option<f32>,
     /// Display-side cap on a Gaussian's largest axis over its largest rest axis, the stretch of
-    /// F shown (default 3; `inf` turns it off).
+    /// F shown (default 2; `inf` turns it off).
     pub max_stretch: Option<f32>,
 }
 
