@@ -1,7 +1,10 @@
 //! Render and normal-estimation benchmark: `cargo run --release --example bench_render --
 //! --splats 1000000 --width 1920 --height 1080 [--json]` (or `scripts/bench_render.sh`).
 //! A synthetic capture-like cloud: several filled spheres with small anisotropic Gaussians and
-//! degree-3 SH, seen by a perspective camera, plus one directional light with shadows.
+//! degree-3 SH, seen by a perspective camera, plus one directional light with shadows; or, with
+//! `--capture PATH`, a real capture tiled on a grid until it has `--splats` Gaussians. Also
+//! times the compositing passes (Z, normals, motion, Cryptomatte, shadow catcher) and the
+//! multichannel EXR against the beauty alone (A B A).
 
 use std::time::Instant;
 
@@ -11,7 +14,9 @@ use rand_pcg::Pcg64;
 use splatbake::gaussians::Cloud;
 use splatbake::render::normals::{estimate_normals_with, NormalOptions};
 use splatbake::render::relight::{relight_with, RelightOptions};
-use splatbake::render::{rasterize, Camera, RenderOptions};
+use splatbake::render::aov::{render_passes, shadow_catcher, AovInputs, IdLayer};
+use splatbake::render::relight::ShadowOptions;
+use splatbake::render::{images, rasterize, Camera, RenderOptions};
 use splatbake::scene::Light;
 
 fn arg(args: &[String], name: &str, default: u64) -> u64 {
@@ -46,14 +51,56 @@ fn cloud(n: usize) -> Cloud {
     c
 }
 
+/// A real capture tiled on a square grid (copies `spacing` apart in x and y) up to `n` Gaussians.
+fn tiled(path: &str, n: usize) -> anyhow::Result<(Cloud, Vec<u32>)> {
+    let one = splatbake::formats::read_cloud(std::path::Path::new(path))?;
+    let (lo, hi) = one.bounds().ok_or_else(|| anyhow::anyhow!("{path}: empty"))?;
+    let spacing = 1.1 * (hi[0] - lo[0]).max(hi[1] - lo[1]);
+    let copies = n.div_ceil(one.len());
+    let side = (copies as f32).sqrt().ceil() as usize;
+    let mut c = Cloud::with_capacity(n, one.sh_degree);
+    let mut objects = Vec::with_capacity(n);
+    'outer: for k in 0..copies {
+        let offset = [(k % side) as f32 * spacing - 0.5 * side as f32 * spacing, (k / side) as f32 * spacing, 0.0];
+        for i in 0..one.len() {
+            if c.len() == n {
+                break 'outer;
+            }
+            c.push_from(&one, i);
+            let p = c.positions.last_mut().unwrap();
+            for a in 0..3 {
+                p[a] += offset[a] - lo[a];
+            }
+            objects.push(k as u32);
+        }
+    }
+    Ok((c, objects))
+}
+
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().collect();
     let n = arg(&args, "--splats", 1_000_000) as usize;
     let (w, h) = (arg(&args, "--width", 1920) as u32, arg(&args, "--height", 1080) as u32);
     let repeats = arg(&args, "--repeats", 3).max(1);
     let json = args.iter().any(|a| a == "--json");
-    let cloud = cloud(n);
-    let cam = Camera::perspective([0.0, -3.2, 1.4], [0.0, 0.0, 0.4], [0.0, 0.0, 1.0], 40.0, w, h)?;
+    let capture = args.iter().position(|a| a == "--capture").and_then(|i| args.get(i + 1)).cloned();
+    let (cloud, objects) = match &capture {
+        Some(path) => tiled(path, n)?,
+        None => {
+            let c = cloud(n);
+            let ids = (0..c.len() as u32).map(|i| i % 4).collect();
+            (c, ids)
+        }
+    };
+    let cam = match &capture {
+        Some(_) => {
+            let (lo, hi) = cloud.bounds().ok_or_else(|| anyhow::anyhow!("empty"))?;
+            let c = [0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), lo[2]];
+            let r = (hi[0] - lo[0]).max(hi[1] - lo[1]);
+            Camera::perspective([c[0], c[1] - 1.1 * r, c[2] + 0.9 * r], c, [0.0, 0.0, 1.0], 40.0, w, h)?
+        }
+        None => Camera::perspective([0.0, -3.2, 1.4], [0.0, 0.0, 0.4], [0.0, 0.0, 1.0], 40.0, w, h)?,
+    };
     let time = |f: &mut dyn FnMut()| {
         let mut best = f64::INFINITY;
         for _ in 0..repeats {
@@ -73,19 +120,56 @@ fn main() -> anyhow::Result<()> {
         colors = relight_with(&cloud, &normals, &lights, [0.1; 3], cam.position, &[32.0], &RelightOptions::default())
             .unwrap_or_default()
     });
+    // Compositing passes (A B A: beauty alone, beauty + every pass, beauty alone).
+    let names: Vec<String> = (0..=objects.iter().copied().max().unwrap_or(0)).map(|k| format!("object{k}")).collect();
+    let material_names = vec!["capture".to_string()];
+    let displacement = vec![[0.01f32, 0.0, 0.0]; cloud.len()];
+    let inputs = AovInputs {
+        colors: None,
+        normals: Some(&normals),
+        displacement: Some(&displacement),
+        next_camera: None,
+        objects: Some(IdLayer { type_name: "CryptoObject", ids: &objects, names: &names }),
+        materials: Some(IdLayer { type_name: "CryptoMaterial", ids: &cloud.material_ids, names: &material_names }),
+    };
+    let beauty_a = time(&mut || image = Some(rasterize(&cloud, &cam, &RenderOptions::default())));
+    let mut passes = None;
+    let passes_s = time(&mut || passes = render_passes(&cloud, &cam, &inputs).ok());
+    let beauty_b = time(&mut || image = Some(rasterize(&cloud, &cam, &RenderOptions::default())));
+    let ground = cloud.bounds().map_or(0.0, |(lo, _)| lo[2]);
+    let shadow_s = time(&mut || {
+        let _ = shadow_catcher(&cloud, &cam, &lights, ground, &ShadowOptions::default());
+    });
+    let dir = tempfile::tempdir()?;
+    let rgba_exr_s = time(&mut || {
+        if let Some(i) = &image {
+            let _ = images::write_exr(&dir.path().join("rgba.exr"), i);
+        }
+    });
+    let passes_exr_s = time(&mut || {
+        if let Some(p) = &passes {
+            let _ = images::write_exr_with(&dir.path().join("passes.exr"), &p.image, &p.channels, &p.attributes);
+        }
+    });
     let covered = image.map_or(0, |i| i.pixels.iter().filter(|p| p[3] > 0.5).count());
     let threads = rayon::current_num_threads();
     if json {
         println!(
             "{}",
             serde_json::json!({"splats": n, "width": w, "height": h, "threads": threads, "render_s": render_s,
-                "normals_s": normals_s, "relight_with_shadows_s": relight_s, "covered_pixels": covered})
+                "normals_s": normals_s, "relight_with_shadows_s": relight_s, "covered_pixels": covered,
+                "beauty_a_s": beauty_a, "beauty_and_passes_s": passes_s, "beauty_b_s": beauty_b,
+                "shadow_catcher_s": shadow_s, "exr_rgba_s": rgba_exr_s, "exr_passes_s": passes_exr_s,
+                "capture": capture})
         );
     } else {
         println!("{n} splats, {w}x{h}, {threads} threads (best of {repeats}):");
         println!("  rasterise            {render_s:.3} s  ({covered} covered pixels)");
         println!("  PCA normals (k=16)   {normals_s:.3} s");
         println!("  relight + shadow map {relight_s:.3} s  (1 directional light, 512² × 32 layers)");
+        println!("  beauty / +passes / beauty  {beauty_a:.3} / {passes_s:.3} / {beauty_b:.3} s  (Z, N, motion, 2 Cryptomattes)");
+        println!("  shadow catcher       {shadow_s:.3} s");
+        println!("  EXR RGBA / all passes {rgba_exr_s:.3} / {passes_exr_s:.3} s");
     }
     Ok(())
 }
