@@ -12,10 +12,10 @@ use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 
 use splatbake::gaussians::Cloud;
-use splatbake::render::normals::{estimate_normals_with, NormalOptions};
-use splatbake::render::relight::{relight_with, RelightOptions};
 use splatbake::render::aov::{render_passes, shadow_catcher, AovInputs, IdLayer};
+use splatbake::render::normals::{estimate_normals_with, NormalOptions};
 use splatbake::render::relight::ShadowOptions;
+use splatbake::render::relight::{relight_with, RelightOptions};
 use splatbake::render::{images, rasterize, Camera, RenderOptions};
 use splatbake::scene::Light;
 
