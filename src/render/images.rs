@@ -143,8 +143,44 @@ pub fn write_exr_with(
     let layer = Layer::new((w, h), layer_attributes, encoding, AnyChannels::sort(SmallVec::from_vec(list)));
     let mut exr_image = ExrImage::from_layer(layer);
     exr_image.attributes.chromaticities = Some(rec709_chromaticities());
-    write_atomically(path, |w| encode(path, w, |w| exr_image.write().to_buffered(w).map_err(|e| e.to_string())))
-        .map_err(|e| with_path(e, path))
+    let mut bytes = std::io::Cursor::new(Vec::new());
+    encode(path, &mut bytes, |w| exr_image.write().to_buffered(w).map_err(|e| e.to_string()))?;
+    let mut bytes = bytes.into_inner();
+    sort_header_attributes(&mut bytes)
+        .map_err(|message| RenderError::Encode { path: path.to_path_buf(), message: message.into() })?;
+    crate::util::atomic::write_bytes_atomically(path, &bytes)
+        .map_err(|source| RenderError::Io { path: path.to_path_buf(), source })
+}
+
+/// Sorts the attributes of a single-part EXR header by name, in place. The exr crate keeps
+/// custom attributes (the Cryptomatte metadata) in a `HashMap` and writes them in its random
+/// iteration order, so the same frame would give different bytes from run to run, and
+/// `bake --resume` promises bit-identical files. The header's length is unchanged, so the
+/// chunk offsets after it stay valid.
+fn sort_header_attributes(bytes: &mut [u8]) -> Result<(), &'static str> {
+    let bad = "malformed EXR header";
+    let mut at = 8; // magic number and version
+    let mut records: Vec<(Vec<u8>, std::ops::Range<usize>)> = Vec::new();
+    loop {
+        let name_end = at + bytes.get(at..).ok_or(bad)?.iter().position(|&b| b == 0).ok_or(bad)?;
+        if name_end == at {
+            break; // the header's terminating null byte
+        }
+        let type_end = name_end + 1 + bytes.get(name_end + 1..).ok_or(bad)?.iter().position(|&b| b == 0).ok_or(bad)?;
+        let size = bytes.get(type_end + 1..type_end + 5).ok_or(bad)?;
+        let size = i32::from_le_bytes([size[0], size[1], size[2], size[3]]);
+        let end = type_end + 5 + usize::try_from(size).map_err(|_| bad)?;
+        if end > bytes.len() {
+            return Err(bad);
+        }
+        records.push((bytes[at..name_end].to_vec(), at..end));
+        at = end;
+    }
+    let start = records.first().map_or(8, |r| r.1.start);
+    records.sort_by(|a, b| a.0.cmp(&b.0));
+    let sorted: Vec<u8> = records.iter().flat_map(|(_, r)| bytes[r.clone()].to_vec()).collect();
+    bytes[start..start + sorted.len()].copy_from_slice(&sorted);
+    Ok(())
 }
 
 /// [`write_exr_with`] with `R,G,B,A` only.
@@ -186,4 +222,26 @@ pub fn relit_cloud(cloud: &Cloud, colors: &[[f32; 3]]) -> Result<Cloud, RenderEr
     out.sh_rest.clear();
     out.sh_dc = colors.iter().map(|c| c.map(|x| (x - 0.5) / sh::C0)).collect();
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn exr_bytes_do_not_depend_on_attribute_order() {
+        let image = Image { width: 3, height: 2, pixels: vec![[0.2, 0.1, 0.0, 0.5]; 6] };
+        let attributes: Vec<(String, String)> = (0..12).map(|k| (format!("key/{k}"), format!("value {k}"))).collect();
+        let dir = tempfile::tempdir().unwrap();
+        let mut files = Vec::new();
+        for (n, order) in [attributes.clone(), attributes.iter().rev().cloned().collect()].iter().enumerate() {
+            let path = dir.path().join(format!("{n}.exr"));
+            write_exr_with(&path, &image, &vec![("Z".into(), vec![1.0; 6])], order).unwrap();
+            files.push(std::fs::read(&path).unwrap());
+        }
+        assert_eq!(files[0], files[1]);
+        // Still a valid EXR with every attribute.
+        let read = exr::prelude::read_all_flat_layers_from_file(dir.path().join("0.exr")).unwrap();
+        assert_eq!(read.layer_data[0].attributes.other.len(), 12);
+    }
 }
