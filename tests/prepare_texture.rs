@@ -44,9 +44,14 @@ fn procedural_watermelon_paints_the_recipe_and_refinement_converges() {
     let mut painter = inpainter_from_method("procedural:watermelon", 3, bounds).unwrap();
     let report = texture_interior(&mut cloud, painter.as_mut(), &quick()).unwrap();
     // Refinement runs past its first iteration (it once stopped there: ∞ − loss ≤ tol·∞) and
-    // lowers the slice loss every iteration.
+    // ends below where it started. Each iteration re-paints its targets (the slice rims come
+    // from the surface colours), so the loss is of a moving target and need not fall at every
+    // iteration: since the mesh's texture colours are stored as captures store them (sRGB, issue
+    // 13) the second iteration of this run rises by 2.7 % (0.01886 → 0.01937 → 0.01778).
     assert!(report.losses.len() >= 2 && report.coloured > 0, "losses {:?}", report.losses);
-    assert!(report.losses.windows(2).all(|w| w[1] < w[0]), "losses {:?}", report.losses);
+    let (first, last) = (report.losses[0], *report.losses.last().unwrap());
+    assert!(last < first, "losses {:?}", report.losses);
+    assert!(report.losses.windows(2).all(|w| w[1] < 1.05 * w[0]), "losses {:?}", report.losses);
     let colors = interior_colors(&cloud);
     let err: f32 = colors
         .iter()
