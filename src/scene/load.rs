@@ -292,6 +292,16 @@ fn validate(scene: &Scene, text: &str, path: &Path) -> Result<(), SceneError> {
             }
         }
     }
+    if scene.render.shadow_catcher {
+        let ground = scene.colliders.iter().any(|c| matches!(c, Collider::Ground { .. }));
+        if !ground || scene.lights.is_empty() {
+            return fail(
+                &[Seg::Key("render"), Seg::Key("shadow_catcher")],
+                "render.shadow_catcher".into(),
+                "needs a `ground` collider (the plane it catches shadows on) and at least one light".into(),
+            );
+        }
+    }
     for (key, value) in [("max_anisotropy", scene.render.max_anisotropy), ("max_stretch", scene.render.max_stretch)] {
         if let Some(v) = value {
             if !(v >= 1.0) {

@@ -79,7 +79,9 @@ def write_camera(stage, cameras):
     splatbake's per-frame camera records (OpenCV axes; USD cameras look down -Z with +Y up)."""
     if not cameras:
         return
-    cam = UsdGeom.Camera.Define(stage, "/World/Camera")
+    # An object may already be called "Camera"; never retype its prim.
+    path = "/World/Camera" if not stage.GetPrimAtPath("/World/Camera") else "/World/Camera_splatbake"
+    cam = UsdGeom.Camera.Define(stage, path)
     op = cam.AddTransformOp()
     # Apertures in tenths of a scene unit as USD expects (mm by convention); 24 mm tall.
     vertical = 24.0
