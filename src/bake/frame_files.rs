@@ -7,7 +7,9 @@ use std::time::Instant;
 
 use crate::cache::{self, deform::deform_cloud};
 use crate::gaussians::Cloud;
-use crate::render::{images, rasterize, Camera, Lighting, RenderOptions};
+use crate::render::display::DisplayLimits;
+use crate::render::output::{frame_camera, FrameImages};
+use crate::render::{images, Camera, Lighting};
 use crate::sim::frames::FrameState;
 
 use super::BakeError;
@@ -26,8 +28,16 @@ pub struct FrameOutputs {
     pub vdb: bool,
     pub png: bool,
     pub exr: bool,
+    /// The scene camera at time 0, when relighting or images need one (checked before simulating).
     pub camera: Option<Camera>,
+    /// The scene camera with its path: each frame is drawn (and written to `camera/`) from it.
+    pub scene_camera: Option<crate::scene::Camera>,
+    pub fps: f32,
     pub lighting: Option<Lighting>,
+    /// Display caps on needles: what is relit and drawn, never the caches of the state.
+    pub display: DisplayLimits,
+    /// Beauty, AOVs and Cryptomatte names; set once the objects are loaded.
+    pub images: Option<FrameImages>,
     /// VDB voxel size (m).
     pub voxel: f32,
 }
@@ -74,19 +84,16 @@ impl FrameWriter<'_> {
             cache::vdb::points::write_frame(&self.out.join("vdb_points"), f, &deformed, &state.velocities, o.voxel)?;
             timed(wall, "cache.vdb", t);
         }
-        let colors = self.relight(f, &deformed, wall)?;
-        if let (true, Some(camera)) = (o.png || o.exr, &o.camera) {
+        // What is shown (relit, drawn, relit caches) has its needles capped; the caches above keep F.
+        let deformed = o.display.apply(deformed, self.rest);
+        let camera = frame_camera(o.scene_camera.as_ref(), o.camera.is_some(), f, o.fps, self.out)?;
+        let colors = self.relight(f, &deformed, camera.as_ref(), wall)?;
+        if let (true, Some(camera), Some(images)) = (o.png || o.exr, &camera, &o.images) {
             let t = Instant::now();
-            let opts = RenderOptions { colors: colors.as_deref(), ..Default::default() };
-            let image = rasterize(&deformed, camera, &opts);
             let dir = self.images_dir();
             std::fs::create_dir_all(&dir).map_err(|source| BakeError::Io { path: dir.clone(), source })?;
-            if o.png {
-                images::write_png(&images::frame_path(&dir, f, "png"), &image)?;
-            }
-            if o.exr {
-                images::write_exr(&images::frame_path(&dir, f, "exr"), &image)?;
-            }
+            let velocities = Some(state.velocities.as_slice());
+            images.write(&dir, f, &deformed, camera, colors.as_deref(), velocities, o.png, o.exr)?;
             timed(wall, "render", t);
         }
         Ok(())
@@ -94,11 +101,17 @@ impl FrameWriter<'_> {
 
     /// Relit colours of this frame (and its relit PLY), with normals recomputed from this
     /// frame's centres: fracture exposes new surfaces.
-    fn relight(&self, f: u32, deformed: &Cloud, wall: &mut StageTimes) -> Result<Option<Vec<[f32; 3]>>, BakeError> {
-        let (Some(lighting), Some(camera)) = (&self.outputs.lighting, &self.outputs.camera) else {
+    fn relight(
+        &self,
+        f: u32,
+        deformed: &Cloud,
+        camera: Option<&Camera>,
+        wall: &mut StageTimes,
+    ) -> Result<Option<Vec<[f32; 3]>>, BakeError> {
+        let (Some(lighting), Some(camera)) = (&self.outputs.lighting, camera) else {
             return Ok(None);
         };
-        let relit = lighting.relight(deformed, camera.position)?;
+        let relit = lighting.relight(deformed, camera)?;
         *wall.entry("normals".into()).or_default() += relit.normals_s;
         *wall.entry("relight".into()).or_default() += relit.relight_s;
         if let (Some(w), None) = (relit.warning, self.normal_warning.take()) {

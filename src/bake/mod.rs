@@ -117,6 +117,9 @@ pub fn bake(scene: &Scene, scene_path: &Path, opts: &BakeOptions) -> Result<Repo
     let (loaded, mut backend) = load_stage(&mut scene, scene_path)?;
     timed(&mut wall, "load", t);
     planned.outputs.voxel = scene.output.vdb_voxel.unwrap_or(loaded.dx);
+    let ranges: Vec<(String, std::ops::Range<usize>)> =
+        loaded.objects.iter().map(|o| (o.name.clone(), o.range.clone())).collect();
+    planned.outputs.images = Some(crate::render::output::FrameImages::from_scene(&scene, &ranges)?);
 
     // A run killed mid-write (SIGKILL) leaves its temporaries; no cache file is ever half-written
     // under its real name, but the litter goes before this run writes anything.
@@ -221,7 +224,11 @@ fn plan_stage(scene: &Scene, opts: &BakeOptions) -> Result<Planned, BakeError> {
         png: images && wants(OutputFormat::Png),
         exr: images && wants(OutputFormat::Exr),
         camera,
+        scene_camera: scene.camera.clone(),
+        fps: scene.simulation.fps,
         lighting: if plan.runs("relight") { Lighting::from_scene(scene) } else { None },
+        display: crate::render::display::DisplayLimits::from_settings(&scene.render),
+        images: None,
         voxel: 0.0,
     };
     Ok(Planned { plan, notes, usd, outputs })

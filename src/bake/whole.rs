@@ -62,6 +62,9 @@ impl WholeBake<'_> {
             if let Some(s) = staging.as_mut() {
                 let t = Instant::now();
                 s.add_frame(f, &deformed, &state.velocities)?;
+                if let Some(c) = &self.scene.camera {
+                    s.add_camera(crate::render::Camera::from_scene_at(c, time as f32)?.export(f, time));
+                }
                 timed(wall, "cache.usd", t);
             }
         }
