@@ -29,6 +29,9 @@ pub struct Args {
     /// Skip objects whose output already exists and append to the manifest.
     #[arg(long)]
     pub resume: bool,
+    /// Seconds one object may take before it is logged as a timeout and skipped (0: no limit).
+    #[arg(long, default_value_t = 0.0)]
+    pub timeout: f64,
     #[command(flatten)]
     pub prepare: PrepareArgs,
 }
@@ -44,6 +47,7 @@ pub fn run(args: Args, progress: ProgressMode) -> Result<()> {
         shard: args.shard,
         resume: args.resume,
         prepare: args.prepare.options(false)?,
+        timeout: (args.timeout > 0.0).then(|| std::time::Duration::from_secs_f64(args.timeout)),
     };
     let total = match args.shard {
         Some(s) => (0..items.len()).filter(|i| i % s.count == s.index).count(),
@@ -51,8 +55,10 @@ pub fn run(args: Args, progress: ProgressMode) -> Result<()> {
     };
     let bar = Progress::new(progress, "batch", total as u64);
     let summary = run_batch(&items, &opts, &|done, _, last| bar.set(done, last))?;
+    let causes: Vec<String> = summary.causes.iter().map(|(c, n)| format!("{n} {}", c.name())).collect();
+    let causes = if causes.is_empty() { String::new() } else { format!(" ({})", causes.join(", ")) };
     bar.finish(&format!(
-        "{} ok, {} failed, {} skipped in {:.1} s → {}",
+        "{} ok, {} failed{causes}, {} skipped in {:.1} s → {}",
         summary.ok,
         summary.failed,
         summary.skipped,

@@ -137,7 +137,10 @@ impl WriteArgs {
 pub fn run(args: Args, progress: ProgressMode) -> Result<()> {
     // Fail on an unknown output format before reading a large input.
     formats::Format::from_extension(&args.output)?;
-    let cloud = if args.prepare.requested() || splatbake::formats::is_mesh_path(&args.input) {
+    let cloud = if args.prepare.requested()
+        || splatbake::formats::is_mesh_path(&args.input)
+        || splatbake::prepare::points::is_point_cloud_ply(&args.input)
+    {
         let opts = args.prepare.options(!matches!(progress, ProgressMode::None))?;
         let stage = Progress::new(progress, "prepare", 1);
         let (cloud, report) = splatbake::prepare::pipeline::prepare_file(&args.input, &opts)?;
@@ -152,6 +155,9 @@ pub fn run(args: Args, progress: ProgressMode) -> Result<()> {
             );
         }
         stage.finish(&summary);
+        for w in &report.warnings {
+            eprintln!("warning: {}: {w}", args.input.display());
+        }
         cloud
     } else {
         let read = Progress::new(progress, "read", 1);

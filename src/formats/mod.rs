@@ -116,13 +116,35 @@ impl Format {
     }
 }
 
+/// Mesh file extensions `prepare` reads (FBX only to refuse it with a conversion hint).
+pub const MESH_EXTENSIONS: &[&str] = &["glb", "gltf", "obj", "stl", "usd", "usda", "usdc", "usdz", "fbx"];
+
+/// True for mesh files: glTF/GLB, OBJ, STL, USD, FBX by extension, and PLYs whose header
+/// declares faces (splat and point-cloud PLYs have none). They go through `prepare`'s surface
+/// sampling, not through the splat readers here.
+pub fn is_mesh_path(path: &Path) -> bool {
+    let ext = path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
+    if ext == "ply" {
+        let mut head = Vec::new();
+        let read = std::fs::File::open(path).and_then(|f| std::io::Read::read_to_end(&mut std::io::Read::take(f, 64 * 1024), &mut head));
+        return read.is_ok() && ply_has_faces(&head);
+    }
+    MESH_EXTENSIONS.contains(&ext.as_str())
+}
+
+/// True when the PLY header at the start of `bytes` declares a non-empty `face` element.
+pub fn ply_has_faces(bytes: &[u8]) -> bool {
+    let Some(end) = bytes.windows(10).position(|w| w == b"end_header") else { return false };
+    String::from_utf8_lossy(&bytes[..end]).lines().any(|l| {
+        let mut t = l.split_whitespace();
+        t.next() == Some("element")
+            && t.next() == Some("face")
+            && t.next().and_then(|n| n.parse::<u64>().ok()).is_some_and(|n| n > 0)
+    })
+}
+
 /// Reads a splat file (format by magic bytes, then extension) and repairs what can be
 /// repaired, with a warning on stderr that says how many Gaussians were affected.
-/// True for glTF/GLB mesh files (by extension): they go through `prepare`'s surface sampling,
-/// not through the splat readers here.
-pub fn is_mesh_path(path: &Path) -> bool {
-    path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).is_some_and(|e| e == "glb" || e == "gltf")
-}
 
 pub fn read_cloud(path: &Path) -> Result<Cloud, FormatError> {
     let mut cloud = read_cloud_unrepaired(path)?;

@@ -15,7 +15,48 @@ use super::pipeline::{prepare_file, PrepareOptions};
 use super::AssetError;
 
 /// Input extensions a folder listing picks up.
-pub const INPUT_EXTENSIONS: &[&str] = &["glb", "gltf", "ply", "spz", "splat"];
+pub const INPUT_EXTENSIONS: &[&str] =
+    &["glb", "gltf", "obj", "stl", "usd", "usda", "usdc", "usdz", "fbx", "ply", "spz", "splat"];
+
+/// Why an object failed, for the manifest's `cause` and the summary counts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FailureCause {
+    /// A required glTF extension or a file format splatbake does not read.
+    UnsupportedExtension,
+    /// The file does not parse or breaks its format's rules.
+    BrokenFile,
+    /// It ran past the per-object time limit.
+    Timeout,
+    /// Anything else (bad options, a failing inpainter, a write error).
+    Other,
+}
+
+impl FailureCause {
+    pub fn of(error: &AssetError) -> Self {
+        match error {
+            AssetError::UnsupportedExtension { .. } | AssetError::UnsupportedFormat { .. } => Self::UnsupportedExtension,
+            AssetError::Io { .. }
+            | AssetError::Gltf { .. }
+            | AssetError::GltfField { .. }
+            | AssetError::Mesh { .. }
+            | AssetError::MeshField { .. }
+            | AssetError::Image { .. }
+            | AssetError::NoTriangles { .. }
+            | AssetError::Format(_) => Self::BrokenFile,
+            _ => Self::Other,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::UnsupportedExtension => "unsupported_extension",
+            Self::BrokenFile => "broken_file",
+            Self::Timeout => "timeout",
+            Self::Other => "other",
+        }
+    }
+}
 
 /// This process's share of the inputs: item `i` belongs to shard `i % count`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -63,6 +104,12 @@ pub struct ResultLine {
     pub status: String,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub error: Option<String>,
+    /// Why it failed (`status` = `error`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cause: Option<FailureCause>,
+    /// Lossy steps of the import (downsampled textures, unapplied optional extensions).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub warnings: Vec<String>,
     #[serde(default)]
     pub gaussians: usize,
     #[serde(default)]
@@ -131,6 +178,9 @@ pub struct BatchOptions {
     pub shard: Option<Shard>,
     pub resume: bool,
     pub prepare: PrepareOptions,
+    /// Longest one object may take; past it the object is logged as a timeout and the batch
+    /// goes on (its worker thread is abandoned and ends with the process).
+    pub timeout: Option<std::time::Duration>,
 }
 
 /// Totals of a batch run.
@@ -139,6 +189,8 @@ pub struct BatchSummary {
     pub ok: usize,
     pub failed: usize,
     pub skipped: usize,
+    /// Failures by cause.
+    pub causes: std::collections::BTreeMap<FailureCause, usize>,
     pub manifest: PathBuf,
     pub seconds: f64,
 }
@@ -200,6 +252,8 @@ pub fn run_batch(
                     output: output.display().to_string(),
                     status: String::new(),
                     error: None,
+                    cause: None,
+                    warnings: Vec::new(),
                     gaussians: 0,
                     surface: 0,
                     interior: 0,
@@ -213,26 +267,34 @@ pub fn run_batch(
                     "skipped"
                 } else {
                     let t = Instant::now();
-                    let result = prepare_file(&item.input, &opts.prepare).and_then(|(cloud, report)| {
+                    let result = prepare_within(&item.input, &opts.prepare, opts.timeout).and_then(|(cloud, report)| {
                         let mut w = crate::formats::WriteOptions::default();
                         w.ply.material_id = opts.prepare.segment.is_some();
                         crate::formats::write_cloud_with(&output, &cloud, &w)
-                            .map_err(|e| AssetError::invalid(output.display().to_string(), e.to_string()))?;
+                            .map_err(|e| Failure::Error(AssetError::invalid(output.display().to_string(), e.to_string())))?;
                         Ok(report)
                     });
                     line.seconds = t.elapsed().as_secs_f64();
                     match result {
                         Ok(r) => {
                             line.status = "ok".into();
+                            line.warnings = r.warnings.clone();
                             (line.gaussians, line.surface, line.interior) = (r.gaussians, r.surface, r.interior);
                             (line.fill_s, line.texture_s) = (r.fill_s, r.texture_s);
                             "ok"
                         }
-                        Err(e) => {
+                        Err(failure) => {
+                            let (cause, message) = match failure {
+                                Failure::Error(e) => (FailureCause::of(&e), e.to_string()),
+                                Failure::Timeout(limit) => {
+                                    (FailureCause::Timeout, format!("took longer than {:.0} s", limit.as_secs_f64()))
+                                }
+                            };
                             line.status = "error".into();
-                            line.error = Some(e.to_string());
-                            eprintln!("batch: {}: {e}", item.input.display());
-                            "error"
+                            line.error = Some(message.clone());
+                            line.cause = Some(cause);
+                            eprintln!("batch: {}: {message}", item.input.display());
+                            cause.name()
                         }
                     }
                 };
@@ -248,11 +310,63 @@ pub fn run_batch(
         match r? {
             "ok" => summary.ok += 1,
             "skipped" => summary.skipped += 1,
-            _ => summary.failed += 1,
+            cause => {
+                summary.failed += 1;
+                let cause = [FailureCause::UnsupportedExtension, FailureCause::BrokenFile, FailureCause::Timeout]
+                    .into_iter()
+                    .find(|c| c.name() == cause)
+                    .unwrap_or(FailureCause::Other);
+                *summary.causes.entry(cause).or_insert(0) += 1;
+            }
         }
     }
     summary.seconds = start.elapsed().as_secs_f64();
+    write_summary(&summary, opts.shard)?;
     Ok(summary)
+}
+
+/// `manifest[.K-of-N].summary.json`: the counts of this run, failures by cause.
+fn write_summary(summary: &BatchSummary, shard: Option<Shard>) -> Result<(), AssetError> {
+    let path = summary.manifest.with_extension("summary.json");
+    let causes: serde_json::Map<String, serde_json::Value> =
+        summary.causes.iter().map(|(c, n)| (c.name().to_string(), (*n).into())).collect();
+    let value = serde_json::json!({
+        "ok": summary.ok,
+        "failed": summary.failed,
+        "skipped": summary.skipped,
+        "failed_by_cause": causes,
+        "seconds": summary.seconds,
+        "shard": shard.map(|s| format!("{}/{}", s.index, s.count)),
+    });
+    let text = serde_json::to_string_pretty(&value).map_err(|e| AssetError::invalid("summary", e.to_string()))?;
+    std::fs::write(&path, text + "\n").map_err(|source| AssetError::Io { path, source })
+}
+
+enum Failure {
+    Error(AssetError),
+    Timeout(std::time::Duration),
+}
+
+/// [`prepare_file`] on a worker thread that is given up on after `timeout`.
+fn prepare_within(
+    input: &Path,
+    opts: &PrepareOptions,
+    timeout: Option<std::time::Duration>,
+) -> Result<(crate::gaussians::Cloud, super::pipeline::PrepareReport), Failure> {
+    let Some(limit) = timeout else { return prepare_file(input, opts).map_err(Failure::Error) };
+    let (tx, rx) = std::sync::mpsc::channel();
+    let (input, opts) = (input.to_path_buf(), opts.clone());
+    std::thread::Builder::new()
+        .name("batch-object".into())
+        .spawn(move || {
+            // The receiver may be gone after a timeout; then the result is dropped.
+            let _ = tx.send(prepare_file(&input, &opts));
+        })
+        .map_err(|e| Failure::Error(AssetError::invalid("batch worker", e.to_string())))?;
+    match rx.recv_timeout(limit) {
+        Ok(result) => result.map_err(Failure::Error),
+        Err(_) => Err(Failure::Timeout(limit)),
+    }
 }
 
 #[cfg(test)]

@@ -17,6 +17,12 @@ pub enum AssetError {
     GltfField { path: PathBuf, field: String, message: String },
     #[error("{path}: requires glTF extension `{extension}`, which splatbake cannot read{hint}")]
     UnsupportedExtension { path: PathBuf, extension: String, hint: String },
+    #[error("{path}: not a readable {format} mesh: {message}")]
+    Mesh { path: PathBuf, format: &'static str, message: String },
+    #[error("{path}: invalid mesh at `{field}`: {message}")]
+    MeshField { path: PathBuf, field: String, message: String },
+    #[error("{path}: {format} files are not read by splatbake; {hint}")]
+    UnsupportedFormat { path: PathBuf, format: &'static str, hint: &'static str },
     #[error("{path}: image {image} ({what}): {message}")]
     Image { path: PathBuf, image: usize, what: String, message: String },
     #[error("{path}: has no triangles (meshes with only points or lines cannot be filled or sampled)")]

@@ -9,6 +9,7 @@ pub mod mesh;
 pub mod nearest;
 pub mod objects;
 pub mod pipeline;
+pub mod points;
 pub mod refine;
 pub mod segment;
 pub mod texture;

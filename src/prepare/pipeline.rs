@@ -5,7 +5,7 @@ use std::path::Path;
 use std::time::Instant;
 
 use super::fill::{append_interior, mesh_interior_points, splat_interior, SplatFillOptions};
-use super::mesh::load_gltf;
+use super::mesh::load_mesh;
 use super::mesh::sample::{sample_surface, SurfaceOptions};
 use super::refine::{refine_interior_opacity, RefineOptions};
 use super::segment::{segment, GltfLabels, SegmentFile};
@@ -54,6 +54,8 @@ pub struct PrepareReport {
     pub refine_losses: Vec<f32>,
     /// Capture fills: new Gaussians pruned below ε_α.
     pub pruned: usize,
+    /// Lossy or unapplied steps of the import, each naming what (shown once per object).
+    pub warnings: Vec<String>,
 }
 
 fn longest_extent(lo: [f32; 3], hi: [f32; 3]) -> f32 {
@@ -80,7 +82,8 @@ pub fn prepare_labelled(path: &Path, opts: &PrepareOptions) -> Result<Prepared, 
     let mut report = PrepareReport::default();
     let start = Instant::now();
     let (mut cloud, mesh, mut labels) = if crate::formats::is_mesh_path(path) {
-        let mesh = load_gltf(path)?;
+        let mesh = load_mesh(path)?;
+        report.warnings.extend(mesh.warnings.iter().cloned());
         let spacing = opts.spacing.unwrap_or_else(|| (mesh.area() as f32 / 50_000.0).sqrt());
         let (cloud, surface_labels) =
             sample_surface(&mesh, &SurfaceOptions { seed: opts.seed, ..SurfaceOptions::with_spacing(spacing) })?;
@@ -91,6 +94,10 @@ pub fn prepare_labelled(path: &Path, opts: &PrepareOptions) -> Result<Prepared, 
             node: surface_labels.node,
         };
         (cloud, Some(mesh), Some(labels))
+    } else if super::points::is_point_cloud_ply(path) {
+        let (cloud, note) = super::points::point_cloud_gaussians(path)?;
+        report.warnings.push(note);
+        (cloud, None, None)
     } else {
         let cloud = crate::formats::read_cloud(path)?;
         (cloud, None, None)

@@ -14,6 +14,8 @@ pub struct DracoPrimitive {
     pub colors: Option<Vec<[f32; 4]>>,
     /// Triangle list.
     pub indices: Vec<u32>,
+    /// JOINTS_0 (4 per point) and WEIGHTS_0, when asked for and present.
+    pub joints: Option<(Vec<u32>, Vec<[f32; 4]>)>,
 }
 
 /// Where the compressed bytes are: the extension's `bufferView`.
@@ -25,9 +27,9 @@ pub fn buffer_view(extension: &Value) -> Result<usize, String> {
         .ok_or_else(|| "`bufferView` is missing or not an index".to_string())
 }
 
-/// Decodes `bytes` and reads POSITION, `TEXCOORD_<uv_set>` and COLOR_0 through the extension's
-/// `attributes` map. Errors are messages for the caller to attach the file and field to.
-pub fn decode(bytes: &[u8], extension: &Value, uv_set: u32) -> Result<DracoPrimitive, String> {
+/// Decodes `bytes` and reads POSITION, `TEXCOORD_<uv_set>`, COLOR_0 and (for skinned nodes)
+/// JOINTS_0/WEIGHTS_0 through the extension's `attributes` map. Errors are messages for the caller to attach the file and field to.
+pub fn decode(bytes: &[u8], extension: &Value, uv_set: u32, skinned: bool) -> Result<DracoPrimitive, String> {
     let attributes = extension.get("attributes").and_then(Value::as_object).ok_or("`attributes` is missing")?;
     let id_of = |semantic: &str| -> Result<Option<u32>, String> {
         match attributes.get(semantic) {
@@ -79,7 +81,15 @@ pub fn decode(bytes: &[u8], extension: &Value, uv_set: u32) -> Result<DracoPrimi
             indices.push(p.0);
         }
     }
-    Ok(DracoPrimitive { positions, uvs, colors, indices })
+    let joints = match (skinned, id_of("JOINTS_0")?, id_of("WEIGHTS_0")?) {
+        (true, Some(j), Some(w)) => {
+            let j = read::<4>(attribute(j, "JOINTS_0")?, points, "JOINTS_0")?;
+            let w = read::<4>(attribute(w, "WEIGHTS_0")?, points, "WEIGHTS_0")?;
+            Some((j.iter().flatten().map(|&x| x.max(0.0) as u32).collect(), w))
+        }
+        _ => None,
+    };
+    Ok(DracoPrimitive { positions, uvs, colors, indices, joints })
 }
 
 /// The first `N` components of every point's value as floats; normalised integers map to

@@ -1,17 +1,23 @@
 //! glTF 2.0 / GLB import: the default scene's node tree with world transforms, every triangle
 //! primitive (lists, strips, fans), base colour factor × texture (PNG, JPEG, WebP through
-//! `EXT_texture_webp`), `KHR_texture_transform`, texture-coordinate sets, `COLOR_0`, and skinned
-//! meshes in their bind pose; `KHR_draco_mesh_compression` primitives through [`super::draco`].
+//! `EXT_texture_webp`; `KHR_materials_pbrSpecularGlossiness` diffuse), `KHR_texture_transform`,
+//! texture-coordinate sets, `COLOR_0`, morph targets at their default weights and skinned meshes
+//! at the pose the file describes. Geometry comes through [`super::accessor`] (spec checks first,
+//! `KHR_mesh_quantization`, sparse accessors), `KHR_draco_mesh_compression` primitives through
+//! [`super::draco`] and `EXT_/KHR_meshopt_compression` views through [`super::meshopt`].
 
+use std::borrow::Cow;
 use std::path::Path;
 
-use gltf::json::validation::Validate;
+use gltf::json::validation::{Checked, Validate};
 use gltf::mesh::Mode;
 use nalgebra::{Matrix4, Vector4};
 
-use super::draco;
-use super::texture::{Texture, Wrap};
-use super::{Mesh, MeshMaterial};
+use super::accessor::{self, Role, ViewBytes};
+use super::gltf_material::MaterialUv;
+use super::gltf_skin::{morph_weights, NodeWorlds, Skinning};
+use super::{draco, meshopt};
+use super::Mesh;
 use crate::prepare::AssetError;
 
 /// Required extensions we read, or may ignore because they only change shading we do not
@@ -20,6 +26,10 @@ pub const SUPPORTED_REQUIRED_EXTENSIONS: &[&str] = &[
     "KHR_texture_transform",
     "EXT_texture_webp",
     "KHR_draco_mesh_compression",
+    "KHR_mesh_quantization",
+    "EXT_meshopt_compression",
+    "KHR_meshopt_compression",
+    "KHR_materials_pbrSpecularGlossiness",
     "KHR_materials_emissive_strength",
     "KHR_materials_unlit",
     "KHR_materials_clearcoat",
@@ -30,29 +40,60 @@ pub const SUPPORTED_REQUIRED_EXTENSIONS: &[&str] = &[
     "KHR_materials_sheen",
     "KHR_materials_iridescence",
     "KHR_materials_anisotropy",
+    "KHR_materials_dispersion",
     "KHR_lights_punctual",
 ];
 
-/// Depth limit of the node tree: a deeper (or cyclic) hierarchy is rejected, not recursed.
-const MAX_NODE_DEPTH: usize = 256;
+/// Optional extensions that change the colour a viewer shows, which we do not apply.
+const COLOUR_CHANGING_OPTIONAL: &[&str] = &[
+    "KHR_materials_variants",
+    "KHR_texture_basisu",
+    "EXT_texture_avif",
+    "KHR_materials_diffuse_transmission",
+    "EXT_materials_diffuse_roughness",
+];
 
-fn hint_for(extension: &str) -> String {
+/// Depth limit of the node tree: a deeper (or cyclic) hierarchy is rejected, not recursed.
+pub(super) const MAX_NODE_DEPTH: usize = 256;
+
+pub(super) fn hint_for(extension: &str) -> String {
     match extension {
-        "EXT_meshopt_compression" => "; decompress it first (e.g. with `gltf-transform copy`)".into(),
-        "KHR_mesh_quantization" => "; dequantize it first (`gltf-transform dequantize`)".into(),
+        "KHR_texture_basisu" => {
+            "; its KTX2/Basis textures need a transcoder splatbake does not have: re-encode them to PNG or JPEG \
+             (e.g. `gltf-transform png in.glb out.glb`, or `ktx extract` then re-pack)"
+                .into()
+        }
+        "EXT_texture_avif" => "; re-encode the textures to PNG/JPEG/WebP (`gltf-transform png`)".into(),
         _ => String::new(),
     }
 }
 
-struct Importer<'a> {
-    path: &'a Path,
-    doc: &'a gltf::Document,
-    buffers: &'a [gltf::buffer::Data],
-    mesh: Mesh,
+pub(super) struct Importer<'a> {
+    pub(super) path: &'a Path,
+    pub(super) doc: &'a gltf::Document,
+    pub(super) root: &'a gltf::json::Root,
+    pub(super) buffers: &'a [gltf::buffer::Data],
+    /// Decoded meshopt views, by buffer-view index.
+    decoded: Vec<Option<Vec<u8>>>,
+    pub(super) mesh: Mesh,
     /// glTF material index → our material index (the last entry is glTF's default material).
-    default_material: u32,
+    pub(super) default_material: u32,
+    /// Per glTF material: which UV set and transform its base-colour texture uses.
+    pub(super) material_uv: Vec<MaterialUv>,
     /// glTF texture index → our texture index, decoded on first use.
-    texture_slots: Vec<Option<usize>>,
+    pub(super) texture_slots: Vec<Option<usize>>,
+    /// Textures downsampled to the size limit (reported once).
+    pub(super) downsampled: usize,
+    worlds: NodeWorlds,
+}
+
+impl ViewBytes for Importer<'_> {
+    fn view_bytes(&self, view: usize) -> Result<Cow<'_, [u8]>, String> {
+        match self.decoded.get(view) {
+            Some(Some(bytes)) => Ok(Cow::Borrowed(bytes)),
+            _ => accessor::plain_view_bytes(self.root, self.buffers, view).map(Cow::Borrowed),
+        }
+    }
 }
 
 /// Reads a `.gltf` (with external or embedded buffers) or `.glb` into a world-space [`Mesh`].
@@ -62,23 +103,41 @@ pub fn load_gltf(path: &Path) -> Result<Mesh, AssetError> {
         .map_err(|e| AssetError::Gltf { path: path.to_path_buf(), message: e.to_string() })?;
     check_required_extensions(path, &gltf)?;
     validate(path, &gltf.document)?;
-    let base = path.parent();
-    let buffers = gltf::import_buffers(&gltf.document, base, gltf.blob.clone())
-        .map_err(|e| AssetError::Gltf { path: path.to_path_buf(), message: format!("buffers: {e}") })?;
+    let root = gltf.document.as_json();
+    let buffers = load_buffers(path, root, gltf.blob.clone())?;
+    let decoded = decode_meshopt_views(path, root, &buffers)?;
+    let worlds = NodeWorlds::new(root).map_err(|(field, m)| gltf_field(path, field, m))?;
     let mut importer = Importer {
         path,
         doc: &gltf.document,
+        root,
         buffers: &buffers,
+        decoded,
         mesh: Mesh::default(),
         default_material: 0,
-        texture_slots: vec![None; gltf.document.textures().len()],
+        material_uv: Vec::new(),
+        texture_slots: vec![None; root.textures.len()],
+        downsampled: 0,
+        worlds,
     };
+    importer.mesh.warnings = optional_extension_warnings(root);
     importer.materials()?;
     importer.scene()?;
+    if importer.downsampled > 0 {
+        let n = importer.downsampled;
+        importer.mesh.warnings.push(format!(
+            "{n} texture(s) larger than {0}×{0} were downsampled to fit",
+            super::texture::MAX_TEXTURE_SIZE
+        ));
+    }
     if importer.mesh.triangles.is_empty() {
         return Err(AssetError::NoTriangles { path: path.to_path_buf() });
     }
     Ok(importer.mesh)
+}
+
+fn gltf_field(path: &Path, field: String, message: String) -> AssetError {
+    AssetError::GltfField { path: path.to_path_buf(), field, message }
 }
 
 fn check_required_extensions(path: &Path, gltf: &gltf::Gltf) -> Result<(), AssetError> {
@@ -94,18 +153,29 @@ fn check_required_extensions(path: &Path, gltf: &gltf::Gltf) -> Result<(), Asset
     Ok(())
 }
 
+fn optional_extension_warnings(root: &gltf::json::Root) -> Vec<String> {
+    root.extensions_used
+        .iter()
+        .filter(|e| COLOUR_CHANGING_OPTIONAL.contains(&e.as_str()) && !root.extensions_required.contains(e))
+        .map(|e| format!("optional extension `{e}` is not applied; colours may differ from a viewer that does"))
+        .collect()
+}
+
 /// The gltf crate's index validation (so no lookup can panic), minus its own list of required
 /// extensions, which [`check_required_extensions`] replaces, and minus "missing data" on the
 /// accessors of Draco primitives (they describe the decoded data and have no buffer view).
+/// Works on the raw JSON only: the crate's wrappers unwrap indices and must not run before this.
 fn validate(path: &Path, doc: &gltf::Document) -> Result<(), AssetError> {
     let root = doc.as_json();
-    let draco_views: std::collections::HashSet<String> = doc
-        .meshes()
-        .flat_map(|m| m.primitives())
-        .filter(|p| p.extension_value("KHR_draco_mesh_compression").is_some())
-        .flat_map(|p| p.attributes().map(|(_, a)| a.index()).chain(p.indices().map(|a| a.index())).collect::<Vec<_>>())
-        .map(|a| format!("accessors[{a}].bufferView"))
-        .collect();
+    let mut draco_views = std::collections::HashSet::new();
+    for prim in root.meshes.iter().flat_map(|m| m.primitives.iter()) {
+        let draco = prim.extensions.as_ref().is_some_and(|e| e.others.contains_key("KHR_draco_mesh_compression"));
+        if draco {
+            for a in prim.attributes.values().chain(prim.indices.iter()) {
+                draco_views.insert(format!("accessors[{}].bufferView", a.value()));
+            }
+        }
+    }
     let mut first: Option<(String, String)> = None;
     root.validate(root, gltf::json::Path::new, &mut |field, error| {
         let field = field().to_string();
@@ -113,200 +183,202 @@ fn validate(path: &Path, doc: &gltf::Document) -> Result<(), AssetError> {
             first = Some((field, error.to_string()));
         }
     });
+    if first.is_none() {
+        first = attribute_semantics(root);
+    }
     match first {
-        Some((field, message)) => Err(AssetError::GltfField { path: path.to_path_buf(), field, message }),
+        Some((field, message)) => Err(gltf_field(path, field, message)),
         None => Ok(()),
     }
 }
 
-/// 2×3 affine UV transform of `KHR_texture_transform` (offset · rotation · scale).
-fn uv_transform(t: &gltf::texture::TextureTransform) -> [[f32; 3]; 2] {
-    let [ox, oy] = t.offset();
-    let [sx, sy] = t.scale();
-    let (s, c) = t.rotation().sin_cos();
-    [[c * sx, s * sy, ox], [-s * sx, c * sy, oy]]
+/// Attribute names the crate could not parse (their map key is `Checked::Invalid`, which its
+/// iterators unwrap).
+fn attribute_semantics(root: &gltf::json::Root) -> Option<(String, String)> {
+    for (m, mesh) in root.meshes.iter().enumerate() {
+        for (p, prim) in mesh.primitives.iter().enumerate() {
+            if prim.attributes.keys().any(|k| matches!(k, Checked::Invalid)) {
+                return Some((format!("meshes[{m}].primitives[{p}].attributes"), "invalid attribute semantic".into()));
+            }
+        }
+    }
+    None
+}
+
+/// Buffer data: the GLB `BIN` chunk, `data:` URIs and files next to the `.gltf`; a meshopt
+/// `fallback` buffer without a URI has no data (its views are decompressed instead).
+fn load_buffers(
+    path: &Path,
+    root: &gltf::json::Root,
+    mut blob: Option<Vec<u8>>,
+) -> Result<Vec<gltf::buffer::Data>, AssetError> {
+    let mut out = Vec::with_capacity(root.buffers.len());
+    for (i, buffer) in root.buffers.iter().enumerate() {
+        let field = || format!("buffers[{i}]");
+        let data = match buffer.uri.as_deref() {
+            Some(uri) => gltf::buffer::Data::from_source(gltf::buffer::Source::Uri(uri), path.parent())
+                .map_err(|e| gltf_field(path, field(), format!("{uri}: {e}")))?,
+            None if meshopt::is_fallback(buffer) && (i > 0 || blob.is_none()) => gltf::buffer::Data(Vec::new()),
+            None => gltf::buffer::Data(
+                blob.take().ok_or_else(|| gltf_field(path, field(), "no uri and no GLB BIN chunk".into()))?,
+            ),
+        };
+        if data.0.len() < buffer.byte_length.0 as usize && !meshopt::is_fallback(buffer) {
+            return Err(gltf_field(
+                path,
+                field(),
+                format!("byteLength {} but only {} bytes of data", buffer.byte_length.0, data.0.len()),
+            ));
+        }
+        out.push(data);
+    }
+    Ok(out)
+}
+
+fn decode_meshopt_views(
+    path: &Path,
+    root: &gltf::json::Root,
+    buffers: &[gltf::buffer::Data],
+) -> Result<Vec<Option<Vec<u8>>>, AssetError> {
+    let mut decoded = vec![None; root.buffer_views.len()];
+    for (i, view) in root.buffer_views.iter().enumerate() {
+        let Some((name, ext)) = meshopt::extension_of(view) else { continue };
+        let field = format!("bufferViews[{i}].extensions.{name}");
+        let err = |m: String| gltf_field(path, field.clone(), m);
+        let (buffer, offset, length) = meshopt::source(ext).map_err(err)?;
+        let data = buffers.get(buffer).ok_or_else(|| err(format!("buffer {buffer} does not exist")))?;
+        let end = offset.checked_add(length).ok_or_else(|| err("byte range overflows".into()))?;
+        let compressed = usize::try_from(offset)
+            .ok()
+            .zip(usize::try_from(end).ok())
+            .and_then(|(s, e)| data.0.get(s..e))
+            .ok_or_else(|| err(format!("bytes {offset}..{end} exceed buffer {buffer}'s {} bytes", data.0.len())))?;
+        let bytes = meshopt::decode(compressed, ext, name).map_err(err)?;
+        if (bytes.len() as u64) < view.byte_length.0 {
+            return Err(gltf_field(
+                path,
+                format!("bufferViews[{i}].byteLength"),
+                format!("{} but the stream decodes to {} bytes", view.byte_length.0, bytes.len()),
+            ));
+        }
+        decoded[i] = Some(bytes);
+    }
+    Ok(decoded)
 }
 
 impl Importer<'_> {
-    fn field_error(&self, field: String, message: impl Into<String>) -> AssetError {
+    pub(super) fn field_error(&self, field: String, message: impl Into<String>) -> AssetError {
         AssetError::GltfField { path: self.path.to_path_buf(), field, message: message.into() }
     }
 
-    fn materials(&mut self) -> Result<(), AssetError> {
-        for m in self.doc.materials() {
-            let name = m.name().map(str::to_string).unwrap_or_else(|| format!("material{}", m.index().unwrap_or(0)));
-            let pbr = m.pbr_metallic_roughness();
-            let texture = match pbr.base_color_texture() {
-                Some(info) => Some(self.texture(info.texture())?),
-                None => None,
-            };
-            self.mesh.materials.push(MeshMaterial {
-                name,
-                base_color: pbr.base_color_factor(),
-                base_color_texture: texture,
-            });
-        }
-        self.default_material = self.mesh.materials.len() as u32;
-        self.mesh.materials.push(MeshMaterial {
-            name: "default".into(),
-            base_color: [1.0; 4],
-            base_color_texture: None,
-        });
-        Ok(())
-    }
-
-    /// The image a texture shows: the `EXT_texture_webp` source when present (raw extension
-    /// JSON: gltf 1.4 has no typed support), else the core `source`.
-    fn texture(&mut self, texture: gltf::Texture) -> Result<usize, AssetError> {
-        let index = texture.index();
-        if let Some(Some(slot)) = self.texture_slots.get(index) {
-            return Ok(*slot);
-        }
-        let webp = texture
-            .extension_value("EXT_texture_webp")
-            .and_then(|v| v.get("source"))
-            .and_then(|v| v.as_u64())
-            .map(|v| v as usize);
-        let image_index = match (webp, texture.source()) {
-            (Some(i), _) => i,
-            (None, Some(img)) => img.index(),
-            (None, None) => return Err(self.field_error(format!("textures[{index}].source"), "missing image source")),
-        };
-        let image = self.doc.images().nth(image_index).ok_or_else(|| {
-            self.field_error(format!("textures[{index}]"), format!("image {image_index} does not exist"))
-        })?;
-        let bytes = self.image_bytes(&image)?;
-        let decoded = image::load_from_memory(&bytes).map_err(|e| AssetError::Image {
-            path: self.path.to_path_buf(),
-            image: image_index,
-            what: image.name().unwrap_or("unnamed").to_string(),
-            message: e.to_string(),
-        })?;
-        let rgba = decoded.to_rgba8();
-        let sampler = texture.sampler();
-        let wrap = [Wrap::from(sampler.wrap_s()), Wrap::from(sampler.wrap_t())];
-        let tex = Texture::from_srgba8(rgba.width(), rgba.height(), rgba.as_raw(), wrap);
-        let slot = self.mesh.textures.len();
-        self.mesh.textures.push(tex);
-        if let Some(s) = self.texture_slots.get_mut(index) {
-            *s = Some(slot);
-        }
-        Ok(slot)
-    }
-
-    fn image_bytes(&self, image: &gltf::Image) -> Result<Vec<u8>, AssetError> {
-        match image.source() {
-            gltf::image::Source::View { view, .. } => {
-                let buffer = self.buffers.get(view.buffer().index()).ok_or_else(|| {
-                    self.field_error(format!("images[{}].bufferView", image.index()), "buffer missing")
-                })?;
-                let (start, len) = (view.offset(), view.length());
-                buffer.get(start..start.saturating_add(len)).map(<[u8]>::to_vec).ok_or_else(|| {
-                    self.field_error(
-                        format!("bufferViews[{}]", view.index()),
-                        format!("bytes {start}..{} exceed buffer length {}", start + len, buffer.len()),
-                    )
-                })
-            }
-            gltf::image::Source::Uri { uri, .. } => {
-                // Buffer URIs and image URIs resolve the same way (data: URIs or relative files).
-                let data = gltf::buffer::Data::from_source(gltf::buffer::Source::Uri(uri), self.path.parent())
-                    .map_err(|e| self.field_error(format!("images[{}].uri", image.index()), format!("{uri}: {e}")))?;
-                Ok(data.0)
-            }
-        }
+    /// An accessor-reader message (it names the accessor) attached to the primitive's field.
+    fn accessor_error(&self, field: String, message: String) -> AssetError {
+        self.field_error(field, message)
     }
 
     fn scene(&mut self) -> Result<(), AssetError> {
-        let doc = self.doc;
-        let roots: Vec<gltf::Node> = match doc.default_scene().or_else(|| doc.scenes().next()) {
-            Some(scene) => scene.nodes().collect(),
+        let root = self.root;
+        let roots: Vec<usize> = match root.scene.map(|s| s.value()).or(if root.scenes.is_empty() { None } else { Some(0) })
+        {
+            Some(scene) => root.scenes[scene].nodes.iter().map(|n| n.value()).collect(),
             // No scene: every node that is nobody's child is a root.
-            None => {
-                let mut is_child = vec![false; doc.nodes().len()];
-                for n in doc.nodes() {
-                    for c in n.children() {
-                        is_child[c.index()] = true;
-                    }
-                }
-                doc.nodes().filter(|n| !is_child[n.index()]).collect()
-            }
+            None => self.worlds.parentless(),
         };
         for node in roots {
-            self.node(node, Matrix4::identity(), 0)?;
+            self.node(node, 0)?;
         }
         Ok(())
     }
 
-    fn node(&mut self, node: gltf::Node, parent: Matrix4<f32>, depth: usize) -> Result<(), AssetError> {
+    fn node(&mut self, node: usize, depth: usize) -> Result<(), AssetError> {
         if depth > MAX_NODE_DEPTH {
-            return Err(self.field_error(format!("nodes[{}]", node.index()), "node hierarchy too deep or cyclic"));
+            return Err(self.field_error(format!("nodes[{node}]"), "node hierarchy too deep or cyclic"));
         }
-        let local = Matrix4::from(node.transform().matrix());
-        let world = parent * local;
-        if let Some(mesh) = node.mesh() {
-            // Skinned vertices are stored in bind pose already (joint world × inverse bind =
-            // identity there), and glTF says the skinned node's own transform is ignored.
-            let transform = if node.skin().is_some() { Matrix4::identity() } else { world };
+        let root = self.root;
+        let json = &root.nodes[node];
+        if let Some(mesh_index) = json.mesh.map(|m| m.value()) {
+            let world = self.worlds.world(node);
+            let skinning = match json.skin.map(|s| s.value()) {
+                Some(skin) => Some(
+                    Skinning::new(self.root, self, &self.worlds, skin)
+                        .map_err(|(f, m)| self.field_error(f, m))?,
+                ),
+                None => None,
+            };
+            let mesh = &root.meshes[mesh_index];
             let node_id = self.mesh.node_names.len() as u32;
-            let name =
-                node.name().or(mesh.name()).map(str::to_string).unwrap_or_else(|| format!("node{}", node.index()));
+            let name = json.name.clone().or(mesh.name.clone()).unwrap_or_else(|| format!("node{node}"));
             self.mesh.node_names.push(name);
-            for prim in mesh.primitives() {
-                self.primitive(&prim, &transform, node_id, mesh.index())?;
+            let weights = morph_weights(json, mesh);
+            for p in 0..mesh.primitives.len() {
+                self.primitive(mesh_index, p, &world, skinning.as_ref(), &weights, node_id)?;
             }
         }
-        for child in node.children() {
-            self.node(child, world, depth + 1)?;
+        let children: Vec<usize> = json.children.iter().flatten().map(|c| c.value()).collect();
+        for child in children {
+            self.node(child, depth + 1)?;
         }
         Ok(())
     }
 
     fn primitive(
         &mut self,
-        prim: &gltf::Primitive,
-        transform: &Matrix4<f32>,
-        node_id: u32,
         mesh_index: usize,
+        p: usize,
+        world: &Matrix4<f32>,
+        skinning: Option<&Skinning>,
+        weights: &[f32],
+        node_id: u32,
     ) -> Result<(), AssetError> {
-        let field = format!("meshes[{mesh_index}].primitives[{}]", prim.index());
-        let mode = prim.mode();
+        let field = format!("meshes[{mesh_index}].primitives[{p}]");
+        let root = self.root;
+        let prim = &root.meshes[mesh_index].primitives[p];
+        let mode = self.doc.meshes().nth(mesh_index).and_then(|m| m.primitives().nth(p)).map(|p| p.mode());
+        let mode = mode.unwrap_or(Mode::Triangles);
         if matches!(mode, Mode::Points | Mode::Lines | Mode::LineLoop | Mode::LineStrip) {
             self.mesh.skipped_primitives += 1;
             return Ok(());
         }
-        let gltf_material = prim.material();
-        let material = gltf_material.index().map(|i| i as u32).unwrap_or(self.default_material);
-        let info = gltf_material.pbr_metallic_roughness().base_color_texture();
-        let tt = info.as_ref().and_then(|i| i.texture_transform());
-        let set = tt.as_ref().and_then(|t| t.tex_coord()).or(info.as_ref().map(|i| i.tex_coord())).unwrap_or(0);
+        let material = prim.material.map(|m| m.value() as u32).unwrap_or(self.default_material);
+        let uv = self.material_uv.get(material as usize).copied().unwrap_or_default();
+        let draco_ext = prim.extensions.as_ref().and_then(|e| e.others.get("KHR_draco_mesh_compression"));
         // A Draco mesh decodes to a triangle list whatever mode the primitive names.
-        let ((positions, uvs, colors, indices), mode) = match prim.extension_value("KHR_draco_mesh_compression") {
-            Some(ext) => (self.draco_primitive(ext, &field, set)?, Mode::Triangles),
-            None => (self.plain_primitive(prim, &field, set)?, mode),
+        let (mut g, mode) = match draco_ext {
+            Some(ext) => (self.draco_primitive(ext, &field, uv.set, skinning.is_some())?, Mode::Triangles),
+            None => (self.plain_primitive(prim, &field, uv.set, skinning.is_some())?, mode),
         };
-        let n = positions.len();
-        if uvs.len() != n || colors.len() != n {
+        let n = g.positions.len();
+        if g.uvs.len() != n || g.colors.len() != n {
             return Err(self.field_error(field, "attribute counts differ from POSITION's"));
         }
-        if let Some(&bad) = indices.iter().find(|&&i| i as usize >= n) {
+        if let Some(&bad) = g.indices.iter().find(|&&i| i as usize >= n) {
             return Err(self.field_error(format!("{field}.indices"), format!("index {bad} ≥ vertex count {n}")));
         }
-        let triangles = assemble(mode, &indices);
-        let flip = transform.fixed_view::<3, 3>(0, 0).determinant() < 0.0;
+        if draco_ext.is_none() {
+            self.apply_morph_targets(prim, &field, weights, &mut g.positions)?;
+        }
+        let transforms: Vec<Matrix4<f32>> = match (skinning, &g.joints) {
+            (Some(skin), Some((joints, w))) => {
+                skin.vertex_matrices(joints, w, world).map_err(|m| self.field_error(format!("{field}.attributes.JOINTS_0"), m))?
+            }
+            _ => vec![*world; 1],
+        };
+        if let Some((i, _)) = g.positions.iter().enumerate().find(|(_, p)| !p.iter().all(|x| x.is_finite())) {
+            return Err(self.field_error(format!("{field}.attributes.POSITION"), format!("vertex {i} is not finite")));
+        }
+        let triangles = assemble(mode, &g.indices);
         let base = self.mesh.positions.len() as u32;
-        let uv_map = tt.as_ref().map(uv_transform);
-        for (i, p) in positions.iter().enumerate() {
-            let w = transform * Vector4::new(p[0], p[1], p[2], 1.0);
+        for (i, p) in g.positions.iter().enumerate() {
+            let m = transforms.get(i).unwrap_or(&transforms[0]);
+            let w = m * Vector4::new(p[0], p[1], p[2], 1.0);
             self.mesh.positions.push([w.x, w.y, w.z]);
-            let uv = uvs[i];
-            self.mesh.uvs.push(match &uv_map {
-                Some(m) => [m[0][0] * uv[0] + m[0][1] * uv[1] + m[0][2], m[1][0] * uv[0] + m[1][1] * uv[1] + m[1][2]],
-                None => uv,
-            });
-            self.mesh.colors.push(colors[i]);
+            self.mesh.uvs.push(uv.apply(g.uvs[i]));
+            self.mesh.colors.push(g.colors[i]);
         }
         for t in triangles {
+            // Mirroring transforms flip the winding; per triangle, since skinning varies.
+            let m = transforms.get(t[0] as usize).unwrap_or(&transforms[0]);
+            let flip = m.fixed_view::<3, 3>(0, 0).determinant() < 0.0;
             let t = if flip { [t[0], t[2], t[1]] } else { t };
             self.mesh.triangles.push(t.map(|i| base + i));
             self.mesh.triangle_material.push(material);
@@ -314,66 +386,116 @@ impl Importer<'_> {
         }
         Ok(())
     }
-}
 
-type Attributes = (Vec<[f32; 3]>, Vec<[f32; 2]>, Vec<[f32; 4]>, Vec<u32>);
-
-impl Importer<'_> {
-    /// Positions, the material's UV set, COLOR_0 (white when absent) and indices from accessors.
-    fn plain_primitive(&self, prim: &gltf::Primitive, field: &str, set: u32) -> Result<Attributes, AssetError> {
-        if let Some(acc) = prim.get(&gltf::Semantic::Positions) {
-            if acc.data_type() != gltf::accessor::DataType::F32 || acc.normalized() {
-                return Err(self.field_error(format!("{field}.attributes.POSITION"), "positions must be float32"));
+    /// Adds `Σ weight × displacement` of the targets' POSITION to the base positions.
+    fn apply_morph_targets(
+        &self,
+        prim: &gltf::json::mesh::Primitive,
+        field: &str,
+        weights: &[f32],
+        positions: &mut [[f32; 3]],
+    ) -> Result<(), AssetError> {
+        let Some(targets) = &prim.targets else { return Ok(()) };
+        for (k, target) in targets.iter().enumerate() {
+            let w = weights.get(k).copied().unwrap_or(0.0);
+            let Some(index) = target.positions else { continue };
+            if w == 0.0 {
+                continue;
+            }
+            let d = accessor::read_f32::<3>(self.root, self, index.value(), Role::MorphPosition)
+                .map_err(|m| self.accessor_error(format!("{field}.targets[{k}].POSITION"), m))?;
+            if d.len() != positions.len() {
+                return Err(self.field_error(format!("{field}.targets[{k}].POSITION"), "count differs from POSITION's"));
+            }
+            for (p, d) in positions.iter_mut().zip(&d) {
+                for a in 0..3 {
+                    p[a] += w * d[a];
+                }
             }
         }
-        let buffers = self.buffers;
-        let reader = prim.reader(|b| buffers.get(b.index()).map(|d| &d.0[..]));
-        let positions: Vec<[f32; 3]> = reader
-            .read_positions()
-            .ok_or_else(|| self.field_error(format!("{field}.attributes.POSITION"), "missing or unreadable"))?
-            .collect();
+        Ok(())
+    }
+}
+
+/// One primitive's vertex data before transforms.
+struct Geometry {
+    positions: Vec<[f32; 3]>,
+    uvs: Vec<[f32; 2]>,
+    colors: Vec<[f32; 4]>,
+    indices: Vec<u32>,
+    /// JOINTS_0 (4 per vertex) and WEIGHTS_0, read for skinned nodes.
+    joints: Option<(Vec<u32>, Vec<[f32; 4]>)>,
+}
+
+impl Importer<'_> {
+    /// Positions, the material's UV set, COLOR_0 (white when absent), indices and, for skinned
+    /// nodes, joints and weights, all through the checked accessor reader.
+    fn plain_primitive(
+        &self,
+        prim: &gltf::json::mesh::Primitive,
+        field: &str,
+        set: u32,
+        skinned: bool,
+    ) -> Result<Geometry, AssetError> {
+        use gltf::Semantic;
+        let attr = |s: Semantic| prim.attributes.get(&Checked::Valid(s)).map(|a| a.value());
+        let err = |what: String| move |m: String| self.accessor_error(format!("{field}.{what}"), m);
+        let position = attr(Semantic::Positions)
+            .ok_or_else(|| self.field_error(format!("{field}.attributes.POSITION"), "missing"))?;
+        let positions = accessor::read_f32::<3>(self.root, self, position, Role::Position)
+            .map_err(err("attributes.POSITION".into()))?;
         let n = positions.len();
-        let uvs: Vec<[f32; 2]> = match reader.read_tex_coords(set) {
-            Some(t) => t.into_f32().collect(),
+        let uvs = match attr(Semantic::TexCoords(set)) {
+            Some(a) => accessor::read_f32::<2>(self.root, self, a, Role::TexCoord)
+                .map_err(err(format!("attributes.TEXCOORD_{set}")))?,
             None => vec![[0.0; 2]; n],
         };
-        let colors: Vec<[f32; 4]> = match reader.read_colors(0) {
-            Some(c) => c.into_rgba_f32().collect(),
+        let colors = match attr(Semantic::Colors(0)) {
+            Some(a) => {
+                accessor::read_f32::<4>(self.root, self, a, Role::Color).map_err(err("attributes.COLOR_0".into()))?
+            }
             None => vec![[1.0; 4]; n],
         };
-        let indices: Vec<u32> = match reader.read_indices() {
-            Some(i) => i.into_u32().collect(),
+        let indices = match prim.indices.map(|i| i.value()) {
+            Some(a) => accessor::read_u32(self.root, self, a, Role::Indices).map_err(err("indices".into()))?,
             None => (0..n as u32).collect(),
         };
-        Ok((positions, uvs, colors, indices))
+        let joints = match (skinned, attr(Semantic::Joints(0)), attr(Semantic::Weights(0))) {
+            (true, Some(j), Some(w)) => Some((
+                accessor::read_u32(self.root, self, j, Role::Joints).map_err(err("attributes.JOINTS_0".into()))?,
+                accessor::read_f32::<4>(self.root, self, w, Role::Weights)
+                    .map_err(err("attributes.WEIGHTS_0".into()))?,
+            )),
+            _ => None,
+        };
+        if let Some((j, w)) = &joints {
+            if j.len() != 4 * n || w.len() != n {
+                return Err(self.field_error(format!("{field}.attributes.JOINTS_0"), "count differs from POSITION's"));
+            }
+        }
+        Ok(Geometry { positions, uvs, colors, indices, joints })
     }
 
     /// The same from a `KHR_draco_mesh_compression` buffer view (see [`super::draco`]).
-    fn draco_primitive(&self, ext: &serde_json::Value, field: &str, set: u32) -> Result<Attributes, AssetError> {
+    fn draco_primitive(
+        &self,
+        ext: &serde_json::Value,
+        field: &str,
+        set: u32,
+        skinned: bool,
+    ) -> Result<Geometry, AssetError> {
         let ext_field = format!("{field}.extensions.KHR_draco_mesh_compression");
         let view_index = draco::buffer_view(ext).map_err(|m| self.field_error(ext_field.clone(), m))?;
-        let view = self.doc.views().nth(view_index).ok_or_else(|| {
-            self.field_error(format!("{ext_field}.bufferView"), format!("buffer view {view_index} does not exist"))
-        })?;
-        let buffer = self
-            .buffers
-            .get(view.buffer().index())
-            .ok_or_else(|| self.field_error(format!("bufferViews[{view_index}].buffer"), "buffer missing"))?;
-        let (start, len) = (view.offset(), view.length());
-        let bytes = buffer.get(start..start.saturating_add(len)).ok_or_else(|| {
-            self.field_error(
-                format!("bufferViews[{view_index}]"),
-                format!("bytes {start}..{} exceed buffer length {}", start.saturating_add(len), buffer.len()),
-            )
-        })?;
-        let d = draco::decode(bytes, ext, set).map_err(|m| self.field_error(ext_field, m))?;
+        let bytes = self.view_bytes(view_index).map_err(|m| self.field_error(format!("{ext_field}.bufferView"), m))?;
+        let d = draco::decode(&bytes, ext, set, skinned).map_err(|m| self.field_error(ext_field, m))?;
         let n = d.positions.len();
-        Ok((
-            d.positions,
-            d.uvs.unwrap_or_else(|| vec![[0.0; 2]; n]),
-            d.colors.unwrap_or_else(|| vec![[1.0; 4]; n]),
-            d.indices,
-        ))
+        Ok(Geometry {
+            positions: d.positions,
+            uvs: d.uvs.unwrap_or_else(|| vec![[0.0; 2]; n]),
+            colors: d.colors.unwrap_or_else(|| vec![[1.0; 4]; n]),
+            indices: d.indices,
+            joints: d.joints,
+        })
     }
 }
 

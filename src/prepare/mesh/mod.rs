@@ -1,9 +1,17 @@
 //! Triangle meshes in world space with what the later stages need: base colour (factor ×
 //! texture × vertex colour), material and node names per triangle.
 
+mod accessor;
 mod draco;
 mod gltf_import;
+mod gltf_material;
+mod gltf_skin;
+mod meshopt;
+mod obj;
+mod ply_mesh;
 pub mod sample;
+mod stl;
+mod usd;
 mod texture;
 
 /// sRGB ↔ linear conversions shared with the slice inpainters.
@@ -13,16 +21,37 @@ pub mod texture_srgb {
 pub mod winding;
 
 pub use gltf_import::{load_gltf, SUPPORTED_REQUIRED_EXTENSIONS};
-pub use texture::{Texture, Wrap};
+pub use gltf_material::shininess_from_glossiness;
+pub use texture::{Texture, Wrap, MAX_TEXTURE_SIZE};
+
+/// Reads any mesh file splatbake knows by its extension (see [`crate::formats::is_mesh_path`]):
+/// glTF/GLB, OBJ (+MTL), STL, PLY with faces, USD through usd-core; FBX is refused with a conversion hint.
+pub fn load_mesh(path: &std::path::Path) -> Result<Mesh, crate::prepare::AssetError> {
+    let ext = path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
+    match ext.as_str() {
+        "obj" => obj::load_obj(path),
+        "stl" => stl::load_stl(path),
+        "ply" => ply_mesh::load_ply_mesh(path),
+        "usd" | "usda" | "usdc" | "usdz" => usd::load_usd(path),
+        "fbx" => Err(crate::prepare::AssetError::UnsupportedFormat {
+            path: path.to_path_buf(),
+            format: "FBX",
+            hint: "convert it to glTF first (Blender: File > Import > FBX, then Export > glTF 2.0; or FBX2glTF)",
+        }),
+        _ => load_gltf(path),
+    }
+}
 
 /// A glTF material reduced to what colours Gaussians.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct MeshMaterial {
     pub name: String,
     /// Linear RGBA base-colour factor.
     pub base_color: [f32; 4],
     /// Index into [`Mesh::textures`].
     pub base_color_texture: Option<usize>,
+    /// Blinn-Phong shininess for relighting, where the file says it (spec-gloss glossiness).
+    pub shininess: Option<f32>,
 }
 
 /// All primitives of a glTF scene flattened into one world-space triangle soup.
@@ -45,6 +74,8 @@ pub struct Mesh {
     pub textures: Vec<Texture>,
     /// Primitives skipped because they are points or lines.
     pub skipped_primitives: usize,
+    /// What the import could not reproduce exactly (lossy steps, unapplied optional extensions).
+    pub warnings: Vec<String>,
 }
 
 impl Mesh {

@@ -19,6 +19,9 @@ impl From<gltf::texture::WrappingMode> for Wrap {
     }
 }
 
+/// Largest texture side kept; bigger images are downsampled on import (with a warning).
+pub const MAX_TEXTURE_SIZE: u32 = 4096;
+
 /// A texture in linear RGBA (sRGB decoded), row 0 at v = 0 (glTF's top-left origin).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Texture {
@@ -58,6 +61,18 @@ impl Texture {
             .map(|p| [lut[p[0] as usize], lut[p[1] as usize], lut[p[2] as usize], p[3] as f32 / 255.0])
             .collect();
         Self { width, height, texels, wrap }
+    }
+
+    /// Decodes a PNG/JPEG/WebP image (the `image` crate's default allocation limit bounds what
+    /// a header may claim), downsampling past [`MAX_TEXTURE_SIZE`]; `true` when it did.
+    pub fn decode(bytes: &[u8], wrap: [Wrap; 2]) -> Result<(Texture, bool), String> {
+        let mut decoded = image::load_from_memory(bytes).map_err(|e| e.to_string())?;
+        let big = decoded.width() > MAX_TEXTURE_SIZE || decoded.height() > MAX_TEXTURE_SIZE;
+        if big {
+            decoded = decoded.resize(MAX_TEXTURE_SIZE, MAX_TEXTURE_SIZE, image::imageops::FilterType::Triangle);
+        }
+        let rgba = decoded.to_rgba8();
+        Ok((Texture::from_srgba8(rgba.width(), rgba.height(), rgba.as_raw(), wrap), big))
     }
 
     fn wrap_index(i: i64, n: u32, mode: Wrap) -> usize {
