@@ -38,14 +38,14 @@ fn convert_a_glb_to_a_filled_textured_segmented_ply() {
 #[test]
 fn convert_reports_a_missing_extension_and_leaves_no_output() {
     let dir = tempfile::tempdir().unwrap();
-    let input = dir.path().join("meshopt.gltf");
-    std::fs::write(&input, r#"{"asset":{"version":"2.0"},"extensionsRequired":["EXT_meshopt_compression"]}"#).unwrap();
+    let input = dir.path().join("instanced.gltf");
+    std::fs::write(&input, r#"{"asset":{"version":"2.0"},"extensionsRequired":["EXT_mesh_gpu_instancing"]}"#).unwrap();
     let out = dir.path().join("o.ply");
     let o =
         common::splatbake().args(["--progress", "none", "convert"]).arg(&input).arg("-o").arg(&out).output().unwrap();
     assert_eq!(o.status.code(), Some(1));
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("EXT_meshopt_compression") && err.contains("meshopt.gltf"), "{err}");
+    assert!(err.contains("EXT_mesh_gpu_instancing") && err.contains("instanced.gltf"), "{err}");
     assert!(!out.exists());
 }
 

@@ -59,7 +59,9 @@ fn mutate(clean: &[u8], rng: &mut Rng, trial: usize) -> Vec<u8> {
 /// place) through the library; returns how many loads succeeded.
 fn fuzz_file(original: &Path, target: &Path, trials: usize, seed: u64) -> usize {
     let clean = std::fs::read(original).unwrap();
-    let mut rng = Rng(seed | 1);
+    // SPLATBAKE_FUZZ_SEED explores other mutations locally; CI runs the fixed ones.
+    let extra: u64 = std::env::var("SPLATBAKE_FUZZ_SEED").ok().and_then(|s| s.parse().ok()).unwrap_or(0);
+    let mut rng = Rng((seed ^ extra.wrapping_mul(0x9e37_79b9_7f4a_7c15)) | 1);
     let mut ok = 0;
     for trial in 0..trials {
         let bytes = mutate(&clean, &mut rng, trial);

@@ -78,16 +78,16 @@ fn skinned_fox_is_imported_in_bind_pose_at_its_authored_size() {
 #[test]
 fn unsupported_required_extensions_and_garbage_give_clear_errors() {
     let dir = tempfile::tempdir().unwrap();
-    let meshopt = dir.path().join("meshopt.gltf");
+    let instanced = dir.path().join("instanced.gltf");
     std::fs::write(
-        &meshopt,
-        r#"{"asset":{"version":"2.0"},"extensionsUsed":["EXT_meshopt_compression"],"extensionsRequired":["EXT_meshopt_compression"]}"#,
+        &instanced,
+        r#"{"asset":{"version":"2.0"},"extensionsUsed":["EXT_mesh_gpu_instancing"],"extensionsRequired":["EXT_mesh_gpu_instancing"]}"#,
     )
     .unwrap();
-    let err = load_gltf(&meshopt).unwrap_err();
+    let err = load_gltf(&instanced).unwrap_err();
     assert!(matches!(err, AssetError::UnsupportedExtension { .. }));
     let msg = err.to_string();
-    assert!(msg.contains("EXT_meshopt_compression") && msg.contains("meshopt.gltf"), "{msg}");
+    assert!(msg.contains("EXT_mesh_gpu_instancing") && msg.contains("instanced.gltf"), "{msg}");
 
     let garbage = dir.path().join("bad.glb");
     std::fs::write(&garbage, b"glTF\x02\x00\x00\x00garbage-garbage").unwrap();

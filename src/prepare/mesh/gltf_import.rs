@@ -176,7 +176,11 @@ fn validate(path: &Path, doc: &gltf::Document) -> Result<(), AssetError> {
             }
         }
     }
-    let mut first: Option<(String, String)> = None;
+    // gltf-json's own primitive hook indexes `accessors[POSITION]` unchecked: check first.
+    let mut first = attribute_indices(root);
+    if let Some((field, message)) = first {
+        return Err(gltf_field(path, field, message));
+    }
     root.validate(root, gltf::json::Path::new, &mut |field, error| {
         let field = field().to_string();
         if first.is_none() && !field.starts_with("extensionsRequired") && !draco_views.contains(&field) {
@@ -190,6 +194,22 @@ fn validate(path: &Path, doc: &gltf::Document) -> Result<(), AssetError> {
         Some((field, message)) => Err(gltf_field(path, field, message)),
         None => Ok(()),
     }
+}
+
+/// Every attribute, index and morph-target accessor reference in range.
+fn attribute_indices(root: &gltf::json::Root) -> Option<(String, String)> {
+    let n = root.accessors.len();
+    for (m, mesh) in root.meshes.iter().enumerate() {
+        for (p, prim) in mesh.primitives.iter().enumerate() {
+            let field = format!("meshes[{m}].primitives[{p}]");
+            let targets = prim.targets.iter().flatten().flat_map(|t| [t.positions, t.normals, t.tangents]).flatten();
+            let refs = prim.attributes.values().copied().chain(prim.indices).chain(targets);
+            if let Some(bad) = refs.map(|a| a.value()).find(|&a| a >= n) {
+                return Some((field, format!("names accessor {bad}; the file has {n}")));
+            }
+        }
+    }
+    None
 }
 
 /// Attribute names the crate could not parse (their map key is `Checked::Invalid`, which its

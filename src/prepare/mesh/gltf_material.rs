@@ -174,16 +174,14 @@ impl Importer<'_> {
             }
             (None, _) => return Err(self.field_error(format!("textures[{index}].source"), "missing image source")),
         };
-        let image = self.doc.images().nth(image_index).ok_or_else(|| {
-            self.field_error(format!("textures[{index}]"), format!("image {image_index} does not exist"))
-        })?;
-        let bytes = self.image_bytes(&image)?;
+        let bytes = self.image_bytes(image_index)?;
+        let name = self.root.images.get(image_index).and_then(|i| i.name.clone()).unwrap_or_else(|| "unnamed".into());
         let sampler = texture.sampler();
         let wrap = [Wrap::from(sampler.wrap_s()), Wrap::from(sampler.wrap_t())];
         let (tex, downsampled) = Texture::decode(&bytes, wrap).map_err(|message| AssetError::Image {
             path: self.path.to_path_buf(),
             image: image_index,
-            what: image.name().unwrap_or("unnamed").to_string(),
+            what: name,
             message,
         })?;
         self.downsampled += downsampled as usize;
@@ -195,19 +193,27 @@ impl Importer<'_> {
         Ok(slot)
     }
 
-    fn image_bytes(&self, image: &gltf::Image) -> Result<Vec<u8>, AssetError> {
+    /// An image's encoded bytes from its buffer view or URI, read from the JSON (the crate's
+    /// `Image::source` unwraps a missing `mimeType`).
+    fn image_bytes(&self, index: usize) -> Result<Vec<u8>, AssetError> {
         use super::accessor::ViewBytes;
-        match image.source() {
-            gltf::image::Source::View { view, .. } => self
-                .view_bytes(view.index())
+        let image = self
+            .root
+            .images
+            .get(index)
+            .ok_or_else(|| self.field_error(format!("images[{index}]"), "does not exist"))?;
+        match (image.buffer_view, image.uri.as_deref()) {
+            (Some(view), _) => self
+                .view_bytes(view.value())
                 .map(|b| b.into_owned())
-                .map_err(|m| self.field_error(format!("images[{}].bufferView", image.index()), m)),
-            gltf::image::Source::Uri { uri, .. } => {
+                .map_err(|m| self.field_error(format!("images[{index}].bufferView"), m)),
+            (None, Some(uri)) => {
                 // Buffer URIs and image URIs resolve the same way (data: URIs or relative files).
                 let data = gltf::buffer::Data::from_source(gltf::buffer::Source::Uri(uri), self.path.parent())
-                    .map_err(|e| self.field_error(format!("images[{}].uri", image.index()), format!("{uri}: {e}")))?;
+                    .map_err(|e| self.field_error(format!("images[{index}].uri"), format!("{uri}: {e}")))?;
                 Ok(data.0)
             }
+            (None, None) => Err(self.field_error(format!("images[{index}]"), "neither bufferView nor uri")),
         }
     }
 }

@@ -149,7 +149,14 @@ mod tests {
         let encoded = meshopt::encoding::encode_index_buffer(&indices, 32).unwrap();
         let ext = serde_json::json!({"count": 90, "byteStride": 4, "mode": "TRIANGLES"});
         let decoded = decode(&encoded, &ext, EXTENSIONS[0]).unwrap();
-        assert_eq!(decoded, bytemuck::cast_slice::<u32, u8>(&indices));
+        // The index codec keeps each triangle and its winding but may rotate its corners.
+        let canonical = |t: &[u32]| {
+            let r = (0..3).min_by_key(|&k| t[k]).unwrap_or(0);
+            [t[r], t[(r + 1) % 3], t[(r + 2) % 3]]
+        };
+        let got: Vec<[u32; 3]> = bytemuck::cast_slice::<u8, u32>(&decoded).chunks(3).map(canonical).collect();
+        let want: Vec<[u32; 3]> = indices.chunks(3).map(canonical).collect();
+        assert_eq!(got, want);
         // A damaged stream is an error, and a header claiming more than the bytes can hold too.
         assert!(decode(&encoded[..encoded.len() / 2], &ext, EXTENSIONS[0]).is_err());
         let huge = serde_json::json!({"count": 1u64 << 40, "byteStride": 4, "mode": "TRIANGLES"});
