@@ -318,3 +318,62 @@ fn splat_transform_reads_a_prepared_cloud() {
         assert!((theirs - mine[0] as f64).abs() < 1e-5, "x {theirs} vs {}", mine[0]);
     }
 }
+
+/// Failures carry their cause in the manifest and the summary counts them; a per-object time
+/// limit turns a slow object into a `timeout` line instead of a stalled shard.
+#[test]
+fn batch_reports_failure_causes_and_times_out_slow_objects() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("in");
+    std::fs::create_dir(&input).unwrap();
+    std::fs::copy(fixture("gltf/BoxTextured.glb"), input.join("Box.glb")).unwrap();
+    std::fs::write(input.join("Broken.glb"), b"glTF\x02\x00\x00\x00not really").unwrap();
+    std::fs::write(input.join("Instanced.gltf"), r#"{"asset":{"version":"2.0"},"extensionsRequired":["EXT_mesh_gpu_instancing"]}"#)
+        .unwrap();
+    std::fs::write(input.join("Model.fbx"), b"Kaydara FBX Binary  \0").unwrap();
+    let out = dir.path().join("out");
+    let o = common::splatbake()
+        .args(["--progress", "none", "batch"])
+        .arg(&input)
+        .arg("-o")
+        .arg(&out)
+        .args(["--jobs", "2"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    let lines = manifest(&out.join("manifest.jsonl"));
+    let cause = |name: &str| {
+        let l = lines.iter().find(|l| l["input"].as_str().unwrap().ends_with(name)).unwrap();
+        l["cause"].as_str().map(str::to_string)
+    };
+    assert_eq!(cause("Box.glb"), None);
+    assert_eq!(cause("Broken.glb").as_deref(), Some("broken_file"));
+    assert_eq!(cause("Instanced.gltf").as_deref(), Some("unsupported_extension"));
+    assert_eq!(cause("Model.fbx").as_deref(), Some("unsupported_extension"));
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("manifest.summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["ok"], 1);
+    assert_eq!(summary["failed"], 3);
+    assert_eq!(summary["failed_by_cause"]["unsupported_extension"], 2);
+    assert_eq!(summary["failed_by_cause"]["broken_file"], 1);
+
+    // Fox with a fill takes well over 50 ms: it times out, and the batch still ends.
+    let slow = dir.path().join("slow");
+    std::fs::create_dir(&slow).unwrap();
+    std::fs::copy(fixture("gltf/Fox.glb"), slow.join("Fox.glb")).unwrap();
+    let out = dir.path().join("out2");
+    let start = std::time::Instant::now();
+    let o = common::splatbake()
+        .args(["--progress", "none", "batch"])
+        .arg(&slow)
+        .arg("-o")
+        .arg(&out)
+        .args(["--fill", "--timeout", "0.05"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    assert!(start.elapsed().as_secs_f64() < 30.0);
+    let lines = manifest(&out.join("manifest.jsonl"));
+    assert_eq!(lines[0]["cause"], "timeout", "{:?}", lines[0]);
+    assert!(!out.join("Fox.ply").exists(), "a timed-out object leaves no output");
+}
