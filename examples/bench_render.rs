@@ -31,7 +31,7 @@ fn cloud(n: usize) -> Cloud {
             continue;
         }
         // Half the points on the surface, half inside (a filled capture).
-        let s = if c.len() % 2 == 0 { radii[k] / r2.sqrt().max(1e-6) } else { radii[k] };
+        let s = if c.len().is_multiple_of(2) { radii[k] / r2.sqrt().max(1e-6) } else { radii[k] };
         c.positions.push([centres[k][0] + d[0] * s, centres[k][1] + d[1] * s, centres[k][2] + d[2] * s]);
         c.scales.push([rng.random_range(0.002..0.006), rng.random_range(0.002..0.006), 0.001]);
         c.rotations.push([rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), 0.3, 0.1]);

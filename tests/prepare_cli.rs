@@ -328,8 +328,11 @@ fn batch_reports_failure_causes_and_times_out_slow_objects() {
     std::fs::create_dir(&input).unwrap();
     std::fs::copy(fixture("gltf/BoxTextured.glb"), input.join("Box.glb")).unwrap();
     std::fs::write(input.join("Broken.glb"), b"glTF\x02\x00\x00\x00not really").unwrap();
-    std::fs::write(input.join("Instanced.gltf"), r#"{"asset":{"version":"2.0"},"extensionsRequired":["EXT_mesh_gpu_instancing"]}"#)
-        .unwrap();
+    std::fs::write(
+        input.join("Instanced.gltf"),
+        r#"{"asset":{"version":"2.0"},"extensionsRequired":["EXT_mesh_gpu_instancing"]}"#,
+    )
+    .unwrap();
     std::fs::write(input.join("Model.fbx"), b"Kaydara FBX Binary  \0").unwrap();
     let out = dir.path().join("out");
     let o = common::splatbake()

@@ -68,7 +68,12 @@ fn assert_same(label: &str, reference: &Mesh, mesh: &Mesh, colour: bool) {
             "{label}: bounds {lo:?}..{hi:?} vs {lo2:?}..{hi2:?}"
         );
     }
-    assert!((mesh.area() / reference.area() - 1.0).abs() < 0.01, "{label}: area {} vs {}", mesh.area(), reference.area());
+    assert!(
+        (mesh.area() / reference.area() - 1.0).abs() < 0.01,
+        "{label}: area {} vs {}",
+        mesh.area(),
+        reference.area()
+    );
     if colour {
         let spacing = (reference.area() as f32 / 20_000.0).sqrt();
         let (a, b) = (mean_dc(reference, spacing), mean_dc(mesh, spacing));
@@ -124,7 +129,13 @@ fn damaged_files_of_each_kind_fail_cleanly() {
         let err = load_mesh(&target).expect_err(ext).to_string();
         assert!(err.contains("damaged"), "{ext}: {err}");
         let out = dir.path().join("out.ply");
-        let o = common::splatbake().args(["--progress", "none", "convert"]).arg(&target).arg("-o").arg(&out).output().unwrap();
+        let o = common::splatbake()
+            .args(["--progress", "none", "convert"])
+            .arg(&target)
+            .arg("-o")
+            .arg(&out)
+            .output()
+            .unwrap();
         assert_eq!(o.status.code(), Some(1), "{ext}: {}", String::from_utf8_lossy(&o.stderr));
         assert!(String::from_utf8_lossy(&o.stderr).contains("damaged"));
         assert!(!out.exists(), "{ext}: partial output");
@@ -192,10 +203,13 @@ fn point_cloud_plys_become_gaussians() {
     let zz = 1.0 - 2.0 * (x * x + y * y);
     assert!(zz > 0.999, "normal axis z·z = {zz} (q = {w} …)");
     // Red in display sRGB: SH DC (1 − 0.5)/C0 and (0 − 0.5)/C0.
-    assert!((cloud.sh_dc[0][0] - 0.5 / 0.282_094_8).abs() < 1e-4 && (cloud.sh_dc[0][1] + 0.5 / 0.282_094_8).abs() < 1e-4);
+    assert!(
+        (cloud.sh_dc[0][0] - 0.5 / 0.282_094_8).abs() < 1e-4 && (cloud.sh_dc[0][1] + 0.5 / 0.282_094_8).abs() < 1e-4
+    );
     // Through convert: a splat PLY comes out, and the note says they were points.
     let out = dir.path().join("out.ply");
-    let o = common::splatbake().args(["--progress", "none", "convert"]).arg(&path).arg("-o").arg(&out).output().unwrap();
+    let o =
+        common::splatbake().args(["--progress", "none", "convert"]).arg(&path).arg("-o").arg(&out).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(String::from_utf8_lossy(&o.stderr).contains("points"));
     assert_eq!(splatbake::formats::read_cloud(&out).unwrap().len(), 100);

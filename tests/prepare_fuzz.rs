@@ -75,14 +75,27 @@ fn fuzz_file(original: &Path, target: &Path, trials: usize, seed: u64) -> usize 
             kept
         };
         match result {
-            Err(_) => panic!("{} trial {trial}: the importer panicked (input kept as {})", original.display(), keep().display()),
+            Err(_) => panic!(
+                "{} trial {trial}: the importer panicked (input kept as {})",
+                original.display(),
+                keep().display()
+            ),
             Ok(Ok(_)) => ok += 1,
             Ok(Err(e)) => {
                 let name = target.file_name().unwrap().to_string_lossy().into_owned();
-                assert!(e.to_string().contains(&name), "{} trial {trial}: error does not name the file: {e}", original.display());
+                assert!(
+                    e.to_string().contains(&name),
+                    "{} trial {trial}: error does not name the file: {e}",
+                    original.display()
+                );
             }
         }
-        assert!(took < TIME_LIMIT, "{} trial {trial}: took {took:?} (input kept as {})", original.display(), keep().display());
+        assert!(
+            took < TIME_LIMIT,
+            "{} trial {trial}: took {took:?} (input kept as {})",
+            original.display(),
+            keep().display()
+        );
     }
     ok
 }
@@ -139,7 +152,12 @@ fn mutated_meshopt_and_quantized_files_never_panic() {
         .enumerate()
     {
         let encoded = dir.path().join(format!("e{k}.glb"));
-        let out = std::process::Command::new(&tool).arg(step).arg(fixture(&format!("gltf/{input}"))).arg(&encoded).output().unwrap();
+        let out = std::process::Command::new(&tool)
+            .arg(step)
+            .arg(fixture(&format!("gltf/{input}")))
+            .arg(&encoded)
+            .output()
+            .unwrap();
         assert!(out.status.success(), "gltf-transform {step}: {}", String::from_utf8_lossy(&out.stderr));
         let ok = fuzz_file(&encoded, &dir.path().join(format!("m{k}.glb")), 600, 17 + k as u64);
         assert!(ok > 0, "{input} {step}: no mutation loaded at all; the clean file should be close to many");

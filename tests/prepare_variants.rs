@@ -39,11 +39,11 @@ fn read_glb(path: &Path) -> (Value, Vec<u8>) {
 
 fn write_glb(path: &Path, json: &Value, bin: &[u8]) {
     let mut text = serde_json::to_vec(json).unwrap();
-    while text.len() % 4 != 0 {
+    while !text.len().is_multiple_of(4) {
         text.push(b' ');
     }
     let mut bin = bin.to_vec();
-    while bin.len() % 4 != 0 {
+    while !bin.len().is_multiple_of(4) {
         bin.push(0);
     }
     let total = 12 + 8 + text.len() + if bin.is_empty() { 0 } else { 8 + bin.len() };
@@ -190,7 +190,7 @@ fn sparse_second_uv_set_and_morph_targets_follow_the_spec() {
     for i in 0..count as u16 {
         bin.extend_from_slice(&i.to_le_bytes());
     }
-    while bin.len() % 4 != 0 {
+    while !bin.len().is_multiple_of(4) {
         bin.push(0);
     }
     // Morph displacement: +2 in x for every vertex.
@@ -298,7 +298,7 @@ fn huge_textures_are_downsampled_once_and_degenerate_triangles_ignored() {
     let img = image::RgbaImage::from_pixel(5000, 4, image::Rgba([200, 100, 50, 255]));
     let mut png = Vec::new();
     img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png).unwrap();
-    while bin.len() % 4 != 0 {
+    while !bin.len().is_multiple_of(4) {
         bin.push(0);
     }
     let at = bin.len();

@@ -126,7 +126,8 @@ pub fn is_mesh_path(path: &Path) -> bool {
     let ext = path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
     if ext == "ply" {
         let mut head = Vec::new();
-        let read = std::fs::File::open(path).and_then(|f| std::io::Read::read_to_end(&mut std::io::Read::take(f, 64 * 1024), &mut head));
+        let read = std::fs::File::open(path)
+            .and_then(|f| std::io::Read::read_to_end(&mut std::io::Read::take(f, 64 * 1024), &mut head));
         return read.is_ok() && ply_has_faces(&head);
     }
     MESH_EXTENSIONS.contains(&ext.as_str())
@@ -145,7 +146,6 @@ pub fn ply_has_faces(bytes: &[u8]) -> bool {
 
 /// Reads a splat file (format by magic bytes, then extension) and repairs what can be
 /// repaired, with a warning on stderr that says how many Gaussians were affected.
-
 pub fn read_cloud(path: &Path) -> Result<Cloud, FormatError> {
     let mut cloud = read_cloud_unrepaired(path)?;
     let report = repair(&mut cloud);

@@ -12,7 +12,7 @@ use crate::gaussians::Cloud;
 pub const ROW_BYTES: usize = 32;
 
 pub fn read_splat_bytes(path: &Path, bytes: &[u8]) -> Result<Cloud, FormatError> {
-    if bytes.len() % ROW_BYTES != 0 {
+    if !bytes.len().is_multiple_of(ROW_BYTES) {
         return Err(FormatError::invalid(
             path,
             "file size",

@@ -35,7 +35,9 @@ pub enum FailureCause {
 impl FailureCause {
     pub fn of(error: &AssetError) -> Self {
         match error {
-            AssetError::UnsupportedExtension { .. } | AssetError::UnsupportedFormat { .. } => Self::UnsupportedExtension,
+            AssetError::UnsupportedExtension { .. } | AssetError::UnsupportedFormat { .. } => {
+                Self::UnsupportedExtension
+            }
             AssetError::Io { .. }
             | AssetError::Gltf { .. }
             | AssetError::GltfField { .. }
@@ -267,13 +269,15 @@ pub fn run_batch(
                     "skipped"
                 } else {
                     let t = Instant::now();
-                    let result = prepare_within(&item.input, &opts.prepare, opts.timeout).and_then(|(cloud, report)| {
-                        let mut w = crate::formats::WriteOptions::default();
-                        w.ply.material_id = opts.prepare.segment.is_some();
-                        crate::formats::write_cloud_with(&output, &cloud, &w)
-                            .map_err(|e| Failure::Error(AssetError::invalid(output.display().to_string(), e.to_string())))?;
-                        Ok(report)
-                    });
+                    let result =
+                        prepare_within(&item.input, &opts.prepare, opts.timeout).and_then(|(cloud, report)| {
+                            let mut w = crate::formats::WriteOptions::default();
+                            w.ply.material_id = opts.prepare.segment.is_some();
+                            crate::formats::write_cloud_with(&output, &cloud, &w).map_err(|e| {
+                                Failure::Error(AssetError::invalid(output.display().to_string(), e.to_string()))
+                            })?;
+                            Ok(report)
+                        });
                     line.seconds = t.elapsed().as_secs_f64();
                     match result {
                         Ok(r) => {

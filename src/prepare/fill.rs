@@ -321,7 +321,12 @@ pub(crate) mod tests {
             triangles: (0..n as u32).map(|t| [3 * t, 3 * t + 1, 3 * t + 2]).collect(),
             triangle_material: vec![0; n],
             triangle_node: vec![0; n],
-            materials: vec![MeshMaterial { name: "m".into(), base_color: [1.0; 4], base_color_texture: None, shininess: None }],
+            materials: vec![MeshMaterial {
+                name: "m".into(),
+                base_color: [1.0; 4],
+                base_color_texture: None,
+                shininess: None,
+            }],
             node_names: vec!["n".into()],
             textures: vec![],
             skipped_primitives: 0,

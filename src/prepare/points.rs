@@ -43,7 +43,9 @@ pub fn is_point_cloud_ply(path: &Path) -> bool {
         .take_while(|l| !l.starts_with("element"))
         .filter_map(|l| l.split_whitespace().last())
         .collect();
-    ["x", "y", "z"].iter().all(|p| props.contains(p)) && !props.contains(&"f_dc_0") && !props.contains(&"packed_position")
+    ["x", "y", "z"].iter().all(|p| props.contains(p))
+        && !props.contains(&"f_dc_0")
+        && !props.contains(&"packed_position")
 }
 
 fn number(v: &PlyValue) -> Option<f32> {
@@ -101,8 +103,11 @@ fn read_points(path: &Path) -> Result<Points, AssetError> {
         let get3 = |names: [&str; 3]| -> Result<[f32; 3], AssetError> {
             let mut out = [0.0; 3];
             for (o, n) in out.iter_mut().zip(names) {
-                let v = row.get(n).ok_or_else(|| err(format!("element `vertex` property `{n}`"), format!("missing in row {i}")))?;
-                let x = number(v).ok_or_else(|| err(format!("element `vertex` property `{n}`"), "not a number".into()))?
+                let v = row
+                    .get(n)
+                    .ok_or_else(|| err(format!("element `vertex` property `{n}`"), format!("missing in row {i}")))?;
+                let x = number(v)
+                    .ok_or_else(|| err(format!("element `vertex` property `{n}`"), "not a number".into()))?
                     * if n.len() > 2 { colour_scale(v) } else { 1.0 };
                 if !x.is_finite() {
                     return Err(err(format!("element `vertex` property `{n}`"), format!("row {i} is not finite")));
@@ -137,7 +142,11 @@ pub fn point_cloud_gaussians(path: &Path) -> Result<(Cloud, String), AssetError>
         .map(|p| {
             let nn = tree.nearest_n::<SquaredEuclidean>(p, k);
             let d: Vec<f32> = nn.iter().skip(1).map(|x| x.distance.sqrt()).filter(|d| *d > 0.0).collect();
-            if d.is_empty() { 0.0 } else { d.iter().sum::<f32>() / d.len() as f32 }
+            if d.is_empty() {
+                0.0
+            } else {
+                d.iter().sum::<f32>() / d.len() as f32
+            }
         })
         .collect();
     // Duplicated points have no spacing of their own: give them the median.
@@ -152,7 +161,8 @@ pub fn point_cloud_gaussians(path: &Path) -> Result<(Cloud, String), AssetError>
     let mut cloud = Cloud::with_capacity(n, 0);
     for i in 0..n {
         let s = spacing[i];
-        let normal = points.normals.as_ref().map(|v| v[i]).filter(|v| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]) > 1e-12);
+        let normal =
+            points.normals.as_ref().map(|v| v[i]).filter(|v| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]) > 1e-12);
         let (rotation, scale) = match normal {
             Some(nv) => {
                 let len = (nv[0] * nv[0] + nv[1] * nv[1] + nv[2] * nv[2]).sqrt();
@@ -179,7 +189,8 @@ pub fn point_cloud_gaussians(path: &Path) -> Result<(Cloud, String), AssetError>
         (false, true) => "uncoloured points with normals (grey)",
         (false, false) => "uncoloured points (grey)",
     };
-    let note = format!("{n} {what}, not splats: one Gaussian per point, sized by the neighbour spacing (median {median:.4})");
+    let note =
+        format!("{n} {what}, not splats: one Gaussian per point, sized by the neighbour spacing (median {median:.4})");
     Ok((cloud, note))
 }
 

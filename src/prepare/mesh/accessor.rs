@@ -147,11 +147,9 @@ pub fn plain_view_bytes<'a>(root: &Root, buffers: &'a [gltf::buffer::Data], view
     let data = buffers.get(buffer).ok_or_else(|| format!("bufferViews[{view}].buffer: buffer {buffer} is missing"))?;
     let start = v.byte_offset.map_or(0, |o| o.0);
     let end = start.checked_add(v.byte_length.0).ok_or_else(|| format!("bufferViews[{view}]: range overflows"))?;
-    usize::try_from(start)
-        .ok()
-        .zip(usize::try_from(end).ok())
-        .and_then(|(s, e)| data.0.get(s..e))
-        .ok_or_else(|| format!("bufferViews[{view}]: bytes {start}..{end} exceed buffer {buffer}'s {} bytes", data.0.len()))
+    usize::try_from(start).ok().zip(usize::try_from(end).ok()).and_then(|(s, e)| data.0.get(s..e)).ok_or_else(|| {
+        format!("bufferViews[{view}]: bytes {start}..{end} exceed buffer {buffer}'s {} bytes", data.0.len())
+    })
 }
 
 /// Reads accessor `index` as `role`: one `f64` per component, `components` per element.
@@ -184,7 +182,7 @@ pub fn read(root: &Root, views: &dyn ViewBytes, index: usize, role: Role) -> Res
                 return Err(format!("{field}: bufferViews[{view}].byteStride {stride} < element size {elem}"));
             }
             let offset = acc.byte_offset.map_or(0, |o| o.0);
-            if offset % c.size() as u64 != 0 {
+            if !offset.is_multiple_of(c.size() as u64) {
                 return Err(format!("{field}.byteOffset {offset} is not a multiple of the component size"));
             }
             let needed = match count {
@@ -283,10 +281,7 @@ pub fn read_f32<const N: usize>(
     role: Role,
 ) -> Result<Vec<[f32; N]>, String> {
     let (values, dims) = read(root, views, index, role)?;
-    Ok(values
-        .chunks_exact(dims)
-        .map(|e| std::array::from_fn(|k| if k < dims { e[k] as f32 } else { 1.0 }))
-        .collect())
+    Ok(values.chunks_exact(dims).map(|e| std::array::from_fn(|k| if k < dims { e[k] as f32 } else { 1.0 })).collect())
 }
 
 /// Integer scalars or vectors (indices, joints).

@@ -16,8 +16,8 @@ use nalgebra::{Matrix4, Vector4};
 use super::accessor::{self, Role, ViewBytes};
 use super::gltf_material::MaterialUv;
 use super::gltf_skin::{morph_weights, NodeWorlds, Skinning};
-use super::{draco, meshopt};
 use super::Mesh;
+use super::{draco, meshopt};
 use crate::prepare::AssetError;
 
 /// Required extensions we read, or may ignore because they only change shading we do not
@@ -298,12 +298,12 @@ impl Importer<'_> {
 
     fn scene(&mut self) -> Result<(), AssetError> {
         let root = self.root;
-        let roots: Vec<usize> = match root.scene.map(|s| s.value()).or(if root.scenes.is_empty() { None } else { Some(0) })
-        {
-            Some(scene) => root.scenes[scene].nodes.iter().map(|n| n.value()).collect(),
-            // No scene: every node that is nobody's child is a root.
-            None => self.worlds.parentless(),
-        };
+        let roots: Vec<usize> =
+            match root.scene.map(|s| s.value()).or(if root.scenes.is_empty() { None } else { Some(0) }) {
+                Some(scene) => root.scenes[scene].nodes.iter().map(|n| n.value()).collect(),
+                // No scene: every node that is nobody's child is a root.
+                None => self.worlds.parentless(),
+            };
         for node in roots {
             self.node(node, 0)?;
         }
@@ -319,10 +319,9 @@ impl Importer<'_> {
         if let Some(mesh_index) = json.mesh.map(|m| m.value()) {
             let world = self.worlds.world(node);
             let skinning = match json.skin.map(|s| s.value()) {
-                Some(skin) => Some(
-                    Skinning::new(self.root, self, &self.worlds, skin)
-                        .map_err(|(f, m)| self.field_error(f, m))?,
-                ),
+                Some(skin) => {
+                    Some(Skinning::new(self.root, self, &self.worlds, skin).map_err(|(f, m)| self.field_error(f, m))?)
+                }
                 None => None,
             };
             let mesh = &root.meshes[mesh_index];
@@ -378,9 +377,9 @@ impl Importer<'_> {
             self.apply_morph_targets(prim, &field, weights, &mut g.positions)?;
         }
         let transforms: Vec<Matrix4<f32>> = match (skinning, &g.joints) {
-            (Some(skin), Some((joints, w))) => {
-                skin.vertex_matrices(joints, w, world).map_err(|m| self.field_error(format!("{field}.attributes.JOINTS_0"), m))?
-            }
+            (Some(skin), Some((joints, w))) => skin
+                .vertex_matrices(joints, w, world)
+                .map_err(|m| self.field_error(format!("{field}.attributes.JOINTS_0"), m))?,
             _ => vec![*world; 1],
         };
         if let Some((i, _)) = g.positions.iter().enumerate().find(|(_, p)| !p.iter().all(|x| x.is_finite())) {

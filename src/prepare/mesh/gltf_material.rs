@@ -128,7 +128,9 @@ impl Importer<'_> {
             Some(info) => {
                 let (tex, uv) = texture_info(info).map_err(|m| self.field_error(field("diffuseTexture"), m))?;
                 if tex >= self.root.textures.len() {
-                    return Err(self.field_error(field("diffuseTexture.index"), format!("texture {tex} does not exist")));
+                    return Err(
+                        self.field_error(field("diffuseTexture.index"), format!("texture {tex} does not exist"))
+                    );
                 }
                 (Some(self.texture(tex)?), uv)
             }

@@ -24,7 +24,11 @@ fn local_matrix(node: &gltf::json::Node) -> Matrix4<f32> {
     let [x, y, z, w] = node.rotation.map_or([0.0, 0.0, 0.0, 1.0], |r| r.0);
     let s = node.scale.unwrap_or([1.0; 3]);
     let q = Quaternion::new(w, x, y, z);
-    let r = if q.norm() > 0.0 && q.norm().is_finite() { UnitQuaternion::from_quaternion(q) } else { UnitQuaternion::identity() };
+    let r = if q.norm() > 0.0 && q.norm().is_finite() {
+        UnitQuaternion::from_quaternion(q)
+    } else {
+        UnitQuaternion::identity()
+    };
     Matrix4::new_translation(&Vector3::from(t))
         * r.to_homogeneous()
         * Matrix4::new_nonuniform_scaling(&Vector3::from(s))

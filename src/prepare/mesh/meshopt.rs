@@ -22,9 +22,9 @@ pub fn extension_of(view: &gltf::json::buffer::View) -> Option<(&'static str, &V
 /// True when a buffer is a meshopt `fallback` buffer: it may have no data at all.
 pub fn is_fallback(buffer: &gltf::json::Buffer) -> bool {
     let Some(ext) = buffer.extensions.as_ref() else { return false };
-    EXTENSIONS.iter().any(|&name| {
-        ext.others.get(name).and_then(|v| v.get("fallback")).and_then(Value::as_bool).unwrap_or(false)
-    })
+    EXTENSIONS
+        .iter()
+        .any(|&name| ext.others.get(name).and_then(|v| v.get("fallback")).and_then(Value::as_bool).unwrap_or(false))
 }
 
 /// Where the compressed bytes are: `(buffer, byteOffset, byteLength)`.
@@ -50,7 +50,7 @@ pub fn decode(compressed: &[u8], ext: &Value, name: &str) -> Result<Vec<u8>, Str
     let mut out = vec![0u8; size as usize];
     let code = match mode {
         "ATTRIBUTES" => {
-            if stride == 0 || stride % 4 != 0 || stride > 256 {
+            if stride == 0 || !stride.is_multiple_of(4) || stride > 256 {
                 return Err(format!("ATTRIBUTES `byteStride` {stride} must be a multiple of 4 up to 256"));
             }
             // SAFETY: `out` holds count × stride bytes; the decoder reads at most
@@ -69,7 +69,7 @@ pub fn decode(compressed: &[u8], ext: &Value, name: &str) -> Result<Vec<u8>, Str
             if stride != 2 && stride != 4 {
                 return Err(format!("{mode} `byteStride` {stride} must be 2 or 4"));
             }
-            if mode == "TRIANGLES" && count % 3 != 0 {
+            if mode == "TRIANGLES" && !count.is_multiple_of(3) {
                 return Err(format!("TRIANGLES `count` {count} is not a multiple of 3"));
             }
             // SAFETY: as above; `out` holds count indices of `stride` bytes.
@@ -110,7 +110,7 @@ fn apply_filter(out: &mut [u8], count: usize, stride: usize, filter: &str, name:
         "NONE" => return Ok(()),
         "OCTAHEDRAL" | "COLOR" => stride == 4 || stride == 8,
         "QUATERNION" => stride == 8,
-        "EXPONENTIAL" => stride % 4 == 0,
+        "EXPONENTIAL" => stride.is_multiple_of(4),
         other => return Err(format!("unknown `filter` {other:?}")),
     };
     if !ok {

@@ -11,8 +11,8 @@ mod obj;
 mod ply_mesh;
 pub mod sample;
 mod stl;
-mod usd;
 mod texture;
+mod usd;
 
 /// sRGB ↔ linear conversions shared with the slice inpainters.
 pub mod texture_srgb {

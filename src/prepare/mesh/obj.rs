@@ -20,8 +20,11 @@ fn texture_file(statement: &str) -> &str {
 /// Reads an `.obj` (and the `.mtl` files it names, with their textures) into a [`Mesh`].
 pub fn load_obj(path: &Path) -> Result<Mesh, AssetError> {
     let options = tobj::LoadOptions { triangulate: true, single_index: true, ignore_points: true, ignore_lines: true };
-    let (models, materials) =
-        tobj::load_obj(path, &options).map_err(|e| AssetError::Mesh { path: path.to_path_buf(), format: "OBJ", message: e.to_string() })?;
+    let (models, materials) = tobj::load_obj(path, &options).map_err(|e| AssetError::Mesh {
+        path: path.to_path_buf(),
+        format: "OBJ",
+        message: e.to_string(),
+    })?;
     let mut mesh = Mesh::default();
     let base = path.parent().unwrap_or(Path::new("."));
     match materials {
@@ -32,9 +35,11 @@ pub fn load_obj(path: &Path) -> Result<Mesh, AssetError> {
                 let texture = match &m.diffuse_texture {
                     Some(file) => {
                         let file = base.join(texture_file(file));
-                        let bytes = std::fs::read(&file).map_err(|source| AssetError::Io { path: file.clone(), source })?;
-                        let (tex, downsampled) = Texture::decode(&bytes, [Wrap::Repeat; 2])
-                            .map_err(|e| error(path, format!("materials[{i}].map_Kd"), format!("{}: {e}", file.display())))?;
+                        let bytes =
+                            std::fs::read(&file).map_err(|source| AssetError::Io { path: file.clone(), source })?;
+                        let (tex, downsampled) = Texture::decode(&bytes, [Wrap::Repeat; 2]).map_err(|e| {
+                            error(path, format!("materials[{i}].map_Kd"), format!("{}: {e}", file.display()))
+                        })?;
                         if downsampled {
                             mesh.warnings.push(format!("texture {} was downsampled", file.display()));
                         }
@@ -80,7 +85,11 @@ pub fn load_obj(path: &Path) -> Result<Mesh, AssetError> {
                 return Err(error(path, field("v"), format!("vertex {v} is not finite")));
             }
             mesh.positions.push(p);
-            mesh.uvs.push(if m.texcoords.is_empty() { [0.0; 2] } else { [m.texcoords[2 * v], 1.0 - m.texcoords[2 * v + 1]] });
+            mesh.uvs.push(if m.texcoords.is_empty() {
+                [0.0; 2]
+            } else {
+                [m.texcoords[2 * v], 1.0 - m.texcoords[2 * v + 1]]
+            });
             mesh.colors.push(if m.vertex_color.is_empty() {
                 [1.0; 4]
             } else {

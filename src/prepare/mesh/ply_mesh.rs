@@ -51,7 +51,8 @@ fn channel(v: &PlyValue) -> Option<f32> {
 
 pub fn load_ply_mesh(path: &Path) -> Result<Mesh, AssetError> {
     let bytes = std::fs::read(path).map_err(|source| AssetError::Io { path: path.to_path_buf(), source })?;
-    let field_err = |field: &str, message: String| AssetError::MeshField { path: path.to_path_buf(), field: field.into(), message };
+    let field_err =
+        |field: &str, message: String| AssetError::MeshField { path: path.to_path_buf(), field: field.into(), message };
     let hdr = header::parse(path, &bytes)?;
     hdr.check_min_sizes(path, bytes.len())?;
     let mut cursor = Cursor::new(&bytes[hdr.body_offset..]);

@@ -118,7 +118,12 @@ mod tests {
             triangles: vec![[0, 1, 2], [0, 2, 3]],
             triangle_material: vec![0, 0],
             triangle_node: vec![0, 0],
-            materials: vec![MeshMaterial { name: "m".into(), base_color: color, base_color_texture: None, shininess: None }],
+            materials: vec![MeshMaterial {
+                name: "m".into(),
+                base_color: color,
+                base_color_texture: None,
+                shininess: None,
+            }],
             node_names: vec!["n".into()],
             textures: vec![],
             skipped_primitives: 0,

@@ -15,8 +15,11 @@ pub(super) fn z_up_to_y_up(p: [f32; 3]) -> [f32; 3] {
 pub fn load_stl(path: &Path) -> Result<Mesh, AssetError> {
     let file = std::fs::File::open(path).map_err(|source| AssetError::Io { path: path.to_path_buf(), source })?;
     let mut reader = std::io::BufReader::new(file);
-    let stl = stl_io::read_stl(&mut reader)
-        .map_err(|e| AssetError::MeshField { path: path.to_path_buf(), field: "facets".into(), message: e.to_string() })?;
+    let stl = stl_io::read_stl(&mut reader).map_err(|e| AssetError::MeshField {
+        path: path.to_path_buf(),
+        field: "facets".into(),
+        message: e.to_string(),
+    })?;
     let mut mesh = Mesh::default();
     for (i, v) in stl.vertices.iter().enumerate() {
         if !v.0.iter().all(|x| x.is_finite()) {

@@ -35,7 +35,10 @@ pub fn load_usd(path: &Path) -> Result<Mesh, AssetError> {
     let glb = dir.path().join("mesh.glb");
     let python = python();
     let out = Command::new(&python).arg(&script).arg(path).arg(&glb).output().map_err(|e| {
-        usd_error(path, format!("cannot run `{}` ({e}); set SPLATBAKE_PYTHON to a Python with usd-core", python.display()))
+        usd_error(
+            path,
+            format!("cannot run `{}` ({e}); set SPLATBAKE_PYTHON to a Python with usd-core", python.display()),
+        )
     })?;
     if !out.status.success() {
         let stderr = String::from_utf8_lossy(&out.stderr);
