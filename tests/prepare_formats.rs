@@ -213,4 +213,52 @@ fn point_cloud_plys_become_gaussians() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(String::from_utf8_lossy(&o.stderr).contains("points"));
     assert_eq!(splatbake::formats::read_cloud(&out).unwrap().len(), 100);
+    // Mutations of the point file (and of a binary one) end as Gaussians or an error, never a panic.
+    let clean = std::fs::read(&path).unwrap();
+    let damaged = dir.path().join("damaged.ply");
+    let mut state = 0x1234_5678_9abc_def1u64;
+    let mut next = move |n: usize| {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        (state % n.max(1) as u64) as usize
+    };
+    for trial in 0..600 {
+        let mut bytes = clean.clone();
+        match trial % 3 {
+            0 => {
+                let at = next(bytes.len());
+                bytes[at] = next(256) as u8;
+            }
+            1 => bytes.truncate(next(clean.len())),
+            _ => {
+                let at = next(bytes.len());
+                bytes.splice(at..at, (0..1 + next(6)).map(|_| next(256) as u8));
+            }
+        }
+        std::fs::write(&damaged, &bytes).unwrap();
+        let r = catch_unwind(AssertUnwindSafe(|| {
+            splatbake::prepare::points::is_point_cloud_ply(&damaged)
+                .then(|| splatbake::prepare::points::point_cloud_gaussians(&damaged))
+        }));
+        match r {
+            Err(_) => panic!("point PLY trial {trial}: panic"),
+            Ok(Some(Err(e))) => assert!(e.to_string().contains("damaged.ply"), "trial {trial}: {e}"),
+            Ok(_) => {}
+        }
+    }
+}
+
+/// Zero-area triangles (three distinct indices on one line) get no samples and change nothing.
+#[test]
+fn zero_area_triangles_are_harmless() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("tri.obj");
+    std::fs::write(&path, "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 2 0 0\nf 1 2 3\nf 1 2 4\nf 2 2 3\n").unwrap();
+    let mesh = load_mesh(&path).unwrap();
+    assert_eq!(mesh.triangles.len(), 2, "the repeated-index face is dropped");
+    assert!((mesh.area() - 0.5).abs() < 1e-6);
+    let (cloud, _) = sample_surface(&mesh, &SurfaceOptions::with_spacing(0.01)).unwrap();
+    cloud.validate().unwrap();
+    assert!(cloud.positions.iter().all(|p| p[1] >= 0.0 && p[0] + p[1] <= 1.0 + 1e-5), "samples off the real triangle");
 }
