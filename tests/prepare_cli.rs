@@ -380,3 +380,47 @@ fn batch_reports_failure_causes_and_times_out_slow_objects() {
     assert_eq!(lines[0]["cause"], "timeout", "{:?}", lines[0]);
     assert!(!out.join("Fox.ply").exists(), "a timed-out object leaves no output");
 }
+
+/// Scene `source` takes the other mesh formats too: a unit cube as ASCII STL fills like the GLB.
+#[test]
+fn a_scene_object_with_an_stl_source_is_sampled_and_filled() {
+    let dir = tempfile::tempdir().unwrap();
+    let stl = dir.path().join("cube.stl");
+    let c = |i: usize| if i == 1 { 0.5f32 } else { -0.5 };
+    let corner = |b: usize| [c(b & 1), c((b >> 1) & 1), c((b >> 2) & 1)];
+    // 12 outward triangles of the cube (corner bit 0 = x, 1 = y, 2 = z).
+    let faces = [
+        [0, 2, 1],
+        [1, 2, 3],
+        [4, 5, 6],
+        [5, 7, 6],
+        [0, 1, 4],
+        [1, 5, 4],
+        [2, 6, 3],
+        [3, 6, 7],
+        [0, 4, 2],
+        [2, 4, 6],
+        [1, 3, 5],
+        [3, 7, 5],
+    ];
+    let mut text = String::from("solid cube\n");
+    for f in faces {
+        text += "facet normal 0 0 0\nouter loop\n";
+        for v in f {
+            let p = corner(v);
+            text += &format!("vertex {} {} {}\n", p[0], p[1], p[2]);
+        }
+        text += "endloop\nendfacet\n";
+    }
+    text += "endsolid cube\n";
+    std::fs::write(&stl, text).unwrap();
+    let scene_text = format!(
+        "[simulation]\ndx = 0.1\nparticles_per_cell = 1\n[[materials]]\nname = \"m\"\nmodel = \"fixed_corotated\"\nE = 1000.0\n\
+         nu = 0.3\nrho = 1000.0\n[[objects]]\nname = \"cube\"\nsource = {:?}\nmaterial = \"m\"\nfill = true\n",
+        stl.display().to_string()
+    );
+    let scene = splatbake::scene::parse_scene(&scene_text, Path::new("scene.toml")).unwrap();
+    let p = splatbake::prepare::objects::scene_particles(&scene, Path::new("scene.toml")).unwrap();
+    let interior = p.cloud.interior.iter().filter(|&&b| b).count();
+    assert_eq!(interior, 1000, "10³ interior particles of the unit cube at dx 0.1");
+}
