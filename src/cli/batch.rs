@@ -7,8 +7,9 @@ use splatbake::report::progress::{Progress, ProgressMode};
 
 use super::convert::PrepareArgs;
 
-/// Prepare a whole dataset: every .glb/.gltf/.ply/.spz/.splat in DIR (recursive) or every line
-/// of a JSONL manifest, one output PLY each, with a manifest.jsonl of results.
+/// Prepare a whole dataset: every mesh (.glb .gltf .obj .stl .usd[azc] .ply) or splat (.ply .spz
+/// .splat) in DIR (recursive) or every line of a JSONL manifest, one output PLY each, with a
+/// manifest.jsonl of results (failure causes) and manifest.summary.json.
 #[derive(clap::Args)]
 #[command(after_help = "A bad object is logged (stderr and manifest) and the batch goes on; the exit code is 1 when \
                   any object failed.\n\nShards: --shard K/N takes items K, K+N, K+2N, … (0 ≤ K < N) and writes \

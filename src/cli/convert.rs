@@ -5,8 +5,9 @@ use anyhow::Result;
 use splatbake::formats::{self, ply, spz, WriteOptions};
 use splatbake::report::progress::{Progress, ProgressMode};
 
-/// Convert a splat file or a glTF/GLB mesh to a splat format, chosen by the output's extension;
-/// optionally filled, interior-textured and segmented (sim-ready).
+/// Convert a splat file, a point-cloud PLY or a mesh (glTF/GLB, OBJ, STL, PLY with faces, USD/USDZ)
+/// to a splat format, chosen by the output's extension; optionally filled, interior-textured and
+/// segmented (sim-ready).
 #[derive(clap::Args)]
 #[command(after_help = "Formats: .ply (INRIA 3DGS), .spz (Niantic, v2/v3 gzip or v4 zstd), .splat (antimatter15, \
                   SH degree 0 only). Reading also accepts PlayCanvas compressed .ply.\n\
@@ -18,7 +19,7 @@ use splatbake::report::progress::{Progress, ProgressMode};
                   splatbake convert melon.glb -o melon.ply --fill --texture procedural:watermelon \
                   --segment fixtures/watermelon_segments.toml")]
 pub struct Args {
-    /// The splat file to read.
+    /// The splat, point-cloud or mesh file to read.
     pub input: PathBuf,
     /// The file to write (format by extension); written atomically.
     #[arg(short, long)]
