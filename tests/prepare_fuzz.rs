@@ -117,7 +117,7 @@ fn mutated_real_gltf_and_glb_files_never_panic() {
     let dir = tempfile::tempdir().unwrap();
     let mut cases = 0;
     for (k, (name, trials)) in
-        [("BoxTextured.glb", 1200), ("BoxVertexColors.glb", 800), ("Fox.glb", 300), ("low-poly-tree.glb", 200)]
+        [("BoxTextured.glb", 1400), ("BoxVertexColors.glb", 1000), ("Fox.glb", 150), ("low-poly-tree.glb", 100)]
             .into_iter()
             .enumerate()
     {
