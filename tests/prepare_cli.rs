@@ -38,14 +38,14 @@ fn convert_a_glb_to_a_filled_textured_segmented_ply() {
 #[test]
 fn convert_reports_a_missing_extension_and_leaves_no_output() {
     let dir = tempfile::tempdir().unwrap();
-    let input = dir.path().join("meshopt.gltf");
-    std::fs::write(&input, r#"{"asset":{"version":"2.0"},"extensionsRequired":["EXT_meshopt_compression"]}"#).unwrap();
+    let input = dir.path().join("instanced.gltf");
+    std::fs::write(&input, r#"{"asset":{"version":"2.0"},"extensionsRequired":["EXT_mesh_gpu_instancing"]}"#).unwrap();
     let out = dir.path().join("o.ply");
     let o =
         common::splatbake().args(["--progress", "none", "convert"]).arg(&input).arg("-o").arg(&out).output().unwrap();
     assert_eq!(o.status.code(), Some(1));
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("EXT_meshopt_compression") && err.contains("meshopt.gltf"), "{err}");
+    assert!(err.contains("EXT_mesh_gpu_instancing") && err.contains("instanced.gltf"), "{err}");
     assert!(!out.exists());
 }
 
@@ -367,4 +367,110 @@ fn splat_transform_reads_a_prepared_cloud() {
         let dot: f64 = (0..4).map(|k| q[k] / norm * ours.rotations[i][k] as f64).sum();
         assert!(dot.abs() > 1.0 - 1e-5, "Gaussian {i} rotation: {q:?} vs {:?}", ours.rotations[i]);
     }
+}
+
+/// Failures carry their cause in the manifest and the summary counts them; a per-object time
+/// limit turns a slow object into a `timeout` line instead of a stalled shard.
+#[test]
+fn batch_reports_failure_causes_and_times_out_slow_objects() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("in");
+    std::fs::create_dir(&input).unwrap();
+    std::fs::copy(fixture("gltf/BoxTextured.glb"), input.join("Box.glb")).unwrap();
+    std::fs::write(input.join("Broken.glb"), b"glTF\x02\x00\x00\x00not really").unwrap();
+    std::fs::write(
+        input.join("Instanced.gltf"),
+        r#"{"asset":{"version":"2.0"},"extensionsRequired":["EXT_mesh_gpu_instancing"]}"#,
+    )
+    .unwrap();
+    std::fs::write(input.join("Model.fbx"), b"Kaydara FBX Binary  \0").unwrap();
+    let out = dir.path().join("out");
+    let o = common::splatbake()
+        .args(["--progress", "none", "batch"])
+        .arg(&input)
+        .arg("-o")
+        .arg(&out)
+        .args(["--jobs", "2"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    let lines = manifest(&out.join("manifest.jsonl"));
+    let cause = |name: &str| {
+        let l = lines.iter().find(|l| l["input"].as_str().unwrap().ends_with(name)).unwrap();
+        l["cause"].as_str().map(str::to_string)
+    };
+    assert_eq!(cause("Box.glb"), None);
+    assert_eq!(cause("Broken.glb").as_deref(), Some("broken_file"));
+    assert_eq!(cause("Instanced.gltf").as_deref(), Some("unsupported_extension"));
+    assert_eq!(cause("Model.fbx").as_deref(), Some("unsupported_extension"));
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("manifest.summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["ok"], 1);
+    assert_eq!(summary["failed"], 3);
+    assert_eq!(summary["failed_by_cause"]["unsupported_extension"], 2);
+    assert_eq!(summary["failed_by_cause"]["broken_file"], 1);
+
+    // Fox with a fill takes well over 50 ms: it times out, and the batch still ends.
+    let slow = dir.path().join("slow");
+    std::fs::create_dir(&slow).unwrap();
+    std::fs::copy(fixture("gltf/Fox.glb"), slow.join("Fox.glb")).unwrap();
+    let out = dir.path().join("out2");
+    let start = std::time::Instant::now();
+    let o = common::splatbake()
+        .args(["--progress", "none", "batch"])
+        .arg(&slow)
+        .arg("-o")
+        .arg(&out)
+        .args(["--fill", "--timeout", "0.05"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    assert!(start.elapsed().as_secs_f64() < 30.0);
+    let lines = manifest(&out.join("manifest.jsonl"));
+    assert_eq!(lines[0]["cause"], "timeout", "{:?}", lines[0]);
+    assert!(!out.join("Fox.ply").exists(), "a timed-out object leaves no output");
+}
+
+/// Scene `source` takes the other mesh formats too: a unit cube as ASCII STL fills like the GLB.
+#[test]
+fn a_scene_object_with_an_stl_source_is_sampled_and_filled() {
+    let dir = tempfile::tempdir().unwrap();
+    let stl = dir.path().join("cube.stl");
+    let c = |i: usize| if i == 1 { 0.5f32 } else { -0.5 };
+    let corner = |b: usize| [c(b & 1), c((b >> 1) & 1), c((b >> 2) & 1)];
+    // 12 outward triangles of the cube (corner bit 0 = x, 1 = y, 2 = z).
+    let faces = [
+        [0, 2, 1],
+        [1, 2, 3],
+        [4, 5, 6],
+        [5, 7, 6],
+        [0, 1, 4],
+        [1, 5, 4],
+        [2, 6, 3],
+        [3, 6, 7],
+        [0, 4, 2],
+        [2, 4, 6],
+        [1, 3, 5],
+        [3, 7, 5],
+    ];
+    let mut text = String::from("solid cube\n");
+    for f in faces {
+        text += "facet normal 0 0 0\nouter loop\n";
+        for v in f {
+            let p = corner(v);
+            text += &format!("vertex {} {} {}\n", p[0], p[1], p[2]);
+        }
+        text += "endloop\nendfacet\n";
+    }
+    text += "endsolid cube\n";
+    std::fs::write(&stl, text).unwrap();
+    let scene_text = format!(
+        "[simulation]\ndx = 0.1\nparticles_per_cell = 1\n[[materials]]\nname = \"m\"\nmodel = \"fixed_corotated\"\nE = 1000.0\n\
+         nu = 0.3\nrho = 1000.0\n[[objects]]\nname = \"cube\"\nsource = {:?}\nmaterial = \"m\"\nfill = true\n",
+        stl.display().to_string()
+    );
+    let scene = splatbake::scene::parse_scene(&scene_text, Path::new("scene.toml")).unwrap();
+    let p = splatbake::prepare::objects::scene_particles(&scene, Path::new("scene.toml")).unwrap();
+    let interior = p.cloud.interior.iter().filter(|&&b| b).count();
+    assert_eq!(interior, 1000, "10³ interior particles of the unit cube at dx 0.1");
 }

@@ -7,8 +7,9 @@ use splatbake::report::progress::{Progress, ProgressMode};
 
 use super::convert::PrepareArgs;
 
-/// Prepare a whole dataset: every .glb/.gltf/.ply/.spz/.splat in DIR (recursive) or every line
-/// of a JSONL manifest, one output PLY each, with a manifest.jsonl of results.
+/// Prepare a whole dataset: every mesh (.glb .gltf .obj .stl .usd[azc] .ply) or splat (.ply .spz
+/// .splat) in DIR (recursive) or every line of a JSONL manifest, one output PLY each, with a
+/// manifest.jsonl of results (failure causes) and manifest.summary.json.
 #[derive(clap::Args)]
 #[command(after_help = "A bad object is logged (stderr and manifest) and the batch goes on; the exit code is 1 when \
                   any object failed.\n\nShards: --shard K/N takes items K, K+N, K+2N, … (0 ≤ K < N) and writes \
@@ -29,6 +30,9 @@ pub struct Args {
     /// Skip objects whose output already exists and append to the manifest.
     #[arg(long)]
     pub resume: bool,
+    /// Seconds one object may take before it is logged as a timeout and skipped (0: no limit).
+    #[arg(long, default_value_t = 0.0)]
+    pub timeout: f64,
     #[command(flatten)]
     pub prepare: PrepareArgs,
 }
@@ -44,6 +48,7 @@ pub fn run(args: Args, progress: ProgressMode) -> Result<()> {
         shard: args.shard,
         resume: args.resume,
         prepare: args.prepare.options(false)?,
+        timeout: (args.timeout > 0.0).then(|| std::time::Duration::from_secs_f64(args.timeout)),
     };
     let total = match args.shard {
         Some(s) => (0..items.len()).filter(|i| i % s.count == s.index).count(),
@@ -51,8 +56,10 @@ pub fn run(args: Args, progress: ProgressMode) -> Result<()> {
     };
     let bar = Progress::new(progress, "batch", total as u64);
     let summary = run_batch(&items, &opts, &|done, _, last| bar.set(done, last))?;
+    let causes: Vec<String> = summary.causes.iter().map(|(c, n)| format!("{n} {}", c.name())).collect();
+    let causes = if causes.is_empty() { String::new() } else { format!(" ({})", causes.join(", ")) };
     bar.finish(&format!(
-        "{} ok, {} failed, {} skipped in {:.1} s → {}",
+        "{} ok, {} failed{causes}, {} skipped in {:.1} s → {}",
         summary.ok,
         summary.failed,
         summary.skipped,

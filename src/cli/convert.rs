@@ -5,8 +5,9 @@ use anyhow::Result;
 use splatbake::formats::{self, ply, spz, WriteOptions};
 use splatbake::report::progress::{Progress, ProgressMode};
 
-/// Convert a splat file or a glTF/GLB mesh to a splat format, chosen by the output's extension;
-/// optionally filled, interior-textured and segmented (sim-ready).
+/// Convert a splat file, a point-cloud PLY or a mesh (glTF/GLB, OBJ, STL, PLY with faces, USD/USDZ)
+/// to a splat format, chosen by the output's extension; optionally filled, interior-textured and
+/// segmented (sim-ready).
 #[derive(clap::Args)]
 #[command(after_help = "Formats: .ply (INRIA 3DGS), .spz (Niantic, v2/v3 gzip or v4 zstd), .splat (antimatter15, \
                   SH degree 0 only). Reading also accepts PlayCanvas compressed .ply.\n\
@@ -18,7 +19,7 @@ use splatbake::report::progress::{Progress, ProgressMode};
                   splatbake convert melon.glb -o melon.ply --fill --texture procedural:watermelon \
                   --segment fixtures/watermelon_segments.toml")]
 pub struct Args {
-    /// The splat file to read.
+    /// The splat, point-cloud or mesh file to read.
     pub input: PathBuf,
     /// The file to write (format by extension); written atomically.
     #[arg(short, long)]
@@ -137,7 +138,10 @@ impl WriteArgs {
 pub fn run(args: Args, progress: ProgressMode) -> Result<()> {
     // Fail on an unknown output format before reading a large input.
     formats::Format::from_extension(&args.output)?;
-    let cloud = if args.prepare.requested() || splatbake::formats::is_mesh_path(&args.input) {
+    let cloud = if args.prepare.requested()
+        || splatbake::formats::is_mesh_path(&args.input)
+        || splatbake::prepare::points::is_point_cloud_ply(&args.input)
+    {
         let opts = args.prepare.options(!matches!(progress, ProgressMode::None))?;
         let stage = Progress::new(progress, "prepare", 1);
         let (cloud, report) = splatbake::prepare::pipeline::prepare_file(&args.input, &opts)?;
@@ -152,6 +156,9 @@ pub fn run(args: Args, progress: ProgressMode) -> Result<()> {
             );
         }
         stage.finish(&summary);
+        for w in &report.warnings {
+            eprintln!("warning: {}: {w}", args.input.display());
+        }
         cloud
     } else {
         let read = Progress::new(progress, "read", 1);
