@@ -55,13 +55,15 @@ fn parse_range(s: &str) -> Result<(u32, u32), String> {
     Ok((a, b))
 }
 
-/// A SIGINT flag: the bake stops after the current frame and finalises the MCAP.
-pub fn interrupt_flag() -> Arc<AtomicBool> {
+/// A SIGINT flag: the bake stops after the current frame and finalises the MCAP. A handler that
+/// cannot be installed is an error: Ctrl-C would then kill the bake mid-frame without the
+/// finalised MCAP its docs promise.
+pub fn interrupt_flag() -> anyhow::Result<Arc<AtomicBool>> {
     let flag = Arc::new(AtomicBool::new(false));
     let f = flag.clone();
-    // A second handler cannot be installed; the flag then simply never trips.
-    let _ = ctrlc::set_handler(move || f.store(true, Ordering::SeqCst));
-    flag
+    ctrlc::set_handler(move || f.store(true, Ordering::SeqCst))
+        .map_err(|e| anyhow::anyhow!("cannot install the Ctrl-C handler that stops a bake cleanly: {e}"))?;
+    Ok(flag)
 }
 
 pub fn print_summary(report: &Report, out: &std::path::Path) {
@@ -90,7 +92,7 @@ pub fn run(args: Args, progress: ProgressMode) -> Result<()> {
         progress,
         python: args.python,
         usd_policy: UsdPolicy::Require,
-        interrupt: interrupt_flag(),
+        interrupt: interrupt_flag()?,
     };
     let report = bake(&scene, &args.scene, &opts)?;
     print_summary(&report, &out);

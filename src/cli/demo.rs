@@ -39,7 +39,7 @@ pub fn run(args: Args, progress: ProgressMode) -> Result<()> {
         progress,
         python: args.python,
         usd_policy: UsdPolicy::SkipIfMissing,
-        interrupt: interrupt_flag(),
+        interrupt: interrupt_flag()?,
     };
     let report = bake(&scene, &out.join("demo.toml"), &opts)?;
     print_summary(&report, &out);
