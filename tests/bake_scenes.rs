@@ -135,6 +135,7 @@ fn bake_fixture(name: &str) {
         python: py.clone(),
         usd_policy: UsdPolicy::Require,
         interrupt: Arc::new(AtomicBool::new(false)),
+        force: false,
     };
     let report = bake(&scene, &fixture(name), &opts).unwrap();
     assert_eq!(report.diagnostics.len(), 4);

@@ -208,3 +208,42 @@ fn study_of_a_scene_uses_the_finest_run_as_reference() {
     let bad = splatbake().args(["study", "--levels", "2"]).arg(&scene).output().unwrap_or_else(|e| panic!("{e}"));
     assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("at least 3 levels"));
 }
+
+/// A scene whose frames would take ~1e14 substeps (E = 1e30) is refused by `plan` and `bake`
+/// with the cause, the estimate and the fix, before anything is simulated; `--force` accepts it
+/// (the bake here writes only the rest frame, so it returns at once).
+#[test]
+fn an_extreme_substep_cost_is_refused_with_the_cause_unless_forced() {
+    let dir = tempfile::tempdir().unwrap();
+    let jelly = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/jelly.toml");
+    let text = std::fs::read_to_string(&jelly).unwrap();
+    assert!(text.contains("E = 2000.0"));
+    let scene = dir.path().join("stiff.toml");
+    std::fs::write(&scene, text.replacen("E = 2000.0", "E = 1e30", 1)).unwrap();
+    let run = |args: &[&str]| splatbake().args(["--progress", "none"]).args(args).arg(&scene).output().unwrap();
+    let plan = run(&["plan"]);
+    let stderr = String::from_utf8_lossy(&plan.stderr);
+    assert_eq!(plan.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("substeps per frame") && stderr.contains("--force") && stderr.contains("E"), "{stderr}");
+    let forced = run(&["plan", "--force", "--json"]);
+    assert!(forced.status.success(), "{}", String::from_utf8_lossy(&forced.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&forced.stdout).unwrap();
+    assert!(v["substeps_per_frame"].as_f64().is_some_and(|n| n > 1e12), "{v}");
+    let out = dir.path().join("out");
+    let bake = splatbake().args(["--progress", "none", "bake"]).arg(&scene).arg("-o").arg(&out).output().unwrap();
+    let stderr = String::from_utf8_lossy(&bake.stderr);
+    assert_eq!(bake.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("substeps per frame") && stderr.contains("--force"), "{stderr}");
+    assert!(!out.join("ply").exists(), "a refused bake wrote frames");
+    let bake = splatbake()
+        .args(["--progress", "none", "bake", "--force", "--frames", "0..1"])
+        .arg(&scene)
+        .arg("-o")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(bake.status.success(), "{}", String::from_utf8_lossy(&bake.stderr));
+    // The ordinary jelly is priced too: its plan states the substeps per frame it will run.
+    let plan = splatbake().args(["--progress", "none", "plan"]).arg(&jelly).output().unwrap();
+    assert!(String::from_utf8_lossy(&plan.stdout).contains("substeps per frame:"));
+}

@@ -94,6 +94,8 @@ pub struct BakeOptions {
     pub usd_policy: UsdPolicy,
     /// Set by a SIGINT handler: stop after the current frame and finalise.
     pub interrupt: Arc<AtomicBool>,
+    /// Run even past [`crate::sim::MAX_SUBSTEPS_PER_FRAME`] substeps per frame.
+    pub force: bool,
 }
 
 fn io_err(path: &Path) -> impl Fn(std::io::Error) -> BakeError + '_ {
@@ -114,8 +116,9 @@ pub fn bake(scene: &Scene, scene_path: &Path, opts: &BakeOptions) -> Result<Repo
     let mut wall = StageTimes::new();
 
     let t = Instant::now();
-    let (loaded, mut backend) = load_stage(&mut scene, scene_path)?;
+    let (loaded, mut backend, cost) = load_stage(&mut scene, scene_path, opts.force)?;
     timed(&mut wall, "load", t);
+    planned.notes.push(format!("substeps per frame: {:.0} ({})", cost.per_frame, cost.describe(loaded.dx)));
     planned.outputs.voxel = scene.output.vdb_voxel.unwrap_or(loaded.dx);
     let ranges: Vec<(String, std::ops::Range<usize>)> =
         loaded.objects.iter().map(|o| (o.name.clone(), o.range.clone())).collect();
@@ -242,14 +245,25 @@ struct Loaded {
     velocities: Vec<[f32; 3]>,
 }
 
-/// Loads the scene's particles (dx is fixed from here on) and builds the solver.
-fn load_stage(scene: &mut Scene, scene_path: &Path) -> Result<(Loaded, Box<dyn Backend>), BakeError> {
+/// Loads the scene's particles (dx is fixed from here on), prices the substep (refused past the
+/// limit unless `force`) and builds the solver.
+fn load_stage(
+    scene: &mut Scene,
+    scene_path: &Path,
+    force: bool,
+) -> Result<(Loaded, Box<dyn Backend>, crate::sim::SubstepCost), BakeError> {
     let SceneParticles { cloud, setup, objects, dx } = scene_particles(scene, scene_path)?;
     scene.simulation.dx = Some(dx);
     let config = crate::scene::solver::sim_config(scene, &setup)?;
+    let mut used = vec![false; config.materials.len()];
+    setup.material_ids.iter().for_each(|&m| used[m as usize] = true);
+    let speed = setup.velocities.iter().map(|v| v.iter().map(|c| (*c as f64).powi(2)).sum::<f64>().sqrt());
+    let speed = speed.fold(0.0, f64::max);
+    let cost = if force { config.substep_cost(&used, speed) } else { config.check_cost(&used, speed)? };
+    log::info!("substeps per frame: {:.0} ({})", cost.per_frame, cost.describe(dx));
     let velocities = setup.velocities.clone();
     let backend = new_backend(scene.simulation.backend.into(), config, setup)?;
-    Ok((Loaded { cloud, objects, dx, velocities }, backend))
+    Ok((Loaded { cloud, objects, dx, velocities }, backend, cost))
 }
 
 /// Advances to frame `last`, writing each frame's state, files and the checkpoint; returns the

@@ -31,6 +31,9 @@ pub struct Args {
     /// Python with usd-core for USD output (default: $SPLATBAKE_PYTHON, else python3).
     #[arg(long)]
     pub python: Option<PathBuf>,
+    /// Bake even when a frame needs more than 1e6 substeps (refused otherwise, with the cause).
+    #[arg(long)]
+    pub force: bool,
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -93,6 +96,7 @@ pub fn run(args: Args, progress: ProgressMode) -> Result<()> {
         python: args.python,
         usd_policy: UsdPolicy::Require,
         interrupt: interrupt_flag()?,
+        force: args.force,
     };
     let report = bake(&scene, &args.scene, &opts)?;
     print_summary(&report, &out);

@@ -40,6 +40,7 @@ pub fn run(args: Args, progress: ProgressMode) -> Result<()> {
         python: args.python,
         usd_policy: UsdPolicy::SkipIfMissing,
         interrupt: interrupt_flag()?,
+        force: false,
     };
     let report = bake(&scene, &out.join("demo.toml"), &opts)?;
     print_summary(&report, &out);

@@ -129,6 +129,23 @@ pub fn sim_config(scene: &Scene, setup: &ParticleSetup) -> Result<SimConfig, Sim
     SimConfig::resolve(&settings, materials, colliders, setup)
 }
 
+/// The substep a scene will run at (with `dx`, the spacing its particles are seeded for), known
+/// before any particle exists: every material counts, and the objects' initial velocities.
+/// `check` refuses a cost past [`crate::sim::MAX_SUBSTEPS_PER_FRAME`] with the cause and the fix.
+pub fn substep_cost(scene: &Scene, dx: f32, check: bool) -> Result<crate::sim::SubstepCost, SimError> {
+    let mut scene = scene.clone();
+    scene.simulation.dx = Some(dx);
+    let config = sim_config(&scene, &ParticleSetup::default())?;
+    let used = vec![true; config.materials.len()];
+    let norm = |v: &[f32; 3]| (v.iter().map(|c| (*c as f64).powi(2)).sum::<f64>()).sqrt();
+    let speed = scene.objects.iter().map(|o| norm(&o.velocity)).fold(0.0, f64::max);
+    if check {
+        config.check_cost(&used, speed)
+    } else {
+        Ok(config.substep_cost(&used, speed))
+    }
+}
+
 fn keyframes(path: &Option<super::schema::Path>) -> Option<&[[f32; 4]]> {
     path.as_ref().map(|p| p.keyframes.as_slice())
 }
@@ -191,5 +208,36 @@ path = { keyframes = [[0.0, 0.0, 0.0, 0.3], [0.5, 0.0, 0.0, -0.1]] }
         bad.materials[0].nu = 0.5;
         let e = sim_config(&bad, &setup).unwrap_err().to_string();
         assert!(e.contains("jelly") && e.contains("nu"), "{e}");
+    }
+
+    #[test]
+    fn the_substep_cost_is_known_before_any_particle_and_extreme_ones_are_refused() {
+        let scene = super::super::parse_scene(SCENE, std::path::Path::new("t.toml")).unwrap();
+        // The jelly (E 2000, ν 0.45, ρ 1000): c = √((λ+2μ)/ρ); dt = cfl · dx / c.
+        let m = material_params(&scene.materials[0]).unwrap();
+        let c = m.wave_speed();
+        let cost = substep_cost(&scene, 0.02, true).unwrap();
+        let want = scene.simulation.cfl as f64 * 0.02f32 as f64 / c;
+        assert!((cost.dt / want - 1.0).abs() < 1e-9, "{cost:?} vs {want}");
+        assert_eq!(cost.per_frame, ((1.0 / 30.0) / cost.dt).ceil());
+        assert!(matches!(cost.limit, crate::sim::SubstepLimit::Material { ref name, .. } if name == "jelly"));
+        // E = 1e30 needs ~1e14 substeps a frame: refused, naming the material and the fix.
+        let mut stiff = scene.clone();
+        stiff.materials[0].youngs_modulus = 1e30;
+        let e = substep_cost(&stiff, 0.02, true).unwrap_err().to_string();
+        assert!(e.contains("jelly") && e.contains("--force") && e.contains("substeps per frame"), "{e}");
+        assert!(substep_cost(&stiff, 0.02, false).unwrap().per_frame > 1e12);
+        // A bullet at 1e6 m/s (4e6 substeps a frame at this dx): the collider sets the step.
+        let mut fast = scene.clone();
+        fast.colliders.push(Collider::Sphere {
+            center: [0.0; 3],
+            radius: 0.01,
+            mode: BoundaryMode::Sticky,
+            friction: 0.0,
+            velocity: [1e6, 0.0, 0.0],
+            path: None,
+        });
+        let e = substep_cost(&fast, 0.02, true).unwrap_err().to_string();
+        assert!(e.contains("collider") && e.contains("--force"), "{e}");
     }
 }

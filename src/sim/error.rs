@@ -22,8 +22,22 @@ pub enum SimError {
          `{material}`: {cause}"
     )]
     Unstable { frame: u32, substep: u32, material: String, particles: usize, cause: String },
+    #[error(
+        "{per_frame:.3e} substeps per frame ({cause}): a frame would take about {} substeps, refused above \
+         {limit:.0e}; fix: {fix}, or pass --force to run it anyway",
+        format_count(*per_frame)
+    )]
+    TooManySubsteps { per_frame: f64, limit: f64, cause: String, fix: String },
     #[error("checkpoint: {0}")]
     Checkpoint(String),
     #[error("{0}")]
     BackendUnavailable(String),
+}
+
+fn format_count(n: f64) -> String {
+    if n < 1e6 {
+        format!("{n:.0}")
+    } else {
+        format!("{n:.1e}")
+    }
 }

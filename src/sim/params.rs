@@ -351,6 +351,48 @@ impl ColliderParams {
     }
 }
 
+/// Past this many substeps per frame a run is refused unless forced (a frame at 1e6 substeps
+/// of 100k particles is hours on a laptop).
+pub const MAX_SUBSTEPS_PER_FRAME: f64 = 1e6;
+
+/// What sets the substep.
+#[derive(Debug, Clone, PartialEq)]
+pub enum SubstepLimit {
+    /// `simulation.substep` as given.
+    Fixed,
+    /// Nothing is faster than a frame.
+    Frame,
+    /// The elastic wave of the stiffest material present.
+    Material { name: String, wave_speed: f64 },
+    /// The fastest particle or kinematic collider crossing a CFL fraction of a cell.
+    Speed { speed: f64 },
+}
+
+/// A run's substep and how many a frame takes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SubstepCost {
+    pub dt: f64,
+    pub per_frame: f64,
+    pub limit: SubstepLimit,
+}
+
+impl SubstepCost {
+    /// "dt 1.2e-5 s, set by material `jelly` (wave speed 80 m/s at dx 0.02 m)".
+    pub fn describe(&self, dx: f32) -> String {
+        let by = match &self.limit {
+            SubstepLimit::Fixed => "fixed by `simulation.substep`".to_string(),
+            SubstepLimit::Frame => "one per frame: nothing is faster".to_string(),
+            SubstepLimit::Material { name, wave_speed } => {
+                format!("set by material `{name}` (elastic wave {wave_speed:.3e} m/s at dx {dx} m)")
+            }
+            SubstepLimit::Speed { speed } => {
+                format!("set by the fastest collider or particle ({speed:.3e} m/s at dx {dx} m)")
+            }
+        };
+        format!("dt {:.3e} s, {by}", self.dt)
+    }
+}
+
 /// Grid and time-stepping settings as given; [`SimConfig::resolve`] fills in what is left out.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SimSettings {
@@ -493,6 +535,50 @@ impl SimConfig {
             dt = dt.min(cfl * dx / fastest);
         }
         dt
+    }
+
+    /// The automatic (or fixed) substep, how many a frame takes, and what sets it, so a run's
+    /// cost is known before it is paid.
+    pub fn substep_cost(&self, used: &[bool], max_speed: f64) -> SubstepCost {
+        let frame = 1.0 / self.fps as f64;
+        let (dt, limit) = match self.fixed_substep {
+            Some(dt) => (dt as f64, SubstepLimit::Fixed),
+            None => {
+                let dt = self.auto_substep(used, max_speed);
+                let speed = max_speed.max(self.max_collider_speed());
+                let wave = self.stiffest(used);
+                let limit = if dt >= frame {
+                    SubstepLimit::Frame
+                } else if wave.is_some_and(|(_, c)| c >= speed) {
+                    let (index, wave_speed) = wave.unwrap_or((0, 0.0));
+                    SubstepLimit::Material { name: self.materials[index].name.clone(), wave_speed }
+                } else {
+                    SubstepLimit::Speed { speed }
+                };
+                (dt, limit)
+            }
+        };
+        SubstepCost { dt, per_frame: (frame / dt).ceil(), limit }
+    }
+
+    /// [`SimConfig::substep_cost`], refused past [`MAX_SUBSTEPS_PER_FRAME`] with the cause and the fix.
+    pub fn check_cost(&self, used: &[bool], max_speed: f64) -> Result<SubstepCost, SimError> {
+        let cost = self.substep_cost(used, max_speed);
+        if cost.per_frame.is_finite() && cost.per_frame <= MAX_SUBSTEPS_PER_FRAME {
+            return Ok(cost);
+        }
+        let fix = match &cost.limit {
+            SubstepLimit::Material { name, .. } => format!("lower material `{name}`'s E or raise its rho, or raise dx"),
+            SubstepLimit::Speed { .. } => "slow the fastest collider or particle, or raise dx".into(),
+            SubstepLimit::Fixed => "raise `simulation.substep`".into(),
+            SubstepLimit::Frame => "lower `simulation.fps`".into(),
+        };
+        Err(SimError::TooManySubsteps {
+            per_frame: cost.per_frame,
+            limit: MAX_SUBSTEPS_PER_FRAME,
+            cause: cost.describe(self.dx),
+            fix,
+        })
     }
 
     /// Largest speed any kinematic collider reaches on its path.
