@@ -49,17 +49,7 @@ pub fn is_point_cloud_ply(path: &Path) -> bool {
 }
 
 fn number(v: &PlyValue) -> Option<f32> {
-    Some(match *v {
-        PlyValue::Char(x) => x as f32,
-        PlyValue::UChar(x) => x as f32,
-        PlyValue::Short(x) => x as f32,
-        PlyValue::UShort(x) => x as f32,
-        PlyValue::Int(x) => x as f32,
-        PlyValue::UInt(x) => x as f32,
-        PlyValue::Float(x) => x,
-        PlyValue::Double(x) => x as f32,
-        _ => return None,
-    })
+    crate::formats::ply::ply_number(v).map(|x| x as f32)
 }
 
 /// Points with optional colour (display sRGB in [0, 1]) and normal.

@@ -6,7 +6,7 @@ pub(crate) mod header;
 mod read;
 mod write;
 
-pub use read::read_ply_bytes;
+pub use read::{ply_number, read_ply_bytes};
 pub use write::{write_ply, PlyEncoding, PlyWriteOptions};
 
 #[cfg(test)]

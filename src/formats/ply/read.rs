@@ -331,18 +331,24 @@ fn decode_binary(
     result.map_err(|problem| FormatError::invalid(path, "element `vertex`", problem))
 }
 
-fn value_to_f32(v: &PlyValue) -> Option<f32> {
+/// A scalar PLY value as f64 (lists and missing values: `None`); the mesh and point-cloud PLY
+/// readers in `prepare` share it.
+pub fn ply_number(v: &PlyValue) -> Option<f64> {
     Some(match *v {
-        PlyValue::Char(x) => x as f32,
-        PlyValue::UChar(x) => x as f32,
-        PlyValue::Short(x) => x as f32,
-        PlyValue::UShort(x) => x as f32,
-        PlyValue::Int(x) => x as f32,
-        PlyValue::UInt(x) => x as f32,
-        PlyValue::Float(x) => x,
-        PlyValue::Double(x) => x as f32,
+        PlyValue::Char(x) => x as f64,
+        PlyValue::UChar(x) => x as f64,
+        PlyValue::Short(x) => x as f64,
+        PlyValue::UShort(x) => x as f64,
+        PlyValue::Int(x) => x as f64,
+        PlyValue::UInt(x) => x as f64,
+        PlyValue::Float(x) => x as f64,
+        PlyValue::Double(x) => x,
         _ => return None,
     })
+}
+
+fn value_to_f32(v: &PlyValue) -> Option<f32> {
+    ply_number(v).map(|x| x as f32)
 }
 
 /// The general case: ply-rs reads every element (ASCII, or lists before the vertices).

@@ -15,20 +15,6 @@ use super::{Mesh, MeshMaterial};
 use crate::formats::ply::header;
 use crate::prepare::AssetError;
 
-fn number(v: &PlyValue) -> Option<f64> {
-    Some(match *v {
-        PlyValue::Char(x) => x as f64,
-        PlyValue::UChar(x) => x as f64,
-        PlyValue::Short(x) => x as f64,
-        PlyValue::UShort(x) => x as f64,
-        PlyValue::Int(x) => x as f64,
-        PlyValue::UInt(x) => x as f64,
-        PlyValue::Float(x) => x as f64,
-        PlyValue::Double(x) => x,
-        _ => return None,
-    })
-}
-
 fn indices(v: &PlyValue) -> Option<Vec<i64>> {
     Some(match v {
         PlyValue::ListChar(l) => l.iter().map(|&x| x as i64).collect(),
@@ -45,7 +31,7 @@ fn indices(v: &PlyValue) -> Option<Vec<i64>> {
 fn channel(v: &PlyValue) -> Option<f32> {
     match *v {
         PlyValue::UChar(x) => Some(srgb8_to_linear(x)),
-        _ => number(v).map(|x| srgb_to_linear((x as f32).clamp(0.0, 1.0))),
+        _ => crate::formats::ply::ply_number(v).map(|x| srgb_to_linear((x as f32).clamp(0.0, 1.0))),
     }
 }
 
@@ -75,7 +61,7 @@ pub fn load_ply_mesh(path: &Path) -> Result<Mesh, AssetError> {
     let faces = faces.ok_or_else(|| field_err("element `face`", "missing".into()))?;
     let mut mesh = Mesh::default();
     for (i, row) in vertices.iter().enumerate() {
-        let coord = |k: &str| row.get(k).and_then(number).map(|x| x as f32);
+        let coord = |k: &str| row.get(k).and_then(crate::formats::ply::ply_number).map(|x| x as f32);
         let (Some(x), Some(y), Some(z)) = (coord("x"), coord("y"), coord("z")) else {
             return Err(field_err("element `vertex`", format!("row {i} lacks numeric x, y, z")));
         };
@@ -88,7 +74,7 @@ pub fn load_ply_mesh(path: &Path) -> Result<Mesh, AssetError> {
             (Some(r), Some(g), Some(b)) => {
                 let a = row.get("alpha").and_then(|v| match *v {
                     PlyValue::UChar(x) => Some(x as f32 / 255.0),
-                    _ => number(v).map(|x| x as f32),
+                    _ => crate::formats::ply::ply_number(v).map(|x| x as f32),
                 });
                 [r, g, b, a.unwrap_or(1.0)]
             }
