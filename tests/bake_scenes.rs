@@ -139,6 +139,14 @@ fn bake_fixture(name: &str) {
     };
     let report = bake(&scene, &fixture(name), &opts).unwrap();
     assert_eq!(report.diagnostics.len(), 4);
+    // Fragments per frame: at rest every object is whole (touching objects make one piece).
+    assert_eq!(report.fragments.len(), report.diagnostics.len());
+    assert!(
+        (1..=report.objects.len()).contains(&report.fragments[0]),
+        "{:?} for {} objects",
+        report.fragments,
+        report.objects.len()
+    );
     assert!(report.particles > 500, "{} particles", report.particles);
     // No lights in the fixtures: relighting and its normals are left out, with the reason.
     for stage in ["relight", "normals"] {

@@ -144,8 +144,10 @@ pub fn bake(scene: &Scene, scene_path: &Path, opts: &BakeOptions) -> Result<Repo
         writer.write(0, &s0, &mut wall)?;
     }
     let interrupted_at = simulate_stage(backend.as_mut(), &store, &writer, end - 1, opts, &mut wall)?;
-    let whole = whole::WholeBake { out, scene: &scene, rest: &loaded.cloud, objects: &loaded.objects, first };
-    let diagnostics = whole.write(&store, backend.frame(), planned.usd, opts, interrupted_at, &mut wall)?;
+    let whole =
+        whole::WholeBake { out, scene: &scene, rest: &loaded.cloud, objects: &loaded.objects, first, dx: loaded.dx };
+    let history = whole.write(&store, backend.frame(), planned.usd, opts, interrupted_at, &mut wall)?;
+    let diagnostics = history.diagnostics;
     planned.notes.extend(writer.normal_warning.take());
 
     let t = Instant::now();
@@ -166,6 +168,7 @@ pub fn bake(scene: &Scene, scene_path: &Path, opts: &BakeOptions) -> Result<Repo
         total_substeps: diagnostics.iter().map(|d| d.substeps as u64).sum(),
         stability: Stability::of(&diagnostics),
         diagnostics,
+        fragments: history.fragments,
         caches: cache_files(out, &files)?,
         notes: planned.notes,
     };

@@ -19,6 +19,15 @@ pub struct WholeBake<'a> {
     pub rest: &'a Cloud,
     pub objects: &'a [ObjectSpan],
     pub first: u32,
+    /// Grid spacing: particles closer than 1.5 dx belong to one fragment.
+    pub dx: f32,
+}
+
+/// Per-frame numbers read back from the stored states.
+pub struct FrameHistory {
+    pub diagnostics: Vec<FrameDiagnostics>,
+    /// Connected pieces of ≥ 8 particles, linked within 1.5 dx, per frame.
+    pub fragments: Vec<usize>,
 }
 
 impl WholeBake<'_> {
@@ -26,7 +35,8 @@ impl WholeBake<'_> {
         self.scene.output.formats.contains(&OutputFormat::Mcap)
     }
 
-    /// Reads frames `0..=done` back and writes MCAP and USD; returns every frame's diagnostics.
+    /// Reads frames `0..=done` back and writes MCAP and USD; returns every frame's diagnostics
+    /// and fragment count.
     /// After a SIGINT (`interrupted_at`) the MCAP of the frames so far is finalised and the bake
     /// stops with [`BakeError::Interrupted`].
     pub fn write(
@@ -37,9 +47,10 @@ impl WholeBake<'_> {
         opts: &BakeOptions,
         interrupted_at: Option<u32>,
         wall: &mut StageTimes,
-    ) -> Result<Vec<FrameDiagnostics>, BakeError> {
+    ) -> Result<FrameHistory, BakeError> {
         let n = self.rest.len();
         let mut diagnostics = Vec::new();
+        let mut fragments = Vec::new();
         let mut mcap = if self.mcap() {
             Some(cache::mcap::McapCache::create(&self.out.join("bake.mcap"), self.objects)?)
         } else {
@@ -49,6 +60,7 @@ impl WholeBake<'_> {
         for f in 0..=done {
             let state = store.read_state(f, n)?;
             diagnostics.push(state.diagnostics.clone());
+            fragments.push(crate::report::fragments::count_fragments(&state.positions, 1.5 * self.dx, 8));
             if f < self.first {
                 continue;
             }
@@ -83,7 +95,7 @@ impl WholeBake<'_> {
             s.finish(&python, &self.out.join("bake.usdc"), fps, n, self.rest.sh_degree, self.objects)?;
             timed(wall, "cache.usd", t);
         }
-        Ok(diagnostics)
+        Ok(FrameHistory { diagnostics, fragments })
     }
 
     /// The whole-bake files this bake wrote.

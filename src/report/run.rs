@@ -49,6 +49,9 @@ pub struct Report {
     pub total_substeps: u64,
     pub stability: Stability,
     pub diagnostics: Vec<FrameDiagnostics>,
+    /// Connected pieces of ≥ 8 particles (linked within 1.5 dx) per frame, frame 0 first.
+    #[serde(default)]
+    pub fragments: Vec<usize>,
     pub caches: Vec<CacheFile>,
     pub notes: Vec<String>,
 }
@@ -212,6 +215,12 @@ pub fn write_report(out: &Path, report: &Report, total_s: f64) -> Result<(), Rep
         "curves: energy.png (kinetic red, potential blue, elastic green, total black; J in [{:.4e}, {:.4e}]),\n        momentum.png (x red, y green, z blue; kg·m/s in [{:.4e}, {:.4e}])\n",
         energy_range.0, energy_range.1, momentum_range.0, momentum_range.1
     ));
+    if let (Some(first), Some(last)) = (report.fragments.first(), report.fragments.last()) {
+        let most = report.fragments.iter().max().unwrap_or(last);
+        t.push_str(&format!(
+            "fragments (≥ 8 particles within 1.5 dx): {first} at rest, {last} at the end, {most} at most\n"
+        ));
+    }
     t.push_str(&format!("\ncaches ({} files, SHA-256 in report.json):\n", report.caches.len()));
     // Per-frame sequences (`ply/`, `vdb/`, `images/`, `relit/`, ...) as one line a folder and extension.
     let mut sequences: std::collections::BTreeMap<String, usize> = Default::default();
