@@ -4,12 +4,54 @@
 //! so the conversion is its own inverse: positions and normals `(x, -y, -z)`, quaternions
 //! `S R S ↔ (w, x, -y, -z)`, and each SH coefficient changes sign with the parity of its basis
 //! function under `(y, z) → (-y, -z)`.
+//!
+//! glTF is Y up, +Z forward, +X left. splat-transform writes KHR_gaussian_splatting files as the
+//! PLY frame turned 180° about z, `G = diag(-1, -1, 1)`, and so do we: positions `(-x, -y, z)`,
+//! orientations `r ⊗ q` with `r` the 180° quaternion about z (the same product splat-transform
+//! forms, so quaternions match it component for component), SH signs by parity under
+//! `(x, y) → (-x, -y)`.
 
 use crate::gaussians::Cloud;
 
 /// Sign of SH basis function `k` (1..=15, index `k - 1`) under `(x, y, z) → (x, -y, -z)`.
 pub const RDF_RUB_SH_SIGNS: [f32; 15] =
     [-1.0, -1.0, 1.0, -1.0, 1.0, 1.0, -1.0, 1.0, -1.0, 1.0, -1.0, -1.0, 1.0, -1.0, 1.0];
+
+/// Sign of SH basis function `k` (1..=15, index `k - 1`) under `(x, y, z) → (-x, -y, z)`.
+pub const RDF_GLTF_SH_SIGNS: [f32; 15] =
+    [-1.0, 1.0, -1.0, 1.0, -1.0, 1.0, -1.0, 1.0, -1.0, 1.0, -1.0, 1.0, -1.0, 1.0, -1.0];
+
+/// A PLY-frame (RDF) position in the glTF frame, or back (the map is its own inverse).
+#[inline]
+pub fn flip_xy(p: [f32; 3]) -> [f32; 3] {
+    [0.0 - p[0], 0.0 - p[1], p[2]]
+}
+
+/// `r ⊗ q` for `r` = 180° about z: a PLY-frame orientation `[w, x, y, z]` in the glTF frame.
+#[inline]
+pub fn rdf_to_gltf_quat(q: [f32; 4]) -> [f32; 4] {
+    [0.0 - q[3], 0.0 - q[2], q[1], q[0]]
+}
+
+/// The inverse of [`rdf_to_gltf_quat`], `r⁻¹ ⊗ q`.
+#[inline]
+pub fn gltf_to_rdf_quat(q: [f32; 4]) -> [f32; 4] {
+    [q[3], q[2], 0.0 - q[1], 0.0 - q[0]]
+}
+
+/// Multiplies each SH rest coefficient (`[coeff][channel]` per Gaussian) by its sign in `signs`.
+pub fn apply_sh_signs(rest: &mut [f32], per_channel: usize, signs: &[f32; 15]) {
+    if per_channel == 0 {
+        return;
+    }
+    for g in rest.chunks_exact_mut(per_channel * 3) {
+        for (k, coeff) in g.chunks_exact_mut(3).enumerate() {
+            for c in coeff {
+                *c *= signs[k];
+            }
+        }
+    }
+}
 
 #[inline]
 pub fn flip_yz(p: [f32; 3]) -> [f32; 3] {
@@ -37,16 +79,7 @@ pub fn convert_rdf_rub(cloud: &mut Cloud) {
         *q = flip_yz_quat(*q);
     }
     let per = cloud.sh_rest_per_channel();
-    if per > 0 {
-        for g in cloud.sh_rest.chunks_exact_mut(per * 3) {
-            for (k, coeff) in g.chunks_exact_mut(3).enumerate() {
-                let s = RDF_RUB_SH_SIGNS[k];
-                for c in coeff {
-                    *c *= s;
-                }
-            }
-        }
-    }
+    apply_sh_signs(&mut cloud.sh_rest, per, &RDF_RUB_SH_SIGNS);
 }
 
 #[cfg(test)]
@@ -64,6 +97,40 @@ mod tests {
                 assert!((b[k] - RDF_RUB_SH_SIGNS[k - 1] * a[k]).abs() < 1e-6, "basis {k}");
             }
         }
+    }
+
+    #[test]
+    fn gltf_sh_signs_match_the_basis_parity() {
+        for d in [[0.3f32, -0.5, 0.81], [-0.7, 0.2, -0.68], [0.1, 0.95, 0.3]] {
+            let (a, b) = (sh::basis(d), sh::basis(flip_xy(d)));
+            for k in 1..16 {
+                assert!((b[k] - RDF_GLTF_SH_SIGNS[k - 1] * a[k]).abs() < 1e-6, "basis {k}");
+            }
+        }
+    }
+
+    /// Row-major rotation matrix of a unit quaternion `[w, x, y, z]`.
+    fn matrix(q: [f32; 4]) -> [[f32; 3]; 3] {
+        let [w, x, y, z] = q;
+        [
+            [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
+            [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)],
+            [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)],
+        ]
+    }
+
+    #[test]
+    fn gltf_quaternion_is_the_turned_frame_and_inverts() {
+        let q = crate::formats::normalize_quat([0.8, 0.2, -0.4, 0.4]);
+        let (r, g) = (matrix(q), matrix(rdf_to_gltf_quat(q)));
+        // G R: each local axis (column of R) is turned by G = diag(-1, -1, 1).
+        let sign = [-1.0, -1.0, 1.0];
+        for i in 0..3 {
+            for j in 0..3 {
+                assert!((g[i][j] - sign[i] * r[i][j]).abs() < 1e-6);
+            }
+        }
+        assert_eq!(gltf_to_rdf_quat(rdf_to_gltf_quat(q)), q);
     }
 
     #[test]

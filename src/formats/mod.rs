@@ -1,5 +1,7 @@
 //! Splat file formats: INRIA 3DGS PLY (binary LE/BE, ASCII), PlayCanvas compressed PLY (read),
-//! Niantic SPZ v2/v3 (gzip) and v4 (`NGSP` + zstd streams), antimatter15 `.splat`.
+//! Niantic SPZ v2/v3 (gzip) and v4 (`NGSP` + zstd streams), antimatter15 `.splat`, glTF
+//! `KHR_gaussian_splatting` (`.glb`/`.gltf`, [`gltf_splat`]), PlayCanvas SOG (`.sog` or
+//! `meta.json` + WebP, [`sog`]).
 //!
 //! Every reader returns a [`Cloud`] in *linear* units (activations happen here, at the
 //! boundary) and in the PLY axis convention (RDF: x right, y down, z forward — the frame the
@@ -15,7 +17,9 @@
 
 pub mod axes;
 pub mod compressed_ply;
+pub mod gltf_splat;
 pub mod ply;
+pub mod sog;
 pub mod splat;
 pub mod spz;
 pub mod stats;
@@ -47,7 +51,7 @@ pub enum FormatError {
     /// A malformed or unsupported file; `field` names the header line, property or section.
     #[error("{}: {field}: {problem}", path.display())]
     Invalid { path: PathBuf, field: String, problem: String },
-    #[error("{}: unknown splat format (extension `{extension}`; expected .ply, .spz, .splat)", path.display())]
+    #[error("{}: unknown splat format (extension `{extension}`; expected .ply, .spz, .splat, .glb, .gltf, .sog, meta.json)", path.display())]
     UnknownFormat { path: PathBuf, extension: String },
     #[error("{}: cannot write this format: {problem}", path.display())]
     WriteUnsupported { path: PathBuf, problem: String },
@@ -89,6 +93,14 @@ pub enum Format {
     Ply,
     Spz,
     Splat,
+    /// Binary glTF with `KHR_gaussian_splatting`.
+    Glb,
+    /// JSON glTF with `KHR_gaussian_splatting` (written with the buffer embedded).
+    Gltf,
+    /// PlayCanvas SOG, zipped.
+    Sog,
+    /// PlayCanvas SOG unzipped: a `.json` meta with its WebP textures beside it.
+    SogMeta,
 }
 
 impl Format {
@@ -99,6 +111,10 @@ impl Format {
             "ply" => Ok(Format::Ply),
             "spz" => Ok(Format::Spz),
             "splat" => Ok(Format::Splat),
+            "glb" => Ok(Format::Glb),
+            "gltf" => Ok(Format::Gltf),
+            "sog" => Ok(Format::Sog),
+            "json" => Ok(Format::SogMeta),
             _ => Err(FormatError::UnknownFormat { path: path.to_path_buf(), extension: ext }),
         }
     }
@@ -112,37 +128,60 @@ impl Format {
         if bytes.starts_with(&[0x1f, 0x8b]) || bytes.starts_with(b"NGSP") {
             return Ok(Format::Spz);
         }
+        if gltf_splat::is_glb(bytes) {
+            return Ok(Format::Glb);
+        }
+        if sog::is_zip(bytes) {
+            return Ok(Format::Sog);
+        }
+        if sog::is_sog_meta(bytes) {
+            return Ok(Format::SogMeta);
+        }
         Format::from_extension(path)
     }
 }
 
-/// Reads a splat file (format by magic bytes, then extension) and repairs what can be
-/// repaired, with a warning on stderr that says how many Gaussians were affected.
-/// True for glTF/GLB mesh files (by extension): they go through `prepare`'s surface sampling,
-/// not through the splat readers here.
+/// True for glTF/GLB mesh files: they go through `prepare`'s surface sampling, not through the
+/// splat readers here. A `.glb`/`.gltf` that declares `KHR_gaussian_splatting` is a splat file.
 pub fn is_mesh_path(path: &Path) -> bool {
-    path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).is_some_and(|e| e == "glb" || e == "gltf")
+    let gltf_ext =
+        path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).is_some_and(|e| e == "glb" || e == "gltf");
+    gltf_ext && !gltf_splat::file_declares_splats(path)
 }
 
+/// Reads a splat file (format by magic bytes, then extension) and repairs what can be
+/// repaired, with a warning on stderr that says how many Gaussians were affected (and the
+/// reader's own warnings: what a format conversion left out or changed).
 pub fn read_cloud(path: &Path) -> Result<Cloud, FormatError> {
-    let mut cloud = read_cloud_unrepaired(path)?;
+    let (mut cloud, warnings) = read_cloud_with_warnings(path)?;
     let report = repair(&mut cloud);
-    if let Some(message) = report.message() {
-        eprintln!("warning: {}: {message}", path.display());
+    for w in warnings.iter().map(String::as_str).chain(report.message().as_deref()) {
+        eprintln!("warning: {}: {w}", path.display());
     }
     Ok(cloud)
 }
 
 /// Reads a splat file exactly as stored (NaN values and zero quaternions kept), for `inspect`.
 pub fn read_cloud_unrepaired(path: &Path) -> Result<Cloud, FormatError> {
+    let (cloud, warnings) = read_cloud_with_warnings(path)?;
+    for w in &warnings {
+        eprintln!("warning: {}: {w}", path.display());
+    }
+    Ok(cloud)
+}
+
+/// Reads a splat file as stored, with the reader's warnings (lossy conversions, parts left out).
+pub fn read_cloud_with_warnings(path: &Path) -> Result<(Cloud, Vec<String>), FormatError> {
     let bytes = std::fs::read(path).map_err(|e| FormatError::io(path, e))?;
-    let cloud = match Format::detect(path, &bytes)? {
-        Format::Ply => ply::read_ply_bytes(path, &bytes)?,
-        Format::Spz => spz::read_spz_bytes(path, &bytes)?,
-        Format::Splat => splat::read_splat_bytes(path, &bytes)?,
+    let (cloud, warnings) = match Format::detect(path, &bytes)? {
+        Format::Ply => (ply::read_ply_bytes(path, &bytes)?, Vec::new()),
+        Format::Spz => (spz::read_spz_bytes(path, &bytes)?, Vec::new()),
+        Format::Splat => (splat::read_splat_bytes(path, &bytes)?, Vec::new()),
+        Format::Glb | Format::Gltf => gltf_splat::read_gltf_splat_bytes(path, &bytes)?,
+        Format::Sog | Format::SogMeta => (sog::read_sog_bytes(path, &bytes)?, Vec::new()),
     };
     cloud.validate().map_err(|source| FormatError::Cloud { path: path.to_path_buf(), source })?;
-    Ok(cloud)
+    Ok((cloud, warnings))
 }
 
 /// Per-format writer settings for [`write_cloud_with`].
@@ -150,6 +189,7 @@ pub fn read_cloud_unrepaired(path: &Path) -> Result<Cloud, FormatError> {
 pub struct WriteOptions {
     pub ply: ply::PlyWriteOptions,
     pub spz: spz::SpzWriteOptions,
+    pub sog: sog::SogWriteOptions,
 }
 
 /// Writes a cloud in the format named by the extension, atomically (temporary + rename), so a
@@ -162,11 +202,22 @@ pub fn write_cloud(path: &Path, cloud: &Cloud) -> Result<(), FormatError> {
 pub fn write_cloud_with(path: &Path, cloud: &Cloud, opts: &WriteOptions) -> Result<(), FormatError> {
     let format = Format::from_extension(path)?;
     cloud.validate().map_err(|source| FormatError::Cloud { path: path.to_path_buf(), source })?;
+    if format == Format::SogMeta {
+        // Several files: each written atomically, the meta last.
+        return sog::write_sog_dir(path, cloud, &opts.sog).map_err(|e| match e {
+            FormatError::WriteUnsupported { .. } => e.at_path(path),
+            other => other,
+        });
+    }
     let result = crate::util::atomic::write_atomically(path, |w| -> Result<(), FormatError> {
         match format {
             Format::Ply => ply::write_ply(w, cloud, &opts.ply),
             Format::Spz => spz::write_spz(w, cloud, &opts.spz),
             Format::Splat => splat::write_splat(w, cloud),
+            Format::Glb => gltf_splat::write_glb(w, cloud),
+            Format::Gltf => gltf_splat::write_gltf(w, cloud),
+            Format::Sog => sog::write_sog(w, cloud, &opts.sog),
+            Format::SogMeta => Ok(()),
         }
     });
     result.map_err(|e| e.at_path(path))

@@ -84,3 +84,25 @@ pub fn run_python(py: &Path, script: &str, args: &[&str]) -> String {
     );
     stdout
 }
+
+/// The Python 3.13 venv with `bpy==5.3.1` (`SPLATBAKE_PYTHON313`, else `.venv313/bin/python`;
+/// scripts/test.sh makes it), for Blender 5.3's native splats.
+pub fn python313() -> Option<PathBuf> {
+    let p = std::env::var_os("SPLATBAKE_PYTHON313")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join(".venv313/bin/python"));
+    require_client("the Blender 5.3 Python venv (.venv313, bpy 5.3.1)", p.is_file().then_some(p))
+}
+
+/// `node` with the repository's node_modules (for npm clients' JS APIs, e.g. gltf-validator).
+pub fn node_with(package: &str) -> Option<PathBuf> {
+    let here = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let ok = here.join("node_modules").join(package).join("package.json").is_file()
+        && Command::new("node").arg("--version").output().is_ok_and(|o| o.status.success());
+    require_client(&format!("node with npm package `{package}`"), ok.then(|| PathBuf::from("node")))
+}
+
+/// A script under tests/clients/.
+pub fn client_script(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/clients").join(name)
+}
