@@ -35,13 +35,24 @@ if [ ! -x .venv/bin/python ] || [ "$(cat "$STAMP" 2>/dev/null)" != "$want" ]; th
   echo "$want" > "$STAMP"
 fi
 
-if [ ! -x node_modules/.bin/splat-transform ] || [ ! -x node_modules/.bin/gltf-transform ]; then
+# Blender 5.3.1 (the bpy wheel needs Python 3.13): its glTF importer makes native splats.
+if [ ! -x .venv313/bin/python ] || ! .venv313/bin/python -c "import bpy, numpy" 2>/dev/null; then
+  say "creating the Blender 5.3 venv (.venv313: bpy==5.3.1)"
+  PY313=$(PYENV_VERSION=3.13.0 pyenv which python3.13 2>/dev/null || command -v python3.13)
+  rm -rf .venv313
+  "$PY313" -m venv .venv313
+  .venv313/bin/pip install -q bpy==5.3.1 numpy
+fi
+
+if [ ! -x node_modules/.bin/splat-transform ] || [ ! -x node_modules/.bin/gltf-transform ] \
+  || [ ! -f node_modules/gltf-validator/package.json ]; then
   say "installing npm test clients"
   npm install --no-audit --no-fund --loglevel=error
 fi
 
 export SPLATBAKE_TEST_CLIENTS=1
 export SPLATBAKE_PYTHON="$ROOT/.venv/bin/python"
+export SPLATBAKE_PYTHON313="$ROOT/.venv313/bin/python"
 export SPLATBAKE_SPLAT_TRANSFORM="$ROOT/node_modules/.bin/splat-transform"
 export PATH="$ROOT/.venv/bin:$PATH"
 export BLENDER_USER_RESOURCES="$(mktemp -d)"

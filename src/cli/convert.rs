@@ -9,9 +9,12 @@ use splatbake::report::progress::{Progress, ProgressMode};
 /// optionally filled, interior-textured and segmented (sim-ready).
 #[derive(clap::Args)]
 #[command(after_help = "Formats: .ply (INRIA 3DGS), .spz (Niantic, v2/v3 gzip or v4 zstd), .splat (antimatter15, \
-                  SH degree 0 only). Reading also accepts PlayCanvas compressed .ply.\n\
+                  SH degree 0 only), .glb/.gltf (KHR_gaussian_splatting), .sog or DIR/meta.json (PlayCanvas SOG). \
+                  Reading also accepts PlayCanvas compressed .ply.\n\
                   NaN/Inf Gaussians are dropped and zero quaternions set to the identity, with a warning.\n\n\
                   Examples:\n  splatbake convert capture.ply -o capture.spz\n  \
+                  splatbake convert capture.ply -o capture.glb\n  \
+                  splatbake convert capture.ply -o capture.sog\n  \
                   splatbake convert scene.spz -o scene.ply --ply-encoding ascii\n  \
                   splatbake convert guitar.compressed.ply -o guitar.splat\n  \
                   splatbake convert cat.glb -o cat.ply --fill --texture propagate\n  \
@@ -130,6 +133,7 @@ impl WriteArgs {
         WriteOptions {
             ply: ply::PlyWriteOptions { encoding, material_id: self.material_id, comments: Vec::new() },
             spz: spz::SpzWriteOptions { version: self.spz_version, ..Default::default() },
+            ..Default::default()
         }
     }
 }

@@ -123,7 +123,7 @@ fn node_transforms_place_the_splats() {
 fn bad_files_fail_with_the_field_named() {
     let good = glb(&cloud(4, 1));
     let cases: Vec<(Vec<u8>, &str)> = vec![
-        (good[..30].to_vec(), "GLB JSON chunk"),
+        (good[..30].to_vec(), "GLB length"),
         (rebuild(&good, |j| j["accessors"][0]["count"] = serde_json::json!(4_000_000_000u64)), "POSITION"),
         (rebuild(&good, |j| j["accessors"][3]["count"] = serde_json::json!(3)), "elements, POSITION has"),
         (rebuild(&good, |j| j["extensionsRequired"] = serde_json::json!(["KHR_draco_mesh_compression"])), "extensionsRequired"),

@@ -33,11 +33,15 @@ fn round_trip_is_within_the_quantisation_steps() {
         let back = read_sog_bytes(Path::new("t.sog"), &sog(&c)).unwrap();
         assert_eq!(back.len(), c.len());
         assert_eq!(back.sh_degree, degree);
+        let mut scale_err = 0f64;
         for i in 0..c.len() {
             for a in 0..3 {
                 // 16 bits over the log-range of about ln(4) per axis: steps of ~4e-5 m.
                 assert!((back.positions[i][a] - c.positions[i][a]).abs() < 2e-4, "{i} {a}");
-                assert!((back.scales[i][a] / c.scales[i][a] - 1.0).abs() < 0.02, "scale {i}");
+                // 256 log-scale levels, placed by density: sparse tails get wider steps.
+                let rel = (back.scales[i][a] / c.scales[i][a] - 1.0).abs();
+                assert!(rel < 0.035, "scale {i}: {:?} {:?}", back.scales[i], c.scales[i]);
+                scale_err += rel as f64;
                 assert!((back.sh_dc[i][a] - c.sh_dc[i][a]).abs() < 0.01, "dc {i}");
             }
             assert!((back.opacities[i] - c.opacities[i]).abs() <= 0.5 / 255.0 + 1e-6);
@@ -48,6 +52,8 @@ fn round_trip_is_within_the_quantisation_steps() {
                 assert!((a - b).abs() < 0.01, "sh {i}: {a} {b}");
             }
         }
+        let mean_err = scale_err / (3 * c.len()) as f64;
+        assert!(mean_err < 0.004, "mean scale error {mean_err}");
     }
 }
 

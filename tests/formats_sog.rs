@@ -1,0 +1,125 @@
+//! PlayCanvas SOG against splat-transform 3.7: it reads our `.sog` (zipped and unzipped) with the
+//! same count and positions within 1e-3 of the extent, and we read its `.sog` of the real donut
+//! capture (and of an SH-degree-3 cloud, for the palette) likewise.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use splatbake::formats::{self, normalize_quat};
+use splatbake::gaussians::Cloud;
+
+fn donut() -> PathBuf {
+    common::real_fixtures().join("splats/donut_sh0.ply")
+}
+
+fn sh3_cloud(n: usize) -> Cloud {
+    let mut c = Cloud::with_capacity(n, 3);
+    for i in 0..n {
+        let t = i as f32;
+        c.positions.push([(t * 0.37).sin(), (t * 0.11).cos() * 2.0 + 0.25, t * 0.01 - 1.0]);
+        c.scales.push([0.01 + (t * 0.3).sin().abs() * 0.1, 0.02, 0.03]);
+        c.rotations.push(normalize_quat([1.0, (t * 0.2).sin(), 0.3, -(t * 0.7).cos()]));
+        c.opacities.push(0.05 + 0.9 * ((t * 0.13).sin() * 0.5 + 0.5));
+        c.sh_dc.push([(t * 0.5).sin(), 0.2, -0.4]);
+        c.sh_rest.extend((0..45).map(|k| (((i % 5) + k) as f32 * 0.77).sin() * 0.3));
+        c.material_ids.push(0);
+        c.interior.push(false);
+    }
+    c
+}
+
+fn run(tool: &Path, input: &Path, output: &Path) {
+    let out = Command::new(tool).arg("-w").arg(input).arg(output).output().unwrap();
+    assert!(
+        out.status.success(),
+        "splat-transform {} -> {}: {}{}",
+        input.display(),
+        output.display(),
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// (x, y, z) rows of splat-transform's CSV of `input`.
+fn positions_by_splat_transform(tool: &Path, input: &Path) -> Vec<[f64; 3]> {
+    let csv = input.with_extension("csv");
+    run(tool, input, &csv);
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let mut lines = text.lines();
+    let names: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |n: &str| names.iter().position(|c| *c == n).unwrap();
+    let (x, y, z) = (col("x"), col("y"), col("z"));
+    lines
+        .map(|l| {
+            let v: Vec<f64> = l.split(',').map(|s| s.parse().unwrap()).collect();
+            [v[x], v[y], v[z]]
+        })
+        .collect()
+}
+
+fn extent(c: &Cloud) -> f32 {
+    let (lo, hi) = c.bounds().unwrap();
+    (0..3).map(|a| hi[a] - lo[a]).fold(0.0, f32::max)
+}
+
+#[test]
+fn splat_transform_reads_our_sog() {
+    let Some(tool) = common::splat_transform() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let sh3 = dir.path().join("sh3.ply");
+    formats::write_cloud(&sh3, &sh3_cloud(300)).unwrap();
+    std::fs::create_dir(dir.path().join("unzipped")).unwrap();
+    let cases = [(donut(), dir.path().join("donut.sog")), (sh3.clone(), dir.path().join("sh3.sog")), (sh3, dir.path().join("unzipped/meta.json"))];
+    for (input, sog) in cases {
+        let out = common::splatbake().arg("convert").arg(&input).arg("-o").arg(&sog).output().unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let source = formats::read_cloud(&input).unwrap();
+        let theirs = positions_by_splat_transform(&tool, &sog);
+        assert_eq!(theirs.len(), source.len(), "{}: count", sog.display());
+        let tol = 1e-3 * extent(&source) as f64;
+        for (i, p) in theirs.iter().enumerate() {
+            for a in 0..3 {
+                assert!((p[a] - source.positions[i][a] as f64).abs() <= tol, "{}: Gaussian {i} axis {a}", sog.display());
+            }
+        }
+        // And our own reader agrees with theirs on every texel.
+        let ours = formats::read_cloud(&sog).unwrap();
+        for (i, p) in theirs.iter().enumerate() {
+            for a in 0..3 {
+                assert!((p[a] - ours.positions[i][a] as f64).abs() <= 1e-5 * (1.0 + p[a].abs()), "{i}");
+            }
+        }
+    }
+}
+
+#[test]
+fn we_read_splat_transforms_sog_of_a_real_capture() {
+    let Some(tool) = common::splat_transform() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let sh3 = dir.path().join("sh3.ply");
+    formats::write_cloud(&sh3, &sh3_cloud(300)).unwrap();
+    for input in [donut(), sh3] {
+        let sog = dir.path().join(format!("{}.st.sog", input.file_stem().unwrap().to_string_lossy()));
+        run(&tool, &input, &sog);
+        let source = formats::read_cloud(&input).unwrap();
+        let back = formats::read_cloud(&sog).unwrap();
+        assert_eq!(back.len(), source.len(), "{}: count", sog.display());
+        assert_eq!(back.sh_degree, source.sh_degree);
+        // splat-transform reorders texels (Morton order): match each of ours to its nearest source splat.
+        let tol = 1e-3 * extent(&source);
+        let mut sorted: Vec<usize> = (0..source.len()).collect();
+        sorted.sort_by(|&a, &b| source.positions[a][0].total_cmp(&source.positions[b][0]));
+        let xs: Vec<f32> = sorted.iter().map(|&i| source.positions[i][0]).collect();
+        for (i, p) in back.positions.iter().enumerate() {
+            let from = xs.partition_point(|&x| x < p[0] - tol);
+            let found = sorted[from..].iter().take_while(|&&j| source.positions[j][0] <= p[0] + tol).any(|&j| {
+                let q = source.positions[j];
+                (0..3).all(|a| (q[a] - p[a]).abs() <= tol)
+                    && (source.opacities[j] - back.opacities[i]).abs() <= 1.5 / 255.0
+            });
+            assert!(found, "{}: Gaussian {i} at {p:?} has no source splat within {tol}", sog.display());
+        }
+    }
+}
