@@ -31,7 +31,8 @@ fn sh3_cloud(n: usize) -> Cloud {
 }
 
 fn run(tool: &Path, input: &Path, output: &Path) {
-    let out = Command::new(tool).arg("-w").arg(input).arg(output).output().unwrap();
+    // `-g cpu`: its SH k-means would otherwise look for a WebGPU adapter (none on CI).
+    let out = Command::new(tool).args(["-w", "-g", "cpu"]).arg(input).arg(output).output().unwrap();
     assert!(
         out.status.success(),
         "splat-transform {} -> {}: {}{}",
