@@ -43,7 +43,12 @@ fn convert(input: &Path, output: &Path) {
 
 fn splat_transform(tool: &Path, input: &Path, output: &Path) {
     let out = Command::new(tool).arg("-w").arg(input).arg(output).output().unwrap();
-    assert!(out.status.success(), "splat-transform: {}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "splat-transform: {}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
 }
 
 /// Same Gaussians within `tol` (rotations up to sign, after normalising both).
@@ -52,7 +57,12 @@ fn assert_same(a: &Cloud, b: &Cloud, tol: f32, what: &str) {
     assert_eq!(a.sh_degree, b.sh_degree, "{what}: SH degree");
     let close = |x: &[f32], y: &[f32]| x.iter().zip(y).all(|(p, q)| (p - q).abs() <= tol * (1.0 + q.abs()));
     for i in 0..a.len() {
-        assert!(close(&a.positions[i], &b.positions[i]), "{what}: position {i}: {:?} {:?}", a.positions[i], b.positions[i]);
+        assert!(
+            close(&a.positions[i], &b.positions[i]),
+            "{what}: position {i}: {:?} {:?}",
+            a.positions[i],
+            b.positions[i]
+        );
         assert!(close(&a.scales[i], &b.scales[i]), "{what}: scale {i}");
         assert!(close(&[a.opacities[i]], &[b.opacities[i]]), "{what}: opacity {i}");
         assert!(close(&a.sh_dc[i], &b.sh_dc[i]), "{what}: sh_dc {i}");
@@ -147,7 +157,9 @@ print(json.dumps(out))
 
 #[test]
 fn blender_5_3_imports_our_glb_as_it_imports_splat_transforms() {
-    let (Some(tool), Some(py313), Some(py)) = (common::splat_transform(), common::python313(), common::python_with(&["numpy"])) else {
+    let (Some(tool), Some(py313), Some(py)) =
+        (common::splat_transform(), common::python313(), common::python_with(&["numpy"]))
+    else {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
@@ -160,12 +172,19 @@ fn blender_5_3_imports_our_glb_as_it_imports_splat_transforms() {
         for glb in [&ours, &theirs] {
             let npz = glb.with_extension("npz");
             let script = common::client_script("blender_splat_dump.py");
-            common::run_python(&py313, &std::fs::read_to_string(&script).unwrap(), &[glb.to_str().unwrap(), npz.to_str().unwrap()]);
+            common::run_python(
+                &py313,
+                &std::fs::read_to_string(&script).unwrap(),
+                &[glb.to_str().unwrap(), npz.to_str().unwrap()],
+            );
             dumps.push(npz);
         }
-        let report: serde_json::Value =
-            serde_json::from_str(&common::run_python(&py, COMPARE, &[dumps[0].to_str().unwrap(), dumps[1].to_str().unwrap()]))
-                .unwrap();
+        let report: serde_json::Value = serde_json::from_str(&common::run_python(
+            &py,
+            COMPARE,
+            &[dumps[0].to_str().unwrap(), dumps[1].to_str().unwrap()],
+        ))
+        .unwrap();
         assert_eq!(report["keys_a"], report["keys_b"], "{stem}: the same attributes");
         let count = report["count"][0].as_u64().unwrap();
         assert_eq!(report["count"][0], report["count"][1]);

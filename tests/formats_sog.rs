@@ -72,7 +72,11 @@ fn splat_transform_reads_our_sog() {
     let sh3 = dir.path().join("sh3.ply");
     formats::write_cloud(&sh3, &sh3_cloud(300)).unwrap();
     std::fs::create_dir(dir.path().join("unzipped")).unwrap();
-    let cases = [(donut(), dir.path().join("donut.sog")), (sh3.clone(), dir.path().join("sh3.sog")), (sh3, dir.path().join("unzipped/meta.json"))];
+    let cases = [
+        (donut(), dir.path().join("donut.sog")),
+        (sh3.clone(), dir.path().join("sh3.sog")),
+        (sh3, dir.path().join("unzipped/meta.json")),
+    ];
     for (input, sog) in cases {
         let out = common::splatbake().arg("convert").arg(&input).arg("-o").arg(&sog).output().unwrap();
         assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
@@ -82,7 +86,11 @@ fn splat_transform_reads_our_sog() {
         let tol = 1e-3 * extent(&source) as f64;
         for (i, p) in theirs.iter().enumerate() {
             for a in 0..3 {
-                assert!((p[a] - source.positions[i][a] as f64).abs() <= tol, "{}: Gaussian {i} axis {a}", sog.display());
+                assert!(
+                    (p[a] - source.positions[i][a] as f64).abs() <= tol,
+                    "{}: Gaussian {i} axis {a}",
+                    sog.display()
+                );
             }
         }
         // And our own reader agrees with theirs on every texel.

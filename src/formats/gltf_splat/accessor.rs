@@ -27,8 +27,10 @@ pub fn read_f32(
     let elem = comps * size;
     // An accessor without a buffer view would be all zeros: no valid splat has zero scales
     // and rotations, and its count could not be checked against the file.
-    let view_index = acc.buffer_view.ok_or_else(|| bad("has no bufferView (all-zero accessors are not read)".into()))?;
-    let view = root.buffer_views.get(view_index).ok_or_else(|| bad(format!("bufferView {view_index} does not exist")))?;
+    let view_index =
+        acc.buffer_view.ok_or_else(|| bad("has no bufferView (all-zero accessors are not read)".into()))?;
+    let view =
+        root.buffer_views.get(view_index).ok_or_else(|| bad(format!("bufferView {view_index} does not exist")))?;
     if !view.extensions.is_empty() {
         let names: Vec<&String> = view.extensions.keys().collect();
         return Err(bad(format!("bufferView {view_index} uses extensions {names:?}, which are not supported")));

@@ -49,9 +49,10 @@ pub fn split_glb<'a>(path: &Path, b: &'a [u8]) -> Result<(&'a [u8], Option<&'a [
     let mut at = json_end;
     while at + 8 <= b.len() {
         let (len, kind) = (u32_at(b, at) as usize, u32_at(b, at + 4));
-        let end = (at + 8).checked_add(len).filter(|&e| e <= b.len()).ok_or_else(|| {
-            bad("GLB chunk", format!("at byte {at} claims {len} bytes, past the end of the file"))
-        })?;
+        let end = (at + 8)
+            .checked_add(len)
+            .filter(|&e| e <= b.len())
+            .ok_or_else(|| bad("GLB chunk", format!("at byte {at} claims {len} bytes, past the end of the file")))?;
         if kind == CHUNK_BIN && bin.is_none() {
             bin = Some(&b[at + 8..end]);
         }
@@ -77,21 +78,24 @@ pub fn load_buffers(path: &Path, root: &Root, bin: Option<&[u8]>) -> Result<Vec<
                 _ => return Err(FormatError::invalid(path, field, "has no uri and there is no GLB BIN chunk for it")),
             },
             Some(uri) if uri.starts_with("data:") => {
-                let at = uri.find(DATA_URI_BASE64).ok_or_else(|| {
-                    FormatError::invalid(path, &field, "data URI is not base64-encoded")
-                })?;
+                let at = uri
+                    .find(DATA_URI_BASE64)
+                    .ok_or_else(|| FormatError::invalid(path, &field, "data URI is not base64-encoded"))?;
                 base64::engine::general_purpose::STANDARD
                     .decode(&uri[at + DATA_URI_BASE64.len()..])
                     .map_err(|e| FormatError::invalid(path, &field, format!("data URI: {e}")))?
             }
             Some(uri) if uri.contains("://") || uri.starts_with('/') => {
-                return Err(FormatError::invalid(path, field, format!("uri `{uri}`: only files beside the glTF are read")));
+                return Err(FormatError::invalid(
+                    path,
+                    field,
+                    format!("uri `{uri}`: only files beside the glTF are read"),
+                ));
             }
             Some(uri) => {
                 let file = path.parent().unwrap_or(Path::new(".")).join(uri);
-                std::fs::read(&file).map_err(|e| {
-                    FormatError::invalid(path, &field, format!("cannot read `{}`: {e}", file.display()))
-                })?
+                std::fs::read(&file)
+                    .map_err(|e| FormatError::invalid(path, &field, format!("cannot read `{}`: {e}", file.display())))?
             }
         };
         if data.len() < buffer.byte_length {

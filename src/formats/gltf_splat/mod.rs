@@ -132,7 +132,10 @@ impl Transform {
             return Err(FormatError::invalid(
                 path,
                 field,
-                format!("scales the axes unequally ({:.6}, {:.6}, {:.6}); Gaussians take only a uniform node scale", s[0], s[1], s[2]),
+                format!(
+                    "scales the axes unequally ({:.6}, {:.6}, {:.6}); Gaussians take only a uniform node scale",
+                    s[0], s[1], s[2]
+                ),
             ));
         }
         let mut r = [[0.0; 3]; 3];
@@ -150,7 +153,11 @@ impl Transform {
             })
         });
         if !ortho || (det - 1.0).abs() > 1e-4 {
-            return Err(FormatError::invalid(path, field, format!("is sheared or mirrored (det {det:.4}); splat rendering under it is undefined")));
+            return Err(FormatError::invalid(
+                path,
+                field,
+                format!("is sheared or mirrored (det {det:.4}); splat rendering under it is undefined"),
+            ));
         }
         Ok(Self { identity, r, scale: s[0], t: [m[0][3], m[1][3], m[2][3]] })
     }

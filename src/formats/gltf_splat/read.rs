@@ -32,17 +32,20 @@ pub fn read_root(path: &Path, root: &Root, buffers: &[Vec<u8>]) -> Result<(Cloud
         }
     }
     if !root.asset.version.starts_with("2.") {
-        return Err(FormatError::invalid(path, "asset.version", format!("`{}`; only glTF 2.x is read", root.asset.version)));
+        return Err(FormatError::invalid(
+            path,
+            "asset.version",
+            format!("`{}`; only glTF 2.x is read", root.asset.version),
+        ));
     }
     let mut warnings = Vec::new();
     let mut parts: Vec<Cloud> = Vec::new();
     let mut seen_linear = 0usize;
     for (node, transform) in mesh_nodes(path, root)? {
         let mesh_index = root.nodes[node].mesh.unwrap_or(0);
-        let mesh = root
-            .meshes
-            .get(mesh_index)
-            .ok_or_else(|| FormatError::invalid(path, format!("nodes[{node}].mesh"), format!("mesh {mesh_index} does not exist")))?;
+        let mesh = root.meshes.get(mesh_index).ok_or_else(|| {
+            FormatError::invalid(path, format!("nodes[{node}].mesh"), format!("mesh {mesh_index} does not exist"))
+        })?;
         for (p, prim) in mesh.primitives.iter().enumerate() {
             let field = format!("meshes[{mesh_index}].primitives[{p}]");
             if !prim.extensions.contains_key(EXTENSION) {
@@ -100,12 +103,14 @@ fn mesh_nodes(path: &Path, root: &Root) -> Result<Vec<(usize, Transform)>, Forma
     let mut out = Vec::new();
     let mut stack: Vec<(usize, [[f64; 4]; 4], usize)> = roots.into_iter().map(|n| (n, IDENTITY, 0)).collect();
     while let Some((n, parent, depth)) = stack.pop() {
-        let node = root
-            .nodes
-            .get(n)
-            .ok_or_else(|| FormatError::invalid(path, "nodes", format!("node {n} does not exist")))?;
+        let node =
+            root.nodes.get(n).ok_or_else(|| FormatError::invalid(path, "nodes", format!("node {n} does not exist")))?;
         if depth > MAX_DEPTH {
-            return Err(FormatError::invalid(path, format!("nodes[{n}]"), "node hierarchy is cyclic or deeper than 64"));
+            return Err(FormatError::invalid(
+                path,
+                format!("nodes[{n}]"),
+                "node hierarchy is cyclic or deeper than 64",
+            ));
         }
         let world = mul(&parent, &local_matrix(node));
         if node.mesh.is_some() {
@@ -118,7 +123,8 @@ fn mesh_nodes(path: &Path, root: &Root) -> Result<Vec<(usize, Transform)>, Forma
     Ok(out)
 }
 
-const IDENTITY: [[f64; 4]; 4] = [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]];
+const IDENTITY: [[f64; 4]; 4] =
+    [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]];
 
 /// Row-major local matrix of a node (`matrix` is column-major in glTF; else T·R·S).
 fn local_matrix(node: &schema::Node) -> [[f64; 4]; 4] {
@@ -197,7 +203,11 @@ fn sh_attributes(path: &Path, field: &str, prim: &Primitive) -> Result<BTreeMap<
             (l <= 3 && n < 2 * l + 1).then_some((l, n))
         });
         let key = parsed.ok_or_else(|| {
-            FormatError::invalid(path, format!("{field}.attributes"), format!("`{name}` is not an attribute of {EXTENSION} (SH degrees 0..=3)"))
+            FormatError::invalid(
+                path,
+                format!("{field}.attributes"),
+                format!("`{name}` is not an attribute of {EXTENSION} (SH degrees 0..=3)"),
+            )
         })?;
         sh.insert(key, acc);
     }
@@ -221,26 +231,48 @@ fn sh_degree(path: &Path, field: &str, sh: &BTreeMap<(usize, usize), usize>) -> 
     Ok(top as u8)
 }
 
-fn extension_object(path: &Path, field: &str, prim: &Primitive, warnings: &mut Vec<String>) -> Result<ColorSpace, FormatError> {
+fn extension_object(
+    path: &Path,
+    field: &str,
+    prim: &Primitive,
+    warnings: &mut Vec<String>,
+) -> Result<ColorSpace, FormatError> {
     let ext_field = format!("{field}.extensions.{EXTENSION}");
     let value = prim.extensions.get(EXTENSION).cloned().unwrap_or_default();
     let ext: SplatExtension =
         serde_json::from_value(value).map_err(|e| FormatError::invalid(path, &ext_field, e.to_string()))?;
     if ext.kernel != "ellipse" {
-        return Err(FormatError::invalid(path, format!("{ext_field}.kernel"), format!("`{}`; only `ellipse` is supported", ext.kernel)));
+        return Err(FormatError::invalid(
+            path,
+            format!("{ext_field}.kernel"),
+            format!("`{}`; only `ellipse` is supported", ext.kernel),
+        ));
     }
     if let Some(p) = ext.projection.as_deref().filter(|p| *p != "perspective") {
-        return Err(FormatError::invalid(path, format!("{ext_field}.projection"), format!("`{p}`; only `perspective` is supported")));
+        return Err(FormatError::invalid(
+            path,
+            format!("{ext_field}.projection"),
+            format!("`{p}`; only `perspective` is supported"),
+        ));
     }
     if let Some(s) = ext.sorting_method.as_deref().filter(|s| *s != "cameraDistance") {
         warnings.push(format!("{ext_field}.sortingMethod `{s}` is unknown; splats do not keep a sorting method"));
     }
     if !ext.extensions.is_empty() {
         let names: Vec<&String> = ext.extensions.keys().collect();
-        return Err(FormatError::invalid(path, format!("{ext_field}.extensions"), format!("{names:?} are not supported")));
+        return Err(FormatError::invalid(
+            path,
+            format!("{ext_field}.extensions"),
+            format!("{names:?} are not supported"),
+        ));
     }
-    ColorSpace::parse(&ext.color_space)
-        .ok_or_else(|| FormatError::invalid(path, format!("{ext_field}.colorSpace"), format!("`{}` is not a known colour space", ext.color_space)))
+    ColorSpace::parse(&ext.color_space).ok_or_else(|| {
+        FormatError::invalid(
+            path,
+            format!("{ext_field}.colorSpace"),
+            format!("`{}` is not a known colour space", ext.color_space),
+        )
+    })
 }
 
 fn read_primitive(
@@ -252,10 +284,18 @@ fn read_primitive(
     warnings: &mut Vec<String>,
 ) -> Result<Part, FormatError> {
     if prim.mode != schema::MODE_POINTS {
-        return Err(FormatError::invalid(path, format!("{field}.mode"), format!("{}; splat primitives must be POINTS (0)", prim.mode)));
+        return Err(FormatError::invalid(
+            path,
+            format!("{field}.mode"),
+            format!("{}; splat primitives must be POINTS (0)", prim.mode),
+        ));
     }
     if prim.indices.is_some() {
-        return Err(FormatError::invalid(path, format!("{field}.indices"), "indexed splat primitives are not supported"));
+        return Err(FormatError::invalid(
+            path,
+            format!("{field}.indices"),
+            "indexed splat primitives are not supported",
+        ));
     }
     let color_space = extension_object(path, field, prim, warnings)?;
     let required = |name: &str| {
@@ -279,7 +319,11 @@ fn read_primitive(
         match count {
             None => count = Some(n),
             Some(c) if c != n => {
-                return Err(FormatError::invalid(path, format!("{field}.attributes"), format!("`{name}` has {n} elements, POSITION has {c}")))
+                return Err(FormatError::invalid(
+                    path,
+                    format!("{field}.attributes"),
+                    format!("`{name}` has {n} elements, POSITION has {c}"),
+                ))
             }
             _ => {}
         }
@@ -295,7 +339,11 @@ fn read_primitive(
         let name = format!("{ATTR_PREFIX}SH_DEGREE_{l}_COEF_{n}");
         let got = expect_layout(path, root, acc, &name, "VEC3", &SH_TYPES)?;
         if got != count {
-            return Err(FormatError::invalid(path, format!("{field}.attributes"), format!("`{name}` has {got} elements, POSITION has {count}")));
+            return Err(FormatError::invalid(
+                path,
+                format!("{field}.attributes"),
+                format!("`{name}` has {got} elements, POSITION has {count}"),
+            ));
         }
         sh_values.insert((l, n), read_f32(path, root, buffers, acc, &name)?);
     }
@@ -328,11 +376,19 @@ fn read_primitive(
 fn check_ranges(path: &Path, field: &str, scale: &[f32], opacity: &[f32]) -> Result<(), FormatError> {
     let negative = scale.iter().filter(|&&s| s < 0.0).count();
     if negative > 0 {
-        return Err(FormatError::invalid(path, format!("{field} {ATTR_PREFIX}SCALE"), format!("{negative} negative scale values")));
+        return Err(FormatError::invalid(
+            path,
+            format!("{field} {ATTR_PREFIX}SCALE"),
+            format!("{negative} negative scale values"),
+        ));
     }
     let outside = opacity.iter().filter(|&&o| !(-1e-6..=1.0 + 1e-6).contains(&o)).count();
     if outside > 0 {
-        return Err(FormatError::invalid(path, format!("{field} {ATTR_PREFIX}OPACITY"), format!("{outside} values outside [0, 1]")));
+        return Err(FormatError::invalid(
+            path,
+            format!("{field} {ATTR_PREFIX}OPACITY"),
+            format!("{outside} values outside [0, 1]"),
+        ));
     }
     Ok(())
 }
@@ -390,7 +446,8 @@ fn linear_to_srgb_display(c: &mut Cloud) {
             let lin = (0.5 + sh::C0 * c.sh_dc[i][ch]).clamp(0.0, 1.0);
             let enc = srgb_encode(lin);
             let h = 1e-3;
-            slope[ch] = (srgb_encode((lin + h).min(1.0)) - srgb_encode((lin - h).max(0.0))) / ((lin + h).min(1.0) - (lin - h).max(0.0));
+            slope[ch] = (srgb_encode((lin + h).min(1.0)) - srgb_encode((lin - h).max(0.0)))
+                / ((lin + h).min(1.0) - (lin - h).max(0.0));
             c.sh_dc[i][ch] = (enc - 0.5) / sh::C0;
         }
         for (k, v) in c.sh_rest[i * per..(i + 1) * per].iter_mut().enumerate() {

@@ -77,9 +77,15 @@ fn file_layout_is_the_extension_s() {
     assert_eq!(prim["extensions"]["KHR_gaussian_splatting"]["kernel"], "ellipse");
     assert_eq!(prim["extensions"]["KHR_gaussian_splatting"]["colorSpace"], "srgb_rec709_display");
     let attrs = prim["attributes"].as_object().unwrap();
-    for name in ["POSITION", "COLOR_0", "KHR_gaussian_splatting:ROTATION", "KHR_gaussian_splatting:SCALE",
-        "KHR_gaussian_splatting:OPACITY", "KHR_gaussian_splatting:SH_DEGREE_0_COEF_0",
-        "KHR_gaussian_splatting:SH_DEGREE_1_COEF_2"] {
+    for name in [
+        "POSITION",
+        "COLOR_0",
+        "KHR_gaussian_splatting:ROTATION",
+        "KHR_gaussian_splatting:SCALE",
+        "KHR_gaussian_splatting:OPACITY",
+        "KHR_gaussian_splatting:SH_DEGREE_0_COEF_0",
+        "KHR_gaussian_splatting:SH_DEGREE_1_COEF_2",
+    ] {
         assert!(attrs.contains_key(name), "{name}");
     }
     assert!(!attrs.contains_key("KHR_gaussian_splatting:SH_DEGREE_2_COEF_0"));
@@ -126,15 +132,34 @@ fn bad_files_fail_with_the_field_named() {
         (good[..30].to_vec(), "GLB length"),
         (rebuild(&good, |j| j["accessors"][0]["count"] = serde_json::json!(4_000_000_000u64)), "POSITION"),
         (rebuild(&good, |j| j["accessors"][3]["count"] = serde_json::json!(3)), "elements, POSITION has"),
-        (rebuild(&good, |j| j["extensionsRequired"] = serde_json::json!(["KHR_draco_mesh_compression"])), "extensionsRequired"),
-        (rebuild(&good, |j| j["meshes"][0]["primitives"][0]["extensions"]["KHR_gaussian_splatting"]["kernel"] = "box".into()), "kernel"),
+        (
+            rebuild(&good, |j| j["extensionsRequired"] = serde_json::json!(["KHR_draco_mesh_compression"])),
+            "extensionsRequired",
+        ),
+        (
+            rebuild(&good, |j| {
+                j["meshes"][0]["primitives"][0]["extensions"]["KHR_gaussian_splatting"]["kernel"] = "box".into()
+            }),
+            "kernel",
+        ),
         (rebuild(&good, |j| j["meshes"][0]["primitives"][0]["mode"] = 4.into()), "mode"),
-        (rebuild(&good, |j| {
-            j["meshes"][0]["primitives"][0]["attributes"].as_object_mut().unwrap().remove("KHR_gaussian_splatting:SH_DEGREE_1_COEF_1");
-        }), "SH_DEGREE_1_COEF_1"),
+        (
+            rebuild(&good, |j| {
+                j["meshes"][0]["primitives"][0]["attributes"]
+                    .as_object_mut()
+                    .unwrap()
+                    .remove("KHR_gaussian_splatting:SH_DEGREE_1_COEF_1");
+            }),
+            "SH_DEGREE_1_COEF_1",
+        ),
         (rebuild(&good, |j| j["bufferViews"][0]["byteLength"] = serde_json::json!(1u64 << 40)), "bufferView 0"),
         (rebuild(&good, |j| j["buffers"][0]["byteLength"] = serde_json::json!(1u64 << 40)), "buffers[0]"),
-        (rebuild(&good, |j| j["meshes"][0]["primitives"][0]["attributes"]["KHR_gaussian_splatting:SH_DEGREE_4_COEF_0"] = 0.into()), "SH_DEGREE_4_COEF_0"),
+        (
+            rebuild(&good, |j| {
+                j["meshes"][0]["primitives"][0]["attributes"]["KHR_gaussian_splatting:SH_DEGREE_4_COEF_0"] = 0.into()
+            }),
+            "SH_DEGREE_4_COEF_0",
+        ),
     ];
     for (bytes, expect) in cases {
         let e = read_gltf_splat_bytes(Path::new("bad.glb"), &bytes).unwrap_err().to_string();
@@ -146,7 +171,8 @@ fn bad_files_fail_with_the_field_named() {
 fn linear_colour_space_converts_the_diffuse_colour_exactly() {
     let c = cloud(6, 0);
     let bytes = rebuild(&glb(&c), |j| {
-        j["meshes"][0]["primitives"][0]["extensions"]["KHR_gaussian_splatting"]["colorSpace"] = "lin_rec709_display".into()
+        j["meshes"][0]["primitives"][0]["extensions"]["KHR_gaussian_splatting"]["colorSpace"] =
+            "lin_rec709_display".into()
     });
     let (back, warnings) = read_gltf_splat_bytes(Path::new("t.glb"), &bytes).unwrap();
     assert!(warnings.iter().any(|w| w.contains("lin_rec709_display")), "{warnings:?}");

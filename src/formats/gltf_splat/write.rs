@@ -105,7 +105,11 @@ fn document(cloud: &Cloud, color_space: ColorSpace) -> Result<(Root, Vec<u8>), F
         });
     }
     let mut root = Root {
-        asset: Asset { version: "2.0".into(), generator: Some(format!("splatbake {}", env!("CARGO_PKG_VERSION"))), min_version: None },
+        asset: Asset {
+            version: "2.0".into(),
+            generator: Some(format!("splatbake {}", env!("CARGO_PKG_VERSION"))),
+            min_version: None,
+        },
         extensions_used: vec![schema::EXTENSION.into()],
         scene: Some(0),
         scenes: vec![Scene { nodes: vec![0] }],
@@ -148,7 +152,9 @@ fn document(cloud: &Cloud, color_space: ColorSpace) -> Result<(Root, Vec<u8>), F
     };
     let mut extensions = BTreeMap::new();
     extensions.insert(schema::EXTENSION.to_string(), serde_json::to_value(ext).map_err(std::io::Error::other)?);
-    root.meshes.push(Mesh { primitives: vec![Primitive { attributes: attrs, mode: schema::MODE_POINTS, indices: None, extensions }] });
+    root.meshes.push(Mesh {
+        primitives: vec![Primitive { attributes: attrs, mode: schema::MODE_POINTS, indices: None, extensions }],
+    });
     root.buffers.push(Buffer { uri: None, byte_length: bin.len() });
     Ok((root, bin))
 }

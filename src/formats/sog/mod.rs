@@ -175,7 +175,11 @@ fn encode(cloud: &Cloud, opts: &SogWriteOptions, sink: &mut dyn Sink) -> Result<
     for (i, p) in cloud.positions.iter().enumerate() {
         for a in 0..3 {
             let range = maxs[a] - mins[a];
-            let q = if range > 0.0 { (65535.0 * (log_transform(p[a]) - mins[a]) / range).round().clamp(0.0, 65535.0) as u16 } else { 0 };
+            let q = if range > 0.0 {
+                (65535.0 * (log_transform(p[a]) - mins[a]) / range).round().clamp(0.0, 65535.0) as u16
+            } else {
+                0
+            };
             lo[i * 4 + a] = (q & 0xff) as u8;
             hi[i * 4 + a] = (q >> 8) as u8;
         }
@@ -227,7 +231,11 @@ fn encode(cloud: &Cloud, opts: &SogWriteOptions, sink: &mut dyn Sink) -> Result<
         asset: Some(serde_json::json!({ "generator": format!("splatbake {}", env!("CARGO_PKG_VERSION")) })),
         count: n,
         model: None,
-        means: Means { mins: mins.to_vec(), maxs: maxs.to_vec(), files: vec!["means_l.webp".into(), "means_u.webp".into()] },
+        means: Means {
+            mins: mins.to_vec(),
+            maxs: maxs.to_vec(),
+            files: vec!["means_l.webp".into(), "means_u.webp".into()],
+        },
         scales: Codebooked { codebook: pad_codebook(scale_book), files: vec!["scales.webp".into()] },
         quats: Files { files: vec!["quats.webp".into()] },
         sh0: Codebooked { codebook: pad_codebook(dc_book), files: vec!["sh0.webp".into()] },
@@ -244,7 +252,13 @@ fn pad_codebook(mut book: Vec<f32>) -> Vec<f32> {
 }
 
 /// The SH palette (k-means over the rest coefficients) and its two textures.
-fn encode_sh_n(cloud: &Cloud, opts: &SogWriteOptions, w: usize, h: usize, sink: &mut dyn Sink) -> Result<ShN, FormatError> {
+fn encode_sh_n(
+    cloud: &Cloud,
+    opts: &SogWriteOptions,
+    w: usize,
+    h: usize,
+    sink: &mut dyn Sink,
+) -> Result<ShN, FormatError> {
     let n = cloud.len();
     let coeffs = cloud.sh_rest_per_channel();
     let dim = coeffs * 3;
@@ -314,7 +328,8 @@ pub fn is_sog_meta(bytes: &[u8]) -> bool {
         means: serde_json::Value,
         quats: serde_json::Value,
     }
-    bytes.first() == Some(&b'{') && serde_json::from_slice::<Probe>(bytes).is_ok_and(|p| !p.means.is_null() && !p.quats.is_null())
+    bytes.first() == Some(&b'{')
+        && serde_json::from_slice::<Probe>(bytes).is_ok_and(|p| !p.means.is_null() && !p.quats.is_null())
 }
 
 /// True when `bytes` start like a zip archive.
@@ -336,17 +351,34 @@ struct ZipSource<'a> {
 impl Source for ZipSource<'_> {
     fn get(&mut self, name: &str) -> Result<Vec<u8>, FormatError> {
         let path = self.path;
-        let file = self.zip.by_name(name).map_err(|e| FormatError::invalid(path, format!("zip entry `{name}`"), e.to_string()))?;
+        let file = self
+            .zip
+            .by_name(name)
+            .map_err(|e| FormatError::invalid(path, format!("zip entry `{name}`"), e.to_string()))?;
         let claimed = file.size() as usize;
         // Deflate expands at most ~1032:1; a stored entry cannot be larger than the archive.
-        let bound = if file.compression() == zip::CompressionMethod::Stored { self.len } else { (file.compressed_size() as usize).saturating_mul(1100) };
+        let bound = if file.compression() == zip::CompressionMethod::Stored {
+            self.len
+        } else {
+            (file.compressed_size() as usize).saturating_mul(1100)
+        };
         if claimed > bound {
-            return Err(FormatError::invalid(path, format!("zip entry `{name}`"), format!("claims {claimed} bytes, more than its data can hold")));
+            return Err(FormatError::invalid(
+                path,
+                format!("zip entry `{name}`"),
+                format!("claims {claimed} bytes, more than its data can hold"),
+            ));
         }
         let mut out = Vec::with_capacity(claimed);
-        file.take(claimed as u64 + 1).read_to_end(&mut out).map_err(|e| FormatError::invalid(path, format!("zip entry `{name}`"), e.to_string()))?;
+        file.take(claimed as u64 + 1)
+            .read_to_end(&mut out)
+            .map_err(|e| FormatError::invalid(path, format!("zip entry `{name}`"), e.to_string()))?;
         if out.len() != claimed {
-            return Err(FormatError::invalid(path, format!("zip entry `{name}`"), format!("holds {} bytes, its header says {claimed}", out.len())));
+            return Err(FormatError::invalid(
+                path,
+                format!("zip entry `{name}`"),
+                format!("holds {} bytes, its header says {claimed}", out.len()),
+            ));
         }
         Ok(out)
     }
@@ -359,10 +391,15 @@ struct DirSource<'a> {
 impl Source for DirSource<'_> {
     fn get(&mut self, name: &str) -> Result<Vec<u8>, FormatError> {
         if name.contains('/') || name.contains('\\') || name == ".." {
-            return Err(FormatError::invalid(self.path, "files", format!("`{name}`: only files beside meta.json are read")));
+            return Err(FormatError::invalid(
+                self.path,
+                "files",
+                format!("`{name}`: only files beside meta.json are read"),
+            ));
         }
         let file = self.path.parent().unwrap_or(Path::new(".")).join(name);
-        std::fs::read(&file).map_err(|e| FormatError::invalid(self.path, "files", format!("cannot read `{}`: {e}", file.display())))
+        std::fs::read(&file)
+            .map_err(|e| FormatError::invalid(self.path, "files", format!("cannot read `{}`: {e}", file.display())))
     }
 }
 
@@ -386,11 +423,24 @@ fn decode_webp(path: &Path, name: &str, bytes: &[u8]) -> Result<Texture, FormatE
     Ok(Texture { rgba: rgba.into_raw(), width, height })
 }
 
-fn texture(path: &Path, src: &mut dyn Source, files: &[String], k: usize, what: &str, count: usize) -> Result<Texture, FormatError> {
-    let name = files.get(k).ok_or_else(|| FormatError::invalid(path, format!("{what}.files"), format!("needs {} file(s)", k + 1)))?;
+fn texture(
+    path: &Path,
+    src: &mut dyn Source,
+    files: &[String],
+    k: usize,
+    what: &str,
+    count: usize,
+) -> Result<Texture, FormatError> {
+    let name = files
+        .get(k)
+        .ok_or_else(|| FormatError::invalid(path, format!("{what}.files"), format!("needs {} file(s)", k + 1)))?;
     let t = decode_webp(path, name, &src.get(name)?)?;
     if t.width * t.height < count {
-        return Err(FormatError::invalid(path, format!("texture `{name}`"), format!("{}×{} texels for {count} Gaussians", t.width, t.height)));
+        return Err(FormatError::invalid(
+            path,
+            format!("texture `{name}`"),
+            format!("{}×{} texels for {count} Gaussians", t.width, t.height),
+        ));
     }
     Ok(t)
 }
@@ -405,7 +455,12 @@ fn decode_meta(path: &Path, meta_bytes: &[u8], src: &mut dyn Source) -> Result<C
     let version: serde_json::Value = serde_json::from_slice(meta_bytes).map_err(|e| bad("meta.json", e.to_string()))?;
     match version.get("version").and_then(|v| v.as_u64()) {
         Some(2) => {}
-        None => return Err(bad("meta.json version", "missing: SOG version 1 (per-channel mins/maxs) is not supported".into())),
+        None => {
+            return Err(bad(
+                "meta.json version",
+                "missing: SOG version 1 (per-channel mins/maxs) is not supported".into(),
+            ))
+        }
         Some(v) => return Err(bad("meta.json version", format!("{v}; only version 2 is supported"))),
     }
     let meta: Meta = serde_json::from_value(version).map_err(|e| bad("meta.json", e.to_string()))?;
@@ -432,7 +487,9 @@ fn decode_meta(path: &Path, meta_bytes: &[u8], src: &mut dyn Source) -> Result<C
     let sh0 = texture(path, src, &meta.sh0.files, 0, "sh0", n)?;
     let mut c = Cloud::with_capacity(n, degree);
     let lookup = |book: &[f32], what: &str, i: usize, b: u8| {
-        book.get(b as usize).copied().ok_or_else(|| bad(what, format!("Gaussian {i} indexes entry {b} of {}", book.len())))
+        book.get(b as usize)
+            .copied()
+            .ok_or_else(|| bad(what, format!("Gaussian {i} indexes entry {b} of {}", book.len())))
     };
     for i in 0..n {
         let t = i * 4;
@@ -460,7 +517,12 @@ fn decode_meta(path: &Path, meta_bytes: &[u8], src: &mut dyn Source) -> Result<C
         c.rotations.push(crate::formats::normalize_quat(q));
         let mut s = [0f32; 3];
         for a in 0..3 {
-            s[a] = crate::formats::activate_scale(lookup(&meta.scales.codebook, "scales.codebook", i, scales.rgba[t + a])?);
+            s[a] = crate::formats::activate_scale(lookup(
+                &meta.scales.codebook,
+                "scales.codebook",
+                i,
+                scales.rgba[t + a],
+            )?);
         }
         c.scales.push(s);
         let mut dc = [0f32; 3];
@@ -488,22 +550,35 @@ fn decode_sh_n(path: &Path, src: &mut dyn Source, sh_n: &ShN, c: &mut Cloud) -> 
     let cen = texture(path, src, &sh_n.files, 0, "shN", 0)?;
     let lab = texture(path, src, &sh_n.files, 1, "shN", n)?;
     if cen.width != 64 * coeffs {
-        return Err(bad("shN centroids", format!("{} texels wide; {} bands need {}", cen.width, sh_n.bands, 64 * coeffs)));
+        return Err(bad(
+            "shN centroids",
+            format!("{} texels wide; {} bands need {}", cen.width, sh_n.bands, 64 * coeffs),
+        ));
     }
     if sh_n.count > cen.height * 64 {
-        return Err(bad("shN.count", format!("{} palette entries, the centroid texture holds {}", sh_n.count, cen.height * 64)));
+        return Err(bad(
+            "shN.count",
+            format!("{} palette entries, the centroid texture holds {}", sh_n.count, cen.height * 64),
+        ));
     }
     c.sh_rest.reserve(n * coeffs * 3);
     for i in 0..n {
         let label = usize::from(lab.rgba[i * 4]) | (usize::from(lab.rgba[i * 4 + 1]) << 8);
         if label >= sh_n.count {
-            return Err(bad("shN_labels", format!("Gaussian {i}: label {label} is past the {}-entry palette", sh_n.count)));
+            return Err(bad(
+                "shN_labels",
+                format!("Gaussian {i}: label {label} is past the {}-entry palette", sh_n.count),
+            ));
         }
         for j in 0..coeffs {
             let at = ((label / 64) * cen.width + (label % 64) * coeffs + j) * 4;
             for ch in 0..3 {
                 let b = cen.rgba[at + ch] as usize;
-                let v = sh_n.codebook.get(b).copied().ok_or_else(|| bad("shN.codebook", format!("index {b} of {}", sh_n.codebook.len())))?;
+                let v = sh_n
+                    .codebook
+                    .get(b)
+                    .copied()
+                    .ok_or_else(|| bad("shN.codebook", format!("index {b} of {}", sh_n.codebook.len())))?;
                 c.sh_rest.push(v);
             }
         }
@@ -514,7 +589,8 @@ fn decode_sh_n(path: &Path, src: &mut dyn Source, sh_n: &ShN, c: &mut Cloud) -> 
 /// Reads a `.sog` archive (zip bytes) or a `meta.json` (its bytes; textures beside `path`).
 pub fn read_sog_bytes(path: &Path, bytes: &[u8]) -> Result<Cloud, FormatError> {
     if is_zip(bytes) {
-        let zip = zip::ZipArchive::new(std::io::Cursor::new(bytes)).map_err(|e| FormatError::invalid(path, "zip archive", e.to_string()))?;
+        let zip = zip::ZipArchive::new(std::io::Cursor::new(bytes))
+            .map_err(|e| FormatError::invalid(path, "zip archive", e.to_string()))?;
         let mut src = ZipSource { path, zip, len: bytes.len() };
         return decode(path, &mut src);
     }

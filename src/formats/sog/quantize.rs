@@ -67,7 +67,8 @@ pub fn kmeans(data: &[f32], dim: usize, k: usize, iterations: usize) -> (Vec<f32
     let n = data.len() / dim;
     let k = k.clamp(1, n.max(1));
     // Deterministic start: evenly spaced samples.
-    let mut centroids: Vec<f32> = (0..k).flat_map(|j| data[(j * n / k) * dim..(j * n / k + 1) * dim].to_vec()).collect();
+    let mut centroids: Vec<f32> =
+        (0..k).flat_map(|j| data[(j * n / k) * dim..(j * n / k + 1) * dim].to_vec()).collect();
     let mut labels = vec![0u32; n];
     for it in 0..=iterations {
         let changed: usize = labels

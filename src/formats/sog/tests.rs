@@ -63,7 +63,15 @@ fn the_unzipped_form_reads_the_same() {
     let c = cloud(100, 1);
     let meta = dir.path().join("meta.json");
     write_sog_dir(&meta, &c, &SogWriteOptions::default()).unwrap();
-    for f in ["means_l.webp", "means_u.webp", "quats.webp", "scales.webp", "sh0.webp", "shN_centroids.webp", "shN_labels.webp"] {
+    for f in [
+        "means_l.webp",
+        "means_u.webp",
+        "quats.webp",
+        "scales.webp",
+        "sh0.webp",
+        "shN_centroids.webp",
+        "shN_labels.webp",
+    ] {
         assert!(dir.path().join(f).is_file(), "{f}");
     }
     let bytes = std::fs::read(&meta).unwrap();
