@@ -132,3 +132,36 @@ fn we_read_splat_transforms_sog_of_a_real_capture() {
         }
     }
 }
+
+/// `.ksplat` (GaussianSplats3D): the shared conformance file reads as the same four splats as
+/// `minimal.splat`, and as splat-transform reads it.
+#[test]
+fn ksplat_reads_the_shared_minimal_file_as_splat_transform_does() {
+    let dir = common::real_fixtures().join("splats/format-minimal");
+    let k = formats::read_cloud(&dir.join("minimal.ksplat")).unwrap();
+    let s = formats::read_cloud(&dir.join("minimal.splat")).unwrap();
+    assert_eq!(k.len(), 4);
+    for i in 0..4 {
+        for a in 0..3 {
+            assert!((k.positions[i][a] - s.positions[i][a]).abs() < 1e-3, "{i}");
+            assert!((k.scales[i][a] - s.scales[i][a]).abs() < 1e-3 * s.scales[i][a], "{i}");
+            assert!((k.sh_dc[i][a] - s.sh_dc[i][a]).abs() < 1e-5, "{i}");
+        }
+        assert!((k.opacities[i] - s.opacities[i]).abs() < 1e-6);
+        let dot: f32 = k.rotations[i].iter().zip(&s.rotations[i]).map(|(a, b)| a * b).sum();
+        assert!(dot.abs() > 0.9999, "{i}: {:?} {:?}", k.rotations[i], s.rotations[i]);
+    }
+    let Some(tool) = common::splat_transform() else { return };
+    let tmp = tempfile::tempdir().unwrap();
+    let copy = tmp.path().join("minimal.ksplat");
+    std::fs::copy(dir.join("minimal.ksplat"), &copy).unwrap();
+    let theirs = positions_by_splat_transform(&tool, &copy);
+    assert_eq!(theirs.len(), k.len());
+    for (i, p) in theirs.iter().enumerate() {
+        for a in 0..3 {
+            assert!((p[a] - k.positions[i][a] as f64).abs() < 1e-6, "{i}");
+        }
+    }
+    let out = common::splatbake().arg("convert").arg(&copy).arg("-o").arg(tmp.path().join("x.ksplat")).output().unwrap();
+    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("read only"));
+}

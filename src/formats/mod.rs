@@ -1,7 +1,7 @@
 //! Splat file formats: INRIA 3DGS PLY (binary LE/BE, ASCII), PlayCanvas compressed PLY (read),
 //! Niantic SPZ v2/v3 (gzip) and v4 (`NGSP` + zstd streams), antimatter15 `.splat`, glTF
 //! `KHR_gaussian_splatting` (`.glb`/`.gltf`, [`gltf_splat`]), PlayCanvas SOG (`.sog` or
-//! `meta.json` + WebP, [`sog`]).
+//! `meta.json` + WebP, [`sog`]), GaussianSplats3D `.ksplat` (read, [`ksplat`]).
 //!
 //! Every reader returns a [`Cloud`] in *linear* units (activations happen here, at the
 //! boundary) and in the PLY axis convention (RDF: x right, y down, z forward — the frame the
@@ -18,6 +18,7 @@
 pub mod axes;
 pub mod compressed_ply;
 pub mod gltf_splat;
+pub mod ksplat;
 pub mod ply;
 pub mod sog;
 pub mod splat;
@@ -51,7 +52,7 @@ pub enum FormatError {
     /// A malformed or unsupported file; `field` names the header line, property or section.
     #[error("{}: {field}: {problem}", path.display())]
     Invalid { path: PathBuf, field: String, problem: String },
-    #[error("{}: unknown splat format (extension `{extension}`; expected .ply, .spz, .splat, .glb, .gltf, .sog, meta.json)", path.display())]
+    #[error("{}: unknown splat format (extension `{extension}`; expected .ply, .spz, .splat, .glb, .gltf, .sog, meta.json, .ksplat)", path.display())]
     UnknownFormat { path: PathBuf, extension: String },
     #[error("{}: cannot write this format: {problem}", path.display())]
     WriteUnsupported { path: PathBuf, problem: String },
@@ -101,6 +102,8 @@ pub enum Format {
     Sog,
     /// PlayCanvas SOG unzipped: a `.json` meta with its WebP textures beside it.
     SogMeta,
+    /// GaussianSplats3D `.ksplat` (read only).
+    Ksplat,
 }
 
 impl Format {
@@ -115,6 +118,7 @@ impl Format {
             "gltf" => Ok(Format::Gltf),
             "sog" => Ok(Format::Sog),
             "json" => Ok(Format::SogMeta),
+            "ksplat" => Ok(Format::Ksplat),
             _ => Err(FormatError::UnknownFormat { path: path.to_path_buf(), extension: ext }),
         }
     }
@@ -179,6 +183,7 @@ pub fn read_cloud_with_warnings(path: &Path) -> Result<(Cloud, Vec<String>), For
         Format::Splat => (splat::read_splat_bytes(path, &bytes)?, Vec::new()),
         Format::Glb | Format::Gltf => gltf_splat::read_gltf_splat_bytes(path, &bytes)?,
         Format::Sog | Format::SogMeta => (sog::read_sog_bytes(path, &bytes)?, Vec::new()),
+        Format::Ksplat => (ksplat::read_ksplat_bytes(path, &bytes)?, Vec::new()),
     };
     cloud.validate().map_err(|source| FormatError::Cloud { path: path.to_path_buf(), source })?;
     Ok((cloud, warnings))
@@ -202,6 +207,12 @@ pub fn write_cloud(path: &Path, cloud: &Cloud) -> Result<(), FormatError> {
 pub fn write_cloud_with(path: &Path, cloud: &Cloud, opts: &WriteOptions) -> Result<(), FormatError> {
     let format = Format::from_extension(path)?;
     cloud.validate().map_err(|source| FormatError::Cloud { path: path.to_path_buf(), source })?;
+    if format == Format::Ksplat {
+        return Err(FormatError::WriteUnsupported {
+            path: path.to_path_buf(),
+            problem: ".ksplat is read only (write .ply, .spz, .sog or .glb)".into(),
+        });
+    }
     if format == Format::SogMeta {
         // Several files: each written atomically, the meta last.
         return sog::write_sog_dir(path, cloud, &opts.sog).map_err(|e| match e {
@@ -218,6 +229,7 @@ pub fn write_cloud_with(path: &Path, cloud: &Cloud, opts: &WriteOptions) -> Resu
             Format::Gltf => gltf_splat::write_gltf(w, cloud),
             Format::Sog => sog::write_sog(w, cloud, &opts.sog),
             Format::SogMeta => Ok(()),
+            Format::Ksplat => Ok(()),
         }
     });
     result.map_err(|e| e.at_path(path))
