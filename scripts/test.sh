@@ -45,7 +45,8 @@ if [ ! -x .venv313/bin/python ] || ! .venv313/bin/python -c "import bpy, numpy" 
 fi
 
 if [ ! -x node_modules/.bin/splat-transform ] || [ ! -x node_modules/.bin/gltf-transform ] \
-  || [ ! -f node_modules/gltf-validator/package.json ]; then
+  || [ ! -f node_modules/gltf-validator/package.json ] \
+  || [ ! -f node_modules/@mkkellogg/gaussian-splats-3d/package.json ]; then
   say "installing npm test clients"
   npm install --no-audit --no-fund --loglevel=error
 fi

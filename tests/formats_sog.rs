@@ -162,6 +162,74 @@ fn ksplat_reads_the_shared_minimal_file_as_splat_transform_does() {
             assert!((p[a] - k.positions[i][a] as f64).abs() < 1e-6, "{i}");
         }
     }
-    let out = common::splatbake().arg("convert").arg(&copy).arg("-o").arg(tmp.path().join("x.ksplat")).output().unwrap();
+    let out =
+        common::splatbake().arg("convert").arg(&copy).arg("-o").arg(tmp.path().join("x.ksplat")).output().unwrap();
     assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("read only"));
+}
+
+/// (column names, rows) of splat-transform's CSV of `input`.
+fn csv_by_splat_transform(tool: &Path, input: &Path) -> (Vec<String>, Vec<Vec<f64>>) {
+    let csv = input.with_extension("csv");
+    run(tool, input, &csv);
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let mut lines = text.lines();
+    let names = lines.next().unwrap().split(',').map(str::to_string).collect();
+    (names, lines.map(|l| l.split(',').map(|s| s.parse().unwrap()).collect()).collect())
+}
+
+/// `.ksplat` files from GaussianSplats3D's own encoder (npm), levels 0, 1 and 2, of the donut
+/// capture and of an SH-degree-2 cloud: we find the encoder's count, and the same positions and
+/// SH coefficients as splat-transform's reader.
+#[test]
+fn ksplat_from_gaussian_splats_3d_reads_with_the_right_count() {
+    let (Some(tool), Some(node)) = (common::splat_transform(), common::node_with("@mkkellogg/gaussian-splats-3d"))
+    else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let sh = dir.path().join("sh2.ply");
+    let mut c = sh3_cloud(300);
+    c.sh_degree = 2;
+    c.sh_rest = (0..300).flat_map(|i| sh3_cloud(300).sh_rest_of(i)[..24].to_vec()).collect();
+    formats::write_cloud(&sh, &c).unwrap();
+    for (input, degree) in [(donut(), 0u8), (sh, 2)] {
+        for level in 0..=2 {
+            let out = dir.path().join(format!("{}_l{level}.ksplat", input.file_stem().unwrap().to_string_lossy()));
+            let enc = Command::new(&node)
+                .arg(common::client_script("ksplat_encode.mjs"))
+                .arg(&input)
+                .arg(level.to_string())
+                .arg(&out)
+                .arg(degree.to_string())
+                .output()
+                .unwrap();
+            assert!(enc.status.success(), "encoder: {}", String::from_utf8_lossy(&enc.stderr));
+            let report: serde_json::Value = serde_json::from_slice(&enc.stdout).unwrap();
+            let want = report["splats"].as_u64().unwrap() as usize;
+            let ours = formats::read_cloud(&out).unwrap();
+            assert_eq!(ours.len(), want, "{}: the encoder's count", out.display());
+            assert!(want > 0);
+            assert_eq!(ours.sh_degree, degree, "{}", out.display());
+            let (names, rows) = csv_by_splat_transform(&tool, &out);
+            assert_eq!(rows.len(), want);
+            let col = |n: &str| names.iter().position(|c| c == n).unwrap_or_else(|| panic!("{n} in {names:?}"));
+            let (x, y, z) = (col("x"), col("y"), col("z"));
+            for (i, r) in rows.iter().enumerate() {
+                let p = ours.positions[i];
+                for (a, k) in [x, y, z].into_iter().enumerate() {
+                    assert!((r[k] - p[a] as f64).abs() <= 1e-6 * (1.0 + r[k].abs()), "{}: {i}", out.display());
+                }
+                if degree == 2 {
+                    // PLY's channel-major f_rest_k: red coefficient k, then green, then blue.
+                    for k in 0..8 {
+                        for ch in 0..3 {
+                            let theirs = r[col(&format!("f_rest_{}", ch * 8 + k))];
+                            let v = ours.sh_rest_of(i)[k * 3 + ch] as f64;
+                            assert!((theirs - v).abs() <= 1e-5, "{}: {i} sh {k} {ch}: {theirs} {v}", out.display());
+                        }
+                    }
+                }
+            }
+        }
+    }
 }

@@ -94,11 +94,16 @@ fn sections(path: &Path, b: &[u8], n_sections: usize, level: usize) -> Result<Ve
         let data = record.checked_mul(max_count);
         let end = bucket_bytes.and_then(|bb| at.checked_add(bb)?.checked_add(data?));
         let Some(end) = end.filter(|&e| e <= b.len()) else {
-            return Err(bad(format!("{max_count} records and {buckets} buckets run past the end of the file ({} bytes)", b.len())));
+            return Err(bad(format!(
+                "{max_count} records and {buckets} buckets run past the end of the file ({} bytes)",
+                b.len()
+            )));
         };
         if level > 0 && count > 0 {
             if storage < 12 || buckets == 0 {
-                return Err(bad(format!("bucket storage {storage} bytes × {buckets}: compressed positions need bucket centres")));
+                return Err(bad(format!(
+                    "bucket storage {storage} bytes × {buckets}: compressed positions need bucket centres"
+                )));
             }
             if full + partial > buckets || full.saturating_mul(capacity) > count {
                 return Err(bad(format!("{full} full + {partial} partial buckets of {capacity} do not fit {buckets} buckets and {count} splats")));
@@ -141,12 +146,20 @@ pub fn read_ksplat_bytes(path: &Path, b: &[u8]) -> Result<Cloud, FormatError> {
         return Err(FormatError::invalid(path, "compression level", format!("{level}; levels 0, 1 and 2 exist")));
     }
     if n_sections.checked_mul(SECTION_HEADER).and_then(|v| v.checked_add(MAIN_HEADER)).is_none_or(|e| e > b.len()) {
-        return Err(FormatError::invalid(path, "sections", format!("{n_sections} section headers do not fit in {} bytes", b.len())));
+        return Err(FormatError::invalid(
+            path,
+            "sections",
+            format!("{n_sections} section headers do not fit in {} bytes", b.len()),
+        ));
     }
     let secs = sections(path, b, n_sections, level)?;
     let total: usize = secs.iter().map(|s| s.count).sum();
     if total != count {
-        return Err(FormatError::invalid(path, "count", format!("header says {count} splats, the sections hold {total}")));
+        return Err(FormatError::invalid(
+            path,
+            "count",
+            format!("header says {count} splats, the sections hold {total}"),
+        ));
     }
     let sh_min = Some(f32_at(b, 36)).filter(|v| *v != 0.0).unwrap_or(-1.5);
     let sh_max = Some(f32_at(b, 40)).filter(|v| *v != 0.0).unwrap_or(1.5);
@@ -183,7 +196,11 @@ fn decode_section(
             } else {
                 while i >= bucket_end {
                     if bucket - s.full >= s.partial {
-                        return Err(FormatError::invalid(path, format!("section {k}"), format!("splat {i} lies past the last partial bucket")));
+                        return Err(FormatError::invalid(
+                            path,
+                            format!("section {k}"),
+                            format!("splat {i} lies past the last partial bucket"),
+                        ));
                     }
                     bucket_end += u32_at(b, s.sizes_at + (bucket - s.full) * 4) as usize;
                     bucket += 1;
@@ -191,7 +208,11 @@ fn decode_section(
                 bucket - 1
             };
             if bi >= s.buckets {
-                return Err(FormatError::invalid(path, format!("section {k}"), format!("splat {i} is in bucket {bi} of {}", s.buckets)));
+                return Err(FormatError::invalid(
+                    path,
+                    format!("section {k}"),
+                    format!("splat {i} is in bucket {bi} of {}", s.buckets),
+                ));
             }
             let centre = s.centres_at + bi * 12;
             [0, 1, 2].map(|a| (u16_at(b, o + a * 2) as f32 - s.range) * step + f32_at(b, centre + a * 4))
