@@ -321,6 +321,9 @@ pub fn bake(scene: &Scene, scene_path: &Path, opts: &BakeOptions) -> Result<Repo
             cache::ply_seq::write_frame(&ply_dir, f, &deformed)?;
             *wall.entry("cache.ply".into()).or_default() += t.elapsed().as_secs_f64();
         }
+        for (stage, s) in cache::splat_seq::write_frame(out, &scene.output.formats, f, &deformed)? {
+            *wall.entry(stage).or_default() += s;
+        }
         if wants(OutputFormat::Vdb) {
             let t = Instant::now();
             cache::vdb::write_frame(&vdb_dir, f, &deformed, &state.velocities, voxel)?;
@@ -447,6 +450,7 @@ pub fn bake(scene: &Scene, scene_path: &Path, opts: &BakeOptions) -> Result<Repo
         if wants(OutputFormat::Ply) {
             files.push(cache::ply_seq::frame_path(&ply_dir, f));
         }
+        files.extend(cache::splat_seq::frame_paths(out, &scene.output.formats, f));
         if wants(OutputFormat::Vdb) {
             files.push(cache::vdb::frame_path(&vdb_dir, f));
             #[cfg(feature = "openvdb")]

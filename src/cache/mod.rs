@@ -6,6 +6,7 @@ pub mod deform;
 pub mod mcap;
 pub mod ply_seq;
 pub mod protobuf;
+pub mod splat_seq;
 pub mod usd;
 pub mod vdb;
 

@@ -164,6 +164,8 @@ impl Plan {
         );
         for (name, format, what) in [
             ("cache.ply", OutputFormat::Ply, "PLY sequence"),
+            ("cache.spz", OutputFormat::Spz, "SPZ sequence"),
+            ("cache.sog", OutputFormat::Sog, "SOG sequence"),
             ("cache.mcap", OutputFormat::Mcap, "MCAP"),
             ("cache.vdb", OutputFormat::Vdb, "OpenVDB density/velocity (density splatting)"),
             ("cache.usd", OutputFormat::Usd, "USD"),

@@ -457,6 +457,10 @@ fn default_height() -> u32 {
 #[serde(rename_all = "lowercase")]
 pub enum OutputFormat {
     Ply,
+    /// SPZ frame sequence (`spz/`), see `cache::splat_seq`.
+    Spz,
+    /// PlayCanvas SOG frame sequence (`sog/`).
+    Sog,
     Mcap,
     Vdb,
     Usd,
