@@ -1,6 +1,7 @@
 //! Compact 4D caches: a bake with `[output] formats = ["ply", "spz", "sog"]` writes SPZ and SOG
 //! frame sequences beside the PLY one, and splat-transform opens every SPZ and SOG frame with
-//! the PLY frame's count and centres (SPZ in its RUB axes, within SPZ's 24-bit fixed point).
+//! the PLY frame's count and centres (SPZ in its RUB axes, within SPZ's 24-bit fixed point);
+//! Blender 5.3.1's own SPZ importer makes a native splat point cloud of every SPZ frame.
 
 mod common;
 
@@ -62,6 +63,24 @@ fn a_bake_writes_spz_and_sog_sequences_that_splat_transform_opens_frame_by_frame
         for (i, p) in theirs.iter().enumerate() {
             for a in 0..3 {
                 assert!((p[a] - ply.positions[i][a] as f64).abs() <= 1e-3 * extent as f64, "frame {f}: SOG {i}");
+            }
+        }
+    }
+    // Blender 5.3.1 imports every SPZ frame natively (`wm.spz_import`) as a splat point cloud.
+    if let Some(py313) = common::python313() {
+        let frames: Vec<String> =
+            (0..=2).map(|f| out.join(format!("spz/frame_{f:04}.spz")).display().to_string()).collect();
+        let mut args = vec!["--"];
+        args.extend(frames.iter().map(String::as_str));
+        let script = std::fs::read_to_string(common::client_script("blender_spz_import.py")).unwrap();
+        let stdout = common::run_python(&py313, &script, &args);
+        let report: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
+        for (f, frame) in report.as_array().unwrap().iter().enumerate() {
+            assert_eq!(frame["points"].as_u64().unwrap() as usize, input.len(), "Blender: frame {f}");
+            let names: Vec<&str> =
+                frame["attributes"].as_array().unwrap().iter().map(|a| a.as_str().unwrap()).collect();
+            for needed in ["position", "radiance:base", "rotation", "scale"] {
+                assert!(names.contains(&needed), "Blender: frame {f} has no `{needed}`: {names:?}");
             }
         }
     }
