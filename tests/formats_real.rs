@@ -91,9 +91,15 @@ fn minimal_files_agree_on_the_same_four_splats() {
 }
 
 #[test]
-fn ksplat_is_refused_with_a_clear_error() {
-    let e = formats::read_cloud(&minimal("minimal.ksplat")).unwrap_err().to_string();
-    assert!(e.contains("minimal.ksplat") && e.contains("unknown splat format"), "{e}");
+fn ksplat_reads_and_is_refused_as_an_output() {
+    // Reading is checked against splat-transform and GaussianSplats3D in formats_sog.rs.
+    let c = formats::read_cloud(&minimal("minimal.ksplat")).unwrap();
+    assert_eq!(c.len(), 4);
+    assert!(finite(&c));
+    let dir = tempfile::tempdir().unwrap();
+    let e = formats::write_cloud(&dir.path().join("x.ksplat"), &c).unwrap_err().to_string();
+    assert!(e.contains("x.ksplat") && e.contains("read only"), "{e}");
+    assert!(!dir.path().join("x.ksplat").exists());
 }
 
 #[test]
