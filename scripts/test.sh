@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The one test command. On a fresh Debian machine it installs what the tests need — Debian
-# packages (Mesa lavapipe for wgpu, OpenVDB), a Python venv with the real clients (Blender's bpy,
-# usd-core, mcap, pymcap-cli, OpenCV, Ray), npm's @playcanvas/splat-transform and
+# packages (Mesa lavapipe for wgpu, OpenVDB), a Python venv with the real clients (Blender's bpy
+# 5.0.1, usd-core, mcap, pymcap-cli, OpenCV, Ray), a second venv on pyenv's Python 3.13 with
+# bpy 5.3.1 (the add-on tests run in both Blenders), npm's @playcanvas/splat-transform and
 # @gltf-transform/cli (Google's Draco encoder, for Draco inputs) — then runs cargo fmt, clippy
 # and every test with those clients required (a missing client fails the run).
 set -euo pipefail
@@ -35,13 +36,23 @@ if [ ! -x .venv/bin/python ] || [ "$(cat "$STAMP" 2>/dev/null)" != "$want" ]; th
   echo "$want" > "$STAMP"
 fi
 
-# Blender 5.3.1 (the bpy wheel needs Python 3.13): its glTF importer makes native splats.
-if [ ! -x .venv313/bin/python ] || ! .venv313/bin/python -c "import bpy, numpy" 2>/dev/null; then
-  say "creating the Blender 5.3 venv (.venv313: bpy==5.3.1)"
-  PY313=$(PYENV_VERSION=3.13.0 pyenv which python3.13 2>/dev/null || command -v python3.13)
+# A second client venv for Blender 5.3.1 (bpy 5.3 needs Python 3.13): the add-on tests run in both
+# Blender 5.0.1 and 5.3.1. pyenv's 3.13 interpreter is required; without it the run fails.
+PY313=${PYTHON313:-$(PYENV_VERSION=3.13.0 pyenv which python3.13 2>/dev/null || true)}
+if [ -z "$PY313" ] || ! "$PY313" -c 'import sys; assert sys.version_info[:2] == (3, 13)' 2>/dev/null; then
+  echo "error: Python 3.13 not found (PYTHON313, or pyenv's 3.13.0); the Blender 5.3.1 tests need it" >&2
+  exit 1
+fi
+REQ313=scripts/requirements-blender53.txt
+STAMP313=.venv313/.requirements.sha256
+want313=$(sha256sum "$REQ313" | cut -d' ' -f1)
+if [ ! -x .venv313/bin/python ] || [ "$(cat "$STAMP313" 2>/dev/null)" != "$want313" ]; then
+  say "creating the Blender 5.3 venv (.venv313) from $REQ313 with $PY313"
   rm -rf .venv313
   "$PY313" -m venv .venv313
-  .venv313/bin/pip install -q bpy==5.3.1 numpy
+  .venv313/bin/pip install -q --upgrade pip
+  .venv313/bin/pip install -q -r "$REQ313"
+  echo "$want313" > "$STAMP313"
 fi
 
 if [ ! -x node_modules/.bin/splat-transform ] || [ ! -x node_modules/.bin/gltf-transform ] \
@@ -63,6 +74,8 @@ cargo fmt --all -- --check
 say "cargo clippy (default features and --features openvdb)"
 cargo clippy --all-targets -- -D warnings
 cargo clippy --all-targets --features openvdb -- -D warnings
+say "cargo test (default features: unit tests and the cache clients, without the OpenVDB bridge)"
+cargo test --no-fail-fast --lib --test cache_clients -- --test-threads=2
 say "cargo test --features openvdb"
 cargo test --features openvdb --no-fail-fast -- --test-threads=2
 say "all tests passed"

@@ -44,9 +44,14 @@ fn procedural_watermelon_paints_the_recipe_and_refinement_converges() {
     let mut painter = inpainter_from_method("procedural:watermelon", 3, bounds).unwrap();
     let report = texture_interior(&mut cloud, painter.as_mut(), &quick()).unwrap();
     // Refinement runs past its first iteration (it once stopped there: ∞ − loss ≤ tol·∞) and
-    // lowers the slice loss every iteration.
+    // ends below where it started. Each iteration re-paints its targets (the slice rims come
+    // from the surface colours), so the loss is of a moving target and need not fall at every
+    // iteration: since the mesh's texture colours are stored as captures store them (sRGB, issue
+    // 13) the second iteration of this run rises by 2.7 % (0.01886 → 0.01937 → 0.01778).
     assert!(report.losses.len() >= 2 && report.coloured > 0, "losses {:?}", report.losses);
-    assert!(report.losses.windows(2).all(|w| w[1] < w[0]), "losses {:?}", report.losses);
+    let (first, last) = (report.losses[0], *report.losses.last().unwrap());
+    assert!(last < first, "losses {:?}", report.losses);
+    assert!(report.losses.windows(2).all(|w| w[1] < 1.05 * w[0]), "losses {:?}", report.losses);
     let colors = interior_colors(&cloud);
     let err: f32 = colors
         .iter()
@@ -57,9 +62,16 @@ fn procedural_watermelon_paints_the_recipe_and_refinement_converges() {
         .sum::<f32>()
         / colors.len() as f32;
     // Refinement fits the slice renders (which blend a few layers behind each cut), not each
-    // Gaussian's own colour, so the per-Gaussian error vs the recipe grows slightly with
-    // iterations (under 0.15 after one, 0.151 after three at this 10-cell resolution).
-    assert!(err < 0.16, "mean colour error vs the recipe {err}");
+    // Gaussian's own colour, so the per-Gaussian error is judged against what knowing nothing
+    // of the recipe's pattern gives: one flat colour, the recipe's own mean. The interior must
+    // carry the pattern: at least a fifth of the way from that baseline to the recipe (measured
+    // 0.151 against a baseline of 0.205 at this 10-cell resolution, after three iterations).
+    let want: Vec<[f32; 3]> =
+        colors.iter().map(|(p, _)| procedural::color(Recipe::Watermelon, 3, *p, bounds.0, bounds.1)).collect();
+    let mean: [f32; 3] = std::array::from_fn(|k| want.iter().map(|c| c[k]).sum::<f32>() / want.len() as f32);
+    let flat: f32 =
+        want.iter().map(|w| (0..3).map(|k| (mean[k] - w[k]).abs()).sum::<f32>() / 3.0).sum::<f32>() / want.len() as f32;
+    assert!(err < 0.8 * flat, "mean colour error vs the recipe {err}, a flat colour gives {flat}");
     // Red flesh appears (the box's corners lie in the recipe's pale rind band).
     assert!(colors.iter().filter(|(_, c)| c[0] > 0.5 && c[1] < 0.3).count() > colors.len() / 10);
 }

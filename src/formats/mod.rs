@@ -145,22 +145,47 @@ impl Format {
     }
 }
 
-/// True for glTF/GLB mesh files: they go through `prepare`'s surface sampling, not through the
-/// splat readers here. A `.glb`/`.gltf` that declares `KHR_gaussian_splatting` is a splat file.
+/// Mesh file extensions `prepare` reads (FBX only to refuse it with a conversion hint).
+pub const MESH_EXTENSIONS: &[&str] = &["glb", "gltf", "obj", "stl", "usd", "usda", "usdc", "usdz", "fbx"];
+
+/// True for mesh files: glTF/GLB (unless they declare `KHR_gaussian_splatting`), OBJ, STL, USD,
+/// FBX by extension, and PLYs whose header
+/// declares faces (splat and point-cloud PLYs have none). They go through `prepare`'s surface
+/// sampling, not through the splat readers here.
 pub fn is_mesh_path(path: &Path) -> bool {
-    let gltf_ext =
-        path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).is_some_and(|e| e == "glb" || e == "gltf");
-    gltf_ext && !gltf_splat::file_declares_splats(path)
+    let ext = path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
+    if ext == "ply" {
+        let mut head = Vec::new();
+        let read = std::fs::File::open(path)
+            .and_then(|f| std::io::Read::read_to_end(&mut std::io::Read::take(f, 64 * 1024), &mut head));
+        return read.is_ok() && ply_has_faces(&head);
+    }
+    if ext == "glb" || ext == "gltf" {
+        // A glTF that declares KHR_gaussian_splatting is a splat file.
+        return !gltf_splat::file_declares_splats(path);
+    }
+    MESH_EXTENSIONS.contains(&ext.as_str())
+}
+
+/// True when the PLY header at the start of `bytes` declares a non-empty `face` element.
+pub fn ply_has_faces(bytes: &[u8]) -> bool {
+    let Some(end) = bytes.windows(10).position(|w| w == b"end_header") else { return false };
+    String::from_utf8_lossy(&bytes[..end]).lines().any(|l| {
+        let mut t = l.split_whitespace();
+        t.next() == Some("element")
+            && t.next() == Some("face")
+            && t.next().and_then(|n| n.parse::<u64>().ok()).is_some_and(|n| n > 0)
+    })
 }
 
 /// Reads a splat file (format by magic bytes, then extension) and repairs what can be
-/// repaired, with a warning on stderr that says how many Gaussians were affected (and the
+/// repaired, with a warning (through `log`) that says how many Gaussians were affected (and the
 /// reader's own warnings: what a format conversion left out or changed).
 pub fn read_cloud(path: &Path) -> Result<Cloud, FormatError> {
     let (mut cloud, warnings) = read_cloud_with_warnings(path)?;
     let report = repair(&mut cloud);
     for w in warnings.iter().map(String::as_str).chain(report.message().as_deref()) {
-        eprintln!("warning: {}: {w}", path.display());
+        log::warn!("{}: {w}", path.display());
     }
     Ok(cloud)
 }
@@ -169,7 +194,7 @@ pub fn read_cloud(path: &Path) -> Result<Cloud, FormatError> {
 pub fn read_cloud_unrepaired(path: &Path) -> Result<Cloud, FormatError> {
     let (cloud, warnings) = read_cloud_with_warnings(path)?;
     for w in &warnings {
-        eprintln!("warning: {}: {w}", path.display());
+        log::warn!("{}: {w}", path.display());
     }
     Ok(cloud)
 }

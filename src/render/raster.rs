@@ -4,6 +4,7 @@
 
 use rayon::prelude::*;
 
+use crate::gaussians::geometry::covariance;
 use crate::gaussians::{sh, Cloud};
 
 use super::camera::{Camera, Projection};
@@ -19,8 +20,9 @@ pub const MIN_TRANSMITTANCE: f32 = 1e-4;
 /// Screen-space low-pass filter added to every 2D covariance (pixels²), the anti-aliasing term.
 pub const LOW_PASS: f32 = 0.3;
 
-/// Linear RGBA image; `alpha` is coverage (1 − final transmittance) and RGB already includes the
-/// background behind the uncovered part.
+/// RGBA image; `alpha` is coverage (1 − final transmittance) and RGB, in the colours' own space
+/// (display-referred for frames: SH colours as captured), already includes the background behind
+/// the uncovered part (premultiplied when the background is black).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Image {
     pub width: u32,
@@ -40,7 +42,7 @@ impl Image {
 /// What the rasteriser draws.
 #[derive(Debug, Clone, Default)]
 pub struct RenderOptions<'a> {
-    /// Linear RGB behind the splats.
+    /// RGB behind the splats, in the colours' space (black: a premultiplied image).
     pub background: [f32; 3],
     /// Per-Gaussian colours that replace SH evaluation (relit colours); must have `cloud.len()`
     /// entries, otherwise SH colours are used.
@@ -69,38 +71,6 @@ pub(crate) struct Splat {
     pub clamped: u8,
     /// Covered tiles `[x0, y0, x1, y1)`.
     pub tiles: [u32; 4],
-}
-
-/// Quaternion `[w, x, y, z]` → rotation matrix (normalised; identity for a zero quaternion).
-pub(crate) fn quat_to_matrix(q: [f32; 4]) -> [[f32; 3]; 3] {
-    let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
-    if !(n > 1e-12) || !n.is_finite() {
-        return [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
-    }
-    let (w, x, y, z) = (q[0] / n, q[1] / n, q[2] / n, q[3] / n);
-    [
-        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
-        [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)],
-        [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)],
-    ]
-}
-
-/// World-space covariance R S Sᵀ Rᵀ, symmetric, as a full matrix.
-pub(crate) fn covariance(scale: [f32; 3], rotation: [f32; 4]) -> [[f32; 3]; 3] {
-    let r = quat_to_matrix(rotation);
-    let mut m = [[0.0f32; 3]; 3];
-    for i in 0..3 {
-        for j in 0..3 {
-            m[i][j] = r[i][j] * scale[j];
-        }
-    }
-    let mut s = [[0.0f32; 3]; 3];
-    for i in 0..3 {
-        for j in 0..3 {
-            s[i][j] = m[i][0] * m[j][0] + m[i][1] * m[j][1] + m[i][2] * m[j][2];
-        }
-    }
-    s
 }
 
 /// The squared Mahalanobis radius beyond which `opacity · exp(−q/2)` drops under [`MIN_ALPHA`],
@@ -346,7 +316,7 @@ pub(crate) fn tile_pixels(bins: &Bins, camera: &Camera, t: usize) -> (u32, u32, 
 const BLOCK: u32 = 4;
 
 /// The `BLOCK`×`BLOCK` pixel blocks `(x0, y0, x1, y1)` of a tile rectangle.
-fn blocks(x0: u32, y0: u32, x1: u32, y1: u32) -> impl Iterator<Item = (u32, u32, u32, u32)> {
+pub(crate) fn blocks(x0: u32, y0: u32, x1: u32, y1: u32) -> impl Iterator<Item = (u32, u32, u32, u32)> {
     (y0..y1).step_by(BLOCK as usize).flat_map(move |by| {
         (x0..x1).step_by(BLOCK as usize).map(move |bx| (bx, by, (bx + BLOCK).min(x1), (by + BLOCK).min(y1)))
     })
@@ -354,7 +324,7 @@ fn blocks(x0: u32, y0: u32, x1: u32, y1: u32) -> impl Iterator<Item = (u32, u32,
 
 /// Whether splat `s` can reach a pixel centre of the block.
 #[inline]
-fn reaches(s: &Splat, x0: u32, y0: u32, x1: u32, y1: u32) -> bool {
+pub(crate) fn reaches(s: &Splat, x0: u32, y0: u32, x1: u32, y1: u32) -> bool {
     s.mean[0] + s.reach[0] >= x0 as f32 + 0.5
         && s.mean[0] - s.reach[0] <= x1 as f32 - 0.5
         && s.mean[1] + s.reach[1] >= y0 as f32 + 0.5

@@ -7,11 +7,13 @@ use std::time::Instant;
 use serde::Serialize;
 use thiserror::Error;
 
-use crate::scene::{self, BoundaryMode, ModelKind};
 use crate::sim::cpu::CpuSolver;
 use crate::sim::frames::ParticleSetup;
 use crate::sim::models;
-use crate::sim::{Backend, ColliderParams, ColliderShape, MaterialParams, Motion, SimConfig, SimError};
+use crate::sim::{
+    Backend, BoundaryMode, ColliderParams, ColliderShape, MaterialParams, MaterialSpec, ModelKind, Motion, SimConfig,
+    SimError,
+};
 
 #[derive(Debug, Error)]
 pub enum StudyError {
@@ -107,21 +109,7 @@ pub fn builtins() -> Vec<Builtin> {
 }
 
 fn material(model: ModelKind, e: f32, nu: f32, rho: f32) -> Result<MaterialParams, SimError> {
-    MaterialParams::from_scene(&scene::Material {
-        name: "study".into(),
-        model,
-        youngs_modulus: e,
-        nu,
-        rho,
-        alpha0: None,
-        beta: None,
-        xi: None,
-        m: None,
-        friction_angle_deg: None,
-        return_map: Default::default(),
-        k: 2.0,
-        shininess: 32.0,
-    })
+    MaterialParams::resolve(&MaterialSpec::new("study", model, e, nu, rho))
 }
 
 fn config(dx: f32, fps: f32, m: MaterialParams, colliders: Vec<ColliderParams>, gravity: [f32; 3]) -> SimConfig {
@@ -449,14 +437,29 @@ mod tests {
     }
 
     /// Every built-in converges: error falls level to level and the observed order is near the
-    /// expected one (±0.45: the coarse levels of a 3-level ladder are pre-asymptotic).
+    /// expected one, judged on the finest pair (the coarse levels of a 3-level ladder are
+    /// pre-asymptotic).
     #[test]
     fn every_builtin_converges_at_its_order() {
         for b in builtins() {
             let s = run_builtin(b.name).unwrap_or_else(|e| panic!("{}: {e}", b.name));
             assert_eq!(s.rows.len(), LEVELS);
             assert!(s.rows.windows(2).all(|w| w[1].error < w[0].error), "{}", s.to_text());
-            assert!((s.observed_order - s.expected_order).abs() < 0.45, "{}", s.to_text());
+            // The local order of the two finest levels is near the expected one (measured:
+            // 0.97–1.09 for the first-order studies, 1.83 for the second-order one), and the
+            // coarse pair is no closer: the ladder approaches the asymptotic rate from below.
+            let local = |a: &Row, b: &Row| (a.error / b.error).ln() / (a.dx / b.dx).ln();
+            let (coarse, fine) = (local(&s.rows[0], &s.rows[1]), local(&s.rows[1], &s.rows[2]));
+            assert!((fine - s.expected_order).abs() < 0.2, "finest-pair order {fine:.3}\n{}", s.to_text());
+            assert!(
+                (fine - s.expected_order).abs() <= (coarse - s.expected_order).abs() + 0.05,
+                "orders {coarse:.3} then {fine:.3} move away from {}\n{}",
+                s.expected_order,
+                s.to_text()
+            );
+            if s.expected_order == 1.0 {
+                assert!((s.observed_order - 1.0).abs() < 0.15, "{}", s.to_text());
+            }
             assert!(s.rows.last().is_some_and(|r| r.error < 0.05), "{}", s.to_text());
         }
     }

@@ -10,28 +10,27 @@
 
 use std::time::Instant;
 
-use nalgebra::Matrix3;
-use rayon::prelude::*;
-
+use crate::sim::checkpoint::{CheckpointReader, CheckpointWriter};
 use crate::sim::error::SimError;
 use crate::sim::frames::{FrameDiagnostics, FrameState, ParticleSetup};
-use crate::sim::models;
+pub use crate::sim::host::{Energies, ENERGY_GROWTH_TOLERANCE, J_MAX, J_MIN};
+use crate::sim::host::{EnergyGuard, ParticleView};
 use crate::sim::params::{validate_setup, SimConfig};
 use crate::sim::state::IDENTITY;
 use crate::sim::Backend;
 
+use super::buffers::{grid_buffers, too_big, BufferSizes, Buffers};
 use super::context::GpuContext;
-use super::layout::*;
-use super::pipelines::{self, groups, groups_for_threads, Pipelines};
+use super::kernels::{groups, groups_for_threads, BindGroups, Kernels};
+use super::layout::{
+    fixed_point_scales, pack_collider, GpuCollider, GpuMaterial, GpuParams, GridDims, BLOCK, INACTIVE, MAX_COLLIDERS,
+    STAT_ACTIVE_BLOCKS, STAT_BAD, STAT_BAD_MATERIAL, STAT_BATCH_MAX_SPEED, STAT_FIRST_BAD_SUBSTEP, STAT_MAX_ACTIVE,
+    STAT_MAX_SPEED, STAT_NONFINITE, STAT_OVERFLOW, STAT_WORDS,
+};
 use super::shaders::AtomicsMode;
 
-/// Energy may grow by at most this fraction where nothing can add energy (as the CPU backend).
-pub const ENERGY_GROWTH_TOLERANCE: f64 = 0.01;
 /// Most substeps in one submission (the per-substep parameters live in one uniform buffer).
 pub const MAX_BATCH: usize = 256;
-/// det F bounds of the stability guard (as the CPU backend and p2g.wgsl).
-pub const J_MIN: f32 = 1e-6;
-pub const J_MAX: f32 = 1e4;
 
 /// Particle state as the kernels store it, in setup order.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -46,41 +45,6 @@ pub struct HostState {
     pub c: Vec<[f32; 9]>,
     /// NACC α / Drucker–Prager volume correction; empty when no material has plastic state
     pub plastic: Vec<f32>,
-}
-
-struct Buffers {
-    params: wgpu::Buffer,
-    materials: wgpu::Buffer,
-    pos: wgpu::Buffer,
-    vel: wgpu::Buffer,
-    material: wgpu::Buffer,
-    defgrad: wgpu::Buffer,
-    affine: wgpu::Buffer,
-    plastic: wgpu::Buffer,
-    block_table: wgpu::Buffer,
-    block_list: wgpu::Buffer,
-    stats: wgpu::Buffer,
-    grid_acc: wgpu::Buffer,
-    grid_v: wgpu::Buffer,
-    rotation: wgpu::Buffer,
-}
-
-/// Energies and momenta of a state (as the CPU backend computes them).
-#[derive(Debug, Clone, Copy, Default)]
-struct Energies {
-    kinetic: f64,
-    potential: f64,
-    elastic: f64,
-    momentum: [f64; 3],
-    angular_momentum: [f64; 3],
-    min_j: f32,
-    max_j: f32,
-}
-
-impl Energies {
-    fn total(&self) -> f64 {
-        self.kinetic + self.potential + self.elastic
-    }
 }
 
 /// What a batch reported back.
@@ -103,9 +67,9 @@ pub struct GpuSolver {
     mode: AtomicsMode,
     dims: GridDims,
     n: usize,
-    pipes: Pipelines,
+    kernels: Kernels,
     bufs: Buffers,
-    bind_group: wgpu::BindGroup,
+    groups: BindGroups,
     /// grid block slots allocated
     capacity: u32,
     params_stride: u64,
@@ -118,24 +82,7 @@ pub struct GpuSolver {
     max_speed: f32,
     active_blocks: u32,
     used: Vec<bool>,
-    energy0: f64,
-    energy_can_grow: bool,
-}
-
-fn storage(ctx: &GpuContext, label: &str, size: u64, extra: wgpu::BufferUsages) -> wgpu::Buffer {
-    ctx.device.create_buffer(&wgpu::BufferDescriptor {
-        label: Some(label),
-        size: size.max(16).div_ceil(16) * 16,
-        usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::COPY_SRC | extra,
-        mapped_at_creation: false,
-    })
-}
-
-fn too_big(what: &str, bytes: u64, limit: u64, adapter: &str) -> SimError {
-    SimError::BackendUnavailable(format!(
-        "gpu backend: {what} needs a {bytes}-byte buffer but adapter `{adapter}` allows {limit} bytes per binding; \
-         use fewer particles, a coarser dx, or `backend = \"cpu\"`"
-    ))
+    guard: EnergyGuard,
 }
 
 impl GpuSolver {
@@ -157,26 +104,7 @@ impl GpuSolver {
         setup: ParticleSetup,
         atomics: Option<AtomicsMode>,
     ) -> Result<GpuSolver, SimError> {
-        validate_setup(&setup, config.materials.len())?;
-        if atomics == Some(AtomicsMode::Float) && !ctx.float_atomics {
-            return Err(SimError::BackendUnavailable(format!(
-                "gpu backend: adapter `{}` has no SHADER_FLOAT32_ATOMIC",
-                ctx.info.name
-            )));
-        }
-        config.check_substep()?;
-        if !(config.fps.is_finite() && config.fps > 0.0) {
-            return Err(SimError::InvalidConfig { field: "simulation.fps", message: "must be positive".into() });
-        }
-        if config.colliders.len() > MAX_COLLIDERS {
-            return Err(SimError::InvalidConfig {
-                field: "colliders",
-                message: format!(
-                    "gpu backend: at most {MAX_COLLIDERS} colliders, the scene has {}",
-                    config.colliders.len()
-                ),
-            });
-        }
+        check_setup(&ctx, &config, &setup, atomics)?;
         let dims = GridDims::new(&config)?;
         let mode = atomics.unwrap_or_else(|| ctx.atomics_mode(config.deterministic));
         let n = setup.len();
@@ -187,50 +115,17 @@ impl GpuSolver {
         let has_plastic = setup.material_ids.iter().any(|&m| {
             matches!(
                 config.materials[m as usize].model,
-                crate::scene::ModelKind::Nacc | crate::scene::ModelKind::DruckerPrager
+                crate::sim::params::ModelKind::Nacc | crate::sim::params::ModelKind::DruckerPrager
             )
         });
-        let mut host = HostState {
-            pos: (0..n)
-                .map(|i| {
-                    let p = setup.positions[i];
-                    [p[0], p[1], p[2], setup.volumes[i]]
-                })
-                .collect(),
-            vel: (0..n)
-                .map(|i| {
-                    let v = setup.velocities[i];
-                    let m = setup.volumes[i] * config.materials[setup.material_ids[i] as usize].rho;
-                    [v[0], v[1], v[2], m]
-                })
-                .collect(),
-            material: setup.material_ids.clone(),
-            f: vec![IDENTITY; n],
-            c: vec![[0.0; 9]; n],
-            plastic: if has_plastic {
-                setup
-                    .material_ids
-                    .iter()
-                    .map(|&m| {
-                        let mat = &config.materials[m as usize];
-                        if mat.model == crate::scene::ModelKind::Nacc {
-                            mat.alpha0
-                        } else {
-                            0.0
-                        }
-                    })
-                    .collect()
-            } else {
-                Vec::new()
-            },
-        };
+        let mut host = host_state(&config, &setup, has_plastic);
         deactivate_escaped(&config, &mut host);
         let min_mass = host.vel.iter().map(|v| v[3]).fold(f32::INFINITY, f32::min);
         let scales = if mode == AtomicsMode::FixedPoint { fixed_point_scales(min_mass) } else { [1.0; 4] };
         let align = ctx.limits.min_uniform_buffer_offset_alignment as u64;
         let params_size = std::mem::size_of::<GpuParams>() as u64;
         let params_stride = params_size.div_ceil(align) * align;
-        let pipes = Pipelines::new(&ctx, mode, params_size).map_err(|e| {
+        let kernels = Kernels::new(&ctx, mode, params_size).map_err(|e| {
             SimError::BackendUnavailable(format!("gpu backend: shader rejected on `{}`: {e}", ctx.info.name))
         })?;
         let max_binding = ctx.limits.max_storage_buffer_binding_size;
@@ -246,47 +141,12 @@ impl GpuSolver {
         let total_blocks = dims.total_blocks();
         check("the block table", total_blocks * 4)?;
         let materials: Vec<GpuMaterial> = config.materials.iter().map(GpuMaterial::from_params).collect();
-        let usage_none = wgpu::BufferUsages::empty();
-        let params = ctx.device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("params"),
-            size: params_stride * MAX_BATCH as u64,
-            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
-        let nn = n as u64;
-        let bufs_particles = (
-            storage(&ctx, "materials", (materials.len() * 64) as u64, usage_none),
-            storage(&ctx, "pos", nn * 16, usage_none),
-            storage(&ctx, "vel", nn * 16, usage_none),
-            storage(&ctx, "material_id", nn * 4, usage_none),
-            storage(&ctx, "defgrad", nn * 36, usage_none),
-            storage(&ctx, "affine", nn * 36, usage_none),
-            storage(&ctx, "plastic", if has_plastic { nn * 4 } else { 4 }, usage_none),
-            storage(&ctx, "block_table", total_blocks * 4, usage_none),
-            storage(&ctx, "stats", (STAT_WORDS * 4) as u64, usage_none),
-            storage(&ctx, "rotation", nn * 16, usage_none),
-        );
         let capacity = initial_capacity(&config, &dims, &host);
-        let (grid_acc, grid_v, block_list) = grid_buffers(&ctx, mode, capacity, max_binding)?;
-        let bufs = Buffers {
-            params,
-            materials: bufs_particles.0,
-            pos: bufs_particles.1,
-            vel: bufs_particles.2,
-            material: bufs_particles.3,
-            defgrad: bufs_particles.4,
-            affine: bufs_particles.5,
-            plastic: bufs_particles.6,
-            block_table: bufs_particles.7,
-            block_list,
-            stats: bufs_particles.8,
-            grid_acc,
-            grid_v,
-            rotation: bufs_particles.9,
-        };
+        let sizes = BufferSizes { particles: n as u64, materials: materials.len() as u64, total_blocks, has_plastic };
+        let bufs = Buffers::new(&ctx, mode, params_stride, &sizes, capacity, max_binding)?;
         ctx.queue.write_buffer(&bufs.materials, 0, bytemuck::cast_slice(&materials));
-        let bind_group = make_bind_group(&ctx, &pipes, &bufs, params_size);
-        let energy_can_grow = config.colliders.iter().any(|c| c.motion.is_moving());
+        let groups = kernels.bind(&ctx, &bufs, params_size);
+        let guard = EnergyGuard::new(&config, 0.0);
         let max_speed = host.vel.iter().map(|v| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()).fold(0.0, f32::max);
         let mut s = GpuSolver {
             ctx,
@@ -294,9 +154,9 @@ impl GpuSolver {
             mode,
             dims,
             n,
-            pipes,
+            kernels,
             bufs,
-            bind_group,
+            groups,
             capacity,
             params_stride,
             scales,
@@ -308,11 +168,10 @@ impl GpuSolver {
             max_speed,
             active_blocks: 0,
             used,
-            energy0: 0.0,
-            energy_can_grow,
+            guard,
         };
         s.upload();
-        s.energy0 = s.energies().total();
+        s.guard.energy0 = s.energies().total();
         Ok(s)
     }
 
@@ -393,10 +252,7 @@ impl GpuSolver {
         {
             let mut pass =
                 enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("frame"), timestamp_writes: None });
-            pass.set_bind_group(0, &self.bind_group, &[0]);
-            pass.set_pipeline(&self.pipes.polar_quaternions);
-            let (x, y) = groups_for_threads(n);
-            pass.dispatch_workgroups(x, y, 1);
+            self.kernels.frame.kernel.dispatch(&mut pass, &self.groups.polar_quaternions, 0, groups_for_threads(n));
         }
         self.ctx.queue.submit([enc.finish()]);
         Ok(bytemuck::pod_collect_to_vec(&self.ctx.read_buffer(&self.bufs.rotation, n * 16)?[..(n * 16) as usize]))
@@ -463,24 +319,17 @@ impl GpuSolver {
                 .begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("substeps"), timestamp_writes: None });
             for (i, _) in steps.iter().enumerate() {
                 let offset = (i as u64 * self.params_stride) as u32;
-                pass.set_bind_group(0, &self.bind_group, &[offset]);
-                pass.set_pipeline(&self.pipes.clear_blocks);
-                pass.dispatch_workgroups(tx, ty, 1);
+                let (k, g) = (&self.kernels, &self.groups);
+                k.blocks.clear_blocks.dispatch(&mut pass, &g.clear_blocks, offset, (tx, ty));
                 if n == 0 {
                     continue;
                 }
-                pass.set_pipeline(&self.pipes.mark_blocks);
-                pass.dispatch_workgroups(px, py, 1);
-                pass.set_pipeline(&self.pipes.compact_blocks);
-                pass.dispatch_workgroups(tx, ty, 1);
-                pass.set_pipeline(&self.pipes.clear_grid);
-                pass.dispatch_workgroups(bx, by, 1);
-                pass.set_pipeline(&self.pipes.p2g);
-                pass.dispatch_workgroups(px, py, 1);
-                pass.set_pipeline(&self.pipes.grid_update);
-                pass.dispatch_workgroups(bx, by, 1);
-                pass.set_pipeline(&self.pipes.g2p);
-                pass.dispatch_workgroups(px, py, 1);
+                k.blocks.mark_blocks.dispatch(&mut pass, &g.mark_blocks, offset, (px, py));
+                k.blocks.compact_blocks.dispatch(&mut pass, &g.compact_blocks, offset, (tx, ty));
+                k.blocks.clear_grid.dispatch(&mut pass, &g.clear_grid, offset, (bx, by));
+                k.p2g.kernel.dispatch(&mut pass, &g.p2g, offset, (px, py));
+                k.grid_update.kernel.dispatch(&mut pass, &g.grid_update, offset, (bx, by));
+                k.g2p.kernel.dispatch(&mut pass, &g.g2p, offset, (px, py));
             }
         }
         self.ctx.queue.submit([enc.finish()]);
@@ -496,7 +345,7 @@ impl GpuSolver {
         self.bufs.grid_v = v;
         self.bufs.block_list = list;
         self.capacity = capacity;
-        self.bind_group = make_bind_group(&self.ctx, &self.pipes, &self.bufs, std::mem::size_of::<GpuParams>() as u64);
+        self.groups = self.kernels.bind(&self.ctx, &self.bufs, std::mem::size_of::<GpuParams>() as u64);
         Ok(())
     }
 
@@ -597,7 +446,16 @@ impl GpuSolver {
     }
 
     fn energies(&self) -> Energies {
-        energies(&self.config, &self.host)
+        let h = &self.host;
+        crate::sim::host::energies(&self.config, h.pos.len(), |i| ParticleView {
+            x: [h.pos[i][0], h.pos[i][1], h.pos[i][2]],
+            v: [h.vel[i][0], h.vel[i][1], h.vel[i][2]],
+            f: &h.f[i],
+            c: &h.c[i],
+            mass: h.vel[i][3],
+            volume0: h.pos[i][3],
+            material: (h.material[i] & !INACTIVE) as usize,
+        })
     }
 
     /// Runs `count` substeps of exactly `dt` outside the frame loop (benchmarks, studies), in
@@ -661,57 +519,73 @@ impl GpuSolver {
     }
 }
 
-fn make_bind_group(ctx: &GpuContext, pipes: &Pipelines, b: &Buffers, params_size: u64) -> wgpu::BindGroup {
-    use pipelines::*;
-    fn whole(binding: u32, buf: &wgpu::Buffer) -> wgpu::BindGroupEntry<'_> {
-        wgpu::BindGroupEntry { binding, resource: buf.as_entire_binding() }
+/// The checks a GPU run needs before anything is allocated.
+fn check_setup(
+    ctx: &GpuContext,
+    config: &SimConfig,
+    setup: &ParticleSetup,
+    atomics: Option<AtomicsMode>,
+) -> Result<(), SimError> {
+    validate_setup(setup, config.materials.len())?;
+    if atomics == Some(AtomicsMode::Float) && !ctx.float_atomics {
+        return Err(SimError::BackendUnavailable(format!(
+            "gpu backend: adapter `{}` has no SHADER_FLOAT32_ATOMIC",
+            ctx.info.name
+        )));
     }
-    ctx.device.create_bind_group(&wgpu::BindGroupDescriptor {
-        label: Some("mpm"),
-        layout: &pipes.layout,
-        entries: &[
-            wgpu::BindGroupEntry {
-                binding: B_PARAMS,
-                resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
-                    buffer: &b.params,
-                    offset: 0,
-                    size: wgpu::BufferSize::new(params_size),
-                }),
-            },
-            whole(B_MATERIALS, &b.materials),
-            whole(B_POS, &b.pos),
-            whole(B_VEL, &b.vel),
-            whole(B_MATERIAL_ID, &b.material),
-            whole(B_DEFGRAD, &b.defgrad),
-            whole(B_AFFINE, &b.affine),
-            whole(B_PLASTIC, &b.plastic),
-            whole(B_BLOCK_TABLE, &b.block_table),
-            whole(B_BLOCK_LIST, &b.block_list),
-            whole(B_STATS, &b.stats),
-            whole(B_GRID_ACC, &b.grid_acc),
-            whole(B_GRID_V, &b.grid_v),
-            whole(B_ROTATION, &b.rotation),
-        ],
-    })
+    config.check_substep()?;
+    if !(config.fps.is_finite() && config.fps > 0.0) {
+        return Err(SimError::InvalidConfig { field: "simulation.fps", message: "must be positive".into() });
+    }
+    if config.colliders.len() > MAX_COLLIDERS {
+        return Err(SimError::InvalidConfig {
+            field: "colliders",
+            message: format!(
+                "gpu backend: at most {MAX_COLLIDERS} colliders, the scene has {}",
+                config.colliders.len()
+            ),
+        });
+    }
+    Ok(())
 }
 
-fn grid_buffers(
-    ctx: &GpuContext,
-    mode: AtomicsMode,
-    capacity: u32,
-    max_binding: u64,
-) -> Result<(wgpu::Buffer, wgpu::Buffer, wgpu::Buffer), SimError> {
-    let nodes = capacity as u64 * 64;
-    let acc = nodes * mode.words_per_node() * 4;
-    if acc > max_binding {
-        return Err(too_big("the sparse grid", acc, max_binding, &ctx.info.name));
+/// The particle state in the kernels' layout, in setup order.
+fn host_state(config: &SimConfig, setup: &ParticleSetup, has_plastic: bool) -> HostState {
+    let n = setup.len();
+    HostState {
+        pos: (0..n)
+            .map(|i| {
+                let p = setup.positions[i];
+                [p[0], p[1], p[2], setup.volumes[i]]
+            })
+            .collect(),
+        vel: (0..n)
+            .map(|i| {
+                let v = setup.velocities[i];
+                let m = setup.volumes[i] * config.materials[setup.material_ids[i] as usize].rho;
+                [v[0], v[1], v[2], m]
+            })
+            .collect(),
+        material: setup.material_ids.clone(),
+        f: vec![IDENTITY; n],
+        c: vec![[0.0; 9]; n],
+        plastic: if has_plastic {
+            setup
+                .material_ids
+                .iter()
+                .map(|&m| {
+                    let mat = &config.materials[m as usize];
+                    if mat.model == crate::sim::params::ModelKind::Nacc {
+                        mat.alpha0
+                    } else {
+                        0.0
+                    }
+                })
+                .collect()
+        } else {
+            Vec::new()
+        },
     }
-    let e = wgpu::BufferUsages::empty();
-    Ok((
-        storage(ctx, "grid_acc", acc, e),
-        storage(ctx, "grid_v", nodes * 16, e),
-        storage(ctx, "block_list", capacity as u64 * 4, e),
-    ))
 }
 
 /// Blocks the active particles' stencils touch now, with room to move.
@@ -757,51 +631,7 @@ fn deactivate_escaped(config: &SimConfig, host: &mut HostState) {
     }
 }
 
-fn energies(config: &SimConfig, h: &HostState) -> Energies {
-    let g = config.gravity;
-    let lo = config.domain_min;
-    let elastic: Vec<f64> = (0..h.pos.len())
-        .into_par_iter()
-        .map(|i| {
-            let mat = &config.materials[(h.material[i] & !INACTIVE) as usize];
-            models::energy_density(mat, &Matrix3::from_row_slice(&h.f[i])) * h.pos[i][3] as f64
-        })
-        .collect();
-    let d_quadratic = 0.25 * (config.dx as f64).powi(2);
-    let mut e = Energies { min_j: f32::INFINITY, max_j: f32::NEG_INFINITY, ..Default::default() };
-    for i in 0..h.pos.len() {
-        let m = h.vel[i][3] as f64;
-        let x = [h.pos[i][0], h.pos[i][1], h.pos[i][2]];
-        let v = [h.vel[i][0], h.vel[i][1], h.vel[i][2]];
-        let v2 = (v[0] as f64).powi(2) + (v[1] as f64).powi(2) + (v[2] as f64).powi(2);
-        e.kinetic += 0.5 * m * v2;
-        e.potential -= m * (0..3).map(|a| g[a] as f64 * (x[a] - lo[a]) as f64).sum::<f64>();
-        e.elastic += elastic[i];
-        for a in 0..3 {
-            e.momentum[a] += m * v[a] as f64;
-        }
-        let (x, v) = (x.map(|c| c as f64), v.map(|c| c as f64));
-        e.angular_momentum[0] += m * (x[1] * v[2] - x[2] * v[1]);
-        e.angular_momentum[1] += m * (x[2] * v[0] - x[0] * v[2]);
-        e.angular_momentum[2] += m * (x[0] * v[1] - x[1] * v[0]);
-        // APIC's affine part carries spin: L_a += m D ε_abc C_cb with D = dx²/4 (quadratic).
-        let c = h.c[i].map(|c| c as f64);
-        let md = m * d_quadratic;
-        e.angular_momentum[0] += md * (c[7] - c[5]);
-        e.angular_momentum[1] += md * (c[2] - c[6]);
-        e.angular_momentum[2] += md * (c[3] - c[1]);
-        let j = Matrix3::from_row_slice(&h.f[i]).determinant();
-        e.min_j = e.min_j.min(j);
-        e.max_j = e.max_j.max(j);
-    }
-    if h.pos.is_empty() {
-        e.min_j = 1.0;
-        e.max_j = 1.0;
-    }
-    e
-}
-
-const MAGIC: &[u8; 8] = b"SBGPCK01";
+const KIND: &[u8; 4] = b"GPU ";
 
 impl Backend for GpuSolver {
     fn advance_frame(&mut self) -> Result<FrameState, SimError> {
@@ -829,27 +659,10 @@ impl Backend for GpuSolver {
         self.download()?;
         self.frame += 1;
         let e = self.energies();
-        if !self.energy_can_grow {
-            let total = e.total();
-            let limit = self.energy0 * (1.0 + ENERGY_GROWTH_TOLERANCE) + 1e-12;
-            if total > limit {
-                let (m, _) = self.config.stiffest(&self.used).unwrap_or((0, 0.0));
-                let count = self.host.material.iter().filter(|&&x| (x & !INACTIVE) as usize == m).count();
-                return Err(SimError::Unstable {
-                    frame: self.frame,
-                    substep: 0,
-                    material: self.config.materials[m].name.clone(),
-                    particles: count,
-                    cause: format!(
-                        "total energy grew {:.2} % (from {:.4e} J to {:.4e} J) with nothing adding energy; likely \
-                         cause: substep too large for the stiffest material (lower `simulation.cfl` or `substep`)",
-                        100.0 * (total / self.energy0 - 1.0),
-                        self.energy0,
-                        total
-                    ),
-                });
-            }
-        }
+        let material = &self.host.material;
+        self.guard.check(e.total(), (self.frame, 0), &self.config, &self.used, |m| {
+            material.iter().filter(|&&x| (x & !INACTIVE) as usize == m).count()
+        })?;
         let rotation = self.rotations()?;
         let h = &self.host;
         Ok(FrameState {
@@ -882,72 +695,52 @@ impl Backend for GpuSolver {
 
     fn checkpoint(&self) -> Vec<u8> {
         let h = &self.host;
-        let mut out = Vec::with_capacity(64 + h.pos.len() * 120);
-        out.extend_from_slice(MAGIC);
-        out.extend_from_slice(&(h.pos.len() as u64).to_le_bytes());
-        out.push(self.has_plastic as u8);
-        out.extend_from_slice(&self.frame.to_le_bytes());
-        out.extend_from_slice(&self.substeps.to_le_bytes());
-        out.extend_from_slice(&self.time.to_le_bytes());
-        out.extend_from_slice(&self.max_speed.to_le_bytes());
-        out.extend_from_slice(&self.energy0.to_le_bytes());
-        out.extend_from_slice(bytemuck::cast_slice(&h.pos));
-        out.extend_from_slice(bytemuck::cast_slice(&h.vel));
-        out.extend_from_slice(bytemuck::cast_slice(&h.material));
-        out.extend_from_slice(bytemuck::cast_slice(&h.f));
-        out.extend_from_slice(bytemuck::cast_slice(&h.c));
-        out.extend_from_slice(bytemuck::cast_slice(&h.plastic));
-        out
+        CheckpointWriter::new(KIND, h.pos.len() * 120)
+            .u8(self.has_plastic as u8)
+            .u32(self.frame)
+            .u64(self.substeps)
+            .f64(self.time)
+            .f32(self.max_speed)
+            .f64(self.guard.energy0)
+            .pods(&h.pos)
+            .pods(&h.vel)
+            .pods(&h.material)
+            .pods(&h.f)
+            .pods(&h.c)
+            .pods(&h.plastic)
+            .finish()
     }
 
     fn restore(&mut self, bytes: &[u8]) -> Result<(), SimError> {
-        let bad = |m: String| SimError::Checkpoint(m);
-        let header = 8 + 8 + 1 + 4 + 8 + 8 + 4 + 8;
-        if bytes.len() < header || &bytes[..8] != MAGIC {
-            return Err(bad("not a splatbake GPU checkpoint (bad magic or truncated header)".into()));
-        }
-        let u64_at = |at: usize| u64::from_le_bytes(bytes[at..at + 8].try_into().unwrap_or([0; 8]));
-        let n = u64_at(8) as usize;
-        if n != self.n {
-            return Err(bad(format!("checkpoint has {n} particles but the scene has {}", self.n)));
-        }
-        let plastic = bytes[16] != 0;
+        let mut r = CheckpointReader::new(bytes, KIND)?;
+        let plastic = r.u8()? != 0;
         if plastic != self.has_plastic {
-            return Err(bad("checkpoint's plastic state does not match the scene's materials".into()));
+            return Err(SimError::Checkpoint("checkpoint's plastic state does not match the scene's materials".into()));
         }
-        let per = 16 + 16 + 4 + 36 + 36 + if plastic { 4 } else { 0 };
-        let expected = header + n * per;
-        if bytes.len() != expected {
-            return Err(bad(format!("{} bytes, expected {expected}", bytes.len())));
-        }
-        let frame = u32::from_le_bytes(bytes[17..21].try_into().unwrap_or([0; 4]));
-        let substeps = u64_at(21);
-        let time = f64::from_le_bytes(bytes[29..37].try_into().unwrap_or([0; 8]));
-        let max_speed = f32::from_le_bytes(bytes[37..41].try_into().unwrap_or([0; 4]));
-        let energy0 = f64::from_le_bytes(bytes[41..49].try_into().unwrap_or([0; 8]));
-        let mut at = header;
-        let mut take = |len: usize| {
-            let s = &bytes[at..at + len];
-            at += len;
-            s
-        };
+        let n = Some(self.n);
+        let frame = r.u32()?;
+        let substeps = r.u64()?;
+        let time = r.f64()?;
+        let max_speed = r.f32()?;
+        let energy0 = r.f64()?;
         let host = HostState {
-            pos: bytemuck::pod_collect_to_vec(take(n * 16)),
-            vel: bytemuck::pod_collect_to_vec(take(n * 16)),
-            material: bytemuck::pod_collect_to_vec(take(n * 4)),
-            f: bytemuck::pod_collect_to_vec(take(n * 36)),
-            c: bytemuck::pod_collect_to_vec(take(n * 36)),
-            plastic: if plastic { bytemuck::pod_collect_to_vec(take(n * 4)) } else { Vec::new() },
+            pos: r.pods("position", n)?,
+            vel: r.pods("velocity", n)?,
+            material: r.pods("material", n)?,
+            f: r.pods("F", n)?,
+            c: r.pods("C", n)?,
+            plastic: r.pods("plastic", if plastic { n } else { Some(0) })?,
         };
+        r.finish()?;
         if host.material.iter().any(|&m| (m & !INACTIVE) as usize >= self.config.materials.len()) {
-            return Err(bad("material index out of range".into()));
+            return Err(SimError::Checkpoint("material index out of range".into()));
         }
         self.host = host;
         self.frame = frame;
         self.substeps = substeps;
         self.time = time;
         self.max_speed = max_speed;
-        self.energy0 = energy0;
+        self.guard.energy0 = energy0;
         self.upload();
         Ok(())
     }
