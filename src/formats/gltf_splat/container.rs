@@ -111,7 +111,7 @@ pub fn load_buffers(path: &Path, root: &Root, bin: Option<&[u8]>) -> Result<Vec<
 }
 
 fn pad4(v: &mut Vec<u8>, with: u8) {
-    while v.len() % 4 != 0 {
+    while !v.len().is_multiple_of(4) {
         v.push(with);
     }
 }

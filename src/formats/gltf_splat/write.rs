@@ -127,7 +127,7 @@ fn document(cloud: &Cloud, color_space: ColorSpace) -> Result<(Root, Vec<u8>), F
             ..Default::default()
         });
         bin.extend_from_slice(&a.data);
-        while bin.len() % 4 != 0 {
+        while !bin.len().is_multiple_of(4) {
             bin.push(0);
         }
         let (min, max) = a.bounds.map_or((None, None), |(lo, hi)| (Some(lo), Some(hi)));
