@@ -55,7 +55,9 @@ if [ ! -x .venv313/bin/python ] || [ "$(cat "$STAMP313" 2>/dev/null)" != "$want3
   echo "$want313" > "$STAMP313"
 fi
 
-if [ ! -x node_modules/.bin/splat-transform ] || [ ! -x node_modules/.bin/gltf-transform ]; then
+if [ ! -x node_modules/.bin/splat-transform ] || [ ! -x node_modules/.bin/gltf-transform ] \
+  || [ ! -f node_modules/gltf-validator/package.json ] \
+  || [ ! -f node_modules/@mkkellogg/gaussian-splats-3d/package.json ]; then
   say "installing npm test clients"
   npm install --no-audit --no-fund --loglevel=error
 fi

@@ -25,6 +25,8 @@ pub fn timed(times: &mut StageTimes, name: &str, t: Instant) {
 /// What the plan decided to write per frame.
 pub struct FrameOutputs {
     pub ply: bool,
+    /// `[output].formats`, for the compact sequences (`cache::splat_seq`: SPZ, SOG).
+    pub formats: Vec<crate::scene::OutputFormat>,
     pub vdb: bool,
     pub png: bool,
     pub exr: bool,
@@ -76,6 +78,9 @@ impl FrameWriter<'_> {
             let t = Instant::now();
             cache::ply_seq::write_frame(&self.ply_dir(), f, &deformed)?;
             timed(wall, "cache.ply", t);
+        }
+        for (stage, s) in cache::splat_seq::write_frame(self.out, &o.formats, f, &deformed)? {
+            *wall.entry(stage).or_default() += s;
         }
         if o.vdb {
             let t = Instant::now();
@@ -131,6 +136,7 @@ impl FrameWriter<'_> {
             if o.ply {
                 files.push(cache::ply_seq::frame_path(&self.ply_dir(), f));
             }
+            files.extend(cache::splat_seq::frame_paths(self.out, &o.formats, f));
             if o.vdb {
                 files.push(cache::vdb::frame_path(&self.vdb_dir(), f));
                 #[cfg(feature = "openvdb")]

@@ -226,6 +226,7 @@ fn plan_stage(scene: &Scene, opts: &BakeOptions) -> Result<Planned, BakeError> {
     };
     let outputs = FrameOutputs {
         ply: wants(OutputFormat::Ply),
+        formats: scene.output.formats.clone(),
         vdb: wants(OutputFormat::Vdb),
         png: images && wants(OutputFormat::Png),
         exr: images && wants(OutputFormat::Exr),

@@ -1,5 +1,7 @@
 //! Splat file formats: INRIA 3DGS PLY (binary LE/BE, ASCII), PlayCanvas compressed PLY (read),
-//! Niantic SPZ v2/v3 (gzip) and v4 (`NGSP` + zstd streams), antimatter15 `.splat`.
+//! Niantic SPZ v2/v3 (gzip) and v4 (`NGSP` + zstd streams), antimatter15 `.splat`, glTF
+//! `KHR_gaussian_splatting` (`.glb`/`.gltf`, [`gltf_splat`]), PlayCanvas SOG (`.sog` or
+//! `meta.json` + WebP, [`sog`]), GaussianSplats3D `.ksplat` (read, [`ksplat`]).
 //!
 //! Every reader returns a [`Cloud`] in *linear* units (activations happen here, at the
 //! boundary) and in the PLY axis convention (RDF: x right, y down, z forward — the frame the
@@ -15,7 +17,10 @@
 
 pub mod axes;
 pub mod compressed_ply;
+pub mod gltf_splat;
+pub mod ksplat;
 pub mod ply;
+pub mod sog;
 pub mod splat;
 pub mod spz;
 pub mod stats;
@@ -47,7 +52,7 @@ pub enum FormatError {
     /// A malformed or unsupported file; `field` names the header line, property or section.
     #[error("{}: {field}: {problem}", path.display())]
     Invalid { path: PathBuf, field: String, problem: String },
-    #[error("{}: unknown splat format (extension `{extension}`; expected .ply, .spz, .splat)", path.display())]
+    #[error("{}: unknown splat format (extension `{extension}`; expected .ply, .spz, .splat, .glb, .gltf, .sog, meta.json, .ksplat)", path.display())]
     UnknownFormat { path: PathBuf, extension: String },
     #[error("{}: cannot write this format: {problem}", path.display())]
     WriteUnsupported { path: PathBuf, problem: String },
@@ -89,6 +94,16 @@ pub enum Format {
     Ply,
     Spz,
     Splat,
+    /// Binary glTF with `KHR_gaussian_splatting`.
+    Glb,
+    /// JSON glTF with `KHR_gaussian_splatting` (written with the buffer embedded).
+    Gltf,
+    /// PlayCanvas SOG, zipped.
+    Sog,
+    /// PlayCanvas SOG unzipped: a `.json` meta with its WebP textures beside it.
+    SogMeta,
+    /// GaussianSplats3D `.ksplat` (read only).
+    Ksplat,
 }
 
 impl Format {
@@ -99,6 +114,11 @@ impl Format {
             "ply" => Ok(Format::Ply),
             "spz" => Ok(Format::Spz),
             "splat" => Ok(Format::Splat),
+            "glb" => Ok(Format::Glb),
+            "gltf" => Ok(Format::Gltf),
+            "sog" => Ok(Format::Sog),
+            "json" => Ok(Format::SogMeta),
+            "ksplat" => Ok(Format::Ksplat),
             _ => Err(FormatError::UnknownFormat { path: path.to_path_buf(), extension: ext }),
         }
     }
@@ -112,6 +132,15 @@ impl Format {
         if bytes.starts_with(&[0x1f, 0x8b]) || bytes.starts_with(b"NGSP") {
             return Ok(Format::Spz);
         }
+        if gltf_splat::is_glb(bytes) {
+            return Ok(Format::Glb);
+        }
+        if sog::is_zip(bytes) {
+            return Ok(Format::Sog);
+        }
+        if sog::is_sog_meta(bytes) {
+            return Ok(Format::SogMeta);
+        }
         Format::from_extension(path)
     }
 }
@@ -119,7 +148,8 @@ impl Format {
 /// Mesh file extensions `prepare` reads (FBX only to refuse it with a conversion hint).
 pub const MESH_EXTENSIONS: &[&str] = &["glb", "gltf", "obj", "stl", "usd", "usda", "usdc", "usdz", "fbx"];
 
-/// True for mesh files: glTF/GLB, OBJ, STL, USD, FBX by extension, and PLYs whose header
+/// True for mesh files: glTF/GLB (unless they declare `KHR_gaussian_splatting`), OBJ, STL, USD,
+/// FBX by extension, and PLYs whose header
 /// declares faces (splat and point-cloud PLYs have none). They go through `prepare`'s surface
 /// sampling, not through the splat readers here.
 pub fn is_mesh_path(path: &Path) -> bool {
@@ -129,6 +159,10 @@ pub fn is_mesh_path(path: &Path) -> bool {
         let read = std::fs::File::open(path)
             .and_then(|f| std::io::Read::read_to_end(&mut std::io::Read::take(f, 64 * 1024), &mut head));
         return read.is_ok() && ply_has_faces(&head);
+    }
+    if ext == "glb" || ext == "gltf" {
+        // A glTF that declares KHR_gaussian_splatting is a splat file.
+        return !gltf_splat::file_declares_splats(path);
     }
     MESH_EXTENSIONS.contains(&ext.as_str())
 }
@@ -145,26 +179,39 @@ pub fn ply_has_faces(bytes: &[u8]) -> bool {
 }
 
 /// Reads a splat file (format by magic bytes, then extension) and repairs what can be
-/// repaired, with a warning (through `log`) that says how many Gaussians were affected.
+/// repaired, with a warning (through `log`) that says how many Gaussians were affected (and the
+/// reader's own warnings: what a format conversion left out or changed).
 pub fn read_cloud(path: &Path) -> Result<Cloud, FormatError> {
-    let mut cloud = read_cloud_unrepaired(path)?;
+    let (mut cloud, warnings) = read_cloud_with_warnings(path)?;
     let report = repair(&mut cloud);
-    if let Some(message) = report.message() {
-        log::warn!("{}: {message}", path.display());
+    for w in warnings.iter().map(String::as_str).chain(report.message().as_deref()) {
+        log::warn!("{}: {w}", path.display());
     }
     Ok(cloud)
 }
 
 /// Reads a splat file exactly as stored (NaN values and zero quaternions kept), for `inspect`.
 pub fn read_cloud_unrepaired(path: &Path) -> Result<Cloud, FormatError> {
+    let (cloud, warnings) = read_cloud_with_warnings(path)?;
+    for w in &warnings {
+        log::warn!("{}: {w}", path.display());
+    }
+    Ok(cloud)
+}
+
+/// Reads a splat file as stored, with the reader's warnings (lossy conversions, parts left out).
+pub fn read_cloud_with_warnings(path: &Path) -> Result<(Cloud, Vec<String>), FormatError> {
     let bytes = std::fs::read(path).map_err(|e| FormatError::io(path, e))?;
-    let cloud = match Format::detect(path, &bytes)? {
-        Format::Ply => ply::read_ply_bytes(path, &bytes)?,
-        Format::Spz => spz::read_spz_bytes(path, &bytes)?,
-        Format::Splat => splat::read_splat_bytes(path, &bytes)?,
+    let (cloud, warnings) = match Format::detect(path, &bytes)? {
+        Format::Ply => (ply::read_ply_bytes(path, &bytes)?, Vec::new()),
+        Format::Spz => (spz::read_spz_bytes(path, &bytes)?, Vec::new()),
+        Format::Splat => (splat::read_splat_bytes(path, &bytes)?, Vec::new()),
+        Format::Glb | Format::Gltf => gltf_splat::read_gltf_splat_bytes(path, &bytes)?,
+        Format::Sog | Format::SogMeta => (sog::read_sog_bytes(path, &bytes)?, Vec::new()),
+        Format::Ksplat => (ksplat::read_ksplat_bytes(path, &bytes)?, Vec::new()),
     };
     cloud.validate().map_err(|source| FormatError::Cloud { path: path.to_path_buf(), source })?;
-    Ok(cloud)
+    Ok((cloud, warnings))
 }
 
 /// Per-format writer settings for [`write_cloud_with`].
@@ -172,6 +219,7 @@ pub fn read_cloud_unrepaired(path: &Path) -> Result<Cloud, FormatError> {
 pub struct WriteOptions {
     pub ply: ply::PlyWriteOptions,
     pub spz: spz::SpzWriteOptions,
+    pub sog: sog::SogWriteOptions,
 }
 
 /// Writes a cloud in the format named by the extension, atomically (temporary + rename), so a
@@ -184,11 +232,29 @@ pub fn write_cloud(path: &Path, cloud: &Cloud) -> Result<(), FormatError> {
 pub fn write_cloud_with(path: &Path, cloud: &Cloud, opts: &WriteOptions) -> Result<(), FormatError> {
     let format = Format::from_extension(path)?;
     cloud.validate().map_err(|source| FormatError::Cloud { path: path.to_path_buf(), source })?;
+    if format == Format::Ksplat {
+        return Err(FormatError::WriteUnsupported {
+            path: path.to_path_buf(),
+            problem: ".ksplat is read only (write .ply, .spz, .sog or .glb)".into(),
+        });
+    }
+    if format == Format::SogMeta {
+        // Several files: each written atomically, the meta last.
+        return sog::write_sog_dir(path, cloud, &opts.sog).map_err(|e| match e {
+            FormatError::WriteUnsupported { .. } => e.at_path(path),
+            other => other,
+        });
+    }
     let result = crate::util::atomic::write_atomically(path, |w| -> Result<(), FormatError> {
         match format {
             Format::Ply => ply::write_ply(w, cloud, &opts.ply),
             Format::Spz => spz::write_spz(w, cloud, &opts.spz),
             Format::Splat => splat::write_splat(w, cloud),
+            Format::Glb => gltf_splat::write_glb(w, cloud),
+            Format::Gltf => gltf_splat::write_gltf(w, cloud),
+            Format::Sog => sog::write_sog(w, cloud, &opts.sog),
+            Format::SogMeta => Ok(()),
+            Format::Ksplat => Ok(()),
         }
     });
     result.map_err(|e| e.at_path(path))

@@ -29,6 +29,8 @@ pub struct Plan {
 fn cache_stages(scene: &Scene, stages: &mut Vec<Stage>) {
     for (name, format, what) in [
         ("cache.ply", OutputFormat::Ply, "PLY sequence"),
+        ("cache.spz", OutputFormat::Spz, "SPZ sequence"),
+        ("cache.sog", OutputFormat::Sog, "SOG sequence"),
         ("cache.mcap", OutputFormat::Mcap, "MCAP"),
         ("cache.vdb", OutputFormat::Vdb, "OpenVDB density/velocity (density splatting)"),
         ("cache.usd", OutputFormat::Usd, "USD"),

@@ -104,3 +104,16 @@ pub fn run_python(py: &Path, script: &str, args: &[&str]) -> String {
     );
     stdout
 }
+
+/// `node` with the repository's node_modules (for npm clients' JS APIs, e.g. gltf-validator).
+pub fn node_with(package: &str) -> Option<PathBuf> {
+    let here = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let ok = here.join("node_modules").join(package).join("package.json").is_file()
+        && Command::new("node").arg("--version").output().is_ok_and(|o| o.status.success());
+    require_client(&format!("node with npm package `{package}`"), ok.then(|| PathBuf::from("node")))
+}
+
+/// A script under tests/clients/.
+pub fn client_script(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/clients").join(name)
+}
