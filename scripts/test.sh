@@ -43,6 +43,7 @@ if [ -z "$PY313" ] || ! "$PY313" -c 'import sys; assert sys.version_info[:2] == 
   echo "error: Python 3.13 not found (PYTHON313, or pyenv's 3.13.0); the Blender 5.3.1 tests need it" >&2
   exit 1
 fi
+# Blender 5.3.1 (bpy==5.3.1) needs Python 3.13: a second venv from pyenv's interpreter.
 REQ313=scripts/requirements-blender53.txt
 STAMP313=.venv313/.requirements.sha256
 want313=$(sha256sum "$REQ313" | cut -d' ' -f1)
