@@ -5,7 +5,6 @@ use std::path::Path;
 use std::time::Instant;
 
 use super::fill::{append_interior, mesh_interior_points, splat_interior, SplatFillOptions};
-use super::mesh::load_mesh;
 use super::mesh::sample::{sample_surface, SurfaceOptions};
 use super::refine::{refine_interior_opacity, RefineOptions};
 use super::segment::{segment, GltfLabels, SegmentFile};
@@ -81,8 +80,14 @@ pub fn prepare_labelled(path: &Path, opts: &PrepareOptions) -> Result<Prepared, 
     }
     let mut report = PrepareReport::default();
     let start = Instant::now();
-    let (mut cloud, mesh, mut labels) = if crate::formats::is_mesh_path(path) {
-        let mesh = load_mesh(path)?;
+    let usd_splats = match crate::formats::is_mesh_path(path) {
+        true => match super::mesh::load_mesh_or_splats(path)? {
+            super::mesh::usd::UsdContent::Splats(cloud) => Some(Ok(cloud)),
+            super::mesh::usd::UsdContent::Mesh(mesh) => Some(Err(mesh)),
+        },
+        false => None,
+    };
+    let (mut cloud, mesh, mut labels) = if let Some(Err(mesh)) = usd_splats {
         report.warnings.extend(mesh.warnings.iter().cloned());
         let spacing = opts.spacing.unwrap_or_else(|| (mesh.area() as f32 / 50_000.0).sqrt());
         let (cloud, surface_labels) =
@@ -94,6 +99,9 @@ pub fn prepare_labelled(path: &Path, opts: &PrepareOptions) -> Result<Prepared, 
             node: surface_labels.node,
         };
         (cloud, Some(mesh), Some(labels))
+    } else if let Some(Ok(cloud)) = usd_splats {
+        report.warnings.push(format!("{}: read the stage's ParticleField3DGaussianSplat prims", path.display()));
+        (cloud, None, None)
     } else if super::points::is_point_cloud_ply(path) {
         let (cloud, note) = super::points::point_cloud_gaussians(path)?;
         report.warnings.push(note);

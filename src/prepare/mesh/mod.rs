@@ -12,7 +12,7 @@ mod ply_mesh;
 pub mod sample;
 mod stl;
 mod texture;
-mod usd;
+pub mod usd;
 
 /// sRGB ↔ linear conversions shared with the slice inpainters.
 pub mod texture_srgb {
@@ -39,6 +39,15 @@ pub fn load_mesh(path: &std::path::Path) -> Result<Mesh, crate::prepare::AssetEr
             hint: "convert it to glTF first (Blender: File > Import > FBX, then Export > glTF 2.0; or FBX2glTF)",
         }),
         _ => load_gltf(path),
+    }
+}
+
+/// A mesh file's content: a mesh, or — for a USD stage of ParticleField prims — Gaussians.
+pub fn load_mesh_or_splats(path: &std::path::Path) -> Result<usd::UsdContent, crate::prepare::AssetError> {
+    let ext = path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
+    match ext.as_str() {
+        "usd" | "usda" | "usdc" | "usdz" => usd::load_usd_content(path),
+        _ => load_mesh(path).map(usd::UsdContent::Mesh),
     }
 }
 

@@ -1,6 +1,12 @@
 """USD/USDA/USDC/USDZ meshes to a GLB, for splatbake's mesh importer (usd-core's `pxr`).
 
-usage: python usd_bridge.py INPUT OUTPUT.glb
+usage: python usd_bridge.py INPUT OUTPUT.glb [SPLATS_DIR]
+
+With SPLATS_DIR, a stage holding UsdVol.ParticleField3DGaussianSplat prims (as Omniverse, Houdini
+and splatbake's own bake write them) is written there instead, as one little-endian 3DGS PLY per
+prim in the prim's own frame (positions, linear scales, orientations w,x,y,z, linear opacities,
+SH coefficients as stored) plus `splats.json` with each prim's 4x4 local-to-world matrix turned
+into glTF's Y-up metres (row-vector convention); splatbake applies those and the axis change.
 
 Every renderable UsdGeom.Mesh under the default prim (or the pseudo-root) is written in world
 space, converted to glTF's Y-up metres from the stage's upAxis and metersPerUnit, triangulated
@@ -14,7 +20,7 @@ import json
 import struct
 import sys
 
-from pxr import Ar, Gf, Usd, UsdGeom, UsdShade
+from pxr import Ar, Gf, Usd, UsdGeom, UsdShade, UsdVol
 
 
 def fail(message):
@@ -133,13 +139,67 @@ def pad4(b, fill=b"\0"):
     return b + fill * ((4 - len(b) % 4) % 4)
 
 
+def write_splats(stage, axis, out_dir):
+    """ParticleField3DGaussianSplat prims at their first time sample; False when there are none."""
+    import os
+
+    fields = [p for p in stage.Traverse() if p.IsA(UsdVol.ParticleField3DGaussianSplat)]
+    if not fields:
+        return False
+    manifest = []
+    for k, prim in enumerate(fields):
+        f = UsdVol.ParticleField3DGaussianSplat(prim)
+        times = f.GetPositionsAttr().GetTimeSamples()
+        t = Usd.TimeCode(times[0]) if times else Usd.TimeCode.Default()
+        pos = f.GetPositionsAttr().Get(t) or []
+        n = len(pos)
+        rot = f.GetOrientationsAttr().Get(t) or []
+        scl = f.GetScalesAttr().Get(t) or []
+        opa = f.GetOpacitiesAttr().Get(t) or []
+        degree = f.GetRadianceSphericalHarmonicsDegreeAttr().Get(t) or 0
+        coeffs = f.GetRadianceSphericalHarmonicsCoefficientsAttr().Get(t) or []
+        per = (degree + 1) ** 2
+        for name, arr, want in (("orientations", rot, n), ("scales", scl, n), ("opacities", opa, n),
+                                ("radiance:sphericalHarmonicsCoefficients", coeffs, n * per)):
+            if len(arr) != want:
+                fail("%s: `%s` has %d entries, expected %d" % (prim.GetPath(), name, len(arr), want))
+        rest = per - 1
+        props = ["x", "y", "z", "f_dc_0", "f_dc_1", "f_dc_2"] + ["f_rest_%d" % i for i in range(3 * rest)]
+        props += ["opacity", "scale_0", "scale_1", "scale_2", "rot_0", "rot_1", "rot_2", "rot_3"]
+        header = "ply\nformat binary_little_endian 1.0\nelement vertex %d\n" % n
+        header += "".join("property float %s\n" % p for p in props) + "end_header\n"
+        import math
+
+        rows = bytearray()
+        for i in range(n):
+            c = coeffs[i * per:(i + 1) * per]
+            dc = [c[0][ch] for ch in range(3)]
+            restv = [c[1 + j][ch] for ch in range(3) for j in range(rest)]
+            o = min(max(float(opa[i]), 1e-6), 1.0 - 1e-6)
+            q = rot[i]
+            vals = [pos[i][0], pos[i][1], pos[i][2]] + dc + restv + [math.log(o / (1.0 - o))]
+            vals += [math.log(max(float(v), 1e-30)) for v in scl[i]]
+            vals += [q.GetReal()] + list(q.GetImaginary())
+            rows += struct.pack("<%df" % len(vals), *vals)
+        name = "field_%04d.ply" % k
+        with open(os.path.join(out_dir, name), "wb") as fh:
+            fh.write(header.encode() + bytes(rows))
+        world = UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(t) * axis
+        manifest.append({"ply": name, "prim": str(prim.GetPath()), "matrix": [list(world[r]) for r in range(4)]})
+    with open(os.path.join(out_dir, "splats.json"), "w") as fh:
+        json.dump(manifest, fh)
+    return True
+
+
 def main():
-    if len(sys.argv) != 3:
-        fail("usage: usd_bridge.py INPUT OUTPUT.glb")
+    if len(sys.argv) not in (3, 4):
+        fail("usage: usd_bridge.py INPUT OUTPUT.glb [SPLATS_DIR]")
     stage = Usd.Stage.Open(sys.argv[1])
     if stage is None:
         fail("the stage does not open")
     axis = to_y_up_metres(stage)
+    if len(sys.argv) == 4 and write_splats(stage, axis, sys.argv[3]):
+        return
     cache = UsdGeom.XformCache(Usd.TimeCode.Default())
     root = stage.GetDefaultPrim() or stage.GetPseudoRoot()
     gltf = {"asset": {"version": "2.0", "generator": "splatbake usd_bridge"}, "buffers": [], "bufferViews": [],
