@@ -438,21 +438,7 @@ fn a_real_splat_capture_bakes_with_its_gaussians_kept() {
     let source = common::real_fixtures().join("splats/donut_sh0.ply");
     let input = splatbake::formats::read_cloud(&source).unwrap();
     let dir = tempfile::tempdir().unwrap();
-    let (lo, hi) = input.bounds().unwrap();
-    let extent = (0..3).map(|a| hi[a] - lo[a]).fold(0.0f32, f32::max);
-    let text = format!(
-        "[simulation]\ndx = {dx}\nframes = 2\n[[materials]]\nname = \"dough\"\nmodel = \"fixed_corotated\"\nE = 5000.0\nnu = 0.3\nrho = 800.0\n\
-         [[objects]]\nname = \"donut\"\nsource = \"{src}\"\nmaterial = \"dough\"\nvelocity = [0.0, 0.0, -1.0]\n\
-         [output]\nformats = [\"ply\", \"mcap\"]\n",
-        dx = extent / 24.0,
-        src = source.display()
-    );
-    let scene_path = dir.path().join("donut.toml");
-    std::fs::write(&scene_path, text).unwrap();
-    let out = dir.path().join("out");
-    let o =
-        common::splatbake().args(["--progress", "none", "bake"]).arg(&scene_path).arg("-o").arg(&out).output().unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = common::bake_donut(dir.path(), "\"ply\", \"mcap\"");
     let first = splatbake::formats::read_cloud(&out.join("ply/frame_0000.ply")).unwrap();
     assert_eq!(first.len(), input.len());
     // Frame 0 is the capture itself (same centres, scales and colours).

@@ -5,50 +5,18 @@
 
 mod common;
 
-use std::path::Path;
-use std::process::Command;
-
-fn positions(tool: &Path, input: &Path, csv: &Path) -> Vec<[f64; 3]> {
-    let out = Command::new(tool).args(["-w", "-g", "cpu"]).arg(input).arg(csv).output().unwrap();
-    assert!(out.status.success(), "splat-transform {}: {}", input.display(), String::from_utf8_lossy(&out.stderr));
-    let text = std::fs::read_to_string(csv).unwrap();
-    let mut lines = text.lines();
-    let names: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let col = |n: &str| names.iter().position(|c| *c == n).unwrap();
-    let (x, y, z) = (col("x"), col("y"), col("z"));
-    lines
-        .map(|l| {
-            let v: Vec<f64> = l.split(',').map(|s| s.parse().unwrap()).collect();
-            [v[x], v[y], v[z]]
-        })
-        .collect()
-}
-
 #[test]
 fn a_bake_writes_spz_and_sog_sequences_that_splat_transform_opens_frame_by_frame() {
     let Some(tool) = common::splat_transform() else { return };
-    let source = common::real_fixtures().join("splats/donut_sh0.ply");
-    let input = splatbake::formats::read_cloud(&source).unwrap();
+    let input = splatbake::formats::read_cloud(&common::real_fixtures().join("splats/donut_sh0.ply")).unwrap();
     let (lo, hi) = input.bounds().unwrap();
     let extent = (0..3).map(|a| hi[a] - lo[a]).fold(0.0f32, f32::max);
     let dir = tempfile::tempdir().unwrap();
-    let text = format!(
-        "[simulation]\ndx = {dx}\nframes = 2\n[[materials]]\nname = \"dough\"\nmodel = \"fixed_corotated\"\nE = 5000.0\nnu = 0.3\nrho = 800.0\n\
-         [[objects]]\nname = \"donut\"\nsource = \"{src}\"\nmaterial = \"dough\"\nvelocity = [0.0, 0.0, -1.0]\n\
-         [output]\nformats = [\"ply\", \"spz\", \"sog\"]\n",
-        dx = extent / 24.0,
-        src = source.display()
-    );
-    let scene_path = dir.path().join("donut.toml");
-    std::fs::write(&scene_path, text).unwrap();
-    let out = dir.path().join("out");
-    let o =
-        common::splatbake().args(["--progress", "none", "bake"]).arg(&scene_path).arg("-o").arg(&out).output().unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = common::bake_donut(dir.path(), "\"ply\", \"spz\", \"sog\"");
     for f in 0..=2u32 {
         let ply = splatbake::formats::read_cloud(&out.join(format!("ply/frame_{f:04}.ply"))).unwrap();
         let spz = out.join(format!("spz/frame_{f:04}.spz"));
-        let theirs = positions(&tool, &spz, &dir.path().join(format!("spz{f}.csv")));
+        let theirs = common::splat_transform_positions(&tool, &spz, &dir.path().join(format!("spz{f}.csv")));
         assert_eq!(theirs.len(), ply.len(), "frame {f}: SPZ count");
         for (i, p) in theirs.iter().enumerate() {
             let q = ply.positions[i];
@@ -58,7 +26,7 @@ fn a_bake_writes_spz_and_sog_sequences_that_splat_transform_opens_frame_by_frame
             }
         }
         let sog = out.join(format!("sog/frame_{f:04}.sog"));
-        let theirs = positions(&tool, &sog, &dir.path().join(format!("sog{f}.csv")));
+        let theirs = common::splat_transform_positions(&tool, &sog, &dir.path().join(format!("sog{f}.csv")));
         assert_eq!(theirs.len(), ply.len(), "frame {f}: SOG count");
         for (i, p) in theirs.iter().enumerate() {
             for a in 0..3 {

@@ -45,19 +45,7 @@ fn run(tool: &Path, input: &Path, output: &Path) {
 
 /// (x, y, z) rows of splat-transform's CSV of `input`.
 fn positions_by_splat_transform(tool: &Path, input: &Path) -> Vec<[f64; 3]> {
-    let csv = input.with_extension("csv");
-    run(tool, input, &csv);
-    let text = std::fs::read_to_string(&csv).unwrap();
-    let mut lines = text.lines();
-    let names: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let col = |n: &str| names.iter().position(|c| *c == n).unwrap();
-    let (x, y, z) = (col("x"), col("y"), col("z"));
-    lines
-        .map(|l| {
-            let v: Vec<f64> = l.split(',').map(|s| s.parse().unwrap()).collect();
-            [v[x], v[y], v[z]]
-        })
-        .collect()
+    common::splat_transform_positions(tool, input, &input.with_extension("csv"))
 }
 
 fn extent(c: &Cloud) -> f32 {

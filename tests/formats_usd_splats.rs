@@ -5,6 +5,9 @@
 
 mod common;
 
+use std::path::{Path, PathBuf};
+use std::process::Output;
+
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 
 const AUTHOR: &str = r#"
@@ -40,21 +43,30 @@ fn expected_position(p: [f32; 3]) -> [f32; 3] {
     [w.x, -w.y, -w.z]
 }
 
-#[test]
-fn a_particle_field_stage_converts_to_the_gaussians_its_transform_predicts() {
-    let Some(py) = common::python_with(&["pxr"]) else { return };
-    let dir = tempfile::tempdir().unwrap();
-    let stage = dir.path().join("field.usda");
-    common::run_python(&py, AUTHOR, &[stage.to_str().unwrap()]);
-    let out = dir.path().join("field.ply");
+/// Authors the stage (`extra` args to the script: "short" drops a coefficient) as `NAME.usda`
+/// in `dir` and converts it to `NAME.ply`; returns the output path and the run.
+fn author_and_convert(py: &Path, dir: &Path, name: &str, extra: &str) -> (PathBuf, Output) {
+    let stage = dir.join(format!("{name}.usda"));
+    let mut args = vec![stage.to_str().unwrap()];
+    args.extend((!extra.is_empty()).then_some(extra));
+    common::run_python(py, AUTHOR, &args);
+    let out = dir.join(format!("{name}.ply"));
     let run = common::splatbake()
         .args(["--progress", "none", "convert"])
         .arg(&stage)
         .arg("-o")
         .arg(&out)
-        .env("SPLATBAKE_PYTHON", &py)
+        .env("SPLATBAKE_PYTHON", py)
         .output()
         .unwrap();
+    (out, run)
+}
+
+#[test]
+fn a_particle_field_stage_converts_to_the_gaussians_its_transform_predicts() {
+    let Some(py) = common::python_with(&["pxr"]) else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let (out, run) = author_and_convert(&py, dir.path(), "field", "");
     assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
     let c = splatbake::formats::read_cloud(&out).unwrap();
     assert_eq!((c.len(), c.sh_degree), (3, 1));
@@ -100,17 +112,7 @@ fn a_particle_field_stage_converts_to_the_gaussians_its_transform_predicts() {
 fn a_damaged_particle_field_fails_naming_the_prim_and_attribute() {
     let Some(py) = common::python_with(&["pxr"]) else { return };
     let dir = tempfile::tempdir().unwrap();
-    let stage = dir.path().join("short.usda");
-    common::run_python(&py, AUTHOR, &[stage.to_str().unwrap(), "short"]);
-    let out = dir.path().join("short.ply");
-    let run = common::splatbake()
-        .args(["--progress", "none", "convert"])
-        .arg(&stage)
-        .arg("-o")
-        .arg(&out)
-        .env("SPLATBAKE_PYTHON", &py)
-        .output()
-        .unwrap();
+    let (out, run) = author_and_convert(&py, dir.path(), "short", "short");
     let stderr = String::from_utf8_lossy(&run.stderr);
     assert_eq!(run.status.code(), Some(1), "{stderr}");
     assert!(

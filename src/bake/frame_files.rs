@@ -92,40 +92,44 @@ impl FrameWriter<'_> {
         // What is shown (relit, drawn, relit caches) has its needles capped; the caches above keep F.
         let deformed = o.display.apply(deformed, self.rest);
         let camera = frame_camera(o.scene_camera.as_ref(), o.camera.is_some(), f, o.fps, self.out)?;
-        let colors = self.relight(f, &deformed, camera.as_ref(), wall)?;
+        let relit = self.relight(f, &deformed, camera.as_ref(), wall)?;
+        let (colors, normals) = relit.map(|r| (r.colors, r.normals)).unzip();
         if let (true, Some(camera), Some(images)) = (o.png || o.exr, &camera, &o.images) {
             let t = Instant::now();
             let dir = self.images_dir();
             std::fs::create_dir_all(&dir).map_err(|source| BakeError::Io { path: dir.clone(), source })?;
             let velocities = Some(state.velocities.as_slice());
-            images.write(&dir, f, &deformed, camera, colors.as_deref(), velocities, o.png, o.exr)?;
+            let (colors, normals) = (colors.as_deref(), normals.as_deref());
+            images.write(&dir, f, &deformed, camera, colors, velocities, normals, o.png, o.exr)?;
             timed(wall, "render", t);
         }
         Ok(())
     }
 
-    /// Relit colours of this frame (and its relit PLY), with normals recomputed from this
-    /// frame's centres: fracture exposes new surfaces.
+    /// This frame relit (and its relit PLY), with normals recomputed from this frame's centres:
+    /// fracture exposes new surfaces.
     fn relight(
         &self,
         f: u32,
         deformed: &Cloud,
         camera: Option<&Camera>,
         wall: &mut StageTimes,
-    ) -> Result<Option<Vec<[f32; 3]>>, BakeError> {
+    ) -> Result<Option<crate::render::Relit>, BakeError> {
         let (Some(lighting), Some(camera)) = (&self.outputs.lighting, camera) else {
             return Ok(None);
         };
         let relit = lighting.relight(deformed, camera)?;
         *wall.entry("normals".into()).or_default() += relit.normals_s;
         *wall.entry("relight".into()).or_default() += relit.relight_s;
-        if let (Some(w), None) = (relit.warning, self.normal_warning.take()) {
-            self.normal_warning.set(Some(format!("normals (frame {f}): {w}")));
+        if let Some(w) = &relit.warning {
+            // Keep the first frame's warning (a later frame without one must not clear it).
+            let first = self.normal_warning.take();
+            self.normal_warning.set(first.or_else(|| Some(format!("normals (frame {f}): {w}"))));
         }
         let t = Instant::now();
         cache::ply_seq::write_frame(&self.relit_dir(), f, &images::relit_cloud(deformed, &relit.colors)?)?;
         timed(wall, "cache.relit_ply", t);
-        Ok(Some(relit.colors))
+        Ok(Some(relit))
     }
 
     /// Every per-frame file this bake wrote, in frame order.

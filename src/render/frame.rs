@@ -60,7 +60,8 @@ impl Lighting {
             &options,
         )?;
         let colors = linear.iter().map(|c| c.map(color::linear_to_srgb)).collect();
-        Ok(Relit { colors, linear, warning: estimate.warning, normals_s, relight_s: t.elapsed().as_secs_f64() })
+        let relight_s = t.elapsed().as_secs_f64();
+        Ok(Relit { colors, linear, normals: estimate.normals, warning: estimate.warning, normals_s, relight_s })
     }
 
     pub fn new(lights: Vec<Light>, ambient: [f32; 3]) -> Lighting {
@@ -82,6 +83,8 @@ pub struct Relit {
     pub colors: Vec<[f32; 3]>,
     /// Eq. 12 per Gaussian in scene-linear light.
     pub linear: Vec<[f32; 3]>,
+    /// The PCA normals the colours were shaded with (the EXR's `N` pass reuses them).
+    pub normals: Vec<[f32; 3]>,
     pub warning: Option<NormalWarning>,
     pub normals_s: f64,
     pub relight_s: f64,

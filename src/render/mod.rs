@@ -17,7 +17,7 @@ pub mod raster;
 pub mod relight;
 
 pub use camera::{Axis, Camera, Projection};
-pub use frame::{render_frame, Lighting, RenderedFrame};
+pub use frame::{render_frame, Lighting, Relit, RenderedFrame};
 pub use raster::{
     rasterize, rasterize_and_backward, rasterize_backward, rasterize_backward_only, rasterize_only, Image,
     RenderOptions,

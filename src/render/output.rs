@@ -88,7 +88,8 @@ impl FrameImages {
 
     /// Renders frame `frame` of `cloud` and writes `dir/frame_NNNN.png` (RGBA, straight alpha)
     /// and/or `.exr` (scene-linear premultiplied RGBA, `Z`, `N.*`, `motion.*` from `velocities`
-    /// (m/s per Gaussian), Cryptomatte objects and materials, `shadow` when asked for).
+    /// (m/s per Gaussian), Cryptomatte objects and materials, `shadow` when asked for). `normals`
+    /// are the relit frame's, when it has them; without them they are estimated here.
     #[allow(clippy::too_many_arguments)] // one call per frame from the bake, every input used
     pub fn write(
         &self,
@@ -98,6 +99,7 @@ impl FrameImages {
         camera: &Camera,
         colors: Option<&[[f32; 3]]>,
         velocities: Option<&[[f32; 3]]>,
+        normals: Option<&[[f32; 3]]>,
         png: bool,
         exr: bool,
     ) -> Result<(), RenderError> {
@@ -105,7 +107,14 @@ impl FrameImages {
             let image = super::rasterize(cloud, camera, &super::RenderOptions { colors, ..Default::default() });
             return if png { images::write_png(&images::frame_path(dir, frame, "png"), &image) } else { Ok(()) };
         }
-        let normals = estimate_normals_with(cloud, &self.normals).normals;
+        let estimated;
+        let normals = match normals.filter(|n| n.len() == cloud.len()) {
+            Some(n) => n,
+            None => {
+                estimated = estimate_normals_with(cloud, &self.normals).normals;
+                &estimated
+            }
+        };
         let displacement: Option<Vec<[f32; 3]>> = velocities
             .filter(|v| v.len() == cloud.len())
             .map(|v| v.iter().map(|v| v.map(|x| x * self.frame_time)).collect());
@@ -116,7 +125,7 @@ impl FrameImages {
         let ids_ok = self.object_ids.len() == cloud.len();
         let inputs = AovInputs {
             colors,
-            normals: Some(&normals),
+            normals: Some(normals),
             displacement: displacement.as_deref(),
             next_camera: next_camera.as_ref(),
             objects: ids_ok.then_some(IdLayer {

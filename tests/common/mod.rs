@@ -117,3 +117,44 @@ pub fn node_with(package: &str) -> Option<PathBuf> {
 pub fn client_script(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/clients").join(name)
 }
+
+/// (x, y, z) of every row of splat-transform's CSV of `input` (written to `csv`; `-g cpu`, since
+/// its SH k-means looks for a GPU otherwise).
+pub fn splat_transform_positions(tool: &Path, input: &Path, csv: &Path) -> Vec<[f64; 3]> {
+    let out = Command::new(tool).args(["-w", "-g", "cpu"]).arg(input).arg(csv).output().expect("spawn splat-transform");
+    assert!(out.status.success(), "splat-transform {}: {}", input.display(), String::from_utf8_lossy(&out.stderr));
+    let text = std::fs::read_to_string(csv).expect("read splat-transform's csv");
+    let mut lines = text.lines();
+    let names: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+    let col = |n: &str| names.iter().position(|c| *c == n).unwrap_or_else(|| panic!("no column {n}"));
+    let (x, y, z) = (col("x"), col("y"), col("z"));
+    lines
+        .map(|l| {
+            let v: Vec<f64> = l.split(',').map(|s| s.parse().expect("a number")).collect();
+            [v[x], v[y], v[z]]
+        })
+        .collect()
+}
+
+/// Bakes the real donut capture falling for 2 frames at 1/24 of its extent, writing `formats`
+/// (TOML list items, e.g. `"ply", "mcap"`); returns the output folder inside `dir`.
+pub fn bake_donut(dir: &Path, formats: &str) -> PathBuf {
+    let source = real_fixtures().join("splats/donut_sh0.ply");
+    let input = splatbake::formats::read_cloud(&source).expect("donut");
+    let (lo, hi) = input.bounds().expect("bounds");
+    let extent = (0..3).map(|a| hi[a] - lo[a]).fold(0.0f32, f32::max);
+    let text = format!(
+        "[simulation]\ndx = {dx}\nframes = 2\n[[materials]]\nname = \"dough\"\nmodel = \"fixed_corotated\"\nE = 5000.0\nnu = 0.3\nrho = 800.0\n\
+         [[objects]]\nname = \"donut\"\nsource = \"{src}\"\nmaterial = \"dough\"\nvelocity = [0.0, 0.0, -1.0]\n\
+         [output]\nformats = [{formats}]\n",
+        dx = extent / 24.0,
+        src = source.display()
+    );
+    let scene_path = dir.join("donut.toml");
+    std::fs::write(&scene_path, text).expect("write scene");
+    let out = dir.join("out");
+    let o =
+        splatbake().args(["--progress", "none", "bake"]).arg(&scene_path).arg("-o").arg(&out).output().expect("bake");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    out
+}
