@@ -231,3 +231,53 @@ fn addon_native_splats_import_like_blender_and_export_edits_in_blender_5_3() {
     assert!(moved, "SH coefficients unchanged by the rotation");
     assert!(Path::new(result["spz"].as_str().unwrap()).is_file());
 }
+
+/// A bake's SPZ frame sequence (issue 18) through the add-on in both Blenders: imported on
+/// request beside PLY frames and by default when they are the only frames, stepped frame by
+/// frame, each landing where the bake's PLY frame is; in 5.3 equal to Blender's own SPZ importer
+/// attribute for attribute, a degree-3 file included (`blender_addon/tests/spz_sequence.py`).
+#[test]
+fn addon_imports_a_bakes_spz_sequence_frame_by_frame() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let bake = common::bake_donut(tmp.path(), "\"ply\", \"spz\"");
+    let only = tmp.path().join("spz_only");
+    std::fs::create_dir_all(only.join("spz")).unwrap();
+    for entry in std::fs::read_dir(bake.join("spz")).unwrap() {
+        let path = entry.unwrap().path();
+        std::fs::copy(&path, only.join("spz").join(path.file_name().unwrap())).unwrap();
+    }
+    let sh3 = tmp.path().join("sh3.spz");
+    let mut cloud = splatbake::gaussians::Cloud::with_capacity(64, 3);
+    for i in 0..64u32 {
+        let f = |k: u32| (((i * 7919 + k * 104_729) % 1000) as f32 / 1000.0) - 0.5;
+        cloud.positions.push([f(1), f(2), f(3)]);
+        cloud.scales.push([0.01 + 0.02 * f(4).abs(), 0.02, 0.03]);
+        cloud.rotations.push([1.0, f(5), f(6), f(7)]);
+        cloud.opacities.push(0.5 + f(8).abs());
+        cloud.sh_dc.push([f(9), f(10), f(11)]);
+        cloud.sh_rest.extend((0..45).map(|k| 1.6 * f(12 + k)));
+        cloud.material_ids.push(0);
+        cloud.interior.push(false);
+    }
+    splatbake::formats::write_cloud(&sh3, &cloud).unwrap();
+    let pythons = common::blender_pythons();
+    assert_eq!(pythons.len(), 2, "both Blenders");
+    for py in pythons {
+        let run = tmp.path().join(format!("run-{}", py.display().to_string().len()));
+        let zip = build_zip(&py, &run);
+        let result = run_driver(&py, "spz_sequence.py", &[&zip, &bake, &only, &sh3], &run.join("blender-user"));
+        let frames = result["frames"].as_array().unwrap();
+        assert_eq!(frames.len(), 3, "{result}");
+        let least = if result["native"].as_bool().unwrap() { 4 } else { 12 };
+        assert!(frames.iter().all(|f| f["attributes_compared"].as_u64().unwrap() >= least), "{result}");
+        assert_eq!(result["spz_only_points"].as_u64().unwrap() as usize, cloud_len(&bake));
+        if result["native"].as_bool().unwrap() {
+            assert!(result["sh3_attributes_compared"].as_u64().unwrap() >= 4 + 15, "{result}");
+        }
+        assert!(result["damaged_error"].as_str().unwrap().contains("damaged.spz"));
+    }
+}
+
+fn cloud_len(bake: &Path) -> usize {
+    splatbake::formats::read_cloud(&bake.join("ply/frame_0000.ply")).unwrap().len()
+}

@@ -1,6 +1,6 @@
 //! Compact 4D caches: a bake with `[output] formats = ["ply", "spz", "sog"]` writes SPZ and SOG
 //! frame sequences beside the PLY one, and splat-transform opens every SPZ and SOG frame with
-//! the PLY frame's count and centres (SPZ in its RUB axes, within SPZ's 24-bit fixed point);
+//! the PLY frame's count and centres (SPZ in its RUB axes with the scene's Z up as SPZ's Y up, within SPZ's 24-bit fixed point);
 //! Blender 5.3.1's own SPZ importer makes a native splat point cloud of every SPZ frame.
 
 mod common;
@@ -20,7 +20,8 @@ fn a_bake_writes_spz_and_sog_sequences_that_splat_transform_opens_frame_by_frame
         assert_eq!(theirs.len(), ply.len(), "frame {f}: SPZ count");
         for (i, p) in theirs.iter().enumerate() {
             let q = ply.positions[i];
-            let want = [q[0] as f64, -q[1] as f64, -q[2] as f64];
+            // The scene's Z up is SPZ's Y up: (x, y, z) → (x, z, −y) in RUB.
+            let want = [q[0] as f64, q[2] as f64, -q[1] as f64];
             for a in 0..3 {
                 assert!((p[a] - want[a]).abs() <= 1.0 / 4096.0, "frame {f}: SPZ Gaussian {i} axis {a}");
             }
@@ -49,6 +50,18 @@ fn a_bake_writes_spz_and_sog_sequences_that_splat_transform_opens_frame_by_frame
                 frame["attributes"].as_array().unwrap().iter().map(|a| a.as_str().unwrap()).collect();
             for needed in ["position", "radiance:base", "rotation", "scale"] {
                 assert!(names.contains(&needed), "Blender: frame {f} has no `{needed}`: {names:?}");
+            }
+            // Blender turns SPZ's Y up into its Z up: the frame lands where the PLY frame does.
+            let ply = splatbake::formats::read_cloud(&out.join(format!("ply/frame_{f:04}.ply"))).unwrap();
+            let (lo, hi) = ply.bounds().unwrap();
+            for a in 0..3 {
+                let (bl, bh) = (frame["min"][a].as_f64().unwrap(), frame["max"][a].as_f64().unwrap());
+                assert!(
+                    (bl - lo[a] as f64).abs() < 1e-3 && (bh - hi[a] as f64).abs() < 1e-3,
+                    "Blender: frame {f} axis {a}: [{bl}, {bh}] vs PLY [{}, {}]",
+                    lo[a],
+                    hi[a]
+                );
             }
         }
     }

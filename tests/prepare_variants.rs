@@ -317,3 +317,44 @@ fn huge_textures_are_downsampled_once_and_degenerate_triangles_ignored() {
     let texel = mesh.textures[0].texels[0];
     assert!((texel[0] - splatbake::prepare::mesh::texture_srgb::srgb8_to_linear(200)).abs() < 0.01);
 }
+
+/// A spec-gloss source's glossiness becomes the relighting shininess of the scene material that
+/// leaves `shininess` unset; a material that sets it keeps its own.
+#[test]
+fn spec_gloss_glossiness_sets_the_relighting_shininess() {
+    let dir = tempfile::tempdir().unwrap();
+    let spec_gloss = dir.path().join("box.specgloss.glb");
+    to_spec_gloss(&fixture("BoxTextured.glb"), &spec_gloss);
+    let scene_path = dir.path().join("scene.toml");
+    let text = format!(
+        "[simulation]\ndx = 0.1\nframes = 1\n\
+         [[materials]]\nname = \"box\"\nmodel = \"fixed_corotated\"\nE = 1e4\nnu = 0.3\nrho = 1000\n\
+         [[materials]]\nname = \"plaster\"\nmodel = \"fixed_corotated\"\nE = 1e4\nnu = 0.3\nrho = 1000\nshininess = 7\n\
+         [[objects]]\nname = \"box\"\nsource = \"{}\"\nmaterial = \"box\"\n\
+         [[objects]]\nname = \"ball\"\nshape = {{ kind = \"sphere\", radius = 0.3 }}\nmaterial = \"plaster\"\n\
+         transform = {{ translate = [2.0, 0.0, 0.0] }}\n\
+         [[lights]]\nkind = \"directional\"\ndirection = [0.0, 0.0, -1.0]\nintensity = 1.0\n",
+        spec_gloss.display()
+    );
+    std::fs::write(&scene_path, text).unwrap();
+    let scene = splatbake::scene::load_scene(&scene_path).unwrap();
+    let particles = splatbake::prepare::objects::scene_particles(&scene, &scene_path).unwrap();
+    let want = splatbake::prepare::mesh::shininess_from_glossiness(0.5);
+    assert_eq!(particles.source_shininess.len(), 2);
+    assert!((particles.source_shininess[0].unwrap() - want).abs() < 1e-3, "{:?}", particles.source_shininess);
+    assert_eq!(particles.source_shininess[1], None, "a shape has no source material");
+    let mut lighting = splatbake::render::frame::Lighting::from_scene(&scene).unwrap();
+    assert_eq!(lighting.shininess_per_material, vec![32.0, 7.0], "before: the default and the scene's own");
+    let notes = lighting.take_source_shininess(&scene, &particles.source_shininess);
+    assert!((lighting.shininess_per_material[0] - want).abs() < 1e-3 && lighting.shininess_per_material[1] == 7.0);
+    assert!(notes.len() == 1 && notes[0].contains("`box`"), "{notes:?}");
+    // The metal-rough original carries no shininess: the default stays.
+    let plain = scene_path.with_file_name("plain.toml");
+    let text = std::fs::read_to_string(&scene_path)
+        .unwrap()
+        .replace(&spec_gloss.display().to_string(), &fixture("BoxTextured.glb").display().to_string());
+    std::fs::write(&plain, text).unwrap();
+    let plain_scene = splatbake::scene::load_scene(&plain).unwrap();
+    let p = splatbake::prepare::objects::scene_particles(&plain_scene, &plain).unwrap();
+    assert_eq!(p.source_shininess, vec![None, None]);
+}

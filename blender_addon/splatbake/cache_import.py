@@ -1,11 +1,13 @@
 """`splatbake.import_cache(directory=...)`: a bake's output folder back into Blender.
 
-- PLY sequence (`frame_NNNN.ply`), reloaded on frame change by a handler:
+- PLY sequence (`ply/frame_NNNN.ply`), or the SPZ sequence (`spz/frame_NNNN.spz`) when the
+  bake wrote no PLY frames or `sequence="SPZ"` asks for it, reloaded on frame change by a handler:
   - Blender 5.3+: one native Gaussian-splat `POINTCLOUD` holding what Blender's own
-    `wm.ply_import` makes of each frame (`native.py`), swapped with `foreach_set`.
+    `wm.ply_import` (or `wm.spz_import`) makes of each frame (`native.py`, `spz.py`), swapped
+    with `foreach_set`.
   - Blender 5.0-5.2: one mesh object of points carrying every PLY property as a point attribute
     (`opacity`, `scale_*`, `rot_*`, `f_dc_*`, `f_rest_*`, normals, `material_id` as an integer),
-    shown by the splat Geometry Nodes setup.
+    shown by the splat Geometry Nodes setup. SPZ frames arrive as the same columns.
 - VDB sequence: a volume object per grid-file series, as a Blender volume sequence.
 - USD: imported with Blender's USD importer, into its own collection. Blender 5.3 reads the
   ParticleField3DGaussianSplat as a native splat object (its UsdGeomPoints twin is hidden);
@@ -23,15 +25,16 @@ import bpy
 import numpy as np
 from bpy.app.handlers import persistent
 
-from . import display, native, ply
+from . import display, native, ply, spz
 
 DIR_KEY = "splatbake_cache_dir"
 START_KEY = "splatbake_cache_start"
 PREFIX_KEY = "splatbake_cache_prefix"
 LOADED_KEY = "splatbake_cache_frame"
+KIND_KEY = "splatbake_cache_kind"
 
 _NUMBERED = re.compile(r"^(.*?)(\d+)$")
-# File lists per (folder, prefix, extension); refreshed on import.
+# Frame lists per (bake folder, "PLY" | "SPZ"); refreshed on import.
 _SEQUENCES = {}
 
 
@@ -65,14 +68,33 @@ def _pick(groups, preferred):
     return key, groups[key]
 
 
-def ply_frames(directory):
-    """The bake's splat frames: `ply/` (the simulated splats) before `relit/` (colours baked in)."""
-    groups = _sequences(directory, ".ply")
+def _frames(directory, ext, folder):
+    groups = _sequences(directory, ext)
     for key in sorted(groups):
-        if os.path.basename(key[0]) == "ply":
+        if os.path.basename(key[0]) == folder:
             return groups[key]
     picked = _pick(groups, "frame_")
     return picked[1] if picked else []
+
+
+def ply_frames(directory):
+    """The bake's splat frames: `ply/` (the simulated splats) before `relit/` (colours baked in)."""
+    return _frames(directory, ".ply", "ply")
+
+
+def splat_frames(directory, kind="AUTO"):
+    """(kind, frames) of the splat sequence to show: PLY (full precision) unless the bake wrote
+    only SPZ frames or `kind` is "SPZ"."""
+    if kind in ("AUTO", "PLY"):
+        frames = ply_frames(directory)
+        if frames or kind == "PLY":
+            return "PLY", frames
+    return "SPZ", _frames(directory, ".spz", "spz")
+
+
+def read_frame_columns(kind, path):
+    """One frame's 3DGS PLY columns, whichever the sequence's format."""
+    return spz.read_columns(path) if kind == "SPZ" else ply.read_vertices(path)
 
 
 def _set_points(mesh, data):
@@ -102,19 +124,22 @@ def _set_points(mesh, data):
 def load_frame(obj, scene_frame):
     """Shows the cache frame for `scene_frame` (clamped to the cache) on `obj`; returns its index."""
     directory = obj.get(DIR_KEY)
-    frames = _SEQUENCES.get(directory)
+    kind = obj.get(KIND_KEY, "PLY")
+    frames = _SEQUENCES.get((directory, kind))
     if frames is None:
-        frames = _SEQUENCES[directory] = ply_frames(directory) if os.path.isdir(directory) else []
+        frames = splat_frames(directory, kind)[1] if os.path.isdir(directory) else []
+        _SEQUENCES[(directory, kind)] = frames
     if not frames:
         return None
     index = min(max(scene_frame - int(obj.get(START_KEY, 1)), 0), len(frames) - 1)
     if obj.get(LOADED_KEY) == index:
         return index
     path = frames[index][1]
+    columns = read_frame_columns(kind, path)
     if obj.type == "POINTCLOUD":
-        native.set_attributes(obj.data, native.attributes_from_ply(ply.read_vertices(path), path))
+        native.set_attributes(obj.data, native.attributes_from_ply(columns, path))
     else:
-        _set_points(obj.data, ply.read_vertices(path))
+        _set_points(obj.data, columns)
     obj[LOADED_KEY] = index
     return index
 
@@ -125,7 +150,7 @@ def on_frame_change(scene, depsgraph=None):
         if obj.get(DIR_KEY) and obj.type in ("MESH", "POINTCLOUD"):
             try:
                 load_frame(obj, scene.frame_current)
-            except (ply.PlyError, native.SplatError, OSError) as e:
+            except (ply.PlyError, spz.SpzError, native.SplatError, OSError) as e:
                 print(f"splatbake: {obj.name}: {e}")
 
 
@@ -162,28 +187,31 @@ def _collection(scene, name):
     return coll
 
 
-def import_ply_sequence(context, directory, coll):
-    frames = ply_frames(directory)
+def import_splat_sequence(context, directory, coll, sequence="AUTO"):
+    """The bake's splat frames as one object; returns (object, frame count, "PLY" | "SPZ")."""
+    kind, frames = splat_frames(directory, sequence)
     if not frames:
-        return None, 0
-    _SEQUENCES[directory] = frames
+        return None, 0, kind
+    _SEQUENCES[(directory, kind)] = frames
     name = os.path.basename(os.path.normpath(directory)) or "splatbake"
     first = frames[0][1]
+    columns = read_frame_columns(kind, first)
     if native.available():
-        attrs = native.attributes_from_ply(ply.read_vertices(first), first)
+        attrs = native.attributes_from_ply(columns, first)
         data = bpy.data.pointclouds.new(f"{name} splats")
         native.set_attributes(data, attrs)
     else:
         data = bpy.data.meshes.new(f"{name} splats")
-        _set_points(data, ply.read_vertices(first))
+        _set_points(data, columns)
     obj = bpy.data.objects.new(f"{name} splats", data)
     coll.objects.link(obj)
     obj[DIR_KEY] = directory
+    obj[KIND_KEY] = kind
     obj[START_KEY] = context.scene.frame_start
     obj[LOADED_KEY] = 0
     if not native.available():
         display.add_splat_display(obj)
-    return obj, len(frames)
+    return obj, len(frames), kind
 
 
 def import_vdb_sequences(context, directory, coll):
@@ -263,15 +291,16 @@ def import_images(context, directory):
     return image
 
 
-def import_cache(context, directory):
-    """Imports everything the bake folder holds. Returns a summary dict."""
+def import_cache(context, directory, sequence="AUTO"):
+    """Imports everything the bake folder holds (`sequence`: which splat frames, "AUTO" | "PLY" |
+    "SPZ"). Returns a summary dict."""
     directory = os.path.abspath(bpy.path.abspath(directory))
     if not os.path.isdir(directory):
         raise FileNotFoundError(f"{directory}: no such bake folder")
     scene = context.scene
     coll = _collection(scene, f"splatbake {os.path.basename(os.path.normpath(directory))}")
     try:
-        splats, n = import_ply_sequence(context, directory, coll)
+        splats, n, kind = import_splat_sequence(context, directory, coll, sequence)
         volumes = import_vdb_sequences(context, directory, coll)
         usd = import_usd(context, directory, coll)
         image = import_images(context, directory)
@@ -280,7 +309,7 @@ def import_cache(context, directory):
             bpy.data.collections.remove(coll)
         raise
     if not (splats or volumes or usd or image):
-        raise FileNotFoundError(f"{directory}: no PLY, VDB, USD or image sequence found")
+        raise FileNotFoundError(f"{directory}: no PLY, SPZ, VDB, USD or image sequence found")
     frames = n or max((v.data.frame_duration for v in volumes), default=0)
     fps = _bake_fps(directory)
     if fps:
@@ -290,17 +319,26 @@ def import_cache(context, directory):
         scene.frame_end = scene.frame_start + frames - 1
     # Handlers change mesh data; locking the interface keeps renders from racing them.
     scene.render.use_lock_interface = True
-    return {"splats": splats, "frames": frames, "volumes": volumes, "usd": usd, "image": image}
+    return {"splats": splats, "frames": frames, "sequence": kind, "volumes": volumes, "usd": usd, "image": image}
 
 
 class SPLATBAKE_OT_import_cache(bpy.types.Operator):
-    """Import a splatbake bake folder: PLY sequence, VDB volumes, USD points, relit images"""
+    """Import a splatbake bake folder: PLY or SPZ sequence, VDB volumes, USD points, relit images"""
 
     bl_idname = "splatbake.import_cache"
     bl_label = "Import splatbake cache"
     bl_options = {"REGISTER", "UNDO"}
 
     directory: bpy.props.StringProperty(name="Bake folder", subtype="DIR_PATH")
+    sequence: bpy.props.EnumProperty(
+        name="Splat frames",
+        items=[
+            ("AUTO", "Automatic", "PLY frames when the bake wrote them, else SPZ frames"),
+            ("PLY", "PLY", "The full-precision PLY frames (ply/)"),
+            ("SPZ", "SPZ", "The compact SPZ frames (spz/)"),
+        ],
+        default="AUTO",
+    )
 
     def invoke(self, context, event):
         if not self.directory:
@@ -310,13 +348,13 @@ class SPLATBAKE_OT_import_cache(bpy.types.Operator):
 
     def execute(self, context):
         try:
-            r = import_cache(context, self.directory)
-        except (FileNotFoundError, ply.PlyError, native.SplatError, OSError, RuntimeError) as e:
+            r = import_cache(context, self.directory, self.sequence)
+        except (FileNotFoundError, ply.PlyError, spz.SpzError, native.SplatError, OSError, RuntimeError) as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
         parts = []
         if r["splats"]:
-            parts.append(f"{r['frames']} PLY frames")
+            parts.append(f"{r['frames']} {r['sequence']} frames")
         if r["volumes"]:
             parts.append(f"{len(r['volumes'])} volume sequence(s)")
         if r["usd"]:

@@ -460,7 +460,15 @@ def build_scene(context, scene_dir):
         doc["lights"] = lights
     formats = [
         name
-        for name, on in (("ply", st.out_ply), ("mcap", st.out_mcap), ("vdb", st.out_vdb), ("usd", st.out_usd), ("png", st.out_png))
+        for name, on in (
+            ("ply", st.out_ply),
+            ("spz", st.out_spz),
+            ("sog", st.out_sog),
+            ("mcap", st.out_mcap),
+            ("vdb", st.out_vdb),
+            ("usd", st.out_usd),
+            ("png", st.out_png),
+        )
         if on
     ]
     doc["output"] = {"formats": formats or ["ply"]}

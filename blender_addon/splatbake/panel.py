@@ -144,7 +144,7 @@ class SPLATBAKE_PT_bake(_Panel, bpy.types.Panel):
         fps = scene.render.fps / scene.render.fps_base
         layout.label(text=f"Frames {scene.frame_start}-{scene.frame_end} at {fps:g} fps (from the scene)")
         row = layout.row(align=True)
-        for key in ("out_ply", "out_vdb", "out_usd", "out_mcap", "out_png"):
+        for key in ("out_ply", "out_spz", "out_sog", "out_vdb", "out_usd", "out_mcap", "out_png"):
             row.prop(st, key, toggle=True)
         layout.operator("splatbake.export_scene", icon="EXPORT")
         row = layout.row(align=True)

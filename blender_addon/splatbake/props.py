@@ -97,6 +97,8 @@ class SPLATBAKE_SceneSettings(bpy.types.PropertyGroup):
     use_lights: bpy.props.BoolProperty(name="Relight with scene lights", default=True)
     use_camera: bpy.props.BoolProperty(name="Use active camera", default=True)
     out_ply: bpy.props.BoolProperty(name="PLY", default=True)
+    out_spz: bpy.props.BoolProperty(name="SPZ", default=False, description="Compact SPZ frames (Blender 5.3 reads them)")
+    out_sog: bpy.props.BoolProperty(name="SOG", default=False, description="PlayCanvas SOG frames (SuperSplat)")
     out_vdb: bpy.props.BoolProperty(name="VDB", default=False)
     out_usd: bpy.props.BoolProperty(name="USD", default=False)
     out_mcap: bpy.props.BoolProperty(name="MCAP", default=False)

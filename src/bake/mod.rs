@@ -120,6 +120,9 @@ pub fn bake(scene: &Scene, scene_path: &Path, opts: &BakeOptions) -> Result<Repo
     timed(&mut wall, "load", t);
     planned.notes.push(format!("substeps per frame: {:.0} ({})", cost.per_frame, cost.describe(loaded.dx)));
     planned.outputs.voxel = scene.output.vdb_voxel.unwrap_or(loaded.dx);
+    if let Some(lighting) = planned.outputs.lighting.as_mut() {
+        planned.notes.extend(lighting.take_source_shininess(&scene, &loaded.source_shininess));
+    }
     let ranges: Vec<(String, std::ops::Range<usize>)> =
         loaded.objects.iter().map(|o| (o.name.clone(), o.range.clone())).collect();
     planned.outputs.images = Some(crate::render::output::FrameImages::from_scene(&scene, &ranges)?);
@@ -244,6 +247,7 @@ fn plan_stage(scene: &Scene, opts: &BakeOptions) -> Result<Planned, BakeError> {
 /// The rest cloud and what the bake keeps of the particle setup the solver took.
 struct Loaded {
     cloud: Cloud,
+    source_shininess: Vec<Option<f32>>,
     objects: Vec<ObjectSpan>,
     dx: f32,
     velocities: Vec<[f32; 3]>,
@@ -256,7 +260,7 @@ fn load_stage(
     scene_path: &Path,
     force: bool,
 ) -> Result<(Loaded, Box<dyn Backend>, crate::sim::SubstepCost), BakeError> {
-    let SceneParticles { cloud, setup, objects, dx } = scene_particles(scene, scene_path)?;
+    let SceneParticles { cloud, setup, objects, dx, source_shininess } = scene_particles(scene, scene_path)?;
     scene.simulation.dx = Some(dx);
     let config = crate::scene::solver::sim_config(scene, &setup)?;
     let mut used = vec![false; config.materials.len()];
@@ -267,7 +271,7 @@ fn load_stage(
     log::info!("substeps per frame: {:.0} ({})", cost.per_frame, cost.describe(dx));
     let velocities = setup.velocities.clone();
     let backend = new_backend(scene.simulation.backend.into(), config, setup)?;
-    Ok((Loaded { cloud, objects, dx, velocities }, backend, cost))
+    Ok((Loaded { cloud, source_shininess, objects, dx, velocities }, backend, cost))
 }
 
 /// Advances to frame `last`, writing each frame's state, files and the checkpoint; returns the

@@ -1,6 +1,13 @@
 //! Compact frame sequences beside the PLY one: `spz/frame_0000.spz` (Niantic SPZ v3, about
 //! 15 bytes a Gaussian) and `sog/frame_0000.sog` (PlayCanvas SOG), one file per frame through the
 //! formats stage's writers, each written atomically. Blender 5.3 imports SPZ natively.
+//!
+//! Axes: bake frames are in the scene's Z-up frame. SPZ defines its axes (RUB: y up), and its
+//! readers (Blender 5.3, Niantic's viewer, splat-transform) show y as up, so SPZ frames map the
+//! scene's up to SPZ's: the frame turns by R_x(+90°), (x, y, z) → (x, −z, y), into the PLY frame
+//! that the SPZ writer then flips to RUB. Blender's SPZ importer undoes exactly that, so an SPZ
+//! frame lands in Blender where the PLY frame does. SOG has no axes of its own (splat-transform
+//! reads it in the PLY frame), so SOG frames keep the PLY frames' axes.
 
 use std::path::{Path, PathBuf};
 
@@ -37,8 +44,21 @@ pub fn write_frame(
         if let Some(dir) = path.parent() {
             std::fs::create_dir_all(dir).map_err(|source| PlySeqError::Io { path: dir.to_path_buf(), source })?;
         }
-        formats::write_cloud_with(&path, cloud, &WriteOptions::default())?;
+        if *ext == "spz" {
+            formats::write_cloud_with(&path, &z_up_to_spz_frame(cloud), &WriteOptions::default())?;
+        } else {
+            formats::write_cloud_with(&path, cloud, &WriteOptions::default())?;
+        }
         times.push((format!("cache.{ext}"), t.elapsed().as_secs_f64()));
     }
     Ok(times)
+}
+
+/// The scene's Z-up frame turned into the PLY frame SPZ's writer expects, with SPZ's y up
+/// becoming the scene's z up: R_x(+90°) (see the module note).
+fn z_up_to_spz_frame(cloud: &Cloud) -> Cloud {
+    let half = std::f32::consts::FRAC_PI_4;
+    let mut turned = cloud.clone();
+    crate::gaussians::geometry::rotate_cloud(&mut turned, [half.cos(), half.sin(), 0.0, 0.0]);
+    turned
 }

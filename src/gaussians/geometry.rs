@@ -130,6 +130,26 @@ pub fn rotate_sh_all(cloud: &mut Cloud, rotation: [f32; 4]) {
     super::sh::rotate_rest_all(cloud.sh_degree, &mut cloud.sh_rest, &quat_to_rows(rotation));
 }
 
+/// Turns a whole cloud by one rotation `[w, x, y, z]` about the origin: positions, orientations,
+/// normals and view-dependent SH, so that every Gaussian looks the same from the turned view.
+pub fn rotate_cloud(cloud: &mut Cloud, rotation: [f32; 4]) {
+    let m = quat_to_matrix(rotation);
+    let turn = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(m));
+    let apply = |p: &mut [f32; 3]| {
+        let v = m * nalgebra::Vector3::from(*p);
+        *p = [v.x, v.y, v.z];
+    };
+    cloud.positions.iter_mut().for_each(apply);
+    if let Some(normals) = cloud.normals.as_mut() {
+        normals.iter_mut().for_each(apply);
+    }
+    for q in cloud.rotations.iter_mut() {
+        // Through matrices, so a zero quaternion (drawn as the identity) turns like one.
+        *q = matrix_to_quat(&(m * quat_to_matrix(*q)));
+    }
+    rotate_sh_all(cloud, [turn.w, turn.i, turn.j, turn.k]);
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -231,6 +251,39 @@ mod tests {
         let b = super::super::sh::evaluate(1, [0.0; 3], &rest, [back.x, back.y, back.z]);
         for c in 0..3 {
             assert!((a[c] - b[c]).abs() < 1e-5, "{a:?} vs {b:?}");
+        }
+    }
+
+    #[test]
+    fn a_turned_cloud_keeps_each_covariance_and_radiance_in_the_turned_frame() {
+        let mut cloud = Cloud::with_capacity(2, 3);
+        for (i, q) in [[0.9f32, 0.1, -0.3, 0.2], [0.0; 4]].into_iter().enumerate() {
+            cloud.positions.push([0.3, -0.2 + i as f32, 0.5]);
+            cloud.scales.push([0.01, 0.02, 0.05]);
+            cloud.rotations.push(q);
+            cloud.opacities.push(1.0);
+            cloud.sh_dc.push([0.1, 0.2, 0.3]);
+            cloud.sh_rest.extend((0..45).map(|k| ((k * 37 % 17) as f32 - 8.0) / 20.0));
+            cloud.material_ids.push(0);
+            cloud.interior.push(false);
+        }
+        let turn = [0.6f32, 0.0, 0.8, 0.0];
+        let r = quat_to_matrix(turn);
+        let mut turned = cloud.clone();
+        rotate_cloud(&mut turned, turn);
+        for i in 0..2 {
+            let p = r * nalgebra::Vector3::from(cloud.positions[i]);
+            assert!((p - nalgebra::Vector3::from(turned.positions[i])).norm() < 1e-6);
+            let want = r * Matrix3::from(covariance(cloud.scales[i], cloud.rotations[i])) * r.transpose();
+            let got = Matrix3::from(covariance(turned.scales[i], turned.rotations[i]));
+            assert!((want - got).norm() < 1e-7, "Gaussian {i}: covariance {got} vs {want}");
+            let d = nalgebra::Vector3::new(0.48, -0.6, 0.64);
+            let back = r.transpose() * d;
+            let a = super::super::sh::evaluate(3, [0.0; 3], turned.sh_rest_of(i), [d.x, d.y, d.z]);
+            let b = super::super::sh::evaluate(3, [0.0; 3], cloud.sh_rest_of(i), [back.x, back.y, back.z]);
+            for c in 0..3 {
+                assert!((a[c] - b[c]).abs() < 1e-3, "Gaussian {i}: {a:?} vs {b:?}");
+            }
         }
     }
 }

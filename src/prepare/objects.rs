@@ -55,6 +55,9 @@ pub struct SceneParticles {
     pub objects: Vec<ObjectSpan>,
     /// The grid spacing the particles were seeded for.
     pub dx: f32,
+    /// Per scene material: the mean relighting shininess its Gaussians' source materials give
+    /// (spec-gloss glossiness, OBJ `Ns`), where any do.
+    pub source_shininess: Vec<Option<f32>>,
 }
 
 /// The grid spacing: `simulation.dx`, else 1/32 of the largest object extent (shapes) or 0.02 m.
@@ -94,6 +97,7 @@ pub fn scene_particles(scene: &Scene, scene_path: &Path) -> Result<SceneParticle
     let mut cloud = Cloud::with_capacity(0, 0);
     let mut setup = ParticleSetup::default();
     let mut objects = Vec::new();
+    let mut shininess = ShininessSums::new(scene.materials.len());
     for (index, object) in scene.objects.iter().enumerate() {
         let material = material_index(scene, index, object, &object.material)?;
         let (mut local, labels) = object_cloud(scene_path, index, object, spacing)?;
@@ -102,6 +106,9 @@ pub fn scene_particles(scene: &Scene, scene_path: &Path) -> Result<SceneParticle
         }
         local.material_ids.iter_mut().for_each(|m| *m = material);
         apply_segments(scene, index, object, &mut local, labels.as_ref())?;
+        if let Some(labels) = &labels {
+            shininess.add(&local.material_ids, labels);
+        }
         let world = transform_cloud(&local, object, source_frame(object));
         if world.sh_degree != cloud.sh_degree {
             cloud = raise_sh_degree(&cloud, world.sh_degree.max(cloud.sh_degree));
@@ -121,7 +128,30 @@ pub fn scene_particles(scene: &Scene, scene_path: &Path) -> Result<SceneParticle
         }
         objects.push(ObjectSpan { name: object.name.clone(), range: start..cloud.len() });
     }
-    Ok(SceneParticles { cloud, setup, objects, dx })
+    Ok(SceneParticles { cloud, setup, objects, dx, source_shininess: shininess.means() })
+}
+
+/// Per scene material, the sum and count of the source shininess its Gaussians carry.
+struct ShininessSums(Vec<(f64, usize)>);
+
+impl ShininessSums {
+    fn new(materials: usize) -> Self {
+        Self(vec![(0.0, 0); materials])
+    }
+
+    fn add(&mut self, material_ids: &[u32], labels: &GltfLabels) {
+        for (i, &m) in material_ids.iter().enumerate() {
+            let source = labels.material.get(i).and_then(|&s| labels.material_shininess.get(s as usize));
+            if let (Some(Some(s)), Some(sum)) = (source, self.0.get_mut(m as usize)) {
+                sum.0 += *s as f64;
+                sum.1 += 1;
+            }
+        }
+    }
+
+    fn means(&self) -> Vec<Option<f32>> {
+        self.0.iter().map(|&(sum, n)| (n > 0).then(|| (sum / n as f64) as f32)).collect()
+    }
 }
 
 fn material_index(scene: &Scene, index: usize, object: &Object, name: &str) -> Result<u32, PrepareError> {

@@ -94,6 +94,7 @@ pub fn prepare_labelled(path: &Path, opts: &PrepareOptions) -> Result<Prepared, 
             sample_surface(&mesh, &SurfaceOptions { seed: opts.seed, ..SurfaceOptions::with_spacing(spacing) })?;
         let labels = GltfLabels {
             material_names: mesh.materials.iter().map(|m| m.name.clone()).collect(),
+            material_shininess: mesh.materials.iter().map(|m| m.shininess).collect(),
             node_names: mesh.node_names.clone(),
             material: surface_labels.material,
             node: surface_labels.node,

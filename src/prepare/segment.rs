@@ -42,6 +42,8 @@ impl SegmentFile {
 #[derive(Debug, Clone, Default)]
 pub struct GltfLabels {
     pub material_names: Vec<String>,
+    /// Per source material: the relighting shininess its file gives (spec-gloss glossiness).
+    pub material_shininess: Vec<Option<f32>>,
     pub node_names: Vec<String>,
     pub material: Vec<u32>,
     pub node: Vec<u32>,
@@ -260,6 +262,7 @@ mod tests {
         assert!(segment(&mut cloud, &names, "a", std::slice::from_ref(&rule), None).is_err());
         let labels = GltfLabels {
             material_names: vec!["Body".into(), "Skin".into()],
+            material_shininess: vec![None, None],
             node_names: vec!["root".into()],
             material: vec![0, 1],
             node: vec![0, 0],

@@ -31,10 +31,27 @@ impl Lighting {
         (!scene.lights.is_empty()).then(|| Lighting {
             lights: scene.lights.clone(),
             ambient: scene.ambient.unwrap_or(DEFAULT_AMBIENT),
-            shininess_per_material: scene.materials.iter().map(|m| m.shininess).collect(),
+            shininess_per_material: scene.materials.iter().map(|m| m.shininess.unwrap_or(DEFAULT_SHININESS)).collect(),
             relight: RelightOptions::default(),
             normals: NormalOptions::default(),
         })
+    }
+
+    /// Takes the shininess of each material the scene leaves unset from its sources
+    /// (`from_sources[m]`: the mean over material `m`'s Gaussians whose source material says one,
+    /// such as a spec-gloss glossiness); returns a note per material so taken.
+    pub fn take_source_shininess(&mut self, scene: &Scene, from_sources: &[Option<f32>]) -> Vec<String> {
+        let mut notes = Vec::new();
+        for (m, material) in scene.materials.iter().enumerate() {
+            let (None, Some(Some(s)), Some(slot)) =
+                (material.shininess, from_sources.get(m), self.shininess_per_material.get_mut(m))
+            else {
+                continue;
+            };
+            *slot = *s;
+            notes.push(format!("material `{}`: shininess {s:.1} from its source's material", material.name));
+        }
+        notes
     }
 
     /// Eq. 12 colours of `cloud` seen by `camera` (its view direction picks the SH colour c0),

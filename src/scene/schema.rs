@@ -27,9 +27,6 @@ fn default_k() -> f32 {
 fn default_friction() -> f32 {
     0.5
 }
-fn default_shininess() -> f32 {
-    32.0
-}
 fn default_white() -> [f32; 3] {
     [1.0, 1.0, 1.0]
 }
@@ -185,9 +182,10 @@ pub struct Material {
     /// Exponent of the pseudo-centre map; `inf` in TOML is written as `inf`.
     #[serde(default = "default_k")]
     pub k: f32,
-    /// Blinn-Phong shininess for relighting.
-    #[serde(default = "default_shininess")]
-    pub shininess: f32,
+    /// Blinn-Phong shininess for relighting. Unset: the source's own where its material says one
+    /// (spec-gloss glossiness, OBJ `Ns`), else 32.
+    #[serde(default)]
+    pub shininess: Option<f32>,
 }
 
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
