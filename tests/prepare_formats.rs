@@ -262,3 +262,42 @@ fn zero_area_triangles_are_harmless() {
     cloud.validate().unwrap();
     assert!(cloud.positions.iter().all(|p| p[1] >= 0.0 && p[0] + p[1] <= 1.0 + 1e-5), "samples off the real triangle");
 }
+
+/// A plain point cloud is a scene `source` too: one particle per point (before fill), coloured
+/// by its points, and the bake says that they were points.
+#[test]
+fn a_point_cloud_is_a_scene_source() {
+    let dir = tempfile::tempdir().unwrap();
+    let points = dir.path().join("points.ply");
+    let mut text = String::from(
+        "ply\nformat ascii 1.0\nelement vertex 216\nproperty float x\nproperty float y\nproperty float z\n\
+         property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n",
+    );
+    for i in 0..6 {
+        for j in 0..6 {
+            for k in 0..6 {
+                text += &format!("{} {} {} 0 0 255\n", i as f32 * 0.02, j as f32 * 0.02, k as f32 * 0.02);
+            }
+        }
+    }
+    std::fs::write(&points, text).unwrap();
+    let scene_path = dir.path().join("scene.toml");
+    std::fs::write(
+        &scene_path,
+        "[simulation]\ndx = 0.04\nframes = 1\n[[materials]]\nname = \"m\"\nmodel = \"fixed_corotated\"\nE = 1e4\nnu = 0.3\nrho = 1000\n\
+         [[objects]]\nname = \"scan\"\nsource = \"points.ply\"\nmaterial = \"m\"\n[output]\nformats = [\"ply\"]\n",
+    )
+    .unwrap();
+    let scene = splatbake::scene::load_scene(&scene_path).unwrap();
+    let p = splatbake::prepare::objects::scene_particles(&scene, &scene_path).unwrap();
+    assert_eq!(p.cloud.len(), 216);
+    let blue = (1.0 - 0.5) / 0.282_094_8;
+    assert!(p.cloud.sh_dc.iter().all(|dc| (dc[2] - blue).abs() < 1e-4 && dc[0] < 0.0), "point colours kept");
+    let out = dir.path().join("out");
+    let o =
+        common::splatbake().args(["--progress", "none", "bake"]).arg(&scene_path).arg("-o").arg(&out).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(stderr.contains("scan") && stderr.contains("points"), "the bake does not say they were points: {stderr}");
+    assert_eq!(splatbake::formats::read_cloud(&out.join("ply/frame_0001.ply")).unwrap().len(), 216);
+}

@@ -237,9 +237,17 @@ fn load_source(
         seed: object.texture.as_ref().map(|t| t.seed).unwrap_or(0),
         ..Default::default()
     };
-    crate::prepare::pipeline::prepare_labelled(path, &opts).map(|p| (p.cloud, p.labels)).map_err(|e| {
-        PrepareError::Source { index, object: object.name.clone(), path: path.to_path_buf(), message: e.to_string() }
-    })
+    let prepared = crate::prepare::pipeline::prepare_labelled(path, &opts).map_err(|e| PrepareError::Source {
+        index,
+        object: object.name.clone(),
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    // What the source was (points, a USD splat stage) and what its reading lost are said once.
+    for warning in &prepared.report.warnings {
+        log::warn!("object `{}`: {warning}", object.name);
+    }
+    Ok((prepared.cloud, prepared.labels))
 }
 
 /// A jittered lattice filling `shape` at `spacing`, one isotropic Gaussian per point. The jitter
