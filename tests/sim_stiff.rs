@@ -23,7 +23,7 @@ fn mat(name: &str, model: ModelKind, e: f32, nu: f32, rho: f32) -> scene::Materi
         friction_angle_deg: None,
         return_map: ReturnMap::PseudoCenter,
         k: 2.0,
-        shininess: 32.0,
+        shininess: None,
     }
 }
 
