@@ -73,6 +73,16 @@ def _quaternions(rot, version):
     return q[:, [3, 0, 1, 2]]
 
 
+def _left_product(p):
+    """4x4 L with p ⊗ q = L q for quaternions (w, x, y, z): one matmul turns every Gaussian."""
+    w, x, y, z = p
+    return np.array([[w, -x, -y, -z], [x, w, -z, y], [y, z, w, -x], [z, -y, x, w]], dtype=np.float32)
+
+
+# The quaternion of Y_UP_TO_Z_UP, R_x(+90°).
+_TURN_Q = (np.sqrt(0.5), np.sqrt(0.5), 0.0, 0.0)
+
+
 def read_columns(path):
     """{PLY property: float32 array} of an SPZ file, in Blender's Z-up frame."""
     b = _payload(path)
@@ -89,28 +99,33 @@ def read_columns(path):
     p24 = pos_b.reshape(-1, 3, 3).astype(np.int32)
     raw = p24[..., 0] | (p24[..., 1] << 8) | (p24[..., 2] << 16)
     raw = np.where(raw & 0x800000, raw - (1 << 24), raw)
-    pos = raw.astype(np.float64) / float(1 << bits)
-    turn = Y_UP_TO_Z_UP
-    cols = {}
-    p = pos @ turn.T
-    cols["x"], cols["y"], cols["z"] = p[:, 0], p[:, 1], p[:, 2]
-    colour = (col_b.reshape(-1, 3).astype(np.float64) / 255.0 - 0.5) / 0.15
+    pos = raw.astype(np.float32) * np.float32(1.0 / (1 << bits))
+    # (x, y, z) -> (x, -z, y), R_x(+90°) = Y_UP_TO_Z_UP.
+    cols = {"x": pos[:, 0], "y": -pos[:, 2], "z": pos[:, 1]}
+    colour = (col_b.reshape(-1, 3).astype(np.float32) / np.float32(255.0) - np.float32(0.5)) / np.float32(0.15)
     for c in range(3):
         cols[f"f_dc_{c}"] = colour[:, c]
     if rest:
-        sh = (sh_b.reshape(n, rest, 3).astype(np.float64) - 128.0) / 128.0
-        sh = np.einsum("nkc,kj->njc", sh, native.sh_rotation(turn, rest))
+        # Per channel: coefficients' = coefficients @ M. A quarter turn's M is sparse (a few
+        # entries per column), so each output column is a short sum of decoded input columns.
+        m = native.sh_rotation(Y_UP_TO_Z_UP, rest)
+        coded = sh_b.reshape(n, rest, 3)
         for c in range(3):
-            for k in range(rest):
-                cols[f"f_rest_{c * rest + k}"] = sh[:, k, c]
-    alpha = np.clip(alpha_b.astype(np.float64) / 255.0, 1e-7, 1.0 - 1e-7)
-    cols["opacity"] = np.log(alpha / (1.0 - alpha))
-    log_scale = scale_b.reshape(-1, 3).astype(np.float64) / 16.0 - 10.0
+            decoded = [(coded[:, k, c].astype(np.float32) - np.float32(128.0)) / np.float32(128.0) for k in range(rest)]
+            for j in range(rest):
+                out = np.zeros(n, dtype=np.float32)
+                for k in np.flatnonzero(np.abs(m[:, j]) > 1e-9):
+                    out += np.float32(m[k, j]) * decoded[k]
+                cols[f"f_rest_{c * rest + j}"] = out
+    alpha = np.clip(alpha_b.astype(np.float32) / np.float32(255.0), 1e-7, 1.0 - 1e-7)
+    cols["opacity"] = np.log(alpha / (np.float32(1.0) - alpha))
+    log_scale = scale_b.reshape(-1, 3).astype(np.float32) / np.float32(16.0) - np.float32(10.0)
     for i in range(3):
         cols[f"scale_{i}"] = log_scale[:, i]
-    q = _quaternions(rot_b, version)
-    q /= np.maximum(np.linalg.norm(q, axis=1, keepdims=True), 1e-30)
-    q = native.matrix_to_quat(np.einsum("ij,njk->nik", turn, native.quat_to_matrix(q))) if n else q
+    q = _quaternions(rot_b, version).astype(np.float32)
+    q /= np.maximum(np.linalg.norm(q, axis=1, keepdims=True), np.float32(1e-30))
+    q = q @ _left_product(_TURN_Q).T
+    q *= np.where(q[:, :1] < 0, np.float32(-1.0), np.float32(1.0))
     for i in range(4):
         cols[f"rot_{i}"] = q[:, i]
-    return {k: np.asarray(v, dtype=np.float32) for k, v in cols.items()}
+    return {k: np.ascontiguousarray(v, dtype=np.float32) for k, v in cols.items()}
