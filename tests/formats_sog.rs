@@ -1,5 +1,5 @@
-//! PlayCanvas SOG against splat-transform 3.7: it reads our `.sog` (zipped and unzipped) with the
-//! same count and positions within 1e-3 of the extent, and we read its `.sog` of the real donut
+//! PlayCanvas SOG against splat-transform 3.7: it reads our `.sog` (zipped and unzipped, in
+//! Morton order) with the same count and positions within 1e-3 of the extent, and we read its `.sog` of the real donut
 //! capture (and of an SH-degree-3 cloud, for the palette) likewise.
 
 mod common;
@@ -72,10 +72,12 @@ fn splat_transform_reads_our_sog() {
         let theirs = positions_by_splat_transform(&tool, &sog);
         assert_eq!(theirs.len(), source.len(), "{}: count", sog.display());
         let tol = 1e-3 * extent(&source) as f64;
+        // `convert` writes SOG in Morton order of the centres, as splat-transform does.
+        let order = formats::sog::morton_order(&source.positions);
         for (i, p) in theirs.iter().enumerate() {
             for a in 0..3 {
                 assert!(
-                    (p[a] - source.positions[i][a] as f64).abs() <= tol,
+                    (p[a] - source.positions[order[i]][a] as f64).abs() <= tol,
                     "{}: Gaussian {i} axis {a}",
                     sog.display()
                 );

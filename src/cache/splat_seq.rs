@@ -47,7 +47,9 @@ pub fn write_frame(
         if *ext == "spz" {
             formats::write_cloud_with(&path, &z_up_to_spz_frame(cloud), &WriteOptions::default())?;
         } else {
-            formats::write_cloud_with(&path, cloud, &WriteOptions::default())?;
+            // Gaussian i of every frame stays particle i: no Morton reordering.
+            let sog = formats::sog::SogWriteOptions { morton_order: false, ..Default::default() };
+            formats::write_cloud_with(&path, cloud, &WriteOptions { sog, ..Default::default() })?;
         }
         times.push((format!("cache.{ext}"), t.elapsed().as_secs_f64()));
     }

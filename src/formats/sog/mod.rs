@@ -81,12 +81,67 @@ pub struct SogWriteOptions {
     pub max_palette: usize,
     /// Lloyd iterations for the codebooks and the palette.
     pub iterations: usize,
+    /// Writes the Gaussians in Morton order of their centres, as splat-transform does:
+    /// neighbouring texels then hold neighbouring Gaussians, which lossless WebP predicts well
+    /// (about 20 % smaller). Off where Gaussian `i` must stay particle `i` (bake frames).
+    pub morton_order: bool,
 }
 
 impl Default for SogWriteOptions {
     fn default() -> Self {
-        Self { max_palette: 4096, iterations: 10 }
+        Self { max_palette: 4096, iterations: 10, morton_order: true }
     }
+}
+
+/// Spreads the low 21 bits of `v` to every third bit of a u64.
+fn spread_bits(v: u64) -> u64 {
+    let mut x = v & 0x1f_ffff;
+    x = (x | x << 32) & 0x1f00_0000_00ff_ff;
+    x = (x | x << 16) & 0x1f_0000_ff00_00ff;
+    x = (x | x << 8) & 0x100f_00f0_0f00_f00f;
+    x = (x | x << 4) & 0x10c3_0c30_c30c_30c3;
+    x = (x | x << 2) & 0x1249_2492_4924_9249;
+    x
+}
+
+/// The order in which a SOG writes `positions`: by 63-bit Morton code over their bounding box
+/// (21 bits an axis), ties in input order. Non-finite coordinates sort as the box's low corner.
+pub fn morton_order(positions: &[[f32; 3]]) -> Vec<usize> {
+    let mut lo = [f32::INFINITY; 3];
+    let mut hi = [f32::NEG_INFINITY; 3];
+    for p in positions {
+        for a in 0..3 {
+            if p[a].is_finite() {
+                lo[a] = lo[a].min(p[a]);
+                hi[a] = hi[a].max(p[a]);
+            }
+        }
+    }
+    let cells = ((1u64 << 21) - 1) as f64;
+    let code = |p: &[f32; 3]| {
+        (0..3).fold(0u64, |acc, a| {
+            let range = (hi[a] - lo[a]) as f64;
+            let t = if range > 0.0 && p[a].is_finite() { (p[a] - lo[a]) as f64 / range } else { 0.0 };
+            acc | spread_bits((t * cells).round().clamp(0.0, cells) as u64) << (2 - a)
+        })
+    };
+    let codes: Vec<u64> = positions.iter().map(code).collect();
+    let mut order: Vec<usize> = (0..positions.len()).collect();
+    order.sort_by_key(|&i| codes[i]);
+    order
+}
+
+/// `cloud` in Morton order when `opts` asks for it (borrowed as it is otherwise).
+fn in_write_order<'a>(cloud: &'a Cloud, opts: &SogWriteOptions) -> std::borrow::Cow<'a, Cloud> {
+    if !opts.morton_order {
+        return std::borrow::Cow::Borrowed(cloud);
+    }
+    let mut sorted = Cloud::with_capacity(cloud.len(), cloud.sh_degree);
+    sorted.normals = cloud.normals.as_ref().map(|_| Vec::with_capacity(cloud.len()));
+    for i in morton_order(&cloud.positions) {
+        sorted.push_from(cloud, i);
+    }
+    std::borrow::Cow::Owned(sorted)
 }
 
 fn log_transform(v: f32) -> f64 {
@@ -139,12 +194,23 @@ impl Sink for DirSink<'_> {
     }
 }
 
+/// Lossless WebP of an RGBA texture through libwebp, with `exact` set: by default libwebp may
+/// rewrite the colour of fully transparent texels, and SOG's colour bytes under a zero opacity
+/// are still data.
 fn webp(rgba: &[u8], width: usize, height: usize) -> Result<Vec<u8>, FormatError> {
-    let mut out = Vec::new();
-    image::codecs::webp::WebPEncoder::new_lossless(&mut out)
-        .encode(rgba, width as u32, height as u32, image::ExtendedColorType::Rgba8)
-        .map_err(std::io::Error::other)?;
-    Ok(out)
+    let failed = |why: String| FormatError::WriteUnsupported { path: "<stream>".into(), problem: why };
+    if rgba.len() != width * height * 4 || width == 0 || height == 0 {
+        return Err(failed(format!("a {width}×{height} texture from {} bytes", rgba.len())));
+    }
+    let mut config = webp::WebPConfig::new().map_err(|()| failed("libwebp refused its default config".into()))?;
+    config.lossless = 1;
+    config.exact = 1;
+    config.quality = 75.0;
+    config.method = 4;
+    let encoded = webp::Encoder::from_rgba(rgba, width as u32, height as u32)
+        .encode_advanced(&config)
+        .map_err(|e| failed(format!("libwebp: {e:?}")))?;
+    Ok(encoded.to_vec())
 }
 
 /// Encodes `cloud` and hands every file (textures first, `meta.json` last) to `sink`.
@@ -298,7 +364,7 @@ fn encode_sh_n(
 /// Writes `cloud` as a zipped `.sog`.
 pub fn write_sog<W: Write + Seek>(w: W, cloud: &Cloud, opts: &SogWriteOptions) -> Result<(), FormatError> {
     let mut sink = ZipSink { zip: zip::ZipWriter::new(w) };
-    encode(cloud, opts, &mut sink)?;
+    encode(&in_write_order(cloud, opts), opts, &mut sink)?;
     sink.zip.finish().map_err(zip_io)?;
     Ok(())
 }
@@ -318,7 +384,7 @@ pub fn write_sog_dir(meta_path: &Path, cloud: &Cloud, opts: &SogWriteOptions) ->
             self.inner.put(if name == "meta.json" { &self.meta } else { name }, bytes)
         }
     }
-    encode(cloud, opts, &mut Renamed { inner: &mut sink, meta: name })
+    encode(&in_write_order(cloud, opts), opts, &mut Renamed { inner: &mut sink, meta: name })
 }
 
 /// True when `bytes` look like a SOG `meta.json` (a JSON object with `means` and `quats`).

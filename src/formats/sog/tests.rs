@@ -29,8 +29,10 @@ fn sog(c: &Cloud) -> Vec<u8> {
 #[test]
 fn round_trip_is_within_the_quantisation_steps() {
     for degree in [0u8, 3] {
-        let c = cloud(500, degree);
-        let back = read_sog_bytes(Path::new("t.sog"), &sog(&c)).unwrap();
+        let input = cloud(500, degree);
+        let back = read_sog_bytes(Path::new("t.sog"), &sog(&input)).unwrap();
+        // The file holds the Gaussians in Morton order.
+        let c = in_write_order(&input, &SogWriteOptions::default()).into_owned();
         assert_eq!(back.len(), c.len());
         assert_eq!(back.sh_degree, degree);
         let mut scale_err = 0f64;
@@ -104,4 +106,75 @@ fn bad_archives_name_the_field() {
     std::fs::remove_file(dir.path().join("quats.webp")).unwrap();
     let e = read_sog_bytes(&meta, text.as_bytes()).unwrap_err().to_string();
     assert!(e.contains("quats.webp"), "{e}");
+}
+
+#[test]
+fn morton_order_interleaves_the_axes_bit_by_bit() {
+    let naive = |v: u64| (0..21).fold(0u64, |acc, b| acc | ((v >> b) & 1) << (3 * b));
+    for v in [0u64, 1, 2, 3, 0x15_5555, 0x1f_ffff, 123_456] {
+        assert_eq!(spread_bits(v), naive(v), "{v:#x}");
+    }
+    // The eight corners of a cube come out in Z order: x is the most significant axis.
+    let corners: Vec<[f32; 3]> =
+        (0..8).rev().map(|k| [(k >> 2 & 1) as f32, (k >> 1 & 1) as f32, (k & 1) as f32]).collect();
+    let order = morton_order(&corners);
+    let sorted: Vec<[f32; 3]> = order.iter().map(|&i| corners[i]).collect();
+    let want: Vec<[f32; 3]> = (0..8).map(|k| [(k >> 2 & 1) as f32, (k >> 1 & 1) as f32, (k & 1) as f32]).collect();
+    assert_eq!(sorted, want);
+    // A flat cloud and non-finite centres still give a permutation.
+    let flat = vec![[0.0, 1.0, f32::NAN], [0.0, 0.5, 2.0], [0.0, 0.0, 1.0]];
+    let mut order = morton_order(&flat);
+    order.sort_unstable();
+    assert_eq!(order, vec![0, 1, 2]);
+}
+
+#[test]
+fn morton_order_makes_the_file_smaller_and_can_be_turned_off() {
+    // A capture-like cloud: a slab of Gaussians whose colour and size vary smoothly in space,
+    // stored in a random order (as training leaves them).
+    let mut order: Vec<usize> = (0..40 * 40 * 4).collect();
+    let mut state = 0x9e37_79b9_7f4a_7c15u64;
+    for i in (1..order.len()).rev() {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        order.swap(i, (state % (i as u64 + 1)) as usize);
+    }
+    let mut c = Cloud::with_capacity(order.len(), 0);
+    for &k in &order {
+        let p = [(k % 40) as f32 * 0.05, (k / 40 % 40) as f32 * 0.05, (k / 1600) as f32 * 0.05];
+        c.positions.push(p);
+        c.scales.push([0.02 + 0.01 * p[0], 0.02 + 0.01 * p[1], 0.01]);
+        c.rotations.push(normalize_quat([1.0, 0.1 * p[0], 0.1 * p[1], 0.0]));
+        c.opacities.push(0.5 + 0.2 * p[2]);
+        c.sh_dc.push([p[0] - 1.0, p[1] - 1.0, 0.3]);
+        c.material_ids.push(0);
+        c.interior.push(false);
+    }
+    let sorted = sog(&c);
+    let mut kept = std::io::Cursor::new(Vec::new());
+    write_sog(&mut kept, &c, &SogWriteOptions { morton_order: false, ..Default::default() }).unwrap();
+    let kept = kept.into_inner();
+    assert!(sorted.len() * 10 < kept.len() * 9, "Morton {} vs input order {}", sorted.len(), kept.len());
+    let back = read_sog_bytes(Path::new("t.sog"), &kept).unwrap();
+    for i in 0..c.len() {
+        for a in 0..3 {
+            assert!((back.positions[i][a] - c.positions[i][a]).abs() < 2e-4, "input order kept: {i}");
+        }
+    }
+}
+
+#[test]
+fn colours_under_zero_opacity_survive_the_webp_encoder() {
+    // libwebp may rewrite transparent texels unless told `exact`; SOG's sh0 alpha is opacity.
+    let mut c = cloud(300, 0);
+    c.opacities.iter_mut().step_by(2).for_each(|o| *o = 0.0);
+    let back = read_sog_bytes(Path::new("t.sog"), &sog(&c)).unwrap();
+    let c = in_write_order(&c, &SogWriteOptions::default()).into_owned();
+    for i in 0..c.len() {
+        assert_eq!(back.opacities[i], c.opacities[i].clamp(0.0, 1.0).mul_add(255.0, 0.0).round() / 255.0);
+        for a in 0..3 {
+            assert!((back.sh_dc[i][a] - c.sh_dc[i][a]).abs() < 0.01, "dc {i} {a} under opacity {}", c.opacities[i]);
+        }
+    }
 }
