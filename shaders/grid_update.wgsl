@@ -95,8 +95,8 @@ fn grid_update(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) n
     for (var c = 0u; c < params.counts.x; c++) {
         let col = params.colliders[c];
         if col.kind.x == COLLIDER_WALLS {
-            // the domain's six walls: nodes within two cells of a face, inward normal
-            let band = 2.0 * dx;
+            // the domain's six walls: nodes closer than kind.z cells to a face, inward normal
+            let band = f32(col.kind.z) * dx;
             for (var a = 0u; a < 3u; a++) {
                 var n = vec3<f32>(0.0);
                 if xi[a] < params.origin[a] + band {

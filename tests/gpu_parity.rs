@@ -119,7 +119,8 @@ fn scene(deterministic: bool, substeps: u32, dt: f32) -> (SimConfig, ParticleSet
                 motion: Motion::Static,
             },
             ColliderParams {
-                shape: ColliderShape::Walls,
+                // Three cells deep (the peers' rule), so the first cube's stencil reaches them.
+                shape: ColliderShape::Walls { cells: 3 },
                 mode: BoundaryMode::Slip,
                 friction: 0.0,
                 motion: Motion::Static,

@@ -240,7 +240,7 @@ fn far_too_large_substep_is_refused_with_the_bound() {
 fn weakly_compressible_fluid_in_a_tank() {
     let m = resolve(mat("milk", ModelKind::Fluid, 1e5, 0.3, 1030.0));
     let walls = ColliderParams {
-        shape: ColliderShape::Walls,
+        shape: ColliderShape::Walls { cells: splatbake::sim::DEFAULT_WALL_CELLS },
         mode: BoundaryMode::Separate,
         friction: 0.0,
         motion: Motion::Static,

@@ -81,9 +81,13 @@ pub fn collider_params(c: &Collider, index: usize) -> Result<ColliderParams, Sim
             Motion::Static,
             index,
         ),
-        Collider::Walls { mode, friction } => {
-            ColliderParams::new(ColliderShape::Walls, (*mode).into(), *friction, Motion::Static, index)
-        }
+        Collider::Walls { mode, friction } => ColliderParams::new(
+            ColliderShape::Walls { cells: sim::DEFAULT_WALL_CELLS },
+            (*mode).into(),
+            *friction,
+            Motion::Static,
+            index,
+        ),
         Collider::Sphere { center, radius, mode, friction, velocity, path } => ColliderParams::new(
             ColliderShape::Sphere { center: *center, radius: *radius },
             (*mode).into(),

@@ -14,6 +14,8 @@ use crate::sim::SimError;
 pub const GRID_LIM: f32 = 2.0;
 pub const N_GRID: u32 = 100;
 pub const DT: f64 = 1e-4;
+/// The peers' `bound`: nodes with index < 3 (or ≥ n − 3) on an axis are boundary nodes.
+pub const PEER_BOUND_CELLS: u32 = 3;
 
 pub fn jelly_material() -> Result<MaterialParams, SimError> {
     MaterialParams::resolve(&MaterialSpec::new("jelly", ModelKind::FixedCorotated, 1e4, 0.3, 2000.0))
@@ -52,9 +54,10 @@ pub fn jelly_cube(n_target: usize, seed: u64) -> Result<(SimConfig, ParticleSetu
         cfl: 0.4,
         fixed_substep: Some(DT as f32),
         materials: vec![jelly_material()?],
-        // The peers kill outward velocity near the faces: our walls in `separate` mode.
+        // The peers kill the outward velocity of every node within `bound = 3` cells of a face:
+        // our walls, three cells deep, in `separate` mode without friction.
         colliders: vec![ColliderParams {
-            shape: ColliderShape::Walls,
+            shape: ColliderShape::Walls { cells: PEER_BOUND_CELLS },
             mode: BoundaryMode::Separate,
             friction: 0.0,
             motion: Motion::Static,
@@ -62,4 +65,37 @@ pub fn jelly_cube(n_target: usize, seed: u64) -> Result<(SimConfig, ParticleSetu
         deterministic: true,
     };
     Ok((config, setup))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::cpu::CpuSolver;
+
+    /// Mean particle height after `substeps` substeps, with walls `cells` deep.
+    fn mean_height(n: usize, cells: u32, substeps: u32) -> f64 {
+        let (mut config, setup) = jelly_cube(n, 0).expect("scene");
+        config.colliders[0].shape = ColliderShape::Walls { cells };
+        let mut solver = CpuSolver::new(config, setup).expect("solver");
+        solver.run_substeps(DT, substeps).expect("substeps");
+        let x = &solver.particles().x;
+        x.iter().map(|p| p[2] as f64).sum::<f64>() / x.len() as f64
+    }
+
+    /// The peers' rule on the peers' scene: Taichi 1.7.4's MLS-MPM
+    /// (`shared/bench/peers/taichi_mlsmpm_bench.py --n 1000 --threads 2 --steps 3000 --runs 1
+    /// --warmup 0`, i.e. its first substep plus 3000 = 3001 substeps, 0.3001 s) ends with mean
+    /// z = 0.105503 m for the 10³-particle cube; the tolerance (a tenth of a cell) covers the
+    /// different jitter draws (numpy vs PCG), and the old two-cell walls sit a cell lower.
+    #[test]
+    fn mean_height_after_0_3_s_matches_the_peers_boundary_rule() {
+        const TAICHI_MEAN_Z: f64 = 0.105503;
+        let ours = mean_height(1000, PEER_BOUND_CELLS, 3001);
+        let two_cells = mean_height(1000, 2, 3001);
+        eprintln!(
+            "mean z after 3001 substeps: {ours} (3-cell walls), {two_cells} (2-cell walls), Taichi {TAICHI_MEAN_Z}"
+        );
+        assert!((ours - TAICHI_MEAN_Z).abs() < 2e-3, "mean z {ours} vs Taichi {TAICHI_MEAN_Z}");
+        assert!(TAICHI_MEAN_Z - two_cells > 1e-2, "two-cell walls should sit about a cell lower: {two_cells}");
+    }
 }

@@ -9,7 +9,7 @@ use crate::sim::params::{ColliderParams, ColliderShape};
 pub fn sdf(shape: &ColliderShape, offset: [f64; 3], x: [f64; 3]) -> Option<(f64, [f64; 3])> {
     match *shape {
         ColliderShape::Ground { height } => Some((x[2] - (height as f64 + offset[2]), [0.0, 0.0, 1.0])),
-        ColliderShape::Walls => None,
+        ColliderShape::Walls { .. } => None,
         ColliderShape::Sphere { center, radius } => {
             let d = [
                 x[0] - center[0] as f64 - offset[0],
@@ -79,9 +79,9 @@ pub fn apply(
 ) {
     for c in colliders {
         match c.shape {
-            ColliderShape::Walls => {
-                // Nodes within two cells of a domain face act as a wall with inward normal.
-                let band = 2.0 * dx as f64;
+            ColliderShape::Walls { cells } => {
+                // Nodes closer than `cells` cells to a domain face act as a wall with inward normal.
+                let band = cells as f64 * dx as f64;
                 for a in 0..3 {
                     let mut n = [0.0; 3];
                     if x[a] < domain.0[a] as f64 + band {

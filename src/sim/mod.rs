@@ -20,7 +20,7 @@ pub mod state;
 pub use error::SimError;
 pub use params::{
     BoundaryMode, ColliderParams, ColliderShape, MaterialParams, MaterialSpec, ModelKind, Motion, ReturnMap, SimConfig,
-    SimSettings, SubstepCost, SubstepLimit, MAX_SUBSTEPS_PER_FRAME,
+    SimSettings, SubstepCost, SubstepLimit, DEFAULT_WALL_CELLS, MAX_SUBSTEPS_PER_FRAME,
 };
 
 /// Which backend runs the solver.

@@ -213,6 +213,9 @@ impl MaterialParams {
     }
 }
 
+/// How many cells deep a scene's domain walls act.
+pub const DEFAULT_WALL_CELLS: u32 = 2;
+
 /// What a collider is, in world space at time 0.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum ColliderShape {
@@ -220,8 +223,11 @@ pub enum ColliderShape {
     Ground {
         height: f32,
     },
-    /// The six walls of the domain box, normals pointing inwards.
-    Walls,
+    /// The six walls of the domain box, normals pointing inwards: every node closer than `cells`
+    /// cells to a face ([`DEFAULT_WALL_CELLS`] for scenes; the peers' MLS-MPM uses `bound = 3`).
+    Walls {
+        cells: u32,
+    },
     Sphere {
         center: [f32; 3],
         radius: f32,
@@ -458,7 +464,7 @@ impl SimConfig {
                         hi[a] = hi[a].max(center[a]);
                     }
                 }
-                ColliderShape::Walls => {}
+                ColliderShape::Walls { .. } => {}
             }
         }
         let extent = (0..3).map(|a| hi[a] - lo[a]).fold(0.0f32, f32::max);

@@ -12,8 +12,9 @@ use rayon::prelude::*;
 
 use crate::sim::colliders;
 use crate::sim::models;
-use crate::sim::params::SimConfig;
-use crate::sim::state::Particles;
+use crate::sim::models::lanes::{self, FcIn, LANES, V8};
+use crate::sim::params::{ModelKind, SimConfig};
+use crate::sim::state::{Particles, IDENTITY};
 
 pub const BLOCK: i32 = 4;
 const LOCAL: usize = 6;
@@ -147,6 +148,154 @@ fn arr9(m: &Matrix3<f32>) -> [f32; 9] {
 /// Bounds on det F beyond which a particle counts as exploded or collapsed.
 pub use crate::sim::host::{J_MAX, J_MIN};
 
+/// One particle's constitutive update inside a lane chunk.
+#[derive(Clone, Copy)]
+struct ChunkParticle {
+    /// C before the update (the affine term needs it).
+    c: Matrix3<f32>,
+    f: Matrix3<f32>,
+    tau: Matrix3<f32>,
+    j: f32,
+    psi: f64,
+}
+
+impl Default for ChunkParticle {
+    fn default() -> Self {
+        ChunkParticle { c: Matrix3::zeros(), f: Matrix3::identity(), tau: Matrix3::zeros(), j: 1.0, psi: 0.0 }
+    }
+}
+
+/// Constitutive update of particles `start .. start + out.len()` of a block: trial F, then the
+/// stress — eight fixed-corotated particles at a time in SIMD lanes (bit-identical to the scalar
+/// update), any other model one by one.
+fn constitutive_chunk(view: &mut View, start: usize, out: &mut [ChunkParticle], cfg: &SimConfig, dt: f32) {
+    let mut all_fc = true;
+    for (k, o) in out.iter_mut().enumerate() {
+        let i = start + k;
+        o.c = mat3(&view.c[i]);
+        o.f = (Matrix3::identity() + o.c * dt) * mat3(&view.f[i]);
+        let model = cfg.materials[view.material[i] as usize].model;
+        all_fc &= matches!(model, ModelKind::FixedCorotated | ModelKind::Rigid);
+    }
+    if !all_fc {
+        for (k, o) in out.iter_mut().enumerate() {
+            let i = start + k;
+            let mat = &cfg.materials[view.material[i] as usize];
+            let up = models::update(mat, &o.f, &mut view.plastic[i]);
+            (o.f, o.tau, o.j, o.psi) = (up.f, up.tau, up.j, up.psi);
+        }
+        return;
+    }
+    // Padding lanes compute the identity's (zero) stress and are dropped.
+    let lane = |g: &dyn Fn(usize) -> f32, pad: f32| V8(std::array::from_fn(|l| if l < out.len() { g(l) } else { pad }));
+    let input = FcIn {
+        f: std::array::from_fn(|e| lane(&|l| out[l].f[(e / 3, e % 3)], IDENTITY[e])),
+        mu: lane(&|l| cfg.materials[view.material[start + l] as usize].mu, 1.0),
+        lambda: lane(&|l| cfg.materials[view.material[start + l] as usize].lambda, 1.0),
+    };
+    let r = lanes::fixed_corotated(&input);
+    for (l, o) in out.iter_mut().enumerate() {
+        let mat = &cfg.materials[view.material[start + l] as usize];
+        o.tau = Matrix3::from_fn(|a, b| r.tau[a * 3 + b].0[l]);
+        o.j = r.j.0[l];
+        let s = Vector3::new(r.sigma[0].0[l] as f64, r.sigma[1].0[l] as f64, r.sigma[2].0[l] as f64);
+        o.psi = models::principal_energy_density(mat, &s);
+    }
+}
+
+/// Scatters one particle's mass and momentum (APIC + MLS stress term) into a 6³ buffer.
+///
+/// The node value w·(m v + A (x_i − x_p)) is affine in the node's offset (a, b, c), so it is built
+/// incrementally, q + A₀a + A₁b + A₂c with q = m v − A fx dx and A_k = A's column k · dx, instead
+/// of a 3×3 product per node.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn scatter(
+    local: &mut [[f32; 4]; LOCAL3],
+    w: &[[f32; 3]; 3],
+    fx: &[f32; 3],
+    off: [usize; 3],
+    dx: f32,
+    m: f32,
+    mv: &Vector3<f32>,
+    affine: &Matrix3<f32>,
+) {
+    let q = mv - affine * Vector3::new(fx[0] * dx, fx[1] * dx, fx[2] * dx);
+    let ad = affine * dx;
+    let col = |k: usize| [ad[(0, k)], ad[(1, k)], ad[(2, k)]];
+    let (a0, a1, a2) = (col(0), col(1), col(2));
+    for a in 0..3 {
+        let fa = a as f32;
+        let qa = [q.x + a0[0] * fa, q.y + a0[1] * fa, q.z + a0[2] * fa];
+        for b in 0..3 {
+            let fb = b as f32;
+            let qab = [m, qa[0] + a1[0] * fb, qa[1] + a1[1] * fb, qa[2] + a1[2] * fb];
+            let wab = w[0][a] * w[1][b];
+            let row = ((off[0] + a) * LOCAL + off[1] + b) * LOCAL + off[2];
+            for cz in 0..3 {
+                let fc = cz as f32;
+                let val = [qab[0], qab[1] + a2[0] * fc, qab[2] + a2[1] * fc, qab[3] + a2[2] * fc];
+                let wt = wab * w[2][cz];
+                let n = &mut local[row + cz];
+                for k in 0..4 {
+                    n[k] += wt * val[k];
+                }
+            }
+        }
+    }
+}
+
+/// Gathers a particle's APIC velocity and affine matrix from a block's 6³ node velocities.
+///
+/// C = 4/dx² Σ w v_i (x_i − x_p)ᵀ with x_i − x_p = ((a, b, c) − fx) dx is computed from the
+/// weighted sums Σ w v_i and Σ w v_i (a, b, c)ᵀ, accumulated axis by axis (the weights are
+/// separable), instead of an outer product per node.
+#[inline(always)]
+fn gather(
+    vel: &[[f32; 3]; LOCAL3],
+    w: &[[f32; 3]; 3],
+    fx: &[f32; 3],
+    off: [usize; 3],
+    dx: f32,
+) -> ([f32; 3], [f32; 9]) {
+    let mut v = [0.0f32; 3];
+    // s[k][r] = Σ w v_r · offset_k.
+    let mut s = [[0.0f32; 3]; 3];
+    for a in 0..3 {
+        let mut ra = [0.0f32; 3];
+        let mut rb = [0.0f32; 3];
+        let mut rc = [0.0f32; 3];
+        for b in 0..3 {
+            let row = ((off[0] + a) * LOCAL + off[1] + b) * LOCAL + off[2];
+            let (g0, g1, g2) = (vel[row], vel[row + 1], vel[row + 2]);
+            let (w0, w1, w2) = (w[2][0], w[2][1], w[2][2]);
+            let r0: [f32; 3] = std::array::from_fn(|r| w0 * g0[r] + w1 * g1[r] + w2 * g2[r]);
+            let r1: [f32; 3] = std::array::from_fn(|r| w1 * g1[r] + 2.0 * w2 * g2[r]);
+            let wb = w[1][b];
+            let fb = b as f32;
+            for r in 0..3 {
+                ra[r] += wb * r0[r];
+                rb[r] += fb * wb * r0[r];
+                rc[r] += wb * r1[r];
+            }
+        }
+        let wa = w[0][a];
+        let fa = a as f32;
+        for r in 0..3 {
+            v[r] += wa * ra[r];
+            s[0][r] += fa * wa * ra[r];
+            s[1][r] += wa * rb[r];
+            s[2][r] += wa * rc[r];
+        }
+    }
+    let apic = 4.0 / dx;
+    let c = std::array::from_fn(|e| {
+        let (r, k) = (e / 3, e % 3);
+        apic * (s[k][r] - v[r] * fx[k])
+    });
+    (v, c)
+}
+
 impl SparseGrid {
     /// Allocates the blocks the particle blocks touch (each block and its +1 neighbours).
     pub fn allocate(&mut self, blocks: &[ParticleBlock]) {
@@ -180,48 +329,30 @@ impl SparseGrid {
                 let bc = unkey(pb.key);
                 let lo = [bc[0] * BLOCK, bc[1] * BLOCK, bc[2] * BLOCK];
                 let mut health = BlockHealth::default();
-                for i in 0..view.x.len() {
-                    let mat = &cfg.materials[view.material[i] as usize];
-                    let c = mat3(&view.c[i]);
-                    let f_tr = (Matrix3::identity() + c * dt) * mat3(&view.f[i]);
-                    let up = models::update(mat, &f_tr, &mut view.plastic[i]);
-                    let finite = up.tau.iter().all(|t| t.is_finite()) && up.f.iter().all(|t| t.is_finite());
-                    if !finite || !(J_MIN..=J_MAX).contains(&up.j) {
-                        if health.bad == 0 {
-                            health.material = view.material[i];
-                        }
-                        health.bad += 1;
-                        health.non_finite |= !finite;
-                    }
-                    view.f[i] = arr9(&up.f);
-                    health.elastic += up.psi * view.volume0[i] as f64;
-                    let m = view.mass[i];
-                    let affine = up.tau * (stress_scale * view.volume0[i]) + c * m;
-                    let x = view.x[i];
-                    let base = base_node(&x, &origin, inv_dx);
-                    let (w, fx) = weights(&x, &origin, inv_dx, &base);
-                    let v = Vector3::from(view.v[i]);
-                    let mv = v * m;
-                    let off = [(base[0] - lo[0]) as usize, (base[1] - lo[1]) as usize, (base[2] - lo[2]) as usize];
-                    for a in 0..3 {
-                        for b in 0..3 {
-                            let wab = w[0][a] * w[1][b];
-                            let row = ((off[0] + a) * LOCAL + off[1] + b) * LOCAL + off[2];
-                            for cz in 0..3 {
-                                let wt = wab * w[2][cz];
-                                let dpos = Vector3::new(
-                                    (a as f32 - fx[0]) * dx,
-                                    (b as f32 - fx[1]) * dx,
-                                    (cz as f32 - fx[2]) * dx,
-                                );
-                                let mom = (mv + affine * dpos) * wt;
-                                let n = &mut local[row + cz];
-                                n[0] += wt * m;
-                                n[1] += mom.x;
-                                n[2] += mom.y;
-                                n[3] += mom.z;
+                let mut chunk = [ChunkParticle::default(); LANES];
+                for start in (0..view.x.len()).step_by(LANES) {
+                    let len = LANES.min(view.x.len() - start);
+                    constitutive_chunk(view, start, &mut chunk[..len], cfg, dt);
+                    for (k, up) in chunk[..len].iter().enumerate() {
+                        let i = start + k;
+                        let finite = up.tau.iter().all(|t| t.is_finite()) && up.f.iter().all(|t| t.is_finite());
+                        if !finite || !(J_MIN..=J_MAX).contains(&up.j) {
+                            if health.bad == 0 {
+                                health.material = view.material[i];
                             }
+                            health.bad += 1;
+                            health.non_finite |= !finite;
                         }
+                        view.f[i] = arr9(&up.f);
+                        health.elastic += up.psi * view.volume0[i] as f64;
+                        let m = view.mass[i];
+                        let affine = up.tau * (stress_scale * view.volume0[i]) + up.c * m;
+                        let x = view.x[i];
+                        let base = base_node(&x, &origin, inv_dx);
+                        let (w, fx) = weights(&x, &origin, inv_dx, &base);
+                        let mv = Vector3::from(view.v[i]) * m;
+                        let off = [(base[0] - lo[0]) as usize, (base[1] - lo[1]) as usize, (base[2] - lo[2]) as usize];
+                        scatter(local, &w, &fx, off, dx, m, &mv, &affine);
                     }
                 }
                 health
@@ -293,7 +424,6 @@ impl SparseGrid {
         let origin = cfg.domain_min;
         let dx = cfg.dx;
         let inv_dx = 1.0 / dx;
-        let apic = 4.0 * inv_dx * inv_dx;
         let mut vs = views(p, blocks);
         vs.par_iter_mut()
             .zip(blocks.par_iter())
@@ -326,28 +456,10 @@ impl SparseGrid {
                     let base = base_node(&x, &origin, inv_dx);
                     let (w, fx) = weights(&x, &origin, inv_dx, &base);
                     let off = [(base[0] - lo[0]) as usize, (base[1] - lo[1]) as usize, (base[2] - lo[2]) as usize];
-                    let mut v = Vector3::zeros();
-                    let mut c = Matrix3::zeros();
-                    for a in 0..3 {
-                        for b in 0..3 {
-                            let wab = w[0][a] * w[1][b];
-                            let row = ((off[0] + a) * LOCAL + off[1] + b) * LOCAL + off[2];
-                            for cz in 0..3 {
-                                let wt = wab * w[2][cz];
-                                let gv = Vector3::from(vel[row + cz]);
-                                let dpos = Vector3::new(
-                                    (a as f32 - fx[0]) * dx,
-                                    (b as f32 - fx[1]) * dx,
-                                    (cz as f32 - fx[2]) * dx,
-                                );
-                                v += gv * wt;
-                                c += (gv * wt) * dpos.transpose();
-                            }
-                        }
-                    }
-                    c *= apic;
+                    let (v, c) = gather(&vel, &w, &fx, off, dx);
+                    let v = Vector3::from(v);
                     view.v[i] = [v.x, v.y, v.z];
-                    view.c[i] = arr9(&c);
+                    view.c[i] = c;
                     let xn = [x[0] + dt * v.x, x[1] + dt * v.y, x[2] + dt * v.z];
                     view.x[i] = xn;
                     let s = v.norm();

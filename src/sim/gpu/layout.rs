@@ -119,8 +119,8 @@ pub fn pack_collider(c: &ColliderParams, t: f64) -> GpuCollider {
             vel: v,
             kind: [0, mode, 0, 0],
         },
-        ColliderShape::Walls => {
-            GpuCollider { a: [0.0; 4], b: [0.0, 0.0, 0.0, c.friction], vel: [0.0; 4], kind: [1, mode, 0, 0] }
+        ColliderShape::Walls { cells } => {
+            GpuCollider { a: [0.0; 4], b: [0.0, 0.0, 0.0, c.friction], vel: [0.0; 4], kind: [1, mode, cells, 0] }
         }
         ColliderShape::Sphere { center, radius } => {
             let p = moved(center);

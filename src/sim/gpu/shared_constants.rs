@@ -87,7 +87,7 @@ mod tests {
         let ground = ColliderShape::Ground { height: 0.0 };
         for (name, shape) in [
             ("COLLIDER_GROUND", ground),
-            ("COLLIDER_WALLS", ColliderShape::Walls),
+            ("COLLIDER_WALLS", ColliderShape::Walls { cells: 3 }),
             ("COLLIDER_SPHERE", ColliderShape::Sphere { center: [0.0; 3], radius: 1.0 }),
             ("COLLIDER_BOX", ColliderShape::Box { center: [0.0; 3], half_size: [1.0; 3] }),
         ] {

@@ -2,6 +2,7 @@
 //! Kirchhoff stress τ = P Fᵀ that MLS-MPM scatters. All isotropic, so everything happens on the
 //! singular values of F (F = U Σ Vᵀ, U and V proper rotations) and τ = U diag(τ_i) Uᵀ.
 
+pub mod lanes;
 pub mod nacc;
 pub mod svd;
 
@@ -135,7 +136,7 @@ pub fn energy_density(mat: &MaterialParams, f: &Matrix3<f32>) -> f64 {
 }
 
 /// ψ from the singular values of F (every model but the fluid, whose ψ depends on J alone).
-fn principal_energy_density(mat: &MaterialParams, s: &Vector3<f64>) -> f64 {
+pub(crate) fn principal_energy_density(mat: &MaterialParams, s: &Vector3<f64>) -> f64 {
     let mu = mat.mu as f64;
     let lambda = mat.lambda as f64;
     let j = s.x * s.y * s.z;

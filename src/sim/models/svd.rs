@@ -7,14 +7,18 @@
 
 use nalgebra::{Matrix3, Vector3};
 
-const SWEEPS: usize = 4;
+pub(crate) const SWEEPS: usize = 4;
+/// A plane counts as diagonal when |a_pq| ≤ this × (|a_pp| + |a_qq|).
+pub(crate) const JACOBI_SKIP: f32 = 1e-7;
+/// Sweeps stop once the off-diagonal sum of squares ≤ this × the diagonal's.
+pub(crate) const SWEEP_DONE: f32 = 1e-13;
 
 /// One Jacobi rotation zeroing a[p][q] of the symmetric `a`, accumulated into `v`.
 #[inline(always)]
 fn rotate(a: &mut [[f32; 3]; 3], v: &mut Matrix3<f32>, p: usize, q: usize) {
     let apq = a[p][q];
     // Already diagonal to f32 precision in this plane.
-    if apq.abs() <= 1e-7 * (a[p][p].abs() + a[q][q].abs()) || apq.abs() <= 1e-30 {
+    if apq.abs() <= JACOBI_SKIP * (a[p][p].abs() + a[q][q].abs()) || apq.abs() <= 1e-30 {
         return;
     }
     let theta = (a[q][q] - a[p][p]) / (2.0 * apq);
@@ -55,7 +59,7 @@ pub fn svd3_fast(f: &Matrix3<f32>) -> (Matrix3<f32>, Vector3<f32>, Matrix3<f32>)
     for _ in 0..SWEEPS {
         let off = a[0][1] * a[0][1] + a[0][2] * a[0][2] + a[1][2] * a[1][2];
         let diag = a[0][0] * a[0][0] + a[1][1] * a[1][1] + a[2][2] * a[2][2];
-        if off <= 1e-13 * diag {
+        if off <= SWEEP_DONE * diag {
             break;
         }
         rotate(&mut a, &mut v, 0, 1);

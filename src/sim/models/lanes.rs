@@ -1,0 +1,317 @@
+//! The fixed-corotated constitutive update for eight particles at once: [`svd::svd3_fast`] and
+//! τ = U diag(2μ(σ−1)σ + λ(J−1)J) Uᵀ in SIMD lanes (one particle per lane).
+//!
+//! Every lane performs exactly the scalar code's IEEE operations in the same order: the
+//! scalar early exits and branches become per-lane masks and selects, so the results are
+//! bit-identical to [`super::update`] (the test below checks it on random, near-singular and
+//! inverted matrices). The lanes are plain `[f32; 8]` arrays that LLVM vectorises; on x86-64 with
+//! AVX2 (detected at run time) the same code is compiled for 8-wide registers, elsewhere for
+//! the baseline (SSE2: two 4-wide halves). Rust never contracts `a * b + c` into an FMA, so both
+//! paths round identically.
+
+use std::ops::{Add, Div, Mul, Neg, Sub};
+
+use super::svd::{JACOBI_SKIP, SWEEPS, SWEEP_DONE};
+
+/// Particles per lane group.
+pub const LANES: usize = 8;
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct V8(pub [f32; LANES]);
+#[derive(Clone, Copy)]
+struct M8([bool; LANES]);
+
+impl V8 {
+    #[inline(always)]
+    pub fn splat(x: f32) -> V8 {
+        V8([x; LANES])
+    }
+    #[inline(always)]
+    fn map(self, f: impl Fn(f32) -> f32) -> V8 {
+        V8(std::array::from_fn(|l| f(self.0[l])))
+    }
+    #[inline(always)]
+    fn zip(self, o: V8, f: impl Fn(f32, f32) -> f32) -> V8 {
+        V8(std::array::from_fn(|l| f(self.0[l], o.0[l])))
+    }
+    #[inline(always)]
+    fn lt(self, o: V8) -> M8 {
+        M8(std::array::from_fn(|l| self.0[l] < o.0[l]))
+    }
+    #[inline(always)]
+    fn le(self, o: V8) -> M8 {
+        M8(std::array::from_fn(|l| self.0[l] <= o.0[l]))
+    }
+    #[inline(always)]
+    fn gt(self, o: V8) -> M8 {
+        M8(std::array::from_fn(|l| self.0[l] > o.0[l]))
+    }
+}
+
+impl M8 {
+    #[inline(always)]
+    fn or(self, o: M8) -> M8 {
+        M8(std::array::from_fn(|l| self.0[l] | o.0[l]))
+    }
+    #[inline(always)]
+    fn all(self) -> bool {
+        self.0.iter().all(|&b| b)
+    }
+}
+
+/// Per lane: `a` where `m`, else `b`.
+#[inline(always)]
+fn sel(m: M8, a: V8, b: V8) -> V8 {
+    V8(std::array::from_fn(|l| if m.0[l] { a.0[l] } else { b.0[l] }))
+}
+
+macro_rules! binop {
+    ($t:ident, $f:ident, $op:tt) => {
+        impl $t for V8 {
+            type Output = V8;
+            #[inline(always)]
+            fn $f(self, o: V8) -> V8 {
+                self.zip(o, |a, b| a $op b)
+            }
+        }
+    };
+}
+binop!(Add, add, +);
+binop!(Sub, sub, -);
+binop!(Mul, mul, *);
+binop!(Div, div, /);
+impl Neg for V8 {
+    type Output = V8;
+    #[inline(always)]
+    fn neg(self) -> V8 {
+        self.map(|a| -a)
+    }
+}
+
+type M3 = [[V8; 3]; 3];
+type Vec3 = [V8; 3];
+
+#[inline(always)]
+fn dot(a: &Vec3, b: &Vec3) -> V8 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+#[inline(always)]
+fn norm(a: &Vec3) -> V8 {
+    dot(a, a).map(f32::sqrt)
+}
+#[inline(always)]
+fn col(m: &M3, c: usize) -> Vec3 {
+    [m[0][c], m[1][c], m[2][c]]
+}
+/// `a · b` summed over k = 0, 1, 2 in order (nalgebra's order for 3×3 products).
+#[inline(always)]
+fn matmul(a: &M3, b: &M3) -> M3 {
+    std::array::from_fn(|r| std::array::from_fn(|c| a[r][0] * b[0][c] + a[r][1] * b[1][c] + a[r][2] * b[2][c]))
+}
+#[inline(always)]
+fn transpose(a: &M3) -> M3 {
+    std::array::from_fn(|r| std::array::from_fn(|c| a[c][r]))
+}
+
+/// One masked Jacobi rotation of [`super::svd`]'s `rotate`: lanes in `idle` or already diagonal
+/// in the (p, q) plane keep their values.
+#[inline(always)]
+fn rotate(a: &mut M3, v: &mut M3, p: usize, q: usize, idle: M8) {
+    let apq = a[p][q];
+    let aabs = apq.map(f32::abs);
+    let skip = idle
+        .or(aabs.le(V8::splat(JACOBI_SKIP) * (a[p][p].map(f32::abs) + a[q][q].map(f32::abs))))
+        .or(aabs.le(V8::splat(1e-30)));
+    if skip.all() {
+        return;
+    }
+    let theta = (a[q][q] - a[p][p]) / (V8::splat(2.0) * apq);
+    let t = theta.map(f32::signum) / (theta.map(f32::abs) + (theta * theta + V8::splat(1.0)).map(f32::sqrt));
+    let c = V8::splat(1.0) / (t * t + V8::splat(1.0)).map(f32::sqrt);
+    let s = t * c;
+    let keep = |old: V8, new: V8| sel(skip, old, new);
+    for k in 0..3 {
+        let (akp, akq) = (a[k][p], a[k][q]);
+        a[k][p] = keep(akp, c * akp - s * akq);
+        a[k][q] = keep(akq, s * akp + c * akq);
+    }
+    for k in 0..3 {
+        let (apk, aqk) = (a[p][k], a[q][k]);
+        a[p][k] = keep(apk, c * apk - s * aqk);
+        a[q][k] = keep(aqk, s * apk + c * aqk);
+    }
+    for k in 0..3 {
+        let (vkp, vkq) = (v[k][p], v[k][q]);
+        v[k][p] = keep(vkp, c * vkp - s * vkq);
+        v[k][q] = keep(vkq, s * vkp + c * vkq);
+    }
+}
+
+/// Swaps columns i and j of `b` and `v` where `b`'s column j is longer, negating the new
+/// column j (det V stays +1), as the scalar sort does.
+#[inline(always)]
+fn sort_pair(b: &mut M3, v: &mut M3, n: &mut [V8; 3], i: usize, j: usize) {
+    let m = n[i].lt(n[j]);
+    for r in 0..3 {
+        for x in [&mut *b, &mut *v] {
+            let (ci, cj) = (x[r][i], x[r][j]);
+            x[r][i] = sel(m, cj, ci);
+            x[r][j] = sel(m, -ci, cj);
+        }
+    }
+    let (ni, nj) = (n[i], n[j]);
+    n[i] = sel(m, nj, ni);
+    n[j] = sel(m, ni, nj);
+}
+
+/// [`super::svd::svd3_fast`] in lanes: (U, σ).  V is not needed by fixed-corotated stress.
+#[inline(always)]
+fn svd_u_sigma(f: &M3) -> (M3, Vec3) {
+    let mut a = matmul(&transpose(f), f);
+    let (zero, one) = (V8::splat(0.0), V8::splat(1.0));
+    let mut v = [[one, zero, zero], [zero, one, zero], [zero, zero, one]];
+    let mut done = M8([false; LANES]);
+    for _ in 0..SWEEPS {
+        let off = a[0][1] * a[0][1] + a[0][2] * a[0][2] + a[1][2] * a[1][2];
+        let diag = a[0][0] * a[0][0] + a[1][1] * a[1][1] + a[2][2] * a[2][2];
+        done = done.or(off.le(V8::splat(SWEEP_DONE) * diag));
+        if done.all() {
+            break;
+        }
+        rotate(&mut a, &mut v, 0, 1, done);
+        rotate(&mut a, &mut v, 0, 2, done);
+        rotate(&mut a, &mut v, 1, 2, done);
+    }
+    let mut b = matmul(f, &v);
+    let mut n = [0, 1, 2].map(|c| {
+        let bc = col(&b, c);
+        dot(&bc, &bc)
+    });
+    sort_pair(&mut b, &mut v, &mut n, 0, 1);
+    sort_pair(&mut b, &mut v, &mut n, 0, 2);
+    sort_pair(&mut b, &mut v, &mut n, 1, 2);
+    let (b1, b2, b3) = (col(&b, 0), col(&b, 1), col(&b, 2));
+    let s1 = norm(&b1);
+    let m1 = s1.gt(V8::splat(1e-20));
+    let u1 = [sel(m1, b1[0] / s1, one), sel(m1, b1[1] / s1, zero), sel(m1, b1[2] / s1, zero)];
+    let d12 = dot(&u1, &b2);
+    let r2 = [b2[0] - u1[0] * d12, b2[1] - u1[1] * d12, b2[2] - u1[2] * d12];
+    let r2n = norm(&r2);
+    let m2 = r2n.gt(V8::splat(1e-20) * s1.zip(V8::splat(1e-20), f32::max));
+    // Fallback: any unit vector orthogonal to u1.
+    let tx = u1[0].map(f32::abs).lt(V8::splat(0.9));
+    let t = [sel(tx, one, zero), sel(tx, zero, one), zero];
+    let d1t = dot(&u1, &t);
+    let o = [t[0] - u1[0] * d1t, t[1] - u1[1] * d1t, t[2] - u1[2] * d1t];
+    let on = norm(&o);
+    let u2 = [0, 1, 2].map(|k| sel(m2, r2[k] / r2n, o[k] / on));
+    let u3 = [u1[1] * u2[2] - u1[2] * u2[1], u1[2] * u2[0] - u1[0] * u2[2], u1[0] * u2[1] - u1[1] * u2[0]];
+    let u = std::array::from_fn(|r| [u1[r], u2[r], u3[r]]);
+    (u, [s1, dot(&u2, &b2), dot(&u3, &b3)])
+}
+
+/// Eight particles' trial F (row-major, one particle per lane) and their Lamé parameters.
+pub struct FcIn {
+    pub f: [V8; 9],
+    pub mu: V8,
+    pub lambda: V8,
+}
+
+/// τ (row-major), σ and J per lane.
+pub struct FcOut {
+    pub tau: [V8; 9],
+    pub sigma: [V8; 3],
+    pub j: V8,
+}
+
+#[inline(always)]
+fn fixed_corotated_body(input: &FcIn) -> FcOut {
+    let f: M3 = std::array::from_fn(|r| std::array::from_fn(|c| input.f[r * 3 + c]));
+    let (u, s) = svd_u_sigma(&f);
+    let j = s[0] * s[1] * s[2];
+    let one = V8::splat(1.0);
+    let two_mu = V8::splat(2.0) * input.mu;
+    let vol = input.lambda * (j - one) * j;
+    let d = s.map(|si| two_mu * (si - one) * si + vol);
+    // u · diag(d) as nalgebra multiplies it (zeros included, so even signed zeros agree), then · uᵀ.
+    let zero = V8::splat(0.0);
+    let dm = [[d[0], zero, zero], [zero, d[1], zero], [zero, zero, d[2]]];
+    let tau = matmul(&matmul(&u, &dm), &transpose(&u));
+    FcOut { tau: std::array::from_fn(|k| tau[k / 3][k % 3]), sigma: s, j }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn fixed_corotated_avx2(input: &FcIn) -> FcOut {
+    fixed_corotated_body(input)
+}
+
+/// Fixed-corotated SVD and Kirchhoff stress for eight particles (AVX2 when the CPU has it).
+pub fn fixed_corotated(input: &FcIn) -> FcOut {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2, checked just above.
+        return unsafe { fixed_corotated_avx2(input) };
+    }
+    fixed_corotated_body(input)
+}
+
+/// The same computation compiled without AVX2, for tests of the fallback path.
+pub fn fixed_corotated_baseline(input: &FcIn) -> FcOut {
+    fixed_corotated_body(input)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::models;
+    use crate::sim::params::{MaterialParams, MaterialSpec, ModelKind};
+    use nalgebra::Matrix3;
+    use rand::{Rng, SeedableRng};
+
+    fn random_f(rng: &mut rand_pcg::Pcg64, i: usize) -> Matrix3<f32> {
+        let mut f = Matrix3::<f32>::from_fn(|_, _| rng.random_range(-1.0..1.0));
+        match i % 6 {
+            0 | 1 => f = Matrix3::identity() + f * 0.05,
+            2 => f = Matrix3::identity() + f * 1e-4,
+            3 => {
+                let c: nalgebra::Vector3<f32> = f.column(0).into();
+                f.set_column(2, &(c * 0.5 + f.column(1) * 1e-4));
+            }
+            4 if i % 12 == 4 => f = Matrix3::identity(),
+            4 => f = Matrix3::from_diagonal(&nalgebra::Vector3::new(1.0, -1.0, 0.5)),
+            _ => {}
+        }
+        f
+    }
+
+    #[test]
+    fn lanes_are_bit_identical_to_the_scalar_update() {
+        let mat: MaterialParams =
+            MaterialParams::resolve(&MaterialSpec::new("jelly", ModelKind::FixedCorotated, 1e4, 0.3, 2000.0))
+                .expect("material");
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(3);
+        for group in 0..4000 {
+            let fs: Vec<Matrix3<f32>> = (0..LANES).map(|l| random_f(&mut rng, group * LANES + l)).collect();
+            let input = FcIn {
+                f: std::array::from_fn(|k| V8(std::array::from_fn(|l| fs[l][(k / 3, k % 3)]))),
+                mu: V8::splat(mat.mu),
+                lambda: V8::splat(mat.lambda),
+            };
+            for out in [fixed_corotated(&input), fixed_corotated_baseline(&input)] {
+                for (l, f) in fs.iter().enumerate() {
+                    let mut plastic = 0.0;
+                    let up = models::update(&mat, f, &mut plastic);
+                    let (_, s, _) = models::svd3(f);
+                    assert_eq!(out.j.0[l].to_bits(), up.j.to_bits(), "J of {f}");
+                    for k in 0..3 {
+                        assert_eq!(out.sigma[k].0[l].to_bits(), s[k].to_bits(), "σ of {f}");
+                    }
+                    for k in 0..9 {
+                        assert_eq!(out.tau[k].0[l].to_bits(), up.tau[(k / 3, k % 3)].to_bits(), "τ of {f}");
+                    }
+                }
+            }
+        }
+    }
+}
