@@ -57,6 +57,7 @@ fn frame_state(rest: &Cloud, f: u32) -> FrameState {
         velocities: vec![[1.0, 0.0, -0.5 * f as f32]; n],
         deformation: vec![deformation; n],
         rotation: vec![[1.0, 0.0, 0.0, 0.0]; n],
+        plastic: (0..n).map(|i| -0.04 - 0.01 * f as f32 * (i % 7) as f32).collect(),
         diagnostics: FrameDiagnostics {
             frame: f,
             time: f as f64 / 24.0,
@@ -97,6 +98,8 @@ print("COUNT", len(mesh.vertices))
 print("ATTRS", ",".join(names))
 print("MATS", sorted(set(int(v.value) for v in mat.data)))
 print("X0", mesh.vertices[215].co.x)
+alpha = [v.value for v in mesh.attributes["alpha"].data]
+print("ALPHA", min(alpha), max(alpha))
 "#;
     let out = common::run_python(&py, script, &[paths[2].to_str().unwrap()]);
     assert!(out.contains("COUNT 243"), "{out}");
@@ -110,6 +113,10 @@ print("X0", mesh.vertices[215].co.x)
     // Vertex 215 is the block's far corner: x = 0.1·1.2 + 0.2·0.1 + 0.02 = 0.16 at frame 2.
     let x0: f32 = out.lines().find_map(|l| l.strip_prefix("X0 ")).unwrap().trim().parse().unwrap();
     assert!((x0 - 0.16).abs() < 1e-5, "{out}");
+    // The plastic state as `alpha`: frame 2 has -0.04 - 0.02·(i mod 7), in [-0.16, -0.04].
+    let alpha: Vec<f32> =
+        out.lines().find_map(|l| l.strip_prefix("ALPHA ")).unwrap().split(' ').map(|x| x.parse().unwrap()).collect();
+    assert!((alpha[0] + 0.16).abs() < 1e-6 && (alpha[1] + 0.04).abs() < 1e-6, "{out}");
 }
 
 #[test]

@@ -110,6 +110,7 @@ fn scene(deterministic: bool, substeps: u32, dt: f32) -> (SimConfig, ParticleSet
         frames: 1,
         cfl: 0.5,
         fixed_substep: Some(dt),
+        max_substep: None,
         materials: mats,
         colliders: vec![
             ColliderParams {

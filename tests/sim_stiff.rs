@@ -41,6 +41,7 @@ fn config(dx: f32, fps: f32, materials: Vec<MaterialParams>, colliders: Vec<Coll
         frames: 1,
         cfl: 0.4,
         fixed_substep: None,
+        max_substep: None,
         materials,
         colliders,
         deterministic: true,

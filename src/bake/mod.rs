@@ -139,7 +139,7 @@ pub fn bake(scene: &Scene, scene_path: &Path, opts: &BakeOptions) -> Result<Repo
     let writer =
         FrameWriter { out, rest: &loaded.cloud, outputs: &planned.outputs, first, normal_warning: Cell::new(None) };
     if resumed_from.is_none() {
-        let s0 = resume::rest_state(&loaded.cloud, &loaded.velocities);
+        let s0 = resume::rest_state(&loaded.cloud, &loaded.velocities, &loaded.plastic);
         store.write_state(0, &s0)?;
         writer.write(0, &s0, &mut wall)?;
     }
@@ -169,6 +169,7 @@ pub fn bake(scene: &Scene, scene_path: &Path, opts: &BakeOptions) -> Result<Repo
         stability: Stability::of(&diagnostics),
         diagnostics,
         fragments: history.fragments,
+        damage: history.damage,
         caches: cache_files(out, &files)?,
         notes: planned.notes,
     };
@@ -247,6 +248,8 @@ struct Loaded {
     objects: Vec<ObjectSpan>,
     dx: f32,
     velocities: Vec<[f32; 3]>,
+    /// The plastic state at rest (α0 for NACC), frame 0's `alpha`.
+    plastic: Vec<f32>,
 }
 
 /// Loads the scene's particles (dx is fixed from here on), prices the substep (refused past the
@@ -266,8 +269,9 @@ fn load_stage(
     let cost = if force { config.substep_cost(&used, speed) } else { config.check_cost(&used, speed)? };
     log::info!("substeps per frame: {:.0} ({})", cost.per_frame, cost.describe(dx));
     let velocities = setup.velocities.clone();
+    let plastic = setup.material_ids.iter().map(|&m| config.initial_plastic(m)).collect();
     let backend = new_backend(scene.simulation.backend.into(), config, setup)?;
-    Ok((Loaded { cloud, objects, dx, velocities }, backend, cost))
+    Ok((Loaded { cloud, objects, dx, velocities, plastic }, backend, cost))
 }
 
 /// Advances to frame `last`, writing each frame's state, files and the checkpoint; returns the

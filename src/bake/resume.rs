@@ -113,6 +113,7 @@ fn encode_state(s: &FrameState) -> Result<Vec<u8>, BakeError> {
         .pods(&s.velocities)
         .pods(&s.deformation)
         .pods(&s.rotation)
+        .pods(&s.plastic)
         .bytes(&diagnostics)
         .finish())
 }
@@ -124,20 +125,22 @@ fn decode_state(bytes: &[u8], particles: usize) -> Result<FrameState, SimError> 
     let velocities = r.pods("velocities", n)?;
     let deformation = r.pods("deformation", n)?;
     let rotation = r.pods("rotation", n)?;
+    let plastic = r.pods("plastic", n)?;
     let json = r.bytes("diagnostics")?;
     r.finish()?;
     let diagnostics = serde_json::from_slice(&json).map_err(|e| SimError::Checkpoint(e.to_string()))?;
-    Ok(FrameState { positions, velocities, deformation, rotation, diagnostics })
+    Ok(FrameState { positions, velocities, deformation, rotation, plastic, diagnostics })
 }
 
-/// The rest state as frame 0 (F = I).
-pub fn rest_state(cloud: &Cloud, velocities: &[[f32; 3]]) -> FrameState {
+/// The rest state as frame 0 (F = I, the initial plastic state).
+pub fn rest_state(cloud: &Cloud, velocities: &[[f32; 3]], plastic: &[f32]) -> FrameState {
     let n = cloud.len();
     FrameState {
         positions: cloud.positions.clone(),
         velocities: velocities.to_vec(),
         deformation: vec![[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]; n],
         rotation: vec![[1.0, 0.0, 0.0, 0.0]; n],
+        plastic: plastic.to_vec(),
         diagnostics: FrameDiagnostics { min_j: 1.0, max_j: 1.0, ..Default::default() },
     }
 }
@@ -153,12 +156,14 @@ mod tests {
             velocities: vec![[0.5; 3]; 2],
             deformation: vec![[1.0; 9]; 2],
             rotation: vec![[1.0, 0.0, 0.0, 0.0]; 2],
+            plastic: vec![-0.04, 0.25],
             diagnostics: FrameDiagnostics { frame: 3, substeps: 7, ..Default::default() },
         };
         let b = encode_state(&s).unwrap();
         let back = decode_state(&b, 2).unwrap();
         assert_eq!(back.positions, s.positions);
         assert_eq!(back.deformation, s.deformation);
+        assert_eq!(back.plastic, s.plastic);
         assert_eq!((back.diagnostics.frame, back.diagnostics.substeps), (3, 7));
         assert!(decode_state(&b, 3).unwrap_err().to_string().contains("expected 3"));
         assert!(decode_state(&b[..b.len() - 1], 2).is_err());

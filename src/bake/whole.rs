@@ -28,6 +28,8 @@ pub struct FrameHistory {
     pub diagnostics: Vec<FrameDiagnostics>,
     /// Connected pieces of ≥ 8 particles, linked within 1.5 dx, per frame.
     pub fragments: Vec<usize>,
+    /// α quantiles per material at the last frame.
+    pub damage: Vec<crate::report::damage::MaterialDamage>,
 }
 
 impl WholeBake<'_> {
@@ -51,6 +53,8 @@ impl WholeBake<'_> {
         let n = self.rest.len();
         let mut diagnostics = Vec::new();
         let mut fragments = Vec::new();
+        let mut damage = Vec::new();
+        let names: Vec<String> = self.scene.materials.iter().map(|m| m.name.clone()).collect();
         let mut mcap = if self.mcap() {
             Some(cache::mcap::McapCache::create(&self.out.join("bake.mcap"), self.objects)?)
         } else {
@@ -61,6 +65,9 @@ impl WholeBake<'_> {
             let state = store.read_state(f, n)?;
             diagnostics.push(state.diagnostics.clone());
             fragments.push(crate::report::fragments::count_fragments(&state.positions, 1.5 * self.dx, 8));
+            if f == done {
+                damage = crate::report::damage::alpha_quantiles(&state.plastic, &self.rest.material_ids, &names);
+            }
             if f < self.first {
                 continue;
             }
@@ -95,7 +102,7 @@ impl WholeBake<'_> {
             s.finish(&python, &self.out.join("bake.usdc"), fps, n, self.rest.sh_degree, self.objects)?;
             timed(wall, "cache.usd", t);
         }
-        Ok(FrameHistory { diagnostics, fragments })
+        Ok(FrameHistory { diagnostics, fragments, damage })
     }
 
     /// The whole-bake files this bake wrote.

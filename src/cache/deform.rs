@@ -3,7 +3,9 @@
 //! unchanged; the positions are the particles'.
 
 use crate::gaussians::geometry::{deform_gaussian, matrix_from_row_major, rotate_sh};
-use crate::gaussians::Cloud;
+use crate::gaussians::{Cloud, ExtraAttribute};
+
+use crate::gaussians::ALPHA_ATTRIBUTE as ALPHA;
 use crate::sim::frames::FrameState;
 
 /// The rest cloud deformed by one frame's state: positions from the particles, covariances
@@ -19,5 +21,11 @@ pub fn deform_cloud(rest: &Cloud, state: &FrameState) -> Cloud {
         out.rotations[i] = q;
     }
     rotate_sh(&mut out, &state.rotation[..n.min(state.rotation.len())]);
+    // The plastic state as the per-Gaussian `alpha` column (every frame has it, 0 where unknown).
+    let mut alpha = vec![0.0; rest.len()];
+    let m = n.min(state.plastic.len());
+    alpha[..m].copy_from_slice(&state.plastic[..m]);
+    out.extras.retain(|e| e.name != ALPHA);
+    out.extras.push(ExtraAttribute { name: ALPHA.into(), values: alpha });
     out
 }

@@ -34,6 +34,13 @@ pub struct Args {
     /// Bake even when a frame needs more than 1e6 substeps (refused otherwise, with the cause).
     #[arg(long)]
     pub force: bool,
+    /// Grid spacing in metres; overrides `simulation.dx` (e.g. the paper's Δx of Table A1).
+    #[arg(long, conflicts_with = "particles")]
+    pub dx: Option<f32>,
+    /// About this many particles: sets dx from the count the scene's own dx seeds (count ∝ dx⁻³
+    /// for built-in shapes and filled interiors), e.g. the paper's N of Table A1.
+    #[arg(long)]
+    pub particles: Option<u64>,
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -80,8 +87,26 @@ pub fn print_summary(report: &Report, out: &std::path::Path) {
     );
 }
 
+/// Applies `--dx` / `--particles` to the scene.
+fn resolution(scene: &mut splatbake::scene::Scene, args: &Args) -> Result<()> {
+    if let Some(dx) = args.dx {
+        anyhow::ensure!(dx.is_finite() && dx > 0.0, "--dx {dx}: must be a positive length in metres");
+        scene.simulation.dx = Some(dx);
+    }
+    if let Some(target) = args.particles {
+        anyhow::ensure!(target > 0, "--particles 0: must be a positive count");
+        let seeded = splatbake::prepare::objects::scene_particles(scene, &args.scene)?;
+        let n = seeded.cloud.len().max(1) as f64;
+        let dx = seeded.dx as f64 * (n / target as f64).cbrt();
+        log::info!("--particles {target}: dx {dx:.3e} m (the scene's dx {:.3e} m seeds {n})", seeded.dx);
+        scene.simulation.dx = Some(dx as f32);
+    }
+    Ok(())
+}
+
 pub fn run(args: Args, progress: ProgressMode) -> Result<()> {
-    let scene = load_scene(&args.scene)?;
+    let mut scene = load_scene(&args.scene)?;
+    resolution(&mut scene, &args)?;
     let out = args.output.clone().unwrap_or_else(|| {
         let stem = args.scene.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "scene".into());
         PathBuf::from(format!("bake_{stem}"))

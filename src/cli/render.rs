@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 
 use splatbake::render::frame::DEFAULT_AMBIENT;
-use splatbake::render::{images, render_frame, Camera, Lighting};
+use splatbake::render::{damage_map, images, render_frame, Camera, Lighting};
 use splatbake::report::progress::{Progress, ProgressMode};
 use splatbake::scene::{load_scene, Light};
 
@@ -53,9 +53,23 @@ pub struct Args {
     /// Ignore every light's shadows.
     #[arg(long)]
     pub no_shadows: bool,
+    /// Colour the splats by a per-Gaussian quantity instead of their own colours: `alpha`, the
+    /// plastic state a bake writes into every PLY frame (Figure 4's damage map: dark blue at
+    /// `--alpha-range`'s low end through cyan and yellow to red at its high end).
+    #[arg(long, value_enum)]
+    pub color_by: Option<ColorBy>,
+    /// `lo,hi` of the `--color-by alpha` scale; default: the first frame's smallest α to 0
+    /// (where NACC has no cohesion left), the same for every frame.
+    #[arg(long)]
+    pub alpha_range: Option<String>,
     /// Output folder.
     #[arg(short, long)]
     pub output: PathBuf,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ColorBy {
+    Alpha,
 }
 
 fn floats(text: &str, n: usize, what: &str) -> Result<Vec<f32>> {
@@ -203,8 +217,9 @@ pub fn run(args: Args, progress: ProgressMode) -> Result<()> {
     }
     let bar = Progress::new(progress, "render", frames.len() as u64);
     let mut warned = false;
+    let mut alpha_range = args.alpha_range.as_deref().map(|r| floats(r, 2, "--alpha-range")).transpose()?;
     for (done, (frame, path)) in frames.iter().enumerate() {
-        let (cloud, source) = match (path, &scene, &args.scene) {
+        let (mut cloud, source) = match (path, &scene, &args.scene) {
             (Some(path), _, _) => (
                 splatbake::formats::read_cloud(path).with_context(|| format!("reading {}", path.display()))?,
                 path.clone(),
@@ -214,6 +229,18 @@ pub fn run(args: Args, progress: ProgressMode) -> Result<()> {
             }
             _ => bail!("nothing to render"),
         };
+        if args.color_by == Some(ColorBy::Alpha) {
+            let range = match &alpha_range {
+                Some(r) => r.clone(),
+                None => {
+                    let alpha = damage_map::alpha_of(&cloud).with_context(|| source.display().to_string())?;
+                    let lo = alpha.iter().copied().filter(|a| a.is_finite()).fold(f32::INFINITY, f32::min);
+                    let lo = if lo.is_finite() { lo.min(-1e-3) } else { -1.0 };
+                    alpha_range.insert(vec![lo, 0.0]).clone()
+                }
+            };
+            damage_map::color_by_alpha(&mut cloud, range[0], range[1]).with_context(|| source.display().to_string())?;
+        }
         let rendered = render_frame(&cloud, &camera, lighting.as_ref())?;
         if let (Some(w), false) = (&rendered.warning, warned) {
             eprintln!("warning: {}: {w}", source.display());

@@ -1,5 +1,8 @@
 use thiserror::Error;
 
+/// The extra attribute a bake writes with each particle's plastic state (NACC's hardening α).
+pub const ALPHA_ATTRIBUTE: &str = "alpha";
+
 /// A named per-Gaussian float attribute a reader found and no field of [`Cloud`] covers
 /// (kept so that round trips are lossless).
 #[derive(Debug, Clone, PartialEq)]

@@ -8,7 +8,7 @@ pub mod color;
 pub mod geometry;
 pub mod sh;
 
-pub use cloud::{Cloud, CloudError, ExtraAttribute};
+pub use cloud::{Cloud, CloudError, ExtraAttribute, ALPHA_ATTRIBUTE};
 
 /// The Gaussians of one scene object: a contiguous range of the cloud (and of the particles).
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]

@@ -102,6 +102,7 @@ pub fn scene_particles(scene: &Scene, scene_path: &Path) -> Result<SceneParticle
         }
         local.material_ids.iter_mut().for_each(|m| *m = material);
         apply_segments(scene, index, object, &mut local, labels.as_ref())?;
+        apply_paint(scene, index, object, &mut local)?;
         let world = transform_cloud(&local, object, source_frame(object));
         if world.sh_degree != cloud.sh_degree {
             cloud = raise_sh_degree(&cloud, world.sh_degree.max(cloud.sh_degree));
@@ -137,6 +138,7 @@ fn shape_half_extent(shape: &Shape) -> [f32; 3] {
         Shape::Box { size } => [size[0] / 2.0, size[1] / 2.0, size[2] / 2.0],
         Shape::Sphere { radius } => [radius; 3],
         Shape::Cylinder { radius, height } => [radius, radius, height / 2.0],
+        Shape::Ellipsoid { radii } => radii,
     }
 }
 
@@ -154,6 +156,19 @@ pub fn shape_sdf(shape: &Shape, p: [f32; 3]) -> f32 {
             let dr = (p[0] * p[0] + p[1] * p[1]).sqrt() - radius;
             let dz = p[2].abs() - height / 2.0;
             Vector3::new(dr.max(0.0), dz.max(0.0), 0.0).norm() + dr.max(dz).min(0.0)
+        }
+        Shape::Ellipsoid { radii } => {
+            // Quilez's first-order distance k0 (k0 - 1) / k1: exact on the axes and at the
+            // surface, within a few per cent between (enough for a rind's depth rule).
+            let r = Vector3::from(radii).map(|x| x.max(1e-12));
+            let q = Vector3::from(p);
+            let k0 = q.component_div(&r).norm();
+            let k1 = q.component_div(&r.component_mul(&r)).norm();
+            if k1 <= 0.0 {
+                -r.min()
+            } else {
+                k0 * (k0 - 1.0) / k1
+            }
         }
     }
 }
@@ -286,6 +301,38 @@ pub fn apply_segments(
             if sel {
                 *id = material;
             }
+        }
+    }
+    Ok(())
+}
+
+/// Colours a shape's Gaussians by material (`[[objects.paint]]`, later rules win); stripes run
+/// along the local Z axis, `count` of them around it. Paint on a `source` is an error: a capture
+/// has its own colours.
+fn apply_paint(scene: &Scene, index: usize, object: &Object, cloud: &mut Cloud) -> Result<(), PrepareError> {
+    if object.paint.is_empty() {
+        return Ok(());
+    }
+    if object.shape.is_none() {
+        let message = "`paint` colours built-in shapes only (a source has its own colours)".to_string();
+        return Err(PrepareError::Segment { index, object: object.name.clone(), message });
+    }
+    for rule in &object.paint {
+        let material = material_index(scene, index, object, &rule.material)?;
+        let base = crate::gaussians::color::dc_from_linear(rule.color);
+        for i in 0..cloud.len() {
+            if cloud.material_ids[i] != material {
+                continue;
+            }
+            let p = cloud.positions[i];
+            let striped = rule.stripes.is_some_and(|s| {
+                let turns = (p[1].atan2(p[0]) / std::f32::consts::TAU + 0.5) * s.count as f32;
+                turns - turns.floor() < s.width
+            });
+            cloud.sh_dc[i] = match (striped, rule.stripes) {
+                (true, Some(s)) => crate::gaussians::color::dc_from_linear(s.color),
+                _ => base,
+            };
         }
     }
     Ok(())

@@ -8,6 +8,7 @@
 pub mod aov;
 pub mod camera;
 pub mod cryptomatte;
+pub mod damage_map;
 pub mod display;
 pub mod frame;
 pub mod images;

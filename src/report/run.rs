@@ -52,6 +52,9 @@ pub struct Report {
     /// Connected pieces of ≥ 8 particles (linked within 1.5 dx) per frame, frame 0 first.
     #[serde(default)]
     pub fragments: Vec<usize>,
+    /// α quantiles per material at the last frame (the damage of Figure 4).
+    #[serde(default)]
+    pub damage: Vec<crate::report::damage::MaterialDamage>,
     pub caches: Vec<CacheFile>,
     pub notes: Vec<String>,
 }
@@ -219,6 +222,16 @@ pub fn write_report(out: &Path, report: &Report, total_s: f64) -> Result<(), Rep
         let most = report.fragments.iter().max().unwrap_or(last);
         t.push_str(&format!(
             "fragments (≥ 8 particles within 1.5 dx): {first} at rest, {last} at the end, {most} at most\n"
+        ));
+    }
+    for d in &report.damage {
+        let q = &d.alpha_quantiles;
+        let (lo, med, hi) =
+            (q.first().copied().unwrap_or(0.0), q.get(3).copied().unwrap_or(0.0), q.last().copied().unwrap_or(0.0));
+        t.push_str(&format!(
+            "damage `{}` at the end: alpha min {lo:.4} median {med:.4} max {hi:.4}, {:.1} % softened (alpha >= 0)\n",
+            d.material,
+            100.0 * d.softened_fraction
         ));
     }
     t.push_str(&format!("\ncaches ({} files, SHA-256 in report.json):\n", report.caches.len()));

@@ -161,6 +161,15 @@ fn validate_simulation(scene: &Scene, fail: &Fail) -> Result<(), SceneError> {
             );
         }
     }
+    if let Some(dt) = sim.max_substep {
+        if !(dt.is_finite() && dt > 0.0) {
+            return fail(
+                &[Seg::Key("simulation"), Seg::Key("max_substep")],
+                "simulation.max_substep".into(),
+                format!("must be a positive time in seconds, got {dt}"),
+            );
+        }
+    }
     if let (Some(lo), Some(hi)) = (sim.domain_min, sim.domain_max) {
         if (0..3).any(|a| lo[a] >= hi[a]) {
             return fail(

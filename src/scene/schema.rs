@@ -102,6 +102,8 @@ pub struct Simulation {
     pub cfl: f32,
     /// A fixed substep; refused (with the stable bound in the message) when too large.
     pub substep: Option<f32>,
+    /// Upper bound on the automatic substep (Table A1's Δt_step): the CFL step, never longer.
+    pub max_substep: Option<f32>,
     /// Bit-identical results run to run on the GPU (ordered/fixed-point reductions).
     #[serde(default)]
     pub deterministic: bool,
@@ -122,6 +124,7 @@ impl Default for Simulation {
             frames: default_frames(),
             cfl: default_cfl(),
             substep: None,
+            max_substep: None,
             deterministic: false,
             particles_per_cell: default_ppc(),
         }
@@ -204,6 +207,37 @@ pub enum Shape {
         radius: f32,
         height: f32,
     },
+    /// An ellipsoid with semi-axes `radii` along local X, Y, Z (a watermelon, a kiwi).
+    Ellipsoid {
+        radii: [f32; 3],
+    },
+}
+
+/// Colours a built-in shape's Gaussians by the material the segments gave them (applied after
+/// the segments, in order; later rules win): a rind green, seeds black.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Paint {
+    /// Gaussians of this material get the colour.
+    pub material: String,
+    /// Linear RGB.
+    pub color: [f32; 3],
+    /// Optional stripes running along the local Z axis (a watermelon's rind).
+    pub stripes: Option<Stripes>,
+}
+
+/// `count` stripes of `color` around the local Z axis, each `width` (0..1) of its period wide.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Stripes {
+    pub color: [f32; 3],
+    pub count: u32,
+    #[serde(default = "default_half")]
+    pub width: f32,
+}
+
+fn default_half() -> f32 {
+    0.5
 }
 
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
@@ -317,6 +351,9 @@ pub struct Object {
     pub texture: Option<Texture>,
     #[serde(default)]
     pub segments: Vec<SegmentRule>,
+    /// Built-in shapes only: colours by material, after the segments.
+    #[serde(default)]
+    pub paint: Vec<Paint>,
     /// How a splat `source` stores colour: `srgb_display` (the 3DGS convention, the default) or
     /// `linear`; converted once on load. Meshes follow glTF's rules and shapes' `color` is
     /// linear, so neither takes it.

@@ -124,6 +124,7 @@ pub fn sim_config(scene: &Scene, setup: &ParticleSetup) -> Result<SimConfig, Sim
         frames: s.frames,
         cfl: s.cfl,
         substep: s.substep,
+        max_substep: s.max_substep,
         deterministic: s.deterministic,
     };
     SimConfig::resolve(&settings, materials, colliders, setup)

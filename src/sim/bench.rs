@@ -51,6 +51,7 @@ pub fn jelly_cube(n_target: usize, seed: u64) -> Result<(SimConfig, ParticleSetu
         frames: 1,
         cfl: 0.4,
         fixed_substep: Some(DT as f32),
+        max_substep: None,
         materials: vec![jelly_material()?],
         // The peers kill outward velocity near the faces: our walls in `separate` mode.
         colliders: vec![ColliderParams {

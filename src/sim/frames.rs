@@ -54,5 +54,8 @@ pub struct FrameState {
     pub deformation: Vec<[f32; 9]>,
     /// Polar rotation of F as a unit quaternion `[w, x, y, z]`.
     pub rotation: Vec<[f32; 4]>,
+    /// The plastic state per particle: NACC's hardening α (log J_p form, eq. 7 / A16; Figure 4's
+    /// damage map), Drucker–Prager's plastic volume log strain, 0 for the other models.
+    pub plastic: Vec<f32>,
     pub diagnostics: FrameDiagnostics,
 }

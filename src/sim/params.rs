@@ -362,6 +362,8 @@ pub enum SubstepLimit {
     Fixed,
     /// Nothing is faster than a frame.
     Frame,
+    /// `simulation.max_substep` (CFL would allow more).
+    Cap,
     /// The elastic wave of the stiffest material present.
     Material { name: String, wave_speed: f64 },
     /// The fastest particle or kinematic collider crossing a CFL fraction of a cell.
@@ -382,6 +384,7 @@ impl SubstepCost {
         let by = match &self.limit {
             SubstepLimit::Fixed => "fixed by `simulation.substep`".to_string(),
             SubstepLimit::Frame => "one per frame: nothing is faster".to_string(),
+            SubstepLimit::Cap => "capped by `simulation.max_substep` (the CFL step is longer)".to_string(),
             SubstepLimit::Material { name, wave_speed } => {
                 format!("set by material `{name}` (elastic wave {wave_speed:.3e} m/s at dx {dx} m)")
             }
@@ -404,6 +407,8 @@ pub struct SimSettings {
     pub frames: u32,
     pub cfl: f32,
     pub substep: Option<f32>,
+    /// Upper bound on the automatic substep (the paper's Δt_step of Table A1).
+    pub max_substep: Option<f32>,
     pub deterministic: bool,
 }
 
@@ -417,12 +422,22 @@ pub struct SimConfig {
     pub frames: u32,
     pub cfl: f32,
     pub fixed_substep: Option<f32>,
+    /// Upper bound on the automatic substep; `None`: CFL and the frame only.
+    pub max_substep: Option<f32>,
     pub materials: Vec<MaterialParams>,
     pub colliders: Vec<ColliderParams>,
     pub deterministic: bool,
 }
 
 impl SimConfig {
+    /// The plastic state a particle of `material` starts with: α0 for NACC, 0 otherwise.
+    pub fn initial_plastic(&self, material: u32) -> f32 {
+        match self.materials.get(material as usize) {
+            Some(m) if m.model == ModelKind::Nacc => m.alpha0,
+            _ => 0.0,
+        }
+    }
+
     /// Resolves the settings for these particles. Without `dx` the grid spacing follows the
     /// particles' volume at 8 per cell; without a domain it is the particles' and colliders'
     /// bounds plus a margin (the grid is sparse, so a generous domain costs nothing).
@@ -480,6 +495,7 @@ impl SimConfig {
             frames: sim.frames,
             cfl: sim.cfl,
             fixed_substep: sim.substep,
+            max_substep: sim.max_substep,
             materials,
             colliders,
             deterministic: sim.deterministic,
@@ -525,7 +541,7 @@ impl SimConfig {
         let cfl = self.cfl as f64;
         let frame = 1.0 / self.fps as f64;
         let wave = self.stiffest(used).map_or(0.0, |(_, c)| c);
-        let mut dt = frame;
+        let mut dt = self.max_substep.map_or(frame, |m| frame.min(m as f64));
         if wave > 0.0 {
             dt = dt.min(cfl * dx / wave);
         }
@@ -547,8 +563,11 @@ impl SimConfig {
                 let dt = self.auto_substep(used, max_speed);
                 let speed = max_speed.max(self.max_collider_speed());
                 let wave = self.stiffest(used);
+                let capped = self.max_substep.is_some_and(|m| dt >= m as f64);
                 let limit = if dt >= frame {
                     SubstepLimit::Frame
+                } else if capped {
+                    SubstepLimit::Cap
                 } else if wave.is_some_and(|(_, c)| c >= speed) {
                     let (index, wave_speed) = wave.unwrap_or((0, 0.0));
                     SubstepLimit::Material { name: self.materials[index].name.clone(), wave_speed }
@@ -572,6 +591,7 @@ impl SimConfig {
             SubstepLimit::Speed { .. } => "slow the fastest collider or particle, or raise dx".into(),
             SubstepLimit::Fixed => "raise `simulation.substep`".into(),
             SubstepLimit::Frame => "lower `simulation.fps`".into(),
+            SubstepLimit::Cap => "raise `simulation.max_substep`".into(),
         };
         Err(SimError::TooManySubsteps {
             per_frame: cost.per_frame,
@@ -670,6 +690,7 @@ mod tests {
             frames: 10,
             cfl: 0.4,
             substep: None,
+            max_substep: None,
             deterministic: false,
         }
     }

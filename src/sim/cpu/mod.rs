@@ -294,6 +294,7 @@ impl CpuSolver {
             velocities: vec![[0.0; 3]; n],
             deformation: vec![IDENTITY; n],
             rotation: vec![[1.0, 0.0, 0.0, 0.0]; n],
+            plastic: vec![0.0; n],
             diagnostics,
         };
         let rot: Vec<[f32; 4]> =
@@ -304,6 +305,7 @@ impl CpuSolver {
             out.velocities[id] = self.p.v[i];
             out.deformation[id] = self.p.f[i];
             out.rotation[id] = rot[i];
+            out.plastic[id] = self.p.plastic[i];
         }
         out
     }

@@ -39,6 +39,7 @@ pub(crate) fn config(dx: f32, materials: Vec<MaterialParams>, gravity: [f32; 3])
         frames: 10,
         cfl: 0.4,
         fixed_substep: None,
+        max_substep: None,
         materials,
         colliders: vec![],
         deterministic: true,

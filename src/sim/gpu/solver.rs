@@ -670,6 +670,7 @@ impl Backend for GpuSolver {
             velocities: h.vel.iter().map(|v| [v[0], v[1], v[2]]).collect(),
             deformation: h.f.clone(),
             rotation,
+            plastic: if h.plastic.len() == h.f.len() { h.plastic.clone() } else { vec![0.0; h.f.len()] },
             diagnostics: FrameDiagnostics {
                 frame: self.frame,
                 time: self.time,
