@@ -47,7 +47,7 @@ mod tests {
     #[test]
     fn quantiles_are_per_material_and_match_a_sorted_reference() {
         // Material 0: α = -0.1, -0.09, ..., 0.0 (11 values, one at 0); material 1: all -0.5.
-        let mut alpha: Vec<f32> = (0..11).map(|i| -0.1 + 0.01 * i as f32).collect();
+        let mut alpha: Vec<f32> = (0..11).map(|i| (i as f32 - 10.0) * 0.01).collect();
         let mut ids = vec![0u32; 11];
         alpha.extend([-0.5; 4]);
         ids.extend([1; 4]);

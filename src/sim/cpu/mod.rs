@@ -2,6 +2,7 @@
 //! run (and for any thread count), with stability guards every substep.
 
 pub mod grid;
+pub mod rigid;
 
 use std::time::Instant;
 
@@ -39,6 +40,8 @@ pub struct CpuSolver {
     grid: SparseGrid,
     blocks: Vec<ParticleBlock>,
     keys: Vec<u64>,
+    /// The rigid bodies, projected to rigid motion after every G2P.
+    rigid: rigid::RigidBodies,
 }
 
 impl CpuSolver {
@@ -62,6 +65,7 @@ impl CpuSolver {
         for &m in &setup.material_ids {
             used[m as usize] = true;
         }
+        let rigid = rigid::RigidBodies::from_setup(&config, &setup.positions, &setup.material_ids, 1.5 * config.dx);
         let p = Particles {
             x: setup.positions,
             v: setup.velocities,
@@ -95,6 +99,7 @@ impl CpuSolver {
             grid: SparseGrid::default(),
             blocks: Vec::new(),
             keys: Vec::new(),
+            rigid,
         };
         s.deactivate_escaped();
         s.guard.energy0 = s.energies().total();
@@ -230,6 +235,7 @@ impl CpuSolver {
         let pkeys: Vec<u64> = self.blocks.iter().map(|b| b.key).collect();
         self.grid.reduce_and_update(&pkeys, &self.config, dtf, self.time + dt);
         let sums = self.grid.g2p(&mut self.p, &self.blocks, &self.config, dtf);
+        self.rigid.project(&mut self.p, dtf);
         let vmax = sums.vmax;
         self.time += dt;
         self.substeps += 1;

@@ -104,6 +104,7 @@ impl GpuSolver {
         setup: ParticleSetup,
         atomics: Option<AtomicsMode>,
     ) -> Result<GpuSolver, SimError> {
+        refuse_rigid(&config, &setup)?;
         check_setup(&ctx, &config, &setup, atomics)?;
         let dims = GridDims::new(&config)?;
         let mode = atomics.unwrap_or_else(|| ctx.atomics_mode(config.deterministic));
@@ -550,6 +551,24 @@ fn check_setup(
 }
 
 /// The particle state in the kernels' layout, in setup order.
+/// The GPU backend has no rigid-body projection (`sim::cpu::rigid`): a scene with particles of a
+/// `rigid` material is refused, naming it, rather than simulated as a soft solid.
+pub fn refuse_rigid(config: &SimConfig, setup: &ParticleSetup) -> Result<(), SimError> {
+    let rigid = config.materials.iter().enumerate().find(|(i, m)| {
+        m.model == crate::sim::params::ModelKind::Rigid && setup.material_ids.iter().any(|&id| id as usize == *i)
+    });
+    match rigid {
+        Some((_, m)) => Err(SimError::InvalidMaterial {
+            material: m.name.clone(),
+            field: "model",
+            message: "= \"rigid\" needs the rigid-body projection, which only the CPU backend has; \
+                      bake with --backend cpu (or make the material stiff and elastic)"
+                .into(),
+        }),
+        None => Ok(()),
+    }
+}
+
 fn host_state(config: &SimConfig, setup: &ParticleSetup, has_plastic: bool) -> HostState {
     let n = setup.len();
     HostState {
