@@ -49,7 +49,7 @@ bpy.ops.wm.read_factory_settings(use_empty=True)
 bpy.ops.wm.ply_import(filepath=plys[-1])
 mesh = bpy.context.selected_objects[0].data
 assert len(mesh.vertices) == n, (len(mesh.vertices), n)
-for a in ("f_dc_0", "opacity", "scale_0", "rot_0", "material_id"):
+for a in ("f_dc_0", "opacity", "scale_0", "rot_0", "material_id", "nacc_alpha"):
     assert a in mesh.attributes, (a, list(mesh.attributes.keys()))
 print("CACHE_PLY", len(plys), len(mesh.vertices))
 
@@ -454,4 +454,128 @@ fn a_real_splat_capture_bakes_with_its_gaussians_kept() {
         (0..last.len()).map(|i| (last.positions[i][2] - input.positions[i][2]) as f64).sum::<f64>() / last.len() as f64;
     // Falling at 1 m/s plus gravity for 2/24 s: about -0.117 m.
     assert!((mean_dz + 0.117).abs() < 0.02, "mean dz {mean_dz}");
+}
+
+/// Bakes `fixtures/paper/NAME` with `dx` × `coarsen` and `frames` frames (lights, camera and
+/// images left out unless `images`), every cache opened by its client; returns the report.
+fn bake_paper(name: &str, coarsen: f32, frames: u32, images: bool) -> (splatbake::bake::Report, tempfile::TempDir) {
+    let py = client_python();
+    let path = fixture(&format!("paper/{name}"));
+    let mut scene = tiny(&format!("paper/{name}"), frames, coarsen, py.is_some());
+    if !images {
+        scene.lights.clear();
+        scene.camera = None;
+        scene.output.formats.retain(|f| *f != OutputFormat::Png);
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let opts = BakeOptions {
+        out_dir: dir.path().to_path_buf(),
+        backend: None,
+        frames: None,
+        resume: false,
+        progress: ProgressMode::None,
+        python: py.clone(),
+        usd_policy: UsdPolicy::Require,
+        interrupt: Arc::new(AtomicBool::new(false)),
+        force: false,
+    };
+    let t = Instant::now();
+    let report = bake(&scene, &path, &opts).unwrap();
+    eprintln!(
+        "{name}: {} particles, {} substeps, {:.1} s, fragments {:?}",
+        report.particles,
+        report.total_substeps,
+        t.elapsed().as_secs_f64(),
+        report.fragments
+    );
+    (report, dir)
+}
+
+/// Figure 5's done-when: the mixed-β watermelon, baked as given, ends in more than one
+/// fragment, and the uniform-β one has a different fragment history (both from report.json).
+#[test]
+fn paper_watermelons_mixed_fractures_and_uniform_differs() {
+    let (mixed, dir) = bake_paper("fig5_watermelon_mixed.toml", 1.0, 30, false);
+    let (uniform, _d) = bake_paper("fig5_watermelon_uniform.toml", 1.0, 30, false);
+    let read = |d: &Path| -> Vec<u64> {
+        let r: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(d.join("report.json")).unwrap()).unwrap();
+        r["fragments"].as_array().unwrap().iter().map(|f| f.as_u64().unwrap()).collect()
+    };
+    let (m, u) = (read(dir.path()), read(_d.path()));
+    assert_eq!(m.len(), 31);
+    assert_eq!(m[0], 1, "{m:?}");
+    assert!(*m.last().unwrap() > 1, "the mixed watermelon did not fracture: {m:?}");
+    assert_ne!(m, u, "mixed and uniform beta gave the same fragment history");
+    // The damage: the flesh (beta 0.6) softened somewhere, the seeds (beta 5) did not.
+    let flesh = mixed.damage.iter().find(|d| d.material == "flesh").unwrap();
+    let seeds = mixed.damage.iter().find(|d| d.material == "seeds").unwrap();
+    assert!(flesh.softened_fraction > 0.0 && flesh.alpha_quantiles[6] > 0.0, "{flesh:?}");
+    assert!(seeds.softened_fraction == 0.0, "{seeds:?}");
+    assert_eq!(uniform.damage.len(), 3);
+}
+
+/// Figure 7: the candy softens (the NACC damage α rises past 0 in a share of it) while the rigid
+/// stick stays one undeformed piece. (The candy does not break into separate pieces at this dx.)
+#[test]
+fn paper_lollipop_candy_softens_around_an_intact_rigid_stick() {
+    let (report, dir) = bake_paper("fig7_lollipop.toml", 1.0, 12, false);
+    let span = |name: &str| report.objects.iter().find(|o| o.name == name).unwrap().range.clone();
+    let (candy, stick) = (span("candy"), span("stick"));
+    let read = |f: u32| splatbake::formats::read_cloud(&dir.path().join(format!("ply/frame_{f:04}.ply"))).unwrap();
+    let (rest, last) = (read(0), read(12));
+    let link = 1.5 * report.dx;
+    let pieces = |r: std::ops::Range<usize>| splatbake::report::fragments::count_fragments(&last.positions[r], link, 8);
+    assert!(pieces(candy.clone()) >= 1);
+    assert_eq!(pieces(stick.clone()), 1, "the stick broke");
+    let damage = report.damage.iter().find(|d| d.material == "candy").unwrap();
+    assert!(damage.softened_fraction > 0.02, "{damage:?}");
+    assert!(report.damage.iter().all(|d| d.material != "stick"), "a rigid material has no damage: {:?}", report.damage);
+    // Rigid: every distance within the stick is kept (to 0.1 %), however it moved.
+    let d = |c: &splatbake::gaussians::Cloud, a: usize, b: usize| {
+        (0..3).map(|k| (c.positions[a][k] - c.positions[b][k]).powi(2)).sum::<f32>().sqrt()
+    };
+    let moved: f32 = (0..3).map(|k| (last.positions[stick.start][k] - rest.positions[stick.start][k]).abs()).sum();
+    assert!(moved > 0.01, "the stick did not move");
+    for a in stick.clone().step_by(7) {
+        let b = stick.end - 1 - (a - stick.start) % 5;
+        if a != b {
+            let (d0, d1) = (d(&rest, a, b), d(&last, a, b));
+            assert!((d1 - d0).abs() < 1e-3 * d0 + 1e-6, "stick distance {a}-{b}: {d0} → {d1}");
+        }
+    }
+}
+
+/// Every other fixtures/paper scene at 1.5 × its dx for 3 frames, each cache opened by its client.
+#[test]
+fn every_paper_scene_bakes_and_its_caches_open() {
+    let mut all: Vec<String> = std::fs::read_dir(fixture("paper"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    all.sort();
+    let baked_elsewhere = ["fig5_watermelon_mixed.toml", "fig5_watermelon_uniform.toml", "fig7_lollipop.toml"];
+    let others: Vec<&str> = all.iter().map(String::as_str).filter(|n| !baked_elsewhere.contains(n)).collect();
+    assert_eq!(all.len(), 11, "{all:?}");
+    for name in [
+        "fig1_jelly_bullet.toml",
+        "kiwi.toml",
+        "pumpkin.toml",
+        "pineapple.toml",
+        "dragonfruit.toml",
+        "tosta.toml",
+        "sandcastle.toml",
+        "milk.toml",
+    ] {
+        assert!(others.contains(&name), "{name} missing from {others:?}");
+        let (report, dir) = bake_paper(name, 1.5, 3, false);
+        assert_eq!(report.diagnostics.len(), 4, "{name}");
+        assert_eq!(report.fragments.len(), 4, "{name}");
+        assert!(report.particles > 300, "{name}: {} particles", report.particles);
+        if let Some(py) = client_python() {
+            let out = check_caches(&py, dir.path());
+            assert!(out.contains("CACHE_PLY 4 "), "{name}: {out}");
+        }
+    }
+    assert_eq!(others.len(), 8, "a fixtures/paper scene is not baked by any test: {others:?}");
 }

@@ -98,7 +98,7 @@ print("COUNT", len(mesh.vertices))
 print("ATTRS", ",".join(names))
 print("MATS", sorted(set(int(v.value) for v in mat.data)))
 print("X0", mesh.vertices[215].co.x)
-alpha = [v.value for v in mesh.attributes["alpha"].data]
+alpha = [v.value for v in mesh.attributes["nacc_alpha"].data]
 print("ALPHA", min(alpha), max(alpha))
 "#;
     let out = common::run_python(&py, script, &[paths[2].to_str().unwrap()]);

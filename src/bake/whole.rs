@@ -55,6 +55,7 @@ impl WholeBake<'_> {
         let mut fragments = Vec::new();
         let mut damage = Vec::new();
         let names: Vec<String> = self.scene.materials.iter().map(|m| m.name.clone()).collect();
+        let nacc: Vec<bool> = self.scene.materials.iter().map(|m| m.model == crate::scene::ModelKind::Nacc).collect();
         let mut mcap = if self.mcap() {
             Some(cache::mcap::McapCache::create(&self.out.join("bake.mcap"), self.objects)?)
         } else {
@@ -67,6 +68,8 @@ impl WholeBake<'_> {
             fragments.push(crate::report::fragments::count_fragments(&state.positions, 1.5 * self.dx, 8));
             if f == done {
                 damage = crate::report::damage::alpha_quantiles(&state.plastic, &self.rest.material_ids, &names);
+                // α is NACC's: the other models' plastic state is no damage.
+                damage.retain(|d| names.iter().position(|n| *n == d.material).is_some_and(|m| nacc[m]));
             }
             if f < self.first {
                 continue;

@@ -21,7 +21,7 @@ pub fn deform_cloud(rest: &Cloud, state: &FrameState) -> Cloud {
         out.rotations[i] = q;
     }
     rotate_sh(&mut out, &state.rotation[..n.min(state.rotation.len())]);
-    // The plastic state as the per-Gaussian `alpha` column (every frame has it, 0 where unknown).
+    // The plastic state as the per-Gaussian `nacc_alpha` column (every frame has it, 0 where unknown).
     let mut alpha = vec![0.0; rest.len()];
     let m = n.min(state.plastic.len());
     alpha[..m].copy_from_slice(&state.plastic[..m]);

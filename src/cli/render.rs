@@ -53,7 +53,7 @@ pub struct Args {
     /// Ignore every light's shadows.
     #[arg(long)]
     pub no_shadows: bool,
-    /// Colour the splats by a per-Gaussian quantity instead of their own colours: `alpha`, the
+    /// Colour the splats by a per-Gaussian quantity instead of their own colours: `alpha`, the `nacc_alpha` column,
     /// plastic state a bake writes into every PLY frame (Figure 4's damage map: dark blue at
     /// `--alpha-range`'s low end through cyan and yellow to red at its high end).
     #[arg(long, value_enum)]

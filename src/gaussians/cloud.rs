@@ -1,7 +1,9 @@
 use thiserror::Error;
 
 /// The extra attribute a bake writes with each particle's plastic state (NACC's hardening α).
-pub const ALPHA_ATTRIBUTE: &str = "alpha";
+/// Not a bare `alpha`: PLY readers take that for colour alpha (Blender 5.0's importer drops it
+/// when there is no red/green/blue).
+pub const ALPHA_ATTRIBUTE: &str = "nacc_alpha";
 
 /// A named per-Gaussian float attribute a reader found and no field of [`Cloud`] covers
 /// (kept so that round trips are lossless).

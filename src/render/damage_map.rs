@@ -1,4 +1,4 @@
-//! Figure 4's damage map: Gaussians coloured by their plastic state α (the `alpha` column a bake
+//! Figure 4's damage map: Gaussians coloured by their plastic state α (the `nacc_alpha` column a bake
 //! writes into every PLY frame) on a heat scale, dark blue at `lo` through cyan and yellow to
 //! red at `hi`. α rises from α0 as NACC softens; at α ≥ 0 no cohesion is left.
 
@@ -19,7 +19,7 @@ pub fn heat(t: f32) -> [f32; 3] {
     std::array::from_fn(|k| STOPS[i][k] + (STOPS[i + 1][k] - STOPS[i][k]) * f)
 }
 
-/// The cloud's `alpha` column; an error naming the column when the cloud has none.
+/// The cloud's `nacc_alpha` column; an error naming the column when the cloud has none.
 pub fn alpha_of(cloud: &Cloud) -> Result<&[f32], RenderError> {
     cloud.extras.iter().find(|e| e.name == ALPHA_ATTRIBUTE).map(|e| e.values.as_slice()).ok_or_else(|| {
         RenderError::Relight(format!(

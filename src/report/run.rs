@@ -52,7 +52,7 @@ pub struct Report {
     /// Connected pieces of ≥ 8 particles (linked within 1.5 dx) per frame, frame 0 first.
     #[serde(default)]
     pub fragments: Vec<usize>,
-    /// α quantiles per material at the last frame (the damage of Figure 4).
+    /// α quantiles per NACC material at the last frame (the damage of Figure 4).
     #[serde(default)]
     pub damage: Vec<crate::report::damage::MaterialDamage>,
     pub caches: Vec<CacheFile>,
