@@ -247,3 +247,40 @@ fn an_extreme_substep_cost_is_refused_with_the_cause_unless_forced() {
     let plan = splatbake().args(["--progress", "none", "plan"]).arg(&jelly).output().unwrap();
     assert!(String::from_utf8_lossy(&plan.stdout).contains("substeps per frame:"));
 }
+
+/// `bake --dx` and `--particles` set the resolution: --particles N seeds about N particles
+/// (count ∝ dx⁻³ for built-in shapes), --dx D the spacing itself; bad values are refused.
+#[test]
+fn bake_dx_and_particles_set_the_resolution() {
+    // The scene writes USD: the client Python with usd-core (required under SPLATBAKE_TEST_CLIENTS=1).
+    let Some(py) = common::python() else { return };
+    let scene = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/paper/tosta.toml");
+    let dir = tempfile::tempdir().unwrap();
+    let report = |args: &[&str], name: &str| -> serde_json::Value {
+        let out = dir.path().join(name);
+        let o = splatbake()
+            .args(["--progress", "none", "bake"])
+            .arg(&scene)
+            .args(["--frames", "0..1", "-o"])
+            .arg(&out)
+            .args(args)
+            .arg("--python")
+            .arg(&py)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap()
+    };
+    let given = report(&[], "given");
+    let n0 = given["particles"].as_f64().unwrap();
+    let target = (n0 * 8.0) as u64;
+    let finer = report(&["--particles", &target.to_string()], "finer");
+    let n = finer["particles"].as_f64().unwrap();
+    assert!((n / target as f64 - 1.0).abs() < 0.25, "{n} particles for --particles {target}");
+    assert!((finer["dx"].as_f64().unwrap() / given["dx"].as_f64().unwrap() - 0.5).abs() < 0.05);
+    let dx = report(&["--dx", "0.02"], "dx");
+    assert!((dx["dx"].as_f64().unwrap() - 0.02).abs() < 1e-6);
+    let bad =
+        splatbake().args(["bake"]).arg(&scene).args(["--dx=0", "-o"]).arg(dir.path().join("bad")).output().unwrap();
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("--dx"));
+}
