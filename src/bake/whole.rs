@@ -28,6 +28,8 @@ pub struct FrameHistory {
     pub diagnostics: Vec<FrameDiagnostics>,
     /// Connected pieces of ≥ 8 particles, linked within 1.5 dx, per frame.
     pub fragments: Vec<usize>,
+    /// α quantiles per material at the last frame.
+    pub damage: Vec<crate::report::damage::MaterialDamage>,
 }
 
 impl WholeBake<'_> {
@@ -51,6 +53,9 @@ impl WholeBake<'_> {
         let n = self.rest.len();
         let mut diagnostics = Vec::new();
         let mut fragments = Vec::new();
+        let mut damage = Vec::new();
+        let names: Vec<String> = self.scene.materials.iter().map(|m| m.name.clone()).collect();
+        let nacc: Vec<bool> = self.scene.materials.iter().map(|m| m.model == crate::scene::ModelKind::Nacc).collect();
         let mut mcap = if self.mcap() {
             Some(cache::mcap::McapCache::create(&self.out.join("bake.mcap"), self.objects)?)
         } else {
@@ -61,6 +66,11 @@ impl WholeBake<'_> {
             let state = store.read_state(f, n)?;
             diagnostics.push(state.diagnostics.clone());
             fragments.push(crate::report::fragments::count_fragments(&state.positions, 1.5 * self.dx, 8));
+            if f == done {
+                damage = crate::report::damage::alpha_quantiles(&state.plastic, &self.rest.material_ids, &names);
+                // α is NACC's: the other models' plastic state is no damage.
+                damage.retain(|d| names.iter().position(|n| *n == d.material).is_some_and(|m| nacc[m]));
+            }
             if f < self.first {
                 continue;
             }
@@ -95,7 +105,7 @@ impl WholeBake<'_> {
             s.finish(&python, &self.out.join("bake.usdc"), fps, n, self.rest.sh_degree, self.objects)?;
             timed(wall, "cache.usd", t);
         }
-        Ok(FrameHistory { diagnostics, fragments })
+        Ok(FrameHistory { diagnostics, fragments, damage })
     }
 
     /// The whole-bake files this bake wrote.

@@ -53,6 +53,7 @@ pub fn jelly_cube(n_target: usize, seed: u64) -> Result<(SimConfig, ParticleSetu
         frames: 1,
         cfl: 0.4,
         fixed_substep: Some(DT as f32),
+        max_substep: None,
         materials: vec![jelly_material()?],
         // The peers kill the outward velocity of every node within `bound = 3` cells of a face:
         // our walls, three cells deep, in `separate` mode without friction.
