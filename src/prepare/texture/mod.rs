@@ -1,10 +1,11 @@
 //! Interior texture (paper §3.1.2): axis-aligned orthographic slices through the filled cloud,
 //! an interior mask per slice, an inpainter that paints the masked region, SH DC of the
 //! interior Gaussians from the inpainted slices (eq. 3; higher orders zero), then iterative
-//! refinement over 40 slices per axis (low-strength re-inpainting + a few optimisation steps on
-//! the interior SH DC against all 120 targets) until the slice loss converges.
+//! refinement over 40 slices per axis (low-strength re-inpainting + a least-squares fit of the
+//! interior SH DC to all 120 targets) until the slice loss converges.
 
 mod external;
+mod linear;
 pub mod procedural;
 mod propagate;
 
@@ -12,7 +13,8 @@ use rayon::prelude::*;
 
 use crate::gaussians::sh::C0;
 use crate::gaussians::Cloud;
-use crate::render::{rasterize_and_backward, rasterize_only, Axis, Camera, RenderOptions};
+use crate::render::{Axis, Camera};
+use linear::{LinearSlices, Row, SliceModel};
 
 pub use external::External;
 pub use procedural::Recipe;
@@ -103,13 +105,14 @@ pub struct TextureOptions {
     /// Longest image side in pixels.
     pub resolution: u32,
     pub prompt: String,
-    /// Refinement iterations at most (each: re-inpaint all slices, then `steps` updates).
+    /// Refinement iterations at most (each: re-inpaint all slices, then one least-squares fit).
     pub max_iterations: usize,
+    /// Conjugate-gradient iterations at most per least-squares fit (it stops earlier once the
+    /// normal-equation residual has fallen by [`CG_TOLERANCE`]).
     pub steps: usize,
     pub refine_strength: f32,
     /// Stop when the loss changes by less than this fraction between iterations.
     pub tolerance: f32,
-    pub learning_rate: f32,
     /// Print the slice loss per iteration.
     pub verbose: bool,
 }
@@ -121,14 +124,17 @@ impl Default for TextureOptions {
             resolution: 96,
             prompt: String::new(),
             max_iterations: 5,
-            steps: 5,
+            steps: 40,
             refine_strength: 0.1,
             tolerance: 0.01,
-            learning_rate: 0.5,
             verbose: false,
         }
     }
 }
+
+/// The fit stops once ‖Aᵀr‖ has fallen to this fraction of its start: further steps move the
+/// colours by far less than the 8-bit step of the images they are fitted to.
+pub const CG_TOLERANCE: f32 = 1e-3;
 
 /// What texturing did.
 #[derive(Debug, Clone, Default)]
@@ -155,23 +161,9 @@ struct SliceView {
 /// slab's Gaussians instead of the whole cloud's.
 const SLAB_DEPTH_SPACINGS: f32 = 8.0;
 
-/// Colours the interior Gaussians (`cloud.interior`) of a filled cloud.
-pub fn texture_interior(
-    cloud: &mut Cloud,
-    inpainter: &mut dyn Inpainter,
-    opts: &TextureOptions,
-) -> Result<TextureReport, AssetError> {
-    let interior: Vec<usize> = (0..cloud.len()).filter(|&i| cloud.interior[i]).collect();
-    let mut report = TextureReport::default();
-    if interior.is_empty() {
-        return Ok(report);
-    }
+/// The slices on all three axes through the cloud's bounds, `n` per axis.
+fn slice_views(cloud: &Cloud, interior: &[usize], n: usize, ppm: f32, spacing: f32) -> Result<Vec<SliceView>, AssetError> {
     let (lo, hi) = cloud.bounds().ok_or_else(|| AssetError::invalid("texture", "empty cloud"))?;
-    let extent = (0..3).map(|k| hi[k] - lo[k]).fold(0.0f32, f32::max).max(1e-6);
-    let ppm = opts.resolution as f32 / extent;
-    let n = opts.slices_per_axis.max(1);
-    // Interior Gaussians have σ = half their spacing (fill::append_interior).
-    let spacing = 2.0 * interior.iter().map(|&i| cloud.scales[i][0]).fold(0.0f32, f32::max);
     let mut views = Vec::with_capacity(3 * n);
     for axis in 0..3 {
         let slab = (hi[axis] - lo[axis]) / n as f32;
@@ -195,40 +187,87 @@ pub fn texture_interior(
             views.push(SliceView { axis, cut, camera, members, visible });
         }
     }
+    Ok(views)
+}
+
+/// Colours the interior Gaussians (`cloud.interior`) of a filled cloud.
+///
+/// Positions, shapes and opacities do not change while texturing, so every slice render is a
+/// fixed linear map of the interior colours: the maps are recorded once ([`linear`]), slice
+/// images come from them instead of the rasteriser, and each refinement iteration solves the
+/// colour fit to its targets exactly (least squares by conjugate gradients) where gradient
+/// steps through the rasteriser only approached it.
+pub fn texture_interior(
+    cloud: &mut Cloud,
+    inpainter: &mut dyn Inpainter,
+    opts: &TextureOptions,
+) -> Result<TextureReport, AssetError> {
+    let interior: Vec<usize> = (0..cloud.len()).filter(|&i| cloud.interior[i]).collect();
+    let mut report = TextureReport::default();
+    if interior.is_empty() {
+        return Ok(report);
+    }
+    let (lo, hi) = cloud.bounds().ok_or_else(|| AssetError::invalid("texture", "empty cloud"))?;
+    let extent = (0..3).map(|k| hi[k] - lo[k]).fold(0.0f32, f32::max).max(1e-6);
+    let ppm = opts.resolution as f32 / extent;
+    // Interior Gaussians have σ = half their spacing (fill::append_interior).
+    let spacing = 2.0 * interior.iter().map(|&i| cloud.scales[i][0]).fold(0.0f32, f32::max);
+    let views = slice_views(cloud, &interior, opts.slices_per_axis.max(1), ppm, spacing)?;
     // Higher SH orders of interior Gaussians are zero (isotropic appearance).
     let rest = cloud.sh_rest_per_channel() * 3;
     for &i in &interior {
         cloud.sh_rest[i * rest..(i + 1) * rest].iter_mut().for_each(|v| *v = 0.0);
     }
-    // Coarse initialisation: the X slices, inpainted at full strength, eq. 3.
     let trees = Trees {
         surface: NearestSurface::surface_of(cloud, spacing),
         interior: NearestSurface::interior_of(cloud, spacing),
         spacing,
     };
-    let x_views: Vec<&SliceView> = views.iter().filter(|v| v.axis == 0).collect();
-    let slices: Vec<Slice> = x_views.iter().map(|v| make_slice(cloud, v, &trees)).collect();
+    let mut unknown_of = vec![u32::MAX; cloud.len()];
+    for (u, &i) in interior.iter().enumerate() {
+        unknown_of[i] = u as u32;
+    }
+    let (frames, models): (Vec<SliceFrame>, Vec<SliceModel>) = views
+        .par_iter()
+        .map(|v| {
+            let (frame, rows) = slice_frame(cloud, v, &trees);
+            let model = SliceModel::build(cloud, &v.camera, &v.visible, &rows, &unknown_of, [0.0; 3]);
+            (frame, model)
+        })
+        .unzip();
+    let linear = LinearSlices::new(models, interior.len());
+    if opts.verbose {
+        let entries: usize = linear.models.iter().map(SliceModel::entries).sum();
+        log::info!("texture: {} slices, {entries} compositing weights", views.len());
+    }
+    let colours_of = |cloud: &Cloud| -> Vec<[f32; 3]> {
+        interior.iter().map(|&i| cloud.sh_dc[i].map(|v| (0.5 + C0 * v).max(0.0))).collect()
+    };
+    // Coarse initialisation: the X slices, inpainted at full strength, eq. 3.
+    let x = colours_of(cloud);
+    let x_slices: Vec<usize> = (0..views.len()).filter(|&k| views[k].axis == 0).collect();
+    let slices: Vec<Slice> = x_slices.iter().map(|&k| frames[k].slice(&linear.models[k], &x)).collect();
     let painted = inpainter.inpaint(&slices, &opts.prompt, 1.0)?;
     check_shapes(&inpainter.name(), &slices, &painted)?;
-    for ((view, slice), image) in x_views.iter().zip(&slices).zip(&painted) {
-        for &(i, px) in &view.members {
+    for ((&k, slice), image) in x_slices.iter().zip(&slices).zip(&painted) {
+        for &(i, px) in &views[k].members {
             let c = bilinear(image, slice.width, slice.height, px);
             cloud.sh_dc[i] = c.map(|v| (v - 0.5) / C0);
             report.coloured += 1;
         }
     }
     // Refinement over all three axes.
+    let masked: usize = frames.iter().map(|f| f.mask.iter().filter(|&&m| m).count()).sum();
+    let norm = 1.0 / (3.0 * masked.max(1) as f64);
+    let mut x = colours_of(cloud);
     let mut previous = f32::INFINITY;
-    let mut adam = Adam::new(cloud.len(), opts.learning_rate);
     for iteration in 0..opts.max_iterations {
-        let slices: Vec<Slice> = views.iter().map(|v| make_slice(cloud, v, &trees)).collect();
+        let slices: Vec<Slice> = frames.iter().zip(&linear.models).map(|(f, m)| f.slice(m, &x)).collect();
         let targets = inpainter.inpaint(&slices, &opts.prompt, opts.refine_strength)?;
         check_shapes(&inpainter.name(), &slices, &targets)?;
-        let mut loss = 0.0;
-        for _ in 0..opts.steps {
-            let (l, grad) = slice_loss_and_gradient(cloud, &views, &slices, &targets)?;
-            loss = l;
-            adam.step(cloud, &interior, &grad);
+        let loss = (linear.solve(&mut x, &targets, opts.steps, CG_TOLERANCE) * norm) as f32;
+        for (&i, c) in interior.iter().zip(&x) {
+            cloud.sh_dc[i] = c.map(|v| (v - 0.5) / C0);
         }
         report.losses.push(loss);
         if opts.verbose {
@@ -259,14 +298,37 @@ struct Trees {
     spacing: f32,
 }
 
-/// The slice's image: the render of the cut for interior pixels and, around them, the colour of
-/// the nearest surface Gaussian (the skin around a cross-section, which surface Gaussians seen
-/// edge-on do not show in the render) within 1.5 interior spacings of the surface, else the render.
-fn make_slice(cloud: &Cloud, view: &SliceView, trees: &Trees) -> Slice {
+/// What a slice shows that the interior colours cannot change: its size, mask, the world
+/// point of each pixel and the skin colours around the cut.
+struct SliceFrame {
+    width: u32,
+    height: u32,
+    mask: Vec<bool>,
+    world: Vec<[f32; 3]>,
+    /// The nearest surface Gaussian's colour where the slice shows the skin; `None` where it
+    /// shows the render.
+    skin: Vec<Option<[f32; 3]>>,
+}
+
+impl SliceFrame {
+    /// The slice's image for interior colours `x`: the skin, and the render elsewhere.
+    fn slice(&self, model: &SliceModel, x: &[[f32; 3]]) -> Slice {
+        let mut rgb: Vec<[f32; 3]> = self.skin.iter().map(|s| s.unwrap_or([0.0; 3])).collect();
+        for (&pixel, c) in model.pixels.iter().zip(model.render(x)) {
+            rgb[pixel as usize] = c;
+        }
+        Slice { width: self.width, height: self.height, rgb, mask: self.mask.clone(), world: self.world.clone() }
+    }
+}
+
+/// The slice's frame and which pixels are rendered: interior pixels (the mask) are the render
+/// of the cut and, around them, pixels within 1.5 interior spacings of the surface show the
+/// colour of the nearest surface Gaussian (the skin around a cross-section, which surface
+/// Gaussians seen edge-on do not show in the render); the rest show the render.
+fn slice_frame(cloud: &Cloud, view: &SliceView, trees: &Trees) -> (SliceFrame, Vec<Row>) {
     let (surface, interior, spacing) = (&trees.surface, &trees.interior, trees.spacing);
     let rim = 1.5 * spacing;
     let cam = &view.camera;
-    let image = rasterize_only(cloud, cam, &RenderOptions::default(), Some(&view.visible));
     let (w, h) = (cam.width, cam.height);
     // Pixel → world on the cut plane, by inverting the projection's affine map.
     let origin = cam.project(cam.to_camera([0.0; 3]));
@@ -294,22 +356,22 @@ fn make_slice(cloud: &Cloud, view: &SliceView, trees: &Trees) -> Slice {
     // Mask: cut-plane points near an interior Gaussian and not on the skin (nearer than half an
     // interior spacing to a surface Gaussian). Every query is bounded by `rim`, so deep pixels
     // (no surface point near) cost a few tree nodes, not a walk over the whole surface.
-    let pixels: Vec<(bool, [f32; 3])> = world
+    let pixels: Vec<(Row, Option<[f32; 3]>)> = world
         .par_iter()
-        .zip(&image.pixels)
-        .map(|(&x, p)| {
+        .map(|&x| {
             let skin = surface.within(x, rim);
             let near_interior = interior.within(x, 0.75 * spacing).is_some();
             let off_skin = skin.is_none_or(|n| n.distance > 0.5 * spacing);
             let masked = near_interior && off_skin;
             match skin {
-                Some(n) if !masked => (false, cloud.sh_dc[n.index].map(|v| (0.5 + C0 * v).clamp(0.0, 1.0))),
-                _ => (masked, [p[0], p[1], p[2]]),
+                Some(n) if !masked => (Row::Skip, Some(cloud.sh_dc[n.index].map(|v| (0.5 + C0 * v).clamp(0.0, 1.0)))),
+                _ => (if masked { Row::Masked } else { Row::Context }, None),
             }
         })
         .collect();
-    let (mask, rgb) = pixels.into_iter().unzip();
-    Slice { width: w, height: h, rgb, mask, world }
+    let (rows, skin): (Vec<Row>, Vec<Option<[f32; 3]>>) = pixels.into_iter().unzip();
+    let mask = rows.iter().map(|&r| r == Row::Masked).collect();
+    (SliceFrame { width: w, height: h, mask, world, skin }, rows)
 }
 
 fn bilinear(image: &[[f32; 3]], w: u32, h: u32, p: [f32; 2]) -> [f32; 3] {
@@ -325,71 +387,4 @@ fn bilinear(image: &[[f32; 3]], w: u32, h: u32, p: [f32; 2]) -> [f32; 3] {
         let bottom = c[k] + (d[k] - c[k]) * fx;
         top + (bottom - top) * fy
     })
-}
-
-/// Mean squared error over the masked pixels of all slices, and its gradient w.r.t. SH DC.
-fn slice_loss_and_gradient(
-    cloud: &Cloud,
-    views: &[SliceView],
-    slices: &[Slice],
-    targets: &[Vec<[f32; 3]>],
-) -> Result<(f32, Vec<[f32; 3]>), AssetError> {
-    let mut grad = vec![[0.0f32; 3]; cloud.len()];
-    let masked: usize = slices.iter().map(|s| s.mask.iter().filter(|&&m| m).count()).sum();
-    let norm = 1.0 / (3.0 * masked.max(1) as f32);
-    let mut loss = 0.0f64;
-    let opts = RenderOptions::default();
-    for ((view, slice), target) in views.iter().zip(slices).zip(targets) {
-        // One projection for both passes; only the masked pixels are composited.
-        let d_dc =
-            rasterize_and_backward(cloud, &view.camera, &opts, Some(&view.visible), Some(&slice.mask), |image| {
-                let mut d_pixel = vec![[0.0f32; 4]; image.pixels.len()];
-                for (i, p) in image.pixels.iter().enumerate() {
-                    if slice.mask[i] {
-                        for k in 0..3 {
-                            let e = p[k] - target[i][k];
-                            loss += (e * e * norm) as f64;
-                            d_pixel[i][k] = 2.0 * e * norm;
-                        }
-                    }
-                }
-                d_pixel
-            })
-            .map_err(|e| AssetError::invalid("texture gradient", e.to_string()))?
-            .d_dc;
-        for (g, d) in grad.iter_mut().zip(&d_dc) {
-            for k in 0..3 {
-                g[k] += d[k];
-            }
-        }
-    }
-    Ok((loss as f32, grad))
-}
-
-/// Adam on the SH DC of the interior Gaussians only.
-struct Adam {
-    m: Vec<[f32; 3]>,
-    v: Vec<[f32; 3]>,
-    t: i32,
-    lr: f32,
-}
-
-impl Adam {
-    fn new(n: usize, lr: f32) -> Self {
-        Self { m: vec![[0.0; 3]; n], v: vec![[0.0; 3]; n], t: 0, lr }
-    }
-    fn step(&mut self, cloud: &mut Cloud, interior: &[usize], grad: &[[f32; 3]]) {
-        let (b1, b2, eps) = (0.9f32, 0.999f32, 1e-8f32);
-        self.t += 1;
-        let (c1, c2) = (1.0 - b1.powi(self.t), 1.0 - b2.powi(self.t));
-        for &i in interior {
-            for k in 0..3 {
-                let g = grad[i][k];
-                self.m[i][k] = b1 * self.m[i][k] + (1.0 - b1) * g;
-                self.v[i][k] = b2 * self.v[i][k] + (1.0 - b2) * g * g;
-                let step = self.lr * (self.m[i][k] / c1) / ((self.v[i][k] / c2).sqrt() + eps);
-                cloud.sh_dc[i][k] -= step;
-            }
-        }
-    }
 }
