@@ -39,8 +39,10 @@ pub struct PrepareArgs {
     /// Fill the interior with Gaussians (meshes: winding numbers; captures: density + flood fill).
     #[arg(long)]
     pub fill: bool,
-    /// Interior texture: propagate, procedural:<watermelon|kiwi|cake|bread>, or external:CMD
-    /// (see docs/prepare.md for the inpainter protocol). Needs --fill.
+    /// Interior texture: propagate, exemplar (patch synthesis from the surface colours),
+    /// exemplar:IMAGE (from a texture image), procedural:<watermelon|kiwi|cake|bread|pumpkin|
+    /// dragonfruit|pineapple>, or external:CMD (see docs/prepare.md for the inpainter protocol).
+    /// Needs --fill.
     #[arg(long, value_name = "METHOD")]
     pub texture: Option<String>,
     /// Prompt passed to an external inpainter.
@@ -73,6 +75,10 @@ pub struct PrepareArgs {
     /// Texture refinement iterations at most (stops earlier on convergence).
     #[arg(long, default_value_t = 5)]
     pub texture_iterations: usize,
+    /// Longest side of a texture slice in pixels (what an external inpainter receives; the
+    /// paper's diffusion inpainter works at 1024).
+    #[arg(long, default_value_t = 96, value_parser = clap::value_parser!(u32).range(8..=4096))]
+    pub texture_resolution: u32,
 }
 
 impl PrepareArgs {
@@ -98,6 +104,7 @@ impl PrepareArgs {
             prune_alpha: Some(self.prune_alpha),
             slices: self.slices,
             texture_iterations: Some(self.texture_iterations),
+            texture_resolution: Some(self.texture_resolution),
             verbose,
         })
     }

@@ -124,6 +124,9 @@ pub struct ResultLine {
     pub fill_s: f64,
     #[serde(default)]
     pub texture_s: f64,
+    /// The interior texture's final slice loss (masked MSE against the inpainted targets).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub texture_loss: Option<f32>,
 }
 
 /// The inputs of a folder (sorted, recursive) or a JSONL manifest.
@@ -262,6 +265,7 @@ pub fn run_batch(
                     seconds: 0.0,
                     fill_s: 0.0,
                     texture_s: 0.0,
+                    texture_loss: None,
                 };
                 // Outputs are written atomically, so an existing file is a finished one.
                 let status = if opts.resume && output.is_file() {
@@ -285,6 +289,7 @@ pub fn run_batch(
                             line.warnings = r.warnings.clone();
                             (line.gaussians, line.surface, line.interior) = (r.gaussians, r.surface, r.interior);
                             (line.fill_s, line.texture_s) = (r.fill_s, r.texture_s);
+                            line.texture_loss = r.texture_losses.last().copied();
                             "ok"
                         }
                         Err(failure) => {

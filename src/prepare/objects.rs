@@ -182,7 +182,8 @@ pub fn object_cloud(
     }
     if let Some(source) = &object.source {
         let path = crate::scene::resolve_source(scene_path, source);
-        let (mut cloud, labels) = load_source(index, object, &path, world_spacing / object.transform.scale.max(1e-12))?;
+        let spacing = world_spacing / object.transform.scale.max(1e-12);
+        let (mut cloud, labels) = load_source(scene_path, index, object, &path, spacing)?;
         if object.color_space == Some(crate::gaussians::color::ColorSpace::Linear) {
             crate::gaussians::color::linear_cloud_to_display(&mut cloud);
         }
@@ -192,8 +193,10 @@ pub fn object_cloud(
 }
 
 /// A mesh or splat file through the prepare pipeline: surface sampling (meshes), `fill` at the
-/// particle spacing, and the object's interior `texture`.
+/// particle spacing, and the object's interior `texture` (an `exemplar:IMAGE` path is relative
+/// to the scene file, like `source`).
 fn load_source(
+    scene_path: &Path,
     index: usize,
     object: &Object,
     path: &Path,
@@ -202,7 +205,10 @@ fn load_source(
     let opts = crate::prepare::pipeline::PrepareOptions {
         fill: object.fill,
         dx: Some(spacing),
-        texture: object.texture.as_ref().map(|t| t.method.clone()),
+        texture: object.texture.as_ref().map(|t| match t.method.strip_prefix("exemplar:") {
+            Some(image) => format!("exemplar:{}", crate::scene::resolve_source(scene_path, image.trim()).display()),
+            None => t.method.clone(),
+        }),
         prompt: object.texture.as_ref().and_then(|t| t.prompt.clone()),
         seed: object.texture.as_ref().map(|t| t.seed).unwrap_or(0),
         ..Default::default()

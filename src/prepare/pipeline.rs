@@ -35,6 +35,8 @@ pub struct PrepareOptions {
     pub slices: usize,
     /// Texture refinement iterations at most (`None`: [`TextureOptions::default`], 5).
     pub texture_iterations: Option<usize>,
+    /// Longest side of a texture slice in pixels (`None`: [`TextureOptions::default`], 96).
+    pub texture_resolution: Option<u32>,
     /// Print texture losses.
     pub verbose: bool,
 }
@@ -156,14 +158,14 @@ pub fn prepare_labelled(path: &Path, opts: &PrepareOptions) -> Result<Prepared, 
     }
     if let Some(method) = &opts.texture {
         let t = Instant::now();
-        let bounds = cloud.bounds().ok_or_else(|| AssetError::invalid("texture", "empty cloud"))?;
-        let mut painter = inpainter_from_method(method, opts.seed, bounds)?;
+        let mut painter = inpainter_from_method(method, opts.seed, &cloud)?;
         let defaults = TextureOptions::default();
         let texture_opts = TextureOptions {
             prompt: opts.prompt.clone().unwrap_or_default(),
             verbose: opts.verbose,
             slices_per_axis: if opts.slices == 0 { defaults.slices_per_axis } else { opts.slices },
             max_iterations: opts.texture_iterations.unwrap_or(defaults.max_iterations),
+            resolution: opts.texture_resolution.unwrap_or(defaults.resolution),
             ..defaults
         };
         let tr = texture_interior(&mut cloud, painter.as_mut(), &texture_opts)?;

@@ -12,6 +12,11 @@ use crate::gaussians::Cloud;
 use crate::render::camera::Camera;
 use crate::render::raster::{bin, blocks, project_some, reaches, splat_alpha, tile_pixels, Colors, MIN_TRANSMITTANCE};
 
+/// Compositing weights below this are left out of the texture fit: they are the Gaussians deep
+/// behind a cut that a pixel barely sees (the transmittance in front of them is a few 10⁻³), a
+/// good part of all weights, and each colour they would add is below the 8-bit step.
+pub(super) const MIN_WEIGHT: f32 = 1e-3;
+
 /// What a slice pixel is to the fit.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(super) enum Row {
@@ -39,7 +44,9 @@ pub(super) struct SliceModel {
 impl SliceModel {
     /// Records the compositing weights of every pixel `rows` does not skip, with the same
     /// projection, binning, cut-offs and early termination as `rasterize_only(.., only)`.
-    /// `unknown_of[i]` is Gaussian i's unknown index, `u32::MAX` for a fixed Gaussian.
+    /// `unknown_of[i]` is Gaussian i's unknown index, `u32::MAX` for a fixed Gaussian. Unknowns
+    /// whose weight in a pixel is below `min_weight` are left out of it (0 keeps every one, and
+    /// the model then reproduces the rasteriser exactly).
     pub fn build(
         cloud: &Cloud,
         camera: &Camera,
@@ -47,6 +54,7 @@ impl SliceModel {
         rows: &[Row],
         unknown_of: &[u32],
         background: [f32; 3],
+        min_weight: f32,
     ) -> SliceModel {
         let splats = project_some(cloud, camera, Colors::Sh { max_degree: 3 }, Some(only));
         let bins = bin(&splats, camera);
@@ -87,8 +95,10 @@ impl SliceModel {
                             let w = alpha * t_acc;
                             match unknown_of.get(s.index as usize) {
                                 Some(&u) if u != u32::MAX => {
-                                    model.unknowns.push(u);
-                                    model.weights.push(w);
+                                    if w >= min_weight {
+                                        model.unknowns.push(u);
+                                        model.weights.push(w);
+                                    }
                                 }
                                 _ => (0..3).for_each(|ch| base[ch] += s.color[ch] * w),
                             }
@@ -234,30 +244,36 @@ impl LinearSlices {
     }
 
     /// Minimises Σ over masked pixels of ‖render(x) − target‖² from the current `x` by at most
-    /// `iterations` preconditioned CGLS steps per channel (stopping once the normal-equation
-    /// residual has fallen by `tolerance`), then clamps the colours to [0, 1] (the rasteriser
-    /// clamps negative colours, so the linear model holds only there). Returns the sum of
-    /// squared residuals at the end.
+    /// `iterations` preconditioned CGLS steps per channel, stopping once a step lowers the sum
+    /// of squares by less than `tolerance` of it (so a start that is already good costs few
+    /// steps), then clamps the colours to [0, 1] (the rasteriser clamps negative colours, so
+    /// the linear model holds only there). Returns the sum of squared residuals at the end.
     pub fn solve(&self, x: &mut [[f32; 3]], targets: &[Vec<[f32; 3]>], iterations: usize, tolerance: f32) -> f64 {
         let mut r = self.residuals(x, targets);
         let mut g = self.adjoint(&r);
         let mut p = g.clone();
         let mut gamma = norms(&g);
-        let gamma0 = gamma;
+        let mut sse: f64 = r.iter().flatten().map(|e| e.iter().map(|&v| (v * v) as f64).sum::<f64>()).sum();
         for _ in 0..iterations {
-            if (0..3).all(|ch| gamma[ch] <= (tolerance as f64).powi(2) * gamma0[ch] || gamma[ch] == 0.0) {
+            if gamma.iter().all(|&v| v == 0.0) {
                 break;
             }
             let q = self.forward(&p);
             let delta = q.iter().flatten().fold([0.0f64; 3], |a, v| add3(a, v.map(|c| (c * c) as f64)));
             let alpha: [f32; 3] =
                 std::array::from_fn(|ch| if delta[ch] > 0.0 { (gamma[ch] / delta[ch]) as f32 } else { 0.0 });
+            // CGLS lowers ‖r‖² by α γ per channel.
+            let gain: f64 = (0..3).map(|ch| alpha[ch] as f64 * gamma[ch]).sum();
             for (u, (xu, pu)) in x.iter_mut().zip(&p).enumerate() {
                 (0..3).for_each(|ch| xu[ch] += alpha[ch] * self.scale[u] * pu[ch]);
             }
             r.iter_mut().zip(&q).for_each(|(rs, qs)| {
                 rs.iter_mut().zip(qs).for_each(|(e, d)| (0..3).for_each(|ch| e[ch] -= alpha[ch] * d[ch]))
             });
+            sse -= gain;
+            if gain <= tolerance as f64 * sse.max(f64::MIN_POSITIVE) {
+                break;
+            }
             g = self.adjoint(&r);
             let next = norms(&g);
             let beta: [f32; 3] =
@@ -319,7 +335,7 @@ mod tests {
         let n = (camera.width * camera.height) as usize;
         let rows: Vec<Row> = (0..n).map(|i| if i % 3 == 0 { Row::Context } else { Row::Masked }).collect();
         let unknown_of: Vec<u32> = (0..c.len() as u32).map(|i| if i % 2 == 0 { i / 2 } else { u32::MAX }).collect();
-        let model = SliceModel::build(&c, &camera, &only, &rows, &unknown_of, [0.0; 3]);
+        let model = SliceModel::build(&c, &camera, &only, &rows, &unknown_of, [0.0; 3], 0.0);
         assert_eq!(model.pixels.len(), n);
         assert!(model.entries() > n, "{} weights", model.entries());
         let x: Vec<[f32; 3]> = (0..c.len()).step_by(2).map(|i| c.sh_dc[i].map(|v| 0.5 + C0 * v)).collect();
@@ -330,6 +346,13 @@ mod tests {
                 assert!((got[ch] - want[ch]).abs() < 1e-5, "pixel {} channel {ch}: {got:?} vs {want:?}", model.pixels[r]);
             }
         }
+        // Leaving out the smallest weights (as texturing does) changes no pixel by more than the
+        // weight it leaves out, and keeps fewer weights.
+        let cut = SliceModel::build(&c, &camera, &only, &rows, &unknown_of, [0.0; 3], MIN_WEIGHT);
+        assert!(cut.entries() < model.entries());
+        let worst = model.render(&x).iter().zip(cut.render(&x)).map(|(a, b)| (0..3).map(|k| (a[k] - b[k]).abs()).fold(0.0, f32::max)).fold(0.0, f32::max);
+        let dropped = (0..model.pixels.len()).map(|r| model.row(r).map(|(_, w)| w).filter(|&w| w < MIN_WEIGHT).sum::<f32>()).fold(0.0, f32::max);
+        assert!(worst <= dropped + 1e-6 && dropped < 0.05, "worst change {worst}, most weight left out {dropped}");
     }
 
     /// CGLS reaches the least-squares colours: targets rendered from known colours are matched
@@ -348,7 +371,7 @@ mod tests {
                 let n = (camera.width * camera.height) as usize;
                 let image = rasterize_only(&c, &camera, &RenderOptions::default(), Some(&only));
                 targets.push(image.pixels.iter().map(|p| [p[0], p[1], p[2]]).collect::<Vec<_>>());
-                models.push(SliceModel::build(&c, &camera, &only, &vec![Row::Masked; n], &unknown_of, [0.0; 3]));
+                models.push(SliceModel::build(&c, &camera, &only, &vec![Row::Masked; n], &unknown_of, [0.0; 3], 0.0));
             }
         }
         let slices = LinearSlices::new(models, c.len());

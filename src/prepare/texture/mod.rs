@@ -4,6 +4,7 @@
 //! refinement over 40 slices per axis (low-strength re-inpainting + a least-squares fit of the
 //! interior SH DC to all 120 targets) until the slice loss converges.
 
+mod exemplar;
 mod external;
 mod linear;
 pub mod procedural;
@@ -14,8 +15,9 @@ use rayon::prelude::*;
 use crate::gaussians::sh::C0;
 use crate::gaussians::Cloud;
 use crate::render::{Axis, Camera};
-use linear::{LinearSlices, Row, SliceModel};
+use linear::{LinearSlices, Row, SliceModel, MIN_WEIGHT};
 
+pub use exemplar::Exemplar;
 pub use external::External;
 pub use procedural::Recipe;
 pub use propagate::Propagate;
@@ -72,15 +74,21 @@ impl Inpainter for Procedural {
     }
 }
 
-/// Builds an inpainter from a method string: `propagate`, `procedural:<recipe>` (or just the
-/// recipe name) or `external:<command>`.
-pub fn inpainter_from_method(
-    method: &str,
-    seed: u64,
-    bounds: ([f32; 3], [f32; 3]),
-) -> Result<Box<dyn Inpainter>, AssetError> {
+/// Builds an inpainter for `cloud` (its bounds place the procedural recipes, its surface
+/// Gaussians are the `exemplar` source) from a method string: `propagate`, `exemplar`,
+/// `exemplar:<image>`, `procedural:<recipe>` (or just the recipe name) or `external:<command>`.
+pub fn inpainter_from_method(method: &str, seed: u64, cloud: &Cloud) -> Result<Box<dyn Inpainter>, AssetError> {
     if method == "propagate" {
         return Ok(Box::new(Propagate::default()));
+    }
+    if method == "exemplar" {
+        return Ok(Box::new(Exemplar::from_surface(cloud, seed)));
+    }
+    if let Some(image) = method.strip_prefix("exemplar:") {
+        if image.trim().is_empty() {
+            return Err(AssetError::invalid("texture method", "`exemplar:` needs an image path"));
+        }
+        return Ok(Box::new(Exemplar::from_image(std::path::Path::new(image.trim()), seed)));
     }
     if let Some(cmd) = method.strip_prefix("external:") {
         if cmd.trim().is_empty() {
@@ -88,12 +96,13 @@ pub fn inpainter_from_method(
         }
         return Ok(Box::new(External::new(cmd)));
     }
+    let bounds = cloud.bounds().ok_or_else(|| AssetError::invalid("texture", "empty cloud"))?;
     let name = method.strip_prefix("procedural:").unwrap_or(method);
     match Recipe::parse(name) {
         Some(recipe) => Ok(Box::new(Procedural { recipe, seed, bounds })),
         None => Err(AssetError::invalid(
             "texture method",
-            format!("`{method}`: expected propagate, external:CMD or procedural:<{}>", Recipe::NAMES),
+            format!("`{method}`: expected propagate, exemplar[:IMAGE], external:CMD or procedural:<{}>", Recipe::NAMES),
         )),
     }
 }
@@ -107,8 +116,8 @@ pub struct TextureOptions {
     pub prompt: String,
     /// Refinement iterations at most (each: re-inpaint all slices, then one least-squares fit).
     pub max_iterations: usize,
-    /// Conjugate-gradient iterations at most per least-squares fit (it stops earlier once the
-    /// normal-equation residual has fallen by [`CG_TOLERANCE`]).
+    /// Conjugate-gradient iterations at most per least-squares fit (it stops earlier once an
+    /// iteration lowers the slice loss by less than [`CG_TOLERANCE`] of it).
     pub steps: usize,
     pub refine_strength: f32,
     /// Stop when the loss changes by less than this fraction between iterations.
@@ -132,8 +141,8 @@ impl Default for TextureOptions {
     }
 }
 
-/// The fit stops once ‖Aᵀr‖ has fallen to this fraction of its start: further steps move the
-/// colours by far less than the 8-bit step of the images they are fitted to.
+/// The fit stops once a conjugate-gradient iteration lowers the loss by less than this fraction
+/// of it: the remaining steps change the slices by far less than the 8-bit step.
 pub const CG_TOLERANCE: f32 = 1e-3;
 
 /// What texturing did.
@@ -231,7 +240,7 @@ pub fn texture_interior(
         .par_iter()
         .map(|v| {
             let (frame, rows) = slice_frame(cloud, v, &trees);
-            let model = SliceModel::build(cloud, &v.camera, &v.visible, &rows, &unknown_of, [0.0; 3]);
+            let model = SliceModel::build(cloud, &v.camera, &v.visible, &rows, &unknown_of, [0.0; 3], MIN_WEIGHT);
             (frame, model)
         })
         .unzip();

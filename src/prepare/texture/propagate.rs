@@ -11,11 +11,13 @@ use crate::prepare::AssetError;
 pub struct Propagate {
     /// Sweeps at most; a fill stops earlier once no pixel moves by more than [`TOLERANCE`].
     pub iterations: usize,
+    /// The last fill of each slice position (size and mask), the start of the next pass.
+    previous: Vec<Option<(Vec<bool>, Vec<[f32; 3]>)>>,
 }
 
 impl Default for Propagate {
     fn default() -> Self {
-        Self { iterations: 400 }
+        Self { iterations: 400, previous: Vec::new() }
     }
 }
 
@@ -26,14 +28,45 @@ impl Inpainter for Propagate {
     fn name(&self) -> String {
         "propagate".into()
     }
-    fn inpaint(&mut self, slices: &[Slice], _prompt: &str, _strength: f32) -> Result<Vec<Vec<[f32; 3]>>, AssetError> {
-        Ok(slices.par_iter().map(|s| diffuse(s, self.iterations)).collect())
+    /// The harmonic fill does not depend on the strength. Refinement passes (strength < 1) start
+    /// the sweeps where they can from this slice's previous fill (its border, the skin, is the
+    /// same, so few sweeps are left), else from the slice's current masked pixels, which the
+    /// coarse pass has brought close; the coarse pass starts from the border mean.
+    fn inpaint(&mut self, slices: &[Slice], _prompt: &str, strength: f32) -> Result<Vec<Vec<[f32; 3]>>, AssetError> {
+        let previous = std::mem::take(&mut self.previous);
+        let filled: Vec<Vec<[f32; 3]>> = slices
+            .par_iter()
+            .enumerate()
+            .map(|(k, s)| {
+                let cached = previous.get(k).and_then(|p| p.as_ref()).filter(|(mask, _)| *mask == s.mask);
+                match cached {
+                    Some((_, fill)) if strength < 1.0 => {
+                        let start: Vec<[f32; 3]> =
+                            (0..s.rgb.len()).map(|i| if s.mask[i] { fill[i] } else { s.rgb[i] }).collect();
+                        diffuse(&Slice { rgb: start, mask: s.mask.clone(), world: Vec::new(), ..*s }, self.iterations, true)
+                    }
+                    _ => diffuse(s, self.iterations, strength < 1.0),
+                }
+            })
+            .collect();
+        self.previous = slices.iter().zip(&filled).map(|(s, f)| Some((s.mask.clone(), f.clone()))).collect();
+        Ok(filled)
     }
 }
 
-fn diffuse(s: &Slice, iterations: usize) -> Vec<[f32; 3]> {
-    let (w, h) = (s.width as usize, s.height as usize);
+fn diffuse(s: &Slice, iterations: usize, warm: bool) -> Vec<[f32; 3]> {
     let mut img = s.rgb.clone();
+    // A mask without a border has nothing to propagate.
+    if warm || start_from_border_mean(s, &mut img) {
+        sor(s, &mut img, iterations);
+    }
+    img
+}
+
+/// Sets every masked pixel to the mean colour of the unmasked pixels next to the mask; false
+/// when the mask has no such border.
+fn start_from_border_mean(s: &Slice, img: &mut [[f32; 3]]) -> bool {
+    let (w, h) = (s.width as usize, s.height as usize);
     // Start from the mean of the border colours so few iterations suffice.
     let mut sum = [0.0f64; 3];
     let mut count = 0usize;
@@ -55,13 +88,22 @@ fn diffuse(s: &Slice, iterations: usize) -> Vec<[f32; 3]> {
         }
     }
     if count == 0 {
-        return img;
+        return false;
     }
     let mean = sum.map(|v| (v / count as f64) as f32);
     for i in 0..img.len() {
         if s.mask[i] {
             img[i] = mean;
         }
+    }
+    true
+}
+
+/// Red-black SOR sweeps of the masked pixels towards the harmonic fill.
+fn sor(s: &Slice, img: &mut [[f32; 3]], iterations: usize) {
+    let (w, h) = (s.width as usize, s.height as usize);
+    if !s.mask.iter().any(|&m| m) {
+        return;
     }
     // The optimal SOR factor for the Laplacian on a square of this side.
     let side = w.max(h).max(2) as f32;
@@ -96,7 +138,6 @@ fn diffuse(s: &Slice, iterations: usize) -> Vec<[f32; 3]> {
             break;
         }
     }
-    img
 }
 
 fn neighbours(x: usize, y: usize, w: usize, h: usize) -> impl Iterator<Item = (usize, usize)> {
@@ -136,7 +177,7 @@ mod tests {
             }
         }
         let slice = Slice { width: w as u32, height: h as u32, rgb, mask, world: vec![[0.0; 3]; w * h] };
-        let filled = diffuse(&slice, Propagate::default().iterations);
+        let filled = diffuse(&slice, Propagate::default().iterations, false);
         let worst = (0..w * h)
             .filter(|&i| slice.mask[i])
             .map(|i| {
@@ -145,5 +186,9 @@ mod tests {
             })
             .fold(0.0f32, f32::max);
         assert!(worst < 2e-3, "harmonic fill off by {worst}");
+        // A warm start from the fill itself stays there.
+        let warm = diffuse(&Slice { rgb: filled.clone(), ..slice }, 400, true);
+        let moved = warm.iter().zip(&filled).map(|(a, b)| (0..3).map(|k| (a[k] - b[k]).abs()).fold(0.0, f32::max)).fold(0.0, f32::max);
+        assert!(moved < 1e-3, "warm start moved by {moved}");
     }
 }
