@@ -41,7 +41,8 @@ impl Source {
             for x in 0..width {
                 let bad = u32::from(!valid[y * width + x]);
                 invalid[(y + 1) * (width + 1) + x + 1] =
-                    bad + invalid[y * (width + 1) + x + 1] + invalid[(y + 1) * (width + 1) + x] - invalid[y * (width + 1) + x];
+                    bad + invalid[y * (width + 1) + x + 1] + invalid[(y + 1) * (width + 1) + x]
+                        - invalid[y * (width + 1) + x];
             }
         }
         Source { width, height, rgb, invalid }
@@ -323,9 +324,7 @@ fn rematch(s: &Slice, sources: &[Source], side: usize, rng: &mut impl Rng) -> Ve
             }
         }
     }
-    (0..s.rgb.len())
-        .map(|i| if count[i] > 0 { sum[i].map(|v| v / count[i] as f32) } else { s.rgb[i] })
-        .collect()
+    (0..s.rgb.len()).map(|i| if count[i] > 0 { sum[i].map(|v| v / count[i] as f32) } else { s.rgb[i] }).collect()
 }
 
 #[cfg(test)]
@@ -343,7 +342,8 @@ mod tests {
         let (w, h) = (48usize, 48usize);
         let mask: Vec<bool> =
             (0..w * h).map(|i| ((i % w) as f32 - 24.0).powi(2) + ((i / w) as f32 - 24.0).powi(2) < 400.0).collect();
-        let s = Slice { width: w as u32, height: h as u32, rgb: vec![[0.5; 3]; w * h], mask, world: vec![[0.0; 3]; w * h] };
+        let s =
+            Slice { width: w as u32, height: h as u32, rgb: vec![[0.5; 3]; w * h], mask, world: vec![[0.0; 3]; w * h] };
         let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(1);
         let out = quilt(&s, &sources, patch_side(&s), &mut rng);
         let inside: Vec<usize> = (0..w * h).filter(|&i| s.mask[i]).collect();
@@ -360,7 +360,13 @@ mod tests {
     #[test]
     fn a_missing_image_is_an_error_naming_it() {
         let mut e = Exemplar::from_image(std::path::Path::new("/nonexistent/melon.png"), 0);
-        let s = Slice { width: 8, height: 8, rgb: vec![[0.0; 3]; 64], mask: vec![true; 64], world: (0..64).map(|i| [i as f32 * 0.01, 0.0, 0.0]).collect() };
+        let s = Slice {
+            width: 8,
+            height: 8,
+            rgb: vec![[0.0; 3]; 64],
+            mask: vec![true; 64],
+            world: (0..64).map(|i| [i as f32 * 0.01, 0.0, 0.0]).collect(),
+        };
         let err = e.inpaint(&[s], "", 1.0).err().map(|e| e.to_string()).unwrap_or_default();
         assert!(err.contains("melon.png"), "{err}");
     }

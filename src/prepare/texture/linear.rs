@@ -343,15 +343,26 @@ mod tests {
         for (r, got) in model.render(&x).iter().enumerate() {
             let want = image.pixels[model.pixels[r] as usize];
             for ch in 0..3 {
-                assert!((got[ch] - want[ch]).abs() < 1e-5, "pixel {} channel {ch}: {got:?} vs {want:?}", model.pixels[r]);
+                assert!(
+                    (got[ch] - want[ch]).abs() < 1e-5,
+                    "pixel {} channel {ch}: {got:?} vs {want:?}",
+                    model.pixels[r]
+                );
             }
         }
         // Leaving out the smallest weights (as texturing does) changes no pixel by more than the
         // weight it leaves out, and keeps fewer weights.
         let cut = SliceModel::build(&c, &camera, &only, &rows, &unknown_of, [0.0; 3], MIN_WEIGHT);
         assert!(cut.entries() < model.entries());
-        let worst = model.render(&x).iter().zip(cut.render(&x)).map(|(a, b)| (0..3).map(|k| (a[k] - b[k]).abs()).fold(0.0, f32::max)).fold(0.0, f32::max);
-        let dropped = (0..model.pixels.len()).map(|r| model.row(r).map(|(_, w)| w).filter(|&w| w < MIN_WEIGHT).sum::<f32>()).fold(0.0, f32::max);
+        let worst = model
+            .render(&x)
+            .iter()
+            .zip(cut.render(&x))
+            .map(|(a, b)| (0..3).map(|k| (a[k] - b[k]).abs()).fold(0.0, f32::max))
+            .fold(0.0, f32::max);
+        let dropped = (0..model.pixels.len())
+            .map(|r| model.row(r).map(|(_, w)| w).filter(|&w| w < MIN_WEIGHT).sum::<f32>())
+            .fold(0.0, f32::max);
         assert!(worst <= dropped + 1e-6 && dropped < 0.05, "worst change {worst}, most weight left out {dropped}");
     }
 

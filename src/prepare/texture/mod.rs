@@ -171,7 +171,13 @@ struct SliceView {
 const SLAB_DEPTH_SPACINGS: f32 = 8.0;
 
 /// The slices on all three axes through the cloud's bounds, `n` per axis.
-fn slice_views(cloud: &Cloud, interior: &[usize], n: usize, ppm: f32, spacing: f32) -> Result<Vec<SliceView>, AssetError> {
+fn slice_views(
+    cloud: &Cloud,
+    interior: &[usize],
+    n: usize,
+    ppm: f32,
+    spacing: f32,
+) -> Result<Vec<SliceView>, AssetError> {
     let (lo, hi) = cloud.bounds().ok_or_else(|| AssetError::invalid("texture", "empty cloud"))?;
     let mut views = Vec::with_capacity(3 * n);
     for axis in 0..3 {

@@ -277,7 +277,9 @@ mod tests {
                 .map(|i| color(recipe, 7, [0.05, (i % 30) as f32 / 15.0 - 1.0, (i / 30) as f32 / 15.0 - 1.0], lo, hi))
                 .collect();
             let spread = (0..3)
-                .map(|k| cut.iter().map(|c| c[k]).fold(0.0f32, f32::max) - cut.iter().map(|c| c[k]).fold(1.0f32, f32::min))
+                .map(|k| {
+                    cut.iter().map(|c| c[k]).fold(0.0f32, f32::max) - cut.iter().map(|c| c[k]).fold(1.0f32, f32::min)
+                })
                 .fold(0.0f32, f32::max);
             assert!(spread > 0.3, "{recipe:?}: channel spread {spread}");
             assert!(Recipe::parse(&format!("{recipe:?}").to_lowercase()) == Some(recipe));

@@ -43,7 +43,11 @@ impl Inpainter for Propagate {
                     Some((_, fill)) if strength < 1.0 => {
                         let start: Vec<[f32; 3]> =
                             (0..s.rgb.len()).map(|i| if s.mask[i] { fill[i] } else { s.rgb[i] }).collect();
-                        diffuse(&Slice { rgb: start, mask: s.mask.clone(), world: Vec::new(), ..*s }, self.iterations, true)
+                        diffuse(
+                            &Slice { rgb: start, mask: s.mask.clone(), world: Vec::new(), ..*s },
+                            self.iterations,
+                            true,
+                        )
                     }
                     _ => diffuse(s, self.iterations, strength < 1.0),
                 }
@@ -105,33 +109,43 @@ fn sor(s: &Slice, img: &mut [[f32; 3]], iterations: usize) {
     if !s.mask.iter().any(|&m| m) {
         return;
     }
+    // The masked pixels in sweep order (red, then black) with their neighbours, listed once:
+    // the sweeps then touch only the mask, without bounds tests per pixel and sweep.
+    let mut cells: Vec<(u32, [u32; 4], u8)> = Vec::new();
+    for colour in 0..2 {
+        for y in 0..h {
+            for x in ((y + colour) % 2..w).step_by(2) {
+                let i = y * w + x;
+                if s.mask[i] {
+                    let mut nb = [0u32; 4];
+                    let mut n = 0u8;
+                    for (nx, ny) in neighbours(x, y, w, h) {
+                        nb[n as usize] = (ny * w + nx) as u32;
+                        n += 1;
+                    }
+                    cells.push((i as u32, nb, n));
+                }
+            }
+        }
+    }
     // The optimal SOR factor for the Laplacian on a square of this side.
     let side = w.max(h).max(2) as f32;
     let omega = 2.0 / (1.0 + (std::f32::consts::PI / side).sin());
     for _ in 0..iterations {
         let mut largest = 0.0f32;
-        for colour in 0..2 {
-            for y in 0..h {
-                for x in ((y + colour) % 2..w).step_by(2) {
-                    let i = y * w + x;
-                    if !s.mask[i] {
-                        continue;
-                    }
-                    let mut acc = [0.0f32; 3];
-                    let mut n = 0.0;
-                    for (nx, ny) in neighbours(x, y, w, h) {
-                        let j = ny * w + nx;
-                        for k in 0..3 {
-                            acc[k] += img[j][k];
-                        }
-                        n += 1.0;
-                    }
-                    for k in 0..3 {
-                        let change = omega * (acc[k] / n - img[i][k]);
-                        img[i][k] += change;
-                        largest = largest.max(change.abs());
-                    }
+        for &(i, nb, n) in &cells {
+            let mut acc = [0.0f32; 3];
+            for &j in &nb[..n as usize] {
+                let c = img[j as usize];
+                for k in 0..3 {
+                    acc[k] += c[k];
                 }
+            }
+            let pixel = &mut img[i as usize];
+            for k in 0..3 {
+                let change = omega * (acc[k] / n as f32 - pixel[k]);
+                pixel[k] += change;
+                largest = largest.max(change.abs());
             }
         }
         if largest < TOLERANCE {
@@ -188,7 +202,11 @@ mod tests {
         assert!(worst < 2e-3, "harmonic fill off by {worst}");
         // A warm start from the fill itself stays there.
         let warm = diffuse(&Slice { rgb: filled.clone(), ..slice }, 400, true);
-        let moved = warm.iter().zip(&filled).map(|(a, b)| (0..3).map(|k| (a[k] - b[k]).abs()).fold(0.0, f32::max)).fold(0.0, f32::max);
+        let moved = warm
+            .iter()
+            .zip(&filled)
+            .map(|(a, b)| (0..3).map(|k| (a[k] - b[k]).abs()).fold(0.0, f32::max))
+            .fold(0.0, f32::max);
         assert!(moved < 1e-3, "warm start moved by {moved}");
     }
 }
