@@ -62,7 +62,7 @@ impl Source {
 /// Where the texture comes from.
 enum Origin {
     /// Surface Gaussians of the object, rendered once the slices' pixel size is known.
-    Surface(Cloud),
+    Surface(Box<Cloud>),
     Image(std::path::PathBuf),
 }
 
@@ -79,7 +79,7 @@ impl Exemplar {
     pub fn from_surface(cloud: &Cloud, seed: u64) -> Exemplar {
         let mut surface = Cloud::with_capacity(cloud.len(), cloud.sh_degree);
         (0..cloud.len()).filter(|&i| !cloud.interior[i]).for_each(|i| surface.push_from(cloud, i));
-        Exemplar { origin: Origin::Surface(surface), seed, sources: None, calls: 0 }
+        Exemplar { origin: Origin::Surface(Box::new(surface)), seed, sources: None, calls: 0 }
     }
 
     /// Synthesis from a texture image (PNG, JPEG or WebP).
@@ -336,7 +336,7 @@ mod tests {
     #[test]
     fn quilting_copies_the_exemplar_texture_into_the_mask() {
         let (sw, sh) = (40usize, 40usize);
-        let stripe = |x: usize| if (x / 3) % 2 == 0 { [0.9, 0.1, 0.1] } else { [0.1, 0.1, 0.9] };
+        let stripe = |x: usize| if (x / 3).is_multiple_of(2) { [0.9, 0.1, 0.1] } else { [0.1, 0.1, 0.9] };
         let rgb: Vec<[f32; 3]> = (0..sw * sh).map(|i| stripe(i % sw)).collect();
         let sources = vec![Source::new(sw, sh, rgb, &vec![true; sw * sh])];
         let (w, h) = (48usize, 48usize);

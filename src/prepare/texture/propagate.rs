@@ -7,12 +7,15 @@ use rayon::prelude::*;
 use super::{Inpainter, Slice};
 use crate::prepare::AssetError;
 
+/// A slice's mask and the fill computed for it.
+type Fill = (Vec<bool>, Vec<[f32; 3]>);
+
 #[derive(Debug, Clone)]
 pub struct Propagate {
     /// Sweeps at most; a fill stops earlier once no pixel moves by more than [`TOLERANCE`].
     pub iterations: usize,
-    /// The last fill of each slice position (size and mask), the start of the next pass.
-    previous: Vec<Option<(Vec<bool>, Vec<[f32; 3]>)>>,
+    /// The last fill of each slice position, the start of the next pass.
+    previous: Vec<Option<Fill>>,
 }
 
 impl Default for Propagate {
