@@ -260,7 +260,9 @@ impl Default for Transform {
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct Texture {
-    /// `propagate`, `procedural:<recipe>` (watermelon, kiwi, cake, bread) or `external:<command>`.
+    /// `propagate`, `exemplar` or `exemplar:<image>` (patches from the surface or an image, the
+    /// image path relative to the scene file), `procedural:<recipe>` (watermelon, kiwi, cake, bread,
+    /// pumpkin, dragonfruit, pineapple) or `external:<command>`.
     pub method: String,
     pub prompt: Option<String>,
     #[serde(default)]
