@@ -77,6 +77,56 @@ fn tiled(path: &str, n: usize) -> anyhow::Result<(Cloud, Vec<u32>)> {
     Ok((c, objects))
 }
 
+/// Unlit against lit (normals + eq. 12 with one shadowed directional light + the raster) as the
+/// `render` command runs a frame, A B A B, best of `repeats` each; the lit runs start from an
+/// empty shadow cache, then once more with the maps cached (the cloud did not move).
+fn lit_ratio(cloud: &Cloud, cam: &Camera, repeats: u64, json: bool) -> anyhow::Result<()> {
+    use splatbake::render::{render_frame, Lighting};
+    let light = Light::Directional { direction: [0.4, 0.3, -1.0], color: [1.0; 3], intensity: 1.0, shadows: true };
+    let best = |f: &mut dyn FnMut() -> anyhow::Result<()>| -> anyhow::Result<f64> {
+        let mut best = f64::INFINITY;
+        for _ in 0..repeats {
+            let t = Instant::now();
+            f()?;
+            best = best.min(t.elapsed().as_secs_f64());
+        }
+        Ok(best)
+    };
+    let mut unlit = || render_frame(cloud, cam, None).map(|_| ()).map_err(anyhow::Error::from);
+    let mut lit = || {
+        let lighting = Lighting::new(vec![light.clone()], [0.1; 3]);
+        render_frame(cloud, cam, Some(&lighting)).map(|_| ()).map_err(anyhow::Error::from)
+    };
+    let (a1, b1) = (best(&mut unlit)?, best(&mut lit)?);
+    let (a2, b2) = (best(&mut unlit)?, best(&mut lit)?);
+    let lighting = Lighting::new(vec![light.clone()], [0.1; 3]);
+    render_frame(cloud, cam, Some(&lighting))?;
+    let t = Instant::now();
+    let relit = lighting.relight(cloud, cam)?;
+    let relight_stage_s = t.elapsed().as_secs_f64();
+    let cached = best(&mut || render_frame(cloud, cam, Some(&lighting)).map(|_| ()).map_err(anyhow::Error::from))?;
+    let ratio = (b1 + b2) / (a1 + a2);
+    if json {
+        println!(
+            "{}",
+            serde_json::json!({"splats": cloud.len(), "width": cam.width, "height": cam.height,
+                "unlit_s": [a1, a2], "lit_s": [b1, b2], "lit_over_unlit": ratio, "lit_cached_maps_s": cached,
+                "normals_s": relit.normals_s, "relight_cached_maps_s": relit.relight_s,
+                "relight_stage_s": relight_stage_s})
+        );
+    } else {
+        println!("{} splats, {}x{} (best of {repeats}, A B A B):", cloud.len(), cam.width, cam.height);
+        println!("  unlit           {a1:.3} / {a2:.3} s");
+        println!("  lit (1 shadowed directional light, cold maps) {b1:.3} / {b2:.3} s   lit/unlit {ratio:.2}");
+        println!("  lit, shadow maps reused (cloud and light still) {cached:.3} s");
+        println!(
+            "  of a lit frame: normals {:.3} s, eq. 12 with cached maps {:.3} s",
+            relit.normals_s, relit.relight_s
+        );
+    }
+    Ok(())
+}
+
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().collect();
     let n = arg(&args, "--splats", 1_000_000) as usize;
@@ -101,6 +151,12 @@ fn main() -> anyhow::Result<()> {
         }
         None => Camera::perspective([0.0, -3.2, 1.4], [0.0, 0.0, 0.4], [0.0, 0.0, 1.0], 40.0, w, h)?,
     };
+    if let Some(path) = args.iter().position(|a| a == "--write-ply").and_then(|i| args.get(i + 1)) {
+        splatbake::formats::write_cloud(std::path::Path::new(path), &cloud)?;
+    }
+    if args.iter().any(|a| a == "--lit-ratio") {
+        return lit_ratio(&cloud, &cam, repeats, json);
+    }
     let time = |f: &mut dyn FnMut()| {
         let mut best = f64::INFINITY;
         for _ in 0..repeats {

@@ -225,15 +225,25 @@ fn an_extreme_substep_cost_is_refused_with_the_cause_unless_forced() {
     let stderr = String::from_utf8_lossy(&plan.stderr);
     assert_eq!(plan.status.code(), Some(1), "{stderr}");
     assert!(stderr.contains("substeps per frame") && stderr.contains("--force") && stderr.contains("E"), "{stderr}");
+    // The cause names the material, and the price its estimated time (years, at this machine's
+    // measured throughput).
+    assert!(
+        stderr.contains("material `jelly`") && stderr.contains("estimated") && stderr.contains("years"),
+        "{stderr}"
+    );
     let forced = run(&["plan", "--force", "--json"]);
     assert!(forced.status.success(), "{}", String::from_utf8_lossy(&forced.stderr));
     let v: serde_json::Value = serde_json::from_slice(&forced.stdout).unwrap();
     assert!(v["substeps_per_frame"].as_f64().is_some_and(|n| n > 1e12), "{v}");
+    let est = &v["estimate"];
+    assert!(est["estimated_simulate_s"].as_f64().is_some_and(|s| s > 86_400.0 * 365.0), "{v}");
+    assert!(est["calibration"]["particle_substeps_per_s"].as_f64().is_some_and(|r| r > 1e3), "{v}");
     let out = dir.path().join("out");
     let bake = splatbake().args(["--progress", "none", "bake"]).arg(&scene).arg("-o").arg(&out).output().unwrap();
     let stderr = String::from_utf8_lossy(&bake.stderr);
     assert_eq!(bake.status.code(), Some(1), "{stderr}");
     assert!(stderr.contains("substeps per frame") && stderr.contains("--force"), "{stderr}");
+    assert!(stderr.contains("estimated") && stderr.contains("material `jelly`"), "{stderr}");
     assert!(!out.join("ply").exists(), "a refused bake wrote frames");
     let bake = splatbake()
         .args(["--progress", "none", "bake", "--force", "--frames", "0..1"])
@@ -246,4 +256,55 @@ fn an_extreme_substep_cost_is_refused_with_the_cause_unless_forced() {
     // The ordinary jelly is priced too: its plan states the substeps per frame it will run.
     let plan = splatbake().args(["--progress", "none", "plan"]).arg(&jelly).output().unwrap();
     assert!(String::from_utf8_lossy(&plan.stdout).contains("substeps per frame:"));
+}
+
+/// A normal bake is priced before it runs: `report.json` keeps the estimate (from a calibration
+/// run on this machine at the start of the same bake) beside the measured simulation time, and
+/// the two agree within 2×. `--profile` prints the stage table and `--progress json` reports
+/// substeps within frames.
+#[test]
+fn a_bake_estimate_is_within_two_times_of_its_measured_time() {
+    let dir = tempfile::tempdir().unwrap();
+    let jelly = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/jelly.toml");
+    let text = std::fs::read_to_string(&jelly).unwrap();
+    let formats = r#"formats = ["ply", "mcap", "vdb", "usd"]"#;
+    assert!(text.contains(formats) && text.contains("frames = 10"));
+    let scene = dir.path().join("jelly.toml");
+    std::fs::write(&scene, text.replace(formats, r#"formats = ["ply"]"#).replace("frames = 10", "frames = 16"))
+        .unwrap();
+    let out = dir.path().join("out");
+    let run = splatbake().args(["--progress", "json", "bake", "--profile"]).arg(&scene).arg("-o").arg(&out).output();
+    let run = run.unwrap();
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(run.status.success(), "{stderr}");
+    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
+    let est = &report["estimate"];
+    let (estimated, measured) = (est["estimated_simulate_s"].as_f64().unwrap(), est["measured_simulate_s"].as_f64());
+    assert_eq!(measured, report["stage_wall_s"]["simulate"].as_f64(), "{est}");
+    let measured = measured.unwrap();
+    let ratio = measured / estimated;
+    assert!((0.5..=2.0).contains(&ratio), "estimated {estimated} s, measured {measured} s ({ratio}×): {est}");
+    assert_eq!(est["frames"].as_u64(), Some(16));
+    assert!(est["set_by"].as_str().is_some_and(|s| s.contains("collider or particle")), "{est}");
+    // The per-frame substeps the price assumed are the ones the bake ran (± what speeds changed).
+    let ran = est["measured_substeps"].as_f64().unwrap() / 16.0;
+    let priced = est["substeps_per_frame"].as_f64().unwrap();
+    assert!(ran >= priced * 0.5 && ran <= priced * 2.0, "{ran} vs {priced}");
+    // The profile: every stage of this bake with its share, largest first, and the total.
+    for stage in ["stage", "load", "simulate", "cache.ply", "(other)", "total"] {
+        assert!(stderr.lines().any(|l| l.starts_with(stage)), "no `{stage}` row in the profile:\n{stderr}");
+    }
+    // Progress within frames: substep lines whose `progress` lies inside the frame they report.
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    let within: Vec<serde_json::Value> = stdout
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .filter(|v| v["stage"] == "simulate" && v.get("substep").is_some())
+        .collect();
+    assert!(within.len() >= 16, "{stdout}");
+    for v in &within {
+        let (done, progress) = (v["done"].as_f64().unwrap(), v["progress"].as_f64().unwrap());
+        assert!(progress >= done && progress <= done + 1.0, "{v}");
+        assert!(v["eta_s"].is_number(), "{v}");
+    }
 }

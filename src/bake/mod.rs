@@ -13,7 +13,9 @@
 //! written at the end from the stored per-frame states, so a resumed bake rewrites them whole.
 //! On SIGINT the bake stops after the current frame and finalises an MCAP of the frames so far.
 
+pub mod estimate;
 mod frame_files;
+pub mod profile;
 mod resume;
 mod whole;
 
@@ -72,6 +74,8 @@ pub enum BakeError {
         "interrupted after frame {frame}; the caches so far are complete (MCAP finalised); continue with --resume"
     )]
     Interrupted { frame: u32 },
+    #[error(transparent)]
+    Cost(#[from] estimate::CostRefused),
 }
 
 /// What to do when the scene asks for USD and `pxr` is missing.
@@ -94,7 +98,8 @@ pub struct BakeOptions {
     pub usd_policy: UsdPolicy,
     /// Set by a SIGINT handler: stop after the current frame and finalise.
     pub interrupt: Arc<AtomicBool>,
-    /// Run even past [`crate::sim::MAX_SUBSTEPS_PER_FRAME`] substeps per frame.
+    /// Run even past [`crate::sim::MAX_SUBSTEPS_PER_FRAME`] substeps per frame or a day of
+    /// estimated simulation.
     pub force: bool,
 }
 
@@ -116,13 +121,25 @@ pub fn bake(scene: &Scene, scene_path: &Path, opts: &BakeOptions) -> Result<Repo
     let mut wall = StageTimes::new();
 
     let t = Instant::now();
-    let (loaded, mut backend, cost) = load_stage(&mut scene, scene_path, opts.force)?;
+    let (loaded, mut backend, mut price) = load_stage(&mut scene, scene_path, end - 1, opts.force)?;
     timed(&mut wall, "load", t);
-    planned.notes.push(format!("substeps per frame: {:.0} ({})", cost.per_frame, cost.describe(loaded.dx)));
+    let moved = [("fill", loaded.times.fill_s), ("texture", loaded.times.texture_s), ("pricing", price.pricing_s)];
+    for (stage, seconds) in moved {
+        if seconds > 0.0 {
+            *wall.entry(stage.into()).or_default() += seconds;
+            *wall.entry("load".into()).or_default() -= seconds;
+        }
+    }
+    planned.notes.push(format!("price before the run: {}", price.summary()));
     planned.outputs.voxel = scene.output.vdb_voxel.unwrap_or(loaded.dx);
     let ranges: Vec<(String, std::ops::Range<usize>)> =
         loaded.objects.iter().map(|o| (o.name.clone(), o.range.clone())).collect();
-    planned.outputs.images = Some(crate::render::output::FrameImages::from_scene(&scene, &ranges)?);
+    let mut images = crate::render::output::FrameImages::from_scene(&scene, &ranges)?;
+    if let Some(lighting) = &planned.outputs.lighting {
+        // Relighting uses the default shadow settings, as the catcher does: they share maps.
+        images.shadow_cache = lighting.shadow_cache.clone();
+    }
+    planned.outputs.images = Some(images);
 
     // A run killed mid-write (SIGKILL) leaves its temporaries; no cache file is ever half-written
     // under its real name, but the litter goes before this run writes anything.
@@ -143,7 +160,8 @@ pub fn bake(scene: &Scene, scene_path: &Path, opts: &BakeOptions) -> Result<Repo
         store.write_state(0, &s0)?;
         writer.write(0, &s0, &mut wall)?;
     }
-    let interrupted_at = simulate_stage(backend.as_mut(), &store, &writer, end - 1, opts, &mut wall)?;
+    let interrupted_at =
+        simulate_stage(backend.as_mut(), &store, &writer, end - 1, price.substeps_per_frame, opts, &mut wall)?;
     let whole =
         whole::WholeBake { out, scene: &scene, rest: &loaded.cloud, objects: &loaded.objects, first, dx: loaded.dx };
     let history = whole.write(&store, backend.frame(), planned.usd, opts, interrupted_at, &mut wall)?;
@@ -151,9 +169,11 @@ pub fn bake(scene: &Scene, scene_path: &Path, opts: &BakeOptions) -> Result<Repo
     planned.notes.extend(writer.normal_warning.take());
 
     let t = Instant::now();
+    price.measured_simulate_s = wall.get("simulate").copied();
+    price.measured_substeps = Some(diagnostics.iter().map(|d| d.substeps as u64).sum());
     let mut files = writer.files(end);
     files.extend(whole.files(planned.usd));
-    let report = Report {
+    let mut report = Report {
         splatbake: env!("CARGO_PKG_VERSION").into(),
         scene: scene_path.display().to_string(),
         backend: backend.name(),
@@ -171,8 +191,11 @@ pub fn bake(scene: &Scene, scene_path: &Path, opts: &BakeOptions) -> Result<Repo
         fragments: history.fragments,
         caches: cache_files(out, &files)?,
         notes: planned.notes,
+        estimate: Some(price),
     };
-    crate::report::run::write_report(out, &report, started.elapsed().as_secs_f64() + t.elapsed().as_secs_f64())?;
+    let total_s = started.elapsed().as_secs_f64() + t.elapsed().as_secs_f64();
+    timed(&mut report.stage_wall_s, "checksums", t);
+    crate::report::run::write_report(out, &report, total_s)?;
     store.remove()?;
     Ok(report)
 }
@@ -247,27 +270,52 @@ struct Loaded {
     objects: Vec<ObjectSpan>,
     dx: f32,
     velocities: Vec<[f32; 3]>,
+    times: crate::prepare::objects::PrepTimes,
 }
 
-/// Loads the scene's particles (dx is fixed from here on), prices the substep (refused past the
-/// limit unless `force`) and builds the solver.
+/// Loads the scene's particles (dx is fixed from here on), prices the run — substeps per frame,
+/// what sets them, and the time `frames` frames take at the throughput a short calibration run
+/// measures here — refusing it past the limits unless `force`, and builds the solver.
 fn load_stage(
     scene: &mut Scene,
     scene_path: &Path,
+    frames: u32,
     force: bool,
-) -> Result<(Loaded, Box<dyn Backend>, crate::sim::SubstepCost), BakeError> {
-    let SceneParticles { cloud, setup, objects, dx } = scene_particles(scene, scene_path)?;
+) -> Result<(Loaded, Box<dyn Backend>, crate::report::run::CostEstimate), BakeError> {
+    let SceneParticles { cloud, setup, objects, dx, times } = scene_particles(scene, scene_path)?;
     scene.simulation.dx = Some(dx);
     let config = crate::scene::solver::sim_config(scene, &setup)?;
+    let price = price_run(scene, &config, &setup, frames, force)?;
+    let velocities = setup.velocities.clone();
+    let backend = new_backend(scene.simulation.backend.into(), config, setup)?;
+    Ok((Loaded { cloud, objects, dx, velocities, times }, backend, price))
+}
+
+/// The run's price ([`estimate`]), printed, and refused past the limits unless `force`.
+pub fn price_run(
+    scene: &Scene,
+    config: &crate::sim::SimConfig,
+    setup: &crate::sim::frames::ParticleSetup,
+    frames: u32,
+    force: bool,
+) -> Result<crate::report::run::CostEstimate, BakeError> {
     let mut used = vec![false; config.materials.len()];
     setup.material_ids.iter().for_each(|&m| used[m as usize] = true);
     let speed = setup.velocities.iter().map(|v| v.iter().map(|c| (*c as f64).powi(2)).sum::<f64>().sqrt());
-    let speed = speed.fold(0.0, f64::max);
-    let cost = if force { config.substep_cost(&used, speed) } else { config.check_cost(&used, speed)? };
-    log::info!("substeps per frame: {:.0} ({})", cost.per_frame, cost.describe(dx));
-    let velocities = setup.velocities.clone();
-    let backend = new_backend(scene.simulation.backend.into(), config, setup)?;
-    Ok((Loaded { cloud, objects, dx, velocities }, backend, cost))
+    let cost = config.substep_cost(&used, speed.fold(0.0, f64::max));
+    let t = Instant::now();
+    let calibration = estimate::calibrate(scene.simulation.backend.into(), config, setup, &cost);
+    let mut price = estimate::estimate(
+        &cost,
+        cost.describe(config.dx),
+        setup.len(),
+        frames,
+        calibration.map_err(|e| e.to_string()),
+    );
+    price.pricing_s = t.elapsed().as_secs_f64();
+    log::info!("{}", price.summary());
+    estimate::check(&price, &estimate::fix_for(&cost), force)?;
+    Ok(price)
 }
 
 /// Advances to frame `last`, writing each frame's state, files and the checkpoint; returns the
@@ -277,11 +325,13 @@ fn simulate_stage(
     store: &StateStore,
     writer: &FrameWriter,
     last: u32,
+    per_frame: f64,
     opts: &BakeOptions,
     wall: &mut StageTimes,
 ) -> Result<Option<u32>, BakeError> {
-    let progress = Progress::new(opts.progress, "simulate", last as u64);
+    let progress = Arc::new(Progress::new(opts.progress, "simulate", last as u64));
     progress.set(backend.frame() as u64, "");
+    backend.observe_substeps(Some(substep_progress(progress.clone(), backend.frame(), per_frame)));
     let mut interrupted_at = None;
     while backend.frame() < last {
         let t = Instant::now();
@@ -297,8 +347,27 @@ fn simulate_stage(
             break;
         }
     }
+    backend.observe_substeps(None);
     progress.finish("done");
     Ok(interrupted_at)
+}
+
+/// Progress within a frame: at a frame's first substep, then at most four times a second; the
+/// frame is counted from the substeps the observer sees (they restart at 1 each frame).
+fn substep_progress(progress: Arc<Progress>, first_frame: u32, per_frame: f64) -> crate::sim::SubstepObserver {
+    let state = std::sync::Mutex::new((first_frame as u64, 0u32, Instant::now()));
+    Arc::new(move |substep: u32, fraction: f64| {
+        let Ok(mut s) = state.lock() else { return };
+        if substep <= s.1 {
+            s.0 += 1;
+        }
+        s.1 = substep;
+        if substep == 1 || s.2.elapsed().as_secs_f64() >= 0.25 {
+            s.2 = Instant::now();
+            let message = format!("frame {}: substep {substep} of ~{per_frame:.0}", s.0 + 1);
+            progress.set_within(s.0, fraction, substep, &message);
+        }
+    })
 }
 
 fn report_plan(plan: &Plan) -> Vec<ReportStage> {

@@ -31,9 +31,14 @@ pub struct Args {
     /// Python with usd-core for USD output (default: $SPLATBAKE_PYTHON, else python3).
     #[arg(long)]
     pub python: Option<PathBuf>,
-    /// Bake even when a frame needs more than 1e6 substeps (refused otherwise, with the cause).
+    /// Bake even when a frame needs more than 1e6 substeps or the simulation is estimated at
+    /// more than a day (refused otherwise, with the cause).
     #[arg(long)]
     pub force: bool,
+    /// Print a table of where the time went (load, fill, simulate, normals, relight, render,
+    /// each cache writer) at the end.
+    #[arg(long)]
+    pub profile: bool,
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -98,7 +103,11 @@ pub fn run(args: Args, progress: ProgressMode) -> Result<()> {
         interrupt: interrupt_flag()?,
         force: args.force,
     };
+    let started = std::time::Instant::now();
     let report = bake(&scene, &args.scene, &opts)?;
+    if args.profile {
+        eprint!("{}", splatbake::bake::profile::table(&report.stage_wall_s, started.elapsed().as_secs_f64()));
+    }
     print_summary(&report, &out);
     if progress != ProgressMode::Json {
         println!("{}", out.join("report.txt").display());

@@ -16,7 +16,8 @@ pub struct Args {
     /// Print the plan as JSON.
     #[arg(long)]
     pub json: bool,
-    /// Accept a scene whose frames need more than 1e6 substeps (refused otherwise, with the cause).
+    /// Accept a scene whose frames need more than 1e6 substeps or whose simulation is estimated
+    /// at more than a day (refused otherwise, with the cause).
     #[arg(long)]
     pub force: bool,
 }
@@ -24,18 +25,26 @@ pub struct Args {
 pub fn run(args: Args, _progress: ProgressMode) -> Result<()> {
     let scene = load_scene(&args.scene)?;
     let plan = Plan::for_scene(&scene);
-    let dx = splatbake::prepare::objects::scene_dx(&scene);
-    let cost = splatbake::scene::solver::substep_cost(&scene, dx, !args.force)
-        .with_context(|| format!("{}: simulation cost", args.scene.display()))?;
+    // Priced on the scene's own particles: their count, materials and speeds, and a short
+    // calibration run of a block of them on this machine.
+    let context = || format!("{}: simulation cost", args.scene.display());
+    let mut seeded = scene.clone();
+    let particles = splatbake::prepare::objects::scene_particles(&seeded, &args.scene).with_context(context)?;
+    seeded.simulation.dx = Some(particles.dx);
+    let config = splatbake::scene::solver::sim_config(&seeded, &particles.setup).with_context(context)?;
+    let price = splatbake::bake::price_run(&seeded, &config, &particles.setup, scene.simulation.frames, args.force)
+        .with_context(context)?;
     if args.json {
         let mut json = serde_json::to_value(&plan)?;
-        json["substeps_per_frame"] = serde_json::json!(cost.per_frame);
-        json["substep_s"] = serde_json::json!(cost.dt);
-        json["substep_set_by"] = serde_json::json!(cost.describe(dx));
+        json["substeps_per_frame"] = serde_json::json!(price.substeps_per_frame);
+        json["substep_s"] = serde_json::json!(price.substep_s);
+        json["substep_set_by"] = serde_json::json!(price.set_by);
+        json["estimate"] = serde_json::to_value(&price)?;
         println!("{}", serde_json::to_string_pretty(&json)?);
     } else {
         print!("{}", plan.to_text());
-        println!("substeps per frame: {:.0} ({})", cost.per_frame, cost.describe(dx));
+        println!("substeps per frame: {:.0} ({})", price.substeps_per_frame, price.set_by);
+        println!("price: {}", price.summary());
     }
     Ok(())
 }

@@ -55,6 +55,16 @@ pub struct SceneParticles {
     pub objects: Vec<ObjectSpan>,
     /// The grid spacing the particles were seeded for.
     pub dx: f32,
+    /// Where the preparing time went, summed over objects (`bake --profile` shows it).
+    pub times: PrepTimes,
+}
+
+/// Seconds spent filling and texturing source objects (the rest of loading is reading and
+/// seeding).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PrepTimes {
+    pub fill_s: f64,
+    pub texture_s: f64,
 }
 
 /// The grid spacing: `simulation.dx`, else 1/32 of the largest object extent (shapes) or 0.02 m.
@@ -94,9 +104,12 @@ pub fn scene_particles(scene: &Scene, scene_path: &Path) -> Result<SceneParticle
     let mut cloud = Cloud::with_capacity(0, 0);
     let mut setup = ParticleSetup::default();
     let mut objects = Vec::new();
+    let mut times = PrepTimes::default();
     for (index, object) in scene.objects.iter().enumerate() {
         let material = material_index(scene, index, object, &object.material)?;
-        let (mut local, labels) = object_cloud(scene_path, index, object, spacing)?;
+        let (mut local, labels, t) = object_cloud_timed(scene_path, index, object, spacing)?;
+        times.fill_s += t.fill_s;
+        times.texture_s += t.texture_s;
         if local.is_empty() {
             return Err(PrepareError::Empty { index, object: object.name.clone(), spacing });
         }
@@ -121,7 +134,7 @@ pub fn scene_particles(scene: &Scene, scene_path: &Path) -> Result<SceneParticle
         }
         objects.push(ObjectSpan { name: object.name.clone(), range: start..cloud.len() });
     }
-    Ok(SceneParticles { cloud, setup, objects, dx })
+    Ok(SceneParticles { cloud, setup, objects, dx, times })
 }
 
 fn material_index(scene: &Scene, index: usize, object: &Object, name: &str) -> Result<u32, PrepareError> {
@@ -166,6 +179,16 @@ pub fn object_cloud(
     object: &Object,
     world_spacing: f32,
 ) -> Result<(Cloud, Option<GltfLabels>), PrepareError> {
+    object_cloud_timed(scene_path, index, object, world_spacing).map(|(c, l, _)| (c, l))
+}
+
+/// As [`object_cloud`], with the fill and texture time of a source object.
+fn object_cloud_timed(
+    scene_path: &Path,
+    index: usize,
+    object: &Object,
+    world_spacing: f32,
+) -> Result<(Cloud, Option<GltfLabels>, PrepTimes), PrepareError> {
     let declared = object.color_space.is_some();
     if declared && object.shape.is_some() {
         let why = "a shape's `color` is linear";
@@ -178,15 +201,16 @@ pub fn object_cloud(
     if let Some(shape) = &object.shape {
         // Seed at the world spacing: divide by the object's scale in local units.
         let spacing = world_spacing / object.transform.scale.max(1e-12);
-        return seed_shape(index, object, shape, spacing).map(|c| (c, None));
+        return seed_shape(index, object, shape, spacing).map(|c| (c, None, PrepTimes::default()));
     }
     if let Some(source) = &object.source {
         let path = crate::scene::resolve_source(scene_path, source);
-        let (mut cloud, labels) = load_source(index, object, &path, world_spacing / object.transform.scale.max(1e-12))?;
+        let (mut cloud, labels, times) =
+            load_source(index, object, &path, world_spacing / object.transform.scale.max(1e-12))?;
         if object.color_space == Some(crate::gaussians::color::ColorSpace::Linear) {
             crate::gaussians::color::linear_cloud_to_display(&mut cloud);
         }
-        return Ok((cloud, labels));
+        return Ok((cloud, labels, times));
     }
     Err(PrepareError::NoGeometry { index, object: object.name.clone() })
 }
@@ -198,7 +222,7 @@ fn load_source(
     object: &Object,
     path: &Path,
     spacing: f32,
-) -> Result<(Cloud, Option<GltfLabels>), PrepareError> {
+) -> Result<(Cloud, Option<GltfLabels>, PrepTimes), PrepareError> {
     let opts = crate::prepare::pipeline::PrepareOptions {
         fill: object.fill,
         dx: Some(spacing),
@@ -207,9 +231,15 @@ fn load_source(
         seed: object.texture.as_ref().map(|t| t.seed).unwrap_or(0),
         ..Default::default()
     };
-    crate::prepare::pipeline::prepare_labelled(path, &opts).map(|p| (p.cloud, p.labels)).map_err(|e| {
-        PrepareError::Source { index, object: object.name.clone(), path: path.to_path_buf(), message: e.to_string() }
-    })
+    let times = |r: &crate::prepare::pipeline::PrepareReport| PrepTimes { fill_s: r.fill_s, texture_s: r.texture_s };
+    crate::prepare::pipeline::prepare_labelled(path, &opts).map(|p| (p.cloud, p.labels, times(&p.report))).map_err(
+        |e| PrepareError::Source {
+            index,
+            object: object.name.clone(),
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        },
+    )
 }
 
 /// A jittered lattice filling `shape` at `spacing`, one isotropic Gaussian per point. The jitter

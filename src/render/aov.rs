@@ -18,7 +18,7 @@ use super::camera::{dot, Camera};
 use super::cryptomatte;
 use super::images::ExrChannels;
 use super::raster::{bin, blocks, project_all, reaches, splat_alpha, tile_pixels, Colors, Image, MIN_TRANSMITTANCE};
-use super::relight::{transmittance_at, ShadowOptions};
+use super::relight::{transmittance_at_cached, ShadowCache, ShadowOptions};
 use super::{Projection, RenderError};
 
 /// Depth written where nothing covers a pixel.
@@ -267,13 +267,26 @@ pub fn shadow_catcher(
     height: f32,
     opts: &ShadowOptions,
 ) -> Result<Vec<f32>, RenderError> {
+    shadow_catcher_cached(cloud, camera, lights, height, opts, &ShadowCache::default())
+}
+
+/// As [`shadow_catcher`], with each light's transmittance maps from `cache` (relighting's, when
+/// the two share one).
+pub fn shadow_catcher_cached(
+    cloud: &Cloud,
+    camera: &Camera,
+    lights: &[Light],
+    height: f32,
+    opts: &ShadowOptions,
+    cache: &ShadowCache,
+) -> Result<Vec<f32>, RenderError> {
     let (w, h) = (camera.width as usize, camera.height as usize);
     let hits: Vec<Option<[f32; 3]>> = (0..w * h).map(|k| ground_hit(camera, k % w, k / w, height)).collect();
     let points: Vec<[f32; 3]> = hits.iter().flatten().copied().collect();
     let mut blocked = vec![0.0f32; points.len()];
     let mut total = vec![0.0f32; points.len()];
     for light in lights {
-        let t = transmittance_at(cloud, light, opts, &points)?;
+        let t = transmittance_at_cached(cloud, light, opts, &points, cache)?;
         for (k, g) in points.iter().enumerate() {
             let e = super::relight::irradiance_on_ground(light, *g);
             blocked[k] += (1.0 - t[k]) * e;

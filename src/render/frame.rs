@@ -8,7 +8,7 @@ use crate::scene::{Light, Scene};
 
 use super::normals::{estimate_normals_with, NormalOptions, NormalWarning};
 use super::raster::{rasterize, Image, RenderOptions};
-use super::relight::{relight_with, RelightOptions, DEFAULT_SHININESS};
+use super::relight::{relight_cached, RelightOptions, ShadowCache, DEFAULT_SHININESS};
 use super::{Camera, Projection, RenderError};
 
 /// Ambient light I_a when a scene has lights but sets none.
@@ -23,6 +23,9 @@ pub struct Lighting {
     pub shininess_per_material: Vec<f32>,
     pub relight: RelightOptions,
     pub normals: NormalOptions,
+    /// Shadow maps kept while neither a light nor the cloud moves (shared with the shadow
+    /// catcher of the same frame).
+    pub shadow_cache: std::sync::Arc<ShadowCache>,
 }
 
 impl Lighting {
@@ -34,6 +37,7 @@ impl Lighting {
             shininess_per_material: scene.materials.iter().map(|m| m.shininess).collect(),
             relight: RelightOptions::default(),
             normals: NormalOptions::default(),
+            shadow_cache: Default::default(),
         })
     }
 
@@ -50,7 +54,7 @@ impl Lighting {
         let estimate = estimate_normals_with(cloud, &self.normals);
         let normals_s = t.elapsed().as_secs_f64();
         let t = std::time::Instant::now();
-        let linear = relight_with(
+        let linear = relight_cached(
             cloud,
             &estimate.normals,
             &self.lights,
@@ -58,6 +62,7 @@ impl Lighting {
             eye,
             &self.shininess_per_material,
             &options,
+            &self.shadow_cache,
         )?;
         let colors = linear.iter().map(|c| c.map(color::linear_to_srgb)).collect();
         let relight_s = t.elapsed().as_secs_f64();
@@ -71,6 +76,7 @@ impl Lighting {
             shininess_per_material: vec![DEFAULT_SHININESS],
             relight: RelightOptions::default(),
             normals: NormalOptions::default(),
+            shadow_cache: Default::default(),
         }
     }
 }

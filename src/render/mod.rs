@@ -11,6 +11,7 @@ pub mod cryptomatte;
 pub mod display;
 pub mod frame;
 pub mod images;
+pub mod neighbours;
 pub mod normals;
 pub mod output;
 pub mod raster;

@@ -1,16 +1,16 @@
 //! Per-Gaussian normals by PCA over the k nearest centres (paper §3.3), recomputed every frame
-//! because fracture exposes new surfaces. Works when Gaussians are small and dense, which the
+//! because fracture exposes new surfaces; neighbours come from a cell list built per frame
+//! ([`super::neighbours`]), not a k-d tree. Works when Gaussians are small and dense, which the
 //! scale regularisation of eq. 1 encourages; [`NormalWarning`] says when a cloud is not like that.
 
-use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::{Matrix3, SymmetricEigen, Vector3};
 use rayon::prelude::*;
-use std::num::NonZeroUsize;
 
 use crate::gaussians::geometry::quat_to_rows;
 use crate::gaussians::Cloud;
 
 use super::camera::{dot, normalize, sub};
+use super::neighbours::{CellGrid, Neighbour};
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct NormalOptions {
@@ -95,42 +95,136 @@ struct Local {
     bulk: bool,
 }
 
+/// Spacing statistics from a strided sample (cheap, deterministic): the median distance to the
+/// nearest other centre and to the k-th.
+fn spacing_stats(positions: &[[f32; 3]], grid: &CellGrid, k: usize) -> (f32, f32) {
+    let n = positions.len();
+    let stride = (n / 20_000).max(1);
+    let sample: Vec<(f32, f32)> = (0..n)
+        .step_by(stride)
+        .collect::<Vec<_>>()
+        .par_iter()
+        .map_init(Vec::new, |buf, &i| {
+            grid.nearest(positions[i], k, f32::INFINITY, k, buf);
+            buf.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
+            let spacing = buf.get(1).map_or(0.0, |x| x.0.sqrt());
+            (spacing, buf.get(k - 1).or(buf.last()).map_or(0.0, |x| x.0.sqrt()))
+        })
+        .collect();
+    (median(sample.iter().map(|s| s.0).collect()), median(sample.iter().map(|s| s.1).collect()))
+}
+
+/// A first cell size from the bounding box: about one centre per cell if the cloud filled it
+/// (thin boxes counted at 1 % of their longest side); the k-th neighbour spacing refines it.
+fn first_cell_size(cloud: &Cloud) -> f32 {
+    let Some((lo, hi)) = cloud.bounds() else { return 1.0 };
+    let ext = [0, 1, 2].map(|a| (hi[a] - lo[a]) as f64);
+    let longest = ext.iter().fold(0.0f64, |m, e| m.max(*e)).max(1e-9);
+    let volume: f64 = ext.iter().map(|e| e.max(0.01 * longest)).product();
+    (2.0 * (volume / cloud.len().max(1) as f64).cbrt()) as f32
+}
+
 pub fn estimate_normals_with(cloud: &Cloud, opts: &NormalOptions) -> NormalEstimate {
     let n = cloud.len();
     if n == 0 {
         return NormalEstimate { normals: Vec::new(), fallbacks: 0, warning: None };
     }
     let positions = &cloud.positions;
-    let tree: ImmutableKdTree<f32, 3> = ImmutableKdTree::new_from_slice(positions);
     let k = opts.k.clamp(3, 64).min(n);
-    let k_nz = NonZeroUsize::new(k).unwrap_or(NonZeroUsize::MIN);
-    let two = NonZeroUsize::new(2.min(n)).unwrap_or(NonZeroUsize::MIN);
     // Extra candidates so neighbours tied with the k-th (lattice-filled interiors) all count;
     // an arbitrary pick among ties would tilt the plane.
-    let k_ties = NonZeroUsize::new((k + k / 2).min(n)).unwrap_or(NonZeroUsize::MIN);
+    let k_ties = (k + k / 2).min(n);
 
-    // Spacing statistics from a strided sample (cheap, deterministic).
-    let stride = (n / 20_000).max(1);
-    let sample: Vec<(f32, f32)> = (0..n)
-        .step_by(stride)
-        .collect::<Vec<_>>()
-        .par_iter()
-        .map(|&i| {
-            let nn = tree.nearest_n::<SquaredEuclidean>(&positions[i], two);
-            let spacing = nn.get(1).map_or(0.0, |x| x.distance.sqrt());
-            let kth = tree.nearest_n::<SquaredEuclidean>(&positions[i], k_nz);
-            (spacing, kth.last().map_or(0.0, |x| x.distance.sqrt()))
-        })
-        .collect();
-    let median_spacing = median(sample.iter().map(|s| s.0).collect());
-    let median_kth = median(sample.iter().map(|s| s.1).collect());
+    let coarse = CellGrid::new(positions, first_cell_size(cloud));
+    let (median_spacing, median_kth) = spacing_stats(positions, &coarse, k);
+    drop(coarse);
+    // Cells about the k-th neighbour distance: most queries end after the first ring.
+    let grid = CellGrid::new(positions, median_kth.max(f32::MIN_POSITIVE));
     let max_distance = opts.max_distance.unwrap_or(3.0 * median_kth);
     let max_d2 = max_distance * max_distance;
+    let stride = (n / 20_000).max(1);
     let median_largest_scale =
         median((0..n).step_by(stride).filter_map(|i| cloud.scales.get(i).map(|s| s[0].max(s[1]).max(s[2]))).collect());
     let warning = (median_largest_scale > opts.warn_scale_ratio * median_spacing)
         .then_some(NormalWarning { median_largest_scale, median_spacing });
 
+    // Queries in cell order (neighbouring queries read the same cells), scattered back.
+    let by_slot: Vec<(u32, Local)> = (0..grid.len() as u32)
+        .into_par_iter()
+        .with_min_len(256)
+        .map_init(Vec::new, |buf, slot| {
+            grid.nearest(grid.position(slot), k, max_d2, k_ties, buf);
+            let i = grid.id(slot);
+            (i, local_fit(cloud, i as usize, &grid, buf, opts.min_neighbours))
+        })
+        .collect();
+    // Centres the grid left out (non-finite) fall back to their shortest axis.
+    let mut local: Vec<Local> = (0..n).map(|i| fallback_fit(cloud, i)).collect();
+    for (i, l) in by_slot {
+        local[i as usize] = l;
+    }
+    let normals = orient(cloud, &local, &grid, k, max_d2);
+    let fallbacks = local.iter().filter(|l| l.fallback).count();
+    NormalEstimate { normals, fallbacks, warning }
+}
+
+/// The shortest Gaussian axis, for a Gaussian without a neighbourhood that defines a plane.
+fn fallback_fit(cloud: &Cloud, i: usize) -> Local {
+    let scale = cloud.scales.get(i).copied().unwrap_or([1.0; 3]);
+    let rot = cloud.rotations.get(i).copied().unwrap_or([1.0, 0.0, 0.0, 0.0]);
+    Local { normal: shortest_axis(scale, rot), cue: 0.0, fallback: true, bulk: false }
+}
+
+/// The plane fit of Gaussian `i` over its neighbours `near` (squared distances and grid slots).
+fn local_fit(cloud: &Cloud, i: usize, grid: &CellGrid, near: &[Neighbour], min_neighbours: usize) -> Local {
+    let p = cloud.positions[i];
+    let fallback = || fallback_fit(cloud, i);
+    if near.len() < min_neighbours.max(3) {
+        return fallback();
+    }
+    let mut c = Vector3::<f32>::zeros();
+    for q in near {
+        c += Vector3::from(grid.position(q.1));
+    }
+    c /= near.len() as f32;
+    let mut cov = Matrix3::<f32>::zeros();
+    for q in near {
+        let d = Vector3::from(grid.position(q.1)) - c;
+        cov += d * d.transpose();
+    }
+    let eig = SymmetricEigen::new(cov / near.len() as f32);
+    let mut order = [0usize, 1, 2];
+    order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
+    let (l_min, l_mid, l_max) = (eig.eigenvalues[order[0]], eig.eigenvalues[order[1]], eig.eigenvalues[order[2]]);
+    // Collinear neighbours (a thin filament) do not define a plane.
+    if !(l_mid > 1e-12) || !(l_mid > 0.05 * l_max) {
+        return fallback();
+    }
+    let v = eig.eigenvectors.column(order[0]);
+    let pca = [v[0], v[1], v[2]];
+    let offset = sub(p, [c[0], c[1], c[2]]);
+    let cue = dot(pca, offset) / l_mid.sqrt();
+    // On the surface of a filled volume the neighbourhood is a half ball: its centroid
+    // offset (the density gradient, a first moment) is a steadier normal than the plane
+    // fit (a second moment) when centres are randomly seeded, so blend towards it where
+    // the asymmetry is strong. Surface-only captures have cue ≈ 0 and keep pure PCA.
+    let w = smoothstep(0.3, 0.8, cue.abs());
+    let normal = match normalize(offset) {
+        Some(g) if w > 0.0 => {
+            let s = cue.signum();
+            normalize([0, 1, 2].map(|a| (1.0 - w) * s * pca[a] + w * g[a])).unwrap_or(pca)
+        }
+        _ => pca,
+    };
+    Local { normal, cue: if w > 0.0 { cue.abs() } else { cue }, fallback: false, bulk: l_min > 0.25 * l_mid }
+}
+
+/// Orientation: a strong local density gradient decides (the neighbourhood's centroid lies
+/// inside the material); weak ones follow their confidently oriented neighbours, and what
+/// is still undecided points away from the cloud's centroid.
+fn orient(cloud: &Cloud, local: &[Local], grid: &CellGrid, k: usize, max_d2: f32) -> Vec<[f32; 3]> {
+    let positions = &cloud.positions;
+    let n = positions.len();
     let mut centroid = [0.0f64; 3];
     for p in positions {
         for a in 0..3 {
@@ -138,84 +232,21 @@ pub fn estimate_normals_with(cloud: &Cloud, opts: &NormalOptions) -> NormalEstim
         }
     }
     let centroid = centroid.map(|c| c as f32);
-
-    let local: Vec<Local> = (0..n)
-        .into_par_iter()
-        .with_min_len(256)
-        .map(|i| {
-            let p = positions[i];
-            let fallback = || {
-                let scale = cloud.scales.get(i).copied().unwrap_or([1.0; 3]);
-                let rot = cloud.rotations.get(i).copied().unwrap_or([1.0, 0.0, 0.0, 0.0]);
-                Local { normal: shortest_axis(scale, rot), cue: 0.0, fallback: true, bulk: false }
-            };
-            let nn = tree.nearest_n::<SquaredEuclidean>(&p, k_ties);
-            let kth = nn.get(k - 1).map_or(f32::INFINITY, |x| x.distance * (1.0 + 1e-4) + 1e-12);
-            let near: Vec<[f32; 3]> = nn
-                .iter()
-                .filter(|x| x.distance <= max_d2 && x.distance <= kth)
-                .map(|x| positions[x.item as usize])
-                .collect();
-            if near.len() < opts.min_neighbours.max(3) {
-                return fallback();
-            }
-            let mut c = Vector3::<f32>::zeros();
-            for q in &near {
-                c += Vector3::from(*q);
-            }
-            c /= near.len() as f32;
-            let mut cov = Matrix3::<f32>::zeros();
-            for q in &near {
-                let d = Vector3::from(*q) - c;
-                cov += d * d.transpose();
-            }
-            let eig = SymmetricEigen::new(cov / near.len() as f32);
-            let mut order = [0usize, 1, 2];
-            order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
-            let (l_min, l_mid, l_max) =
-                (eig.eigenvalues[order[0]], eig.eigenvalues[order[1]], eig.eigenvalues[order[2]]);
-            // Collinear neighbours (a thin filament) do not define a plane.
-            if !(l_mid > 1e-12) || !(l_mid > 0.05 * l_max) {
-                return fallback();
-            }
-            let v = eig.eigenvectors.column(order[0]);
-            let pca = [v[0], v[1], v[2]];
-            let offset = sub(p, [c[0], c[1], c[2]]);
-            let cue = dot(pca, offset) / l_mid.sqrt();
-            // On the surface of a filled volume the neighbourhood is a half ball: its centroid
-            // offset (the density gradient, a first moment) is a steadier normal than the plane
-            // fit (a second moment) when centres are randomly seeded, so blend towards it where
-            // the asymmetry is strong. Surface-only captures have cue ≈ 0 and keep pure PCA.
-            let w = smoothstep(0.3, 0.8, cue.abs());
-            let normal = match normalize(offset) {
-                Some(g) if w > 0.0 => {
-                    let s = cue.signum();
-                    normalize([0, 1, 2].map(|a| (1.0 - w) * s * pca[a] + w * g[a])).unwrap_or(pca)
-                }
-                _ => pca,
-            };
-            Local { normal, cue: if w > 0.0 { cue.abs() } else { cue }, fallback: false, bulk: l_min > 0.25 * l_mid }
-        })
-        .collect();
-
-    // Orientation: a strong local density gradient decides (the neighbourhood's centroid lies
-    // inside the material); weak ones follow their confidently oriented neighbours, and what
-    // is still undecided points away from the cloud's centroid.
     const CONFIDENT: f32 = 0.05;
     let oriented: Vec<Option<[f32; 3]>> = local
         .par_iter()
         .map(|l| (l.cue.abs() > CONFIDENT).then(|| if l.cue > 0.0 { l.normal } else { l.normal.map(|x| -x) }))
         .collect();
-    let normals: Vec<[f32; 3]> = (0..n)
+    (0..n)
         .into_par_iter()
         .with_min_len(256)
-        .map(|i| {
+        .map_init(Vec::new, |buf, i| {
             if let Some(nrm) = oriented[i] {
                 return nrm;
             }
             let l = &local[i];
-            let nn = tree.nearest_n::<SquaredEuclidean>(&positions[i], k_nz);
-            let confident = nn.iter().filter(|x| x.distance <= max_d2).filter_map(|x| oriented[x.item as usize]);
+            grid.nearest(positions[i], k, max_d2, k, buf);
+            let confident = buf.iter().filter_map(|x| oriented[grid.id(x.1) as usize]);
             if l.bulk && !l.fallback {
                 // Just under a surface (seen through the gaps between surface Gaussians) a
                 // bulk Gaussian shades like the surface above it.
@@ -234,7 +265,5 @@ pub fn estimate_normals_with(cloud: &Cloud, opts: &NormalOptions) -> NormalEstim
             let s = if sign == 0.0 { 1.0 } else { sign };
             normalize(l.normal.map(|x| x * s)).unwrap_or([0.0, 0.0, 1.0])
         })
-        .collect();
-    let fallbacks = local.iter().filter(|l| l.fallback).count();
-    NormalEstimate { normals, fallbacks, warning }
+        .collect()
 }

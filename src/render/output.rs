@@ -8,10 +8,10 @@ use std::path::Path;
 use crate::gaussians::Cloud;
 use crate::scene::{Collider, Light, Scene};
 
-use super::aov::{render_passes, shadow_catcher, AovInputs, IdLayer};
+use super::aov::{render_passes, shadow_catcher_cached, AovInputs, IdLayer};
 use super::images;
 use super::normals::{estimate_normals_with, NormalOptions};
-use super::relight::ShadowOptions;
+use super::relight::{ShadowCache, ShadowOptions};
 use super::{Camera, RenderError};
 
 /// The scene camera at frame `frame` (its path followed), written to `out/camera/frame_NNNN.json`
@@ -48,6 +48,8 @@ pub struct FrameImages {
     camera: Option<crate::scene::Camera>,
     pub normals: NormalOptions,
     pub shadows: ShadowOptions,
+    /// The shadow catcher's maps; give it the relighting's cache to share a frame's maps.
+    pub shadow_cache: std::sync::Arc<ShadowCache>,
 }
 
 impl FrameImages {
@@ -83,6 +85,7 @@ impl FrameImages {
             camera: scene.camera.clone(),
             normals: NormalOptions::default(),
             shadows: ShadowOptions::default(),
+            shadow_cache: Default::default(),
         })
     }
 
@@ -141,7 +144,10 @@ impl FrameImages {
         };
         let mut passes = render_passes(cloud, camera, &inputs)?;
         if let Some((lights, height)) = &self.shadow {
-            passes.channels.push(("shadow".into(), shadow_catcher(cloud, camera, lights, *height, &self.shadows)?));
+            passes.channels.push((
+                "shadow".into(),
+                shadow_catcher_cached(cloud, camera, lights, *height, &self.shadows, &self.shadow_cache)?,
+            ));
         }
         if png {
             images::write_png(&images::frame_path(dir, frame, "png"), &passes.image)?;

@@ -6,6 +6,9 @@
 //! light's view composited front to back, transmittance recorded at depth layers), so
 //! fragments and whole objects shadow each other.
 
+use std::hash::{Hash, Hasher};
+use std::sync::{Arc, Mutex};
+
 use rayon::prelude::*;
 
 use crate::gaussians::{color, sh, Cloud};
@@ -130,6 +133,23 @@ pub fn relight_with(
     shininess_per_material: &[f32],
     opts: &RelightOptions,
 ) -> Result<Vec<[f32; 3]>, RenderError> {
+    let cache = ShadowCache::default();
+    relight_cached(cloud, normals, lights, ambient, camera_pos, shininess_per_material, opts, &cache)
+}
+
+/// As [`relight_with`], taking each light's transmittance maps from `cache` when neither the
+/// light nor the cloud changed since they were built.
+#[allow(clippy::too_many_arguments)] // eq. 12's inputs plus the cache
+pub fn relight_cached(
+    cloud: &Cloud,
+    normals: &[[f32; 3]],
+    lights: &[Light],
+    ambient: [f32; 3],
+    camera_pos: [f32; 3],
+    shininess_per_material: &[f32],
+    opts: &RelightOptions,
+    cache: &ShadowCache,
+) -> Result<Vec<[f32; 3]>, RenderError> {
     let n = cloud.len();
     if normals.len() != n || cloud.sh_dc.len() != n || cloud.material_ids.len() != n {
         return Err(RenderError::Relight(format!(
@@ -144,7 +164,7 @@ pub fn relight_with(
         .iter()
         .map(|l| {
             (!opts.disable_shadows && light_casts_shadows(l))
-                .then(|| light_visibility(cloud, l, &opts.shadows))
+                .then(|| light_visibility_cached(cloud, l, &opts.shadows, cache))
                 .transpose()
         })
         .collect::<Result<_, _>>()?;
@@ -177,7 +197,7 @@ pub fn relight_with(
 }
 
 /// Transmittance at depth layers of one light view.
-struct LayerMap {
+pub struct LayerMap {
     camera: Camera,
     depth_min: f32,
     layer_depth: f32,
@@ -362,9 +382,103 @@ fn light_views(cloud: &Cloud, light: &Light, opts: &ShadowOptions) -> Result<Vec
 /// T_{i,m}: the transmittance from each Gaussian towards `light`, read from a transmittance
 /// map splatted from the light.
 pub fn light_visibility(cloud: &Cloud, light: &Light, opts: &ShadowOptions) -> Result<Vec<f32>, RenderError> {
-    let layers = opts.layers.clamp(2, 256);
-    let maps: Vec<LayerMap> =
-        light_views(cloud, light, opts)?.into_iter().filter_map(|cam| LayerMap::build(cloud, cam, layers)).collect();
+    light_visibility_cached(cloud, light, opts, &ShadowCache::default())
+}
+
+/// Transmittance maps kept between calls: a light's depth layers are rebuilt only when the
+/// light, the shadow settings or the cloud (centres, scales, rotations, opacities) changed, so
+/// the shadow catcher reuses relighting's maps and a cloud at rest reuses the last frame's.
+#[derive(Default)]
+pub struct ShadowCache {
+    entries: Mutex<Vec<(u64, Arc<Vec<LayerMap>>)>>,
+}
+
+/// Maps kept at most (each is up to `resolution² × layers` floats a view).
+const CACHED_LIGHTS: usize = 4;
+
+impl std::fmt::Debug for ShadowCache {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let n = self.entries.lock().map(|e| e.len()).unwrap_or(0);
+        write!(f, "ShadowCache({n} lights)")
+    }
+}
+
+/// A cache never makes two lightings differ.
+impl PartialEq for ShadowCache {
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
+}
+
+impl ShadowCache {
+    /// How many lights' maps are held.
+    pub fn len(&self) -> usize {
+        self.entries.lock().map(|e| e.len()).unwrap_or(0)
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The maps of `light` over `cloud`, built unless held.
+    fn maps(&self, cloud: &Cloud, light: &Light, opts: &ShadowOptions) -> Result<Arc<Vec<LayerMap>>, RenderError> {
+        let key = fingerprint(cloud, light, opts);
+        if let Some((_, maps)) = self.entries.lock().ok().and_then(|e| e.iter().find(|x| x.0 == key).cloned()) {
+            return Ok(maps);
+        }
+        let layers = opts.layers.clamp(2, 256);
+        let views = light_views(cloud, light, opts)?;
+        let maps =
+            Arc::new(views.into_iter().filter_map(|cam| LayerMap::build(cloud, cam, layers)).collect::<Vec<_>>());
+        if let Ok(mut e) = self.entries.lock() {
+            if e.len() >= CACHED_LIGHTS {
+                e.remove(0);
+            }
+            e.push((key, maps.clone()));
+        }
+        Ok(maps)
+    }
+}
+
+/// What a light's maps depend on, hashed: the light, the settings and every Gaussian's centre,
+/// scale, rotation and opacity (in parallel chunks; tens of ms at 1M).
+fn fingerprint(cloud: &Cloud, light: &Light, opts: &ShadowOptions) -> u64 {
+    fn bits<const N: usize>(h: &mut std::collections::hash_map::DefaultHasher, v: &[[f32; N]]) {
+        for x in v {
+            for c in x {
+                c.to_bits().hash(h);
+            }
+        }
+    }
+    const CHUNK: usize = 65_536;
+    let n = cloud.len();
+    let chunks: Vec<u64> = (0..n.div_ceil(CHUNK))
+        .into_par_iter()
+        .map(|c| {
+            let r = c * CHUNK..((c + 1) * CHUNK).min(n);
+            let mut h = std::collections::hash_map::DefaultHasher::new();
+            bits(&mut h, &cloud.positions[r.clone()]);
+            bits(&mut h, cloud.scales.get(r.clone()).unwrap_or(&[]));
+            bits(&mut h, cloud.rotations.get(r.clone()).unwrap_or(&[]));
+            for o in cloud.opacities.get(r).unwrap_or(&[]) {
+                o.to_bits().hash(&mut h);
+            }
+            h.finish()
+        })
+        .collect();
+    let mut h = std::collections::hash_map::DefaultHasher::new();
+    (n, chunks, format!("{light:?} {opts:?}")).hash(&mut h);
+    h.finish()
+}
+
+/// As [`light_visibility`], with the maps from `cache`.
+pub fn light_visibility_cached(
+    cloud: &Cloud,
+    light: &Light,
+    opts: &ShadowOptions,
+    cache: &ShadowCache,
+) -> Result<Vec<f32>, RenderError> {
+    let maps = cache.maps(cloud, light, opts)?;
     Ok((0..cloud.len())
         .into_par_iter()
         .with_min_len(1024)
@@ -389,12 +503,21 @@ pub fn transmittance_at(
     opts: &ShadowOptions,
     points: &[[f32; 3]],
 ) -> Result<Vec<f32>, RenderError> {
+    transmittance_at_cached(cloud, light, opts, points, &ShadowCache::default())
+}
+
+/// As [`transmittance_at`], with the maps from `cache`.
+pub fn transmittance_at_cached(
+    cloud: &Cloud,
+    light: &Light,
+    opts: &ShadowOptions,
+    points: &[[f32; 3]],
+    cache: &ShadowCache,
+) -> Result<Vec<f32>, RenderError> {
     if !light_casts_shadows(light) {
         return Ok(vec![1.0; points.len()]);
     }
-    let layers = opts.layers.clamp(2, 256);
-    let maps: Vec<LayerMap> =
-        light_views(cloud, light, opts)?.into_iter().filter_map(|cam| LayerMap::build(cloud, cam, layers)).collect();
+    let maps = cache.maps(cloud, light, opts)?;
     Ok(points
         .par_iter()
         .with_min_len(4096)

@@ -54,6 +54,74 @@ pub struct Report {
     pub fragments: Vec<usize>,
     pub caches: Vec<CacheFile>,
     pub notes: Vec<String>,
+    /// What the bake was priced at before it ran, beside what it took.
+    #[serde(default)]
+    pub estimate: Option<CostEstimate>,
+}
+
+/// A short run of the scene's own particles that measures this machine's solver throughput.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Calibration {
+    pub particles: usize,
+    pub substeps: u32,
+    pub wall_s: f64,
+    pub particle_substeps_per_s: f64,
+}
+
+/// A bake's price before it runs (substeps, what sets them, estimated simulation time) and,
+/// once it has run, the truth beside it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CostEstimate {
+    pub substeps_per_frame: f64,
+    pub substep_s: f64,
+    /// The material, collider or setting that sets the substep.
+    pub set_by: String,
+    pub particles: usize,
+    /// Frames to simulate.
+    pub frames: u32,
+    pub calibration: Option<Calibration>,
+    pub estimated_simulate_s: Option<f64>,
+    pub measured_simulate_s: Option<f64>,
+    pub measured_substeps: Option<u64>,
+    pub note: Option<String>,
+    /// Wall time of pricing (the calibration run with its set-up).
+    #[serde(default)]
+    pub pricing_s: f64,
+}
+
+/// "1.2 h", "3.4e9 years": a duration a person can read.
+pub fn human_seconds(s: f64) -> String {
+    const YEAR: f64 = 365.25 * 86_400.0;
+    if !s.is_finite() {
+        return "forever".into();
+    }
+    match s {
+        s if s < 120.0 => format!("{s:.1} s"),
+        s if s < 7_200.0 => format!("{:.1} min", s / 60.0),
+        s if s < 172_800.0 => format!("{:.1} h", s / 3_600.0),
+        s if s < YEAR => format!("{:.1} days", s / 86_400.0),
+        s => format!("{:.2e} years", s / YEAR),
+    }
+}
+
+impl CostEstimate {
+    /// "3.3e14 substeps per frame (dt …, set by material `jelly` …), 24 frames of 1000 particles:
+    /// estimated 2.1e9 years of simulation at 2.5e6 particle-substeps/s (measured here)".
+    pub fn summary(&self) -> String {
+        let time = match (&self.estimated_simulate_s, &self.calibration) {
+            (Some(s), Some(c)) => format!(
+                "estimated {} of simulation at {:.3e} particle-substeps/s (measured on {} of its particles)",
+                human_seconds(*s),
+                c.particle_substeps_per_s,
+                c.particles
+            ),
+            _ => self.note.clone().unwrap_or_else(|| "no time estimate".into()),
+        };
+        format!(
+            "{:.3e} substeps per frame ({}), {} frames of {} particles: {time}",
+            self.substeps_per_frame, self.set_by, self.frames, self.particles
+        )
+    }
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -203,6 +271,12 @@ pub fn write_report(out: &Path, report: &Report, total_s: f64) -> Result<(), Rep
         t.push_str(&format!("  {k:<16} {v:.3}\n"));
     }
     t.push_str(&format!("  {:<16} {total_s:.3}\n", "total"));
+    if let Some(e) = &report.estimate {
+        t.push_str(&format!("\nprice before the run: {}\n", e.summary()));
+        if let (Some(est), Some(got)) = (e.estimated_simulate_s, e.measured_simulate_s) {
+            t.push_str(&format!("simulation estimated {est:.2} s, took {got:.2} s ({:.2}×)\n", got / est.max(1e-12)));
+        }
+    }
     let s = &report.stability;
     t.push_str(&format!(
         "\nstability: det F in [{:.4}, {:.4}], max speed {:.3} m/s, energy drift {:+.2}%\n",

@@ -43,7 +43,14 @@ pub trait Backend {
     fn restore(&mut self, bytes: &[u8]) -> Result<(), SimError>;
     /// Human-readable backend name, e.g. "cpu (2 threads)".
     fn name(&self) -> String;
+    /// Asks to be called after every substep, so a long frame is visibly moving; backends that
+    /// run a frame in one go (the GPU's) ignore it.
+    fn observe_substeps(&mut self, _observer: Option<SubstepObserver>) {}
 }
+
+/// Called with the substeps done in the current frame and the fraction of its simulated time
+/// done (0..=1).
+pub type SubstepObserver = std::sync::Arc<dyn Fn(u32, f64) + Send + Sync>;
 
 /// Builds the backend a scene asks for.
 pub fn new_backend(

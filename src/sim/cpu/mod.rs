@@ -39,6 +39,8 @@ pub struct CpuSolver {
     grid: SparseGrid,
     blocks: Vec<ParticleBlock>,
     keys: Vec<u64>,
+    /// Told of every substep (progress within a frame).
+    observer: Option<crate::sim::SubstepObserver>,
 }
 
 impl CpuSolver {
@@ -95,6 +97,7 @@ impl CpuSolver {
             grid: SparseGrid::default(),
             blocks: Vec::new(),
             keys: Vec::new(),
+            observer: None,
         };
         s.deactivate_escaped();
         s.guard.energy0 = s.energies().total();
@@ -346,6 +349,10 @@ impl Backend for CpuSolver {
             if remaining - dt <= frame_end * 1e-12 {
                 self.time = frame_end;
             }
+            if let Some(observe) = &self.observer {
+                let duration = self.config.frame_duration();
+                observe(count, (1.0 - (frame_end - self.time) / duration).clamp(0.0, 1.0));
+            }
         }
         self.frame += 1;
         let e = self.energies();
@@ -371,6 +378,10 @@ impl Backend for CpuSolver {
 
     fn frame(&self) -> u32 {
         self.frame
+    }
+
+    fn observe_substeps(&mut self, observer: Option<crate::sim::SubstepObserver>) {
+        self.observer = observer;
     }
 
     fn checkpoint(&self) -> Vec<u8> {

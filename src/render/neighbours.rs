@@ -1,0 +1,236 @@
+//! k nearest neighbours from a uniform cell list: the centres binned into cubic cells (a
+//! counting sort, O(n)), each query scanning rings of cells outward until no unvisited cell can
+//! hold a closer point. Building it costs a few passes over the cloud, where a k-d tree per frame
+//! cost seconds at 1M Gaussians; the answer is exact (ties included), so the normals it feeds are
+//! the k-d tree's.
+
+/// Centres binned into cubic cells of side `cell`, stored in cell order for locality.
+pub struct CellGrid {
+    origin: [f32; 3],
+    cell: f32,
+    inv_cell: f32,
+    dims: [usize; 3],
+    /// `start[c]..start[c + 1]` indexes `points`/`ids` of cell `c` (x fastest).
+    start: Vec<u32>,
+    points: Vec<[f32; 3]>,
+    ids: Vec<u32>,
+}
+
+/// One neighbour: squared distance and its slot in the grid ([`CellGrid::position`],
+/// [`CellGrid::id`]).
+pub type Neighbour = (f32, u32);
+
+/// At most this many cells per point (and never fewer than 4096 allowed): far outliers make the
+/// cells coarser instead of the grid huge.
+const CELLS_PER_POINT: f64 = 8.0;
+
+impl CellGrid {
+    /// Bins finite `positions` into cells of about `cell` (grown when the bounding box would need
+    /// too many); non-finite centres are left out of every answer.
+    pub fn new(positions: &[[f32; 3]], cell: f32) -> CellGrid {
+        let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
+        for p in positions.iter().filter(|p| p.iter().all(|x| x.is_finite())) {
+            for a in 0..3 {
+                lo[a] = lo[a].min(p[a]);
+                hi[a] = hi[a].max(p[a]);
+            }
+        }
+        if lo[0] > hi[0] {
+            lo = [0.0; 3];
+            hi = [0.0; 3];
+        }
+        let extent = [0, 1, 2].map(|a| (hi[a] - lo[a]) as f64);
+        let max_cells = (CELLS_PER_POINT * positions.len() as f64).max(4096.0);
+        let mut h = (cell as f64).max(extent.iter().fold(0.0f64, |m, e| m.max(*e)) * 1e-6).max(1e-12);
+        let count = |h: f64| extent.iter().map(|e| (e / h).floor() + 1.0).product::<f64>();
+        while count(h) > max_cells {
+            h *= 1.25;
+        }
+        let dims = extent.map(|e| (e / h).floor() as usize + 1);
+        let (h, inv) = (h as f32, (1.0 / h) as f32);
+        let cell_of = |p: &[f32; 3]| -> Option<usize> {
+            if !p.iter().all(|x| x.is_finite()) {
+                return None;
+            }
+            let c = [0, 1, 2].map(|a| (((p[a] - lo[a]) * inv) as usize).min(dims[a] - 1));
+            Some((c[2] * dims[1] + c[1]) * dims[0] + c[0])
+        };
+        let cells: Vec<Option<usize>> = positions.iter().map(cell_of).collect();
+        let mut start = vec![0u32; dims[0] * dims[1] * dims[2] + 1];
+        for c in cells.iter().flatten() {
+            start[c + 1] += 1;
+        }
+        for c in 1..start.len() {
+            start[c] += start[c - 1];
+        }
+        let total = start[start.len() - 1] as usize;
+        let mut fill = start.clone();
+        let (mut points, mut ids) = (vec![[0.0f32; 3]; total], vec![0u32; total]);
+        for (i, c) in cells.iter().enumerate() {
+            if let Some(c) = c {
+                let at = fill[*c] as usize;
+                fill[*c] += 1;
+                points[at] = positions[i];
+                ids[at] = i as u32;
+            }
+        }
+        CellGrid { origin: lo, cell: h, inv_cell: inv, dims, start, points, ids }
+    }
+
+    /// The side of a cell as built.
+    pub fn cell_size(&self) -> f32 {
+        self.cell
+    }
+
+    /// Centres binned (non-finite ones are left out).
+    pub fn len(&self) -> usize {
+        self.points.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.points.is_empty()
+    }
+
+    /// The centre in `slot` (slots run in cell order: neighbouring slots are near in space).
+    pub fn position(&self, slot: u32) -> [f32; 3] {
+        self.points[slot as usize]
+    }
+
+    /// The cloud index of the centre in `slot`.
+    pub fn id(&self, slot: u32) -> u32 {
+        self.ids[slot as usize]
+    }
+
+    /// The `k` nearest centres to `q` (a centre at `q` itself counts) and every centre tied with
+    /// the k-th (within a relative `1e-4` of its squared distance), nearer than `max_d2`; at
+    /// most `cap` of them (the nearest, ties by slot), in no particular order. `out` is reused
+    /// between calls.
+    pub fn nearest(&self, q: [f32; 3], k: usize, max_d2: f32, cap: usize, out: &mut Vec<Neighbour>) {
+        out.clear();
+        if self.points.is_empty() || k == 0 || !q.iter().all(|x| x.is_finite()) {
+            return;
+        }
+        let c = [0, 1, 2].map(|a| (((q[a] - self.origin[a]) * self.inv_cell).max(0.0) as usize).min(self.dims[a] - 1));
+        let mut limit = f32::INFINITY;
+        for r in 0.. {
+            self.visit_ring(q, c, r, max_d2, out);
+            if out.len() >= k {
+                let kth = out.select_nth_unstable_by(k - 1, |a, b| a.0.total_cmp(&b.0)).1 .0;
+                limit = (kth * (1.0 + 1e-4) + 1e-12).min(max_d2);
+            } else {
+                limit = max_d2;
+            }
+            let (bound, whole) = self.ring_bound(q, c, r);
+            if whole || (limit.is_finite() && limit <= bound * bound) {
+                break;
+            }
+        }
+        out.retain(|x| x.0 <= limit);
+        if out.len() > cap && cap > 0 {
+            out.select_nth_unstable_by(cap - 1, |a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        }
+        out.truncate(cap);
+    }
+
+    /// Adds the centres of every cell at Chebyshev distance exactly `r` from cell `c`.
+    fn visit_ring(&self, q: [f32; 3], c: [usize; 3], r: usize, max_d2: f32, out: &mut Vec<Neighbour>) {
+        let range = |a: usize| (c[a].saturating_sub(r), (c[a] + r).min(self.dims[a] - 1));
+        let ((x0, x1), (y0, y1), (z0, z1)) = (range(0), range(1), range(2));
+        let ring = |v: usize, a: usize| v.abs_diff(c[a]) == r;
+        for z in z0..=z1 {
+            for y in y0..=y1 {
+                let row = (z * self.dims[1] + y) * self.dims[0];
+                if r == 0 || ring(z, 2) || ring(y, 1) {
+                    self.visit_cells(q, row + x0, row + x1, max_d2, out);
+                } else {
+                    if c[0] >= r {
+                        self.visit_cells(q, row + x0, row + x0, max_d2, out);
+                    }
+                    if c[0] + r < self.dims[0] {
+                        self.visit_cells(q, row + x1, row + x1, max_d2, out);
+                    }
+                }
+            }
+        }
+    }
+
+    /// Adds the centres of cells `first..=last` (consecutive in memory) nearer than `max_d2`.
+    fn visit_cells(&self, q: [f32; 3], first: usize, last: usize, max_d2: f32, out: &mut Vec<Neighbour>) {
+        let (s, e) = (self.start[first] as usize, self.start[last + 1] as usize);
+        for (slot, p) in (s..e).zip(&self.points[s..e]) {
+            let d = [p[0] - q[0], p[1] - q[1], p[2] - q[2]];
+            let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+            if d2 <= max_d2 {
+                out.push((d2, slot as u32));
+            }
+        }
+    }
+
+    /// The distance from `q` to the nearest cell outside the rings `0..=r` around `c`, and
+    /// whether those rings already cover the whole grid.
+    fn ring_bound(&self, q: [f32; 3], c: [usize; 3], r: usize) -> (f32, bool) {
+        let mut bound = f32::INFINITY;
+        let mut whole = true;
+        for a in 0..3 {
+            if c[a] >= r + 1 {
+                whole = false;
+                let face = self.origin[a] + (c[a] - r) as f32 * self.cell;
+                bound = bound.min(q[a] - face);
+            }
+            if c[a] + r + 1 < self.dims[a] {
+                whole = false;
+                let face = self.origin[a] + (c[a] + r + 1) as f32 * self.cell;
+                bound = bound.min(face - q[a]);
+            }
+        }
+        // Rounding in the cell index can put `q` a hair outside its cell.
+        (bound.max(0.0) * (1.0 - 1e-5), whole)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use kiddo::{ImmutableKdTree, SquaredEuclidean};
+    use rand::{Rng, SeedableRng};
+    use std::num::NonZeroUsize;
+
+    /// The same neighbours as a k-d tree, on clustered points with an outlier, for several
+    /// cell sizes (too small, about right, too big).
+    #[test]
+    fn the_cell_list_finds_what_a_kd_tree_finds() {
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(7);
+        let mut pts: Vec<[f32; 3]> = (0..3000)
+            .map(|i| {
+                let s = if i % 3 == 0 { 0.05 } else { 1.0 };
+                [rng.random_range(-s..s), rng.random_range(-s..s), rng.random_range(-0.1..0.1)]
+            })
+            .collect();
+        pts.push([40.0, -3.0, 2.0]);
+        let tree: ImmutableKdTree<f32, 3> = ImmutableKdTree::new_from_slice(&pts);
+        let k = 12;
+        let mut out = Vec::new();
+        for cell in [0.003f32, 0.05, 2.0] {
+            let grid = CellGrid::new(&pts, cell);
+            for (i, q) in pts.iter().enumerate().step_by(7) {
+                let want = tree.nearest_n::<SquaredEuclidean>(q, NonZeroUsize::new(k).unwrap());
+                grid.nearest(*q, k, f32::INFINITY, 64, &mut out);
+                out.sort_by(|a, b| a.0.total_cmp(&b.0));
+                assert!(out.len() >= k, "point {i}: {} neighbours", out.len());
+                assert!(out.iter().all(|x| {
+                    let p = grid.position(x.1);
+                    let d = [0, 1, 2].map(|a| p[a] - q[a]);
+                    (d[0] * d[0] + d[1] * d[1] + d[2] * d[2] - x.0).abs() < 1e-6 && pts[grid.id(x.1) as usize] == p
+                }));
+                for (w, got) in want.iter().zip(&out) {
+                    assert!((w.distance - got.0).abs() <= 1e-6 * w.distance.max(1e-6), "point {i} cell {cell}");
+                }
+                // Bounded by a maximum distance: exactly the points within it.
+                let max_d2 = 0.01;
+                grid.nearest(*q, k, max_d2, 64, &mut out);
+                let within = want.iter().filter(|w| w.distance <= max_d2).count();
+                assert!(out.iter().all(|x| x.0 <= max_d2) && out.len() >= within, "point {i} cell {cell}");
+            }
+        }
+    }
+}
