@@ -4,7 +4,8 @@
 //! degree-3 SH, seen by a perspective camera, plus one directional light with shadows; or, with
 //! `--capture PATH`, a real capture tiled on a grid until it has `--splats` Gaussians. Also
 //! times the compositing passes (Z, normals, motion, Cryptomatte, shadow catcher) and the
-//! multichannel EXR against the beauty alone (A B A).
+//! multichannel EXR against the beauty alone (A B A). `--lit-ratio`: only a lit frame against
+//! an unlit one as `render` draws them (A B A B); `--write-ply PATH`: only write the cloud.
 
 use std::time::Instant;
 
@@ -152,7 +153,11 @@ fn main() -> anyhow::Result<()> {
         None => Camera::perspective([0.0, -3.2, 1.4], [0.0, 0.0, 0.4], [0.0, 0.0, 1.0], 40.0, w, h)?,
     };
     if let Some(path) = args.iter().position(|a| a == "--write-ply").and_then(|i| args.get(i + 1)) {
+        // Only write the cloud (for `scripts/bench_bake_capture.sh`) and say where it lies.
         splatbake::formats::write_cloud(std::path::Path::new(path), &cloud)?;
+        let (lo, hi) = cloud.bounds().ok_or_else(|| anyhow::anyhow!("empty"))?;
+        println!("{}", serde_json::json!({"splats": cloud.len(), "lo": lo, "hi": hi}));
+        return Ok(());
     }
     if args.iter().any(|a| a == "--lit-ratio") {
         return lit_ratio(&cloud, &cam, repeats, json);

@@ -159,8 +159,8 @@ mod tests {
         let e = estimate_of(100.0, 1e6);
         assert_eq!(e.estimated_simulate_s, Some(100.0 * 10.0 * 1000.0 / 1e6));
         assert!(check(&e, "fix it", false).is_ok());
-        // A day and a bit of simulation: refused with the estimate and the fix; --force passes.
-        let slow = estimate_of(100.0, 1e6 / 870.0);
+        // 1e5 s of simulation (more than a day): refused with the estimate and the fix; --force passes.
+        let slow = estimate_of(100.0, 10.0);
         let err = check(&slow, "fix it", false).unwrap_err().to_string();
         assert!(err.contains("a day") && err.contains("fix it") && err.contains("--force"), "{err}");
         assert!(err.contains("estimated"), "{err}");

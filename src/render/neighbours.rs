@@ -16,9 +16,19 @@ pub struct CellGrid {
     ids: Vec<u32>,
 }
 
-/// One neighbour: squared distance and its slot in the grid ([`CellGrid::position`],
-/// [`CellGrid::id`]).
-pub type Neighbour = (f32, u32);
+/// One neighbour: its squared distance's bits (high half; non-negative floats order as their
+/// bits) and its slot in the grid (low half), so a selection compares plain integers.
+pub type Neighbour = u64;
+
+/// The squared distance of a [`Neighbour`].
+pub fn distance2(n: Neighbour) -> f32 {
+    f32::from_bits((n >> 32) as u32)
+}
+
+/// The grid slot of a [`Neighbour`] ([`CellGrid::position`], [`CellGrid::id`]).
+pub fn slot(n: Neighbour) -> u32 {
+    n as u32
+}
 
 /// At most this many cells per point (and never fewer than 4096 allowed): far outliers make the
 /// cells coarser instead of the grid huge.
@@ -115,7 +125,7 @@ impl CellGrid {
         for r in 0.. {
             self.visit_ring(q, c, r, max_d2, out);
             if out.len() >= k {
-                let kth = out.select_nth_unstable_by(k - 1, |a, b| a.0.total_cmp(&b.0)).1 .0;
+                let kth = distance2(*out.select_nth_unstable(k - 1).1);
                 limit = (kth * (1.0 + 1e-4) + 1e-12).min(max_d2);
             } else {
                 limit = max_d2;
@@ -125,9 +135,10 @@ impl CellGrid {
                 break;
             }
         }
-        out.retain(|x| x.0 <= limit);
+        let below = ((limit.to_bits() as u64) << 32) | u32::MAX as u64;
+        out.retain(|&x| x <= below);
         if out.len() > cap && cap > 0 {
-            out.select_nth_unstable_by(cap - 1, |a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            out.select_nth_unstable(cap - 1);
         }
         out.truncate(cap);
     }
@@ -161,7 +172,7 @@ impl CellGrid {
             let d = [p[0] - q[0], p[1] - q[1], p[2] - q[2]];
             let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
             if d2 <= max_d2 {
-                out.push((d2, slot as u32));
+                out.push(((d2.to_bits() as u64) << 32) | slot as u64);
             }
         }
     }
@@ -215,21 +226,23 @@ mod tests {
             for (i, q) in pts.iter().enumerate().step_by(7) {
                 let want = tree.nearest_n::<SquaredEuclidean>(q, NonZeroUsize::new(k).unwrap());
                 grid.nearest(*q, k, f32::INFINITY, 64, &mut out);
-                out.sort_by(|a, b| a.0.total_cmp(&b.0));
+                out.sort_unstable();
                 assert!(out.len() >= k, "point {i}: {} neighbours", out.len());
-                assert!(out.iter().all(|x| {
-                    let p = grid.position(x.1);
+                assert!(out.iter().all(|&x| {
+                    let p = grid.position(slot(x));
                     let d = [0, 1, 2].map(|a| p[a] - q[a]);
-                    (d[0] * d[0] + d[1] * d[1] + d[2] * d[2] - x.0).abs() < 1e-6 && pts[grid.id(x.1) as usize] == p
+                    let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+                    (d2 - distance2(x)).abs() < 1e-6 && pts[grid.id(slot(x)) as usize] == p
                 }));
                 for (w, got) in want.iter().zip(&out) {
-                    assert!((w.distance - got.0).abs() <= 1e-6 * w.distance.max(1e-6), "point {i} cell {cell}");
+                    let got = distance2(*got);
+                    assert!((w.distance - got).abs() <= 1e-6 * w.distance.max(1e-6), "point {i} cell {cell}");
                 }
                 // Bounded by a maximum distance: exactly the points within it.
                 let max_d2 = 0.01;
                 grid.nearest(*q, k, max_d2, 64, &mut out);
                 let within = want.iter().filter(|w| w.distance <= max_d2).count();
-                assert!(out.iter().all(|x| x.0 <= max_d2) && out.len() >= within, "point {i} cell {cell}");
+                assert!(out.iter().all(|&x| distance2(x) <= max_d2) && out.len() >= within, "point {i} cell {cell}");
             }
         }
     }

@@ -10,7 +10,7 @@ use crate::gaussians::geometry::quat_to_rows;
 use crate::gaussians::Cloud;
 
 use super::camera::{dot, normalize, sub};
-use super::neighbours::{CellGrid, Neighbour};
+use super::neighbours::{distance2, slot, CellGrid, Neighbour};
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct NormalOptions {
@@ -106,9 +106,9 @@ fn spacing_stats(positions: &[[f32; 3]], grid: &CellGrid, k: usize) -> (f32, f32
         .par_iter()
         .map_init(Vec::new, |buf, &i| {
             grid.nearest(positions[i], k, f32::INFINITY, k, buf);
-            buf.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
-            let spacing = buf.get(1).map_or(0.0, |x| x.0.sqrt());
-            (spacing, buf.get(k - 1).or(buf.last()).map_or(0.0, |x| x.0.sqrt()))
+            buf.sort_unstable();
+            let spacing = buf.get(1).map_or(0.0, |&x| distance2(x).sqrt());
+            (spacing, buf.get(k - 1).or(buf.last()).map_or(0.0, |&x| distance2(x).sqrt()))
         })
         .collect();
     (median(sample.iter().map(|s| s.0).collect()), median(sample.iter().map(|s| s.1).collect()))
@@ -149,21 +149,33 @@ pub fn estimate_normals_with(cloud: &Cloud, opts: &NormalOptions) -> NormalEstim
         .then_some(NormalWarning { median_largest_scale, median_spacing });
 
     // Queries in cell order (neighbouring queries read the same cells), scattered back.
-    let by_slot: Vec<(u32, Local)> = (0..grid.len() as u32)
+    // Gaussians the density gradient does not orient keep their k nearest (cloud indices) for
+    // the vote, instead of a second search.
+    let by_slot: Vec<(u32, Local, Option<Box<[u32]>>)> = (0..grid.len() as u32)
         .into_par_iter()
         .with_min_len(256)
-        .map_init(Vec::new, |buf, slot| {
-            grid.nearest(grid.position(slot), k, max_d2, k_ties, buf);
-            let i = grid.id(slot);
-            (i, local_fit(cloud, i as usize, &grid, buf, opts.min_neighbours))
+        .map_init(Vec::new, |buf, s| {
+            grid.nearest(grid.position(s), k, max_d2, k_ties, buf);
+            let i = grid.id(s);
+            let l = local_fit(cloud, i as usize, &grid, buf, opts.min_neighbours);
+            let keep = (!(l.cue.abs() > CONFIDENT)).then(|| {
+                if buf.len() > k {
+                    buf.select_nth_unstable(k - 1);
+                    buf.truncate(k);
+                }
+                buf.iter().map(|&x| grid.id(slot(x))).collect()
+            });
+            (i, l, keep)
         })
         .collect();
     // Centres the grid left out (non-finite) fall back to their shortest axis.
     let mut local: Vec<Local> = (0..n).map(|i| fallback_fit(cloud, i)).collect();
-    for (i, l) in by_slot {
+    let mut near: Vec<Option<Box<[u32]>>> = (0..n).map(|_| None).collect();
+    for (i, l, keep) in by_slot {
         local[i as usize] = l;
+        near[i as usize] = keep;
     }
-    let normals = orient(cloud, &local, &grid, k, max_d2);
+    let normals = orient(cloud, &local, &near);
     let fallbacks = local.iter().filter(|l| l.fallback).count();
     NormalEstimate { normals, fallbacks, warning }
 }
@@ -183,13 +195,13 @@ fn local_fit(cloud: &Cloud, i: usize, grid: &CellGrid, near: &[Neighbour], min_n
         return fallback();
     }
     let mut c = Vector3::<f32>::zeros();
-    for q in near {
-        c += Vector3::from(grid.position(q.1));
+    for &q in near {
+        c += Vector3::from(grid.position(slot(q)));
     }
     c /= near.len() as f32;
     let mut cov = Matrix3::<f32>::zeros();
-    for q in near {
-        let d = Vector3::from(grid.position(q.1)) - c;
+    for &q in near {
+        let d = Vector3::from(grid.position(slot(q))) - c;
         cov += d * d.transpose();
     }
     let eig = SymmetricEigen::new(cov / near.len() as f32);
@@ -219,10 +231,14 @@ fn local_fit(cloud: &Cloud, i: usize, grid: &CellGrid, near: &[Neighbour], min_n
     Local { normal, cue: if w > 0.0 { cue.abs() } else { cue }, fallback: false, bulk: l_min > 0.25 * l_mid }
 }
 
+/// A density-gradient cue this strong orients a normal by itself.
+const CONFIDENT: f32 = 0.05;
+
 /// Orientation: a strong local density gradient decides (the neighbourhood's centroid lies
-/// inside the material); weak ones follow their confidently oriented neighbours, and what
-/// is still undecided points away from the cloud's centroid.
-fn orient(cloud: &Cloud, local: &[Local], grid: &CellGrid, k: usize, max_d2: f32) -> Vec<[f32; 3]> {
+/// inside the material); weak ones follow their confidently oriented neighbours (`near`: the
+/// k nearest within the distance cap, kept for exactly these), and what is still undecided
+/// points away from the cloud's centroid.
+fn orient(cloud: &Cloud, local: &[Local], near: &[Option<Box<[u32]>>]) -> Vec<[f32; 3]> {
     let positions = &cloud.positions;
     let n = positions.len();
     let mut centroid = [0.0f64; 3];
@@ -232,7 +248,6 @@ fn orient(cloud: &Cloud, local: &[Local], grid: &CellGrid, k: usize, max_d2: f32
         }
     }
     let centroid = centroid.map(|c| c as f32);
-    const CONFIDENT: f32 = 0.05;
     let oriented: Vec<Option<[f32; 3]>> = local
         .par_iter()
         .map(|l| (l.cue.abs() > CONFIDENT).then(|| if l.cue > 0.0 { l.normal } else { l.normal.map(|x| -x) }))
@@ -240,13 +255,13 @@ fn orient(cloud: &Cloud, local: &[Local], grid: &CellGrid, k: usize, max_d2: f32
     (0..n)
         .into_par_iter()
         .with_min_len(256)
-        .map_init(Vec::new, |buf, i| {
+        .map(|i| {
             if let Some(nrm) = oriented[i] {
                 return nrm;
             }
             let l = &local[i];
-            grid.nearest(positions[i], k, max_d2, k, buf);
-            let confident = buf.iter().filter_map(|x| oriented[grid.id(x.1) as usize]);
+            let ids = near[i].as_deref().unwrap_or(&[]);
+            let confident = ids.iter().filter_map(|&j| oriented[j as usize]);
             if l.bulk && !l.fallback {
                 // Just under a surface (seen through the gaps between surface Gaussians) a
                 // bulk Gaussian shades like the surface above it.
