@@ -84,12 +84,17 @@ fn tiled(path: &str, n: usize) -> anyhow::Result<(Cloud, Vec<u32>)> {
 fn lit_ratio(cloud: &Cloud, cam: &Camera, repeats: u64, json: bool) -> anyhow::Result<()> {
     use splatbake::render::{render_frame, Lighting};
     let light = Light::Directional { direction: [0.4, 0.3, -1.0], color: [1.0; 3], intensity: 1.0, shadows: true };
-    let best = |f: &mut dyn FnMut() -> anyhow::Result<()>| -> anyhow::Result<f64> {
-        let mut best = f64::INFINITY;
+    // Wall seconds of the best run and the CPU seconds (user + system, this process) it used:
+    // on a shared machine the CPU seconds are the steadier figure.
+    let best = |f: &mut dyn FnMut() -> anyhow::Result<()>| -> anyhow::Result<(f64, f64)> {
+        let mut best = (f64::INFINITY, f64::INFINITY);
         for _ in 0..repeats {
-            let t = Instant::now();
+            let (t, c) = (Instant::now(), cpu_seconds());
             f()?;
-            best = best.min(t.elapsed().as_secs_f64());
+            let run = (t.elapsed().as_secs_f64(), cpu_seconds() - c);
+            if run.0 < best.0 {
+                best = run;
+            }
         }
         Ok(best)
     };
@@ -106,26 +111,36 @@ fn lit_ratio(cloud: &Cloud, cam: &Camera, repeats: u64, json: bool) -> anyhow::R
     let relit = lighting.relight(cloud, cam)?;
     let relight_stage_s = t.elapsed().as_secs_f64();
     let cached = best(&mut || render_frame(cloud, cam, Some(&lighting)).map(|_| ()).map_err(anyhow::Error::from))?;
-    let ratio = (b1 + b2) / (a1 + a2);
+    let ratio = (b1.0 + b2.0) / (a1.0 + a2.0);
+    let cpu_ratio = (b1.1 + b2.1) / (a1.1 + a2.1);
     if json {
         println!(
             "{}",
             serde_json::json!({"splats": cloud.len(), "width": cam.width, "height": cam.height,
-                "unlit_s": [a1, a2], "lit_s": [b1, b2], "lit_over_unlit": ratio, "lit_cached_maps_s": cached,
+                "unlit_wall_cpu_s": [a1, a2], "lit_wall_cpu_s": [b1, b2], "lit_over_unlit_wall": ratio,
+                "lit_over_unlit_cpu": cpu_ratio, "lit_cached_maps_wall_cpu_s": cached,
                 "normals_s": relit.normals_s, "relight_cached_maps_s": relit.relight_s,
                 "relight_stage_s": relight_stage_s})
         );
     } else {
-        println!("{} splats, {}x{} (best of {repeats}, A B A B):", cloud.len(), cam.width, cam.height);
-        println!("  unlit           {a1:.3} / {a2:.3} s");
-        println!("  lit (1 shadowed directional light, cold maps) {b1:.3} / {b2:.3} s   lit/unlit {ratio:.2}");
-        println!("  lit, shadow maps reused (cloud and light still) {cached:.3} s");
-        println!(
-            "  of a lit frame: normals {:.3} s, eq. 12 with cached maps {:.3} s",
-            relit.normals_s, relit.relight_s
-        );
+        println!("{} splats, {}x{} (best of {repeats}, A B A B; wall s / CPU s):", cloud.len(), cam.width, cam.height);
+        println!("  unlit           {:.3}/{:.3}  {:.3}/{:.3}", a1.0, a1.1, a2.0, a2.1);
+        println!("  lit (1 shadowed directional light, cold maps) {:.3}/{:.3}  {:.3}/{:.3}", b1.0, b1.1, b2.0, b2.1);
+        println!("  lit / unlit: {ratio:.2} (wall), {cpu_ratio:.2} (CPU)");
+        println!("  lit, shadow maps reused (cloud and light still) {:.3}/{:.3}", cached.0, cached.1);
+        println!("  of a lit frame: normals {:.3} s, eq. 12 with cached maps {:.3} s", relit.normals_s, relit.relight_s);
     }
     Ok(())
+}
+
+fn cpu_seconds() -> f64 {
+    // SAFETY: getrusage only writes into the zeroed struct we pass.
+    let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
+    if unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut ru) } != 0 {
+        return f64::NAN;
+    }
+    let t = |v: libc::timeval| v.tv_sec as f64 + v.tv_usec as f64 * 1e-6;
+    t(ru.ru_utime) + t(ru.ru_stime)
 }
 
 fn main() -> anyhow::Result<()> {
