@@ -128,7 +128,10 @@ fn lit_ratio(cloud: &Cloud, cam: &Camera, repeats: u64, json: bool) -> anyhow::R
         println!("  lit (1 shadowed directional light, cold maps) {:.3}/{:.3}  {:.3}/{:.3}", b1.0, b1.1, b2.0, b2.1);
         println!("  lit / unlit: {ratio:.2} (wall), {cpu_ratio:.2} (CPU)");
         println!("  lit, shadow maps reused (cloud and light still) {:.3}/{:.3}", cached.0, cached.1);
-        println!("  of a lit frame: normals {:.3} s, eq. 12 with cached maps {:.3} s", relit.normals_s, relit.relight_s);
+        println!(
+            "  of a lit frame: normals {:.3} s, eq. 12 with cached maps {:.3} s",
+            relit.normals_s, relit.relight_s
+        );
     }
     Ok(())
 }

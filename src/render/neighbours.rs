@@ -183,7 +183,7 @@ impl CellGrid {
         let mut bound = f32::INFINITY;
         let mut whole = true;
         for a in 0..3 {
-            if c[a] >= r + 1 {
+            if c[a] > r {
                 whole = false;
                 let face = self.origin[a] + (c[a] - r) as f32 * self.cell;
                 bound = bound.min(q[a] - face);

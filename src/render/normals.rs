@@ -151,7 +151,7 @@ pub fn estimate_normals_with(cloud: &Cloud, opts: &NormalOptions) -> NormalEstim
     // Queries in cell order (neighbouring queries read the same cells), scattered back.
     // Gaussians the density gradient does not orient keep their k nearest (cloud indices) for
     // the vote, instead of a second search.
-    let by_slot: Vec<(u32, Local, Option<Box<[u32]>>)> = (0..grid.len() as u32)
+    let by_slot: Vec<(u32, Local, Kept)> = (0..grid.len() as u32)
         .into_par_iter()
         .with_min_len(256)
         .map_init(Vec::new, |buf, s| {
@@ -170,7 +170,7 @@ pub fn estimate_normals_with(cloud: &Cloud, opts: &NormalOptions) -> NormalEstim
         .collect();
     // Centres the grid left out (non-finite) fall back to their shortest axis.
     let mut local: Vec<Local> = (0..n).map(|i| fallback_fit(cloud, i)).collect();
-    let mut near: Vec<Option<Box<[u32]>>> = (0..n).map(|_| None).collect();
+    let mut near: Vec<Kept> = (0..n).map(|_| None).collect();
     for (i, l, keep) in by_slot {
         local[i as usize] = l;
         near[i as usize] = keep;
@@ -231,6 +231,9 @@ fn local_fit(cloud: &Cloud, i: usize, grid: &CellGrid, near: &[Neighbour], min_n
     Local { normal, cue: if w > 0.0 { cue.abs() } else { cue }, fallback: false, bulk: l_min > 0.25 * l_mid }
 }
 
+/// The k nearest (cloud indices) kept for a Gaussian whose normal its neighbours orient.
+type Kept = Option<Box<[u32]>>;
+
 /// A density-gradient cue this strong orients a normal by itself.
 const CONFIDENT: f32 = 0.05;
 
@@ -238,7 +241,7 @@ const CONFIDENT: f32 = 0.05;
 /// inside the material); weak ones follow their confidently oriented neighbours (`near`: the
 /// k nearest within the distance cap, kept for exactly these), and what is still undecided
 /// points away from the cloud's centroid.
-fn orient(cloud: &Cloud, local: &[Local], near: &[Option<Box<[u32]>>]) -> Vec<[f32; 3]> {
+fn orient(cloud: &Cloud, local: &[Local], near: &[Kept]) -> Vec<[f32; 3]> {
     let positions = &cloud.positions;
     let n = positions.len();
     let mut centroid = [0.0f64; 3];
