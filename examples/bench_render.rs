@@ -4,7 +4,8 @@
 //! degree-3 SH, seen by a perspective camera, plus one directional light with shadows; or, with
 //! `--capture PATH`, a real capture tiled on a grid until it has `--splats` Gaussians. Also
 //! times the compositing passes (Z, normals, motion, Cryptomatte, shadow catcher) and the
-//! multichannel EXR against the beauty alone (A B A).
+//! multichannel EXR against the beauty alone (A B A). `--lit-ratio`: only a lit frame against
+//! an unlit one as `render` draws them (A B A B); `--write-ply PATH`: only write the cloud.
 
 use std::time::Instant;
 
@@ -77,6 +78,74 @@ fn tiled(path: &str, n: usize) -> anyhow::Result<(Cloud, Vec<u32>)> {
     Ok((c, objects))
 }
 
+/// Unlit against lit (normals + eq. 12 with one shadowed directional light + the raster) as the
+/// `render` command runs a frame, A B A B, best of `repeats` each; the lit runs start from an
+/// empty shadow cache, then once more with the maps cached (the cloud did not move).
+fn lit_ratio(cloud: &Cloud, cam: &Camera, repeats: u64, json: bool) -> anyhow::Result<()> {
+    use splatbake::render::{render_frame, Lighting};
+    let light = Light::Directional { direction: [0.4, 0.3, -1.0], color: [1.0; 3], intensity: 1.0, shadows: true };
+    // Wall seconds of the best run and the CPU seconds (user + system, this process) it used:
+    // on a shared machine the CPU seconds are the steadier figure.
+    let best = |f: &mut dyn FnMut() -> anyhow::Result<()>| -> anyhow::Result<(f64, f64)> {
+        let mut best = (f64::INFINITY, f64::INFINITY);
+        for _ in 0..repeats {
+            let (t, c) = (Instant::now(), cpu_seconds());
+            f()?;
+            let run = (t.elapsed().as_secs_f64(), cpu_seconds() - c);
+            if run.0 < best.0 {
+                best = run;
+            }
+        }
+        Ok(best)
+    };
+    let mut unlit = || render_frame(cloud, cam, None).map(|_| ()).map_err(anyhow::Error::from);
+    let mut lit = || {
+        let lighting = Lighting::new(vec![light.clone()], [0.1; 3]);
+        render_frame(cloud, cam, Some(&lighting)).map(|_| ()).map_err(anyhow::Error::from)
+    };
+    let (a1, b1) = (best(&mut unlit)?, best(&mut lit)?);
+    let (a2, b2) = (best(&mut unlit)?, best(&mut lit)?);
+    let lighting = Lighting::new(vec![light.clone()], [0.1; 3]);
+    render_frame(cloud, cam, Some(&lighting))?;
+    let t = Instant::now();
+    let relit = lighting.relight(cloud, cam)?;
+    let relight_stage_s = t.elapsed().as_secs_f64();
+    let cached = best(&mut || render_frame(cloud, cam, Some(&lighting)).map(|_| ()).map_err(anyhow::Error::from))?;
+    let ratio = (b1.0 + b2.0) / (a1.0 + a2.0);
+    let cpu_ratio = (b1.1 + b2.1) / (a1.1 + a2.1);
+    if json {
+        println!(
+            "{}",
+            serde_json::json!({"splats": cloud.len(), "width": cam.width, "height": cam.height,
+                "unlit_wall_cpu_s": [a1, a2], "lit_wall_cpu_s": [b1, b2], "lit_over_unlit_wall": ratio,
+                "lit_over_unlit_cpu": cpu_ratio, "lit_cached_maps_wall_cpu_s": cached,
+                "normals_s": relit.normals_s, "relight_cached_maps_s": relit.relight_s,
+                "relight_stage_s": relight_stage_s})
+        );
+    } else {
+        println!("{} splats, {}x{} (best of {repeats}, A B A B; wall s / CPU s):", cloud.len(), cam.width, cam.height);
+        println!("  unlit           {:.3}/{:.3}  {:.3}/{:.3}", a1.0, a1.1, a2.0, a2.1);
+        println!("  lit (1 shadowed directional light, cold maps) {:.3}/{:.3}  {:.3}/{:.3}", b1.0, b1.1, b2.0, b2.1);
+        println!("  lit / unlit: {ratio:.2} (wall), {cpu_ratio:.2} (CPU)");
+        println!("  lit, shadow maps reused (cloud and light still) {:.3}/{:.3}", cached.0, cached.1);
+        println!(
+            "  of a lit frame: normals {:.3} s, eq. 12 with cached maps {:.3} s",
+            relit.normals_s, relit.relight_s
+        );
+    }
+    Ok(())
+}
+
+fn cpu_seconds() -> f64 {
+    // SAFETY: getrusage only writes into the zeroed struct we pass.
+    let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
+    if unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut ru) } != 0 {
+        return f64::NAN;
+    }
+    let t = |v: libc::timeval| v.tv_sec as f64 + v.tv_usec as f64 * 1e-6;
+    t(ru.ru_utime) + t(ru.ru_stime)
+}
+
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().collect();
     let n = arg(&args, "--splats", 1_000_000) as usize;
@@ -101,6 +170,16 @@ fn main() -> anyhow::Result<()> {
         }
         None => Camera::perspective([0.0, -3.2, 1.4], [0.0, 0.0, 0.4], [0.0, 0.0, 1.0], 40.0, w, h)?,
     };
+    if let Some(path) = args.iter().position(|a| a == "--write-ply").and_then(|i| args.get(i + 1)) {
+        // Only write the cloud (for `scripts/bench_bake_capture.sh`) and say where it lies.
+        splatbake::formats::write_cloud(std::path::Path::new(path), &cloud)?;
+        let (lo, hi) = cloud.bounds().ok_or_else(|| anyhow::anyhow!("empty"))?;
+        println!("{}", serde_json::json!({"splats": cloud.len(), "lo": lo, "hi": hi}));
+        return Ok(());
+    }
+    if args.iter().any(|a| a == "--lit-ratio") {
+        return lit_ratio(&cloud, &cam, repeats, json);
+    }
     let time = |f: &mut dyn FnMut()| {
         let mut best = f64::INFINITY;
         for _ in 0..repeats {

@@ -58,6 +58,16 @@ pub struct SceneParticles {
     /// Per scene material: the mean relighting shininess its Gaussians' source materials give
     /// (spec-gloss glossiness, OBJ `Ns`), where any do.
     pub source_shininess: Vec<Option<f32>>,
+    /// Where the preparing time went, summed over objects (`bake --profile` shows it).
+    pub times: PrepTimes,
+}
+
+/// Seconds spent filling and texturing source objects (the rest of loading is reading and
+/// seeding).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PrepTimes {
+    pub fill_s: f64,
+    pub texture_s: f64,
 }
 
 /// The grid spacing: `simulation.dx`, else 1/32 of the largest object extent (shapes) or 0.02 m.
@@ -98,9 +108,12 @@ pub fn scene_particles(scene: &Scene, scene_path: &Path) -> Result<SceneParticle
     let mut setup = ParticleSetup::default();
     let mut objects = Vec::new();
     let mut shininess = ShininessSums::new(scene.materials.len());
+    let mut times = PrepTimes::default();
     for (index, object) in scene.objects.iter().enumerate() {
         let material = material_index(scene, index, object, &object.material)?;
-        let (mut local, labels) = object_cloud(scene_path, index, object, spacing)?;
+        let (mut local, labels, t) = object_cloud_timed(scene_path, index, object, spacing)?;
+        times.fill_s += t.fill_s;
+        times.texture_s += t.texture_s;
         if local.is_empty() {
             return Err(PrepareError::Empty { index, object: object.name.clone(), spacing });
         }
@@ -129,7 +142,7 @@ pub fn scene_particles(scene: &Scene, scene_path: &Path) -> Result<SceneParticle
         }
         objects.push(ObjectSpan { name: object.name.clone(), range: start..cloud.len() });
     }
-    Ok(SceneParticles { cloud, setup, objects, dx, source_shininess: shininess.means() })
+    Ok(SceneParticles { cloud, setup, objects, dx, source_shininess: shininess.means(), times })
 }
 
 /// Per scene material, the sum and count of the source shininess its Gaussians carry.
@@ -211,6 +224,16 @@ pub fn object_cloud(
     object: &Object,
     world_spacing: f32,
 ) -> Result<(Cloud, Option<GltfLabels>), PrepareError> {
+    object_cloud_timed(scene_path, index, object, world_spacing).map(|(c, l, _)| (c, l))
+}
+
+/// As [`object_cloud`], with the fill and texture time of a source object.
+fn object_cloud_timed(
+    scene_path: &Path,
+    index: usize,
+    object: &Object,
+    world_spacing: f32,
+) -> Result<(Cloud, Option<GltfLabels>, PrepTimes), PrepareError> {
     let declared = object.color_space.is_some();
     if declared && object.shape.is_some() {
         let why = "a shape's `color` is linear";
@@ -223,16 +246,16 @@ pub fn object_cloud(
     if let Some(shape) = &object.shape {
         // Seed at the world spacing: divide by the object's scale in local units.
         let spacing = world_spacing / object.transform.scale.max(1e-12);
-        return seed_shape(index, object, shape, spacing).map(|c| (c, None));
+        return seed_shape(index, object, shape, spacing).map(|c| (c, None, PrepTimes::default()));
     }
     if let Some(source) = &object.source {
         let path = crate::scene::resolve_source(scene_path, source);
         let spacing = world_spacing / object.transform.scale.max(1e-12);
-        let (mut cloud, labels) = load_source(scene_path, index, object, &path, spacing)?;
+        let (mut cloud, labels, times) = load_source(scene_path, index, object, &path, spacing)?;
         if object.color_space == Some(crate::gaussians::color::ColorSpace::Linear) {
             crate::gaussians::color::linear_cloud_to_display(&mut cloud);
         }
-        return Ok((cloud, labels));
+        return Ok((cloud, labels, times));
     }
     Err(PrepareError::NoGeometry { index, object: object.name.clone() })
 }
@@ -246,7 +269,7 @@ fn load_source(
     object: &Object,
     path: &Path,
     spacing: f32,
-) -> Result<(Cloud, Option<GltfLabels>), PrepareError> {
+) -> Result<(Cloud, Option<GltfLabels>, PrepTimes), PrepareError> {
     let opts = crate::prepare::pipeline::PrepareOptions {
         fill: object.fill,
         dx: Some(spacing),
@@ -268,7 +291,8 @@ fn load_source(
     for warning in &prepared.report.warnings {
         log::warn!("object `{}`: {warning}", object.name);
     }
-    Ok((prepared.cloud, prepared.labels))
+    let times = PrepTimes { fill_s: prepared.report.fill_s, texture_s: prepared.report.texture_s };
+    Ok((prepared.cloud, prepared.labels, times))
 }
 
 /// A jittered lattice filling `shape` at `spacing`, one isotropic Gaussian per point. The jitter

@@ -12,6 +12,7 @@ pub mod damage_map;
 pub mod display;
 pub mod frame;
 pub mod images;
+pub mod neighbours;
 pub mod normals;
 pub mod output;
 pub mod raster;

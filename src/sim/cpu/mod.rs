@@ -42,6 +42,8 @@ pub struct CpuSolver {
     keys: Vec<u64>,
     /// The rigid bodies, projected to rigid motion after every G2P.
     rigid: rigid::RigidBodies,
+    /// Told of every substep (progress within a frame).
+    observer: Option<crate::sim::SubstepObserver>,
 }
 
 impl CpuSolver {
@@ -100,6 +102,7 @@ impl CpuSolver {
             blocks: Vec::new(),
             keys: Vec::new(),
             rigid,
+            observer: None,
         };
         s.deactivate_escaped();
         s.guard.energy0 = s.energies().total();
@@ -354,6 +357,10 @@ impl Backend for CpuSolver {
             if remaining - dt <= frame_end * 1e-12 {
                 self.time = frame_end;
             }
+            if let Some(observe) = &self.observer {
+                let duration = self.config.frame_duration();
+                observe(count, (1.0 - (frame_end - self.time) / duration).clamp(0.0, 1.0));
+            }
         }
         self.frame += 1;
         let e = self.energies();
@@ -379,6 +386,10 @@ impl Backend for CpuSolver {
 
     fn frame(&self) -> u32 {
         self.frame
+    }
+
+    fn observe_substeps(&mut self, observer: Option<crate::sim::SubstepObserver>) {
+        self.observer = observer;
     }
 
     fn checkpoint(&self) -> Vec<u8> {
