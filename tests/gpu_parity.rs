@@ -65,7 +65,8 @@ fn materials() -> Vec<MaterialParams> {
         material("name='nacc_closest'\nmodel='nacc'\nE=2000\nnu=0.3\nrho=1000\nalpha0=-0.01\nbeta=0.5\nreturn_map='closest_point'"),
         material("name='sand'\nmodel='drucker_prager'\nE=2000\nnu=0.3\nrho=1000\nfriction_angle_deg=30"),
         material("name='water'\nmodel='fluid'\nE=2000\nnu=0.3\nrho=1000"),
-        material("name='core'\nmodel='rigid'\nE=20000\nnu=0.3\nrho=1000"),
+        // `rigid` projects bodies on the CPU only (the GPU runs it as this stiff elastic solid).
+        material("name='core'\nmodel='fixed_corotated'\nE=20000\nnu=0.3\nrho=1000"),
     ]
 }
 
@@ -347,8 +348,14 @@ fn bake_with_gpu_backend_matches_cpu_bake() {
     }
     // the demo scene writes USD, which needs usd-core's Python
     let Some(py) = common::python_with(&["pxr"]) else { return };
-    let scene = concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures/demo.toml");
+    // The demo's sugar core is `rigid`, which the CPU projects to one body and the GPU runs as
+    // a stiff elastic solid: compare the backends on the same physics, a stiff elastic core.
     let dir = tempfile::tempdir().expect("tempdir");
+    let demo = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures/demo.toml")).expect("demo");
+    assert!(demo.contains("model = \"rigid\""));
+    let scene_path = dir.path().join("demo.toml");
+    std::fs::write(&scene_path, demo.replace("model = \"rigid\"", "model = \"fixed_corotated\"")).expect("write");
+    let scene = scene_path.to_str().expect("utf-8 path");
     let mut diags = Vec::new();
     for backend in ["gpu", "cpu"] {
         let out_dir = dir.path().join(backend);

@@ -5,48 +5,16 @@
 use std::collections::HashMap;
 
 /// Pieces of at least `min_size` particles among `positions`, two particles linked when they
-/// are within `link` of each other (union-find over a cell grid of that size).
+/// are within `link` of each other; non-finite particles belong to no piece.
 pub fn count_fragments(positions: &[[f32; 3]], link: f32, min_size: usize) -> usize {
     if positions.is_empty() || !(link > 0.0) {
         return 0;
     }
-    let cell = |p: &[f32; 3]| -> [i64; 3] { std::array::from_fn(|a| (p[a] / link).floor() as i64) };
-    let mut grid: HashMap<[i64; 3], Vec<u32>> = HashMap::new();
-    for (i, p) in positions.iter().enumerate() {
-        if p.iter().all(|c| c.is_finite()) {
-            grid.entry(cell(p)).or_default().push(i as u32);
-        }
-    }
-    let mut parent: Vec<u32> = (0..positions.len() as u32).collect();
-    fn root(parent: &mut [u32], mut i: u32) -> u32 {
-        while parent[i as usize] != i {
-            let up = parent[parent[i as usize] as usize];
-            parent[i as usize] = up;
-            i = up;
-        }
-        i
-    }
-    let link2 = link * link;
-    for (c, members) in &grid {
-        for d in 0..27i64 {
-            let n = [c[0] + d % 3 - 1, c[1] + (d / 3) % 3 - 1, c[2] + d / 9 - 1];
-            let Some(others) = grid.get(&n) else { continue };
-            for &i in members {
-                for &j in others.iter().filter(|&&j| j > i) {
-                    let (a, b) = (positions[i as usize], positions[j as usize]);
-                    let d2: f32 = (0..3).map(|k| (a[k] - b[k]).powi(2)).sum();
-                    if d2 <= link2 {
-                        let (ri, rj) = (root(&mut parent, i), root(&mut parent, j));
-                        parent[ri.max(rj) as usize] = ri.min(rj);
-                    }
-                }
-            }
-        }
-    }
+    let labels = crate::util::components::connected_labels(positions, link, |_, _| true);
     let mut sizes: HashMap<u32, usize> = HashMap::new();
-    for members in grid.values() {
-        for &i in members {
-            *sizes.entry(root(&mut parent, i)).or_default() += 1;
+    for (p, label) in positions.iter().zip(labels) {
+        if p.iter().all(|c| c.is_finite()) {
+            *sizes.entry(label).or_default() += 1;
         }
     }
     sizes.values().filter(|&&s| s >= min_size).count()

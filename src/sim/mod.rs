@@ -60,9 +60,6 @@ pub fn new_backend(
 ) -> Result<Box<dyn Backend>, SimError> {
     match kind {
         BackendKind::Cpu => Ok(Box::new(cpu::CpuSolver::new(config, setup)?)),
-        BackendKind::Gpu => {
-            gpu::solver::refuse_rigid(&config, &setup)?;
-            Ok(Box::new(gpu::GpuSolver::new(config, setup)?))
-        }
+        BackendKind::Gpu => Ok(Box::new(gpu::GpuSolver::new(config, setup)?)),
     }
 }

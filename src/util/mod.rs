@@ -1,3 +1,4 @@
 //! Small helpers every stage shares.
 
 pub mod atomic;
+pub mod components;

@@ -153,43 +153,11 @@ impl BodySums {
     }
 }
 
-/// Labels of the connected pieces among `members` (same material, within `link`), by union-find
-/// over a cell grid of size `link`.
+/// Labels of the connected pieces among `members` (same material, within `link`).
 fn connected_labels(members: &[u32], positions: &[[f32; 3]], materials: &[u32], link: f32) -> Vec<u32> {
-    let link = link.max(f32::MIN_POSITIVE);
-    let cell = |p: &[f32; 3]| -> [i64; 3] { std::array::from_fn(|a| (p[a] / link).floor() as i64) };
-    let mut grid: HashMap<[i64; 3], Vec<u32>> = HashMap::new();
-    for (k, &i) in members.iter().enumerate() {
-        grid.entry(cell(&positions[i as usize])).or_default().push(k as u32);
-    }
-    let mut parent: Vec<u32> = (0..members.len() as u32).collect();
-    fn root(parent: &mut [u32], mut i: u32) -> u32 {
-        while parent[i as usize] != i {
-            let up = parent[parent[i as usize] as usize];
-            parent[i as usize] = up;
-            i = up;
-        }
-        i
-    }
-    let mut cells: Vec<&[i64; 3]> = grid.keys().collect();
-    cells.sort();
-    for c in cells {
-        for d in 0..27i64 {
-            let n = [c[0] + d % 3 - 1, c[1] + (d / 3) % 3 - 1, c[2] + d / 9 - 1];
-            let Some(others) = grid.get(&n) else { continue };
-            for &a in &grid[c] {
-                for &b in others.iter().filter(|&&b| b > a) {
-                    let (i, j) = (members[a as usize] as usize, members[b as usize] as usize);
-                    let d2: f32 = (0..3).map(|k| (positions[i][k] - positions[j][k]).powi(2)).sum();
-                    if d2 <= link * link && materials[i] == materials[j] {
-                        let (ra, rb) = (root(&mut parent, a), root(&mut parent, b));
-                        parent[ra.max(rb) as usize] = ra.min(rb);
-                    }
-                }
-            }
-        }
-    }
-    (0..members.len() as u32).map(|k| root(&mut parent, k)).collect()
+    let points: Vec<[f32; 3]> = members.iter().map(|&i| positions[i as usize]).collect();
+    let material = |k: usize| materials[members[k] as usize];
+    crate::util::components::connected_labels(&points, link.max(f32::MIN_POSITIVE), |a, b| material(a) == material(b))
 }
 
 #[cfg(test)]
@@ -288,13 +256,15 @@ mod tests {
     }
 
     #[test]
-    fn the_gpu_backend_refuses_rigid_naming_the_material() {
+    fn the_gpu_backend_says_that_rigid_is_elastic_there_naming_the_material() {
         let mut rigid = material(ModelKind::Rigid, 1e3, 0.3, 2.0);
         rigid.name = "sugar".into();
         let cfg = config(0.02, vec![material(ModelKind::FixedCorotated, 1e3, 0.3, 2.0), rigid], [0.0; 3]);
-        let e = crate::sim::new_backend(crate::sim::BackendKind::Gpu, cfg, cube([0.5; 3], 3, 0.02, 1)).err().unwrap();
-        let e = e.to_string();
-        assert!(e.contains("`sugar`") && e.contains("--backend cpu"), "{e}");
+        let note = crate::sim::gpu::solver::rigid_fallback_note(&cfg, &cube([0.5; 3], 3, 0.02, 1));
+        let note = note.unwrap_or_default();
+        assert!(note.contains("`sugar`") && note.contains("--backend cpu") && note.contains("elastic"), "{note}");
+        let only_soft = cube([0.5; 3], 3, 0.02, 0);
+        assert_eq!(crate::sim::gpu::solver::rigid_fallback_note(&cfg, &only_soft), None, "no rigid particles");
     }
 
     /// A soft jelly cube with a rigid core dropped on the ground: the core keeps its shape (F a

@@ -104,7 +104,9 @@ impl GpuSolver {
         setup: ParticleSetup,
         atomics: Option<AtomicsMode>,
     ) -> Result<GpuSolver, SimError> {
-        refuse_rigid(&config, &setup)?;
+        if let Some(note) = rigid_fallback_note(&config, &setup) {
+            log::warn!("{note}");
+        }
         check_setup(&ctx, &config, &setup, atomics)?;
         let dims = GridDims::new(&config)?;
         let mode = atomics.unwrap_or_else(|| ctx.atomics_mode(config.deterministic));
@@ -551,22 +553,20 @@ fn check_setup(
 }
 
 /// The particle state in the kernels' layout, in setup order.
-/// The GPU backend has no rigid-body projection (`sim::cpu::rigid`): a scene with particles of a
-/// `rigid` material is refused, naming it, rather than simulated as a soft solid.
-pub fn refuse_rigid(config: &SimConfig, setup: &ParticleSetup) -> Result<(), SimError> {
+/// The GPU backend has no rigid-body projection (`sim::cpu::rigid`): its particles of a `rigid`
+/// material move as a very stiff elastic solid (the `rigid` model's stress), not as one body.
+/// That is a lossy reading of the scene, so it is said, naming the material and the fix.
+pub fn rigid_fallback_note(config: &SimConfig, setup: &ParticleSetup) -> Option<String> {
     let rigid = config.materials.iter().enumerate().find(|(i, m)| {
         m.model == crate::sim::params::ModelKind::Rigid && setup.material_ids.iter().any(|&id| id as usize == *i)
     });
-    match rigid {
-        Some((_, m)) => Err(SimError::InvalidMaterial {
-            material: m.name.clone(),
-            field: "model",
-            message: "= \"rigid\" needs the rigid-body projection, which only the CPU backend has; \
-                      bake with --backend cpu (or make the material stiff and elastic)"
-                .into(),
-        }),
-        None => Ok(()),
-    }
+    rigid.map(|(_, m)| {
+        format!(
+            "material `{}`: `model` = \"rigid\" runs as a very stiff elastic solid on the GPU backend \
+             (the rigid-body projection is CPU-only); bake with --backend cpu to keep it rigid",
+            m.name
+        )
+    })
 }
 
 fn host_state(config: &SimConfig, setup: &ParticleSetup, has_plastic: bool) -> HostState {
