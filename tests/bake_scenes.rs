@@ -122,21 +122,26 @@ fn tiny(name: &str, frames: u32, coarsen: f32, usd: bool) -> Scene {
     scene
 }
 
-fn bake_fixture(name: &str) {
-    let py = client_python();
-    let scene = tiny(name, 3, 1.25, py.is_some());
-    let dir = tempfile::tempdir().unwrap();
-    let opts = BakeOptions {
-        out_dir: dir.path().to_path_buf(),
+/// A plain bake into `out`: every frame, no progress, USD required (through `python`).
+fn quiet_bake_options(out: &std::path::Path, python: Option<std::path::PathBuf>) -> BakeOptions {
+    BakeOptions {
+        out_dir: out.to_path_buf(),
         backend: None,
         frames: None,
         resume: false,
         progress: ProgressMode::None,
-        python: py.clone(),
+        python,
         usd_policy: UsdPolicy::Require,
         interrupt: Arc::new(AtomicBool::new(false)),
         force: false,
-    };
+    }
+}
+
+fn bake_fixture(name: &str) {
+    let py = client_python();
+    let scene = tiny(name, 3, 1.25, py.is_some());
+    let dir = tempfile::tempdir().unwrap();
+    let opts = quiet_bake_options(dir.path(), py.clone());
     let report = bake(&scene, &fixture(name), &opts).unwrap();
     assert_eq!(report.diagnostics.len(), 4);
     // Fragments per frame: at rest every object is whole (touching objects make one piece).
@@ -468,17 +473,7 @@ fn bake_paper(name: &str, coarsen: f32, frames: u32, images: bool) -> (splatbake
         scene.output.formats.retain(|f| *f != OutputFormat::Png);
     }
     let dir = tempfile::tempdir().unwrap();
-    let opts = BakeOptions {
-        out_dir: dir.path().to_path_buf(),
-        backend: None,
-        frames: None,
-        resume: false,
-        progress: ProgressMode::None,
-        python: py.clone(),
-        usd_policy: UsdPolicy::Require,
-        interrupt: Arc::new(AtomicBool::new(false)),
-        force: false,
-    };
+    let opts = quiet_bake_options(dir.path(), py.clone());
     let t = Instant::now();
     let report = bake(&scene, &path, &opts).unwrap();
     eprintln!(
