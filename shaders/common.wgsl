@@ -106,6 +106,9 @@ struct Material {
 @group(0) @binding(12) var<storage, read_write> grid_v: array<vec4<f32>>;
 // polar rotation of F as a quaternion (w, x, y, z), written once per frame
 @group(0) @binding(13) var<storage, read_write> rotation: array<vec4<f32>>;
+// total deformation gradient F = F^E F^P, row-major 3x3 per particle; only scenes that deform
+// their Gaussians by it bind a full buffer (sim::total_deformation)
+@group(0) @binding(14) var<storage, read_write> total_defgrad: array<f32>;
 
 /// Linear thread index over a 2-D dispatch (more than 65535 workgroups need the y dimension).
 fn thread_index(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) -> u32 {

@@ -111,6 +111,14 @@ fn check_caches(py: &Path, out: &Path) -> String {
     text
 }
 
+/// With the clients required, every cache of the bake in `out` opens in its client.
+fn caches_open(out: &Path, frames: u32, name: &str) {
+    if let Some(py) = client_python() {
+        let text = check_caches(&py, out);
+        assert!(text.contains(&format!("CACHE_PLY {} ", frames + 1)), "{name}: {text}");
+    }
+}
+
 /// The fixture at a tiny size: `frames` frames, dx × `coarsen`.
 fn tiny(name: &str, frames: u32, coarsen: f32, usd: bool) -> Scene {
     let mut scene = load_scene(&fixture(name)).unwrap();
@@ -492,6 +500,8 @@ fn bake_paper(name: &str, coarsen: f32, frames: u32, images: bool) -> (splatbake
 fn paper_watermelons_mixed_fractures_and_uniform_differs() {
     let (mixed, dir) = bake_paper("fig5_watermelon_mixed.toml", 1.0, 30, false);
     let (uniform, _d) = bake_paper("fig5_watermelon_uniform.toml", 1.0, 30, false);
+    caches_open(dir.path(), 30, "fig5_watermelon_mixed.toml");
+    caches_open(_d.path(), 30, "fig5_watermelon_uniform.toml");
     let read = |d: &Path| -> Vec<u64> {
         let r: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(d.join("report.json")).unwrap()).unwrap();
@@ -510,19 +520,29 @@ fn paper_watermelons_mixed_fractures_and_uniform_differs() {
     assert_eq!(uniform.damage.len(), 3);
 }
 
-/// Figure 7: the candy softens (the NACC damage α rises past 0 in a share of it) while the rigid
-/// stick stays one undeformed piece. (The candy does not break into separate pieces at this dx.)
+/// Figure 7: struck by the fixture's pellet, the candy shatters (≥ 3 pieces of ≥ 8 particles at
+/// some frame, still more than one at the end, its damage α past 0 in a share of it) while the
+/// rigid stick stays one undeformed piece at every frame.
 #[test]
-fn paper_lollipop_candy_softens_around_an_intact_rigid_stick() {
+fn paper_lollipop_candy_shatters_around_an_intact_rigid_stick() {
     let (report, dir) = bake_paper("fig7_lollipop.toml", 1.0, 12, false);
+    caches_open(dir.path(), 12, "fig7_lollipop.toml");
     let span = |name: &str| report.objects.iter().find(|o| o.name == name).unwrap().range.clone();
-    let (candy, stick) = (span("candy"), span("stick"));
+    let stick = span("stick");
     let read = |f: u32| splatbake::formats::read_cloud(&dir.path().join(format!("ply/frame_{f:04}.ply"))).unwrap();
     let (rest, last) = (read(0), read(12));
-    let link = 1.5 * report.dx;
-    let pieces = |r: std::ops::Range<usize>| splatbake::report::fragments::count_fragments(&last.positions[r], link, 8);
-    assert!(pieces(candy.clone()) >= 1);
-    assert_eq!(pieces(stick.clone()), 1, "the stick broke");
+    // Fragments per object, from report.json as a user reads them.
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("report.json")).unwrap()).unwrap();
+    let counts = |name: &str| -> Vec<u64> {
+        json["fragments_by_object"][name].as_array().unwrap().iter().map(|c| c.as_u64().unwrap()).collect()
+    };
+    let (candy_pieces, stick_pieces) = (counts("candy"), counts("stick"));
+    assert_eq!(candy_pieces.len(), 13);
+    assert_eq!(candy_pieces[0], 1, "{candy_pieces:?}");
+    assert!(*candy_pieces.iter().max().unwrap() >= 3, "the candy did not shatter: {candy_pieces:?}");
+    assert!(*candy_pieces.last().unwrap() >= 2, "the candy ends in one piece: {candy_pieces:?}");
+    assert!(stick_pieces.iter().all(|&c| c == 1), "the stick broke: {stick_pieces:?}");
     let damage = report.damage.iter().find(|d| d.material == "candy").unwrap();
     assert!(damage.softened_fraction > 0.02, "{damage:?}");
     assert!(report.damage.iter().all(|d| d.material != "stick"), "a rigid material has no damage: {:?}", report.damage);
@@ -541,6 +561,34 @@ fn paper_lollipop_candy_softens_around_an_intact_rigid_stick() {
     }
 }
 
+/// Figures 1 and 4, as given for 4 frames: the 100 m/s bullet softens the jelly along its path
+/// (NACC α past α0 in a share of it, read from report.json) and carries the rigid sugar core out
+/// of the jelly (Figure 1's "sugar expulsion"), the core itself undeformed.
+#[test]
+fn paper_jelly_bullet_damages_the_jelly_and_expels_the_core() {
+    let (report, dir) = bake_paper("fig1_jelly_bullet.toml", 1.0, 4, false);
+    caches_open(dir.path(), 4, "fig1_jelly_bullet.toml");
+    let jelly = report.damage.iter().find(|d| d.material == "jelly").unwrap();
+    let alpha0 = -0.5f32;
+    assert!(*jelly.alpha_quantiles.last().unwrap() > alpha0 + 1.0, "no damage: {jelly:?}");
+    let read = |f: u32| splatbake::formats::read_cloud(&dir.path().join(format!("ply/frame_{f:04}.ply"))).unwrap();
+    let (rest, last) = (read(0), read(4));
+    let alpha = &last.extras.iter().find(|e| e.name == "nacc_alpha").unwrap().values;
+    let core: Vec<bool> =
+        rest.positions.iter().map(|p| (p[0].powi(2) + p[1].powi(2) + (p[2] - 0.101).powi(2)).sqrt() < 0.045).collect();
+    let jelly_x: Vec<f32> = (0..last.len()).filter(|&i| !core[i]).map(|i| last.positions[i][0]).collect();
+    let softened = (0..last.len()).filter(|&i| !core[i] && alpha[i] > alpha0 + 0.01).count() as f64;
+    assert!(softened / jelly_x.len() as f64 > 0.03, "{softened} of {} jelly particles damaged", jelly_x.len());
+    let core_min_x = (0..last.len()).filter(|&i| core[i]).map(|i| last.positions[i][0]).fold(f32::MAX, f32::min);
+    let mut sorted = jelly_x.clone();
+    sorted.sort_by(f32::total_cmp);
+    let jelly_median_x = sorted[sorted.len() / 2];
+    assert!(
+        core_min_x > 0.3 && jelly_median_x < 0.3,
+        "the core was not expelled: its nearest particle at x {core_min_x}, the jelly's median at {jelly_median_x}"
+    );
+}
+
 /// Every other fixtures/paper scene at 1.5 × its dx for 3 frames, each cache opened by its client.
 #[test]
 fn every_paper_scene_bakes_and_its_caches_open() {
@@ -549,11 +597,11 @@ fn every_paper_scene_bakes_and_its_caches_open() {
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
         .collect();
     all.sort();
-    let baked_elsewhere = ["fig5_watermelon_mixed.toml", "fig5_watermelon_uniform.toml", "fig7_lollipop.toml"];
+    let baked_elsewhere =
+        ["fig1_jelly_bullet.toml", "fig5_watermelon_mixed.toml", "fig5_watermelon_uniform.toml", "fig7_lollipop.toml"];
     let others: Vec<&str> = all.iter().map(String::as_str).filter(|n| !baked_elsewhere.contains(n)).collect();
     assert_eq!(all.len(), 11, "{all:?}");
     for name in [
-        "fig1_jelly_bullet.toml",
         "kiwi.toml",
         "pumpkin.toml",
         "pineapple.toml",
@@ -567,10 +615,43 @@ fn every_paper_scene_bakes_and_its_caches_open() {
         assert_eq!(report.diagnostics.len(), 4, "{name}");
         assert_eq!(report.fragments.len(), 4, "{name}");
         assert!(report.particles > 300, "{name}: {} particles", report.particles);
-        if let Some(py) = client_python() {
-            let out = check_caches(&py, dir.path());
-            assert!(out.contains("CACHE_PLY 4 "), "{name}: {out}");
-        }
+        caches_open(dir.path(), 3, name);
     }
-    assert_eq!(others.len(), 8, "a fixtures/paper scene is not baked by any test: {others:?}");
+    assert_eq!(others.len(), 7, "a fixtures/paper scene is not baked by any test: {others:?}");
+}
+
+/// `[render] deform = "total"`: the same simulation (positions bit-identical), but each
+/// Gaussian deformed by F = F^E F^P, so its volume s₁s₂s₃ grows by det F / det F^E. NACC's
+/// hardening records that ratio as α − α0 (eq. A16), and every PLY frame carries α as
+/// `nacc_alpha`: the two bakes' PLY frames must agree with it Gaussian by Gaussian.
+#[test]
+fn render_deform_total_scales_gaussians_by_the_plastic_volume() {
+    let name = "paper/kiwi.toml";
+    let bake_with = |deform: splatbake::sim::frames::DeformBy| {
+        let mut scene = tiny(name, 3, 1.5, false);
+        scene.render.deform = deform;
+        scene.lights.clear();
+        scene.camera = None;
+        scene.output.formats = vec![OutputFormat::Ply];
+        let dir = tempfile::tempdir().unwrap();
+        let report = bake(&scene, &fixture(name), &quiet_bake_options(dir.path(), None)).unwrap();
+        let last = splatbake::formats::read_cloud(&dir.path().join("ply/frame_0003.ply")).unwrap();
+        (report, last)
+    };
+    let (_, elastic) = bake_with(splatbake::sim::frames::DeformBy::Elastic);
+    let (_, total) = bake_with(splatbake::sim::frames::DeformBy::Total);
+    assert_eq!(elastic.positions, total.positions, "the choice must not change the simulation");
+    let alpha = &total.extras.iter().find(|e| e.name == "nacc_alpha").unwrap().values;
+    let alpha0 = -0.04f64;
+    assert!(load_scene(&fixture(name)).unwrap().materials.iter().all(|m| m.alpha0 == Some(alpha0 as f32)));
+    let volume = |s: &[f32; 3]| s.iter().map(|&v| v as f64).product::<f64>();
+    let (mut worst, mut most) = (0.0f64, 0.0f64);
+    for i in 0..total.len() {
+        let ratio = (volume(&total.scales[i]) / volume(&elastic.scales[i])).ln();
+        let expect = alpha[i] as f64 - alpha0;
+        worst = worst.max((ratio - expect).abs());
+        most = most.max(expect.abs());
+    }
+    assert!(most > 0.05, "the kiwi must have flowed plastically by frame 3 (max |α − α0| {most})");
+    assert!(worst < 2e-3, "ln(volume total / volume elastic) − (α − α0) reaches {worst}");
 }

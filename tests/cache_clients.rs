@@ -58,6 +58,7 @@ fn frame_state(rest: &Cloud, f: u32) -> FrameState {
         deformation: vec![deformation; n],
         rotation: vec![[1.0, 0.0, 0.0, 0.0]; n],
         plastic: (0..n).map(|i| -0.04 - 0.01 * f as f32 * (i % 7) as f32).collect(),
+        total_deformation: Vec::new(),
         diagnostics: FrameDiagnostics {
             frame: f,
             time: f as f64 / 24.0,
@@ -72,7 +73,7 @@ fn frames(rest: &Cloud) -> Vec<(u32, Cloud, FrameState)> {
     (0..3)
         .map(|f| {
             let st = frame_state(rest, f);
-            (f, deform_cloud(rest, &st), st)
+            (f, deform_cloud(rest, &st, splatbake::sim::frames::DeformBy::Elastic), st)
         })
         .collect()
 }

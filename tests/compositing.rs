@@ -264,6 +264,7 @@ fn bad_render_settings_are_refused_naming_the_key() {
         ("[[colliders]]\nkind = \"ground\"\nheight = 0.0\n", "", "shadow_catcher"),
         ("[1.0, 0.6, -2.0", "[0.0, 0.6, -2.0", "camera.path.keyframes"),
         ("shadow_catcher = true", "shadow_catcher = true\nmax_stretch = 0.5", "render.max_stretch"),
+        ("shadow_catcher = true", "shadow_catcher = true\ndeform = \"plastic\"", "deform"),
     ] {
         let scene = dir.path().join("bad.toml");
         std::fs::write(&scene, SCENE.replace(from, to)).unwrap();

@@ -135,6 +135,7 @@ fn scene(deterministic: bool, substeps: u32, dt: f32) -> (SimConfig, ParticleSet
             },
         ],
         deterministic,
+        track_total_deformation: false,
     };
     (config, setup)
 }
@@ -162,8 +163,11 @@ fn fixed_point_atomics_match_cpu_too() {
     parity_for_every_model(ctx, AtomicsMode::FixedPoint);
 }
 
+/// Also tracks the total deformation gradient (shaders/total_deformation.wgsl against its CPU
+/// twin), so every model's F = F^E F^P is compared too.
 fn parity_for_every_model(ctx: GpuContext, mode: AtomicsMode) {
-    let (config, setup) = scene(false, 20, 2e-4);
+    let (mut config, setup) = scene(false, 20, 2e-4);
+    config.track_total_deformation = true;
     let n = setup.len();
     let mut cpu = CpuSolver::new(config.clone(), setup.clone()).expect("cpu");
     let mut gpu = GpuSolver::with_atomics(ctx, config.clone(), setup, Some(mode)).expect("gpu");
@@ -180,7 +184,8 @@ fn parity_for_every_model(ctx: GpuContext, mode: AtomicsMode) {
         cpu_plastic[cp.id[i] as usize] = cp.plastic[i];
     }
     let gs = gpu.state();
-    let mut worst = vec![(0.0f32, 0.0f32, 0.0f32, 0.0f32); config.materials.len()];
+    let mut worst = vec![(0.0f32, 0.0f32, 0.0f32, 0.0f32, 0.0f32); config.materials.len()];
+    assert_eq!((fc.total_deformation.len(), fg.total_deformation.len()), (n, n), "total F tracked on both");
     let vscale = 1.0f32;
     for i in 0..n {
         let m = i / 125;
@@ -191,6 +196,7 @@ fn parity_for_every_model(ctx: GpuContext, mode: AtomicsMode) {
         }
         for k in 0..9 {
             w.2 = w.2.max((fc.deformation[i][k] - fg.deformation[i][k]).abs());
+            w.4 = w.4.max((fc.total_deformation[i][k] - fg.total_deformation[i][k]).abs());
         }
         if !gs.plastic.is_empty() {
             w.3 = w.3.max((cpu_plastic[i] - gs.plastic[i]).abs());
@@ -199,9 +205,12 @@ fn parity_for_every_model(ctx: GpuContext, mode: AtomicsMode) {
     let mut failures = Vec::new();
     for (m, w) in worst.iter().enumerate() {
         let name = &config.materials[m].name;
-        eprintln!("{name:>13}: |dx|/dx {:.2e}  |dv| {:.2e} m/s  |dF| {:.2e}  |dplastic| {:.2e}", w.0, w.1, w.2, w.3);
+        eprintln!(
+            "{name:>13}: |dx|/dx {:.2e}  |dv| {:.2e} m/s  |dF| {:.2e}  |dplastic| {:.2e}  |dF total| {:.2e}",
+            w.0, w.1, w.2, w.3, w.4
+        );
         let f_tol = if name.starts_with("nacc") { 2e-3 } else { 5e-5 };
-        if !(w.0 < 2e-5 && w.1 < 2e-5 && w.2 < f_tol && w.3 < f_tol) {
+        if !(w.0 < 2e-5 && w.1 < 2e-5 && w.2 < f_tol && w.3 < f_tol && w.4 < 1e-5) {
             failures.push(name.clone());
         }
     }

@@ -45,6 +45,7 @@ fn config(dx: f32, fps: f32, materials: Vec<MaterialParams>, colliders: Vec<Coll
         materials,
         colliders,
         deterministic: true,
+        track_total_deformation: false,
     }
 }
 

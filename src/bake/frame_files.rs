@@ -42,6 +42,8 @@ pub struct FrameOutputs {
     pub images: Option<FrameImages>,
     /// VDB voxel size (m).
     pub voxel: f32,
+    /// `[render] deform`: which F deforms the Gaussians of every cache and image.
+    pub deform: crate::sim::frames::DeformBy,
 }
 
 /// Writes one frame's files under `out`; frames before `first` are simulated only.
@@ -73,7 +75,7 @@ impl FrameWriter<'_> {
             return Ok(());
         }
         let o = self.outputs;
-        let deformed = deform_cloud(self.rest, state);
+        let deformed = deform_cloud(self.rest, state, o.deform);
         if o.ply {
             let t = Instant::now();
             cache::ply_seq::write_frame(&self.ply_dir(), f, &deformed)?;

@@ -192,6 +192,7 @@ pub fn bake(scene: &Scene, scene_path: &Path, opts: &BakeOptions) -> Result<Repo
         stability: Stability::of(&diagnostics),
         diagnostics,
         fragments: history.fragments,
+        fragments_by_object: history.fragments_by_object,
         damage: history.damage,
         caches: cache_files(out, &files)?,
         notes: planned.notes,
@@ -262,6 +263,7 @@ fn plan_stage(scene: &Scene, opts: &BakeOptions) -> Result<Planned, BakeError> {
         fps: scene.simulation.fps,
         lighting: if plan.runs("relight") { Lighting::from_scene(scene) } else { None },
         display: crate::render::display::DisplayLimits::from_settings(&scene.render),
+        deform: scene.render.deform,
         images: None,
         voxel: 0.0,
     };

@@ -114,6 +114,7 @@ fn encode_state(s: &FrameState) -> Result<Vec<u8>, BakeError> {
         .pods(&s.deformation)
         .pods(&s.rotation)
         .pods(&s.plastic)
+        .pods(&s.total_deformation)
         .bytes(&diagnostics)
         .finish())
 }
@@ -126,10 +127,17 @@ fn decode_state(bytes: &[u8], particles: usize) -> Result<FrameState, SimError> 
     let deformation = r.pods("deformation", n)?;
     let rotation = r.pods("rotation", n)?;
     let plastic = r.pods("plastic", n)?;
+    let total_deformation: Vec<[f32; 9]> = r.pods("total_deformation", None)?;
+    if !total_deformation.is_empty() && total_deformation.len() != particles {
+        return Err(SimError::Checkpoint(format!(
+            "total_deformation: {} entries, expected 0 or {particles}",
+            total_deformation.len()
+        )));
+    }
     let json = r.bytes("diagnostics")?;
     r.finish()?;
     let diagnostics = serde_json::from_slice(&json).map_err(|e| SimError::Checkpoint(e.to_string()))?;
-    Ok(FrameState { positions, velocities, deformation, rotation, plastic, diagnostics })
+    Ok(FrameState { positions, velocities, deformation, rotation, plastic, total_deformation, diagnostics })
 }
 
 /// The rest state as frame 0 (F = I, the initial plastic state).
@@ -141,6 +149,7 @@ pub fn rest_state(cloud: &Cloud, velocities: &[[f32; 3]], plastic: &[f32]) -> Fr
         deformation: vec![[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]; n],
         rotation: vec![[1.0, 0.0, 0.0, 0.0]; n],
         plastic: plastic.to_vec(),
+        total_deformation: Vec::new(),
         diagnostics: FrameDiagnostics { min_j: 1.0, max_j: 1.0, ..Default::default() },
     }
 }
@@ -157,6 +166,7 @@ mod tests {
             deformation: vec![[1.0; 9]; 2],
             rotation: vec![[1.0, 0.0, 0.0, 0.0]; 2],
             plastic: vec![-0.04, 0.25],
+            total_deformation: vec![[1.5; 9]; 2],
             diagnostics: FrameDiagnostics { frame: 3, substeps: 7, ..Default::default() },
         };
         let b = encode_state(&s).unwrap();
@@ -164,6 +174,7 @@ mod tests {
         assert_eq!(back.positions, s.positions);
         assert_eq!(back.deformation, s.deformation);
         assert_eq!(back.plastic, s.plastic);
+        assert_eq!(back.total_deformation, s.total_deformation);
         assert_eq!((back.diagnostics.frame, back.diagnostics.substeps), (3, 7));
         assert!(decode_state(&b, 3).unwrap_err().to_string().contains("expected 3"));
         assert!(decode_state(&b[..b.len() - 1], 2).is_err());

@@ -28,6 +28,8 @@ pub struct FrameHistory {
     pub diagnostics: Vec<FrameDiagnostics>,
     /// Connected pieces of ≥ 8 particles, linked within 1.5 dx, per frame.
     pub fragments: Vec<usize>,
+    /// The same count within each object alone (a lollipop's candy apart from its stick).
+    pub fragments_by_object: std::collections::BTreeMap<String, Vec<usize>>,
     /// α quantiles per material at the last frame.
     pub damage: Vec<crate::report::damage::MaterialDamage>,
 }
@@ -53,6 +55,7 @@ impl WholeBake<'_> {
         let n = self.rest.len();
         let mut diagnostics = Vec::new();
         let mut fragments = Vec::new();
+        let mut by_object: std::collections::BTreeMap<String, Vec<usize>> = std::collections::BTreeMap::new();
         let mut damage = Vec::new();
         let names: Vec<String> = self.scene.materials.iter().map(|m| m.name.clone()).collect();
         let nacc: Vec<bool> = self.scene.materials.iter().map(|m| m.model == crate::scene::ModelKind::Nacc).collect();
@@ -66,6 +69,11 @@ impl WholeBake<'_> {
             let state = store.read_state(f, n)?;
             diagnostics.push(state.diagnostics.clone());
             fragments.push(crate::report::fragments::count_fragments(&state.positions, 1.5 * self.dx, 8));
+            for o in self.objects.iter().filter(|_| self.objects.len() > 1) {
+                let positions = state.positions.get(o.range.clone()).unwrap_or_default();
+                let count = crate::report::fragments::count_fragments(positions, 1.5 * self.dx, 8);
+                by_object.entry(o.name.clone()).or_default().push(count);
+            }
             if f == done {
                 damage = crate::report::damage::alpha_quantiles(&state.plastic, &self.rest.material_ids, &names);
                 // α is NACC's: the other models' plastic state is no damage.
@@ -74,7 +82,7 @@ impl WholeBake<'_> {
             if f < self.first {
                 continue;
             }
-            let deformed = deform_cloud(self.rest, &state);
+            let deformed = deform_cloud(self.rest, &state, self.scene.render.deform);
             let time = f as f64 / self.scene.simulation.fps as f64;
             if let Some(m) = mcap.as_mut() {
                 let t = Instant::now();
@@ -105,7 +113,7 @@ impl WholeBake<'_> {
             s.finish(&python, &self.out.join("bake.usdc"), fps, n, self.rest.sh_degree, self.objects)?;
             timed(wall, "cache.usd", t);
         }
-        Ok(FrameHistory { diagnostics, fragments, damage })
+        Ok(FrameHistory { diagnostics, fragments, fragments_by_object: by_object, damage })
     }
 
     /// The whole-bake files this bake wrote.

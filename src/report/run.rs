@@ -52,6 +52,9 @@ pub struct Report {
     /// Connected pieces of ≥ 8 particles (linked within 1.5 dx) per frame, frame 0 first.
     #[serde(default)]
     pub fragments: Vec<usize>,
+    /// The same count per object, when the scene has more than one (empty otherwise).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub fragments_by_object: BTreeMap<String, Vec<usize>>,
     /// α quantiles per NACC material at the last frame (the damage of Figure 4).
     #[serde(default)]
     pub damage: Vec<crate::report::damage::MaterialDamage>,
@@ -297,6 +300,10 @@ pub fn write_report(out: &Path, report: &Report, total_s: f64) -> Result<(), Rep
         t.push_str(&format!(
             "fragments (≥ 8 particles within 1.5 dx): {first} at rest, {last} at the end, {most} at most\n"
         ));
+    }
+    for (object, counts) in &report.fragments_by_object {
+        let (last, most) = (counts.last().copied().unwrap_or(0), counts.iter().max().copied().unwrap_or(0));
+        t.push_str(&format!("  {object}: {last} at the end, {most} at most\n"));
     }
     for d in &report.damage {
         let q = &d.alpha_quantiles;

@@ -126,6 +126,7 @@ fn config(dx: f32, fps: f32, m: MaterialParams, colliders: Vec<ColliderParams>, 
         materials: vec![m],
         colliders,
         deterministic: true,
+        track_total_deformation: false,
     }
 }
 

@@ -53,10 +53,15 @@ pub struct Scene {
     pub render: RenderSettings,
 }
 
-/// Display-side render settings; none of them changes the simulated state.
+/// How the simulated state is shown; none of these changes the simulation itself.
 #[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct RenderSettings {
+    /// Which deformation gradient deforms the Gaussians in the caches and images (eq. A10):
+    /// `elastic` (F^E, the default, as PhysGaussian) or `total` (F = F^E F^P, which the solver
+    /// then integrates beside F^E). See docs/render.md for both side by side.
+    #[serde(default)]
+    pub deform: crate::sim::frames::DeformBy,
     /// Render the splats' shadows onto the `ground` collider's plane as the EXR's `shadow`
     /// channel (needs a ground collider and a light).
     #[serde(default)]

@@ -130,6 +130,7 @@ pub fn sim_config(scene: &Scene, setup: &ParticleSetup) -> Result<SimConfig, Sim
         substep: s.substep,
         max_substep: s.max_substep,
         deterministic: s.deterministic,
+        track_total_deformation: scene.render.deform == crate::sim::frames::DeformBy::Total,
     };
     SimConfig::resolve(&settings, materials, colliders, setup)
 }

@@ -64,6 +64,7 @@ pub fn jelly_cube(n_target: usize, seed: u64) -> Result<(SimConfig, ParticleSetu
             motion: Motion::Static,
         }],
         deterministic: true,
+        track_total_deformation: false,
     };
     Ok((config, setup))
 }

@@ -9,7 +9,7 @@ use crate::sim::SimError;
 
 const MAGIC: &[u8; 8] = b"SPLATBAK";
 /// Bumped whenever any kind's field order changes; older files are refused, not misread.
-pub const VERSION: u32 = 2;
+pub const VERSION: u32 = 3;
 
 /// Builds a checkpoint of one kind.
 pub struct CheckpointWriter {

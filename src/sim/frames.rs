@@ -57,5 +57,19 @@ pub struct FrameState {
     /// The plastic state per particle: NACC's hardening α (log J_p form, eq. 7 / A16; Figure 4's
     /// damage map), Drucker–Prager's plastic volume log strain, 0 for the other models.
     pub plastic: Vec<f32>,
+    /// The total deformation gradient F = F^E F^P, row-major; empty unless the solver was asked
+    /// to track it (`SimConfig::track_total_deformation`).
+    pub total_deformation: Vec<[f32; 9]>,
     pub diagnostics: FrameDiagnostics,
+}
+
+/// Which deformation gradient deforms the Gaussians (eq. A10): the elastic part F^E, as
+/// PhysGaussian does (the default), or the total F = F^E F^P, under which plastic flow keeps
+/// stretching a Gaussian.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum DeformBy {
+    #[default]
+    Elastic,
+    Total,
 }

@@ -16,6 +16,7 @@ pub mod host;
 pub mod models;
 pub mod params;
 pub mod state;
+pub mod total_deformation;
 
 pub use error::SimError;
 pub use params::{

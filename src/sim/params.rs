@@ -416,6 +416,8 @@ pub struct SimSettings {
     /// Upper bound on the automatic substep (the paper's Δt_step of Table A1).
     pub max_substep: Option<f32>,
     pub deterministic: bool,
+    /// Also integrate the total deformation gradient (for `[render] deform = "total"`).
+    pub track_total_deformation: bool,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -433,6 +435,9 @@ pub struct SimConfig {
     pub materials: Vec<MaterialParams>,
     pub colliders: Vec<ColliderParams>,
     pub deterministic: bool,
+    /// Integrate the total deformation gradient F = F^E F^P beside F^E, so frames carry it
+    /// ([`crate::sim::total_deformation`]); off unless a scene deforms its Gaussians by F.
+    pub track_total_deformation: bool,
 }
 
 impl SimConfig {
@@ -505,6 +510,7 @@ impl SimConfig {
             materials,
             colliders,
             deterministic: sim.deterministic,
+            track_total_deformation: sim.track_total_deformation,
         };
         config.check_substep()?;
         Ok(config)
@@ -698,6 +704,7 @@ mod tests {
             substep: None,
             max_substep: None,
             deterministic: false,
+            track_total_deformation: false,
         }
     }
 

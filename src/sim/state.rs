@@ -9,7 +9,9 @@
 //! - `mass` (kg), `volume0` (m³), `material` (index into `SimConfig::materials`);
 //! - `id`: index of the particle in the [`crate::sim::frames::ParticleSetup`], because the CPU
 //!   solver reorders particles by grid block for locality and frames go out in setup order;
-//! - `active`: 0 once a particle has left the domain (it is frozen and no longer transferred).
+//! - `active`: 0 once a particle has left the domain (it is frozen and no longer transferred);
+//! - `f_total`: the total deformation gradient, row-major, only for scenes that track it
+//!   ([`crate::sim::total_deformation`]); empty otherwise.
 
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Particles {
@@ -23,6 +25,7 @@ pub struct Particles {
     pub material: Vec<u32>,
     pub id: Vec<u32>,
     pub active: Vec<u8>,
+    pub f_total: Vec<[f32; 9]>,
 }
 
 pub const IDENTITY: [f32; 9] = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
@@ -38,6 +41,9 @@ impl Particles {
     /// Reorders every array by `order` (new[i] = old[order[i]]).
     pub fn permute(&mut self, order: &[u32]) {
         fn apply<T: Copy>(v: &mut Vec<T>, order: &[u32]) {
+            if v.is_empty() {
+                return;
+            }
             let out: Vec<T> = order.iter().map(|&i| v[i as usize]).collect();
             *v = out;
         }
@@ -51,5 +57,6 @@ impl Particles {
         apply(&mut self.material, order);
         apply(&mut self.id, order);
         apply(&mut self.active, order);
+        apply(&mut self.f_total, order);
     }
 }

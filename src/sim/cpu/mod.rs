@@ -84,6 +84,7 @@ impl CpuSolver {
             material: setup.material_ids,
             id: (0..n as u32).collect(),
             active: vec![1; n],
+            f_total: if config.track_total_deformation { vec![IDENTITY; n] } else { Vec::new() },
         };
         let guard = EnergyGuard::new(&config, 0.0);
         let max_speed = p.v.iter().map(|v| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()).fold(0.0, f32::max);
@@ -205,6 +206,9 @@ impl CpuSolver {
     fn substep(&mut self, dt: f64, substep_in_frame: u32) -> Result<(), SimError> {
         self.sort_into_blocks();
         let dtf = dt as f32;
+        if self.config.track_total_deformation {
+            crate::sim::total_deformation::advance(&mut self.p.f_total, &self.p.c, dtf);
+        }
         self.grid.allocate(&self.blocks);
         let health = self.grid.p2g(&mut self.p, &self.blocks, &self.config, dtf);
         if let Some(h) = health.iter().find(|h| h.bad > 0) {
@@ -239,6 +243,9 @@ impl CpuSolver {
         self.grid.reduce_and_update(&pkeys, &self.config, dtf, self.time + dt);
         let sums = self.grid.g2p(&mut self.p, &self.blocks, &self.config, dtf);
         self.rigid.project(&mut self.p, dtf);
+        if self.config.track_total_deformation {
+            self.rigid_total_is_elastic();
+        }
         let vmax = sums.vmax;
         self.time += dt;
         self.substeps += 1;
@@ -264,6 +271,20 @@ impl CpuSolver {
         let elastic: f64 = health.iter().map(|h| h.elastic).sum();
         self.substep_energy = elastic + sums.kinetic + sums.potential + frozen_before - removed_kinetic;
         self.energy_guard(self.substep_energy, substep_in_frame)
+    }
+
+    /// A rigid body has no plastic part: its total F is the rotation the projection left in F.
+    fn rigid_total_is_elastic(&mut self) {
+        let rigid: Vec<bool> =
+            self.config.materials.iter().map(|m| m.model == crate::sim::params::ModelKind::Rigid).collect();
+        if !rigid.contains(&true) {
+            return;
+        }
+        for i in 0..self.p.len() {
+            if rigid[self.p.material[i] as usize] {
+                self.p.f_total[i] = self.p.f[i];
+            }
+        }
     }
 
     /// Potential + elastic energy of particle `i` (for particles leaving the per-substep sums).
@@ -304,6 +325,7 @@ impl CpuSolver {
             deformation: vec![IDENTITY; n],
             rotation: vec![[1.0, 0.0, 0.0, 0.0]; n],
             plastic: vec![0.0; n],
+            total_deformation: if self.p.f_total.is_empty() { Vec::new() } else { vec![IDENTITY; n] },
             diagnostics,
         };
         let rot: Vec<[f32; 4]> =
@@ -315,6 +337,9 @@ impl CpuSolver {
             out.deformation[id] = self.p.f[i];
             out.rotation[id] = rot[i];
             out.plastic[id] = self.p.plastic[i];
+            if let Some(f) = self.p.f_total.get(i) {
+                out.total_deformation[id] = *f;
+            }
         }
         out
     }
@@ -410,6 +435,7 @@ impl Backend for CpuSolver {
             .pods(&p.material)
             .pods(&p.id)
             .pods(&p.active)
+            .pods(&p.f_total)
             .finish()
     }
 
@@ -432,6 +458,7 @@ impl Backend for CpuSolver {
             material: r.pods("material", n)?,
             id: r.pods("id", n)?,
             active: r.pods("active", n)?,
+            f_total: r.pods("F_total", Some(if self.config.track_total_deformation { self.p.len() } else { 0 }))?,
         };
         r.finish()?;
         if p.material.iter().any(|&m| m as usize >= self.config.materials.len())

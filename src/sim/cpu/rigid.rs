@@ -181,6 +181,7 @@ mod tests {
             material: setup.material_ids.clone(),
             id: (0..n as u32).collect(),
             active: vec![1; n],
+            f_total: Vec::new(),
         }
     }
 

@@ -43,6 +43,7 @@ pub(crate) fn config(dx: f32, materials: Vec<MaterialParams>, gravity: [f32; 3])
         materials,
         colliders: vec![],
         deterministic: true,
+        track_total_deformation: false,
     }
 }
 
@@ -173,4 +174,67 @@ fn energy_growth_stops_the_run_in_the_substep() {
         }
         other => panic!("expected an energy-growth error in substep 0, got {:?}", other.map(|f| f.diagnostics)),
     }
+}
+
+/// A fruit-like NACC cube (Table A1's row) thrown at the ground, with the total F tracked.
+fn thrown_fruit(model: ModelKind) -> (FrameState, Vec<u8>, CpuSolver) {
+    let mut spec = MaterialSpec::new("fruit", model, 2000.0, 0.38, 2.0);
+    spec.alpha0 = Some(-0.04);
+    let fruit = MaterialParams::resolve(&spec).unwrap_or_else(|e| panic!("{e}"));
+    let mut cfg = config(0.04, vec![fruit], [0.0, 0.0, -9.81]);
+    cfg.track_total_deformation = true;
+    cfg.colliders.push(ColliderParams {
+        shape: ColliderShape::Ground { height: 0.1 },
+        mode: BoundaryMode::Separate,
+        friction: 0.5,
+        motion: Motion::Static,
+    });
+    let mut setup = cube([0.5, 0.5, 0.25], 8, 0.04, 0);
+    setup.velocities.iter_mut().for_each(|v| *v = [1.0, 0.0, -12.0]);
+    let mut s = CpuSolver::new(cfg, setup).unwrap_or_else(|e| panic!("{e}"));
+    let mut last = FrameState::default();
+    for _ in 0..3 {
+        last = s.advance_frame().unwrap_or_else(|e| panic!("{e}"));
+    }
+    let checkpoint = s.checkpoint();
+    (last, checkpoint, s)
+}
+
+/// F = F^E F^P, and NACC's hardening is α − α0 = ln det F^P (eq. A16 summed), so the tracked
+/// total F must satisfy ln det F − ln det F^E = α − α0 for every particle: an independent check
+/// of the integration against the return mapping's own bookkeeping.
+#[test]
+fn total_deformation_carries_the_plastic_volume_nacc_records() {
+    let (state, _, s) = thrown_fruit(ModelKind::Nacc);
+    let alpha0 = s.config().materials[0].alpha0;
+    let ln_det = |f: &[f32; 9]| (Matrix3::from_row_slice(f).cast::<f64>().determinant()).ln();
+    let mut worst: f64 = 0.0;
+    let mut most_plastic: f64 = 0.0;
+    for i in 0..state.positions.len() {
+        let plastic_volume = (state.plastic[i] - alpha0) as f64;
+        most_plastic = most_plastic.max(plastic_volume.abs());
+        let gap = ln_det(&state.total_deformation[i]) - ln_det(&state.deformation[i]) - plastic_volume;
+        worst = worst.max(gap.abs());
+    }
+    assert!(most_plastic > 0.05, "the throw must deform the cube plastically (max |α − α0| {most_plastic})");
+    assert!(worst < 5e-4, "ln det F − ln det F^E − (α − α0) reaches {worst} (max |α − α0| {most_plastic})");
+}
+
+/// Without plasticity the total F is F^E (up to the order of the f32 sums), and the tracked F
+/// survives a checkpoint.
+#[test]
+fn total_deformation_is_elastic_f_without_plasticity_and_is_checkpointed() {
+    let (state, checkpoint, mut s) = thrown_fruit(ModelKind::FixedCorotated);
+    let gap = state
+        .total_deformation
+        .iter()
+        .zip(&state.deformation)
+        .flat_map(|(t, e)| t.iter().zip(e).map(|(a, b)| (a - b).abs()))
+        .fold(0.0f32, f32::max);
+    assert!(gap < 1e-4, "total F − F^E reaches {gap}");
+    assert!(state.deformation.iter().any(|f| (f[0] - 1.0).abs() > 1e-2), "the throw must deform the cube");
+    let next = s.advance_frame().unwrap_or_else(|e| panic!("{e}"));
+    s.restore(&checkpoint).unwrap_or_else(|e| panic!("{e}"));
+    let again = s.advance_frame().unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(next.total_deformation, again.total_deformation);
 }

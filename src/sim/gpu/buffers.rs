@@ -24,6 +24,7 @@ pub struct Buffers {
     pub grid_acc: wgpu::Buffer,
     pub grid_v: wgpu::Buffer,
     pub rotation: wgpu::Buffer,
+    pub total_defgrad: wgpu::Buffer,
 }
 
 /// How big the particle and block buffers are.
@@ -32,6 +33,8 @@ pub struct BufferSizes {
     pub materials: u64,
     pub total_blocks: u64,
     pub has_plastic: bool,
+    /// The total deformation gradient is tracked (a full buffer; one matrix otherwise).
+    pub total_deformation: bool,
 }
 
 impl Buffers {
@@ -67,6 +70,7 @@ impl Buffers {
             grid_acc,
             grid_v,
             rotation: storage(ctx, "rotation", nn * 16, none),
+            total_defgrad: storage(ctx, "total_defgrad", if sizes.total_deformation { nn * 36 } else { 36 }, none),
         })
     }
 
@@ -87,6 +91,7 @@ impl Buffers {
             Slot::GridAcc => &self.grid_acc,
             Slot::GridV => &self.grid_v,
             Slot::Rotation => &self.rotation,
+            Slot::TotalDefgrad => &self.total_defgrad,
         }
     }
 }

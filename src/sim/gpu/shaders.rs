@@ -59,6 +59,7 @@ pub const SOURCES: &[(&str, &str)] = &[
     ("g2p.wgsl", include_str!("../../../shaders/g2p.wgsl")),
     ("frame.wgsl", include_str!("../../../shaders/frame.wgsl")),
     ("nacc_probe.wgsl", include_str!("../../../shaders/nacc_probe.wgsl")),
+    ("total_deformation.wgsl", include_str!("../../../shaders/total_deformation.wgsl")),
 ];
 
 /// The kernel modules (entry files) and their entry points.
@@ -69,6 +70,7 @@ pub const MODULES: &[(&str, &[&str])] = &[
     ("g2p.wgsl", &["g2p"]),
     ("frame.wgsl", &["polar_quaternions"]),
     ("nacc_probe.wgsl", &["nacc_probe"]),
+    ("total_deformation.wgsl", &["total_deformation"]),
 ];
 
 /// Why a kernel module could not be built: the composed WGSL names the place.

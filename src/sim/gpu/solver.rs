@@ -45,6 +45,8 @@ pub struct HostState {
     pub c: Vec<[f32; 9]>,
     /// NACC α / Drucker–Prager volume correction; empty when no material has plastic state
     pub plastic: Vec<f32>,
+    /// The total deformation gradient; empty unless `SimConfig::track_total_deformation`
+    pub f_total: Vec<[f32; 9]>,
 }
 
 /// What a batch reported back.
@@ -145,7 +147,13 @@ impl GpuSolver {
         check("the block table", total_blocks * 4)?;
         let materials: Vec<GpuMaterial> = config.materials.iter().map(GpuMaterial::from_params).collect();
         let capacity = initial_capacity(&config, &dims, &host);
-        let sizes = BufferSizes { particles: n as u64, materials: materials.len() as u64, total_blocks, has_plastic };
+        let sizes = BufferSizes {
+            particles: n as u64,
+            materials: materials.len() as u64,
+            total_blocks,
+            has_plastic,
+            total_deformation: config.track_total_deformation,
+        };
         let bufs = Buffers::new(&ctx, mode, params_stride, &sizes, capacity, max_binding)?;
         ctx.queue.write_buffer(&bufs.materials, 0, bytemuck::cast_slice(&materials));
         let groups = kernels.bind(&ctx, &bufs, params_size);
@@ -208,7 +216,7 @@ impl GpuSolver {
         let particles =
             b.pos.size() + b.vel.size() + b.material.size() + b.defgrad.size() + b.affine.size() + b.plastic.size();
         let grid = b.grid_acc.size() + b.grid_v.size() + b.block_list.size() + b.block_table.size();
-        let other = b.params.size() + b.materials.size() + b.stats.size() + b.rotation.size();
+        let other = b.params.size() + b.materials.size() + b.stats.size() + b.rotation.size() + b.total_defgrad.size();
         (particles, grid, other)
     }
 
@@ -222,6 +230,9 @@ impl GpuSolver {
         q.write_buffer(&self.bufs.affine, 0, bytemuck::cast_slice(&h.c));
         if self.has_plastic {
             q.write_buffer(&self.bufs.plastic, 0, bytemuck::cast_slice(&h.plastic));
+        }
+        if !h.f_total.is_empty() {
+            q.write_buffer(&self.bufs.total_defgrad, 0, bytemuck::cast_slice(&h.f_total));
         }
     }
 
@@ -240,6 +251,10 @@ impl GpuSolver {
         if self.has_plastic {
             self.host.plastic =
                 bytemuck::pod_collect_to_vec(&ctx.read_buffer(&self.bufs.plastic, n * 4)?[..(n * 4) as usize]);
+        }
+        if self.config.track_total_deformation {
+            self.host.f_total =
+                bytemuck::pod_collect_to_vec(&ctx.read_buffer(&self.bufs.total_defgrad, n * 36)?[..(n * 36) as usize]);
         }
         Ok(())
     }
@@ -330,6 +345,9 @@ impl GpuSolver {
                 k.blocks.mark_blocks.dispatch(&mut pass, &g.mark_blocks, offset, (px, py));
                 k.blocks.compact_blocks.dispatch(&mut pass, &g.compact_blocks, offset, (tx, ty));
                 k.blocks.clear_grid.dispatch(&mut pass, &g.clear_grid, offset, (bx, by));
+                if self.config.track_total_deformation {
+                    k.total_deformation.kernel.dispatch(&mut pass, &g.total_deformation, offset, (px, py));
+                }
                 k.p2g.kernel.dispatch(&mut pass, &g.p2g, offset, (px, py));
                 k.grid_update.kernel.dispatch(&mut pass, &g.grid_update, offset, (bx, by));
                 k.g2p.kernel.dispatch(&mut pass, &g.g2p, offset, (px, py));
@@ -604,6 +622,7 @@ fn host_state(config: &SimConfig, setup: &ParticleSetup, has_plastic: bool) -> H
         } else {
             Vec::new()
         },
+        f_total: if config.track_total_deformation { vec![IDENTITY; n] } else { Vec::new() },
     }
 }
 
@@ -690,6 +709,7 @@ impl Backend for GpuSolver {
             deformation: h.f.clone(),
             rotation,
             plastic: if h.plastic.len() == h.f.len() { h.plastic.clone() } else { vec![0.0; h.f.len()] },
+            total_deformation: h.f_total.clone(),
             diagnostics: FrameDiagnostics {
                 frame: self.frame,
                 time: self.time,
@@ -728,6 +748,7 @@ impl Backend for GpuSolver {
             .pods(&h.f)
             .pods(&h.c)
             .pods(&h.plastic)
+            .pods(&h.f_total)
             .finish()
     }
 
@@ -750,6 +771,7 @@ impl Backend for GpuSolver {
             f: r.pods("F", n)?,
             c: r.pods("C", n)?,
             plastic: r.pods("plastic", if plastic { n } else { Some(0) })?,
+            f_total: r.pods("F_total", if self.config.track_total_deformation { n } else { Some(0) })?,
         };
         r.finish()?;
         if host.material.iter().any(|&m| (m & !INACTIVE) as usize >= self.config.materials.len()) {

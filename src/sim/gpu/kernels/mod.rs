@@ -9,6 +9,7 @@ pub mod g2p;
 pub mod grid_update;
 pub mod nacc_probe;
 pub mod p2g;
+pub mod total_deformation;
 
 use super::buffers::Buffers;
 use super::context::GpuContext;
@@ -31,10 +32,11 @@ pub enum Slot {
     GridAcc,
     GridV,
     Rotation,
+    TotalDefgrad,
 }
 
 impl Slot {
-    pub const ALL: [Slot; 14] = [
+    pub const ALL: [Slot; 15] = [
         Slot::Params,
         Slot::Materials,
         Slot::Pos,
@@ -49,6 +51,7 @@ impl Slot {
         Slot::GridAcc,
         Slot::GridV,
         Slot::Rotation,
+        Slot::TotalDefgrad,
     ];
 
     /// `@binding(N)` of the slot's global in common.wgsl (and the atomics files for the grid).
@@ -170,6 +173,7 @@ pub struct Kernels {
     pub grid_update: grid_update::GridUpdate,
     pub g2p: g2p::G2p,
     pub frame: frame::Frame,
+    pub total_deformation: total_deformation::TotalDeformation,
 }
 
 /// The bind groups of [`Kernels`] over one set of buffers (rebuilt when the grid grows).
@@ -182,6 +186,7 @@ pub struct BindGroups {
     pub grid_update: wgpu::BindGroup,
     pub g2p: wgpu::BindGroup,
     pub polar_quaternions: wgpu::BindGroup,
+    pub total_deformation: wgpu::BindGroup,
 }
 
 impl Kernels {
@@ -192,6 +197,7 @@ impl Kernels {
             grid_update: grid_update::GridUpdate::new(ctx, mode, params_size)?,
             g2p: g2p::G2p::new(ctx, mode, params_size)?,
             frame: frame::Frame::new(ctx, mode, params_size)?,
+            total_deformation: total_deformation::TotalDeformation::new(ctx, mode, params_size)?,
         })
     }
 
@@ -205,6 +211,7 @@ impl Kernels {
             grid_update: self.grid_update.kernel.bind(ctx, b, params_size),
             g2p: self.g2p.kernel.bind(ctx, b, params_size),
             polar_quaternions: self.frame.kernel.bind(ctx, b, params_size),
+            total_deformation: self.total_deformation.kernel.bind(ctx, b, params_size),
         }
     }
 }
@@ -258,6 +265,7 @@ mod tests {
             ("grid_update.wgsl", grid_update::ENTRY, grid_update::SLOTS),
             ("g2p.wgsl", g2p::ENTRY, g2p::SLOTS),
             ("frame.wgsl", frame::ENTRY, frame::SLOTS),
+            ("total_deformation.wgsl", total_deformation::ENTRY, total_deformation::SLOTS),
         ] {
             let declared: BTreeSet<u32> = slots.iter().map(|s| s.binding()).collect();
             let used = used_bindings(file, entry);
@@ -288,6 +296,7 @@ mod tests {
             "grid_acc",
             "grid_v",
             "rotation",
+            "total_defgrad",
         ];
         for (slot, name) in Slot::ALL.iter().zip(names) {
             let g = module.global_variables.iter().find(|(_, g)| g.name.as_deref() == Some(name)).map(|(_, g)| g);
