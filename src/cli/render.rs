@@ -55,7 +55,8 @@ pub struct Args {
     pub no_shadows: bool,
     /// Colour the splats by a per-Gaussian quantity instead of their own colours: `alpha`, the `nacc_alpha` column,
     /// plastic state a bake writes into every PLY frame (Figure 4's damage map: dark blue at
-    /// `--alpha-range`'s low end through cyan and yellow to red at its high end).
+    /// `--alpha-range`'s low end through cyan and yellow to red at its high end). With `--scene`,
+    /// the Gaussians of materials that are not NACC (a rigid core) are drawn grey.
     #[arg(long, value_enum)]
     pub color_by: Option<ColorBy>,
     /// `lo,hi` of the `--color-by alpha` scale; default: the first frame's smallest α to 0
@@ -239,7 +240,11 @@ pub fn run(args: Args, progress: ProgressMode) -> Result<()> {
                     alpha_range.insert(vec![lo, 0.0]).clone()
                 }
             };
-            damage_map::color_by_alpha(&mut cloud, range[0], range[1]).with_context(|| source.display().to_string())?;
+            let nacc: Option<Vec<bool>> = scene
+                .as_ref()
+                .map(|s| s.materials.iter().map(|m| m.model == splatbake::scene::ModelKind::Nacc).collect());
+            damage_map::color_by_alpha(&mut cloud, range[0], range[1], nacc.as_deref())
+                .with_context(|| source.display().to_string())?;
         }
         let rendered = render_frame(&cloud, &camera, lighting.as_ref())?;
         if let (Some(w), false) = (&rendered.warning, warned) {

@@ -28,11 +28,21 @@ pub fn alpha_of(cloud: &Cloud) -> Result<&[f32], RenderError> {
     })
 }
 
+/// Linear grey for Gaussians whose material has no damage state (a rigid core, an elastic jelly).
+pub const NO_DAMAGE_GREY: [f32; 3] = [0.18, 0.18, 0.18];
+
 /// Replaces every Gaussian's colour by the heat scale of its α over `[lo, hi]`; the
-/// view-dependent SH bands are cleared so the map reads the same from every side.
-pub fn color_by_alpha(cloud: &mut Cloud, lo: f32, hi: f32) -> Result<(), RenderError> {
+/// view-dependent SH bands are cleared so the map reads the same from every side. With `nacc`
+/// (per material id: does it have NACC's α?), the other materials' Gaussians are drawn in
+/// [`NO_DAMAGE_GREY`]: their column holds 0, which would read as "no cohesion left".
+pub fn color_by_alpha(cloud: &mut Cloud, lo: f32, hi: f32, nacc: Option<&[bool]>) -> Result<(), RenderError> {
     let span = (hi - lo).max(1e-9);
-    let colours: Vec<[f32; 3]> = alpha_of(cloud)?.iter().map(|&a| dc_from_linear(heat((a - lo) / span))).collect();
+    let has_damage = |m: u32| nacc.is_none_or(|n| n.get(m as usize).copied().unwrap_or(false));
+    let colours: Vec<[f32; 3]> = alpha_of(cloud)?
+        .iter()
+        .zip(&cloud.material_ids)
+        .map(|(&a, &m)| dc_from_linear(if has_damage(m) { heat((a - lo) / span) } else { NO_DAMAGE_GREY }))
+        .collect();
     cloud.sh_dc = colours;
     cloud.sh_rest.iter_mut().for_each(|c| *c = 0.0);
     Ok(())
@@ -59,11 +69,17 @@ mod tests {
             cloud.material_ids.push(0);
             cloud.interior.push(false);
         }
-        let e = color_by_alpha(&mut cloud.clone(), -0.5, 0.0).unwrap_err().to_string();
+        let e = color_by_alpha(&mut cloud.clone(), -0.5, 0.0, None).unwrap_err().to_string();
         assert!(e.contains("alpha"), "{e}");
         cloud.extras.push(ExtraAttribute { name: ALPHA_ATTRIBUTE.into(), values: vec![-0.5, 0.0] });
-        color_by_alpha(&mut cloud, -0.5, 0.0).unwrap();
+        let mut masked = cloud.clone();
+        color_by_alpha(&mut cloud, -0.5, 0.0, None).unwrap();
         assert_eq!(cloud.sh_dc[0], dc_from_linear(cold));
         assert_eq!(cloud.sh_dc[1], dc_from_linear(hot));
+        // The second Gaussian's material is rigid: its 0 is no damage, so it is grey.
+        masked.material_ids[1] = 1;
+        color_by_alpha(&mut masked, -0.5, 0.0, Some(&[true, false])).unwrap();
+        assert_eq!(masked.sh_dc[0], dc_from_linear(cold));
+        assert_eq!(masked.sh_dc[1], dc_from_linear(NO_DAMAGE_GREY));
     }
 }
