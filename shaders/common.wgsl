@@ -67,7 +67,7 @@ struct Params {
     gravity_dt: vec4<f32>,
     // fixed-point scale for momentum, for mass, and their inverses
     scales: vec4<f32>,
-    // collider count, unused, substep index in the frame, unused
+    // collider count, total F tracked (1) or not (0), substep index in the frame, rigid bodies
     counts: vec4<u32>,
     // domain_max.xyz, unused
     domain_max: vec4<f32>,
@@ -109,6 +109,12 @@ struct Material {
 // total deformation gradient F = F^E F^P, row-major 3x3 per particle; only scenes that deform
 // their Gaussians by it bind a full buffer (sim::total_deformation)
 @group(0) @binding(14) var<storage, read_write> total_defgrad: array<f32>;
+// rigid bodies (shaders/rigid.wgsl): each particle's body or NO_BODY, the particles of each body
+// in order, where each body's list starts (bodies + 1 entries), and each body's motion per substep
+@group(0) @binding(15) var<storage, read_write> rigid_body: array<u32>;
+@group(0) @binding(16) var<storage, read_write> rigid_members: array<u32>;
+@group(0) @binding(17) var<storage, read_write> rigid_offsets: array<u32>;
+@group(0) @binding(18) var<storage, read_write> rigid_state: array<f32>;
 
 /// Linear thread index over a 2-D dispatch (more than 65535 workgroups need the y dimension).
 fn thread_index(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) -> u32 {

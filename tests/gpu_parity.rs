@@ -435,3 +435,65 @@ fn scene_study_on_the_gpu_matches_the_cpu_study() {
     assert!(!builtin.status.success(), "built-ins are CPU-only and must say so");
     assert!(String::from_utf8_lossy(&builtin.stderr).contains("CPU reference backend"));
 }
+
+/// A jelly cube with a rigid core, spinning as it falls onto the ground, with the total F
+/// tracked: the GPU's rigid projection (`shaders/rigid.wgsl`, f32 about each body's first
+/// particle) against the CPU's (`sim::cpu::rigid`, f64). The core's F must be a rotation and its
+/// pairwise distances kept on the GPU as on the CPU.
+#[test]
+fn rigid_bodies_on_the_gpu_match_the_cpu_projection() {
+    let Some(ctx) = context() else { return };
+    let mats = vec![
+        material("name='jelly'\nmodel='fixed_corotated'\nE=2000\nnu=0.3\nrho=1000"),
+        material("name='core'\nmodel='rigid'\nE=2000\nnu=0.3\nrho=1000"),
+    ];
+    let sp = DX / 2.0;
+    let mut setup = ParticleSetup::default();
+    let centre = [0.5f32, 0.25, 0.12];
+    for i in 0..9 {
+        for j in 0..9 {
+            for k in 0..9 {
+                let o = [(i as f32 - 4.0) * sp, (j as f32 - 4.0) * sp, (k as f32 - 4.0) * sp];
+                setup.positions.push([centre[0] + o[0], centre[1] + o[1], centre[2] + o[2]]);
+                setup.velocities.push([-6.0 * o[1] + 0.3, 6.0 * o[0], -0.8]);
+                setup.volumes.push(sp * sp * sp);
+                let core = (o[0] * o[0] + o[1] * o[1] + o[2] * o[2]).sqrt() < 2.1 * sp;
+                setup.material_ids.push(core as u32);
+            }
+        }
+    }
+    let (mut config, _) = scene(false, 20, 2e-4);
+    config.materials = mats;
+    config.colliders.truncate(2);
+    config.track_total_deformation = true;
+    let mut cpu = CpuSolver::new(config.clone(), setup.clone()).expect("cpu");
+    let mut gpu = GpuSolver::with_context(ctx, config, setup.clone()).expect("gpu");
+    let (fc, fg) = (cpu.advance_frame().expect("cpu frame"), gpu.advance_frame().expect("gpu frame"));
+    let core: Vec<usize> = (0..setup.len()).filter(|&i| setup.material_ids[i] == 1).collect();
+    assert!(core.len() > 20, "{} core particles", core.len());
+    let (mut dx, mut dv) = (0.0f32, 0.0f32);
+    for i in 0..setup.len() {
+        for a in 0..3 {
+            dx = dx.max((fc.positions[i][a] - fg.positions[i][a]).abs() / DX);
+            dv = dv.max((fc.velocities[i][a] - fg.velocities[i][a]).abs());
+        }
+    }
+    let rotation_error = |f: &[f32; 9]| {
+        let m = nalgebra::Matrix3::from_row_slice(f);
+        (m.transpose() * m - nalgebra::Matrix3::identity()).abs().max()
+    };
+    let not_rigid = core.iter().map(|&i| rotation_error(&fg.deformation[i])).fold(0.0f32, f32::max);
+    let total_not_rigid = core.iter().map(|&i| rotation_error(&fg.total_deformation[i])).fold(0.0f32, f32::max);
+    let d = |s: &[[f32; 3]], a: usize, b: usize| (0..3).map(|k| (s[a][k] - s[b][k]).powi(2)).sum::<f32>().sqrt();
+    let stretch = core
+        .iter()
+        .zip(core.iter().rev())
+        .map(|(&a, &b)| (d(&fg.positions, a, b) - d(&setup.positions, a, b)).abs())
+        .fold(0.0f32, f32::max);
+    let spin = fg.velocities[core[0]][1] - fg.velocities[*core.last().unwrap()][1];
+    eprintln!("rigid: |dx|/dx {dx:.2e}  |dv| {dv:.2e}  core FᵀF−I {not_rigid:.2e} (total {total_not_rigid:.2e})  stretch {stretch:.2e} m  spin Δv {spin:.3}");
+    assert!(dx < 2e-4 && dv < 2e-4, "GPU rigid projection differs from the CPU's: |dx|/dx {dx:e}, |dv| {dv:e}");
+    assert!(not_rigid < 1e-5 && total_not_rigid < 1e-5, "core F not a rotation: {not_rigid:e} / {total_not_rigid:e}");
+    assert!(stretch < 1e-6, "core distances changed by {stretch} m");
+    assert!(spin.abs() > 1e-3, "the core should spin (Δv {spin})");
+}

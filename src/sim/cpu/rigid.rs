@@ -42,6 +42,28 @@ impl RigidBodies {
         RigidBodies { body, count: ids.len() }
     }
 
+    /// Each particle's body (`u32::MAX` for none), the particles of every body in id order, and
+    /// where each body's run starts (`len() + 1` entries): the GPU backend's layout.
+    pub fn flat(&self) -> (Vec<u32>, Vec<u32>, Vec<u32>) {
+        let of: Vec<u32> = self.body.iter().map(|b| b.unwrap_or(u32::MAX)).collect();
+        let mut offsets = vec![0u32; self.count + 1];
+        for &b in self.body.iter().flatten() {
+            offsets[b as usize + 1] += 1;
+        }
+        for i in 0..self.count {
+            offsets[i + 1] += offsets[i];
+        }
+        let mut next = offsets.clone();
+        let mut members = vec![0u32; offsets[self.count] as usize];
+        for (id, b) in self.body.iter().enumerate() {
+            if let Some(b) = b {
+                members[next[*b as usize] as usize] = id as u32;
+                next[*b as usize] += 1;
+            }
+        }
+        (of, members, offsets)
+    }
+
     /// Number of rigid bodies.
     pub fn len(&self) -> usize {
         self.count
@@ -254,18 +276,6 @@ mod tests {
         setup.material_ids.extend(&other.material_ids);
         let bodies = RigidBodies::from_setup(&cfg, &setup.positions, &setup.material_ids, 1.5 * dx);
         assert_eq!(bodies.len(), 2);
-    }
-
-    #[test]
-    fn the_gpu_backend_says_that_rigid_is_elastic_there_naming_the_material() {
-        let mut rigid = material(ModelKind::Rigid, 1e3, 0.3, 2.0);
-        rigid.name = "sugar".into();
-        let cfg = config(0.02, vec![material(ModelKind::FixedCorotated, 1e3, 0.3, 2.0), rigid], [0.0; 3]);
-        let note = crate::sim::gpu::solver::rigid_fallback_note(&cfg, &cube([0.5; 3], 3, 0.02, 1));
-        let note = note.unwrap_or_default();
-        assert!(note.contains("`sugar`") && note.contains("--backend cpu") && note.contains("elastic"), "{note}");
-        let only_soft = cube([0.5; 3], 3, 0.02, 0);
-        assert_eq!(crate::sim::gpu::solver::rigid_fallback_note(&cfg, &only_soft), None, "no rigid particles");
     }
 
     /// A soft jelly cube with a rigid core dropped on the ground: the core keeps its shape (F a

@@ -25,6 +25,10 @@ pub struct Buffers {
     pub grid_v: wgpu::Buffer,
     pub rotation: wgpu::Buffer,
     pub total_defgrad: wgpu::Buffer,
+    pub rigid_body: wgpu::Buffer,
+    pub rigid_members: wgpu::Buffer,
+    pub rigid_offsets: wgpu::Buffer,
+    pub rigid_state: wgpu::Buffer,
 }
 
 /// How big the particle and block buffers are.
@@ -35,6 +39,9 @@ pub struct BufferSizes {
     pub has_plastic: bool,
     /// The total deformation gradient is tracked (a full buffer; one matrix otherwise).
     pub total_deformation: bool,
+    /// Rigid bodies and the particles in them (one-entry buffers when there are none).
+    pub rigid_bodies: u64,
+    pub rigid_members: u64,
 }
 
 impl Buffers {
@@ -71,6 +78,15 @@ impl Buffers {
             grid_v,
             rotation: storage(ctx, "rotation", nn * 16, none),
             total_defgrad: storage(ctx, "total_defgrad", if sizes.total_deformation { nn * 36 } else { 36 }, none),
+            rigid_body: storage(ctx, "rigid_body", if sizes.rigid_bodies > 0 { nn * 4 } else { 4 }, none),
+            rigid_members: storage(ctx, "rigid_members", sizes.rigid_members.max(1) * 4, none),
+            rigid_offsets: storage(ctx, "rigid_offsets", (sizes.rigid_bodies + 1) * 4, none),
+            rigid_state: storage(
+                ctx,
+                "rigid_state",
+                sizes.rigid_bodies.max(1) * 4 * super::kernels::rigid::BODY_STRIDE,
+                none,
+            ),
         })
     }
 
@@ -92,6 +108,10 @@ impl Buffers {
             Slot::GridV => &self.grid_v,
             Slot::Rotation => &self.rotation,
             Slot::TotalDefgrad => &self.total_defgrad,
+            Slot::RigidBody => &self.rigid_body,
+            Slot::RigidMembers => &self.rigid_members,
+            Slot::RigidOffsets => &self.rigid_offsets,
+            Slot::RigidState => &self.rigid_state,
         }
     }
 }

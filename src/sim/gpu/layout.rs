@@ -42,6 +42,7 @@ pub struct GpuParams {
     pub blocks: [u32; 4],
     pub gravity_dt: [f32; 4],
     pub scales: [f32; 4],
+    /// Colliders, total F tracked (0/1), substep in the frame, rigid bodies.
     pub counts: [u32; 4],
     pub domain_max: [f32; 4],
     pub colliders: [GpuCollider; MAX_COLLIDERS],

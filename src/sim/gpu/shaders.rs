@@ -60,6 +60,7 @@ pub const SOURCES: &[(&str, &str)] = &[
     ("frame.wgsl", include_str!("../../../shaders/frame.wgsl")),
     ("nacc_probe.wgsl", include_str!("../../../shaders/nacc_probe.wgsl")),
     ("total_deformation.wgsl", include_str!("../../../shaders/total_deformation.wgsl")),
+    ("rigid.wgsl", include_str!("../../../shaders/rigid.wgsl")),
 ];
 
 /// The kernel modules (entry files) and their entry points.
@@ -71,6 +72,7 @@ pub const MODULES: &[(&str, &[&str])] = &[
     ("frame.wgsl", &["polar_quaternions"]),
     ("nacc_probe.wgsl", &["nacc_probe"]),
     ("total_deformation.wgsl", &["total_deformation"]),
+    ("rigid.wgsl", &["rigid_sums", "rigid_apply"]),
 ];
 
 /// Why a kernel module could not be built: the composed WGSL names the place.

@@ -85,6 +85,39 @@ pub struct GpuSolver {
     active_blocks: u32,
     used: Vec<bool>,
     guard: EnergyGuard,
+    /// Rigid bodies projected after every G2P (`shaders/rigid.wgsl`).
+    rigid_bodies: u32,
+}
+
+/// The rigid bodies in the kernels' layout (`sim::cpu::rigid::RigidBodies::flat`).
+struct RigidLayout {
+    of: Vec<u32>,
+    members: Vec<u32>,
+    offsets: Vec<u32>,
+}
+
+impl RigidLayout {
+    fn of(config: &SimConfig, setup: &ParticleSetup) -> RigidLayout {
+        let bodies = crate::sim::cpu::rigid::RigidBodies::from_setup(
+            config,
+            &setup.positions,
+            &setup.material_ids,
+            1.5 * config.dx,
+        );
+        let (of, members, offsets) = bodies.flat();
+        RigidLayout { of, members, offsets }
+    }
+
+    /// Writes the layout into its buffers; returns the number of bodies.
+    fn upload(&self, ctx: &GpuContext, bufs: &Buffers) -> u32 {
+        let bodies = self.offsets.len() as u32 - 1;
+        if bodies > 0 {
+            ctx.queue.write_buffer(&bufs.rigid_body, 0, bytemuck::cast_slice(&self.of));
+            ctx.queue.write_buffer(&bufs.rigid_members, 0, bytemuck::cast_slice(&self.members));
+            ctx.queue.write_buffer(&bufs.rigid_offsets, 0, bytemuck::cast_slice(&self.offsets));
+        }
+        bodies
+    }
 }
 
 impl GpuSolver {
@@ -106,13 +139,11 @@ impl GpuSolver {
         setup: ParticleSetup,
         atomics: Option<AtomicsMode>,
     ) -> Result<GpuSolver, SimError> {
-        if let Some(note) = rigid_fallback_note(&config, &setup) {
-            log::warn!("{note}");
-        }
         check_setup(&ctx, &config, &setup, atomics)?;
         let dims = GridDims::new(&config)?;
         let mode = atomics.unwrap_or_else(|| ctx.atomics_mode(config.deterministic));
         let n = setup.len();
+        let rigid = RigidLayout::of(&config, &setup);
         let mut used = vec![false; config.materials.len()];
         for &m in &setup.material_ids {
             used[m as usize] = true;
@@ -153,9 +184,12 @@ impl GpuSolver {
             total_blocks,
             has_plastic,
             total_deformation: config.track_total_deformation,
+            rigid_bodies: rigid.offsets.len() as u64 - 1,
+            rigid_members: rigid.members.len() as u64,
         };
         let bufs = Buffers::new(&ctx, mode, params_stride, &sizes, capacity, max_binding)?;
         ctx.queue.write_buffer(&bufs.materials, 0, bytemuck::cast_slice(&materials));
+        let rigid_bodies = rigid.upload(&ctx, &bufs);
         let groups = kernels.bind(&ctx, &bufs, params_size);
         let guard = EnergyGuard::new(&config, 0.0);
         let max_speed = host.vel.iter().map(|v| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()).fold(0.0, f32::max);
@@ -180,6 +214,7 @@ impl GpuSolver {
             active_blocks: 0,
             used,
             guard,
+            rigid_bodies,
         };
         s.upload();
         s.guard.energy0 = s.energies().total();
@@ -288,7 +323,7 @@ impl GpuSolver {
             blocks: [self.dims.blocks[0], self.dims.blocks[1], self.dims.blocks[2], self.capacity],
             gravity_dt: [c.gravity[0], c.gravity[1], c.gravity[2], dt as f32],
             scales: self.scales,
-            counts: [c.colliders.len() as u32, 0, substep_in_frame, 0],
+            counts: [c.colliders.len() as u32, c.track_total_deformation as u32, substep_in_frame, self.rigid_bodies],
             domain_max: [c.domain_max[0], c.domain_max[1], c.domain_max[2], 0.0],
             colliders,
         }
@@ -351,6 +386,10 @@ impl GpuSolver {
                 k.p2g.kernel.dispatch(&mut pass, &g.p2g, offset, (px, py));
                 k.grid_update.kernel.dispatch(&mut pass, &g.grid_update, offset, (bx, by));
                 k.g2p.kernel.dispatch(&mut pass, &g.g2p, offset, (px, py));
+                if self.rigid_bodies > 0 {
+                    k.rigid.sums.dispatch(&mut pass, &g.rigid_sums, offset, groups(self.rigid_bodies as u64));
+                    k.rigid.apply.dispatch(&mut pass, &g.rigid_apply, offset, (px, py));
+                }
             }
         }
         self.ctx.queue.submit([enc.finish()]);
@@ -571,22 +610,6 @@ fn check_setup(
 }
 
 /// The particle state in the kernels' layout, in setup order.
-/// The GPU backend has no rigid-body projection (`sim::cpu::rigid`): its particles of a `rigid`
-/// material move as a very stiff elastic solid (the `rigid` model's stress), not as one body.
-/// That is a lossy reading of the scene, so it is said, naming the material and the fix.
-pub fn rigid_fallback_note(config: &SimConfig, setup: &ParticleSetup) -> Option<String> {
-    let rigid = config.materials.iter().enumerate().find(|(i, m)| {
-        m.model == crate::sim::params::ModelKind::Rigid && setup.material_ids.iter().any(|&id| id as usize == *i)
-    });
-    rigid.map(|(_, m)| {
-        format!(
-            "material `{}`: `model` = \"rigid\" runs as a very stiff elastic solid on the GPU backend \
-             (the rigid-body projection is CPU-only); bake with --backend cpu to keep it rigid",
-            m.name
-        )
-    })
-}
-
 fn host_state(config: &SimConfig, setup: &ParticleSetup, has_plastic: bool) -> HostState {
     let n = setup.len();
     HostState {

@@ -9,6 +9,7 @@ pub mod g2p;
 pub mod grid_update;
 pub mod nacc_probe;
 pub mod p2g;
+pub mod rigid;
 pub mod total_deformation;
 
 use super::buffers::Buffers;
@@ -33,10 +34,14 @@ pub enum Slot {
     GridV,
     Rotation,
     TotalDefgrad,
+    RigidBody,
+    RigidMembers,
+    RigidOffsets,
+    RigidState,
 }
 
 impl Slot {
-    pub const ALL: [Slot; 15] = [
+    pub const ALL: [Slot; 19] = [
         Slot::Params,
         Slot::Materials,
         Slot::Pos,
@@ -52,6 +57,10 @@ impl Slot {
         Slot::GridV,
         Slot::Rotation,
         Slot::TotalDefgrad,
+        Slot::RigidBody,
+        Slot::RigidMembers,
+        Slot::RigidOffsets,
+        Slot::RigidState,
     ];
 
     /// `@binding(N)` of the slot's global in common.wgsl (and the atomics files for the grid).
@@ -174,6 +183,7 @@ pub struct Kernels {
     pub g2p: g2p::G2p,
     pub frame: frame::Frame,
     pub total_deformation: total_deformation::TotalDeformation,
+    pub rigid: rigid::Rigid,
 }
 
 /// The bind groups of [`Kernels`] over one set of buffers (rebuilt when the grid grows).
@@ -187,6 +197,8 @@ pub struct BindGroups {
     pub g2p: wgpu::BindGroup,
     pub polar_quaternions: wgpu::BindGroup,
     pub total_deformation: wgpu::BindGroup,
+    pub rigid_sums: wgpu::BindGroup,
+    pub rigid_apply: wgpu::BindGroup,
 }
 
 impl Kernels {
@@ -198,6 +210,7 @@ impl Kernels {
             g2p: g2p::G2p::new(ctx, mode, params_size)?,
             frame: frame::Frame::new(ctx, mode, params_size)?,
             total_deformation: total_deformation::TotalDeformation::new(ctx, mode, params_size)?,
+            rigid: rigid::Rigid::new(ctx, mode, params_size)?,
         })
     }
 
@@ -212,6 +225,8 @@ impl Kernels {
             g2p: self.g2p.kernel.bind(ctx, b, params_size),
             polar_quaternions: self.frame.kernel.bind(ctx, b, params_size),
             total_deformation: self.total_deformation.kernel.bind(ctx, b, params_size),
+            rigid_sums: self.rigid.sums.bind(ctx, b, params_size),
+            rigid_apply: self.rigid.apply.bind(ctx, b, params_size),
         }
     }
 }
@@ -266,6 +281,8 @@ mod tests {
             ("g2p.wgsl", g2p::ENTRY, g2p::SLOTS),
             ("frame.wgsl", frame::ENTRY, frame::SLOTS),
             ("total_deformation.wgsl", total_deformation::ENTRY, total_deformation::SLOTS),
+            ("rigid.wgsl", "rigid_sums", rigid::SUMS),
+            ("rigid.wgsl", "rigid_apply", rigid::APPLY),
         ] {
             let declared: BTreeSet<u32> = slots.iter().map(|s| s.binding()).collect();
             let used = used_bindings(file, entry);
@@ -297,6 +314,10 @@ mod tests {
             "grid_v",
             "rotation",
             "total_defgrad",
+            "rigid_body",
+            "rigid_members",
+            "rigid_offsets",
+            "rigid_state",
         ];
         for (slot, name) in Slot::ALL.iter().zip(names) {
             let g = module.global_variables.iter().find(|(_, g)| g.name.as_deref() == Some(name)).map(|(_, g)| g);
