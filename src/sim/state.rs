@@ -37,8 +37,9 @@ impl Particles {
 
     /// Reorders every array by `order` (new[i] = old[order[i]]).
     pub fn permute(&mut self, order: &[u32]) {
-        fn apply<T: Copy>(v: &mut Vec<T>, order: &[u32]) {
-            let out: Vec<T> = order.iter().map(|&i| v[i as usize]).collect();
+        fn apply<T: Copy + Send + Sync>(v: &mut Vec<T>, order: &[u32]) {
+            use rayon::prelude::*;
+            let out: Vec<T> = order.par_iter().with_min_len(4096).map(|&i| v[i as usize]).collect();
             *v = out;
         }
         apply(&mut self.x, order);

@@ -16,9 +16,10 @@ use crate::sim::models::lanes::{self, FcIn, LANES, V8};
 use crate::sim::params::{ModelKind, SimConfig};
 use crate::sim::state::{Particles, IDENTITY};
 
+pub use super::transfer::base_node;
+use super::transfer::{gather, scatter, weights, LOCAL, LOCAL3};
+
 pub const BLOCK: i32 = 4;
-const LOCAL: usize = 6;
-const LOCAL3: usize = LOCAL * LOCAL * LOCAL;
 const NODES: usize = 64;
 const BITS: u32 = 21;
 const MASK: u64 = (1 << BITS) - 1;
@@ -32,25 +33,6 @@ pub fn unkey(k: u64) -> [i32; 3] {
 }
 /// Largest number of cells per axis the keys can address.
 pub const MAX_CELLS: i64 = (BLOCK as i64) << BITS;
-
-/// Base node (lowest stencil node) of a particle, in domain-relative node coordinates.
-#[inline]
-pub fn base_node(x: &[f32; 3], origin: &[f32; 3], inv_dx: f32) -> [i32; 3] {
-    std::array::from_fn(|a| ((x[a] - origin[a]) * inv_dx - 0.5).floor() as i32)
-}
-
-/// Quadratic B-spline weights and the particle's fractional offset from its base node.
-#[inline]
-fn weights(x: &[f32; 3], origin: &[f32; 3], inv_dx: f32, base: &[i32; 3]) -> ([[f32; 3]; 3], [f32; 3]) {
-    let mut w = [[0.0; 3]; 3];
-    let mut fx = [0.0; 3];
-    for a in 0..3 {
-        let f = (x[a] - origin[a]) * inv_dx - base[a] as f32;
-        fx[a] = f;
-        w[a] = [0.5 * (1.5 - f) * (1.5 - f), 0.75 - (f - 1.0) * (f - 1.0), 0.5 * (f - 0.5) * (f - 0.5)];
-    }
-    (w, fx)
-}
 
 /// A contiguous run of particles sharing a block.
 #[derive(Debug, Clone, Copy)]
@@ -168,6 +150,7 @@ impl Default for ChunkParticle {
 /// Constitutive update of particles `start .. start + out.len()` of a block: trial F, then the
 /// stress — eight fixed-corotated particles at a time in SIMD lanes (bit-identical to the scalar
 /// update), any other model one by one.
+#[inline(always)]
 fn constitutive_chunk(view: &mut View, start: usize, out: &mut [ChunkParticle], cfg: &SimConfig, dt: f32) {
     let mut all_fc = true;
     for (k, o) in out.iter_mut().enumerate() {
@@ -187,113 +170,22 @@ fn constitutive_chunk(view: &mut View, start: usize, out: &mut [ChunkParticle], 
         return;
     }
     // Padding lanes compute the identity's (zero) stress and are dropped.
-    let lane = |g: &dyn Fn(usize) -> f32, pad: f32| V8(std::array::from_fn(|l| if l < out.len() { g(l) } else { pad }));
-    let input = FcIn {
-        f: std::array::from_fn(|e| lane(&|l| out[l].f[(e / 3, e % 3)], IDENTITY[e])),
-        mu: lane(&|l| cfg.materials[view.material[start + l] as usize].mu, 1.0),
-        lambda: lane(&|l| cfg.materials[view.material[start + l] as usize].lambda, 1.0),
-    };
+    let mut input =
+        FcIn { f: std::array::from_fn(|e| V8::splat(IDENTITY[e])), mu: V8::splat(1.0), lambda: V8::splat(1.0) };
+    for (l, o) in out.iter().enumerate() {
+        for e in 0..9 {
+            input.f[e].0[l] = o.f[(e / 3, e % 3)];
+        }
+        let mat = &cfg.materials[view.material[start + l] as usize];
+        input.mu.0[l] = mat.mu;
+        input.lambda.0[l] = mat.lambda;
+    }
     let r = lanes::fixed_corotated(&input);
     for (l, o) in out.iter_mut().enumerate() {
-        let mat = &cfg.materials[view.material[start + l] as usize];
         o.tau = Matrix3::from_fn(|a, b| r.tau[a * 3 + b].0[l]);
         o.j = r.j.0[l];
-        let s = Vector3::new(r.sigma[0].0[l] as f64, r.sigma[1].0[l] as f64, r.sigma[2].0[l] as f64);
-        o.psi = models::principal_energy_density(mat, &s);
+        o.psi = r.psi[l];
     }
-}
-
-/// Scatters one particle's mass and momentum (APIC + MLS stress term) into a 6³ buffer.
-///
-/// The node value w·(m v + A (x_i − x_p)) is affine in the node's offset (a, b, c), so it is built
-/// incrementally, q + A₀a + A₁b + A₂c with q = m v − A fx dx and A_k = A's column k · dx, instead
-/// of a 3×3 product per node.
-#[allow(clippy::too_many_arguments)]
-#[inline(always)]
-fn scatter(
-    local: &mut [[f32; 4]; LOCAL3],
-    w: &[[f32; 3]; 3],
-    fx: &[f32; 3],
-    off: [usize; 3],
-    dx: f32,
-    m: f32,
-    mv: &Vector3<f32>,
-    affine: &Matrix3<f32>,
-) {
-    let q = mv - affine * Vector3::new(fx[0] * dx, fx[1] * dx, fx[2] * dx);
-    let ad = affine * dx;
-    let col = |k: usize| [ad[(0, k)], ad[(1, k)], ad[(2, k)]];
-    let (a0, a1, a2) = (col(0), col(1), col(2));
-    for a in 0..3 {
-        let fa = a as f32;
-        let qa = [q.x + a0[0] * fa, q.y + a0[1] * fa, q.z + a0[2] * fa];
-        for b in 0..3 {
-            let fb = b as f32;
-            let qab = [m, qa[0] + a1[0] * fb, qa[1] + a1[1] * fb, qa[2] + a1[2] * fb];
-            let wab = w[0][a] * w[1][b];
-            let row = ((off[0] + a) * LOCAL + off[1] + b) * LOCAL + off[2];
-            for cz in 0..3 {
-                let fc = cz as f32;
-                let val = [qab[0], qab[1] + a2[0] * fc, qab[2] + a2[1] * fc, qab[3] + a2[2] * fc];
-                let wt = wab * w[2][cz];
-                let n = &mut local[row + cz];
-                for k in 0..4 {
-                    n[k] += wt * val[k];
-                }
-            }
-        }
-    }
-}
-
-/// Gathers a particle's APIC velocity and affine matrix from a block's 6³ node velocities.
-///
-/// C = 4/dx² Σ w v_i (x_i − x_p)ᵀ with x_i − x_p = ((a, b, c) − fx) dx is computed from the
-/// weighted sums Σ w v_i and Σ w v_i (a, b, c)ᵀ, accumulated axis by axis (the weights are
-/// separable), instead of an outer product per node.
-#[inline(always)]
-fn gather(
-    vel: &[[f32; 3]; LOCAL3],
-    w: &[[f32; 3]; 3],
-    fx: &[f32; 3],
-    off: [usize; 3],
-    dx: f32,
-) -> ([f32; 3], [f32; 9]) {
-    let mut v = [0.0f32; 3];
-    // s[k][r] = Σ w v_r · offset_k.
-    let mut s = [[0.0f32; 3]; 3];
-    for a in 0..3 {
-        let mut ra = [0.0f32; 3];
-        let mut rb = [0.0f32; 3];
-        let mut rc = [0.0f32; 3];
-        for b in 0..3 {
-            let row = ((off[0] + a) * LOCAL + off[1] + b) * LOCAL + off[2];
-            let (g0, g1, g2) = (vel[row], vel[row + 1], vel[row + 2]);
-            let (w0, w1, w2) = (w[2][0], w[2][1], w[2][2]);
-            let r0: [f32; 3] = std::array::from_fn(|r| w0 * g0[r] + w1 * g1[r] + w2 * g2[r]);
-            let r1: [f32; 3] = std::array::from_fn(|r| w1 * g1[r] + 2.0 * w2 * g2[r]);
-            let wb = w[1][b];
-            let fb = b as f32;
-            for r in 0..3 {
-                ra[r] += wb * r0[r];
-                rb[r] += fb * wb * r0[r];
-                rc[r] += wb * r1[r];
-            }
-        }
-        let wa = w[0][a];
-        let fa = a as f32;
-        for r in 0..3 {
-            v[r] += wa * ra[r];
-            s[0][r] += fa * wa * ra[r];
-            s[1][r] += wa * rb[r];
-            s[2][r] += wa * rc[r];
-        }
-    }
-    let apic = 4.0 / dx;
-    let c = std::array::from_fn(|e| {
-        let (r, k) = (e / 3, e % 3);
-        apic * (s[k][r] - v[r] * fx[k])
-    });
-    (v, c)
 }
 
 impl SparseGrid {
@@ -315,47 +207,20 @@ impl SparseGrid {
     /// P2G: constitutive update of every particle (F and plastic state written back) and the
     /// scatter of mass, momentum and stress into each block's private buffer.
     pub fn p2g(&mut self, p: &mut Particles, blocks: &[ParticleBlock], cfg: &SimConfig, dt: f32) -> Vec<BlockHealth> {
-        let origin = cfg.domain_min;
-        let dx = cfg.dx;
-        let inv_dx = 1.0 / dx;
-        let stress_scale = -dt * 4.0 * inv_dx * inv_dx;
         let mut vs = views(p, blocks);
         let locals = &mut self.local[..blocks.len()];
+        let avx2 = has_avx2();
         vs.par_iter_mut()
             .zip(locals.par_iter_mut())
             .zip(blocks.par_iter())
             .map(|((view, local), pb)| {
-                local.fill([0.0; 4]);
-                let bc = unkey(pb.key);
-                let lo = [bc[0] * BLOCK, bc[1] * BLOCK, bc[2] * BLOCK];
-                let mut health = BlockHealth::default();
-                let mut chunk = [ChunkParticle::default(); LANES];
-                for start in (0..view.x.len()).step_by(LANES) {
-                    let len = LANES.min(view.x.len() - start);
-                    constitutive_chunk(view, start, &mut chunk[..len], cfg, dt);
-                    for (k, up) in chunk[..len].iter().enumerate() {
-                        let i = start + k;
-                        let finite = up.tau.iter().all(|t| t.is_finite()) && up.f.iter().all(|t| t.is_finite());
-                        if !finite || !(J_MIN..=J_MAX).contains(&up.j) {
-                            if health.bad == 0 {
-                                health.material = view.material[i];
-                            }
-                            health.bad += 1;
-                            health.non_finite |= !finite;
-                        }
-                        view.f[i] = arr9(&up.f);
-                        health.elastic += up.psi * view.volume0[i] as f64;
-                        let m = view.mass[i];
-                        let affine = up.tau * (stress_scale * view.volume0[i]) + up.c * m;
-                        let x = view.x[i];
-                        let base = base_node(&x, &origin, inv_dx);
-                        let (w, fx) = weights(&x, &origin, inv_dx, &base);
-                        let mv = Vector3::from(view.v[i]) * m;
-                        let off = [(base[0] - lo[0]) as usize, (base[1] - lo[1]) as usize, (base[2] - lo[2]) as usize];
-                        scatter(local, &w, &fx, off, dx, m, &mv, &affine);
-                    }
+                #[cfg(target_arch = "x86_64")]
+                if avx2 {
+                    // SAFETY: `has_avx2` checked that the CPU supports AVX2.
+                    return unsafe { p2g_block_avx2(view, local, pb.key, cfg, dt) };
                 }
-                health
+                let _ = avx2;
+                p2g_block(view, local, pb.key, cfg, dt)
             })
             .collect()
     }
@@ -420,55 +285,19 @@ impl SparseGrid {
     /// particle speed and the new state's kinetic and potential energy (summed per block, then
     /// over blocks in order, so the sums are deterministic).
     pub fn g2p(&self, p: &mut Particles, blocks: &[ParticleBlock], cfg: &SimConfig, dt: f32) -> G2pSums {
-        let g = cfg.gravity.map(|c| c as f64);
-        let origin = cfg.domain_min;
-        let dx = cfg.dx;
-        let inv_dx = 1.0 / dx;
         let mut vs = views(p, blocks);
+        let avx2 = has_avx2();
         vs.par_iter_mut()
             .zip(blocks.par_iter())
             .map(|(view, pb)| {
-                let bc = unkey(pb.key);
-                let lo = [bc[0] * BLOCK, bc[1] * BLOCK, bc[2] * BLOCK];
-                // Gather the 6³ node velocities this block's particles read.
-                let mut vel = [[0.0f32; 3]; LOCAL3];
-                for o in 0..8 {
-                    let off = [o >> 2 & 1, o >> 1 & 1, o & 1];
-                    let gk = key([bc[0] + off[0], bc[1] + off[1], bc[2] + off[2]]);
-                    let Ok(gi) = self.keys.binary_search(&gk) else { continue };
-                    let nodes = &self.nodes[gi];
-                    let range = |o: i32| if o == 0 { 0..4usize } else { 0..2usize };
-                    for nx in range(off[0]) {
-                        for ny in range(off[1]) {
-                            for nz in range(off[2]) {
-                                let l = ((nx + 4 * off[0] as usize) * LOCAL + ny + 4 * off[1] as usize) * LOCAL
-                                    + nz
-                                    + 4 * off[2] as usize;
-                                let n = &nodes[(nx * 4 + ny) * 4 + nz];
-                                vel[l] = [n[1], n[2], n[3]];
-                            }
-                        }
-                    }
+                let vel = self.block_velocities(pb.key);
+                #[cfg(target_arch = "x86_64")]
+                if avx2 {
+                    // SAFETY: `has_avx2` checked that the CPU supports AVX2.
+                    return unsafe { g2p_block_avx2(view, &vel, pb.key, cfg, dt) };
                 }
-                let mut sums = G2pSums::default();
-                for i in 0..view.x.len() {
-                    let x = view.x[i];
-                    let base = base_node(&x, &origin, inv_dx);
-                    let (w, fx) = weights(&x, &origin, inv_dx, &base);
-                    let off = [(base[0] - lo[0]) as usize, (base[1] - lo[1]) as usize, (base[2] - lo[2]) as usize];
-                    let (v, c) = gather(&vel, &w, &fx, off, dx);
-                    let v = Vector3::from(v);
-                    view.v[i] = [v.x, v.y, v.z];
-                    view.c[i] = c;
-                    let xn = [x[0] + dt * v.x, x[1] + dt * v.y, x[2] + dt * v.z];
-                    view.x[i] = xn;
-                    let s = v.norm();
-                    sums.vmax = if s.is_nan() { f32::INFINITY } else { sums.vmax.max(s) };
-                    let m = view.mass[i] as f64;
-                    sums.kinetic += 0.5 * m * ((v.x as f64).powi(2) + (v.y as f64).powi(2) + (v.z as f64).powi(2));
-                    sums.potential -= m * (0..3).map(|a| g[a] * (xn[a] - origin[a]) as f64).sum::<f64>();
-                }
-                sums
+                let _ = avx2;
+                g2p_block(view, &vel, pb.key, cfg, dt)
             })
             .collect::<Vec<_>>()
             .into_iter()
@@ -478,4 +307,127 @@ impl SparseGrid {
                 potential: a.potential + b.potential,
             })
     }
+
+    /// The 6³ nodes (mass, velocity) a particle block's stencils read, copied from the ≤ 8 grid
+    /// blocks they overlap.
+    fn block_velocities(&self, pkey: u64) -> Box<[[f32; 4]; LOCAL3]> {
+        let bc = unkey(pkey);
+        let mut vel = Box::new([[0.0f32; 4]; LOCAL3]);
+        for o in 0..8 {
+            let off = [o >> 2 & 1, o >> 1 & 1, o & 1];
+            let gk = key([bc[0] + off[0], bc[1] + off[1], bc[2] + off[2]]);
+            let Ok(gi) = self.keys.binary_search(&gk) else { continue };
+            let nodes = &self.nodes[gi];
+            let range = |o: i32| if o == 0 { 0..4usize } else { 0..2usize };
+            for nx in range(off[0]) {
+                for ny in range(off[1]) {
+                    for nz in range(off[2]) {
+                        let l = ((nx + 4 * off[0] as usize) * LOCAL + ny + 4 * off[1] as usize) * LOCAL
+                            + nz
+                            + 4 * off[2] as usize;
+                        vel[l] = nodes[(nx * 4 + ny) * 4 + nz];
+                    }
+                }
+            }
+        }
+        vel
+    }
+}
+
+/// Whether the block loops may run their AVX2 builds (the answer is cached by std).
+fn has_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    return std::is_x86_feature_detected!("avx2");
+    #[cfg(not(target_arch = "x86_64"))]
+    false
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn p2g_block_avx2(
+    view: &mut View,
+    local: &mut [[f32; 4]; LOCAL3],
+    pkey: u64,
+    cfg: &SimConfig,
+    dt: f32,
+) -> BlockHealth {
+    p2g_block(view, local, pkey, cfg, dt)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn g2p_block_avx2(view: &mut View, vel: &[[f32; 4]; LOCAL3], pkey: u64, cfg: &SimConfig, dt: f32) -> G2pSums {
+    g2p_block(view, vel, pkey, cfg, dt)
+}
+
+/// One particle block's P2G: constitutive update (F and plastic state written back) and the
+/// scatter into the block's private buffer.
+#[inline(always)]
+fn p2g_block(view: &mut View, local: &mut [[f32; 4]; LOCAL3], pkey: u64, cfg: &SimConfig, dt: f32) -> BlockHealth {
+    let origin = cfg.domain_min;
+    let dx = cfg.dx;
+    let inv_dx = 1.0 / dx;
+    let stress_scale = -dt * 4.0 * inv_dx * inv_dx;
+    local.fill([0.0; 4]);
+    let bc = unkey(pkey);
+    let lo = [bc[0] * BLOCK, bc[1] * BLOCK, bc[2] * BLOCK];
+    let mut health = BlockHealth::default();
+    let mut chunk = [ChunkParticle::default(); LANES];
+    for start in (0..view.x.len()).step_by(LANES) {
+        let len = LANES.min(view.x.len() - start);
+        constitutive_chunk(view, start, &mut chunk[..len], cfg, dt);
+        for (k, up) in chunk[..len].iter().enumerate() {
+            let i = start + k;
+            let finite = up.tau.iter().all(|t| t.is_finite()) && up.f.iter().all(|t| t.is_finite());
+            if !finite || !(J_MIN..=J_MAX).contains(&up.j) {
+                if health.bad == 0 {
+                    health.material = view.material[i];
+                }
+                health.bad += 1;
+                health.non_finite |= !finite;
+            }
+            view.f[i] = arr9(&up.f);
+            health.elastic += up.psi * view.volume0[i] as f64;
+            let m = view.mass[i];
+            let affine = up.tau * (stress_scale * view.volume0[i]) + up.c * m;
+            let x = view.x[i];
+            let base = base_node(&x, &origin, inv_dx);
+            let (w, fx) = weights(&x, &origin, inv_dx, &base);
+            let mv = Vector3::from(view.v[i]) * m;
+            let off = [(base[0] - lo[0]) as usize, (base[1] - lo[1]) as usize, (base[2] - lo[2]) as usize];
+            scatter(local, &w, &fx, off, dx, m, &mv, &affine);
+        }
+    }
+    health
+}
+
+/// One particle block's G2P: velocity and C from the block's nodes, then advection and the
+/// block's energy sums.
+#[inline(always)]
+fn g2p_block(view: &mut View, vel: &[[f32; 4]; LOCAL3], pkey: u64, cfg: &SimConfig, dt: f32) -> G2pSums {
+    let g = cfg.gravity.map(|c| c as f64);
+    let origin = cfg.domain_min;
+    let dx = cfg.dx;
+    let inv_dx = 1.0 / dx;
+    let bc = unkey(pkey);
+    let lo = [bc[0] * BLOCK, bc[1] * BLOCK, bc[2] * BLOCK];
+    let mut sums = G2pSums::default();
+    for i in 0..view.x.len() {
+        let x = view.x[i];
+        let base = base_node(&x, &origin, inv_dx);
+        let (w, fx) = weights(&x, &origin, inv_dx, &base);
+        let off = [(base[0] - lo[0]) as usize, (base[1] - lo[1]) as usize, (base[2] - lo[2]) as usize];
+        let (v, c) = gather(vel, &w, &fx, off, dx);
+        let v = Vector3::from(v);
+        view.v[i] = [v.x, v.y, v.z];
+        view.c[i] = c;
+        let xn = [x[0] + dt * v.x, x[1] + dt * v.y, x[2] + dt * v.z];
+        view.x[i] = xn;
+        let s = v.norm();
+        sums.vmax = if s.is_nan() { f32::INFINITY } else { sums.vmax.max(s) };
+        let m = view.mass[i] as f64;
+        sums.kinetic += 0.5 * m * ((v.x as f64).powi(2) + (v.y as f64).powi(2) + (v.z as f64).powi(2));
+        sums.potential -= m * (0..3).map(|a| g[a] * (xn[a] - origin[a]) as f64).sum::<f64>();
+    }
+    sums
 }

@@ -3,6 +3,7 @@
 
 pub mod grid;
 pub mod rigid;
+mod transfer;
 
 use std::time::Instant;
 
@@ -149,12 +150,17 @@ impl CpuSolver {
         let lo = self.config.domain_min;
         let hi = self.config.domain_max;
         let dx = self.config.dx;
+        let outside = |x: &[f32; 3]| (0..3).any(|a| !(x[a] >= lo[a] + dx && x[a] <= hi[a] - dx));
+        let (x, active) = (&self.p.x, &self.p.active);
+        // The common case, nobody left, in parallel; the freezing itself in particle order.
+        if !(0..x.len()).into_par_iter().with_min_len(4096).any(|i| active[i] != 0 && outside(&x[i])) {
+            return removed_kinetic;
+        }
         for i in 0..self.p.len() {
             if self.p.active[i] == 0 {
                 continue;
             }
-            let x = self.p.x[i];
-            if (0..3).any(|a| !(x[a] >= lo[a] + dx && x[a] <= hi[a] - dx)) {
+            if outside(&self.p.x[i]) {
                 self.p.active[i] = 0;
                 let v = self.p.v[i];
                 removed_kinetic += 0.5 * self.p.mass[i] as f64 * v.iter().map(|&c| (c as f64).powi(2)).sum::<f64>();
@@ -171,21 +177,30 @@ impl CpuSolver {
         let origin = self.config.domain_min;
         let inv_dx = 1.0 / self.config.dx;
         let n = self.p.len();
-        self.keys.clear();
-        self.keys.extend((0..n).map(|i| {
-            if self.p.active[i] == 0 {
-                u64::MAX
-            } else {
-                let b = grid::base_node(&self.p.x[i], &origin, inv_dx);
-                grid::key([b[0].div_euclid(grid::BLOCK), b[1].div_euclid(grid::BLOCK), b[2].div_euclid(grid::BLOCK)])
-            }
-        }));
-        if self.keys.windows(2).any(|w| w[0] > w[1]) {
+        let (x, active) = (&self.p.x, &self.p.active);
+        (0..n)
+            .into_par_iter()
+            .with_min_len(4096)
+            .map(|i| {
+                if active[i] == 0 {
+                    u64::MAX
+                } else {
+                    let b = grid::base_node(&x[i], &origin, inv_dx);
+                    grid::key([
+                        b[0].div_euclid(grid::BLOCK),
+                        b[1].div_euclid(grid::BLOCK),
+                        b[2].div_euclid(grid::BLOCK),
+                    ])
+                }
+            })
+            .collect_into_vec(&mut self.keys);
+        if self.keys.par_windows(2).with_min_len(4096).any(|w| w[0] > w[1]) {
             let mut order: Vec<u32> = (0..n as u32).collect();
             let keys = &self.keys;
-            order.sort_by_key(|&i| keys[i as usize]);
+            // Stable, so the order is unique whatever the thread count.
+            order.par_sort_by_key(|&i| keys[i as usize]);
             self.p.permute(&order);
-            let sorted: Vec<u64> = order.iter().map(|&i| self.keys[i as usize]).collect();
+            let sorted: Vec<u64> = order.par_iter().with_min_len(4096).map(|&i| self.keys[i as usize]).collect();
             self.keys = sorted;
         }
         self.blocks.clear();

@@ -217,11 +217,25 @@ pub struct FcIn {
     pub lambda: V8,
 }
 
-/// τ (row-major), σ and J per lane.
+/// τ (row-major), σ, J and the energy density ψ (f64, for the energy guard) per lane.
 pub struct FcOut {
     pub tau: [V8; 9],
     pub sigma: [V8; 3],
     pub j: V8,
+    pub psi: [f64; LANES],
+}
+
+/// ψ = μ Σ(σᵢ − 1)² + λ/2 (J − 1)² in f64, as [`super::principal_energy_density`] evaluates it
+/// (its `sum` starts from an exact 0 and `powi(2)` is one multiplication).
+#[inline(always)]
+fn fixed_corotated_energy(s: &Vec3, mu: V8, lambda: V8) -> [f64; LANES] {
+    std::array::from_fn(|l| {
+        let (mu, lambda) = (mu.0[l] as f64, lambda.0[l] as f64);
+        let s = [s[0].0[l] as f64, s[1].0[l] as f64, s[2].0[l] as f64];
+        let j = s[0] * s[1] * s[2];
+        let d = s.map(|x| (x - 1.0) * (x - 1.0));
+        mu * (d[0] + d[1] + d[2]) + 0.5 * lambda * ((j - 1.0) * (j - 1.0))
+    })
 }
 
 #[inline(always)]
@@ -237,7 +251,8 @@ fn fixed_corotated_body(input: &FcIn) -> FcOut {
     let zero = V8::splat(0.0);
     let dm = [[d[0], zero, zero], [zero, d[1], zero], [zero, zero, d[2]]];
     let tau = matmul(&matmul(&u, &dm), &transpose(&u));
-    FcOut { tau: std::array::from_fn(|k| tau[k / 3][k % 3]), sigma: s, j }
+    let psi = fixed_corotated_energy(&s, input.mu, input.lambda);
+    FcOut { tau: std::array::from_fn(|k| tau[k / 3][k % 3]), sigma: s, j, psi }
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -304,6 +319,7 @@ mod tests {
                     let up = models::update(&mat, f, &mut plastic);
                     let (_, s, _) = models::svd3(f);
                     assert_eq!(out.j.0[l].to_bits(), up.j.to_bits(), "J of {f}");
+                    assert_eq!(out.psi[l].to_bits(), up.psi.to_bits(), "ψ of {f}");
                     for k in 0..3 {
                         assert_eq!(out.sigma[k].0[l].to_bits(), s[k].to_bits(), "σ of {f}");
                     }

@@ -136,6 +136,7 @@ pub fn energy_density(mat: &MaterialParams, f: &Matrix3<f32>) -> f64 {
 }
 
 /// ψ from the singular values of F (every model but the fluid, whose ψ depends on J alone).
+#[inline]
 pub(crate) fn principal_energy_density(mat: &MaterialParams, s: &Vector3<f64>) -> f64 {
     let mu = mat.mu as f64;
     let lambda = mat.lambda as f64;
