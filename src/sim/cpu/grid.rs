@@ -12,7 +12,7 @@ use rayon::prelude::*;
 
 use crate::sim::colliders;
 use crate::sim::models;
-use crate::sim::models::lanes::{self, FcIn, LANES, V8};
+use crate::sim::models::lanes::{self, FcIn, LANES, VF};
 use crate::sim::params::{ModelKind, SimConfig};
 use crate::sim::state::{Particles, IDENTITY};
 
@@ -148,8 +148,8 @@ impl Default for ChunkParticle {
 }
 
 /// Constitutive update of particles `start .. start + out.len()` of a block: trial F, then the
-/// stress — eight fixed-corotated particles at a time in SIMD lanes (bit-identical to the scalar
-/// update), any other model one by one.
+/// stress — [`LANES`] fixed-corotated particles at a time in SIMD lanes (bit-identical to the
+/// scalar update), any other model one by one.
 #[inline(always)]
 fn constitutive_chunk(view: &mut View, start: usize, out: &mut [ChunkParticle], cfg: &SimConfig, dt: f32) {
     let mut all_fc = true;
@@ -171,7 +171,7 @@ fn constitutive_chunk(view: &mut View, start: usize, out: &mut [ChunkParticle], 
     }
     // Padding lanes compute the identity's (zero) stress and are dropped.
     let mut input =
-        FcIn { f: std::array::from_fn(|e| V8::splat(IDENTITY[e])), mu: V8::splat(1.0), lambda: V8::splat(1.0) };
+        FcIn { f: std::array::from_fn(|e| VF::splat(IDENTITY[e])), mu: VF::splat(1.0), lambda: VF::splat(1.0) };
     for (l, o) in out.iter().enumerate() {
         for e in 0..9 {
             input.f[e].0[l] = o.f[(e / 3, e % 3)];
@@ -209,18 +209,19 @@ impl SparseGrid {
     pub fn p2g(&mut self, p: &mut Particles, blocks: &[ParticleBlock], cfg: &SimConfig, dt: f32) -> Vec<BlockHealth> {
         let mut vs = views(p, blocks);
         let locals = &mut self.local[..blocks.len()];
-        let avx2 = has_avx2();
+        let isa = Isa::detect();
         vs.par_iter_mut()
             .zip(locals.par_iter_mut())
             .zip(blocks.par_iter())
             .map(|((view, local), pb)| {
-                #[cfg(target_arch = "x86_64")]
-                if avx2 {
-                    // SAFETY: `has_avx2` checked that the CPU supports AVX2.
-                    return unsafe { p2g_block_avx2(view, local, pb.key, cfg, dt) };
+                // SAFETY: `Isa::detect` checked that the CPU has the instructions.
+                match isa {
+                    #[cfg(target_arch = "x86_64")]
+                    Isa::Avx512 => unsafe { avx512::p2g(view, local, pb.key, cfg, dt) },
+                    #[cfg(target_arch = "x86_64")]
+                    Isa::Avx2 => unsafe { avx2::p2g(view, local, pb.key, cfg, dt) },
+                    Isa::Base => p2g_block(view, local, pb.key, cfg, dt),
                 }
-                let _ = avx2;
-                p2g_block(view, local, pb.key, cfg, dt)
             })
             .collect()
     }
@@ -286,18 +287,19 @@ impl SparseGrid {
     /// over blocks in order, so the sums are deterministic).
     pub fn g2p(&self, p: &mut Particles, blocks: &[ParticleBlock], cfg: &SimConfig, dt: f32) -> G2pSums {
         let mut vs = views(p, blocks);
-        let avx2 = has_avx2();
+        let isa = Isa::detect();
         vs.par_iter_mut()
             .zip(blocks.par_iter())
             .map(|(view, pb)| {
                 let vel = self.block_velocities(pb.key);
-                #[cfg(target_arch = "x86_64")]
-                if avx2 {
-                    // SAFETY: `has_avx2` checked that the CPU supports AVX2.
-                    return unsafe { g2p_block_avx2(view, &vel, pb.key, cfg, dt) };
+                // SAFETY: `Isa::detect` checked that the CPU has the instructions.
+                match isa {
+                    #[cfg(target_arch = "x86_64")]
+                    Isa::Avx512 => unsafe { avx512::g2p(view, &vel, pb.key, cfg, dt) },
+                    #[cfg(target_arch = "x86_64")]
+                    Isa::Avx2 => unsafe { avx2::g2p(view, &vel, pb.key, cfg, dt) },
+                    Isa::Base => g2p_block(view, &vel, pb.key, cfg, dt),
                 }
-                let _ = avx2;
-                g2p_block(view, &vel, pb.key, cfg, dt)
             })
             .collect::<Vec<_>>()
             .into_iter()
@@ -334,31 +336,65 @@ impl SparseGrid {
     }
 }
 
-/// Whether the block loops may run their AVX2 builds (the answer is cached by std).
-fn has_avx2() -> bool {
+/// Which build of the block loops this CPU runs. All builds do the same IEEE operations (Rust
+/// never fuses a multiply-add), so they agree bit for bit; the wider ones only have more and
+/// wider registers and `vroundps`.
+#[derive(Clone, Copy)]
+enum Isa {
+    Base,
     #[cfg(target_arch = "x86_64")]
-    return std::is_x86_feature_detected!("avx2");
-    #[cfg(not(target_arch = "x86_64"))]
-    false
+    Avx2,
+    #[cfg(target_arch = "x86_64")]
+    Avx512,
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn p2g_block_avx2(
-    view: &mut View,
-    local: &mut [[f32; 4]; LOCAL3],
-    pkey: u64,
-    cfg: &SimConfig,
-    dt: f32,
-) -> BlockHealth {
-    p2g_block(view, local, pkey, cfg, dt)
+impl Isa {
+    /// The widest build the CPU supports (std caches the answer).
+    fn detect() -> Isa {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512vl") {
+                return Isa::Avx512;
+            }
+            if std::is_x86_feature_detected!("avx2") {
+                return Isa::Avx2;
+            }
+        }
+        Isa::Base
+    }
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn g2p_block_avx2(view: &mut View, vel: &[[f32; 4]; LOCAL3], pkey: u64, cfg: &SimConfig, dt: f32) -> G2pSums {
-    g2p_block(view, vel, pkey, cfg, dt)
+macro_rules! block_builds {
+    ($name:ident, $features:literal) => {
+        /// [`p2g_block`] and [`g2p_block`] compiled for these target features.
+        #[cfg(target_arch = "x86_64")]
+        mod $name {
+            use super::*;
+            #[target_feature(enable = $features)]
+            pub(super) unsafe fn p2g(
+                view: &mut View,
+                local: &mut [[f32; 4]; LOCAL3],
+                pkey: u64,
+                cfg: &SimConfig,
+                dt: f32,
+            ) -> BlockHealth {
+                p2g_block(view, local, pkey, cfg, dt)
+            }
+            #[target_feature(enable = $features)]
+            pub(super) unsafe fn g2p(
+                view: &mut View,
+                vel: &[[f32; 4]; LOCAL3],
+                pkey: u64,
+                cfg: &SimConfig,
+                dt: f32,
+            ) -> G2pSums {
+                g2p_block(view, vel, pkey, cfg, dt)
+            }
+        }
+    };
 }
+block_builds!(avx2, "avx2");
+block_builds!(avx512, "avx2,avx512f,avx512vl");
 
 /// One particle block's P2G: constitutive update (F and plastic state written back) and the
 /// scatter into the block's private buffer.
