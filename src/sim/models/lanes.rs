@@ -326,7 +326,13 @@ mod tests {
                 mu: VF::splat(mat.mu),
                 lambda: VF::splat(mat.lambda),
             };
-            for out in [fixed_corotated(&input), fixed_corotated_baseline(&input)] {
+            let mut outs = vec![fixed_corotated(&input), fixed_corotated_baseline(&input)];
+            #[cfg(target_arch = "x86_64")]
+            if std::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU supports AVX2, checked just above.
+                outs.push(unsafe { fixed_corotated_avx2(&input) });
+            }
+            for out in outs {
                 for (l, f) in fs.iter().enumerate() {
                     let mut plastic = 0.0;
                     let up = models::update(&mat, f, &mut plastic);
