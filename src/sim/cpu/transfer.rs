@@ -6,8 +6,8 @@
 //! one 4-wide (or, for a row of three nodes, 8 + 4-wide) vector operation. The extra lane only
 //! ever adds exact zeros (scatter) or is thrown away (gather): the results are bit-identical to
 //! the three-component code they replace. [`super::grid`] compiles its block loops, and so these
-//! kernels, for AVX2 when the CPU has it (which also turns `floor` into one `vroundps` instead of a
-//! libm call); Rust never contracts `a * b + c` into an FMA, so both builds round identically.
+//! kernels, for AVX-512VL or AVX2 when the CPU has them; Rust never contracts `a * b + c` into an
+//! FMA, so every build rounds identically.
 
 use nalgebra::{Matrix3, Vector3};
 
