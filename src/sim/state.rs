@@ -40,11 +40,12 @@ impl Particles {
 
     /// Reorders every array by `order` (new[i] = old[order[i]]).
     pub fn permute(&mut self, order: &[u32]) {
-        fn apply<T: Copy>(v: &mut Vec<T>, order: &[u32]) {
+        fn apply<T: Copy + Send + Sync>(v: &mut Vec<T>, order: &[u32]) {
+            use rayon::prelude::*;
             if v.is_empty() {
                 return;
             }
-            let out: Vec<T> = order.iter().map(|&i| v[i as usize]).collect();
+            let out: Vec<T> = order.par_iter().with_min_len(4096).map(|&i| v[i as usize]).collect();
             *v = out;
         }
         apply(&mut self.x, order);
