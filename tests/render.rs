@@ -7,7 +7,7 @@ use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 
 use splatbake::gaussians::{color, sh, Cloud};
-use splatbake::render::normals::{estimate_normals_with, NormalOptions};
+use splatbake::render::normals::{estimate_normals_with, Facing, NormalOptions};
 use splatbake::render::relight::{light_visibility, relight_with, RelightOptions, ShadowOptions};
 use splatbake::render::{
     images, rasterize, rasterize_and_backward, rasterize_backward, rasterize_backward_only, rasterize_only, Camera,
@@ -349,6 +349,56 @@ fn filled_cube_normals_within_five_degrees_away_from_edges() {
         checked += 1;
     }
     assert!(checked > 1000, "{checked}");
+}
+
+/// Flat discs tangent to a sphere (twisted at random about their axis) among round Gaussians:
+/// with a viewer, a disc's normal is its shortest axis, ±radial, facing the eye (the analytic
+/// answer); the round ones keep PCA normals within 5° of outward. Without a viewer all are PCA.
+#[test]
+fn flat_gaussians_take_their_shortest_axis_facing_the_viewer() {
+    let mut rng = Pcg64::seed_from_u64(5);
+    let shell = sphere_shell(6000, 0.5, 0.01);
+    let mut cloud = Cloud::with_capacity(0, 0);
+    for (i, p) in shell.positions.iter().enumerate() {
+        let radial = Vector3::from(*p).normalize();
+        let (scale, q) = if i % 3 == 0 {
+            ([0.01; 3], [1.0, 0.0, 0.0, 0.0])
+        } else {
+            let twist = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), rng.random_range(0.0..6.28));
+            let tilt =
+                UnitQuaternion::rotation_between(&Vector3::z(), &radial).unwrap_or_else(UnitQuaternion::identity);
+            let r = tilt * twist;
+            // The shortest scale on local z; the axes of the other two in either order.
+            let s = if i % 2 == 0 { [0.012, 0.008, 0.001] } else { [0.006, 0.011, 0.002] };
+            (s, [r.w, r.i, r.j, r.k])
+        };
+        push(&mut cloud, *p, scale, q, 0.9, [0.0; 3]);
+    }
+    let eye = [0.3, -3.0, 0.8];
+    let opts = NormalOptions { facing: Some(Facing::Point(eye)), ..NormalOptions::default() };
+    let est = estimate_normals_with(&cloud, &opts);
+    assert_eq!(est.flat, 4000);
+    for (i, (p, n)) in cloud.positions.iter().zip(&est.normals).enumerate() {
+        let radial = p.map(|x| x / 0.5);
+        if i % 3 == 0 {
+            assert!(angle_deg(*n, radial) < 5.0, "round Gaussian {i}: {n:?} vs {radial:?}");
+            continue;
+        }
+        let to_eye = Vector3::from(eye) - Vector3::from(*p);
+        let want = if Vector3::from(radial).dot(&to_eye) >= 0.0 { radial } else { radial.map(|x| -x) };
+        assert!(angle_deg(*n, want) < 0.05, "flat Gaussian {i}: {n:?} vs {want:?}");
+    }
+    // An orthographic viewer looking along +y: the discs face -y.
+    let along = NormalOptions { facing: Some(Facing::Along([0.0, 1.0, 0.0])), ..NormalOptions::default() };
+    let est = estimate_normals_with(&cloud, &along);
+    assert!(est.normals.iter().enumerate().filter(|(i, _)| i % 3 != 0).all(|(_, n)| n[1] <= 0.0));
+    // No viewer (or no flat ratio): every normal is a PCA one, outward.
+    for opts in [NormalOptions::default(), NormalOptions { flat_ratio: 0.0, ..opts }] {
+        let est = estimate_normals_with(&cloud, &opts);
+        assert_eq!(est.flat, 0);
+        let worst = cloud.positions.iter().zip(&est.normals).map(|(p, n)| angle_deg(*n, p.map(|x| x / 0.5)));
+        assert!(worst.fold(0.0f32, f32::max) < 5.0);
+    }
 }
 
 #[test]

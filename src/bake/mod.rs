@@ -160,7 +160,9 @@ pub fn bake(scene: &Scene, scene_path: &Path, opts: &BakeOptions) -> Result<Repo
         FrameWriter { out, rest: &loaded.cloud, outputs: &planned.outputs, first, normal_warning: Cell::new(None) };
     if resumed_from.is_none() {
         let s0 = resume::rest_state(&loaded.cloud, &loaded.velocities, &loaded.plastic);
+        let t = Instant::now();
         store.write_state(0, &s0)?;
+        timed(&mut wall, "checkpoints", t);
         writer.write(0, &s0, &mut wall)?;
     }
     let interrupted_at =
@@ -346,9 +348,13 @@ fn simulate_stage(
         let state = backend.advance_frame()?;
         timed(wall, "simulate", t);
         let f = backend.frame();
+        let t = Instant::now();
         store.write_state(f, &state)?;
+        timed(wall, "checkpoints", t);
         writer.write(f, &state, wall)?;
+        let t = Instant::now();
         store.write_checkpoint(backend)?;
+        timed(wall, "checkpoints", t);
         progress.set(f as u64, &format!("{} substeps", state.diagnostics.substeps));
         if opts.interrupt.load(Ordering::SeqCst) {
             interrupted_at = Some(f);

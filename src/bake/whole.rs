@@ -63,9 +63,13 @@ impl WholeBake<'_> {
         };
         let mut staging = if usd { Some(cache::usd::UsdStaging::new(self.out)?) } else { None };
         for f in 0..=done {
+            let t = Instant::now();
             let state = store.read_state(f, n)?;
+            timed(wall, "checkpoints", t);
             diagnostics.push(state.diagnostics.clone());
+            let t = Instant::now();
             fragments.push(crate::report::fragments::count_fragments(&state.positions, 1.5 * self.dx, 8));
+            timed(wall, "fragments", t);
             if f == done {
                 damage = crate::report::damage::alpha_quantiles(&state.plastic, &self.rest.material_ids, &names);
                 // α is NACC's: the other models' plastic state is no damage.

@@ -7,6 +7,7 @@
 
 use super::AssetError;
 use crate::gaussians::Cloud;
+use crate::render::raster::{project_some, Colors, TILE};
 use crate::render::{rasterize, rasterize_and_backward, Camera, Image, RenderOptions};
 
 /// Parameters of the refinement.
@@ -117,14 +118,18 @@ fn logit(a: f32) -> f32 {
 }
 
 /// One view's share of the mean squared RGBA difference over all pixels of all views (`scale` =
-/// 1 / all pixels), and its gradient per pixel.
-fn view_loss_and_gradient(render: &Image, target: &Image, scale: f32) -> (f64, Vec<[f32; 4]>) {
+/// 1 / all pixels), and its gradient per pixel; pixels `mask` leaves out add nothing.
+fn view_loss_and_gradient(render: &Image, target: &Image, scale: f32, mask: &[bool]) -> (f64, Vec<[f32; 4]>) {
     let mut loss = 0.0f64;
     let grad = render
         .pixels
         .iter()
         .zip(&target.pixels)
-        .map(|(a, b)| {
+        .zip(mask)
+        .map(|((a, b), &wanted)| {
+            if !wanted {
+                return [0.0; 4];
+            }
             std::array::from_fn(|c| {
                 let d = a[c] - b[c];
                 loss += (d * d * scale) as f64;
@@ -133,6 +138,42 @@ fn view_loss_and_gradient(render: &Image, target: &Image, scale: f32) -> (f64, V
         })
         .collect();
     (loss, grad)
+}
+
+/// What one view of the fit has to draw: the pixels of every tile a new Gaussian can reach at
+/// any opacity, and the Gaussians that cover one of those tiles. Everywhere else the filled cloud
+/// draws exactly the capture (the same splats in the same order), so loss and gradient are 0
+/// there and leaving those pixels and Gaussians out changes no number; at 1M splats with a thin
+/// fill this was 240 projections of the whole cloud.
+struct ViewFocus {
+    mask: Vec<bool>,
+    only: Vec<u32>,
+}
+
+fn view_focus(cloud: &Cloud, first_new: usize, camera: &Camera) -> ViewFocus {
+    let (tiles_x, tiles_y) = (camera.width.div_ceil(TILE), camera.height.div_ceil(TILE));
+    let mut reached = vec![false; (tiles_x * tiles_y) as usize];
+    // The new Gaussians' reach is largest at full opacity.
+    let mut new = Cloud::with_capacity(cloud.len() - first_new, cloud.sh_degree);
+    for i in first_new..cloud.len() {
+        new.push_from(cloud, i);
+    }
+    new.opacities.iter_mut().for_each(|a| *a = 1.0);
+    let covers = |t: [u32; 4]| (t[1]..t[3]).flat_map(move |y| (t[0]..t[2]).map(move |x| (y * tiles_x + x) as usize));
+    for s in project_some(&new, camera, Colors::None, None) {
+        covers(s.tiles).for_each(|t| reached[t] = true);
+    }
+    let mut only: Vec<u32> = project_some(cloud, camera, Colors::None, None)
+        .iter()
+        .filter(|s| (s.index as usize) < first_new && covers(s.tiles).any(|t| reached[t]))
+        .map(|s| s.index)
+        .collect();
+    only.extend(first_new as u32..cloud.len() as u32);
+    let w = camera.width as usize;
+    let mask = (0..w * camera.height as usize)
+        .map(|p| reached[(p / w) / TILE as usize * tiles_x as usize + (p % w) / TILE as usize])
+        .collect();
+    ViewFocus { mask, only }
 }
 
 fn fit_opacities(
@@ -145,6 +186,7 @@ fn fit_opacities(
 ) -> Result<(), AssetError> {
     let render_opts = RenderOptions::default();
     let targets: Vec<Image> = cameras.iter().map(|c| rasterize(original, c, &render_opts)).collect();
+    let focus: Vec<ViewFocus> = cameras.iter().map(|c| view_focus(cloud, first_new, c)).collect();
     let n_new = cloud.len() - first_new;
     let mut logits: Vec<f32> = cloud.opacities[first_new..].iter().map(|&a| logit(a)).collect();
     let mut m = vec![0.0f32; n_new];
@@ -159,9 +201,10 @@ fn fit_opacities(
         // wasted, which costs less than projecting every view twice).
         let mut loss = 0.0f64;
         let mut d_logit = vec![0.0f32; n_new];
-        for (camera, target) in cameras.iter().zip(&targets) {
-            let d_opacity = rasterize_and_backward(cloud, camera, &render_opts, None, None, |image| {
-                let (l, g) = view_loss_and_gradient(image, target, scale);
+        for ((camera, target), focus) in cameras.iter().zip(&targets).zip(&focus) {
+            let (only, mask) = (Some(focus.only.as_slice()), Some(focus.mask.as_slice()));
+            let d_opacity = rasterize_and_backward(cloud, camera, &render_opts, only, mask, |image| {
+                let (l, g) = view_loss_and_gradient(image, target, scale, &focus.mask);
                 loss += l;
                 g
             })
@@ -319,6 +362,47 @@ mod tests {
             }
         }
         assert!(deep > 500, "{deep} deep cells");
+    }
+
+    /// The focused view (the new Gaussians' tiles only) gives the full view's loss and new
+    /// opacity gradients bit for bit, and draws less when the fill is small.
+    #[test]
+    fn a_focused_view_gives_the_full_views_loss_and_gradients() {
+        let original = sphere_capture(0.5, 0.02);
+        let mut cloud = original.clone();
+        let first = cloud.len();
+        append_interior(&mut cloud, &[[0.1, 0.0, 0.0], [0.0, 0.2, 0.1], [0.7, 0.0, 0.0]], 0.04);
+        cloud.opacities[first..].copy_from_slice(&[0.3, 0.8, 0.5]);
+        let opts = RenderOptions::default();
+        for camera in views_around(&original, 4, 128).unwrap() {
+            let target = rasterize(&original, &camera, &opts);
+            let focus = view_focus(&cloud, first, &camera);
+            let drawn = focus.mask.iter().filter(|&&m| m).count();
+            assert!(
+                focus.only.len() < cloud.len() && drawn > 0,
+                "{} of {}, {drawn} pixels",
+                focus.only.len(),
+                cloud.len()
+            );
+            let all = vec![true; focus.mask.len()];
+            let mut losses = [0.0f64; 2];
+            let full = rasterize_and_backward(&cloud, &camera, &opts, None, None, |image| {
+                let (l, g) = view_loss_and_gradient(image, &target, 1e-3, &all);
+                losses[0] = l;
+                g
+            })
+            .unwrap();
+            let focused =
+                rasterize_and_backward(&cloud, &camera, &opts, Some(&focus.only), Some(&focus.mask), |image| {
+                    let (l, g) = view_loss_and_gradient(image, &target, 1e-3, &focus.mask);
+                    losses[1] = l;
+                    g
+                })
+                .unwrap();
+            assert!(losses[0] > 0.0);
+            assert_eq!(losses[0], losses[1]);
+            assert_eq!(full.d_opacity[first..], focused.d_opacity[first..]);
+        }
     }
 
     #[test]

@@ -6,7 +6,7 @@
 use crate::gaussians::{color, Cloud};
 use crate::scene::{Light, Scene};
 
-use super::normals::{estimate_normals_with, NormalOptions, NormalWarning};
+use super::normals::{estimate_normals_with, Facing, NormalOptions, NormalWarning};
 use super::raster::{rasterize, Image, RenderOptions};
 use super::relight::{relight_cached, RelightOptions, ShadowCache, DEFAULT_SHININESS};
 use super::{Camera, Projection, RenderError};
@@ -67,8 +67,14 @@ impl Lighting {
         if let Projection::Orthographic { .. } = camera.projection {
             options.view_axis = Some(camera.forward());
         }
+        // Flat Gaussians face this camera (a perspective camera's eye, an orthographic one's axis).
+        let mut normal_opts = self.normals;
+        normal_opts.facing = normal_opts.facing.or(Some(match camera.projection {
+            Projection::Orthographic { .. } => Facing::Along(camera.forward()),
+            Projection::Perspective { .. } => Facing::Point(eye),
+        }));
         let t = std::time::Instant::now();
-        let estimate = estimate_normals_with(cloud, &self.normals);
+        let estimate = estimate_normals_with(cloud, &normal_opts);
         let normals_s = t.elapsed().as_secs_f64();
         let t = std::time::Instant::now();
         let linear = relight_cached(

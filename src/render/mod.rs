@@ -10,6 +10,7 @@ pub mod camera;
 pub mod cryptomatte;
 pub mod damage_map;
 pub mod display;
+pub mod eigen3;
 pub mod frame;
 pub mod images;
 pub mod neighbours;

@@ -4,7 +4,8 @@
 //! cost seconds at 1M Gaussians; the answer is exact (ties included), so the normals it feeds are
 //! the k-d tree's.
 
-/// Centres binned into cubic cells of side `cell`, stored in cell order for locality.
+/// Centres binned into cubic cells of side `cell`, stored in cell order for locality (by x
+/// within a cell).
 pub struct CellGrid {
     origin: [f32; 3],
     cell: f32,
@@ -29,6 +30,10 @@ pub fn distance2(n: Neighbour) -> f32 {
 pub fn slot(n: Neighbour) -> u32 {
     n as u32
 }
+
+/// Rings of cells around a query's own that [`CellGrid::nearest_in_cell`] reads before it falls
+/// back to the ring search (cells of about half the k-th neighbour distance suit 2).
+pub const BLOCK_RINGS: usize = 2;
 
 /// At most this many cells per point (and never fewer than 4096 allowed): far outliers make the
 /// cells coarser instead of the grid huge.
@@ -82,6 +87,21 @@ impl CellGrid {
                 fill[*c] += 1;
                 points[at] = positions[i];
                 ids[at] = i as u32;
+            }
+        }
+        // Within a cell by x (ties by index): a row of cells is then sorted by x, and a query
+        // reads only the part of a row within reach.
+        let mut pairs: Vec<([f32; 3], u32)> = Vec::new();
+        for c in 0..start.len() - 1 {
+            let (s, e) = (start[c] as usize, start[c + 1] as usize);
+            if e - s > 1 {
+                pairs.clear();
+                pairs.extend(points[s..e].iter().copied().zip(ids[s..e].iter().copied()));
+                pairs.sort_unstable_by(|a, b| a.0[0].total_cmp(&b.0[0]).then(a.1.cmp(&b.1)));
+                for (k, (p, i)) in pairs.iter().enumerate() {
+                    points[s + k] = *p;
+                    ids[s + k] = *i;
+                }
             }
         }
         CellGrid { origin: lo, cell: h, inv_cell: inv, dims, start, points, ids }
@@ -141,6 +161,131 @@ impl CellGrid {
             out.select_nth_unstable(cap - 1);
         }
         out.truncate(cap);
+    }
+
+    /// How many cells the grid has (each one's slots are consecutive, cells in x-fastest order).
+    pub fn cells(&self) -> usize {
+        self.start.len() - 1
+    }
+
+    /// The k nearest neighbours (as [`CellGrid::nearest`], the same answer) of every slot of
+    /// cell `cell` that `wanted` marks, handed to `f` with the slot. Queries of one cell read the
+    /// same block of cells ([`BLOCK_RINGS`] around it); each first filters them at 1.7× the previous query's k-th squared distance
+    /// (nearby queries have similar spacing), then at the block's own bound, and only falls back
+    /// to the ring search when the block cannot prove the answer. The guess only decides how
+    /// much is filtered, never the answer, so results do not depend on the order or the threads.
+    pub fn nearest_in_cell<T>(
+        &self,
+        cell: usize,
+        wanted: impl Fn(u32) -> bool,
+        (k, max_d2, cap): (usize, f32, usize),
+        out: &mut Vec<Neighbour>,
+        mut f: impl FnMut(u32, &mut Vec<Neighbour>) -> T,
+    ) -> Vec<T> {
+        let (d0, d1) = (self.dims[0], self.dims[1]);
+        let c = [cell % d0, (cell / d0) % d1, cell / (d0 * d1)];
+        let mut guess = f32::INFINITY;
+        let mut results = Vec::new();
+        for s in self.start[cell]..self.start[cell + 1] {
+            if !wanted(s) {
+                continue;
+            }
+            let q = self.points[s as usize];
+            if k == 0 || !q.iter().all(|x| x.is_finite()) {
+                out.clear();
+            } else if let Some(kth) = self.nearest_in_block(q, c, (k, max_d2, cap), guess, out) {
+                guess = 1.7 * kth;
+            } else {
+                self.nearest(q, k, max_d2, cap, out);
+            }
+            results.push(f(s, out));
+        }
+        results
+    }
+
+    /// The answer of [`CellGrid::nearest`] from the block of cells around `c` when it proves it, with
+    /// the k-th squared distance (infinite when fewer than k lie within `max_d2`); `None` when the
+    /// ring search is needed.
+    fn nearest_in_block(
+        &self,
+        q: [f32; 3],
+        c: [usize; 3],
+        (k, max_d2, cap): (usize, f32, usize),
+        guess: f32,
+        out: &mut Vec<Neighbour>,
+    ) -> Option<f32> {
+        let (bound, whole) = self.ring_bound(q, c, BLOCK_RINGS);
+        let hard = if whole { max_d2 } else { (bound * bound).min(max_d2) };
+        let mut tried = f32::NEG_INFINITY;
+        for lim in [guess.min(hard), hard] {
+            if lim <= tried {
+                continue;
+            }
+            tried = lim;
+            out.clear();
+            self.visit_ball(q, c, BLOCK_RINGS, lim, out);
+            // Everything within `lim` of `q` is in `out` (lim ≤ the block's bound).
+            let (limit, kth) = if out.len() >= k {
+                let kth = distance2(*out.select_nth_unstable(k - 1).1);
+                ((kth * (1.0 + 1e-4) + 1e-12).min(max_d2), kth)
+            } else {
+                (max_d2, f32::INFINITY)
+            };
+            if limit <= lim {
+                let below = ((limit.to_bits() as u64) << 32) | u32::MAX as u64;
+                out.retain(|&x| x <= below);
+                if out.len() > cap && cap > 0 {
+                    out.select_nth_unstable(cap - 1);
+                }
+                out.truncate(cap);
+                return Some(kth);
+            }
+        }
+        None
+    }
+
+    /// Adds the centres within `lim` (squared) of `q` from the cells within `r` rings of cell
+    /// `c`, skipping the rows and cells that cannot hold one (bounds a little short, so nothing
+    /// within `lim` is missed through rounding).
+    fn visit_ball(&self, q: [f32; 3], c: [usize; 3], r: usize, lim: f32, out: &mut Vec<Neighbour>) {
+        let range = |a: usize| (c[a].saturating_sub(r), (c[a] + r).min(self.dims[a] - 1));
+        let ((x0, x1), (y0, y1), (z0, z1)) = (range(0), range(1), range(2));
+        let slop = self.cell * 1e-5;
+        let gap = |a: usize, v: usize| {
+            let lo = self.origin[a] + v as f32 * self.cell;
+            ((lo - q[a]).max(q[a] - lo - self.cell).max(0.0) * (1.0 - 1e-5) - slop).max(0.0)
+        };
+        for z in z0..=z1 {
+            let gz2 = gap(2, z).powi(2);
+            if gz2 > lim {
+                continue;
+            }
+            for y in y0..=y1 {
+                let g2 = gz2 + gap(1, y).powi(2);
+                if g2 > lim {
+                    continue;
+                }
+                let rem = (lim - g2).sqrt() * (1.0 + 1e-5) + slop;
+                let cell_x = |x: f32| ((x - self.origin[0]) * self.inv_cell).floor() as i64;
+                let xa = cell_x(q[0] - rem).max(x0 as i64);
+                let xb = cell_x(q[0] + rem).min(x1 as i64);
+                if xa <= xb {
+                    // The row is sorted by x: only the slots within `rem` of q in x.
+                    let row = (z * self.dims[1] + y) * self.dims[0];
+                    let (s, e) = (self.start[row + xa as usize] as usize, self.start[row + xb as usize + 1] as usize);
+                    let span = &self.points[s..e];
+                    let first = s + span.partition_point(|p| p[0] < q[0] - rem);
+                    let last = s + span.partition_point(|p| p[0] <= q[0] + rem);
+                    for (slot, p) in (first..last).zip(&self.points[first..last]) {
+                        let d = [p[0] - q[0], p[1] - q[1], p[2] - q[2]];
+                        let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+                        if d2 <= lim {
+                            out.push(((d2.to_bits() as u64) << 32) | slot as u64);
+                        }
+                    }
+                }
+            }
+        }
     }
 
     /// Adds the centres of every cell at Chebyshev distance exactly `r` from cell `c`.
@@ -243,6 +388,27 @@ mod tests {
                 grid.nearest(*q, k, max_d2, 64, &mut out);
                 let within = want.iter().filter(|w| w.distance <= max_d2).count();
                 assert!(out.iter().all(|&x| distance2(x) <= max_d2) && out.len() >= within, "point {i} cell {cell}");
+            }
+            // The per-cell queries give the ring search's answer exactly (every other slot).
+            let (mut a, mut b) = (Vec::new(), Vec::new());
+            for max_d2 in [f32::INFINITY, 0.01] {
+                for c in 0..grid.cells() {
+                    let got = grid.nearest_in_cell(
+                        c,
+                        |s| s % 2 == 0,
+                        (k, max_d2, 16),
+                        &mut a,
+                        |s, out| {
+                            out.sort_unstable();
+                            (s, out.clone())
+                        },
+                    );
+                    for (s, got) in got {
+                        grid.nearest(grid.position(s), k, max_d2, 16, &mut b);
+                        b.sort_unstable();
+                        assert!(s % 2 == 0 && got == b, "slot {s} cell size {cell} max_d2 {max_d2}");
+                    }
+                }
             }
         }
     }

@@ -2,14 +2,16 @@
 //! because fracture exposes new surfaces; neighbours come from a cell list built per frame
 //! ([`super::neighbours`]), not a k-d tree. Works when Gaussians are small and dense, which the
 //! scale regularisation of eq. 1 encourages; [`NormalWarning`] says when a cloud is not like that.
+//! Given a viewer ([`NormalOptions::facing`]), a clearly flat Gaussian's own shortest axis is its
+//! normal instead (no search; half of a real capture's Gaussians at 1M), facing the viewer.
 
-use nalgebra::{Matrix3, SymmetricEigen, Vector3};
 use rayon::prelude::*;
 
 use crate::gaussians::geometry::quat_to_rows;
 use crate::gaussians::Cloud;
 
 use super::camera::{dot, normalize, sub};
+use super::eigen3::smallest_eigen;
 use super::neighbours::{distance2, slot, CellGrid, Neighbour};
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -23,11 +25,26 @@ pub struct NormalOptions {
     pub max_distance: Option<f32>,
     /// Warn when the median largest scale exceeds this many median nearest-neighbour spacings.
     pub warn_scale_ratio: f32,
+    /// A Gaussian whose smallest scale is at most this fraction of its middle one is a flat disc:
+    /// its shortest axis is its normal, facing [`NormalOptions::facing`], and no neighbours are
+    /// searched for it. 0 turns this off.
+    pub flat_ratio: f32,
+    /// Where flat Gaussians' normals face (the camera); `None`: every normal comes from PCA.
+    pub facing: Option<Facing>,
+}
+
+/// The viewer flat Gaussians' normals face: what a camera sees of a surface faces it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Facing {
+    /// A perspective camera at this point.
+    Point([f32; 3]),
+    /// An orthographic camera looking along this direction.
+    Along([f32; 3]),
 }
 
 impl Default for NormalOptions {
     fn default() -> Self {
-        Self { k: 32, min_neighbours: 5, max_distance: None, warn_scale_ratio: 3.0 }
+        Self { k: 32, min_neighbours: 5, max_distance: None, warn_scale_ratio: 3.0, flat_ratio: 0.25, facing: None }
     }
 }
 
@@ -58,6 +75,8 @@ pub struct NormalEstimate {
     pub normals: Vec<[f32; 3]>,
     /// How many Gaussians used the shortest-axis fallback.
     pub fallbacks: usize,
+    /// How many were flat discs (their shortest axis, facing the viewer; no PCA).
+    pub flat: usize,
     pub warning: Option<NormalWarning>,
 }
 
@@ -127,19 +146,26 @@ fn first_cell_size(cloud: &Cloud) -> f32 {
 pub fn estimate_normals_with(cloud: &Cloud, opts: &NormalOptions) -> NormalEstimate {
     let n = cloud.len();
     if n == 0 {
-        return NormalEstimate { normals: Vec::new(), fallbacks: 0, warning: None };
+        return NormalEstimate { normals: Vec::new(), fallbacks: 0, flat: 0, warning: None };
     }
     let positions = &cloud.positions;
     let k = opts.k.clamp(3, 64).min(n);
     // Extra candidates so neighbours tied with the k-th (lattice-filled interiors) all count;
     // an arbitrary pick among ties would tilt the plane.
     let k_ties = (k + k / 2).min(n);
+    let flat: Vec<Option<[f32; 3]>> = match opts.facing {
+        Some(facing) if opts.flat_ratio > 0.0 => {
+            (0..n).into_par_iter().with_min_len(4096).map(|i| flat_normal(cloud, i, opts.flat_ratio, facing)).collect()
+        }
+        _ => vec![None; n],
+    };
 
     let coarse = CellGrid::new(positions, first_cell_size(cloud));
     let (median_spacing, median_kth) = spacing_stats(positions, &coarse, k);
     drop(coarse);
-    // Cells about the k-th neighbour distance: most queries end after the first ring.
-    let grid = CellGrid::new(positions, median_kth.max(f32::MIN_POSITIVE));
+    // Cells of about half the k-th neighbour distance: the two rings around a query's cell hold
+    // its k nearest for most queries, and the rows and cells out of reach are skipped.
+    let grid = CellGrid::new(positions, 0.65 * median_kth.max(f32::MIN_POSITIVE));
     let max_distance = opts.max_distance.unwrap_or(3.0 * median_kth);
     let max_d2 = max_distance * max_distance;
     let stride = (n / 20_000).max(1);
@@ -148,28 +174,39 @@ pub fn estimate_normals_with(cloud: &Cloud, opts: &NormalOptions) -> NormalEstim
     let warning = (median_largest_scale > opts.warn_scale_ratio * median_spacing)
         .then_some(NormalWarning { median_largest_scale, median_spacing });
 
-    // Queries in cell order (neighbouring queries read the same cells), scattered back.
-    // Gaussians the density gradient does not orient keep their k nearest (cloud indices) for
-    // the vote, instead of a second search.
-    let by_slot: Vec<(u32, Local, Kept)> = (0..grid.len() as u32)
+    // Queries cell by cell (a cell's queries read the same cells), scattered back; flat
+    // Gaussians need none. Gaussians the density gradient does not orient keep their k nearest
+    // (cloud indices) for the vote, instead of a second search.
+    // A bitmap (it stays in cache) of who is searched for.
+    let searched: Vec<bool> = flat.par_iter().map(|f| f.is_none()).collect();
+    let wanted = |s: u32| searched[grid.id(s) as usize];
+    let by_slot: Vec<(u32, Local, Kept)> = (0..grid.cells())
         .into_par_iter()
-        .with_min_len(256)
-        .map_init(Vec::new, |buf, s| {
-            grid.nearest(grid.position(s), k, max_d2, k_ties, buf);
-            let i = grid.id(s);
-            let l = local_fit(cloud, i as usize, &grid, buf, opts.min_neighbours);
-            let keep = (!(l.cue.abs() > CONFIDENT)).then(|| {
-                if buf.len() > k {
-                    buf.select_nth_unstable(k - 1);
-                    buf.truncate(k);
-                }
-                buf.iter().map(|&x| grid.id(slot(x))).collect()
-            });
-            (i, l, keep)
+        .with_min_len(64)
+        .map_init(Vec::new, |buf, c| {
+            grid.nearest_in_cell(c, wanted, (k, max_d2, k_ties), buf, |s, buf| {
+                let i = grid.id(s);
+                let l = local_fit(cloud, (i as usize, grid.position(s)), &grid, buf, opts.min_neighbours);
+                let keep = (!(l.cue.abs() > CONFIDENT)).then(|| {
+                    if buf.len() > k {
+                        buf.select_nth_unstable(k - 1);
+                        buf.truncate(k);
+                    }
+                    buf.iter().map(|&x| grid.id(slot(x))).collect()
+                });
+                (i, l, keep)
+            })
+        })
+        .flatten_iter()
+        .collect();
+    // Flat Gaussians face the viewer; centres the grid left out (non-finite) fall back to
+    // their shortest axis.
+    let mut local: Vec<Local> = (0..n)
+        .map(|i| match flat[i] {
+            Some(normal) => Local { normal, cue: 1.0, fallback: false, bulk: false },
+            None => fallback_fit(cloud, i),
         })
         .collect();
-    // Centres the grid left out (non-finite) fall back to their shortest axis.
-    let mut local: Vec<Local> = (0..n).map(|i| fallback_fit(cloud, i)).collect();
     let mut near: Vec<Kept> = (0..n).map(|_| None).collect();
     for (i, l, keep) in by_slot {
         local[i as usize] = l;
@@ -177,7 +214,26 @@ pub fn estimate_normals_with(cloud: &Cloud, opts: &NormalOptions) -> NormalEstim
     }
     let normals = orient(cloud, &local, &near);
     let fallbacks = local.iter().filter(|l| l.fallback).count();
-    NormalEstimate { normals, fallbacks, warning }
+    let flat = flat.iter().filter(|f| f.is_some()).count();
+    NormalEstimate { normals, fallbacks, flat, warning }
+}
+
+/// The shortest axis of Gaussian `i`, facing the viewer, when the Gaussian is a flat disc
+/// (smallest scale ≤ `ratio` × the middle one): trained flat splats lie in the surface they
+/// draw (what relightable 3DGS methods shade with), and a surface that is seen faces the viewer.
+fn flat_normal(cloud: &Cloud, i: usize, ratio: f32, facing: Facing) -> Option<[f32; 3]> {
+    let scale = *cloud.scales.get(i)?;
+    let mut sorted = scale;
+    sorted.sort_by(f32::total_cmp);
+    if !(sorted[0] >= 0.0 && sorted[1] > 0.0 && sorted[0] <= ratio * sorted[1] && sorted[2].is_finite()) {
+        return None;
+    }
+    let axis = normalize(shortest_axis(scale, *cloud.rotations.get(i)?))?;
+    let towards = match facing {
+        Facing::Point(eye) => sub(eye, cloud.positions[i]),
+        Facing::Along(view) => view.map(|x| -x),
+    };
+    Some(if dot(axis, towards) < 0.0 { axis.map(|x| -x) } else { axis })
 }
 
 /// The shortest Gaussian axis, for a Gaussian without a neighbourhood that defines a plane.
@@ -187,34 +243,50 @@ fn fallback_fit(cloud: &Cloud, i: usize) -> Local {
     Local { normal: shortest_axis(scale, rot), cue: 0.0, fallback: true, bulk: false }
 }
 
-/// The plane fit of Gaussian `i` over its neighbours `near` (squared distances and grid slots).
-fn local_fit(cloud: &Cloud, i: usize, grid: &CellGrid, near: &[Neighbour], min_neighbours: usize) -> Local {
-    let p = cloud.positions[i];
+/// The plane fit of Gaussian `i` at `p` over its neighbours `near` (squared distances and grid slots).
+fn local_fit(
+    cloud: &Cloud,
+    (i, p): (usize, [f32; 3]),
+    grid: &CellGrid,
+    near: &[Neighbour],
+    min_neighbours: usize,
+) -> Local {
     let fallback = || fallback_fit(cloud, i);
     if near.len() < min_neighbours.max(3) {
         return fallback();
     }
-    let mut c = Vector3::<f32>::zeros();
-    for &q in near {
-        c += Vector3::from(grid.position(slot(q)));
+    // Offsets from p in f64: the covariance of a small neighbourhood far from the origin.
+    let offsets = || {
+        near.iter().map(|&q| {
+            let x = grid.position(slot(q));
+            [0, 1, 2].map(|a| (x[a] - p[a]) as f64)
+        })
+    };
+    let inv_count = 1.0 / near.len() as f64;
+    let mut c = [0.0f64; 3];
+    for d in offsets() {
+        for a in 0..3 {
+            c[a] += d[a];
+        }
     }
-    c /= near.len() as f32;
-    let mut cov = Matrix3::<f32>::zeros();
-    for &q in near {
-        let d = Vector3::from(grid.position(slot(q))) - c;
-        cov += d * d.transpose();
+    c = c.map(|x| x * inv_count);
+    let mut sums = [0.0f64; 6];
+    for d in offsets() {
+        let e = [0, 1, 2].map(|a| d[a] - c[a]);
+        let products = [e[0] * e[0], e[0] * e[1], e[0] * e[2], e[1] * e[1], e[1] * e[2], e[2] * e[2]];
+        for (s, p) in sums.iter_mut().zip(products) {
+            *s += p;
+        }
     }
-    let eig = SymmetricEigen::new(cov / near.len() as f32);
-    let mut order = [0usize, 1, 2];
-    order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
-    let (l_min, l_mid, l_max) = (eig.eigenvalues[order[0]], eig.eigenvalues[order[1]], eig.eigenvalues[order[2]]);
+    let [xx, xy, xz, yy, yz, zz] = sums.map(|x| x * inv_count);
+    let (values, v) = smallest_eigen([[xx, xy, xz], [xy, yy, yz], [xz, yz, zz]]);
+    let [l_min, l_mid, l_max] = values.map(|x| x as f32);
     // Collinear neighbours (a thin filament) do not define a plane.
     if !(l_mid > 1e-12) || !(l_mid > 0.05 * l_max) {
         return fallback();
     }
-    let v = eig.eigenvectors.column(order[0]);
-    let pca = [v[0], v[1], v[2]];
-    let offset = sub(p, [c[0], c[1], c[2]]);
+    let pca = v.map(|x| x as f32);
+    let offset = c.map(|x| -x as f32);
     let cue = dot(pca, offset) / l_mid.sqrt();
     // On the surface of a filled volume the neighbourhood is a half ball: its centroid
     // offset (the density gradient, a first moment) is a steadier normal than the plane

@@ -15,7 +15,7 @@ use crate::gaussians::{color, sh, Cloud};
 use crate::scene::Light;
 
 use super::camera::{cross, dot, norm, normalize, sub, Camera};
-use super::raster::{bin, project_all, splat_alpha, tile_pixels, Colors, MIN_TRANSMITTANCE};
+use super::raster::{bin, blocks, project_all, reaches, splat_alpha, tile_pixels, Colors, Splat, MIN_TRANSMITTANCE};
 use super::RenderError;
 
 /// Shadow-map settings.
@@ -228,27 +228,18 @@ impl LayerMap {
             .map(|tile| {
                 let (x0, y0, x1, y1) = tile_pixels(&bins, &camera, tile);
                 let local = bins.gather(&splats, tile);
-                let mut out = Vec::with_capacity(((x1 - x0) * (y1 - y0)) as usize * layers);
-                for y in y0..y1 {
-                    for x in x0..x1 {
-                        let (px, py) = (x as f32 + 0.5, y as f32 + 0.5);
-                        let mut t_acc = 1.0f32;
-                        let mut layer = 0usize;
-                        for s in &local {
-                            while layer < layers && s.depth >= lo + (layer + 1) as f32 * layer_depth {
-                                out.push(t_acc);
-                                layer += 1;
-                            }
-                            let Some((alpha, _)) = splat_alpha(s, px, py) else { continue };
-                            t_acc *= 1.0 - alpha;
-                            if t_acc < MIN_TRANSMITTANCE {
-                                t_acc = 0.0;
-                                break;
-                            }
-                        }
-                        while layer < layers {
-                            out.push(t_acc);
-                            layer += 1;
+                let tw = (x1 - x0) as usize;
+                let mut out = vec![0.0f32; ((x1 - x0) * (y1 - y0)) as usize * layers];
+                // Each pixel walks only the splats that can reach its 4×4 block (as the beauty
+                // does); the others leave its transmittance, hence every layer, unchanged.
+                let mut block: Vec<&Splat> = Vec::with_capacity(local.len());
+                for (bx0, by0, bx1, by1) in blocks(x0, y0, x1, y1) {
+                    block.clear();
+                    block.extend(local.iter().filter(|s| reaches(s, bx0, by0, bx1, by1)));
+                    for y in by0..by1 {
+                        for x in bx0..bx1 {
+                            let at = ((y - y0) as usize * tw + (x - x0) as usize) * layers;
+                            transmittance_layers(&block, x, y, lo, layer_depth, &mut out[at..at + layers]);
                         }
                     }
                 }
@@ -309,6 +300,28 @@ impl LayerMap {
         let bottom = self.at_pixel(x0, y1, z) * (1.0 - ax) + self.at_pixel(x1, y1, z) * ax;
         Some(top * (1.0 - ay) + bottom * ay)
     }
+}
+
+/// The transmittance of pixel `(x, y)` after each depth layer boundary `lo + (l + 1)·Δ`, from
+/// `splats` (front to back) into `out` (one value a layer).
+fn transmittance_layers(splats: &[&Splat], x: u32, y: u32, lo: f32, layer_depth: f32, out: &mut [f32]) {
+    let layers = out.len();
+    let (px, py) = (x as f32 + 0.5, y as f32 + 0.5);
+    let mut t_acc = 1.0f32;
+    let mut layer = 0usize;
+    for s in splats {
+        while layer < layers && s.depth >= lo + (layer + 1) as f32 * layer_depth {
+            out[layer] = t_acc;
+            layer += 1;
+        }
+        let Some((alpha, _)) = splat_alpha(s, px, py) else { continue };
+        t_acc *= 1.0 - alpha;
+        if t_acc < MIN_TRANSMITTANCE {
+            t_acc = 0.0;
+            break;
+        }
+    }
+    out[layer..].fill(t_acc);
 }
 
 /// Bounding sphere of the centres (centre, radius including the largest Gaussian extent).

@@ -10,7 +10,7 @@ pub fn count_fragments(positions: &[[f32; 3]], link: f32, min_size: usize) -> us
     if positions.is_empty() || !(link > 0.0) {
         return 0;
     }
-    let labels = crate::util::components::connected_labels(positions, link, |_, _| true);
+    let labels = crate::util::components::linked_labels(positions, link);
     let mut sizes: HashMap<u32, usize> = HashMap::new();
     for (p, label) in positions.iter().zip(labels) {
         if p.iter().all(|c| c.is_finite()) {
