@@ -369,7 +369,7 @@ fn flat_gaussians_take_their_shortest_axis_facing_the_viewer() {
                 UnitQuaternion::rotation_between(&Vector3::z(), &radial).unwrap_or_else(UnitQuaternion::identity);
             let r = tilt * twist;
             // The shortest scale on local z; the axes of the other two in either order.
-            let s = if i % 2 == 0 { [0.012, 0.008, 0.001] } else { [0.006, 0.011, 0.002] };
+            let s = if i % 2 == 0 { [0.012, 0.008, 0.001] } else { [0.006, 0.011, 0.0012] };
             (s, [r.w, r.i, r.j, r.k])
         };
         push(&mut cloud, *p, scale, q, 0.9, [0.0; 3]);
