@@ -245,23 +245,13 @@ impl SparseGrid {
                 }
                 let Ok(pi) = pkeys.binary_search(&key(pc)) else { continue };
                 let buf = &local[pi];
-                // Grid node n (0..4) of this block is local node n + 4·off of the particle block.
-                let range = |o: i32| if o == 0 { 0..4usize } else { 0..2usize };
-                for nx in range(off[0]) {
-                    for ny in range(off[1]) {
-                        for nz in range(off[2]) {
-                            let l = ((nx + 4 * off[0] as usize) * LOCAL + ny + 4 * off[1] as usize) * LOCAL
-                                + nz
-                                + 4 * off[2] as usize;
-                            let n = &mut nodes[(nx * 4 + ny) * 4 + nz];
-                            let s = &buf[l];
-                            n[0] += s[0];
-                            n[1] += s[1];
-                            n[2] += s[2];
-                            n[3] += s[3];
-                        }
-                    }
-                }
+                for_each_shared_node(off, |node, l| {
+                    let (n, s) = (&mut nodes[node], &buf[l]);
+                    n[0] += s[0];
+                    n[1] += s[1];
+                    n[2] += s[2];
+                    n[3] += s[3];
+                });
             }
             for (idx, n) in nodes.iter_mut().enumerate() {
                 if n[0] <= 0.0 {
@@ -320,19 +310,25 @@ impl SparseGrid {
             let gk = key([bc[0] + off[0], bc[1] + off[1], bc[2] + off[2]]);
             let Ok(gi) = self.keys.binary_search(&gk) else { continue };
             let nodes = &self.nodes[gi];
-            let range = |o: i32| if o == 0 { 0..4usize } else { 0..2usize };
-            for nx in range(off[0]) {
-                for ny in range(off[1]) {
-                    for nz in range(off[2]) {
-                        let l = ((nx + 4 * off[0] as usize) * LOCAL + ny + 4 * off[1] as usize) * LOCAL
-                            + nz
-                            + 4 * off[2] as usize;
-                        vel[l] = nodes[(nx * 4 + ny) * 4 + nz];
-                    }
-                }
-            }
+            for_each_shared_node(off, |node, l| vel[l] = nodes[node]);
         }
         vel
+    }
+}
+
+/// The nodes a grid block shares with the local buffer of the particle block `off` (0 or 1 per
+/// axis) below it: calls `f(node in the grid block, node in the local buffer)`. Grid node n
+/// (0..4) is local node n + 4·off; the local buffer spans 6 nodes, so an offset block shares 2.
+#[inline(always)]
+fn for_each_shared_node(off: [i32; 3], mut f: impl FnMut(usize, usize)) {
+    let range = |o: i32| if o == 0 { 0..4usize } else { 0..2usize };
+    let shift = off.map(|o| 4 * o as usize);
+    for nx in range(off[0]) {
+        for ny in range(off[1]) {
+            for nz in range(off[2]) {
+                f((nx * 4 + ny) * 4 + nz, ((nx + shift[0]) * LOCAL + ny + shift[1]) * LOCAL + nz + shift[2]);
+            }
+        }
     }
 }
 
