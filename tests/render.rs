@@ -364,7 +364,8 @@ fn flat_gaussians_take_their_shortest_axis_facing_the_viewer() {
         let (scale, q) = if i % 3 == 0 {
             ([0.01; 3], [1.0, 0.0, 0.0, 0.0])
         } else {
-            let twist = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), rng.random_range(0.0..6.28));
+            let twist =
+                UnitQuaternion::from_axis_angle(&Vector3::z_axis(), rng.random_range(0.0..std::f32::consts::TAU));
             let tilt =
                 UnitQuaternion::rotation_between(&Vector3::z(), &radial).unwrap_or_else(UnitQuaternion::identity);
             let r = tilt * twist;
