@@ -130,6 +130,7 @@ pub fn bake(scene: &Scene, scene_path: &Path, opts: &BakeOptions) -> Result<Repo
             *wall.entry("load".into()).or_default() -= seconds;
         }
     }
+    planned.notes.extend(loaded.widened.iter().cloned());
     planned.notes.push(format!("price before the run: {}", price.summary()));
     planned.outputs.voxel = scene.output.vdb_voxel.unwrap_or(loaded.dx);
     if let Some(lighting) = planned.outputs.lighting.as_mut() {
@@ -282,6 +283,8 @@ struct Loaded {
     /// The plastic state at rest (α0 for NACC), frame 0's `alpha`.
     plastic: Vec<f32>,
     times: crate::prepare::objects::PrepTimes,
+    /// Notes on colliders the grid widened (thinner than it resolves).
+    widened: Vec<String>,
 }
 
 /// Loads the scene's particles (dx is fixed from here on), prices the run — substeps per frame,
@@ -296,11 +299,13 @@ fn load_stage(
     let SceneParticles { cloud, setup, objects, dx, source_shininess, times } = scene_particles(scene, scene_path)?;
     scene.simulation.dx = Some(dx);
     let config = crate::scene::solver::sim_config(scene, &setup)?;
+    let widened = crate::scene::solver::widened_colliders(scene, &config);
+    widened.iter().for_each(|w| log::warn!("{w}"));
     let price = price_run(scene, &config, &setup, frames, force)?;
     let velocities = setup.velocities.clone();
     let plastic = setup.material_ids.iter().map(|&m| config.initial_plastic(m)).collect();
     let backend = new_backend(scene.simulation.backend.into(), config, setup)?;
-    Ok((Loaded { cloud, source_shininess, objects, dx, velocities, plastic, times }, backend, price))
+    Ok((Loaded { cloud, source_shininess, objects, dx, velocities, plastic, times, widened }, backend, price))
 }
 
 /// The run's price ([`estimate`]), printed, and refused past the limits unless `force`.

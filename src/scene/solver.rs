@@ -113,6 +113,33 @@ pub fn collider_params(c: &Collider, index: usize) -> Result<ColliderParams, Sim
     }
 }
 
+/// One line per collider the grid widened ([`ColliderShape::resolved_on_grid`]): what
+/// the scene asked for, what the solver runs, and why, for the bake's notes.
+pub fn widened_colliders(scene: &Scene, config: &SimConfig) -> Vec<String> {
+    let describe = |shape: &sim::ColliderShape| match shape {
+        ColliderShape::Box { half_size, .. } => format!("half_size {half_size:?}"),
+        ColliderShape::Sphere { radius, .. } => format!("radius {radius}"),
+        _ => String::new(),
+    };
+    scene
+        .colliders
+        .iter()
+        .enumerate()
+        .zip(&config.colliders)
+        .filter_map(|((i, c), resolved)| {
+            let given = collider_params(c, i).ok()?.shape;
+            (given != resolved.shape).then(|| {
+                format!(
+                    "collider {i}: {} widened to {} (at dx {}, a thinner collider can sit between grid nodes and touch none)",
+                    describe(&given),
+                    describe(&resolved.shape),
+                    config.dx
+                )
+            })
+        })
+        .collect()
+}
+
 /// The scene's simulation block, materials and colliders resolved for these particles.
 pub fn sim_config(scene: &Scene, setup: &ParticleSetup) -> Result<SimConfig, SimError> {
     let materials = scene.materials.iter().map(material_params).collect::<Result<Vec<_>, _>>()?;

@@ -239,6 +239,24 @@ pub enum ColliderShape {
     },
 }
 
+impl ColliderShape {
+    /// The shape as the grid can resolve it. A collider acts on grid nodes, so a box thinner
+    /// than a cell on some axis, or a sphere of radius under half a cell's diagonal, can sit
+    /// between nodes and touch none: a blade would pass through the material unseen. Those are
+    /// widened to the smallest size that always holds a node (half-size dx/2, radius √3/2 dx).
+    pub fn resolved_on_grid(&self, dx: f32) -> ColliderShape {
+        match *self {
+            ColliderShape::Box { center, half_size } => {
+                ColliderShape::Box { center, half_size: half_size.map(|h| h.max(0.5 * dx)) }
+            }
+            ColliderShape::Sphere { center, radius } => {
+                ColliderShape::Sphere { center, radius: radius.max(0.5 * 3f32.sqrt() * dx) }
+            }
+            other => other,
+        }
+    }
+}
+
 /// How a collider moves: kinematic, never pushed back by the material.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Motion {
@@ -455,7 +473,7 @@ impl SimConfig {
     pub fn resolve(
         sim: &SimSettings,
         materials: Vec<MaterialParams>,
-        colliders: Vec<ColliderParams>,
+        mut colliders: Vec<ColliderParams>,
         setup: &ParticleSetup,
     ) -> Result<SimConfig, SimError> {
         validate_setup(setup, materials.len())?;
@@ -471,6 +489,9 @@ impl SimConfig {
                 field: "simulation.dx",
                 message: format!("must be positive, got {dx}"),
             });
+        }
+        for c in &mut colliders {
+            c.shape = c.shape.resolved_on_grid(dx);
         }
         let (mut lo, mut hi) = bounds(&setup.positions);
         for c in &colliders {

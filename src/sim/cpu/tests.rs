@@ -238,3 +238,68 @@ fn total_deformation_is_elastic_f_without_plasticity_and_is_checkpointed() {
     let again = s.advance_frame().unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(next.total_deformation, again.total_deformation);
 }
+
+/// A blade thinner than a cell sweeping down between two node planes: as given it touches no
+/// node and would pass through unseen (nothing moves); resolved on the grid (half-size dx/2) it
+/// drives the material under its path down, further than the rest of the grounded block.
+#[test]
+fn a_blade_thinner_than_a_cell_still_cuts() {
+    let dx = 0.01;
+    let settings = crate::sim::params::SimSettings {
+        dx: Some(dx),
+        domain_min: Some([0.0; 3]),
+        domain_max: Some([1.0; 3]),
+        gravity: [0.0; 3],
+        fps: 50.0,
+        frames: 3,
+        cfl: 0.4,
+        substep: None,
+        max_substep: None,
+        deterministic: true,
+        track_total_deformation: false,
+    };
+    // Nodes sit at x = 0.50 and 0.51; the blade spans 0.503..0.507.
+    let blade = ColliderShape::Box { center: [0.505, 0.5, 0.56], half_size: [0.002, 0.2, 0.01] };
+    let given =
+        ColliderParams::new(blade, BoundaryMode::Sticky, 0.0, Motion::Constant { velocity: [0.0, 0.0, -1.0] }, 0)
+            .unwrap_or_else(|e| panic!("{e}"));
+    let touches = |shape: &ColliderShape| {
+        (0..=100).any(|i| {
+            let x = [i as f64 * dx as f64, 0.5, 0.56];
+            crate::sim::colliders::sdf(shape, [0.0; 3], x).is_some_and(|(phi, _)| phi <= 1e-3 * dx as f64)
+        })
+    };
+    assert!(!touches(&blade), "the test's blade should miss every node as given");
+    let setup = cube([0.5, 0.5, 0.5], 20, dx, 0);
+    let materials = vec![material(ModelKind::FixedCorotated, 2e3, 0.3, 2.0)];
+    // The block rests on sticky ground, so only a cut can move part of it.
+    let ground =
+        ColliderParams::new(ColliderShape::Ground { height: 0.445 }, BoundaryMode::Sticky, 0.0, Motion::Static, 1)
+            .unwrap_or_else(|e| panic!("{e}"));
+    let cfg = SimConfig::resolve(&settings, materials, vec![given, ground], &setup).unwrap_or_else(|e| panic!("{e}"));
+    assert!(touches(&cfg.colliders[0].shape), "{:?}", cfg.colliders[0].shape);
+    let rest = setup.positions.clone();
+    let run = |cfg: SimConfig| {
+        let mut s = CpuSolver::new(cfg, setup.clone()).unwrap_or_else(|e| panic!("{e}"));
+        let mut last = FrameState::default();
+        for _ in 0..3 {
+            last = s.advance_frame().unwrap_or_else(|e| panic!("{e}"));
+        }
+        let mean_dz = |keep: &dyn Fn(f32) -> bool| {
+            let moved: Vec<f32> = (0..rest.len())
+                .filter(|&i| keep((rest[i][0] - 0.505).abs()))
+                .map(|i| last.positions[i][2] - rest[i][2])
+                .collect();
+            moved.iter().sum::<f32>() / moved.len().max(1) as f32
+        };
+        (mean_dz(&|d| d < 0.01), mean_dz(&|d| d > 0.03))
+    };
+    // As given, the blade slips between the nodes: nothing moves.
+    let mut unresolved = cfg.clone();
+    unresolved.colliders[0].shape = blade;
+    let (under, away) = run(unresolved);
+    assert!(under.abs() < 1e-4 && away.abs() < 1e-4, "{under} {away}");
+    let (under, away) = run(cfg);
+    assert!(under < -0.01, "the material under the blade did not move down: mean dz {under}");
+    assert!(under < 1.5 * away, "the blade's path moved no more than the rest: {under} vs {away}");
+}
