@@ -258,6 +258,32 @@ fn an_extreme_substep_cost_is_refused_with_the_cause_unless_forced() {
     assert!(String::from_utf8_lossy(&plan.stdout).contains("substeps per frame:"));
 }
 
+/// The paper kiwi's blade (4 mm) is thinner than its dx (1 cm) resolves: `plan` says it runs
+/// widened to half a cell, in text and JSON; a scene whose colliders fit the grid has no note.
+#[test]
+fn plan_notes_a_collider_the_grid_widens() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let plan = |scene: &str, json: bool| {
+        let mut cmd = splatbake();
+        cmd.args(["--progress", "none", "plan"]).arg(root.join(scene));
+        if json {
+            cmd.arg("--json");
+        }
+        let o = cmd.output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8_lossy(&o.stdout).into_owned()
+    };
+    let text = plan("fixtures/paper/kiwi.toml", false);
+    assert!(
+        text.contains("note: collider 1: half_size [0.002, 0.1, 0.01] widened to half_size [0.005, 0.1, 0.01]"),
+        "{text}"
+    );
+    let v: serde_json::Value = serde_json::from_str(&plan("fixtures/paper/kiwi.toml", true)).unwrap();
+    assert_eq!(v["widened_colliders"].as_array().map(Vec::len), Some(1), "{v}");
+    let v: serde_json::Value = serde_json::from_str(&plan("fixtures/jelly.toml", true)).unwrap();
+    assert_eq!(v["widened_colliders"].as_array().map(Vec::len), Some(0), "{v}");
+}
+
 /// `bake --dx` and `--particles` set the resolution: --particles N seeds about N particles
 /// (count ∝ dx⁻³ for built-in shapes), --dx D the spacing itself; bad values are refused.
 #[test]
