@@ -8,7 +8,7 @@
 use super::AssetError;
 use crate::gaussians::Cloud;
 use crate::render::raster::{project_some, Colors, TILE};
-use crate::render::{rasterize, rasterize_and_backward, Camera, Image, RenderOptions};
+use crate::render::{rasterize_and_backward, rasterize_only, Camera, Image, RenderOptions};
 
 /// Parameters of the refinement.
 #[derive(Debug, Clone, Copy)]
@@ -185,8 +185,17 @@ fn fit_opacities(
     report: &mut RefineReport,
 ) -> Result<(), AssetError> {
     let render_opts = RenderOptions::default();
-    let targets: Vec<Image> = cameras.iter().map(|c| rasterize(original, c, &render_opts)).collect();
     let focus: Vec<ViewFocus> = cameras.iter().map(|c| view_focus(cloud, first_new, c)).collect();
+    // The loss reads the target only where the focus mask is set, and there the capture's
+    // Gaussians that the focus keeps draw exactly what all of them would.
+    let targets: Vec<Image> = cameras
+        .iter()
+        .zip(&focus)
+        .map(|(c, f)| {
+            let kept = f.only.partition_point(|&i| (i as usize) < first_new);
+            rasterize_only(original, c, &render_opts, Some(&f.only[..kept]))
+        })
+        .collect();
     let n_new = cloud.len() - first_new;
     let mut logits: Vec<f32> = cloud.opacities[first_new..].iter().map(|&a| logit(a)).collect();
     let mut m = vec![0.0f32; n_new];
@@ -311,6 +320,7 @@ mod tests {
     use crate::prepare::fill::tests::sphere_capture;
     use crate::prepare::fill::{append_interior, splat_interior, SplatFillOptions};
     use crate::prepare::mesh::norm;
+    use crate::render::rasterize;
 
     #[test]
     fn refinement_lowers_the_loss_prunes_spurious_fill_and_keeps_the_interior() {
@@ -365,7 +375,8 @@ mod tests {
     }
 
     /// The focused view (the new Gaussians' tiles only) gives the full view's loss and new
-    /// opacity gradients bit for bit, and draws less when the fill is small.
+    /// opacity gradients bit for bit, and draws less when the fill is small; so does the target
+    /// drawn from the focus alone, on the pixels the loss reads.
     #[test]
     fn a_focused_view_gives_the_full_views_loss_and_gradients() {
         let original = sphere_capture(0.5, 0.02);
@@ -402,6 +413,15 @@ mod tests {
             assert!(losses[0] > 0.0);
             assert_eq!(losses[0], losses[1]);
             assert_eq!(full.d_opacity[first..], focused.d_opacity[first..]);
+            // The target drawn from the focus's capture Gaussians only is the full target on
+            // every pixel the loss reads.
+            let kept = focus.only.partition_point(|&i| (i as usize) < first);
+            let focused_target = rasterize_only(&original, &camera, &opts, Some(&focus.only[..kept]));
+            let masked = |img: &Image| -> Vec<[f32; 4]> {
+                img.pixels.iter().zip(&focus.mask).filter(|(_, &m)| m).map(|(p, _)| *p).collect()
+            };
+            assert_eq!(masked(&target), masked(&focused_target));
+            assert_ne!(target.pixels, focused_target.pixels, "the focus left nothing out of this view");
         }
     }
 
