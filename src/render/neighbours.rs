@@ -39,6 +39,17 @@ pub const BLOCK_RINGS: usize = 2;
 /// cells coarser instead of the grid huge.
 const CELLS_PER_POINT: f64 = 8.0;
 
+/// Keeps the neighbours within squared distance `limit`, at most `cap` of them (the nearest,
+/// ties by slot), in no particular order.
+fn keep_within(out: &mut Vec<Neighbour>, limit: f32, cap: usize) {
+    let below = ((limit.to_bits() as u64) << 32) | u32::MAX as u64;
+    out.retain(|&x| x <= below);
+    if out.len() > cap && cap > 0 {
+        out.select_nth_unstable(cap - 1);
+    }
+    out.truncate(cap);
+}
+
 impl CellGrid {
     /// Bins finite `positions` into cells of about `cell` (grown when the bounding box would need
     /// too many); non-finite centres are left out of every answer.
@@ -155,12 +166,7 @@ impl CellGrid {
                 break;
             }
         }
-        let below = ((limit.to_bits() as u64) << 32) | u32::MAX as u64;
-        out.retain(|&x| x <= below);
-        if out.len() > cap && cap > 0 {
-            out.select_nth_unstable(cap - 1);
-        }
-        out.truncate(cap);
+        keep_within(out, limit, cap);
     }
 
     /// How many cells the grid has (each one's slots are consecutive, cells in x-fastest order).
@@ -232,12 +238,7 @@ impl CellGrid {
                 (max_d2, f32::INFINITY)
             };
             if limit <= lim {
-                let below = ((limit.to_bits() as u64) << 32) | u32::MAX as u64;
-                out.retain(|&x| x <= below);
-                if out.len() > cap && cap > 0 {
-                    out.select_nth_unstable(cap - 1);
-                }
-                out.truncate(cap);
+                keep_within(out, limit, cap);
                 return Some(kth);
             }
         }

@@ -116,7 +116,7 @@ pub fn collider_params(c: &Collider, index: usize) -> Result<ColliderParams, Sim
 /// One line per collider the grid widened ([`ColliderShape::resolved_on_grid`]): what
 /// the scene asked for, what the solver runs, and why, for the bake's notes.
 pub fn widened_colliders(scene: &Scene, config: &SimConfig) -> Vec<String> {
-    let describe = |shape: &sim::ColliderShape| match shape {
+    let describe = |shape: &ColliderShape| match shape {
         ColliderShape::Box { half_size, .. } => format!("half_size {half_size:?}"),
         ColliderShape::Sphere { radius, .. } => format!("radius {radius}"),
         _ => String::new(),

@@ -258,9 +258,6 @@ impl CpuSolver {
         self.grid.reduce_and_update(&pkeys, &self.config, dtf, self.time + dt);
         let sums = self.grid.g2p(&mut self.p, &self.blocks, &self.config, dtf);
         self.rigid.project(&mut self.p, dtf);
-        if self.config.track_total_deformation {
-            self.rigid_total_is_elastic();
-        }
         let vmax = sums.vmax;
         self.time += dt;
         self.substeps += 1;
@@ -286,20 +283,6 @@ impl CpuSolver {
         let elastic: f64 = health.iter().map(|h| h.elastic).sum();
         self.substep_energy = elastic + sums.kinetic + sums.potential + frozen_before - removed_kinetic;
         self.energy_guard(self.substep_energy, substep_in_frame)
-    }
-
-    /// A rigid body has no plastic part: its total F is the rotation the projection left in F.
-    fn rigid_total_is_elastic(&mut self) {
-        let rigid: Vec<bool> =
-            self.config.materials.iter().map(|m| m.model == crate::sim::params::ModelKind::Rigid).collect();
-        if !rigid.contains(&true) {
-            return;
-        }
-        for i in 0..self.p.len() {
-            if rigid[self.p.material[i] as usize] {
-                self.p.f_total[i] = self.p.f[i];
-            }
-        }
     }
 
     /// Potential + elastic energy of particle `i` (for particles leaving the per-substep sums).

@@ -92,6 +92,10 @@ impl RigidBodies {
             let w = m.angular;
             p.c[i] = [0.0, -w.z as f32, w.y as f32, w.z as f32, 0.0, -w.x as f32, -w.y as f32, w.x as f32, 0.0];
             p.f[i] = rotation_part(&p.f[i]);
+            // A rigid body has no plastic part: its total F (when tracked) is the same rotation.
+            if let Some(total) = p.f_total.get_mut(i) {
+                *total = p.f[i];
+            }
         }
     }
 
