@@ -5,7 +5,8 @@
 //! `--capture PATH`, a real capture tiled on a grid until it has `--splats` Gaussians. Also
 //! times the compositing passes (Z, normals, motion, Cryptomatte, shadow catcher) and the
 //! multichannel EXR against the beauty alone (A B A). `--lit-ratio`: only a lit frame against
-//! an unlit one as `render` draws them (A B A B); `--write-ply PATH`: only write the cloud.
+//! an unlit one as `render` draws them (A B A B); `--write-ply PATH`: only write the cloud;
+//! `--dump-normals PATH`: only write a lit frame's normals (raw f32), to compare two builds.
 
 use std::time::Instant;
 
@@ -179,6 +180,16 @@ fn main() -> anyhow::Result<()> {
     }
     if args.iter().any(|a| a == "--lit-ratio") {
         return lit_ratio(&cloud, &cam, repeats, json);
+    }
+    if let Some(path) = args.iter().position(|a| a == "--dump-normals").and_then(|i| args.get(i + 1)) {
+        // The normals a lit frame shades with, as raw little-endian f32 (old-against-new checks).
+        let lighting = splatbake::render::Lighting::new(Vec::new(), [0.1; 3]);
+        let t = Instant::now();
+        let relit = lighting.relight(&cloud, &cam)?;
+        let bytes: Vec<u8> = relit.normals.iter().flatten().flat_map(|x| x.to_le_bytes()).collect();
+        std::fs::write(path, bytes)?;
+        println!("{} normals in {:.3} s ({:.3} s estimating) to {path}", cloud.len(), t.elapsed().as_secs_f64(), relit.normals_s);
+        return Ok(());
     }
     let time = |f: &mut dyn FnMut()| {
         let mut best = f64::INFINITY;
