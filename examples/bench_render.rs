@@ -188,7 +188,12 @@ fn main() -> anyhow::Result<()> {
         let relit = lighting.relight(&cloud, &cam)?;
         let bytes: Vec<u8> = relit.normals.iter().flatten().flat_map(|x| x.to_le_bytes()).collect();
         std::fs::write(path, bytes)?;
-        println!("{} normals in {:.3} s ({:.3} s estimating) to {path}", cloud.len(), t.elapsed().as_secs_f64(), relit.normals_s);
+        println!(
+            "{} normals in {:.3} s ({:.3} s estimating) to {path}",
+            cloud.len(),
+            t.elapsed().as_secs_f64(),
+            relit.normals_s
+        );
         return Ok(());
     }
     let time = |f: &mut dyn FnMut()| {
