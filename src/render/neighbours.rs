@@ -176,10 +176,11 @@ impl CellGrid {
 
     /// The k nearest neighbours (as [`CellGrid::nearest`], the same answer) of every slot of
     /// cell `cell` that `wanted` marks, handed to `f` with the slot. Queries of one cell read the
-    /// same block of cells ([`BLOCK_RINGS`] around it); each first filters them at 1.7× the previous query's k-th squared distance
-    /// (nearby queries have similar spacing), then at the block's own bound, and only falls back
-    /// to the ring search when the block cannot prove the answer. The guess only decides how
-    /// much is filtered, never the answer, so results do not depend on the order or the threads.
+    /// same block of cells ([`BLOCK_RINGS`] around it); each first filters them at 1.7× the
+    /// previous query's k-th squared distance (nearby queries have similar spacing), then at the
+    /// block's own bound, and only falls back to the ring search when the block cannot prove the
+    /// answer. The guess only decides how much is filtered, never the answer, so results do not
+    /// depend on the order or the threads.
     pub fn nearest_in_cell<T>(
         &self,
         cell: usize,
