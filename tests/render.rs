@@ -683,3 +683,90 @@ fn shadow_fixture_scene_shows_the_blocks_shadow() {
     // Lit ground: c0 (I_a + D + S) with D = cos 45°, so at least 0.8 · 0.907.
     assert!(lit > 0.8 * 0.9 - 0.03, "lit ground {lit}");
 }
+
+/// How a cloud's normals agree with the surface its render shows: per pixel, the composited
+/// `N` pass against the normal of the `Z` pass's surface (central differences two pixels apart,
+/// turned to face the camera), on covered pixels where the depth is smooth. Returns the median
+/// and 90th-percentile angle and the share of pixels whose normal faces away from that surface.
+/// An independent reference: it reads only the rendered depth, not how the normals were made.
+fn depth_normal_agreement(cloud: &Cloud, cam: &Camera, normals: &[[f32; 3]]) -> (f32, f32, f32) {
+    use splatbake::render::aov::{render_passes, AovInputs};
+    let inputs = AovInputs {
+        colors: None,
+        normals: Some(normals),
+        displacement: None,
+        next_camera: None,
+        objects: None,
+        materials: None,
+    };
+    let passes = render_passes(cloud, cam, &inputs).unwrap();
+    let channel = |name: &str| &passes.channels.iter().find(|c| c.0 == name).unwrap().1;
+    let (z, nx, ny, nz) = (channel("Z"), channel("N.X"), channel("N.Y"), channel("N.Z"));
+    let Projection::Perspective { fx, fy } = cam.projection else { panic!("perspective only") };
+    let (w, h) = (cam.width as usize, cam.height as usize);
+    let world = |x: usize, y: usize| {
+        let d = z[y * w + x];
+        let t = Vector3::new((x as f32 + 0.5 - 0.5 * w as f32) * d / fx, (y as f32 + 0.5 - 0.5 * h as f32) * d / fy, d);
+        let r = Matrix3::from_row_slice(&cam.rotation.concat());
+        Vector3::from(cam.position) + r.transpose() * t
+    };
+    let covered = |x: usize, y: usize| passes.image.pixels[y * w + x][3] > 0.98;
+    let (mut angles, mut away) = (Vec::new(), 0usize);
+    for y in 2..h - 2 {
+        for x in 2..w - 2 {
+            if ![(0, 0), (-2, 0), (2, 0), (0, -2), (0, 2)]
+                .iter()
+                .all(|&(dx, dy)| covered((x as i64 + dx) as usize, (y as i64 + dy) as usize))
+            {
+                continue;
+            }
+            let zc = z[y * w + x];
+            let bent = |a: f32, b: f32| (a + b - 2.0 * zc).abs() > 0.002 * zc;
+            if bent(z[y * w + x - 2], z[y * w + x + 2]) || bent(z[(y - 2) * w + x], z[(y + 2) * w + x]) {
+                continue;
+            }
+            let g = (world(x + 2, y) - world(x - 2, y)).cross(&(world(x, y + 2) - world(x, y - 2)));
+            let Some(mut g) = g.try_normalize(1e-20) else { continue };
+            if g.dot(&(Vector3::from(cam.position) - world(x, y))) < 0.0 {
+                g = -g;
+            }
+            let n = Vector3::new(nx[y * w + x], ny[y * w + x], nz[y * w + x]);
+            let Some(n) = n.try_normalize(0.5) else { continue };
+            away += usize::from(n.dot(&g) < 0.0);
+            angles.push(n.dot(&g).clamp(-1.0, 1.0).acos().to_degrees());
+        }
+    }
+    assert!(angles.len() > 5000, "{} pixels compared", angles.len());
+    angles.sort_by(f32::total_cmp);
+    let at = |q: f64| angles[((angles.len() - 1) as f64 * q) as usize];
+    (at(0.5), at(0.9), away as f32 / angles.len() as f32)
+}
+
+/// The default normals of a lit frame (a flat captured Gaussian's shortest axis facing the camera,
+/// else PCA) against the surface the real captures' renders show: closer than PCA alone, which
+/// is what `FLAT_RATIO` was chosen by (docs/render.md has the sweep).
+#[test]
+fn depth_normals_agree_with_the_default_normals() {
+    for (name, max_p50, max_p90) in [("donut_sh0.ply", 20.0, 45.0), ("guitar.compressed.ply", 40.0, 80.0)] {
+        let cloud = splatbake::formats::read_cloud(&common::real_fixtures().join("splats").join(name)).unwrap();
+        let (lo, hi) = cloud.bounds().unwrap();
+        let centre = [0, 1, 2].map(|a| 0.5 * (lo[a] + hi[a]));
+        let size = (0..3).map(|a| hi[a] - lo[a]).fold(0.0f32, f32::max);
+        for azimuth in [0.3f32, 3.44] {
+            let eye = [
+                centre[0] + 1.6 * size * azimuth.cos(),
+                centre[1] + 1.6 * size * azimuth.sin(),
+                centre[2] + 0.8 * size,
+            ];
+            let cam = Camera::perspective(eye, centre, [0.0, 0.0, 1.0], 40.0, 640, 640).unwrap();
+            let lit = NormalOptions { facing: Some(Facing::Point(eye)), ..NormalOptions::default() };
+            let pca = NormalOptions { flat_ratio: 0.0, ..lit };
+            let (p50, p90, away) = depth_normal_agreement(&cloud, &cam, &estimate_normals_with(&cloud, &lit).normals);
+            let (pca50, _, pca_away) =
+                depth_normal_agreement(&cloud, &cam, &estimate_normals_with(&cloud, &pca).normals);
+            eprintln!("{name} azimuth {azimuth}: default p50 {p50:.1}° p90 {p90:.1}° away {away:.3}; PCA p50 {pca50:.1}° away {pca_away:.3}");
+            assert!(p50 < max_p50 && p90 < max_p90, "{name}: p50 {p50}°, p90 {p90}°");
+            assert!(p50 + 3.0 < pca50 && away < 0.05 && away <= pca_away, "{name}: {p50}° against PCA {pca50}°");
+        }
+    }
+}

@@ -4,6 +4,8 @@
 //! cost seconds at 1M Gaussians; the answer is exact (ties included), so the normals it feeds are
 //! the k-d tree's.
 
+use rayon::prelude::*;
+
 /// Centres binned into cubic cells of side `cell`, stored in cell order for locality (by x
 /// within a cell).
 pub struct CellGrid {
@@ -50,6 +52,39 @@ fn keep_within(out: &mut Vec<Neighbour>, limit: f32, cap: usize) {
     out.truncate(cap);
 }
 
+/// Sorts each cell's slots by x (ties by index), in parallel over runs of cells: a row of cells is
+/// then sorted by x, and a query reads only the part of a row within reach.
+fn sort_cells_by_x(start: &[u32], points: &mut [[f32; 3]], ids: &mut [u32]) {
+    const RUN: usize = 16_384;
+    let cells = start.len() - 1;
+    let mut runs = Vec::with_capacity(cells.div_ceil(RUN));
+    let (mut points_left, mut ids_left) = (points, ids);
+    for c0 in (0..cells).step_by(RUN) {
+        let c1 = (c0 + RUN).min(cells);
+        let len = (start[c1] - start[c0]) as usize;
+        let (p, rest_p) = std::mem::take(&mut points_left).split_at_mut(len);
+        let (i, rest_i) = std::mem::take(&mut ids_left).split_at_mut(len);
+        (points_left, ids_left) = (rest_p, rest_i);
+        runs.push((c0, c1, p, i));
+    }
+    runs.into_par_iter().for_each(|(c0, c1, points, ids)| {
+        let base = start[c0] as usize;
+        let mut pairs: Vec<([f32; 3], u32)> = Vec::new();
+        for c in c0..c1 {
+            let (s, e) = (start[c] as usize - base, start[c + 1] as usize - base);
+            if e - s > 1 {
+                pairs.clear();
+                pairs.extend(points[s..e].iter().copied().zip(ids[s..e].iter().copied()));
+                pairs.sort_unstable_by(|a, b| a.0[0].total_cmp(&b.0[0]).then(a.1.cmp(&b.1)));
+                for (k, (p, i)) in pairs.iter().enumerate() {
+                    points[s + k] = *p;
+                    ids[s + k] = *i;
+                }
+            }
+        }
+    });
+}
+
 impl CellGrid {
     /// Bins finite `positions` into cells of about `cell` (grown when the bounding box would need
     /// too many); non-finite centres are left out of every answer.
@@ -81,7 +116,7 @@ impl CellGrid {
             let c = [0, 1, 2].map(|a| (((p[a] - lo[a]) * inv) as usize).min(dims[a] - 1));
             Some((c[2] * dims[1] + c[1]) * dims[0] + c[0])
         };
-        let cells: Vec<Option<usize>> = positions.iter().map(cell_of).collect();
+        let cells: Vec<Option<usize>> = positions.par_iter().with_min_len(8192).map(cell_of).collect();
         let mut start = vec![0u32; dims[0] * dims[1] * dims[2] + 1];
         for c in cells.iter().flatten() {
             start[c + 1] += 1;
@@ -100,21 +135,7 @@ impl CellGrid {
                 ids[at] = i as u32;
             }
         }
-        // Within a cell by x (ties by index): a row of cells is then sorted by x, and a query
-        // reads only the part of a row within reach.
-        let mut pairs: Vec<([f32; 3], u32)> = Vec::new();
-        for c in 0..start.len() - 1 {
-            let (s, e) = (start[c] as usize, start[c + 1] as usize);
-            if e - s > 1 {
-                pairs.clear();
-                pairs.extend(points[s..e].iter().copied().zip(ids[s..e].iter().copied()));
-                pairs.sort_unstable_by(|a, b| a.0[0].total_cmp(&b.0[0]).then(a.1.cmp(&b.1)));
-                for (k, (p, i)) in pairs.iter().enumerate() {
-                    points[s + k] = *p;
-                    ids[s + k] = *i;
-                }
-            }
-        }
+        sort_cells_by_x(&start, &mut points, &mut ids);
         CellGrid { origin: lo, cell: h, inv_cell: inv, dims, start, points, ids }
     }
 
@@ -174,24 +195,35 @@ impl CellGrid {
         self.start.len() - 1
     }
 
+    /// The cells holding a slot that `wanted` marks, in order: when few centres are queried, most
+    /// of a surface's cells (several per centre) are not worth a visit.
+    pub fn cells_with(&self, wanted: impl Fn(u32) -> bool + Sync) -> Vec<u32> {
+        (0..self.cells() as u32)
+            .into_par_iter()
+            .with_min_len(4096)
+            .filter(|&c| (self.start[c as usize]..self.start[c as usize + 1]).any(&wanted))
+            .collect()
+    }
+
     /// The k nearest neighbours (as [`CellGrid::nearest`], the same answer) of every slot of
     /// cell `cell` that `wanted` marks, handed to `f` with the slot. Queries of one cell read the
     /// same block of cells ([`BLOCK_RINGS`] around it); each first filters them at 1.7× the
     /// previous query's k-th squared distance (nearby queries have similar spacing), then at the
     /// block's own bound, and only falls back to the ring search when the block cannot prove the
-    /// answer. The guess only decides how much is filtered, never the answer, so results do not
-    /// depend on the order or the threads.
+    /// answer. The first query's guess is `hint` (a typical k-th squared distance; infinite for
+    /// none), which matters where a cell holds one query. The guess only decides how much is
+    /// filtered, never the answer, so results do not depend on the order or the threads.
     pub fn nearest_in_cell<T>(
         &self,
         cell: usize,
         wanted: impl Fn(u32) -> bool,
-        (k, max_d2, cap): (usize, f32, usize),
+        (k, max_d2, cap, hint): (usize, f32, usize, f32),
         out: &mut Vec<Neighbour>,
         mut f: impl FnMut(u32, &mut Vec<Neighbour>) -> T,
     ) -> Vec<T> {
         let (d0, d1) = (self.dims[0], self.dims[1]);
         let c = [cell % d0, (cell / d0) % d1, cell / (d0 * d1)];
-        let mut guess = f32::INFINITY;
+        let mut guess = hint;
         let mut results = Vec::new();
         for s in self.start[cell]..self.start[cell + 1] {
             if !wanted(s) {
@@ -393,12 +425,13 @@ mod tests {
             }
             // The per-cell queries give the ring search's answer exactly (every other slot).
             let (mut a, mut b) = (Vec::new(), Vec::new());
-            for max_d2 in [f32::INFINITY, 0.01] {
+            // Whatever the first guess (none, far too small, far too large).
+            for (max_d2, hint) in [(f32::INFINITY, f32::INFINITY), (0.01, 1e-7), (f32::INFINITY, 4.0), (0.01, 1e-3)] {
                 for c in 0..grid.cells() {
                     let got = grid.nearest_in_cell(
                         c,
                         |s| s % 2 == 0,
-                        (k, max_d2, 16),
+                        (k, max_d2, 16, hint),
                         &mut a,
                         |s, out| {
                             out.sort_unstable();
@@ -408,10 +441,19 @@ mod tests {
                     for (s, got) in got {
                         grid.nearest(grid.position(s), k, max_d2, 16, &mut b);
                         b.sort_unstable();
-                        assert!(s % 2 == 0 && got == b, "slot {s} cell size {cell} max_d2 {max_d2}");
+                        assert!(s % 2 == 0 && got == b, "slot {s} cell size {cell} max_d2 {max_d2} hint {hint}");
                     }
                 }
             }
+            // The cells worth visiting: exactly those holding a wanted slot.
+            let with_odd_ids = grid.cells_with(|s| grid.id(s) % 2 == 1);
+            let want: Vec<u32> = (0..grid.cells() as u32)
+                .filter(|&c| {
+                    grid.start[c as usize..c as usize + 2].windows(2).any(|w| (w[0]..w[1]).any(|s| grid.id(s) % 2 == 1))
+                })
+                .collect();
+            assert_eq!(with_odd_ids, want);
+            assert!(!want.is_empty() && want.len() < grid.cells());
         }
     }
 }

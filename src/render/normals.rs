@@ -2,8 +2,9 @@
 //! because fracture exposes new surfaces; neighbours come from a cell list built per frame
 //! ([`super::neighbours`]), not a k-d tree. Works when Gaussians are small and dense, which the
 //! scale regularisation of eq. 1 encourages; [`NormalWarning`] says when a cloud is not like that.
-//! Given a viewer ([`NormalOptions::facing`]), a clearly flat Gaussian's own shortest axis is its
-//! normal instead (no search; half of a real capture's Gaussians at 1M), facing the viewer.
+//! Given a viewer ([`NormalOptions::facing`]), a flat captured Gaussian's own shortest axis is its
+//! normal instead (no search; 93 % of the shared guitar), facing the viewer: it agrees better
+//! with the rendered surface than PCA does ([`FLAT_RATIO`]).
 
 use rayon::prelude::*;
 
@@ -42,9 +43,23 @@ pub enum Facing {
     Along([f32; 3]),
 }
 
+/// The default [`NormalOptions::flat_ratio`]. Against normals taken from the rendered depth of the
+/// shared guitar and donut captures (`depth_normals_agree_with_the_default_normals`), every cut from
+/// 0.5 to 1 agrees as well (p50 13–35°), 0.25 is worse at p90 on the donut (50° against 40°), and PCA
+/// alone is far worse (p50 28–58°, 5–35 % facing away): a trained Gaussian's shape is the better
+/// surface cue. Rounder ones than this keep PCA.
+pub const FLAT_RATIO: f32 = 0.8;
+
 impl Default for NormalOptions {
     fn default() -> Self {
-        Self { k: 32, min_neighbours: 5, max_distance: None, warn_scale_ratio: 3.0, flat_ratio: 0.25, facing: None }
+        Self {
+            k: 32,
+            min_neighbours: 5,
+            max_distance: None,
+            warn_scale_ratio: 3.0,
+            flat_ratio: FLAT_RATIO,
+            facing: None,
+        }
     }
 }
 
@@ -133,14 +148,67 @@ fn spacing_stats(positions: &[[f32; 3]], grid: &CellGrid, k: usize) -> (f32, f32
     (median(sample.iter().map(|s| s.0).collect()), median(sample.iter().map(|s| s.1).collect()))
 }
 
-/// A first cell size from the bounding box: about one centre per cell if the cloud filled it
-/// (thin boxes counted at 1 % of their longest side); the k-th neighbour spacing refines it.
-fn first_cell_size(cloud: &Cloud) -> f32 {
-    let Some((lo, hi)) = cloud.bounds() else { return 1.0 };
+/// A first cell size from the bounding box of `positions`: about one centre per cell if they
+/// filled it (thin boxes counted at 1 % of their longest side).
+fn first_cell_size(positions: &[[f32; 3]]) -> f32 {
+    let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
+    for p in positions.iter().filter(|p| p.iter().all(|x| x.is_finite())) {
+        for a in 0..3 {
+            lo[a] = lo[a].min(p[a]);
+            hi[a] = hi[a].max(p[a]);
+        }
+    }
+    if lo[0] > hi[0] {
+        return 1.0;
+    }
     let ext = [0, 1, 2].map(|a| (hi[a] - lo[a]) as f64);
     let longest = ext.iter().fold(0.0f64, |m, e| m.max(*e)).max(1e-9);
     let volume: f64 = ext.iter().map(|e| e.max(0.01 * longest)).product();
-    (2.0 * (volume / cloud.len().max(1) as f64).cbrt()) as f32
+    (2.0 * (volume / positions.len().max(1) as f64).cbrt()) as f32
+}
+
+/// Centres sampled for the first guess at the k-th neighbour distance.
+const GUESS_SAMPLE: usize = 4096;
+
+/// A guess at the median distance to the k-th nearest centre from a strided sample alone: its
+/// j-th nearest sample neighbour holds about j·n/m centres, scaled to k as on a surface-like
+/// cloud (dimension 2.5, so a surface or a volume is off by at most ≈ 1.2×). It only sizes the
+/// search grid, which answers exactly at any cell size.
+fn guess_kth_distance(positions: &[[f32; 3]], k: usize) -> f32 {
+    let n = positions.len();
+    let stride = n.div_ceil(GUESS_SAMPLE).max(1);
+    let sample: Vec<[f32; 3]> = positions.iter().step_by(stride).copied().collect();
+    let m = sample.len();
+    let j = ((k * m) as f64 / n as f64).round().clamp(1.0, m.saturating_sub(1).max(1) as f64) as usize;
+    let grid = CellGrid::new(&sample, first_cell_size(&sample));
+    let distances: Vec<f32> = sample
+        .par_iter()
+        .map_init(Vec::new, |buf, &p| {
+            grid.nearest(p, j + 1, f32::INFINITY, j + 1, buf);
+            buf.sort_unstable();
+            buf.get(j).or(buf.last()).map_or(0.0, |&x| distance2(x).sqrt())
+        })
+        .collect();
+    let scale = ((k * m) as f64 / (n * j) as f64).powf(1.0 / 2.5) as f32;
+    median(distances) * scale
+}
+
+/// The grid the k-nearest queries run on, with the median nearest and k-th neighbour spacings
+/// (exact, from [`spacing_stats`] on it). Cells of about 0.65 × the k-th neighbour distance: the
+/// two rings around a query's cell then hold its k nearest for most queries, and the rows and
+/// cells out of reach are skipped. The cells are first sized from a sample's guess, so the cloud
+/// is binned once, and again only when the exact spacing calls for cells unlike the guess.
+fn search_grid(cloud: &Cloud, k: usize) -> (CellGrid, f32, f32) {
+    let positions = &cloud.positions;
+    let guessed = 0.65 * guess_kth_distance(positions, k).max(f32::MIN_POSITIVE);
+    let grid = CellGrid::new(positions, guessed);
+    let (median_spacing, median_kth) = spacing_stats(positions, &grid, k);
+    let wanted = 0.65 * median_kth.max(f32::MIN_POSITIVE);
+    if (0.7..=1.4).contains(&(guessed / wanted)) {
+        return (grid, median_spacing, median_kth);
+    }
+    drop(grid);
+    (CellGrid::new(positions, wanted), median_spacing, median_kth)
 }
 
 pub fn estimate_normals_with(cloud: &Cloud, opts: &NormalOptions) -> NormalEstimate {
@@ -148,7 +216,6 @@ pub fn estimate_normals_with(cloud: &Cloud, opts: &NormalOptions) -> NormalEstim
     if n == 0 {
         return NormalEstimate { normals: Vec::new(), fallbacks: 0, flat: 0, warning: None };
     }
-    let positions = &cloud.positions;
     let k = opts.k.clamp(3, 64).min(n);
     // Extra candidates so neighbours tied with the k-th (lattice-filled interiors) all count;
     // an arbitrary pick among ties would tilt the plane.
@@ -160,12 +227,7 @@ pub fn estimate_normals_with(cloud: &Cloud, opts: &NormalOptions) -> NormalEstim
         _ => vec![None; n],
     };
 
-    let coarse = CellGrid::new(positions, first_cell_size(cloud));
-    let (median_spacing, median_kth) = spacing_stats(positions, &coarse, k);
-    drop(coarse);
-    // Cells of about half the k-th neighbour distance: the two rings around a query's cell hold
-    // its k nearest for most queries, and the rows and cells out of reach are skipped.
-    let grid = CellGrid::new(positions, 0.65 * median_kth.max(f32::MIN_POSITIVE));
+    let (grid, median_spacing, median_kth) = search_grid(cloud, k);
     let max_distance = opts.max_distance.unwrap_or(3.0 * median_kth);
     let max_d2 = max_distance * max_distance;
     let stride = (n / 20_000).max(1);
@@ -179,12 +241,16 @@ pub fn estimate_normals_with(cloud: &Cloud, opts: &NormalOptions) -> NormalEstim
     // (cloud indices) for the vote, instead of a second search.
     // A bitmap (it stays in cache) of who is searched for.
     let searched: Vec<bool> = flat.par_iter().map(|f| f.is_none()).collect();
+    // The first query of a cell filters at 1.7× the median k-th squared distance (cells with one
+    // query each are common once most Gaussians are flat).
+    let hint = 1.7 * median_kth * median_kth;
     let wanted = |s: u32| searched[grid.id(s) as usize];
-    let by_slot: Vec<(u32, Local, Kept)> = (0..grid.cells())
+    let by_slot: Vec<(u32, Local, Kept)> = grid
+        .cells_with(wanted)
         .into_par_iter()
         .with_min_len(64)
         .map_init(Vec::new, |buf, c| {
-            grid.nearest_in_cell(c, wanted, (k, max_d2, k_ties), buf, |s, buf| {
+            grid.nearest_in_cell(c as usize, wanted, (k, max_d2, k_ties, hint), buf, |s, buf| {
                 let i = grid.id(s);
                 let l = local_fit(cloud, (i as usize, grid.position(s)), &grid, buf, opts.min_neighbours);
                 let keep = (!(l.cue.abs() > CONFIDENT)).then(|| {
@@ -218,10 +284,15 @@ pub fn estimate_normals_with(cloud: &Cloud, opts: &NormalOptions) -> NormalEstim
     NormalEstimate { normals, fallbacks, flat, warning }
 }
 
-/// The shortest axis of Gaussian `i`, facing the viewer, when the Gaussian is a flat disc
-/// (smallest scale ≤ `ratio` × the middle one): trained flat splats lie in the surface they
-/// draw (what relightable 3DGS methods shade with), and a surface that is seen faces the viewer.
+/// The shortest axis of Gaussian `i`, facing the viewer, when the Gaussian is a captured (not
+/// filled) flat disc (smallest scale ≤ `ratio` × the middle one): trained flat splats lie in the
+/// surface they draw (what relightable 3DGS methods shade with), and a surface that is seen faces
+/// the viewer.
 fn flat_normal(cloud: &Cloud, i: usize, ratio: f32, facing: Facing) -> Option<[f32; 3]> {
+    // A fill Gaussian's shape is the fill's (isotropic, then strained), not a surface's.
+    if cloud.interior.get(i).copied().unwrap_or(false) {
+        return None;
+    }
     let scale = *cloud.scales.get(i)?;
     let mut sorted = scale;
     sorted.sort_by(f32::total_cmp);
