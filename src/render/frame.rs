@@ -3,6 +3,8 @@
 //! are no lights). Gaussians are composited in the display-referred space they were captured and
 //! trained in, so an unlit frame is exactly what a 3DGS viewer shows.
 
+use rayon::prelude::*;
+
 use crate::gaussians::{color, Cloud};
 use crate::scene::{Light, Scene};
 
@@ -73,10 +75,18 @@ impl Lighting {
             Projection::Orthographic { .. } => Facing::Along(camera.forward()),
             Projection::Perspective { .. } => Facing::Point(eye),
         }));
+        // The shadow maps do not need the normals: built beside them, each fills the cores the
+        // other's serial parts leave idle.
         let t = std::time::Instant::now();
-        let estimate = estimate_normals_with(cloud, &normal_opts);
-        let normals_s = t.elapsed().as_secs_f64();
-        let t = std::time::Instant::now();
+        let (timed_estimate, prepared) = rayon::join(
+            || {
+                let estimate = estimate_normals_with(cloud, &normal_opts);
+                (estimate, t.elapsed().as_secs_f64())
+            },
+            || self.shadow_cache.prepare(cloud, &self.lights, &options),
+        );
+        prepared?;
+        let (estimate, normals_s) = timed_estimate;
         let linear = relight_cached(
             cloud,
             &estimate.normals,
@@ -87,8 +97,9 @@ impl Lighting {
             &options,
             &self.shadow_cache,
         )?;
-        let colors = linear.iter().map(|c| c.map(color::linear_to_srgb)).collect();
-        let relight_s = t.elapsed().as_secs_f64();
+        let colors = linear.par_iter().with_min_len(4096).map(|c| c.map(color::linear_to_srgb)).collect();
+        // The rest of the wall time: shadow maps (beside the normals) and eq. 12.
+        let relight_s = t.elapsed().as_secs_f64() - normals_s;
         Ok(Relit { colors, linear, normals: estimate.normals, warning: estimate.warning, normals_s, relight_s })
     }
 

@@ -268,12 +268,14 @@ pub fn estimate_normals_with(cloud: &Cloud, opts: &NormalOptions) -> NormalEstim
     // Flat Gaussians face the viewer; centres the grid left out (non-finite) fall back to
     // their shortest axis.
     let mut local: Vec<Local> = (0..n)
+        .into_par_iter()
+        .with_min_len(4096)
         .map(|i| match flat[i] {
             Some(normal) => Local { normal, cue: 1.0, fallback: false, bulk: false },
             None => fallback_fit(cloud, i),
         })
         .collect();
-    let mut near: Vec<Kept> = (0..n).map(|_| None).collect();
+    let mut near: Vec<Kept> = (0..n).into_par_iter().with_min_len(4096).map(|_| None).collect();
     for (i, l, keep) in by_slot {
         local[i as usize] = l;
         near[i as usize] = keep;
@@ -387,13 +389,13 @@ const CONFIDENT: f32 = 0.05;
 fn orient(cloud: &Cloud, local: &[Local], near: &[Kept]) -> Vec<[f32; 3]> {
     let positions = &cloud.positions;
     let n = positions.len();
-    let mut centroid = [0.0f64; 3];
-    for p in positions {
-        for a in 0..3 {
-            centroid[a] += p[a] as f64 / n as f64;
-        }
-    }
-    let centroid = centroid.map(|c| c as f32);
+    // Fixed chunks summed in order: the same centroid on any number of threads.
+    let chunk_sums: Vec<[f64; 3]> = positions
+        .par_chunks(16_384)
+        .map(|c| c.iter().fold([0.0f64; 3], |s, p| [0, 1, 2].map(|a| s[a] + p[a] as f64)))
+        .collect();
+    let sum = chunk_sums.iter().fold([0.0f64; 3], |s, c| [0, 1, 2].map(|a| s[a] + c[a]));
+    let centroid = sum.map(|c| (c / n as f64) as f32);
     let oriented: Vec<Option<[f32; 3]>> = local
         .par_iter()
         .map(|l| (l.cue.abs() > CONFIDENT).then(|| if l.cue > 0.0 { l.normal } else { l.normal.map(|x| -x) }))

@@ -6,7 +6,6 @@
 //! light's view composited front to back, transmittance recorded at depth layers), so
 //! fragments and whole objects shadow each other.
 
-use std::hash::{Hash, Hasher};
 use std::sync::{Arc, Mutex};
 
 use rayon::prelude::*;
@@ -403,7 +402,7 @@ pub fn light_visibility(cloud: &Cloud, light: &Light, opts: &ShadowOptions) -> R
 /// the shadow catcher reuses relighting's maps and a cloud at rest reuses the last frame's.
 #[derive(Default)]
 pub struct ShadowCache {
-    entries: Mutex<Vec<(u64, Arc<Vec<LayerMap>>)>>,
+    entries: Mutex<Vec<(u128, Arc<Vec<LayerMap>>)>>,
 }
 
 /// Maps kept at most (each is up to `resolution² × layers` floats a view).
@@ -433,6 +432,18 @@ impl ShadowCache {
         self.len() == 0
     }
 
+    /// Builds (or finds) the maps of every light that eq. 12 will read a transmittance from, so
+    /// that a caller can build them beside other work (the normals) before [`relight_cached`].
+    pub fn prepare(&self, cloud: &Cloud, lights: &[Light], opts: &RelightOptions) -> Result<(), RenderError> {
+        if opts.disable_shadows {
+            return Ok(());
+        }
+        for light in lights.iter().filter(|l| light_casts_shadows(l)).take(CACHED_LIGHTS) {
+            self.maps(cloud, light, &opts.shadows)?;
+        }
+        Ok(())
+    }
+
     /// The maps of `light` over `cloud`, built unless held.
     fn maps(&self, cloud: &Cloud, light: &Light, opts: &ShadowOptions) -> Result<Arc<Vec<LayerMap>>, RenderError> {
         let key = fingerprint(cloud, light, opts);
@@ -453,35 +464,29 @@ impl ShadowCache {
     }
 }
 
-/// What a light's maps depend on, hashed: the light, the settings and every Gaussian's centre,
-/// scale, rotation and opacity (in parallel chunks; tens of ms at 1M).
-fn fingerprint(cloud: &Cloud, light: &Light, opts: &ShadowOptions) -> u64 {
-    fn bits<const N: usize>(h: &mut std::collections::hash_map::DefaultHasher, v: &[[f32; N]]) {
-        for x in v {
-            for c in x {
-                c.to_bits().hash(h);
-            }
-        }
-    }
+/// What a light's maps depend on, hashed (xxh3, 128 bits): the light, the settings and every
+/// Gaussian's centre, scale, rotation and opacity, in parallel chunks (a few ms at 1M).
+fn fingerprint(cloud: &Cloud, light: &Light, opts: &ShadowOptions) -> u128 {
+    use xxhash_rust::xxh3::Xxh3;
     const CHUNK: usize = 65_536;
     let n = cloud.len();
-    let chunks: Vec<u64> = (0..n.div_ceil(CHUNK))
+    let chunks: Vec<u128> = (0..n.div_ceil(CHUNK))
         .into_par_iter()
         .map(|c| {
             let r = c * CHUNK..((c + 1) * CHUNK).min(n);
-            let mut h = std::collections::hash_map::DefaultHasher::new();
-            bits(&mut h, &cloud.positions[r.clone()]);
-            bits(&mut h, cloud.scales.get(r.clone()).unwrap_or(&[]));
-            bits(&mut h, cloud.rotations.get(r.clone()).unwrap_or(&[]));
-            for o in cloud.opacities.get(r).unwrap_or(&[]) {
-                o.to_bits().hash(&mut h);
-            }
-            h.finish()
+            let mut h = Xxh3::new();
+            h.update(bytemuck::cast_slice(&cloud.positions[r.clone()]));
+            h.update(bytemuck::cast_slice(cloud.scales.get(r.clone()).unwrap_or(&[])));
+            h.update(bytemuck::cast_slice(cloud.rotations.get(r.clone()).unwrap_or(&[])));
+            h.update(bytemuck::cast_slice(cloud.opacities.get(r).unwrap_or(&[])));
+            h.digest128()
         })
         .collect();
-    let mut h = std::collections::hash_map::DefaultHasher::new();
-    (n, chunks, format!("{light:?} {opts:?}")).hash(&mut h);
-    h.finish()
+    let mut h = Xxh3::new();
+    h.update(&(n as u64).to_le_bytes());
+    h.update(bytemuck::cast_slice(&chunks));
+    h.update(format!("{light:?} {opts:?}").as_bytes());
+    h.digest128()
 }
 
 /// As [`light_visibility`], with the maps from `cache`.
