@@ -101,7 +101,8 @@ impl CellGrid {
             hi = [0.0; 3];
         }
         let extent = [0, 1, 2].map(|a| (hi[a] - lo[a]) as f64);
-        let max_cells = (CELLS_PER_POINT * positions.len() as f64).max(4096.0);
+        // Cell indices live in the high half of a u64 sort key.
+        let max_cells = (CELLS_PER_POINT * positions.len() as f64).max(4096.0).min(u32::MAX as f64);
         let mut h = (cell as f64).max(extent.iter().fold(0.0f64, |m, e| m.max(*e)) * 1e-6).max(1e-12);
         let count = |h: f64| extent.iter().map(|e| (e / h).floor() + 1.0).product::<f64>();
         while count(h) > max_cells {
@@ -116,25 +117,29 @@ impl CellGrid {
             let c = [0, 1, 2].map(|a| (((p[a] - lo[a]) * inv) as usize).min(dims[a] - 1));
             Some((c[2] * dims[1] + c[1]) * dims[0] + c[0])
         };
-        let cells: Vec<Option<usize>> = positions.par_iter().with_min_len(8192).map(cell_of).collect();
+        // (cell, index) keys sorted on every core: a counting sort's order (by cell, then by
+        // index), without its serial scatter.
+        let mut keys: Vec<u64> = positions
+            .par_iter()
+            .enumerate()
+            .with_min_len(8192)
+            .filter_map(|(i, p)| cell_of(p).map(|c| ((c as u64) << 32) | i as u64))
+            .collect();
+        keys.par_sort_unstable();
         let mut start = vec![0u32; dims[0] * dims[1] * dims[2] + 1];
-        for c in cells.iter().flatten() {
-            start[c + 1] += 1;
-        }
-        for c in 1..start.len() {
-            start[c] += start[c - 1];
-        }
-        let total = start[start.len() - 1] as usize;
-        let mut fill = start.clone();
-        let (mut points, mut ids) = (vec![[0.0f32; 3]; total], vec![0u32; total]);
-        for (i, c) in cells.iter().enumerate() {
-            if let Some(c) = c {
-                let at = fill[*c] as usize;
-                fill[*c] += 1;
-                points[at] = positions[i];
-                ids[at] = i as u32;
+        start.par_chunks_mut(65_536).enumerate().for_each(|(chunk, out)| {
+            let first = (chunk * 65_536) as u64;
+            let mut at = keys.partition_point(|&k| k >> 32 < first);
+            for (c, slot) in (first..).zip(out.iter_mut()) {
+                while at < keys.len() && keys[at] >> 32 < c {
+                    at += 1;
+                }
+                *slot = at as u32;
             }
-        }
+        });
+        let mut points: Vec<[f32; 3]> = keys.par_iter().map(|&k| positions[k as u32 as usize]).collect();
+        let mut ids: Vec<u32> = keys.par_iter().map(|&k| k as u32).collect();
+        drop(keys);
         sort_cells_by_x(&start, &mut points, &mut ids);
         CellGrid { origin: lo, cell: h, inv_cell: inv, dims, start, points, ids }
     }

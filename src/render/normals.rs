@@ -115,6 +115,25 @@ fn shortest_axis(scale: [f32; 3], rotation: [f32; 4]) -> [f32; 3] {
     [r[0][a], r[1][a], r[2][a]]
 }
 
+/// Column `a` of the rotation of quaternion `[w, x, y, z]` (normalised on the way: `s = 2 / |q|²`),
+/// up to length; the identity's for a zero or non-finite quaternion, as [`quat_to_rows`] gives.
+/// One column, not the matrix: the flat pass asks this of every Gaussian.
+fn rotation_column(q: [f32; 4], a: usize) -> [f32; 3] {
+    let [w, x, y, z] = q;
+    let n2 = w * w + x * x + y * y + z * z;
+    if !(n2 > 1e-24) || !n2.is_finite() {
+        let mut e = [0.0; 3];
+        e[a] = 1.0;
+        return e;
+    }
+    let s = 2.0 / n2;
+    match a {
+        0 => [1.0 - s * (y * y + z * z), s * (x * y + w * z), s * (x * z - w * y)],
+        1 => [s * (x * y - w * z), 1.0 - s * (x * x + z * z), s * (y * z + w * x)],
+        _ => [s * (x * z + w * y), s * (y * z - w * x), 1.0 - s * (x * x + y * y)],
+    }
+}
+
 fn smoothstep(lo: f32, hi: f32, x: f32) -> f32 {
     let t = ((x - lo) / (hi - lo)).clamp(0.0, 1.0);
     t * t * (3.0 - 2.0 * t)
@@ -301,7 +320,8 @@ fn flat_normal(cloud: &Cloud, i: usize, ratio: f32, facing: Facing) -> Option<[f
     if !(sorted[0] >= 0.0 && sorted[1] > 0.0 && sorted[0] <= ratio * sorted[1] && sorted[2].is_finite()) {
         return None;
     }
-    let axis = normalize(shortest_axis(scale, *cloud.rotations.get(i)?))?;
+    let axis =
+        normalize(rotation_column(*cloud.rotations.get(i)?, (0..3).min_by(|&a, &b| scale[a].total_cmp(&scale[b]))?))?;
     let towards = match facing {
         Facing::Point(eye) => sub(eye, cloud.positions[i]),
         Facing::Along(view) => view.map(|x| -x),
@@ -429,4 +449,30 @@ fn orient(cloud: &Cloud, local: &[Local], near: &[Kept]) -> Vec<[f32; 3]> {
             normalize(l.normal.map(|x| x * s)).unwrap_or([0.0, 0.0, 1.0])
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every column of every quaternion (unnormalised, degenerate) against the full matrix.
+    #[test]
+    fn rotation_column_is_the_matrix_column() {
+        let quats = [
+            [1.0, 0.0, 0.0, 0.0],
+            [0.3, -0.5, 0.8, 0.1],
+            [2.0, 1.0, -3.0, 0.5],
+            [0.0, 0.0, 0.0, 0.0],
+            [f32::NAN, 1.0, 0.0, 0.0],
+        ];
+        for q in quats {
+            let r = quat_to_rows(q);
+            for a in 0..3 {
+                let c = rotation_column(q, a);
+                for k in 0..3 {
+                    assert!((c[k] - r[k][a]).abs() < 1e-6, "{q:?} column {a}: {c:?} against {r:?}");
+                }
+            }
+        }
+    }
 }

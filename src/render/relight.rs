@@ -14,7 +14,9 @@ use crate::gaussians::{color, sh, Cloud};
 use crate::scene::Light;
 
 use super::camera::{cross, dot, norm, normalize, sub, Camera};
-use super::raster::{bin, blocks, project_all, reaches, splat_alpha, tile_pixels, Colors, Splat, MIN_TRANSMITTANCE};
+use super::raster::{
+    bin, blocks, project_all, reaches, splat_alpha, tile_pixels, Colors, Splat, MIN_TRANSMITTANCE, TILE,
+};
 use super::RenderError;
 
 /// Shadow-map settings.
@@ -201,7 +203,10 @@ pub struct LayerMap {
     depth_min: f32,
     layer_depth: f32,
     layers: usize,
-    /// `[pixel][layer]`: transmittance of everything with depth < depth_min + (layer + 1)·Δ.
+    tiles_x: usize,
+    /// Tile by tile (each `TILE`² pixels, row-major, edge tiles padded), then `[layer]`:
+    /// transmittance of everything with depth < depth_min + (layer + 1)·Δ. Tile-major, so
+    /// each tile's walk writes its own slice in place.
     t: Vec<f32>,
 }
 
@@ -221,53 +226,43 @@ impl LayerMap {
         let layer_depth = ((hi - lo) / layers as f32).max(1e-6);
         let splats = project_all(cloud, &camera, Colors::None);
         let bins = bin(&splats, &camera);
-        let n_tiles = (bins.tiles_x * bins.tiles_y) as usize;
-        let tiles: Vec<Vec<f32>> = (0..n_tiles)
-            .into_par_iter()
-            .map(|tile| {
-                let (x0, y0, x1, y1) = tile_pixels(&bins, &camera, tile);
-                let local = bins.gather(&splats, tile);
-                let tw = (x1 - x0) as usize;
-                let mut out = vec![0.0f32; ((x1 - x0) * (y1 - y0)) as usize * layers];
-                // Each pixel walks only the splats that can reach its 4×4 block (as the beauty
-                // does); the others leave its transmittance, hence every layer, unchanged.
-                let mut block: Vec<&Splat> = Vec::with_capacity(local.len());
-                for (bx0, by0, bx1, by1) in blocks(x0, y0, x1, y1) {
-                    block.clear();
-                    block.extend(local.iter().filter(|s| reaches(s, bx0, by0, bx1, by1)));
-                    for y in by0..by1 {
-                        for x in bx0..bx1 {
-                            let at = ((y - y0) as usize * tw + (x - x0) as usize) * layers;
-                            transmittance_layers(&block, x, y, lo, layer_depth, &mut out[at..at + layers]);
-                        }
+        let per_tile = (TILE * TILE) as usize * layers;
+        let mut t = vec![1.0f32; (bins.tiles_x * bins.tiles_y) as usize * per_tile];
+        t.par_chunks_mut(per_tile).enumerate().for_each(|(tile, out)| {
+            let (x0, y0, x1, y1) = tile_pixels(&bins, &camera, tile);
+            let local = bins.gather(&splats, tile);
+            // Each pixel walks only the splats that can reach its 4×4 block (as the beauty
+            // does); the others leave its transmittance, hence every layer, unchanged.
+            let mut block: Vec<&Splat> = Vec::with_capacity(local.len());
+            for (bx0, by0, bx1, by1) in blocks(x0, y0, x1, y1) {
+                block.clear();
+                block.extend(local.iter().filter(|s| reaches(s, bx0, by0, bx1, by1)));
+                for y in by0..by1 {
+                    for x in bx0..bx1 {
+                        let at = ((y - y0) * TILE + (x - x0)) as usize * layers;
+                        transmittance_layers(&block, x, y, lo, layer_depth, &mut out[at..at + layers]);
                     }
                 }
-                out
-            })
-            .collect();
-        let (w, h) = (camera.width as usize, camera.height as usize);
-        let mut t = vec![1.0f32; w * h * layers];
-        for (tile, values) in tiles.into_iter().enumerate() {
-            let (x0, y0, x1, _) = tile_pixels(&bins, &camera, tile);
-            let tw = (x1 - x0) as usize;
-            for (k, chunk) in values.chunks_exact(layers).enumerate() {
-                let (x, y) = (x0 as usize + k % tw, y0 as usize + k / tw);
-                let at = (y * w + x) * layers;
-                t[at..at + layers].copy_from_slice(chunk);
             }
-        }
-        Some(LayerMap { camera, depth_min: lo, layer_depth, layers, t })
+        });
+        Some(LayerMap { camera, depth_min: lo, layer_depth, layers, tiles_x: bins.tiles_x as usize, t })
+    }
+
+    /// Where pixel `(x, y)`'s layers start in `t`.
+    fn base(&self, x: usize, y: usize) -> usize {
+        let tile = (y / TILE as usize) * self.tiles_x + x / TILE as usize;
+        let within = (y % TILE as usize) * TILE as usize + x % TILE as usize;
+        (tile * (TILE * TILE) as usize + within) * self.layers
     }
 
     /// Transmittance at pixel `(x, y)` and depth `z` (linear between layer boundaries).
     fn at_pixel(&self, x: usize, y: usize, z: f32) -> f32 {
+        let base = self.base(x, y);
         let f = (z - self.depth_min) / self.layer_depth;
         if f <= 1.0 {
             // Above the first boundary the only occluders are in layer 0.
-            let t0 = self.t[(y * self.camera.width as usize + x) * self.layers];
-            return 1.0 + (t0 - 1.0) * f.max(0.0);
+            return 1.0 + (self.t[base] - 1.0) * f.max(0.0);
         }
-        let base = (y * self.camera.width as usize + x) * self.layers;
         let l = (f - 1.0).floor() as usize;
         if l + 1 >= self.layers {
             return self.t[base + self.layers - 1];
