@@ -284,23 +284,16 @@ pub fn estimate_normals_with(cloud: &Cloud, opts: &NormalOptions) -> NormalEstim
         })
         .flatten_iter()
         .collect();
-    // Flat Gaussians face the viewer; centres the grid left out (non-finite) fall back to
-    // their shortest axis.
-    let mut local: Vec<Local> = (0..n)
+    // Searched centres the grid left out (non-finite) fall back to their shortest axis.
+    let left_out: Vec<(u32, Local, Kept)> = (0..n)
         .into_par_iter()
         .with_min_len(4096)
-        .map(|i| match flat[i] {
-            Some(normal) => Local { normal, cue: 1.0, fallback: false, bulk: false },
-            None => fallback_fit(cloud, i),
-        })
+        .filter(|&i| flat[i].is_none() && !cloud.positions[i].iter().all(|x| x.is_finite()))
+        .map(|i| (i as u32, fallback_fit(cloud, i), None))
         .collect();
-    let mut near: Vec<Kept> = (0..n).into_par_iter().with_min_len(4096).map(|_| None).collect();
-    for (i, l, keep) in by_slot {
-        local[i as usize] = l;
-        near[i as usize] = keep;
-    }
-    let normals = orient(cloud, &local, &near);
-    let fallbacks = local.iter().filter(|l| l.fallback).count();
+    let fits: Vec<(u32, Local, Kept)> = by_slot.into_iter().chain(left_out).collect();
+    let fallbacks = fits.iter().filter(|f| f.1.fallback).count();
+    let normals = orient(cloud, &flat, &fits);
     let flat = flat.iter().filter(|f| f.is_some()).count();
     NormalEstimate { normals, fallbacks, flat, warning }
 }
@@ -402,11 +395,12 @@ type Kept = Option<Box<[u32]>>;
 /// A density-gradient cue this strong orients a normal by itself.
 const CONFIDENT: f32 = 0.05;
 
-/// Orientation: a strong local density gradient decides (the neighbourhood's centroid lies
-/// inside the material); weak ones follow their confidently oriented neighbours (`near`: the
-/// k nearest within the distance cap, kept for exactly these), and what is still undecided
-/// points away from the cloud's centroid.
-fn orient(cloud: &Cloud, local: &[Local], near: &[Kept]) -> Vec<[f32; 3]> {
+/// Orientation: flat Gaussians face the viewer already (`flat`); of the fitted ones (`fits`: cloud
+/// index, plane fit, kept neighbours), a strong local density gradient decides (the
+/// neighbourhood's centroid lies inside the material); weak ones follow their confidently
+/// oriented neighbours (the k nearest within the distance cap, kept for exactly these), and what
+/// is still undecided points away from the cloud's centroid.
+fn orient(cloud: &Cloud, flat: &[Option<[f32; 3]>], fits: &[(u32, Local, Kept)]) -> Vec<[f32; 3]> {
     let positions = &cloud.positions;
     let n = positions.len();
     // Fixed chunks summed in order: the same centroid on any number of threads.
@@ -416,39 +410,48 @@ fn orient(cloud: &Cloud, local: &[Local], near: &[Kept]) -> Vec<[f32; 3]> {
         .collect();
     let sum = chunk_sums.iter().fold([0.0f64; 3], |s, c| [0, 1, 2].map(|a| s[a] + c[a]));
     let centroid = sum.map(|c| (c / n as f64) as f32);
-    let oriented: Vec<Option<[f32; 3]>> = local
+    let mut oriented: Vec<Option<[f32; 3]>> = flat.to_vec();
+    for (i, l, _) in fits {
+        if l.cue.abs() > CONFIDENT {
+            oriented[*i as usize] = Some(if l.cue > 0.0 { l.normal } else { l.normal.map(|x| -x) });
+        }
+    }
+    let voted: Vec<(u32, [f32; 3])> = fits
         .par_iter()
-        .map(|l| (l.cue.abs() > CONFIDENT).then(|| if l.cue > 0.0 { l.normal } else { l.normal.map(|x| -x) }))
-        .collect();
-    (0..n)
-        .into_par_iter()
         .with_min_len(256)
-        .map(|i| {
-            if let Some(nrm) = oriented[i] {
-                return nrm;
-            }
-            let l = &local[i];
-            let ids = near[i].as_deref().unwrap_or(&[]);
-            let confident = ids.iter().filter_map(|&j| oriented[j as usize]);
-            if l.bulk && !l.fallback {
-                // Just under a surface (seen through the gaps between surface Gaussians) a
-                // bulk Gaussian shades like the surface above it.
-                let mut sum = [0.0f32; 3];
-                for o in confident.clone() {
-                    for a in 0..3 {
-                        sum[a] += o[a];
-                    }
-                }
-                if let Some(avg) = normalize(sum) {
-                    return avg;
-                }
-            }
-            let vote: f32 = confident.map(|o| dot(o, l.normal).signum()).sum();
-            let sign = if vote != 0.0 { vote.signum() } else { dot(l.normal, sub(positions[i], centroid)).signum() };
-            let s = if sign == 0.0 { 1.0 } else { sign };
-            normalize(l.normal.map(|x| x * s)).unwrap_or([0.0, 0.0, 1.0])
+        .filter(|(_, l, _)| !(l.cue.abs() > CONFIDENT))
+        .map(|(i, l, kept)| {
+            (*i, by_neighbours(l, kept.as_deref().unwrap_or(&[]), &oriented, positions[*i as usize], centroid))
         })
-        .collect()
+        .collect();
+    let mut normals: Vec<[f32; 3]> =
+        oriented.par_iter().with_min_len(4096).map(|o| o.unwrap_or([0.0, 0.0, 1.0])).collect();
+    for (i, nrm) in voted {
+        normals[i as usize] = nrm;
+    }
+    normals
+}
+
+/// The orientation of a fit its own density gradient does not decide, from its neighbours `ids`.
+fn by_neighbours(l: &Local, ids: &[u32], oriented: &[Option<[f32; 3]>], p: [f32; 3], centroid: [f32; 3]) -> [f32; 3] {
+    let confident = ids.iter().filter_map(|&j| oriented[j as usize]);
+    if l.bulk && !l.fallback {
+        // Just under a surface (seen through the gaps between surface Gaussians) a
+        // bulk Gaussian shades like the surface above it.
+        let mut sum = [0.0f32; 3];
+        for o in confident.clone() {
+            for a in 0..3 {
+                sum[a] += o[a];
+            }
+        }
+        if let Some(avg) = normalize(sum) {
+            return avg;
+        }
+    }
+    let vote: f32 = confident.map(|o| dot(o, l.normal).signum()).sum();
+    let sign = if vote != 0.0 { vote.signum() } else { dot(l.normal, sub(p, centroid)).signum() };
+    let s = if sign == 0.0 { 1.0 } else { sign };
+    normalize(l.normal.map(|x| x * s)).unwrap_or([0.0, 0.0, 1.0])
 }
 
 #[cfg(test)]

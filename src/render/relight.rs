@@ -14,9 +14,7 @@ use crate::gaussians::{color, sh, Cloud};
 use crate::scene::Light;
 
 use super::camera::{cross, dot, norm, normalize, sub, Camera};
-use super::raster::{
-    bin, blocks, project_all, reaches, splat_alpha, tile_pixels, Colors, Splat, MIN_TRANSMITTANCE, TILE,
-};
+use super::raster::{bin, blocks, project_all, reaches, splat_alpha, tile_pixels, Colors, Splat, MIN_ALPHA, TILE};
 use super::RenderError;
 
 /// Shadow-map settings.
@@ -55,19 +53,35 @@ pub const DEFAULT_SHININESS: f32 = 32.0;
 /// decoded from display-referred sRGB. Ambient light 1 alone therefore re-encodes to exactly
 /// what the unlit render shows.
 pub fn linear_base_colors(cloud: &Cloud, camera_pos: [f32; 3], view_axis: Option<[f32; 3]>) -> Vec<[f32; 3]> {
-    let per = cloud.sh_rest_per_channel() * 3;
-    let rest_ok = cloud.sh_rest.len() == cloud.len() * per;
-    let degree = if rest_ok { cloud.sh_degree.min(3) } else { 0 };
-    (0..cloud.len())
-        .into_par_iter()
-        .with_min_len(4096)
-        .map(|i| {
-            let p = cloud.positions[i];
-            let d = view_axis.or_else(|| normalize(sub(p, camera_pos))).unwrap_or([0.0, 0.0, 1.0]);
-            let rest = if rest_ok { &cloud.sh_rest[i * per..(i + 1) * per] } else { &[][..] };
-            sh::evaluate(degree, cloud.sh_dc[i], rest, d).map(|c| color::srgb_to_linear(c.max(0.0)))
-        })
-        .collect()
+    let base = BaseColors::new(cloud, camera_pos, view_axis);
+    (0..cloud.len()).into_par_iter().with_min_len(4096).map(|i| base.at(i)).collect()
+}
+
+/// What [`linear_base_colors`] reads, so eq. 12 can take each Gaussian's c0 where it needs it.
+struct BaseColors<'a> {
+    cloud: &'a Cloud,
+    camera_pos: [f32; 3],
+    view_axis: Option<[f32; 3]>,
+    per: usize,
+    rest_ok: bool,
+    degree: u8,
+}
+
+impl<'a> BaseColors<'a> {
+    fn new(cloud: &'a Cloud, camera_pos: [f32; 3], view_axis: Option<[f32; 3]>) -> Self {
+        let per = cloud.sh_rest_per_channel() * 3;
+        let rest_ok = cloud.sh_rest.len() == cloud.len() * per;
+        let degree = if rest_ok { cloud.sh_degree.min(3) } else { 0 };
+        BaseColors { cloud, camera_pos, view_axis, per, rest_ok, degree }
+    }
+
+    fn at(&self, i: usize) -> [f32; 3] {
+        let (cloud, per) = (self.cloud, self.per);
+        let p = cloud.positions[i];
+        let d = self.view_axis.or_else(|| normalize(sub(p, self.camera_pos))).unwrap_or([0.0, 0.0, 1.0]);
+        let rest = if self.rest_ok { &cloud.sh_rest[i * per..(i + 1) * per] } else { &[][..] };
+        sh::evaluate(self.degree, cloud.sh_dc[i], rest, d).map(|c| color::srgb_to_linear(c.max(0.0)))
+    }
 }
 
 /// Per-Gaussian relit colour (eq. 12) with default shadow settings.
@@ -161,21 +175,20 @@ pub fn relight_cached(
             n
         )));
     }
-    let visibility: Vec<Option<Vec<f32>>> = lights
+    // One pass a Gaussian: its c0, its transmittance towards each light and eq. 12.
+    let maps: Vec<Option<Arc<Vec<LayerMap>>>> = lights
         .iter()
         .map(|l| {
-            (!opts.disable_shadows && light_casts_shadows(l))
-                .then(|| light_visibility_cached(cloud, l, &opts.shadows, cache))
-                .transpose()
+            (!opts.disable_shadows && light_casts_shadows(l)).then(|| cache.maps(cloud, l, &opts.shadows)).transpose()
         })
         .collect::<Result<_, _>>()?;
-    let base = linear_base_colors(cloud, camera_pos, opts.view_axis);
+    let base = BaseColors::new(cloud, camera_pos, opts.view_axis);
     Ok((0..n)
         .into_par_iter()
         .with_min_len(1024)
         .map(|i| {
             let p = cloud.positions[i];
-            let c0 = base[i];
+            let c0 = base.at(i);
             let nrm = normals[i];
             let shininess =
                 shininess_per_material.get(cloud.material_ids[i] as usize).copied().unwrap_or(DEFAULT_SHININESS);
@@ -183,7 +196,7 @@ pub fn relight_cached(
             let mut out = [c0[0] * ambient[0], c0[1] * ambient[1], c0[2] * ambient[2]];
             for (m, light) in lights.iter().enumerate() {
                 let Some((l, il, falloff)) = light_at(light, p) else { continue };
-                let t = visibility[m].as_ref().map_or(1.0, |vis| vis[i]);
+                let t = maps[m].as_ref().map_or(1.0, |maps| visibility_of(maps, cloud, i, &opts.shadows));
                 let diffuse = dot(nrm, l).max(0.0);
                 let specular = normalize([l[0] + v[0], l[1] + v[1], l[2] + v[2]])
                     .map_or(0.0, |h| dot(nrm, h).max(0.0).powf(shininess));
@@ -296,6 +309,11 @@ impl LayerMap {
     }
 }
 
+/// Below this transmittance a shadow-map pixel counts as opaque (T = 0): it changes direct light
+/// by under 1/255, the least step a display shows, and the walk stops sooner than at the beauty's
+/// 1e-4 (which matches 3DGS viewers; no viewer draws these maps).
+const OPAQUE_FOR_LIGHT: f32 = MIN_ALPHA;
+
 /// The transmittance of pixel `(x, y)` after each depth layer boundary `lo + (l + 1)·Δ`, from
 /// `splats` (front to back) into `out` (one value a layer).
 fn transmittance_layers(splats: &[&Splat], x: u32, y: u32, lo: f32, layer_depth: f32, out: &mut [f32]) {
@@ -310,7 +328,7 @@ fn transmittance_layers(splats: &[&Splat], x: u32, y: u32, lo: f32, layer_depth:
         }
         let Some((alpha, _)) = splat_alpha(s, px, py) else { continue };
         t_acc *= 1.0 - alpha;
-        if t_acc < MIN_TRANSMITTANCE {
+        if t_acc < OPAQUE_FOR_LIGHT {
             t_acc = 0.0;
             break;
         }
@@ -492,15 +510,15 @@ pub fn light_visibility_cached(
     cache: &ShadowCache,
 ) -> Result<Vec<f32>, RenderError> {
     let maps = cache.maps(cloud, light, opts)?;
-    Ok((0..cloud.len())
-        .into_par_iter()
-        .with_min_len(1024)
-        .map(|i| {
-            let s = cloud.scales.get(i).copied().unwrap_or([0.0; 3]);
-            let bias = opts.bias_scales * s[0].max(s[1]).max(s[2]);
-            maps.iter().find_map(|m| m.lookup(cloud.positions[i], bias)).unwrap_or(1.0)
-        })
-        .collect())
+    Ok((0..cloud.len()).into_par_iter().with_min_len(1024).map(|i| visibility_of(&maps, cloud, i, opts)).collect())
+}
+
+/// Gaussian `i`'s transmittance towards the light of `maps`, read `bias_scales` × its largest
+/// scale closer to the light (1 outside every view).
+fn visibility_of(maps: &[LayerMap], cloud: &Cloud, i: usize, opts: &ShadowOptions) -> f32 {
+    let s = cloud.scales.get(i).copied().unwrap_or([0.0; 3]);
+    let bias = opts.bias_scales * s[0].max(s[1]).max(s[2]);
+    maps.iter().find_map(|m| m.lookup(cloud.positions[i], bias)).unwrap_or(1.0)
 }
 
 /// Unit vector perpendicular to `d` (used by tests and callers building light frames).
