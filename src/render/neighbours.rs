@@ -85,21 +85,23 @@ fn sort_cells_by_x(start: &[u32], points: &mut [[f32; 3]], ids: &mut [u32]) {
     });
 }
 
+/// The bounding box of the finite `positions`; `None` when there are none.
+pub fn finite_bounds(positions: &[[f32; 3]]) -> Option<([f32; 3], [f32; 3])> {
+    let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
+    for p in positions.iter().filter(|p| p.iter().all(|x| x.is_finite())) {
+        for a in 0..3 {
+            lo[a] = lo[a].min(p[a]);
+            hi[a] = hi[a].max(p[a]);
+        }
+    }
+    (lo[0] <= hi[0]).then_some((lo, hi))
+}
+
 impl CellGrid {
     /// Bins finite `positions` into cells of about `cell` (grown when the bounding box would need
     /// too many); non-finite centres are left out of every answer.
     pub fn new(positions: &[[f32; 3]], cell: f32) -> CellGrid {
-        let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
-        for p in positions.iter().filter(|p| p.iter().all(|x| x.is_finite())) {
-            for a in 0..3 {
-                lo[a] = lo[a].min(p[a]);
-                hi[a] = hi[a].max(p[a]);
-            }
-        }
-        if lo[0] > hi[0] {
-            lo = [0.0; 3];
-            hi = [0.0; 3];
-        }
+        let (lo, hi) = finite_bounds(positions).unwrap_or(([0.0; 3], [0.0; 3]));
         let extent = [0, 1, 2].map(|a| (hi[a] - lo[a]) as f64);
         // Cell indices live in the high half of a u64 sort key.
         let max_cells = (CELLS_PER_POINT * positions.len() as f64).max(4096.0).min(u32::MAX as f64);

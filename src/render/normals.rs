@@ -13,7 +13,7 @@ use crate::gaussians::Cloud;
 
 use super::camera::{dot, normalize, sub};
 use super::eigen3::smallest_eigen;
-use super::neighbours::{distance2, slot, CellGrid, Neighbour};
+use super::neighbours::{distance2, finite_bounds, slot, CellGrid, Neighbour};
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct NormalOptions {
@@ -170,16 +170,7 @@ fn spacing_stats(positions: &[[f32; 3]], grid: &CellGrid, k: usize) -> (f32, f32
 /// A first cell size from the bounding box of `positions`: about one centre per cell if they
 /// filled it (thin boxes counted at 1 % of their longest side).
 fn first_cell_size(positions: &[[f32; 3]]) -> f32 {
-    let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
-    for p in positions.iter().filter(|p| p.iter().all(|x| x.is_finite())) {
-        for a in 0..3 {
-            lo[a] = lo[a].min(p[a]);
-            hi[a] = hi[a].max(p[a]);
-        }
-    }
-    if lo[0] > hi[0] {
-        return 1.0;
-    }
+    let Some((lo, hi)) = finite_bounds(positions) else { return 1.0 };
     let ext = [0, 1, 2].map(|a| (hi[a] - lo[a]) as f64);
     let longest = ext.iter().fold(0.0f64, |m, e| m.max(*e)).max(1e-9);
     let volume: f64 = ext.iter().map(|e| e.max(0.01 * longest)).product();
