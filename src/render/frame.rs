@@ -123,10 +123,13 @@ pub struct Relit {
     pub colors: Vec<[f32; 3]>,
     /// Eq. 12 per Gaussian in scene-linear light.
     pub linear: Vec<[f32; 3]>,
-    /// The PCA normals the colours were shaded with (the EXR's `N` pass reuses them).
+    /// The normals the colours were shaded with (the EXR's `N` pass reuses them).
     pub normals: Vec<[f32; 3]>,
     pub warning: Option<NormalWarning>,
+    /// Wall seconds of the normals (the shadow maps were built beside them).
     pub normals_s: f64,
+    /// The rest of the relight's wall seconds: the shadow maps' part not hidden by the normals,
+    /// eq. 12 and the display encoding.
     pub relight_s: f64,
 }
 
