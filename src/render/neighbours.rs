@@ -52,39 +52,6 @@ fn keep_within(out: &mut Vec<Neighbour>, limit: f32, cap: usize) {
     out.truncate(cap);
 }
 
-/// Sorts each cell's slots by x (ties by index), in parallel over runs of cells: a row of cells is
-/// then sorted by x, and a query reads only the part of a row within reach.
-fn sort_cells_by_x(start: &[u32], points: &mut [[f32; 3]], ids: &mut [u32]) {
-    const RUN: usize = 16_384;
-    let cells = start.len() - 1;
-    let mut runs = Vec::with_capacity(cells.div_ceil(RUN));
-    let (mut points_left, mut ids_left) = (points, ids);
-    for c0 in (0..cells).step_by(RUN) {
-        let c1 = (c0 + RUN).min(cells);
-        let len = (start[c1] - start[c0]) as usize;
-        let (p, rest_p) = std::mem::take(&mut points_left).split_at_mut(len);
-        let (i, rest_i) = std::mem::take(&mut ids_left).split_at_mut(len);
-        (points_left, ids_left) = (rest_p, rest_i);
-        runs.push((c0, c1, p, i));
-    }
-    runs.into_par_iter().for_each(|(c0, c1, points, ids)| {
-        let base = start[c0] as usize;
-        let mut pairs: Vec<([f32; 3], u32)> = Vec::new();
-        for c in c0..c1 {
-            let (s, e) = (start[c] as usize - base, start[c + 1] as usize - base);
-            if e - s > 1 {
-                pairs.clear();
-                pairs.extend(points[s..e].iter().copied().zip(ids[s..e].iter().copied()));
-                pairs.sort_unstable_by(|a, b| a.0[0].total_cmp(&b.0[0]).then(a.1.cmp(&b.1)));
-                for (k, (p, i)) in pairs.iter().enumerate() {
-                    points[s + k] = *p;
-                    ids[s + k] = *i;
-                }
-            }
-        }
-    });
-}
-
 /// The bounding box of the finite `positions`; `None` when there are none.
 pub fn finite_bounds(positions: &[[f32; 3]]) -> Option<([f32; 3], [f32; 3])> {
     let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
@@ -103,8 +70,7 @@ impl CellGrid {
     pub fn new(positions: &[[f32; 3]], cell: f32) -> CellGrid {
         let (lo, hi) = finite_bounds(positions).unwrap_or(([0.0; 3], [0.0; 3]));
         let extent = [0, 1, 2].map(|a| (hi[a] - lo[a]) as f64);
-        // Cell indices live in the high half of a u64 sort key.
-        let max_cells = (CELLS_PER_POINT * positions.len() as f64).max(4096.0).min(u32::MAX as f64);
+        let max_cells = (CELLS_PER_POINT * positions.len() as f64).max(4096.0);
         let mut h = (cell as f64).max(extent.iter().fold(0.0f64, |m, e| m.max(*e)) * 1e-6).max(1e-12);
         let count = |h: f64| extent.iter().map(|e| (e / h).floor() + 1.0).product::<f64>();
         while count(h) > max_cells {
@@ -119,30 +85,34 @@ impl CellGrid {
             let c = [0, 1, 2].map(|a| (((p[a] - lo[a]) * inv) as usize).min(dims[a] - 1));
             Some((c[2] * dims[1] + c[1]) * dims[0] + c[0])
         };
-        // (cell, index) keys sorted on every core: a counting sort's order (by cell, then by
-        // index), without its serial scatter.
-        let mut keys: Vec<u64> = positions
+        // Keys (cell, x, index) sorted on every core: slots in cell order, and within a cell by x
+        // (as `f32::total_cmp` orders it; ties by index), so a row of cells is sorted by x and a
+        // query reads only the part of a row within reach.
+        let x_order = |x: f32| {
+            let bits = x.to_bits() as i32;
+            ((bits ^ (((bits >> 31) as u32) >> 1) as i32) as u32) ^ 0x8000_0000
+        };
+        let mut keys: Vec<u128> = positions
             .par_iter()
             .enumerate()
             .with_min_len(8192)
-            .filter_map(|(i, p)| cell_of(p).map(|c| ((c as u64) << 32) | i as u64))
+            .filter_map(|(i, p)| cell_of(p).map(|c| ((c as u128) << 64) | ((x_order(p[0]) as u128) << 32) | i as u128))
             .collect();
         keys.par_sort_unstable();
+        let cell_of_key = |k: u128| (k >> 64) as u64;
         let mut start = vec![0u32; dims[0] * dims[1] * dims[2] + 1];
         start.par_chunks_mut(65_536).enumerate().for_each(|(chunk, out)| {
             let first = (chunk * 65_536) as u64;
-            let mut at = keys.partition_point(|&k| k >> 32 < first);
+            let mut at = keys.partition_point(|&k| cell_of_key(k) < first);
             for (c, slot) in (first..).zip(out.iter_mut()) {
-                while at < keys.len() && keys[at] >> 32 < c {
+                while at < keys.len() && cell_of_key(keys[at]) < c {
                     at += 1;
                 }
                 *slot = at as u32;
             }
         });
-        let mut points: Vec<[f32; 3]> = keys.par_iter().map(|&k| positions[k as u32 as usize]).collect();
-        let mut ids: Vec<u32> = keys.par_iter().map(|&k| k as u32).collect();
-        drop(keys);
-        sort_cells_by_x(&start, &mut points, &mut ids);
+        let points: Vec<[f32; 3]> = keys.par_iter().map(|&k| positions[k as u32 as usize]).collect();
+        let ids: Vec<u32> = keys.par_iter().map(|&k| k as u32).collect();
         CellGrid { origin: lo, cell: h, inv_cell: inv, dims, start, points, ids }
     }
 

@@ -8,7 +8,6 @@
 
 use rayon::prelude::*;
 
-use crate::gaussians::geometry::quat_to_rows;
 use crate::gaussians::Cloud;
 
 use super::camera::{dot, normalize, sub};
@@ -110,14 +109,14 @@ fn median(mut v: Vec<f32>) -> f32 {
 }
 
 fn shortest_axis(scale: [f32; 3], rotation: [f32; 4]) -> [f32; 3] {
-    let r = quat_to_rows(rotation);
     let a = (0..3).min_by(|&a, &b| scale[a].total_cmp(&scale[b])).unwrap_or(2);
-    [r[0][a], r[1][a], r[2][a]]
+    rotation_column(rotation, a)
 }
 
 /// Column `a` of the rotation of quaternion `[w, x, y, z]` (normalised on the way: `s = 2 / |q|²`),
-/// up to length; the identity's for a zero or non-finite quaternion, as [`quat_to_rows`] gives.
-/// One column, not the matrix: the flat pass asks this of every Gaussian.
+/// up to length; the identity's for a zero or non-finite quaternion, as
+/// [`quat_to_rows`](crate::gaussians::geometry::quat_to_rows) gives.
+/// One column, not the matrix: the flat pass asks for a shortest axis of every Gaussian.
 fn rotation_column(q: [f32; 4], a: usize) -> [f32; 3] {
     let [w, x, y, z] = q;
     let n2 = w * w + x * x + y * y + z * z;
@@ -284,9 +283,9 @@ pub fn estimate_normals_with(cloud: &Cloud, opts: &NormalOptions) -> NormalEstim
         .collect();
     let fits: Vec<(u32, Local, Kept)> = by_slot.into_iter().chain(left_out).collect();
     let fallbacks = fits.iter().filter(|f| f.1.fallback).count();
-    let normals = orient(cloud, &flat, &fits);
-    let flat = flat.iter().filter(|f| f.is_some()).count();
-    NormalEstimate { normals, fallbacks, flat, warning }
+    let flat_count = flat.iter().filter(|f| f.is_some()).count();
+    let normals = orient(cloud, flat, &fits);
+    NormalEstimate { normals, fallbacks, flat: flat_count, warning }
 }
 
 /// The shortest axis of Gaussian `i`, facing the viewer, when the Gaussian is a captured (not
@@ -304,8 +303,7 @@ fn flat_normal(cloud: &Cloud, i: usize, ratio: f32, facing: Facing) -> Option<[f
     if !(sorted[0] >= 0.0 && sorted[1] > 0.0 && sorted[0] <= ratio * sorted[1] && sorted[2].is_finite()) {
         return None;
     }
-    let axis =
-        normalize(rotation_column(*cloud.rotations.get(i)?, (0..3).min_by(|&a, &b| scale[a].total_cmp(&scale[b]))?))?;
+    let axis = normalize(shortest_axis(scale, *cloud.rotations.get(i)?))?;
     let towards = match facing {
         Facing::Point(eye) => sub(eye, cloud.positions[i]),
         Facing::Along(view) => view.map(|x| -x),
@@ -391,7 +389,7 @@ const CONFIDENT: f32 = 0.05;
 /// neighbourhood's centroid lies inside the material); weak ones follow their confidently
 /// oriented neighbours (the k nearest within the distance cap, kept for exactly these), and what
 /// is still undecided points away from the cloud's centroid.
-fn orient(cloud: &Cloud, flat: &[Option<[f32; 3]>], fits: &[(u32, Local, Kept)]) -> Vec<[f32; 3]> {
+fn orient(cloud: &Cloud, flat: Vec<Option<[f32; 3]>>, fits: &[(u32, Local, Kept)]) -> Vec<[f32; 3]> {
     let positions = &cloud.positions;
     let n = positions.len();
     // Fixed chunks summed in order: the same centroid on any number of threads.
@@ -401,7 +399,7 @@ fn orient(cloud: &Cloud, flat: &[Option<[f32; 3]>], fits: &[(u32, Local, Kept)])
         .collect();
     let sum = chunk_sums.iter().fold([0.0f64; 3], |s, c| [0, 1, 2].map(|a| s[a] + c[a]));
     let centroid = sum.map(|c| (c / n as f64) as f32);
-    let mut oriented: Vec<Option<[f32; 3]>> = flat.to_vec();
+    let mut oriented = flat;
     for (i, l, _) in fits {
         if l.cue.abs() > CONFIDENT {
             oriented[*i as usize] = Some(if l.cue > 0.0 { l.normal } else { l.normal.map(|x| -x) });
@@ -448,6 +446,7 @@ fn by_neighbours(l: &Local, ids: &[u32], oriented: &[Option<[f32; 3]>], p: [f32;
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::gaussians::geometry::quat_to_rows;
 
     /// Every column of every quaternion (unnormalised, degenerate) against the full matrix.
     #[test]
