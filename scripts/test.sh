@@ -9,6 +9,19 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 ROOT=$PWD
 say() { printf '\n== %s\n' "$*" >&2; }
+# A failed step says how much disk was left: one CI run stopped at pip with ENOSPC and nothing else.
+disk() { df -h "$ROOT" "${TMPDIR:-/tmp}" 2>/dev/null | awk 'NR == 1 || !seen[$1]++' >&2; }
+trap 'rc=$?; say "failed (exit $rc); free disk now:"; disk' ERR
+# A cold run needs about NEED_GIB on the checkout's disk (target/, both venvs, node_modules).
+NEED_GIB=14
+free_gib=$(df -Pk "$ROOT" | awk 'NR == 2 { print int($4 / 1048576) }')
+if [ "${free_gib:-0}" -lt "$NEED_GIB" ]; then
+  say "warning: $free_gib GiB free on the checkout's disk; a cold run needs about $NEED_GIB GiB"
+  disk
+fi
+# pip's wheel cache would keep a second copy of every wheel (two bpy wheels are ~0.8 GB); the
+# venvs themselves are the cache, keyed by the requirements' hash below.
+export PIP_NO_CACHE_DIR=1
 SUDO=""
 [ "$(id -u)" = 0 ] || SUDO="sudo"
 
