@@ -5,7 +5,7 @@
 //! `--capture PATH`, a real capture tiled on a grid until it has `--splats` Gaussians. Also
 //! times the compositing passes (Z, normals, motion, Cryptomatte, shadow catcher) and the
 //! multichannel EXR against the beauty alone (A B A). `--lit-ratio`: only a lit frame against
-//! an unlit one as `render` draws them (A B A B); `--write-ply PATH`: only write the cloud;
+//! an unlit one as `render` draws them (A B A B); `--lit-parts`: each lit-only stage alone; `--write-ply PATH`: only write the cloud;
 //! `--dump-normals PATH`: only write a lit frame's normals (raw f32), to compare two builds.
 
 use std::time::Instant;
@@ -137,6 +137,62 @@ fn lit_ratio(cloud: &Cloud, cam: &Camera, repeats: u64, json: bool) -> anyhow::R
     Ok(())
 }
 
+/// Each lit-only stage of a frame alone, best of `repeats` (wall s): the normals, the shadow
+/// maps from an empty cache, eq. 12 with the maps held, and the display encoding; and the unlit
+/// frame they are weighed against.
+fn lit_parts(cloud: &Cloud, cam: &Camera, repeats: u64, json: bool) -> anyhow::Result<()> {
+    use splatbake::gaussians::color;
+    use splatbake::render::normals::Facing;
+    use splatbake::render::relight::{relight_cached, ShadowCache};
+    let light = Light::Directional { direction: [0.4, 0.3, -1.0], color: [1.0; 3], intensity: 1.0, shadows: true };
+    let lights = [light];
+    let best = |f: &mut dyn FnMut() -> anyhow::Result<()>| -> anyhow::Result<f64> {
+        let mut best = f64::INFINITY;
+        for _ in 0..repeats {
+            let t = Instant::now();
+            f()?;
+            best = best.min(t.elapsed().as_secs_f64());
+        }
+        Ok(best)
+    };
+    let opts = RelightOptions::default();
+    let normal_opts = NormalOptions { facing: Some(Facing::Point(cam.position)), ..NormalOptions::default() };
+    let unlit = best(&mut || {
+        rasterize(cloud, cam, &RenderOptions::default());
+        Ok(())
+    })?;
+    let mut normals = Vec::new();
+    let normals_s = best(&mut || {
+        normals = estimate_normals_with(cloud, &normal_opts).normals;
+        Ok(())
+    })?;
+    let maps_s = best(&mut || Ok(ShadowCache::default().prepare(cloud, &lights, &opts)?))?;
+    let cache = ShadowCache::default();
+    cache.prepare(cloud, &lights, &opts)?;
+    let mut linear = Vec::new();
+    let eq12_s = best(&mut || {
+        linear = relight_cached(cloud, &normals, &lights, [0.1; 3], cam.position, &[32.0], &opts, &cache)?;
+        Ok(())
+    })?;
+    let encode_s = best(&mut || {
+        let encoded: Vec<[f32; 3]> = linear.iter().map(|c| c.map(color::linear_to_srgb)).collect();
+        std::hint::black_box(encoded);
+        Ok(())
+    })?;
+    if json {
+        println!(
+            "{}",
+            serde_json::json!({"splats": cloud.len(), "unlit_s": unlit, "normals_s": normals_s, "shadow_maps_s": maps_s,
+                "eq12_cached_maps_s": eq12_s, "encode_one_core_s": encode_s})
+        );
+    } else {
+        println!("{} splats, {}x{}, best of {repeats}, wall s, each stage alone:", cloud.len(), cam.width, cam.height);
+        println!("  unlit frame {unlit:.3}; normals {normals_s:.3}; shadow maps {maps_s:.3}");
+        println!("  eq. 12 with the maps held {eq12_s:.3}; sRGB encode (one core) {encode_s:.3}");
+    }
+    Ok(())
+}
+
 fn cpu_seconds() -> f64 {
     // SAFETY: getrusage only writes into the zeroed struct we pass.
     let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
@@ -177,6 +233,9 @@ fn main() -> anyhow::Result<()> {
         let (lo, hi) = cloud.bounds().ok_or_else(|| anyhow::anyhow!("empty"))?;
         println!("{}", serde_json::json!({"splats": cloud.len(), "lo": lo, "hi": hi}));
         return Ok(());
+    }
+    if args.iter().any(|a| a == "--lit-parts") {
+        return lit_parts(&cloud, &cam, repeats, json);
     }
     if args.iter().any(|a| a == "--lit-ratio") {
         return lit_ratio(&cloud, &cam, repeats, json);

@@ -147,11 +147,15 @@ struct Local {
     bulk: bool,
 }
 
+/// Centres sampled for the spacing statistics: a median of 4096 is within about 1 % (its
+/// standard error is 1.25 σ/√m), and every sampled centre costs a full k-nearest search.
+const SPACING_SAMPLE: usize = 4096;
+
 /// Spacing statistics from a strided sample (cheap, deterministic): the median distance to the
 /// nearest other centre and to the k-th.
 fn spacing_stats(positions: &[[f32; 3]], grid: &CellGrid, k: usize) -> (f32, f32) {
     let n = positions.len();
-    let stride = (n / 20_000).max(1);
+    let stride = (n / SPACING_SAMPLE).max(1);
     let sample: Vec<(f32, f32)> = (0..n)
         .step_by(stride)
         .collect::<Vec<_>>()

@@ -313,7 +313,7 @@ pub(crate) fn tile_pixels(bins: &Bins, camera: &Camera, t: usize) -> (u32, u32, 
 
 /// Pixel blocks of this side within a tile: each pixel walks only the splats that can reach its
 /// block, not the tile's whole list (for small splats a fraction of it).
-const BLOCK: u32 = 4;
+pub(crate) const BLOCK: u32 = 4;
 
 /// The `BLOCK`×`BLOCK` pixel blocks `(x0, y0, x1, y1)` of a tile rectangle.
 pub(crate) fn blocks(x0: u32, y0: u32, x1: u32, y1: u32) -> impl Iterator<Item = (u32, u32, u32, u32)> {

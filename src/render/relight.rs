@@ -14,7 +14,9 @@ use crate::gaussians::{color, sh, Cloud};
 use crate::scene::Light;
 
 use super::camera::{cross, dot, norm, normalize, sub, Camera};
-use super::raster::{bin, blocks, project_all, reaches, splat_alpha, tile_pixels, Colors, Splat, MIN_ALPHA, TILE};
+use super::raster::{
+    bin, blocks, project_all, reaches, splat_alpha, tile_pixels, Colors, Splat, BLOCK, MIN_ALPHA, TILE,
+};
 use super::RenderError;
 
 /// Shadow-map settings.
@@ -199,7 +201,7 @@ pub fn relight_cached(
                 let t = maps[m].as_ref().map_or(1.0, |maps| visibility_of(maps, cloud, i, &opts.shadows));
                 let diffuse = dot(nrm, l).max(0.0);
                 let specular = normalize([l[0] + v[0], l[1] + v[1], l[2] + v[2]])
-                    .map_or(0.0, |h| dot(nrm, h).max(0.0).powf(shininess));
+                    .map_or(0.0, |h| specular_power(dot(nrm, h).max(0.0), shininess));
                 let k = t * falloff * (diffuse + specular);
                 for ch in 0..3 {
                     out[ch] += k * c0[ch] * il[ch];
@@ -208,6 +210,17 @@ pub fn relight_cached(
             out
         })
         .collect())
+}
+
+/// `x^p` for `x` in [0, 1]: by squaring when `p` is a whole number up to 256 (the usual
+/// shininess; within a few ulp of `powf`, at a fraction of its cost per Gaussian and light).
+#[inline]
+fn specular_power(x: f32, p: f32) -> f32 {
+    if p.fract() == 0.0 && (0.0..=256.0).contains(&p) {
+        x.powi(p as i32)
+    } else {
+        x.powf(p)
+    }
 }
 
 /// Transmittance at depth layers of one light view.
@@ -225,14 +238,14 @@ pub struct LayerMap {
 
 impl LayerMap {
     fn build(cloud: &Cloud, camera: Camera, layers: usize) -> Option<LayerMap> {
-        let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
-        for p in &cloud.positions {
-            let z = camera.to_camera(*p)[2];
-            if z > camera.near && z.is_finite() {
-                lo = lo.min(z);
-                hi = hi.max(z);
-            }
-        }
+        let (lo, hi) = cloud
+            .positions
+            .par_iter()
+            .with_min_len(16_384)
+            .map(|p| camera.to_camera(*p)[2])
+            .filter(|z| *z > camera.near && z.is_finite())
+            .fold(|| (f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), z| (lo.min(z), hi.max(z)))
+            .reduce(|| (f32::INFINITY, f32::NEG_INFINITY), |a, b| (a.0.min(b.0), a.1.max(b.1)));
         if lo > hi {
             return None;
         }
@@ -240,22 +253,19 @@ impl LayerMap {
         let splats = project_all(cloud, &camera, Colors::None);
         let bins = bin(&splats, &camera);
         let per_tile = (TILE * TILE) as usize * layers;
-        let mut t = vec![1.0f32; (bins.tiles_x * bins.tiles_y) as usize * per_tile];
+        // Zeroed (pages mapped lazily), not filled: the walk writes every layer of every pixel,
+        // and the padding of edge tiles is never read.
+        let mut t = vec![0.0f32; (bins.tiles_x * bins.tiles_y) as usize * per_tile];
         t.par_chunks_mut(per_tile).enumerate().for_each(|(tile, out)| {
             let (x0, y0, x1, y1) = tile_pixels(&bins, &camera, tile);
             let local = bins.gather(&splats, tile);
             // Each pixel walks only the splats that can reach its 4×4 block (as the beauty
             // does); the others leave its transmittance, hence every layer, unchanged.
             let mut block: Vec<&Splat> = Vec::with_capacity(local.len());
-            for (bx0, by0, bx1, by1) in blocks(x0, y0, x1, y1) {
+            for rect in blocks(x0, y0, x1, y1) {
                 block.clear();
-                block.extend(local.iter().filter(|s| reaches(s, bx0, by0, bx1, by1)));
-                for y in by0..by1 {
-                    for x in bx0..bx1 {
-                        let at = ((y - y0) * TILE + (x - x0)) as usize * layers;
-                        transmittance_layers(&block, x, y, lo, layer_depth, &mut out[at..at + layers]);
-                    }
-                }
+                block.extend(local.iter().filter(|s| reaches(s, rect.0, rect.1, rect.2, rect.3)));
+                block_transmittance_layers(&block, rect, (x0, y0), (lo, layer_depth), layers, out);
             }
         });
         Some(LayerMap { camera, depth_min: lo, layer_depth, layers, tiles_x: bins.tiles_x as usize, t })
@@ -276,7 +286,8 @@ impl LayerMap {
             // Above the first boundary the only occluders are in layer 0.
             return 1.0 + (self.t[base] - 1.0) * f.max(0.0);
         }
-        let l = (f - 1.0).floor() as usize;
+        // f > 1 here, so truncation is the floor (without a libm call).
+        let l = (f - 1.0) as usize;
         if l + 1 >= self.layers {
             return self.t[base + self.layers - 1];
         }
@@ -300,7 +311,7 @@ impl LayerMap {
         // Bilinear over the four nearest pixel centres (clamped at the border).
         let fx = (px[0] - 0.5).clamp(0.0, w - 1.0);
         let fy = (px[1] - 0.5).clamp(0.0, h - 1.0);
-        let (x0, y0) = (fx.floor() as usize, fy.floor() as usize);
+        let (x0, y0) = (fx as usize, fy as usize); // fx, fy ≥ 0: truncation is the floor
         let (x1, y1) = ((x0 + 1).min(w as usize - 1), (y0 + 1).min(h as usize - 1));
         let (ax, ay) = (fx - x0 as f32, fy - y0 as f32);
         let top = self.at_pixel(x0, y0, z) * (1.0 - ax) + self.at_pixel(x1, y0, z) * ax;
@@ -314,34 +325,75 @@ impl LayerMap {
 /// 1e-4 (which matches 3DGS viewers; no viewer draws these maps).
 const OPAQUE_FOR_LIGHT: f32 = MIN_ALPHA;
 
-/// The transmittance of pixel `(x, y)` after each depth layer boundary `lo + (l + 1)·Δ`, from
-/// `splats` (front to back) into `out` (one value a layer).
-fn transmittance_layers(splats: &[&Splat], x: u32, y: u32, lo: f32, layer_depth: f32, out: &mut [f32]) {
-    let layers = out.len();
-    let (px, py) = (x as f32 + 0.5, y as f32 + 0.5);
-    let mut t_acc = 1.0f32;
-    let mut layer = 0usize;
-    for s in splats {
-        while layer < layers && s.depth >= lo + (layer + 1) as f32 * layer_depth {
-            out[layer] = t_acc;
-            layer += 1;
+/// Pixels of one block walked together.
+const BLOCK_PIXELS: usize = (BLOCK * BLOCK) as usize;
+
+/// The transmittance after each depth layer boundary `lo + (l + 1)·Δ` of every pixel of the block
+/// `(bx0, by0, bx1, by1)` of the tile starting at `tile_origin`, from `splats` (front to back)
+/// into the tile's `out` (pixel by pixel, `layers` values each). The boundaries a splat's depth
+/// crosses are the same for every pixel, so the block walks its list once, each splat read once
+/// for its pixels; a pixel stops at T < [`OPAQUE_FOR_LIGHT`] (T = 0 from there) and the walk
+/// when all have. Per pixel, the same products in the same order as a pixel-by-pixel walk.
+fn block_transmittance_layers(
+    splats: &[&Splat],
+    (bx0, by0, bx1, by1): (u32, u32, u32, u32),
+    (x0, y0): (u32, u32),
+    (lo, layer_depth): (f32, f32),
+    layers: usize,
+    out: &mut [f32],
+) {
+    let mut centre = [(0.0f32, 0.0f32); BLOCK_PIXELS];
+    let mut at = [0usize; BLOCK_PIXELS];
+    let mut pixels = 0;
+    for y in by0..by1 {
+        for x in bx0..bx1 {
+            centre[pixels] = (x as f32 + 0.5, y as f32 + 0.5);
+            at[pixels] = ((y - y0) * TILE + (x - x0)) as usize * layers;
+            pixels += 1;
         }
-        let Some((alpha, _)) = splat_alpha(s, px, py) else { continue };
-        t_acc *= 1.0 - alpha;
-        if t_acc < OPAQUE_FOR_LIGHT {
-            t_acc = 0.0;
+    }
+    let (centre, at) = (&centre[..pixels], &at[..pixels]);
+    let mut t = [1.0f32; BLOCK_PIXELS];
+    let mut live = [true; BLOCK_PIXELS];
+    let mut alive = pixels;
+    let mut layer = 0usize;
+    let mut boundary = lo + layer_depth;
+    for s in splats {
+        while layer < layers && s.depth >= boundary {
+            for (k, &a) in at.iter().enumerate() {
+                out[a + layer] = t[k];
+            }
+            layer += 1;
+            boundary = lo + (layer + 1) as f32 * layer_depth;
+        }
+        for (k, &(px, py)) in centre.iter().enumerate() {
+            if !live[k] {
+                continue;
+            }
+            let Some((alpha, _)) = splat_alpha(s, px, py) else { continue };
+            t[k] *= 1.0 - alpha;
+            if t[k] < OPAQUE_FOR_LIGHT {
+                t[k] = 0.0;
+                live[k] = false;
+                alive -= 1;
+            }
+        }
+        if alive == 0 {
             break;
         }
     }
-    out[layer..].fill(t_acc);
+    for (k, &a) in at.iter().enumerate() {
+        out[a + layer..a + layers].fill(t[k]);
+    }
 }
 
 /// Bounding sphere of the centres (centre, radius including the largest Gaussian extent).
 fn bounding_sphere(cloud: &Cloud) -> Option<([f32; 3], f32)> {
     let (lo, hi) = cloud.bounds()?;
     let c = [0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), 0.5 * (lo[2] + hi[2])];
-    let r = cloud.positions.iter().map(|p| norm(sub(*p, c))).fold(0.0f32, f32::max);
-    let max_scale = cloud.scales.iter().map(|s| s[0].max(s[1]).max(s[2])).fold(0.0f32, f32::max);
+    let r = cloud.positions.par_iter().with_min_len(16_384).map(|p| norm(sub(*p, c))).reduce(|| 0.0, f32::max);
+    let max_scale =
+        cloud.scales.par_iter().with_min_len(16_384).map(|s| s[0].max(s[1]).max(s[2])).reduce(|| 0.0, f32::max);
     Some((c, r + 3.0 * max_scale + 1e-4))
 }
 
