@@ -288,13 +288,20 @@ pub(crate) fn bin(splats: &[Splat], camera: &Camera) -> Bins {
     Bins { tiles_x, tiles_y, offsets, lists }
 }
 
+/// The Gaussian exponent of splat `s` at pixel centre `(px, py)` (≤ 0 inside its ellipse's
+/// reach; [`splat_alpha`] decides from it).
+#[inline]
+pub(crate) fn splat_power(s: &Splat, px: f32, py: f32) -> f32 {
+    let dx = px - s.mean[0];
+    let dy = py - s.mean[1];
+    -0.5 * (s.conic[0] * dx * dx + s.conic[2] * dy * dy) - s.conic[1] * dx * dy
+}
+
 /// Alpha of splat `s` at pixel centre `(px, py)`, with the Gaussian falloff `g`; `None` when it
 /// does not contribute.
 #[inline]
 pub(crate) fn splat_alpha(s: &Splat, px: f32, py: f32) -> Option<(f32, f32)> {
-    let dx = px - s.mean[0];
-    let dy = py - s.mean[1];
-    let power = -0.5 * (s.conic[0] * dx * dx + s.conic[2] * dy * dy) - s.conic[1] * dx * dy;
+    let power = splat_power(s, px, py);
     // The margin keeps this cheap test strictly conservative: the exact test below decides.
     if power > 0.0 || power < s.min_power - 1e-3 {
         return None;

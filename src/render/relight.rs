@@ -15,7 +15,7 @@ use crate::scene::Light;
 
 use super::camera::{cross, dot, norm, normalize, sub, Camera};
 use super::raster::{
-    bin, blocks, project_all, reaches, splat_alpha, tile_pixels, Colors, Splat, BLOCK, MIN_ALPHA, TILE,
+    bin, blocks, project_all, reaches, splat_power, tile_pixels, Colors, Splat, BLOCK, MAX_ALPHA, MIN_ALPHA, TILE,
 };
 use super::RenderError;
 
@@ -366,11 +366,19 @@ fn block_transmittance_layers(
             layer += 1;
             boundary = lo + (layer + 1) as f32 * layer_depth;
         }
-        for (k, &(px, py)) in centre.iter().enumerate() {
-            if !live[k] {
+        // The exponent at every pixel first (one splat, sixteen lanes), then the few that pass.
+        let mut power = [0.0f32; BLOCK_PIXELS];
+        for (p, &(px, py)) in power.iter_mut().zip(centre) {
+            *p = splat_power(s, px, py);
+        }
+        for (k, &p) in power[..pixels].iter().enumerate() {
+            if !live[k] || p > 0.0 || p < s.min_power - 1e-3 {
                 continue;
             }
-            let Some((alpha, _)) = splat_alpha(s, px, py) else { continue };
+            let alpha = (s.opacity * p.exp()).min(MAX_ALPHA);
+            if !(alpha >= MIN_ALPHA) {
+                continue;
+            }
             t[k] *= 1.0 - alpha;
             if t[k] < OPAQUE_FOR_LIGHT {
                 t[k] = 0.0;
