@@ -277,16 +277,23 @@ impl CellGrid {
                     continue;
                 }
                 let rem = (lim - g2).sqrt() * (1.0 + 1e-5) + slop;
-                let cell_x = |x: f32| ((x - self.origin[0]) * self.inv_cell).floor() as i64;
-                let xa = cell_x(q[0] - rem).max(x0 as i64);
+                // Truncation, not `floor` (a libm call per row): they differ only below zero,
+                // where the clamp to the block or an empty row follows either way.
+                let cell_x = |x: f32| ((x - self.origin[0]) * self.inv_cell) as i64;
+                let xa = cell_x(q[0] - rem).max(x0 as i64) as usize;
                 let xb = cell_x(q[0] + rem).min(x1 as i64);
-                if xa <= xb {
-                    // The row is sorted by x: only the slots within `rem` of q in x.
+                if xb >= 0 && xa <= xb as usize {
+                    // The row is sorted by x: only the slots within `rem` of q in x. Cells are
+                    // monotone in x, so those below q − rem lie in the first cell and those
+                    // above q + rem in the last: each search reads one cell.
                     let row = (z * self.dims[1] + y) * self.dims[0];
-                    let (s, e) = (self.start[row + xa as usize] as usize, self.start[row + xb as usize + 1] as usize);
-                    let span = &self.points[s..e];
-                    let first = s + span.partition_point(|p| p[0] < q[0] - rem);
-                    let last = s + span.partition_point(|p| p[0] <= q[0] + rem);
+                    let xb = xb as usize;
+                    let at = |x: usize| self.start[row + x] as usize;
+                    let (s, e) = (at(xa), at(xb + 1));
+                    let head = &self.points[s..at(xa + 1)];
+                    let first = s + head.partition_point(|p| p[0] < q[0] - rem);
+                    let tail_start = at(xb).max(first);
+                    let last = tail_start + self.points[tail_start..e].partition_point(|p| p[0] <= q[0] + rem);
                     for (slot, p) in (first..last).zip(&self.points[first..last]) {
                         let d = [p[0] - q[0], p[1] - q[1], p[2] - q[2]];
                         let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
