@@ -279,11 +279,16 @@ pub(crate) fn bin(splats: &[Splat], camera: &Camera) -> Bins {
         slices.push(head);
         rest = tail;
     }
-    slices.par_iter_mut().for_each(|list| {
-        list.sort_unstable_by(|&a, &b| {
-            let (sa, sb) = (&splats[a as usize], &splats[b as usize]);
-            sa.depth.total_cmp(&sb.depth).then(sa.index.cmp(&sb.index))
-        })
+    // Sorted as (depth, position) keys in a buffer, not through a comparator reading the splats:
+    // one gather per entry instead of two random reads per comparison. `splats` is in Gaussian
+    // order, so the position breaks ties as the Gaussian index does.
+    slices.par_iter_mut().for_each_init(Vec::new, |keys: &mut Vec<u64>, list| {
+        keys.clear();
+        keys.extend(list.iter().map(|&k| ((depth_order(splats[k as usize].depth) as u64) << 32) | k as u64));
+        keys.sort_unstable();
+        for (slot, key) in list.iter_mut().zip(keys.iter()) {
+            *slot = *key as u32;
+        }
     });
     Bins { tiles_x, tiles_y, offsets, lists }
 }
@@ -295,6 +300,16 @@ pub(crate) fn splat_power(s: &Splat, px: f32, py: f32) -> f32 {
     let dx = px - s.mean[0];
     let dy = py - s.mean[1];
     -0.5 * (s.conic[0] * dx * dx + s.conic[2] * dy * dy) - s.conic[1] * dx * dy
+}
+
+/// The bits of `x` as an unsigned integer that orders as [`f32::total_cmp`] does.
+fn depth_order(x: f32) -> u32 {
+    let bits = x.to_bits();
+    if bits >> 31 == 1 {
+        !bits
+    } else {
+        bits | 0x8000_0000
+    }
 }
 
 /// Alpha of splat `s` at pixel centre `(px, py)`, with the Gaussian falloff `g`; `None` when it
@@ -620,5 +635,22 @@ fn backward_pixel(
             behind[ch] = alpha * s.color[ch] + (1.0 - alpha) * behind[ch];
         }
         t_after = t_before;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The depth keys the bins sort by order every float as `total_cmp` does.
+    #[test]
+    fn depth_order_is_total_cmp() {
+        let v =
+            [f32::NEG_INFINITY, -3.5, -1e-30, -0.0, 0.0, 1e-38, 0.5, 2.0, f32::MAX, f32::INFINITY, f32::NAN, -f32::NAN];
+        for a in v {
+            for b in v {
+                assert_eq!(depth_order(a).cmp(&depth_order(b)), a.total_cmp(&b), "{a} {b}");
+            }
+        }
     }
 }
