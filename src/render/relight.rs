@@ -223,6 +223,15 @@ fn specular_power(x: f32, p: f32) -> f32 {
     }
 }
 
+/// A depth between a map's layer boundaries: above the first (the fraction of the way down to
+/// it), past the last, or between boundary `l` and `l + 1` (with the fraction).
+#[derive(Clone, Copy)]
+enum DepthSlot {
+    First(f32),
+    Last,
+    Between(usize, f32),
+}
+
 /// Transmittance at depth layers of one light view.
 pub struct LayerMap {
     camera: Camera,
@@ -278,21 +287,30 @@ impl LayerMap {
         (tile * (TILE * TILE) as usize + within) * self.layers
     }
 
-    /// Transmittance at pixel `(x, y)` and depth `z` (linear between layer boundaries).
-    fn at_pixel(&self, x: usize, y: usize, z: f32) -> f32 {
-        let base = self.base(x, y);
+    /// Where depth `z` falls between the layer boundaries, for [`LayerMap::at_pixel`] (the same
+    /// for the four pixels of a bilinear lookup, so found once).
+    fn depth_slot(&self, z: f32) -> DepthSlot {
         let f = (z - self.depth_min) / self.layer_depth;
         if f <= 1.0 {
             // Above the first boundary the only occluders are in layer 0.
-            return 1.0 + (self.t[base] - 1.0) * f.max(0.0);
+            return DepthSlot::First(f.max(0.0));
         }
         // f > 1 here, so truncation is the floor (without a libm call).
         let l = (f - 1.0) as usize;
         if l + 1 >= self.layers {
-            return self.t[base + self.layers - 1];
+            return DepthSlot::Last;
         }
-        let frac = f - 1.0 - l as f32;
-        self.t[base + l] * (1.0 - frac) + self.t[base + l + 1] * frac
+        DepthSlot::Between(l, f - 1.0 - l as f32)
+    }
+
+    /// Transmittance at pixel `(x, y)` at `slot` (linear between layer boundaries).
+    fn at_pixel(&self, x: usize, y: usize, slot: DepthSlot) -> f32 {
+        let base = self.base(x, y);
+        match slot {
+            DepthSlot::First(f) => 1.0 + (self.t[base] - 1.0) * f,
+            DepthSlot::Last => self.t[base + self.layers - 1],
+            DepthSlot::Between(l, frac) => self.t[base + l] * (1.0 - frac) + self.t[base + l + 1] * frac,
+        }
     }
 
     /// Transmittance towards the light at world point `p` seen at depth offset `bias`; `None`
@@ -314,8 +332,9 @@ impl LayerMap {
         let (x0, y0) = (fx as usize, fy as usize); // fx, fy ≥ 0: truncation is the floor
         let (x1, y1) = ((x0 + 1).min(w as usize - 1), (y0 + 1).min(h as usize - 1));
         let (ax, ay) = (fx - x0 as f32, fy - y0 as f32);
-        let top = self.at_pixel(x0, y0, z) * (1.0 - ax) + self.at_pixel(x1, y0, z) * ax;
-        let bottom = self.at_pixel(x0, y1, z) * (1.0 - ax) + self.at_pixel(x1, y1, z) * ax;
+        let slot = self.depth_slot(z);
+        let top = self.at_pixel(x0, y0, slot) * (1.0 - ax) + self.at_pixel(x1, y0, slot) * ax;
+        let bottom = self.at_pixel(x0, y1, slot) * (1.0 - ax) + self.at_pixel(x1, y1, slot) * ax;
         Some(top * (1.0 - ay) + bottom * ay)
     }
 }
