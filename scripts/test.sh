@@ -12,8 +12,9 @@ say() { printf '\n== %s\n' "$*" >&2; }
 # A failed step says how much disk was left: one CI run stopped at pip with ENOSPC and nothing else.
 disk() { df -h "$ROOT" "${TMPDIR:-/tmp}" 2>/dev/null | awk 'NR == 1 || !seen[$1]++' >&2; }
 trap 'rc=$?; say "failed (exit $rc); free disk now:"; disk' ERR
-# A cold run needs about NEED_GIB on the checkout's disk (target/, both venvs, node_modules).
-NEED_GIB=14
+# A cold run needs about NEED_GIB on the checkout's disk: measured 2026-12-23, it grew the disk's
+# use by 10 GiB (target/debug 5.2, the venvs 2.8, Debian packages, npm, crates).
+NEED_GIB=11
 free_gib=$(df -Pk "$ROOT" | awk 'NR == 2 { print int($4 / 1048576) }')
 if [ "${free_gib:-0}" -lt "$NEED_GIB" ]; then
   say "warning: $free_gib GiB free on the checkout's disk; a cold run needs about $NEED_GIB GiB"
