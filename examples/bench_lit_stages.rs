@@ -5,34 +5,19 @@
 //! does. A stage's own count is its run's minus the `load` run's.
 //! `scripts/bench_lit_instructions.sh` runs every stage.
 
-use splatbake::gaussians::{color, Cloud};
+use splatbake::gaussians::color;
 use splatbake::render::normals::{estimate_normals_with, Facing, NormalOptions};
 use splatbake::render::relight::{relight_cached, RelightOptions, ShadowCache};
 use splatbake::render::{rasterize, Camera, RenderOptions};
 use splatbake::scene::Light;
+
+#[path = "common/tiled.rs"]
+mod tiled;
+use tiled::tiled;
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().collect();
     let [_, capture, stage, n] = &args[..] else { anyhow::bail!("usage: bench_lit_stages CAPTURE STAGE N") };
-    let one = splatbake::formats::read_cloud(std::path::Path::new(capture))?;
-    let n: usize = n.parse()?;
-    let (lo, hi) = one.bounds().ok_or_else(|| anyhow::anyhow!("{capture}: empty"))?;
-    let spacing = 1.1 * (hi[0] - lo[0]).max(hi[1] - lo[1]);
-    let copies = n.div_ceil(one.len());
-    let side = (copies as f32).sqrt().ceil() as usize;
-    let mut c = Cloud::with_capacity(n, one.sh_degree);
-    'outer: for k in 0..copies {
-        let offset = [(k % side) as f32 * spacing - 0.5 * side as f32 * spacing, (k / side) as f32 * spacing, 0.0];
-        for i in 0..one.len() {
-            if c.len() == n {
-                break 'outer;
-            }
-            c.push_from(&one, i);
-            let p = c.positions.last_mut().unwrap();
-            for a in 0..3 {
-                p[a] += offset[a] - lo[a];
-            }
-        }
-    }
+    let (c, _) = tiled(capture, n.parse()?)?;
     let (lo, hi) = c.bounds().ok_or_else(|| anyhow::anyhow!("empty"))?;
     let ctr = [0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), lo[2]];
     let r = (hi[0] - lo[0]).max(hi[1] - lo[1]);

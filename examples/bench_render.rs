@@ -14,12 +14,16 @@ use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 
 use splatbake::gaussians::Cloud;
+
+#[path = "common/tiled.rs"]
+mod tiled;
 use splatbake::render::aov::{render_passes, shadow_catcher, AovInputs, IdLayer};
 use splatbake::render::normals::{estimate_normals_with, NormalOptions};
 use splatbake::render::relight::ShadowOptions;
 use splatbake::render::relight::{relight_with, RelightOptions};
 use splatbake::render::{images, rasterize, Camera, RenderOptions};
 use splatbake::scene::Light;
+use tiled::tiled;
 
 fn arg(args: &[String], name: &str, default: u64) -> u64 {
     args.iter().position(|a| a == name).and_then(|i| args.get(i + 1)).and_then(|v| v.parse().ok()).unwrap_or(default)
@@ -51,32 +55,6 @@ fn cloud(n: usize) -> Cloud {
         c.interior.push(false);
     }
     c
-}
-
-/// A real capture tiled on a square grid (copies `spacing` apart in x and y) up to `n` Gaussians.
-fn tiled(path: &str, n: usize) -> anyhow::Result<(Cloud, Vec<u32>)> {
-    let one = splatbake::formats::read_cloud(std::path::Path::new(path))?;
-    let (lo, hi) = one.bounds().ok_or_else(|| anyhow::anyhow!("{path}: empty"))?;
-    let spacing = 1.1 * (hi[0] - lo[0]).max(hi[1] - lo[1]);
-    let copies = n.div_ceil(one.len());
-    let side = (copies as f32).sqrt().ceil() as usize;
-    let mut c = Cloud::with_capacity(n, one.sh_degree);
-    let mut objects = Vec::with_capacity(n);
-    'outer: for k in 0..copies {
-        let offset = [(k % side) as f32 * spacing - 0.5 * side as f32 * spacing, (k / side) as f32 * spacing, 0.0];
-        for i in 0..one.len() {
-            if c.len() == n {
-                break 'outer;
-            }
-            c.push_from(&one, i);
-            let p = c.positions.last_mut().unwrap();
-            for a in 0..3 {
-                p[a] += offset[a] - lo[a];
-            }
-            objects.push(k as u32);
-        }
-    }
-    Ok((c, objects))
 }
 
 /// Unlit against lit (normals + eq. 12 with one shadowed directional light + the raster) as the

@@ -268,8 +268,8 @@ impl LayerMap {
         t.par_chunks_mut(per_tile).enumerate().for_each(|(tile, out)| {
             let (x0, y0, x1, y1) = tile_pixels(&bins, &camera, tile);
             let local = bins.gather(&splats, tile);
-            // Each pixel walks only the splats that can reach its 4×4 block (as the beauty
-            // does); the others leave its transmittance, hence every layer, unchanged.
+            // Each 4×4 block walks only the splats that can reach it (as the beauty does); the
+            // others leave its transmittance, hence every layer, unchanged.
             let mut block: Vec<&Splat> = Vec::with_capacity(local.len());
             for rect in blocks(x0, y0, x1, y1) {
                 block.clear();
