@@ -40,14 +40,16 @@ pub fn linear_to_srgb(l: f32) -> f32 {
     v.copysign(l)
 }
 
-/// The sRGB decode's power segment (above 0.04045), exactly.
+/// The sRGB decode's power segment (above 0.04045) where no table reaches (above 16, NaN, ∞), in
+/// f64: an f32 `powf` there is off by up to 7e-7, twice the tables' error.
 fn decode_curve(a: f32) -> f32 {
-    ((a + 0.055) / 1.055).powf(2.4)
+    ((a as f64 + 0.055) / 1.055).powf(2.4) as f32
 }
 
-/// The sRGB encode's power segment (above 0.0031308), exactly.
+/// The sRGB encode's power segment (above 0.0031308) where no table reaches, in f64 as
+/// [`decode_curve`].
 fn encode_curve(a: f32) -> f32 {
-    1.055 * a.powf(1.0 / 2.4) - 0.055
+    (1.055 * (a as f64).powf(1.0 / 2.4) - 0.055) as f32
 }
 
 /// A smooth function sampled at `2^bits` points per octave of its argument and interpolated
