@@ -88,15 +88,14 @@ impl CellGrid {
         // Keys (cell, x, index) sorted on every core: slots in cell order, and within a cell by x
         // (as `f32::total_cmp` orders it; ties by index), so a row of cells is sorted by x and a
         // query reads only the part of a row within reach.
-        let x_order = |x: f32| {
-            let bits = x.to_bits() as i32;
-            ((bits ^ (((bits >> 31) as u32) >> 1) as i32) as u32) ^ 0x8000_0000
-        };
         let mut keys: Vec<u128> = positions
             .par_iter()
             .enumerate()
             .with_min_len(8192)
-            .filter_map(|(i, p)| cell_of(p).map(|c| ((c as u128) << 64) | ((x_order(p[0]) as u128) << 32) | i as u128))
+            .filter_map(|(i, p)| {
+                cell_of(p)
+                    .map(|c| ((c as u128) << 64) | ((crate::util::total_order_key(p[0]) as u128) << 32) | i as u128)
+            })
             .collect();
         keys.par_sort_unstable();
         let cell_of_key = |k: u128| (k >> 64) as u64;

@@ -6,6 +6,7 @@ use rayon::prelude::*;
 
 use crate::gaussians::geometry::covariance;
 use crate::gaussians::{sh, Cloud};
+use crate::util::total_order_key;
 
 use super::camera::{Camera, Projection};
 
@@ -284,7 +285,7 @@ pub(crate) fn bin(splats: &[Splat], camera: &Camera) -> Bins {
     // order, so the position breaks ties as the Gaussian index does.
     slices.par_iter_mut().for_each_init(Vec::new, |keys: &mut Vec<u64>, list| {
         keys.clear();
-        keys.extend(list.iter().map(|&k| ((depth_order(splats[k as usize].depth) as u64) << 32) | k as u64));
+        keys.extend(list.iter().map(|&k| ((total_order_key(splats[k as usize].depth) as u64) << 32) | k as u64));
         keys.sort_unstable();
         for (slot, key) in list.iter_mut().zip(keys.iter()) {
             *slot = *key as u32;
@@ -300,16 +301,6 @@ pub(crate) fn splat_power(s: &Splat, px: f32, py: f32) -> f32 {
     let dx = px - s.mean[0];
     let dy = py - s.mean[1];
     -0.5 * (s.conic[0] * dx * dx + s.conic[2] * dy * dy) - s.conic[1] * dx * dy
-}
-
-/// The bits of `x` as an unsigned integer that orders as [`f32::total_cmp`] does.
-fn depth_order(x: f32) -> u32 {
-    let bits = x.to_bits();
-    if bits >> 31 == 1 {
-        !bits
-    } else {
-        bits | 0x8000_0000
-    }
 }
 
 /// Alpha of splat `s` at pixel centre `(px, py)`, with the Gaussian falloff `g`; `None` when it
@@ -635,22 +626,5 @@ fn backward_pixel(
             behind[ch] = alpha * s.color[ch] + (1.0 - alpha) * behind[ch];
         }
         t_after = t_before;
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// The depth keys the bins sort by order every float as `total_cmp` does.
-    #[test]
-    fn depth_order_is_total_cmp() {
-        let v =
-            [f32::NEG_INFINITY, -3.5, -1e-30, -0.0, 0.0, 1e-38, 0.5, 2.0, f32::MAX, f32::INFINITY, f32::NAN, -f32::NAN];
-        for a in v {
-            for b in v {
-                assert_eq!(depth_order(a).cmp(&depth_order(b)), a.total_cmp(&b), "{a} {b}");
-            }
-        }
     }
 }
