@@ -33,23 +33,31 @@ pub fn srgb_to_linear(v: f32) -> f32 {
 }
 
 /// Linear light → sRGB-encoded value (the inverse of [`srgb_to_linear`], also unclamped; from a
-/// table as it, within 1e-7 relative).
+/// table as it, within 2e-7 relative).
 pub fn linear_to_srgb(l: f32) -> f32 {
     let a = l.abs();
     let v = if a <= 0.003_130_8 { 12.92 * a } else { TABLES.encode.get(a).unwrap_or_else(|| encode_curve(a)) };
     v.copysign(l)
 }
 
-/// The sRGB decode's power segment (above 0.04045) where no table reaches (above 16, NaN, ∞), in
-/// f64: an f32 `powf` there is off by up to 7e-7, twice the tables' error.
-fn decode_curve(a: f32) -> f32 {
-    ((a as f64 + 0.055) / 1.055).powf(2.4) as f32
+/// The sRGB decode's power segment (above 0.04045), in f64: what the table samples, and what
+/// is read where no table reaches (above 16, NaN, ∞; an f32 `powf` there is off by up to 7e-7,
+/// twice the tables' error).
+fn decode_power(a: f64) -> f64 {
+    ((a + 0.055) / 1.055).powf(2.4)
 }
 
-/// The sRGB encode's power segment (above 0.0031308) where no table reaches, in f64 as
-/// [`decode_curve`].
+/// The sRGB encode's power segment (above 0.0031308), in f64, as [`decode_power`].
+fn encode_power(a: f64) -> f64 {
+    1.055 * a.powf(1.0 / 2.4) - 0.055
+}
+
+fn decode_curve(a: f32) -> f32 {
+    decode_power(a as f64) as f32
+}
+
 fn encode_curve(a: f32) -> f32 {
-    (1.055 * (a as f64).powf(1.0 / 2.4) - 0.055) as f32
+    encode_power(a as f64) as f32
 }
 
 /// A smooth function sampled at `2^bits` points per octave of its argument and interpolated
@@ -100,8 +108,8 @@ struct TransferTables {
 /// Both curves up to 16 (bright relit highlights), from just below where each power segment
 /// starts; 72 KB and 53 KB, built once (about a millisecond).
 static TABLES: std::sync::LazyLock<TransferTables> = std::sync::LazyLock::new(|| TransferTables {
-    decode: OctaveTable::new(-5, 9, 11, |a| ((a + 0.055) / 1.055).powf(2.4)),
-    encode: OctaveTable::new(-9, 13, 10, |a| 1.055 * a.powf(1.0 / 2.4) - 0.055),
+    decode: OctaveTable::new(-5, 9, 11, decode_power),
+    encode: OctaveTable::new(-9, 13, 10, encode_power),
 });
 
 /// SH DC coefficients that display the linear colour `c` (sRGB-encoded, as captures store it).

@@ -307,7 +307,13 @@ pub(crate) fn splat_power(s: &Splat, px: f32, py: f32) -> f32 {
 /// does not contribute.
 #[inline]
 pub(crate) fn splat_alpha(s: &Splat, px: f32, py: f32) -> Option<(f32, f32)> {
-    let power = splat_power(s, px, py);
+    alpha_from_power(s, splat_power(s, px, py))
+}
+
+/// [`splat_alpha`] from the exponent [`splat_power`] gave (for walks that find the exponents of
+/// several pixels first).
+#[inline]
+pub(crate) fn alpha_from_power(s: &Splat, power: f32) -> Option<(f32, f32)> {
     // The margin keeps this cheap test strictly conservative: the exact test below decides.
     if power > 0.0 || power < s.min_power - 1e-3 {
         return None;

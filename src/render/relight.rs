@@ -15,7 +15,8 @@ use crate::scene::Light;
 
 use super::camera::{cross, dot, norm, normalize, sub, Camera};
 use super::raster::{
-    bin, blocks, project_all, reaches, splat_power, tile_pixels, Colors, Splat, BLOCK, MAX_ALPHA, MIN_ALPHA, TILE,
+    alpha_from_power, bin, blocks, project_all, reaches, splat_power, tile_pixels, Colors, Splat, BLOCK, MIN_ALPHA,
+    TILE,
 };
 use super::RenderError;
 
@@ -391,13 +392,10 @@ fn block_transmittance_layers(
             *p = splat_power(s, px, py);
         }
         for (k, &p) in power[..pixels].iter().enumerate() {
-            if !live[k] || p > 0.0 || p < s.min_power - 1e-3 {
+            if !live[k] {
                 continue;
             }
-            let alpha = (s.opacity * p.exp()).min(MAX_ALPHA);
-            if !(alpha >= MIN_ALPHA) {
-                continue;
-            }
+            let Some((alpha, _)) = alpha_from_power(s, p) else { continue };
             t[k] *= 1.0 - alpha;
             if t[k] < OPAQUE_FOR_LIGHT {
                 t[k] = 0.0;
