@@ -241,7 +241,15 @@ impl Bins {
     /// Tile `t`'s splats, copied front to back into one contiguous array: every pixel of the
     /// tile walks the list, so one gather per tile replaces a random read per pixel and splat.
     pub fn gather(&self, splats: &[Splat], t: usize) -> Vec<Splat> {
-        self.tile(t).iter().map(|&k| splats[k as usize]).collect()
+        let mut local = Vec::new();
+        self.gather_into(splats, t, &mut local);
+        local
+    }
+
+    /// As [`Bins::gather`], into a buffer reused between tiles.
+    pub fn gather_into(&self, splats: &[Splat], t: usize, local: &mut Vec<Splat>) {
+        local.clear();
+        local.extend(self.tile(t).iter().map(|&k| splats[k as usize]));
     }
 }
 

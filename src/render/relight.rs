@@ -14,10 +14,7 @@ use crate::gaussians::{color, sh, Cloud};
 use crate::scene::Light;
 
 use super::camera::{cross, dot, norm, normalize, sub, Camera};
-use super::raster::{
-    alpha_from_power, bin, blocks, project_all, reaches, splat_power, tile_pixels, Colors, Splat, BLOCK, MIN_ALPHA,
-    TILE,
-};
+use super::raster::{alpha_from_power, bin, project_all, splat_power, tile_pixels, Colors, Splat, MIN_ALPHA, TILE};
 use super::RenderError;
 
 /// Shadow-map settings.
@@ -266,17 +263,12 @@ impl LayerMap {
         // Zeroed (pages mapped lazily), not filled: the walk writes every layer of every pixel,
         // and the padding of edge tiles is never read.
         let mut t = vec![0.0f32; (bins.tiles_x * bins.tiles_y) as usize * per_tile];
-        t.par_chunks_mut(per_tile).enumerate().for_each(|(tile, out)| {
-            let (x0, y0, x1, y1) = tile_pixels(&bins, &camera, tile);
-            let local = bins.gather(&splats, tile);
-            // Each 4×4 block walks only the splats that can reach it (as the beauty does); the
-            // others leave its transmittance, hence every layer, unchanged.
-            let mut block: Vec<&Splat> = Vec::with_capacity(local.len());
-            for rect in blocks(x0, y0, x1, y1) {
-                block.clear();
-                block.extend(local.iter().filter(|s| reaches(s, rect.0, rect.1, rect.2, rect.3)));
-                block_transmittance_layers(&block, rect, (x0, y0), (lo, layer_depth), layers, out);
-            }
+        // Each tile's splats copied in order first: the copy's reads are independent, where the
+        // walk's would wait on one cache miss after another.
+        t.par_chunks_mut(per_tile).enumerate().for_each_init(Vec::new, |local, (tile, out)| {
+            bins.gather_into(&splats, tile, local);
+            let rect = tile_pixels(&bins, &camera, tile);
+            tile_transmittance_layers(local, rect, (lo, layer_depth), layers, out);
         });
         Some(LayerMap { camera, depth_min: lo, layer_depth, layers, tiles_x: bins.tiles_x as usize, t })
     }
@@ -345,70 +337,88 @@ impl LayerMap {
 /// 1e-4 (which matches 3DGS viewers; no viewer draws these maps).
 const OPAQUE_FOR_LIGHT: f32 = MIN_ALPHA;
 
-/// Pixels of one block walked together.
-const BLOCK_PIXELS: usize = (BLOCK * BLOCK) as usize;
+/// Pixels of a tile.
+const TILE_PIXELS: usize = (TILE * TILE) as usize;
 
-/// The transmittance after each depth layer boundary `lo + (l + 1)·Δ` of every pixel of the block
-/// `(bx0, by0, bx1, by1)` of the tile starting at `tile_origin`, from `splats` (front to back)
-/// into the tile's `out` (pixel by pixel, `layers` values each). The boundaries a splat's depth
-/// crosses are the same for every pixel, so the block walks its list once, each splat read once
-/// for its pixels; a pixel stops at T < [`OPAQUE_FOR_LIGHT`] (T = 0 from there) and the walk
-/// when all have. Per pixel, the same products in the same order as a pixel-by-pixel walk.
-fn block_transmittance_layers(
-    splats: &[&Splat],
-    (bx0, by0, bx1, by1): (u32, u32, u32, u32),
-    (x0, y0): (u32, u32),
+/// How many pixel centres `x + 0.5` (x ≥ 0) lie below `v` (`strict`) or at most at `v`: the first
+/// and one past the last pixel of a reach box, as [`super::raster::reaches`] counts them, without
+/// the libm calls the baseline target makes of `floorf` and `ceilf`.
+#[inline]
+fn centres_before(v: f32, strict: bool) -> u32 {
+    let c = v - 0.5;
+    if !(c >= 0.0) {
+        return 0;
+    }
+    let f = c as u32; // c ≥ 0: truncation is the floor (saturating far off the map)
+    if strict && f as f32 == c {
+        f
+    } else {
+        f.saturating_add(1)
+    }
+}
+
+/// The transmittance after each depth layer boundary `lo + (l + 1)·Δ` of every pixel of the tile
+/// `(x0, y0, x1, y1)`, from its splats (front to back), into `out`
+/// (pixel by pixel, `layers` values each). A map splat covers a few pixels of the light's view,
+/// so each is scattered to the pixel centres within its reach box (outside it its alpha is below
+/// [`MIN_ALPHA`]) rather than every pixel testing every splat. A pixel records its transmittance
+/// at the boundaries its next contributor crosses (it is unchanged since its last one), stops at
+/// T < [`OPAQUE_FOR_LIGHT`] (T = 0 from there), and the walk stops when every pixel has. Per
+/// pixel, the same products in the same order as a pixel-by-pixel walk.
+fn tile_transmittance_layers(
+    splats: &[Splat],
+    (x0, y0, x1, y1): (u32, u32, u32, u32),
     (lo, layer_depth): (f32, f32),
     layers: usize,
     out: &mut [f32],
 ) {
-    let mut centre = [(0.0f32, 0.0f32); BLOCK_PIXELS];
-    let mut at = [0usize; BLOCK_PIXELS];
-    let mut pixels = 0;
-    for y in by0..by1 {
-        for x in bx0..bx1 {
-            centre[pixels] = (x as f32 + 0.5, y as f32 + 0.5);
-            at[pixels] = ((y - y0) * TILE + (x - x0)) as usize * layers;
-            pixels += 1;
-        }
-    }
-    let (centre, at) = (&centre[..pixels], &at[..pixels]);
-    let mut t = [1.0f32; BLOCK_PIXELS];
-    let mut live = [true; BLOCK_PIXELS];
-    let mut alive = pixels;
+    let mut t = [1.0f32; TILE_PIXELS];
+    // The layers each pixel has recorded so far.
+    let mut recorded = [0u16; TILE_PIXELS];
+    let mut alive = ((x1 - x0) * (y1 - y0)) as usize;
+    // The boundaries crossed before the current splat (depths ascend along the list).
     let mut layer = 0usize;
     let mut boundary = lo + layer_depth;
     for s in splats {
         while layer < layers && s.depth >= boundary {
-            for (k, &a) in at.iter().enumerate() {
-                out[a + layer] = t[k];
-            }
             layer += 1;
             boundary = lo + (layer + 1) as f32 * layer_depth;
         }
-        // The exponent at every pixel first (one splat, sixteen lanes), then the few that pass.
-        let mut power = [0.0f32; BLOCK_PIXELS];
-        for (p, &(px, py)) in power.iter_mut().zip(centre) {
-            *p = splat_power(s, px, py);
-        }
-        for (k, &p) in power[..pixels].iter().enumerate() {
-            if !live[k] {
-                continue;
-            }
-            let Some((alpha, _)) = alpha_from_power(s, p) else { continue };
-            t[k] *= 1.0 - alpha;
-            if t[k] < OPAQUE_FOR_LIGHT {
-                t[k] = 0.0;
-                live[k] = false;
-                alive -= 1;
+        // The pixel centres within the reach box, as `reaches` tests them (inclusive).
+        let xa = centres_before(s.mean[0] - s.reach[0], true).max(x0);
+        let ya = centres_before(s.mean[1] - s.reach[1], true).max(y0);
+        let xb = centres_before(s.mean[0] + s.reach[0], false).min(x1);
+        let yb = centres_before(s.mean[1] + s.reach[1], false).min(y1);
+        for y in ya..yb {
+            let row = ((y - y0) * TILE) as usize;
+            for x in xa..xb {
+                let p = row + (x - x0) as usize;
+                if t[p] == 0.0 {
+                    continue;
+                }
+                let power = splat_power(s, x as f32 + 0.5, y as f32 + 0.5);
+                let Some((alpha, _)) = alpha_from_power(s, power) else { continue };
+                let from = recorded[p] as usize;
+                if from < layer {
+                    out[p * layers + from..p * layers + layer].fill(t[p]);
+                    recorded[p] = layer as u16;
+                }
+                t[p] *= 1.0 - alpha;
+                if t[p] < OPAQUE_FOR_LIGHT {
+                    t[p] = 0.0;
+                    alive -= 1;
+                }
             }
         }
         if alive == 0 {
             break;
         }
     }
-    for (k, &a) in at.iter().enumerate() {
-        out[a + layer..a + layers].fill(t[k]);
+    for y in y0..y1 {
+        for x in x0..x1 {
+            let p = ((y - y0) * TILE + (x - x0)) as usize;
+            out[p * layers + recorded[p] as usize..(p + 1) * layers].fill(t[p]);
+        }
     }
 }
 
@@ -637,4 +647,83 @@ pub fn transmittance_at_cached(
 /// light's mean colour·intensity × falloff (eq. 12's diffuse term without c0).
 pub fn irradiance_on_ground(light: &Light, p: [f32; 3]) -> f32 {
     light_at(light, p).map_or(0.0, |(l, il, falloff)| l[2].max(0.0) * falloff * (il[0] + il[1] + il[2]) / 3.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    /// The scatter walk against the plain one: every pixel of every tile walks the tile's whole
+    /// list front to back, recording its transmittance at each boundary the next splat crosses.
+    /// Small, large, overlapping, off-map and clipped splats, partial edge tiles; equal bit for bit.
+    #[test]
+    fn the_tile_walk_is_the_pixel_by_pixel_walk() {
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(11);
+        let n = 4000;
+        let mut cloud = Cloud::with_capacity(n, 0);
+        for i in 0..n {
+            let big = if i % 50 == 0 { 8.0 } else { 1.0 };
+            cloud.positions.push([
+                rng.random_range(-1.2..1.2),
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+            ]);
+            cloud.scales.push([0, 1, 2].map(|_| big * rng.random_range(0.002..0.03)));
+            cloud.rotations.push([0, 1, 2, 3].map(|_| rng.random_range(-1.0..1.0)));
+            cloud.opacities.push(rng.random_range(0.0..1.0));
+            cloud.sh_dc.push([0.5; 3]);
+            cloud.material_ids.push(0);
+            cloud.interior.push(false);
+        }
+        // 56 × 40 pixels: the last column and row of tiles are partial.
+        let mut camera = Camera::orthographic([0.0, 0.0, 3.0], [0.0; 3], [0.0, 1.0, 0.0], 2.0, 56, 40).unwrap();
+        camera.near = 0.0;
+        let layers = 7;
+        let (lo, layer_depth) = (2.0, 2.0 / layers as f32);
+        let splats = project_all(&cloud, &camera, Colors::None);
+        let bins = bin(&splats, &camera);
+        let per_tile = TILE_PIXELS * layers;
+        for tile in 0..(bins.tiles_x * bins.tiles_y) as usize {
+            let local = bins.gather(&splats, tile);
+            let rect = tile_pixels(&bins, &camera, tile);
+            let mut got = vec![f32::NAN; per_tile];
+            tile_transmittance_layers(&local, rect, (lo, layer_depth), layers, &mut got);
+            let (x0, y0, x1, y1) = rect;
+            for y in y0..y1 {
+                for x in x0..x1 {
+                    let mut want = Vec::with_capacity(layers);
+                    let mut t = 1.0f32;
+                    for s in &local {
+                        while want.len() < layers && s.depth >= lo + (want.len() + 1) as f32 * layer_depth {
+                            want.push(t);
+                        }
+                        if t == 0.0 {
+                            continue;
+                        }
+                        if let Some((alpha, _)) = super::super::raster::splat_alpha(s, x as f32 + 0.5, y as f32 + 0.5) {
+                            t *= 1.0 - alpha;
+                            if t < OPAQUE_FOR_LIGHT {
+                                t = 0.0;
+                            }
+                        }
+                    }
+                    want.resize(layers, t);
+                    let p = ((y - y0) * TILE + (x - x0)) as usize;
+                    let got = &got[p * layers..(p + 1) * layers];
+                    assert_eq!(got, &want[..], "tile {tile} pixel ({x}, {y})");
+                }
+            }
+        }
+        // The scene is not trivial: some pixels are opaque, some clear, some in between.
+        let all = light_visibility(
+            &cloud,
+            &Light::Directional { direction: [0.0, 0.0, -1.0], color: [1.0; 3], intensity: 1.0, shadows: true },
+            &ShadowOptions::default(),
+        )
+        .unwrap();
+        assert!(
+            all.iter().any(|&v| v < 0.05) && all.iter().any(|&v| v > 0.95) && all.iter().any(|&v| v > 0.2 && v < 0.8)
+        );
+    }
 }
