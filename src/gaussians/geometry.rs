@@ -28,6 +28,23 @@ pub fn quat_to_rows(q: [f32; 4]) -> [[f32; 3]; 3] {
     [[m[(0, 0)], m[(0, 1)], m[(0, 2)]], [m[(1, 0)], m[(1, 1)], m[(1, 2)]], [m[(2, 0)], m[(2, 1)], m[(2, 2)]]]
 }
 
+/// [`quat_to_rows`] from the product formula with `s = 2 / |q|²` (no square root; within a few
+/// ulp of it), for kernels that run per Gaussian and frame: the projection, the flat normals.
+#[inline]
+pub fn rotation_rows(q: [f32; 4]) -> [[f32; 3]; 3] {
+    let [w, x, y, z] = q;
+    let n2 = w * w + x * x + y * y + z * z;
+    if !(n2 > 1e-24) || !n2.is_finite() {
+        return [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+    }
+    let s = 2.0 / n2;
+    [
+        [1.0 - s * (y * y + z * z), s * (x * y - w * z), s * (x * z + w * y)],
+        [s * (x * y + w * z), 1.0 - s * (x * x + z * z), s * (y * z - w * x)],
+        [s * (x * z - w * y), s * (y * z + w * x), 1.0 - s * (x * x + y * y)],
+    ]
+}
+
 /// World-space covariance `R S Sᵀ Rᵀ` as `M Mᵀ` with `M = R S` (symmetric, full matrix).
 pub fn covariance(scale: [f32; 3], rotation: [f32; 4]) -> [[f32; 3]; 3] {
     let r = quat_to_rows(rotation);

@@ -8,6 +8,7 @@
 
 use rayon::prelude::*;
 
+use crate::gaussians::geometry::rotation_rows;
 use crate::gaussians::Cloud;
 
 use super::camera::{dot, normalize, sub};
@@ -113,24 +114,11 @@ fn shortest_axis(scale: [f32; 3], rotation: [f32; 4]) -> [f32; 3] {
     rotation_column(rotation, a)
 }
 
-/// Column `a` of the rotation of quaternion `[w, x, y, z]` (normalised on the way: `s = 2 / |q|²`),
-/// up to length; the identity's for a zero or non-finite quaternion, as
-/// [`quat_to_rows`](crate::gaussians::geometry::quat_to_rows) gives.
-/// One column, not the matrix: the flat pass asks for a shortest axis of every Gaussian.
+/// Column `a` of the rotation of quaternion `[w, x, y, z]` (the identity's for a zero or
+/// non-finite quaternion, as [`quat_to_rows`](crate::gaussians::geometry::quat_to_rows) gives).
 fn rotation_column(q: [f32; 4], a: usize) -> [f32; 3] {
-    let [w, x, y, z] = q;
-    let n2 = w * w + x * x + y * y + z * z;
-    if !(n2 > 1e-24) || !n2.is_finite() {
-        let mut e = [0.0; 3];
-        e[a] = 1.0;
-        return e;
-    }
-    let s = 2.0 / n2;
-    match a {
-        0 => [1.0 - s * (y * y + z * z), s * (x * y + w * z), s * (x * z - w * y)],
-        1 => [s * (x * y - w * z), 1.0 - s * (x * x + z * z), s * (y * z + w * x)],
-        _ => [s * (x * z + w * y), s * (y * z - w * x), 1.0 - s * (x * x + y * y)],
-    }
+    let r = rotation_rows(q);
+    [r[0][a], r[1][a], r[2][a]]
 }
 
 fn smoothstep(lo: f32, hi: f32, x: f32) -> f32 {

@@ -2,9 +2,10 @@
 //! rayon, per-tile depth sort and front-to-back compositing, plus the backward pass for opacity
 //! and SH DC that the prepare stage fits with.
 
+use bytemuck::Zeroable;
 use rayon::prelude::*;
 
-use crate::gaussians::geometry::covariance;
+use crate::gaussians::geometry::rotation_rows;
 use crate::gaussians::{sh, Cloud};
 use crate::util::total_order_key;
 
@@ -52,8 +53,8 @@ pub struct RenderOptions<'a> {
     pub max_sh_degree: Option<u8>,
 }
 
-/// One Gaussian after projection to the screen.
-#[derive(Debug, Clone, Copy)]
+/// One Gaussian after projection to the screen (all zero but the index: culled, in no tile).
+#[derive(Debug, Clone, Copy, bytemuck::Zeroable)]
 pub(crate) struct Splat {
     pub index: u32,
     pub mean: [f32; 2],
@@ -74,15 +75,26 @@ pub(crate) struct Splat {
     pub tiles: [u32; 4],
 }
 
-/// The squared Mahalanobis radius beyond which `opacity · exp(−q/2)` drops under [`MIN_ALPHA`],
-/// so the tile bounds cover exactly the pixels that can contribute.
-fn cutoff_q(opacity: f32) -> f32 {
-    let o = opacity.min(MAX_ALPHA);
-    2.0 * (o / MIN_ALPHA).ln()
+/// How many pixel centres `x + 0.5` (x ≥ 0) lie below `v` (`strict`) or at most at `v`, so a
+/// box's first and one-past-last pixels without the libm calls the baseline target makes of
+/// `floorf` and `ceilf` (`ceil(v − 0.5)` and `floor(v − 0.5) + 1`, clamped at 0).
+#[inline]
+pub(crate) fn centres_before(v: f32, strict: bool) -> u32 {
+    let c = v - 0.5;
+    if !(c >= 0.0) {
+        return 0;
+    }
+    let f = c as u32; // c ≥ 0: truncation is the floor (saturating far off screen)
+    if strict && f as f32 == c {
+        f
+    } else {
+        f.saturating_add(1)
+    }
 }
 
 /// EWA projection of one Gaussian: 2D mean, 2D covariance `[xx, xy, yy]` (with the low-pass
-/// term) and camera depth; `None` when clipped or degenerate.
+/// term) and camera depth; `None` when clipped or degenerate. The covariance is `M Mᵀ` with the
+/// 2×3 `M = J W R S`, not `J W Σ Wᵀ Jᵀ` from the 3×3 Σ: a third of the products.
 pub(crate) fn project_gaussian(
     camera: &Camera,
     position: [f32; 3],
@@ -93,22 +105,9 @@ pub(crate) fn project_gaussian(
     if !(t[2] > camera.near && t[2] < camera.far) || !t.iter().all(|v| v.is_finite()) {
         return None;
     }
-    let sigma = covariance(scale, rotation);
     let w = camera.rotation;
-    // Σ_cam = W Σ Wᵀ
-    let mut ws = [[0.0f32; 3]; 3];
-    for i in 0..3 {
-        for j in 0..3 {
-            ws[i][j] = w[i][0] * sigma[0][j] + w[i][1] * sigma[1][j] + w[i][2] * sigma[2][j];
-        }
-    }
-    let mut sc = [[0.0f32; 3]; 3];
-    for i in 0..3 {
-        for j in 0..3 {
-            sc[i][j] = ws[i][0] * w[j][0] + ws[i][1] * w[j][1] + ws[i][2] * w[j][2];
-        }
-    }
-    let jac: [[f32; 3]; 2] = match camera.projection {
+    // J W: the Jacobian of the projection at t times the camera rotation (2×3).
+    let jw: [[f32; 3]; 2] = match camera.projection {
         Projection::Perspective { fx, fy } => {
             // Clamp the lateral offset like the reference rasteriser: the linearisation is poor
             // far outside the frustum and would blow the footprint up.
@@ -117,19 +116,20 @@ pub(crate) fn project_gaussian(
             let tz = t[2];
             let tx = (t[0] / tz).clamp(-lim_x, lim_x) * tz;
             let ty = (t[1] / tz).clamp(-lim_y, lim_y) * tz;
-            [[fx / tz, 0.0, -fx * tx / (tz * tz)], [0.0, fy / tz, -fy * ty / (tz * tz)]]
+            let (a, b) = (fx / tz, -fx * tx / (tz * tz));
+            let (c, d) = (fy / tz, -fy * ty / (tz * tz));
+            [[0, 1, 2].map(|j| a * w[0][j] + b * w[2][j]), [0, 1, 2].map(|j| c * w[1][j] + d * w[2][j])]
         }
-        Projection::Orthographic { pixels_per_metre: s } => [[s, 0.0, 0.0], [0.0, s, 0.0]],
+        Projection::Orthographic { pixels_per_metre: s } => [w[0].map(|x| s * x), w[1].map(|x| s * x)],
     };
-    let mut js = [[0.0f32; 3]; 2];
-    for i in 0..2 {
-        for j in 0..3 {
-            js[i][j] = jac[i][0] * sc[0][j] + jac[i][1] * sc[1][j] + jac[i][2] * sc[2][j];
-        }
-    }
-    let cxx = js[0][0] * jac[0][0] + js[0][1] * jac[0][1] + js[0][2] * jac[0][2] + LOW_PASS;
-    let cxy = js[0][0] * jac[1][0] + js[0][1] * jac[1][1] + js[0][2] * jac[1][2];
-    let cyy = js[1][0] * jac[1][0] + js[1][1] * jac[1][1] + js[1][2] * jac[1][2] + LOW_PASS;
+    let r = rotation_rows(rotation);
+    // M = (J W) R S.
+    let m: [[f32; 3]; 2] =
+        jw.map(|row| [0, 1, 2].map(|j| (row[0] * r[0][j] + row[1] * r[1][j] + row[2] * r[2][j]) * scale[j]));
+    let dot3 = |a: [f32; 3], b: [f32; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+    let cxx = dot3(m[0], m[0]) + LOW_PASS;
+    let cxy = dot3(m[0], m[1]);
+    let cyy = dot3(m[1], m[1]) + LOW_PASS;
     let mean = camera.project(t);
     let ok = cxx * cyy - cxy * cxy > 0.0 && [cxx, cxy, cyy, mean[0], mean[1]].iter().all(|v| v.is_finite());
     ok.then_some((mean, [cxx, cxy, cyy], t[2]))
@@ -146,7 +146,8 @@ pub(crate) enum Colors<'a> {
     None,
 }
 
-/// Projects every Gaussian; Gaussians that are clipped, transparent or off-screen are dropped.
+/// Projects every Gaussian, one entry each in the Gaussians' order; one that is clipped,
+/// transparent or off-screen covers no tile (and so is in no bin).
 pub(crate) fn project_all(cloud: &Cloud, camera: &Camera, colors: Colors) -> Vec<Splat> {
     project_some(cloud, camera, colors, None)
 }
@@ -162,6 +163,7 @@ pub(crate) fn project_some(cloud: &Cloud, camera: &Camera, colors: Colors, only:
         Colors::Given(c) if c.len() != n => Colors::Sh { max_degree: 3 },
         other => other,
     };
+    let (ln_min_alpha, ln_max_alpha) = (MIN_ALPHA.ln(), MAX_ALPHA.ln());
     let project = |i: usize| -> Option<Splat> {
         let opacity = *cloud.opacities.get(i)?;
         if !(opacity >= MIN_ALPHA) {
@@ -169,14 +171,18 @@ pub(crate) fn project_some(cloud: &Cloud, camera: &Camera, colors: Colors, only:
         }
         let (mean, cov, depth) =
             project_gaussian(camera, cloud.positions[i], *cloud.scales.get(i)?, *cloud.rotations.get(i)?)?;
-        let q = cutoff_q(opacity);
+        // One logarithm: `min_power = ln(MIN_ALPHA / opacity)`, and the tile bounds' radius
+        // `q = 2 ln(min(opacity, MAX_ALPHA) / MIN_ALPHA)` (where the clamped alpha reaches MIN_ALPHA).
+        let ln_opacity = opacity.ln();
+        let min_power = ln_min_alpha - ln_opacity;
+        let q = 2.0 * (ln_opacity.min(ln_max_alpha) - ln_min_alpha);
         let half_x = (q * cov[0]).sqrt();
         let half_y = (q * cov[2]).sqrt();
         // Pixel centres sit at +0.5; a tile is covered when any centre lies in the box.
-        let x0 = ((mean[0] - half_x - 0.5).ceil().max(0.0) as u32) / TILE;
-        let y0 = ((mean[1] - half_y - 0.5).ceil().max(0.0) as u32) / TILE;
-        let x1 = (((mean[0] + half_x - 0.5).floor() + 1.0).max(0.0) as u32).div_ceil(TILE).min(tiles_x);
-        let y1 = (((mean[1] + half_y - 0.5).floor() + 1.0).max(0.0) as u32).div_ceil(TILE).min(tiles_y);
+        let x0 = centres_before(mean[0] - half_x, true) / TILE;
+        let y0 = centres_before(mean[1] - half_y, true) / TILE;
+        let x1 = centres_before(mean[0] + half_x, false).div_ceil(TILE).min(tiles_x);
+        let y1 = centres_before(mean[1] + half_y, false).div_ceil(TILE).min(tiles_y);
         if x0 >= x1 || y0 >= y1 || mean[0] + half_x < 0.0 || mean[1] + half_y < 0.0 {
             return None;
         }
@@ -201,7 +207,6 @@ pub(crate) fn project_some(cloud: &Cloud, camera: &Camera, colors: Colors, only:
             Colors::Given(c) => (c[i], 0),
             _ => ([0.0; 3], 7),
         };
-        let min_power = (MIN_ALPHA / opacity).ln();
         // The exact (unclamped) level set of alpha = MIN_ALPHA, widened a little: culling by
         // it must never drop a pixel the per-pixel test would keep.
         let q_exact = -2.0 * min_power;
@@ -219,9 +224,16 @@ pub(crate) fn project_some(cloud: &Cloud, camera: &Camera, colors: Colors, only:
             tiles: [x0, y0, x1, y1],
         })
     };
+    // Indexed (a culled Gaussian keeps an empty entry): rayon then writes every result in place
+    // on every core, where a filtered collect appends its pieces on one (76 MB at 1M splats).
+    let culled = |i: usize| Splat { index: i as u32, ..Splat::zeroed() };
     match only {
-        Some(ids) => ids.par_iter().with_min_len(1024).filter_map(|&i| project(i as usize)).collect(),
-        None => (0..n).into_par_iter().with_min_len(1024).filter_map(project).collect(),
+        Some(ids) => ids
+            .par_iter()
+            .with_min_len(1024)
+            .map(|&i| project(i as usize).unwrap_or_else(|| culled(i as usize)))
+            .collect(),
+        None => (0..n).into_par_iter().with_min_len(1024).map(|i| project(i).unwrap_or_else(|| culled(i))).collect(),
     }
 }
 
@@ -640,5 +652,69 @@ fn backward_pixel(
             behind[ch] = alpha * s.color[ch] + (1.0 - alpha) * behind[ch];
         }
         t_after = t_before;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::gaussians::geometry::covariance;
+    use nalgebra::{Matrix2x3, Matrix3};
+    use rand::{Rng, SeedableRng};
+
+    /// `centres_before` is `ceil(v − 0.5)` (strict) and `floor(v − 0.5) + 1`, clamped at 0, wherever
+    /// f32 counts pixels exactly (below 2^24; past that both are far beyond any image).
+    #[test]
+    fn centres_before_is_the_ceiling_and_the_floor() {
+        let mut values = vec![-3.0, -0.5, 0.0, 0.49, 0.5, 0.5001, 1.5, 2.0, 16.5, 1e9, 1e20, f32::NAN, f32::INFINITY];
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(3);
+        values.extend((0..10_000).map(|_| rng.random_range(-40.0f32..4000.0)));
+        values.extend((0..200).map(|i| i as f32 * 0.5));
+        for v in values {
+            let c = v - 0.5;
+            let ceil = if c.is_nan() { 0 } else { c.ceil().max(0.0) as u32 };
+            let floor1 = if c.is_nan() { 0 } else { (c.floor() + 1.0).max(0.0) as u32 };
+            if v >= (1u32 << 24) as f32 {
+                assert!(centres_before(v, true) >= 1 << 24 && centres_before(v, false) >= 1 << 24, "{v}");
+                continue;
+            }
+            assert_eq!(centres_before(v, true), ceil, "strict, {v}");
+            assert_eq!(centres_before(v, false), floor1, "inclusive, {v}");
+        }
+    }
+
+    /// The 2D covariance from `M = J W R S` against `J W Σ Wᵀ Jᵀ` built in f64 with nalgebra,
+    /// perspective and orthographic, for random Gaussians in view.
+    #[test]
+    fn projected_covariance_is_the_ewa_sandwich() {
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(5);
+        let persp = Camera::perspective([0.3, -2.5, 0.8], [0.0; 3], [0.0, 0.0, 1.0], 45.0, 640, 480).unwrap();
+        let ortho = Camera::orthographic([0.3, -2.5, 0.8], [0.0; 3], [0.0, 0.0, 1.0], 2.0, 640, 480).unwrap();
+        for camera in [persp, ortho] {
+            for _ in 0..2000 {
+                let p = [0, 1, 2].map(|_| rng.random_range(-0.5f32..0.5));
+                let s = [0, 1, 2].map(|_| rng.random_range(0.001f32..0.1));
+                let q = [0, 1, 2, 3].map(|_| rng.random_range(-1.0f32..1.0));
+                let Some((_, cov, _)) = project_gaussian(&camera, p, s, q) else { continue };
+                let sigma = Matrix3::from_fn(|i, j| covariance(s, q)[i][j] as f64);
+                let w = Matrix3::from_fn(|i, j| camera.rotation[i][j] as f64);
+                let t = camera.to_camera(p).map(|x| x as f64);
+                let jac = match camera.projection {
+                    Projection::Perspective { fx, fy } => {
+                        let (fx, fy, z) = (fx as f64, fy as f64, t[2]);
+                        Matrix2x3::new(fx / z, 0.0, -fx * t[0] / (z * z), 0.0, fy / z, -fy * t[1] / (z * z))
+                    }
+                    Projection::Orthographic { pixels_per_metre: k } => {
+                        Matrix2x3::new(k as f64, 0.0, 0.0, 0.0, k as f64, 0.0)
+                    }
+                };
+                let want = jac * w * sigma * w.transpose() * jac.transpose();
+                let want = [want[(0, 0)] + LOW_PASS as f64, want[(0, 1)], want[(1, 1)] + LOW_PASS as f64];
+                let scale = want[0].max(want[2]);
+                for (g, w) in cov.iter().zip(want) {
+                    assert!((*g as f64 - w).abs() <= 1e-5 * scale, "{cov:?} against {want:?}");
+                }
+            }
+        }
     }
 }

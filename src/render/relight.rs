@@ -14,7 +14,9 @@ use crate::gaussians::{color, sh, Cloud};
 use crate::scene::Light;
 
 use super::camera::{cross, dot, norm, normalize, sub, Camera};
-use super::raster::{alpha_from_power, bin, project_all, splat_power, tile_pixels, Colors, Splat, MIN_ALPHA, TILE};
+use super::raster::{
+    alpha_from_power, bin, centres_before, project_all, splat_power, tile_pixels, Colors, Splat, MIN_ALPHA, TILE,
+};
 use super::RenderError;
 
 /// Shadow-map settings.
@@ -339,23 +341,6 @@ const OPAQUE_FOR_LIGHT: f32 = MIN_ALPHA;
 
 /// Pixels of a tile.
 const TILE_PIXELS: usize = (TILE * TILE) as usize;
-
-/// How many pixel centres `x + 0.5` (x ≥ 0) lie below `v` (`strict`) or at most at `v`: the first
-/// and one past the last pixel of a reach box, as [`super::raster::reaches`] counts them, without
-/// the libm calls the baseline target makes of `floorf` and `ceilf`.
-#[inline]
-fn centres_before(v: f32, strict: bool) -> u32 {
-    let c = v - 0.5;
-    if !(c >= 0.0) {
-        return 0;
-    }
-    let f = c as u32; // c ≥ 0: truncation is the floor (saturating far off the map)
-    if strict && f as f32 == c {
-        f
-    } else {
-        f.saturating_add(1)
-    }
-}
 
 /// The transmittance after each depth layer boundary `lo + (l + 1)·Δ` of every pixel of the tile
 /// `(x0, y0, x1, y1)`, from its splats (front to back), into `out`
