@@ -38,8 +38,11 @@ pub fn slot(n: Neighbour) -> u32 {
 pub const BLOCK_RINGS: usize = 2;
 
 /// At most this many cells per point (and never fewer than 4096 allowed): far outliers make the
-/// cells coarser instead of the grid huge.
-const CELLS_PER_POINT: f64 = 8.0;
+/// cells coarser instead of the grid huge. A captured surface is sparse in its bounding box, so
+/// this cap, not the wanted cell size, sets its cells: at 8 the 1M guitar had 6.6M cells, mostly
+/// empty, and its 26 MB of cell starts cost more in cache misses and page faults than the finer
+/// cells saved (normals 0.195 → 0.165 s at 2). A filled volume wants about 0.5 cells a point.
+const CELLS_PER_POINT: f64 = 2.0;
 
 /// Keeps the neighbours within squared distance `limit`, at most `cap` of them (the nearest,
 /// ties by slot), in no particular order.
