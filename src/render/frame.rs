@@ -9,7 +9,7 @@ use crate::gaussians::{color, Cloud};
 use crate::scene::{Light, Scene};
 
 use super::normals::{estimate_normals_with, Facing, NormalOptions, NormalWarning};
-use super::raster::{rasterize, Binned, Image, RenderOptions};
+use super::raster::{rasterize, Image, RenderOptions};
 use super::relight::{relight_cached, RelightOptions, ShadowCache, DEFAULT_SHININESS};
 use super::{Camera, Projection, RenderError};
 
@@ -150,44 +150,7 @@ pub fn render_frame(cloud: &Cloud, camera: &Camera, lighting: Option<&Lighting>)
         let image = rasterize(cloud, camera, &RenderOptions::default());
         return Ok(RenderedFrame { image, colors: None, warning: None });
     };
-    // The beauty's projection and bins do not need the relit colours: built beside the relighting.
-    let (relit, mut beauty) = rayon::join(|| lighting.relight(cloud, camera), || Binned::new(cloud, camera));
-    let Relit { colors, warning, .. } = relit?;
-    let image = if beauty.color(&colors) {
-        beauty.blend(camera, [0.0; 3])
-    } else {
-        rasterize(cloud, camera, &RenderOptions { colors: Some(&colors), ..Default::default() })
-    };
+    let Relit { colors, warning, .. } = lighting.relight(cloud, camera)?;
+    let image = rasterize(cloud, camera, &RenderOptions { colors: Some(&colors), ..Default::default() });
     Ok(RenderedFrame { image, colors: Some(colors), warning })
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// A lit frame binned beside its relighting is the image of the relit colours rasterised
-    /// after it, bit for bit.
-    #[test]
-    fn a_lit_frame_is_the_raster_of_its_relit_colours() {
-        let mut cloud = Cloud::with_capacity(0, 0);
-        for i in 0..3000 {
-            let (u, v) = ((i % 60) as f32 / 60.0, (i / 60) as f32 / 50.0);
-            let (theta, phi) = (u * std::f32::consts::TAU, (v - 0.5) * std::f32::consts::PI);
-            cloud.positions.push([0.5 * phi.cos() * theta.cos(), 0.5 * phi.cos() * theta.sin(), 0.5 * phi.sin()]);
-            cloud.scales.push([0.03, 0.03, 0.004 + 0.01 * u]);
-            cloud.rotations.push([1.0, 0.1 * v, 0.0, 0.2 * u]);
-            cloud.opacities.push(0.3 + 0.6 * v);
-            cloud.sh_dc.push([u, v, 0.5]);
-            cloud.material_ids.push(0);
-            cloud.interior.push(false);
-        }
-        let camera = Camera::perspective([0.2, -2.0, 0.5], [0.0; 3], [0.0, 0.0, 1.0], 40.0, 120, 90).unwrap();
-        let light = Light::Directional { direction: [0.4, 0.3, -1.0], color: [1.0; 3], intensity: 2.0, shadows: true };
-        let lighting = Lighting::new(vec![light], [0.1; 3]);
-        let frame = render_frame(&cloud, &camera, Some(&lighting)).unwrap();
-        let colors = frame.colors.unwrap();
-        let want = rasterize(&cloud, &camera, &RenderOptions { colors: Some(&colors), ..Default::default() });
-        assert_eq!(frame.image, want);
-        assert!(want.pixels.iter().filter(|p| p[3] > 0.5).count() > 1000, "the sphere fills the frame");
-    }
 }

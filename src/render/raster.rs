@@ -388,40 +388,6 @@ pub fn rasterize_only(cloud: &Cloud, camera: &Camera, opts: &RenderOptions, only
     blend(&splats, &bins, camera, opts.background, None)
 }
 
-/// Splats projected and binned before their colours are known: a lit frame does this beside the
-/// relighting (which needs no image), so the bins' serial passes run on a core it leaves idle.
-pub(crate) struct Binned {
-    splats: Vec<Splat>,
-    bins: Bins,
-}
-
-impl Binned {
-    /// `cloud` seen by `camera`, every splat still black.
-    pub(crate) fn new(cloud: &Cloud, camera: &Camera) -> Binned {
-        let splats = project_all(cloud, camera, Colors::None);
-        let bins = bin(&splats, camera);
-        Binned { splats, bins }
-    }
-
-    /// Gives every splat its Gaussian's colour from `colors` (one per Gaussian), as
-    /// [`RenderOptions::colors`] would; `false` (nothing changed) when the count is wrong.
-    pub(crate) fn color(&mut self, colors: &[[f32; 3]]) -> bool {
-        if colors.len() != self.splats.len() {
-            return false;
-        }
-        self.splats.par_iter_mut().with_min_len(4096).for_each(|s| {
-            s.color = colors[s.index as usize];
-            s.clamped = 0;
-        });
-        true
-    }
-
-    /// Composites the splats over `background` (see [`rasterize`]).
-    pub(crate) fn blend(&self, camera: &Camera, background: [f32; 3]) -> Image {
-        blend(&self.splats, &self.bins, camera, background, None)
-    }
-}
-
 /// Front-to-back compositing of projected, binned splats; with `mask`, only the pixels it marks
 /// are composited (the others stay transparent black) and tiles without one are skipped.
 fn blend(splats: &[Splat], bins: &Bins, camera: &Camera, bg: [f32; 3], mask: Option<&[bool]>) -> Image {
