@@ -14,6 +14,7 @@ use splatbake::scene::Light;
 #[path = "common/tiled.rs"]
 mod tiled;
 use tiled::tiled;
+
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().collect();
     let [_, capture, stage, n] = &args[..] else { anyhow::bail!("usage: bench_lit_stages CAPTURE STAGE N") };

@@ -14,15 +14,15 @@ use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 
 use splatbake::gaussians::Cloud;
-
-#[path = "common/tiled.rs"]
-mod tiled;
 use splatbake::render::aov::{render_passes, shadow_catcher, AovInputs, IdLayer};
 use splatbake::render::normals::{estimate_normals_with, NormalOptions};
 use splatbake::render::relight::ShadowOptions;
 use splatbake::render::relight::{relight_with, RelightOptions};
 use splatbake::render::{images, rasterize, Camera, RenderOptions};
 use splatbake::scene::Light;
+
+#[path = "common/tiled.rs"]
+mod tiled;
 use tiled::tiled;
 
 fn arg(args: &[String], name: &str, default: u64) -> u64 {

@@ -343,10 +343,10 @@ const OPAQUE_FOR_LIGHT: f32 = MIN_ALPHA;
 const TILE_PIXELS: usize = (TILE * TILE) as usize;
 
 /// The transmittance after each depth layer boundary `lo + (l + 1)·Δ` of every pixel of the tile
-/// `(x0, y0, x1, y1)`, from its splats (front to back), into `out`
-/// (pixel by pixel, `layers` values each). A map splat covers a few pixels of the light's view,
-/// so each is scattered to the pixel centres within its reach box (outside it its alpha is below
-/// [`MIN_ALPHA`]) rather than every pixel testing every splat. A pixel records its transmittance
+/// `(x0, y0, x1, y1)`, from its splats (front to back), into `out` (pixel by pixel, `layers` values
+/// each). A map splat covers a few pixels of the light's view, so each is scattered to the pixel
+/// centres within its reach box (outside it its alpha is below [`MIN_ALPHA`]) rather than every
+/// pixel testing every splat. A pixel records its transmittance
 /// at the boundaries its next contributor crosses (it is unchanged since its last one), stops at
 /// T < [`OPAQUE_FOR_LIGHT`] (T = 0 from there), and the walk stops when every pixel has. Per
 /// pixel, the same products in the same order as a pixel-by-pixel walk.
@@ -636,6 +636,7 @@ pub fn irradiance_on_ground(light: &Light, p: [f32; 3]) -> f32 {
 
 #[cfg(test)]
 mod tests {
+    use super::super::raster::splat_alpha;
     use super::*;
     use rand::{Rng, SeedableRng};
 
@@ -686,7 +687,7 @@ mod tests {
                         if t == 0.0 {
                             continue;
                         }
-                        if let Some((alpha, _)) = super::super::raster::splat_alpha(s, x as f32 + 0.5, y as f32 + 0.5) {
+                        if let Some((alpha, _)) = splat_alpha(s, x as f32 + 0.5, y as f32 + 0.5) {
                             t *= 1.0 - alpha;
                             if t < OPAQUE_FOR_LIGHT {
                                 t = 0.0;
