@@ -16,8 +16,9 @@ use crate::sim::models::lanes::{self, FcIn, LANES, VF};
 use crate::sim::params::{ModelKind, SimConfig};
 use crate::sim::state::{Particles, IDENTITY};
 
+use super::cell_lanes::{self, CellGroups, Geometry, LaneBuffer, Staged};
 pub use super::transfer::base_node;
-use super::transfer::{gather, scatter, weights, LOCAL, LOCAL3};
+use super::transfer::{LOCAL, LOCAL3};
 
 pub const BLOCK: i32 = 4;
 const NODES: usize = 64;
@@ -213,14 +214,14 @@ impl SparseGrid {
         vs.par_iter_mut()
             .zip(locals.par_iter_mut())
             .zip(blocks.par_iter())
-            .map(|((view, local), pb)| {
+            .map_init(Scratch::default, |scratch, ((view, local), pb)| {
                 // SAFETY: `Isa::detect` checked that the CPU has the instructions.
                 match isa {
                     #[cfg(target_arch = "x86_64")]
-                    Isa::Avx512 => unsafe { avx512::p2g(view, local, pb.key, cfg, dt) },
+                    Isa::Avx512 => unsafe { avx512::p2g(view, local, pb.key, cfg, dt, scratch) },
                     #[cfg(target_arch = "x86_64")]
-                    Isa::Avx2 => unsafe { avx2::p2g(view, local, pb.key, cfg, dt) },
-                    Isa::Base => p2g_block(view, local, pb.key, cfg, dt),
+                    Isa::Avx2 => unsafe { avx2::p2g(view, local, pb.key, cfg, dt, scratch) },
+                    Isa::Base => p2g_block(view, local, pb.key, cfg, dt, scratch),
                 }
             })
             .collect()
@@ -280,15 +281,15 @@ impl SparseGrid {
         let isa = Isa::detect();
         vs.par_iter_mut()
             .zip(blocks.par_iter())
-            .map(|(view, pb)| {
+            .map_init(Scratch::default, |scratch, (view, pb)| {
                 let vel = self.block_velocities(pb.key);
                 // SAFETY: `Isa::detect` checked that the CPU has the instructions.
                 match isa {
                     #[cfg(target_arch = "x86_64")]
-                    Isa::Avx512 => unsafe { avx512::g2p(view, &vel, pb.key, cfg, dt) },
+                    Isa::Avx512 => unsafe { avx512::g2p(view, &vel, pb.key, cfg, dt, scratch) },
                     #[cfg(target_arch = "x86_64")]
-                    Isa::Avx2 => unsafe { avx2::g2p(view, &vel, pb.key, cfg, dt) },
-                    Isa::Base => g2p_block(view, &vel, pb.key, cfg, dt),
+                    Isa::Avx2 => unsafe { avx2::g2p(view, &vel, pb.key, cfg, dt, scratch) },
+                    Isa::Base => g2p_block(view, &vel, pb.key, cfg, dt, scratch),
                 }
             })
             .collect::<Vec<_>>()
@@ -373,8 +374,9 @@ macro_rules! block_builds {
                 pkey: u64,
                 cfg: &SimConfig,
                 dt: f32,
+                scratch: &mut Scratch,
             ) -> BlockHealth {
-                p2g_block(view, local, pkey, cfg, dt)
+                p2g_block(view, local, pkey, cfg, dt, scratch)
             }
             #[target_feature(enable = $features)]
             pub(super) unsafe fn g2p(
@@ -383,8 +385,9 @@ macro_rules! block_builds {
                 pkey: u64,
                 cfg: &SimConfig,
                 dt: f32,
+                scratch: &mut Scratch,
             ) -> G2pSums {
-                g2p_block(view, vel, pkey, cfg, dt)
+                g2p_block(view, vel, pkey, cfg, dt, scratch)
             }
         }
     };
@@ -392,21 +395,41 @@ macro_rules! block_builds {
 block_builds!(avx2, "avx2");
 block_builds!(avx512, "avx2,avx512f,avx512vl");
 
-/// One particle block's P2G: constitutive update (F and plastic state written back) and the
-/// scatter into the block's private buffer.
+/// Per-thread scratch of the block loops.
+#[derive(Default)]
+struct Scratch {
+    groups: CellGroups,
+    staged: Vec<Staged>,
+    lanes: LaneBuffer,
+}
+
+/// The block's corner and the grid spacing, as the lane kernels take them.
 #[inline(always)]
-fn p2g_block(view: &mut View, local: &mut [[f32; 4]; LOCAL3], pkey: u64, cfg: &SimConfig, dt: f32) -> BlockHealth {
-    let origin = cfg.domain_min;
-    let dx = cfg.dx;
-    let inv_dx = 1.0 / dx;
-    let stress_scale = -dt * 4.0 * inv_dx * inv_dx;
-    local.fill([0.0; 4]);
+fn geometry(cfg: &SimConfig, pkey: u64) -> Geometry {
     let bc = unkey(pkey);
-    let lo = [bc[0] * BLOCK, bc[1] * BLOCK, bc[2] * BLOCK];
+    Geometry { origin: cfg.domain_min, dx: cfg.dx, inv_dx: 1.0 / cfg.dx, lo: bc.map(|c| c * BLOCK) }
+}
+
+/// One particle block's P2G: constitutive update (F and plastic state written back), then the
+/// scatter into the block's private buffer, a cell's particles at a time.
+#[inline(always)]
+fn p2g_block(
+    view: &mut View,
+    local: &mut [[f32; 4]; LOCAL3],
+    pkey: u64,
+    cfg: &SimConfig,
+    dt: f32,
+    scratch: &mut Scratch,
+) -> BlockHealth {
+    let geo = geometry(cfg, pkey);
+    let stress_scale = -dt * 4.0 * geo.inv_dx * geo.inv_dx;
+    let n = view.x.len();
     let mut health = BlockHealth::default();
+    scratch.staged.clear();
+    scratch.staged.resize(n, Staged::default());
     let mut chunk = [ChunkParticle::default(); LANES];
-    for start in (0..view.x.len()).step_by(LANES) {
-        let len = LANES.min(view.x.len() - start);
+    for start in (0..n).step_by(LANES) {
+        let len = LANES.min(n - start);
         constitutive_chunk(view, start, &mut chunk[..len], cfg, dt);
         for (k, up) in chunk[..len].iter().enumerate() {
             let i = start + k;
@@ -422,37 +445,48 @@ fn p2g_block(view: &mut View, local: &mut [[f32; 4]; LOCAL3], pkey: u64, cfg: &S
             health.elastic += up.psi * view.volume0[i] as f64;
             let m = view.mass[i];
             let affine = up.tau * (stress_scale * view.volume0[i]) + up.c * m;
-            let x = view.x[i];
-            let base = base_node(&x, &origin, inv_dx);
-            let (w, fx) = weights(&x, &origin, inv_dx, &base);
-            let mv = Vector3::from(view.v[i]) * m;
-            let off = [(base[0] - lo[0]) as usize, (base[1] - lo[1]) as usize, (base[2] - lo[2]) as usize];
-            scatter(local, &w, &fx, off, dx, m, &mv, &affine);
+            let v = view.v[i];
+            scratch.staged[i] = Staged { m, mv: [v[0] * m, v[1] * m, v[2] * m], affine: arr9(&affine) };
         }
     }
+    scratch.groups.build(view.x, &geo);
+    scratch.lanes.clear();
+    let (lanes, staged, x) = (&mut scratch.lanes, &scratch.staged, &*view.x);
+    scratch.groups.for_each_group(|off, group| lanes.scatter(staged, x, group, &geo, off));
+    scratch.lanes.sum_into(local);
     health
 }
 
-/// One particle block's G2P: velocity and C from the block's nodes, then advection and the
-/// block's energy sums.
+/// One particle block's G2P: velocity and C from the block's nodes, a cell's particles at a
+/// time, then advection and the block's energy sums in particle order.
 #[inline(always)]
-fn g2p_block(view: &mut View, vel: &[[f32; 4]; LOCAL3], pkey: u64, cfg: &SimConfig, dt: f32) -> G2pSums {
+fn g2p_block(
+    view: &mut View,
+    vel: &[[f32; 4]; LOCAL3],
+    pkey: u64,
+    cfg: &SimConfig,
+    dt: f32,
+    scratch: &mut Scratch,
+) -> G2pSums {
     let g = cfg.gravity.map(|c| c as f64);
     let origin = cfg.domain_min;
-    let dx = cfg.dx;
-    let inv_dx = 1.0 / dx;
-    let bc = unkey(pkey);
-    let lo = [bc[0] * BLOCK, bc[1] * BLOCK, bc[2] * BLOCK];
+    let geo = geometry(cfg, pkey);
+    scratch.groups.build(view.x, &geo);
+    let (x, vs, cs) = (&*view.x, &mut *view.v, &mut *view.c);
+    scratch.groups.for_each_group(|off, group| {
+        let (v, c) = cell_lanes::gather(vel, x, group, &geo, off);
+        for (l, &i) in group.iter().enumerate() {
+            vs[i as usize] = [v[0].0[l], v[1].0[l], v[2].0[l]];
+            let ci = &mut cs[i as usize];
+            for e in 0..9 {
+                ci[e] = c[e].0[l];
+            }
+        }
+    });
     let mut sums = G2pSums::default();
     for i in 0..view.x.len() {
         let x = view.x[i];
-        let base = base_node(&x, &origin, inv_dx);
-        let (w, fx) = weights(&x, &origin, inv_dx, &base);
-        let off = [(base[0] - lo[0]) as usize, (base[1] - lo[1]) as usize, (base[2] - lo[2]) as usize];
-        let (v, c) = gather(vel, &w, &fx, off, dx);
-        let v = Vector3::from(v);
-        view.v[i] = [v.x, v.y, v.z];
-        view.c[i] = c;
+        let v = Vector3::from(view.v[i]);
         let xn = [x[0] + dt * v.x, x[1] + dt * v.y, x[2] + dt * v.z];
         view.x[i] = xn;
         let s = v.norm();

@@ -1,6 +1,7 @@
 //! The CPU backend: MLS-MPM on a sparse block grid, parallel with rayon, bit-identical run to
 //! run (and for any thread count), with stability guards every substep.
 
+mod cell_lanes;
 pub mod grid;
 pub mod rigid;
 mod transfer;

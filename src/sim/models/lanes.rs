@@ -107,11 +107,25 @@ fn col(m: &M3, c: usize) -> Vec3 {
 /// `a · b` summed over k = 0, 1, 2 in order (nalgebra's order for 3×3 products).
 #[inline(always)]
 fn matmul(a: &M3, b: &M3) -> M3 {
-    std::array::from_fn(|r| std::array::from_fn(|c| a[r][0] * b[0][c] + a[r][1] * b[1][c] + a[r][2] * b[2][c]))
+    // Loops, not nested `from_fn`: LLVM left the outer `from_fn` out of line, compiled without
+    // the caller's AVX2 (a third of the update's instructions).
+    let mut out = [[VF::splat(0.0); 3]; 3];
+    for r in 0..3 {
+        for c in 0..3 {
+            out[r][c] = a[r][0] * b[0][c] + a[r][1] * b[1][c] + a[r][2] * b[2][c];
+        }
+    }
+    out
 }
 #[inline(always)]
 fn transpose(a: &M3) -> M3 {
-    std::array::from_fn(|r| std::array::from_fn(|c| a[c][r]))
+    let mut out = *a;
+    for r in 0..3 {
+        for c in 0..3 {
+            out[r][c] = a[c][r];
+        }
+    }
+    out
 }
 
 /// One masked Jacobi rotation of [`super::svd`]'s `rotate`: lanes in `idle` or already diagonal
@@ -207,7 +221,7 @@ fn svd_u_sigma(f: &M3) -> (M3, Vec3) {
     let on = norm(&o);
     let u2 = [0, 1, 2].map(|k| sel(m2, r2[k] / r2n, o[k] / on));
     let u3 = [u1[1] * u2[2] - u1[2] * u2[1], u1[2] * u2[0] - u1[0] * u2[2], u1[0] * u2[1] - u1[1] * u2[0]];
-    let u = std::array::from_fn(|r| [u1[r], u2[r], u3[r]]);
+    let u = [[u1[0], u2[0], u3[0]], [u1[1], u2[1], u3[1]], [u1[2], u2[2], u3[2]]];
     (u, [s1, dot(&u2, &b2), dot(&u3, &b3)])
 }
 
@@ -241,7 +255,8 @@ fn fixed_corotated_energy(s: &Vec3, mu: VF, lambda: VF) -> [f64; LANES] {
 
 #[inline(always)]
 fn fixed_corotated_body(input: &FcIn) -> FcOut {
-    let f: M3 = std::array::from_fn(|r| std::array::from_fn(|c| input.f[r * 3 + c]));
+    let i = &input.f;
+    let f: M3 = [[i[0], i[1], i[2]], [i[3], i[4], i[5]], [i[6], i[7], i[8]]];
     let (u, s) = svd_u_sigma(&f);
     let j = s[0] * s[1] * s[2];
     let one = VF::splat(1.0);
@@ -253,7 +268,8 @@ fn fixed_corotated_body(input: &FcIn) -> FcOut {
     let dm = [[d[0], zero, zero], [zero, d[1], zero], [zero, zero, d[2]]];
     let tau = matmul(&matmul(&u, &dm), &transpose(&u));
     let psi = fixed_corotated_energy(&s, input.mu, input.lambda);
-    FcOut { tau: std::array::from_fn(|k| tau[k / 3][k % 3]), sigma: s, j, psi }
+    let [t0, t1, t2] = tau;
+    FcOut { tau: [t0[0], t0[1], t0[2], t1[0], t1[1], t1[2], t2[0], t2[1], t2[2]], sigma: s, j, psi }
 }
 
 #[cfg(target_arch = "x86_64")]
