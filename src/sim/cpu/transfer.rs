@@ -1,14 +1,12 @@
 //! The per-particle MLS-MPM transfer kernels: quadratic B-spline weights, the P2G scatter into a
-//! block's 6³ buffer and the G2P gather from it.
+//! block's 6³ buffer and the G2P gather from it, one particle at a time.
 //!
-//! Nodes are `[f32; 4]` = (mass, three momentum or velocity components), and both kernels do
-//! their arithmetic on all four components of a node at once, so LLVM turns each node update into
-//! one 4-wide (or, for a row of three nodes, 8 + 4-wide) vector operation. The extra lane only
-//! ever adds exact zeros (scatter) or is thrown away (gather): the results are bit-identical to
-//! the three-component code they replace. [`super::grid`] compiles its block loops, and so these
-//! kernels, for AVX-512VL or AVX2 when the CPU has them; Rust never contracts `a * b + c` into an
-//! FMA, so every build rounds identically.
+//! The solver runs [`super::cell_lanes`], eight particles of a cell at a time; these kernels are
+//! its reference, kept for the tests (the lane gather must match [`gather`] bit for bit, the lane
+//! scatter [`scatter`] to rounding). Nodes are `[f32; 4]` = (mass, three momentum or velocity
+//! components).
 
+#[cfg(test)]
 use nalgebra::{Matrix3, Vector3};
 
 /// Nodes per axis of a particle block's private buffer (the block's 4 plus the stencil's 2).
@@ -31,6 +29,7 @@ pub fn floor_i32(v: f32) -> i32 {
 }
 
 /// Quadratic B-spline weights and the particle's fractional offset from its base node.
+#[cfg(test)]
 #[inline(always)]
 pub fn weights(x: &[f32; 3], origin: &[f32; 3], inv_dx: f32, base: &[i32; 3]) -> ([[f32; 3]; 3], [f32; 3]) {
     let mut w = [[0.0; 3]; 3];
@@ -48,6 +47,7 @@ pub fn weights(x: &[f32; 3], origin: &[f32; 3], inv_dx: f32, base: &[i32; 3]) ->
 /// The node value w·(m v + A (x_i − x_p)) is affine in the node's offset (a, b, c), so it is built
 /// incrementally, q + A₀a + A₁b + A₂c with q = m v − A fx dx and A_k = A's column k · dx, instead
 /// of a 3×3 product per node. The mass rides in lane 0 with zero affine columns: m + 0·a = m.
+#[cfg(test)]
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 pub fn scatter(
@@ -91,6 +91,7 @@ pub fn scatter(
 /// C = 4/dx² Σ w v_i (x_i − x_p)ᵀ with x_i − x_p = ((a, b, c) − fx) dx is computed from the
 /// weighted sums Σ w v_i and Σ w v_i (a, b, c)ᵀ, accumulated axis by axis (the weights are
 /// separable), instead of an outer product per node.
+#[cfg(test)]
 #[inline(always)]
 pub fn gather(
     vel: &[[f32; 4]; LOCAL3],
