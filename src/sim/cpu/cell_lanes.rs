@@ -13,7 +13,7 @@
 //! Padding lanes carry zero mass and momentum at the group's first position: they add exact
 //! zeros, and their gathered values are dropped.
 
-use super::transfer::{floor_i32, LOCAL, LOCAL3};
+use super::transfer::{LOCAL, LOCAL3};
 
 /// Particles per lane group: the 8 a cell holds in a lattice fill at dx/2.
 pub const GROUP: usize = 8;
@@ -58,13 +58,12 @@ impl std::ops::AddAssign for Lanes {
 /// A block's particles ordered by base cell; `starts[c]..starts[c + 1]` indexes `order`.
 pub struct CellGroups {
     order: Vec<u32>,
-    cell: Vec<u8>,
     starts: [u32; CELLS + 1],
 }
 
 impl Default for CellGroups {
     fn default() -> Self {
-        CellGroups { order: Vec::new(), cell: Vec::new(), starts: [0; CELLS + 1] }
+        CellGroups { order: Vec::new(), starts: [0; CELLS + 1] }
     }
 }
 
@@ -79,21 +78,13 @@ pub struct Geometry {
 }
 
 impl CellGroups {
-    /// Sorts `x`'s particles by base cell within the block at `geo.lo`, keeping particle order
-    /// within a cell.
+    /// Sorts a block's particles by base cell (`cells`, one per particle), keeping particle
+    /// order within a cell.
     #[inline(always)]
-    pub fn build(&mut self, x: &[[f32; 3]], geo: &Geometry) {
-        self.cell.clear();
+    pub fn build(&mut self, cells: &[u8]) {
         let mut counts = [0u32; CELLS];
-        for p in x {
-            let mut c = 0usize;
-            for a in 0..3 {
-                let base = floor_i32((p[a] - geo.origin[a]) * geo.inv_dx - 0.5);
-                // Within 0..4 for a particle of this block; clamped so a stray one cannot index out.
-                c = c * 4 + (base - geo.lo[a]).clamp(0, 3) as usize;
-            }
-            counts[c] += 1;
-            self.cell.push(c as u8);
+        for &c in cells {
+            counts[c as usize % CELLS] += 1;
         }
         self.starts[0] = 0;
         for c in 0..CELLS {
@@ -101,10 +92,11 @@ impl CellGroups {
         }
         let mut next: [u32; CELLS] = std::array::from_fn(|c| self.starts[c]);
         self.order.clear();
-        self.order.resize(x.len(), 0);
-        for (i, &c) in self.cell.iter().enumerate() {
-            self.order[next[c as usize] as usize] = i as u32;
-            next[c as usize] += 1;
+        self.order.resize(cells.len(), 0);
+        for (i, &c) in cells.iter().enumerate() {
+            let slot = &mut next[c as usize % CELLS];
+            self.order[*slot as usize] = i as u32;
+            *slot += 1;
         }
     }
 
@@ -319,12 +311,21 @@ mod tests {
         std::array::from_fn(|a| (b[a] - geo.lo[a]) as usize)
     }
 
+    fn cells_of(x: &[[f32; 3]], geo: &Geometry) -> Vec<u8> {
+        x.iter()
+            .map(|p| {
+                let o = offset(p, geo);
+                ((o[0] * 4 + o[1]) * 4 + o[2]) as u8
+            })
+            .collect()
+    }
+
     #[test]
     fn groups_cover_each_particle_once_by_cell_in_order() {
         let mut rng = rand_pcg::Pcg64::seed_from_u64(3);
         let (geo, x) = block(300, &mut rng);
         let mut groups = CellGroups::default();
-        groups.build(&x, &geo);
+        groups.build(&cells_of(&x, &geo));
         let mut seen = Vec::new();
         groups.for_each_group(|off, group| {
             assert!(!group.is_empty() && group.len() <= GROUP);
@@ -345,7 +346,7 @@ mod tests {
         let vel: Box<[[f32; 4]; LOCAL3]> =
             Box::new(std::array::from_fn(|_| std::array::from_fn(|_| rng.random_range(-2.0f32..2.0))));
         let mut groups = CellGroups::default();
-        groups.build(&x, &geo);
+        groups.build(&cells_of(&x, &geo));
         let mut checked = 0;
         groups.for_each_group(|off, group| {
             let (v, c) = gather(&vel, &x, group, &geo, off);
@@ -378,7 +379,7 @@ mod tests {
             })
             .collect();
         let mut groups = CellGroups::default();
-        groups.build(&x, &geo);
+        groups.build(&cells_of(&x, &geo));
         let mut lanes = LaneBuffer::default();
         lanes.clear();
         groups.for_each_group(|off, group| lanes.scatter(&staged, &x, group, &geo, off));

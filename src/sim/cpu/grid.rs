@@ -35,6 +35,40 @@ pub fn unkey(k: u64) -> [i32; 3] {
 /// Largest number of cells per axis the keys can address.
 pub const MAX_CELLS: i64 = (BLOCK as i64) << BITS;
 
+/// Each particle's block key (`u64::MAX` when inactive) and the base cell of its stencil within
+/// that block, `(x * 4 + y) * 4 + z`. Eight particles at a time, so the floors vectorise.
+pub fn block_keys(x: &[[f32; 3]], active: &[u8], cfg: &SimConfig, keys: &mut [u64], cells: &mut [u8]) {
+    const CHUNK: usize = 4096;
+    let origin = cfg.domain_min;
+    let inv_dx = 1.0 / cfg.dx;
+    let chunks = x.par_chunks(CHUNK).zip(active.par_chunks(CHUNK));
+    chunks.zip(keys.par_chunks_mut(CHUNK)).zip(cells.par_chunks_mut(CHUNK)).for_each(|(((x, active), keys), cells)| {
+        for (((x, active), keys), cells) in
+            x.chunks(8).zip(active.chunks(8)).zip(keys.chunks_mut(8)).zip(cells.chunks_mut(8))
+        {
+            let mut pos = [[0.0f32; 8]; 3];
+            for (l, p) in x.iter().enumerate() {
+                for a in 0..3 {
+                    // base_node's expression, lane by lane.
+                    pos[a][l] = (p[a] - origin[a]) * inv_dx - 0.5;
+                }
+            }
+            let mut base = [[0i32; 8]; 3];
+            for a in 0..3 {
+                for l in 0..8 {
+                    base[a][l] = super::transfer::floor_i32(pos[a][l]);
+                }
+            }
+            for l in 0..x.len() {
+                let b = [base[0][l], base[1][l], base[2][l]];
+                keys[l] = if active[l] == 0 { u64::MAX } else { key(b.map(|c| c.div_euclid(BLOCK))) };
+                let c = b.map(|c| c.rem_euclid(BLOCK) as u8);
+                cells[l] = (c[0] * 4 + c[1]) * 4 + c[2];
+            }
+        }
+    });
+}
+
 /// A contiguous run of particles sharing a block.
 #[derive(Debug, Clone, Copy)]
 pub struct ParticleBlock {
@@ -81,6 +115,8 @@ struct View<'a> {
     mass: &'a [f32],
     volume0: &'a [f32],
     material: &'a [u32],
+    /// Base cell within the block, per particle.
+    cells: &'a [u8],
 }
 
 fn split<'a, T>(mut s: &'a mut [T], blocks: &[ParticleBlock]) -> Vec<&'a mut [T]> {
@@ -96,7 +132,7 @@ fn split<'a, T>(mut s: &'a mut [T], blocks: &[ParticleBlock]) -> Vec<&'a mut [T]
     out
 }
 
-fn views<'a>(p: &'a mut Particles, blocks: &[ParticleBlock]) -> Vec<View<'a>> {
+fn views<'a>(p: &'a mut Particles, cells: &'a [u8], blocks: &[ParticleBlock]) -> Vec<View<'a>> {
     let xs = split(&mut p.x, blocks);
     let vs = split(&mut p.v, blocks);
     let fs = split(&mut p.f, blocks);
@@ -117,6 +153,7 @@ fn views<'a>(p: &'a mut Particles, blocks: &[ParticleBlock]) -> Vec<View<'a>> {
             mass: &p.mass[b.start..b.end],
             volume0: &p.volume0[b.start..b.end],
             material: &p.material[b.start..b.end],
+            cells: &cells[b.start..b.end],
         })
         .collect()
 }
@@ -207,8 +244,15 @@ impl SparseGrid {
 
     /// P2G: constitutive update of every particle (F and plastic state written back) and the
     /// scatter of mass, momentum and stress into each block's private buffer.
-    pub fn p2g(&mut self, p: &mut Particles, blocks: &[ParticleBlock], cfg: &SimConfig, dt: f32) -> Vec<BlockHealth> {
-        let mut vs = views(p, blocks);
+    pub fn p2g(
+        &mut self,
+        p: &mut Particles,
+        cells: &[u8],
+        blocks: &[ParticleBlock],
+        cfg: &SimConfig,
+        dt: f32,
+    ) -> Vec<BlockHealth> {
+        let mut vs = views(p, cells, blocks);
         let locals = &mut self.local[..blocks.len()];
         let isa = Isa::detect();
         vs.par_iter_mut()
@@ -276,8 +320,8 @@ impl SparseGrid {
     /// G2P: APIC velocity and affine matrix from the grid, then advection. Returns the largest
     /// particle speed and the new state's kinetic and potential energy (summed per block, then
     /// over blocks in order, so the sums are deterministic).
-    pub fn g2p(&self, p: &mut Particles, blocks: &[ParticleBlock], cfg: &SimConfig, dt: f32) -> G2pSums {
-        let mut vs = views(p, blocks);
+    pub fn g2p(&self, p: &mut Particles, cells: &[u8], blocks: &[ParticleBlock], cfg: &SimConfig, dt: f32) -> G2pSums {
+        let mut vs = views(p, cells, blocks);
         let isa = Isa::detect();
         vs.par_iter_mut()
             .zip(blocks.par_iter())
@@ -449,7 +493,7 @@ fn p2g_block(
             scratch.staged[i] = Staged { m, mv: [v[0] * m, v[1] * m, v[2] * m], affine: arr9(&affine) };
         }
     }
-    scratch.groups.build(view.x, &geo);
+    scratch.groups.build(view.cells);
     scratch.lanes.clear();
     let (lanes, staged, x) = (&mut scratch.lanes, &scratch.staged, &*view.x);
     scratch.groups.for_each_group(|off, group| lanes.scatter(staged, x, group, &geo, off));
@@ -471,7 +515,7 @@ fn g2p_block(
     let g = cfg.gravity.map(|c| c as f64);
     let origin = cfg.domain_min;
     let geo = geometry(cfg, pkey);
-    scratch.groups.build(view.x, &geo);
+    scratch.groups.build(view.cells);
     let (x, vs, cs) = (&*view.x, &mut *view.v, &mut *view.c);
     scratch.groups.for_each_group(|off, group| {
         let (v, c) = cell_lanes::gather(vel, x, group, &geo, off);
@@ -496,4 +540,29 @@ fn g2p_block(
         sums.potential -= m * (0..3).map(|a| g[a] * (xn[a] - origin[a]) as f64).sum::<f64>();
     }
     sums
+}
+
+#[cfg(test)]
+mod tests {
+    use rand::{Rng, SeedableRng};
+
+    use super::*;
+
+    #[test]
+    fn block_keys_are_the_base_nodes_blocks_and_cells() {
+        let (cfg, _) = crate::sim::bench::jelly_cube(8, 0).expect("scene");
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(11);
+        let n = 10_007;
+        let x: Vec<[f32; 3]> = (0..n).map(|_| std::array::from_fn(|_| rng.random_range(0.0f32..2.0))).collect();
+        let active: Vec<u8> = (0..n).map(|i| (i % 13 != 0) as u8).collect();
+        let (mut keys, mut cells) = (vec![0; n], vec![0; n]);
+        block_keys(&x, &active, &cfg, &mut keys, &mut cells);
+        for i in 0..n {
+            let b = base_node(&x[i], &cfg.domain_min, 1.0 / cfg.dx);
+            let want = if active[i] == 0 { u64::MAX } else { key(b.map(|c| c.div_euclid(BLOCK))) };
+            assert_eq!(keys[i], want, "key of particle {i}");
+            let c = b.map(|c| c.rem_euclid(BLOCK) as u8);
+            assert_eq!(cells[i], (c[0] * 4 + c[1]) * 4 + c[2], "cell of particle {i}");
+        }
+    }
 }

@@ -42,6 +42,8 @@ pub struct CpuSolver {
     grid: SparseGrid,
     blocks: Vec<ParticleBlock>,
     keys: Vec<u64>,
+    /// Each particle's base cell within its block (see [`grid::block_keys`]).
+    cells: Vec<u8>,
     /// The rigid bodies, projected to rigid motion after every G2P.
     rigid: rigid::RigidBodies,
     /// Told of every substep (progress within a frame).
@@ -104,6 +106,7 @@ impl CpuSolver {
             grid: SparseGrid::default(),
             blocks: Vec::new(),
             keys: Vec::new(),
+            cells: Vec::new(),
             rigid,
             observer: None,
         };
@@ -176,26 +179,10 @@ impl CpuSolver {
 
     /// Sorts particles by block (stable, so ties keep their order) and finds the block runs.
     fn sort_into_blocks(&mut self) {
-        let origin = self.config.domain_min;
-        let inv_dx = 1.0 / self.config.dx;
         let n = self.p.len();
-        let (x, active) = (&self.p.x, &self.p.active);
-        (0..n)
-            .into_par_iter()
-            .with_min_len(4096)
-            .map(|i| {
-                if active[i] == 0 {
-                    u64::MAX
-                } else {
-                    let b = grid::base_node(&x[i], &origin, inv_dx);
-                    grid::key([
-                        b[0].div_euclid(grid::BLOCK),
-                        b[1].div_euclid(grid::BLOCK),
-                        b[2].div_euclid(grid::BLOCK),
-                    ])
-                }
-            })
-            .collect_into_vec(&mut self.keys);
+        self.keys.resize(n, 0);
+        self.cells.resize(n, 0);
+        grid::block_keys(&self.p.x, &self.p.active, &self.config, &mut self.keys, &mut self.cells);
         if self.keys.par_windows(2).with_min_len(4096).any(|w| w[0] > w[1]) {
             let mut order: Vec<u32> = (0..n as u32).collect();
             let keys = &self.keys;
@@ -204,6 +191,8 @@ impl CpuSolver {
             self.p.permute(&order);
             let sorted: Vec<u64> = order.par_iter().with_min_len(4096).map(|&i| self.keys[i as usize]).collect();
             self.keys = sorted;
+            let cells: Vec<u8> = order.par_iter().with_min_len(4096).map(|&i| self.cells[i as usize]).collect();
+            self.cells = cells;
         }
         self.blocks.clear();
         let mut start = 0;
@@ -226,7 +215,7 @@ impl CpuSolver {
             crate::sim::total_deformation::advance(&mut self.p.f_total, &self.p.c, dtf);
         }
         self.grid.allocate(&self.blocks);
-        let health = self.grid.p2g(&mut self.p, &self.blocks, &self.config, dtf);
+        let health = self.grid.p2g(&mut self.p, &self.cells, &self.blocks, &self.config, dtf);
         if let Some(h) = health.iter().find(|h| h.bad > 0) {
             let bad: usize = health.iter().filter(|b| b.material == h.material).map(|b| b.bad as usize).sum();
             let mat = &self.config.materials[h.material as usize];
@@ -257,7 +246,7 @@ impl CpuSolver {
         }
         let pkeys: Vec<u64> = self.blocks.iter().map(|b| b.key).collect();
         self.grid.reduce_and_update(&pkeys, &self.config, dtf, self.time + dt);
-        let sums = self.grid.g2p(&mut self.p, &self.blocks, &self.config, dtf);
+        let sums = self.grid.g2p(&mut self.p, &self.cells, &self.blocks, &self.config, dtf);
         self.rigid.project(&mut self.p, dtf);
         let vmax = sums.vmax;
         self.time += dt;
