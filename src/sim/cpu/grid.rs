@@ -168,61 +168,86 @@ fn arr9(m: &Matrix3<f32>) -> [f32; 9] {
 /// Bounds on det F beyond which a particle counts as exploded or collapsed.
 pub use crate::sim::host::{J_MAX, J_MIN};
 
-/// One particle's constitutive update inside a lane chunk.
-#[derive(Clone, Copy)]
-struct ChunkParticle {
-    /// C before the update (the affine term needs it).
-    c: Matrix3<f32>,
-    f: Matrix3<f32>,
-    tau: Matrix3<f32>,
-    j: f32,
-    psi: f64,
-}
-
-impl Default for ChunkParticle {
-    fn default() -> Self {
-        ChunkParticle { c: Matrix3::zeros(), f: Matrix3::identity(), tau: Matrix3::zeros(), j: 1.0, psi: 0.0 }
-    }
-}
-
-/// Constitutive update of particles `start .. start + out.len()` of a block: trial F, then the
-/// stress — [`LANES`] fixed-corotated particles at a time in SIMD lanes (bit-identical to the
-/// scalar update), any other model one by one.
+/// Counts a particle whose stress or F is not finite, or whose J left [`J_MIN`, `J_MAX`].
 #[inline(always)]
-fn constitutive_chunk(view: &mut View, start: usize, out: &mut [ChunkParticle], cfg: &SimConfig, dt: f32) {
-    let mut all_fc = true;
-    for (k, o) in out.iter_mut().enumerate() {
-        let i = start + k;
-        o.c = mat3(&view.c[i]);
-        o.f = (Matrix3::identity() + o.c * dt) * mat3(&view.f[i]);
-        let model = cfg.materials[view.material[i] as usize].model;
-        all_fc &= matches!(model, ModelKind::FixedCorotated | ModelKind::Rigid);
-    }
-    if !all_fc {
-        for (k, o) in out.iter_mut().enumerate() {
-            let i = start + k;
-            let mat = &cfg.materials[view.material[i] as usize];
-            let up = models::update(mat, &o.f, &mut view.plastic[i]);
-            (o.f, o.tau, o.j, o.psi) = (up.f, up.tau, up.j, up.psi);
+fn note_health(health: &mut BlockHealth, finite: bool, j: f32, material: u32) {
+    if !finite || !(J_MIN..=J_MAX).contains(&j) {
+        if health.bad == 0 {
+            health.material = material;
         }
-        return;
+        health.bad += 1;
+        health.non_finite |= !finite;
     }
-    // Padding lanes compute the identity's (zero) stress and are dropped.
-    let mut input =
-        FcIn { f: std::array::from_fn(|e| VF::splat(IDENTITY[e])), mu: VF::splat(1.0), lambda: VF::splat(1.0) };
-    for (l, o) in out.iter().enumerate() {
+}
+
+/// What P2G needs of a particle with stress τ: m, m v and the APIC + stress matrix.
+#[inline(always)]
+fn stage(view: &View, i: usize, affine: [f32; 9]) -> Staged {
+    let (m, v) = (view.mass[i], view.v[i]);
+    Staged { m, mv: [v[0] * m, v[1] * m, v[2] * m], affine }
+}
+
+/// P2G's constitutive step for particles `start .. start + len` of a block, one at a time (any
+/// model): trial F, the model's update, and the staged scatter values.
+#[inline(always)]
+fn constitutive_one_by_one(view: &mut View, start: usize, len: usize, cfg: &SimConfig, dt: f32, out: &mut ChunkOut) {
+    for i in start..start + len {
+        let c = mat3(&view.c[i]);
+        let f = (Matrix3::identity() + c * dt) * mat3(&view.f[i]);
+        let mat = &cfg.materials[view.material[i] as usize];
+        let up = models::update(mat, &f, &mut view.plastic[i]);
+        let finite = up.tau.iter().all(|t| t.is_finite()) && up.f.iter().all(|t| t.is_finite());
+        note_health(out.health, finite, up.j, view.material[i]);
+        view.f[i] = arr9(&up.f);
+        out.health.elastic += up.psi * view.volume0[i] as f64;
+        let affine = up.tau * (out.stress_scale * view.volume0[i]) + c * view.mass[i];
+        out.staged[i] = stage(view, i, arr9(&affine));
+    }
+}
+
+/// The per-block outputs of the constitutive step.
+struct ChunkOut<'a> {
+    health: &'a mut BlockHealth,
+    staged: &'a mut [Staged],
+    /// −dt 4/dx²: the MLS stress term's factor before V⁰.
+    stress_scale: f32,
+}
+
+/// [`constitutive_one_by_one`] for [`LANES`] fixed-corotated (or rigid) particles at once, in
+/// SIMD lanes: every lane does the per-particle path's operations in its order, so the results
+/// are bit-identical to it. Padding lanes hold F = I, C = 0 and are dropped.
+#[inline(always)]
+fn fixed_corotated_in_lanes(view: &mut View, start: usize, len: usize, cfg: &SimConfig, dt: f32, out: &mut ChunkOut) {
+    let zero = VF::splat(0.0);
+    let mut c = [zero; 9];
+    let mut f = IDENTITY.map(VF::splat);
+    let (mut mu, mut lambda, mut m, mut vol) = (VF::splat(1.0), VF::splat(1.0), zero, zero);
+    for l in 0..len {
+        let i = start + l;
         for e in 0..9 {
-            input.f[e].0[l] = o.f[(e / 3, e % 3)];
+            c[e].0[l] = view.c[i][e];
+            f[e].0[l] = view.f[i][e];
         }
-        let mat = &cfg.materials[view.material[start + l] as usize];
-        input.mu.0[l] = mat.mu;
-        input.lambda.0[l] = mat.lambda;
+        let mat = &cfg.materials[view.material[i] as usize];
+        (mu.0[l], lambda.0[l]) = (mat.mu, mat.lambda);
+        (m.0[l], vol.0[l]) = (view.mass[i], view.volume0[i]);
     }
-    let r = lanes::fixed_corotated(&input);
-    for (l, o) in out.iter_mut().enumerate() {
-        o.tau = Matrix3::from_fn(|a, b| r.tau[a * 3 + b].0[l]);
-        o.j = r.j.0[l];
-        o.psi = r.psi[l];
+    let trial = lanes::trial_deformation(&c, &f, dt);
+    let r = lanes::fixed_corotated(&FcIn { f: trial, mu, lambda });
+    let scale_vol = VF::splat(out.stress_scale) * vol;
+    let mut affine = [zero; 9];
+    // x · 0 is 0 for finite x and NaN for ±∞ or NaN, so the sum is 0 exactly when all are finite.
+    let mut non_finite = zero;
+    for e in 0..9 {
+        affine[e] = r.tau[e] * scale_vol + c[e] * m;
+        non_finite = non_finite + r.tau[e] * zero + trial[e] * zero;
+    }
+    for l in 0..len {
+        let i = start + l;
+        note_health(out.health, non_finite.0[l] == 0.0, r.j.0[l], view.material[i]);
+        view.f[i] = std::array::from_fn(|e| trial[e].0[l]);
+        out.health.elastic += r.psi[l] * view.volume0[i] as f64;
+        out.staged[i] = stage(view, i, std::array::from_fn(|e| affine[e].0[l]));
     }
 }
 
@@ -471,26 +496,14 @@ fn p2g_block(
     let mut health = BlockHealth::default();
     scratch.staged.clear();
     scratch.staged.resize(n, Staged::default());
-    let mut chunk = [ChunkParticle::default(); LANES];
+    let mut out = ChunkOut { health: &mut health, staged: &mut scratch.staged, stress_scale };
     for start in (0..n).step_by(LANES) {
         let len = LANES.min(n - start);
-        constitutive_chunk(view, start, &mut chunk[..len], cfg, dt);
-        for (k, up) in chunk[..len].iter().enumerate() {
-            let i = start + k;
-            let finite = up.tau.iter().all(|t| t.is_finite()) && up.f.iter().all(|t| t.is_finite());
-            if !finite || !(J_MIN..=J_MAX).contains(&up.j) {
-                if health.bad == 0 {
-                    health.material = view.material[i];
-                }
-                health.bad += 1;
-                health.non_finite |= !finite;
-            }
-            view.f[i] = arr9(&up.f);
-            health.elastic += up.psi * view.volume0[i] as f64;
-            let m = view.mass[i];
-            let affine = up.tau * (stress_scale * view.volume0[i]) + up.c * m;
-            let v = view.v[i];
-            scratch.staged[i] = Staged { m, mv: [v[0] * m, v[1] * m, v[2] * m], affine: arr9(&affine) };
+        let models = view.material[start..start + len].iter().map(|&m| cfg.materials[m as usize].model);
+        if models.into_iter().all(|m| matches!(m, ModelKind::FixedCorotated | ModelKind::Rigid)) {
+            fixed_corotated_in_lanes(view, start, len, cfg, dt, &mut out);
+        } else {
+            constitutive_one_by_one(view, start, len, cfg, dt, &mut out);
         }
     }
     scratch.groups.build(view.cells);
@@ -564,5 +577,51 @@ mod tests {
             let c = b.map(|c| c.rem_euclid(BLOCK) as u8);
             assert_eq!(cells[i], (c[0] * 4 + c[1]) * 4 + c[2], "cell of particle {i}");
         }
+    }
+
+    #[test]
+    fn lane_constitutive_step_is_bit_identical_to_one_by_one() {
+        let (cfg, _) = crate::sim::bench::jelly_cube(8, 0).expect("scene");
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(13);
+        let n = 2 * LANES + 5;
+        let mut r = |lo: f32, hi: f32| rng.random_range(lo..hi);
+        let x: Vec<[f32; 3]> = (0..n).map(|_| [r(0.5, 0.6), r(0.5, 0.6), r(0.5, 0.6)]).collect();
+        let v: Vec<[f32; 3]> = (0..n).map(|_| [r(-1.0, 1.0), r(-1.0, 1.0), r(-1.0, 1.0)]).collect();
+        let f: Vec<[f32; 9]> = (0..n).map(|_| std::array::from_fn(|e| IDENTITY[e] + r(-0.3, 0.3))).collect();
+        let c: Vec<[f32; 9]> = (0..n).map(|_| std::array::from_fn(|_| r(-30.0, 30.0))).collect();
+        let mass: Vec<f32> = (0..n).map(|_| r(1e-4, 1e-3)).collect();
+        let volume0: Vec<f32> = (0..n).map(|_| r(1e-7, 1e-6)).collect();
+        let material = vec![0u32; n];
+        let cells = vec![0u8; n];
+        let run = |lanes: bool| {
+            let (mut x, mut v, mut f, mut c, mut plastic) = (x.clone(), v.clone(), f.clone(), c.clone(), vec![0.0; n]);
+            let mut view = View {
+                x: &mut x,
+                v: &mut v,
+                f: &mut f,
+                c: &mut c,
+                plastic: &mut plastic,
+                mass: &mass,
+                volume0: &volume0,
+                material: &material,
+                cells: &cells,
+            };
+            let mut health = BlockHealth::default();
+            let mut staged = vec![Staged::default(); n];
+            let mut out = ChunkOut { health: &mut health, staged: &mut staged, stress_scale: -1e-4 * 4.0 * 2500.0 };
+            for start in (0..n).step_by(LANES) {
+                let len = LANES.min(n - start);
+                if lanes {
+                    fixed_corotated_in_lanes(&mut view, start, len, &cfg, 1e-4, &mut out);
+                } else {
+                    constitutive_one_by_one(&mut view, start, len, &cfg, 1e-4, &mut out);
+                }
+            }
+            let bits = |a: &[f32]| a.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            let staged_bits: Vec<Vec<u32>> =
+                staged.iter().map(|s| bits(&[[s.m].as_slice(), &s.mv, &s.affine].concat())).collect();
+            (f.iter().map(|m| bits(m)).collect::<Vec<_>>(), staged_bits, health.elastic.to_bits(), health.bad)
+        };
+        assert_eq!(run(true), run(false));
     }
 }

@@ -128,6 +128,23 @@ fn transpose(a: &M3) -> M3 {
     out
 }
 
+/// The trial deformation gradient (I + C dt) F of row-major C and F, in nalgebra's operations
+/// and order (as `(Matrix3::identity() + c * dt) * f`).
+#[inline(always)]
+pub fn trial_deformation(c: &[VF; 9], f: &[VF; 9], dt: f32) -> [VF; 9] {
+    let dt = VF::splat(dt);
+    let mut a = [[VF::splat(0.0); 3]; 3];
+    let mut b = a;
+    for r in 0..3 {
+        for k in 0..3 {
+            a[r][k] = VF::splat(if r == k { 1.0 } else { 0.0 }) + c[3 * r + k] * dt;
+            b[r][k] = f[3 * r + k];
+        }
+    }
+    let [p0, p1, p2] = matmul(&a, &b);
+    [p0[0], p0[1], p0[2], p1[0], p1[1], p1[2], p2[0], p2[1], p2[2]]
+}
+
 /// One masked Jacobi rotation of [`super::svd`]'s `rotate`: lanes in `idle` or already diagonal
 /// in the (p, q) plane keep their values.
 #[inline(always)]
@@ -361,6 +378,26 @@ mod tests {
                     for k in 0..9 {
                         assert_eq!(out.tau[k].0[l].to_bits(), up.tau[(k / 3, k % 3)].to_bits(), "τ of {f}");
                     }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn trial_deformation_is_bit_identical_to_nalgebra() {
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(9);
+        for _ in 0..500 {
+            let cs: Vec<Matrix3<f32>> =
+                (0..LANES).map(|_| Matrix3::from_fn(|_, _| rng.random_range(-50.0..50.0))).collect();
+            let fs: Vec<Matrix3<f32>> = (0..LANES).map(|l| random_f(&mut rng, l)).collect();
+            let lanes_of =
+                |ms: &[Matrix3<f32>]| std::array::from_fn(|k| VF(std::array::from_fn(|l| ms[l][(k / 3, k % 3)])));
+            let dt = 1e-4;
+            let got = trial_deformation(&lanes_of(&cs), &lanes_of(&fs), dt);
+            for l in 0..LANES {
+                let want = (Matrix3::identity() + cs[l] * dt) * fs[l];
+                for k in 0..9 {
+                    assert_eq!(got[k].0[l].to_bits(), want[(k / 3, k % 3)].to_bits(), "entry {k}");
                 }
             }
         }
