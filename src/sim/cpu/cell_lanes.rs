@@ -126,6 +126,12 @@ fn lanes_of<const N: usize>(group: &[u32], pad: Option<[f32; N]>, value: impl Fn
     out
 }
 
+/// A group's positions in lanes; padding lanes repeat the first particle's.
+#[inline(always)]
+pub fn positions(x: &[[f32; 3]], group: &[u32]) -> [Lanes; 3] {
+    lanes_of(group, None, |i| x[i])
+}
+
 /// Per lane: quadratic B-spline weights `w[axis][node]` and the offset from the base node, in
 /// [`super::transfer::weights`]'s operations.
 #[inline(always)]
@@ -232,15 +238,8 @@ impl LaneBuffer {
 /// Gathers a group's APIC velocity and affine matrix C (row-major) from a block's 6³ nodes
 /// (lanes 1..3 of each node hold its velocity), in [`super::transfer::gather`]'s order.
 #[inline(always)]
-pub fn gather(
-    vel: &[[f32; 4]; LOCAL3],
-    x: &[[f32; 3]],
-    group: &[u32],
-    geo: &Geometry,
-    off: [usize; 3],
-) -> ([Lanes; 3], [Lanes; 9]) {
-    let xs = lanes_of(group, None, |i| x[i]);
-    let (w, fx) = lane_weights(&xs, geo, off);
+pub fn gather(vel: &[[f32; 4]; LOCAL3], xs: &[Lanes; 3], geo: &Geometry, off: [usize; 3]) -> ([Lanes; 3], [Lanes; 9]) {
+    let (w, fx) = lane_weights(xs, geo, off);
     let zero = [Lanes::ZERO; 3];
     let mut v = zero;
     // s[k][r] = Σ w v_r · offset_k.
@@ -349,7 +348,7 @@ mod tests {
         groups.build(&cells_of(&x, &geo));
         let mut checked = 0;
         groups.for_each_group(|off, group| {
-            let (v, c) = gather(&vel, &x, group, &geo, off);
+            let (v, c) = gather(&vel, &positions(&x, group), &geo, off);
             for (l, &i) in group.iter().enumerate() {
                 let p = &x[i as usize];
                 let base = base_node(p, &geo.origin, geo.inv_dx);

@@ -7,7 +7,7 @@
 //! order, no atomics), and every grid block then sums the ≤ 8 buffers that overlap it in a fixed
 //! order — bit-identical results for any thread count.
 
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::Matrix3;
 use rayon::prelude::*;
 
 use crate::sim::colliders;
@@ -16,11 +16,12 @@ use crate::sim::models::lanes::{self, FcIn, LANES, VF};
 use crate::sim::params::{ModelKind, SimConfig};
 use crate::sim::state::{Particles, IDENTITY};
 
-use super::cell_lanes::{self, CellGroups, Geometry, LaneBuffer, Staged};
+use super::cell_lanes::{self, CellGroups, Geometry, LaneBuffer, Lanes, Staged, GROUP};
 pub use super::transfer::base_node;
 use super::transfer::{LOCAL, LOCAL3};
 
 pub const BLOCK: i32 = 4;
+const _: () = assert!(BLOCK == 4, "block_keys divides by shifting");
 const NODES: usize = 64;
 const BITS: u32 = 21;
 const MASK: u64 = (1 << BITS) - 1;
@@ -41,32 +42,55 @@ pub fn block_keys(x: &[[f32; 3]], active: &[u8], cfg: &SimConfig, keys: &mut [u6
     const CHUNK: usize = 4096;
     let origin = cfg.domain_min;
     let inv_dx = 1.0 / cfg.dx;
+    let isa = Isa::detect();
     let chunks = x.par_chunks(CHUNK).zip(active.par_chunks(CHUNK));
     chunks.zip(keys.par_chunks_mut(CHUNK)).zip(cells.par_chunks_mut(CHUNK)).for_each(|(((x, active), keys), cells)| {
-        for (((x, active), keys), cells) in
-            x.chunks(8).zip(active.chunks(8)).zip(keys.chunks_mut(8)).zip(cells.chunks_mut(8))
-        {
-            let mut pos = [[0.0f32; 8]; 3];
-            for (l, p) in x.iter().enumerate() {
-                for a in 0..3 {
-                    // base_node's expression, lane by lane.
-                    pos[a][l] = (p[a] - origin[a]) * inv_dx - 0.5;
-                }
-            }
-            let mut base = [[0i32; 8]; 3];
-            for a in 0..3 {
-                for l in 0..8 {
-                    base[a][l] = super::transfer::floor_i32(pos[a][l]);
-                }
-            }
-            for l in 0..x.len() {
-                let b = [base[0][l], base[1][l], base[2][l]];
-                keys[l] = if active[l] == 0 { u64::MAX } else { key(b.map(|c| c.div_euclid(BLOCK))) };
-                let c = b.map(|c| c.rem_euclid(BLOCK) as u8);
-                cells[l] = (c[0] * 4 + c[1]) * 4 + c[2];
-            }
+        // SAFETY: `Isa::detect` checked that the CPU has the instructions.
+        match isa {
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512 => unsafe { avx512::keys(x, active, origin, inv_dx, keys, cells) },
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 => unsafe { avx2::keys(x, active, origin, inv_dx, keys, cells) },
+            Isa::Base => keys_chunk(x, active, origin, inv_dx, keys, cells),
         }
     });
+}
+
+/// `floor(v) as i32` for |v| ≤ 1e9 (NaN gives −1e9), in a form LLVM vectorises: the clamp
+/// keeps the conversion in range, where `as i32`'s saturation stayed scalar.
+#[inline(always)]
+fn floor_lanes(v: [f32; 8]) -> [i32; 8] {
+    let mut out = [0; 8];
+    for l in 0..8 {
+        let c = v[l].max(-1.0e9).min(1.0e9);
+        // SAFETY: `c` is finite and within i32's range.
+        let t: i32 = unsafe { c.to_int_unchecked() };
+        out[l] = t - (c < t as f32) as i32;
+    }
+    out
+}
+
+/// [`block_keys`] for one chunk (the baseline build does not vectorise the floors).
+#[inline(always)]
+fn keys_chunk(x: &[[f32; 3]], active: &[u8], origin: [f32; 3], inv_dx: f32, keys: &mut [u64], cells: &mut [u8]) {
+    for (((x, active), keys), cells) in
+        x.chunks(8).zip(active.chunks(8)).zip(keys.chunks_mut(8)).zip(cells.chunks_mut(8))
+    {
+        let mut pos = [[0.0f32; 8]; 3];
+        for (l, p) in x.iter().enumerate() {
+            for a in 0..3 {
+                // base_node's expression, lane by lane.
+                pos[a][l] = (p[a] - origin[a]) * inv_dx - 0.5;
+            }
+        }
+        let base = pos.map(floor_lanes);
+        // BLOCK is 4: the Euclidean quotient is an arithmetic shift, the remainder a mask.
+        for l in 0..x.len() {
+            let b = [base[0][l], base[1][l], base[2][l]];
+            keys[l] = if active[l] == 0 { u64::MAX } else { key([b[0] >> 2, b[1] >> 2, b[2] >> 2]) };
+            cells[l] = (((b[0] & 3) * 4 + (b[1] & 3)) * 4 + (b[2] & 3)) as u8;
+        }
+    }
 }
 
 /// A contiguous run of particles sharing a block.
@@ -432,7 +456,7 @@ impl Isa {
 
 macro_rules! block_builds {
     ($name:ident, $features:literal) => {
-        /// [`p2g_block`] and [`g2p_block`] compiled for these target features.
+        /// [`p2g_block`], [`g2p_block`] and [`keys_chunk`] compiled for these target features.
         #[cfg(target_arch = "x86_64")]
         mod $name {
             use super::*;
@@ -446,6 +470,17 @@ macro_rules! block_builds {
                 scratch: &mut Scratch,
             ) -> BlockHealth {
                 p2g_block(view, local, pkey, cfg, dt, scratch)
+            }
+            #[target_feature(enable = $features)]
+            pub(super) unsafe fn keys(
+                x: &[[f32; 3]],
+                active: &[u8],
+                origin: [f32; 3],
+                inv_dx: f32,
+                keys: &mut [u64],
+                cells: &mut [u8],
+            ) {
+                keys_chunk(x, active, origin, inv_dx, keys, cells)
             }
             #[target_feature(enable = $features)]
             pub(super) unsafe fn g2p(
@@ -514,8 +549,8 @@ fn p2g_block(
     health
 }
 
-/// One particle block's G2P: velocity and C from the block's nodes, a cell's particles at a
-/// time, then advection and the block's energy sums in particle order.
+/// One particle block's G2P, a cell's particles at a time: velocity and C from the block's
+/// nodes, advection, and the block's speed and energy sums.
 #[inline(always)]
 fn g2p_block(
     view: &mut View,
@@ -525,34 +560,53 @@ fn g2p_block(
     dt: f32,
     scratch: &mut Scratch,
 ) -> G2pSums {
-    let g = cfg.gravity.map(|c| c as f64);
-    let origin = cfg.domain_min;
     let geo = geometry(cfg, pkey);
     scratch.groups.build(view.cells);
-    let (x, vs, cs) = (&*view.x, &mut *view.v, &mut *view.c);
+    let mut sums = G2pSums::default();
     scratch.groups.for_each_group(|off, group| {
-        let (v, c) = cell_lanes::gather(vel, x, group, &geo, off);
+        let x = cell_lanes::positions(view.x, group);
+        let (v, c) = cell_lanes::gather(vel, &x, &geo, off);
+        let dt = Lanes::splat(dt);
+        let xn = [x[0] + dt * v[0], x[1] + dt * v[1], x[2] + dt * v[2]];
         for (l, &i) in group.iter().enumerate() {
-            vs[i as usize] = [v[0].0[l], v[1].0[l], v[2].0[l]];
-            let ci = &mut cs[i as usize];
+            let i = i as usize;
+            view.v[i] = [v[0].0[l], v[1].0[l], v[2].0[l]];
+            view.x[i] = [xn[0].0[l], xn[1].0[l], xn[2].0[l]];
+            let ci = &mut view.c[i];
             for e in 0..9 {
                 ci[e] = c[e].0[l];
             }
         }
+        add_group_sums(&mut sums, &v, &xn, group, view.mass, cfg);
     });
-    let mut sums = G2pSums::default();
-    for i in 0..view.x.len() {
-        let x = view.x[i];
-        let v = Vector3::from(view.v[i]);
-        let xn = [x[0] + dt * v.x, x[1] + dt * v.y, x[2] + dt * v.z];
-        view.x[i] = xn;
-        let s = v.norm();
-        sums.vmax = if s.is_nan() { f32::INFINITY } else { sums.vmax.max(s) };
-        let m = view.mass[i] as f64;
-        sums.kinetic += 0.5 * m * ((v.x as f64).powi(2) + (v.y as f64).powi(2) + (v.z as f64).powi(2));
-        sums.potential -= m * (0..3).map(|a| g[a] * (xn[a] - origin[a]) as f64).sum::<f64>();
-    }
     sums
+}
+
+/// Adds a group's largest speed (∞ if one is NaN) and kinetic and potential energy (f64, lane
+/// by lane, then summed over the lanes in order) to `sums`.
+#[inline(always)]
+fn add_group_sums(sums: &mut G2pSums, v: &[Lanes; 3], xn: &[Lanes; 3], group: &[u32], mass: &[f32], cfg: &SimConfig) {
+    let speed2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
+    let mut m = [0.0f64; GROUP];
+    for (l, &i) in group.iter().enumerate() {
+        m[l] = mass[i as usize] as f64;
+        let s = speed2.0[l].sqrt();
+        sums.vmax = if s.is_nan() { f32::INFINITY } else { sums.vmax.max(s) };
+    }
+    let g = cfg.gravity.map(|c| c as f64);
+    let o = cfg.domain_min;
+    let (mut kinetic, mut potential) = ([0.0f64; GROUP], [0.0f64; GROUP]);
+    // Padding lanes have m = 0 and add exact zeros.
+    for l in 0..GROUP {
+        let vv = [v[0].0[l] as f64, v[1].0[l] as f64, v[2].0[l] as f64];
+        kinetic[l] = 0.5 * m[l] * (vv[0] * vv[0] + vv[1] * vv[1] + vv[2] * vv[2]);
+        let h = [(xn[0].0[l] - o[0]) as f64, (xn[1].0[l] - o[1]) as f64, (xn[2].0[l] - o[2]) as f64];
+        potential[l] = m[l] * (g[0] * h[0] + g[1] * h[1] + g[2] * h[2]);
+    }
+    for l in 0..GROUP {
+        sums.kinetic += kinetic[l];
+        sums.potential -= potential[l];
+    }
 }
 
 #[cfg(test)]
@@ -560,6 +614,25 @@ mod tests {
     use rand::{Rng, SeedableRng};
 
     use super::*;
+
+    #[test]
+    fn floor_lanes_is_floor_within_its_range() {
+        let mut vals: Vec<f32> = vec![0.0, -0.0, 0.5, -0.5, 1.0, -1.0, 2.5, -2.5, 1e-30, -1e-30, 8388607.5, -8388607.5];
+        vals.extend([16777217.0, -16777217.0, 1e9, -1e9, 999_999_940.0]);
+        vals.extend((0..20000).map(|i| (i as f32 - 10000.0) * 0.013_7));
+        for chunk in vals.chunks(8) {
+            let mut v = [0.0; 8];
+            v[..chunk.len()].copy_from_slice(chunk);
+            let got = floor_lanes(v);
+            for l in 0..8 {
+                assert_eq!(got[l], v[l].floor() as i32, "{}", v[l]);
+            }
+        }
+        assert_eq!(
+            floor_lanes([f32::NAN, f32::INFINITY, f32::NEG_INFINITY, 3e9, -3e9, 0.0, 0.0, 0.0])[..5],
+            [-1_000_000_000, 1_000_000_000, -1_000_000_000, 1_000_000_000, -1_000_000_000]
+        );
+    }
 
     #[test]
     fn block_keys_are_the_base_nodes_blocks_and_cells() {

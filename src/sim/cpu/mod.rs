@@ -157,8 +157,18 @@ impl CpuSolver {
         let dx = self.config.dx;
         let outside = |x: &[f32; 3]| (0..3).any(|a| !(x[a] >= lo[a] + dx && x[a] <= hi[a] - dx));
         let (x, active) = (&self.p.x, &self.p.active);
-        // The common case, nobody left, in parallel; the freezing itself in particle order.
-        if !(0..x.len()).into_par_iter().with_min_len(4096).any(|i| active[i] != 0 && outside(&x[i])) {
+        // The common case, nobody left, in parallel and without early exits, so it vectorises;
+        // the freezing itself in particle order.
+        let inner_lo = [lo[0] + dx, lo[1] + dx, lo[2] + dx];
+        let inner_hi = [hi[0] - dx, hi[1] - dx, hi[2] - dx];
+        let any_left = x.par_chunks(4096).zip(active.par_chunks(4096)).any(|(x, active)| {
+            x.iter().zip(active).fold(false, |left, (p, &a)| {
+                let inside = (p[0] >= inner_lo[0]) & (p[0] <= inner_hi[0]) & (p[1] >= inner_lo[1]);
+                let inside = inside & (p[1] <= inner_hi[1]) & (p[2] >= inner_lo[2]) & (p[2] <= inner_hi[2]);
+                left | ((a != 0) & !inside)
+            })
+        });
+        if !any_left {
             return removed_kinetic;
         }
         for i in 0..self.p.len() {

@@ -215,10 +215,8 @@ fn svd_u_sigma(f: &M3) -> (M3, Vec3) {
         rotate(&mut a, &mut v, 1, 2, done);
     }
     let mut b = matmul(f, &v);
-    let mut n = [0, 1, 2].map(|c| {
-        let bc = col(&b, c);
-        dot(&bc, &bc)
-    });
+    let (b0, b1, b2) = (col(&b, 0), col(&b, 1), col(&b, 2));
+    let mut n = [dot(&b0, &b0), dot(&b1, &b1), dot(&b2, &b2)];
     sort_pair(&mut b, &mut v, &mut n, 0, 1);
     sort_pair(&mut b, &mut v, &mut n, 0, 2);
     sort_pair(&mut b, &mut v, &mut n, 1, 2);
@@ -236,7 +234,7 @@ fn svd_u_sigma(f: &M3) -> (M3, Vec3) {
     let d1t = dot(&u1, &t);
     let o = [t[0] - u1[0] * d1t, t[1] - u1[1] * d1t, t[2] - u1[2] * d1t];
     let on = norm(&o);
-    let u2 = [0, 1, 2].map(|k| sel(m2, r2[k] / r2n, o[k] / on));
+    let u2 = [sel(m2, r2[0] / r2n, o[0] / on), sel(m2, r2[1] / r2n, o[1] / on), sel(m2, r2[2] / r2n, o[2] / on)];
     let u3 = [u1[1] * u2[2] - u1[2] * u2[1], u1[2] * u2[0] - u1[0] * u2[2], u1[0] * u2[1] - u1[1] * u2[0]];
     let u = [[u1[0], u2[0], u3[0]], [u1[1], u2[1], u3[1]], [u1[2], u2[2], u3[2]]];
     (u, [s1, dot(&u2, &b2), dot(&u3, &b3)])
@@ -261,13 +259,15 @@ pub struct FcOut {
 /// (its `sum` starts from an exact 0 and `powi(2)` is one multiplication).
 #[inline(always)]
 fn fixed_corotated_energy(s: &Vec3, mu: VF, lambda: VF) -> [f64; LANES] {
-    std::array::from_fn(|l| {
+    let mut psi = [0.0; LANES];
+    for (l, psi) in psi.iter_mut().enumerate() {
         let (mu, lambda) = (mu.0[l] as f64, lambda.0[l] as f64);
         let s = [s[0].0[l] as f64, s[1].0[l] as f64, s[2].0[l] as f64];
         let j = s[0] * s[1] * s[2];
-        let d = s.map(|x| (x - 1.0) * (x - 1.0));
-        mu * (d[0] + d[1] + d[2]) + 0.5 * lambda * ((j - 1.0) * (j - 1.0))
-    })
+        let d = [(s[0] - 1.0) * (s[0] - 1.0), (s[1] - 1.0) * (s[1] - 1.0), (s[2] - 1.0) * (s[2] - 1.0)];
+        *psi = mu * (d[0] + d[1] + d[2]) + 0.5 * lambda * ((j - 1.0) * (j - 1.0));
+    }
+    psi
 }
 
 #[inline(always)]
@@ -279,7 +279,8 @@ fn fixed_corotated_body(input: &FcIn) -> FcOut {
     let one = VF::splat(1.0);
     let two_mu = VF::splat(2.0) * input.mu;
     let vol = input.lambda * (j - one) * j;
-    let d = s.map(|si| two_mu * (si - one) * si + vol);
+    let stress = |si: VF| two_mu * (si - one) * si + vol;
+    let d = [stress(s[0]), stress(s[1]), stress(s[2])];
     // u · diag(d) as nalgebra multiplies it (zeros included, so even signed zeros agree), then · uᵀ.
     let zero = VF::splat(0.0);
     let dm = [[d[0], zero, zero], [zero, d[1], zero], [zero, zero, d[2]]];
