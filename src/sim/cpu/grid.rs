@@ -62,6 +62,8 @@ pub fn block_keys(x: &[[f32; 3]], active: &[u8], cfg: &SimConfig, keys: &mut [u6
 fn floor_lanes(v: [f32; 8]) -> [i32; 8] {
     let mut out = [0; 8];
     for l in 0..8 {
+        // Not `clamp`: it passes NaN through, and NaN must not reach the unchecked conversion.
+        #[allow(clippy::manual_clamp)]
         let c = v[l].max(-1.0e9).min(1.0e9);
         // SAFETY: `c` is finite and within i32's range.
         let t: i32 = unsafe { c.to_int_unchecked() };
