@@ -3,9 +3,9 @@
 //!
 //! Particles are kept sorted by the block of their stencil's base node. A particle whose base
 //! node lies in block `b` touches nodes `4b .. 4b+5` on each axis, i.e. only blocks `b` and
-//! `b + 1`. P2G therefore scatters each particle block into a private 6³ buffer (in particle
-//! order, no atomics), and every grid block then sums the ≤ 8 buffers that overlap it in a fixed
-//! order — bit-identical results for any thread count.
+//! `b + 1`. P2G therefore scatters each particle block into a private 6³ buffer (a base cell's
+//! particles at a time, [`super::cell_lanes`], no atomics), and every grid block then sums the
+//! ≤ 8 buffers that overlap it in a fixed order — bit-identical results for any thread count.
 
 use nalgebra::Matrix3;
 use rayon::prelude::*;
