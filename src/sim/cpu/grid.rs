@@ -17,7 +17,6 @@ use crate::sim::params::{ModelKind, SimConfig};
 use crate::sim::state::{Particles, IDENTITY};
 
 use super::cell_lanes::{self, CellGroups, Geometry, LaneBuffer, Lanes, Staged, GROUP};
-pub use super::transfer::base_node;
 use super::transfer::{LOCAL, LOCAL3};
 
 pub const BLOCK: i32 = 4;
@@ -129,6 +128,9 @@ pub struct SparseGrid {
     pub nodes: Vec<[[f32; 4]; NODES]>,
     /// Per particle block: its 6³ private P2G buffer.
     local: Vec<[[f32; 4]; LOCAL3]>,
+    /// Per particle block: its particles by base cell, built in P2G and read again in G2P
+    /// (positions do not move in between).
+    groups: Vec<CellGroups>,
 }
 
 /// Mutable views of one particle block's arrays.
@@ -291,6 +293,7 @@ impl SparseGrid {
         self.keys.dedup();
         self.nodes.resize(self.keys.len(), [[0.0; 4]; NODES]);
         self.local.resize(blocks.len(), [[0.0; 4]; LOCAL3]);
+        self.groups.resize_with(blocks.len(), CellGroups::default);
     }
 
     /// P2G: constitutive update of every particle (F and plastic state written back) and the
@@ -305,18 +308,21 @@ impl SparseGrid {
     ) -> Vec<BlockHealth> {
         let mut vs = views(p, cells, blocks);
         let locals = &mut self.local[..blocks.len()];
+        let groups = &mut self.groups[..blocks.len()];
         let isa = Isa::detect();
         vs.par_iter_mut()
-            .zip(locals.par_iter_mut())
+            .zip(locals.par_iter_mut().zip(groups.par_iter_mut()))
             .zip(blocks.par_iter())
-            .map_init(Scratch::default, |scratch, ((view, local), pb)| {
+            .map_init(Scratch::default, |scratch, ((view, (local, groups)), pb)| {
+                groups.build(view.cells);
+                let out = BlockOut { local, groups, scratch };
                 // SAFETY: `Isa::detect` checked that the CPU has the instructions.
                 match isa {
                     #[cfg(target_arch = "x86_64")]
-                    Isa::Avx512 => unsafe { avx512::p2g(view, local, pb.key, cfg, dt, scratch) },
+                    Isa::Avx512 => unsafe { avx512::p2g(view, out, pb.key, cfg, dt) },
                     #[cfg(target_arch = "x86_64")]
-                    Isa::Avx2 => unsafe { avx2::p2g(view, local, pb.key, cfg, dt, scratch) },
-                    Isa::Base => p2g_block(view, local, pb.key, cfg, dt, scratch),
+                    Isa::Avx2 => unsafe { avx2::p2g(view, out, pb.key, cfg, dt) },
+                    Isa::Base => p2g_block(view, out, pb.key, cfg, dt),
                 }
             })
             .collect()
@@ -375,16 +381,17 @@ impl SparseGrid {
         let mut vs = views(p, cells, blocks);
         let isa = Isa::detect();
         vs.par_iter_mut()
+            .zip(self.groups[..blocks.len()].par_iter())
             .zip(blocks.par_iter())
-            .map_init(Scratch::default, |scratch, (view, pb)| {
+            .map(|((view, groups), pb)| {
                 let vel = self.block_velocities(pb.key);
                 // SAFETY: `Isa::detect` checked that the CPU has the instructions.
                 match isa {
                     #[cfg(target_arch = "x86_64")]
-                    Isa::Avx512 => unsafe { avx512::g2p(view, &vel, pb.key, cfg, dt, scratch) },
+                    Isa::Avx512 => unsafe { avx512::g2p(view, &vel, groups, pb.key, cfg, dt) },
                     #[cfg(target_arch = "x86_64")]
-                    Isa::Avx2 => unsafe { avx2::g2p(view, &vel, pb.key, cfg, dt, scratch) },
-                    Isa::Base => g2p_block(view, &vel, pb.key, cfg, dt, scratch),
+                    Isa::Avx2 => unsafe { avx2::g2p(view, &vel, groups, pb.key, cfg, dt) },
+                    Isa::Base => g2p_block(view, &vel, groups, pb.key, cfg, dt),
                 }
             })
             .collect::<Vec<_>>()
@@ -465,13 +472,12 @@ macro_rules! block_builds {
             #[target_feature(enable = $features)]
             pub(super) unsafe fn p2g(
                 view: &mut View,
-                local: &mut [[f32; 4]; LOCAL3],
+                out: BlockOut,
                 pkey: u64,
                 cfg: &SimConfig,
                 dt: f32,
-                scratch: &mut Scratch,
             ) -> BlockHealth {
-                p2g_block(view, local, pkey, cfg, dt, scratch)
+                p2g_block(view, out, pkey, cfg, dt)
             }
             #[target_feature(enable = $features)]
             pub(super) unsafe fn keys(
@@ -488,12 +494,12 @@ macro_rules! block_builds {
             pub(super) unsafe fn g2p(
                 view: &mut View,
                 vel: &[[f32; 4]; LOCAL3],
+                groups: &CellGroups,
                 pkey: u64,
                 cfg: &SimConfig,
                 dt: f32,
-                scratch: &mut Scratch,
             ) -> G2pSums {
-                g2p_block(view, vel, pkey, cfg, dt, scratch)
+                g2p_block(view, vel, groups, pkey, cfg, dt)
             }
         }
     };
@@ -501,12 +507,19 @@ macro_rules! block_builds {
 block_builds!(avx2, "avx2");
 block_builds!(avx512, "avx2,avx512f,avx512vl");
 
-/// Per-thread scratch of the block loops.
+/// Per-thread scratch of P2G's block loop.
 #[derive(Default)]
 struct Scratch {
-    groups: CellGroups,
     staged: Vec<Staged>,
     lanes: LaneBuffer,
+}
+
+/// Where one particle block's P2G writes: its 6³ buffer, from its cell groups (already built),
+/// with the thread's scratch.
+struct BlockOut<'a> {
+    local: &'a mut [[f32; 4]; LOCAL3],
+    groups: &'a CellGroups,
+    scratch: &'a mut Scratch,
 }
 
 /// The block's corner and the grid spacing, as the lane kernels take them.
@@ -519,14 +532,8 @@ fn geometry(cfg: &SimConfig, pkey: u64) -> Geometry {
 /// One particle block's P2G: constitutive update (F and plastic state written back), then the
 /// scatter into the block's private buffer, a cell's particles at a time.
 #[inline(always)]
-fn p2g_block(
-    view: &mut View,
-    local: &mut [[f32; 4]; LOCAL3],
-    pkey: u64,
-    cfg: &SimConfig,
-    dt: f32,
-    scratch: &mut Scratch,
-) -> BlockHealth {
+fn p2g_block(view: &mut View, out: BlockOut, pkey: u64, cfg: &SimConfig, dt: f32) -> BlockHealth {
+    let BlockOut { local, groups, scratch } = out;
     let geo = geometry(cfg, pkey);
     let stress_scale = -dt * 4.0 * geo.inv_dx * geo.inv_dx;
     let n = view.x.len();
@@ -543,10 +550,9 @@ fn p2g_block(
             constitutive_one_by_one(view, start, len, cfg, dt, &mut out);
         }
     }
-    scratch.groups.build(view.cells);
     scratch.lanes.clear();
     let (lanes, staged, x) = (&mut scratch.lanes, &scratch.staged, &*view.x);
-    scratch.groups.for_each_group(|off, group| lanes.scatter(staged, x, group, &geo, off));
+    groups.for_each_group(|off, group| lanes.scatter(staged, x, group, &geo, off));
     scratch.lanes.sum_into(local);
     health
 }
@@ -557,15 +563,14 @@ fn p2g_block(
 fn g2p_block(
     view: &mut View,
     vel: &[[f32; 4]; LOCAL3],
+    groups: &CellGroups,
     pkey: u64,
     cfg: &SimConfig,
     dt: f32,
-    scratch: &mut Scratch,
 ) -> G2pSums {
     let geo = geometry(cfg, pkey);
-    scratch.groups.build(view.cells);
     let mut sums = G2pSums::default();
-    scratch.groups.for_each_group(|off, group| {
+    groups.for_each_group(|off, group| {
         let x = cell_lanes::positions(view.x, group);
         let (v, c) = cell_lanes::gather(vel, &x, &geo, off);
         let dt = Lanes::splat(dt);
@@ -646,7 +651,7 @@ mod tests {
         let (mut keys, mut cells) = (vec![0; n], vec![0; n]);
         block_keys(&x, &active, &cfg, &mut keys, &mut cells);
         for i in 0..n {
-            let b = base_node(&x[i], &cfg.domain_min, 1.0 / cfg.dx);
+            let b = super::super::transfer::base_node(&x[i], &cfg.domain_min, 1.0 / cfg.dx);
             let want = if active[i] == 0 { u64::MAX } else { key(b.map(|c| c.div_euclid(BLOCK))) };
             assert_eq!(keys[i], want, "key of particle {i}");
             let c = b.map(|c| c.rem_euclid(BLOCK) as u8);

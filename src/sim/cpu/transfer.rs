@@ -14,6 +14,7 @@ pub const LOCAL: usize = 6;
 pub const LOCAL3: usize = LOCAL * LOCAL * LOCAL;
 
 /// Base node (lowest stencil node) of a particle, in domain-relative node coordinates.
+#[cfg(test)]
 #[inline(always)]
 pub fn base_node(x: &[f32; 3], origin: &[f32; 3], inv_dx: f32) -> [i32; 3] {
     std::array::from_fn(|a| floor_i32((x[a] - origin[a]) * inv_dx - 0.5))
@@ -22,6 +23,7 @@ pub fn base_node(x: &[f32; 3], origin: &[f32; 3], inv_dx: f32) -> [i32; 3] {
 /// `v.floor() as i32` without the libm call baseline x86-64 makes for `floor`: truncate, then
 /// step down where truncation rounded up. Equal for every input (NaN → 0, saturating at the ends;
 /// where |v| ≥ 2²³, v is an integer and `t as f32 == v`).
+#[cfg(test)]
 #[inline(always)]
 pub fn floor_i32(v: f32) -> i32 {
     let t = v as i32;
