@@ -155,19 +155,19 @@ impl CpuSolver {
         let lo = self.config.domain_min;
         let hi = self.config.domain_max;
         let dx = self.config.dx;
-        let outside = |x: &[f32; 3]| (0..3).any(|a| !(x[a] >= lo[a] + dx && x[a] <= hi[a] - dx));
-        let (x, active) = (&self.p.x, &self.p.active);
-        // The common case, nobody left, in parallel and without early exits, so it vectorises;
-        // the freezing itself in particle order.
         let inner_lo = [lo[0] + dx, lo[1] + dx, lo[2] + dx];
         let inner_hi = [hi[0] - dx, hi[1] - dx, hi[2] - dx];
-        let any_left = x.par_chunks(4096).zip(active.par_chunks(4096)).any(|(x, active)| {
-            x.iter().zip(active).fold(false, |left, (p, &a)| {
-                let inside = (p[0] >= inner_lo[0]) & (p[0] <= inner_hi[0]) & (p[1] >= inner_lo[1]);
-                let inside = inside & (p[1] <= inner_hi[1]) & (p[2] >= inner_lo[2]) & (p[2] <= inner_hi[2]);
-                left | ((a != 0) & !inside)
-            })
-        });
+        // `&`, not `&&`: no early exits, so the scan below vectorises (NaN counts as outside).
+        let outside = |p: &[f32; 3]| {
+            let inside = (p[0] >= inner_lo[0]) & (p[0] <= inner_hi[0]) & (p[1] >= inner_lo[1]);
+            !(inside & (p[1] <= inner_hi[1]) & (p[2] >= inner_lo[2]) & (p[2] <= inner_hi[2]))
+        };
+        let (x, active) = (&self.p.x, &self.p.active);
+        // The common case, nobody left, in parallel; the freezing itself in particle order.
+        let any_left = x
+            .par_chunks(4096)
+            .zip(active.par_chunks(4096))
+            .any(|(x, active)| x.iter().zip(active).fold(false, |left, (p, &a)| left | ((a != 0) & outside(p))));
         if !any_left {
             return removed_kinetic;
         }

@@ -108,7 +108,7 @@ fn col(m: &M3, c: usize) -> Vec3 {
 #[inline(always)]
 fn matmul(a: &M3, b: &M3) -> M3 {
     // Loops, not nested `from_fn`: LLVM left the outer `from_fn` out of line, compiled without
-    // the caller's AVX2 (a third of the update's instructions).
+    // the caller's AVX2 (with the other closures, half the update's instructions).
     let mut out = [[VF::splat(0.0); 3]; 3];
     for r in 0..3 {
         for c in 0..3 {
