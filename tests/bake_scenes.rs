@@ -512,6 +512,16 @@ fn paper_watermelons_mixed_fractures_and_uniform_differs() {
     assert_eq!(m[0], 1, "{m:?}");
     assert!(*m.last().unwrap() > 1, "the mixed watermelon did not fracture: {m:?}");
     assert_ne!(m, u, "mixed and uniform beta gave the same fragment history");
+    // Mass fractions: one piece with all the mass at rest; the pieces of ≥ 1 % later, largest
+    // first, never more than the whole.
+    let fractions = &mixed.fragment_mass_fractions;
+    assert_eq!(fractions.len(), 31);
+    assert_eq!(fractions[0].len(), 1, "{:?}", fractions[0]);
+    assert!((fractions[0][0] - 1.0).abs() < 1e-6, "{:?}", fractions[0]);
+    for f in fractions {
+        assert!(f.windows(2).all(|w| w[0] >= w[1]) && f.iter().all(|&x| x >= 0.01), "{f:?}");
+        assert!(f.iter().sum::<f64>() <= 1.0 + 1e-9, "{f:?}");
+    }
     // The damage: the flesh (beta 0.6) softened somewhere, the seeds (beta 5) did not.
     let flesh = mixed.damage.iter().find(|d| d.material == "flesh").unwrap();
     let seeds = mixed.damage.iter().find(|d| d.material == "seeds").unwrap();

@@ -168,8 +168,15 @@ pub fn bake(scene: &Scene, scene_path: &Path, opts: &BakeOptions) -> Result<Repo
     }
     let interrupted_at =
         simulate_stage(backend.as_mut(), &store, &writer, end - 1, price.substeps_per_frame, opts, &mut wall)?;
-    let whole =
-        whole::WholeBake { out, scene: &scene, rest: &loaded.cloud, objects: &loaded.objects, first, dx: loaded.dx };
+    let whole = whole::WholeBake {
+        out,
+        scene: &scene,
+        rest: &loaded.cloud,
+        objects: &loaded.objects,
+        first,
+        dx: loaded.dx,
+        masses: &loaded.masses,
+    };
     let history = whole.write(&store, backend.frame(), planned.usd, opts, interrupted_at, &mut wall)?;
     let diagnostics = history.diagnostics;
     planned.notes.extend(writer.normal_warning.take());
@@ -195,6 +202,7 @@ pub fn bake(scene: &Scene, scene_path: &Path, opts: &BakeOptions) -> Result<Repo
         stability: Stability::of(&diagnostics),
         diagnostics,
         fragments: history.fragments,
+        fragment_mass_fractions: history.fragment_mass_fractions,
         fragments_by_object: history.fragments_by_object,
         damage: history.damage,
         caches: cache_files(out, &files)?,
@@ -282,8 +290,11 @@ struct Loaded {
     velocities: Vec<[f32; 3]>,
     /// The plastic state at rest (α0 for NACC), frame 0's `alpha`.
     plastic: Vec<f32>,
+    /// Mass per particle (kg): rest volume × the material's density.
+    masses: Vec<f32>,
     times: crate::prepare::objects::PrepTimes,
-    /// Notes on colliders the grid widened (thinner than it resolves).
+    /// Notes on colliders the grid widened (thinner than it resolves) and on objects that
+    /// cannot hold themselves up.
     widened: Vec<String>,
 }
 
@@ -299,13 +310,19 @@ fn load_stage(
     let SceneParticles { cloud, setup, objects, dx, source_shininess, times } = scene_particles(scene, scene_path)?;
     scene.simulation.dx = Some(dx);
     let config = crate::scene::solver::sim_config(scene, &setup)?;
-    let widened = crate::scene::solver::widened_colliders(scene, &config);
+    let mut widened = crate::scene::solver::widened_colliders(scene, &config);
     widened.iter().for_each(|w| log::warn!("{w}"));
+    let slumps: Vec<String> =
+        crate::sim::slump::slumping(&config, &setup, &objects).iter().map(|s| format!("warning: {s}")).collect();
+    slumps.iter().for_each(|s| log::warn!("{s}"));
+    widened.extend(slumps);
     let price = price_run(scene, &config, &setup, frames, force)?;
     let velocities = setup.velocities.clone();
     let plastic = setup.material_ids.iter().map(|&m| config.initial_plastic(m)).collect();
+    let rho = |m: u32| config.materials.get(m as usize).map_or(0.0, |mat| mat.rho);
+    let masses = setup.volumes.iter().zip(&setup.material_ids).map(|(&v, &m)| v * rho(m)).collect();
     let backend = new_backend(scene.simulation.backend.into(), config, setup)?;
-    Ok((Loaded { cloud, source_shininess, objects, dx, velocities, plastic, times, widened }, backend, price))
+    Ok((Loaded { cloud, source_shininess, objects, dx, velocities, plastic, masses, times, widened }, backend, price))
 }
 
 /// The run's price ([`estimate`]), printed, and refused past the limits unless `force`.

@@ -6,6 +6,7 @@ use std::time::Instant;
 
 use crate::cache::{self, deform::deform_cloud};
 use crate::gaussians::{Cloud, ObjectSpan};
+use crate::report::fragments::{fragments as find_fragments, FrameParticles};
 use crate::scene::{OutputFormat, Scene};
 use crate::sim::frames::FrameDiagnostics;
 
@@ -19,15 +20,19 @@ pub struct WholeBake<'a> {
     pub rest: &'a Cloud,
     pub objects: &'a [ObjectSpan],
     pub first: u32,
-    /// Grid spacing: particles closer than 1.5 dx belong to one fragment.
+    /// Grid spacing: intact particles closer than 1.5 dx belong to one fragment.
     pub dx: f32,
+    /// Mass per particle (rest volume × density): the fragments' mass fractions.
+    pub masses: &'a [f32],
 }
 
 /// Per-frame numbers read back from the stored states.
 pub struct FrameHistory {
     pub diagnostics: Vec<FrameDiagnostics>,
-    /// Connected pieces of ≥ 8 particles, linked within 1.5 dx, per frame.
+    /// Connected pieces of ≥ 8 particles, linked within 1.5 dx through intact material, per frame.
     pub fragments: Vec<usize>,
+    /// Per frame, the mass fraction of every piece holding ≥ 1 % of the mass, largest first.
+    pub fragment_mass_fractions: Vec<Vec<f64>>,
     /// The same count within each object alone (a lollipop's candy apart from its stick).
     pub fragments_by_object: std::collections::BTreeMap<String, Vec<usize>>,
     /// α quantiles per material at the last frame.
@@ -55,6 +60,7 @@ impl WholeBake<'_> {
         let n = self.rest.len();
         let mut diagnostics = Vec::new();
         let mut fragments = Vec::new();
+        let mut mass_fractions = Vec::new();
         let mut by_object: std::collections::BTreeMap<String, Vec<usize>> = std::collections::BTreeMap::new();
         let mut damage = Vec::new();
         let names: Vec<String> = self.scene.materials.iter().map(|m| m.name.clone()).collect();
@@ -71,11 +77,24 @@ impl WholeBake<'_> {
             timed(wall, "checkpoints", t);
             diagnostics.push(state.diagnostics.clone());
             let t = Instant::now();
-            fragments.push(crate::report::fragments::count_fragments(&state.positions, 1.5 * self.dx, 8));
+            // A NACC particle at α ≥ 0 has no cohesion left: it links no piece to another.
+            let damaged: Vec<bool> = state
+                .plastic
+                .iter()
+                .zip(&self.rest.material_ids)
+                .map(|(&a, &m)| a >= 0.0 && nacc.get(m as usize).copied().unwrap_or(false))
+                .collect();
+            let frame = FrameParticles { positions: &state.positions, masses: self.masses, damaged: &damaged };
+            let pieces = find_fragments(&frame, 1.5 * self.dx, 8);
+            fragments.push(pieces.count);
+            mass_fractions.push(pieces.mass_fractions);
             for o in self.objects.iter().filter(|_| self.objects.len() > 1) {
-                let positions = state.positions.get(o.range.clone()).unwrap_or_default();
-                let count = crate::report::fragments::count_fragments(positions, 1.5 * self.dx, 8);
-                by_object.entry(o.name.clone()).or_default().push(count);
+                let object = FrameParticles {
+                    positions: state.positions.get(o.range.clone()).unwrap_or_default(),
+                    masses: self.masses.get(o.range.clone()).unwrap_or_default(),
+                    damaged: damaged.get(o.range.clone()).unwrap_or_default(),
+                };
+                by_object.entry(o.name.clone()).or_default().push(find_fragments(&object, 1.5 * self.dx, 8).count);
             }
             timed(wall, "fragments", t);
             if f == done {
@@ -117,7 +136,13 @@ impl WholeBake<'_> {
             s.finish(&python, &self.out.join("bake.usdc"), fps, n, self.rest.sh_degree, self.objects)?;
             timed(wall, "cache.usd", t);
         }
-        Ok(FrameHistory { diagnostics, fragments, fragments_by_object: by_object, damage })
+        Ok(FrameHistory {
+            diagnostics,
+            fragments,
+            fragment_mass_fractions: mass_fractions,
+            fragments_by_object: by_object,
+            damage,
+        })
     }
 
     /// The whole-bake files this bake wrote.

@@ -35,6 +35,7 @@ pub fn run(args: Args, _progress: ProgressMode) -> Result<()> {
     let price = splatbake::bake::price_run(&seeded, &config, &particles.setup, scene.simulation.frames, args.force)
         .with_context(context)?;
     let widened = splatbake::scene::solver::widened_colliders(&seeded, &config);
+    let slumps = splatbake::sim::slump::slumping(&config, &particles.setup, &particles.objects);
     if args.json {
         let mut json = serde_json::to_value(&plan)?;
         json["substeps_per_frame"] = serde_json::json!(price.substeps_per_frame);
@@ -42,12 +43,14 @@ pub fn run(args: Args, _progress: ProgressMode) -> Result<()> {
         json["substep_set_by"] = serde_json::json!(price.set_by);
         json["estimate"] = serde_json::to_value(&price)?;
         json["widened_colliders"] = serde_json::json!(widened);
+        json["slumping"] = serde_json::to_value(&slumps)?;
         println!("{}", serde_json::to_string_pretty(&json)?);
     } else {
         print!("{}", plan.to_text());
         println!("substeps per frame: {:.0} ({})", price.substeps_per_frame, price.set_by);
         println!("price: {}", price.summary());
         widened.iter().for_each(|w| println!("note: {w}"));
+        slumps.iter().for_each(|s| println!("warning: {s}"));
     }
     Ok(())
 }

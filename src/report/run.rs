@@ -49,9 +49,14 @@ pub struct Report {
     pub total_substeps: u64,
     pub stability: Stability,
     pub diagnostics: Vec<FrameDiagnostics>,
-    /// Connected pieces of ≥ 8 particles (linked within 1.5 dx) per frame, frame 0 first.
+    /// Connected pieces of ≥ 8 particles per frame, frame 0 first: particles linked within
+    /// 1.5 dx through intact material (a NACC particle at α ≥ 0 links nothing).
     #[serde(default)]
     pub fragments: Vec<usize>,
+    /// Per frame, frame 0 first: the mass fraction of every piece holding at least 1 % of the
+    /// mass, largest first.
+    #[serde(default)]
+    pub fragment_mass_fractions: Vec<Vec<f64>>,
     /// The same count per object, when the scene has more than one (empty otherwise).
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub fragments_by_object: BTreeMap<String, Vec<usize>>,
@@ -298,8 +303,12 @@ pub fn write_report(out: &Path, report: &Report, total_s: f64) -> Result<(), Rep
     if let (Some(first), Some(last)) = (report.fragments.first(), report.fragments.last()) {
         let most = report.fragments.iter().max().unwrap_or(last);
         t.push_str(&format!(
-            "fragments (≥ 8 particles within 1.5 dx): {first} at rest, {last} at the end, {most} at most\n"
+            "fragments (≥ 8 particles linked within 1.5 dx through intact material): {first} at rest, {last} at the end, {most} at most\n"
         ));
+    }
+    if let Some(last) = report.fragment_mass_fractions.last().filter(|f| f.len() > 1) {
+        let shares: Vec<String> = last.iter().map(|f| format!("{:.1} %", 100.0 * f)).collect();
+        t.push_str(&format!("  mass of the pieces ≥ 1 % at the end: {}\n", shares.join(", ")));
     }
     for (object, counts) in &report.fragments_by_object {
         let (last, most) = (counts.last().copied().unwrap_or(0), counts.iter().max().copied().unwrap_or(0));

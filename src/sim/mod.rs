@@ -15,6 +15,7 @@ pub mod gpu;
 pub mod host;
 pub mod models;
 pub mod params;
+pub mod slump;
 pub mod state;
 pub mod total_deformation;
 

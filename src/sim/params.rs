@@ -29,6 +29,15 @@ pub enum ModelKind {
     Rigid,
 }
 
+impl ModelKind {
+    /// True for the models meant to keep their shape by elasticity (jelly, rubber, fruit): the
+    /// ones asked whether they can hold themselves up ([`crate::sim::slump`]). Sand piles and
+    /// fluid flows by design; a rigid body does not deform.
+    pub fn holds_its_shape(self) -> bool {
+        matches!(self, ModelKind::FixedCorotated | ModelKind::NeoHookean | ModelKind::Nacc)
+    }
+}
+
 /// How NACC returns a trial stress outside the yield surface.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub enum ReturnMap {
