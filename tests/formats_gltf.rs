@@ -80,7 +80,7 @@ fn convert_to_glb_and_gltf_round_trips_the_donut() {
     for name in ["donut.glb", "donut.gltf"] {
         let out = dir.path().join(name);
         convert(&donut(), &out);
-        assert!(!formats::is_mesh_path(&out), "{name} must be recognised as splats, not a mesh");
+        assert!(!formats::sniff(&out).is_mesh(), "{name} must be recognised as splats, not a mesh");
         let back = formats::read_cloud(&out).unwrap();
         assert_same(&back, &ply, 1e-6, name);
         assert_eq!(back.positions, ply.positions, "{name}: positions are stored as float32");

@@ -10,7 +10,9 @@ use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use splatbake::prepare::mesh::{load_mesh, sample::sample_surface, sample::SurfaceOptions, Mesh};
+use splatbake::formats::mesh::{load_mesh, Mesh};
+use splatbake::formats::{Content, InputKind};
+use splatbake::prepare::mesh::sample::{sample_surface, SurfaceOptions};
 
 const EXPORT_PY: &str = r#"
 import os, sys, bpy
@@ -103,7 +105,7 @@ fn blender_exports_convert_like_the_glb() {
     // PLY keeps COLOR_0 only, not the material's 0.8 base-colour factor: compare vertex colours.
     reference.materials.iter_mut().for_each(|m| m.base_color = [1.0; 4]);
     let ply = with_ext(&base, "ply");
-    assert!(splatbake::formats::is_mesh_path(&ply), "a PLY with faces is a mesh");
+    assert!(splatbake::formats::sniff(&ply).is_mesh(), "a PLY with faces is a mesh");
     assert_same("vertex-coloured ply", &reference, &load_mesh(&ply).unwrap(), true);
 }
 
@@ -190,9 +192,9 @@ fn point_cloud_plys_become_gaussians() {
         }
     }
     std::fs::write(&path, text).unwrap();
-    assert!(!splatbake::formats::is_mesh_path(&path));
-    assert!(splatbake::prepare::points::is_point_cloud_ply(&path));
-    let (cloud, note) = splatbake::prepare::points::point_cloud_gaussians(&path).unwrap();
+    assert_eq!(splatbake::formats::sniff(&path), InputKind::Points);
+    let Content::Points(points) = splatbake::formats::open(&path).unwrap().content else { panic!("not points") };
+    let (cloud, note) = splatbake::prepare::points::point_cloud_gaussians(&path, &points).unwrap();
     assert_eq!(cloud.len(), 100);
     assert!(note.contains("points"), "{note}");
     // Lattice spacing 0.1: the mean of the 3 nearest is between 0.1 and 0.1·(2+√2)/3.
@@ -238,8 +240,14 @@ fn point_cloud_plys_become_gaussians() {
         }
         std::fs::write(&damaged, &bytes).unwrap();
         let r = catch_unwind(AssertUnwindSafe(|| {
-            splatbake::prepare::points::is_point_cloud_ply(&damaged)
-                .then(|| splatbake::prepare::points::point_cloud_gaussians(&damaged))
+            (splatbake::formats::sniff(&damaged) == InputKind::Points).then(|| {
+                match splatbake::formats::open(&damaged).map_err(|e| e.to_string())?.content {
+                    Content::Points(points) => {
+                        splatbake::prepare::points::point_cloud_gaussians(&damaged, &points).map_err(|e| e.to_string())
+                    }
+                    _ => Err("damaged.ply: not points".to_string()),
+                }
+            })
         }));
         match r {
             Err(_) => panic!("point PLY trial {trial}: panic"),

@@ -9,7 +9,7 @@ use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use splatbake::prepare::mesh::load_mesh;
+use splatbake::formats::mesh::load_mesh;
 
 /// Longest a single mutated load may take (the real files load in milliseconds).
 const TIME_LIMIT: Duration = Duration::from_secs(3);

@@ -4,8 +4,9 @@ mod common;
 
 use std::path::PathBuf;
 
-use splatbake::prepare::mesh::{load_gltf, sample::sample_surface, sample::SurfaceOptions};
-use splatbake::prepare::AssetError;
+use splatbake::formats::mesh::load_gltf;
+use splatbake::formats::FormatError;
+use splatbake::prepare::mesh::sample::{sample_surface, SurfaceOptions};
 
 fn gltf_fixtures() -> Vec<PathBuf> {
     let dir = common::real_fixtures().join("gltf");
@@ -85,7 +86,7 @@ fn unsupported_required_extensions_and_garbage_give_clear_errors() {
     )
     .unwrap();
     let err = load_gltf(&instanced).unwrap_err();
-    assert!(matches!(err, AssetError::UnsupportedExtension { .. }));
+    assert!(matches!(err, FormatError::UnsupportedExtension { .. }));
     let msg = err.to_string();
     assert!(msg.contains("EXT_mesh_gpu_instancing") && msg.contains("instanced.gltf"), "{msg}");
 
@@ -132,7 +133,7 @@ fn draco_compressed_fixtures_import_like_their_originals() {
         let b = load_gltf(&compressed).unwrap_or_else(|e| panic!("{} ({method}): {e}", original.display()));
         let name = original.file_name().unwrap().to_string_lossy().to_string();
         assert_eq!(a.triangles.len(), b.triangles.len(), "{name}: triangles");
-        let per_material = |m: &splatbake::prepare::mesh::Mesh| {
+        let per_material = |m: &splatbake::formats::mesh::Mesh| {
             let mut counts = vec![0usize; m.materials.len()];
             m.triangle_material.iter().for_each(|&t| counts[t as usize] += 1);
             counts
@@ -147,7 +148,7 @@ fn draco_compressed_fixtures_import_like_their_originals() {
         }
         assert!((b.area() / a.area() - 1.0).abs() < 5e-3, "{name}: area {} vs {}", b.area(), a.area());
         let spacing = (a.area() as f32 / 20_000.0).sqrt();
-        let mean = |m: &splatbake::prepare::mesh::Mesh| {
+        let mean = |m: &splatbake::formats::mesh::Mesh| {
             let (cloud, _) = sample_surface(m, &SurfaceOptions::with_spacing(spacing)).unwrap();
             let n = cloud.len() as f32;
             cloud.sh_dc.iter().fold([0.0f32; 3], |acc, dc| std::array::from_fn(|c| acc[c] + dc[c] / n))

@@ -2,10 +2,11 @@
 
 mod common;
 
+use splatbake::formats::mesh::load_gltf;
 use splatbake::gaussians::sh::C0;
 use splatbake::gaussians::Cloud;
 use splatbake::prepare::fill::{append_interior, mesh_interior_points};
-use splatbake::prepare::mesh::{load_gltf, sample::sample_surface, sample::SurfaceOptions};
+use splatbake::prepare::mesh::sample::{sample_surface, SurfaceOptions};
 use splatbake::prepare::texture::{inpainter_from_method, procedural, texture_interior, Recipe, TextureOptions};
 use splatbake::render::{rasterize, rasterize_only, Axis, Camera, Image, RenderOptions};
 

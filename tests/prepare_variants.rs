@@ -9,8 +9,9 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use serde_json::{json, Value};
-use splatbake::prepare::mesh::{load_mesh, sample::sample_surface, sample::SurfaceOptions, Mesh};
-use splatbake::prepare::AssetError;
+use splatbake::formats::mesh::{load_mesh, Mesh};
+use splatbake::formats::FormatError;
+use splatbake::prepare::mesh::sample::{sample_surface, SurfaceOptions};
 
 fn fixture(name: &str) -> PathBuf {
     common::real_fixtures().join("gltf").join(name)
@@ -279,7 +280,7 @@ fn spec_violations_are_errors_naming_the_accessor() {
     j["extensionsRequired"] = json!(["KHR_texture_basisu"]);
     write_glb(&path, &j, &bin);
     let err = load_mesh(&path).unwrap_err();
-    assert!(matches!(err, AssetError::UnsupportedExtension { .. }));
+    assert!(matches!(err, FormatError::UnsupportedExtension { .. }));
     let msg = err.to_string();
     assert!(msg.contains("KHR_texture_basisu") && msg.contains("gltf-transform png"), "{msg}");
     // An optional extension that changes colour is a warning naming it.
@@ -315,7 +316,7 @@ fn huge_textures_are_downsampled_once_and_degenerate_triangles_ignored() {
     assert_eq!(mesh.textures[0].width, 4096);
     assert_eq!(mesh.warnings.iter().filter(|w| w.contains("downsampled")).count(), 1, "{:?}", mesh.warnings);
     let texel = mesh.textures[0].texels[0];
-    assert!((texel[0] - splatbake::prepare::mesh::texture_srgb::srgb8_to_linear(200)).abs() < 0.01);
+    assert!((texel[0] - splatbake::formats::mesh::texture::srgb8_to_linear(200)).abs() < 0.01);
 }
 
 /// A spec-gloss source's glossiness becomes the relighting shininess of the scene material that
@@ -339,7 +340,7 @@ fn spec_gloss_glossiness_sets_the_relighting_shininess() {
     std::fs::write(&scene_path, text).unwrap();
     let scene = splatbake::scene::load_scene(&scene_path).unwrap();
     let particles = splatbake::prepare::objects::scene_particles(&scene, &scene_path).unwrap();
-    let want = splatbake::prepare::mesh::shininess_from_glossiness(0.5);
+    let want = splatbake::formats::mesh::shininess_from_glossiness(0.5);
     assert_eq!(particles.source_shininess.len(), 2);
     assert!((particles.source_shininess[0].unwrap() - want).abs() < 1e-3, "{:?}", particles.source_shininess);
     assert_eq!(particles.source_shininess[1], None, "a shape has no source material");

@@ -149,10 +149,9 @@ impl WriteArgs {
 pub fn run(args: Args, progress: ProgressMode) -> Result<()> {
     // Fail on an unknown output format before reading a large input.
     formats::Format::from_extension(&args.output)?;
-    let cloud = if args.prepare.requested()
-        || splatbake::formats::is_mesh_path(&args.input)
-        || splatbake::prepare::points::is_point_cloud_ply(&args.input)
-    {
+    // Splat files are only read (unless asked to prepare); meshes and points always prepare.
+    let prepares = args.prepare.requested() || formats::sniff(&args.input) != formats::InputKind::Splats;
+    let cloud = if prepares {
         let opts = args.prepare.options(!matches!(progress, ProgressMode::None))?;
         let stage = Progress::new(progress, "prepare", 1);
         let (cloud, report) = splatbake::prepare::pipeline::prepare_file(&args.input, &opts)?;
@@ -173,7 +172,13 @@ pub fn run(args: Args, progress: ProgressMode) -> Result<()> {
         cloud
     } else {
         let read = Progress::new(progress, "read", 1);
-        let cloud = formats::read_cloud(&args.input)?;
+        let opened = formats::open(&args.input)?;
+        for w in &opened.warnings {
+            log::warn!("{}: {w}", args.input.display());
+        }
+        let formats::Content::Splats(cloud) = opened.content else {
+            anyhow::bail!("{}: changed while being read (no longer a splat file)", args.input.display());
+        };
         read.finish(&format!("{} Gaussians", cloud.len()));
         cloud
     };

@@ -1,3 +1,10 @@
+//! Every file splatbake reads lives here; [`open`] is the one front door for an input: it
+//! sniffs the file ([`sniff`]: magic bytes first, the extension second) and returns splats, a
+//! mesh or a point cloud ([`Content`]) with what the reading noticed. `prepare`, `convert` and
+//! scene sources all come through it. Meshes (glTF/GLB, OBJ, STL, PLY with faces, USD) are read
+//! by [`mesh`], plain point-cloud PLYs by [`points`], and the files that steer a run (exemplar
+//! images, inpainter outputs, segmentation rules, batch manifests) by [`side_files`].
+//!
 //! Splat file formats: INRIA 3DGS PLY (binary LE/BE, ASCII), PlayCanvas compressed PLY (read),
 //! Niantic SPZ v2/v3 (gzip) and v4 (`NGSP` + zstd streams), antimatter15 `.splat`, glTF
 //! `KHR_gaussian_splatting` (`.glb`/`.gltf`, [`gltf_splat`]), PlayCanvas SOG (`.sog` or
@@ -19,11 +26,17 @@ pub mod axes;
 pub mod compressed_ply;
 pub mod gltf_splat;
 pub mod ksplat;
+pub mod mesh;
+mod open;
 pub mod ply;
+pub mod points;
+pub mod side_files;
 pub mod sog;
 pub mod splat;
 pub mod spz;
 pub mod stats;
+
+pub use open::{open, sniff, Content, InputKind, MeshFormat, Opened};
 
 use std::io;
 use std::path::{Path, PathBuf};
@@ -58,6 +71,29 @@ pub enum FormatError {
     WriteUnsupported { path: PathBuf, problem: String },
     #[error("{}: inconsistent cloud: {source}", path.display())]
     Cloud { path: PathBuf, source: CloudError },
+    /// An input that is neither a splat file nor a mesh or point cloud splatbake reads.
+    #[error("{}: unknown splat format (extension `{extension}`; expected .ply, .spz, .splat, .glb, .gltf, .sog, meta.json, .ksplat, or a mesh: .obj, .stl, .usd, .usda, .usdc, .usdz)", path.display())]
+    UnknownInput { path: PathBuf, extension: String },
+    #[error("{}: not a readable glTF/GLB: {message}", path.display())]
+    Gltf { path: PathBuf, message: String },
+    #[error("{}: invalid glTF at `{field}`: {message}", path.display())]
+    GltfField { path: PathBuf, field: String, message: String },
+    #[error("{}: requires glTF extension `{extension}`, which splatbake cannot read{hint}", path.display())]
+    UnsupportedExtension { path: PathBuf, extension: String, hint: String },
+    #[error("{}: not a readable {format} mesh: {message}", path.display())]
+    Mesh { path: PathBuf, format: &'static str, message: String },
+    #[error("{}: invalid mesh at `{field}`: {message}", path.display())]
+    MeshField { path: PathBuf, field: String, message: String },
+    #[error("{}: {format} files are not read by splatbake; {hint}", path.display())]
+    UnsupportedFormat { path: PathBuf, format: &'static str, hint: &'static str },
+    /// An image inside a mesh file (`image` is its index there, `what` its name).
+    #[error("{}: image {image} ({what}): {message}", path.display())]
+    Image { path: PathBuf, image: usize, what: String, message: String },
+    /// An image file of its own (an exemplar texture, an inpainter's output).
+    #[error("{}: {source}", path.display())]
+    Picture { path: PathBuf, source: image::ImageError },
+    #[error("{}: has no triangles (meshes with only points or lines cannot be filled or sampled)", path.display())]
+    NoTriangles { path: PathBuf },
 }
 
 impl FormatError {
@@ -83,6 +119,8 @@ impl FormatError {
                 FormatError::WriteUnsupported { path: path.to_path_buf(), problem }
             }
             FormatError::Cloud { source, .. } => FormatError::Cloud { path: path.to_path_buf(), source },
+            // The mesh, image and front-door errors are raised against the real file.
+            other => other,
         }
     }
 }
@@ -143,39 +181,6 @@ impl Format {
         }
         Format::from_extension(path)
     }
-}
-
-/// Mesh file extensions `prepare` reads (FBX only to refuse it with a conversion hint).
-pub const MESH_EXTENSIONS: &[&str] = &["glb", "gltf", "obj", "stl", "usd", "usda", "usdc", "usdz", "fbx"];
-
-/// True for mesh files: glTF/GLB (unless they declare `KHR_gaussian_splatting`), OBJ, STL, USD,
-/// FBX by extension, and PLYs whose header
-/// declares faces (splat and point-cloud PLYs have none). They go through `prepare`'s surface
-/// sampling, not through the splat readers here.
-pub fn is_mesh_path(path: &Path) -> bool {
-    let ext = path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
-    if ext == "ply" {
-        let mut head = Vec::new();
-        let read = std::fs::File::open(path)
-            .and_then(|f| std::io::Read::read_to_end(&mut std::io::Read::take(f, 64 * 1024), &mut head));
-        return read.is_ok() && ply_has_faces(&head);
-    }
-    if ext == "glb" || ext == "gltf" {
-        // A glTF that declares KHR_gaussian_splatting is a splat file.
-        return !gltf_splat::file_declares_splats(path);
-    }
-    MESH_EXTENSIONS.contains(&ext.as_str())
-}
-
-/// True when the PLY header at the start of `bytes` declares a non-empty `face` element.
-pub fn ply_has_faces(bytes: &[u8]) -> bool {
-    let Some(end) = bytes.windows(10).position(|w| w == b"end_header") else { return false };
-    String::from_utf8_lossy(&bytes[..end]).lines().any(|l| {
-        let mut t = l.split_whitespace();
-        t.next() == Some("element")
-            && t.next() == Some("face")
-            && t.next().and_then(|n| n.parse::<u64>().ok()).is_some_and(|n| n > 0)
-    })
 }
 
 /// Reads a splat file (format by magic bytes, then extension) and repairs what can be

@@ -13,6 +13,7 @@ use serde::{Deserialize, Serialize};
 
 use super::pipeline::{prepare_file, PrepareOptions};
 use super::AssetError;
+use crate::formats::FormatError;
 
 /// Input extensions a folder listing picks up.
 pub const INPUT_EXTENSIONS: &[&str] =
@@ -35,17 +36,10 @@ pub enum FailureCause {
 impl FailureCause {
     pub fn of(error: &AssetError) -> Self {
         match error {
-            AssetError::UnsupportedExtension { .. } | AssetError::UnsupportedFormat { .. } => {
+            AssetError::Format(FormatError::UnsupportedExtension { .. } | FormatError::UnsupportedFormat { .. }) => {
                 Self::UnsupportedExtension
             }
-            AssetError::Io { .. }
-            | AssetError::Gltf { .. }
-            | AssetError::GltfField { .. }
-            | AssetError::Mesh { .. }
-            | AssetError::MeshField { .. }
-            | AssetError::Image { .. }
-            | AssetError::NoTriangles { .. }
-            | AssetError::Format(_) => Self::BrokenFile,
+            AssetError::Io { .. } | AssetError::Format(_) => Self::BrokenFile,
             _ => Self::Other,
         }
     }
@@ -157,7 +151,7 @@ pub fn list_inputs(source: &Path) -> Result<Vec<Item>, AssetError> {
             items.push(Item { input, output: PathBuf::from(name) });
         }
     } else {
-        let text = std::fs::read_to_string(source).map_err(io)?;
+        let text = crate::formats::side_files::read_text(source)?;
         let base = source.parent().unwrap_or(Path::new("."));
         for (n, line) in text.lines().enumerate() {
             if line.trim().is_empty() {

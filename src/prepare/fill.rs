@@ -5,9 +5,9 @@
 use rayon::prelude::*;
 
 use super::mesh::winding::WindingNumber;
-use super::mesh::Mesh;
 use super::nearest::NearestSurface;
 use super::AssetError;
+use crate::formats::mesh::Mesh;
 use crate::gaussians::geometry::rotated_diagonal;
 use crate::gaussians::Cloud;
 
@@ -301,9 +301,9 @@ pub fn splat_interior(cloud: &Cloud, opts: &SplatFillOptions) -> Result<SplatFil
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
+    use crate::formats::mesh::MeshMaterial;
     use crate::prepare::mesh::sample::frame_quaternion;
     use crate::prepare::mesh::winding::tests::icosphere;
-    use crate::prepare::mesh::MeshMaterial;
 
     fn mesh_from(tris: Vec<[[f32; 3]; 3]>) -> Mesh {
         let n = tris.len();
@@ -387,9 +387,9 @@ pub(crate) mod tests {
             let phi = i as f32 * std::f32::consts::PI * (3.0 - 5f32.sqrt());
             let nrm = [rho * phi.cos(), rho * phi.sin(), z];
             let helper = if nrm[2].abs() < 0.9 { [0.0, 0.0, 1.0] } else { [1.0, 0.0, 0.0] };
-            let t1 = crate::prepare::mesh::cross(helper, nrm);
-            let t1 = t1.map(|v| v / crate::prepare::mesh::norm(t1));
-            let t2 = crate::prepare::mesh::cross(nrm, t1);
+            let t1 = crate::formats::mesh::cross(helper, nrm);
+            let t1 = t1.map(|v| v / crate::formats::mesh::norm(t1));
+            let t2 = crate::formats::mesh::cross(nrm, t1);
             cloud.positions.push(nrm.map(|v| v * r));
             cloud.scales.push([spacing * 0.6, spacing * 0.6, spacing * 0.02]);
             cloud.rotations.push(frame_quaternion(t1, t2, nrm));
@@ -409,7 +409,7 @@ pub(crate) mod tests {
         let fill = splat_interior(&cloud, &SplatFillOptions::with_cell(cell)).unwrap();
         assert!(fill.boundary_cells > 0);
         // Nothing outside the surface.
-        let outside = fill.interior.iter().filter(|p| crate::prepare::mesh::norm(**p) > r).count();
+        let outside = fill.interior.iter().filter(|p| crate::formats::mesh::norm(**p) > r).count();
         assert_eq!(outside, 0);
         // No holes: every cell centre deeper than two cells inside is filled.
         let g = fill.grid;
@@ -419,7 +419,7 @@ pub(crate) mod tests {
             for j in 0..g.n[1] {
                 for i in 0..g.n[0] {
                     let c = g.center(i, j, k);
-                    if crate::prepare::mesh::norm(c) < r - 2.0 * cell {
+                    if crate::formats::mesh::norm(c) < r - 2.0 * cell {
                         deep += 1;
                         assert!(filled.contains(&[i as i64, j as i64, k as i64]), "hole at {c:?}");
                     }

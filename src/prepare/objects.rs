@@ -123,7 +123,7 @@ pub fn scene_particles(scene: &Scene, scene_path: &Path) -> Result<SceneParticle
         if let Some(labels) = &labels {
             shininess.add(&local.material_ids, labels);
         }
-        let world = transform_cloud(&local, object, source_frame(object));
+        let world = transform_cloud(&local, object, source_frame(scene_path, object));
         if world.sh_degree != cloud.sh_degree {
             cloud = raise_sh_degree(&cloud, world.sh_degree.max(cloud.sh_degree));
         }
@@ -239,7 +239,7 @@ fn object_cloud_timed(
         let why = "a shape's `color` is linear";
         return Err(PrepareError::ColorSpace { index, object: object.name.clone(), why });
     }
-    if declared && object.source.as_deref().is_some_and(|s| crate::formats::is_mesh_path(Path::new(s))) {
+    if declared && source_is_mesh(scene_path, object) {
         let why = "glTF textures are sRGB, factors and COLOR_0 linear";
         return Err(PrepareError::ColorSpace { index, object: object.name.clone(), why });
     }
@@ -420,19 +420,26 @@ fn select_rule(
     })
 }
 
-/// The object's transform: scale, rotate (Euler X then Y then Z, degrees), translate. Scales
-/// the Gaussians and rotates their orientations with the object.
+/// True when the object's source is a mesh file, as [`crate::formats::sniff`] judges it (a USD
+/// stage counts as one whatever it holds).
+fn source_is_mesh(scene_path: &Path, object: &Object) -> bool {
+    let is_mesh = |s: &str| crate::formats::sniff(&crate::scene::resolve_source(scene_path, s)).is_mesh();
+    object.source.as_deref().is_some_and(is_mesh)
+}
+
 /// The rotation from a source file's axes into the scene's Z-up frame: glTF is +Y up by its
 /// specification, so meshes turn +90° about X; splat files keep their axes (captures have no
 /// agreed up; `transform.rotate_deg` orients them).
-fn source_frame(object: &Object) -> Rotation3<f32> {
-    if object.source.as_deref().is_some_and(|s| crate::formats::is_mesh_path(Path::new(s))) {
+fn source_frame(scene_path: &Path, object: &Object) -> Rotation3<f32> {
+    if source_is_mesh(scene_path, object) {
         Rotation3::from_axis_angle(&Vector3::x_axis(), std::f32::consts::FRAC_PI_2)
     } else {
         Rotation3::identity()
     }
 }
 
+/// The object's transform: scale, rotate (Euler X then Y then Z, degrees), translate. Scales
+/// the Gaussians and rotates their orientations with the object.
 fn transform_cloud(local: &Cloud, object: &Object, source_frame: Rotation3<f32>) -> Cloud {
     let t = &object.transform;
     let [rx, ry, rz] = t.rotate_deg.map(f32::to_radians);
@@ -528,7 +535,7 @@ rho = 1000.0
         let object = &s.objects[0];
         let (local, _) = object_cloud(Path::new("t.toml"), 0, object, 0.05).unwrap();
         let (lo, hi) = local.bounds().unwrap();
-        let world = transform_cloud(&local, object, source_frame(object));
+        let world = transform_cloud(&local, object, source_frame(Path::new("t.toml"), object));
         let (wlo, whi) = world.bounds().unwrap();
         // The file's up axis (+Y) becomes the scene's +Z, and the file's +Z becomes -Y.
         assert!((whi[2] - hi[1]).abs() < 1e-4 && (wlo[2] - lo[1]).abs() < 1e-4, "{wlo:?} {whi:?} vs {lo:?} {hi:?}");

@@ -1,15 +1,19 @@
-//! One object from file to sim-ready cloud: import (glTF mesh → surface Gaussians, or a splat
-//! capture), interior fill, interior texture, segmentation. Used by `convert` and `batch`.
+//! One object from file to sim-ready cloud: import (the file read by [`crate::formats::open`]:
+//! a mesh → surface Gaussians, a point cloud → one Gaussian per point, or a splat capture),
+//! interior fill, interior texture, segmentation. Used by `convert`, `batch` and scene sources.
 
 use std::path::Path;
 use std::time::Instant;
 
 use super::fill::{append_interior, mesh_interior_points, splat_interior, SplatFillOptions};
 use super::mesh::sample::{sample_surface, SurfaceOptions};
+use super::points::point_cloud_gaussians;
 use super::refine::{refine_interior_opacity, RefineOptions};
 use super::segment::{segment, GltfLabels, SegmentFile};
 use super::texture::{inpainter_from_method, texture_interior, TextureOptions};
 use super::AssetError;
+use crate::formats::mesh::Mesh;
+use crate::formats::{Content, InputKind, Opened};
 use crate::gaussians::Cloud;
 
 /// What to do to one input.
@@ -77,42 +81,71 @@ pub fn prepare_file(path: &Path, opts: &PrepareOptions) -> Result<(Cloud, Prepar
 
 /// As [`prepare_file`], keeping the glTF labels (scene objects apply their own segment rules).
 pub fn prepare_labelled(path: &Path, opts: &PrepareOptions) -> Result<Prepared, AssetError> {
+    check_options(opts)?;
+    let start = Instant::now();
+    let opened = crate::formats::open(path)?;
+    prepare_from(path, opened, opts, start)
+}
+
+/// As [`prepare_labelled`] for a file the caller has already read with [`crate::formats::open`].
+pub fn prepare_opened(path: &Path, opened: Opened, opts: &PrepareOptions) -> Result<Prepared, AssetError> {
+    check_options(opts)?;
+    prepare_from(path, opened, opts, Instant::now())
+}
+
+fn check_options(opts: &PrepareOptions) -> Result<(), AssetError> {
     if opts.texture.is_some() && !opts.fill {
         return Err(AssetError::invalid("--texture", "colours interior Gaussians, so it needs --fill"));
     }
+    Ok(())
+}
+
+/// Gaussians from what was read: a mesh is sampled (keeping its labels), points are sized, and
+/// splats are taken as they are. A splat file's reading notes are logged at once, as
+/// [`crate::formats::read_cloud`] does; the others become the report's warnings.
+fn import(
+    path: &Path,
+    opened: Opened,
+    opts: &PrepareOptions,
+    report: &mut PrepareReport,
+) -> Result<(Cloud, Option<Mesh>, Option<GltfLabels>), AssetError> {
+    let Opened { kind, content, warnings } = opened;
+    match content {
+        Content::Mesh(mesh) => {
+            report.warnings.extend(warnings);
+            let spacing = opts.spacing.unwrap_or_else(|| (mesh.area() as f32 / 50_000.0).sqrt());
+            let surface = SurfaceOptions { seed: opts.seed, ..SurfaceOptions::with_spacing(spacing) };
+            let (cloud, surface_labels) = sample_surface(&mesh, &surface)?;
+            let labels = GltfLabels {
+                material_names: mesh.materials.iter().map(|m| m.name.clone()).collect(),
+                material_shininess: mesh.materials.iter().map(|m| m.shininess).collect(),
+                node_names: mesh.node_names.clone(),
+                material: surface_labels.material,
+                node: surface_labels.node,
+            };
+            Ok((cloud, Some(mesh), Some(labels)))
+        }
+        Content::Points(points) => {
+            let (cloud, note) = point_cloud_gaussians(path, &points)?;
+            report.warnings.push(note);
+            Ok((cloud, None, None))
+        }
+        Content::Splats(cloud) if kind == InputKind::Splats => {
+            for w in &warnings {
+                log::warn!("{}: {w}", path.display());
+            }
+            Ok((cloud, None, None))
+        }
+        Content::Splats(cloud) => {
+            report.warnings.extend(warnings);
+            Ok((cloud, None, None))
+        }
+    }
+}
+
+fn prepare_from(path: &Path, opened: Opened, opts: &PrepareOptions, start: Instant) -> Result<Prepared, AssetError> {
     let mut report = PrepareReport::default();
-    let start = Instant::now();
-    let usd_splats = match crate::formats::is_mesh_path(path) {
-        true => match super::mesh::load_mesh_or_splats(path)? {
-            super::mesh::usd::UsdContent::Splats(cloud) => Some(Ok(cloud)),
-            super::mesh::usd::UsdContent::Mesh(mesh) => Some(Err(mesh)),
-        },
-        false => None,
-    };
-    let (mut cloud, mesh, mut labels) = if let Some(Err(mesh)) = usd_splats {
-        report.warnings.extend(mesh.warnings.iter().cloned());
-        let spacing = opts.spacing.unwrap_or_else(|| (mesh.area() as f32 / 50_000.0).sqrt());
-        let (cloud, surface_labels) =
-            sample_surface(&mesh, &SurfaceOptions { seed: opts.seed, ..SurfaceOptions::with_spacing(spacing) })?;
-        let labels = GltfLabels {
-            material_names: mesh.materials.iter().map(|m| m.name.clone()).collect(),
-            material_shininess: mesh.materials.iter().map(|m| m.shininess).collect(),
-            node_names: mesh.node_names.clone(),
-            material: surface_labels.material,
-            node: surface_labels.node,
-        };
-        (cloud, Some(mesh), Some(labels))
-    } else if let Some(Ok(cloud)) = usd_splats {
-        report.warnings.push(format!("{}: read the stage's ParticleField3DGaussianSplat prims", path.display()));
-        (cloud, None, None)
-    } else if super::points::is_point_cloud_ply(path) {
-        let (cloud, note) = super::points::point_cloud_gaussians(path)?;
-        report.warnings.push(note);
-        (cloud, None, None)
-    } else {
-        let cloud = crate::formats::read_cloud(path)?;
-        (cloud, None, None)
-    };
+    let (mut cloud, mesh, mut labels) = import(path, opened, opts, &mut report)?;
     report.surface = cloud.len();
     report.load_s = start.elapsed().as_secs_f64();
     if opts.fill {

@@ -317,9 +317,9 @@ pub fn prune_new(cloud: &mut Cloud, first_new: usize, threshold: f32) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::formats::mesh::norm;
     use crate::prepare::fill::tests::sphere_capture;
     use crate::prepare::fill::{append_interior, splat_interior, SplatFillOptions};
-    use crate::prepare::mesh::norm;
     use crate::render::rasterize;
 
     #[test]

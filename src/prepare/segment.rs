@@ -27,8 +27,7 @@ pub struct SegmentFile {
 
 impl SegmentFile {
     pub fn load(path: &Path) -> Result<SegmentFile, AssetError> {
-        let text =
-            std::fs::read_to_string(path).map_err(|source| AssetError::Io { path: path.to_path_buf(), source })?;
+        let text = crate::formats::side_files::read_text(path)?;
         toml::from_str(&text).map_err(|e| AssetError::Segment { message: format!("{}: {e}", path.display()) })
     }
 

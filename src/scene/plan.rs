@@ -58,7 +58,7 @@ impl Plan {
             scene.objects.iter().filter(|o| pred(o)).map(|o| o.name.as_str()).collect::<Vec<_>>()
         };
         let is_mesh = |o: &super::Object| {
-            o.source.as_deref().is_some_and(|s| crate::formats::is_mesh_path(std::path::Path::new(s)))
+            o.source.as_deref().is_some_and(|s| crate::formats::sniff(std::path::Path::new(s)).is_mesh())
         };
 
         let meshes = names(&is_mesh);

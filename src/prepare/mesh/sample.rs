@@ -5,7 +5,7 @@ use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 
-use super::{cross, norm, sub, triangle_area, Mesh};
+use crate::formats::mesh::{cross, norm, sub, triangle_area, Mesh};
 use crate::gaussians::Cloud;
 use crate::prepare::AssetError;
 
@@ -109,7 +109,7 @@ pub fn frame_quaternion(t1: [f32; 3], t2: [f32; 3], n: [f32; 3]) -> [f32; 4] {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::prepare::mesh::MeshMaterial;
+    use crate::formats::mesh::MeshMaterial;
 
     pub(crate) fn unit_square_mesh(color: [f32; 4]) -> Mesh {
         Mesh {

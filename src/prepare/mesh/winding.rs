@@ -8,7 +8,7 @@
 //! open, non-manifold and self-intersecting meshes (holes give fractional values ~0.5 at
 //! the hole), so `w > 0.5` is a robust inside test for real-world assets.
 
-use super::{cross, dot, norm, sub, Mesh};
+use crate::formats::mesh::{cross, dot, norm, sub, Mesh};
 
 /// Leaves hold at most this many triangles.
 const LEAF_SIZE: usize = 8;

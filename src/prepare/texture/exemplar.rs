@@ -109,13 +109,12 @@ impl Exemplar {
 }
 
 fn image_source(path: &std::path::Path) -> Result<Source, String> {
-    let img = image::open(path).map_err(|e| format!("{}: {e}", path.display()))?.to_rgb8();
-    let (w, h) = (img.width() as usize, img.height() as usize);
+    let picture = crate::formats::side_files::read_picture(path).map_err(|e| e.to_string())?;
+    let (w, h) = (picture.width as usize, picture.height as usize);
     if w < 4 || h < 4 {
         return Err(format!("{}: {w}×{h} is too small for patches", path.display()));
     }
-    let rgb = img.pixels().map(|p| p.0.map(|v| v as f32 / 255.0)).collect();
-    Ok(Source::new(w, h, rgb, &vec![true; w * h]))
+    Ok(Source::new(w, h, picture.rgb, &vec![true; w * h]))
 }
 
 /// Orthographic renders of `cloud` from ±X, ±Y, ±Z at `pixel` metres per pixel.

@@ -75,17 +75,17 @@ impl Inpainter for External {
 
 impl External {
     fn read_output(&self, path: &Path, s: &Slice) -> Result<Vec<[f32; 3]>, AssetError> {
-        let img = image::open(path).map_err(|e| self.error(format!("output {}: {e}", path.display())))?.to_rgb8();
-        if img.width() != s.width || img.height() != s.height {
+        let img = crate::formats::side_files::read_picture(path).map_err(|e| self.error(format!("output {e}")))?;
+        if img.width != s.width || img.height != s.height {
             return Err(self.error(format!(
                 "output {} is {}×{}, expected {}×{}",
                 path.display(),
-                img.width(),
-                img.height(),
+                img.width,
+                img.height,
                 s.width,
                 s.height
             )));
         }
-        Ok(img.pixels().map(|p| p.0.map(|v| v as f32 / 255.0)).collect())
+        Ok(img.rgb)
     }
 }

@@ -11,9 +11,9 @@ use ply_rs::ply::{DefaultElement, Property as PlyValue};
 
 use super::stl::z_up_to_y_up;
 use super::texture::{srgb8_to_linear, srgb_to_linear};
-use super::{Mesh, MeshMaterial};
+use super::types::{Mesh, MeshMaterial};
 use crate::formats::ply::header;
-use crate::prepare::AssetError;
+use crate::formats::FormatError;
 
 fn indices(v: &PlyValue) -> Option<Vec<i64>> {
     Some(match v {
@@ -35,10 +35,13 @@ fn channel(v: &PlyValue) -> Option<f32> {
     }
 }
 
-pub fn load_ply_mesh(path: &Path) -> Result<Mesh, AssetError> {
-    let bytes = std::fs::read(path).map_err(|source| AssetError::Io { path: path.to_path_buf(), source })?;
-    let field_err =
-        |field: &str, message: String| AssetError::MeshField { path: path.to_path_buf(), field: field.into(), message };
+pub fn load_ply_mesh(path: &Path) -> Result<Mesh, FormatError> {
+    let bytes = std::fs::read(path).map_err(|source| FormatError::io(path, source))?;
+    let field_err = |field: &str, message: String| FormatError::MeshField {
+        path: path.to_path_buf(),
+        field: field.into(),
+        message,
+    };
     let hdr = header::parse(path, &bytes)?;
     hdr.check_min_sizes(path, bytes.len())?;
     let mut cursor = Cursor::new(&bytes[hdr.body_offset..]);
@@ -104,7 +107,7 @@ pub fn load_ply_mesh(path: &Path) -> Result<Mesh, AssetError> {
     mesh.materials.push(MeshMaterial { name: "default".into(), base_color: [1.0; 4], ..Default::default() });
     mesh.node_names.push(path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default());
     if mesh.triangles.is_empty() {
-        return Err(AssetError::NoTriangles { path: path.to_path_buf() });
+        return Err(FormatError::NoTriangles { path: path.to_path_buf() });
     }
     Ok(mesh)
 }

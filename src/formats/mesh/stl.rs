@@ -4,18 +4,18 @@
 
 use std::path::Path;
 
-use super::{Mesh, MeshMaterial};
-use crate::prepare::AssetError;
+use super::types::{Mesh, MeshMaterial};
+use crate::formats::FormatError;
 
 /// Z-up (Blender, STL, PLY scans) to glTF's Y-up: `(x, y, z) → (x, z, −y)`.
 pub(super) fn z_up_to_y_up(p: [f32; 3]) -> [f32; 3] {
     [p[0], p[2], -p[1]]
 }
 
-pub fn load_stl(path: &Path) -> Result<Mesh, AssetError> {
-    let file = std::fs::File::open(path).map_err(|source| AssetError::Io { path: path.to_path_buf(), source })?;
+pub fn load_stl(path: &Path) -> Result<Mesh, FormatError> {
+    let file = std::fs::File::open(path).map_err(|source| FormatError::io(path, source))?;
     let mut reader = std::io::BufReader::new(file);
-    let stl = stl_io::read_stl(&mut reader).map_err(|e| AssetError::MeshField {
+    let stl = stl_io::read_stl(&mut reader).map_err(|e| FormatError::MeshField {
         path: path.to_path_buf(),
         field: "facets".into(),
         message: e.to_string(),
@@ -23,7 +23,7 @@ pub fn load_stl(path: &Path) -> Result<Mesh, AssetError> {
     let mut mesh = Mesh::default();
     for (i, v) in stl.vertices.iter().enumerate() {
         if !v.0.iter().all(|x| x.is_finite()) {
-            return Err(AssetError::MeshField {
+            return Err(FormatError::MeshField {
                 path: path.to_path_buf(),
                 field: format!("vertex {i}"),
                 message: "not finite".into(),
@@ -46,7 +46,7 @@ pub fn load_stl(path: &Path) -> Result<Mesh, AssetError> {
     mesh.materials.push(MeshMaterial { name: "default".into(), base_color: [1.0; 4], ..Default::default() });
     mesh.node_names.push(path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default());
     if mesh.triangles.is_empty() {
-        return Err(AssetError::NoTriangles { path: path.to_path_buf() });
+        return Err(FormatError::NoTriangles { path: path.to_path_buf() });
     }
     Ok(mesh)
 }

@@ -8,7 +8,7 @@
 use nalgebra::{Matrix4, Quaternion, UnitQuaternion, Vector3};
 
 use super::accessor::{self, Role, ViewBytes};
-use super::gltf_import::MAX_NODE_DEPTH;
+use super::shared::MAX_NODE_DEPTH;
 
 /// World matrix of every node (nodes outside any hierarchy are their own roots).
 pub(super) struct NodeWorlds {

@@ -10,9 +10,10 @@ use std::process::Command;
 
 use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
 
-use super::{load_gltf, Mesh};
+use super::gltf::load_gltf;
+use super::types::Mesh;
+use crate::formats::FormatError;
 use crate::gaussians::Cloud;
-use crate::prepare::AssetError;
 
 /// What a USD stage holds, as splatbake reads it.
 pub enum UsdContent {
@@ -29,12 +30,12 @@ fn python() -> PathBuf {
     }
 }
 
-fn usd_error(path: &Path, message: impl Into<String>) -> AssetError {
-    AssetError::Mesh { path: path.to_path_buf(), format: "USD", message: message.into() }
+fn usd_error(path: &Path, message: impl Into<String>) -> FormatError {
+    FormatError::Mesh { path: path.to_path_buf(), format: "USD", message: message.into() }
 }
 
 /// The stage's meshes (a stage of Gaussian splats is an error here: it is not a mesh).
-pub fn load_usd(path: &Path) -> Result<Mesh, AssetError> {
+pub fn load_usd(path: &Path) -> Result<Mesh, FormatError> {
     match load_usd_content(path)? {
         UsdContent::Mesh(mesh) => Ok(mesh),
         UsdContent::Splats(_) => Err(usd_error(path, "the stage holds Gaussian splats (ParticleField), not meshes")),
@@ -42,19 +43,16 @@ pub fn load_usd(path: &Path) -> Result<Mesh, AssetError> {
 }
 
 /// The stage's Gaussian splats when it has ParticleField prims, else its meshes.
-pub fn load_usd_content(path: &Path) -> Result<UsdContent, AssetError> {
+pub fn load_usd_content(path: &Path) -> Result<UsdContent, FormatError> {
     if !path.is_file() {
-        return Err(AssetError::Io {
-            path: path.to_path_buf(),
-            source: std::io::Error::new(std::io::ErrorKind::NotFound, "no such file"),
-        });
+        return Err(FormatError::io(path, std::io::Error::new(std::io::ErrorKind::NotFound, "no such file")));
     }
-    let dir = tempfile::tempdir().map_err(|source| AssetError::Io { path: std::env::temp_dir(), source })?;
+    let dir = tempfile::tempdir().map_err(|source| FormatError::io(&std::env::temp_dir(), source))?;
     let script = dir.path().join("usd_bridge.py");
-    std::fs::write(&script, BRIDGE_PY).map_err(|source| AssetError::Io { path: script.clone(), source })?;
+    std::fs::write(&script, BRIDGE_PY).map_err(|source| FormatError::io(&script, source))?;
     let glb = dir.path().join("mesh.glb");
     let splats = dir.path().join("splats");
-    std::fs::create_dir_all(&splats).map_err(|source| AssetError::Io { path: splats.clone(), source })?;
+    std::fs::create_dir_all(&splats).map_err(|source| FormatError::io(&splats, source))?;
     let python = python();
     let out = Command::new(&python).arg(&script).arg(path).arg(&glb).arg(&splats).output().map_err(|e| {
         usd_error(
@@ -91,16 +89,15 @@ struct FieldEntry {
 
 /// The bridge's per-prim PLYs, each moved into the world by its matrix, then turned from Y-up
 /// (x right, y up, z back: RUB) into the PLY axes every splat reader returns.
-fn read_splats(path: &Path, dir: &Path) -> Result<Cloud, AssetError> {
+fn read_splats(path: &Path, dir: &Path) -> Result<Cloud, FormatError> {
     let manifest = dir.join("splats.json");
-    let text =
-        std::fs::read_to_string(&manifest).map_err(|source| AssetError::Io { path: manifest.clone(), source })?;
+    let text = std::fs::read_to_string(&manifest).map_err(|source| FormatError::io(&manifest, source))?;
     let entries: Vec<FieldEntry> =
         serde_json::from_str(&text).map_err(|e| usd_error(path, format!("bridge manifest: {e}")))?;
     let mut out: Option<Cloud> = None;
     for e in entries {
         let ply = dir.join(&e.ply);
-        let bytes = std::fs::read(&ply).map_err(|source| AssetError::Io { path: ply.clone(), source })?;
+        let bytes = std::fs::read(&ply).map_err(|source| FormatError::io(&ply, source))?;
         let mut cloud = crate::formats::ply::read_ply_bytes(&ply, &bytes).map_err(|err| {
             usd_error(
                 path,

@@ -6,7 +6,6 @@
 //! `KHR_mesh_quantization`, sparse accessors), `KHR_draco_mesh_compression` primitives through
 //! [`super::draco`] and `EXT_/KHR_meshopt_compression` views through [`super::meshopt`].
 
-use std::borrow::Cow;
 use std::path::Path;
 
 use gltf::json::validation::{Checked, Validate};
@@ -14,11 +13,12 @@ use gltf::mesh::Mode;
 use nalgebra::{Matrix4, Vector4};
 
 use super::accessor::{self, Role, ViewBytes};
-use super::gltf_material::MaterialUv;
-use super::gltf_skin::{morph_weights, NodeWorlds, Skinning};
-use super::Mesh;
+use super::shared::{hint_for, Importer, MAX_NODE_DEPTH};
+use super::skin::{morph_weights, NodeWorlds, Skinning};
 use super::{draco, meshopt};
-use crate::prepare::AssetError;
+use crate::formats::mesh::texture::MAX_TEXTURE_SIZE;
+use crate::formats::mesh::types::Mesh;
+use crate::formats::FormatError;
 
 /// Required extensions we read, or may ignore because they only change shading we do not
 /// model (a Gaussian's colour is the base colour).
@@ -53,54 +53,11 @@ const COLOUR_CHANGING_OPTIONAL: &[&str] = &[
     "EXT_materials_diffuse_roughness",
 ];
 
-/// Depth limit of the node tree: a deeper (or cyclic) hierarchy is rejected, not recursed.
-pub(super) const MAX_NODE_DEPTH: usize = 256;
-
-pub(super) fn hint_for(extension: &str) -> String {
-    match extension {
-        "KHR_texture_basisu" => {
-            "; its KTX2/Basis textures need a transcoder splatbake does not have: re-encode them to PNG or JPEG \
-             (e.g. `gltf-transform png in.glb out.glb`, or `ktx extract` then re-pack)"
-                .into()
-        }
-        "EXT_texture_avif" => "; re-encode the textures to PNG/JPEG/WebP (`gltf-transform png`)".into(),
-        _ => String::new(),
-    }
-}
-
-pub(super) struct Importer<'a> {
-    pub(super) path: &'a Path,
-    pub(super) doc: &'a gltf::Document,
-    pub(super) root: &'a gltf::json::Root,
-    pub(super) buffers: &'a [gltf::buffer::Data],
-    /// Decoded meshopt views, by buffer-view index.
-    decoded: Vec<Option<Vec<u8>>>,
-    pub(super) mesh: Mesh,
-    /// glTF material index → our material index (the last entry is glTF's default material).
-    pub(super) default_material: u32,
-    /// Per glTF material: which UV set and transform its base-colour texture uses.
-    pub(super) material_uv: Vec<MaterialUv>,
-    /// glTF texture index → our texture index, decoded on first use.
-    pub(super) texture_slots: Vec<Option<usize>>,
-    /// Textures downsampled to the size limit (reported once).
-    pub(super) downsampled: usize,
-    worlds: NodeWorlds,
-}
-
-impl ViewBytes for Importer<'_> {
-    fn view_bytes(&self, view: usize) -> Result<Cow<'_, [u8]>, String> {
-        match self.decoded.get(view) {
-            Some(Some(bytes)) => Ok(Cow::Borrowed(bytes)),
-            _ => accessor::plain_view_bytes(self.root, self.buffers, view).map(Cow::Borrowed),
-        }
-    }
-}
-
 /// Reads a `.gltf` (with external or embedded buffers) or `.glb` into a world-space [`Mesh`].
-pub fn load_gltf(path: &Path) -> Result<Mesh, AssetError> {
-    let bytes = std::fs::read(path).map_err(|source| AssetError::Io { path: path.to_path_buf(), source })?;
+pub fn load_gltf(path: &Path) -> Result<Mesh, FormatError> {
+    let bytes = std::fs::read(path).map_err(|source| FormatError::io(path, source))?;
     let gltf = gltf::Gltf::from_slice_without_validation(&bytes)
-        .map_err(|e| AssetError::Gltf { path: path.to_path_buf(), message: e.to_string() })?;
+        .map_err(|e| FormatError::Gltf { path: path.to_path_buf(), message: e.to_string() })?;
     check_required_extensions(path, &gltf)?;
     validate(path, &gltf.document)?;
     let root = gltf.document.as_json();
@@ -118,32 +75,31 @@ pub fn load_gltf(path: &Path) -> Result<Mesh, AssetError> {
         material_uv: Vec::new(),
         texture_slots: vec![None; root.textures.len()],
         downsampled: 0,
-        worlds,
     };
     importer.mesh.warnings = optional_extension_warnings(root);
     importer.materials()?;
-    importer.scene()?;
+    importer.scene(&worlds)?;
     if importer.downsampled > 0 {
         let n = importer.downsampled;
-        importer.mesh.warnings.push(format!(
-            "{n} texture(s) larger than {0}×{0} were downsampled to fit",
-            super::texture::MAX_TEXTURE_SIZE
-        ));
+        importer
+            .mesh
+            .warnings
+            .push(format!("{n} texture(s) larger than {0}×{0} were downsampled to fit", MAX_TEXTURE_SIZE));
     }
     if importer.mesh.triangles.is_empty() {
-        return Err(AssetError::NoTriangles { path: path.to_path_buf() });
+        return Err(FormatError::NoTriangles { path: path.to_path_buf() });
     }
     Ok(importer.mesh)
 }
 
-fn gltf_field(path: &Path, field: String, message: String) -> AssetError {
-    AssetError::GltfField { path: path.to_path_buf(), field, message }
+fn gltf_field(path: &Path, field: String, message: String) -> FormatError {
+    FormatError::GltfField { path: path.to_path_buf(), field, message }
 }
 
-fn check_required_extensions(path: &Path, gltf: &gltf::Gltf) -> Result<(), AssetError> {
+fn check_required_extensions(path: &Path, gltf: &gltf::Gltf) -> Result<(), FormatError> {
     for ext in gltf.extensions_required() {
         if !SUPPORTED_REQUIRED_EXTENSIONS.contains(&ext) {
-            return Err(AssetError::UnsupportedExtension {
+            return Err(FormatError::UnsupportedExtension {
                 path: path.to_path_buf(),
                 extension: ext.to_string(),
                 hint: hint_for(ext),
@@ -165,7 +121,7 @@ fn optional_extension_warnings(root: &gltf::json::Root) -> Vec<String> {
 /// extensions, which [`check_required_extensions`] replaces, and minus "missing data" on the
 /// accessors of Draco primitives (they describe the decoded data and have no buffer view).
 /// Works on the raw JSON only: the crate's wrappers unwrap indices and must not run before this.
-fn validate(path: &Path, doc: &gltf::Document) -> Result<(), AssetError> {
+fn validate(path: &Path, doc: &gltf::Document) -> Result<(), FormatError> {
     let root = doc.as_json();
     let mut draco_views = std::collections::HashSet::new();
     for prim in root.meshes.iter().flat_map(|m| m.primitives.iter()) {
@@ -231,7 +187,7 @@ fn load_buffers(
     path: &Path,
     root: &gltf::json::Root,
     mut blob: Option<Vec<u8>>,
-) -> Result<Vec<gltf::buffer::Data>, AssetError> {
+) -> Result<Vec<gltf::buffer::Data>, FormatError> {
     let mut out = Vec::with_capacity(root.buffers.len());
     for (i, buffer) in root.buffers.iter().enumerate() {
         let field = || format!("buffers[{i}]");
@@ -259,7 +215,7 @@ fn decode_meshopt_views(
     path: &Path,
     root: &gltf::json::Root,
     buffers: &[gltf::buffer::Data],
-) -> Result<Vec<Option<Vec<u8>>>, AssetError> {
+) -> Result<Vec<Option<Vec<u8>>>, FormatError> {
     let mut decoded = vec![None; root.buffer_views.len()];
     for (i, view) in root.buffer_views.iter().enumerate() {
         let Some((name, ext)) = meshopt::extension_of(view) else { continue };
@@ -287,40 +243,36 @@ fn decode_meshopt_views(
 }
 
 impl Importer<'_> {
-    pub(super) fn field_error(&self, field: String, message: impl Into<String>) -> AssetError {
-        AssetError::GltfField { path: self.path.to_path_buf(), field, message: message.into() }
-    }
-
     /// An accessor-reader message (it names the accessor) attached to the primitive's field.
-    fn accessor_error(&self, field: String, message: String) -> AssetError {
+    fn accessor_error(&self, field: String, message: String) -> FormatError {
         self.field_error(field, message)
     }
 
-    fn scene(&mut self) -> Result<(), AssetError> {
+    fn scene(&mut self, worlds: &NodeWorlds) -> Result<(), FormatError> {
         let root = self.root;
         let roots: Vec<usize> =
             match root.scene.map(|s| s.value()).or(if root.scenes.is_empty() { None } else { Some(0) }) {
                 Some(scene) => root.scenes[scene].nodes.iter().map(|n| n.value()).collect(),
                 // No scene: every node that is nobody's child is a root.
-                None => self.worlds.parentless(),
+                None => worlds.parentless(),
             };
         for node in roots {
-            self.node(node, 0)?;
+            self.node(worlds, node, 0)?;
         }
         Ok(())
     }
 
-    fn node(&mut self, node: usize, depth: usize) -> Result<(), AssetError> {
+    fn node(&mut self, worlds: &NodeWorlds, node: usize, depth: usize) -> Result<(), FormatError> {
         if depth > MAX_NODE_DEPTH {
             return Err(self.field_error(format!("nodes[{node}]"), "node hierarchy too deep or cyclic"));
         }
         let root = self.root;
         let json = &root.nodes[node];
         if let Some(mesh_index) = json.mesh.map(|m| m.value()) {
-            let world = self.worlds.world(node);
+            let world = worlds.world(node);
             let skinning = match json.skin.map(|s| s.value()) {
                 Some(skin) => {
-                    Some(Skinning::new(self.root, self, &self.worlds, skin).map_err(|(f, m)| self.field_error(f, m))?)
+                    Some(Skinning::new(self.root, self, worlds, skin).map_err(|(f, m)| self.field_error(f, m))?)
                 }
                 None => None,
             };
@@ -335,7 +287,7 @@ impl Importer<'_> {
         }
         let children: Vec<usize> = json.children.iter().flatten().map(|c| c.value()).collect();
         for child in children {
-            self.node(child, depth + 1)?;
+            self.node(worlds, child, depth + 1)?;
         }
         Ok(())
     }
@@ -348,7 +300,7 @@ impl Importer<'_> {
         skinning: Option<&Skinning>,
         weights: &[f32],
         node_id: u32,
-    ) -> Result<(), AssetError> {
+    ) -> Result<(), FormatError> {
         let field = format!("meshes[{mesh_index}].primitives[{p}]");
         let root = self.root;
         let prim = &root.meshes[mesh_index].primitives[p];
@@ -413,7 +365,7 @@ impl Importer<'_> {
         field: &str,
         weights: &[f32],
         positions: &mut [[f32; 3]],
-    ) -> Result<(), AssetError> {
+    ) -> Result<(), FormatError> {
         let Some(targets) = &prim.targets else { return Ok(()) };
         for (k, target) in targets.iter().enumerate() {
             let w = weights.get(k).copied().unwrap_or(0.0);
@@ -455,7 +407,7 @@ impl Importer<'_> {
         field: &str,
         set: u32,
         skinned: bool,
-    ) -> Result<Geometry, AssetError> {
+    ) -> Result<Geometry, FormatError> {
         use gltf::Semantic;
         let attr = |s: Semantic| prim.attributes.get(&Checked::Valid(s)).map(|a| a.value());
         let err = |what: String| move |m: String| self.accessor_error(format!("{field}.{what}"), m);
@@ -502,7 +454,7 @@ impl Importer<'_> {
         field: &str,
         set: u32,
         skinned: bool,
-    ) -> Result<Geometry, AssetError> {
+    ) -> Result<Geometry, FormatError> {
         let ext_field = format!("{field}.extensions.KHR_draco_mesh_compression");
         let view_index = draco::buffer_view(ext).map_err(|m| self.field_error(ext_field.clone(), m))?;
         let bytes = self.view_bytes(view_index).map_err(|m| self.field_error(format!("{ext_field}.bufferView"), m))?;

@@ -4,29 +4,13 @@
 
 use serde_json::Value;
 
-use super::gltf_import::Importer;
-use super::texture::{Texture, Wrap};
-use super::MeshMaterial;
-use crate::prepare::AssetError;
+use super::accessor::ViewBytes;
+use super::shared::{hint_for, Importer, MaterialUv};
+use crate::formats::mesh::texture::{Texture, Wrap};
+use crate::formats::mesh::types::MeshMaterial;
+use crate::formats::FormatError;
 
 const SPEC_GLOSS: &str = "KHR_materials_pbrSpecularGlossiness";
-
-/// Which texture-coordinate set a material's colour texture reads, and its
-/// `KHR_texture_transform` as a 2×3 affine map.
-#[derive(Debug, Clone, Copy, Default)]
-pub(super) struct MaterialUv {
-    pub set: u32,
-    pub transform: Option<[[f32; 3]; 2]>,
-}
-
-impl MaterialUv {
-    pub fn apply(&self, uv: [f32; 2]) -> [f32; 2] {
-        match &self.transform {
-            Some(m) => [m[0][0] * uv[0] + m[0][1] * uv[1] + m[0][2], m[1][0] * uv[0] + m[1][1] * uv[1] + m[1][2]],
-            None => uv,
-        }
-    }
-}
 
 /// 2×3 affine UV transform of `KHR_texture_transform` (offset · rotation · scale).
 fn uv_transform(offset: [f32; 2], rotation: f32, scale: [f32; 2]) -> [[f32; 3]; 2] {
@@ -74,7 +58,7 @@ fn texture_info(info: &Value) -> Result<(usize, MaterialUv), String> {
 }
 
 impl Importer<'_> {
-    pub(super) fn materials(&mut self) -> Result<(), AssetError> {
+    pub(super) fn materials(&mut self) -> Result<(), FormatError> {
         let doc = self.doc;
         for m in doc.materials() {
             let index = m.index().unwrap_or(0);
@@ -116,7 +100,7 @@ impl Importer<'_> {
     }
 
     /// Diffuse factor × diffuse texture as the base colour; glossiness as shininess.
-    fn spec_gloss_material(&mut self, name: String, index: usize, sg: &Value) -> Result<MeshMaterial, AssetError> {
+    fn spec_gloss_material(&mut self, name: String, index: usize, sg: &Value) -> Result<MeshMaterial, FormatError> {
         let field = |what: &str| format!("materials[{index}].extensions.{SPEC_GLOSS}.{what}");
         let diffuse = number_array(sg.get("diffuseFactor"), [1.0; 4])
             .ok_or_else(|| self.field_error(field("diffuseFactor"), "not 4 numbers"))?;
@@ -147,7 +131,7 @@ impl Importer<'_> {
 
     /// The image a texture shows: the `EXT_texture_webp` source when present (raw extension
     /// JSON: gltf 1.4 has no typed support), else the core `source`.
-    fn texture(&mut self, index: usize) -> Result<usize, AssetError> {
+    fn texture(&mut self, index: usize) -> Result<usize, FormatError> {
         if let Some(Some(slot)) = self.texture_slots.get(index) {
             return Ok(*slot);
         }
@@ -168,10 +152,10 @@ impl Importer<'_> {
             (Some(i), _) => i,
             (None, Some(img)) if img < self.root.images.len() => img,
             (None, None) if basisu => {
-                return Err(AssetError::UnsupportedExtension {
+                return Err(FormatError::UnsupportedExtension {
                     path: self.path.to_path_buf(),
                     extension: "KHR_texture_basisu".into(),
-                    hint: super::gltf_import::hint_for("KHR_texture_basisu"),
+                    hint: hint_for("KHR_texture_basisu"),
                 })
             }
             (None, _) => return Err(self.field_error(format!("textures[{index}].source"), "missing image source")),
@@ -180,7 +164,7 @@ impl Importer<'_> {
         let name = self.root.images.get(image_index).and_then(|i| i.name.clone()).unwrap_or_else(|| "unnamed".into());
         let sampler = texture.sampler();
         let wrap = [Wrap::from(sampler.wrap_s()), Wrap::from(sampler.wrap_t())];
-        let (tex, downsampled) = Texture::decode(&bytes, wrap).map_err(|message| AssetError::Image {
+        let (tex, downsampled) = Texture::decode(&bytes, wrap).map_err(|message| FormatError::Image {
             path: self.path.to_path_buf(),
             image: image_index,
             what: name,
@@ -197,8 +181,7 @@ impl Importer<'_> {
 
     /// An image's encoded bytes from its buffer view or URI, read from the JSON (the crate's
     /// `Image::source` unwraps a missing `mimeType`).
-    fn image_bytes(&self, index: usize) -> Result<Vec<u8>, AssetError> {
-        use super::accessor::ViewBytes;
+    fn image_bytes(&self, index: usize) -> Result<Vec<u8>, FormatError> {
         let image = self
             .root
             .images

@@ -5,11 +5,11 @@
 use std::path::Path;
 
 use super::texture::{Texture, Wrap};
-use super::{Mesh, MeshMaterial};
-use crate::prepare::AssetError;
+use super::types::{Mesh, MeshMaterial};
+use crate::formats::FormatError;
 
-fn error(path: &Path, field: impl Into<String>, message: impl Into<String>) -> AssetError {
-    AssetError::MeshField { path: path.to_path_buf(), field: field.into(), message: message.into() }
+fn error(path: &Path, field: impl Into<String>, message: impl Into<String>) -> FormatError {
+    FormatError::MeshField { path: path.to_path_buf(), field: field.into(), message: message.into() }
 }
 
 /// The file a `map_Kd` statement names: its last token (options such as `-s 1 1 1` come first).
@@ -18,9 +18,9 @@ fn texture_file(statement: &str) -> &str {
 }
 
 /// Reads an `.obj` (and the `.mtl` files it names, with their textures) into a [`Mesh`].
-pub fn load_obj(path: &Path) -> Result<Mesh, AssetError> {
+pub fn load_obj(path: &Path) -> Result<Mesh, FormatError> {
     let options = tobj::LoadOptions { triangulate: true, single_index: true, ignore_points: true, ignore_lines: true };
-    let (models, materials) = tobj::load_obj(path, &options).map_err(|e| AssetError::Mesh {
+    let (models, materials) = tobj::load_obj(path, &options).map_err(|e| FormatError::Mesh {
         path: path.to_path_buf(),
         format: "OBJ",
         message: e.to_string(),
@@ -35,8 +35,7 @@ pub fn load_obj(path: &Path) -> Result<Mesh, AssetError> {
                 let texture = match &m.diffuse_texture {
                     Some(file) => {
                         let file = base.join(texture_file(file));
-                        let bytes =
-                            std::fs::read(&file).map_err(|source| AssetError::Io { path: file.clone(), source })?;
+                        let bytes = std::fs::read(&file).map_err(|source| FormatError::io(&file, source))?;
                         let (tex, downsampled) = Texture::decode(&bytes, [Wrap::Repeat; 2]).map_err(|e| {
                             error(path, format!("materials[{i}].map_Kd"), format!("{}: {e}", file.display()))
                         })?;
@@ -111,7 +110,7 @@ pub fn load_obj(path: &Path) -> Result<Mesh, AssetError> {
         mesh.node_names.push(if model.name.is_empty() { format!("object{node}") } else { model.name.clone() });
     }
     if mesh.triangles.is_empty() {
-        return Err(AssetError::NoTriangles { path: path.to_path_buf() });
+        return Err(FormatError::NoTriangles { path: path.to_path_buf() });
     }
     Ok(mesh)
 }

@@ -1,0 +1,114 @@
+//! The mesh every reader returns: one world-space triangle soup with the base colour (factor ×
+//! texture × vertex colour), material and node name of each triangle. A leaf: the readers and
+//! `prepare` import it, it imports none of them.
+
+use super::texture::Texture;
+
+/// A glTF material reduced to what colours Gaussians.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct MeshMaterial {
+    pub name: String,
+    /// Linear RGBA base-colour factor.
+    pub base_color: [f32; 4],
+    /// Index into [`Mesh::textures`].
+    pub base_color_texture: Option<usize>,
+    /// Blinn-Phong shininess for relighting, where the file says it (spec-gloss glossiness).
+    pub shininess: Option<f32>,
+}
+
+/// All primitives of a mesh file (a glTF scene, OBJ objects, ...) flattened into one
+/// world-space triangle soup.
+///
+/// Vertices are not shared between primitives, so each vertex's `uv` is already the texture
+/// coordinate set its primitive's material samples, with `KHR_texture_transform` applied.
+#[derive(Debug, Clone, Default)]
+pub struct Mesh {
+    pub positions: Vec<[f32; 3]>,
+    pub uvs: Vec<[f32; 2]>,
+    /// `COLOR_0` (linear RGBA), white where the primitive has none.
+    pub colors: Vec<[f32; 4]>,
+    pub triangles: Vec<[u32; 3]>,
+    /// Index into `materials` per triangle.
+    pub triangle_material: Vec<u32>,
+    /// Index into `node_names` per triangle.
+    pub triangle_node: Vec<u32>,
+    pub materials: Vec<MeshMaterial>,
+    pub node_names: Vec<String>,
+    pub textures: Vec<Texture>,
+    /// Primitives skipped because they are points or lines.
+    pub skipped_primitives: usize,
+    /// What the import could not reproduce exactly (lossy steps, unapplied optional extensions).
+    pub warnings: Vec<String>,
+}
+
+impl Mesh {
+    pub fn triangle(&self, t: usize) -> [[f32; 3]; 3] {
+        let [a, b, c] = self.triangles[t];
+        [self.positions[a as usize], self.positions[b as usize], self.positions[c as usize]]
+    }
+
+    /// Axis-aligned bounds of the vertices used by triangles.
+    pub fn bounds(&self) -> Option<([f32; 3], [f32; 3])> {
+        let mut it = self.triangles.iter().flatten();
+        let first = self.positions[*it.next()? as usize];
+        let (mut lo, mut hi) = (first, first);
+        for &v in it {
+            let p = self.positions[v as usize];
+            for a in 0..3 {
+                lo[a] = lo[a].min(p[a]);
+                hi[a] = hi[a].max(p[a]);
+            }
+        }
+        Some((lo, hi))
+    }
+
+    /// Total surface area.
+    pub fn area(&self) -> f64 {
+        (0..self.triangles.len()).map(|t| triangle_area(self.triangle(t)) as f64).sum()
+    }
+
+    /// Base colour (linear RGBA) at barycentric `(u, v)` of triangle `t`: factor × texture
+    /// (bilinear) × vertex colour.
+    pub fn color_at(&self, t: usize, bary: [f32; 3]) -> [f32; 4] {
+        let [a, b, c] = self.triangles[t].map(|i| i as usize);
+        let mix4 = |x: [f32; 4], y: [f32; 4], z: [f32; 4]| {
+            std::array::from_fn::<f32, 4, _>(|k| bary[0] * x[k] + bary[1] * y[k] + bary[2] * z[k])
+        };
+        let vertex = mix4(self.colors[a], self.colors[b], self.colors[c]);
+        let material = &self.materials[self.triangle_material[t] as usize];
+        let mut color = std::array::from_fn::<f32, 4, _>(|k| vertex[k] * material.base_color[k]);
+        if let Some(tex) = material.base_color_texture.and_then(|i| self.textures.get(i)) {
+            let uv = [
+                bary[0] * self.uvs[a][0] + bary[1] * self.uvs[b][0] + bary[2] * self.uvs[c][0],
+                bary[0] * self.uvs[a][1] + bary[1] * self.uvs[b][1] + bary[2] * self.uvs[c][1],
+            ];
+            let texel = tex.sample(uv);
+            for k in 0..4 {
+                color[k] *= texel[k];
+            }
+        }
+        color
+    }
+}
+
+// Vector helpers the readers and `prepare`'s sampling and winding numbers share.
+
+pub(crate) fn sub(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+
+pub(crate) fn cross(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
+    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+}
+
+pub(crate) fn dot(a: [f32; 3], b: [f32; 3]) -> f32 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+pub(crate) fn norm(a: [f32; 3]) -> f32 {
+    dot(a, a).sqrt()
+}
+
+pub(crate) fn triangle_area([a, b, c]: [[f32; 3]; 3]) -> f32 {
+    0.5 * norm(cross(sub(b, a), sub(c, a)))
+}

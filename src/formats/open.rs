@@ -1,0 +1,168 @@
+//! The front door: what an input file is ([`sniff`]) and its contents read ([`open`]).
+//!
+//! The decision is made once, here: magic bytes first (PLY, gzip/`NGSP` SPZ, GLB, zip, USD
+//! crate/ASCII headers), the extension second. A PLY is a mesh when its header declares faces,
+//! a point cloud when its vertices are plain `x y z` points, else splats; a glTF/GLB is splats
+//! when it declares `KHR_gaussian_splatting`, else a mesh; a zip is a USDZ stage when so named,
+//! else SOG. Anything else goes to the splat readers, which decide by [`super::Format::detect`].
+
+use std::io::Read;
+use std::path::Path;
+
+use super::{gltf_splat, mesh, points, read_cloud_with_warnings, repair, sog, FormatError};
+use crate::gaussians::Cloud;
+
+/// How much of a file [`sniff`] reads: enough for any PLY header splatbake writes or meets.
+const HEAD_BYTES: u64 = 64 * 1024;
+
+/// The mesh readers, by the format they read.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MeshFormat {
+    /// glTF 2.0 / GLB without `KHR_gaussian_splatting`.
+    Gltf,
+    Obj,
+    Stl,
+    /// A PLY whose header declares faces.
+    Ply,
+    /// USD, USDA, USDC, USDZ (through usd-core; a stage may hold Gaussian splats instead).
+    Usd,
+    /// Refused with a conversion hint.
+    Fbx,
+}
+
+impl MeshFormat {
+    /// The mesh format a path's extension names (case-insensitive), if any.
+    pub fn from_extension(path: &Path) -> Option<MeshFormat> {
+        match extension(path).as_str() {
+            "glb" | "gltf" => Some(MeshFormat::Gltf),
+            "obj" => Some(MeshFormat::Obj),
+            "stl" => Some(MeshFormat::Stl),
+            "ply" => Some(MeshFormat::Ply),
+            "usd" | "usda" | "usdc" | "usdz" => Some(MeshFormat::Usd),
+            "fbx" => Some(MeshFormat::Fbx),
+            _ => None,
+        }
+    }
+}
+
+/// What an input file is, from its first bytes and its name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum InputKind {
+    /// A splat file; [`super::Format::detect`] on its bytes picks the reader.
+    Splats,
+    /// A mesh file. A USD stage counts as one before it is read, whatever prims it holds.
+    Mesh(MeshFormat),
+    /// A plain point-cloud PLY (`x y z`, no splat properties, no faces).
+    Points,
+}
+
+impl InputKind {
+    /// True for mesh files (their frame is glTF's Y-up, and their colours are not splats').
+    pub fn is_mesh(self) -> bool {
+        matches!(self, InputKind::Mesh(_))
+    }
+}
+
+/// What [`open`] read.
+#[derive(Debug, Clone)]
+pub enum Content {
+    /// Gaussians: a splat file (repaired, see [`super::repair`]) or a USD stage of
+    /// `ParticleField3DGaussianSplat` prims.
+    Splats(Cloud),
+    /// A world-space mesh; its reading notes are in [`Opened::warnings`], not in `Mesh::warnings`.
+    Mesh(mesh::Mesh),
+    /// Plain points, for `prepare` to turn into Gaussians.
+    Points(points::PointCloud),
+}
+
+/// An input file as read: what it was, what it holds and what the reading noticed.
+#[derive(Debug, Clone)]
+pub struct Opened {
+    pub kind: InputKind,
+    pub content: Content,
+    /// Lossy or unapplied steps of the reading, each naming what (a splat file's reader notes
+    /// and repairs, a mesh's skipped extensions, a USD stage read as splats).
+    pub warnings: Vec<String>,
+}
+
+fn extension(path: &Path) -> String {
+    path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or_default()
+}
+
+/// The first bytes of a file (none when it cannot be read: the reader then says why).
+fn head(path: &Path) -> Vec<u8> {
+    let mut head = Vec::new();
+    let read = std::fs::File::open(path).and_then(|f| f.take(HEAD_BYTES).read_to_end(&mut head));
+    if read.is_err() {
+        head.clear();
+    }
+    head
+}
+
+/// What `path` holds, decided from its first bytes, then its extension. Never fails: a file
+/// that cannot be read is judged by its name, and its reader reports the error.
+pub fn sniff(path: &Path) -> InputKind {
+    let head = head(path);
+    let ext = extension(path);
+    if head.starts_with(b"ply\n") || head.starts_with(b"ply\r\n") || ext == "ply" {
+        return if points::ply_has_faces(&head) {
+            InputKind::Mesh(MeshFormat::Ply)
+        } else if points::is_point_cloud_header(&head) {
+            InputKind::Points
+        } else {
+            InputKind::Splats
+        };
+    }
+    if head.starts_with(&[0x1f, 0x8b]) || head.starts_with(b"NGSP") {
+        return InputKind::Splats;
+    }
+    if gltf_splat::is_glb(&head) || ext == "glb" || ext == "gltf" {
+        return match gltf_splat::file_declares_splats(path) {
+            true => InputKind::Splats,
+            false => InputKind::Mesh(MeshFormat::Gltf),
+        };
+    }
+    if sog::is_zip(&head) && ext != "usdz" {
+        return InputKind::Splats;
+    }
+    if head.starts_with(b"PXR-USDC") || head.starts_with(b"#usda") {
+        return InputKind::Mesh(MeshFormat::Usd);
+    }
+    match MeshFormat::from_extension(path) {
+        Some(format) => InputKind::Mesh(format),
+        None => InputKind::Splats,
+    }
+}
+
+/// Reads any input file: splats (repaired, as [`super::read_cloud`] does), a mesh or a point
+/// cloud, as [`sniff`] decides. An unknown file is an [`FormatError::UnknownInput`].
+pub fn open(path: &Path) -> Result<Opened, FormatError> {
+    let kind = sniff(path);
+    let (content, warnings) = match kind {
+        InputKind::Splats => {
+            let (mut cloud, mut warnings) = read_cloud_with_warnings(path).map_err(|e| match e {
+                FormatError::UnknownFormat { path, extension } => FormatError::UnknownInput { path, extension },
+                other => other,
+            })?;
+            warnings.extend(repair(&mut cloud).message());
+            (Content::Splats(cloud), warnings)
+        }
+        InputKind::Points => (Content::Points(points::read_points(path)?), Vec::new()),
+        InputKind::Mesh(MeshFormat::Usd) => match mesh::usd::load_usd_content(path)? {
+            mesh::usd::UsdContent::Mesh(mut mesh) => {
+                let warnings = std::mem::take(&mut mesh.warnings);
+                (Content::Mesh(mesh), warnings)
+            }
+            mesh::usd::UsdContent::Splats(cloud) => {
+                let note = format!("{}: read the stage's ParticleField3DGaussianSplat prims", path.display());
+                (Content::Splats(cloud), vec![note])
+            }
+        },
+        InputKind::Mesh(format) => {
+            let mut mesh = mesh::load_mesh_as(path, format)?;
+            let warnings = std::mem::take(&mut mesh.warnings);
+            (Content::Mesh(mesh), warnings)
+        }
+    };
+    Ok(Opened { kind, content, warnings })
+}
