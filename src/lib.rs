@@ -3,7 +3,8 @@
 //!
 //! Data flows one way, a folder per stage:
 //! `formats` → `gaussians::Cloud` → `prepare` → `sim` → `render` → `cache`, steered by `scene`
-//! (the scene file and its plan) and recorded by `report`.
+//! (the scene file and its plan) and recorded by `report`. Every input file is read in `formats`
+//! (`formats::open` is the front door: splats, a mesh or a point cloud); `prepare` reads none.
 
 // Library code reports through return values, errors or the `log` facade: no unwrap, expect,
 // panic or stderr printing outside tests (rerun's CODE_STYLE). Tests may.
