@@ -166,3 +166,61 @@ pub fn open(path: &Path) -> Result<Opened, FormatError> {
     };
     Ok(Opened { kind, content, warnings })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn write(dir: &Path, name: &str, bytes: &[u8]) -> std::path::PathBuf {
+        let path = dir.join(name);
+        std::fs::write(&path, bytes).unwrap();
+        path
+    }
+
+    #[test]
+    fn sniffing_reads_magic_first_and_the_extension_second() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dir.path();
+        let faces = b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n\
+                      property float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n";
+        let points = b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\n\
+                       property float z\nend_header\n0 0 0\n";
+        let splats = b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\n\
+                       property float z\nproperty float f_dc_0\nend_header\n0 0 0 0\n";
+        assert_eq!(sniff(&write(d, "m.ply", faces)), InputKind::Mesh(MeshFormat::Ply));
+        assert_eq!(sniff(&write(d, "p.ply", points)), InputKind::Points);
+        assert_eq!(sniff(&write(d, "s.ply", splats)), InputKind::Splats);
+        // Magic wins over a wrong name; a zip is SOG unless it is named as a USDZ stage.
+        assert_eq!(sniff(&write(d, "p.bin", points)), InputKind::Points);
+        assert_eq!(sniff(&write(d, "a.sog", b"PK\x03\x04rest")), InputKind::Splats);
+        assert_eq!(sniff(&write(d, "a.usdz", b"PK\x03\x04rest")), InputKind::Mesh(MeshFormat::Usd));
+        assert_eq!(sniff(&write(d, "stage.bin", b"PXR-USDC\0\0")), InputKind::Mesh(MeshFormat::Usd));
+        assert_eq!(sniff(&write(d, "a.spz", b"\x1f\x8b\x08")), InputKind::Splats);
+        // No magic: the extension; a missing file is judged by its name.
+        assert_eq!(sniff(&write(d, "m.obj", b"v 0 0 0\n")), InputKind::Mesh(MeshFormat::Obj));
+        assert_eq!(sniff(&d.join("missing.stl")), InputKind::Mesh(MeshFormat::Stl));
+        assert_eq!(sniff(&d.join("missing.fbx")), InputKind::Mesh(MeshFormat::Fbx));
+        assert!(!sniff(&d.join("missing.splat")).is_mesh());
+    }
+
+    #[test]
+    fn open_returns_points_and_refuses_unknown_files_by_name() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dir.path();
+        let points = b"ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\n\
+                       property float z\nproperty uchar red\nproperty uchar green\nproperty uchar blue\n\
+                       end_header\n0 0 0 255 0 0\n1 0 0 0 255 0\n";
+        let opened = open(&write(d, "p.ply", points)).unwrap();
+        let Content::Points(p) = opened.content else { panic!("not points: {:?}", opened.kind) };
+        assert_eq!(p.positions, vec![[0.0; 3], [1.0, 0.0, 0.0]]);
+        assert_eq!(p.colors, Some(vec![[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]));
+        let unknown = write(d, "points.xyz", b"0 0 0\n");
+        let e = open(&unknown).unwrap_err();
+        assert!(matches!(e, FormatError::UnknownInput { .. }), "{e}");
+        let message = e.to_string();
+        assert!(message.contains("points.xyz") && message.contains("unknown splat format"), "{message}");
+        assert!(message.contains(".obj"), "{message}");
+        let fbx = write(d, "model.fbx", b"Kaydara FBX Binary  \0");
+        assert!(matches!(open(&fbx), Err(FormatError::UnsupportedFormat { .. })));
+    }
+}
