@@ -36,7 +36,8 @@ pub mod splat;
 pub mod spz;
 pub mod stats;
 
-pub use open::{open, sniff, Content, InputKind, MeshFormat, Opened};
+pub use mesh::MeshFormat;
+pub use open::{open, sniff, Content, InputKind, Opened};
 
 use std::io;
 use std::path::{Path, PathBuf};

@@ -9,41 +9,12 @@
 use std::io::Read;
 use std::path::Path;
 
-use super::{gltf_splat, mesh, points, read_cloud_with_warnings, repair, sog, FormatError};
+use super::mesh::{self, MeshFormat};
+use super::{gltf_splat, points, read_cloud_with_warnings, repair, sog, FormatError};
 use crate::gaussians::Cloud;
 
 /// How much of a file [`sniff`] reads: enough for any PLY header splatbake writes or meets.
 const HEAD_BYTES: u64 = 64 * 1024;
-
-/// The mesh readers, by the format they read.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum MeshFormat {
-    /// glTF 2.0 / GLB without `KHR_gaussian_splatting`.
-    Gltf,
-    Obj,
-    Stl,
-    /// A PLY whose header declares faces.
-    Ply,
-    /// USD, USDA, USDC, USDZ (through usd-core; a stage may hold Gaussian splats instead).
-    Usd,
-    /// Refused with a conversion hint.
-    Fbx,
-}
-
-impl MeshFormat {
-    /// The mesh format a path's extension names (case-insensitive), if any.
-    pub fn from_extension(path: &Path) -> Option<MeshFormat> {
-        match extension(path).as_str() {
-            "glb" | "gltf" => Some(MeshFormat::Gltf),
-            "obj" => Some(MeshFormat::Obj),
-            "stl" => Some(MeshFormat::Stl),
-            "ply" => Some(MeshFormat::Ply),
-            "usd" | "usda" | "usdc" | "usdz" => Some(MeshFormat::Usd),
-            "fbx" => Some(MeshFormat::Fbx),
-            _ => None,
-        }
-    }
-}
 
 /// What an input file is, from its first bytes and its name.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -85,10 +56,6 @@ pub struct Opened {
     pub warnings: Vec<String>,
 }
 
-fn extension(path: &Path) -> String {
-    path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or_default()
-}
-
 /// The first bytes of a file (none when it cannot be read: the reader then says why).
 fn head(path: &Path) -> Vec<u8> {
     let mut head = Vec::new();
@@ -103,7 +70,7 @@ fn head(path: &Path) -> Vec<u8> {
 /// that cannot be read is judged by its name, and its reader reports the error.
 pub fn sniff(path: &Path) -> InputKind {
     let head = head(path);
-    let ext = extension(path);
+    let ext = mesh::lowercase_extension(path);
     if head.starts_with(b"ply\n") || head.starts_with(b"ply\r\n") || ext == "ply" {
         return if points::ply_has_faces(&head) {
             InputKind::Mesh(MeshFormat::Ply)

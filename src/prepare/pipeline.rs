@@ -81,23 +81,12 @@ pub fn prepare_file(path: &Path, opts: &PrepareOptions) -> Result<(Cloud, Prepar
 
 /// As [`prepare_file`], keeping the glTF labels (scene objects apply their own segment rules).
 pub fn prepare_labelled(path: &Path, opts: &PrepareOptions) -> Result<Prepared, AssetError> {
-    check_options(opts)?;
-    let start = Instant::now();
-    let opened = crate::formats::open(path)?;
-    prepare_from(path, opened, opts, start)
-}
-
-/// As [`prepare_labelled`] for a file the caller has already read with [`crate::formats::open`].
-pub fn prepare_opened(path: &Path, opened: Opened, opts: &PrepareOptions) -> Result<Prepared, AssetError> {
-    check_options(opts)?;
-    prepare_from(path, opened, opts, Instant::now())
-}
-
-fn check_options(opts: &PrepareOptions) -> Result<(), AssetError> {
     if opts.texture.is_some() && !opts.fill {
         return Err(AssetError::invalid("--texture", "colours interior Gaussians, so it needs --fill"));
     }
-    Ok(())
+    let start = Instant::now();
+    let opened = crate::formats::open(path)?;
+    prepare_from(path, opened, opts, start)
 }
 
 /// Gaussians from what was read: a mesh is sampled (keeping its labels), points are sized, and

@@ -18,7 +18,42 @@ pub use texture::{Texture, Wrap, MAX_TEXTURE_SIZE};
 pub(crate) use types::{cross, dot, norm, sub, triangle_area};
 pub use types::{Mesh, MeshMaterial};
 
-use super::{FormatError, MeshFormat};
+use super::FormatError;
+
+/// The mesh readers, by the format they read.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MeshFormat {
+    /// glTF 2.0 / GLB without `KHR_gaussian_splatting`.
+    Gltf,
+    Obj,
+    Stl,
+    /// A PLY whose header declares faces.
+    Ply,
+    /// USD, USDA, USDC, USDZ (through usd-core; a stage may hold Gaussian splats instead).
+    Usd,
+    /// Refused with a conversion hint.
+    Fbx,
+}
+
+impl MeshFormat {
+    /// The mesh format a path's extension names (case-insensitive), if any.
+    pub fn from_extension(path: &Path) -> Option<MeshFormat> {
+        match lowercase_extension(path).as_str() {
+            "glb" | "gltf" => Some(MeshFormat::Gltf),
+            "obj" => Some(MeshFormat::Obj),
+            "stl" => Some(MeshFormat::Stl),
+            "ply" => Some(MeshFormat::Ply),
+            "usd" | "usda" | "usdc" | "usdz" => Some(MeshFormat::Usd),
+            "fbx" => Some(MeshFormat::Fbx),
+            _ => None,
+        }
+    }
+}
+
+/// A path's extension in lower case (empty when it has none).
+pub(crate) fn lowercase_extension(path: &Path) -> String {
+    path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or_default()
+}
 
 /// Reads a mesh file by its extension: glTF/GLB (also the fallback for unknown extensions),
 /// OBJ, STL, PLY with faces, USD; FBX is refused with a conversion hint.
