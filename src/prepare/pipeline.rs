@@ -132,6 +132,8 @@ fn import(
     }
 }
 
+/// Everything after reading: import, fill, interior texture, segmentation (`start`: when the
+/// reading began, for `load_s`).
 fn prepare_from(path: &Path, opened: Opened, opts: &PrepareOptions, start: Instant) -> Result<Prepared, AssetError> {
     let mut report = PrepareReport::default();
     let (mut cloud, mesh, mut labels) = import(path, opened, opts, &mut report)?;
