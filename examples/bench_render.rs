@@ -18,7 +18,7 @@ use splatbake::render::aov::{render_passes, shadow_catcher, AovInputs, IdLayer};
 use splatbake::render::normals::{estimate_normals_with, NormalOptions};
 use splatbake::render::relight::ShadowOptions;
 use splatbake::render::relight::{relight_with, RelightOptions};
-use splatbake::render::{images, rasterize, Camera, RenderOptions};
+use splatbake::render::{rasterize, Camera, RenderOptions};
 use splatbake::scene::Light;
 
 #[path = "common/tiled.rs"]
@@ -275,12 +275,12 @@ fn main() -> anyhow::Result<()> {
     let dir = tempfile::tempdir()?;
     let rgba_exr_s = time(&mut || {
         if let Some(i) = &image {
-            let _ = images::write_exr(&dir.path().join("rgba.exr"), i);
+            let _ = splatbake::cache::images::write_exr(&dir.path().join("rgba.exr"), i);
         }
     });
     let passes_exr_s = time(&mut || {
         if let Some(p) = &passes {
-            let _ = images::write_exr_with(&dir.path().join("passes.exr"), &p.image, &p.channels, &p.attributes);
+            let _ = splatbake::cache::images::write_exr_with(&dir.path().join("passes.exr"), &p.image, &p.channels, &p.attributes);
         }
     });
     let covered = image.map_or(0, |i| i.pixels.iter().filter(|p| p[3] > 0.5).count());

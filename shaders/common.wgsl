@@ -27,13 +27,6 @@ const SIGMA_MIN: f32 = 1.0e-4;
 // material_id bit set once a particle left the domain: frozen, no longer transferred
 const INACTIVE: u32 = 0x80000000u;
 
-// Model kinds (must match src/sim/gpu/layout.rs)
-const MODEL_FIXED_COROTATED: u32 = 0u;
-const MODEL_NEO_HOOKEAN: u32 = 1u;
-const MODEL_NACC: u32 = 2u;
-const MODEL_DRUCKER_PRAGER: u32 = 3u;
-const MODEL_FLUID: u32 = 4u;
-const MODEL_RIGID: u32 = 5u;
 
 
 // Collider kinds and modes
@@ -81,7 +74,7 @@ struct Material {
     nacc: vec4<f32>,
     // pseudo-centre exponent k (negative = infinity), Drucker-Prager friction coefficient α, unused, unused
     extra: vec4<f32>,
-    // model, return map, unused, unused
+    // model (`MODEL_*` in models.wgsl), return map, has plastic state (0/1), unused
     kind: vec4<u32>,
 }
 

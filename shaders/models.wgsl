@@ -5,6 +5,14 @@
 //#include "svd3.wgsl"
 //#include "nacc.wgsl"
 
+// Model codes: `ModelKind::code` on the host (checked by src/sim/gpu/shared_constants.rs)
+const MODEL_FIXED_COROTATED: u32 = 0u;
+const MODEL_NEO_HOOKEAN: u32 = 1u;
+const MODEL_NACC: u32 = 2u;
+const MODEL_DRUCKER_PRAGER: u32 = 3u;
+const MODEL_FLUID: u32 = 4u;
+const MODEL_RIGID: u32 = 5u;
+
 struct Update {
     f: mat3x3<f32>,
     tau: mat3x3<f32>,

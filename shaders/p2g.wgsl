@@ -39,8 +39,8 @@ fn p2g(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3
     let mat = materials[mat_index];
     let c = load_mat3(p, 1u);
     let f_tr = (identity3() + c * dt) * load_mat3(p, 0u);
-    let model = mat.kind.x;
-    let has_state = model == MODEL_NACC || model == MODEL_DRUCKER_PRAGER;
+    // kind.z: the host's `ModelKind::has_plastic_state`
+    let has_state = mat.kind.z != 0u;
     var state = 0.0;
     if has_state {
         state = plastic[p];

@@ -376,18 +376,19 @@ fn light_adds_in_linear_space() {
 /// scene-linear, premultiplied, with Rec.709 chromaticities (read back by the exr crate).
 #[test]
 fn png_is_straight_alpha_and_exr_is_scene_linear() {
-    use splatbake::render::{images, raster::Image};
+    use splatbake::cache::images as image_files;
+    use splatbake::render::raster::Image;
     let image = Image { width: 2, height: 1, pixels: vec![[0.25, 0.1, 0.0, 0.5], [0.0; 4]] };
     let dir = tempfile::tempdir().unwrap();
     let png = dir.path().join("f.png");
-    images::write_png(&png, &image).unwrap();
+    image_files::write_png(&png, &image).unwrap();
     let rgba = image::open(&png).unwrap().to_rgba8();
     assert_eq!(rgba.get_pixel(0, 0).0, [128, 51, 0, 128]);
     assert_eq!(rgba.get_pixel(1, 0).0, [0, 0, 0, 0]);
-    images::write_png_over(&png, &image, Some([1.0, 1.0, 1.0])).unwrap();
+    image_files::write_png_over(&png, &image, Some([1.0, 1.0, 1.0])).unwrap();
     assert_eq!(image::open(&png).unwrap().to_rgba8().get_pixel(1, 0).0, [255, 255, 255, 255]);
     let exr = dir.path().join("f.exr");
-    images::write_exr(&exr, &image).unwrap();
+    image_files::write_exr(&exr, &image).unwrap();
     let read = exr::prelude::read_all_flat_layers_from_file(&exr).unwrap();
     let ch = read.attributes.chromaticities.expect("chromaticities attribute");
     assert_eq!((ch.red.0, ch.green.1, ch.white.0), (0.64, 0.60, 0.3127));

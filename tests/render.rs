@@ -6,6 +6,7 @@ use nalgebra::{Matrix2, Matrix3, UnitQuaternion, Vector2, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 
+use splatbake::cache::images as image_files;
 use splatbake::gaussians::{color, sh, Cloud};
 use splatbake::render::normals::{estimate_normals_with, Facing, NormalOptions};
 use splatbake::render::relight::{light_visibility, relight_with, RelightOptions, ShadowOptions};
@@ -529,7 +530,7 @@ fn occluder_casts_a_shadow_of_the_expected_depth() {
     }
     let out = std::env::var_os("SPLATBAKE_RENDER_PNG_DIR");
     if let Some(dir) = out {
-        images::write_png(&std::path::Path::new(&dir).join("shadow.png"), &image).unwrap();
+        image_files::write_png(&std::path::Path::new(&dir).join("shadow.png"), &image).unwrap();
     }
 }
 
@@ -539,10 +540,10 @@ fn png_and_exr_round_trip() {
     let cam = Camera::perspective([0.0, -2.5, 0.0], [0.0; 3], [0.0, 0.0, 1.0], 40.0, 96, 64).unwrap();
     let image = rasterize(&cloud, &cam, &RenderOptions { background: [0.05; 3], ..Default::default() });
     let dir = tempfile::tempdir().unwrap();
-    let png = images::frame_path(dir.path(), 3, "png");
-    let exr = images::frame_path(dir.path(), 3, "exr");
-    images::write_png(&png, &image).unwrap();
-    images::write_exr(&exr, &image).unwrap();
+    let png = splatbake::cache::frame_path(dir.path(), 3, "png");
+    let exr = splatbake::cache::frame_path(dir.path(), 3, "exr");
+    image_files::write_png(&png, &image).unwrap();
+    image_files::write_exr(&exr, &image).unwrap();
     assert!(png.ends_with("frame_0003.png"));
     let decoded = image::open(&png).unwrap().to_rgb8();
     assert_eq!(decoded.dimensions(), (96, 64));
@@ -562,7 +563,7 @@ fn png_and_exr_round_trip() {
     assert!((lin[0] / lin[3] - color::srgb_to_linear(centre[0] / centre[3])).abs() < 1e-5);
     // A missing folder is an error naming the file, and nothing is left behind.
     let bad = dir.path().join("missing/frame.png");
-    let err = images::write_png(&bad, &image).unwrap_err().to_string();
+    let err = image_files::write_png(&bad, &image).unwrap_err().to_string();
     assert!(err.contains("missing"), "{err}");
 }
 

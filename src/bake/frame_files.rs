@@ -93,7 +93,13 @@ impl FrameWriter<'_> {
         }
         // What is shown (relit, drawn, relit caches) has its needles capped; the caches above keep F.
         let deformed = o.display.apply(deformed, self.rest);
-        let camera = frame_camera(o.scene_camera.as_ref(), o.camera.is_some(), f, o.fps, self.out)?;
+        let camera = match frame_camera(o.scene_camera.as_ref(), o.camera.is_some(), f, o.fps)? {
+            Some(c) => {
+                cache::images::write_camera(self.out, f, &c.record)?;
+                Some(c.camera)
+            }
+            None => None,
+        };
         let relit = self.relight(f, &deformed, camera.as_ref(), wall)?;
         let (colors, normals) = relit.map(|r| (r.colors, r.normals)).unzip();
         if let (true, Some(camera), Some(images)) = (o.png || o.exr, &camera, &o.images) {
@@ -102,7 +108,8 @@ impl FrameWriter<'_> {
             std::fs::create_dir_all(&dir).map_err(|source| BakeError::Io { path: dir.clone(), source })?;
             let velocities = Some(state.velocities.as_slice());
             let (colors, normals) = (colors.as_deref(), normals.as_deref());
-            images.write(&dir, f, &deformed, camera, colors, velocities, normals, o.png, o.exr)?;
+            let passes = images.render(f, &deformed, camera, colors, velocities, normals, o.exr)?;
+            cache::images::write_frame_images(&dir, f, &passes, o.png, o.exr)?;
             timed(wall, "render", t);
         }
         Ok(())
@@ -152,10 +159,10 @@ impl FrameWriter<'_> {
                 files.push(cache::ply_seq::frame_path(&self.relit_dir(), f));
             }
             if o.png {
-                files.push(images::frame_path(&self.images_dir(), f, "png"));
+                files.push(cache::frame_path(&self.images_dir(), f, "png"));
             }
             if o.exr {
-                files.push(images::frame_path(&self.images_dir(), f, "exr"));
+                files.push(cache::frame_path(&self.images_dir(), f, "exr"));
             }
         }
         files

@@ -59,6 +59,8 @@ pub enum BakeError {
     #[error(transparent)]
     Render(#[from] RenderError),
     #[error(transparent)]
+    Image(#[from] cache::images::ImageWriteError),
+    #[error(transparent)]
     Report(#[from] crate::report::run::ReportError),
     #[error("{path}: {source}")]
     Io {

@@ -58,7 +58,7 @@ impl WholeBake<'_> {
         let mut by_object: std::collections::BTreeMap<String, Vec<usize>> = std::collections::BTreeMap::new();
         let mut damage = Vec::new();
         let names: Vec<String> = self.scene.materials.iter().map(|m| m.name.clone()).collect();
-        let nacc: Vec<bool> = self.scene.materials.iter().map(|m| m.model == crate::scene::ModelKind::Nacc).collect();
+        let nacc: Vec<bool> = self.scene.materials.iter().map(|m| m.model.plastic_state_is_damage()).collect();
         let mut mcap = if self.mcap() {
             Some(cache::mcap::McapCache::create(&self.out.join("bake.mcap"), self.objects)?)
         } else {

@@ -242,7 +242,7 @@ pub fn run(args: Args, progress: ProgressMode) -> Result<()> {
             };
             let nacc: Option<Vec<bool>> = scene
                 .as_ref()
-                .map(|s| s.materials.iter().map(|m| m.model == splatbake::scene::ModelKind::Nacc).collect());
+                .map(|s| s.materials.iter().map(|m| m.model.plastic_state_is_damage()).collect());
             damage_map::color_by_alpha(&mut cloud, range[0], range[1], nacc.as_deref())
                 .with_context(|| source.display().to_string())?;
         }
@@ -251,13 +251,13 @@ pub fn run(args: Args, progress: ProgressMode) -> Result<()> {
             eprintln!("warning: {}: {w}", source.display());
             warned = true;
         }
-        images::write_png_over(&images::frame_path(&args.output, *frame, "png"), &rendered.image, background)?;
+        splatbake::cache::images::write_png_over(&splatbake::cache::frame_path(&args.output, *frame, "png"), &rendered.image, background)?;
         if args.exr {
-            images::write_exr(&images::frame_path(&args.output, *frame, "exr"), &rendered.image)?;
+            splatbake::cache::images::write_exr(&splatbake::cache::frame_path(&args.output, *frame, "exr"), &rendered.image)?;
         }
         if let (true, Some(colors)) = (args.relit_ply, &rendered.colors) {
             let relit = images::relit_cloud(&cloud, colors)?;
-            splatbake::formats::write_cloud(&images::frame_path(&relit_dir, *frame, "ply"), &relit)?;
+            splatbake::formats::write_cloud(&splatbake::cache::frame_path(&relit_dir, *frame, "ply"), &relit)?;
         }
         bar.set(done as u64 + 1, &format!("frame {frame}"));
     }

@@ -17,7 +17,7 @@ use crate::scene::Light;
 use super::camera::{dot, Camera};
 use super::cryptomatte;
 use super::images::ExrChannels;
-use super::raster::{bin, blocks, project_all, reaches, splat_alpha, tile_pixels, Colors, Image, MIN_TRANSMITTANCE};
+use super::raster::{bin, composite, composite_image, project_all, Colors, Image};
 use super::relight::{transmittance_at_cached, ShadowCache, ShadowOptions};
 use super::{Projection, RenderError};
 
@@ -137,71 +137,36 @@ pub fn render_passes(cloud: &Cloud, camera: &Camera, inputs: &AovInputs) -> Resu
     let motion = inputs.displacement.map(|d| motion_pixels(cloud, camera, inputs.next_camera.unwrap_or(camera), d));
     let splats = project_all(cloud, camera, colors);
     let bins = bin(&splats, camera);
-    let n_tiles = (bins.tiles_x * bins.tiles_y) as usize;
     let blank =
         Pixel { rgba: [0.0; 4], z: 0.0, n: [0.0; 3], motion: [0.0; 2], objects: Ids::EMPTY, materials: Ids::EMPTY };
-    let tiles: Vec<Vec<Pixel>> = (0..n_tiles)
-        .into_par_iter()
-        .map(|t| {
-            let (x0, y0, x1, y1) = tile_pixels(&bins, camera, t);
-            let tw = (x1 - x0) as usize;
-            let mut out = vec![blank; ((x1 - x0) * (y1 - y0)) as usize];
-            let local = bins.gather(&splats, t);
-            let mut block = Vec::with_capacity(local.len());
-            for (bx0, by0, bx1, by1) in blocks(x0, y0, x1, y1) {
-                block.clear();
-                block.extend(local.iter().filter(|s| reaches(s, bx0, by0, bx1, by1)));
-                for y in by0..by1 {
-                    for x in bx0..bx1 {
-                        let (px, py) = (x as f32 + 0.5, y as f32 + 0.5);
-                        let mut p = blank;
-                        let mut t_acc = 1.0f32;
-                        for s in &block {
-                            let Some((alpha, _)) = splat_alpha(s, px, py) else { continue };
-                            let next = t_acc * (1.0 - alpha);
-                            if next < MIN_TRANSMITTANCE {
-                                break;
-                            }
-                            let w = alpha * t_acc;
-                            let i = s.index as usize;
-                            for ch in 0..3 {
-                                p.rgba[ch] += s.color[ch] * w;
-                            }
-                            p.z += w * s.depth;
-                            if let Some(nrm) = inputs.normals {
-                                for k in 0..3 {
-                                    p.n[k] += w * nrm[i][k];
-                                }
-                            }
-                            if let Some(m) = &motion {
-                                p.motion[0] += w * m[i][0];
-                                p.motion[1] += w * m[i][1];
-                            }
-                            if let Some(l) = inputs.objects {
-                                p.objects.add(l.ids[i], w);
-                            }
-                            if let Some(l) = inputs.materials {
-                                p.materials.add(l.ids[i], w);
-                            }
-                            t_acc = next;
-                        }
-                        p.rgba[3] = 1.0 - t_acc;
-                        out[(y - y0) as usize * tw + (x - x0) as usize] = p;
-                    }
+    let pixels = composite_image(&splats, &bins, camera, blank, |_, _| true, |x, y, block| {
+        let mut p = blank;
+        let t_acc = composite(block, x as f32 + 0.5, y as f32 + 0.5, |s, alpha, t_acc| {
+            let w = alpha * t_acc;
+            let i = s.index as usize;
+            for ch in 0..3 {
+                p.rgba[ch] += s.color[ch] * w;
+            }
+            p.z += w * s.depth;
+            if let Some(nrm) = inputs.normals {
+                for k in 0..3 {
+                    p.n[k] += w * nrm[i][k];
                 }
             }
-            out
-        })
-        .collect();
-    let (w, h) = (camera.width as usize, camera.height as usize);
-    let mut pixels = vec![blank; w * h];
-    for (t, tile) in tiles.into_iter().enumerate() {
-        let (x0, y0, x1, _) = tile_pixels(&bins, camera, t);
-        let tw = (x1 - x0) as usize;
-        for (k, p) in tile.into_iter().enumerate() {
-            pixels[(y0 as usize + k / tw) * w + x0 as usize + k % tw] = p;
-        }
-    }
+            if let Some(m) = &motion {
+                p.motion[0] += w * m[i][0];
+                p.motion[1] += w * m[i][1];
+            }
+            if let Some(l) = inputs.objects {
+                p.objects.add(l.ids[i], w);
+            }
+            if let Some(l) = inputs.materials {
+                p.materials.add(l.ids[i], w);
+            }
+        });
+        p.rgba[3] = 1.0 - t_acc;
+        p
+    });
     Ok(assemble(camera, &pixels, inputs))
 }
 

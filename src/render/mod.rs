@@ -1,6 +1,7 @@
 //! Rendering and relighting: a CPU 3DGS rasteriser (images, slice views, gradients for fitting),
 //! PCA normals per frame, Blinn-Phong relighting with splatted shadow maps (paper §3.3, eq. 12),
-//! and PNG/EXR image sequences.
+//! and the images and passes of a bake's frames. It computes and returns; `crate::cache::images`
+//! writes the files.
 
 // `!(x > 0.0)` is deliberate: it rejects NaN as well; per-channel index loops read as the maths.
 #![allow(clippy::neg_cmp_op_on_partial_ord, clippy::nonminimal_bool, clippy::needless_range_loop)]
@@ -26,8 +27,6 @@ pub use raster::{
     RenderOptions,
 };
 
-use std::path::PathBuf;
-
 use thiserror::Error;
 
 #[derive(Debug, Error)]
@@ -38,12 +37,4 @@ pub enum RenderError {
     Gradient { got: usize, expected: usize },
     #[error("relight: {0}")]
     Relight(String),
-    #[error("writing {path}: {source}")]
-    Io {
-        path: PathBuf,
-        #[source]
-        source: std::io::Error,
-    },
-    #[error("encoding {path}: {message}")]
-    Encode { path: PathBuf, message: String },
 }

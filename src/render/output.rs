@@ -1,38 +1,37 @@
-//! A bake frame's images: the RGBA PNG and the multichannel EXR (beauty plus the passes of
-//! [`super::aov`]), from one projection. The bake builds one [`FrameImages`] from the scene and
-//! calls [`FrameImages::write`] per frame.
+//! A bake frame's images: the beauty and, for the multichannel EXR, the passes of
+//! [`super::aov`], from one projection. The bake builds one [`FrameImages`] from the scene,
+//! calls [`FrameImages::render`] per frame and hands the result to `crate::cache::images`.
 
 use std::ops::Range;
-use std::path::Path;
 
 use crate::gaussians::Cloud;
 use crate::scene::{Collider, Light, Scene};
 
-use super::aov::{render_passes, shadow_catcher_cached, AovInputs, IdLayer};
-use super::images;
+use super::aov::{render_passes, shadow_catcher_cached, AovInputs, IdLayer, Passes};
 use super::normals::{estimate_normals_with, NormalOptions};
 use super::relight::{ShadowCache, ShadowOptions};
 use super::{Camera, RenderError};
 
-/// The scene camera at frame `frame` (its path followed), written to `out/camera/frame_NNNN.json`
-/// as [`Camera::export`] records it; `None` (nothing written) when the bake renders nothing.
+/// The scene camera at one frame (its path followed) and its record ([`Camera::export`]), which
+/// the bake writes to `out/camera/frame_NNNN.json`.
+#[derive(Debug, Clone)]
+pub struct FrameCamera {
+    pub camera: Camera,
+    pub record: serde_json::Value,
+}
+
+/// The scene camera at frame `frame`; `None` when the bake renders nothing.
 pub fn frame_camera(
     scene_camera: Option<&crate::scene::Camera>,
     wanted: bool,
     frame: u32,
     fps: f32,
-    out: &Path,
-) -> Result<Option<Camera>, RenderError> {
+) -> Result<Option<FrameCamera>, RenderError> {
     let Some(cam) = scene_camera.filter(|_| wanted) else { return Ok(None) };
     let time = frame as f64 / fps.max(1e-6) as f64;
     let camera = Camera::from_scene_at(cam, time as f32)?;
-    let dir = out.join("camera");
-    std::fs::create_dir_all(&dir).map_err(|source| RenderError::Io { path: dir.clone(), source })?;
-    let path = images::frame_path(&dir, frame, "json");
-    let text = serde_json::to_string_pretty(&camera.export(frame, time)).unwrap_or_default();
-    crate::util::atomic::write_bytes_atomically(&path, text.as_bytes())
-        .map_err(|source| RenderError::Io { path: path.clone(), source })?;
-    Ok(Some(camera))
+    let record = camera.export(frame, time);
+    Ok(Some(FrameCamera { camera, record }))
 }
 
 /// Everything per-frame image output needs from the scene.
@@ -89,26 +88,24 @@ impl FrameImages {
         })
     }
 
-    /// Renders frame `frame` of `cloud` and writes `dir/frame_NNNN.png` (RGBA, straight alpha)
-    /// and/or `.exr` (scene-linear premultiplied RGBA, `Z`, `N.*`, `motion.*` from `velocities`
-    /// (m/s per Gaussian), Cryptomatte objects and materials, `shadow` when asked for). `normals`
-    /// are the relit frame's, when it has them; without them they are estimated here.
+    /// Renders frame `frame` of `cloud`: the beauty (display-referred, premultiplied) and, with
+    /// `passes`, the EXR's channels (`Z`, `N.*`, `motion.*` from `velocities` (m/s per Gaussian),
+    /// Cryptomatte objects and materials, `shadow` when asked for). `normals` are the relit
+    /// frame's, when it has them; without them they are estimated here.
     #[allow(clippy::too_many_arguments)] // one call per frame from the bake, every input used
-    pub fn write(
+    pub fn render(
         &self,
-        dir: &Path,
         frame: u32,
         cloud: &Cloud,
         camera: &Camera,
         colors: Option<&[[f32; 3]]>,
         velocities: Option<&[[f32; 3]]>,
         normals: Option<&[[f32; 3]]>,
-        png: bool,
-        exr: bool,
-    ) -> Result<(), RenderError> {
-        if !exr {
+        passes: bool,
+    ) -> Result<Passes, RenderError> {
+        if !passes {
             let image = super::rasterize(cloud, camera, &super::RenderOptions { colors, ..Default::default() });
-            return if png { images::write_png(&images::frame_path(dir, frame, "png"), &image) } else { Ok(()) };
+            return Ok(Passes { image, channels: Vec::new(), attributes: Vec::new() });
         }
         let estimated;
         let normals = match normals.filter(|n| n.len() == cloud.len()) {
@@ -149,14 +146,6 @@ impl FrameImages {
                 shadow_catcher_cached(cloud, camera, lights, *height, &self.shadows, &self.shadow_cache)?,
             ));
         }
-        if png {
-            images::write_png(&images::frame_path(dir, frame, "png"), &passes.image)?;
-        }
-        images::write_exr_with(
-            &images::frame_path(dir, frame, "exr"),
-            &passes.image,
-            &passes.channels,
-            &passes.attributes,
-        )
+        Ok(passes)
     }
 }

@@ -391,60 +391,103 @@ pub fn rasterize_only(cloud: &Cloud, camera: &Camera, opts: &RenderOptions, only
 /// Front-to-back compositing of projected, binned splats; with `mask`, only the pixels it marks
 /// are composited (the others stay transparent black) and tiles without one are skipped.
 fn blend(splats: &[Splat], bins: &Bins, camera: &Camera, bg: [f32; 3], mask: Option<&[bool]>) -> Image {
-    let n_tiles = (bins.tiles_x * bins.tiles_y) as usize;
     let width = camera.width as usize;
-    let tiles: Vec<Vec<[f32; 4]>> = (0..n_tiles)
+    let wanted = |x: u32, y: u32| mask.is_none_or(|m| m[y as usize * width + x as usize]);
+    let pixels = composite_image(splats, bins, camera, [0.0f32; 4], wanted, |x, y, block| {
+        let mut c = [0.0f32; 3];
+        let t_acc = composite(block, x as f32 + 0.5, y as f32 + 0.5, |s, alpha, t_acc| {
+            for ch in 0..3 {
+                c[ch] += s.color[ch] * alpha * t_acc;
+            }
+        });
+        [c[0] + t_acc * bg[0], c[1] + t_acc * bg[1], c[2] + t_acc * bg[2], 1.0 - t_acc]
+    });
+    Image { width: camera.width, height: camera.height, pixels }
+}
+
+/// Front-to-back over the splats of `block` (depth order) at the pixel centre `(px, py)`: calls
+/// `visit(splat, alpha, transmittance in front of it)` for every splat that covers the centre,
+/// and stops before the transmittance would fall below [`MIN_TRANSMITTANCE`]; returns the
+/// transmittance left. The beauty, the passes and the texture fit's weights all composite
+/// here, so they agree pixel for pixel.
+#[inline]
+pub(crate) fn composite(block: &[&Splat], px: f32, py: f32, mut visit: impl FnMut(&Splat, f32, f32)) -> f32 {
+    let mut t_acc = 1.0f32;
+    for s in block {
+        let Some((alpha, _)) = splat_alpha(s, px, py) else { continue };
+        let next = t_acc * (1.0 - alpha);
+        if next < MIN_TRANSMITTANCE {
+            break;
+        }
+        visit(s, alpha, t_acc);
+        t_acc = next;
+    }
+    t_acc
+}
+
+/// Walks tile `t` block by block and calls `pixel(x, y, block)` for every pixel `wanted` marks,
+/// with the splats of the block that can reach it (depth order). Tiles and blocks without a
+/// wanted pixel are skipped before their splats are gathered.
+pub(crate) fn for_each_pixel(
+    splats: &[Splat],
+    bins: &Bins,
+    camera: &Camera,
+    t: usize,
+    wanted: impl Fn(u32, u32) -> bool,
+    mut pixel: impl FnMut(u32, u32, &[&Splat]),
+) {
+    let (x0, y0, x1, y1) = tile_pixels(bins, camera, t);
+    if !(y0..y1).any(|y| (x0..x1).any(|x| wanted(x, y))) {
+        return;
+    }
+    let local = bins.gather(splats, t);
+    let mut block: Vec<&Splat> = Vec::with_capacity(local.len());
+    for (bx0, by0, bx1, by1) in blocks(x0, y0, x1, y1) {
+        if !(by0..by1).any(|y| (bx0..bx1).any(|x| wanted(x, y))) {
+            continue;
+        }
+        block.clear();
+        block.extend(local.iter().filter(|s| reaches(s, bx0, by0, bx1, by1)));
+        for y in by0..by1 {
+            for x in bx0..bx1 {
+                if wanted(x, y) {
+                    pixel(x, y, &block);
+                }
+            }
+        }
+    }
+}
+
+/// Every tile in parallel through [`for_each_pixel`], `pixel` giving each wanted pixel's value:
+/// the row-major image of them, `blank` where a pixel is not wanted.
+pub(crate) fn composite_image<P: Copy + Send + Sync>(
+    splats: &[Splat],
+    bins: &Bins,
+    camera: &Camera,
+    blank: P,
+    wanted: impl Fn(u32, u32) -> bool + Sync,
+    pixel: impl Fn(u32, u32, &[&Splat]) -> P + Sync,
+) -> Vec<P> {
+    let n_tiles = (bins.tiles_x * bins.tiles_y) as usize;
+    let tiles: Vec<Vec<P>> = (0..n_tiles)
         .into_par_iter()
         .map(|t| {
             let (x0, y0, x1, y1) = tile_pixels(bins, camera, t);
-            let wanted = |x: u32, y: u32| mask.is_none_or(|m| m[y as usize * width + x as usize]);
-            let mut out = vec![[0.0f32; 4]; ((x1 - x0) * (y1 - y0)) as usize];
-            if !(y0..y1).any(|y| (x0..x1).any(|x| wanted(x, y))) {
-                return out;
-            }
-            let local = bins.gather(splats, t);
             let tw = (x1 - x0) as usize;
-            let mut block: Vec<&Splat> = Vec::with_capacity(local.len());
-            for (bx0, by0, bx1, by1) in blocks(x0, y0, x1, y1) {
-                if !(by0..by1).any(|y| (bx0..bx1).any(|x| wanted(x, y))) {
-                    continue;
-                }
-                block.clear();
-                block.extend(local.iter().filter(|s| reaches(s, bx0, by0, bx1, by1)));
-                for y in by0..by1 {
-                    for x in bx0..bx1 {
-                        if !wanted(x, y) {
-                            continue;
-                        }
-                        let (px, py) = (x as f32 + 0.5, y as f32 + 0.5);
-                        let mut t_acc = 1.0f32;
-                        let mut c = [0.0f32; 3];
-                        for s in &block {
-                            let Some((alpha, _)) = splat_alpha(s, px, py) else { continue };
-                            let next = t_acc * (1.0 - alpha);
-                            if next < MIN_TRANSMITTANCE {
-                                break;
-                            }
-                            for ch in 0..3 {
-                                c[ch] += s.color[ch] * alpha * t_acc;
-                            }
-                            t_acc = next;
-                        }
-                        out[(y - y0) as usize * tw + (x - x0) as usize] =
-                            [c[0] + t_acc * bg[0], c[1] + t_acc * bg[1], c[2] + t_acc * bg[2], 1.0 - t_acc];
-                    }
-                }
-            }
+            let mut out = vec![blank; tw * (y1 - y0) as usize];
+            for_each_pixel(splats, bins, camera, t, &wanted, |x, y, block| {
+                out[(y - y0) as usize * tw + (x - x0) as usize] = pixel(x, y, block);
+            });
             out
         })
         .collect();
-    let mut image = Image::new(camera.width, camera.height);
-    for (t, pixels) in tiles.into_iter().enumerate() {
+    let width = camera.width as usize;
+    let mut image = vec![blank; width * camera.height as usize];
+    for (t, tile) in tiles.into_iter().enumerate() {
         let (x0, y0, x1, _) = tile_pixels(bins, camera, t);
-        let w = (x1 - x0) as usize;
-        for (k, p) in pixels.into_iter().enumerate() {
-            let (x, y) = (x0 as usize + k % w, y0 as usize + k / w);
-            image.pixels[y * width + x] = p;
+        let tw = (x1 - x0) as usize;
+        for (k, p) in tile.into_iter().enumerate() {
+            image[(y0 as usize + k / tw) * width + x0 as usize + k % tw] = p;
         }
     }
     image

@@ -3,7 +3,7 @@
 
 use serde::Serialize;
 
-use super::schema::{ModelKind, OutputFormat, Scene};
+use super::schema::{OutputFormat, Scene};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -121,7 +121,7 @@ impl Plan {
         );
         let plastic: Vec<&str> = used
             .iter()
-            .filter(|m| matches!(m.model, ModelKind::Nacc | ModelKind::DruckerPrager))
+            .filter(|m| m.model.has_plastic_state())
             .map(|m| m.name.as_str())
             .collect();
         add(

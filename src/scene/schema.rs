@@ -3,6 +3,9 @@
 
 use serde::{Deserialize, Serialize};
 
+/// The material models are the solver's own (one definition); the scene file names them.
+pub use crate::sim::params::{ModelKind, ReturnMap};
+
 fn default_fps() -> f32 {
     24.0
 }
@@ -131,34 +134,6 @@ impl Default for Simulation {
             particles_per_cell: default_ppc(),
         }
     }
-}
-
-#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
-#[serde(rename_all = "snake_case")]
-pub enum ModelKind {
-    /// Fixed-corotated elasticity ("jelly").
-    FixedCorotated,
-    NeoHookean,
-    /// Non-associated Cam-Clay (CD-MPM) with the chosen return map.
-    Nacc,
-    /// Drucker–Prager sand.
-    DruckerPrager,
-    /// Weakly compressible fluid (milk, water).
-    Fluid,
-    /// Rigid / very stiff material (a sugar core, a bullet).
-    Rigid,
-}
-
-#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize, PartialEq, Eq)]
-#[serde(rename_all = "snake_case")]
-pub enum ReturnMap {
-    /// The paper's continuous map (eq. 10 / A20) with exponent `k`.
-    #[default]
-    PseudoCenter,
-    /// The original CD-MPM map (k = ∞).
-    Center,
-    /// Appendix B.2's normal (closest point) return.
-    ClosestPoint,
 }
 
 /// A material, with the parameters of the paper's Table A1.

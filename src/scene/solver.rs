@@ -4,30 +4,7 @@
 use crate::sim::frames::ParticleSetup;
 use crate::sim::{self, ColliderParams, ColliderShape, MaterialParams, MaterialSpec, Motion, SimConfig, SimError};
 
-use super::schema::{BackendKind, BoundaryMode, Collider, Material, ModelKind, ReturnMap, Scene};
-
-impl From<ModelKind> for sim::ModelKind {
-    fn from(m: ModelKind) -> Self {
-        match m {
-            ModelKind::FixedCorotated => sim::ModelKind::FixedCorotated,
-            ModelKind::NeoHookean => sim::ModelKind::NeoHookean,
-            ModelKind::Nacc => sim::ModelKind::Nacc,
-            ModelKind::DruckerPrager => sim::ModelKind::DruckerPrager,
-            ModelKind::Fluid => sim::ModelKind::Fluid,
-            ModelKind::Rigid => sim::ModelKind::Rigid,
-        }
-    }
-}
-
-impl From<ReturnMap> for sim::ReturnMap {
-    fn from(r: ReturnMap) -> Self {
-        match r {
-            ReturnMap::PseudoCenter => sim::ReturnMap::PseudoCenter,
-            ReturnMap::Center => sim::ReturnMap::Center,
-            ReturnMap::ClosestPoint => sim::ReturnMap::ClosestPoint,
-        }
-    }
-}
+use super::schema::{BackendKind, BoundaryMode, Collider, Material, Scene};
 
 impl From<BoundaryMode> for sim::BoundaryMode {
     fn from(b: BoundaryMode) -> Self {
@@ -52,7 +29,7 @@ impl From<BackendKind> for sim::BackendKind {
 pub fn material_spec(m: &Material) -> MaterialSpec {
     MaterialSpec {
         name: m.name.clone(),
-        model: m.model.into(),
+        model: m.model,
         youngs: m.youngs_modulus,
         nu: m.nu,
         rho: m.rho,
@@ -61,7 +38,7 @@ pub fn material_spec(m: &Material) -> MaterialSpec {
         xi: m.xi,
         m: m.m,
         friction_angle_deg: m.friction_angle_deg,
-        return_map: m.return_map.into(),
+        return_map: m.return_map,
         k: m.k,
     }
 }

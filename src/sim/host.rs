@@ -5,6 +5,9 @@
 use nalgebra::Matrix3;
 use rayon::prelude::*;
 
+use std::time::Instant;
+
+use crate::sim::frames::FrameDiagnostics;
 use crate::sim::models;
 use crate::sim::params::SimConfig;
 use crate::sim::SimError;
@@ -33,6 +36,43 @@ impl Energies {
     pub fn total(&self) -> f64 {
         self.kinetic + self.potential + self.elastic
     }
+
+    /// A frame's diagnostics: these energies and what the backend counted. Both backends
+    /// assemble them here, so the two report the same fields the same way.
+    pub fn diagnostics(&self, count: FrameCount) -> FrameDiagnostics {
+        FrameDiagnostics {
+            frame: count.frame,
+            time: count.time,
+            substeps: count.substeps,
+            dt: count.dt,
+            kinetic_energy: self.kinetic,
+            potential_energy: self.potential,
+            elastic_energy: self.elastic,
+            momentum: self.momentum,
+            angular_momentum: self.angular_momentum,
+            max_speed: count.max_speed,
+            min_j: self.min_j,
+            max_j: self.max_j,
+            active_blocks: count.active_blocks,
+            wall_s: count.started.elapsed().as_secs_f64(),
+        }
+    }
+}
+
+/// What a backend counted over one frame, besides the energies ([`Energies::diagnostics`]).
+#[derive(Debug, Clone, Copy)]
+pub struct FrameCount {
+    /// The frame just finished (1 after the first).
+    pub frame: u32,
+    /// Simulated time at its end (s).
+    pub time: f64,
+    pub substeps: u32,
+    /// The last substep (s).
+    pub dt: f64,
+    pub max_speed: f32,
+    pub active_blocks: u32,
+    /// When the frame's work began (for `wall_s`).
+    pub started: Instant,
 }
 
 /// One particle as the energy sums need it.

@@ -13,24 +13,78 @@ pub const DEFAULT_M: f32 = 2.36;
 /// Drucker–Prager default friction angle (dry sand).
 pub const DEFAULT_FRICTION_ANGLE_DEG: f32 = 30.0;
 
-/// The constitutive model of a material.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// The constitutive model of a material: defined here once, read by the scene file (serde) and
+/// asked by every backend and stage what it needs to know of the model (its plastic state, its
+/// start state, its shader code), so no one else matches on the kinds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+#[repr(u32)]
 pub enum ModelKind {
     /// Fixed-corotated elasticity ("jelly").
-    FixedCorotated,
-    NeoHookean,
+    FixedCorotated = 0,
+    NeoHookean = 1,
     /// Non-associated Cam-Clay (CD-MPM) with the chosen return map.
-    Nacc,
+    Nacc = 2,
     /// Drucker–Prager sand.
-    DruckerPrager,
+    DruckerPrager = 3,
     /// Weakly compressible fluid (milk, water).
-    Fluid,
+    Fluid = 4,
     /// Rigid / very stiff material (a sugar core, a bullet).
-    Rigid,
+    Rigid = 5,
+}
+
+impl ModelKind {
+    /// Every model, in code order.
+    pub const ALL: [ModelKind; 6] = [
+        ModelKind::FixedCorotated,
+        ModelKind::NeoHookean,
+        ModelKind::Nacc,
+        ModelKind::DruckerPrager,
+        ModelKind::Fluid,
+        ModelKind::Rigid,
+    ];
+
+    /// The name the scene file gives the model (`model = "..."`).
+    pub fn name(self) -> &'static str {
+        match self {
+            ModelKind::FixedCorotated => "fixed_corotated",
+            ModelKind::NeoHookean => "neo_hookean",
+            ModelKind::Nacc => "nacc",
+            ModelKind::DruckerPrager => "drucker_prager",
+            ModelKind::Fluid => "fluid",
+            ModelKind::Rigid => "rigid",
+        }
+    }
+
+    /// The code the shaders know the model by (`MODEL_*` in `shaders/models.wgsl`).
+    pub fn code(self) -> u32 {
+        self as u32
+    }
+
+    /// Whether a particle of this model carries a plastic state between substeps (NACC's
+    /// hardening α, Drucker–Prager's volume correction): the solvers store it only then.
+    pub fn has_plastic_state(self) -> bool {
+        matches!(self, ModelKind::Nacc | ModelKind::DruckerPrager)
+    }
+
+    /// The plastic state a particle starts with: NACC's initial hardening `alpha0`, else 0.
+    pub fn initial_plastic(self, alpha0: f32) -> f32 {
+        match self {
+            ModelKind::Nacc => alpha0,
+            _ => 0.0,
+        }
+    }
+
+    /// Whether the plastic state is damage (NACC's α, Figure 4's damage map); the other models'
+    /// plastic state is not.
+    pub fn plastic_state_is_damage(self) -> bool {
+        self == ModelKind::Nacc
+    }
 }
 
 /// How NACC returns a trial stress outside the yield surface.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum ReturnMap {
     /// The paper's continuous map (eq. 10 / A20) with exponent `k`.
     #[default]
@@ -139,6 +193,11 @@ pub fn friction_angle_to_dp_alpha(friction_angle_deg: f32) -> f32 {
 }
 
 impl MaterialParams {
+    /// The plastic state a particle of this material starts with ([`ModelKind::initial_plastic`]).
+    pub fn initial_plastic(&self) -> f32 {
+        self.model.initial_plastic(self.alpha0)
+    }
+
     /// Resolves and validates a material; errors name the material and the field.
     pub fn resolve(m: &MaterialSpec) -> Result<MaterialParams, SimError> {
         let bad = |field: &'static str, message: String| SimError::InvalidMaterial {
@@ -461,10 +520,7 @@ pub struct SimConfig {
 impl SimConfig {
     /// The plastic state a particle of `material` starts with: α0 for NACC, 0 otherwise.
     pub fn initial_plastic(&self, material: u32) -> f32 {
-        match self.materials.get(material as usize) {
-            Some(m) if m.model == ModelKind::Nacc => m.alpha0,
-            _ => 0.0,
-        }
+        self.materials.get(material as usize).map_or(0.0, MaterialParams::initial_plastic)
     }
 
     /// Resolves the settings for these particles. Without `dx` the grid spacing follows the
@@ -703,6 +759,14 @@ pub fn validate_setup(setup: &ParticleSetup, materials: usize) -> Result<(), Sim
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn every_model_has_its_code_and_scene_name() {
+        for (i, kind) in ModelKind::ALL.iter().enumerate() {
+            assert_eq!(kind.code() as usize, i);
+            assert_eq!(serde_json::to_string(kind).unwrap(), format!("\"{}\"", kind.name()));
+        }
+    }
 
     fn setup() -> ParticleSetup {
         ParticleSetup {

@@ -10,7 +10,7 @@ use rayon::prelude::*;
 
 use crate::gaussians::Cloud;
 use crate::render::camera::Camera;
-use crate::render::raster::{bin, blocks, project_some, reaches, splat_alpha, tile_pixels, Colors, MIN_TRANSMITTANCE};
+use crate::render::raster::{bin, composite, for_each_pixel, project_some, Colors};
 
 /// Compositing weights below this are left out of the texture fit: they are the Gaussians deep
 /// behind a cut that a pixel barely sees (the transmittance in front of them is a few 10⁻³), a
@@ -69,49 +69,26 @@ impl SliceModel {
         };
         let wanted = |x: u32, y: u32| rows.get(y as usize * width + x as usize).is_some_and(|&r| r != Row::Skip);
         for t in 0..(bins.tiles_x * bins.tiles_y) as usize {
-            let (x0, y0, x1, y1) = tile_pixels(&bins, camera, t);
-            if !(y0..y1).any(|y| (x0..x1).any(|x| wanted(x, y))) {
-                continue;
-            }
-            let local = bins.gather(&splats, t);
-            let mut block = Vec::with_capacity(local.len());
-            for (bx0, by0, bx1, by1) in blocks(x0, y0, x1, y1) {
-                block.clear();
-                block.extend(local.iter().filter(|s| reaches(s, bx0, by0, bx1, by1)));
-                for y in by0..by1 {
-                    for x in bx0..bx1 {
-                        if !wanted(x, y) {
-                            continue;
-                        }
-                        let (px, py) = (x as f32 + 0.5, y as f32 + 0.5);
-                        let mut t_acc = 1.0f32;
-                        let mut base = [0.0f32; 3];
-                        for s in &block {
-                            let Some((alpha, _)) = splat_alpha(s, px, py) else { continue };
-                            let next = t_acc * (1.0 - alpha);
-                            if next < MIN_TRANSMITTANCE {
-                                break;
+            for_each_pixel(&splats, &bins, camera, t, wanted, |x, y, block| {
+                let mut base = [0.0f32; 3];
+                let t_acc = composite(block, x as f32 + 0.5, y as f32 + 0.5, |s, alpha, t_acc| {
+                    let w = alpha * t_acc;
+                    match unknown_of.get(s.index as usize) {
+                        Some(&u) if u != u32::MAX => {
+                            if w >= min_weight {
+                                model.unknowns.push(u);
+                                model.weights.push(w);
                             }
-                            let w = alpha * t_acc;
-                            match unknown_of.get(s.index as usize) {
-                                Some(&u) if u != u32::MAX => {
-                                    if w >= min_weight {
-                                        model.unknowns.push(u);
-                                        model.weights.push(w);
-                                    }
-                                }
-                                _ => (0..3).for_each(|ch| base[ch] += s.color[ch] * w),
-                            }
-                            t_acc = next;
                         }
-                        let pixel = y as usize * width + x as usize;
-                        model.pixels.push(pixel as u32);
-                        model.masked.push(rows[pixel] == Row::Masked);
-                        model.base.push(std::array::from_fn(|ch| base[ch] + t_acc * background[ch]));
-                        model.offsets.push(model.unknowns.len() as u32);
+                        _ => (0..3).for_each(|ch| base[ch] += s.color[ch] * w),
                     }
-                }
-            }
+                });
+                let pixel = y as usize * width + x as usize;
+                model.pixels.push(pixel as u32);
+                model.masked.push(rows[pixel] == Row::Masked);
+                model.base.push(std::array::from_fn(|ch| base[ch] + t_acc * background[ch]));
+                model.offsets.push(model.unknowns.len() as u32);
+            });
         }
         model
     }

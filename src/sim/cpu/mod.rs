@@ -15,7 +15,7 @@ use crate::sim::checkpoint::{CheckpointReader, CheckpointWriter};
 use crate::sim::error::SimError;
 use crate::sim::frames::{FrameDiagnostics, FrameState, ParticleSetup};
 pub use crate::sim::host::{Energies, ENERGY_GROWTH_TOLERANCE};
-use crate::sim::host::{EnergyGuard, ParticleView};
+use crate::sim::host::{EnergyGuard, FrameCount, ParticleView};
 use crate::sim::models;
 use crate::sim::params::{validate_setup, SimConfig};
 use crate::sim::state::{Particles, IDENTITY};
@@ -77,7 +77,7 @@ impl CpuSolver {
             v: setup.velocities,
             f: vec![IDENTITY; n],
             c: vec![[0.0; 9]; n],
-            plastic: setup.material_ids.iter().map(|&m| initial_plastic(&config, m)).collect(),
+            plastic: setup.material_ids.iter().map(|&m| config.initial_plastic(m)).collect(),
             mass: setup
                 .volumes
                 .iter()
@@ -351,14 +351,6 @@ impl CpuSolver {
     }
 }
 
-fn initial_plastic(config: &SimConfig, material: u32) -> f32 {
-    let m = &config.materials[material as usize];
-    match m.model {
-        crate::sim::params::ModelKind::Nacc => m.alpha0,
-        _ => 0.0,
-    }
-}
-
 const KIND: &[u8; 4] = b"CPU ";
 
 impl Backend for CpuSolver {
@@ -388,22 +380,15 @@ impl Backend for CpuSolver {
         self.frame += 1;
         let e = self.energies();
         self.energy_guard(e.total(), count.saturating_sub(1))?;
-        let diagnostics = FrameDiagnostics {
+        let diagnostics = e.diagnostics(FrameCount {
             frame: self.frame,
             time: self.time,
             substeps: count,
             dt,
-            kinetic_energy: e.kinetic,
-            potential_energy: e.potential,
-            elastic_energy: e.elastic,
-            momentum: e.momentum,
-            angular_momentum: e.angular_momentum,
             max_speed: self.max_speed,
-            min_j: e.min_j,
-            max_j: e.max_j,
             active_blocks: self.grid.keys.len() as u32,
-            wall_s: start.elapsed().as_secs_f64(),
-        };
+            started: start,
+        });
         Ok(self.frame_state(diagnostics))
     }
 

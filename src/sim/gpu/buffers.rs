@@ -3,10 +3,8 @@
 use crate::sim::error::SimError;
 
 use super::context::GpuContext;
-use super::kernels::Slot;
-use super::layout::STAT_WORDS;
+use super::layout::{Slot, BODY_STRIDE, MAX_BATCH, STAT_WORDS};
 use super::shaders::AtomicsMode;
-use super::solver::MAX_BATCH;
 
 /// Every buffer the MPM kernels bind, by name.
 pub struct Buffers {
@@ -84,7 +82,7 @@ impl Buffers {
             rigid_state: storage(
                 ctx,
                 "rigid_state",
-                sizes.rigid_bodies.max(1) * 4 * super::kernels::rigid::BODY_STRIDE,
+                sizes.rigid_bodies.max(1) * 4 * BODY_STRIDE,
                 none,
             ),
         })

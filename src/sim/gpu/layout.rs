@@ -1,10 +1,12 @@
 //! Host mirrors of the WGSL structs in `shaders/common.wgsl` (all vec4-sized fields, so the
-//! uniform and storage layouts agree without padding rules), and their packing from `SimConfig`.
+//! uniform and storage layouts agree without padding rules), and their packing from `SimConfig`;
+//! the buffer slots and sizes the buffers, the kernels and the solver share. A leaf: it imports
+//! none of them, so they need not import each other.
 
 use bytemuck::{Pod, Zeroable};
 
 use crate::sim::error::SimError;
-use crate::sim::params::{BoundaryMode, ModelKind, ReturnMap};
+use crate::sim::params::{BoundaryMode, ReturnMap};
 use crate::sim::params::{ColliderParams, ColliderShape, MaterialParams, SimConfig};
 
 /// As `MAX_COLLIDERS` in common.wgsl.
@@ -24,6 +26,81 @@ pub const STAT_MAX_ACTIVE: usize = 10;
 pub const INACTIVE: u32 = 0x8000_0000;
 /// Nodes per block edge.
 pub const BLOCK: u32 = 4;
+/// Most substeps in one submission (the per-substep parameters live in one uniform buffer).
+pub const MAX_BATCH: usize = 256;
+/// Floats of motion per body in the `rigid_state` buffer.
+pub const BODY_STRIDE: u64 = 24;
+
+/// The solver's buffers by name, with their binding numbers in `shaders/common.wgsl`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Slot {
+    Params,
+    Materials,
+    Pos,
+    Vel,
+    MaterialId,
+    Defgrad,
+    Affine,
+    Plastic,
+    BlockTable,
+    BlockList,
+    Stats,
+    GridAcc,
+    GridV,
+    Rotation,
+    TotalDefgrad,
+    RigidBody,
+    RigidMembers,
+    RigidOffsets,
+    RigidState,
+}
+
+impl Slot {
+    pub const ALL: [Slot; 19] = [
+        Slot::Params,
+        Slot::Materials,
+        Slot::Pos,
+        Slot::Vel,
+        Slot::MaterialId,
+        Slot::Defgrad,
+        Slot::Affine,
+        Slot::Plastic,
+        Slot::BlockTable,
+        Slot::BlockList,
+        Slot::Stats,
+        Slot::GridAcc,
+        Slot::GridV,
+        Slot::Rotation,
+        Slot::TotalDefgrad,
+        Slot::RigidBody,
+        Slot::RigidMembers,
+        Slot::RigidOffsets,
+        Slot::RigidState,
+    ];
+
+    /// `@binding(N)` of the slot's global in common.wgsl (and the atomics files for the grid).
+    pub fn binding(self) -> u32 {
+        self as u32
+    }
+
+    pub(crate) fn layout_entry(self, params_size: u64) -> wgpu::BindGroupLayoutEntry {
+        let ty = match self {
+            Slot::Params => wgpu::BufferBindingType::Uniform,
+            Slot::Materials => wgpu::BufferBindingType::Storage { read_only: true },
+            _ => wgpu::BufferBindingType::Storage { read_only: false },
+        };
+        wgpu::BindGroupLayoutEntry {
+            binding: self.binding(),
+            visibility: wgpu::ShaderStages::COMPUTE,
+            ty: wgpu::BindingType::Buffer {
+                ty,
+                has_dynamic_offset: self == Slot::Params,
+                min_binding_size: if self == Slot::Params { wgpu::BufferSize::new(params_size) } else { None },
+            },
+            count: None,
+        }
+    }
+}
 
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable, PartialEq)]
@@ -57,17 +134,6 @@ pub struct GpuMaterial {
     pub kind: [u32; 4],
 }
 
-pub fn model_code(m: ModelKind) -> u32 {
-    match m {
-        ModelKind::FixedCorotated => 0,
-        ModelKind::NeoHookean => 1,
-        ModelKind::Nacc => 2,
-        ModelKind::DruckerPrager => 3,
-        ModelKind::Fluid => 4,
-        ModelKind::Rigid => 5,
-    }
-}
-
 pub fn return_map_code(r: ReturnMap) -> u32 {
     match r {
         ReturnMap::PseudoCenter => 0,
@@ -91,7 +157,7 @@ impl GpuMaterial {
             elastic: [m.mu, m.lambda, m.bulk, m.rho],
             nacc: [m.alpha0, m.beta, m.xi, m.m],
             extra: [shader_k(m.k), m.dp_alpha, 0.0, 0.0],
-            kind: [model_code(m.model), return_map_code(m.return_map), 0, 0],
+            kind: [m.model.code(), return_map_code(m.return_map), m.model.has_plastic_state() as u32, 0],
         }
     }
 }

@@ -7,7 +7,7 @@ mod tests {
     use std::collections::HashMap;
 
     use crate::sim::gpu::layout::{
-        model_code, pack_collider, return_map_code, MAX_COLLIDERS, STAT_ACTIVE_BLOCKS, STAT_BAD, STAT_BAD_MATERIAL,
+        pack_collider, return_map_code, MAX_COLLIDERS, STAT_ACTIVE_BLOCKS, STAT_BAD, STAT_BAD_MATERIAL,
         STAT_BATCH_MAX_SPEED, STAT_FIRST_BAD_SUBSTEP, STAT_MAX_ACTIVE, STAT_MAX_SPEED, STAT_NONFINITE, STAT_OVERFLOW,
         STAT_WORDS,
     };
@@ -73,15 +73,9 @@ mod tests {
         ] {
             assert_eq!(u(name) as usize, slot, "{name}");
         }
-        for (name, kind) in [
-            ("MODEL_FIXED_COROTATED", ModelKind::FixedCorotated),
-            ("MODEL_NEO_HOOKEAN", ModelKind::NeoHookean),
-            ("MODEL_NACC", ModelKind::Nacc),
-            ("MODEL_DRUCKER_PRAGER", ModelKind::DruckerPrager),
-            ("MODEL_FLUID", ModelKind::Fluid),
-            ("MODEL_RIGID", ModelKind::Rigid),
-        ] {
-            assert_eq!(u(name), model_code(kind), "{name}");
+        for kind in ModelKind::ALL {
+            let name = format!("MODEL_{}", kind.name().to_uppercase());
+            assert_eq!(u(&name), kind.code(), "{name}");
         }
         let collider = |shape, mode| ColliderParams { shape, mode, friction: 0.0, motion: Motion::Static };
         let ground = ColliderShape::Ground { height: 0.0 };

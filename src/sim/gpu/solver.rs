@@ -12,9 +12,9 @@ use std::time::Instant;
 
 use crate::sim::checkpoint::{CheckpointReader, CheckpointWriter};
 use crate::sim::error::SimError;
-use crate::sim::frames::{FrameDiagnostics, FrameState, ParticleSetup};
+use crate::sim::frames::{FrameState, ParticleSetup};
 pub use crate::sim::host::{Energies, ENERGY_GROWTH_TOLERANCE, J_MAX, J_MIN};
-use crate::sim::host::{EnergyGuard, ParticleView};
+use crate::sim::host::{EnergyGuard, FrameCount, ParticleView};
 use crate::sim::params::{validate_setup, SimConfig};
 use crate::sim::state::IDENTITY;
 use crate::sim::Backend;
@@ -23,14 +23,12 @@ use super::buffers::{grid_buffers, too_big, BufferSizes, Buffers};
 use super::context::GpuContext;
 use super::kernels::{groups, groups_for_threads, BindGroups, Kernels};
 use super::layout::{
-    fixed_point_scales, pack_collider, GpuCollider, GpuMaterial, GpuParams, GridDims, BLOCK, INACTIVE, MAX_COLLIDERS,
+    fixed_point_scales, pack_collider, GpuCollider, GpuMaterial, GpuParams, GridDims, BLOCK, INACTIVE, MAX_BATCH, MAX_COLLIDERS,
     STAT_ACTIVE_BLOCKS, STAT_BAD, STAT_BAD_MATERIAL, STAT_BATCH_MAX_SPEED, STAT_FIRST_BAD_SUBSTEP, STAT_MAX_ACTIVE,
     STAT_MAX_SPEED, STAT_NONFINITE, STAT_OVERFLOW, STAT_WORDS,
 };
 use super::shaders::AtomicsMode;
 
-/// Most substeps in one submission (the per-substep parameters live in one uniform buffer).
-pub const MAX_BATCH: usize = 256;
 
 /// Particle state as the kernels store it, in setup order.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -148,12 +146,7 @@ impl GpuSolver {
         for &m in &setup.material_ids {
             used[m as usize] = true;
         }
-        let has_plastic = setup.material_ids.iter().any(|&m| {
-            matches!(
-                config.materials[m as usize].model,
-                crate::sim::params::ModelKind::Nacc | crate::sim::params::ModelKind::DruckerPrager
-            )
-        });
+        let has_plastic = setup.material_ids.iter().any(|&m| config.materials[m as usize].model.has_plastic_state());
         let mut host = host_state(&config, &setup, has_plastic);
         deactivate_escaped(&config, &mut host);
         let min_mass = host.vel.iter().map(|v| v[3]).fold(f32::INFINITY, f32::min);
@@ -630,18 +623,7 @@ fn host_state(config: &SimConfig, setup: &ParticleSetup, has_plastic: bool) -> H
         f: vec![IDENTITY; n],
         c: vec![[0.0; 9]; n],
         plastic: if has_plastic {
-            setup
-                .material_ids
-                .iter()
-                .map(|&m| {
-                    let mat = &config.materials[m as usize];
-                    if mat.model == crate::sim::params::ModelKind::Nacc {
-                        mat.alpha0
-                    } else {
-                        0.0
-                    }
-                })
-                .collect()
+            setup.material_ids.iter().map(|&m| config.initial_plastic(m)).collect()
         } else {
             Vec::new()
         },
@@ -733,22 +715,15 @@ impl Backend for GpuSolver {
             rotation,
             plastic: if h.plastic.len() == h.f.len() { h.plastic.clone() } else { vec![0.0; h.f.len()] },
             total_deformation: h.f_total.clone(),
-            diagnostics: FrameDiagnostics {
+            diagnostics: e.diagnostics(FrameCount {
                 frame: self.frame,
                 time: self.time,
                 substeps: count,
                 dt,
-                kinetic_energy: e.kinetic,
-                potential_energy: e.potential,
-                elastic_energy: e.elastic,
-                momentum: e.momentum,
-                angular_momentum: e.angular_momentum,
                 max_speed: self.max_speed,
-                min_j: e.min_j,
-                max_j: e.max_j,
                 active_blocks: self.active_blocks,
-                wall_s: start.elapsed().as_secs_f64(),
-            },
+                started: start,
+            }),
         })
     }
 

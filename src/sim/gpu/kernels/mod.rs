@@ -14,78 +14,8 @@ pub mod total_deformation;
 
 use super::buffers::Buffers;
 use super::context::GpuContext;
+pub use super::layout::Slot;
 use super::shaders::{self, AtomicsMode, ShaderError};
-
-/// The solver's buffers by name, with their binding numbers in `shaders/common.wgsl`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
-pub enum Slot {
-    Params,
-    Materials,
-    Pos,
-    Vel,
-    MaterialId,
-    Defgrad,
-    Affine,
-    Plastic,
-    BlockTable,
-    BlockList,
-    Stats,
-    GridAcc,
-    GridV,
-    Rotation,
-    TotalDefgrad,
-    RigidBody,
-    RigidMembers,
-    RigidOffsets,
-    RigidState,
-}
-
-impl Slot {
-    pub const ALL: [Slot; 19] = [
-        Slot::Params,
-        Slot::Materials,
-        Slot::Pos,
-        Slot::Vel,
-        Slot::MaterialId,
-        Slot::Defgrad,
-        Slot::Affine,
-        Slot::Plastic,
-        Slot::BlockTable,
-        Slot::BlockList,
-        Slot::Stats,
-        Slot::GridAcc,
-        Slot::GridV,
-        Slot::Rotation,
-        Slot::TotalDefgrad,
-        Slot::RigidBody,
-        Slot::RigidMembers,
-        Slot::RigidOffsets,
-        Slot::RigidState,
-    ];
-
-    /// `@binding(N)` of the slot's global in common.wgsl (and the atomics files for the grid).
-    pub fn binding(self) -> u32 {
-        self as u32
-    }
-
-    fn layout_entry(self, params_size: u64) -> wgpu::BindGroupLayoutEntry {
-        let ty = match self {
-            Slot::Params => wgpu::BufferBindingType::Uniform,
-            Slot::Materials => wgpu::BufferBindingType::Storage { read_only: true },
-            _ => wgpu::BufferBindingType::Storage { read_only: false },
-        };
-        wgpu::BindGroupLayoutEntry {
-            binding: self.binding(),
-            visibility: wgpu::ShaderStages::COMPUTE,
-            ty: wgpu::BindingType::Buffer {
-                ty,
-                has_dynamic_offset: self == Slot::Params,
-                min_binding_size: if self == Slot::Params { wgpu::BufferSize::new(params_size) } else { None },
-            },
-            count: None,
-        }
-    }
-}
 
 /// One entry point: its pipeline and its own bind-group layout over `slots`.
 pub struct Kernel {

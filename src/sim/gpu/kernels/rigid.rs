@@ -19,8 +19,6 @@ pub const APPLY: &[Slot] = &[
     Slot::RigidBody,
     Slot::RigidState,
 ];
-/// Floats of motion per body in the `rigid_state` buffer.
-pub const BODY_STRIDE: u64 = 24;
 
 pub struct Rigid {
     pub sums: Kernel,
