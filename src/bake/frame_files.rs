@@ -147,16 +147,16 @@ impl FrameWriter<'_> {
         let mut files = Vec::new();
         for f in self.first..end {
             if o.ply {
-                files.push(cache::ply_seq::frame_path(&self.ply_dir(), f));
+                files.push(cache::frame_path(&self.ply_dir(), f, "ply"));
             }
             files.extend(cache::splat_seq::frame_paths(self.out, &o.formats, f));
             if o.vdb {
-                files.push(cache::vdb::frame_path(&self.vdb_dir(), f));
+                files.push(cache::frame_path(&self.vdb_dir(), f, "vdb"));
                 #[cfg(feature = "openvdb")]
-                files.push(cache::vdb::points::frame_path(&self.out.join("vdb_points"), f));
+                files.push(cache::frame_path(&self.out.join("vdb_points"), f, "vdb"));
             }
             if o.lighting.is_some() {
-                files.push(cache::ply_seq::frame_path(&self.relit_dir(), f));
+                files.push(cache::frame_path(&self.relit_dir(), f, "ply"));
             }
             if o.png {
                 files.push(cache::frame_path(&self.images_dir(), f, "png"));

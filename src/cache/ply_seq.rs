@@ -11,6 +11,8 @@ use crate::formats::FormatError;
 use crate::gaussians::Cloud;
 use crate::util::atomic::write_atomically;
 
+use super::frame_path;
+
 #[derive(Debug, Error)]
 pub enum PlySeqError {
     #[error("{path}: {source}")]
@@ -29,14 +31,9 @@ impl From<std::io::Error> for PlySeqError {
     }
 }
 
-/// Path of frame `frame` in the sequence folder.
-pub fn frame_path(dir: &Path, frame: u32) -> PathBuf {
-    dir.join(format!("frame_{frame:04}.ply"))
-}
-
 /// Writes one frame of the sequence atomically; returns its path.
 pub fn write_frame(dir: &Path, frame: u32, cloud: &Cloud) -> Result<PathBuf, PlySeqError> {
-    let path = frame_path(dir, frame);
+    let path = frame_path(dir, frame, "ply");
     std::fs::create_dir_all(dir).map_err(|source| PlySeqError::Io { path: dir.to_path_buf(), source })?;
     let opts =
         PlyWriteOptions { material_id: true, comments: vec![format!("splatbake frame {frame}")], ..Default::default() };

@@ -11,6 +11,7 @@
 
 use std::path::{Path, PathBuf};
 
+use super::frame_path;
 use super::ply_seq::PlySeqError;
 use crate::formats::{self, WriteOptions};
 use crate::gaussians::Cloud;
@@ -19,14 +20,9 @@ use crate::scene::OutputFormat;
 /// The compact sequence formats, their folder and extension.
 const SEQUENCES: [(OutputFormat, &str); 2] = [(OutputFormat::Spz, "spz"), (OutputFormat::Sog, "sog")];
 
-/// Path of frame `frame` of the `ext` sequence under the bake's output folder.
-pub fn frame_path(out: &Path, ext: &str, frame: u32) -> PathBuf {
-    out.join(ext).join(format!("frame_{frame:04}.{ext}"))
-}
-
 /// The frame files `formats` asks for (none when it names no compact sequence).
 pub fn frame_paths(out: &Path, formats: &[OutputFormat], frame: u32) -> Vec<PathBuf> {
-    SEQUENCES.iter().filter(|(f, _)| formats.contains(f)).map(|(_, ext)| frame_path(out, ext, frame)).collect()
+    SEQUENCES.iter().filter(|(f, _)| formats.contains(f)).map(|(_, ext)| frame_path(&out.join(ext), frame, ext)).collect()
 }
 
 /// Writes frame `frame` of every compact sequence `formats` asks for; returns the seconds spent
@@ -40,7 +36,7 @@ pub fn write_frame(
     let mut times = Vec::new();
     for (_, ext) in SEQUENCES.iter().filter(|(f, _)| formats.contains(f)) {
         let t = std::time::Instant::now();
-        let path = frame_path(out, ext, frame);
+        let path = frame_path(&out.join(ext), frame, ext);
         if let Some(dir) = path.parent() {
             std::fs::create_dir_all(dir).map_err(|source| PlySeqError::Io { path: dir.to_path_buf(), source })?;
         }

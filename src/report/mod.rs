@@ -1,4 +1,4 @@
-//! Run reports, progress, and (later) studies of error against run time.
+//! Run reports, progress, and studies of error against run time ([`study`]).
 
 pub mod damage;
 pub mod fragments;

@@ -18,6 +18,7 @@ use thiserror::Error;
 use crate::gaussians::geometry::rotated_diagonal;
 use crate::gaussians::Cloud;
 use crate::util::atomic::write_bytes_atomically;
+use super::frame_path;
 use writer::Grid;
 
 #[derive(Debug, Error)]
@@ -104,11 +105,6 @@ pub fn splat_grids(
     Ok((sparse, velocity))
 }
 
-/// Path of frame `frame` in the sequence folder.
-pub fn frame_path(dir: &Path, frame: u32) -> PathBuf {
-    dir.join(format!("frame_{frame:04}.vdb"))
-}
-
 /// Writes frame `frame` atomically; returns its path and the active voxel count of `density`.
 pub fn write_frame(
     dir: &Path,
@@ -117,7 +113,7 @@ pub fn write_frame(
     velocities: &[[f32; 3]],
     voxel: f32,
 ) -> Result<(PathBuf, u64), VdbError> {
-    let path = frame_path(dir, frame);
+    let path = frame_path(dir, frame, "vdb");
     let io = |source| VdbError::Io { path: path.clone(), source };
     std::fs::create_dir_all(dir).map_err(|source| VdbError::Io { path: dir.to_path_buf(), source })?;
     let (density, velocity) = splat_grids(cloud, velocities, voxel)?;

@@ -6,6 +6,7 @@ use std::ffi::CString;
 use std::path::{Path, PathBuf};
 
 use super::VdbError;
+use crate::cache::frame_path;
 use crate::gaussians::{sh::C0, Cloud};
 use crate::util::atomic::AtomicFile;
 
@@ -27,10 +28,6 @@ extern "C" {
     ) -> i32;
 }
 
-pub fn frame_path(dir: &Path, frame: u32) -> PathBuf {
-    dir.join(format!("frame_{frame:04}.vdb"))
-}
-
 /// Writes the PointDataGrid `splats` of `cloud` (velocities per Gaussian) atomically.
 pub fn write_frame(
     dir: &Path,
@@ -39,7 +36,7 @@ pub fn write_frame(
     velocities: &[[f32; 3]],
     voxel: f32,
 ) -> Result<PathBuf, VdbError> {
-    let path = frame_path(dir, frame);
+    let path = frame_path(dir, frame, "vdb");
     let io = |source| VdbError::Io { path: path.clone(), source };
     std::fs::create_dir_all(dir).map_err(|source| VdbError::Io { path: dir.to_path_buf(), source })?;
     if velocities.len() != cloud.len() {

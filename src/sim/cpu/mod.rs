@@ -25,7 +25,7 @@ use grid::{ParticleBlock, SparseGrid};
 
 pub struct CpuSolver {
     config: SimConfig,
-    p: Particles,
+    particles: Particles,
     frame: u32,
     time: f64,
     substeps: u64,
@@ -72,7 +72,7 @@ impl CpuSolver {
             used[m as usize] = true;
         }
         let rigid = rigid::RigidBodies::from_setup(&config, &setup.positions, &setup.material_ids, 1.5 * config.dx);
-        let p = Particles {
+        let particles = Particles {
             x: setup.positions,
             v: setup.velocities,
             f: vec![IDENTITY; n],
@@ -91,10 +91,10 @@ impl CpuSolver {
             f_total: if config.track_total_deformation { vec![IDENTITY; n] } else { Vec::new() },
         };
         let guard = EnergyGuard::new(&config, 0.0);
-        let max_speed = p.v.iter().map(|v| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()).fold(0.0, f32::max);
+        let max_speed = particles.v.iter().map(|v| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()).fold(0.0, f32::max);
         let mut s = CpuSolver {
             config,
-            p,
+            particles,
             frame: 0,
             time: 0.0,
             substeps: 0,
@@ -119,7 +119,7 @@ impl CpuSolver {
         &self.config
     }
     pub fn particles(&self) -> &Particles {
-        &self.p
+        &self.particles
     }
     pub fn time(&self) -> f64 {
         self.time
@@ -129,7 +129,7 @@ impl CpuSolver {
     }
     /// Particles frozen because they left the domain.
     pub fn escaped(&self) -> usize {
-        self.p.active.iter().filter(|&&a| a == 0).count()
+        self.particles.active.iter().filter(|&&a| a == 0).count()
     }
 
     /// Runs `count` substeps of exactly `dt` outside the frame loop (benchmarks, studies).
@@ -162,7 +162,7 @@ impl CpuSolver {
             let inside = (p[0] >= inner_lo[0]) & (p[0] <= inner_hi[0]) & (p[1] >= inner_lo[1]);
             !(inside & (p[1] <= inner_hi[1]) & (p[2] >= inner_lo[2]) & (p[2] <= inner_hi[2]))
         };
-        let (x, active) = (&self.p.x, &self.p.active);
+        let (x, active) = (&self.particles.x, &self.particles.active);
         // The common case, nobody left, in parallel; the freezing itself in particle order.
         let any_left = x
             .par_chunks(4096)
@@ -171,16 +171,16 @@ impl CpuSolver {
         if !any_left {
             return removed_kinetic;
         }
-        for i in 0..self.p.len() {
-            if self.p.active[i] == 0 {
+        for i in 0..self.particles.len() {
+            if self.particles.active[i] == 0 {
                 continue;
             }
-            if outside(&self.p.x[i]) {
-                self.p.active[i] = 0;
-                let v = self.p.v[i];
-                removed_kinetic += 0.5 * self.p.mass[i] as f64 * v.iter().map(|&c| (c as f64).powi(2)).sum::<f64>();
-                self.p.v[i] = [0.0; 3];
-                self.p.c[i] = [0.0; 9];
+            if outside(&self.particles.x[i]) {
+                self.particles.active[i] = 0;
+                let v = self.particles.v[i];
+                removed_kinetic += 0.5 * self.particles.mass[i] as f64 * v.iter().map(|&c| (c as f64).powi(2)).sum::<f64>();
+                self.particles.v[i] = [0.0; 3];
+                self.particles.c[i] = [0.0; 9];
                 self.frozen_energy += self.resting_energy(i);
             }
         }
@@ -189,16 +189,16 @@ impl CpuSolver {
 
     /// Sorts particles by block (stable, so ties keep their order) and finds the block runs.
     fn sort_into_blocks(&mut self) {
-        let n = self.p.len();
+        let n = self.particles.len();
         self.keys.resize(n, 0);
         self.cells.resize(n, 0);
-        grid::block_keys(&self.p.x, &self.p.active, &self.config, &mut self.keys, &mut self.cells);
+        grid::block_keys(&self.particles.x, &self.particles.active, &self.config, &mut self.keys, &mut self.cells);
         if self.keys.par_windows(2).with_min_len(4096).any(|w| w[0] > w[1]) {
             let mut order: Vec<u32> = (0..n as u32).collect();
             let keys = &self.keys;
             // Stable, so the order is unique whatever the thread count.
             order.par_sort_by_key(|&i| keys[i as usize]);
-            self.p.permute(&order);
+            self.particles.permute(&order);
             let sorted: Vec<u64> = order.par_iter().with_min_len(4096).map(|&i| self.keys[i as usize]).collect();
             self.keys = sorted;
             let cells: Vec<u8> = order.par_iter().with_min_len(4096).map(|&i| self.cells[i as usize]).collect();
@@ -222,10 +222,10 @@ impl CpuSolver {
         self.sort_into_blocks();
         let dtf = dt as f32;
         if self.config.track_total_deformation {
-            crate::sim::total_deformation::advance(&mut self.p.f_total, &self.p.c, dtf);
+            crate::sim::total_deformation::advance(&mut self.particles.f_total, &self.particles.c, dtf);
         }
         self.grid.allocate(&self.blocks);
-        let health = self.grid.p2g(&mut self.p, &self.cells, &self.blocks, &self.config, dtf);
+        let health = self.grid.p2g(&mut self.particles, &self.cells, &self.blocks, &self.config, dtf);
         if let Some(h) = health.iter().find(|h| h.bad > 0) {
             let bad: usize = health.iter().filter(|b| b.material == h.material).map(|b| b.bad as usize).sum();
             let mat = &self.config.materials[h.material as usize];
@@ -256,14 +256,14 @@ impl CpuSolver {
         }
         let pkeys: Vec<u64> = self.blocks.iter().map(|b| b.key).collect();
         self.grid.reduce_and_update(&pkeys, &self.config, dtf, self.time + dt);
-        let sums = self.grid.g2p(&mut self.p, &self.cells, &self.blocks, &self.config, dtf);
-        self.rigid.project(&mut self.p, dtf);
+        let sums = self.grid.g2p(&mut self.particles, &self.cells, &self.blocks, &self.config, dtf);
+        self.rigid.project(&mut self.particles, dtf);
         let vmax = sums.vmax;
         self.time += dt;
         self.substeps += 1;
         if !vmax.is_finite() {
-            let bad: Vec<usize> = (0..self.p.len()).filter(|&i| self.p.v[i].iter().any(|c| !c.is_finite())).collect();
-            let m = bad.first().map_or(0, |&i| self.p.material[i] as usize);
+            let bad: Vec<usize> = (0..self.particles.len()).filter(|&i| self.particles.v[i].iter().any(|c| !c.is_finite())).collect();
+            let m = bad.first().map_or(0, |&i| self.particles.material[i] as usize);
             return Err(SimError::Unstable {
                 frame: self.frame,
                 substep: substep_in_frame,
@@ -289,20 +289,20 @@ impl CpuSolver {
     fn resting_energy(&self, i: usize) -> f64 {
         let g = self.config.gravity;
         let lo = self.config.domain_min;
-        let m = self.p.mass[i] as f64;
-        let x = self.p.x[i];
-        let mat = &self.config.materials[self.p.material[i] as usize];
-        let elastic = models::energy_density(mat, &Matrix3::from_row_slice(&self.p.f[i])) * self.p.volume0[i] as f64;
+        let m = self.particles.mass[i] as f64;
+        let x = self.particles.x[i];
+        let mat = &self.config.materials[self.particles.material[i] as usize];
+        let elastic = models::energy_density(mat, &Matrix3::from_row_slice(&self.particles.f[i])) * self.particles.volume0[i] as f64;
         elastic - m * (0..3).map(|a| g[a] as f64 * (x[a] - lo[a]) as f64).sum::<f64>()
     }
 
     fn frozen_energy_of_inactive(&self) -> f64 {
-        (0..self.p.len()).filter(|&i| self.p.active[i] == 0).map(|i| self.resting_energy(i)).sum()
+        (0..self.particles.len()).filter(|&i| self.particles.active[i] == 0).map(|i| self.resting_energy(i)).sum()
     }
 
     /// Energies, momenta and det F range of the current state (sequential: fixed order).
     pub fn energies(&self) -> Energies {
-        let p = &self.p;
+        let p = &self.particles;
         crate::sim::host::energies(&self.config, p.len(), |i| ParticleView {
             x: p.x[i],
             v: p.v[i],
@@ -316,26 +316,26 @@ impl CpuSolver {
 
     #[allow(clippy::needless_range_loop)]
     fn frame_state(&self, diagnostics: FrameDiagnostics) -> FrameState {
-        let n = self.p.len();
+        let n = self.particles.len();
         let mut out = FrameState {
             positions: vec![[0.0; 3]; n],
             velocities: vec![[0.0; 3]; n],
             deformation: vec![IDENTITY; n],
             rotation: vec![[1.0, 0.0, 0.0, 0.0]; n],
             plastic: vec![0.0; n],
-            total_deformation: if self.p.f_total.is_empty() { Vec::new() } else { vec![IDENTITY; n] },
+            total_deformation: if self.particles.f_total.is_empty() { Vec::new() } else { vec![IDENTITY; n] },
             diagnostics,
         };
         let rot: Vec<[f32; 4]> =
-            self.p.f.par_iter().map(|f| models::polar_quaternion(&Matrix3::from_row_slice(f))).collect();
+            self.particles.f.par_iter().map(|f| models::polar_quaternion(&Matrix3::from_row_slice(f))).collect();
         for i in 0..n {
-            let id = self.p.id[i] as usize;
-            out.positions[id] = self.p.x[i];
-            out.velocities[id] = self.p.v[i];
-            out.deformation[id] = self.p.f[i];
+            let id = self.particles.id[i] as usize;
+            out.positions[id] = self.particles.x[i];
+            out.velocities[id] = self.particles.v[i];
+            out.deformation[id] = self.particles.f[i];
             out.rotation[id] = rot[i];
-            out.plastic[id] = self.p.plastic[i];
-            if let Some(f) = self.p.f_total.get(i) {
+            out.plastic[id] = self.particles.plastic[i];
+            if let Some(f) = self.particles.f_total.get(i) {
                 out.total_deformation[id] = *f;
             }
         }
@@ -344,7 +344,7 @@ impl CpuSolver {
 
     /// Stops the run when the total energy grew beyond the tolerance with nothing adding energy.
     fn energy_guard(&self, total: f64, substep: u32) -> Result<(), SimError> {
-        let material = &self.p.material;
+        let material = &self.particles.material;
         self.guard.check(total, (self.frame, substep), &self.config, &self.used, |m| {
             material.iter().filter(|&&x| x as usize == m).count()
         })
@@ -401,7 +401,7 @@ impl Backend for CpuSolver {
     }
 
     fn checkpoint(&self) -> Vec<u8> {
-        let p = &self.p;
+        let p = &self.particles;
         CheckpointWriter::new(KIND, p.len() * 128)
             .u32(self.frame)
             .u64(self.substeps)
@@ -424,7 +424,7 @@ impl Backend for CpuSolver {
 
     fn restore(&mut self, bytes: &[u8]) -> Result<(), SimError> {
         let mut r = CheckpointReader::new(bytes, KIND)?;
-        let n = Some(self.p.len());
+        let n = Some(self.particles.len());
         let frame = r.u32()?;
         let substeps = r.u64()?;
         let time = r.f64()?;
@@ -441,7 +441,7 @@ impl Backend for CpuSolver {
             material: r.pods("material", n)?,
             id: r.pods("id", n)?,
             active: r.pods("active", n)?,
-            f_total: r.pods("F_total", Some(if self.config.track_total_deformation { self.p.len() } else { 0 }))?,
+            f_total: r.pods("F_total", Some(if self.config.track_total_deformation { self.particles.len() } else { 0 }))?,
         };
         r.finish()?;
         if p.material.iter().any(|&m| m as usize >= self.config.materials.len())
@@ -449,7 +449,7 @@ impl Backend for CpuSolver {
         {
             return Err(SimError::Checkpoint("material or particle index out of range".into()));
         }
-        std::mem::swap(&mut self.p, &mut p);
+        std::mem::swap(&mut self.particles, &mut p);
         self.frame = frame;
         self.substeps = substeps;
         self.time = time;

@@ -39,8 +39,10 @@ pub struct HostState {
     pub vel: Vec<[f32; 4]>,
     /// material index, `INACTIVE` bit once the particle left the domain
     pub material: Vec<u32>,
-    pub f: Vec<[f32; 9]>,
-    pub c: Vec<[f32; 9]>,
+    /// elastic deformation gradient F, row-major
+    pub defgrad: Vec<[f32; 9]>,
+    /// APIC affine velocity C, row-major
+    pub affine: Vec<[f32; 9]>,
     /// NACC α / Drucker–Prager volume correction; empty when no material has plastic state
     pub plastic: Vec<f32>,
     /// The total deformation gradient; empty unless `SimConfig::track_total_deformation`
@@ -250,17 +252,17 @@ impl GpuSolver {
 
     fn upload(&mut self) {
         let q = &self.ctx.queue;
-        let h = &self.host;
-        q.write_buffer(&self.bufs.pos, 0, bytemuck::cast_slice(&h.pos));
-        q.write_buffer(&self.bufs.vel, 0, bytemuck::cast_slice(&h.vel));
-        q.write_buffer(&self.bufs.material, 0, bytemuck::cast_slice(&h.material));
-        q.write_buffer(&self.bufs.defgrad, 0, bytemuck::cast_slice(&h.f));
-        q.write_buffer(&self.bufs.affine, 0, bytemuck::cast_slice(&h.c));
+        let host = &self.host;
+        q.write_buffer(&self.bufs.pos, 0, bytemuck::cast_slice(&host.pos));
+        q.write_buffer(&self.bufs.vel, 0, bytemuck::cast_slice(&host.vel));
+        q.write_buffer(&self.bufs.material, 0, bytemuck::cast_slice(&host.material));
+        q.write_buffer(&self.bufs.defgrad, 0, bytemuck::cast_slice(&host.defgrad));
+        q.write_buffer(&self.bufs.affine, 0, bytemuck::cast_slice(&host.affine));
         if self.has_plastic {
-            q.write_buffer(&self.bufs.plastic, 0, bytemuck::cast_slice(&h.plastic));
+            q.write_buffer(&self.bufs.plastic, 0, bytemuck::cast_slice(&host.plastic));
         }
-        if !h.f_total.is_empty() {
-            q.write_buffer(&self.bufs.total_defgrad, 0, bytemuck::cast_slice(&h.f_total));
+        if !host.f_total.is_empty() {
+            q.write_buffer(&self.bufs.total_defgrad, 0, bytemuck::cast_slice(&host.f_total));
         }
     }
 
@@ -274,8 +276,8 @@ impl GpuSolver {
         self.host.vel = bytemuck::pod_collect_to_vec(&ctx.read_buffer(&self.bufs.vel, n * 16)?[..(n * 16) as usize]);
         self.host.material =
             bytemuck::pod_collect_to_vec(&ctx.read_buffer(&self.bufs.material, n * 4)?[..(n * 4) as usize]);
-        self.host.f = bytemuck::pod_collect_to_vec(&ctx.read_buffer(&self.bufs.defgrad, n * 36)?[..(n * 36) as usize]);
-        self.host.c = bytemuck::pod_collect_to_vec(&ctx.read_buffer(&self.bufs.affine, n * 36)?[..(n * 36) as usize]);
+        self.host.defgrad = bytemuck::pod_collect_to_vec(&ctx.read_buffer(&self.bufs.defgrad, n * 36)?[..(n * 36) as usize]);
+        self.host.affine = bytemuck::pod_collect_to_vec(&ctx.read_buffer(&self.bufs.affine, n * 36)?[..(n * 36) as usize]);
         if self.has_plastic {
             self.host.plastic =
                 bytemuck::pod_collect_to_vec(&ctx.read_buffer(&self.bufs.plastic, n * 4)?[..(n * 4) as usize]);
@@ -499,15 +501,15 @@ impl GpuSolver {
     }
 
     fn energies(&self) -> Energies {
-        let h = &self.host;
-        crate::sim::host::energies(&self.config, h.pos.len(), |i| ParticleView {
-            x: [h.pos[i][0], h.pos[i][1], h.pos[i][2]],
-            v: [h.vel[i][0], h.vel[i][1], h.vel[i][2]],
-            f: &h.f[i],
-            c: &h.c[i],
-            mass: h.vel[i][3],
-            volume0: h.pos[i][3],
-            material: (h.material[i] & !INACTIVE) as usize,
+        let host = &self.host;
+        crate::sim::host::energies(&self.config, host.pos.len(), |i| ParticleView {
+            x: [host.pos[i][0], host.pos[i][1], host.pos[i][2]],
+            v: [host.vel[i][0], host.vel[i][1], host.vel[i][2]],
+            f: &host.defgrad[i],
+            c: &host.affine[i],
+            mass: host.vel[i][3],
+            volume0: host.pos[i][3],
+            material: (host.material[i] & !INACTIVE) as usize,
         })
     }
 
@@ -620,8 +622,8 @@ fn host_state(config: &SimConfig, setup: &ParticleSetup, has_plastic: bool) -> H
             })
             .collect(),
         material: setup.material_ids.clone(),
-        f: vec![IDENTITY; n],
-        c: vec![[0.0; 9]; n],
+        defgrad: vec![IDENTITY; n],
+        affine: vec![[0.0; 9]; n],
         plastic: if has_plastic {
             setup.material_ids.iter().map(|&m| config.initial_plastic(m)).collect()
         } else {
@@ -669,7 +671,7 @@ fn deactivate_escaped(config: &SimConfig, host: &mut HostState) {
             host.vel[i][0] = 0.0;
             host.vel[i][1] = 0.0;
             host.vel[i][2] = 0.0;
-            host.c[i] = [0.0; 9];
+            host.affine[i] = [0.0; 9];
         }
     }
 }
@@ -707,14 +709,14 @@ impl Backend for GpuSolver {
             material.iter().filter(|&&x| (x & !INACTIVE) as usize == m).count()
         })?;
         let rotation = self.rotations()?;
-        let h = &self.host;
+        let host = &self.host;
         Ok(FrameState {
-            positions: h.pos.iter().map(|p| [p[0], p[1], p[2]]).collect(),
-            velocities: h.vel.iter().map(|v| [v[0], v[1], v[2]]).collect(),
-            deformation: h.f.clone(),
+            positions: host.pos.iter().map(|p| [p[0], p[1], p[2]]).collect(),
+            velocities: host.vel.iter().map(|v| [v[0], v[1], v[2]]).collect(),
+            deformation: host.defgrad.clone(),
             rotation,
-            plastic: if h.plastic.len() == h.f.len() { h.plastic.clone() } else { vec![0.0; h.f.len()] },
-            total_deformation: h.f_total.clone(),
+            plastic: if host.plastic.len() == host.defgrad.len() { host.plastic.clone() } else { vec![0.0; host.defgrad.len()] },
+            total_deformation: host.f_total.clone(),
             diagnostics: e.diagnostics(FrameCount {
                 frame: self.frame,
                 time: self.time,
@@ -732,21 +734,21 @@ impl Backend for GpuSolver {
     }
 
     fn checkpoint(&self) -> Vec<u8> {
-        let h = &self.host;
-        CheckpointWriter::new(KIND, h.pos.len() * 120)
+        let host = &self.host;
+        CheckpointWriter::new(KIND, host.pos.len() * 120)
             .u8(self.has_plastic as u8)
             .u32(self.frame)
             .u64(self.substeps)
             .f64(self.time)
             .f32(self.max_speed)
             .f64(self.guard.energy0)
-            .pods(&h.pos)
-            .pods(&h.vel)
-            .pods(&h.material)
-            .pods(&h.f)
-            .pods(&h.c)
-            .pods(&h.plastic)
-            .pods(&h.f_total)
+            .pods(&host.pos)
+            .pods(&host.vel)
+            .pods(&host.material)
+            .pods(&host.defgrad)
+            .pods(&host.affine)
+            .pods(&host.plastic)
+            .pods(&host.f_total)
             .finish()
     }
 
@@ -766,8 +768,8 @@ impl Backend for GpuSolver {
             pos: r.pods("position", n)?,
             vel: r.pods("velocity", n)?,
             material: r.pods("material", n)?,
-            f: r.pods("F", n)?,
-            c: r.pods("C", n)?,
+            defgrad: r.pods("F", n)?,
+            affine: r.pods("C", n)?,
             plastic: r.pods("plastic", if plastic { n } else { Some(0) })?,
             f_total: r.pods("F_total", if self.config.track_total_deformation { n } else { Some(0) })?,
         };
