@@ -280,7 +280,12 @@ fn main() -> anyhow::Result<()> {
     });
     let passes_exr_s = time(&mut || {
         if let Some(p) = &passes {
-            let _ = splatbake::cache::images::write_exr_with(&dir.path().join("passes.exr"), &p.image, &p.channels, &p.attributes);
+            let _ = splatbake::cache::images::write_exr_with(
+                &dir.path().join("passes.exr"),
+                &p.image,
+                &p.channels,
+                &p.attributes,
+            );
         }
     });
     let covered = image.map_or(0, |i| i.pixels.iter().filter(|p| p[3] > 0.5).count());

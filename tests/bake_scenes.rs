@@ -15,9 +15,7 @@ use splatbake::bake::{bake, BakeOptions, UsdPolicy};
 use splatbake::report::progress::ProgressMode;
 use splatbake::scene::{load_scene, OutputFormat, Scene};
 
-fn fixture(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures").join(name)
-}
+use common::fixture;
 
 /// The client Python with everything the cache checks import (None: skip, unless CI).
 fn client_python() -> Option<PathBuf> {

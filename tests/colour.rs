@@ -295,7 +295,7 @@ fn unlit_compressed_guitar_capture_matches_a_3dgs_viewer() {
 /// No real SH-degree-3 capture is in the shared fixtures; this takes the real donut's Gaussians
 /// and gives them generated degree-3 bands, so the view-dependent path is checked too.
 fn donut_with_generated_sh3(path: &Path) {
-    let mut cloud = splatbake::formats::read_cloud(&common::real_fixtures().join("splats/donut_sh0.ply")).unwrap();
+    let mut cloud = splatbake::formats::read_cloud(&common::donut()).unwrap();
     cloud.sh_degree = 3;
     let per = cloud.sh_rest_per_channel() * 3;
     cloud.sh_rest = (0..cloud.len() * per)

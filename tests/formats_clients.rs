@@ -12,20 +12,7 @@ use splatbake::formats::{self, spz, WriteOptions};
 use splatbake::gaussians::Cloud;
 
 fn cloud(n: usize, degree: u8) -> Cloud {
-    let mut c = Cloud::with_capacity(n, degree);
-    let per = c.sh_rest_per_channel() * 3;
-    for i in 0..n {
-        let t = i as f32;
-        c.positions.push([(t * 0.37).sin(), (t * 0.11).cos() * 2.0 + 0.25, t * 0.01 - 1.0]);
-        c.scales.push([0.01 + (t * 0.3).sin().abs() * 0.1, 0.02, 0.03]);
-        c.rotations.push(formats::normalize_quat([1.0, (t * 0.2).sin(), 0.3, -(t * 0.7).cos()]));
-        c.opacities.push(0.05 + 0.9 * ((t * 0.13).sin() * 0.5 + 0.5));
-        c.sh_dc.push([(t * 0.5).sin(), 0.2, -0.4]);
-        c.sh_rest.extend((0..per).map(|k| ((t + k as f32) * 0.77).sin() * 0.3));
-        c.material_ids.push(0);
-        c.interior.push(false);
-    }
-    c
+    common::synthetic_cloud(n, degree, common::distinct_sh)
 }
 
 /// Runs splat-transform `input → csv`; returns (column names, rows).

@@ -12,27 +12,12 @@ use std::process::Command;
 use splatbake::formats::{self, normalize_quat};
 use splatbake::gaussians::Cloud;
 
-fn donut() -> PathBuf {
-    common::real_fixtures().join("splats/donut_sh0.ply")
-}
+use common::donut;
 
 /// A degree-3 cloud with every SH coefficient distinct, written as PLY (splat-transform's input).
 fn sh3_ply(dir: &Path) -> PathBuf {
-    let n = 200;
-    let mut c = Cloud::with_capacity(n, 3);
-    for i in 0..n {
-        let t = i as f32;
-        c.positions.push([(t * 0.37).sin(), (t * 0.11).cos() * 2.0 + 0.25, t * 0.01 - 1.0]);
-        c.scales.push([0.01 + (t * 0.3).sin().abs() * 0.1, 0.02, 0.03]);
-        c.rotations.push(normalize_quat([1.0, (t * 0.2).sin(), 0.3, -(t * 0.7).cos()]));
-        c.opacities.push(0.05 + 0.9 * ((t * 0.13).sin() * 0.5 + 0.5));
-        c.sh_dc.push([(t * 0.5).sin(), 0.2, -0.4]);
-        c.sh_rest.extend((0..45).map(|k| ((t + k as f32) * 0.77).sin() * 0.3));
-        c.material_ids.push(0);
-        c.interior.push(false);
-    }
     let path = dir.join("sh3.ply");
-    formats::write_cloud(&path, &c).unwrap();
+    formats::write_cloud(&path, &common::synthetic_cloud(200, 3, common::distinct_sh)).unwrap();
     path
 }
 

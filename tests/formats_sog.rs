@@ -4,30 +4,17 @@
 
 mod common;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 
-use splatbake::formats::{self, normalize_quat};
+use splatbake::formats;
 use splatbake::gaussians::Cloud;
 
-fn donut() -> PathBuf {
-    common::real_fixtures().join("splats/donut_sh0.ply")
-}
+use common::donut;
 
+/// Degree 3 with five distinct sets of bands (the palette's case).
 fn sh3_cloud(n: usize) -> Cloud {
-    let mut c = Cloud::with_capacity(n, 3);
-    for i in 0..n {
-        let t = i as f32;
-        c.positions.push([(t * 0.37).sin(), (t * 0.11).cos() * 2.0 + 0.25, t * 0.01 - 1.0]);
-        c.scales.push([0.01 + (t * 0.3).sin().abs() * 0.1, 0.02, 0.03]);
-        c.rotations.push(normalize_quat([1.0, (t * 0.2).sin(), 0.3, -(t * 0.7).cos()]));
-        c.opacities.push(0.05 + 0.9 * ((t * 0.13).sin() * 0.5 + 0.5));
-        c.sh_dc.push([(t * 0.5).sin(), 0.2, -0.4]);
-        c.sh_rest.extend((0..45).map(|k| (((i % 5) + k) as f32 * 0.77).sin() * 0.3));
-        c.material_ids.push(0);
-        c.interior.push(false);
-    }
-    c
+    common::synthetic_cloud(n, 3, |i, k| (((i % 5) + k) as f32 * 0.77).sin() * 0.3)
 }
 
 fn run(tool: &Path, input: &Path, output: &Path) {

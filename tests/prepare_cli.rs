@@ -6,9 +6,7 @@ use std::path::Path;
 
 use splatbake::formats::read_cloud;
 
-fn fixture(rel: &str) -> std::path::PathBuf {
-    common::real_fixtures().join(rel)
-}
+use common::real_fixture as fixture;
 
 #[test]
 fn convert_a_glb_to_a_filled_textured_segmented_ply() {

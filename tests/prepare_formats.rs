@@ -34,9 +34,7 @@ bpy.ops.wm.ply_export(filepath=out + ".ply", export_colors="SRGB")
 bpy.ops.wm.usd_export(filepath=out + ".usdz")
 "#;
 
-fn fixture(name: &str) -> PathBuf {
-    common::real_fixtures().join("gltf").join(name)
-}
+use common::real_gltf as fixture;
 
 /// Exports `glb` with Blender into `dir` as `<stem>.{obj,stl,ascii.stl,ply,usdz}`.
 fn blender_export(py: &Path, glb: &Path, dir: &Path, stem: &str) -> PathBuf {

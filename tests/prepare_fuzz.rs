@@ -6,7 +6,7 @@
 mod common;
 
 use std::panic::{catch_unwind, AssertUnwindSafe};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::{Duration, Instant};
 
 use splatbake::prepare::mesh::load_mesh;
@@ -100,9 +100,7 @@ fn fuzz_file(original: &Path, target: &Path, trials: usize, seed: u64) -> usize 
     ok
 }
 
-fn fixture(rel: &str) -> PathBuf {
-    common::real_fixtures().join(rel)
-}
+use common::real_fixture as fixture;
 
 /// Copies a folder's files (a `.gltf` and its buffers/images) into `dir`.
 fn copy_dir(from: &Path, dir: &Path) {

@@ -5,16 +5,14 @@
 
 mod common;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 
 use serde_json::{json, Value};
 use splatbake::prepare::mesh::{load_mesh, sample::sample_surface, sample::SurfaceOptions, Mesh};
 use splatbake::prepare::AssetError;
 
-fn fixture(name: &str) -> PathBuf {
-    common::real_fixtures().join("gltf").join(name)
-}
+use common::real_gltf as fixture;
 
 fn gltf_transform(tool: &Path, args: &[&str], input: &Path, output: &Path) {
     let out = Command::new(tool).arg(args[0]).arg(input).arg(output).args(&args[1..]).output().unwrap();

@@ -35,7 +35,13 @@ impl From<std::io::Error> for ImageWriteError {
 /// Writes a bake frame's images into `dir`: `frame_NNNN.png` (the beauty,
 /// RGBA, straight alpha) when `png`, `frame_NNNN.exr` (the beauty and every pass's channels and
 /// attributes) when `exr`.
-pub fn write_frame_images(dir: &Path, frame: u32, passes: &Passes, png: bool, exr: bool) -> Result<(), ImageWriteError> {
+pub fn write_frame_images(
+    dir: &Path,
+    frame: u32,
+    passes: &Passes,
+    png: bool,
+    exr: bool,
+) -> Result<(), ImageWriteError> {
     if png {
         write_png(&frame_path(dir, frame, "png"), &passes.image)?;
     }

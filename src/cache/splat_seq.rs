@@ -22,7 +22,11 @@ const SEQUENCES: [(OutputFormat, &str); 2] = [(OutputFormat::Spz, "spz"), (Outpu
 
 /// The frame files `formats` asks for (none when it names no compact sequence).
 pub fn frame_paths(out: &Path, formats: &[OutputFormat], frame: u32) -> Vec<PathBuf> {
-    SEQUENCES.iter().filter(|(f, _)| formats.contains(f)).map(|(_, ext)| frame_path(&out.join(ext), frame, ext)).collect()
+    SEQUENCES
+        .iter()
+        .filter(|(f, _)| formats.contains(f))
+        .map(|(_, ext)| frame_path(&out.join(ext), frame, ext))
+        .collect()
 }
 
 /// Writes frame `frame` of every compact sequence `formats` asks for; returns the seconds spent

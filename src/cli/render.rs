@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 
+use splatbake::cache::{frame_path, images as image_files};
 use splatbake::render::frame::DEFAULT_AMBIENT;
 use splatbake::render::{damage_map, images, render_frame, Camera, Lighting};
 use splatbake::report::progress::{Progress, ProgressMode};
@@ -240,9 +241,8 @@ pub fn run(args: Args, progress: ProgressMode) -> Result<()> {
                     alpha_range.insert(vec![lo, 0.0]).clone()
                 }
             };
-            let nacc: Option<Vec<bool>> = scene
-                .as_ref()
-                .map(|s| s.materials.iter().map(|m| m.model.plastic_state_is_damage()).collect());
+            let nacc: Option<Vec<bool>> =
+                scene.as_ref().map(|s| s.materials.iter().map(|m| m.model.plastic_state_is_damage()).collect());
             damage_map::color_by_alpha(&mut cloud, range[0], range[1], nacc.as_deref())
                 .with_context(|| source.display().to_string())?;
         }
@@ -251,13 +251,13 @@ pub fn run(args: Args, progress: ProgressMode) -> Result<()> {
             eprintln!("warning: {}: {w}", source.display());
             warned = true;
         }
-        splatbake::cache::images::write_png_over(&splatbake::cache::frame_path(&args.output, *frame, "png"), &rendered.image, background)?;
+        image_files::write_png_over(&frame_path(&args.output, *frame, "png"), &rendered.image, background)?;
         if args.exr {
-            splatbake::cache::images::write_exr(&splatbake::cache::frame_path(&args.output, *frame, "exr"), &rendered.image)?;
+            image_files::write_exr(&frame_path(&args.output, *frame, "exr"), &rendered.image)?;
         }
         if let (true, Some(colors)) = (args.relit_ply, &rendered.colors) {
             let relit = images::relit_cloud(&cloud, colors)?;
-            splatbake::formats::write_cloud(&splatbake::cache::frame_path(&relit_dir, *frame, "ply"), &relit)?;
+            splatbake::formats::write_cloud(&frame_path(&relit_dir, *frame, "ply"), &relit)?;
         }
         bar.set(done as u64 + 1, &format!("frame {frame}"));
     }

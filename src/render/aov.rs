@@ -139,34 +139,41 @@ pub fn render_passes(cloud: &Cloud, camera: &Camera, inputs: &AovInputs) -> Resu
     let bins = bin(&splats, camera);
     let blank =
         Pixel { rgba: [0.0; 4], z: 0.0, n: [0.0; 3], motion: [0.0; 2], objects: Ids::EMPTY, materials: Ids::EMPTY };
-    let pixels = composite_image(&splats, &bins, camera, blank, |_, _| true, |x, y, block| {
-        let mut p = blank;
-        let t_acc = composite(block, x as f32 + 0.5, y as f32 + 0.5, |s, alpha, t_acc| {
-            let w = alpha * t_acc;
-            let i = s.index as usize;
-            for ch in 0..3 {
-                p.rgba[ch] += s.color[ch] * w;
-            }
-            p.z += w * s.depth;
-            if let Some(nrm) = inputs.normals {
-                for k in 0..3 {
-                    p.n[k] += w * nrm[i][k];
+    let pixels = composite_image(
+        &splats,
+        &bins,
+        camera,
+        blank,
+        |_, _| true,
+        |x, y, block| {
+            let mut p = blank;
+            let t_acc = composite(block, x as f32 + 0.5, y as f32 + 0.5, |s, alpha, t_acc| {
+                let w = alpha * t_acc;
+                let i = s.index as usize;
+                for ch in 0..3 {
+                    p.rgba[ch] += s.color[ch] * w;
                 }
-            }
-            if let Some(m) = &motion {
-                p.motion[0] += w * m[i][0];
-                p.motion[1] += w * m[i][1];
-            }
-            if let Some(l) = inputs.objects {
-                p.objects.add(l.ids[i], w);
-            }
-            if let Some(l) = inputs.materials {
-                p.materials.add(l.ids[i], w);
-            }
-        });
-        p.rgba[3] = 1.0 - t_acc;
-        p
-    });
+                p.z += w * s.depth;
+                if let Some(nrm) = inputs.normals {
+                    for k in 0..3 {
+                        p.n[k] += w * nrm[i][k];
+                    }
+                }
+                if let Some(m) = &motion {
+                    p.motion[0] += w * m[i][0];
+                    p.motion[1] += w * m[i][1];
+                }
+                if let Some(l) = inputs.objects {
+                    p.objects.add(l.ids[i], w);
+                }
+                if let Some(l) = inputs.materials {
+                    p.materials.add(l.ids[i], w);
+                }
+            });
+            p.rgba[3] = 1.0 - t_acc;
+            p
+        },
+    );
     Ok(assemble(camera, &pixels, inputs))
 }
 

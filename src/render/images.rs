@@ -91,4 +91,3 @@ pub fn relit_cloud(cloud: &Cloud, colors: &[[f32; 3]]) -> Result<Cloud, RenderEr
     out.sh_dc = colors.iter().map(|c| c.map(|x| (x - 0.5) / sh::C0)).collect();
     Ok(out)
 }
-

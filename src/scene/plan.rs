@@ -119,11 +119,7 @@ impl Plan {
                 "no objects or zero frames".into()
             },
         );
-        let plastic: Vec<&str> = used
-            .iter()
-            .filter(|m| m.model.has_plastic_state())
-            .map(|m| m.name.as_str())
-            .collect();
+        let plastic: Vec<&str> = used.iter().filter(|m| m.model.has_plastic_state()).map(|m| m.name.as_str()).collect();
         add(
             "plastic_state",
             simulate && !plastic.is_empty(),

@@ -20,6 +20,50 @@ pub fn real_fixtures() -> PathBuf {
     panic!("real fixtures not found at {}", candidates[0].display());
 }
 
+/// A file of the real fixtures (`splats/donut_sh0.ply`, `gltf/...`).
+pub fn real_fixture(rel: &str) -> PathBuf {
+    real_fixtures().join(rel)
+}
+
+/// A glTF of the real fixtures by name.
+pub fn real_gltf(name: &str) -> PathBuf {
+    real_fixtures().join("gltf").join(name)
+}
+
+/// The real donut capture (SH degree 0).
+pub fn donut() -> PathBuf {
+    real_fixtures().join("splats/donut_sh0.ply")
+}
+
+/// A scene of the repository's `fixtures/`.
+pub fn fixture(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures").join(name)
+}
+
+/// A synthetic cloud of `n` Gaussians of SH `degree` on a smooth curve, with varied scales,
+/// rotations and opacities; `rest(i, k)` is coefficient `k` of Gaussian `i`'s higher SH bands.
+pub fn synthetic_cloud(n: usize, degree: u8, rest: impl Fn(usize, usize) -> f32) -> splatbake::gaussians::Cloud {
+    let mut c = splatbake::gaussians::Cloud::with_capacity(n, degree);
+    let per = c.sh_rest_per_channel() * 3;
+    for i in 0..n {
+        let t = i as f32;
+        c.positions.push([(t * 0.37).sin(), (t * 0.11).cos() * 2.0 + 0.25, t * 0.01 - 1.0]);
+        c.scales.push([0.01 + (t * 0.3).sin().abs() * 0.1, 0.02, 0.03]);
+        c.rotations.push(splatbake::formats::normalize_quat([1.0, (t * 0.2).sin(), 0.3, -(t * 0.7).cos()]));
+        c.opacities.push(0.05 + 0.9 * ((t * 0.13).sin() * 0.5 + 0.5));
+        c.sh_dc.push([(t * 0.5).sin(), 0.2, -0.4]);
+        c.sh_rest.extend((0..per).map(|k| rest(i, k)));
+        c.material_ids.push(0);
+        c.interior.push(false);
+    }
+    c
+}
+
+/// Every higher SH coefficient distinct (`synthetic_cloud`'s usual bands).
+pub fn distinct_sh(i: usize, k: usize) -> f32 {
+    ((i as f32 + k as f32) * 0.77).sin() * 0.3
+}
+
 /// The built `splatbake` binary.
 pub fn splatbake() -> Command {
     Command::new(env!("CARGO_BIN_EXE_splatbake"))

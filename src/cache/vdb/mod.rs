@@ -15,10 +15,10 @@ use std::path::{Path, PathBuf};
 use nalgebra::{Matrix3, Vector3};
 use thiserror::Error;
 
+use super::frame_path;
 use crate::gaussians::geometry::rotated_diagonal;
 use crate::gaussians::Cloud;
 use crate::util::atomic::write_bytes_atomically;
-use super::frame_path;
 use writer::Grid;
 
 #[derive(Debug, Error)]

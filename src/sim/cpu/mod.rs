@@ -91,7 +91,8 @@ impl CpuSolver {
             f_total: if config.track_total_deformation { vec![IDENTITY; n] } else { Vec::new() },
         };
         let guard = EnergyGuard::new(&config, 0.0);
-        let max_speed = particles.v.iter().map(|v| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()).fold(0.0, f32::max);
+        let max_speed =
+            particles.v.iter().map(|v| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()).fold(0.0, f32::max);
         let mut s = CpuSolver {
             config,
             particles,
@@ -178,7 +179,8 @@ impl CpuSolver {
             if outside(&self.particles.x[i]) {
                 self.particles.active[i] = 0;
                 let v = self.particles.v[i];
-                removed_kinetic += 0.5 * self.particles.mass[i] as f64 * v.iter().map(|&c| (c as f64).powi(2)).sum::<f64>();
+                removed_kinetic +=
+                    0.5 * self.particles.mass[i] as f64 * v.iter().map(|&c| (c as f64).powi(2)).sum::<f64>();
                 self.particles.v[i] = [0.0; 3];
                 self.particles.c[i] = [0.0; 9];
                 self.frozen_energy += self.resting_energy(i);
@@ -262,7 +264,8 @@ impl CpuSolver {
         self.time += dt;
         self.substeps += 1;
         if !vmax.is_finite() {
-            let bad: Vec<usize> = (0..self.particles.len()).filter(|&i| self.particles.v[i].iter().any(|c| !c.is_finite())).collect();
+            let bad: Vec<usize> =
+                (0..self.particles.len()).filter(|&i| self.particles.v[i].iter().any(|c| !c.is_finite())).collect();
             let m = bad.first().map_or(0, |&i| self.particles.material[i] as usize);
             return Err(SimError::Unstable {
                 frame: self.frame,
@@ -292,7 +295,8 @@ impl CpuSolver {
         let m = self.particles.mass[i] as f64;
         let x = self.particles.x[i];
         let mat = &self.config.materials[self.particles.material[i] as usize];
-        let elastic = models::energy_density(mat, &Matrix3::from_row_slice(&self.particles.f[i])) * self.particles.volume0[i] as f64;
+        let elastic = models::energy_density(mat, &Matrix3::from_row_slice(&self.particles.f[i]))
+            * self.particles.volume0[i] as f64;
         elastic - m * (0..3).map(|a| g[a] as f64 * (x[a] - lo[a]) as f64).sum::<f64>()
     }
 
@@ -441,7 +445,8 @@ impl Backend for CpuSolver {
             material: r.pods("material", n)?,
             id: r.pods("id", n)?,
             active: r.pods("active", n)?,
-            f_total: r.pods("F_total", Some(if self.config.track_total_deformation { self.particles.len() } else { 0 }))?,
+            f_total: r
+                .pods("F_total", Some(if self.config.track_total_deformation { self.particles.len() } else { 0 }))?,
         };
         r.finish()?;
         if p.material.iter().any(|&m| m as usize >= self.config.materials.len())

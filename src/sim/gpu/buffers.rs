@@ -79,12 +79,7 @@ impl Buffers {
             rigid_body: storage(ctx, "rigid_body", if sizes.rigid_bodies > 0 { nn * 4 } else { 4 }, none),
             rigid_members: storage(ctx, "rigid_members", sizes.rigid_members.max(1) * 4, none),
             rigid_offsets: storage(ctx, "rigid_offsets", (sizes.rigid_bodies + 1) * 4, none),
-            rigid_state: storage(
-                ctx,
-                "rigid_state",
-                sizes.rigid_bodies.max(1) * 4 * BODY_STRIDE,
-                none,
-            ),
+            rigid_state: storage(ctx, "rigid_state", sizes.rigid_bodies.max(1) * 4 * BODY_STRIDE, none),
         })
     }
 

@@ -23,12 +23,11 @@ use super::buffers::{grid_buffers, too_big, BufferSizes, Buffers};
 use super::context::GpuContext;
 use super::kernels::{groups, groups_for_threads, BindGroups, Kernels};
 use super::layout::{
-    fixed_point_scales, pack_collider, GpuCollider, GpuMaterial, GpuParams, GridDims, BLOCK, INACTIVE, MAX_BATCH, MAX_COLLIDERS,
-    STAT_ACTIVE_BLOCKS, STAT_BAD, STAT_BAD_MATERIAL, STAT_BATCH_MAX_SPEED, STAT_FIRST_BAD_SUBSTEP, STAT_MAX_ACTIVE,
-    STAT_MAX_SPEED, STAT_NONFINITE, STAT_OVERFLOW, STAT_WORDS,
+    fixed_point_scales, pack_collider, GpuCollider, GpuMaterial, GpuParams, GridDims, BLOCK, INACTIVE, MAX_BATCH,
+    MAX_COLLIDERS, STAT_ACTIVE_BLOCKS, STAT_BAD, STAT_BAD_MATERIAL, STAT_BATCH_MAX_SPEED, STAT_FIRST_BAD_SUBSTEP,
+    STAT_MAX_ACTIVE, STAT_MAX_SPEED, STAT_NONFINITE, STAT_OVERFLOW, STAT_WORDS,
 };
 use super::shaders::AtomicsMode;
-
 
 /// Particle state as the kernels store it, in setup order.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -276,8 +275,10 @@ impl GpuSolver {
         self.host.vel = bytemuck::pod_collect_to_vec(&ctx.read_buffer(&self.bufs.vel, n * 16)?[..(n * 16) as usize]);
         self.host.material =
             bytemuck::pod_collect_to_vec(&ctx.read_buffer(&self.bufs.material, n * 4)?[..(n * 4) as usize]);
-        self.host.defgrad = bytemuck::pod_collect_to_vec(&ctx.read_buffer(&self.bufs.defgrad, n * 36)?[..(n * 36) as usize]);
-        self.host.affine = bytemuck::pod_collect_to_vec(&ctx.read_buffer(&self.bufs.affine, n * 36)?[..(n * 36) as usize]);
+        self.host.defgrad =
+            bytemuck::pod_collect_to_vec(&ctx.read_buffer(&self.bufs.defgrad, n * 36)?[..(n * 36) as usize]);
+        self.host.affine =
+            bytemuck::pod_collect_to_vec(&ctx.read_buffer(&self.bufs.affine, n * 36)?[..(n * 36) as usize]);
         if self.has_plastic {
             self.host.plastic =
                 bytemuck::pod_collect_to_vec(&ctx.read_buffer(&self.bufs.plastic, n * 4)?[..(n * 4) as usize]);
@@ -715,7 +716,11 @@ impl Backend for GpuSolver {
             velocities: host.vel.iter().map(|v| [v[0], v[1], v[2]]).collect(),
             deformation: host.defgrad.clone(),
             rotation,
-            plastic: if host.plastic.len() == host.defgrad.len() { host.plastic.clone() } else { vec![0.0; host.defgrad.len()] },
+            plastic: if host.plastic.len() == host.defgrad.len() {
+                host.plastic.clone()
+            } else {
+                vec![0.0; host.defgrad.len()]
+            },
             total_deformation: host.f_total.clone(),
             diagnostics: e.diagnostics(FrameCount {
                 frame: self.frame,
