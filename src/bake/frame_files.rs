@@ -93,7 +93,13 @@ impl FrameWriter<'_> {
         }
         // What is shown (relit, drawn, relit caches) has its needles capped; the caches above keep F.
         let deformed = o.display.apply(deformed, self.rest);
-        let camera = frame_camera(o.scene_camera.as_ref(), o.camera.is_some(), f, o.fps, self.out)?;
+        let camera = match frame_camera(o.scene_camera.as_ref(), o.camera.is_some(), f, o.fps)? {
+            Some(c) => {
+                cache::images::write_camera(self.out, f, &c.record)?;
+                Some(c.camera)
+            }
+            None => None,
+        };
         let relit = self.relight(f, &deformed, camera.as_ref(), wall)?;
         let (colors, normals) = relit.map(|r| (r.colors, r.normals)).unzip();
         if let (true, Some(camera), Some(images)) = (o.png || o.exr, &camera, &o.images) {
@@ -102,7 +108,8 @@ impl FrameWriter<'_> {
             std::fs::create_dir_all(&dir).map_err(|source| BakeError::Io { path: dir.clone(), source })?;
             let velocities = Some(state.velocities.as_slice());
             let (colors, normals) = (colors.as_deref(), normals.as_deref());
-            images.write(&dir, f, &deformed, camera, colors, velocities, normals, o.png, o.exr)?;
+            let passes = images.render(f, &deformed, camera, colors, velocities, normals, o.exr)?;
+            cache::images::write_frame_images(&dir, f, &passes, o.png, o.exr)?;
             timed(wall, "render", t);
         }
         Ok(())
@@ -140,22 +147,22 @@ impl FrameWriter<'_> {
         let mut files = Vec::new();
         for f in self.first..end {
             if o.ply {
-                files.push(cache::ply_seq::frame_path(&self.ply_dir(), f));
+                files.push(cache::frame_path(&self.ply_dir(), f, "ply"));
             }
             files.extend(cache::splat_seq::frame_paths(self.out, &o.formats, f));
             if o.vdb {
-                files.push(cache::vdb::frame_path(&self.vdb_dir(), f));
+                files.push(cache::frame_path(&self.vdb_dir(), f, "vdb"));
                 #[cfg(feature = "openvdb")]
-                files.push(cache::vdb::points::frame_path(&self.out.join("vdb_points"), f));
+                files.push(cache::frame_path(&self.out.join("vdb_points"), f, "vdb"));
             }
             if o.lighting.is_some() {
-                files.push(cache::ply_seq::frame_path(&self.relit_dir(), f));
+                files.push(cache::frame_path(&self.relit_dir(), f, "ply"));
             }
             if o.png {
-                files.push(images::frame_path(&self.images_dir(), f, "png"));
+                files.push(cache::frame_path(&self.images_dir(), f, "png"));
             }
             if o.exr {
-                files.push(images::frame_path(&self.images_dir(), f, "exr"));
+                files.push(cache::frame_path(&self.images_dir(), f, "exr"));
             }
         }
         files

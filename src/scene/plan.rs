@@ -3,7 +3,7 @@
 
 use serde::Serialize;
 
-use super::schema::{ModelKind, OutputFormat, Scene};
+use super::schema::{OutputFormat, Scene};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -119,11 +119,7 @@ impl Plan {
                 "no objects or zero frames".into()
             },
         );
-        let plastic: Vec<&str> = used
-            .iter()
-            .filter(|m| matches!(m.model, ModelKind::Nacc | ModelKind::DruckerPrager))
-            .map(|m| m.name.as_str())
-            .collect();
+        let plastic: Vec<&str> = used.iter().filter(|m| m.model.has_plastic_state()).map(|m| m.name.as_str()).collect();
         add(
             "plastic_state",
             simulate && !plastic.is_empty(),
