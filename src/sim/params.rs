@@ -177,6 +177,25 @@ pub struct MaterialParams {
     pub k: f32,
 }
 
+/// k for the shaders: negative stands for ∞ (WGSL has no portable infinity).
+pub fn shader_k(k: f32) -> f32 {
+    if k.is_finite() {
+        k
+    } else {
+        -1.0
+    }
+}
+
+impl MaterialParams {
+    /// The material's `extra` vec4 as the shaders read it (`Material.extra` in `models.wgsl`):
+    /// the pseudo-centre k, the Drucker–Prager friction coefficient, and two free slots. A
+    /// model with a parameter of its own packs it here, beside its other parameters, so adding
+    /// it does not touch the GPU layout.
+    pub fn shader_extras(&self) -> [f32; 4] {
+        [shader_k(self.k), self.dp_alpha, 0.0, 0.0]
+    }
+}
+
 /// Lamé λ and μ from Young's modulus and Poisson's ratio.
 pub fn lame(youngs: f32, nu: f32) -> (f32, f32) {
     let e = youngs as f64;

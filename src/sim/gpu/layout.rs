@@ -142,21 +142,14 @@ pub fn return_map_code(r: ReturnMap) -> u32 {
     }
 }
 
-/// k for the shaders: negative stands for ∞ (WGSL has no portable infinity).
-pub fn shader_k(k: f32) -> f32 {
-    if k.is_finite() {
-        k
-    } else {
-        -1.0
-    }
-}
+pub use crate::sim::params::shader_k;
 
 impl GpuMaterial {
     pub fn from_params(m: &MaterialParams) -> GpuMaterial {
         GpuMaterial {
             elastic: [m.mu, m.lambda, m.bulk, m.rho],
             nacc: [m.alpha0, m.beta, m.xi, m.m],
-            extra: [shader_k(m.k), m.dp_alpha, 0.0, 0.0],
+            extra: m.shader_extras(),
             kind: [m.model.code(), return_map_code(m.return_map), m.model.has_plastic_state() as u32, 0],
         }
     }
