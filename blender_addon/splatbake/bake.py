@@ -163,18 +163,35 @@ def fraction(event):
     return min(1.0, max(0.0, float(event.get("done", 0)) / total)) if total else 0.0
 
 
+def os_words(e):
+    """An OSError in words ("permission denied"), without the errno and path Python adds."""
+    return (e.strerror or str(e)).lower() if isinstance(e, OSError) else str(e)
+
+
 def start_job(context, resume):
-    """Exports the scene (unless resuming an existing one) and starts the baker."""
-    binary = prefs.find_binary(context)
-    if not binary:
-        raise RuntimeError("splatbake binary not found: set it in the add-on preferences, SPLATBAKE_BIN or PATH")
+    """Exports the scene (unless resuming an existing one) and starts the baker. Every failure
+    is a RuntimeError that names the setting to change: the binary, the USD Python, the bake
+    folder."""
+    binary = prefs.check_binary(context)
+    python = prefs.check_usd_python(context)
     st = context.scene.splatbake
+    out_dir = export.bake_dir(context)
     path = export.scene_path(context)
     warnings = []
     if not (resume and os.path.isfile(path)):
-        path, warnings = export.write_scene(context)
-    out_dir = export.bake_dir(context)
-    job = BakeJob(binary, path, out_dir, resume=resume, backend=st.backend, usd_python=prefs.usd_python(context))
+        try:
+            path, warnings = export.write_scene(context)
+        except OSError as e:
+            raise RuntimeError(
+                f"cannot write the bake folder {out_dir} ({os_words(e)}): choose a writable 'Bake folder' "
+                "in the splatbake panel (3D view sidebar > splatbake > Bake)"
+            ) from e
+    try:
+        job = BakeJob(binary, path, out_dir, resume=resume, backend=st.backend, usd_python=python)
+    except OSError as e:
+        raise RuntimeError(
+            f"cannot run the splatbake binary at {binary} ({os_words(e)}): set it in {prefs.WHERE_PREFS}"
+        ) from e
     return job, warnings
 
 
@@ -222,8 +239,14 @@ class SPLATBAKE_OT_bake(bpy.types.Operator):
     def _start(self, context):
         try:
             job, warnings = start_job(context, self.resume)
-        except (export.ExportError, RuntimeError, OSError) as e:
+        except (export.ExportError, RuntimeError) as e:
+            context.scene.splatbake.status = str(e)
             self.report({"ERROR"}, str(e))
+            return None
+        except OSError as e:
+            message = f"cannot start the bake in {export.bake_dir(context)}: {os_words(e)}"
+            context.scene.splatbake.status = message
+            self.report({"ERROR"}, message)
             return None
         for w in warnings:
             self.report({"WARNING"}, w)

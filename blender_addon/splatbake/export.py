@@ -173,9 +173,10 @@ def export_splats(context, objects, path):
     warnings = []
     if ext == ".ply":
         return write_native_ply(context, objects, path, warnings), warnings
-    binary = prefs.find_binary(context)
-    if not binary:
-        raise ExportError(f"{path}: writing {ext} needs the splatbake binary (set it in the add-on preferences)")
+    try:
+        binary = prefs.check_binary(context)
+    except RuntimeError as e:
+        raise ExportError(f"{path}: writing {ext} needs the splatbake binary, but {e}") from None
     with tempfile.TemporaryDirectory(prefix="splatbake-export-") as tmp:
         ply_path = os.path.join(tmp, "splats.ply")
         count = write_native_ply(context, objects, ply_path, warnings, axes=Y_UP)

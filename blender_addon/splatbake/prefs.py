@@ -43,13 +43,47 @@ def _prefs(context):
 
 def find_binary(context):
     """The binary to run: $SPLATBAKE_BIN overrides the preference, which overrides PATH."""
+    return binary_and_source(context)[0]
+
+
+WHERE_PREFS = "Preferences > Add-ons > splatbake"
+
+
+def binary_and_source(context):
+    """The binary to run and where its path came from, in words a person can act on."""
     env = os.environ.get("SPLATBAKE_BIN")
     if env:
-        return env
+        return env, "the SPLATBAKE_BIN environment variable"
     prefs = _prefs(context)
     if prefs and prefs.binary_path:
-        return bpy.path.abspath(prefs.binary_path)
-    return shutil.which("splatbake")
+        return bpy.path.abspath(prefs.binary_path), f"'splatbake binary' in {WHERE_PREFS}"
+    return shutil.which("splatbake"), "PATH"
+
+
+def check_binary(context):
+    """The binary to run, or a RuntimeError that names the setting to fix (never a bare errno)."""
+    binary, source = binary_and_source(context)
+    fix = f"set it in {WHERE_PREFS}"
+    if source.startswith("the SPLATBAKE_BIN"):
+        fix = f"fix or unset SPLATBAKE_BIN (then the binary set in {WHERE_PREFS} is used)"
+    if not binary:
+        raise RuntimeError(f"no splatbake binary: none is set and none is on PATH: {fix}")
+    if not os.path.exists(binary):
+        raise RuntimeError(f"the splatbake binary at {binary} (from {source}) does not exist: {fix}")
+    if os.path.isdir(binary) or not os.access(binary, os.X_OK):
+        raise RuntimeError(f"the splatbake binary at {binary} (from {source}) is not an executable file: {fix}")
+    return binary
+
+
+def check_usd_python(context):
+    """The Python for USD export, if one is set, or a RuntimeError naming the setting."""
+    python = usd_python(context)
+    if python and not os.path.isfile(python):
+        raise RuntimeError(
+            f"the Python for USD export at {python} does not exist: set 'Python for USD export' in "
+            f"{WHERE_PREFS}, or clear it to use the baker's default"
+        )
+    return python
 
 
 def usd_python(context):

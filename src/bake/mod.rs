@@ -15,6 +15,7 @@
 
 pub mod estimate;
 mod frame_files;
+pub mod memory;
 pub mod profile;
 mod resume;
 mod whole;
@@ -76,7 +77,14 @@ pub enum BakeError {
     Interrupted { frame: u32 },
     #[error(transparent)]
     Cost(#[from] estimate::CostRefused),
+    #[error(transparent)]
+    Lock(#[from] crate::util::lock::LockError),
+    #[error(transparent)]
+    Memory(#[from] memory::MemoryRefused),
 }
+
+/// The bake's lock file under `OUT/.splatbake/` ([`crate::util::lock`]).
+pub const BAKE_LOCK: &str = "lock";
 
 /// What to do when the scene asks for USD and `pxr` is missing.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -98,8 +106,8 @@ pub struct BakeOptions {
     pub usd_policy: UsdPolicy,
     /// Set by a SIGINT handler: stop after the current frame and finalise.
     pub interrupt: Arc<AtomicBool>,
-    /// Run even past [`crate::sim::MAX_SUBSTEPS_PER_FRAME`] substeps per frame or a day of
-    /// estimated simulation.
+    /// Run even past [`crate::sim::MAX_SUBSTEPS_PER_FRAME`] substeps per frame, a day of
+    /// estimated simulation, or the memory free here ([`memory`]).
     pub force: bool,
 }
 
@@ -111,13 +119,21 @@ fn io_err(path: &Path) -> impl Fn(std::io::Error) -> BakeError + '_ {
 /// the report (also written to `report.json` / `report.txt`).
 pub fn bake(scene: &Scene, scene_path: &Path, opts: &BakeOptions) -> Result<Report, BakeError> {
     let started = Instant::now();
+    // One writer per folder, taken before anything is read or written: a second bake (or a
+    // --resume of this one) into the same folder is refused at once, naming the holder.
+    let out = &opts.out_dir;
+    std::fs::create_dir_all(out)
+        .map_err(|source| crate::util::lock::LockError::NotWritable { folder: out.clone(), source })?;
+    let lock = crate::util::lock::lock_folder(out, BAKE_LOCK)?;
     let mut scene = scene.clone();
     if let Some(kind) = opts.backend {
         scene.simulation.backend = kind;
     }
     let (first, end) = frame_range(&scene, opts.frames)?;
     let mut planned = plan_stage(&scene, opts)?;
-    let out = &opts.out_dir;
+    if let Some(who) = &lock.took_over {
+        planned.notes.push(format!("took over the lock of a bake that was killed ({who})"));
+    }
     let mut wall = StageTimes::new();
 
     let t = Instant::now();
@@ -200,6 +216,7 @@ pub fn bake(scene: &Scene, scene_path: &Path, opts: &BakeOptions) -> Result<Repo
         caches: cache_files(out, &files)?,
         notes: planned.notes,
         estimate: Some(price),
+        memory: Some(memory::MemoryEstimate { measured_peak_rss_bytes: memory::peak_rss(), ..loaded.memory.clone() }),
     };
     let total_s = started.elapsed().as_secs_f64() + t.elapsed().as_secs_f64();
     timed(&mut report.stage_wall_s, "checksums", t);
@@ -285,6 +302,8 @@ struct Loaded {
     times: crate::prepare::objects::PrepTimes,
     /// Notes on colliders the grid widened (thinner than it resolves).
     widened: Vec<String>,
+    /// The bake's memory estimate (the measured peak is added at the end).
+    memory: memory::MemoryEstimate,
 }
 
 /// Loads the scene's particles (dx is fixed from here on), prices the run — substeps per frame,
@@ -296,8 +315,14 @@ fn load_stage(
     frames: u32,
     force: bool,
 ) -> Result<(Loaded, Box<dyn Backend>, crate::report::run::CostEstimate), BakeError> {
+    // Shapes are priced from their lattice before a byte of them is allocated; everything once
+    // seeded, with its grid, before the solver is built.
+    let shapes = crate::prepare::objects::shape_particle_estimate(scene);
+    memory::price_before_seeding(scene, shapes, force)?;
     let SceneParticles { cloud, setup, objects, dx, source_shininess, times } = scene_particles(scene, scene_path)?;
     scene.simulation.dx = Some(dx);
+    let memory = memory::price_loaded(scene, &cloud, dx, force)?;
+    log::info!("memory: about {} at the peak", memory.summary());
     let config = crate::scene::solver::sim_config(scene, &setup)?;
     let widened = crate::scene::solver::widened_colliders(scene, &config);
     widened.iter().for_each(|w| log::warn!("{w}"));
@@ -305,7 +330,7 @@ fn load_stage(
     let velocities = setup.velocities.clone();
     let plastic = setup.material_ids.iter().map(|&m| config.initial_plastic(m)).collect();
     let backend = new_backend(scene.simulation.backend.into(), config, setup)?;
-    Ok((Loaded { cloud, source_shininess, objects, dx, velocities, plastic, times, widened }, backend, price))
+    Ok((Loaded { cloud, source_shininess, objects, dx, velocities, plastic, times, widened, memory }, backend, price))
 }
 
 /// The run's price ([`estimate`]), printed, and refused past the limits unless `force`.

@@ -31,8 +31,9 @@ pub struct Args {
     /// Python with usd-core for USD output (default: $SPLATBAKE_PYTHON, else python3).
     #[arg(long)]
     pub python: Option<PathBuf>,
-    /// Bake even when a frame needs more than 1e6 substeps or the simulation is estimated at
-    /// more than a day (refused otherwise, with the cause).
+    /// Bake even when a frame needs more than 1e6 substeps, the simulation is estimated at
+    /// more than a day, or the bake needs more memory than this machine has free (refused
+    /// otherwise, with the cause).
     #[arg(long)]
     pub force: bool,
     /// Grid spacing in metres; overrides `simulation.dx` (e.g. the paper's Δx of Table A1).
@@ -40,7 +41,7 @@ pub struct Args {
     pub dx: Option<f32>,
     /// About this many particles: sets dx from the count the scene's own dx seeds (count ∝ dx⁻³
     /// for built-in shapes and filled interiors), e.g. the paper's N of Table A1.
-    #[arg(long)]
+    #[arg(long, value_parser = parse_count)]
     pub particles: Option<u64>,
     /// Print a table of where the time went (load, fill, simulate, normals, relight, render,
     /// each cache writer) at the end.
@@ -61,6 +62,18 @@ impl From<Backend> for BackendKind {
             Backend::Gpu => BackendKind::Gpu,
         }
     }
+}
+
+/// A count as an integer or in scientific notation (`2e9`).
+fn parse_count(s: &str) -> Result<u64, String> {
+    if let Ok(n) = s.trim().parse::<u64>() {
+        return Ok(n);
+    }
+    let x: f64 = s.trim().parse().map_err(|_| format!("`{s}`: expected a count, e.g. 60000000 or 6e7"))?;
+    if !(x.is_finite() && x >= 0.0 && x.fract() == 0.0 && x < u64::MAX as f64) {
+        return Err(format!("`{s}`: expected a whole, non-negative count"));
+    }
+    Ok(x as u64)
 }
 
 fn parse_range(s: &str) -> Result<(u32, u32), String> {
@@ -105,6 +118,9 @@ fn resolution(scene: &mut splatbake::scene::Scene, args: &Args) -> Result<()> {
         let dx = seeded.dx as f64 * (n / target as f64).cbrt();
         log::info!("--particles {target}: dx {dx:.3e} m (the scene's dx {:.3e} m seeds {n})", seeded.dx);
         scene.simulation.dx = Some(dx as f32);
+        // Priced at the count asked for, sources included, before any of it is seeded.
+        splatbake::bake::memory::price_before_seeding(scene, target, args.force)
+            .with_context(|| format!("--particles {target}"))?;
     }
     Ok(())
 }

@@ -16,8 +16,9 @@ pub struct Args {
     /// Print the plan as JSON.
     #[arg(long)]
     pub json: bool,
-    /// Accept a scene whose frames need more than 1e6 substeps or whose simulation is estimated
-    /// at more than a day (refused otherwise, with the cause).
+    /// Accept a scene whose frames need more than 1e6 substeps, whose simulation is estimated
+    /// at more than a day, or that needs more memory than this machine has free (refused
+    /// otherwise, with the cause).
     #[arg(long)]
     pub force: bool,
 }
@@ -29,8 +30,12 @@ pub fn run(args: Args, _progress: ProgressMode) -> Result<()> {
     // calibration run of a block of them on this machine.
     let context = || format!("{}: simulation cost", args.scene.display());
     let mut seeded = scene.clone();
+    let shapes = splatbake::prepare::objects::shape_particle_estimate(&scene);
+    splatbake::bake::memory::price_before_seeding(&scene, shapes, args.force).with_context(context)?;
     let particles = splatbake::prepare::objects::scene_particles(&seeded, &args.scene).with_context(context)?;
     seeded.simulation.dx = Some(particles.dx);
+    let memory = splatbake::bake::memory::price_loaded(&seeded, &particles.cloud, particles.dx, args.force)
+        .with_context(context)?;
     let config = splatbake::scene::solver::sim_config(&seeded, &particles.setup).with_context(context)?;
     let price = splatbake::bake::price_run(&seeded, &config, &particles.setup, scene.simulation.frames, args.force)
         .with_context(context)?;
@@ -42,11 +47,14 @@ pub fn run(args: Args, _progress: ProgressMode) -> Result<()> {
         json["substep_set_by"] = serde_json::json!(price.set_by);
         json["estimate"] = serde_json::to_value(&price)?;
         json["widened_colliders"] = serde_json::json!(widened);
+        json["memory"] = serde_json::to_value(&memory)?;
         println!("{}", serde_json::to_string_pretty(&json)?);
     } else {
         print!("{}", plan.to_text());
         println!("substeps per frame: {:.0} ({})", price.substeps_per_frame, price.set_by);
         println!("price: {}", price.summary());
+        let free = memory.available_bytes.map_or("unknown".into(), |b| format!("{:.1} GiB", b as f64 / (1u64 << 30) as f64));
+        println!("memory: about {} at the peak; {free} available", memory.summary());
         widened.iter().for_each(|w| println!("note: {w}"));
     }
     Ok(())

@@ -228,6 +228,12 @@ pub fn run_batch(
         .map(|(_, it)| it)
         .collect();
     let manifest = manifest_path(&opts.out_dir, opts.shard);
+    // One process per shard and folder: a second one would convert the same objects and
+    // interleave the same manifest. Shards have locks of their own, so an array shares a folder.
+    let _lock = crate::util::lock::lock_folder(&opts.out_dir, &lock_name(opts.shard))
+        .map_err(|e| AssetError::invalid("batch", e.to_string()))?;
+    let recorded = if opts.resume { recorded_ok(&manifest).map_err(io(&manifest))? } else { Default::default() };
+    remove_stale_outputs(&opts.out_dir, &mine).map_err(io(&opts.out_dir))?;
     // Without --resume a new run starts a new manifest; with it, results are appended.
     let file = std::fs::OpenOptions::new()
         .create(true)
@@ -267,8 +273,11 @@ pub fn run_batch(
                     texture_s: 0.0,
                     texture_loss: None,
                 };
-                // Outputs are written atomically, so an existing file is a finished one.
-                let status = if opts.resume && output.is_file() {
+                // Outputs are written atomically, so an existing file is a finished one; it is
+                // skipped when the manifest recorded it too (a run killed between the two
+                // converts it again, so every object is recorded `ok` exactly once).
+                let done_before = recorded.contains(&line.output) && output.is_file();
+                let status = if opts.resume && done_before {
                     line.status = "skipped".into();
                     "skipped"
                 } else {
@@ -334,6 +343,61 @@ pub fn run_batch(
     Ok(summary)
 }
 
+/// The lock of a batch (`batch.lock`) or of one shard (`batch.K-of-N.lock`) under
+/// `OUT/.splatbake/`.
+pub fn lock_name(shard: Option<Shard>) -> String {
+    match shard {
+        Some(s) if s.count > 1 => format!("batch.{}-of-{}.lock", s.index, s.count),
+        _ => "batch.lock".into(),
+    }
+}
+
+/// The outputs a manifest records as `ok`. A run killed or stopped by a full disk may have left
+/// a partial last line; it is cut off here, so the lines appended next start on a line of
+/// their own.
+fn recorded_ok(manifest: &Path) -> std::io::Result<std::collections::HashSet<String>> {
+    let text = match std::fs::read(manifest) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Default::default()),
+        Err(e) => return Err(e),
+    };
+    let whole = text.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+    if whole < text.len() {
+        std::fs::OpenOptions::new().write(true).open(manifest)?.set_len(whole as u64)?;
+    }
+    let lines = String::from_utf8_lossy(&text[..whole]).into_owned();
+    Ok(lines
+        .lines()
+        .filter_map(|l| serde_json::from_str::<ResultLine>(l).ok())
+        .filter(|l| l.status == "ok")
+        .map(|l| l.output)
+        .collect())
+}
+
+/// Removes the temporaries a killed run of this shard left beside its outputs
+/// (`.{name}.{random}.tmp`); other shards' are theirs to clean.
+fn remove_stale_outputs(out_dir: &Path, mine: &[&Item]) -> std::io::Result<()> {
+    let mut by_dir: std::collections::BTreeMap<PathBuf, std::collections::HashSet<String>> = Default::default();
+    for item in mine {
+        let output = out_dir.join(&item.output);
+        if let (Some(dir), Some(name)) = (output.parent(), output.file_name()) {
+            by_dir.entry(dir.to_path_buf()).or_default().insert(format!(".{}.", name.to_string_lossy()));
+        }
+    }
+    for (dir, prefixes) in by_dir {
+        let Ok(entries) = std::fs::read_dir(&dir) else { continue };
+        for entry in entries {
+            let entry = entry?;
+            let name = entry.file_name().to_string_lossy().into_owned();
+            let Some(dot) = name.strip_suffix(".tmp").and_then(|n| n.rfind('.')) else { continue };
+            if prefixes.contains(&name[..=dot]) {
+                std::fs::remove_file(entry.path())?;
+            }
+        }
+    }
+    Ok(())
+}
+
 /// `manifest[.K-of-N].summary.json`: the counts of this run, failures by cause.
 fn write_summary(summary: &BatchSummary, shard: Option<Shard>) -> Result<(), AssetError> {
     let path = summary.manifest.with_extension("summary.json");
@@ -348,7 +412,8 @@ fn write_summary(summary: &BatchSummary, shard: Option<Shard>) -> Result<(), Ass
         "shard": shard.map(|s| format!("{}/{}", s.index, s.count)),
     });
     let text = serde_json::to_string_pretty(&value).map_err(|e| AssetError::invalid("summary", e.to_string()))?;
-    std::fs::write(&path, text + "\n").map_err(|source| AssetError::Io { path, source })
+    crate::util::atomic::write_bytes_atomically(&path, (text + "\n").as_bytes())
+        .map_err(|source| AssetError::Io { path, source })
 }
 
 enum Failure {

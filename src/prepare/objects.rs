@@ -38,15 +38,17 @@ pub enum PrepareError {
     )]
     Empty { index: usize, object: String, spacing: f32 },
     #[error(
-        "objects[{index}] `{object}`: seeding would create {count} particles (limit {limit}); raise simulation.dx"
+        "objects[{index}] `{object}`: seeding would create {count} particles, past the {limit} the solver can \
+         number (32-bit ids); raise simulation.dx"
     )]
     TooMany { index: usize, object: String, count: u64, limit: u64 },
     #[error("scene has no objects")]
     NoObjects,
 }
 
-/// Upper bound on seeded particles per object, checked before allocating.
-pub const MAX_PARTICLES_PER_OBJECT: u64 = 50_000_000;
+/// Upper bound on seeded particles per object, checked before allocating: the solver numbers
+/// particles with 32-bit ids. Memory is priced, not capped, by `bake::memory` before seeding.
+pub const MAX_PARTICLES_PER_OBJECT: u64 = u32::MAX as u64;
 
 /// The scene's particles and Gaussians, and which range belongs to which object.
 pub struct SceneParticles {
@@ -293,6 +295,28 @@ fn load_source(
     }
     let times = PrepTimes { fill_s: prepared.report.fill_s, texture_s: prepared.report.texture_s };
     Ok((prepared.cloud, prepared.labels, times))
+}
+
+/// About how many particles the scene's shape objects seed at its dx (the lattice count times
+/// the share of its box the shape fills), computed without seeding them; source objects (mesh,
+/// splat files) are not counted. For pricing memory before anything is allocated.
+pub fn shape_particle_estimate(scene: &Scene) -> u64 {
+    let dx = scene_dx(scene);
+    let ppc = scene.simulation.particles_per_cell.max(1);
+    let world_spacing = dx / (ppc as f32).cbrt();
+    let mut total = 0.0f64;
+    for object in &scene.objects {
+        let Some(shape) = &object.shape else { continue };
+        let spacing = (world_spacing / object.transform.scale.max(1e-12)) as f64;
+        let lattice: f64 = shape_half_extent(shape).iter().map(|&h| (2.0 * h as f64 / spacing).floor().max(0.0) + 1.0).product();
+        let share = match shape {
+            Shape::Box { .. } => 1.0,
+            Shape::Sphere { .. } | Shape::Ellipsoid { .. } => std::f64::consts::PI / 6.0,
+            Shape::Cylinder { .. } => std::f64::consts::PI / 4.0,
+        };
+        total += lattice * share;
+    }
+    total.min(u64::MAX as f64) as u64
 }
 
 /// A jittered lattice filling `shape` at `spacing`, one isotropic Gaussian per point. The jitter

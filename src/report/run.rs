@@ -63,6 +63,9 @@ pub struct Report {
     /// What the bake was priced at before it ran, beside what it took.
     #[serde(default)]
     pub estimate: Option<CostEstimate>,
+    /// The memory the bake was priced at beside its measured peak RSS.
+    #[serde(default)]
+    pub memory: Option<crate::bake::memory::MemoryEstimate>,
 }
 
 /// A short run of the scene's own particles that measures this machine's solver throughput.
@@ -267,6 +270,11 @@ pub fn write_report(out: &Path, report: &Report, total_s: f64) -> Result<(), Rep
     ));
     if let Some(f) = report.resumed_from_frame {
         t.push_str(&format!("resumed from frame {f}\n"));
+    }
+    if let Some(m) = &report.memory {
+        let mib = |b: u64| b as f64 / (1024.0 * 1024.0);
+        let peak = m.measured_peak_rss_bytes.map_or("unknown".into(), |b| format!("{:.0} MiB", mib(b)));
+        t.push_str(&format!("memory: estimated {:.0} MiB, measured peak {peak}\n", mib(m.total_bytes)));
     }
     t.push_str("\nplan:\n");
     for s in &report.plan {

@@ -43,10 +43,17 @@ impl AtomicFile {
         self.temp.path()
     }
 
-    /// Flushes, syncs and renames the temporary onto the target path.
+    /// Flushes, syncs and renames the temporary onto the target path, then syncs the folder so
+    /// the rename itself survives a power cut (a crash then leaves the old file or the new one).
     pub fn commit(self) -> io::Result<()> {
         self.temp.as_file().sync_all()?;
         self.temp.persist(&self.target).map_err(|e| e.error)?;
+        if let Some(dir) = self.target.parent().filter(|p| !p.as_os_str().is_empty()) {
+            // Some file systems cannot sync a folder (EINVAL); the rename has happened anyway.
+            if let Ok(d) = File::open(dir) {
+                let _ = d.sync_all();
+            }
+        }
         Ok(())
     }
 }
@@ -67,8 +74,16 @@ pub fn write_atomically<E: From<io::Error>>(
     Ok(())
 }
 
+/// Whether `name` is a temporary a killed writer leaves: [`AtomicFile`]'s `.{name}.{random}.tmp`
+/// or the USD bridge's `.{name}.{pid}.tmp.usdc`.
+fn is_temporary_file(name: &str) -> bool {
+    name.starts_with('.') && (name.ends_with(".tmp") || name.ends_with(".tmp.usdc"))
+}
+
 /// Removes the temporaries [`AtomicFile`] leaves behind when its process is killed (SIGKILL runs
-/// no destructor): files named `.{name}.{random}.tmp` anywhere below `dir`. Returns how many.
+/// no destructor): files named `.{name}.{random}.tmp` anywhere below `dir`, and the USD writer's
+/// `.usd-staging.*` folders. Returns how many. Only the folder's one writer (it holds the
+/// [`crate::util::lock`]) may call this: another writer's temporaries look the same.
 pub fn remove_stale_temporaries(dir: &Path) -> io::Result<usize> {
     let mut removed = 0;
     let entries = match std::fs::read_dir(dir) {
@@ -80,15 +95,16 @@ pub fn remove_stale_temporaries(dir: &Path) -> io::Result<usize> {
         let entry = entry?;
         let path = entry.path();
         let kind = entry.file_type()?;
-        if kind.is_dir() {
+        let name = entry.file_name();
+        let name = name.to_string_lossy();
+        if kind.is_dir() && name.starts_with(".usd-staging.") {
+            std::fs::remove_dir_all(&path)?;
+            removed += 1;
+        } else if kind.is_dir() {
             removed += remove_stale_temporaries(&path)?;
-        } else if kind.is_file() {
-            let name = entry.file_name();
-            let name = name.to_string_lossy();
-            if name.starts_with('.') && name.ends_with(".tmp") {
-                std::fs::remove_file(&path)?;
-                removed += 1;
-            }
+        } else if kind.is_file() && is_temporary_file(&name) {
+            std::fs::remove_file(&path)?;
+            removed += 1;
         }
     }
     Ok(removed)

@@ -2,6 +2,7 @@
 
 pub mod atomic;
 pub mod components;
+pub mod lock;
 
 /// The bits of `x` as an unsigned integer that orders as [`f32::total_cmp`] does, so sort keys
 /// built from floats compare as plain integers (the bins' depths, the cell list's x).

@@ -1,0 +1,400 @@
+//! Faults a real bake meets, on the real binary: a full disk at a random byte (a small tmpfs), a
+//! SIGKILL at a random moment, a read-only folder, a second writer in a busy folder. After each,
+//! what is left is complete or absent, never partial, and `--resume` gives the clean bake's
+//! caches. The "random" points come from a seeded RNG whose seed is printed
+//! (`SPLATBAKE_FAULT_SEED` replays one).
+//!
+//! tmpfs needs root (CI runs as root). Without it these tests skip with a message, unless
+//! `SPLATBAKE_TEST_CLIENTS=1`, where they fail.
+
+mod common;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::sync::OnceLock;
+use std::time::{Duration, Instant};
+
+use rand::{Rng, SeedableRng};
+use splatbake::scene::{load_scene, OutputFormat, Scene};
+
+type Rng64 = rand_pcg::Pcg64Mcg;
+
+fn seeded(test: &str) -> Rng64 {
+    let seed = std::env::var("SPLATBAKE_FAULT_SEED").ok().and_then(|s| s.parse().ok()).unwrap_or_else(|| {
+        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos() as u64).unwrap_or(1)
+    });
+    eprintln!("{test}: fault seed {seed} (replay with SPLATBAKE_FAULT_SEED={seed})");
+    Rng64::seed_from_u64(seed)
+}
+
+/// A tmpfs of a given size at a folder of its own, unmounted on drop.
+struct Tmpfs {
+    dir: tempfile::TempDir,
+}
+
+impl Tmpfs {
+    /// Mounts one of `bytes`; `None` (skip) when this user cannot mount and clients are not
+    /// required.
+    fn mount(bytes: u64) -> Option<Tmpfs> {
+        let dir = tempfile::Builder::new().prefix("splatbake-fault-").tempdir().unwrap();
+        let o = Command::new("mount")
+            .args(["-t", "tmpfs", "-o", &format!("size={bytes}"), "tmpfs"])
+            .arg(dir.path())
+            .output()
+            .unwrap();
+        if !o.status.success() {
+            let why = String::from_utf8_lossy(&o.stderr).into_owned();
+            if std::env::var("SPLATBAKE_TEST_CLIENTS").is_ok_and(|v| v == "1") {
+                panic!("cannot mount a tmpfs (CI runs as root): {why}");
+            }
+            eprintln!("skipping: cannot mount a tmpfs (needs root): {why}");
+            return None;
+        }
+        Some(Tmpfs { dir })
+    }
+
+    fn path(&self) -> &Path {
+        self.dir.path()
+    }
+
+    fn remount(&self, options: &str) {
+        let o = Command::new("mount").args(["-o", &format!("remount,{options}")]).arg(self.path()).output().unwrap();
+        assert!(o.status.success(), "remount {options}: {}", String::from_utf8_lossy(&o.stderr));
+    }
+}
+
+impl Drop for Tmpfs {
+    fn drop(&mut self) {
+        // Lazy: a child still holding a file open must not leave the mount behind.
+        let _ = Command::new("umount").arg("-l").arg(self.dir.path()).status();
+    }
+}
+
+/// The fault scene: the jelly fixture small and short, lit, with a small camera, writing every
+/// cache (USD where usd-core is installed).
+fn fault_scene(dir: &Path) -> PathBuf {
+    let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures");
+    let mut scene = load_scene(&fixtures.join("jelly.toml")).unwrap();
+    scene.simulation.frames = 4;
+    scene.simulation.dx = Some(0.03);
+    let lit: Scene = toml::from_str(
+        r#"
+ambient = [0.1, 0.1, 0.1]
+[[lights]]
+kind = "directional"
+direction = [1.0, 0.35, -0.7]
+[camera]
+position = [0.0, -1.0, 0.4]
+look_at = [0.0, 0.0, 0.1]
+width = 64
+height = 36
+"#,
+    )
+    .unwrap();
+    (scene.lights, scene.ambient, scene.camera) = (lit.lights, lit.ambient, lit.camera);
+    scene.output.formats = vec![
+        OutputFormat::Ply,
+        OutputFormat::Spz,
+        OutputFormat::Sog,
+        OutputFormat::Mcap,
+        OutputFormat::Vdb,
+        OutputFormat::Png,
+        OutputFormat::Exr,
+    ];
+    if python().is_some() {
+        scene.output.formats.push(OutputFormat::Usd);
+    }
+    let path = dir.join("fault_scene.toml");
+    std::fs::write(&path, toml::to_string(&scene).unwrap()).unwrap();
+    path
+}
+
+fn python() -> Option<PathBuf> {
+    static PY: OnceLock<Option<PathBuf>> = OnceLock::new();
+    PY.get_or_init(|| common::python_with(&["pxr"])).clone()
+}
+
+fn bake_cmd(scene: &Path, out: &Path, resume: bool) -> Command {
+    let mut c = common::splatbake();
+    c.args(["--progress", "none", "bake"]).arg(scene).arg("-o").arg(out);
+    if let Some(p) = python() {
+        c.arg("--python").arg(p);
+    }
+    if resume {
+        c.arg("--resume");
+    }
+    c.stdin(Stdio::null());
+    c
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// The clean bake every fault is compared with: its files by path, and its wall time.
+struct Clean {
+    _dir: tempfile::TempDir,
+    scene: PathBuf,
+    files: BTreeMap<String, Vec<u8>>,
+    wall: Duration,
+    bytes: u64,
+}
+
+fn clean() -> &'static Clean {
+    static CLEAN: OnceLock<Clean> = OnceLock::new();
+    CLEAN.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        let scene = fault_scene(dir.path());
+        let out = dir.path().join("clean");
+        let t = Instant::now();
+        let o = bake_cmd(&scene, &out, false).output().unwrap();
+        assert!(o.status.success(), "{}", stderr(&o));
+        let wall = t.elapsed();
+        let files = files_of(&out);
+        let bytes = files.values().map(|b| b.len() as u64).sum();
+        eprintln!("clean bake: {} files, {bytes} bytes in {:.1} s", files.len(), wall.as_secs_f64());
+        Clean { _dir: dir, scene, files, wall, bytes }
+    })
+}
+
+/// Every file below `dir` by relative path (the state folder included).
+fn files_of(dir: &Path) -> BTreeMap<String, Vec<u8>> {
+    let mut out = BTreeMap::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        let Ok(entries) = std::fs::read_dir(&d) else { continue };
+        for e in entries {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                let rel = p.strip_prefix(dir).unwrap().to_string_lossy().into_owned();
+                out.insert(rel, std::fs::read(&p).unwrap_or_default());
+            }
+        }
+    }
+    out
+}
+
+/// Files whose bytes differ from run to run by nature: wall times (report, plots) and the MCAP's
+/// diagnostics channel, which are compared otherwise.
+fn timed_file(rel: &str) -> bool {
+    matches!(rel, "report.json" | "report.txt" | "energy.png" | "momentum.png" | "bake.mcap")
+}
+
+/// What a fault left in `out` is complete or absent: no temporaries, every cache file equal to
+/// the clean bake's, the state folder's files whole (they decode on `--resume`).
+fn assert_nothing_partial(out: &Path, clean: &Clean, what: &str) {
+    for (rel, bytes) in files_of(out) {
+        let name = rel.rsplit('/').next().unwrap_or(&rel);
+        assert!(
+            !(name.starts_with('.') && (name.ends_with(".tmp") || name.ends_with(".tmp.usdc"))),
+            "{what}: temporary left: {rel}"
+        );
+        assert!(!rel.contains(".usd-staging."), "{what}: USD staging left: {rel}");
+        if rel.starts_with(".splatbake/") {
+            continue;
+        }
+        if timed_file(&rel) {
+            if rel == "report.json" {
+                serde_json::from_slice::<serde_json::Value>(&bytes)
+                    .unwrap_or_else(|e| panic!("{what}: report.json is partial: {e}"));
+            }
+            if rel == "bake.mcap" {
+                assert_eq!(mcap_messages(&bytes), mcap_messages(&clean.files["bake.mcap"]), "{what}: bake.mcap");
+            }
+            continue;
+        }
+        let Some(expected) = clean.files.get(&rel) else { panic!("{what}: {rel} is not a file of the clean bake") };
+        assert!(bytes == *expected, "{what}: {rel} is partial or differs ({} of {} bytes)", bytes.len(), expected.len());
+    }
+}
+
+/// A finished bake's caches equal the clean bake's: report.json's SHA-256 list (the MCAP by its
+/// messages) and every file.
+fn assert_equals_clean(out: &Path, clean: &Clean, what: &str) {
+    let sums = |files: &BTreeMap<String, Vec<u8>>| -> Vec<(String, String)> {
+        let report: serde_json::Value = serde_json::from_slice(&files["report.json"]).unwrap();
+        report["caches"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|c| c["path"] != "bake.mcap")
+            .map(|c| (c["path"].as_str().unwrap().to_string(), c["sha256"].as_str().unwrap().to_string()))
+            .collect()
+    };
+    let got = files_of(out);
+    assert!(got.contains_key("report.json"), "{what}: no report.json");
+    assert_eq!(sums(&got), sums(&clean.files), "{what}: cache hashes differ from the clean bake's");
+    assert_nothing_partial(out, clean, what);
+    let names = |f: &BTreeMap<String, Vec<u8>>| f.keys().cloned().collect::<Vec<_>>();
+    assert_eq!(names(&got), names(&clean.files), "{what}: other files than the clean bake's");
+}
+
+fn mcap_messages(bytes: &[u8]) -> Vec<(String, u64, Vec<u8>)> {
+    mcap::MessageStream::new(bytes)
+        .unwrap()
+        .map(|m| m.unwrap())
+        .filter(|m| m.channel.topic != "/diagnostics")
+        .map(|m| (m.channel.topic.clone(), m.log_time, m.data.into_owned()))
+        .collect()
+}
+
+/// A full disk at a random byte of the bake (every writer meets it somewhere across the tries):
+/// the bake says so and fails, leaves nothing partial, and resumes once space is freed to the
+/// clean bake's caches.
+#[test]
+fn a_full_disk_mid_bake_fails_clearly_and_resumes_to_the_clean_caches() {
+    let clean = clean();
+    let mut rng = seeded("full disk");
+    let mut failed = 0;
+    for attempt in 0..4 {
+        // The peak holds every frame's state too: sizes up to the caches' total hit every stage.
+        let size = rng.random_range(64 * 1024..clean.bytes.max(128 * 1024));
+        let Some(fs) = Tmpfs::mount(size) else { return };
+        let out = fs.path().join("out");
+        let o = bake_cmd(&clean.scene, &out, false).output().unwrap();
+        let what = format!("full disk at {size} bytes (try {attempt})");
+        if o.status.success() {
+            assert_equals_clean(&out, clean, &what);
+            continue;
+        }
+        failed += 1;
+        let err = stderr(&o);
+        assert!(err.contains("No space left on device"), "{what}: {err}");
+        assert!(!err.contains("panicked"), "{what}: {err}");
+        assert_nothing_partial(&out, clean, &what);
+        fs.remount(&format!("size={}", clean.bytes * 4 + (64 << 20)));
+        let o = bake_cmd(&clean.scene, &out, true).output().unwrap();
+        assert!(o.status.success(), "{what}: resume: {}", stderr(&o));
+        assert_equals_clean(&out, clean, &what);
+    }
+    assert!(failed > 0, "no try filled the disk");
+}
+
+/// SIGKILL (of the bake and its USD bridge: the whole process group) at random moments; each
+/// time what is left is whole, and `--resume` takes over the dead bake's lock and finishes with
+/// the clean bake's caches.
+#[test]
+fn a_bake_killed_at_random_resumes_to_the_clean_caches() {
+    use std::os::unix::process::CommandExt;
+    let clean = clean();
+    let mut rng = seeded("sigkill");
+    let dir = tempfile::tempdir().unwrap();
+    for attempt in 0..3 {
+        let out = dir.path().join(format!("killed{attempt}"));
+        let at = Duration::from_secs_f64(rng.random_range(0.05..1.0) * clean.wall.as_secs_f64());
+        let mut cmd = bake_cmd(&clean.scene, &out, false);
+        let mut child = cmd.stdout(Stdio::null()).stderr(Stdio::null()).process_group(0).spawn().unwrap();
+        std::thread::sleep(at);
+        // SAFETY: kill(2) on the child's own process group.
+        unsafe { libc::kill(-(child.id() as i32), libc::SIGKILL) };
+        child.wait().unwrap();
+        let what = format!("SIGKILL after {:.2} s (try {attempt})", at.as_secs_f64());
+        assert_nothing_partial(&out, clean, &what);
+        let stale = out.join(".splatbake/lock").exists();
+        let o = bake_cmd(&clean.scene, &out, true).output().unwrap();
+        assert!(o.status.success(), "{what}: resume: {}", stderr(&o));
+        assert_equals_clean(&out, clean, &what);
+        if stale {
+            let report: serde_json::Value =
+                serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
+            let notes = report["notes"].to_string();
+            assert!(notes.contains("took over the lock"), "{what}: {notes}");
+        }
+    }
+}
+
+/// A read-only output folder (or one inside a read-only folder) is refused at once, naming it.
+#[test]
+fn a_read_only_folder_is_refused_at_once() {
+    let clean = clean();
+    let Some(fs) = Tmpfs::mount(1 << 20) else { return };
+    std::fs::create_dir(fs.path().join("existing")).unwrap();
+    fs.remount("ro");
+    for out in [fs.path().join("existing"), fs.path().join("new/deeper")] {
+        let t = Instant::now();
+        let o = bake_cmd(&clean.scene, &out, false).output().unwrap();
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(1), "{err}");
+        assert!(t.elapsed() < Duration::from_secs(20), "took {:?}", t.elapsed());
+        assert!(err.contains(&out.display().to_string()) && err.contains("Read-only file system"), "{err}");
+        assert!(!err.contains("panicked"), "{err}");
+    }
+    assert!(files_of(fs.path()).is_empty(), "something was written");
+}
+
+/// A second bake (or a --resume) into a folder a bake is writing is refused naming the lock and
+/// its holder; the first finishes with the clean bake's caches.
+#[test]
+fn a_second_bake_into_a_busy_folder_is_refused_and_the_first_finishes() {
+    let clean = clean();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("busy");
+    let first = bake_cmd(&clean.scene, &out, false).stdout(Stdio::null()).stderr(Stdio::piped()).spawn().unwrap();
+    let lock = out.join(".splatbake/lock");
+    let t = Instant::now();
+    while !std::fs::read_to_string(&lock).is_ok_and(|t| t.contains("host")) {
+        assert!(t.elapsed() < Duration::from_secs(60), "the first bake never took its lock");
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    for resume in [false, true] {
+        let o = bake_cmd(&clean.scene, &out, resume).output().unwrap();
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(1), "resume {resume}: {err}");
+        assert!(err.contains(&lock.display().to_string()), "names the lock: {err}");
+        assert!(err.contains(&format!("pid {}", first.id())), "names the holder: {err}");
+    }
+    let o = first.wait_with_output().unwrap();
+    assert!(o.status.success(), "the first bake: {}", stderr(&o));
+    assert_equals_clean(&out, clean, "the first of two bakes");
+    assert!(!out.join(".splatbake").exists(), "the lock folder is left");
+}
+
+/// The memory estimate in report.json is within 1.5× of the measured peak RSS on a small
+/// fixture bake (its own process, so the peak is the bake's).
+#[test]
+fn the_memory_estimate_is_within_one_and_a_half_times_the_peak_rss() {
+    let dir = tempfile::tempdir().unwrap();
+    let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures");
+    let mut scene = load_scene(&fixtures.join("jelly.toml")).unwrap();
+    scene.simulation.frames = 3;
+    scene.output.formats.retain(|f| *f != OutputFormat::Usd);
+    let path = dir.path().join("jelly_short.toml");
+    std::fs::write(&path, toml::to_string(&scene).unwrap()).unwrap();
+    let out = dir.path().join("out");
+    let o = common::splatbake().args(["--progress", "none", "bake"]).arg(&path).arg("-o").arg(&out).output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
+    let m = &report["memory"];
+    let (estimate, peak) = (m["total_bytes"].as_f64().unwrap(), m["measured_peak_rss_bytes"].as_f64().unwrap());
+    let ratio = estimate / peak;
+    eprintln!("memory: estimate {:.0} MiB, peak RSS {:.0} MiB, ratio {ratio:.2}", estimate / 1048576.0, peak / 1048576.0);
+    assert!((1.0 / 1.5..=1.5).contains(&ratio), "estimate {estimate} vs peak {peak}: {m}");
+    assert!(m["available_bytes"].as_u64().unwrap() > 0, "{m}");
+}
+
+/// `--particles 2e9` is refused before seeding, with the memory it would need in GiB and what
+/// is free; no fixed particle cap is named.
+#[test]
+fn two_billion_particles_are_refused_with_the_memory_they_need() {
+    let dir = tempfile::tempdir().unwrap();
+    let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures");
+    let t = Instant::now();
+    let o = common::splatbake()
+        .args(["--progress", "none", "bake"])
+        .arg(fixtures.join("jelly.toml"))
+        .arg("-o")
+        .arg(dir.path().join("out"))
+        .args(["--particles", "2e9"])
+        .output()
+        .unwrap();
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(t.elapsed() < Duration::from_secs(30), "took {:?}", t.elapsed());
+    let need: f64 = err.split("needs about ").nth(1).and_then(|s| s.split(" GiB").next()).unwrap().parse().unwrap();
+    assert!(need > 1000.0, "2e9 particles need over a TiB: {err}");
+    assert!(err.contains("available") && err.contains("raise dx to") && err.contains("--force"), "{err}");
+    assert!(!err.contains("limit 50000000"), "{err}");
+}
