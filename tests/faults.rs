@@ -28,6 +28,11 @@ fn seeded(test: &str) -> Rng64 {
     Rng64::seed_from_u64(seed)
 }
 
+/// How many random faults a test tries: `default`, or `SPLATBAKE_FAULT_TRIES` for a longer hunt.
+fn tries(default: usize) -> usize {
+    std::env::var("SPLATBAKE_FAULT_TRIES").ok().and_then(|s| s.parse().ok()).unwrap_or(default)
+}
+
 /// A tmpfs of a given size at a folder of its own, unmounted on drop.
 struct Tmpfs {
     dir: tempfile::TempDir,
@@ -183,16 +188,20 @@ fn timed_file(rel: &str) -> bool {
     matches!(rel, "report.json" | "report.txt" | "energy.png" | "momentum.png" | "bake.mcap")
 }
 
-/// What a fault left in `out` is complete or absent: no temporaries, every cache file equal to
-/// the clean bake's, the state folder's files whole (they decode on `--resume`).
-fn assert_nothing_partial(out: &Path, clean: &Clean, what: &str) {
+/// What a fault left in `out` is complete or absent: every cache file equal to the clean bake's,
+/// the state folder's files whole (they decode on `--resume`), and no temporaries — except after
+/// a SIGKILL (`killed`), which runs no clean-up: its hidden temporaries never carry a cache's
+/// name and the next run removes them.
+fn assert_nothing_partial(out: &Path, clean: &Clean, what: &str, killed: bool) {
     for (rel, bytes) in files_of(out) {
         let name = rel.rsplit('/').next().unwrap_or(&rel);
-        assert!(
-            !(name.starts_with('.') && (name.ends_with(".tmp") || name.ends_with(".tmp.usdc"))),
-            "{what}: temporary left: {rel}"
-        );
-        assert!(!rel.contains(".usd-staging."), "{what}: USD staging left: {rel}");
+        let temporary = name.starts_with('.') && (name.ends_with(".tmp") || name.ends_with(".tmp.usdc"));
+        let staging = rel.contains(".usd-staging.");
+        if killed && (temporary || staging) {
+            continue;
+        }
+        assert!(!temporary, "{what}: temporary left: {rel}");
+        assert!(!staging, "{what}: USD staging left: {rel}");
         if rel.starts_with(".splatbake/") {
             continue;
         }
@@ -227,7 +236,7 @@ fn assert_equals_clean(out: &Path, clean: &Clean, what: &str) {
     let got = files_of(out);
     assert!(got.contains_key("report.json"), "{what}: no report.json");
     assert_eq!(sums(&got), sums(&clean.files), "{what}: cache hashes differ from the clean bake's");
-    assert_nothing_partial(out, clean, what);
+    assert_nothing_partial(out, clean, what, false);
     let names = |f: &BTreeMap<String, Vec<u8>>| f.keys().cloned().collect::<Vec<_>>();
     assert_eq!(names(&got), names(&clean.files), "{what}: other files than the clean bake's");
 }
@@ -249,7 +258,7 @@ fn a_full_disk_mid_bake_fails_clearly_and_resumes_to_the_clean_caches() {
     let clean = clean();
     let mut rng = seeded("full disk");
     let mut failed = 0;
-    for attempt in 0..4 {
+    for attempt in 0..tries(4) {
         // The peak holds every frame's state too: sizes up to the caches' total hit every stage.
         let size = rng.random_range(64 * 1024..clean.bytes.max(128 * 1024));
         let Some(fs) = Tmpfs::mount(size) else { return };
@@ -262,9 +271,10 @@ fn a_full_disk_mid_bake_fails_clearly_and_resumes_to_the_clean_caches() {
         }
         failed += 1;
         let err = stderr(&o);
+        eprintln!("{what}: {}", err.lines().last().unwrap_or_default());
         assert!(err.contains("No space left on device"), "{what}: {err}");
         assert!(!err.contains("panicked"), "{what}: {err}");
-        assert_nothing_partial(&out, clean, &what);
+        assert_nothing_partial(&out, clean, &what, false);
         fs.remount(&format!("size={}", clean.bytes * 4 + (64 << 20)));
         let o = bake_cmd(&clean.scene, &out, true).output().unwrap();
         assert!(o.status.success(), "{what}: resume: {}", stderr(&o));
@@ -282,7 +292,7 @@ fn a_bake_killed_at_random_resumes_to_the_clean_caches() {
     let clean = clean();
     let mut rng = seeded("sigkill");
     let dir = tempfile::tempdir().unwrap();
-    for attempt in 0..3 {
+    for attempt in 0..tries(3) {
         let out = dir.path().join(format!("killed{attempt}"));
         let at = Duration::from_secs_f64(rng.random_range(0.05..1.0) * clean.wall.as_secs_f64());
         let mut cmd = bake_cmd(&clean.scene, &out, false);
@@ -292,7 +302,7 @@ fn a_bake_killed_at_random_resumes_to_the_clean_caches() {
         unsafe { libc::kill(-(child.id() as i32), libc::SIGKILL) };
         child.wait().unwrap();
         let what = format!("SIGKILL after {:.2} s (try {attempt})", at.as_secs_f64());
-        assert_nothing_partial(&out, clean, &what);
+        assert_nothing_partial(&out, clean, &what, true);
         let stale = out.join(".splatbake/lock").exists();
         let o = bake_cmd(&clean.scene, &out, true).output().unwrap();
         assert!(o.status.success(), "{what}: resume: {}", stderr(&o));

@@ -42,7 +42,8 @@ pub fn write_frame(dir: &Path, frame: u32, cloud: &Cloud) -> Result<PathBuf, Ply
         PlyWriteOptions { material_id: true, comments: vec![format!("splatbake frame {frame}")], ..Default::default() };
     write_atomically(&path, |w| write_ply(w, cloud, &opts).map_err(PlySeqError::from)).map_err(|e| match e {
         PlySeqError::Io { source, .. } => PlySeqError::Io { path: path.clone(), source },
-        other => other,
+        // The PLY writer's own errors (a full disk mid-write) name the stream: name the file.
+        PlySeqError::Format(e) => PlySeqError::Format(e.at_path(&path)),
     })?;
     Ok(path)
 }

@@ -9,9 +9,12 @@
 #include <openvdb/points/PointDataGrid.h>
 #include <openvdb/tools/PointIndexGrid.h>
 
+#include <cerrno>
 #include <cstdint>
 #include <cstring>
 #include <exception>
+#include <fstream>
+#include <ios>
 #include <string>
 #include <vector>
 
@@ -22,6 +25,21 @@ void set_error(char* err, size_t err_len, const std::string& message) {
     std::strncpy(err, message.c_str(), err_len - 1);
     err[err_len - 1] = '\0';
 }
+
+// io::File::write ignores a failing stream: on a full disk it leaves a truncated file and
+// reports success. This writes the same archive through a stream that throws on any failed
+// write or close, so the caller keeps the temporary out of place and says why.
+class CheckedFile : public openvdb::io::File {
+public:
+    using openvdb::io::File::File;
+    void write_checked(const openvdb::GridCPtrVec& grids) const {
+        std::ofstream os;
+        os.exceptions(std::ios_base::failbit | std::ios_base::badbit);
+        os.open(filename().c_str(), std::ios_base::out | std::ios_base::binary | std::ios_base::trunc);
+        openvdb::io::Archive::write(os, grids, /*seekable=*/true, openvdb::MetaMap());
+        os.close();
+    }
+};
 
 template <typename T, typename Src, typename Make>
 std::vector<T> gather(size_t n, const Src* src, Make make) {
@@ -70,9 +88,15 @@ extern "C" int splatbake_write_point_vdb(const char* path, size_t n, const float
         add_attribute(*grid, *index, "material_id", gather<int32_t>(n, material_ids, [](const uint32_t* a, size_t i) {
                           return static_cast<int32_t>(a[i]);
                       }));
-        io::File file(path);
-        file.write(GridCPtrVec{grid});
-        file.close();
+        errno = 0;
+        try {
+            CheckedFile(path).write_checked(GridCPtrVec{grid});
+        } catch (const std::ios_base::failure&) {
+            int code = errno;
+            set_error(err, err_len, std::string("writing ") + path + ": " +
+                                        (code != 0 ? std::strerror(code) : "the stream failed"));
+            return 1;
+        }
         return 0;
     } catch (const std::exception& e) {
         set_error(err, err_len, e.what());
