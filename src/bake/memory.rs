@@ -8,8 +8,10 @@
 //! particle arrays and sort buffers, the frame state, its encoded checkpoint and the deformed
 //! cloud a cache writer holds), bytes per grid block (nodes and P2G scatter buffers), bytes per
 //! rendered pixel, and a fixed base (the program, thread stacks, allocator slack). The constants
-//! are fitted to the peak RSS (VmHWM) of the fixture bakes; `report.json` records the estimate
-//! beside the measured peak so a drift shows.
+//! are fitted to the peak RSS (VmHWM) of the fixture bakes, from 2k to 1M particles, with and
+//! without images (docs/sim.md has the table; all within 1.35×); `report.json` records the
+//! estimate beside the measured peak so a drift shows. The USD bridge is a Python process of its
+//! own (about 130 MiB with usd-core) and is not in the estimate.
 
 use std::path::Path;
 
@@ -18,17 +20,17 @@ use serde::{Deserialize, Serialize};
 use crate::scene::Scene;
 
 /// Bytes per particle every bake holds (cloud, solver, frame state, checkpoint, caches).
-const PARTICLE_BYTES: f64 = 900.0;
+const PARTICLE_BYTES: f64 = 660.0;
 /// Extra bytes per particle per float of SH rest coefficients (rest, deformed and written copies).
 const SH_REST_BYTES_PER_FLOAT: f64 = 12.0;
 /// Extra bytes per particle when frames are rendered or relit (projected splats, normals, bins).
-const RENDER_PARTICLE_BYTES: f64 = 300.0;
+const RENDER_PARTICLE_BYTES: f64 = 250.0;
 /// Bytes per touched grid block of 4³ nodes (node arrays, scatter buffers, block tables).
 const GRID_BLOCK_BYTES: f64 = 12_288.0;
 /// Bytes per rendered pixel (colour, depth, AOVs, shadow maps, the encoded image).
-const PIXEL_BYTES: f64 = 200.0;
+const PIXEL_BYTES: f64 = 470.0;
 /// The program itself, its thread pools and allocator slack.
-const BASE_BYTES: f64 = 48.0 * 1024.0 * 1024.0;
+const BASE_BYTES: f64 = 50.0 * 1024.0 * 1024.0;
 /// Share of the available memory a bake may plan to use (the rest is headroom for the page
 /// cache and estimate error).
 const USABLE_SHARE: f64 = 0.9;
