@@ -408,3 +408,194 @@ fn two_billion_particles_are_refused_with_the_memory_they_need() {
     assert!(err.contains("available") && err.contains("raise dx to") && err.contains("--force"), "{err}");
     assert!(!err.contains("limit 50000000"), "{err}");
 }
+
+/// `n` tiny inputs in `dir`: unit-ish cubes as OBJ and every `broken_every`-th one broken (a
+/// face past its vertices, or a PLY cut short). Returns the good and the broken file names.
+fn batch_inputs(dir: &Path, n: usize, broken_every: usize) -> (Vec<String>, Vec<String>) {
+    std::fs::create_dir_all(dir).unwrap();
+    let (mut good, mut broken) = (Vec::new(), Vec::new());
+    for i in 0..n {
+        let s = 0.5 + (i % 7) as f32 * 0.1;
+        if i % broken_every == broken_every - 1 {
+            let name = if i % 2 == 0 { format!("obj_{i:03}.obj") } else { format!("obj_{i:03}.ply") };
+            let text = if i % 2 == 0 {
+                "v 0 0 0\nv 1 0 0\nf 1 2 9\n".to_string()
+            } else {
+                "ply\nformat binary_little_endian 1.0\nelement vertex 1000\nproperty float x\nproperty float y\n\
+                 property float z\nend_header\n\x01\x02"
+                    .to_string()
+            };
+            std::fs::write(dir.join(&name), text).unwrap();
+            broken.push(name);
+            continue;
+        }
+        let mut obj = String::new();
+        for v in 0..8 {
+            let c = |b: usize| if v >> b & 1 == 1 { s } else { 0.0 };
+            obj += &format!("v {} {} {}\n", c(0), c(1), c(2));
+        }
+        for f in ["1 3 4 2", "5 6 8 7", "1 2 6 5", "3 7 8 4", "1 5 7 3", "2 4 8 6"] {
+            obj += &format!("f {f}\n");
+        }
+        let name = format!("obj_{i:03}.obj");
+        std::fs::write(dir.join(&name), obj).unwrap();
+        good.push(name);
+    }
+    (good, broken)
+}
+
+fn batch_cmd(input: &Path, out: &Path, resume: bool) -> Command {
+    let mut c = common::splatbake();
+    c.args(["--progress", "none", "batch"]).arg(input).arg("-o").arg(out);
+    c.args(["--jobs", "2", "--spacing", "0.1", "--refine-steps", "0"]);
+    if resume {
+        c.arg("--resume");
+    }
+    c.stdin(Stdio::null());
+    c
+}
+
+/// Every manifest line of `out` (each must parse: none is partial).
+fn manifest_lines(out: &Path) -> Vec<serde_json::Value> {
+    let text = std::fs::read_to_string(out.join("manifest.jsonl")).unwrap_or_default();
+    text.lines().map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("partial manifest line {l:?}: {e}"))).collect()
+}
+
+/// After a batch finished: every good object `ok` exactly once with a whole output, every broken
+/// one listed with its cause and no output, no temporaries.
+fn assert_batch_done(out: &Path, good: &[String], broken: &[String], what: &str) {
+    let lines = manifest_lines(out);
+    let name = |l: &serde_json::Value| {
+        Path::new(l["input"].as_str().unwrap()).file_name().unwrap().to_string_lossy().into_owned()
+    };
+    for g in good {
+        let ok: Vec<_> = lines.iter().filter(|l| name(l) == *g && l["status"] == "ok").collect();
+        assert_eq!(ok.len(), 1, "{what}: {g} recorded ok {} times", ok.len());
+        let cloud = splatbake::formats::read_cloud(Path::new(ok[0]["output"].as_str().unwrap()))
+            .unwrap_or_else(|e| panic!("{what}: {g}'s output: {e}"));
+        assert!(cloud.len() > 10, "{what}: {g}: {} Gaussians", cloud.len());
+    }
+    for b in broken {
+        let mine: Vec<_> = lines.iter().filter(|l| name(l) == *b).collect();
+        assert!(!mine.is_empty() && mine.iter().all(|l| l["status"] == "error"), "{what}: {b}: {mine:?}");
+        let last = mine[mine.len() - 1];
+        assert_eq!(last["cause"], "broken_file", "{what}: {b}: {last}");
+        assert!(last["error"].as_str().unwrap().contains(b.as_str()), "{what}: {b}: {last}");
+        assert!(!out.join(Path::new(b).with_extension("ply")).exists(), "{what}: {b} has an output");
+    }
+    for rel in files_of(out).keys() {
+        assert!(!rel.ends_with(".tmp") && !rel.starts_with(".splatbake"), "{what}: left {rel}");
+    }
+}
+
+/// A batch of 200 tiny objects, 10 % broken, SIGKILLed at random moments and resumed until it
+/// ends by itself; a second batch of the same shard meanwhile is refused naming the lock, one of
+/// another shard is not.
+#[test]
+fn a_batch_killed_at_random_converts_every_good_object_exactly_once() {
+    use std::os::unix::process::CommandExt;
+    let mut rng = seeded("batch sigkill");
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("in");
+    let (good, broken) = batch_inputs(&input, 200, 10);
+    // A clean run sets the scale of the random kill times.
+    let t = Instant::now();
+    let o = batch_cmd(&input, &dir.path().join("reference"), false).output().unwrap();
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    let whole = t.elapsed().as_secs_f64();
+    let out = dir.path().join("out");
+    let (mut kills, mut runs) = (0, 0);
+    let t = Instant::now();
+    loop {
+        let mut cmd = batch_cmd(&input, &out, runs > 0);
+        let mut child = cmd.stdout(Stdio::null()).stderr(Stdio::null()).process_group(0).spawn().unwrap();
+        runs += 1;
+        let at = Duration::from_secs_f64(rng.random_range(0.02..0.3) * whole);
+        let started = Instant::now();
+        while started.elapsed() < at && child.try_wait().unwrap().is_none() {
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        if let Some(status) = child.try_wait().unwrap() {
+            assert_eq!(status.code(), Some(1), "the broken objects make the batch fail");
+            break;
+        }
+        // SAFETY: kill(2) on the child's own process group.
+        unsafe { libc::kill(-(child.id() as i32), libc::SIGKILL) };
+        child.wait().unwrap();
+        kills += 1;
+        assert!(runs < 200, "the batch never finished");
+    }
+    eprintln!("batch: {runs} runs, {kills} SIGKILLs, {:.1} s (a clean run {whole:.2} s)", t.elapsed().as_secs_f64());
+    assert!(kills >= 2, "only {kills} kills landed");
+    assert_batch_done(&out, &good, &broken, &format!("after {kills} kills"));
+    // Shards of one array share a folder, each with a lock of its own: while 0/2's is held
+    // (here, by this test, as a running shard would), a second 0/2 is refused naming it and 1/2
+    // runs.
+    let sharded = dir.path().join("sharded");
+    let lock = sharded.join(".splatbake/batch.0-of-2.lock");
+    let held = hold_lock(&lock);
+    let again = batch_cmd(&input, &sharded, true).args(["--shard", "0/2"]).output().unwrap();
+    let err = stderr(&again);
+    assert_eq!(again.status.code(), Some(1), "{err}");
+    assert!(err.contains(&lock.display().to_string()) && err.contains(&format!("pid {}", std::process::id())), "{err}");
+    let other = batch_cmd(&input, &sharded, false).args(["--shard", "1/2"]).output().unwrap();
+    assert_eq!(other.status.code(), Some(1), "the broken objects are all in shard 1: {}", stderr(&other));
+    let half = std::fs::read_to_string(sharded.join("manifest.1-of-2.jsonl")).unwrap();
+    assert_eq!(half.lines().count(), 100);
+    drop(held);
+    let o = batch_cmd(&input, &sharded, false).args(["--shard", "0/2"]).output().unwrap();
+    assert!(o.status.success(), "shard 0/2 once the lock is free: {}", stderr(&o));
+}
+
+/// Takes `path`'s flock as a running splatbake would, with this process as the holder.
+fn hold_lock(path: &Path) -> std::fs::File {
+    use std::os::fd::AsRawFd;
+    std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+    std::fs::write(path, format!("pid {}\nhost test\n", std::process::id())).unwrap();
+    let f = std::fs::File::open(path).unwrap();
+    // SAFETY: flock on a descriptor this function owns.
+    assert_eq!(unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) }, 0);
+    f
+}
+
+/// A batch on a full disk fails (or logs the objects it could not write) leaving no partial
+/// output, and `--resume` after space is freed finishes every object exactly once; a read-only
+/// folder is refused at once.
+#[test]
+fn a_batch_on_a_full_or_read_only_disk_leaves_nothing_partial() {
+    let mut rng = seeded("batch full disk");
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("in");
+    let (good, broken) = batch_inputs(&input, 40, 10);
+    let mut full = 0;
+    for attempt in 0..tries(3) {
+        let size = rng.random_range(16 * 1024..320 * 1024);
+        let Some(fs) = Tmpfs::mount(size) else { return };
+        let out = fs.path().join("out");
+        let what = format!("batch on a {size}-byte disk (try {attempt})");
+        let o = batch_cmd(&input, &out, false).output().unwrap();
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(1), "{what}: {err}");
+        let logged = std::fs::read_to_string(out.join("manifest.jsonl")).unwrap_or_default();
+        full += usize::from(err.contains("No space left") || logged.contains("No space left"));
+        assert!(!err.contains("panicked"), "{what}: {err}");
+        for rel in files_of(&out).keys() {
+            assert!(!rel.ends_with(".tmp"), "{what}: temporary left: {rel}");
+            if rel.ends_with(".ply") {
+                splatbake::formats::read_cloud(&out.join(rel)).unwrap_or_else(|e| panic!("{what}: {rel}: {e}"));
+            }
+        }
+        fs.remount("size=64m");
+        let o = batch_cmd(&input, &out, true).output().unwrap();
+        assert_eq!(o.status.code(), Some(1), "{what}: resume: {}", stderr(&o));
+        assert_batch_done(&out, &good, &broken, &what);
+    }
+    assert!(full > 0, "no try filled the disk");
+    let Some(fs) = Tmpfs::mount(1 << 20) else { return };
+    fs.remount("ro");
+    let t = Instant::now();
+    let o = batch_cmd(&input, &fs.path().join("out"), false).output().unwrap();
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("Read-only file system") && t.elapsed() < Duration::from_secs(20), "{err}");
+}
