@@ -281,3 +281,23 @@ fn addon_imports_a_bakes_spz_sequence_frame_by_frame() {
 fn cloud_len(bake: &Path) -> usize {
     splatbake::formats::read_cloud(&bake.join("ply/frame_0000.ply")).unwrap().len()
 }
+
+/// The add-on names the setting to fix when a bake cannot start (a missing or non-executable
+/// binary, a missing USD Python, an unwritable bake folder), never a bare errno.
+#[test]
+fn addon_errors_name_the_setting_to_fix() {
+    for py in common::blender_pythons() {
+        let tmp = tempfile::tempdir().expect("tempdir");
+        let zip = build_zip(&py, tmp.path());
+        let work = tmp.path().join("work");
+        let user = tmp.path().join("blender-user");
+        let bin = PathBuf::from(env!("CARGO_BIN_EXE_splatbake"));
+        let result = run_driver(&py, "errors.py", &[&zip, &work, &bin], &user);
+        for (case, message) in result.as_object().expect("messages") {
+            let m = message.as_str().unwrap_or_default();
+            assert!(!m.contains("Errno"), "{case}: {m}");
+            assert!(m.contains("Preferences > Add-ons > splatbake") || m.contains("'Bake folder'"), "{case}: {m}");
+        }
+        assert_eq!(result.as_object().map(|o| o.len()), Some(5), "{result}");
+    }
+}

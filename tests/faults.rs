@@ -144,6 +144,21 @@ struct Clean {
     files: BTreeMap<String, Vec<u8>>,
     wall: Duration,
     bytes: u64,
+    /// The most disk the bake used at once (its files, every frame's state, the USD staging),
+    /// measured on a tmpfs; the caches' total where tmpfs cannot be mounted.
+    peak_disk: u64,
+}
+
+/// Bytes in use on the file system at `dir` (`statvfs`).
+fn used_bytes(dir: &Path) -> u64 {
+    use std::os::unix::ffi::OsStrExt;
+    let c = std::ffi::CString::new(dir.as_os_str().as_bytes()).unwrap();
+    // SAFETY: statvfs into a zeroed struct, with a NUL-terminated path.
+    let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
+    if unsafe { libc::statvfs(c.as_ptr(), &mut st) } != 0 {
+        return 0;
+    }
+    (st.f_blocks - st.f_bfree) as u64 * st.f_frsize as u64
 }
 
 fn clean() -> &'static Clean {
@@ -151,15 +166,27 @@ fn clean() -> &'static Clean {
     CLEAN.get_or_init(|| {
         let dir = tempfile::tempdir().unwrap();
         let scene = fault_scene(dir.path());
-        let out = dir.path().join("clean");
+        let disk = Tmpfs::mount(1 << 30);
+        let out = disk.as_ref().map_or(dir.path(), |d| d.path()).join("clean");
         let t = Instant::now();
-        let o = bake_cmd(&scene, &out, false).output().unwrap();
+        let mut child = bake_cmd(&scene, &out, false).stdout(Stdio::null()).stderr(Stdio::piped()).spawn().unwrap();
+        let mut peak_disk = 0;
+        while child.try_wait().unwrap().is_none() {
+            peak_disk = peak_disk.max(disk.as_ref().map_or(0, |d| used_bytes(d.path())));
+            std::thread::sleep(Duration::from_micros(200));
+        }
+        let o = child.wait_with_output().unwrap();
         assert!(o.status.success(), "{}", stderr(&o));
         let wall = t.elapsed();
         let files = files_of(&out);
         let bytes = files.values().map(|b| b.len() as u64).sum();
-        eprintln!("clean bake: {} files, {bytes} bytes in {:.1} s", files.len(), wall.as_secs_f64());
-        Clean { _dir: dir, scene, files, wall, bytes }
+        let peak_disk = peak_disk.max(bytes);
+        eprintln!(
+            "clean bake: {} files, {bytes} bytes (at most {peak_disk} on disk at once) in {:.1} s",
+            files.len(),
+            wall.as_secs_f64()
+        );
+        Clean { _dir: dir, scene, files, wall, bytes, peak_disk }
     })
 }
 
@@ -216,7 +243,12 @@ fn assert_nothing_partial(out: &Path, clean: &Clean, what: &str, killed: bool) {
             continue;
         }
         let Some(expected) = clean.files.get(&rel) else { panic!("{what}: {rel} is not a file of the clean bake") };
-        assert!(bytes == *expected, "{what}: {rel} is partial or differs ({} of {} bytes)", bytes.len(), expected.len());
+        assert!(
+            bytes == *expected,
+            "{what}: {rel} is partial or differs ({} of {} bytes)",
+            bytes.len(),
+            expected.len()
+        );
     }
 }
 
@@ -258,9 +290,13 @@ fn a_full_disk_mid_bake_fails_clearly_and_resumes_to_the_clean_caches() {
     let clean = clean();
     let mut rng = seeded("full disk");
     let mut failed = 0;
-    for attempt in 0..tries(4) {
-        // The peak holds every frame's state too: sizes up to the caches' total hit every stage.
-        let size = rng.random_range(64 * 1024..clean.bytes.max(128 * 1024));
+    let n = tries(5);
+    for attempt in 0..n {
+        // One size in each of n equal slices of the bake's peak disk use, so every run meets a
+        // full disk early (states, first frames), midway and late (MCAP, USD, report).
+        let (lo, hi) = (32 * 1024, clean.peak_disk);
+        let slice = (hi - lo) / n as u64;
+        let size = lo + slice * attempt as u64 + rng.random_range(0..slice.max(1));
         let Some(fs) = Tmpfs::mount(size) else { return };
         let out = fs.path().join("out");
         let o = bake_cmd(&clean.scene, &out, false).output().unwrap();
@@ -380,7 +416,11 @@ fn the_memory_estimate_is_within_one_and_a_half_times_the_peak_rss() {
     let m = &report["memory"];
     let (estimate, peak) = (m["total_bytes"].as_f64().unwrap(), m["measured_peak_rss_bytes"].as_f64().unwrap());
     let ratio = estimate / peak;
-    eprintln!("memory: estimate {:.0} MiB, peak RSS {:.0} MiB, ratio {ratio:.2}", estimate / 1048576.0, peak / 1048576.0);
+    eprintln!(
+        "memory: estimate {:.0} MiB, peak RSS {:.0} MiB, ratio {ratio:.2}",
+        estimate / 1048576.0,
+        peak / 1048576.0
+    );
     assert!((1.0 / 1.5..=1.5).contains(&ratio), "estimate {estimate} vs peak {peak}: {m}");
     assert!(m["available_bytes"].as_u64().unwrap() > 0, "{m}");
 }
@@ -458,7 +498,9 @@ fn batch_cmd(input: &Path, out: &Path, resume: bool) -> Command {
 /// Every manifest line of `out` (each must parse: none is partial).
 fn manifest_lines(out: &Path) -> Vec<serde_json::Value> {
     let text = std::fs::read_to_string(out.join("manifest.jsonl")).unwrap_or_default();
-    text.lines().map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("partial manifest line {l:?}: {e}"))).collect()
+    text.lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("partial manifest line {l:?}: {e}")))
+        .collect()
 }
 
 /// After a batch finished: every good object `ok` exactly once with a whole output, every broken

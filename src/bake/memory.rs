@@ -15,8 +15,6 @@
 
 use std::path::Path;
 
-use serde::{Deserialize, Serialize};
-
 use crate::scene::Scene;
 
 /// Bytes per particle every bake holds (cloud, solver, frame state, checkpoint, caches).
@@ -37,24 +35,7 @@ const USABLE_SHARE: f64 = 0.9;
 
 const GIB: f64 = 1024.0 * 1024.0 * 1024.0;
 
-/// A bake's memory estimate and, after the run, the measured peak beside it.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct MemoryEstimate {
-    pub particles: u64,
-    pub grid_blocks: u64,
-    pub pixels: u64,
-    pub particle_bytes: u64,
-    pub grid_bytes: u64,
-    pub render_bytes: u64,
-    pub base_bytes: u64,
-    pub total_bytes: u64,
-    /// What this machine had free when the bake started, and where that figure came from.
-    pub available_bytes: Option<u64>,
-    pub available_from: Option<String>,
-    /// The process's peak resident set (`VmHWM`) at the end of the bake.
-    #[serde(default)]
-    pub measured_peak_rss_bytes: Option<u64>,
-}
+pub use crate::report::run::MemoryEstimate;
 
 /// What the estimate is made from.
 #[derive(Debug, Clone, Copy, Default)]
@@ -256,9 +237,9 @@ fn kib_field(text: &str, name: &str) -> Option<u64> {
 /// process's group) or v1 (`memory.limit_in_bytes`, `memory.usage_in_bytes`).
 fn cgroup_room() -> Option<(u64, String)> {
     let read = |p: &Path| std::fs::read_to_string(p).ok().and_then(|t| t.trim().parse::<u64>().ok());
-    let own = std::fs::read_to_string("/proc/self/cgroup").ok().and_then(|t| {
-        t.lines().find_map(|l| l.strip_prefix("0::").map(|p| p.trim_start_matches('/').to_string()))
-    });
+    let own = std::fs::read_to_string("/proc/self/cgroup")
+        .ok()
+        .and_then(|t| t.lines().find_map(|l| l.strip_prefix("0::").map(|p| p.trim_start_matches('/').to_string())));
     let v2 = Path::new("/sys/fs/cgroup").join(own.unwrap_or_default());
     let pairs = [
         (v2.join("memory.max"), v2.join("memory.current")),

@@ -53,7 +53,8 @@ pub fn run(args: Args, _progress: ProgressMode) -> Result<()> {
         print!("{}", plan.to_text());
         println!("substeps per frame: {:.0} ({})", price.substeps_per_frame, price.set_by);
         println!("price: {}", price.summary());
-        let free = memory.available_bytes.map_or("unknown".into(), |b| format!("{:.1} GiB", b as f64 / (1u64 << 30) as f64));
+        let free =
+            memory.available_bytes.map_or("unknown".into(), |b| format!("{:.1} GiB", b as f64 / (1u64 << 30) as f64));
         println!("memory: about {} at the peak; {free} available", memory.summary());
         widened.iter().for_each(|w| println!("note: {w}"));
     }

@@ -308,7 +308,8 @@ pub fn shape_particle_estimate(scene: &Scene) -> u64 {
     for object in &scene.objects {
         let Some(shape) = &object.shape else { continue };
         let spacing = (world_spacing / object.transform.scale.max(1e-12)) as f64;
-        let lattice: f64 = shape_half_extent(shape).iter().map(|&h| (2.0 * h as f64 / spacing).floor().max(0.0) + 1.0).product();
+        let lattice: f64 =
+            shape_half_extent(shape).iter().map(|&h| (2.0 * h as f64 / spacing).floor().max(0.0) + 1.0).product();
         let share = match shape {
             Shape::Box { .. } => 1.0,
             Shape::Sphere { .. } | Shape::Ellipsoid { .. } => std::f64::consts::PI / 6.0,

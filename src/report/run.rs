@@ -65,7 +65,7 @@ pub struct Report {
     pub estimate: Option<CostEstimate>,
     /// The memory the bake was priced at beside its measured peak RSS.
     #[serde(default)]
-    pub memory: Option<crate::bake::memory::MemoryEstimate>,
+    pub memory: Option<MemoryEstimate>,
 }
 
 /// A short run of the scene's own particles that measures this machine's solver throughput.
@@ -96,6 +96,26 @@ pub struct CostEstimate {
     /// Wall time of pricing (the calibration run with its set-up).
     #[serde(default)]
     pub pricing_s: f64,
+}
+
+/// A bake's memory estimate (`bake::memory` makes it) and, after the run, the measured peak
+/// beside it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MemoryEstimate {
+    pub particles: u64,
+    pub grid_blocks: u64,
+    pub pixels: u64,
+    pub particle_bytes: u64,
+    pub grid_bytes: u64,
+    pub render_bytes: u64,
+    pub base_bytes: u64,
+    pub total_bytes: u64,
+    /// What this machine had free when the bake started, and where that figure came from.
+    pub available_bytes: Option<u64>,
+    pub available_from: Option<String>,
+    /// The process's peak resident set (`VmHWM`) at the end of the bake.
+    #[serde(default)]
+    pub measured_peak_rss_bytes: Option<u64>,
 }
 
 /// "1.2 h", "3.4e9 years": a duration a person can read.

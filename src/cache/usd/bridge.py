@@ -113,7 +113,35 @@ def write_camera(stage, cameras):
     cam.GetPrim().SetCustomDataByKey("splatbake:axes", "usd camera: -Z forward, +Y up")
 
 
+# The temporary being written, removed if writing fails (a full disk leaves it half-written).
+_TMP = []
+
+
+def short_reason(e):
+    """The first message of a USD error (`... : 'No space left on device'`), else the error."""
+    for line in str(e).splitlines():
+        line = line.strip()
+        if line.endswith("'") and " : '" in line:
+            return line.rsplit(" : '", 1)[1][:-1]
+    return str(e).strip() or type(e).__name__
+
+
 def main():
+    try:
+        write()
+    except BaseException as e:  # also KeyboardInterrupt: never leave the temporary behind
+        for tmp in _TMP:
+            try:
+                os.remove(tmp)
+            except OSError:
+                pass
+        if isinstance(e, SystemExit) and not e.code:
+            raise
+        sys.stderr.write("%s\n" % short_reason(e))
+        sys.exit(1)
+
+
+def write():
     staging = sys.argv[1]
     with open(os.path.join(staging, "manifest.json")) as f:
         m = json.load(f)
@@ -122,6 +150,7 @@ def main():
     n_coeffs = (degree + 1) ** 2
     target = m["output"]
     tmp = os.path.join(os.path.dirname(target) or ".", ".%s.%d.tmp.usdc" % (os.path.basename(target), os.getpid()))
+    _TMP.append(tmp)
     stage = Usd.Stage.CreateNew(tmp)
     UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z)
     UsdGeom.SetStageMetersPerUnit(stage, 1.0)

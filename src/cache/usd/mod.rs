@@ -143,7 +143,7 @@ impl UsdStaging {
             return Err(UsdError::Bridge {
                 python: python.display().to_string(),
                 output: output.to_path_buf(),
-                stderr: String::from_utf8_lossy(&out.stderr).into_owned(),
+                stderr: String::from_utf8_lossy(&out.stderr).trim_end().to_string(),
             });
         }
         Ok(())
