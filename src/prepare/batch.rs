@@ -454,5 +454,22 @@ mod tests {
         let dir = Path::new("out");
         assert_eq!(manifest_path(dir, None), dir.join("manifest.jsonl"));
         assert_eq!(manifest_path(dir, Some(Shard { index: 2, count: 8 })), dir.join("manifest.2-of-8.jsonl"));
+        assert_eq!(lock_name(None), "batch.lock");
+        assert_eq!(lock_name(Some(Shard { index: 2, count: 8 })), "batch.2-of-8.lock");
+    }
+
+    /// A manifest cut off mid-line (a kill, a full disk) keeps its whole lines, loses the partial
+    /// one, and only `ok` lines count as done.
+    #[test]
+    fn a_partial_manifest_line_is_cut_off_and_only_ok_lines_count() {
+        let dir = tempfile::tempdir().unwrap();
+        let manifest = dir.path().join("manifest.jsonl");
+        let ok = r#"{"input":"a.obj","output":"out/a.ply","status":"ok"}"#;
+        let error = r#"{"input":"b.obj","output":"out/b.ply","status":"error","error":"bad"}"#;
+        std::fs::write(&manifest, format!("{ok}\n{error}\n{{\"input\":\"c.obj\",\"out")).unwrap();
+        let done = recorded_ok(&manifest).unwrap();
+        assert_eq!(done.into_iter().collect::<Vec<_>>(), vec!["out/a.ply".to_string()]);
+        assert_eq!(std::fs::read_to_string(&manifest).unwrap(), format!("{ok}\n{error}\n"));
+        assert!(recorded_ok(&dir.path().join("none.jsonl")).unwrap().is_empty());
     }
 }
