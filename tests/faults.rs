@@ -495,6 +495,12 @@ fn batch_cmd(input: &Path, out: &Path, resume: bool) -> Command {
     c
 }
 
+/// Manifest lines of objects worked on (not `skipped`), partial ones included.
+fn worked_lines(out: &Path) -> usize {
+    let text = std::fs::read_to_string(out.join("manifest.jsonl")).unwrap_or_default();
+    text.lines().filter(|l| !l.contains(r#""status":"skipped""#)).count()
+}
+
 /// Every manifest line of `out` (each must parse: none is partial).
 fn manifest_lines(out: &Path) -> Vec<serde_json::Value> {
     let text = std::fs::read_to_string(out.join("manifest.jsonl")).unwrap_or_default();
@@ -540,11 +546,6 @@ fn a_batch_killed_at_random_converts_every_good_object_exactly_once() {
     let dir = tempfile::tempdir().unwrap();
     let input = dir.path().join("in");
     let (good, broken) = batch_inputs(&input, 200, 10);
-    // A clean run sets the scale of the random kill times.
-    let t = Instant::now();
-    let o = batch_cmd(&input, &dir.path().join("reference"), false).output().unwrap();
-    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
-    let whole = t.elapsed().as_secs_f64();
     let out = dir.path().join("out");
     let (mut kills, mut runs) = (0, 0);
     let t = Instant::now();
@@ -552,11 +553,14 @@ fn a_batch_killed_at_random_converts_every_good_object_exactly_once() {
         let mut cmd = batch_cmd(&input, &out, runs > 0);
         let mut child = cmd.stdout(Stdio::null()).stderr(Stdio::null()).process_group(0).spawn().unwrap();
         runs += 1;
-        let at = Duration::from_secs_f64(rng.random_range(0.02..0.3) * whole);
-        let started = Instant::now();
-        while started.elapsed() < at && child.try_wait().unwrap().is_none() {
-            std::thread::sleep(Duration::from_millis(2));
+        // Killed after a random number of objects more are logged, and a random moment within
+        // the next: by progress, not by the clock, so a busy machine still sees kills land.
+        let before = worked_lines(&out);
+        let (objects, extra) = (rng.random_range(1..30), Duration::from_micros(rng.random_range(0..3000)));
+        while worked_lines(&out) < before + objects && child.try_wait().unwrap().is_none() {
+            std::thread::sleep(Duration::from_micros(300));
         }
+        std::thread::sleep(extra);
         if let Some(status) = child.try_wait().unwrap() {
             assert_eq!(status.code(), Some(1), "the broken objects make the batch fail");
             break;
@@ -567,8 +571,8 @@ fn a_batch_killed_at_random_converts_every_good_object_exactly_once() {
         kills += 1;
         assert!(runs < 200, "the batch never finished");
     }
-    eprintln!("batch: {runs} runs, {kills} SIGKILLs, {:.1} s (a clean run {whole:.2} s)", t.elapsed().as_secs_f64());
-    assert!(kills >= 2, "only {kills} kills landed");
+    eprintln!("batch: {runs} runs, {kills} SIGKILLs, {:.1} s", t.elapsed().as_secs_f64());
+    assert!(kills >= 3, "only {kills} kills landed");
     assert_batch_done(&out, &good, &broken, &format!("after {kills} kills"));
     // Shards of one array share a folder, each with a lock of its own: while 0/2's is held
     // (here, by this test, as a running shard would), a second 0/2 is refused naming it and 1/2

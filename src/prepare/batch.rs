@@ -233,7 +233,8 @@ pub fn run_batch(
     let _lock = crate::util::lock::lock_folder(&opts.out_dir, &lock_name(opts.shard))
         .map_err(|e| AssetError::invalid("batch", e.to_string()))?;
     let recorded = if opts.resume { recorded_ok(&manifest).map_err(io(&manifest))? } else { Default::default() };
-    remove_stale_outputs(&opts.out_dir, &mine).map_err(io(&opts.out_dir))?;
+    let summary_path = manifest.with_extension("summary.json");
+    remove_stale_outputs(&opts.out_dir, &mine, &summary_path).map_err(io(&opts.out_dir))?;
     // Without --resume a new run starts a new manifest; with it, results are appended.
     let file = std::fs::OpenOptions::new()
         .create(true)
@@ -374,12 +375,12 @@ fn recorded_ok(manifest: &Path) -> std::io::Result<std::collections::HashSet<Str
         .collect())
 }
 
-/// Removes the temporaries a killed run of this shard left beside its outputs
+/// Removes the temporaries a killed run of this shard left beside its outputs and its summary
 /// (`.{name}.{random}.tmp`); other shards' are theirs to clean.
-fn remove_stale_outputs(out_dir: &Path, mine: &[&Item]) -> std::io::Result<()> {
+fn remove_stale_outputs(out_dir: &Path, mine: &[&Item], summary: &Path) -> std::io::Result<()> {
     let mut by_dir: std::collections::BTreeMap<PathBuf, std::collections::HashSet<String>> = Default::default();
-    for item in mine {
-        let output = out_dir.join(&item.output);
+    let outputs = mine.iter().map(|item| out_dir.join(&item.output));
+    for output in outputs.chain([summary.to_path_buf()]) {
         if let (Some(dir), Some(name)) = (output.parent(), output.file_name()) {
             by_dir.entry(dir.to_path_buf()).or_default().insert(format!(".{}.", name.to_string_lossy()));
         }
