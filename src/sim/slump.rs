@@ -36,7 +36,7 @@ impl std::fmt::Display for Slump {
             f,
             "object `{}` ({:.2} m tall) would slump under its own weight: material `{}` (E {} Pa, ρ {} kg/m³) \
              gives ρ g h / E = {:.2} (above {SLUMP_STRAIN}); E ≥ {:.2e} Pa would hold it within {:.0} %, \
-             or keep Table A1's E/ρ (see docs/sim.md, \"Physical scale\")",
+             or keep Table A1's E/ρ (docs/sim.md, \"Can it hold itself up?\")",
             self.object,
             self.height_m,
             self.material,
