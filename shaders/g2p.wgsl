@@ -1,7 +1,8 @@
 // Grid to particle, as the CPU backend: gather velocity and the APIC affine matrix, advect, and
-// freeze particles that leave the domain (one cell inside each face).
+// freeze particles that leave the domain (one cell inside each face). Then particle contact.
 
 //#include "common.wgsl"
+//#include "colliders.wgsl"
 
 fn f32_order_bits(x: f32) -> u32 {
     // non-negative floats order like their bit patterns
@@ -66,5 +67,39 @@ fn g2p(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3
         vel[p] = vec4<f32>(vec3<f32>(0.0), vel[p].w);
         store_affine(p, mat3x3<f32>(vec3<f32>(0.0), vec3<f32>(0.0), vec3<f32>(0.0)));
         material_id[p] = mat_index | INACTIVE;
+    }
+}
+
+/// Particle contact after G2P and the rigid projection, as `sim::cpu::contact`: a particle that
+/// ended inside a ground, box or sphere collider goes back to its nearest surface along the SDF
+/// normal and gets the grid's velocity rule. The walls stay grid-only.
+@compute @workgroup_size(64)
+fn contact(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+           @builtin(local_invocation_index) lid: u32) {
+    let p = thread_index(wid, nwg, lid);
+    if p >= params.nodes.w {
+        return;
+    }
+    if (material_id[p] & INACTIVE) != 0u {
+        return;
+    }
+    var x = pos[p].xyz;
+    var v = vel[p].xyz;
+    var hit = false;
+    for (var c = 0u; c < params.counts.x; c++) {
+        let col = params.colliders[c];
+        if col.kind.x == COLLIDER_WALLS {
+            continue;
+        }
+        let sd = collider_sdf(col, x);
+        if sd.w < 0.0 {
+            v = apply_boundary(v, sd.xyz, col.vel.xyz, col.kind.y, col.b.w);
+            x = x - sd.w * sd.xyz;
+            hit = true;
+        }
+    }
+    if hit {
+        pos[p] = vec4<f32>(x, pos[p].w);
+        vel[p] = vec4<f32>(v, vel[p].w);
     }
 }

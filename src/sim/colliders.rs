@@ -1,5 +1,7 @@
-//! Grid boundary conditions of colliders: signed distance, normal and the velocity projection
+//! Boundary conditions of colliders: signed distance, normal and the velocity projection
 //! (sticky, slip, separate) with Coulomb friction, relative to a kinematic collider's velocity.
+//! They act on grid nodes ([`apply`]) and, for all but the domain walls, again on particles
+//! after advection ([`push_out`]): a grid-only rule lets particles settle about a cell inside.
 
 use crate::sim::params::BoundaryMode;
 use crate::sim::params::{ColliderParams, ColliderShape};
@@ -105,6 +107,55 @@ pub fn apply(
             }
         }
     }
+}
+
+/// Whether a collider also acts on particles: all but the domain walls, which stay grid-only
+/// (the Taichi-parity reference has grid walls only).
+pub fn acts_on_particles(c: &ColliderParams) -> bool {
+    !matches!(c.shape, ColliderShape::Walls { .. })
+}
+
+/// Whether a collider displaced by `offset` can reach any point of the box `lo..=hi`
+/// (conservative: a `false` means no particle in the box is inside it).
+pub fn may_touch(shape: &ColliderShape, offset: [f64; 3], lo: [f32; 3], hi: [f32; 3]) -> bool {
+    // Squared distance from the box to a point, per axis clamped.
+    let gap2 = |p: [f64; 3]| {
+        (0..3)
+            .map(|a| {
+                let d = (lo[a] as f64 - p[a]).max(p[a] - hi[a] as f64).max(0.0);
+                d * d
+            })
+            .sum::<f64>()
+    };
+    match *shape {
+        ColliderShape::Ground { height } => lo[2] as f64 <= height as f64 + offset[2],
+        ColliderShape::Walls { .. } => false,
+        ColliderShape::Sphere { center, radius } => {
+            gap2(std::array::from_fn(|a| center[a] as f64 + offset[a])) <= (radius as f64).powi(2)
+        }
+        ColliderShape::Box { center, half_size } => (0..3).all(|a| {
+            let c = center[a] as f64 + offset[a];
+            lo[a] as f64 <= c + half_size[a] as f64 && hi[a] as f64 >= c - half_size[a] as f64
+        }),
+    }
+}
+
+/// Particle contact: a particle that ended inside the collider (displaced by `offset`, moving
+/// at `vc`) goes back to the nearest surface along the SDF normal, and its velocity gets the
+/// grid's projection. Returns whether it acted (never on a non-finite position: the solver's
+/// guards report those).
+pub fn push_out(c: &ColliderParams, offset: [f64; 3], vc: [f64; 3], x: &mut [f32; 3], v: &mut [f32; 3]) -> bool {
+    if !x.iter().all(|a| a.is_finite()) {
+        return false;
+    }
+    let xd = x.map(|a| a as f64);
+    let Some((phi, n)) = sdf(&c.shape, offset, xd) else { return false };
+    if phi >= 0.0 {
+        return false;
+    }
+    *v = project_velocity(*v, vc, n, c.mode, c.friction);
+    *x = std::array::from_fn(|a| (xd[a] - phi * n[a]) as f32);
+    true
 }
 
 #[cfg(test)]

@@ -2,6 +2,7 @@
 //! run (and for any thread count), with stability guards every substep.
 
 mod cell_lanes;
+mod contact;
 pub mod grid;
 pub mod rigid;
 mod transfer;
@@ -256,8 +257,12 @@ impl CpuSolver {
         }
         let pkeys: Vec<u64> = self.blocks.iter().map(|b| b.key).collect();
         self.grid.reduce_and_update(&pkeys, &self.config, dtf, self.time + dt);
-        let sums = self.grid.g2p(&mut self.p, &self.cells, &self.blocks, &self.config, dtf);
+        let mut sums = self.grid.g2p(&mut self.p, &self.cells, &self.blocks, &self.config, dtf);
         self.rigid.project(&mut self.p, dtf);
+        // After the rigid projection, so a rigid body's particles are kept out too.
+        let contact = contact::apply(&mut self.p, &self.config, self.time + dt);
+        sums.kinetic += contact.kinetic;
+        sums.potential += contact.potential;
         let vmax = sums.vmax;
         self.time += dt;
         self.substeps += 1;
@@ -479,5 +484,7 @@ impl Backend for CpuSolver {
     }
 }
 
+#[cfg(test)]
+mod contact_tests;
 #[cfg(test)]
 mod tests;

@@ -367,6 +367,7 @@ impl GpuSolver {
         let (px, py) = groups_for_threads(n);
         let (tx, ty) = groups_for_threads(self.dims.total_blocks());
         let (bx, by) = groups(self.capacity as u64);
+        let contact = self.config.colliders.iter().any(crate::sim::colliders::acts_on_particles);
         {
             let mut pass = enc
                 .begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("substeps"), timestamp_writes: None });
@@ -389,6 +390,9 @@ impl GpuSolver {
                 if self.rigid_bodies > 0 {
                     k.rigid.sums.dispatch(&mut pass, &g.rigid_sums, offset, groups(self.rigid_bodies as u64));
                     k.rigid.apply.dispatch(&mut pass, &g.rigid_apply, offset, (px, py));
+                }
+                if contact {
+                    k.g2p.contact.dispatch(&mut pass, &g.contact, offset, (px, py));
                 }
             }
         }

@@ -9,13 +9,21 @@ pub const ENTRY: &str = "g2p";
 pub const SLOTS: &[Slot] =
     &[Slot::Params, Slot::Pos, Slot::Vel, Slot::MaterialId, Slot::Affine, Slot::BlockTable, Slot::Stats, Slot::GridV];
 
+/// Particle contact with the ground, box and sphere colliders, after G2P and the rigid projection.
+pub const CONTACT_ENTRY: &str = "contact";
+pub const CONTACT_SLOTS: &[Slot] = &[Slot::Params, Slot::Pos, Slot::Vel, Slot::MaterialId];
+
 pub struct G2p {
     pub kernel: Kernel,
+    pub contact: Kernel,
 }
 
 impl G2p {
     pub fn new(ctx: &GpuContext, mode: AtomicsMode, params_size: u64) -> Result<G2p, ShaderError> {
         let m = module(ctx, "g2p.wgsl", mode)?;
-        Ok(G2p { kernel: Kernel::new(ctx, &m, ENTRY, SLOTS, params_size) })
+        Ok(G2p {
+            kernel: Kernel::new(ctx, &m, ENTRY, SLOTS, params_size),
+            contact: Kernel::new(ctx, &m, CONTACT_ENTRY, CONTACT_SLOTS, params_size),
+        })
     }
 }
