@@ -497,3 +497,65 @@ fn rigid_bodies_on_the_gpu_match_the_cpu_projection() {
     assert!(stretch < 1e-6, "core distances changed by {stretch} m");
     assert!(spin.abs() > 1e-3, "the core should spin (Δv {spin})");
 }
+
+/// Particle contact (`shaders/g2p.wgsl` `contact` against `sim::cpu::contact`): one cube starts
+/// 0.3 dx inside the ground and one 0.3 dx inside a static box's top face, both moving down at
+/// 1 m/s. After 20 substeps the GPU must agree with the CPU as the other parity checks (positions
+/// to 2e-4 dx, velocities to 2e-4 m/s; the push itself is exact arithmetic on either side) and
+/// leave no particle more than half a cell inside either collider.
+#[test]
+fn particle_contact_on_the_gpu_matches_the_cpu() {
+    let Some(ctx) = context() else { return };
+    let (mut config, _) = scene(true, 20, 2e-4);
+    config.materials.truncate(1);
+    let table = ColliderParams {
+        shape: ColliderShape::Box { center: [0.7, 0.5, 0.1], half_size: [0.1, 0.1, 0.05] },
+        mode: BoundaryMode::Separate,
+        friction: 0.5,
+        motion: Motion::Static,
+    };
+    config.colliders = vec![config.colliders[0].clone(), config.colliders[1].clone(), table];
+    let sp = DX / 2.0;
+    let mut setup = ParticleSetup::default();
+    for (cx, floor) in [(0.3f32, 0.0625f32), (0.7, 0.15)] {
+        for i in 0..6 {
+            for j in 0..6 {
+                for k in 0..6 {
+                    let z = floor - 0.3 * DX + k as f32 * sp;
+                    setup.positions.push([cx + (i as f32 - 2.5) * sp, 0.5 + (j as f32 - 2.5) * sp, z]);
+                    setup.velocities.push([0.2, 0.0, -1.0]);
+                    setup.volumes.push(sp * sp * sp);
+                    setup.material_ids.push(0);
+                }
+            }
+        }
+    }
+    let colliders = config.colliders.clone();
+    let mut cpu = CpuSolver::new(config.clone(), setup.clone()).expect("cpu");
+    let mut gpu = GpuSolver::with_context(ctx, config, setup.clone()).expect("gpu");
+    let (fc, fg) = (cpu.advance_frame().expect("cpu frame"), gpu.advance_frame().expect("gpu frame"));
+    let (mut dx, mut dv) = (0.0f32, 0.0f32);
+    for i in 0..setup.len() {
+        for a in 0..3 {
+            dx = dx.max((fc.positions[i][a] - fg.positions[i][a]).abs() / DX);
+            dv = dv.max((fc.velocities[i][a] - fg.velocities[i][a]).abs());
+        }
+    }
+    let t = fg.diagnostics.time;
+    let depth = |s: &[[f32; 3]]| {
+        let mut worst = f64::NEG_INFINITY;
+        for c in [&colliders[0], &colliders[2]] {
+            for p in s {
+                let x = p.map(|a| a as f64);
+                if let Some((phi, _)) = splatbake::sim::colliders::sdf(&c.shape, c.motion.offset(t), x) {
+                    worst = worst.max(-phi / DX as f64);
+                }
+            }
+        }
+        worst
+    };
+    let (dc, dg) = (depth(&fc.positions), depth(&fg.positions));
+    eprintln!("contact: |dx|/dx {dx:.2e}  |dv| {dv:.2e}  deepest cpu {dc:.3} dx, gpu {dg:.3} dx");
+    assert!(dx < 2e-4 && dv < 2e-4, "GPU contact differs from the CPU's: |dx|/dx {dx:e}, |dv| {dv:e}");
+    assert!(dc <= 0.5 && dg <= 0.5, "a particle ended inside a collider: cpu {dc} dx, gpu {dg} dx");
+}
