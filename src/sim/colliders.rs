@@ -179,6 +179,39 @@ mod tests {
         assert_eq!(s, [0.0, 0.0, 0.0]);
     }
 
+    /// The culling is conservative: a box holding a point inside a collider always touches it.
+    #[test]
+    fn may_touch_never_misses_a_point_inside() {
+        let shapes = [
+            ColliderShape::Ground { height: 0.3 },
+            ColliderShape::Sphere { center: [0.5, 0.5, 0.5], radius: 0.2 },
+            ColliderShape::Box { center: [0.4, 0.6, 0.5], half_size: [0.1, 0.2, 0.05] },
+        ];
+        let offset = [0.05, -0.02, 0.01];
+        let mut seed = 12345u64;
+        let mut next = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 40) as f32 / (1u64 << 24) as f32
+        };
+        let (mut inside, mut culled) = (0, 0);
+        for _ in 0..4000 {
+            let lo: [f32; 3] = std::array::from_fn(|_| next());
+            let hi: [f32; 3] = std::array::from_fn(|a| lo[a] + 0.1 * next());
+            let p: [f64; 3] = std::array::from_fn(|a| (lo[a] + (hi[a] - lo[a]) * next()) as f64);
+            for shape in &shapes {
+                let touch = may_touch(shape, offset, lo, hi);
+                let (phi, _) = sdf(shape, offset, p).unwrap_or((1.0, [0.0; 3]));
+                if phi < 0.0 {
+                    inside += 1;
+                    assert!(touch, "{shape:?}: box {lo:?}..{hi:?} holds {p:?} (phi {phi}) but was culled");
+                }
+                culled += !touch as u32;
+            }
+        }
+        assert!(inside > 100 && culled > 100, "{inside} inside, {culled} culled");
+        assert!(!may_touch(&ColliderShape::Walls { cells: 2 }, [0.0; 3], [0.0; 3], [1.0; 3]));
+    }
+
     #[test]
     fn box_and_sphere_distances() {
         let b = ColliderShape::Box { center: [0.0; 3], half_size: [1.0, 2.0, 3.0] };
