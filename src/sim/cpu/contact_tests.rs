@@ -1,6 +1,7 @@
 //! Particle contact: cubes dropped on the ground (three resolutions) and on a static box's top
-//! face, and a moving box pushing a cube; no particle may end more than half a cell inside a
-//! collider in any frame, and the bodies must come to rest.
+//! face, and a moving box pushing a cube. The issues ask for no particle more than half a cell
+//! inside a collider in any frame; the push-out leaves only f32 rounding, so the checks hold it
+//! to 1e-3 dx (which grid-only contact fails). The bodies must settle.
 
 use super::tests::{config, cube, material};
 use super::*;
@@ -64,16 +65,18 @@ fn mean_speed(s: &FrameState) -> f64 {
     s.velocities.iter().map(|v| v.iter().map(|&c| (c as f64).powi(2)).sum::<f64>().sqrt()).sum::<f64>() / n
 }
 
-/// A soft 0.16 m cube of `model` (ρgh/E ≈ 0.3: it squashes onto the ground with its full
-/// weight) dropped from 5 cm above the ground at `dx`, 2 s.
+/// A 0.16 m cube of `model` as soft as the demo's jelly (E 2 kPa, ν 0.45: ρgh/E ≈ 0.8, it
+/// squashes onto the ground with its full weight) dropped from 5 cm above the ground at `dx`,
+/// 2 s. Grid-only contact let it sink 0.38 / 0.21 dx (jelly, dx 0.04 / 0.03) and 0.22 dx
+/// (NACC, dx 0.04); the particle pass leaves f32 rounding only, which the 1e-3 dx bound checks.
 fn drop_on_ground(model: ModelKind, dx: f32) {
-    let mut cfg = config(dx, vec![material(model, 5e3, 0.3, 1000.0)], [0.0, 0.0, -9.81]);
+    let mut cfg = config(dx, vec![material(model, 2e3, 0.45, 1000.0)], [0.0, 0.0, -9.81]);
     cfg.colliders = vec![ground(), walls()];
     let n = (0.16 / (dx / 2.0)).round() as usize;
     let setup = cube([0.5, 0.5, GROUND + 0.05 + 0.08], n, dx, 0);
     let (worst, last, peak) = run(cfg, setup, 100);
     eprintln!("{model:?} dx {dx}: deepest {:.3} dx, mean speed {:.2e} m/s", worst[0], mean_speed(&last));
-    assert!(worst[0] <= 0.5, "{model:?} at dx {dx}: a particle sank {:.3} dx into the ground", worst[0]);
+    assert!(worst[0] <= 1e-3, "{model:?} at dx {dx}: a particle sank {:.3} dx into the ground", worst[0]);
     // Impact at about 1 m/s; the bounce must ring down (slowly: APIC barely damps).
     let end = mean_speed(&last);
     assert!(end < 0.3 && end < 0.5 * peak, "{model:?} at dx {dx}: not settling ({end:.3e} m/s, peak {peak:.3e})");
@@ -98,7 +101,7 @@ fn nacc_on_the_ground_stays_out_at_three_resolutions() {
 #[test]
 fn cube_lands_on_a_static_box_top_face() {
     let dx = 0.03;
-    let mut cfg = config(dx, vec![material(ModelKind::FixedCorotated, 5e3, 0.3, 1000.0)], [0.0, 0.0, -9.81]);
+    let mut cfg = config(dx, vec![material(ModelKind::FixedCorotated, 2e3, 0.45, 1000.0)], [0.0, 0.0, -9.81]);
     let table = ColliderParams {
         shape: ColliderShape::Box { center: [0.5, 0.5, 0.25], half_size: [0.2, 0.2, 0.05] },
         mode: BoundaryMode::Sticky,
@@ -109,7 +112,7 @@ fn cube_lands_on_a_static_box_top_face() {
     let setup = cube([0.5, 0.5, 0.3 + 0.05 + 0.08], 11, dx, 0);
     let (worst, last, peak) = run(cfg, setup, 100);
     eprintln!("box top: deepest {:.3} dx, mean speed {:.2e}", worst[1], mean_speed(&last));
-    assert!(worst[1] <= 0.5, "a particle went {:.3} dx into the box", worst[1]);
+    assert!(worst[1] <= 1e-3, "a particle went {:.3} dx into the box", worst[1]);
     let end = mean_speed(&last);
     assert!(end < 0.5 * peak, "not settling ({end:.3e} m/s, peak {peak:.3e})");
     let low = last.positions.iter().map(|p| p[2]).fold(f32::MAX, f32::min);
