@@ -26,3 +26,19 @@ pub fn read_picture(path: &Path) -> Result<Picture, FormatError> {
 pub fn read_text(path: &Path) -> Result<String, FormatError> {
     std::fs::read_to_string(path).map_err(|source| FormatError::io(path, source))
 }
+
+/// The whole lines of a log that a killed run may have left with a partial last line (a batch
+/// manifest): the file is cut back to its last newline, so lines appended next start on a line of
+/// their own, and the whole lines are returned. A missing file has none.
+pub fn read_whole_lines(path: &Path) -> std::io::Result<String> {
+    let text = match std::fs::read(path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(String::new()),
+        Err(e) => return Err(e),
+    };
+    let whole = text.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+    if whole < text.len() {
+        std::fs::OpenOptions::new().write(true).open(path)?.set_len(whole as u64)?;
+    }
+    Ok(String::from_utf8_lossy(&text[..whole]).into_owned())
+}

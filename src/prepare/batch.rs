@@ -351,16 +351,7 @@ pub fn lock_name(shard: Option<Shard>) -> String {
 /// a partial last line; it is cut off here, so the lines appended next start on a line of
 /// their own.
 fn recorded_ok(manifest: &Path) -> std::io::Result<std::collections::HashSet<String>> {
-    let text = match std::fs::read(manifest) {
-        Ok(t) => t,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Default::default()),
-        Err(e) => return Err(e),
-    };
-    let whole = text.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
-    if whole < text.len() {
-        std::fs::OpenOptions::new().write(true).open(manifest)?.set_len(whole as u64)?;
-    }
-    let lines = String::from_utf8_lossy(&text[..whole]).into_owned();
+    let lines = crate::formats::side_files::read_whole_lines(manifest)?;
     Ok(lines
         .lines()
         .filter_map(|l| serde_json::from_str::<ResultLine>(l).ok())
@@ -464,7 +455,7 @@ mod tests {
         std::fs::write(&manifest, format!("{ok}\n{error}\n{{\"input\":\"c.obj\",\"out")).unwrap();
         let done = recorded_ok(&manifest).unwrap();
         assert_eq!(done.into_iter().collect::<Vec<_>>(), vec!["out/a.ply".to_string()]);
-        assert_eq!(std::fs::read_to_string(&manifest).unwrap(), format!("{ok}\n{error}\n"));
+        assert_eq!(crate::formats::side_files::read_text(&manifest).unwrap(), format!("{ok}\n{error}\n"));
         assert!(recorded_ok(&dir.path().join("none.jsonl")).unwrap().is_empty());
     }
 }
