@@ -33,6 +33,7 @@ pub mod points;
 pub mod side_files;
 pub mod sog;
 pub mod splat;
+pub mod splat4d;
 pub mod spz;
 pub mod stats;
 
@@ -143,6 +144,8 @@ pub enum Format {
     SogMeta,
     /// GaussianSplats3D `.ksplat` (read only).
     Ksplat,
+    /// A whole bake in one file ([`splat4d`]); read as its first frame, written by the bake.
+    Splat4d,
 }
 
 impl Format {
@@ -158,6 +161,7 @@ impl Format {
             "sog" => Ok(Format::Sog),
             "json" => Ok(Format::SogMeta),
             "ksplat" => Ok(Format::Ksplat),
+            "splat4d" => Ok(Format::Splat4d),
             _ => Err(FormatError::UnknownFormat { path: path.to_path_buf(), extension: ext }),
         }
     }
@@ -176,6 +180,9 @@ impl Format {
         }
         if sog::is_zip(bytes) {
             return Ok(Format::Sog);
+        }
+        if splat4d::is_splat4d(bytes) {
+            return Ok(Format::Splat4d);
         }
         if sog::is_sog_meta(bytes) {
             return Ok(Format::SogMeta);
@@ -215,6 +222,11 @@ pub fn read_cloud_with_warnings(path: &Path) -> Result<(Cloud, Vec<String>), For
         Format::Glb | Format::Gltf => gltf_splat::read_gltf_splat_bytes(path, &bytes)?,
         Format::Sog | Format::SogMeta => (sog::read_sog_bytes(path, &bytes)?, Vec::new()),
         Format::Ksplat => (ksplat::read_ksplat_bytes(path, &bytes)?, Vec::new()),
+        Format::Splat4d => {
+            let file = splat4d::Splat4d::from_bytes(path, bytes)?;
+            let note = format!("read frame {} of {} (splatbake convert --frame picks another)", file.header.first_frame, file.frames());
+            (file.frame(0)?, vec![note])
+        }
     };
     cloud.validate().map_err(|source| FormatError::Cloud { path: path.to_path_buf(), source })?;
     Ok((cloud, warnings))
@@ -238,11 +250,12 @@ pub fn write_cloud(path: &Path, cloud: &Cloud) -> Result<(), FormatError> {
 pub fn write_cloud_with(path: &Path, cloud: &Cloud, opts: &WriteOptions) -> Result<(), FormatError> {
     let format = Format::from_extension(path)?;
     cloud.validate().map_err(|source| FormatError::Cloud { path: path.to_path_buf(), source })?;
-    if format == Format::Ksplat {
-        return Err(FormatError::WriteUnsupported {
-            path: path.to_path_buf(),
-            problem: ".ksplat is read only (write .ply, .spz, .sog or .glb)".into(),
-        });
+    if format == Format::Ksplat || format == Format::Splat4d {
+        let problem = match format {
+            Format::Ksplat => ".ksplat is read only (write .ply, .spz, .sog or .glb)",
+            _ => ".splat4d holds a whole bake: add \"splat4d\" to [output] formats (write .ply, .spz, .sog or .glb here)",
+        };
+        return Err(FormatError::WriteUnsupported { path: path.to_path_buf(), problem: problem.into() });
     }
     if format == Format::SogMeta {
         // Several files: each written atomically, the meta last.
@@ -259,8 +272,7 @@ pub fn write_cloud_with(path: &Path, cloud: &Cloud, opts: &WriteOptions) -> Resu
             Format::Glb => gltf_splat::write_glb(w, cloud),
             Format::Gltf => gltf_splat::write_gltf(w, cloud),
             Format::Sog => sog::write_sog(w, cloud, &opts.sog),
-            Format::SogMeta => Ok(()),
-            Format::Ksplat => Ok(()),
+            Format::SogMeta | Format::Ksplat | Format::Splat4d => Ok(()),
         }
     });
     result.map_err(|e| e.at_path(path))

@@ -80,7 +80,7 @@ pub fn sniff(path: &Path) -> InputKind {
             InputKind::Splats
         };
     }
-    if head.starts_with(&[0x1f, 0x8b]) || head.starts_with(b"NGSP") {
+    if head.starts_with(&[0x1f, 0x8b]) || head.starts_with(b"NGSP") || super::splat4d::is_splat4d(&head) {
         return InputKind::Splats;
     }
     if gltf_splat::is_glb(&head) || ext == "glb" || ext == "gltf" {
