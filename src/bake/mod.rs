@@ -3,7 +3,7 @@
 //!
 //! Output folder layout: `ply/frame_NNNN.ply`, `vdb/frame_NNNN.vdb`, `images/frame_NNNN.png|exr`
 //! (relit renders from the scene camera), `relit/frame_NNNN.ply` (relit colours in SH DC, for
-//! tools that cannot shade), `bake.mcap`, `bake.usdc`, `report.json`, `report.txt`, `energy.png`, `momentum.png`, and while a bake is unfinished
+//! tools that cannot shade), `bake.mcap`, `bake.splat4d`, `bake.usdc`, `report.json`, `report.txt`, `energy.png`, `momentum.png`, and while a bake is unfinished
 //! `.splatbake/` (the solver checkpoint after the last complete frame and every frame's state).
 //!
 //! Resume and integrity: after frame k the bake writes frame k's state, then its PLY/VDB files,
@@ -58,6 +58,9 @@ pub enum BakeError {
     Ply(#[from] cache::ply_seq::PlySeqError),
     #[error(transparent)]
     Render(#[from] RenderError),
+    /// Writing `bake.splat4d`.
+    #[error(transparent)]
+    Splat4d(#[from] crate::formats::FormatError),
     #[error(transparent)]
     Report(#[from] crate::report::run::ReportError),
     #[error("{path}: {source}")]

@@ -1,4 +1,4 @@
-//! Caches that are one file for the whole bake (MCAP, USD), written at the end from the stored
+//! Caches that are one file for the whole bake (MCAP, splat4d, USD), written at the end from the stored
 //! per-frame states, so a resumed bake rewrites them whole.
 
 use std::path::{Path, PathBuf};
@@ -44,6 +44,10 @@ impl WholeBake<'_> {
         self.scene.output.formats.contains(&OutputFormat::Mcap)
     }
 
+    fn splat4d(&self) -> bool {
+        self.scene.output.formats.contains(&OutputFormat::Splat4d)
+    }
+
     /// Reads frames `0..=done` back and writes MCAP and USD; returns every frame's diagnostics
     /// and fragment count.
     /// After a SIGINT (`interrupted_at`) the MCAP of the frames so far is finalised and the bake
@@ -70,6 +74,8 @@ impl WholeBake<'_> {
         } else {
             None
         };
+        // Created at the first written frame, whose positions fix the position step.
+        let mut splat4d: Option<cache::splat4d::Splat4dCache> = None;
         let mut staging = if usd { Some(cache::usd::UsdStaging::new(self.out)?) } else { None };
         for f in 0..=done {
             let t = Instant::now();
@@ -112,6 +118,19 @@ impl WholeBake<'_> {
                 m.write_frame(f, time, &deformed, &state)?;
                 timed(wall, "cache.mcap", t);
             }
+            if self.splat4d() {
+                let t = Instant::now();
+                let by = self.scene.render.deform;
+                let s = match splat4d.as_mut() {
+                    Some(s) => s,
+                    None => {
+                        let timeline = crate::formats::splat4d::Timeline { first_frame: f, fps: self.scene.simulation.fps };
+                        splat4d.insert(cache::splat4d::Splat4dCache::create(&self.splat4d_path(), self.rest, &deformed, timeline)?)
+                    }
+                };
+                s.add(&deformed, &state, by)?;
+                timed(wall, "cache.splat4d", t);
+            }
             if let Some(s) = staging.as_mut() {
                 let t = Instant::now();
                 s.add_frame(f, &deformed, &state.velocities)?;
@@ -125,6 +144,11 @@ impl WholeBake<'_> {
             let t = Instant::now();
             m.finish()?;
             timed(wall, "cache.mcap", t);
+        }
+        if let Some(s) = splat4d {
+            let t = Instant::now();
+            s.finish()?;
+            timed(wall, "cache.splat4d", t);
         }
         if let Some(frame) = interrupted_at {
             return Err(BakeError::Interrupted { frame });
@@ -145,11 +169,18 @@ impl WholeBake<'_> {
         })
     }
 
+    fn splat4d_path(&self) -> PathBuf {
+        self.out.join("bake.splat4d")
+    }
+
     /// The whole-bake files this bake wrote.
     pub fn files(&self, usd: bool) -> Vec<PathBuf> {
         let mut files = Vec::new();
         if self.mcap() {
             files.push(self.out.join("bake.mcap"));
+        }
+        if self.splat4d() {
+            files.push(self.splat4d_path());
         }
         if usd {
             files.push(self.out.join("bake.usdc"));

@@ -7,6 +7,7 @@ pub mod mcap;
 pub mod ply_seq;
 pub mod protobuf;
 pub mod splat_seq;
+pub mod splat4d;
 pub mod usd;
 pub mod vdb;
 

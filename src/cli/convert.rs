@@ -27,6 +27,10 @@ pub struct Args {
     /// The file to write (format by extension); written atomically.
     #[arg(short, long)]
     pub output: PathBuf,
+    /// The bake frame to extract from a `.splat4d` (its `ply/frame_NNNN.ply` number; default:
+    /// its first frame). A usage error on any other input.
+    #[arg(long, value_name = "K")]
+    pub frame: Option<u32>,
     #[command(flatten)]
     pub write: WriteArgs,
     #[command(flatten)]
@@ -151,7 +155,21 @@ pub fn run(args: Args, progress: ProgressMode) -> Result<()> {
     formats::Format::from_extension(&args.output)?;
     // Splat files are only read (unless asked to prepare); meshes and points always prepare.
     let prepares = args.prepare.requested() || formats::sniff(&args.input) != formats::InputKind::Splats;
-    let cloud = if prepares {
+    let cloud = if let Some(k) = args.frame {
+        let mut head = [0u8; 8];
+        let read = std::fs::File::open(&args.input).and_then(|mut f| std::io::Read::read_exact(&mut f, &mut head));
+        if read.is_ok() && !formats::splat4d::is_splat4d(&head) || args.prepare.requested() {
+            let message = format!(
+                "--frame {k}: {} is not a .splat4d bake (--frame extracts one frame of a .splat4d, without --fill/--texture/--segment)",
+                args.input.display()
+            );
+            clap::Error::raw(clap::error::ErrorKind::ArgumentConflict, message + "\n").exit();
+        }
+        let read = Progress::new(progress, "read", 1);
+        let cloud = formats::splat4d::Splat4d::open(&args.input)?.frame_number(k)?;
+        read.finish(&format!("frame {k}: {} Gaussians", cloud.len()));
+        cloud
+    } else if prepares {
         let opts = args.prepare.options(!matches!(progress, ProgressMode::None))?;
         let stage = Progress::new(progress, "prepare", 1);
         let (cloud, report) = splatbake::prepare::pipeline::prepare_file(&args.input, &opts)?;

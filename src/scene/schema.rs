@@ -557,6 +557,8 @@ pub enum OutputFormat {
     /// PlayCanvas SOG frame sequence (`sog/`).
     Sog,
     Mcap,
+    /// The whole bake in one compact file (`bake.splat4d`), see `formats::splat4d`.
+    Splat4d,
     Vdb,
     Usd,
     Png,

@@ -101,7 +101,7 @@ mod tests {
     #[test]
     fn channels_round_trip_at_every_width() {
         for scale in [0i32, 1, 100, 70_000, i32::MAX / 3] {
-            let values: Vec<i32> = (0..90).map(|i| ((i * 7919) % 97 - 48).wrapping_mul(scale)).collect();
+            let values: Vec<i32> = (0..90i32).map(|i| ((i * 7919) % 97 - 48).wrapping_mul(scale)).collect();
             let mut out = vec![9u8];
             put_channel(&mut out, &values, 3);
             let mut at = 1;
