@@ -281,3 +281,24 @@ fn addon_imports_a_bakes_spz_sequence_frame_by_frame() {
 fn cloud_len(bake: &Path) -> usize {
     splatbake::formats::read_cloud(&bake.join("ply/frame_0000.ply")).unwrap().len()
 }
+
+/// A bake's `bake.splat4d` plays frame by frame through the add-on in both Blenders, each shown
+/// frame within 1e-3 of the extent of the PLY frame of that number
+/// (`blender_addon/tests/splat4d_sequence.py`).
+#[test]
+fn addon_plays_a_bakes_splat4d_frame_by_frame() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let bake = common::bake_donut(tmp.path(), "\"ply\", \"splat4d\"");
+    let only = tmp.path().join("splat4d_only");
+    std::fs::create_dir_all(&only).unwrap();
+    std::fs::copy(bake.join("bake.splat4d"), only.join("bake.splat4d")).unwrap();
+    let pythons = common::blender_pythons();
+    for py in pythons {
+        let run = tmp.path().join(format!("run-{}", py.display().to_string().len()));
+        let zip = build_zip(&py, &run);
+        let result = run_driver(&py, "splat4d_sequence.py", &[&zip, &bake, &only], &run.join("blender-user"));
+        assert_eq!(result["frames"].as_array().unwrap().len(), 4, "{result}");
+        assert_eq!(result["only_points"].as_u64().unwrap() as usize, cloud_len(&bake));
+        assert!(result["damaged_error"].as_str().unwrap().contains("damaged.splat4d"));
+    }
+}

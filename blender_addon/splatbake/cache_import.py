@@ -1,7 +1,9 @@
 """`splatbake.import_cache(directory=...)`: a bake's output folder back into Blender.
 
 - PLY sequence (`ply/frame_NNNN.ply`), or the SPZ sequence (`spz/frame_NNNN.spz`) when the
-  bake wrote no PLY frames or `sequence="SPZ"` asks for it, reloaded on frame change by a handler:
+  bake wrote no PLY frames or `sequence="SPZ"` asks for it, or the frames of `bake.splat4d`
+  (`splat4d.py`) when it wrote neither or `sequence="SPLAT4D"` asks, reloaded on frame change
+  by a handler:
   - Blender 5.3+: one native Gaussian-splat `POINTCLOUD` holding what Blender's own
     `wm.ply_import` (or `wm.spz_import`) makes of each frame (`native.py`, `spz.py`), swapped
     with `foreach_set`.
@@ -25,7 +27,7 @@ import bpy
 import numpy as np
 from bpy.app.handlers import persistent
 
-from . import display, native, ply, spz
+from . import display, native, ply, splat4d, spz
 
 DIR_KEY = "splatbake_cache_dir"
 START_KEY = "splatbake_cache_start"
@@ -82,18 +84,34 @@ def ply_frames(directory):
     return _frames(directory, ".ply", "ply")
 
 
+def splat4d_frames(directory):
+    """[(bake frame number, path)] of the bake's `bake.splat4d`, one entry per frame it holds."""
+    path = os.path.join(directory, "bake.splat4d")
+    if not os.path.isfile(path):
+        return []
+    r = splat4d.open_cached(path)
+    return [(r.first_frame + k, path) for k in range(r.frames)]
+
+
 def splat_frames(directory, kind="AUTO"):
     """(kind, frames) of the splat sequence to show: PLY (full precision) unless the bake wrote
-    only SPZ frames or `kind` is "SPZ"."""
+    only SPZ frames (or only `bake.splat4d`) or `kind` asks for "SPZ" / "SPLAT4D"."""
     if kind in ("AUTO", "PLY"):
         frames = ply_frames(directory)
         if frames or kind == "PLY":
             return "PLY", frames
-    return "SPZ", _frames(directory, ".spz", "spz")
+    if kind in ("AUTO", "SPZ"):
+        frames = _frames(directory, ".spz", "spz")
+        if frames or kind == "SPZ":
+            return "SPZ", frames
+    return "SPLAT4D", splat4d_frames(directory)
 
 
-def read_frame_columns(kind, path):
-    """One frame's 3DGS PLY columns, whichever the sequence's format."""
+def read_frame_columns(kind, path, index=0):
+    """One frame's 3DGS PLY columns, whichever the sequence's format (`index`: the frame within
+    a `.splat4d`)."""
+    if kind == "SPLAT4D":
+        return splat4d.open_cached(path).frame_columns(index)
     return spz.read_columns(path) if kind == "SPZ" else ply.read_vertices(path)
 
 
@@ -135,7 +153,7 @@ def load_frame(obj, scene_frame):
     if obj.get(LOADED_KEY) == index:
         return index
     path = frames[index][1]
-    columns = read_frame_columns(kind, path)
+    columns = read_frame_columns(kind, path, index)
     if obj.type == "POINTCLOUD":
         native.set_attributes(obj.data, native.attributes_from_ply(columns, path))
     else:
@@ -150,7 +168,7 @@ def on_frame_change(scene, depsgraph=None):
         if obj.get(DIR_KEY) and obj.type in ("MESH", "POINTCLOUD"):
             try:
                 load_frame(obj, scene.frame_current)
-            except (ply.PlyError, spz.SpzError, native.SplatError, OSError) as e:
+            except (ply.PlyError, spz.SpzError, splat4d.Splat4dError, native.SplatError, OSError) as e:
                 print(f"splatbake: {obj.name}: {e}")
 
 
@@ -195,7 +213,7 @@ def import_splat_sequence(context, directory, coll, sequence="AUTO"):
     _SEQUENCES[(directory, kind)] = frames
     name = os.path.basename(os.path.normpath(directory)) or "splatbake"
     first = frames[0][1]
-    columns = read_frame_columns(kind, first)
+    columns = read_frame_columns(kind, first, 0)
     if native.available():
         attrs = native.attributes_from_ply(columns, first)
         data = bpy.data.pointclouds.new(f"{name} splats")
@@ -293,7 +311,7 @@ def import_images(context, directory):
 
 def import_cache(context, directory, sequence="AUTO"):
     """Imports everything the bake folder holds (`sequence`: which splat frames, "AUTO" | "PLY" |
-    "SPZ"). Returns a summary dict."""
+    "SPZ" | "SPLAT4D"). Returns a summary dict."""
     directory = os.path.abspath(bpy.path.abspath(directory))
     if not os.path.isdir(directory):
         raise FileNotFoundError(f"{directory}: no such bake folder")
@@ -309,7 +327,7 @@ def import_cache(context, directory, sequence="AUTO"):
             bpy.data.collections.remove(coll)
         raise
     if not (splats or volumes or usd or image):
-        raise FileNotFoundError(f"{directory}: no PLY, SPZ, VDB, USD or image sequence found")
+        raise FileNotFoundError(f"{directory}: no PLY, SPZ, splat4d, VDB, USD or image sequence found")
     frames = n or max((v.data.frame_duration for v in volumes), default=0)
     fps = _bake_fps(directory)
     if fps:
@@ -336,6 +354,7 @@ class SPLATBAKE_OT_import_cache(bpy.types.Operator):
             ("AUTO", "Automatic", "PLY frames when the bake wrote them, else SPZ frames"),
             ("PLY", "PLY", "The full-precision PLY frames (ply/)"),
             ("SPZ", "SPZ", "The compact SPZ frames (spz/)"),
+            ("SPLAT4D", "splat4d", "The whole-bake 4D cache (bake.splat4d)"),
         ],
         default="AUTO",
     )
@@ -349,7 +368,7 @@ class SPLATBAKE_OT_import_cache(bpy.types.Operator):
     def execute(self, context):
         try:
             r = import_cache(context, self.directory, self.sequence)
-        except (FileNotFoundError, ply.PlyError, spz.SpzError, native.SplatError, OSError, RuntimeError) as e:
+        except (FileNotFoundError, ply.PlyError, spz.SpzError, splat4d.Splat4dError, native.SplatError, OSError, RuntimeError) as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
         parts = []

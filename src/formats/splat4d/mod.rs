@@ -40,13 +40,15 @@ pub const SH_REST_STEP: f32 = 1.0 / 512.0;
 
 /// Default steps of the per-frame channels: the position step is this fraction of the first
 /// frame's extent (largest side of its bounding box).
-pub const POSITION_STEP_OF_EXTENT: f32 = 1.0 / 2048.0;
-/// Quaternion components: error ≤ 2⁻¹², angle error ≤ about 2·√4·2⁻¹² ≈ 0.002 rad.
-pub const ROTATION_STEP: f32 = 1.0 / 2048.0;
-/// Natural-log scale: ratio error ≤ e^(2⁻⁸) − 1 ≈ 0.4 %.
-pub const LOG_SCALE_STEP: f32 = 1.0 / 128.0;
-/// The plastic state α (`nacc_alpha`).
-pub const ALPHA_STEP: f32 = 1.0 / 4096.0;
+/// Error ≤ half of it: 4.9e-4 of the extent, half the 1e-3 budget.
+pub const POSITION_STEP_OF_EXTENT: f32 = 1.0 / 1024.0;
+/// Quaternion components: error ≤ 2⁻¹⁰ each, angle error ≤ 2·asin(√4·2⁻¹⁰) ≈ 3.9e-3 rad (0.22°),
+/// about SPZ v3's.
+pub const ROTATION_STEP: f32 = 1.0 / 512.0;
+/// Natural-log scale: ratio error ≤ e^(2⁻⁷) − 1 ≈ 0.8 % (SPZ's 1/16 step: 3.2 %).
+pub const LOG_SCALE_STEP: f32 = 1.0 / 64.0;
+/// The plastic state α (`nacc_alpha`): error ≤ 4.9e-4.
+pub const ALPHA_STEP: f32 = 1.0 / 1024.0;
 
 /// Which components a channel id carries, `None` for an id this version does not know.
 pub fn channel_comps(id: u8) -> Option<usize> {

@@ -86,17 +86,19 @@ fn every_frame_decodes_within_the_stated_bounds_and_in_any_order() {
     let file = Splat4d::from_bytes(Path::new("t.splat4d"), bytes.clone()).unwrap();
     assert_eq!((file.frames(), file.count(), file.header.keyframe_interval), (20, 500, 4));
     assert_eq!(file.frame_numbers(), 3..23);
-    let extent = 0.18f32;
+    // The position step is 1/1024 of the first frame's extent (0.18 m and the wobble).
+    let step = file.channels[0].step;
+    assert!((step * 1024.0 - 0.184).abs() < 0.005, "{step}");
     let sequential: Vec<Cloud> = (0..20).map(|f| file.frame(f).unwrap()).collect();
     for (f, got) in sequential.iter().enumerate() {
         let want = motion(&rest, f as u32);
         got.validate().unwrap();
         for i in 0..rest.len() {
             for a in 0..3 {
-                assert!((got.positions[i][a] - want.0[i][a]).abs() <= 0.5 * extent / 2048.0 + 1e-6, "frame {f}");
+                assert!((got.positions[i][a] - want.0[i][a]).abs() <= 0.5 * step + 1e-6, "frame {f}");
                 assert!((got.scales[i][a] / want.2[i][a]).ln().abs() <= 0.5 * LOG_SCALE_STEP + 1e-5);
             }
-            assert!(angle(got.rotations[i], want.1[i]) <= 2.5e-3, "frame {f}: {}", angle(got.rotations[i], want.1[i]));
+            assert!(angle(got.rotations[i], want.1[i]) <= 4.0e-3, "frame {f}: {}", angle(got.rotations[i], want.1[i]));
             assert!((got.opacities[i] - rest.opacities[i]).abs() <= 0.5 * OPACITY_STEP + 1e-6);
             assert!((0..3).all(|c| (got.sh_dc[i][c] - rest.sh_dc[i][c]).abs() <= 0.5 * DC_STEP + 1e-6));
             assert_eq!((got.material_ids[i], got.interior[i]), (rest.material_ids[i], rest.interior[i]));

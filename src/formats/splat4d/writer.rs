@@ -22,7 +22,7 @@ pub struct Splat4dOptions {
 
 impl Default for Splat4dOptions {
     fn default() -> Self {
-        Self { keyframe_interval: 16, position_step: None, level: 9 }
+        Self { keyframe_interval: 8, position_step: None, level: 9 }
     }
 }
 

@@ -1,0 +1,125 @@
+"""A bake's `bake.splat4d` through the add-on, in real Blender, driven by tests/blender_addon.rs:
+
+    python splat4d_sequence.py ADDON_ZIP BAKE_DIR SPLAT4D_ONLY_DIR
+
+BAKE_DIR holds `ply/` frames and `bake.splat4d` of one bake; SPLAT4D_ONLY_DIR the same
+`bake.splat4d` alone. Checks:
+- `import_cache(sequence="SPLAT4D")` makes one object; stepping the scene frames (out of order)
+  swaps in each frame, which lands where the bake's PLY frame of that number is (positions within
+  1e-3 of the extent, scales within the stated log step, colour within the DC step);
+- a folder with only `bake.splat4d` imports it with the default `AUTO`;
+- a truncated file is an error naming it, never a crash.
+Prints `RESULT {json}` last; any failed check raises.
+"""
+
+import json
+import os
+import sys
+
+import bpy
+import numpy as np
+
+ZIP, BAKE, ONLY = sys.argv[1:4]
+result = {}
+
+
+def check(cond, what):
+    if not cond:
+        raise AssertionError(what)
+
+
+check(bpy.ops.preferences.addon_install(filepath=ZIP, overwrite=True) == {"FINISHED"}, "addon_install failed")
+check(bpy.ops.preferences.addon_enable(module="splatbake") == {"FINISHED"}, "addon_enable failed")
+from splatbake import cache_import, native, ply, splat4d  # noqa: E402
+
+NATIVE = native.available()
+result["native"] = NATIVE
+result["blender"] = list(bpy.app.version)
+
+
+_WIDTH = {"FLOAT": ("value", 1), "INT": ("value", 1), "FLOAT_VECTOR": ("vector", 3), "FLOAT4": ("vector", 4),
+          "QUATERNION": ("value", 4), "FLOAT_COLOR": ("color", 4)}
+
+
+def attributes_of(data):
+    """{name: (n, k) float64} of every point attribute, read without the add-on."""
+    out = {}
+    for a in data.attributes:
+        if a.domain != "POINT" or a.name.startswith(".") or a.data_type not in _WIDTH:
+            continue
+        key, k = _WIDTH[a.data_type]
+        v = np.zeros(len(a.data) * k, dtype=np.float64)
+        a.data.foreach_get(key, v)
+        out[a.name] = v.reshape(-1, k)
+    return out
+
+
+def points(obj):
+    """(positions (n, 3), linear scales (n, 3), SH DC (n, 3)) as the object shows them."""
+    shown = attributes_of(obj.data)
+    if NATIVE:
+        return shown["position"], shown["scale"], shown["radiance:base"][:, :3]
+    pos = shown["position"]
+    scale = np.exp(np.stack([shown[f"scale_{i}"][:, 0] for i in range(3)], 1))
+    dc = np.stack([shown[f"f_dc_{i}"][:, 0] for i in range(3)], 1)
+    return pos, scale, dc
+
+
+def clear():
+    for o in list(bpy.data.objects):
+        bpy.data.objects.remove(o)
+    for c in list(bpy.data.collections):
+        bpy.data.collections.remove(c)
+
+
+clear()
+scene = bpy.context.scene
+scene.frame_start = 1
+check(bpy.ops.splatbake.import_cache(directory=BAKE, sequence="SPLAT4D") == {"FINISHED"}, "import_cache SPLAT4D failed")
+obj = next(o for o in scene.objects if o.get("splatbake_cache_dir"))
+check(obj.get("splatbake_cache_kind") == "SPLAT4D", "the imported sequence is not the splat4d one")
+entries = cache_import.splat_frames(BAKE, "SPLAT4D")[1]
+ply_files = cache_import.ply_frames(BAKE)
+check(len(entries) == len(ply_files) >= 3, f"{len(entries)} splat4d vs {len(ply_files)} PLY frames")
+check(scene.frame_end == scene.frame_start + len(entries) - 1, f"frame range {scene.frame_start}..{scene.frame_end}")
+rest = ply.read_vertices(ply_files[0][1])
+rest_pos = np.stack([rest["x"], rest["y"], rest["z"]], 1)
+extent = float((rest_pos.max(0) - rest_pos.min(0)).max())
+frames = []
+for index in (2, 0, len(entries) - 1, 1):
+    scene.frame_set(scene.frame_start + index)
+    check(obj.get("splatbake_cache_frame") == index, f"frame {index} not loaded")
+    pos, scale, dc = points(obj)
+    raw = ply.read_vertices(ply_files[index][1])
+    want = np.stack([raw["x"], raw["y"], raw["z"]], 1).astype(np.float64)
+    check(len(pos) == len(want), f"frame {index}: {len(pos)} splats vs {len(want)} in the PLY frame")
+    pos_err = float(np.abs(pos - want).max())
+    check(pos_err <= 1e-3 * extent, f"frame {index}: positions {pos_err} m from the PLY frame's (extent {extent})")
+    want_scale = np.exp(np.stack([raw[f"scale_{i}"] for i in range(3)], 1).astype(np.float64))
+    ratio = float(np.abs(np.log(scale / want_scale)).max())
+    check(ratio <= 1.0 / 128 + 1e-3, f"frame {index}: scales off by a factor e^{ratio}")
+    want_dc = np.stack([raw[f"f_dc_{i}"] for i in range(3)], 1).astype(np.float64)
+    dc_err = float(np.abs(dc - want_dc).max())
+    check(dc_err <= 2e-4, f"frame {index}: colour off by {dc_err}")
+    frames.append({"frame": index, "position_error": pos_err, "extent": extent, "scale_log_error": ratio,
+                   "dc_error": dc_err})
+result["frames"] = frames
+
+clear()
+check(bpy.ops.splatbake.import_cache(directory=ONLY) == {"FINISHED"}, "import_cache of a splat4d-only bake failed")
+only = next(o for o in bpy.context.scene.objects if o.get("splatbake_cache_dir"))
+check(only.get("splatbake_cache_kind") == "SPLAT4D", "AUTO did not pick bake.splat4d")
+result["only_points"] = len(only.data.points) if NATIVE else len(only.data.vertices)
+
+bad = os.path.join(os.path.dirname(os.path.abspath(ONLY)), "damaged.splat4d")
+with open(os.path.join(ONLY, "bake.splat4d"), "rb") as f:
+    data = f.read()
+with open(bad, "wb") as f:
+    f.write(data[: len(data) // 2])
+try:
+    splat4d.Splat4d(bad)
+    check(False, "a truncated splat4d was read")
+except splat4d.Splat4dError as e:
+    check("damaged.splat4d" in str(e), f"error does not name the file: {e}")
+    result["damaged_error"] = str(e)
+print("RESULT " + json.dumps(result))
