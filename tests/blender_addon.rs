@@ -293,6 +293,9 @@ fn addon_plays_a_bakes_splat4d_frame_by_frame() {
     std::fs::create_dir_all(&only).unwrap();
     std::fs::copy(bake.join("bake.splat4d"), only.join("bake.splat4d")).unwrap();
     let pythons = common::blender_pythons();
+    if std::env::var_os("SPLATBAKE_TEST_CLIENTS").is_some() {
+        assert_eq!(pythons.len(), 2, "both Blenders");
+    }
     for py in pythons {
         let run = tmp.path().join(format!("run-{}", py.display().to_string().len()));
         let zip = build_zip(&py, &run);

@@ -73,7 +73,13 @@ fn a_bake_writes_one_splat4d_whose_frames_match_the_ply_frames() {
     assert!(text.contains("6 frames") && text.contains("per splat per frame"), "{text}");
 
     // A frame the file does not hold: an error naming the file and its frame count.
-    let o = common::splatbake().args(["convert"]).arg(&file).args(["--frame", "9", "-o"]).arg(dir.path().join("x.ply")).output().unwrap();
+    let o = common::splatbake()
+        .args(["convert"])
+        .arg(&file)
+        .args(["--frame", "9", "-o"])
+        .arg(dir.path().join("x.ply"))
+        .output()
+        .unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(1), "{err}");
     assert!(err.contains("bake.splat4d") && err.contains("6 frames"), "{err}");

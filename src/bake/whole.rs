@@ -124,8 +124,14 @@ impl WholeBake<'_> {
                 let s = match splat4d.as_mut() {
                     Some(s) => s,
                     None => {
-                        let timeline = crate::formats::splat4d::Timeline { first_frame: f, fps: self.scene.simulation.fps };
-                        splat4d.insert(cache::splat4d::Splat4dCache::create(&self.splat4d_path(), self.rest, &deformed, timeline)?)
+                        let timeline =
+                            crate::formats::splat4d::Timeline { first_frame: f, fps: self.scene.simulation.fps };
+                        splat4d.insert(cache::splat4d::Splat4dCache::create(
+                            &self.splat4d_path(),
+                            self.rest,
+                            &deformed,
+                            timeline,
+                        )?)
                     }
                 };
                 s.add(&deformed, &state, by)?;

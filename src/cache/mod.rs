@@ -6,8 +6,8 @@ pub mod deform;
 pub mod mcap;
 pub mod ply_seq;
 pub mod protobuf;
-pub mod splat_seq;
 pub mod splat4d;
+pub mod splat_seq;
 pub mod usd;
 pub mod vdb;
 

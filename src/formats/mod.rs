@@ -224,7 +224,11 @@ pub fn read_cloud_with_warnings(path: &Path) -> Result<(Cloud, Vec<String>), For
         Format::Ksplat => (ksplat::read_ksplat_bytes(path, &bytes)?, Vec::new()),
         Format::Splat4d => {
             let file = splat4d::Splat4d::from_bytes(path, bytes)?;
-            let note = format!("read frame {} of {} (splatbake convert --frame picks another)", file.header.first_frame, file.frames());
+            let note = format!(
+                "read frame {} of {} (splatbake convert --frame picks another)",
+                file.header.first_frame,
+                file.frames()
+            );
             (file.frame(0)?, vec![note])
         }
     };
@@ -253,7 +257,9 @@ pub fn write_cloud_with(path: &Path, cloud: &Cloud, opts: &WriteOptions) -> Resu
     if format == Format::Ksplat || format == Format::Splat4d {
         let problem = match format {
             Format::Ksplat => ".ksplat is read only (write .ply, .spz, .sog or .glb)",
-            _ => ".splat4d holds a whole bake: add \"splat4d\" to [output] formats (write .ply, .spz, .sog or .glb here)",
+            _ => {
+                ".splat4d holds a whole bake: add \"splat4d\" to [output] formats (write .ply, .spz, .sog or .glb here)"
+            }
         };
         return Err(FormatError::WriteUnsupported { path: path.to_path_buf(), problem: problem.into() });
     }

@@ -26,7 +26,7 @@ pub fn put_channel(out: &mut Vec<u8>, values: &[i32], comps: usize) {
 /// [`put_channel`] with at least `min_width` byte planes (the static block's last channel is
 /// one byte per Gaussian at least, so its decoded length proves the count the header claims).
 pub fn put_channel_wide(out: &mut Vec<u8>, values: &[i32], comps: usize, min_width: usize) {
-    let n = if comps == 0 { 0 } else { values.len() / comps };
+    let n = values.len().checked_div(comps).unwrap_or(0);
     let mut residuals = vec![0u32; values.len()];
     for c in 0..comps {
         let mut prev = 0i32;
@@ -84,10 +84,7 @@ pub fn compress(raw: &[u8], level: i32) -> std::io::Result<Vec<u8>> {
 pub fn decompress(block: &[u8], limit: usize) -> Result<Vec<u8>, String> {
     let decoder = zstd::stream::read::Decoder::with_buffer(block).map_err(|e| format!("not a zstd block ({e})"))?;
     let mut out = Vec::new();
-    decoder
-        .take(limit as u64 + 1)
-        .read_to_end(&mut out)
-        .map_err(|e| format!("damaged zstd block ({e})"))?;
+    decoder.take(limit as u64 + 1).read_to_end(&mut out).map_err(|e| format!("damaged zstd block ({e})"))?;
     if out.len() > limit {
         return Err(format!("decodes to more than the {limit} bytes it can hold"));
     }

@@ -7,7 +7,10 @@ use std::io::{Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
 
 use super::codec::{decompress, take_channel};
-use super::*;
+use super::{
+    channel_comps, is_splat4d, Channel, Header, CHANNEL_BYTES, CH_LOG_SCALE, CH_POSITION, CH_ROTATION, CH_SH_ROTATION,
+    DC_STEP, HEADER_BYTES, KNOWN_REQUIRED_FLAGS, OPACITY_STEP, SH_REST_STEP, VERSION,
+};
 use crate::formats::FormatError;
 use crate::gaussians::{Cloud, ExtraAttribute, ALPHA_ATTRIBUTE};
 
@@ -131,7 +134,8 @@ impl Splat4d {
         let table = source.read_at(HEADER_BYTES as u64, (table_end as usize) - HEADER_BYTES);
         let channels = parse_channels(path, &table.map_err(|e| FormatError::io(path, e))?)?;
         let index = source.read_at(header.index_offset, index_len as usize).map_err(|e| FormatError::io(path, e))?;
-        let offsets: Vec<u64> = index.chunks_exact(8).map(|c| u64::from_le_bytes(c.try_into().unwrap_or([0; 8]))).collect();
+        let offsets: Vec<u64> =
+            index.chunks_exact(8).map(|c| u64::from_le_bytes(c.try_into().unwrap_or([0; 8]))).collect();
         let ordered = offsets.windows(2).all(|w| w[0] <= w[1]);
         if offsets.first() != Some(&table_end) || !ordered || offsets.last().is_some_and(|&l| l > header.index_offset) {
             return Err(bad("frame index", "block offsets are not in order within the file".into()));
@@ -212,11 +216,8 @@ impl Splat4d {
     pub fn frame_number(&self, number: u32) -> Result<Cloud, FormatError> {
         let range = self.frame_numbers();
         if !range.contains(&number) {
-            let held = if range.is_empty() {
-                "none".to_string()
-            } else {
-                format!("{}..={}", range.start, range.end - 1)
-            };
+            let held =
+                if range.is_empty() { "none".to_string() } else { format!("{}..={}", range.start, range.end - 1) };
             let problem = format!("frame {number} is not in the file: it holds {} frames ({held})", self.frames());
             return Err(self.bad("frame", problem));
         }

@@ -62,13 +62,8 @@ fn encode(rest: &Cloud, frames: u32, interval: u32) -> Vec<u8> {
     let mut enc = Splat4dEncoder::new(w, Path::new("t.splat4d"), rest, &m0.0, timeline, true, opts).unwrap();
     for f in 0..frames {
         let m = motion(rest, f);
-        let frame = FrameMotion {
-            positions: &m.0,
-            rotations: &m.1,
-            scales: &m.2,
-            sh_rotations: Some(&m.3),
-            alpha: Some(&m.4),
-        };
+        let frame =
+            FrameMotion { positions: &m.0, rotations: &m.1, scales: &m.2, sh_rotations: Some(&m.3), alpha: Some(&m.4) };
         enc.add_frame(&frame).unwrap();
     }
     enc.finish().unwrap().into_inner()

@@ -5,7 +5,10 @@ use std::io::{Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 
 use super::codec::{compress, put_channel, put_channel_wide};
-use super::*;
+use super::{
+    Channel, Header, ALPHA_STEP, CHANNEL_BYTES, CH_ALPHA, CH_LOG_SCALE, CH_POSITION, CH_ROTATION, CH_SH_ROTATION,
+    DC_STEP, HEADER_BYTES, LOG_SCALE_STEP, OPACITY_STEP, POSITION_STEP_OF_EXTENT, ROTATION_STEP, SH_REST_STEP, VERSION,
+};
 use crate::formats::FormatError;
 use crate::gaussians::Cloud;
 
@@ -176,7 +179,7 @@ impl<W: Write + Seek> Splat4dEncoder<W> {
     pub fn add_frame(&mut self, m: &FrameMotion) -> Result<(), FormatError> {
         let n = self.header.count as usize;
         let f = self.header.frames;
-        let key = f % self.header.keyframe_interval == 0;
+        let key = f.is_multiple_of(self.header.keyframe_interval);
         let lens = [m.positions.len(), m.rotations.len(), m.scales.len()];
         if lens.iter().any(|&l| l != n) {
             return Err(invalid(&self.path, format!("frame {f}"), format!("{lens:?} values for {n} Gaussians")));
@@ -261,7 +264,11 @@ impl<W: Write + Seek> Splat4dEncoder<W> {
             for c in 0..ch.comps {
                 let x = v.get(c).copied().unwrap_or(f32::NAN) - ch.origin[c];
                 let q = quantise(x, ch.step).ok_or_else(|| {
-                    invalid(&self.path, format!("frame {f}, Gaussian {i}"), format!("{what} {v:?} is not finite or too far"))
+                    invalid(
+                        &self.path,
+                        format!("frame {f}, Gaussian {i}"),
+                        format!("{what} {v:?} is not finite or too far"),
+                    )
                 })?;
                 out.push(q);
             }
