@@ -292,6 +292,9 @@ fn addon_plays_a_bakes_splat4d_frame_by_frame() {
     let only = tmp.path().join("splat4d_only");
     std::fs::create_dir_all(&only).unwrap();
     std::fs::copy(bake.join("bake.splat4d"), only.join("bake.splat4d")).unwrap();
+    let sh = tmp.path().join("sh3");
+    std::fs::create_dir_all(&sh).unwrap();
+    write_sh_splat4d(&sh);
     let pythons = common::blender_pythons();
     if std::env::var_os("SPLATBAKE_TEST_CLIENTS").is_some() {
         assert_eq!(pythons.len(), 2, "both Blenders");
@@ -299,9 +302,54 @@ fn addon_plays_a_bakes_splat4d_frame_by_frame() {
     for py in pythons {
         let run = tmp.path().join(format!("run-{}", py.display().to_string().len()));
         let zip = build_zip(&py, &run);
-        let result = run_driver(&py, "splat4d_sequence.py", &[&zip, &bake, &only], &run.join("blender-user"));
+        let result = run_driver(&py, "splat4d_sequence.py", &[&zip, &bake, &only, &sh], &run.join("blender-user"));
+        assert!(result["sh3_error"].as_f64().unwrap() < 1e-4, "{result}");
         assert_eq!(result["frames"].as_array().unwrap().len(), 4, "{result}");
         assert_eq!(result["only_points"].as_u64().unwrap() as usize, cloud_len(&bake));
         assert!(result["damaged_error"].as_str().unwrap().contains("damaged.splat4d"));
+    }
+}
+
+/// A degree-3 `sh.splat4d` in `dir` with per-Gaussian SH rotations, and each frame as the crate
+/// decodes it (`frame_K.ply`): the add-on's SH turn is compared with the crate's.
+fn write_sh_splat4d(dir: &Path) {
+    use splatbake::formats::splat4d::{FrameMotion, Splat4d, Splat4dEncoder, Splat4dOptions, Timeline};
+    let mut c = splatbake::gaussians::Cloud::with_capacity(64, 3);
+    for i in 0..64u32 {
+        let f = |k: u32| (((i * 7919 + k * 104_729) % 1000) as f32 / 1000.0) - 0.5;
+        c.positions.push([f(1), f(2), f(3)]);
+        c.scales.push([0.01 + 0.02 * f(4).abs(), 0.02, 0.03]);
+        c.rotations.push(splatbake::formats::normalize_quat([1.0, f(5), f(6), f(7)]));
+        c.opacities.push(0.5 + f(8).abs());
+        c.sh_dc.push([f(9), f(10), f(11)]);
+        c.sh_rest.extend((0..45).map(|k| 1.6 * f(12 + k)));
+        c.material_ids.push(0);
+        c.interior.push(false);
+    }
+    let path = dir.join("sh.splat4d");
+    let file = std::fs::File::create(&path).unwrap();
+    let tl = Timeline { first_frame: 0, fps: 24.0 };
+    let opts = Splat4dOptions { keyframe_interval: 2, ..Default::default() };
+    let mut enc = Splat4dEncoder::new(file, &path, &c, &c.positions, tl, false, opts).unwrap();
+    for frame in 0..3 {
+        let turns: Vec<[f32; 4]> = (0..64)
+            .map(|i| {
+                let a = 0.3 * (i as f32 + frame as f32);
+                splatbake::formats::normalize_quat([a.cos(), a.sin(), 0.5 * a.sin(), -0.2])
+            })
+            .collect();
+        let m = FrameMotion {
+            positions: &c.positions,
+            rotations: &c.rotations,
+            scales: &c.scales,
+            sh_rotations: Some(&turns),
+            alpha: None,
+        };
+        enc.add_frame(&m).unwrap();
+    }
+    enc.finish().unwrap();
+    let s4d = Splat4d::open(&path).unwrap();
+    for k in 0..3 {
+        splatbake::formats::write_cloud(&dir.join(format!("frame_{k}.ply")), &s4d.frame(k).unwrap()).unwrap();
     }
 }

@@ -1,13 +1,15 @@
 """A bake's `bake.splat4d` through the add-on, in real Blender, driven by tests/blender_addon.rs:
 
-    python splat4d_sequence.py ADDON_ZIP BAKE_DIR SPLAT4D_ONLY_DIR
+    python splat4d_sequence.py ADDON_ZIP BAKE_DIR SPLAT4D_ONLY_DIR SH3_DIR
 
 BAKE_DIR holds `ply/` frames and `bake.splat4d` of one bake; SPLAT4D_ONLY_DIR the same
-`bake.splat4d` alone. Checks:
+`bake.splat4d` alone; SH3_DIR a degree-3 `sh.splat4d` with per-Gaussian SH rotations and its
+frames as the crate decodes them (`frame_K.ply`). Checks:
 - `import_cache(sequence="SPLAT4D")` makes one object; stepping the scene frames (out of order)
   swaps in each frame, which lands where the bake's PLY frame of that number is (positions within
   1e-3 of the extent, scales within the stated log step, colour within the DC step);
 - a folder with only `bake.splat4d` imports it with the default `AUTO`;
+- the add-on turns the SH bands of every degree-3 frame as the crate does;
 - a truncated file is an error naming it, never a crash.
 Prints `RESULT {json}` last; any failed check raises.
 """
@@ -19,7 +21,7 @@ import sys
 import bpy
 import numpy as np
 
-ZIP, BAKE, ONLY = sys.argv[1:4]
+ZIP, BAKE, ONLY, SH3 = sys.argv[1:5]
 result = {}
 
 
@@ -110,6 +112,15 @@ check(bpy.ops.splatbake.import_cache(directory=ONLY) == {"FINISHED"}, "import_ca
 only = next(o for o in bpy.context.scene.objects if o.get("splatbake_cache_dir"))
 check(only.get("splatbake_cache_kind") == "SPLAT4D", "AUTO did not pick bake.splat4d")
 result["only_points"] = len(only.data.points) if NATIVE else len(only.data.vertices)
+
+sh = splat4d.Splat4d(os.path.join(SH3, "sh.splat4d"))
+check(sh.sh_degree == 3 and sh.frames == 3, f"degree {sh.sh_degree}, {sh.frames} frames")
+sh_err = 0.0
+for k in range(sh.frames):
+    cols = sh.frame_columns(k)
+    want = ply.read_vertices(os.path.join(SH3, f"frame_{k}.ply"))
+    sh_err = max(sh_err, max(float(np.abs(cols[f"f_rest_{j}"] - want[f"f_rest_{j}"]).max()) for j in range(45)))
+result["sh3_error"] = sh_err
 
 bad = os.path.join(os.path.dirname(os.path.abspath(ONLY)), "damaged.splat4d")
 with open(os.path.join(ONLY, "bake.splat4d"), "rb") as f:
