@@ -11,12 +11,13 @@ use splatbake::report::progress::{Progress, ProgressMode};
 #[derive(clap::Args)]
 #[command(after_help = "Formats: .ply (INRIA 3DGS), .spz (Niantic, v2/v3 gzip or v4 zstd), .splat (antimatter15, \
                   SH degree 0 only), .glb/.gltf (KHR_gaussian_splatting), .sog or DIR/meta.json (PlayCanvas SOG). \
-                  Reading also accepts PlayCanvas compressed .ply.\n\
+                  Reading also accepts PlayCanvas compressed .ply, and a bake's .splat4d (--frame K picks the frame).\n\
                   NaN/Inf Gaussians are dropped and zero quaternions set to the identity, with a warning.\n\n\
                   Examples:\n  splatbake convert capture.ply -o capture.spz\n  \
                   splatbake convert capture.ply -o capture.glb\n  \
                   splatbake convert capture.ply -o capture.sog\n  \
                   splatbake convert scene.spz -o scene.ply --ply-encoding ascii\n  \
+                  splatbake convert out/bake.splat4d --frame 12 -o frame_12.ply\n  \
                   splatbake convert guitar.compressed.ply -o guitar.splat\n  \
                   splatbake convert cat.glb -o cat.ply --fill --texture propagate\n  \
                   splatbake convert melon.glb -o melon.ply --fill --texture procedural:watermelon \

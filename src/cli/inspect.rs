@@ -9,8 +9,10 @@ use splatbake::report::progress::{Progress, ProgressMode};
 /// Count, SH degree, bounds, attribute ranges and problems (NaN/Inf, degenerate scales, zero
 /// quaternions) of a splat file, read exactly as stored.
 #[derive(clap::Args)]
-#[command(after_help = "Formats: .ply (INRIA 3DGS, binary or ASCII; PlayCanvas compressed), .spz (v2-v4), .splat.\n\n\
-                  Examples:\n  splatbake inspect capture.ply\n  splatbake inspect scene.spz --json")]
+#[command(after_help = "Formats: .ply (INRIA 3DGS, binary or ASCII; PlayCanvas compressed), .spz (v2-v4), .splat, \
+                  .splat4d (a bake: frames, keyframe interval and sizes, then frame 0's stats).\n\n\
+                  Examples:\n  splatbake inspect capture.ply\n  splatbake inspect scene.spz --json\n  \
+                  splatbake inspect out/bake.splat4d")]
 pub struct Args {
     /// The splat file.
     pub file: PathBuf,
