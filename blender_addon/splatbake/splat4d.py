@@ -16,9 +16,16 @@ try:
     import zstandard as _zstd
 
     def _decompress(block, limit):
+        """At most `limit` + 1 bytes of the block: output grows only as the stream decodes."""
+        parts, got = [], 0
         with _zstd.ZstdDecompressor().stream_reader(block) as r:
-            out = r.read(limit + 1)
-        return out
+            while got <= limit:
+                chunk = r.read(min(1 << 20, limit + 1 - got))
+                if not chunk:
+                    break
+                parts.append(chunk)
+                got += len(chunk)
+        return b"".join(parts)
 except ImportError:  # pragma: no cover - Blender bundles zstandard
     try:
         from compression import zstd as _zstd314
