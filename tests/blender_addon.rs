@@ -282,6 +282,26 @@ fn cloud_len(bake: &Path) -> usize {
     splatbake::formats::read_cloud(&bake.join("ply/frame_0000.ply")).unwrap().len()
 }
 
+/// The add-on names the setting to fix when a bake cannot start (a missing or non-executable
+/// binary, a missing USD Python, an unwritable bake folder), never a bare errno.
+#[test]
+fn addon_errors_name_the_setting_to_fix() {
+    for py in common::blender_pythons() {
+        let tmp = tempfile::tempdir().expect("tempdir");
+        let zip = build_zip(&py, tmp.path());
+        let work = tmp.path().join("work");
+        let user = tmp.path().join("blender-user");
+        let bin = PathBuf::from(env!("CARGO_BIN_EXE_splatbake"));
+        let result = run_driver(&py, "errors.py", &[&zip, &work, &bin], &user);
+        for (case, message) in result.as_object().expect("messages") {
+            let m = message.as_str().unwrap_or_default();
+            assert!(!m.contains("Errno"), "{case}: {m}");
+            assert!(m.contains("Preferences > Add-ons > splatbake") || m.contains("'Bake folder'"), "{case}: {m}");
+        }
+        assert_eq!(result.as_object().map(|o| o.len()), Some(5), "{result}");
+    }
+}
+
 /// A bake's `bake.splat4d` plays frame by frame through the add-on in both Blenders, each shown
 /// frame within 1e-3 of the extent of the PLY frame of that number
 /// (`blender_addon/tests/splat4d_sequence.py`).
@@ -314,18 +334,7 @@ fn addon_plays_a_bakes_splat4d_frame_by_frame() {
 /// decodes it (`frame_K.ply`): the add-on's SH turn is compared with the crate's.
 fn write_sh_splat4d(dir: &Path) {
     use splatbake::formats::splat4d::{FrameMotion, Splat4d, Splat4dEncoder, Splat4dOptions, Timeline};
-    let mut c = splatbake::gaussians::Cloud::with_capacity(64, 3);
-    for i in 0..64u32 {
-        let f = |k: u32| (((i * 7919 + k * 104_729) % 1000) as f32 / 1000.0) - 0.5;
-        c.positions.push([f(1), f(2), f(3)]);
-        c.scales.push([0.01 + 0.02 * f(4).abs(), 0.02, 0.03]);
-        c.rotations.push(splatbake::formats::normalize_quat([1.0, f(5), f(6), f(7)]));
-        c.opacities.push(0.5 + f(8).abs());
-        c.sh_dc.push([f(9), f(10), f(11)]);
-        c.sh_rest.extend((0..45).map(|k| 1.6 * f(12 + k)));
-        c.material_ids.push(0);
-        c.interior.push(false);
-    }
+    let c = common::synthetic_cloud(64, 3, common::distinct_sh);
     let path = dir.join("sh.splat4d");
     let file = std::fs::File::create(&path).unwrap();
     let tl = Timeline { first_frame: 0, fps: 24.0 };

@@ -5,7 +5,7 @@
 
 mod common;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 
 use serde_json::{json, Value};
@@ -13,9 +13,7 @@ use splatbake::formats::mesh::{load_mesh, Mesh};
 use splatbake::formats::FormatError;
 use splatbake::prepare::mesh::sample::{sample_surface, SurfaceOptions};
 
-fn fixture(name: &str) -> PathBuf {
-    common::real_fixtures().join("gltf").join(name)
-}
+use common::real_gltf as fixture;
 
 fn gltf_transform(tool: &Path, args: &[&str], input: &Path, output: &Path) {
     let out = Command::new(tool).arg(args[0]).arg(input).arg(output).args(&args[1..]).output().unwrap();

@@ -68,6 +68,9 @@ pub struct Report {
     /// What the bake was priced at before it ran, beside what it took.
     #[serde(default)]
     pub estimate: Option<CostEstimate>,
+    /// The memory the bake was priced at beside its measured peak RSS.
+    #[serde(default)]
+    pub memory: Option<MemoryEstimate>,
 }
 
 /// A short run of the scene's own particles that measures this machine's solver throughput.
@@ -98,6 +101,26 @@ pub struct CostEstimate {
     /// Wall time of pricing (the calibration run with its set-up).
     #[serde(default)]
     pub pricing_s: f64,
+}
+
+/// A bake's memory estimate (`bake::memory` makes it) and, after the run, the measured peak
+/// beside it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MemoryEstimate {
+    pub particles: u64,
+    pub grid_blocks: u64,
+    pub pixels: u64,
+    pub particle_bytes: u64,
+    pub grid_bytes: u64,
+    pub render_bytes: u64,
+    pub base_bytes: u64,
+    pub total_bytes: u64,
+    /// What this machine had free when the bake started, and where that figure came from.
+    pub available_bytes: Option<u64>,
+    pub available_from: Option<String>,
+    /// The process's peak resident set (`VmHWM`) at the end of the bake.
+    #[serde(default)]
+    pub measured_peak_rss_bytes: Option<u64>,
 }
 
 /// "1.2 h", "3.4e9 years": a duration a person can read.
@@ -272,6 +295,11 @@ pub fn write_report(out: &Path, report: &Report, total_s: f64) -> Result<(), Rep
     ));
     if let Some(f) = report.resumed_from_frame {
         t.push_str(&format!("resumed from frame {f}\n"));
+    }
+    if let Some(m) = &report.memory {
+        let mib = |b: u64| b as f64 / (1024.0 * 1024.0);
+        let peak = m.measured_peak_rss_bytes.map_or("unknown".into(), |b| format!("{:.0} MiB", mib(b)));
+        t.push_str(&format!("memory: estimated {:.0} MiB, measured peak {peak}\n", mib(m.total_bytes)));
     }
     t.push_str("\nplan:\n");
     for s in &report.plan {
