@@ -301,3 +301,64 @@ fn addon_errors_name_the_setting_to_fix() {
         assert_eq!(result.as_object().map(|o| o.len()), Some(5), "{result}");
     }
 }
+
+/// A bake's `bake.splat4d` plays frame by frame through the add-on in both Blenders, each shown
+/// frame within 1e-3 of the extent of the PLY frame of that number
+/// (`blender_addon/tests/splat4d_sequence.py`).
+#[test]
+fn addon_plays_a_bakes_splat4d_frame_by_frame() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let bake = common::bake_donut(tmp.path(), "\"ply\", \"splat4d\"");
+    let only = tmp.path().join("splat4d_only");
+    std::fs::create_dir_all(&only).unwrap();
+    std::fs::copy(bake.join("bake.splat4d"), only.join("bake.splat4d")).unwrap();
+    let sh = tmp.path().join("sh3");
+    std::fs::create_dir_all(&sh).unwrap();
+    write_sh_splat4d(&sh);
+    let pythons = common::blender_pythons();
+    if std::env::var_os("SPLATBAKE_TEST_CLIENTS").is_some() {
+        assert_eq!(pythons.len(), 2, "both Blenders");
+    }
+    for py in pythons {
+        let run = tmp.path().join(format!("run-{}", py.display().to_string().len()));
+        let zip = build_zip(&py, &run);
+        let result = run_driver(&py, "splat4d_sequence.py", &[&zip, &bake, &only, &sh], &run.join("blender-user"));
+        assert!(result["sh3_error"].as_f64().unwrap() < 1e-4, "{result}");
+        assert_eq!(result["frames"].as_array().unwrap().len(), 4, "{result}");
+        assert_eq!(result["only_points"].as_u64().unwrap() as usize, cloud_len(&bake));
+        assert!(result["damaged_error"].as_str().unwrap().contains("damaged.splat4d"));
+    }
+}
+
+/// A degree-3 `sh.splat4d` in `dir` with per-Gaussian SH rotations, and each frame as the crate
+/// decodes it (`frame_K.ply`): the add-on's SH turn is compared with the crate's.
+fn write_sh_splat4d(dir: &Path) {
+    use splatbake::formats::splat4d::{FrameMotion, Splat4d, Splat4dEncoder, Splat4dOptions, Timeline};
+    let c = common::synthetic_cloud(64, 3, common::distinct_sh);
+    let path = dir.join("sh.splat4d");
+    let file = std::fs::File::create(&path).unwrap();
+    let tl = Timeline { first_frame: 0, fps: 24.0 };
+    let opts = Splat4dOptions { keyframe_interval: 2, ..Default::default() };
+    let mut enc = Splat4dEncoder::new(file, &path, &c, &c.positions, tl, false, opts).unwrap();
+    for frame in 0..3 {
+        let turns: Vec<[f32; 4]> = (0..64)
+            .map(|i| {
+                let a = 0.3 * (i as f32 + frame as f32);
+                splatbake::formats::normalize_quat([a.cos(), a.sin(), 0.5 * a.sin(), -0.2])
+            })
+            .collect();
+        let m = FrameMotion {
+            positions: &c.positions,
+            rotations: &c.rotations,
+            scales: &c.scales,
+            sh_rotations: Some(&turns),
+            alpha: None,
+        };
+        enc.add_frame(&m).unwrap();
+    }
+    enc.finish().unwrap();
+    let s4d = Splat4d::open(&path).unwrap();
+    for k in 0..3 {
+        splatbake::formats::write_cloud(&dir.join(format!("frame_{k}.ply")), &s4d.frame(k).unwrap()).unwrap();
+    }
+}

@@ -11,12 +11,13 @@ use splatbake::report::progress::{Progress, ProgressMode};
 #[derive(clap::Args)]
 #[command(after_help = "Formats: .ply (INRIA 3DGS), .spz (Niantic, v2/v3 gzip or v4 zstd), .splat (antimatter15, \
                   SH degree 0 only), .glb/.gltf (KHR_gaussian_splatting), .sog or DIR/meta.json (PlayCanvas SOG). \
-                  Reading also accepts PlayCanvas compressed .ply.\n\
+                  Reading also accepts PlayCanvas compressed .ply, and a bake's .splat4d (--frame K picks the frame).\n\
                   NaN/Inf Gaussians are dropped and zero quaternions set to the identity, with a warning.\n\n\
                   Examples:\n  splatbake convert capture.ply -o capture.spz\n  \
                   splatbake convert capture.ply -o capture.glb\n  \
                   splatbake convert capture.ply -o capture.sog\n  \
                   splatbake convert scene.spz -o scene.ply --ply-encoding ascii\n  \
+                  splatbake convert out/bake.splat4d --frame 12 -o frame_12.ply\n  \
                   splatbake convert guitar.compressed.ply -o guitar.splat\n  \
                   splatbake convert cat.glb -o cat.ply --fill --texture propagate\n  \
                   splatbake convert melon.glb -o melon.ply --fill --texture procedural:watermelon \
@@ -27,6 +28,10 @@ pub struct Args {
     /// The file to write (format by extension); written atomically.
     #[arg(short, long)]
     pub output: PathBuf,
+    /// The bake frame to extract from a `.splat4d` (its `ply/frame_NNNN.ply` number; default:
+    /// its first frame). A usage error on any other input.
+    #[arg(long, value_name = "K")]
+    pub frame: Option<u32>,
     #[command(flatten)]
     pub write: WriteArgs,
     #[command(flatten)]
@@ -151,7 +156,21 @@ pub fn run(args: Args, progress: ProgressMode) -> Result<()> {
     formats::Format::from_extension(&args.output)?;
     // Splat files are only read (unless asked to prepare); meshes and points always prepare.
     let prepares = args.prepare.requested() || formats::sniff(&args.input) != formats::InputKind::Splats;
-    let cloud = if prepares {
+    let cloud = if let Some(k) = args.frame {
+        let mut head = [0u8; 8];
+        let read = std::fs::File::open(&args.input).and_then(|mut f| std::io::Read::read_exact(&mut f, &mut head));
+        if read.is_ok() && !formats::splat4d::is_splat4d(&head) || args.prepare.requested() {
+            let message = format!(
+                "--frame {k}: {} is not a .splat4d bake (--frame extracts one frame of a .splat4d, without --fill/--texture/--segment)",
+                args.input.display()
+            );
+            clap::Error::raw(clap::error::ErrorKind::ArgumentConflict, message + "\n").exit();
+        }
+        let read = Progress::new(progress, "read", 1);
+        let cloud = formats::splat4d::Splat4d::open(&args.input)?.frame_number(k)?;
+        read.finish(&format!("frame {k}: {} Gaussians", cloud.len()));
+        cloud
+    } else if prepares {
         let opts = args.prepare.options(!matches!(progress, ProgressMode::None))?;
         let stage = Progress::new(progress, "prepare", 1);
         let (cloud, report) = splatbake::prepare::pipeline::prepare_file(&args.input, &opts)?;
