@@ -652,6 +652,20 @@ fn render_subcommand_writes_relit_sequences_that_clients_open() {
     assert_eq!(bad.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("--lights lamp:1,2"));
     assert!(!bad_out.exists());
+    // A camera whose first coordinate is negative is a value, not a flag (scripts that the add-on
+    // and farms write pass them).
+    let behind = dir.path().join("behind");
+    let minus = common::splatbake()
+        .args(["--progress", "none", "render"])
+        .arg(&cache)
+        .args(["--camera", "-3,0,0:0,0,0", "--width", "32", "--height", "24", "-o"])
+        .arg(&behind)
+        .output()
+        .unwrap();
+    assert!(minus.status.success(), "{}", String::from_utf8_lossy(&minus.stderr));
+    let seen = image::open(behind.join("frame_0000.png")).unwrap().to_rgba8();
+    assert_eq!(seen.dimensions(), (32, 24));
+    assert!(seen.pixels().any(|p| p[3] > 0), "the camera at x = -3 looking at the origin sees the sphere");
 }
 
 #[test]

@@ -25,8 +25,9 @@ pub struct Args {
     /// `--scene`'s objects are seeded and rendered as they start.
     pub input: Option<PathBuf>,
     /// `px,py,pz:tx,ty,tz[:fov_deg[:ux,uy,uz]]` (up default +Z; captures are often Y-down:
-    /// `:0,-1,0`); default: the scene's camera.
-    #[arg(long)]
+    /// `:0,-1,0`); default: the scene's camera. A leading minus is part of the value
+    /// (`--camera -1.2,0,0.5:0,0,0`).
+    #[arg(long, allow_hyphen_values = true)]
     pub camera: Option<String>,
     /// Scene file for the camera, lights, ambient and material shininess.
     #[arg(long)]
