@@ -170,6 +170,7 @@ fn addon_installs_as_an_extension_and_its_parts_hold() {
         let user = tmp.path().join("blender-user");
         let result = run_driver(&py, "unit.py", &[&zip, &work], &user);
         assert_eq!(result["extension"], "bl_ext.user_default.splatbake");
+        assert_eq!(result["size_label"], "Cache on disk: 2.6 MB (relit/ 1.1 MB)");
     }
 }
 
@@ -283,7 +284,8 @@ fn cloud_len(bake: &Path) -> usize {
 }
 
 /// The add-on names the setting to fix when a bake cannot start (a missing or non-executable
-/// binary, a missing USD Python, an unwritable bake folder), never a bare errno.
+/// binary, a missing USD Python, an unwritable bake folder, a bake folder relative to an unsaved
+/// .blend file), never a bare errno.
 #[test]
 fn addon_errors_name_the_setting_to_fix() {
     for py in common::blender_pythons() {
@@ -298,7 +300,7 @@ fn addon_errors_name_the_setting_to_fix() {
             assert!(!m.contains("Errno"), "{case}: {m}");
             assert!(m.contains("Preferences > Add-ons > splatbake") || m.contains("'Bake folder'"), "{case}: {m}");
         }
-        assert_eq!(result.as_object().map(|o| o.len()), Some(5), "{result}");
+        assert_eq!(result.as_object().map(|o| o.len()), Some(6), "{result}");
     }
 }
 

@@ -172,10 +172,10 @@ def start_job(context, resume):
     """Exports the scene (unless resuming an existing one) and starts the baker. Every failure
     is a RuntimeError that names the setting to change: the binary, the USD Python, the bake
     folder."""
+    out_dir = export.check_bake_dir(context)
     binary = prefs.check_binary(context)
     python = prefs.check_usd_python(context)
     st = context.scene.splatbake
-    out_dir = export.bake_dir(context)
     path = export.scene_path(context)
     warnings = []
     if not (resume and os.path.isfile(path)):
@@ -193,6 +193,17 @@ def start_job(context, resume):
             f"cannot run the splatbake binary at {binary} ({os_words(e)}): set it in {prefs.WHERE_PREFS}"
         ) from e
     return job, warnings
+
+
+def hide_sources(scene):
+    """After a successful bake the sources stop rendering: the imported splats stand in for them.
+    Returns the names hidden."""
+    hidden = []
+    for obj in scene.objects:
+        if obj.splatbake.role == "SOURCE" and not obj.hide_render:
+            obj.hide_render = True
+            hidden.append(obj.name)
+    return hidden
 
 
 def _finish(op, context, job, code):
@@ -219,6 +230,7 @@ def _finish(op, context, job, code):
         return {"CANCELLED"}
     st.progress = 1.0
     st.status = f"Baked into {export.bake_dir(context)}"
+    hide_sources(context.scene)
     op.report({"INFO"}, st.status)
     return {"FINISHED"}
 
@@ -241,6 +253,7 @@ class SPLATBAKE_OT_bake(bpy.types.Operator):
             job, warnings = start_job(context, self.resume)
         except (export.ExportError, RuntimeError) as e:
             context.scene.splatbake.status = str(e)
+            context.scene.splatbake.progress = 0.0
             self.report({"ERROR"}, str(e))
             return None
         except OSError as e:

@@ -34,6 +34,8 @@ START_KEY = "splatbake_cache_start"
 PREFIX_KEY = "splatbake_cache_prefix"
 LOADED_KEY = "splatbake_cache_frame"
 KIND_KEY = "splatbake_cache_kind"
+VDB_KEY = "splatbake_vdb_series"
+USD_KEY = "splatbake_usd_file"
 
 _NUMBERED = re.compile(r"^(.*?)(\d+)$")
 # Frame lists per (bake folder, "PLY" | "SPZ"); refreshed on import.
@@ -205,6 +207,14 @@ def _collection(scene, name):
     return coll
 
 
+def previous_import(scene, directory, obj_type):
+    """The splat object an earlier import of `directory` made in this scene, if it is still there."""
+    for obj in scene.objects:
+        if obj.type == obj_type and obj.get(DIR_KEY) == directory:
+            return obj
+    return None
+
+
 def import_splat_sequence(context, directory, coll, sequence="AUTO"):
     """The bake's splat frames as one object; returns (object, frame count, "PLY" | "SPZ")."""
     kind, frames = splat_frames(directory, sequence)
@@ -214,15 +224,22 @@ def import_splat_sequence(context, directory, coll, sequence="AUTO"):
     name = os.path.basename(os.path.normpath(directory)) or "splatbake"
     first = frames[0][1]
     columns = read_frame_columns(kind, first, 0)
-    if native.available():
-        attrs = native.attributes_from_ply(columns, first)
+    obj = previous_import(context.scene, directory, "POINTCLOUD" if native.available() else "MESH")
+    if obj is not None:
+        # A rebake: the same object and data take the new frames in place, so its name,
+        # materials, modifiers and transform stay as the user left them.
+        data = obj.data
+    elif native.available():
         data = bpy.data.pointclouds.new(f"{name} splats")
-        native.set_attributes(data, attrs)
     else:
         data = bpy.data.meshes.new(f"{name} splats")
+    if native.available():
+        native.set_attributes(data, native.attributes_from_ply(columns, first))
+    else:
         _set_points(data, columns)
-    obj = bpy.data.objects.new(f"{name} splats", data)
-    coll.objects.link(obj)
+    if obj is None:
+        obj = bpy.data.objects.new(f"{name} splats", data)
+        coll.objects.link(obj)
     obj[DIR_KEY] = directory
     obj[KIND_KEY] = kind
     obj[START_KEY] = context.scene.frame_start
@@ -240,7 +257,9 @@ def import_vdb_sequences(context, directory, coll):
             # PointDataGrids (written with --features openvdb) are for Houdini: Blender's volume
             # object renders only the density/velocity grids in vdb/.
             continue
-        vol = bpy.data.volumes.new(f"{prefix.rstrip('_') or 'volume'}")
+        series = os.path.join(folder, prefix)
+        obj = next((o for o in context.scene.objects if o.type == "VOLUME" and o.get(VDB_KEY) == series), None)
+        vol = obj.data if obj is not None else bpy.data.volumes.new(f"{prefix.rstrip('_') or 'volume'}")
         vol.filepath = files[0][1]
         if len(files) > 1:
             vol.is_sequence = True
@@ -249,8 +268,10 @@ def import_vdb_sequences(context, directory, coll):
             # Blender maps scene frame `start` to file number 1 + offset.
             vol.frame_offset = files[0][0] - 1
             vol.sequence_mode = "CLIP"
-        obj = bpy.data.objects.new(vol.name, vol)
-        coll.objects.link(obj)
+        if obj is None:  # a rebake reuses the series' volume object (its material too)
+            obj = bpy.data.objects.new(vol.name, vol)
+            coll.objects.link(obj)
+            obj[VDB_KEY] = series
         objs.append(obj)
     return objs
 
@@ -260,10 +281,15 @@ def import_usd(context, directory, coll):
     for name in sorted(os.listdir(directory)):
         if os.path.splitext(name)[1].lower() not in (".usd", ".usda", ".usdc", ".usdz"):
             continue
+        path = os.path.join(directory, name)
+        # A rebake: what the last import of this file made is replaced (USD brings its own).
+        for old in [o for o in context.scene.objects if o.get(USD_KEY) == path]:
+            bpy.data.objects.remove(old)
         before = set(bpy.data.objects)
-        bpy.ops.wm.usd_import(filepath=os.path.join(directory, name), set_frame_range=False)
+        bpy.ops.wm.usd_import(filepath=path, set_frame_range=False)
         new = set(bpy.data.objects) - before
         for obj in new:
+            obj[USD_KEY] = path
             for c in list(obj.users_collection):
                 c.objects.unlink(obj)
             coll.objects.link(obj)

@@ -476,8 +476,23 @@ def build_scene(context, scene_dir):
     return doc, warnings
 
 
+UNSAVED_MESSAGE = (
+    "save the .blend file or set an absolute 'Bake folder' (3D view sidebar > splatbake > Bake): "
+    "the bake folder {folder!r} is relative to the .blend file, and this one is unsaved"
+)
+
+
 def bake_dir(context):
     return bpy.path.abspath(context.scene.splatbake.output_dir)
+
+
+def check_bake_dir(context):
+    """The bake folder as an absolute path; a RuntimeError when it is relative to the .blend file
+    (`//...`) and the file is unsaved (it would resolve to whatever the working directory is)."""
+    folder = context.scene.splatbake.output_dir
+    if folder.startswith("//") and not bpy.data.filepath:
+        raise RuntimeError(UNSAVED_MESSAGE.format(folder=folder))
+    return bake_dir(context)
 
 
 def scene_path(context):
@@ -510,6 +525,8 @@ class SPLATBAKE_OT_export_scene(bpy.types.Operator):
 
     def execute(self, context):
         try:
+            if not self.filepath:
+                check_bake_dir(context)
             path, warnings = write_scene(context, bpy.path.abspath(self.filepath) if self.filepath else None)
         except (ExportError, OSError, RuntimeError) as e:
             self.report({"ERROR"}, str(e))

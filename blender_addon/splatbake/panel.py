@@ -1,8 +1,58 @@
 """The 3D view sidebar's "splatbake" tab."""
 
+import os
+import time
+
 import bpy
 
 from . import native
+
+# {folder: (time measured, label)}: the panel redraws often, the folder is walked at most every 2 s.
+_SIZES = {}
+
+
+def human_size(n):
+    """Bytes in words: 512 B, 1.5 kB, 219 MB, 2.1 GB (powers of 1000, as file managers show)."""
+    for unit in ("B", "kB", "MB", "GB"):
+        if n < 1000 or unit == "GB":
+            break
+        n /= 1000.0
+    if unit == "B":
+        return f"{int(n)} B"
+    return f"{n:.1f} {unit}" if n < 10 else f"{n:.0f} {unit}"
+
+
+def cache_size(directory):
+    """(bytes under `directory`, bytes under its relit/), 0 for a missing folder; links not followed."""
+    total = relit = 0
+    relit_dir = os.path.join(directory, "relit")
+    for root, _dirs, files in os.walk(directory):
+        for name in files:
+            try:
+                n = os.lstat(os.path.join(root, name)).st_size
+            except OSError:
+                continue
+            total += n
+            if root == relit_dir or root.startswith(relit_dir + os.sep):
+                relit += n
+    return total, relit
+
+
+def size_label(directory, max_age_s=2.0):
+    """"Cache on disk: 219 MB (relit/ 110 MB)", or "No cache yet" for an empty or missing folder."""
+    now = time.monotonic()
+    hit = _SIZES.get(directory)
+    if hit and now - hit[0] < max_age_s:
+        return hit[1]
+    total, relit = cache_size(directory) if os.path.isdir(directory) else (0, 0)
+    if total == 0:
+        label = "No cache yet"
+    else:
+        label = f"Cache on disk: {human_size(total)}"
+        if relit:
+            label += f" (relit/ {human_size(relit)})"
+    _SIZES[directory] = (now, label)
+    return label
 
 
 def _material_fields(layout, settings):
@@ -139,7 +189,7 @@ class SPLATBAKE_PT_bake(_Panel, bpy.types.Panel):
         col.prop(st, "particles_per_cell")
         col.prop(st, "cfl")
         col.prop(st, "use_scene_gravity")
-        col.prop(st, "use_lights")
+        col.prop(st, "use_lights")  # off by default: relit/ about doubles the cache
         col.prop(st, "use_camera")
         fps = scene.render.fps / scene.render.fps_base
         layout.label(text=f"Frames {scene.frame_start}-{scene.frame_end} at {fps:g} fps (from the scene)")
@@ -156,6 +206,10 @@ class SPLATBAKE_PT_bake(_Panel, bpy.types.Panel):
         op.import_after = True
         if st.status:
             layout.prop(st, "progress", text=st.status[:60], slider=True)
+        if st.output_dir.startswith("//") and not bpy.data.filepath:
+            layout.label(text="Save the .blend file or set an absolute 'Bake folder'", icon="ERROR")
+        else:
+            layout.label(text=size_label(bpy.path.abspath(st.output_dir)), icon="DISK_DRIVE")
         op = layout.operator("splatbake.import_cache", icon="IMPORT")
         op.directory = bpy.path.abspath(st.output_dir)
         op = layout.operator("splatbake.relit_background", icon="IMAGE_BACKGROUND")

@@ -94,7 +94,11 @@ class SPLATBAKE_SceneSettings(bpy.types.PropertyGroup):
     particles_per_cell: bpy.props.IntProperty(name="Particles per cell", default=8, min=1, max=64)
     cfl: bpy.props.FloatProperty(name="CFL", default=0.4, min=0.01, max=1.0)
     use_scene_gravity: bpy.props.BoolProperty(name="Scene gravity", default=True)
-    use_lights: bpy.props.BoolProperty(name="Relight with scene lights", default=True)
+    use_lights: bpy.props.BoolProperty(
+        name="Relight with scene lights",
+        default=False,
+        description="Also bake relit frames (relit/) lit by the scene's lights: about doubles the cache on disk",
+    )
     use_camera: bpy.props.BoolProperty(name="Use active camera", default=True)
     out_ply: bpy.props.BoolProperty(name="PLY", default=True)
     out_spz: bpy.props.BoolProperty(name="SPZ", default=False, description="Compact SPZ frames (Blender 5.3 reads them)")

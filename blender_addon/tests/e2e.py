@@ -165,7 +165,15 @@ check(kinds == ["ground", "sphere"], f"colliders: {kinds}")
 path = next(c for c in doc["colliders"] if c["kind"] == "sphere")["path"]["keyframes"]
 check(len(path) == 4 and abs(path[0][1] + 0.4) < 1e-6 and abs(path[-1][1] - 0.2) < 1e-6, f"bullet path: {path}")
 check(abs(path[-1][0] - 3 / 24) < 1e-6, f"bullet path times: {path}")
-check(doc["lights"][0]["kind"] == "directional" and "camera" in doc, "lights/camera missing")
+# Relighting is off unless asked for (issue 28): no lights in the scene file, so no relit/ cache.
+check(not st.use_lights and not doc.get("lights") and "camera" in doc, f"lights exported by default: {doc.get('lights')}")
+st.use_lights = True
+check(bpy.ops.splatbake.export_scene() == {"FINISHED"}, "export_scene (with lights) failed")
+with open(scene_toml, "rb") as f:
+    lit_doc = tomllib.load(f)
+check(lit_doc["lights"][0]["kind"] == "directional", "lights missing")
+st.use_lights = False
+check(bpy.ops.splatbake.export_scene() == {"FINISHED"}, "export_scene failed")
 plan = subprocess.run([BIN, "plan", scene_toml], capture_output=True, text=True)
 check(plan.returncode == 0, f"splatbake plan refused the exported scene:\n{plan.stderr}")
 result["plan_ok"] = True
@@ -227,6 +235,12 @@ else:
     check("--progress" in r["args"] and r["args"][0] == BIN, f"args: {r['args']}")
     result["progress_events"] = r["events"]
     result["last_progress"] = r["last"]
+    # Issue 28: the bake was lit by nothing (no relit/ unless asked for), and the sources stop
+    # rendering once their splats are baked.
+    check(not st.use_lights and not os.path.isdir(os.path.join(bake_dir, "relit")), "relit/ written by default")
+    sources = [o for o in scene.objects if o.splatbake.role == "SOURCE"]
+    check(sources and all(o.hide_render for o in sources), f"sources still render: {[(o.name, o.hide_render) for o in sources]}")
+    result["sources_hidden"] = [o.name for o in sources]
 
 frames = cache_import.ply_frames(bake_dir)
 check(len(frames) == 4, f"expected 4 PLY frames, found {[p for _, p in frames]}")
@@ -270,6 +284,24 @@ if MODE == "bake":
         check(got.shape == want.shape and np.allclose(got, want, atol=1e-5), "USD splats at the last frame != last PLY")
         result["usd_native_last_frame"] = True
     result["usd_points"] = [len(o.data.points) for o in usd]
+    scene.frame_set(1)
+
+    # A rebake into the same folder, imported by the operator: the same splat object takes the new
+    # frames (its name, a material the user gave it and its modifiers kept), no `bake splats.001`;
+    # the volume sequence and the USD objects are replaced, not piled up.
+    look = bpy.data.materials.new("my splat look")
+    obj.data.materials.append(look)
+    before = (obj.name, [m.name for m in obj.data.materials if m], [m.name for m in obj.modifiers])
+    n_objects = len(scene.objects)
+    check(bpy.ops.splatbake.bake(import_after=True) == {"FINISHED"}, f"rebake failed: {sb_bake.LAST_RESULT}")
+    splat_objs = [o for o in scene.objects if o.get("splatbake_cache_dir") == obj.get("splatbake_cache_dir")]
+    check(len(splat_objs) == 1 and splat_objs[0] == obj, f"a rebake piled up objects: {[o.name for o in splat_objs]}")
+    after = (obj.name, [m.name for m in obj.data.materials if m], [m.name for m in obj.modifiers])
+    check(after == before and "my splat look" in after[1], f"the rebake changed the object: {before} -> {after}")
+    check(len(scene.objects) == n_objects, f"{n_objects} objects before the rebake, {len(scene.objects)} after")
+    check(len([o for o in scene.objects if o.type == "VOLUME"]) == 1, "the rebake added a second volume")
+    check(not any(o.name.startswith("bake splats.") for o in scene.objects), f"{[o.name for o in scene.objects]}")
+    result["rebake_object"] = after[0]
     scene.frame_set(1)
 check(scene.frame_start == 1 and scene.frame_end == 4, f"frame range {scene.frame_start}..{scene.frame_end}")
 if NATIVE:

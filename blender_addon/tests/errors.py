@@ -79,4 +79,21 @@ st.output_dir = bad_dir + os.sep
 m = messages["unwritable_bake_folder"] = bake_message()
 check(f"cannot write the bake folder {bad_dir}" in m and "not a directory" in m and "'Bake folder'" in m, m)
 
+# An unsaved file with a folder relative to it (`//splatbake/`) would bake into the working
+# directory: refused, the panel status saying what to do, the progress bar reset.
+check(not bpy.data.filepath, "this check needs an unsaved file")
+st.output_dir = "//splatbake/"
+st.progress = 0.5
+cwd = os.getcwd()
+made = os.path.exists(os.path.join(cwd, "splatbake"))
+m = messages["unsaved_file"] = bake_message()
+check("save the .blend file or set an absolute 'Bake folder'" in m, m)
+check(st.progress == 0.0, f"progress not reset: {st.progress}")
+check(os.path.exists(os.path.join(cwd, "splatbake")) == made, "the refused bake wrote into the working directory")
+try:
+    bpy.ops.splatbake.export_scene()
+    raise AssertionError("export_scene wrote into the working directory of an unsaved file")
+except RuntimeError as e:
+    check("save the .blend file" in str(e), str(e))
+
 print("RESULT " + json.dumps(messages))

@@ -152,4 +152,57 @@ for Q in (R, -R):  # a turn, and a turn with a point reflection (a mirrored obje
 check(native.coefficients_for(2) == 0 and native.coefficients_for(8) == 8 and native.coefficients_for(15) == 15,
       "complete SH bands")
 
-print("RESULT " + json.dumps({"extension": key, "truncated_message": truncated_message}))
+# Issue 28: relit caches are off unless asked for, the panel shows the switch and the cache size.
+panel = importlib.import_module(key + ".panel")
+st = bpy.context.scene.splatbake
+check(st.use_lights is False, "'Relight with scene lights' is on by default")
+
+
+class Recorder:
+    """A stand-in for a panel's layout: records the properties and labels drawn."""
+
+    def __init__(self, log):
+        self.log = log
+
+    def prop(self, data, name, **kw):
+        self.log.append(("prop", name))
+
+    def label(self, text="", **kw):
+        self.log.append(("label", text))
+
+    def operator(self, idname, **kw):
+        self.log.append(("operator", idname))
+        return type("Op", (), {})()
+
+    def __getattr__(self, name):  # column, row, box, ...
+        return lambda *a, **kw: self
+
+
+def draw_bake_panel():
+    log = []
+    fake = type("P", (), {"layout": Recorder(log)})()
+    panel.SPLATBAKE_PT_bake.draw(fake, bpy.context)
+    return log
+
+
+cache = os.path.join(WORK, "sized_bake")
+os.makedirs(os.path.join(cache, "ply"), exist_ok=True)
+os.makedirs(os.path.join(cache, "relit"), exist_ok=True)
+with open(os.path.join(cache, "ply", "frame_0000.ply"), "wb") as f:
+    f.write(b"\0" * 1_500_000)
+with open(os.path.join(cache, "relit", "frame_0000.ply"), "wb") as f:
+    f.write(b"\0" * 1_100_000)
+check(panel.cache_size(cache) == (2_600_000, 1_100_000), f"cache size {panel.cache_size(cache)}")
+check(panel.human_size(512) == "512 B" and panel.human_size(219_000_000) == "219 MB"
+      and panel.human_size(2_140_000_000) == "2.1 GB", "human sizes")
+st.output_dir = cache + os.sep
+log = draw_bake_panel()
+check(("prop", "use_lights") in log, f"the panel does not show use_lights: {log}")
+size_label = "Cache on disk: 2.6 MB (relit/ 1.1 MB)"
+check(("label", size_label) in log, f"no size label in the panel: {log}")
+check(panel.size_label(os.path.join(WORK, "no_such_bake")) == "No cache yet", "size of a missing folder")
+st.output_dir = "//splatbake/"
+log = draw_bake_panel()
+check(("label", "Save the .blend file or set an absolute 'Bake folder'") in log, f"unsaved file: {log}")
+
+print("RESULT " + json.dumps({"extension": key, "truncated_message": truncated_message, "size_label": size_label}))
