@@ -132,6 +132,48 @@ fn bench_mpm_json() {
     assert!((mean[0].as_f64().unwrap_or(0.0) - 1.0).abs() < 1e-3);
 }
 
+fn bench_mpm_model(model: Option<&str>) -> serde_json::Value {
+    let mut cmd = splatbake();
+    cmd.args(["bench", "mpm", "--particles", "2000", "--substeps", "3", "--runs", "1", "--threads", "2", "--json"]);
+    if let Some(m) = model {
+        cmd.args(["--model", m]);
+    }
+    let out = cmd.output().unwrap_or_else(|e| panic!("{e}"));
+    assert!(out.status.success(), "{model:?}: {}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{model:?}: {e}"))
+}
+
+#[test]
+fn bench_mpm_every_model() {
+    for model in ["fixed_corotated", "neo_hookean", "nacc", "drucker_prager", "fluid"] {
+        let v = bench_mpm_model(Some(model));
+        assert_eq!(v["model"].as_str(), Some(model), "{v}");
+        assert!(v["material"]["E"].as_f64().is_some_and(|e| e > 0.0), "{v}");
+        assert_eq!(v["material"]["rho"].as_f64(), Some(2000.0), "{v}");
+        assert!(v["particle_substeps_per_s"].as_f64().is_some_and(|r| r > 0.0 && r.is_finite()), "{v}");
+        let mean: Vec<f64> = v["mean_position"].as_array().into_iter().flatten().filter_map(|x| x.as_f64()).collect();
+        assert!(mean.len() == 3 && mean.iter().all(|x| x.is_finite()), "{model}: {v}");
+    }
+    // NACC takes Table A1's jelly row.
+    let nacc = bench_mpm_model(Some("nacc"));
+    assert_eq!(nacc["material"]["M"].as_f64(), Some(2.36), "{nacc}");
+    assert_eq!(nacc["material"]["return_map"].as_str(), Some("pseudo_center"), "{nacc}");
+    // The default is the peers' jelly, to the bit.
+    let default = bench_mpm_model(None);
+    let fixed = bench_mpm_model(Some("fixed_corotated"));
+    assert_eq!(default["model"].as_str(), Some("fixed_corotated"));
+    assert_eq!(default["mean_position"], fixed["mean_position"]);
+    assert_eq!(default["particles"], fixed["particles"]);
+    // Rigid and unknown names are refused.
+    for bad in ["rigid", "jelly"] {
+        let out = splatbake()
+            .args(["bench", "mpm", "--particles", "8", "--substeps", "1", "--runs", "1", "--model", bad])
+            .output()
+            .unwrap_or_else(|e| panic!("{e}"));
+        assert!(!out.status.success(), "{bad} accepted");
+    }
+}
+
 /// A jelly cube thrown spinning onto the ground: small enough for a four-level ladder in seconds.
 const TINY_SCENE: &str = r#"
 [simulation]

@@ -3,7 +3,7 @@ use std::time::Instant;
 use anyhow::{bail, Result};
 
 use splatbake::report::progress::ProgressMode;
-use splatbake::sim::{bench, cpu::CpuSolver};
+use splatbake::sim::{bench, cpu::CpuSolver, ModelKind};
 
 /// Benchmarks.
 #[derive(clap::Args)]
@@ -29,6 +29,10 @@ pub struct MpmArgs {
     pub particles: usize,
     #[arg(long, default_value_t = 100)]
     pub substeps: u32,
+    /// The cube's constitutive model: fixed_corotated (the peers' jelly), neo_hookean, nacc
+    /// (Table A1's jelly), drucker_prager (sand) or fluid; always at ρ 2000 on the same grid.
+    #[arg(long, default_value = "fixed_corotated", value_parser = parse_model)]
+    pub model: ModelKind,
     #[arg(long, value_enum, default_value_t = Backend::Cpu)]
     pub backend: Backend,
     /// Worker threads (default: all cores).
@@ -57,19 +61,29 @@ pub fn run(args: Args, _progress: ProgressMode) -> Result<()> {
     }
 }
 
+/// A `--model` name: one of [`ModelKind::ALL`]'s scene-file names.
+fn parse_model(s: &str) -> Result<ModelKind, String> {
+    ModelKind::ALL.into_iter().find(|k| k.name() == s).ok_or_else(|| {
+        let names: Vec<&str> = ModelKind::ALL.iter().map(|k| k.name()).collect();
+        format!("unknown model `{s}`; one of {}", names.join(", "))
+    })
+}
+
 fn mpm(a: MpmArgs) -> Result<()> {
     if a.runs == 0 || a.substeps == 0 {
         bail!("--runs and --substeps must be ≥ 1");
     }
+    let material = bench::material(a.model)?;
     if let Backend::Gpu = a.backend {
-        let r = splatbake::sim::gpu::bench::jelly_cube(a.particles, a.substeps, a.runs, a.deterministic)?;
+        let r = splatbake::sim::gpu::bench::cube(a.particles, a.substeps, a.runs, a.deterministic, &material)?;
         if a.json {
             println!("{}", serde_json::to_string(&r)?);
         } else {
             println!(
-                "{}: {} particles × {} substeps: {:.3} M particle-substeps/s (median of {}), {:.0} bytes/particle, \
+                "{}, {}: {} particles × {} substeps: {:.3} M particle-substeps/s (median of {}), {:.0} bytes/particle, \
                  mean position {:?}",
                 r.backend,
+                r.model,
                 r.particles,
                 r.substeps,
                 r.particle_substeps_per_s / 1e6,
@@ -95,7 +109,7 @@ fn mpm(a: MpmArgs) -> Result<()> {
         let mut mean = [0.0f64; 3];
         let mut n = 0;
         for _ in 0..a.runs {
-            let (config, setup) = bench::jelly_cube(a.particles, 0)?;
+            let (config, setup) = bench::cube(a.particles, 0, material.params.clone())?;
             n = setup.len();
             let mut solver = CpuSolver::new(config, setup)?;
             // One untimed substep warms caches and allocates the grid, like the peers' JIT warm-up.
@@ -121,6 +135,8 @@ fn mpm(a: MpmArgs) -> Result<()> {
         if a.json {
             let j = serde_json::json!({
                 "backend": format!("cpu ({threads} threads)"),
+                "model": a.model.name(),
+                "material": material.given,
                 "particles": n,
                 "substeps": a.substeps,
                 "runs": a.runs,
@@ -137,7 +153,8 @@ fn mpm(a: MpmArgs) -> Result<()> {
             println!("{j}");
         } else {
             println!(
-                "cpu ({threads} threads): {n} particles × {} substeps: {:.3} M particle-substeps/s (median of {}), mean position {:?}",
+                "cpu ({threads} threads), {}: {n} particles × {} substeps: {:.3} M particle-substeps/s (median of {}), mean position {:?}",
+                a.model.name(),
                 a.substeps,
                 median / 1e6,
                 a.runs,

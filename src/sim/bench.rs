@@ -2,6 +2,9 @@
 //! E = 1e4 Pa, ν = 0.3, ρ = 2000 kg/m³, gravity (0, 0, −5), grid n = 100 over [0, 2]³, dt = 1e-4,
 //! a jittered lattice at spacing dx/2 centred in x, y with its bottom 3.5 cells above z = 0
 //! (`benchutil.cube`'s recipe; our jitter comes from PCG, not numpy, so layouts match in law only).
+//!
+//! `bench mpm --model` swaps the material and keeps the rest (ρ = 2000, the grid, dt, the walls):
+//! see [`material`] for what each model takes.
 
 use rand::{Rng, SeedableRng};
 
@@ -17,12 +20,75 @@ pub const DT: f64 = 1e-4;
 /// The peers' `bound`: nodes with index < 3 (or ≥ n − 3) on an axis are boundary nodes.
 pub const PEER_BOUND_CELLS: u32 = 3;
 
+/// The bench's density for every model (the peers' jelly's).
+pub const RHO: f32 = 2000.0;
+
 pub fn jelly_material() -> Result<MaterialParams, SimError> {
-    MaterialParams::resolve(&MaterialSpec::new("jelly", ModelKind::FixedCorotated, 1e4, 0.3, 2000.0))
+    MaterialParams::resolve(&MaterialSpec::new("jelly", ModelKind::FixedCorotated, 1e4, 0.3, RHO))
+}
+
+/// A bench material and the parameters it was given, by their scene-file names (for `--json`).
+#[derive(Debug, Clone)]
+pub struct BenchMaterial {
+    pub params: MaterialParams,
+    pub given: serde_json::Value,
+}
+
+/// The cube's material for `model`, always at ρ = 2000 kg/m³:
+/// - `fixed_corotated`: the peers' jelly, E 1e4 Pa, ν 0.3 (the default; [`jelly_material`]).
+/// - `neo_hookean`: the same E and ν.
+/// - `nacc`: Table A1's jelly row as `fixtures/paper/fig1_jelly_bullet.toml` gives it, E 2000 Pa,
+///   ν 0.45, α0 −0.5, β 1, ξ 2, M 2.36, with the scene's default return map (pseudo-centre,
+///   k = 2); only Table A1's ρ = 2 is replaced by the bench's 2000.
+/// - `drucker_prager`: sand after Klár et al. 2016, E 3.537e5 Pa, ν 0.3, friction angle 30°
+///   (the scene default; `fixtures/paper/sandcastle.toml` is NACC sand, E/ρ = 25 m²/s², too soft
+///   to hold the bench's 0.46 m cube at ρ 2000 without collapsing).
+/// - `fluid`: weakly compressible water with `fixtures/paper/milk.toml`'s E/ρ = 100 m²/s² and
+///   ν 0.3 at ρ 2000, i.e. E 2e5 Pa (bulk modulus 1.7e5 Pa, sound speed 9 m/s: 0.05 cells per
+///   substep at dt 1e-4).
+///
+/// `rigid` is refused: a rigid body is projected per object, which this one-cube scene does not
+/// exercise.
+pub fn material(model: ModelKind) -> Result<BenchMaterial, SimError> {
+    let mut spec = MaterialSpec::new(model.name(), model, 1e4, 0.3, RHO);
+    let given = match model {
+        ModelKind::FixedCorotated | ModelKind::NeoHookean => serde_json::json!({"E": 1e4, "nu": 0.3, "rho": RHO}),
+        ModelKind::Nacc => {
+            (spec.youngs, spec.nu) = (2000.0, 0.45);
+            (spec.alpha0, spec.beta, spec.xi, spec.m) = (Some(-0.5), Some(1.0), Some(2.0), Some(2.36));
+            serde_json::json!({
+                "E": 2000.0, "nu": 0.45, "rho": RHO, "alpha0": -0.5, "beta": 1.0, "xi": 2.0, "M": 2.36,
+                "k": spec.k, "return_map": spec.return_map,
+            })
+        }
+        ModelKind::DruckerPrager => {
+            (spec.youngs, spec.friction_angle_deg) = (3.537e5, Some(30.0));
+            serde_json::json!({"E": 3.537e5, "nu": 0.3, "rho": RHO, "friction_angle_deg": 30.0})
+        }
+        ModelKind::Fluid => {
+            spec.youngs = 2e5;
+            serde_json::json!({"E": 2e5, "nu": 0.3, "rho": RHO})
+        }
+        ModelKind::Rigid => {
+            return Err(SimError::InvalidMaterial {
+                material: "bench".into(),
+                field: "model",
+                message:
+                    "the bench has no rigid scene; pick fixed_corotated, neo_hookean, nacc, drucker_prager or fluid"
+                        .into(),
+            })
+        }
+    };
+    Ok(BenchMaterial { params: MaterialParams::resolve(&spec)?, given })
 }
 
 /// The reference scene with about `n_target` particles (a cube of round(∛n)³).
 pub fn jelly_cube(n_target: usize, seed: u64) -> Result<(SimConfig, ParticleSetup), SimError> {
+    cube(n_target, seed, jelly_material()?)
+}
+
+/// The reference scene with its material replaced by `material` (see [`material`]).
+pub fn cube(n_target: usize, seed: u64, material: MaterialParams) -> Result<(SimConfig, ParticleSetup), SimError> {
     let dx = GRID_LIM / N_GRID as f32;
     let sp = dx / 2.0;
     let s = (n_target as f64).cbrt().round().max(1.0) as usize;
@@ -54,7 +120,7 @@ pub fn jelly_cube(n_target: usize, seed: u64) -> Result<(SimConfig, ParticleSetu
         cfl: 0.4,
         fixed_substep: Some(DT as f32),
         max_substep: None,
-        materials: vec![jelly_material()?],
+        materials: vec![material],
         // The peers kill the outward velocity of every node within `bound = 3` cells of a face:
         // our walls, three cells deep, in `separate` mode without friction.
         colliders: vec![ColliderParams {
@@ -82,6 +148,26 @@ mod tests {
         solver.run_substeps(DT, substeps).expect("substeps");
         let x = &solver.particles().x;
         x.iter().map(|p| p[2] as f64).sum::<f64>() / x.len() as f64
+    }
+
+    /// Every benchable model's material resolves, names in `given` what it was set to, and the
+    /// default is the peers' jelly itself.
+    #[test]
+    fn bench_materials_match_what_they_report() {
+        for model in ModelKind::ALL.into_iter().filter(|&k| k != ModelKind::Rigid) {
+            let m = material(model).expect("material");
+            assert_eq!(m.params.model, model);
+            let g = |k: &str| m.given[k].as_f64().unwrap_or(f64::NAN) as f32;
+            assert_eq!((g("E"), g("nu"), g("rho")), (m.params.youngs, m.params.nu, m.params.rho), "{model:?}");
+            if model == ModelKind::Nacc {
+                let got = (g("alpha0"), g("beta"), g("xi"), g("M"), g("k"));
+                assert_eq!(got, (m.params.alpha0, m.params.beta, m.params.xi, m.params.m, m.params.k));
+            }
+        }
+        assert!(material(ModelKind::Rigid).is_err());
+        let mut jelly = material(ModelKind::FixedCorotated).expect("jelly").params;
+        jelly.name = "jelly".into();
+        assert_eq!(jelly, jelly_material().expect("jelly"));
     }
 
     /// The peers' rule on the peers' scene: Taichi 1.7.4's MLS-MPM

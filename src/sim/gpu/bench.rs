@@ -10,6 +10,9 @@ use super::solver::GpuSolver;
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct GpuBench {
     pub backend: String,
+    /// The cube's model and the parameters it was given ([`bench::material`]).
+    pub model: String,
+    pub material: serde_json::Value,
     pub adapter: String,
     pub atomics: String,
     pub particles: usize,
@@ -29,11 +32,23 @@ pub struct GpuBench {
 /// Runs the jelly cube: one checked substep sizes the grid (like the peers' JIT warm-up), then
 /// `substeps` timed substeps per run, submitted in batches with one wait at the end.
 pub fn jelly_cube(particles: usize, substeps: u32, runs: u32, deterministic: bool) -> Result<GpuBench, SimError> {
+    let material = bench::material(crate::sim::params::ModelKind::FixedCorotated)?;
+    cube(particles, substeps, runs, deterministic, &material)
+}
+
+/// [`jelly_cube`] with the cube's material replaced (`bench mpm --model`).
+pub fn cube(
+    particles: usize,
+    substeps: u32,
+    runs: u32,
+    deterministic: bool,
+    material: &bench::BenchMaterial,
+) -> Result<GpuBench, SimError> {
     let mut rates = Vec::new();
     let mut walls = Vec::new();
     let mut last = None;
     for _ in 0..runs.max(1) {
-        let (mut config, setup) = bench::jelly_cube(particles, 0)?;
+        let (mut config, setup) = bench::cube(particles, 0, material.params.clone())?;
         config.deterministic = deterministic;
         let n = setup.len();
         let mut solver = GpuSolver::new(config, setup)?;
@@ -56,6 +71,8 @@ pub fn jelly_cube(particles: usize, substeps: u32, runs: u32, deterministic: boo
     let per = |b: u64| b as f64 / n.max(1) as f64;
     Ok(GpuBench {
         backend: crate::sim::Backend::name(&solver),
+        model: material.params.model.name().into(),
+        material: material.given.clone(),
         adapter: solver.adapter_name(),
         atomics: solver.atomics_mode().name().into(),
         particles: n,
