@@ -61,7 +61,7 @@ pub fn load_obj(path: &Path) -> Result<Mesh, FormatError> {
         Err(e) => return Err(error(path, "mtllib", e.to_string())),
     }
     let default_material = mesh.materials.len() as u32;
-    mesh.materials.push(MeshMaterial { name: "default".into(), base_color: [1.0; 4], ..Default::default() });
+    mesh.materials.push(MeshMaterial::default_white());
     for (node, model) in models.iter().enumerate() {
         let m = &model.mesh;
         let n = m.positions.len() / 3;
@@ -109,8 +109,5 @@ pub fn load_obj(path: &Path) -> Result<Mesh, FormatError> {
         }
         mesh.node_names.push(if model.name.is_empty() { format!("object{node}") } else { model.name.clone() });
     }
-    if mesh.triangles.is_empty() {
-        return Err(FormatError::NoTriangles { path: path.to_path_buf() });
-    }
-    Ok(mesh)
+    mesh.require_triangles(path)
 }

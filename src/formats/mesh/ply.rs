@@ -11,7 +11,7 @@ use ply_rs::ply::{DefaultElement, Property as PlyValue};
 
 use super::stl::z_up_to_y_up;
 use super::texture::{srgb8_to_linear, srgb_to_linear};
-use super::types::{Mesh, MeshMaterial};
+use super::types::Mesh;
 use crate::formats::ply::header;
 use crate::formats::FormatError;
 
@@ -104,10 +104,5 @@ pub fn load_ply_mesh(path: &Path) -> Result<Mesh, FormatError> {
             }
         }
     }
-    mesh.materials.push(MeshMaterial { name: "default".into(), base_color: [1.0; 4], ..Default::default() });
-    mesh.node_names.push(path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default());
-    if mesh.triangles.is_empty() {
-        return Err(FormatError::NoTriangles { path: path.to_path_buf() });
-    }
-    Ok(mesh)
+    mesh.finish_single_object(path)
 }

@@ -4,7 +4,7 @@
 
 use std::path::Path;
 
-use super::types::{Mesh, MeshMaterial};
+use super::types::Mesh;
 use crate::formats::FormatError;
 
 /// Z-up (Blender, STL, PLY scans) to glTF's Y-up: `(x, y, z) → (x, z, −y)`.
@@ -43,10 +43,5 @@ pub fn load_stl(path: &Path) -> Result<Mesh, FormatError> {
         mesh.triangle_material.push(0);
         mesh.triangle_node.push(0);
     }
-    mesh.materials.push(MeshMaterial { name: "default".into(), base_color: [1.0; 4], ..Default::default() });
-    mesh.node_names.push(path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default());
-    if mesh.triangles.is_empty() {
-        return Err(FormatError::NoTriangles { path: path.to_path_buf() });
-    }
-    Ok(mesh)
+    mesh.finish_single_object(path)
 }

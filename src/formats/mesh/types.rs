@@ -41,7 +41,30 @@ pub struct Mesh {
     pub warnings: Vec<String>,
 }
 
+impl MeshMaterial {
+    /// The white material of a file that names none (STL, PLY, an OBJ face without `usemtl`).
+    pub fn default_white() -> MeshMaterial {
+        MeshMaterial { name: "default".into(), base_color: [1.0; 4], ..Default::default() }
+    }
+}
+
 impl Mesh {
+    /// Finishes a reader's mesh of one untextured object (STL, PLY): the white default material
+    /// and the file's stem as its node name; see [`Mesh::require_triangles`].
+    pub fn finish_single_object(mut self, path: &std::path::Path) -> Result<Mesh, crate::formats::FormatError> {
+        self.materials.push(MeshMaterial::default_white());
+        self.node_names.push(path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default());
+        self.require_triangles(path)
+    }
+
+    /// A mesh with no triangle left (all degenerate, or none in the file) is an error naming
+    /// the file.
+    pub fn require_triangles(self, path: &std::path::Path) -> Result<Mesh, crate::formats::FormatError> {
+        if self.triangles.is_empty() {
+            return Err(crate::formats::FormatError::NoTriangles { path: path.to_path_buf() });
+        }
+        Ok(self)
+    }
     pub fn triangle(&self, t: usize) -> [[f32; 3]; 3] {
         let [a, b, c] = self.triangles[t];
         [self.positions[a as usize], self.positions[b as usize], self.positions[c as usize]]

@@ -86,10 +86,7 @@ pub fn load_gltf(path: &Path) -> Result<Mesh, FormatError> {
             .warnings
             .push(format!("{n} texture(s) larger than {0}×{0} were downsampled to fit", MAX_TEXTURE_SIZE));
     }
-    if importer.mesh.triangles.is_empty() {
-        return Err(FormatError::NoTriangles { path: path.to_path_buf() });
-    }
-    Ok(importer.mesh)
+    importer.mesh.require_triangles(path)
 }
 
 fn gltf_field(path: &Path, field: String, message: String) -> FormatError {
