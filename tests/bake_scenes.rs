@@ -319,21 +319,7 @@ fn resume_after_sigkill_is_bit_identical() {
     let dir = tempfile::tempdir().unwrap();
     let mut scene = tiny("jelly.toml", 8, 1.25, py.is_some());
     // Relit, shadowed images and relit splats must come out bit-identical too.
-    let lit: Scene = toml::from_str(
-        r#"
-ambient = [0.1, 0.1, 0.1]
-[[lights]]
-kind = "directional"
-direction = [1.0, 0.35, -0.7]
-[camera]
-position = [0.0, -1.0, 0.4]
-look_at = [0.0, 0.0, 0.1]
-width = 160
-height = 90
-"#,
-    )
-    .unwrap();
-    (scene.lights, scene.ambient, scene.camera) = (lit.lights, lit.ambient, lit.camera);
+    common::light_the_jelly(&mut scene, 160, 90);
     scene.output.formats.extend([OutputFormat::Png, OutputFormat::Exr]);
     let scene_path = dir.path().join("jelly_tiny.toml");
     std::fs::write(&scene_path, toml::to_string(&scene).unwrap()).unwrap();

@@ -16,7 +16,7 @@ use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
 use rand::{Rng, SeedableRng};
-use splatbake::scene::{load_scene, OutputFormat, Scene};
+use splatbake::scene::{load_scene, OutputFormat};
 
 type Rng64 = rand_pcg::Pcg64Mcg;
 
@@ -83,21 +83,7 @@ fn fault_scene(dir: &Path) -> PathBuf {
     let mut scene = load_scene(&fixtures.join("jelly.toml")).unwrap();
     scene.simulation.frames = 4;
     scene.simulation.dx = Some(0.03);
-    let lit: Scene = toml::from_str(
-        r#"
-ambient = [0.1, 0.1, 0.1]
-[[lights]]
-kind = "directional"
-direction = [1.0, 0.35, -0.7]
-[camera]
-position = [0.0, -1.0, 0.4]
-look_at = [0.0, 0.0, 0.1]
-width = 64
-height = 36
-"#,
-    )
-    .unwrap();
-    (scene.lights, scene.ambient, scene.camera) = (lit.lights, lit.ambient, lit.camera);
+    common::light_the_jelly(&mut scene, 64, 36);
     scene.output.formats = vec![
         OutputFormat::Ply,
         OutputFormat::Spz,

@@ -202,3 +202,23 @@ pub fn bake_donut(dir: &Path, formats: &str) -> PathBuf {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     out
 }
+
+/// Gives `scene` the lit, shadowed set-up the bit-identity and fault tests bake with: ambient
+/// light, one directional light with its shadow, and a `width` × `height` camera.
+pub fn light_the_jelly(scene: &mut splatbake::scene::Scene, width: u32, height: u32) {
+    let lit: splatbake::scene::Scene = toml::from_str(&format!(
+        r#"
+ambient = [0.1, 0.1, 0.1]
+[[lights]]
+kind = "directional"
+direction = [1.0, 0.35, -0.7]
+[camera]
+position = [0.0, -1.0, 0.4]
+look_at = [0.0, 0.0, 0.1]
+width = {width}
+height = {height}
+"#
+    ))
+    .expect("the lit set-up parses");
+    (scene.lights, scene.ambient, scene.camera) = (lit.lights, lit.ambient, lit.camera);
+}
