@@ -22,17 +22,13 @@ import sys
 import bpy
 import numpy as np
 
+import harness  # beside this script: sys.path[0] is its folder
+from harness import check, install_addon
+
 ZIP, BAKE, SPZ_ONLY, SH3 = sys.argv[1:5]
 result = {}
 
-
-def check(cond, what):
-    if not cond:
-        raise AssertionError(what)
-
-
-check(bpy.ops.preferences.addon_install(filepath=ZIP, overwrite=True) == {"FINISHED"}, "addon_install failed")
-check(bpy.ops.preferences.addon_enable(module="splatbake") == {"FINISHED"}, "addon_enable failed")
+install_addon(ZIP)
 from splatbake import cache_import, native, ply, spz  # noqa: E402
 
 NATIVE = native.available()
@@ -44,15 +40,7 @@ _WIDTH = {"FLOAT": ("value", 1), "INT": ("value", 1), "FLOAT_VECTOR": ("vector",
 
 def attributes_of(data):
     """{name: (n, k) float64} of every point attribute, read without the add-on."""
-    out = {}
-    for a in data.attributes:
-        if a.domain != "POINT" or a.name.startswith(".") or a.data_type not in _WIDTH:
-            continue
-        key, k = _WIDTH[a.data_type]
-        v = np.zeros(len(a.data) * k, dtype=np.float64)
-        a.data.foreach_get(key, v)
-        out[a.name] = v.reshape(-1, k)
-    return out
+    return harness.attributes_of(data, _WIDTH)
 
 
 def blender_spz(path):
