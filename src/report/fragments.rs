@@ -74,7 +74,8 @@ pub fn fragments(frame: &FrameParticles, link: f32, min_size: usize) -> Fragment
 
 /// Pieces of at least `min_size` particles among `positions`, every particle intact (the count
 /// before damage was taken into account; the tests' reference).
-pub fn count_fragments(positions: &[[f32; 3]], link: f32, min_size: usize) -> usize {
+#[cfg(test)]
+fn count_fragments(positions: &[[f32; 3]], link: f32, min_size: usize) -> usize {
     let masses = vec![1.0; positions.len()];
     let damaged = vec![false; positions.len()];
     fragments(&FrameParticles { positions, masses: &masses, damaged: &damaged }, link, min_size).count
