@@ -413,3 +413,38 @@ fn a_bake_estimate_is_within_two_times_of_its_measured_time() {
         assert!(v["eta_s"].is_number(), "{v}");
     }
 }
+
+/// `scripts/device_check.sh --small` (issue 30's prepared device script) runs here on lavapipe and
+/// prints every figure the BENCHMARKS GPU rows need, for both accumulator modes.
+#[test]
+fn device_check_runs_small_on_lavapipe() {
+    let out = tempfile::tempdir().unwrap();
+    let run = std::process::Command::new("bash")
+        .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/scripts/device_check.sh"))
+        .args(["--small", "--bin", env!("CARGO_BIN_EXE_splatbake"), "--out"])
+        .arg(out.path())
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&run.stdout);
+    assert!(run.status.success(), "{text}\n{}", String::from_utf8_lossy(&run.stderr));
+    let figure = |line: &str, unit: &str| -> f64 {
+        let before = line.split(unit).next().unwrap();
+        before.split_whitespace().last().unwrap().parse().unwrap()
+    };
+    let cubes: Vec<&str> = text.lines().filter(|l| l.starts_with("cube: gpu")).collect();
+    let melons: Vec<&str> = text.lines().filter(|l| l.starts_with("watermelon: gpu")).collect();
+    assert_eq!((cubes.len(), melons.len()), (2, 2), "{text}");
+    for (lines, mode) in [(&cubes, 0), (&melons, 1)] {
+        assert!(lines[0].contains("float atomics") && lines[1].contains("fixed-point"), "{mode}: {lines:?}");
+    }
+    for c in &cubes {
+        assert!(figure(c, " particle-substeps/s") > 1e4, "{c}");
+        let bytes = figure(c, " B/particle");
+        assert!((50.0..400.0).contains(&bytes), "{c}");
+    }
+    for m in &melons {
+        assert!(m.contains("2259 particles") && m.contains("Table A1 3.56 s/frame"), "{m}");
+        assert!(figure(m, " s/frame simulate") > 0.0, "{m}");
+    }
+    assert!(text.contains("device_check: done"));
+}
