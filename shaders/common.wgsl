@@ -17,6 +17,8 @@ const STAT_BAD_MATERIAL: u32 = 7u; // complement of the smallest material index 
 const STAT_FIRST_BAD_SUBSTEP: u32 = 8u; // complement of the first substep (in the batch) where that happened
 const STAT_BATCH_MAX_SPEED: u32 = 9u; // largest speed of the batch's substeps but the last
 const STAT_MAX_ACTIVE: u32 = 10u; // most blocks any substep of the batch asked for
+const STAT_ENERGY_SUBSTEP: u32 = 11u; // 1 + the first substep (in the batch) whose energy passed the guard's limit
+const STAT_ENERGY_TOTAL: u32 = 12u; // bit pattern of that substep's total energy (f32), frozen particles left out
 const STAT_WORDS: u32 = 16u;
 
 // det F bounds beyond which a particle counts as exploded or collapsed (as the CPU backend)
@@ -62,7 +64,7 @@ struct Params {
     scales: vec4<f32>,
     // collider count, total F tracked (1) or not (0), substep index in the frame, rigid bodies
     counts: vec4<u32>,
-    // domain_max.xyz, unused
+    // domain_max.xyz, the energy guard's limit less the frozen particles' energy (J)
     domain_max: vec4<f32>,
     colliders: array<Collider, 8>,
 }
@@ -108,6 +110,10 @@ struct Material {
 @group(0) @binding(16) var<storage, read_write> rigid_members: array<u32>;
 @group(0) @binding(17) var<storage, read_write> rigid_offsets: array<u32>;
 @group(0) @binding(18) var<storage, read_write> rigid_state: array<f32>;
+// per-particle elastic energy V0 ψ(F) from the latest P2G, and one energy sum per particle
+// workgroup (shaders/energy.wgsl): the per-substep energy guard
+@group(0) @binding(19) var<storage, read_write> elastic_energy: array<f32>;
+@group(0) @binding(20) var<storage, read_write> energy_partials: array<f32>;
 
 /// Linear thread index over a 2-D dispatch (more than 65535 workgroups need the y dimension).
 fn thread_index(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) -> u32 {

@@ -18,6 +18,27 @@ struct Update {
     tau: mat3x3<f32>,
     j: f32,
     plastic: f32,
+    // elastic energy density ψ(F) of the new F (J/m³), as the CPU's `models::energy_density`
+    psi: f32,
+}
+
+/// e^x − 1 keeping small strains' digits (the CPU uses exp_m1).
+fn exp_m1(x: f32) -> f32 {
+    if abs(x) < 1.0e-3 {
+        return x * (1.0 + x * (0.5 + x / 6.0));
+    }
+    return exp(x) - 1.0;
+}
+
+/// ψ from the principal log strains: Drucker–Prager's Hencky energy, NACC's split energy.
+fn log_strain_energy(mat: Material, eps: vec3<f32>) -> f32 {
+    let mu = mat.elastic.x;
+    let tr = eps.x + eps.y + eps.z;
+    if mat.kind.x == MODEL_DRUCKER_PRAGER {
+        return mu * dot(eps, eps) + 0.5 * mat.elastic.y * tr * tr;
+    }
+    let dev = eps - vec3<f32>(tr / 3.0);
+    return mu * dot(dev, dev) + 0.25 * mat.elastic.z * (exp_m1(2.0 * tr) - 2.0 * tr);
 }
 
 fn identity3() -> mat3x3<f32> {
@@ -55,7 +76,7 @@ fn update_nacc(mat: Material, f_tr: mat3x3<f32>, alpha: f32) -> Update {
     let j = exp(tr2);
     let dev2 = eps - vec3<f32>(tr2 / 3.0);
     let vol = 0.5 * kappa * (j * j - 1.0);
-    return Update(f, from_principal(svd.u, 2.0 * mu * dev2 + vec3<f32>(vol)), j, alpha_new);
+    return Update(f, from_principal(svd.u, 2.0 * mu * dev2 + vec3<f32>(vol)), j, alpha_new, log_strain_energy(mat, eps));
 }
 
 fn update_drucker_prager(mat: Material, f_tr: mat3x3<f32>, state: f32) -> Update {
@@ -80,7 +101,8 @@ fn update_drucker_prager(mat: Material, f_tr: mat3x3<f32>, state: f32) -> Update
     let sig = exp(eps);
     let tr2 = eps.x + eps.y + eps.z;
     let d = 2.0 * mu * eps + vec3<f32>(lambda * tr2);
-    return Update(compose(svd, sig), from_principal(svd.u, d), sig.x * sig.y * sig.z, state_new);
+    let psi = log_strain_energy(mat, eps);
+    return Update(compose(svd, sig), from_principal(svd.u, d), sig.x * sig.y * sig.z, state_new, psi);
 }
 
 /// Applies the material's plasticity to the trial F and returns the new F, its stress and det.
@@ -92,14 +114,17 @@ fn constitutive_update(mat: Material, f_tr: mat3x3<f32>, plastic: f32) -> Update
             // only volume matters; F is reset to J^{1/3} I so no shear stress builds up
             let j = max(determinant(f_tr), SIGMA_MIN * SIGMA_MIN * SIGMA_MIN);
             let tau = mat.elastic.z * (j - 1.0) * j;
-            return Update(pow(j, 1.0 / 3.0) * identity3(), tau * identity3(), j, plastic);
+            let psi = 0.5 * mat.elastic.z * (j - 1.0) * (j - 1.0);
+            return Update(pow(j, 1.0 / 3.0) * identity3(), tau * identity3(), j, plastic, psi);
         }
         case MODEL_NEO_HOOKEAN: {
             let svd = svd3(f_tr);
             let s = svd.sigma;
             let j = max(s.x * s.y * s.z, SIGMA_MIN * SIGMA_MIN * SIGMA_MIN);
-            let d = mu * (s * s - vec3<f32>(1.0)) + vec3<f32>(lambda * log(j));
-            return Update(f_tr, from_principal(svd.u, d), j, plastic);
+            let lnj = log(j);
+            let d = mu * (s * s - vec3<f32>(1.0)) + vec3<f32>(lambda * lnj);
+            let psi = 0.5 * mu * (dot(s, s) - 3.0) - mu * lnj + 0.5 * lambda * lnj * lnj;
+            return Update(f_tr, from_principal(svd.u, d), j, plastic, psi);
         }
         case MODEL_NACC: {
             return update_nacc(mat, f_tr, plastic);
@@ -113,7 +138,9 @@ fn constitutive_update(mat: Material, f_tr: mat3x3<f32>, plastic: f32) -> Update
             let s = svd.sigma;
             let j = s.x * s.y * s.z;
             let d = 2.0 * mu * (s - vec3<f32>(1.0)) * s + vec3<f32>(lambda * (j - 1.0) * j);
-            return Update(f_tr, from_principal(svd.u, d), j, plastic);
+            let sm1 = s - vec3<f32>(1.0);
+            let psi = mu * dot(sm1, sm1) + 0.5 * lambda * (j - 1.0) * (j - 1.0);
+            return Update(f_tr, from_principal(svd.u, d), j, plastic, psi);
         }
     }
 }

@@ -53,6 +53,7 @@ fn p2g(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3
         report_bad(mat_index);
     }
     store_defgrad(p, up.f);
+    elastic_energy[p] = up.psi * x.w;
     let vm = vel[p];
     let mass = vm.w;
     let aff = up.tau * (-dt * 4.0 * inv_dx * inv_dx * x.w) + c * mass;

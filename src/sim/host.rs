@@ -149,6 +149,11 @@ impl EnergyGuard {
         EnergyGuard { energy0, can_grow: config.colliders.iter().any(|c| c.motion.is_moving()) }
     }
 
+    /// The most total energy a run may reach (J).
+    pub fn limit(&self) -> f64 {
+        self.energy0 * (1.0 + ENERGY_GROWTH_TOLERANCE) + 1e-12
+    }
+
     /// `Ok` while `total` is within the limit; else an [`SimError::Unstable`] naming the frame,
     /// the substep and the stiffest material (`count(m)`: particles of material `m`).
     pub fn check(
@@ -159,11 +164,7 @@ impl EnergyGuard {
         used: &[bool],
         count: impl Fn(usize) -> usize,
     ) -> Result<(), SimError> {
-        if self.can_grow {
-            return Ok(());
-        }
-        let limit = self.energy0 * (1.0 + ENERGY_GROWTH_TOLERANCE) + 1e-12;
-        if total <= limit {
+        if self.can_grow || total <= self.limit() {
             return Ok(());
         }
         let (m, _) = config.stiffest(used).unwrap_or((0, 0.0));

@@ -3,7 +3,7 @@
 use crate::sim::error::SimError;
 
 use super::context::GpuContext;
-use super::layout::{Slot, BODY_STRIDE, MAX_BATCH, STAT_WORDS};
+use super::layout::{groups_for_threads, Slot, BODY_STRIDE, MAX_BATCH, STAT_WORDS};
 use super::shaders::AtomicsMode;
 
 /// Every buffer the MPM kernels bind, by name.
@@ -27,6 +27,16 @@ pub struct Buffers {
     pub rigid_members: wgpu::Buffer,
     pub rigid_offsets: wgpu::Buffer,
     pub rigid_state: wgpu::Buffer,
+    /// V0 ψ(F) per particle from the latest P2G, for the per-substep energy guard.
+    pub elastic_energy: wgpu::Buffer,
+    /// One energy sum per particle workgroup (its length is the workgroup count).
+    pub energy_partials: wgpu::Buffer,
+}
+
+/// Workgroups a per-particle kernel dispatches for `particles` (at least one).
+pub fn particle_workgroups(particles: u64) -> u64 {
+    let (x, y) = groups_for_threads(particles.max(1));
+    x as u64 * y as u64
 }
 
 /// How big the particle and block buffers are.
@@ -80,6 +90,8 @@ impl Buffers {
             rigid_members: storage(ctx, "rigid_members", sizes.rigid_members.max(1) * 4, none),
             rigid_offsets: storage(ctx, "rigid_offsets", (sizes.rigid_bodies + 1) * 4, none),
             rigid_state: storage(ctx, "rigid_state", sizes.rigid_bodies.max(1) * 4 * BODY_STRIDE, none),
+            elastic_energy: storage(ctx, "elastic_energy", nn.max(1) * 4, none),
+            energy_partials: storage(ctx, "energy_partials", particle_workgroups(nn) * 4, none),
         })
     }
 
@@ -105,6 +117,8 @@ impl Buffers {
             Slot::RigidMembers => &self.rigid_members,
             Slot::RigidOffsets => &self.rigid_offsets,
             Slot::RigidState => &self.rigid_state,
+            Slot::ElasticEnergy => &self.elastic_energy,
+            Slot::EnergyPartials => &self.energy_partials,
         }
     }
 }

@@ -22,6 +22,10 @@ pub const STAT_BAD_MATERIAL: usize = 7;
 pub const STAT_FIRST_BAD_SUBSTEP: usize = 8;
 pub const STAT_BATCH_MAX_SPEED: usize = 9;
 pub const STAT_MAX_ACTIVE: usize = 10;
+/// 1 + the first substep of the batch whose total energy passed the guard's limit (0: none).
+pub const STAT_ENERGY_SUBSTEP: usize = 11;
+/// That substep's total energy (f32 bits), frozen particles left out.
+pub const STAT_ENERGY_TOTAL: usize = 12;
 /// Set in a particle's material word once it left the domain.
 pub const INACTIVE: u32 = 0x8000_0000;
 /// Nodes per block edge.
@@ -53,10 +57,12 @@ pub enum Slot {
     RigidMembers,
     RigidOffsets,
     RigidState,
+    ElasticEnergy,
+    EnergyPartials,
 }
 
 impl Slot {
-    pub const ALL: [Slot; 19] = [
+    pub const ALL: [Slot; 21] = [
         Slot::Params,
         Slot::Materials,
         Slot::Pos,
@@ -76,6 +82,8 @@ impl Slot {
         Slot::RigidMembers,
         Slot::RigidOffsets,
         Slot::RigidState,
+        Slot::ElasticEnergy,
+        Slot::EnergyPartials,
     ];
 
     /// `@binding(N)` of the slot's global in common.wgsl (and the atomics files for the grid).
@@ -244,6 +252,20 @@ pub fn fixed_point_scales(min_mass: f32) -> [f32; 4] {
     // round the scale to a power of two so scaling is exact
     let s = 2f64.powi(s.log2().floor() as i32);
     [s as f32, s as f32, (1.0 / s) as f32, (1.0 / s) as f32]
+}
+
+/// Workgroup counts for `items` threads (64 per group), split over y past 65535 groups.
+pub fn groups_for_threads(items: u64) -> (u32, u32) {
+    groups(items.div_ceil(64))
+}
+
+/// `count` workgroups as (x, y) with x ≤ 65535.
+pub fn groups(count: u64) -> (u32, u32) {
+    if count <= 65535 {
+        (count as u32, 1)
+    } else {
+        (65535, count.div_ceil(65535) as u32)
+    }
 }
 
 #[cfg(test)]

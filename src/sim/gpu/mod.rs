@@ -7,6 +7,8 @@
 pub mod bench;
 pub mod buffers;
 pub mod context;
+#[cfg(test)]
+mod energy_tests;
 pub mod kernels;
 pub mod layout;
 pub mod shaders;

@@ -24,8 +24,9 @@ use super::context::GpuContext;
 use super::kernels::{groups, groups_for_threads, BindGroups, Kernels};
 use super::layout::{
     fixed_point_scales, pack_collider, GpuCollider, GpuMaterial, GpuParams, GridDims, BLOCK, INACTIVE, MAX_BATCH,
-    MAX_COLLIDERS, STAT_ACTIVE_BLOCKS, STAT_BAD, STAT_BAD_MATERIAL, STAT_BATCH_MAX_SPEED, STAT_FIRST_BAD_SUBSTEP,
-    STAT_MAX_ACTIVE, STAT_MAX_SPEED, STAT_NONFINITE, STAT_OVERFLOW, STAT_WORDS,
+    MAX_COLLIDERS, STAT_ACTIVE_BLOCKS, STAT_BAD, STAT_BAD_MATERIAL, STAT_BATCH_MAX_SPEED, STAT_ENERGY_SUBSTEP,
+    STAT_ENERGY_TOTAL, STAT_FIRST_BAD_SUBSTEP, STAT_MAX_ACTIVE, STAT_MAX_SPEED, STAT_NONFINITE, STAT_OVERFLOW,
+    STAT_WORDS,
 };
 use super::shaders::AtomicsMode;
 
@@ -60,6 +61,8 @@ struct BatchStats {
     bad: u32,
     bad_material: u32,
     first_bad_substep: u32,
+    /// The first substep (in the batch) whose total energy passed the guard's limit, and that total.
+    energy_over: Option<(u32, f32)>,
 }
 
 pub struct GpuSolver {
@@ -84,6 +87,8 @@ pub struct GpuSolver {
     active_blocks: u32,
     used: Vec<bool>,
     guard: EnergyGuard,
+    /// Energy of the frozen (inactive) particles, which the kernels' sums leave out (J).
+    frozen_energy: f64,
     /// Rigid bodies projected after every G2P (`shaders/rigid.wgsl`).
     rigid_bodies: u32,
 }
@@ -208,6 +213,7 @@ impl GpuSolver {
             active_blocks: 0,
             used,
             guard,
+            frozen_energy: 0.0,
             rigid_bodies,
         };
         s.upload();
@@ -242,10 +248,20 @@ impl GpuSolver {
     /// GPU memory in bytes: particle arrays, grid (allocated slots) and the rest.
     pub fn gpu_bytes(&self) -> (u64, u64, u64) {
         let b = &self.bufs;
-        let particles =
-            b.pos.size() + b.vel.size() + b.material.size() + b.defgrad.size() + b.affine.size() + b.plastic.size();
+        let particles = b.pos.size()
+            + b.vel.size()
+            + b.material.size()
+            + b.defgrad.size()
+            + b.affine.size()
+            + b.plastic.size()
+            + b.elastic_energy.size();
         let grid = b.grid_acc.size() + b.grid_v.size() + b.block_list.size() + b.block_table.size();
-        let other = b.params.size() + b.materials.size() + b.stats.size() + b.rotation.size() + b.total_defgrad.size();
+        let other = b.params.size()
+            + b.materials.size()
+            + b.stats.size()
+            + b.rotation.size()
+            + b.total_defgrad.size()
+            + b.energy_partials.size();
         (particles, grid, other)
     }
 
@@ -320,7 +336,7 @@ impl GpuSolver {
             gravity_dt: [c.gravity[0], c.gravity[1], c.gravity[2], dt as f32],
             scales: self.scales,
             counts: [c.colliders.len() as u32, c.track_total_deformation as u32, substep_in_frame, self.rigid_bodies],
-            domain_max: [c.domain_max[0], c.domain_max[1], c.domain_max[2], 0.0],
+            domain_max: [c.domain_max[0], c.domain_max[1], c.domain_max[2], self.energy_limit()],
             colliders,
         }
     }
@@ -340,6 +356,8 @@ impl GpuSolver {
             bad: w[STAT_BAD],
             bad_material: !w[STAT_BAD_MATERIAL],
             first_bad_substep: !w[STAT_FIRST_BAD_SUBSTEP],
+            energy_over: (w[STAT_ENERGY_SUBSTEP] > 0)
+                .then(|| (w[STAT_ENERGY_SUBSTEP] - 1, f32::from_bits(w[STAT_ENERGY_TOTAL]))),
         })
     }
 
@@ -364,6 +382,7 @@ impl GpuSolver {
         let (tx, ty) = groups_for_threads(self.dims.total_blocks());
         let (bx, by) = groups(self.capacity as u64);
         let contact = self.config.colliders.iter().any(crate::sim::colliders::acts_on_particles);
+        let guarded = !self.guard.can_grow;
         {
             let mut pass = enc
                 .begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("substeps"), timestamp_writes: None });
@@ -389,6 +408,10 @@ impl GpuSolver {
                 }
                 if contact {
                     k.g2p.contact.dispatch(&mut pass, &g.contact, offset, (px, py));
+                }
+                if guarded {
+                    k.energy.sums.dispatch(&mut pass, &g.energy_sums, offset, (px, py));
+                    k.energy.check.dispatch(&mut pass, &g.energy_check, offset, (1, 1));
                 }
             }
         }
@@ -483,6 +506,11 @@ impl GpuSolver {
             if stats.bad > 0 || stats.nonfinite > 0 {
                 return Err(self.unstable(&stats, full));
             }
+            if let Some((i, total)) = stats.energy_over {
+                // the kernels' f32 sums flagged it; the host's check words the error (and lets a
+                // total within f32 rounding of the limit pass)
+                self.check_energy(total as f64 + self.frozen_energy, count + i)?;
+            }
             if self.config.fixed_substep.is_none() && steps.len() > 1 {
                 // every substep but the first used `full`, chosen from the speed after the one before
                 let limit = self.config.auto_substep(&self.used, stats.batch_max_speed as f64);
@@ -503,6 +531,63 @@ impl GpuSolver {
         self.max_speed = max_speed;
         self.substeps += count as u64;
         Ok(Some((count, dt_last)))
+    }
+
+    /// The guard's limit less the frozen particles' energy, as the kernels compare their sums
+    /// (f32); +∞ when the guard is off.
+    fn energy_limit(&self) -> f32 {
+        if self.guard.can_grow {
+            return f32::INFINITY;
+        }
+        (self.guard.limit() - self.frozen_energy) as f32
+    }
+
+    fn check_energy(&self, total: f64, substep: u32) -> Result<(), SimError> {
+        let material = &self.host.material;
+        self.guard.check(total, (self.frame, substep), &self.config, &self.used, |m| {
+            material.iter().filter(|&&x| (x & !INACTIVE) as usize == m).count()
+        })
+    }
+
+    /// The kernels' latest energy sum (J, frozen particles added), read back for the tests.
+    #[cfg(test)]
+    pub(crate) fn kernel_energy_sum(&self) -> Result<f64, SimError> {
+        let bytes = self.ctx.read_buffer(&self.bufs.energy_partials, self.bufs.energy_partials.size())?;
+        let partials: Vec<f32> = bytemuck::pod_collect_to_vec(&bytes[..self.bufs.energy_partials.size() as usize]);
+        Ok(partials.iter().map(|&x| x as f64).sum::<f64>() + self.frozen_energy)
+    }
+
+    #[cfg(test)]
+    pub(crate) fn host_energy_total(&self) -> f64 {
+        self.energies().total()
+    }
+
+    /// Scales the guard's reference energy, so a test can make it fire.
+    #[cfg(test)]
+    pub(crate) fn lower_energy_reference(&mut self, factor: f64) {
+        self.guard.energy0 *= factor;
+    }
+
+    /// Total energy of the inactive particles in the host state (constant while they are frozen).
+    fn frozen_particles_energy(&self) -> f64 {
+        let host = &self.host;
+        let frozen: Vec<usize> = (0..host.pos.len()).filter(|&i| host.material[i] & INACTIVE != 0).collect();
+        if frozen.is_empty() {
+            return 0.0;
+        }
+        crate::sim::host::energies(&self.config, frozen.len(), |k| {
+            let i = frozen[k];
+            ParticleView {
+                x: [host.pos[i][0], host.pos[i][1], host.pos[i][2]],
+                v: [host.vel[i][0], host.vel[i][1], host.vel[i][2]],
+                f: &host.defgrad[i],
+                c: &host.affine[i],
+                mass: host.vel[i][3],
+                volume0: host.pos[i][3],
+                material: (host.material[i] & !INACTIVE) as usize,
+            }
+        })
+        .total()
     }
 
     fn energies(&self) -> Energies {
@@ -687,6 +772,7 @@ impl Backend for GpuSolver {
     fn advance_frame(&mut self) -> Result<FrameState, SimError> {
         let start = Instant::now();
         let (time0, substeps0, speed0) = (self.time, self.substeps, self.max_speed);
+        self.frozen_energy = self.frozen_particles_energy();
         let mut per_substep = false;
         let mut tries = 0;
         let (count, dt) = loop {
@@ -709,10 +795,7 @@ impl Backend for GpuSolver {
         self.download()?;
         self.frame += 1;
         let e = self.energies();
-        let material = &self.host.material;
-        self.guard.check(e.total(), (self.frame, 0), &self.config, &self.used, |m| {
-            material.iter().filter(|&&x| (x & !INACTIVE) as usize == m).count()
-        })?;
+        self.check_energy(e.total(), 0)?;
         let rotation = self.rotations()?;
         let host = &self.host;
         Ok(FrameState {

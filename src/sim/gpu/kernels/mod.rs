@@ -4,6 +4,7 @@
 //! sees the entry point use, so a kernel cannot bind less (or more) than its WGSL reads.
 
 pub mod blocks;
+pub mod energy;
 pub mod frame;
 pub mod g2p;
 pub mod grid_update;
@@ -14,7 +15,7 @@ pub mod total_deformation;
 
 use super::buffers::Buffers;
 use super::context::GpuContext;
-pub use super::layout::Slot;
+pub use super::layout::{groups, groups_for_threads, Slot};
 use super::shaders::{self, AtomicsMode, ShaderError};
 
 /// One entry point: its pipeline and its own bind-group layout over `slots`.
@@ -114,6 +115,7 @@ pub struct Kernels {
     pub frame: frame::Frame,
     pub total_deformation: total_deformation::TotalDeformation,
     pub rigid: rigid::Rigid,
+    pub energy: energy::Energy,
 }
 
 /// The bind groups of [`Kernels`] over one set of buffers (rebuilt when the grid grows).
@@ -130,6 +132,8 @@ pub struct BindGroups {
     pub total_deformation: wgpu::BindGroup,
     pub rigid_sums: wgpu::BindGroup,
     pub rigid_apply: wgpu::BindGroup,
+    pub energy_sums: wgpu::BindGroup,
+    pub energy_check: wgpu::BindGroup,
 }
 
 impl Kernels {
@@ -142,6 +146,7 @@ impl Kernels {
             frame: frame::Frame::new(ctx, mode, params_size)?,
             total_deformation: total_deformation::TotalDeformation::new(ctx, mode, params_size)?,
             rigid: rigid::Rigid::new(ctx, mode, params_size)?,
+            energy: energy::Energy::new(ctx, mode, params_size)?,
         })
     }
 
@@ -159,21 +164,9 @@ impl Kernels {
             total_deformation: self.total_deformation.kernel.bind(ctx, b, params_size),
             rigid_sums: self.rigid.sums.bind(ctx, b, params_size),
             rigid_apply: self.rigid.apply.bind(ctx, b, params_size),
+            energy_sums: self.energy.sums.bind(ctx, b, params_size),
+            energy_check: self.energy.check.bind(ctx, b, params_size),
         }
-    }
-}
-
-/// Workgroup counts for `items` threads (64 per group), split over y past 65535 groups.
-pub fn groups_for_threads(items: u64) -> (u32, u32) {
-    groups(items.div_ceil(64))
-}
-
-/// `count` workgroups as (x, y) with x ≤ 65535.
-pub fn groups(count: u64) -> (u32, u32) {
-    if count <= 65535 {
-        (count as u32, 1)
-    } else {
-        (65535, count.div_ceil(65535) as u32)
     }
 }
 
@@ -216,6 +209,8 @@ mod tests {
             ("total_deformation.wgsl", total_deformation::ENTRY, total_deformation::SLOTS),
             ("rigid.wgsl", "rigid_sums", rigid::SUMS),
             ("rigid.wgsl", "rigid_apply", rigid::APPLY),
+            ("energy.wgsl", energy::SUMS_ENTRY, energy::SUMS),
+            ("energy.wgsl", energy::CHECK_ENTRY, energy::CHECK),
         ] {
             let declared: BTreeSet<u32> = slots.iter().map(|s| s.binding()).collect();
             let used = used_bindings(file, entry);
@@ -251,6 +246,8 @@ mod tests {
             "rigid_members",
             "rigid_offsets",
             "rigid_state",
+            "elastic_energy",
+            "energy_partials",
         ];
         for (slot, name) in Slot::ALL.iter().zip(names) {
             let g = module.global_variables.iter().find(|(_, g)| g.name.as_deref() == Some(name)).map(|(_, g)| g);

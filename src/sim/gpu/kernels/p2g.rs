@@ -18,6 +18,7 @@ pub const SLOTS: &[Slot] = &[
     Slot::BlockTable,
     Slot::Stats,
     Slot::GridAcc,
+    Slot::ElasticEnergy,
 ];
 
 pub struct P2g {
