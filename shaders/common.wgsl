@@ -64,8 +64,10 @@ struct Params {
     scales: vec4<f32>,
     // collider count, total F tracked (1) or not (0), substep index in the frame, rigid bodies
     counts: vec4<u32>,
-    // domain_max.xyz, the energy guard's limit less the frozen particles' energy (J)
+    // domain_max.xyz, unused
     domain_max: vec4<f32>,
+    // the energy guard's limit less the frozen particles' energy (J), unused ×3
+    energy: vec4<f32>,
     colliders: array<Collider, 8>,
 }
 

@@ -51,7 +51,7 @@ fn energy_check(@builtin(local_invocation_index) lid: u32) {
         workgroupBarrier();
     }
     let total = check_sums[0];
-    if lid == 0u && total > params.domain_max.w && atomicLoad(&stats[STAT_ENERGY_SUBSTEP]) == 0u {
+    if lid == 0u && total > params.energy.x && atomicLoad(&stats[STAT_ENERGY_SUBSTEP]) == 0u {
         atomicStore(&stats[STAT_ENERGY_SUBSTEP], params.counts.z + 1u);
         atomicStore(&stats[STAT_ENERGY_TOTAL], bitcast<u32>(total));
     }

@@ -130,6 +130,8 @@ pub struct GpuParams {
     /// Colliders, total F tracked (0/1), substep in the frame, rigid bodies.
     pub counts: [u32; 4],
     pub domain_max: [f32; 4],
+    /// The energy guard's limit less the frozen particles' energy (J), three unused.
+    pub energy: [f32; 4],
     pub colliders: [GpuCollider; MAX_COLLIDERS],
 }
 
@@ -276,7 +278,7 @@ mod tests {
     fn struct_sizes_match_wgsl() {
         assert_eq!(std::mem::size_of::<GpuCollider>(), 64);
         assert_eq!(std::mem::size_of::<GpuMaterial>(), 64);
-        assert_eq!(std::mem::size_of::<GpuParams>(), 7 * 16 + 8 * 64);
+        assert_eq!(std::mem::size_of::<GpuParams>(), 8 * 16 + 8 * 64);
     }
 
     #[test]

@@ -336,7 +336,8 @@ impl GpuSolver {
             gravity_dt: [c.gravity[0], c.gravity[1], c.gravity[2], dt as f32],
             scales: self.scales,
             counts: [c.colliders.len() as u32, c.track_total_deformation as u32, substep_in_frame, self.rigid_bodies],
-            domain_max: [c.domain_max[0], c.domain_max[1], c.domain_max[2], self.energy_limit()],
+            domain_max: [c.domain_max[0], c.domain_max[1], c.domain_max[2], 0.0],
+            energy: [self.energy_limit(), 0.0, 0.0, 0.0],
             colliders,
         }
     }
