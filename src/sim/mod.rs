@@ -45,8 +45,8 @@ pub trait Backend {
     fn restore(&mut self, bytes: &[u8]) -> Result<(), SimError>;
     /// Human-readable backend name, e.g. "cpu (2 threads)".
     fn name(&self) -> String;
-    /// Asks to be called after every substep, so a long frame is visibly moving; backends that
-    /// run a frame in one go (the GPU's) ignore it.
+    /// Asks to be called after every substep (the GPU: after every batch of substeps, sized to
+    /// about a quarter second), so a long frame is visibly moving.
     fn observe_substeps(&mut self, _observer: Option<SubstepObserver>) {}
 }
 

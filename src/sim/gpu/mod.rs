@@ -7,13 +7,13 @@
 pub mod bench;
 pub mod buffers;
 pub mod context;
-#[cfg(test)]
-mod energy_tests;
 pub mod kernels;
 pub mod layout;
 pub mod shaders;
 mod shared_constants;
 pub mod solver;
+#[cfg(test)]
+mod solver_tests;
 
 pub use context::GpuContext;
 /// The NACC probe kernel, under its historical name.

@@ -49,6 +49,9 @@ pub struct HostState {
     pub f_total: Vec<[f32; 9]>,
 }
 
+/// Wall time one batch of substeps aims at while progress is observed (s).
+const OBSERVED_BATCH_S: f64 = 0.25;
+
 /// What a batch reported back.
 #[derive(Debug, Clone, Copy, Default)]
 struct BatchStats {
@@ -89,6 +92,10 @@ pub struct GpuSolver {
     guard: EnergyGuard,
     /// Energy of the frozen (inactive) particles, which the kernels' sums leave out (J).
     frozen_energy: f64,
+    /// Told after every batch of substeps (progress within a frame).
+    observer: Option<crate::sim::SubstepObserver>,
+    /// Most substeps in the next batch ([`GpuSolver::tune_batch`]).
+    batch_limit: usize,
     /// Rigid bodies projected after every G2P (`shaders/rigid.wgsl`).
     rigid_bodies: u32,
 }
@@ -214,6 +221,8 @@ impl GpuSolver {
             used,
             guard,
             frozen_energy: 0.0,
+            observer: None,
+            batch_limit: MAX_BATCH,
             rigid_bodies,
         };
         s.upload();
@@ -484,7 +493,7 @@ impl GpuSolver {
             let mut steps = Vec::new();
             let mut t = self.time;
             let mut finished = false;
-            let batch = if *per_substep { 1 } else { MAX_BATCH };
+            let batch = if *per_substep { 1 } else { self.batch_limit };
             while steps.len() < batch && t < frame_end {
                 let remaining = frame_end - t;
                 let mut dt = full.min(remaining);
@@ -498,7 +507,9 @@ impl GpuSolver {
                     finished = true;
                 }
             }
+            let started = Instant::now();
             let stats = self.run_batch(&steps)?;
+            self.tune_batch(steps.len(), started.elapsed().as_secs_f64());
             if stats.overflow {
                 let want = (stats.most_blocks as f64 * 1.5) as u32 + 8;
                 self.grow(want)?;
@@ -528,6 +539,10 @@ impl GpuSolver {
             self.time = if finished { frame_end } else { t };
             count += steps.len() as u32;
             dt_last = steps.last().map_or(0.0, |s| s.0);
+            if let Some(observe) = &self.observer {
+                let duration = self.config.frame_duration();
+                observe(count, (1.0 - (frame_end - self.time) / duration).clamp(0.0, 1.0));
+            }
         }
         self.max_speed = max_speed;
         self.substeps += count as u64;
@@ -589,6 +604,21 @@ impl GpuSolver {
             }
         })
         .total()
+    }
+
+    /// With an observer, sizes the next batch so one takes about [`OBSERVED_BATCH_S`] (progress
+    /// then moves within a frame at the cost of one stats read-back per batch); without one,
+    /// batches stay at [`MAX_BATCH`].
+    fn tune_batch(&mut self, substeps: usize, wall_s: f64) {
+        if self.observer.is_none() {
+            self.batch_limit = MAX_BATCH;
+            return;
+        }
+        if substeps >= self.batch_limit && wall_s < 0.5 * OBSERVED_BATCH_S {
+            self.batch_limit = (self.batch_limit * 2).min(MAX_BATCH);
+        } else if wall_s > 2.0 * OBSERVED_BATCH_S {
+            self.batch_limit = (self.batch_limit / 2).max(1);
+        }
     }
 
     fn energies(&self) -> Energies {
@@ -882,5 +912,10 @@ impl Backend for GpuSolver {
 
     fn name(&self) -> String {
         format!("gpu: {}, {}", self.ctx.adapter_name(), self.mode.name())
+    }
+
+    fn observe_substeps(&mut self, observer: Option<crate::sim::SubstepObserver>) {
+        self.batch_limit = if observer.is_some() { 8 } else { MAX_BATCH };
+        self.observer = observer;
     }
 }

@@ -1,5 +1,6 @@
-//! The per-substep energy guard in the kernels (`shaders/energy.wgsl`) against the host's f64
-//! energies and the CPU backend's behaviour: it fires in the substep, not at the frame's end.
+//! The GPU solver against the host and the CPU: the per-substep energy guard in the kernels
+//! (`shaders/energy.wgsl`) against the host's f64 energies (it fires in the substep, not at the
+//! frame's end), and progress within a frame.
 
 use super::context::GpuContext;
 use super::solver::GpuSolver;
@@ -50,4 +51,25 @@ fn energy_growth_stops_the_gpu_run_in_the_substep() {
     }
     let Some(mut fine) = falling_cube(ModelKind::FixedCorotated) else { return };
     fine.advance_frame().unwrap_or_else(|e| panic!("an unchanged reference must pass: {e}"));
+}
+
+/// An observer sees a frame move batch by batch, and observing changes no result (the batch
+/// size never changes the substep sequence).
+#[test]
+fn progress_moves_within_a_gpu_frame_without_changing_the_result() {
+    use std::sync::{Arc, Mutex};
+    let Some(mut plain) = falling_cube(ModelKind::Nacc) else { return };
+    let Some(mut observed) = falling_cube(ModelKind::Nacc) else { return };
+    let seen = Arc::new(Mutex::new(Vec::new()));
+    let sink = seen.clone();
+    observed.observe_substeps(Some(Arc::new(move |count, fraction| {
+        sink.lock().unwrap_or_else(|e| e.into_inner()).push((count, fraction));
+    })));
+    let a = plain.advance_frame().unwrap_or_else(|e| panic!("{e}"));
+    let b = observed.advance_frame().unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(a.positions, b.positions, "observing must not change the simulation");
+    let seen = seen.lock().unwrap_or_else(|e| e.into_inner());
+    assert!(seen.len() >= 2, "progress must move within the frame: {seen:?}");
+    assert!(seen.windows(2).all(|w| w[1].0 > w[0].0 && w[1].1 >= w[0].1), "{seen:?}");
+    assert_eq!(seen.last().map(|s| s.1), Some(1.0), "{seen:?}");
 }
