@@ -7,6 +7,8 @@ mod common;
 
 use std::path::Path;
 
+use splatbake::formats::splat4d::log_covariance;
+
 fn bake_box(dir: &Path) -> std::path::PathBuf {
     let text = "[simulation]\ndx = 0.02\nframes = 5\nfps = 24.0\n\
                 [[materials]]\nname = \"jelly\"\nmodel = \"fixed_corotated\"\nE = 3000.0\nnu = 0.3\nrho = 1000.0\n\
@@ -20,6 +22,34 @@ fn bake_box(dir: &Path) -> std::path::PathBuf {
     let o = common::splatbake().args(["--progress", "none", "bake"]).arg(&scene).arg("-o").arg(&out).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     out
+}
+
+/// The demo scene (`fixtures/demo.toml`) with `splat4d` in its formats: at most 4 bytes per splat
+/// per frame (issue 29's done-when), every frame within 1e-3 of the extent of the PLY frame.
+#[test]
+fn the_demo_bakes_to_at_most_4_bytes_per_splat_per_frame() {
+    let dir = tempfile::tempdir().unwrap();
+    let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures");
+    let mut scene = splatbake::scene::load_scene(&fixtures.join("demo.toml")).unwrap();
+    scene.output.formats = vec![splatbake::scene::OutputFormat::Ply, splatbake::scene::OutputFormat::Splat4d];
+    let path = dir.path().join("demo.toml");
+    std::fs::write(&path, toml::to_string(&scene).unwrap()).unwrap();
+    let out = dir.path().join("out");
+    let o = common::splatbake().args(["--progress", "none", "bake"]).arg(&path).arg("-o").arg(&out).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let file = splatbake::formats::splat4d::Splat4d::open(&out.join("bake.splat4d")).unwrap();
+    let bytes = file.sizes().file_bytes as f64 / (file.count() * file.frames() as usize) as f64;
+    assert!(bytes <= 4.0, "{bytes} bytes per splat per frame");
+    let rest = splatbake::formats::read_cloud(&out.join("ply/frame_0000.ply")).unwrap();
+    let (lo, hi) = rest.bounds().unwrap();
+    let extent = (0..3).map(|a| hi[a] - lo[a]).fold(0.0f32, f32::max);
+    for k in file.frame_numbers() {
+        let got = file.frame_number(k).unwrap();
+        let ply = splatbake::formats::read_cloud(&out.join(format!("ply/frame_{k:04}.ply"))).unwrap();
+        let worst = got.positions.iter().zip(&ply.positions).flat_map(|(a, b)| (0..3).map(move |c| (a[c] - b[c]).abs()));
+        let worst = worst.fold(0.0f32, f32::max);
+        assert!(worst <= 1e-3 * extent, "frame {k}: {worst} m (extent {extent} m)");
+    }
 }
 
 #[test]
@@ -49,10 +79,11 @@ fn a_bake_writes_one_splat4d_whose_frames_match_the_ply_frames() {
             for a in 0..3 {
                 worst = worst.max((got.positions[i][a] - ply.positions[i][a]).abs());
             }
-            let r = (0..3).map(|a| (got.scales[i][a] / ply.scales[i][a]).ln().abs()).fold(0.0, f32::max);
-            assert!(r <= 1.0 / 128.0 + 1e-4, "frame {k}: Gaussian {i} scale off by e^{r}");
-            let dot: f32 = (0..4).map(|c| got.rotations[i][c] * ply.rotations[i][c]).sum();
-            assert!(2.0 * dot.abs().min(1.0).acos() <= 4.0e-3, "frame {k}: Gaussian {i} rotation");
+            // The shape as stored (log Σ): every entry within half its step, 2⁻⁵.
+            let a = log_covariance(got.scales[i], got.rotations[i]);
+            let b = log_covariance(ply.scales[i], ply.rotations[i]);
+            let e = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max);
+            assert!(e <= 1.0 / 32.0 + 1e-4, "frame {k}: Gaussian {i} log-covariance off by {e}");
             assert!((0..3).all(|c| (got.sh_dc[i][c] - ply.sh_dc[i][c]).abs() <= 1.3e-4), "frame {k}: colour");
         }
     }

@@ -1,7 +1,9 @@
 """A numpy reader for a bake's `bake.splat4d` (layout: docs/caches.md, "splat4d").
 
 Any frame decodes from two zstd blocks, its keyframe's and its own, found through the frame
-index; the static block (opacity, colour, SH, material ids) is decoded once per file. Frames
+index; the static block (opacity, colour, SH, material ids) is decoded once per file. Version 2
+stores each frame's shapes as log-covariances (the 6 entries of log Σ; eigenvectors are the
+axes, exp(eigenvalue / 2) the scales); version 1's rotation and log-scale channels still read. Frames
 come out as 3DGS PLY columns (as `ply.read_vertices` gives them, in the bake's frame, which is
 Blender's Z up), so a frame goes through the same attribute path as a PLY frame.
 
@@ -38,10 +40,11 @@ except ImportError:  # pragma: no cover - Blender bundles zstandard
 from . import native
 
 MAGIC = b"SPLAT4D\0"
-VERSION = 1
+VERSIONS = (1, 2)
 HEADER = 64
 CHANNEL = 24
-COMPS = {1: 3, 2: 4, 3: 3, 4: 4, 5: 1}
+# Channel id -> components, per layout version (2 and 3 are version 1's, 6 version 2's).
+COMPS = {1: {1: 3, 2: 4, 3: 3, 4: 4, 5: 1}, 2: {1: 3, 4: 4, 5: 1, 6: 6}}
 OPACITY_STEP = 1.0 / 65536.0
 DC_STEP = 1.0 / 4096.0
 SH_REST_STEP = 1.0 / 512.0
@@ -90,8 +93,8 @@ class Splat4d:
             raise Splat4dError(f"{path}: header: {size} bytes; the header alone is {HEADER}")
         w = np.frombuffer(head, "<u4", 7, 8)
         version, required, _optional, n, frames, first, interval = (int(v) for v in w)
-        if version != VERSION:
-            raise Splat4dError(f"{path}: version: version {version}; the add-on reads version {VERSION}")
+        if version not in VERSIONS:
+            raise Splat4dError(f"{path}: version: version {version}; the add-on reads versions {VERSIONS}")
         if required:
             raise Splat4dError(f"{path}: required_flags: unknown required flag bits {required:#x}")
         degree, nch = head[36], head[37]
@@ -114,9 +117,14 @@ class Splat4d:
             e = table[CHANNEL * k : CHANNEL * (k + 1)]
             cid, comps = e[0], e[1]
             step = float(np.frombuffer(e, "<f4", 1, 4)[0])
-            if COMPS.get(cid) != comps or not step > 0:
+            if COMPS[version].get(cid) != comps or not step > 0:
                 raise Splat4dError(f"{path}: channel {k}: unknown channel id {cid} ({comps} components)")
-            self.channels.append((cid, comps, step, np.frombuffer(e, "<f4", 4, 8).astype(np.float64)))
+            origin = np.zeros(6)
+            origin[:4] = np.frombuffer(e, "<f4", 4, 8)
+            self.channels.append((cid, comps, step, origin))
+        need = {1, 2, 3} if version == 1 else {1, 6}
+        if not need <= {c[0] for c in self.channels}:
+            raise Splat4dError(f"{path}: channels: position or shape channel missing")
         self.count, self.frames, self.first_frame, self.interval, self.sh_degree = n, frames, first, interval, degree
         self.fps = float(np.frombuffer(head, "<f4", 1, 40)[0])
         self._static = self._read_static()
@@ -178,6 +186,12 @@ class Splat4d:
             elif cid == 3:
                 for i in range(3):
                     cols[f"scale_{i}"] = v[:, i]
+            elif cid == 6:
+                log_scale, quat = _from_log_covariance(v)
+                for i in range(3):
+                    cols[f"scale_{i}"] = log_scale[:, i]
+                for i in range(4):
+                    cols[f"rot_{i}"] = quat[:, i]
             elif cid in (2, 4):
                 norm = np.linalg.norm(v, axis=1, keepdims=True)
                 v = np.where(norm > 0, v / np.maximum(norm, 1e-30), np.array([1.0, 0.0, 0.0, 0.0]))
@@ -203,6 +217,46 @@ class Splat4d:
         cols["opacity"] = np.log(alpha / (1.0 - alpha))
         cols["material_id"] = s["material_id"].astype(np.int32)
         return {k: np.ascontiguousarray(v, dtype=np.int32 if k == "material_id" else np.float32) for k, v in cols.items()}
+
+
+def _from_log_covariance(v):
+    """(log-scales (n, 3), unit quaternions w x y z (n, 4)) of log-covariance entries
+    [L00, L11, L22, L01, L02, L12]: the eigenvectors (made right-handed) are the axes and half the
+    eigenvalues the log-scales, as the crate's `from_log_covariance`."""
+    m = np.empty((len(v), 3, 3))
+    for k, (i, j) in enumerate(((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))):
+        m[:, i, j] = m[:, j, i] = v[:, k]
+    bad = ~np.isfinite(m).all(axis=(1, 2))
+    m[bad] = 0.0
+    lam, axes = np.linalg.eigh(m)
+    axes[np.linalg.det(axes) < 0, :, 2] *= -1
+    return 0.5 * lam, _quats(axes)
+
+
+def _quats(r):
+    """Unit quaternions (w, x, y, z), w >= 0, of (n, 3, 3) rotation matrices (Shepperd's method)."""
+    t = np.trace(r, axis1=1, axis2=2)
+    cand = np.stack([t, r[:, 0, 0], r[:, 1, 1], r[:, 2, 2]], 1)
+    pick = cand.argmax(1)
+    q = np.empty((len(r), 4))
+    for k in range(4):
+        s = pick == k
+        m = r[s]
+        if k == 0:
+            w = 0.5 * np.sqrt(np.maximum(1 + t[s], 1e-30))
+            q[s] = np.stack([w, (m[:, 2, 1] - m[:, 1, 2]) / (4 * w), (m[:, 0, 2] - m[:, 2, 0]) / (4 * w),
+                             (m[:, 1, 0] - m[:, 0, 1]) / (4 * w)], 1)
+        else:
+            a, b, c = k - 1, k % 3, (k + 1) % 3
+            x = 0.5 * np.sqrt(np.maximum(1 + m[:, a, a] - m[:, b, b] - m[:, c, c], 1e-30))
+            out = np.empty((len(m), 4))
+            out[:, 0] = (m[:, c, b] - m[:, b, c]) / (4 * x)
+            out[:, 1 + a] = x
+            out[:, 1 + b] = (m[:, a, b] + m[:, b, a]) / (4 * x)
+            out[:, 1 + c] = (m[:, a, c] + m[:, c, a]) / (4 * x)
+            q[s] = out
+    q[q[:, 0] < 0] *= -1
+    return q / np.linalg.norm(q, axis=1, keepdims=True)
 
 
 def _rows(q):

@@ -86,8 +86,9 @@ for index in (2, 0, len(entries) - 1, 1):
     pos_err = float(np.abs(pos - want).max())
     check(pos_err <= 1e-3 * extent, f"frame {index}: positions {pos_err} m from the PLY frame's (extent {extent})")
     want_scale = np.exp(np.stack([raw[f"scale_{i}"] for i in range(3)], 1).astype(np.float64))
-    ratio = float(np.abs(np.log(scale / want_scale)).max())
-    check(ratio <= 1.0 / 128 + 1e-3, f"frame {index}: scales off by a factor e^{ratio}")
+    # Version 2 stores log-covariances: each Gaussian's sorted axis lengths within e^(±3/64).
+    ratio = float(np.abs(np.sort(np.log(scale), 1) - np.sort(np.log(want_scale), 1)).max())
+    check(ratio <= 3.0 / 64 + 1e-3, f"frame {index}: scales off by a factor e^{ratio}")
     want_dc = np.stack([raw[f"f_dc_{i}"] for i in range(3)], 1).astype(np.float64)
     dc_err = float(np.abs(dc - want_dc).max())
     check(dc_err <= 2e-4, f"frame {index}: colour off by {dc_err}")

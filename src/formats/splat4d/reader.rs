@@ -8,8 +8,9 @@ use std::path::{Path, PathBuf};
 
 use super::codec::{decompress, take_channel};
 use super::{
-    channel_comps, is_splat4d, Channel, Header, CHANNEL_BYTES, CH_LOG_SCALE, CH_POSITION, CH_ROTATION, CH_SH_ROTATION,
-    DC_STEP, HEADER_BYTES, KNOWN_REQUIRED_FLAGS, OPACITY_STEP, SH_REST_STEP, VERSION,
+    channel_comps, from_log_covariance, is_splat4d, Channel, Header, CHANNEL_BYTES, CH_LOG_COVARIANCE, CH_LOG_SCALE,
+    CH_POSITION, CH_ROTATION, CH_SH_ROTATION, DC_STEP, HEADER_BYTES, KNOWN_REQUIRED_FLAGS, OLDEST_READ_VERSION,
+    OPACITY_STEP, SH_REST_STEP, VERSION,
 };
 use crate::formats::FormatError;
 use crate::gaussians::{Cloud, ExtraAttribute, ALPHA_ATTRIBUTE};
@@ -110,8 +111,9 @@ impl Splat4d {
             return Err(bad("header", format!("{file_len} bytes; the header alone is {HEADER_BYTES}")));
         }
         let header = parse_header(&b);
-        if header.version != VERSION {
-            let problem = format!("version {}; this splatbake reads version {VERSION}", header.version);
+        if !(OLDEST_READ_VERSION..=VERSION).contains(&header.version) {
+            let problem =
+                format!("version {}; this splatbake reads versions {OLDEST_READ_VERSION}..={VERSION}", header.version);
             return Err(bad("version", problem));
         }
         let unknown = header.required_flags & !KNOWN_REQUIRED_FLAGS;
@@ -132,7 +134,7 @@ impl Splat4d {
             return Err(bad("index_offset", problem));
         }
         let table = source.read_at(HEADER_BYTES as u64, (table_end as usize) - HEADER_BYTES);
-        let channels = parse_channels(path, &table.map_err(|e| FormatError::io(path, e))?)?;
+        let channels = parse_channels(path, header.version, &table.map_err(|e| FormatError::io(path, e))?)?;
         let index = source.read_at(header.index_offset, index_len as usize).map_err(|e| FormatError::io(path, e))?;
         let offsets: Vec<u64> =
             index.chunks_exact(8).map(|c| u64::from_le_bytes(c.try_into().unwrap_or([0; 8]))).collect();
@@ -279,7 +281,8 @@ impl Splat4d {
         };
         let mut sh_rotations = None;
         for (c, values) in self.channels.iter().zip(ints) {
-            let value = |i: usize, k: usize| c.origin[k] + values[i * c.comps + k] as f32 * c.step;
+            let origin = |k: usize| c.origin.get(k).copied().unwrap_or(0.0);
+            let value = |i: usize, k: usize| origin(k) + values[i * c.comps + k] as f32 * c.step;
             let quats = || -> Vec<[f32; 4]> {
                 (0..n)
                     .map(|i| {
@@ -295,6 +298,10 @@ impl Splat4d {
             match c.id {
                 CH_POSITION => cloud.positions = (0..n).map(|i| [0, 1, 2].map(|k| value(i, k))).collect(),
                 CH_LOG_SCALE => cloud.scales = (0..n).map(|i| [0, 1, 2].map(|k| value(i, k).exp())).collect(),
+                CH_LOG_COVARIANCE => {
+                    let shapes = (0..n).map(|i| from_log_covariance([0, 1, 2, 3, 4, 5].map(|k| value(i, k))));
+                    (cloud.scales, cloud.rotations) = shapes.unzip();
+                }
                 CH_ROTATION => cloud.rotations = quats(),
                 CH_SH_ROTATION => sh_rotations = Some(quats()),
                 _ => cloud.extras.push(ExtraAttribute {
@@ -339,14 +346,15 @@ fn parse_header(b: &[u8]) -> Header {
     }
 }
 
-/// The channel table: known ids with their component counts, positive finite steps, no id
-/// twice, position, rotation and scale present.
-fn parse_channels(path: &Path, table: &[u8]) -> Result<Vec<Channel>, FormatError> {
+/// The channel table: ids `version` knows with their component counts, positive finite steps, no
+/// id twice, position and the shape present (version 1: rotation and scale; 2: log-covariance).
+fn parse_channels(path: &Path, version: u32, table: &[u8]) -> Result<Vec<Channel>, FormatError> {
     let mut channels: Vec<Channel> = Vec::new();
     for (k, e) in table.chunks_exact(CHANNEL_BYTES).enumerate() {
         let field = format!("channel {k}");
-        let Some(comps) = channel_comps(e[0]) else {
-            return Err(FormatError::invalid(path, field, format!("unknown channel id {}", e[0])));
+        let Some(comps) = channel_comps(version, e[0]) else {
+            let problem = format!("unknown channel id {} in version {version}", e[0]);
+            return Err(FormatError::invalid(path, field, problem));
         };
         let step = le_f32(e, 4);
         if e[1] as usize != comps || !(step > 0.0 && step.is_finite()) || channels.iter().any(|c| c.id == e[0]) {
@@ -356,7 +364,12 @@ fn parse_channels(path: &Path, table: &[u8]) -> Result<Vec<Channel>, FormatError
         let origin = [0, 1, 2, 3].map(|c| le_f32(e, 8 + 4 * c));
         channels.push(Channel { id: e[0], comps, step, origin });
     }
-    for (id, name) in [(CH_POSITION, "position"), (CH_ROTATION, "rotation"), (CH_LOG_SCALE, "scale")] {
+    let shape: &[(u8, &str)] = if version == 1 {
+        &[(CH_ROTATION, "rotation"), (CH_LOG_SCALE, "scale")]
+    } else {
+        &[(CH_LOG_COVARIANCE, "log-covariance")]
+    };
+    for &(id, name) in [(CH_POSITION, "position")].iter().chain(shape) {
         if !channels.iter().any(|c| c.id == id) {
             return Err(FormatError::invalid(path, "channels", format!("no {name} channel")));
         }

@@ -69,9 +69,30 @@ fn encode(rest: &Cloud, frames: u32, interval: u32) -> Vec<u8> {
     enc.finish().unwrap().into_inner()
 }
 
-fn angle(a: [f32; 4], b: [f32; 4]) -> f32 {
-    let dot: f32 = (0..4).map(|k| a[k] * b[k]).sum();
-    2.0 * dot.abs().min(1.0).acos()
+/// The largest entry difference of the two Gaussians' `log Σ` and of their sorted log axis
+/// lengths (the bounds docs/caches.md states: 2⁻⁵ and 3 · 2⁻⁶).
+pub(crate) fn shape_errors(got: ([f32; 3], [f32; 4]), want: ([f32; 3], [f32; 4])) -> (f32, f32) {
+    let (a, b) = (log_covariance(got.0, got.1), log_covariance(want.0, want.1));
+    let entry = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max);
+    let sorted = |s: [f32; 3]| {
+        let mut l = s.map(f32::ln);
+        l.sort_by(f32::total_cmp);
+        l
+    };
+    let (sa, sb) = (sorted(got.0), sorted(want.0));
+    (entry, (0..3).map(|k| (sa[k] - sb[k]).abs()).fold(0.0, f32::max))
+}
+
+#[test]
+fn log_covariance_round_trips_a_gaussian() {
+    let q = crate::formats::normalize_quat([0.9, 0.2, -0.3, 0.1]);
+    let (s, r) = from_log_covariance(log_covariance([0.01, 0.002, 0.05], q));
+    let (entry, axes) = shape_errors((s, r), ([0.01, 0.002, 0.05], q));
+    assert!(entry < 1e-5 && axes < 1e-5, "{entry} {axes}");
+    // A sphere has no orientation to keep; its size is kept.
+    let (s, _) = from_log_covariance(log_covariance([0.3; 3], q));
+    assert!(s.iter().all(|v| (v - 0.3).abs() < 1e-6), "{s:?}");
+    assert_eq!(from_log_covariance([f32::NAN; 6]).0, [1.0; 3]);
 }
 
 #[test]
@@ -91,9 +112,10 @@ fn every_frame_decodes_within_the_stated_bounds_and_in_any_order() {
         for i in 0..rest.len() {
             for a in 0..3 {
                 assert!((got.positions[i][a] - want.0[i][a]).abs() <= 0.5 * step + 1e-6, "frame {f}");
-                assert!((got.scales[i][a] / want.2[i][a]).ln().abs() <= 0.5 * LOG_SCALE_STEP + 1e-5);
             }
-            assert!(angle(got.rotations[i], want.1[i]) <= 4.0e-3, "frame {f}: {}", angle(got.rotations[i], want.1[i]));
+            let (entry, axes) = shape_errors((got.scales[i], got.rotations[i]), (want.2[i], want.1[i]));
+            assert!(entry <= 0.5 * LOG_COVARIANCE_STEP + 1e-4, "frame {f}: log Σ off by {entry}");
+            assert!(axes <= 0.75 * LOG_COVARIANCE_STEP + 1e-4, "frame {f}: axes off by e^{axes}");
             assert!((got.opacities[i] - rest.opacities[i]).abs() <= 0.5 * OPACITY_STEP + 1e-6);
             assert!((0..3).all(|c| (got.sh_dc[i][c] - rest.sh_dc[i][c]).abs() <= 0.5 * DC_STEP + 1e-6));
             assert_eq!((got.material_ids[i], got.interior[i]), (rest.material_ids[i], rest.interior[i]));
@@ -137,9 +159,14 @@ fn bad_files_are_refused_naming_the_file_and_field() {
     wrong_magic[0] = b'X';
     assert!(refused(wrong_magic).contains("magic"));
     let mut version = good.clone();
-    version[8] = 2;
+    version[8] = 3;
     let e = refused(version);
-    assert!(e.contains("bad.splat4d") && e.contains("version 2"), "{e}");
+    assert!(e.contains("bad.splat4d") && e.contains("version 3"), "{e}");
+    // A version 2 file claiming version 1: its log-covariance channel is not a version 1 channel.
+    let mut older = good.clone();
+    older[8] = 1;
+    let e = refused(older);
+    assert!(e.contains("channel 1") && e.contains("unknown channel id 6 in version 1"), "{e}");
     let mut flags = good.clone();
     flags[12] = 0x04;
     assert!(refused(flags).contains("required_flags"));
@@ -179,4 +206,25 @@ fn a_splat4d_is_sniffed_by_its_magic_and_read_as_its_first_frame() {
     assert!(opened.warnings.iter().any(|w| w.contains("frame 3 of 3")), "{:?}", opened.warnings);
     let e = crate::formats::write_cloud(&dir.path().join("x.splat4d"), &cloud).unwrap_err();
     assert!(e.to_string().contains("[output] formats"), "{e}");
+}
+
+/// Version 1 files (rotation and log-scale channels) are still read: `fixtures/splat4d_v1` holds
+/// one written by the version 1 writer from `cube.toml` and that bake's PLY frame 3.
+#[test]
+fn a_version_1_file_still_reads_within_its_bounds() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/splat4d_v1");
+    let file = Splat4d::open(&dir.join("cube_v1.splat4d")).unwrap();
+    assert_eq!((file.header.version, file.frames()), (1, 4));
+    let got = file.frame_number(3).unwrap();
+    let want = crate::formats::read_cloud(&dir.join("frame_0003.ply")).unwrap();
+    assert_eq!(got.len(), want.len());
+    let step = file.channels[0].step;
+    for i in 0..want.len() {
+        for a in 0..3 {
+            assert!((got.positions[i][a] - want.positions[i][a]).abs() <= 0.5 * step + 1e-6);
+            assert!((got.scales[i][a] / want.scales[i][a]).ln().abs() <= 1.0 / 128.0 + 1e-5);
+        }
+        let dot: f32 = (0..4).map(|k| got.rotations[i][k] * want.rotations[i][k]).sum();
+        assert!(2.0 * dot.abs().min(1.0).acos() <= 4.0e-3, "Gaussian {i}");
+    }
 }

@@ -6,8 +6,9 @@ use std::path::{Path, PathBuf};
 
 use super::codec::{compress, put_channel, put_channel_wide};
 use super::{
-    Channel, Header, ALPHA_STEP, CHANNEL_BYTES, CH_ALPHA, CH_LOG_SCALE, CH_POSITION, CH_ROTATION, CH_SH_ROTATION,
-    DC_STEP, HEADER_BYTES, LOG_SCALE_STEP, OPACITY_STEP, POSITION_STEP_OF_EXTENT, ROTATION_STEP, SH_REST_STEP, VERSION,
+    log_covariance, Channel, Header, ALPHA_STEP, CHANNEL_BYTES, CH_ALPHA, CH_LOG_COVARIANCE, CH_POSITION,
+    CH_SH_ROTATION, DC_STEP, HEADER_BYTES, LOG_COVARIANCE_STEP, OPACITY_STEP, POSITION_STEP_OF_EXTENT, ROTATION_STEP,
+    SH_REST_STEP, VERSION,
 };
 use crate::formats::FormatError;
 use crate::gaussians::Cloud;
@@ -19,13 +20,14 @@ pub struct Splat4dOptions {
     pub keyframe_interval: u32,
     /// Position step in metres; `None`: [`POSITION_STEP_OF_EXTENT`] × the first frame's extent.
     pub position_step: Option<f32>,
-    /// zstd level of every block.
+    /// zstd level of every block (15: the first level with zstd's optimal parsing, 5 % smaller
+    /// than 9 on the demo at a quarter of the speed; docs/caches.md).
     pub level: i32,
 }
 
 impl Default for Splat4dOptions {
     fn default() -> Self {
-        Self { keyframe_interval: 8, position_step: None, level: 9 }
+        Self { keyframe_interval: 8, position_step: None, level: 15 }
     }
 }
 
@@ -121,8 +123,7 @@ impl<W: Write + Seek> Splat4dEncoder<W> {
         }
         let mut channels = vec![
             Channel { id: CH_POSITION, comps: 3, step, origin: [origin[0], origin[1], origin[2], 0.0] },
-            Channel { id: CH_ROTATION, comps: 4, step: ROTATION_STEP, origin: [0.0; 4] },
-            Channel { id: CH_LOG_SCALE, comps: 3, step: LOG_SCALE_STEP, origin: [0.0; 4] },
+            Channel { id: CH_LOG_COVARIANCE, comps: 6, step: LOG_COVARIANCE_STEP, origin: [0.0; 4] },
         ];
         if rest.sh_degree > 0 {
             channels.push(Channel { id: CH_SH_ROTATION, comps: 4, step: ROTATION_STEP, origin: [0.0; 4] });
@@ -190,18 +191,17 @@ impl<W: Write + Seek> Splat4dEncoder<W> {
             let ch = self.channels[k];
             let values = match ch.id {
                 CH_POSITION => self.ints(f, "position", m.positions.iter().map(|p| p.to_vec()), ch)?,
-                CH_LOG_SCALE => {
-                    let logs = m.scales.iter().map(|s| s.iter().map(|v| v.max(1e-30).ln()).collect());
-                    self.ints(f, "scale", logs, ch)?
+                CH_LOG_COVARIANCE => {
+                    let logs = m.scales.iter().zip(m.rotations).map(|(&s, &r)| log_covariance(s, r).to_vec());
+                    self.ints(f, "shape", logs, ch)?
                 }
-                CH_ROTATION | CH_SH_ROTATION => {
-                    let q = if ch.id == CH_ROTATION { Some(m.rotations) } else { m.sh_rotations };
-                    let q = q.filter(|q| q.len() == n).ok_or_else(|| {
+                CH_SH_ROTATION => {
+                    let q = m.sh_rotations.filter(|q| q.len() == n).ok_or_else(|| {
                         invalid(&self.path, format!("frame {f}"), "no SH rotation for every Gaussian")
                     })?;
                     let aligned = self.align(quat, q, key);
                     quat += 1;
-                    self.ints(f, "rotation", aligned.iter().map(|q| q.to_vec()), ch)?
+                    self.ints(f, "SH rotation", aligned.iter().map(|q| q.to_vec()), ch)?
                 }
                 _ => {
                     let a = m.alpha.filter(|a| a.len() == n).ok_or_else(|| {
@@ -262,7 +262,7 @@ impl<W: Write + Seek> Splat4dEncoder<W> {
         let mut out = Vec::with_capacity(self.header.count as usize * ch.comps);
         for (i, v) in values.enumerate() {
             for c in 0..ch.comps {
-                let x = v.get(c).copied().unwrap_or(f32::NAN) - ch.origin[c];
+                let x = v.get(c).copied().unwrap_or(f32::NAN) - ch.origin.get(c).copied().unwrap_or(0.0);
                 let q = quantise(x, ch.step).ok_or_else(|| {
                     invalid(
                         &self.path,
