@@ -7,7 +7,7 @@
 use std::path::Path;
 
 fn main() {
-    use splatbake::formats::splat4d::{FrameMotion, Splat4d, Splat4dEncoder, Splat4dOptions, Timeline};
+    use splatbake::formats::splat4d::{log_covariance, FrameMotion, Splat4d, Splat4dEncoder, Splat4dOptions, Timeline};
     use std::time::Instant;
     let out = std::env::args().nth(1).expect("usage: measure_splat4d BAKE_DIR (a bake with ply/ frames)");
     let out = Path::new(&out);
@@ -19,7 +19,7 @@ fn main() {
     let (lo, hi) = frames[0].bounds().unwrap();
     let extent = (0..3).map(|a| hi[a] - lo[a]).fold(0.0f32, f32::max);
     println!("{} frames of {n} splats, extent {extent} m", frames.len());
-    for (interval, level) in [(1, 9), (2, 9), (4, 9), (8, 9), (16, 9), (16, 3), (16, 19), (32, 9)] {
+    for (interval, level) in [(1, 15), (2, 15), (4, 15), (8, 15), (16, 15), (8, 3), (8, 9), (8, 19)] {
         let path = out.join(format!("measure_{interval}_{level}.splat4d"));
         let t = Instant::now();
         let opts = Splat4dOptions { keyframe_interval: interval, level, ..Default::default() };
@@ -46,21 +46,27 @@ fn main() {
         let t = Instant::now();
         let decoded: Vec<_> = (0..file.frames()).map(|k| file.frame(k).unwrap()).collect();
         let decode_s = t.elapsed().as_secs_f64() / frames.len() as f64;
-        let (mut pos, mut dc, mut rot, mut scale) = (0.0f32, 0.0f32, 0.0f32, 0.0f32);
+        let (mut pos, mut dc, mut shape, mut axes) = (0.0f32, 0.0f32, 0.0f32, 0.0f32);
         for (got, want) in decoded.iter().zip(&frames) {
             for i in 0..n {
                 for a in 0..3 {
                     pos = pos.max((got.positions[i][a] - want.positions[i][a]).abs());
                     dc = dc.max((got.sh_dc[i][a] - want.sh_dc[i][a]).abs());
-                    scale = scale.max((got.scales[i][a] / want.scales[i][a]).ln().abs());
                 }
-                let d: f32 = (0..4).map(|c| got.rotations[i][c] * want.rotations[i][c]).sum();
-                rot = rot.max(2.0 * d.abs().min(1.0).acos());
+                let (l, m) = (log_covariance(got.scales[i], got.rotations[i]), log_covariance(want.scales[i], want.rotations[i]));
+                shape = shape.max(l.iter().zip(&m).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max));
+                let sorted = |s: [f32; 3]| {
+                    let mut v = s.map(f32::ln);
+                    v.sort_by(f32::total_cmp);
+                    v
+                };
+                let (a, b) = (sorted(got.scales[i]), sorted(want.scales[i]));
+                axes = axes.max((0..3).map(|k| (a[k] - b[k]).abs()).fold(0.0, f32::max));
             }
         }
         let s = file.sizes();
         println!(
-            "N={interval:2} zstd {level:2}: {} bytes, {:.3} B/splat/frame (static {} B, key {} B, delta mean {:.0} B), encode {:.3} s, decode {:.4} s/frame, worst pos {:.2e} m ({:.2e} of extent), dc {:.2e}, rot {:.2e} rad, log-scale {:.2e}",
+            "N={interval:2} zstd {level:2}: {} bytes, {:.3} B/splat/frame (static {} B, key {} B, delta mean {:.0} B), encode {:.3} s, decode {:.4} s/frame, worst pos {:.2e} m ({:.2e} of extent), dc {:.2e}, log-covariance entry {:.2e}, sorted log axis {:.2e}",
             s.file_bytes,
             s.file_bytes as f64 / (n * frames.len()) as f64,
             s.static_bytes,
@@ -71,8 +77,8 @@ fn main() {
             pos,
             pos / extent,
             dc,
-            rot,
-            scale
+            shape,
+            axes
         );
     }
 }

@@ -3,7 +3,8 @@
 # packages (Mesa lavapipe for wgpu, OpenVDB), a Python venv with the real clients (Blender's bpy
 # 5.0.1, usd-core, mcap, pymcap-cli, OpenCV, Ray), a second venv on pyenv's Python 3.13 with
 # bpy 5.3.1 (the add-on tests run in both Blenders), npm's @playcanvas/splat-transform and
-# @gltf-transform/cli (Google's Draco encoder, for Draco inputs) — then runs cargo fmt, clippy
+# @gltf-transform/cli (Google's Draco encoder, for Draco inputs), Spark and puppeteer-core with
+# Debian's chromium (the review page's test) — then runs cargo fmt, clippy
 # and every test with those clients required (a missing client fails the run).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -26,7 +27,8 @@ export PIP_NO_CACHE_DIR=1
 SUDO=""
 [ "$(id -u)" = 0 ] || SUDO="sudo"
 
-APT_PACKAGES=(mesa-vulkan-drivers libvulkan1 libopenvdb-dev libopenvdb-tools libtbb-dev libimath-dev libboost-dev pkg-config)
+# chromium: headless Debian Chromium (SwiftShader WebGL2) opens the review page (tests/viewer.rs).
+APT_PACKAGES=(mesa-vulkan-drivers libvulkan1 libopenvdb-dev libopenvdb-tools libtbb-dev libimath-dev libboost-dev pkg-config chromium)
 missing=()
 for p in "${APT_PACKAGES[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
@@ -72,7 +74,8 @@ fi
 
 if [ ! -x node_modules/.bin/splat-transform ] || [ ! -x node_modules/.bin/gltf-transform ] \
   || [ ! -f node_modules/gltf-validator/package.json ] \
-  || [ ! -f node_modules/@mkkellogg/gaussian-splats-3d/package.json ]; then
+  || [ ! -f node_modules/@mkkellogg/gaussian-splats-3d/package.json ] \
+  || [ ! -f node_modules/@sparkjsdev/spark/package.json ] || [ ! -f node_modules/puppeteer-core/package.json ]; then
   say "installing npm test clients"
   npm install --no-audit --no-fund --loglevel=error
 fi

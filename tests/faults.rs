@@ -89,6 +89,7 @@ fn fault_scene(dir: &Path) -> PathBuf {
         OutputFormat::Spz,
         OutputFormat::Sog,
         OutputFormat::Mcap,
+        OutputFormat::Splat4d,
         OutputFormat::Vdb,
         OutputFormat::Png,
         OutputFormat::Exr,

@@ -62,6 +62,9 @@ pub enum BakeError {
     /// Writing `bake.splat4d`.
     #[error(transparent)]
     Splat4d(#[from] crate::formats::FormatError),
+    /// Writing the review page (`viewer/`).
+    #[error(transparent)]
+    Viewer(#[from] cache::viewer::ViewerError),
     #[error(transparent)]
     Image(#[from] cache::images::ImageWriteError),
     #[error(transparent)]

@@ -1,4 +1,4 @@
-//! Caches that are one file for the whole bake (MCAP, splat4d, USD), written at the end from the stored
+//! Caches that are one file for the whole bake (MCAP, splat4d, the review page, USD), written at the end from the stored
 //! per-frame states, so a resumed bake rewrites them whole.
 
 use std::path::{Path, PathBuf};
@@ -48,6 +48,50 @@ impl WholeBake<'_> {
         self.scene.output.formats.contains(&OutputFormat::Splat4d)
     }
 
+    fn viewer(&self) -> bool {
+        self.scene.output.formats.contains(&OutputFormat::Viewer)
+    }
+
+    /// Adds frame `f` to `bake.splat4d`, created at the first frame (its positions fix the
+    /// position step).
+    fn add_splat4d(
+        &self,
+        slot: &mut Option<cache::splat4d::Splat4dCache>,
+        f: u32,
+        deformed: &Cloud,
+        state: &crate::sim::frames::FrameState,
+    ) -> Result<(), BakeError> {
+        let s = match slot.as_mut() {
+            Some(s) => s,
+            None => {
+                let timeline = crate::formats::splat4d::Timeline { first_frame: f, fps: self.scene.simulation.fps };
+                slot.insert(cache::splat4d::Splat4dCache::create(&self.splat4d_path(), self.rest, deformed, timeline)?)
+            }
+        };
+        Ok(s.add(deformed, state, self.scene.render.deform)?)
+    }
+
+    /// Adds frame `f` (at `time` seconds) to the review page, seen by the scene camera (else a
+    /// camera framing the first frame).
+    fn add_viewer(
+        &self,
+        slot: &mut Option<cache::viewer::ViewerCache>,
+        f: u32,
+        time: f32,
+        deformed: &Cloud,
+    ) -> Result<(), BakeError> {
+        use cache::viewer::{ViewCamera, ViewerCache};
+        let v = match slot.as_mut() {
+            Some(v) => v,
+            None => slot.insert(ViewerCache::create(self.out, self.scene.simulation.fps)?),
+        };
+        let camera = match &self.scene.camera {
+            Some(c) => ViewCamera::from_scene_at(c, time),
+            None => ViewCamera::framing(deformed),
+        };
+        Ok(v.add(f, deformed, camera)?)
+    }
+
     /// Reads frames `0..=done` back and writes MCAP and USD; returns every frame's diagnostics
     /// and fragment count.
     /// After a SIGINT (`interrupted_at`) the MCAP of the frames so far is finalised and the bake
@@ -74,8 +118,8 @@ impl WholeBake<'_> {
         } else {
             None
         };
-        // Created at the first written frame, whose positions fix the position step.
         let mut splat4d: Option<cache::splat4d::Splat4dCache> = None;
+        let mut viewer: Option<cache::viewer::ViewerCache> = None;
         let mut staging = if usd { Some(cache::usd::UsdStaging::new(self.out)?) } else { None };
         for f in 0..=done {
             let t = Instant::now();
@@ -120,22 +164,13 @@ impl WholeBake<'_> {
             }
             if self.splat4d() {
                 let t = Instant::now();
-                let by = self.scene.render.deform;
-                let s = match splat4d.as_mut() {
-                    Some(s) => s,
-                    None => {
-                        let timeline =
-                            crate::formats::splat4d::Timeline { first_frame: f, fps: self.scene.simulation.fps };
-                        splat4d.insert(cache::splat4d::Splat4dCache::create(
-                            &self.splat4d_path(),
-                            self.rest,
-                            &deformed,
-                            timeline,
-                        )?)
-                    }
-                };
-                s.add(&deformed, &state, by)?;
+                self.add_splat4d(&mut splat4d, f, &deformed, &state)?;
                 timed(wall, "cache.splat4d", t);
+            }
+            if self.viewer() {
+                let t = Instant::now();
+                self.add_viewer(&mut viewer, f, time as f32, &deformed)?;
+                timed(wall, "cache.viewer", t);
             }
             if let Some(s) = staging.as_mut() {
                 let t = Instant::now();
@@ -155,6 +190,11 @@ impl WholeBake<'_> {
             let t = Instant::now();
             s.finish()?;
             timed(wall, "cache.splat4d", t);
+        }
+        if let Some(v) = viewer {
+            let t = Instant::now();
+            v.finish()?;
+            timed(wall, "cache.viewer", t);
         }
         if let Some(frame) = interrupted_at {
             return Err(BakeError::Interrupted { frame });
@@ -187,6 +227,9 @@ impl WholeBake<'_> {
         }
         if self.splat4d() {
             files.push(self.splat4d_path());
+        }
+        if self.viewer() {
+            files.push(self.out.join("viewer/index.html"));
         }
         if usd {
             files.push(self.out.join("bake.usdc"));

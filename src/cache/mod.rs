@@ -11,6 +11,7 @@ pub mod splat4d;
 pub mod splat_seq;
 pub mod usd;
 pub mod vdb;
+pub mod viewer;
 
 pub use crate::gaussians::ObjectSpan;
 

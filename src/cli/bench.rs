@@ -20,6 +20,10 @@ pub enum What {
     /// PLY read and write throughput (GB/s) for generated splats.
     #[command(after_help = "Examples:\n  splatbake bench ply --splats 1000000 --sh 3\n  splatbake bench ply --json")]
     Ply(super::bench_ply::Args),
+    /// Every cache a bake wrote: bytes per splat per frame, encode and decode time, worst errors
+    /// against its PLY frames.
+    #[command(after_help = "Examples:\n  splatbake bench caches out/\n  scripts/bench_caches.sh")]
+    Caches(super::bench_caches::Args),
 }
 
 #[derive(clap::Args)]
@@ -58,6 +62,7 @@ pub fn run(args: Args, _progress: ProgressMode) -> Result<()> {
     match args.what {
         What::Mpm(a) => mpm(a),
         What::Ply(a) => super::bench_ply::run(a, _progress),
+        What::Caches(a) => super::bench_caches::run(a),
     }
 }
 

@@ -7,6 +7,7 @@ use splatbake::report::progress::ProgressMode;
 mod bake;
 mod batch;
 mod bench;
+mod bench_caches;
 mod bench_ply;
 mod convert;
 mod demo;

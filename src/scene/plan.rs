@@ -33,6 +33,7 @@ fn cache_stages(scene: &Scene, stages: &mut Vec<Stage>) {
         ("cache.sog", OutputFormat::Sog, "SOG sequence"),
         ("cache.mcap", OutputFormat::Mcap, "MCAP"),
         ("cache.splat4d", OutputFormat::Splat4d, "4D splat cache"),
+        ("cache.viewer", OutputFormat::Viewer, "review page"),
         ("cache.vdb", OutputFormat::Vdb, "OpenVDB density/velocity (density splatting)"),
         ("cache.usd", OutputFormat::Usd, "USD"),
     ] {

@@ -534,6 +534,9 @@ pub enum OutputFormat {
     Mcap,
     /// The whole bake in one compact file (`bake.splat4d`), see `formats::splat4d`.
     Splat4d,
+    /// A review page that plays the bake in a browser from disk (`viewer/index.html`), see
+    /// `cache::viewer`.
+    Viewer,
     Vdb,
     Usd,
     Png,
