@@ -53,7 +53,10 @@ fn main() {
                     pos = pos.max((got.positions[i][a] - want.positions[i][a]).abs());
                     dc = dc.max((got.sh_dc[i][a] - want.sh_dc[i][a]).abs());
                 }
-                let (l, m) = (log_covariance(got.scales[i], got.rotations[i]), log_covariance(want.scales[i], want.rotations[i]));
+                let (l, m) = (
+                    log_covariance(got.scales[i], got.rotations[i]),
+                    log_covariance(want.scales[i], want.rotations[i]),
+                );
                 shape = shape.max(l.iter().zip(&m).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max));
                 let sorted = |s: [f32; 3]| {
                     let mut v = s.map(f32::ln);

@@ -329,6 +329,7 @@ fn addon_plays_a_bakes_splat4d_frame_by_frame() {
         assert_eq!(result["frames"].as_array().unwrap().len(), 4, "{result}");
         assert_eq!(result["only_points"].as_u64().unwrap() as usize, cloud_len(&bake));
         assert!(result["damaged_error"].as_str().unwrap().contains("damaged.splat4d"));
+        assert_eq!(result["v1_frames"], 4, "the version 1 fixture: {result}");
     }
 }
 

@@ -46,7 +46,8 @@ fn the_demo_bakes_to_at_most_4_bytes_per_splat_per_frame() {
     for k in file.frame_numbers() {
         let got = file.frame_number(k).unwrap();
         let ply = splatbake::formats::read_cloud(&out.join(format!("ply/frame_{k:04}.ply"))).unwrap();
-        let worst = got.positions.iter().zip(&ply.positions).flat_map(|(a, b)| (0..3).map(move |c| (a[c] - b[c]).abs()));
+        let worst =
+            got.positions.iter().zip(&ply.positions).flat_map(|(a, b)| (0..3).map(move |c| (a[c] - b[c]).abs()));
         let worst = worst.fold(0.0f32, f32::max);
         assert!(worst <= 1e-3 * extent, "frame {k}: {worst} m (extent {extent} m)");
     }

@@ -14,13 +14,15 @@ use splatbake::cache::viewer::VENDOR;
 fn the_vendored_renderer_is_the_pinned_npm_packages_files() {
     let Some(_) = common::node_with("@sparkjsdev/spark") else { return };
     let modules = Path::new(env!("CARGO_MANIFEST_DIR")).join("node_modules");
-    let pinned: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("package.json")).unwrap())
-            .unwrap();
+    let pinned: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("package.json")).unwrap(),
+    )
+    .unwrap();
     for (package, version) in [("@sparkjsdev/spark", "2.2.0"), ("three", "0.187.0")] {
         assert_eq!(pinned["devDependencies"][package], version, "package.json pins {package}");
         let installed: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(modules.join(package).join("package.json")).unwrap()).unwrap();
+            serde_json::from_str(&std::fs::read_to_string(modules.join(package).join("package.json")).unwrap())
+                .unwrap();
         assert_eq!(installed["version"], version, "node_modules holds {package} {}", installed["version"]);
     }
     for v in &VENDOR {

@@ -7,9 +7,11 @@ BAKE_DIR holds `ply/` frames and `bake.splat4d` of one bake; SPLAT4D_ONLY_DIR th
 frames as the crate decodes them (`frame_K.ply`). Checks:
 - `import_cache(sequence="SPLAT4D")` makes one object; stepping the scene frames (out of order)
   swaps in each frame, which lands where the bake's PLY frame of that number is (positions within
-  1e-3 of the extent, scales within the stated log step, colour within the DC step);
+  1e-3 of the extent, sorted axis lengths within the stated log-covariance bound, colour within
+  the DC step);
 - a folder with only `bake.splat4d` imports it with the default `AUTO`;
 - the add-on turns the SH bands of every degree-3 frame as the crate does;
+- a version 1 file (fixtures/splat4d_v1, from the v1 writer) still decodes within its bounds;
 - a truncated file is an error naming it, never a crash.
 Prints `RESULT {json}` last; any failed check raises.
 """
@@ -110,6 +112,18 @@ for k in range(sh.frames):
     want = ply.read_vertices(os.path.join(SH3, f"frame_{k}.ply"))
     sh_err = max(sh_err, max(float(np.abs(cols[f"f_rest_{j}"] - want[f"f_rest_{j}"]).max()) for j in range(45)))
 result["sh3_error"] = sh_err
+
+# A version 1 file (rotation and log-scale channels) from the v1 writer still plays.
+V1 = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "fixtures", "splat4d_v1")
+v1 = splat4d.Splat4d(os.path.join(V1, "cube_v1.splat4d"))
+cols = v1.frame_columns(3)
+want = ply.read_vertices(os.path.join(V1, "frame_0003.ply"))
+step = v1.channels[0][2]
+v1_pos = max(float(np.abs(cols[a] - want[a]).max()) for a in "xyz")
+check(v1_pos <= 0.5 * step + 1e-6, f"version 1 frame 3: positions {v1_pos} m off (step {step})")
+v1_scale = max(float(np.abs(cols[f"scale_{i}"] - want[f"scale_{i}"]).max()) for i in range(3))
+check(v1_scale <= 1.0 / 128 + 1e-5, f"version 1 frame 3: log-scales {v1_scale} off")
+result["v1_frames"] = v1.frames
 
 bad = os.path.join(os.path.dirname(os.path.abspath(ONLY)), "damaged.splat4d")
 with open(os.path.join(ONLY, "bake.splat4d"), "rb") as f:

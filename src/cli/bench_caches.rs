@@ -163,7 +163,13 @@ fn none() -> Row {
     }
 }
 
-fn splat4d_row(dir: &Path, numbers: &[u32], reference: &[Cloud], extent: f32, encode_s: Option<f64>) -> Result<Option<Row>> {
+fn splat4d_row(
+    dir: &Path,
+    numbers: &[u32],
+    reference: &[Cloud],
+    extent: f32,
+    encode_s: Option<f64>,
+) -> Result<Option<Row>> {
     let path = dir.join("bake.splat4d");
     if !path.is_file() {
         return Ok(None);
