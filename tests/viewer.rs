@@ -1,7 +1,8 @@
 //! The review page (`[output] formats = [..., "viewer"]`): its vendored renderer is the npm
 //! packages' files byte for byte, and `viewer/index.html?frame=K`, opened from disk in headless
 //! Chromium (Debian's, SwiftShader WebGL2, driven by puppeteer-core), reports `ready K` and
-//! draws frame K with the silhouette of splatbake's own `images/frame_K.png` (IoU ≥ 0.7).
+//! draws frame K with the silhouette of splatbake's own `images/frame_K.png` (IoU ≥ 0.7); play
+//! moves on to the next frame, pause holds it, and the scrub bar shows the frame it is moved to.
 
 mod common;
 
@@ -36,8 +37,17 @@ fn chromium() -> Option<PathBuf> {
     common::require_client("Debian's chromium", found)
 }
 
-/// Screenshot of `page?frame=K&background=RRGGBB` as RGBA8, after the page says `ready K`.
-fn shoot(chrome: &Path, page: &Path, frame: u32, background: &str, out: &Path, size: (u32, u32)) -> image::RgbaImage {
+/// Screenshot of `page?frame=K&background=RRGGBB` as RGBA8, after the page says `ready K`, and
+/// the driver's JSON (with `interact`: the titles after play, pause and a scrub to the start).
+fn shoot(
+    chrome: &Path,
+    page: &Path,
+    frame: u32,
+    background: &str,
+    out: &Path,
+    size: (u32, u32),
+    interact: bool,
+) -> (image::RgbaImage, serde_json::Value) {
     let url = format!("file://{}?frame={frame}&background={background}", page.display());
     let o = Command::new("node")
         .arg(common::client_script("viewer_shoot.mjs"))
@@ -45,12 +55,13 @@ fn shoot(chrome: &Path, page: &Path, frame: u32, background: &str, out: &Path, s
         .arg(&url)
         .arg(out)
         .args([size.0.to_string(), size.1.to_string(), format!("ready {frame}")])
+        .args(interact.then_some("interact"))
         .current_dir(env!("CARGO_MANIFEST_DIR"))
         .output()
         .unwrap();
     assert!(o.status.success(), "{url}: {}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
     eprintln!("{url}: {}", String::from_utf8_lossy(&o.stdout).trim());
-    image::open(out).unwrap().to_rgba8()
+    (image::open(out).unwrap().to_rgba8(), serde_json::from_slice(&o.stdout).unwrap())
 }
 
 #[test]
@@ -74,8 +85,14 @@ fn the_review_page_draws_frame_k_with_splatbakes_silhouette() {
     assert!(page.is_file() && out.join("viewer/frames/frame_0003.js").is_file());
     let k = 2;
     // Over black the page shows a·c, over white a·c + (1 − a): their difference is 1 − a.
-    let black = shoot(&chrome, &page, k, "000000", &dir.path().join("black.png"), size);
-    let white = shoot(&chrome, &page, k, "ffffff", &dir.path().join("white.png"), size);
+    let (black, _) = shoot(&chrome, &page, k, "000000", &dir.path().join("black.png"), size, false);
+    let (white, moved) = shoot(&chrome, &page, k, "ffffff", &dir.path().join("white.png"), size, true);
+    // Play draws the next frame (3 after 2); pause holds the frame shown; the scrub bar shows
+    // the frame it is moved to.
+    assert_eq!(moved["played_to"], "ready 3", "{moved}");
+    assert_eq!(moved["still_at"], moved["paused_at"], "{moved}");
+    assert_ne!(moved["scrub_target"], moved["still_at"], "{moved}");
+    assert_eq!(moved["scrubbed_to"], moved["scrub_target"], "{moved}");
     let ours = image::open(out.join(format!("images/frame_{k:04}.png"))).unwrap().to_rgba8();
     assert_eq!((ours.width(), ours.height()), (black.width(), black.height()), "same resolution");
     let (mut both, mut either, mut page_px, mut ours_px) = (0u32, 0u32, 0u32, 0u32);
