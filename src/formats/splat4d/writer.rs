@@ -20,8 +20,8 @@ pub struct Splat4dOptions {
     pub keyframe_interval: u32,
     /// Position step in metres; `None`: [`POSITION_STEP_OF_EXTENT`] × the first frame's extent.
     pub position_step: Option<f32>,
-    /// zstd level of every block (15: the first level with zstd's optimal parsing, 5 % smaller
-    /// than 9 on the demo at a quarter of the speed; docs/caches.md).
+    /// zstd level of every block (15: the first level with zstd's optimal parsing, 6 % smaller
+    /// than 9 on the demo at about a quarter of the speed; docs/caches.md).
     pub level: i32,
 }
 
