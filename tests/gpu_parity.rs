@@ -559,3 +559,44 @@ fn particle_contact_on_the_gpu_matches_the_cpu() {
     assert!(dx < 2e-4 && dv < 2e-4, "GPU contact differs from the CPU's: |dx|/dx {dx:e}, |dv| {dv:e}");
     assert!(dc <= 0.5 && dg <= 0.5, "a particle ended inside a collider: cpu {dc} dx, gpu {dg} dx");
 }
+
+/// The Weibull strength field (sim::strength) starts every NACC particle from its own α0; the
+/// GPU takes the same per-particle α as the CPU and its plastic flow from there matches the
+/// CPU's within the NACC tolerance. The field must vary (else this proves nothing) and the
+/// block must yield.
+#[test]
+fn strength_field_starts_and_evolves_the_same_on_the_gpu() {
+    let Some(ctx) = context() else { return };
+    let (mut config, mut setup) = scene(false, 20, 2e-4);
+    let weak = material(
+        "name='melon'\nmodel='nacc'\nE=2000\nnu=0.3\nrho=1000\nalpha0=-0.01\nbeta=0.5\nweibull_modulus=4\nflaw_length=0.02\nflaw_seed=3",
+    );
+    // Every NACC cube (materials 2, 3, 4) takes the field.
+    for m in 2..5 {
+        config.materials[m] = MaterialParams { name: format!("field{m}"), ..weak.clone() };
+    }
+    config.materials[3].return_map = ReturnMap::Center;
+    config.materials[3].k = f32::INFINITY;
+    setup.velocities.iter_mut().for_each(|v| v[2] -= 1.0);
+    let n = setup.len();
+    let start = config.initial_plastic_of(&setup);
+    let field: Vec<f32> = (250..375).map(|i| start[i]).collect();
+    let spread = field.iter().cloned().fold(f32::MIN, f32::max) - field.iter().cloned().fold(f32::MAX, f32::min);
+    assert!(spread > 2e-3, "the field must vary α0 across a cube (spread {spread})");
+    let mut cpu = CpuSolver::new(config.clone(), setup.clone()).expect("cpu");
+    let mut gpu = GpuSolver::with_atomics(ctx, config.clone(), setup, None).expect("gpu");
+    assert_eq!(gpu.state().plastic, start, "the GPU starts from the CPU's per-particle α");
+    cpu.advance_frame().expect("cpu frame");
+    gpu.advance_frame().expect("gpu frame");
+    let cp = cpu.particles();
+    let mut cpu_plastic = vec![0.0f32; n];
+    for i in 0..n {
+        cpu_plastic[cp.id[i] as usize] = cp.plastic[i];
+    }
+    let gs = gpu.state();
+    let worst = (250..625).map(|i| (cpu_plastic[i] - gs.plastic[i]).abs()).fold(0.0f32, f32::max);
+    let moved = (250..625).map(|i| (cpu_plastic[i] - start[i]).abs()).sum::<f32>();
+    eprintln!("strength field: α spread {spread:.3e}, Σ|Δα| {moved:.3e}, worst |Δα| GPU vs CPU {worst:.2e}");
+    assert!(moved > 1e-3, "the NACC cubes never yielded (Σ|Δα| = {moved})");
+    assert!(worst < 2e-3, "GPU α differs from the CPU's by {worst:.2e}");
+}

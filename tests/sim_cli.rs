@@ -413,3 +413,112 @@ fn a_bake_estimate_is_within_two_times_of_its_measured_time() {
         assert!(v["eta_s"].is_number(), "{v}");
     }
 }
+
+/// A small NACC ball with a strength field, thrown at the ground: cheap enough for a
+/// three-level fracture ladder (about 300 to 2,100 particles, 6 frames).
+const CRACKING_BALL: &str = r#"
+[simulation]
+dx = 0.0125
+fps = 50.0
+frames = 6
+max_substep = 0.0001
+
+[[materials]]
+name = "flesh"
+model = "nacc"
+E = 1000.0
+nu = 0.38
+rho = 2.0
+alpha0 = -0.04
+beta = 0.6
+xi = 2.0
+M = 2.36
+weibull_modulus = 4.0
+flaw_length = 0.03
+
+[[objects]]
+name = "ball"
+shape = { kind = "sphere", radius = 0.05 }
+material = "flesh"
+velocity = [0.0, 0.0, -8.0]
+transform = { translate = [0.0, 0.0, 0.06] }
+
+[[colliders]]
+kind = "ground"
+mode = "separate"
+friction = 0.1
+
+[output]
+formats = ["ply"]
+"#;
+
+/// `study --fracture` over a three-level ladder: rows in the ladder's order with fragments,
+/// mass fractions, largest share and dissipated energy; Cauchy differences and the observed
+/// order recomputed from the rows. Its numbers are those of a real bake: the bake of the
+/// finest level's dx reports the same fragments, mass fractions and energies at its last frame.
+#[test]
+fn fracture_study_reports_the_bakes_fragments_energy_and_convergence() {
+    let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+    let scene = dir.path().join("ball.toml");
+    std::fs::write(&scene, CRACKING_BALL).unwrap_or_else(|e| panic!("{e}"));
+    let plot = dir.path().join("ball.svg");
+    let out = splatbake()
+        .args(["study", "--fracture", "--dx", "0.025,0.0177,0.0125", "--json", "--plot"])
+        .arg(&plot)
+        .arg(&scene)
+        .output()
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{e}"));
+    let rows = v["rows"].as_array().cloned().unwrap_or_default();
+    assert_eq!(rows.len(), 3, "{v}");
+    let f = |r: &serde_json::Value, k: &str| r[k].as_f64().unwrap_or(f64::NAN);
+    for (r, dx) in rows.iter().zip([0.025, 0.0177, 0.0125]) {
+        assert!((f(r, "dx") - dx).abs() < 1e-6, "{v}");
+        let fractions: Vec<f64> =
+            r["mass_fractions"].as_array().unwrap_or(&vec![]).iter().filter_map(|x| x.as_f64()).collect();
+        assert!(!fractions.is_empty() && fractions.windows(2).all(|w| w[0] >= w[1]), "largest first: {v}");
+        assert!(fractions.iter().sum::<f64>() <= 1.0 + 1e-9 && fractions.iter().all(|&x| x >= 0.01), "{v}");
+        assert_eq!(f(r, "largest_share"), fractions[0], "{v}");
+        assert!(r["fragments"].as_u64().unwrap_or(0) >= 1, "{v}");
+        // The ball stops on the ground: most of its 8 m/s is gone, and none was created.
+        let d = f(r, "dissipated_share");
+        assert!(d > 0.3 && d < 1.0, "dissipated share {d}: {v}");
+        assert!(r["substeps"].as_u64().unwrap_or(0) > 0 && f(r, "wall_s") > 0.0, "{v}");
+    }
+    assert!(rows.windows(2).all(|w| w[1]["particles"].as_u64() > w[0]["particles"].as_u64()), "{v}");
+    // Cauchy differences of neighbouring levels, recomputed from the rows.
+    let diffs = &v["differences"];
+    for (i, w) in rows.windows(2).enumerate() {
+        for (key, row_key) in [("largest_share", "largest_share"), ("dissipated_share", "dissipated_share")] {
+            let want = (f(&w[0], row_key) - f(&w[1], row_key)).abs();
+            let got = diffs[key][i].as_f64().unwrap_or(f64::NAN);
+            assert!((got - want).abs() < 1e-12, "{key}[{i}] {got} vs {want}: {v}");
+        }
+    }
+    let d = |i: usize| diffs["dissipated_share"][i].as_f64().unwrap_or(f64::NAN);
+    let order = (d(0) / d(1)).ln() / (0.025f64 / 0.0177).ln();
+    let reported = f(&v, "observed_order_dissipated");
+    assert!((reported - order).abs() < 1e-6 * order.abs().max(1.0), "order {reported} vs {order}: {v}");
+    assert!(std::fs::read_to_string(&plot).unwrap_or_default().starts_with("<svg"), "no plot written");
+    // The same scene baked at the finest dx: report.json's last frame is the study's last row.
+    let bake = dir.path().join("bake");
+    let out = splatbake()
+        .args(["bake", "--dx", "0.0125", "-o"])
+        .arg(&bake)
+        .arg(&scene)
+        .output()
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(bake.join("report.json")).unwrap_or_default())
+            .unwrap_or_default();
+    let last = &rows[2];
+    assert_eq!(report["fragments"].as_array().and_then(|a| a.last()), Some(&last["fragments"]), "{report}");
+    assert_eq!(report["fragment_mass_fractions"].as_array().and_then(|a| a.last()), Some(&last["mass_fractions"]));
+    let diag = report["diagnostics"].as_array().cloned().unwrap_or_default();
+    let total = |d: &serde_json::Value| f(d, "kinetic_energy") + f(d, "potential_energy") + f(d, "elastic_energy");
+    let (first, end) = (diag.first().map(total).unwrap_or(f64::NAN), diag.last().map(total).unwrap_or(f64::NAN));
+    let dissipated = f(last, "dissipated_j");
+    assert!((first - end - dissipated).abs() < 1e-6 * first, "bake dissipated {} vs study {dissipated}", first - end);
+}

@@ -23,6 +23,9 @@ fn mat(name: &str, model: ModelKind, e: f32, nu: f32, rho: f32) -> scene::Materi
         friction_angle_deg: None,
         return_map: ReturnMap::PseudoCenter,
         k: 2.0,
+        weibull_modulus: None,
+        flaw_length: None,
+        flaw_seed: None,
         shininess: None,
     }
 }

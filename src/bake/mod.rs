@@ -348,7 +348,7 @@ fn load_stage(
     widened.extend(slumps);
     let price = price_run(scene, &config, &setup, frames, force)?;
     let velocities = setup.velocities.clone();
-    let plastic = setup.material_ids.iter().map(|&m| config.initial_plastic(m)).collect();
+    let plastic = config.initial_plastic_of(&setup);
     let rho = |m: u32| config.materials.get(m as usize).map_or(0.0, |mat| mat.rho);
     let masses = setup.volumes.iter().zip(&setup.material_ids).map(|(&v, &m)| v * rho(m)).collect();
     let backend = new_backend(scene.simulation.backend.into(), config, setup)?;

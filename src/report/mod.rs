@@ -1,6 +1,7 @@
 //! Run reports, progress, and studies of error against run time ([`study`]).
 
 pub mod damage;
+pub mod fracture_study;
 pub mod fragments;
 pub mod progress;
 pub mod run;

@@ -221,6 +221,27 @@ fn validate_materials(scene: &Scene, fail: &Fail) -> Result<(), SceneError> {
                 }
             }
         }
+        if let Some(modulus) = m.weibull_modulus {
+            if m.model != ModelKind::Nacc {
+                let msg = "a strength field is NACC's (its α0 varies); this material is not `nacc`".to_string();
+                return fail(&at("weibull_modulus"), name("weibull_modulus"), msg);
+            }
+            if !(modulus.is_finite() && modulus > 0.0) {
+                let msg = format!("Weibull modulus must be positive, got {modulus}");
+                return fail(&at("weibull_modulus"), name("weibull_modulus"), msg);
+            }
+        }
+        for (key, given) in [("flaw_length", m.flaw_length.is_some()), ("flaw_seed", m.flaw_seed.is_some())] {
+            if given && m.weibull_modulus.is_none() {
+                return fail(&at(key), name(key), "belongs to a strength field: give `weibull_modulus` too".into());
+            }
+        }
+        if let Some(l) = m.flaw_length {
+            if !(l.is_finite() && l > 0.0) {
+                let msg = format!("flaw length must be a positive length in m, got {l}");
+                return fail(&at("flaw_length"), name("flaw_length"), msg);
+            }
+        }
         if let Some(phi) = m.friction_angle_deg {
             if !(0.0..90.0).contains(&phi) {
                 return fail(

@@ -165,6 +165,15 @@ pub struct Material {
     /// Exponent of the pseudo-centre map; `inf` in TOML is written as `inf`.
     #[serde(default = "default_k")]
     pub k: f32,
+    /// NACC: Weibull modulus of a random strength field (real brittle material breaks at its
+    /// flaws; 5–20 for brittle solids, larger is more uniform). Unset: the paper's uniform
+    /// strength. The table's α0 is then the median particle's (docs/sim.md "Fracture").
+    pub weibull_modulus: Option<f32>,
+    /// NACC: correlation length of the strength field (m), the spacing of its flaws; the
+    /// outcome stops changing with dx once dx is well below it. Default 0.02.
+    pub flaw_length: Option<f32>,
+    /// NACC: seed of the strength field's realisation. Default 0.
+    pub flaw_seed: Option<u64>,
     /// Blinn-Phong shininess for relighting. Unset: the source's own where its material says one
     /// (spec-gloss glossiness, OBJ `Ns`), else 32.
     #[serde(default)]

@@ -40,6 +40,11 @@ pub fn material_spec(m: &Material) -> MaterialSpec {
         friction_angle_deg: m.friction_angle_deg,
         return_map: m.return_map,
         k: m.k,
+        strength: m.weibull_modulus.map(|modulus| crate::sim::strength::StrengthField {
+            modulus,
+            length: m.flaw_length.unwrap_or(crate::sim::strength::DEFAULT_FLAW_LENGTH),
+            seed: m.flaw_seed.unwrap_or(0),
+        }),
     }
 }
 

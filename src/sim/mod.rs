@@ -17,6 +17,7 @@ pub mod models;
 pub mod params;
 pub mod slump;
 pub mod state;
+pub mod strength;
 pub mod total_deformation;
 
 pub use error::SimError;

@@ -130,6 +130,8 @@ pub struct MaterialSpec {
     pub friction_angle_deg: Option<f32>,
     pub return_map: ReturnMap,
     pub k: f32,
+    /// NACC: a random (Weibull) strength field; `None` is the paper's uniform strength.
+    pub strength: Option<crate::sim::strength::StrengthField>,
 }
 
 impl MaterialSpec {
@@ -148,6 +150,7 @@ impl MaterialSpec {
             friction_angle_deg: None,
             return_map: ReturnMap::PseudoCenter,
             k: 2.0,
+            strength: None,
         }
     }
 }
@@ -175,6 +178,8 @@ pub struct MaterialParams {
     pub return_map: ReturnMap,
     /// Pseudo-centre exponent (eq. 10); `f32::INFINITY` for the `center` map.
     pub k: f32,
+    /// NACC: the random strength field its particles start from (`None`: every particle at α0).
+    pub strength: Option<crate::sim::strength::Sampler>,
 }
 
 /// k for the shaders: negative stands for ∞ (WGSL has no portable infinity).
@@ -222,6 +227,18 @@ impl MaterialParams {
     /// The plastic state a particle of this material starts with ([`ModelKind::initial_plastic`]).
     pub fn initial_plastic(&self) -> f32 {
         self.model.initial_plastic(self.alpha0)
+    }
+
+    /// The plastic state a particle of this material starts with at rest position `x`: with a
+    /// strength field, NACC's α0 scaled so the yield surface is the field's factor times the
+    /// table's there ([`crate::sim::strength`]).
+    pub fn initial_plastic_at(&self, x: [f32; 3]) -> f32 {
+        match (&self.strength, self.model) {
+            (Some(field), ModelKind::Nacc) => {
+                crate::sim::strength::scaled_alpha0(self.alpha0, self.xi, field.factor(x))
+            }
+            _ => self.initial_plastic(),
+        }
     }
 
     /// Resolves and validates a material; errors name the material and the field.
@@ -273,6 +290,17 @@ impl MaterialParams {
         if k.is_nan() || k <= 0.0 {
             return Err(bad("k", format!("must be positive (or inf), got {}", m.k)));
         }
+        if let Some(f) = m.strength {
+            if m.model != ModelKind::Nacc {
+                return Err(bad("weibull_modulus", "a strength field needs model = \"nacc\"".into()));
+            }
+            if !(f.modulus.is_finite() && f.modulus > 0.0) {
+                return Err(bad("weibull_modulus", format!("must be a positive Weibull modulus, got {}", f.modulus)));
+            }
+            if !(f.length.is_finite() && f.length > 0.0) {
+                return Err(bad("flaw_length", format!("must be a positive length in m, got {}", f.length)));
+            }
+        }
         Ok(MaterialParams {
             name: m.name.clone(),
             model: m.model,
@@ -289,6 +317,7 @@ impl MaterialParams {
             dp_alpha: friction_angle_to_dp_alpha(phi),
             return_map: m.return_map,
             k,
+            strength: m.strength.map(crate::sim::strength::Sampler::new),
         })
     }
 
@@ -547,6 +576,17 @@ impl SimConfig {
     /// The plastic state a particle of `material` starts with: α0 for NACC, 0 otherwise.
     pub fn initial_plastic(&self, material: u32) -> f32 {
         self.materials.get(material as usize).map_or(0.0, MaterialParams::initial_plastic)
+    }
+
+    /// Every particle's initial plastic state, from its material and rest position (a strength
+    /// field varies it in space; see [`MaterialParams::initial_plastic_at`]).
+    pub fn initial_plastic_of(&self, setup: &crate::sim::frames::ParticleSetup) -> Vec<f32> {
+        setup
+            .material_ids
+            .iter()
+            .zip(&setup.positions)
+            .map(|(&m, &x)| self.materials.get(m as usize).map_or(0.0, |mat| mat.initial_plastic_at(x)))
+            .collect()
     }
 
     /// Resolves the settings for these particles. Without `dx` the grid spacing follows the

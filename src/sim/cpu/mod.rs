@@ -73,12 +73,13 @@ impl CpuSolver {
             used[m as usize] = true;
         }
         let rigid = rigid::RigidBodies::from_setup(&config, &setup.positions, &setup.material_ids, 1.5 * config.dx);
+        let plastic = config.initial_plastic_of(&setup);
         let particles = Particles {
             x: setup.positions,
             v: setup.velocities,
             f: vec![IDENTITY; n],
             c: vec![[0.0; 9]; n],
-            plastic: setup.material_ids.iter().map(|&m| config.initial_plastic(m)).collect(),
+            plastic,
             mass: setup
                 .volumes
                 .iter()

@@ -629,11 +629,7 @@ fn host_state(config: &SimConfig, setup: &ParticleSetup, has_plastic: bool) -> H
         material: setup.material_ids.clone(),
         defgrad: vec![IDENTITY; n],
         affine: vec![[0.0; 9]; n],
-        plastic: if has_plastic {
-            setup.material_ids.iter().map(|&m| config.initial_plastic(m)).collect()
-        } else {
-            Vec::new()
-        },
+        plastic: if has_plastic { config.initial_plastic_of(setup) } else { Vec::new() },
         f_total: if config.track_total_deformation { vec![IDENTITY; n] } else { Vec::new() },
     }
 }
