@@ -447,6 +447,7 @@ fn device_check_runs_small_on_lavapipe() {
         assert!(figure(m, " s/frame simulate") > 0.0, "{m}");
     }
     assert!(text.contains("device_check: done"));
+}
 
 /// A small NACC ball with a strength field, thrown at the ground: cheap enough for a
 /// three-level fracture ladder (about 300 to 2,100 particles, 6 frames).
