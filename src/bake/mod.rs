@@ -335,7 +335,8 @@ fn load_stage(
     // seeded, with its grid, before the solver is built.
     let shapes = crate::prepare::objects::shape_particle_estimate(scene);
     memory::price_before_seeding(scene, shapes, force)?;
-    let SceneParticles { cloud, setup, objects, dx, source_shininess, times } = scene_particles(scene, scene_path)?;
+    let SceneParticles { cloud, setup, objects, dx, source_shininess, times, pins, warnings } =
+        scene_particles(scene, scene_path)?;
     scene.simulation.dx = Some(dx);
     let memory = memory::price_loaded(scene, &cloud, dx, force)?;
     log::info!("memory: about {} at the peak", memory.summary());
@@ -351,7 +352,9 @@ fn load_stage(
     let plastic = setup.material_ids.iter().map(|&m| config.initial_plastic(m)).collect();
     let rho = |m: u32| config.materials.get(m as usize).map_or(0.0, |mat| mat.rho);
     let masses = setup.volumes.iter().zip(&setup.material_ids).map(|(&v, &m)| v * rho(m)).collect();
-    let backend = new_backend(scene.simulation.backend.into(), config, setup)?;
+    let mut backend = new_backend(scene.simulation.backend.into(), config, setup)?;
+    backend.set_pins(pins)?;
+    widened.extend(warnings.into_iter().map(|w| format!("warning: {w}")));
     Ok((
         Loaded { cloud, source_shininess, objects, dx, velocities, plastic, masses, times, widened, memory },
         backend,

@@ -50,6 +50,7 @@ pub fn run(args: Args, _progress: ProgressMode) -> Result<()> {
         json["widened_colliders"] = serde_json::json!(widened);
         json["slumping"] = serde_json::to_value(&slumps)?;
         json["memory"] = serde_json::to_value(&memory)?;
+        json["source_warnings"] = serde_json::json!(particles.warnings);
         println!("{}", serde_json::to_string_pretty(&json)?);
     } else {
         print!("{}", plan.to_text());
@@ -60,6 +61,7 @@ pub fn run(args: Args, _progress: ProgressMode) -> Result<()> {
         println!("memory: about {} at the peak; {free} available", memory.summary());
         widened.iter().for_each(|w| println!("note: {w}"));
         slumps.iter().for_each(|s| println!("warning: {s}"));
+        particles.warnings.iter().for_each(|w| println!("warning: {w}"));
     }
     Ok(())
 }

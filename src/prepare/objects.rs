@@ -18,7 +18,7 @@ use thiserror::Error;
 
 use crate::gaussians::{Cloud, ObjectSpan};
 use crate::prepare::segment::GltfLabels;
-use crate::scene::{Object, Scene, SegmentRule, Shape};
+use crate::scene::{Object, Region, Scene, Shape};
 use crate::sim::frames::ParticleSetup;
 
 #[derive(Debug, Error)]
@@ -44,6 +44,10 @@ pub enum PrepareError {
     TooMany { index: usize, object: String, count: u64, limit: u64 },
     #[error("scene has no objects")]
     NoObjects,
+    #[error("objects[{index}] `{object}`: pins[{pin}] selects no particle")]
+    EmptyPin { index: usize, object: String, pin: usize },
+    #[error("pins: {0}")]
+    Pins(#[source] crate::sim::SimError),
 }
 
 /// Upper bound on seeded particles per object, checked before allocating: the solver numbers
@@ -62,6 +66,10 @@ pub struct SceneParticles {
     pub source_shininess: Vec<Option<f32>>,
     /// Where the preparing time went, summed over objects (`bake --profile` shows it).
     pub times: PrepTimes,
+    /// The pinned particles and their tracks (`[[objects.pins]]`, in scene order).
+    pub pins: crate::sim::pins::PinSet,
+    /// What each object's preparing warned about (an open mesh marked `fill`), naming the object.
+    pub warnings: Vec<String>,
 }
 
 /// Seconds spent filling and texturing source objects (the rest of loading is reading and
@@ -111,9 +119,12 @@ pub fn scene_particles(scene: &Scene, scene_path: &Path) -> Result<SceneParticle
     let mut objects = Vec::new();
     let mut shininess = ShininessSums::new(scene.materials.len());
     let mut times = PrepTimes::default();
+    let mut pins = PinPlan::default();
+    let mut warnings = Vec::new();
     for (index, object) in scene.objects.iter().enumerate() {
         let material = material_index(scene, index, object, &object.material)?;
-        let (mut local, labels, t) = object_cloud_timed(scene_path, index, object, spacing)?;
+        let (mut local, labels, t, notes) = object_cloud_timed(scene_path, index, object, spacing)?;
+        warnings.extend(notes.into_iter().map(|w| format!("objects[{index}] `{}`: {w}", object.name)));
         times.fill_s += t.fill_s;
         times.texture_s += t.texture_s;
         if local.is_empty() {
@@ -122,6 +133,7 @@ pub fn scene_particles(scene: &Scene, scene_path: &Path) -> Result<SceneParticle
         local.material_ids.iter_mut().for_each(|m| *m = material);
         apply_segments(scene, index, object, &mut local, labels.as_ref())?;
         apply_paint(scene, index, object, &mut local)?;
+        pins.add(index, object, &local, labels.as_ref())?;
         if let Some(labels) = &labels {
             shininess.add(&local.material_ids, labels);
         }
@@ -144,7 +156,45 @@ pub fn scene_particles(scene: &Scene, scene_path: &Path) -> Result<SceneParticle
         }
         objects.push(ObjectSpan { name: object.name.clone(), range: start..cloud.len() });
     }
-    Ok(SceneParticles { cloud, setup, objects, dx, source_shininess: shininess.means(), times })
+    let pins = crate::sim::pins::PinSet::new(pins.tracks, &pins.track_of, &setup.positions)
+        .map_err(PrepareError::Pins)?;
+    Ok(SceneParticles { cloud, setup, objects, dx, source_shininess: shininess.means(), times, pins, warnings })
+}
+
+/// The pins of the objects seen so far: one track per `[[objects.pins]]` entry, and each
+/// particle's track (later pins of an object win).
+#[derive(Default)]
+struct PinPlan {
+    tracks: Vec<crate::sim::pins::PoseTrack>,
+    track_of: Vec<u32>,
+}
+
+impl PinPlan {
+    /// Adds `object`'s particles (its local cloud, appended next) and the tracks its pins select.
+    fn add(
+        &mut self,
+        index: usize,
+        object: &Object,
+        local: &Cloud,
+        labels: Option<&GltfLabels>,
+    ) -> Result<(), PrepareError> {
+        let start = self.track_of.len();
+        self.track_of.resize(start + local.len(), crate::sim::pins::NO_PIN);
+        for (pin, rule) in object.pins.iter().enumerate() {
+            let selected = select_region(index, object, local, &rule.select, labels)?;
+            if !selected.iter().any(|&s| s) {
+                return Err(PrepareError::EmptyPin { index, object: object.name.clone(), pin });
+            }
+            let track = self.tracks.len() as u32;
+            self.tracks.push(crate::scene::solver::pose_track(rule.path.as_ref()));
+            for (slot, sel) in self.track_of[start..].iter_mut().zip(selected) {
+                if sel {
+                    *slot = track;
+                }
+            }
+        }
+        Ok(())
+    }
 }
 
 /// Per scene material, the sum and count of the source shininess its Gaussians carry.
@@ -226,16 +276,15 @@ pub fn object_cloud(
     object: &Object,
     world_spacing: f32,
 ) -> Result<(Cloud, Option<GltfLabels>), PrepareError> {
-    object_cloud_timed(scene_path, index, object, world_spacing).map(|(c, l, _)| (c, l))
+    object_cloud_timed(scene_path, index, object, world_spacing).map(|(c, l, _, _)| (c, l))
 }
 
-/// As [`object_cloud`], with the fill and texture time of a source object.
-fn object_cloud_timed(
-    scene_path: &Path,
-    index: usize,
-    object: &Object,
-    world_spacing: f32,
-) -> Result<(Cloud, Option<GltfLabels>, PrepTimes), PrepareError> {
+/// What [`object_cloud_timed`] returns: the local cloud, its labels, the fill and texture times
+/// and the preparing warnings.
+type TimedCloud = (Cloud, Option<GltfLabels>, PrepTimes, Vec<String>);
+
+/// As [`object_cloud`], with the fill and texture time of a source object and its warnings.
+fn object_cloud_timed(scene_path: &Path, index: usize, object: &Object, world_spacing: f32) -> Result<TimedCloud, PrepareError> {
     let declared = object.color_space.is_some();
     if declared && object.shape.is_some() {
         let why = "a shape's `color` is linear";
@@ -248,16 +297,16 @@ fn object_cloud_timed(
     if let Some(shape) = &object.shape {
         // Seed at the world spacing: divide by the object's scale in local units.
         let spacing = world_spacing / object.transform.scale.max(1e-12);
-        return seed_shape(index, object, shape, spacing).map(|c| (c, None, PrepTimes::default()));
+        return seed_shape(index, object, shape, spacing).map(|c| (c, None, PrepTimes::default(), Vec::new()));
     }
     if let Some(source) = &object.source {
         let path = crate::scene::resolve_source(scene_path, source);
         let spacing = world_spacing / object.transform.scale.max(1e-12);
-        let (mut cloud, labels, times) = load_source(scene_path, index, object, &path, spacing)?;
+        let (mut cloud, labels, times, warnings) = load_source(scene_path, index, object, &path, spacing)?;
         if object.color_space == Some(crate::gaussians::color::ColorSpace::Linear) {
             crate::gaussians::color::linear_cloud_to_display(&mut cloud);
         }
-        return Ok((cloud, labels, times));
+        return Ok((cloud, labels, times, warnings));
     }
     Err(PrepareError::NoGeometry { index, object: object.name.clone() })
 }
@@ -271,7 +320,7 @@ fn load_source(
     object: &Object,
     path: &Path,
     spacing: f32,
-) -> Result<(Cloud, Option<GltfLabels>, PrepTimes), PrepareError> {
+) -> Result<TimedCloud, PrepareError> {
     let opts = crate::prepare::pipeline::PrepareOptions {
         fill: object.fill,
         dx: Some(spacing),
@@ -294,7 +343,7 @@ fn load_source(
         log::warn!("object `{}`: {warning}", object.name);
     }
     let times = PrepTimes { fill_s: prepared.report.fill_s, texture_s: prepared.report.texture_s };
-    Ok((prepared.cloud, prepared.labels, times))
+    Ok((prepared.cloud, prepared.labels, times, prepared.report.warnings))
 }
 
 /// About how many particles the scene's shape objects seed at its dx (the lattice count times
@@ -376,20 +425,9 @@ pub fn apply_segments(
     cloud: &mut Cloud,
     labels: Option<&GltfLabels>,
 ) -> Result<(), PrepareError> {
-    let to_local = 1.0 / object.transform.scale.max(1e-12);
     for rule in &object.segments {
         let material = material_index(scene, index, object, rule.material())?;
-        let selected = match (rule, &object.shape) {
-            (SegmentRule::Depth { max_depth, .. }, Some(shape)) => {
-                let depth = max_depth * to_local;
-                cloud.positions.iter().map(|&p| -shape_sdf(shape, p) <= depth).collect()
-            }
-            (SegmentRule::Depth { material, max_depth }, None) => {
-                let local = SegmentRule::Depth { material: material.clone(), max_depth: max_depth * to_local };
-                select_rule(index, object, cloud, &local, labels)?
-            }
-            _ => select_rule(index, object, cloud, rule, labels)?,
-        };
+        let selected = select_region(index, object, cloud, &rule.region(), labels)?;
         for (id, sel) in cloud.material_ids.iter_mut().zip(selected) {
             if sel {
                 *id = material;
@@ -397,6 +435,29 @@ pub fn apply_segments(
         }
     }
     Ok(())
+}
+
+/// The Gaussians (local frame) a segment's or pin's region selects: `depth` in metres below the
+/// surface (shapes: their exact signed distance; sources: the nearest surface Gaussian), the
+/// rest as [`crate::prepare::segment::select`].
+pub fn select_region(
+    index: usize,
+    object: &Object,
+    cloud: &Cloud,
+    region: &Region,
+    labels: Option<&GltfLabels>,
+) -> Result<Vec<bool>, PrepareError> {
+    let to_local = 1.0 / object.transform.scale.max(1e-12);
+    match (region, &object.shape) {
+        (Region::Depth { max_depth }, Some(shape)) => {
+            let depth = max_depth * to_local;
+            Ok(cloud.positions.iter().map(|&p| -shape_sdf(shape, p) <= depth).collect())
+        }
+        (Region::Depth { max_depth }, None) => {
+            select_rule(index, object, cloud, &Region::Depth { max_depth: max_depth * to_local }, labels)
+        }
+        _ => select_rule(index, object, cloud, region, labels),
+    }
 }
 
 /// Colours a shape's Gaussians by material (`[[objects.paint]]`, later rules win); stripes run
@@ -435,7 +496,7 @@ fn select_rule(
     index: usize,
     object: &Object,
     cloud: &Cloud,
-    rule: &SegmentRule,
+    rule: &Region,
     labels: Option<&GltfLabels>,
 ) -> Result<Vec<bool>, PrepareError> {
     crate::prepare::segment::select(cloud, rule, labels).map_err(|e| PrepareError::Segment {
@@ -525,7 +586,7 @@ fn raise_sh_degree(cloud: &Cloud, degree: u8) -> Cloud {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::scene::parse_scene;
+    use crate::scene::{parse_scene, SegmentRule};
 
     fn scene(text: &str) -> Scene {
         parse_scene(text, Path::new("t.toml")).unwrap()

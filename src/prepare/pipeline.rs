@@ -111,7 +111,10 @@ fn import(
                 node_names: mesh.node_names.clone(),
                 material: surface_labels.material,
                 node: surface_labels.node,
+                weight_names: mesh.vertex_attributes.iter().map(|a| a.name.clone()).collect(),
+                weights: surface_labels.weights,
             };
+
             Ok((cloud, Some(mesh), Some(labels)))
         }
         Content::Points(points) => {
@@ -163,6 +166,10 @@ fn prepare_from(path: &Path, opened: Opened, opts: &PrepareOptions, start: Insta
                 let i = near.unwrap_or(0);
                 l.material.push(l.material.get(i).copied().unwrap_or(0));
                 l.node.push(l.node.get(i).copied().unwrap_or(0));
+                for w in l.weights.iter_mut() {
+                    let v = w.get(i).copied().unwrap_or(0.0);
+                    w.push(v);
+                }
             }
         }
         // Captures: the new Gaussians must not change how the capture looks (§3.1.1).
@@ -179,6 +186,9 @@ fn prepare_from(path: &Path, opened: Opened, opts: &PrepareOptions, start: Insta
             report.pruned = rr.pruned;
         }
         report.interior = cloud.len() - first;
+        if let (Some(mesh), 0) = (&mesh, report.interior) {
+            report.warnings.push(super::mesh::openness::unfillable(mesh, h));
+        }
         report.fill_s = t.elapsed().as_secs_f64();
     }
     if let Some(method) = &opts.texture {

@@ -13,7 +13,7 @@ use serde::Deserialize;
 use super::nearest::NearestSurface;
 use super::AssetError;
 use crate::gaussians::Cloud;
-use crate::scene::{Material, SegmentRule};
+use crate::scene::{Material, Region, SegmentRule};
 
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -46,6 +46,10 @@ pub struct GltfLabels {
     pub node_names: Vec<String>,
     pub material: Vec<u32>,
     pub node: Vec<u32>,
+    /// The mesh's per-vertex attributes by name (glTF `_NAME`, PLY vertex properties), each
+    /// interpolated at every Gaussian (interior ones: the nearest surface Gaussian's).
+    pub weight_names: Vec<String>,
+    pub weights: Vec<Vec<f32>>,
 }
 
 fn index_of(names: &[String], name: &str, what: &str) -> Result<u32, AssetError> {
@@ -71,7 +75,7 @@ pub fn segment(
     cloud.material_ids.iter_mut().for_each(|m| *m = default);
     for rule in rules {
         let material = index_of(materials, rule.material(), "material")?;
-        let selected = select(cloud, rule, labels)?;
+        let selected = select(cloud, &rule.region(), labels)?;
         for (id, sel) in cloud.material_ids.iter_mut().zip(selected) {
             if sel {
                 *id = material;
@@ -81,19 +85,19 @@ pub fn segment(
     Ok(())
 }
 
-/// Which Gaussians one rule selects (`box`, `sphere` and `depth` in the cloud's own units).
-pub fn select(cloud: &Cloud, rule: &SegmentRule, labels: Option<&GltfLabels>) -> Result<Vec<bool>, AssetError> {
-    Ok(match rule {
-        SegmentRule::Box { min, max, .. } => {
+/// Which Gaussians one rule's region selects (`box`, `sphere` and `depth` in the cloud's own units).
+pub fn select(cloud: &Cloud, region: &Region, labels: Option<&GltfLabels>) -> Result<Vec<bool>, AssetError> {
+    Ok(match region {
+        Region::Box { min, max } => {
             cloud.positions.iter().map(|p| (0..3).all(|a| p[a] >= min[a] && p[a] <= max[a])).collect()
         }
-        SegmentRule::Sphere { center, radius, .. } => cloud
+        Region::Sphere { center, radius } => cloud
             .positions
             .iter()
             .map(|p| (0..3).map(|a| (p[a] - center[a]).powi(2)).sum::<f32>() <= radius * radius)
             .collect(),
-        SegmentRule::Depth { max_depth, .. } => within_depth(cloud, *max_depth),
-        SegmentRule::Color { color, tolerance, .. } => cloud
+        Region::Depth { max_depth } => within_depth(cloud, *max_depth),
+        Region::Color { color, tolerance } => cloud
             .sh_dc
             .iter()
             .map(|&dc| {
@@ -101,7 +105,7 @@ pub fn select(cloud: &Cloud, rule: &SegmentRule, labels: Option<&GltfLabels>) ->
                 (0..3).map(|k| (c[k] - color[k]).powi(2)).sum::<f32>().sqrt() <= *tolerance
             })
             .collect(),
-        SegmentRule::Kmeans { clusters, cluster, .. } => {
+        Region::Kmeans { clusters, cluster } => {
             if *clusters == 0 || cluster >= clusters {
                 return Err(AssetError::Segment {
                     message: format!("kmeans: cluster {cluster} is not in 0..{clusters}"),
@@ -111,12 +115,12 @@ pub fn select(cloud: &Cloud, rule: &SegmentRule, labels: Option<&GltfLabels>) ->
             let assignment = kmeans(&colors, *clusters as usize, 0);
             assignment.iter().map(|&a| a == *cluster as usize).collect()
         }
-        SegmentRule::GltfMaterial { name, .. } | SegmentRule::GltfNode { name, .. } => {
+        Region::GltfMaterial { name } | Region::GltfNode { name } => {
             let labels = labels.ok_or_else(|| AssetError::Segment {
                 message: format!("rule for glTF name `{name}` needs a glTF/GLB input"),
             })?;
-            let (names, ids, what) = match rule {
-                SegmentRule::GltfMaterial { .. } => (&labels.material_names, &labels.material, "glTF material"),
+            let (names, ids, what) = match region {
+                Region::GltfMaterial { .. } => (&labels.material_names, &labels.material, "glTF material"),
                 _ => (&labels.node_names, &labels.node, "glTF node"),
             };
             let wanted = index_of(names, name, what)?;
@@ -127,7 +131,37 @@ pub fn select(cloud: &Cloud, rule: &SegmentRule, labels: Option<&GltfLabels>) ->
             }
             ids.iter().map(|&m| m == wanted).collect()
         }
+        Region::Weight { attribute, threshold } => {
+            weights_of(cloud, attribute, labels)?.iter().map(|&w| w >= *threshold).collect()
+        }
     })
+}
+
+/// Each Gaussian's value of the mesh vertex attribute `attribute` (a painted weight).
+pub fn weights_of<'a>(
+    cloud: &Cloud,
+    attribute: &str,
+    labels: Option<&'a GltfLabels>,
+) -> Result<&'a [f32], AssetError> {
+    let labels = labels.ok_or_else(|| AssetError::Segment {
+        message: format!("weight attribute `{attribute}` needs a mesh source (glTF/GLB or a PLY mesh)"),
+    })?;
+    let Some(a) = labels.weight_names.iter().position(|n| n == attribute) else {
+        let known = if labels.weight_names.is_empty() { "none".to_string() } else { labels.weight_names.join(", ") };
+        return Err(AssetError::Segment {
+            message: format!(
+                "the source has no scalar vertex attribute `{attribute}` (it has: {known}; glTF custom attributes \
+                 start with `_`, Blender writes them with the exporter's export_attributes)"
+            ),
+        });
+    };
+    let w = &labels.weights[a];
+    if w.len() != cloud.len() {
+        return Err(AssetError::Segment {
+            message: format!("weight `{attribute}` covers {} of {} Gaussians", w.len(), cloud.len()),
+        });
+    }
+    Ok(w)
 }
 
 /// Which Gaussians lie at most `max_depth` below the nearest surface Gaussian (the surface
@@ -265,9 +299,18 @@ mod tests {
             node_names: vec!["root".into()],
             material: vec![0, 1],
             node: vec![0, 0],
+            weight_names: vec!["_PAINT".into()],
+            weights: vec![vec![0.2, 0.9]],
         };
         segment(&mut cloud, &names, "a", std::slice::from_ref(&rule), Some(&labels)).unwrap();
         assert_eq!(cloud.material_ids, vec![0, 1]);
+        let paint = SegmentRule::Weight { material: "b".into(), attribute: "_PAINT".into(), threshold: 0.5 };
+        let mut painted = cloud.clone();
+        segment(&mut painted, &names, "a", std::slice::from_ref(&paint), Some(&labels)).unwrap();
+        assert_eq!(painted.material_ids, vec![0, 1]);
+        let missing = SegmentRule::Weight { material: "b".into(), attribute: "_NONE".into(), threshold: 0.5 };
+        let e = segment(&mut painted, &names, "a", &[missing], Some(&labels)).unwrap_err().to_string();
+        assert!(e.contains("_NONE") && e.contains("_PAINT"), "{e}");
         let bad = SegmentRule::GltfNode { material: "b".into(), name: "nope".into() };
         let e = segment(&mut cloud, &names, "a", &[bad], Some(&labels)).unwrap_err().to_string();
         assert!(e.contains("nope"), "{e}");

@@ -289,8 +289,41 @@ fn validate_objects(scene: &Scene, fail: &Fail) -> Result<(), SceneError> {
                 }
             }
         }
+        for (j, pin) in o.pins.iter().enumerate() {
+            if let Some(message) = pin.path.as_ref().and_then(pose_path_problem) {
+                return fail(
+                    &[Seg::Key("objects"), Seg::Index(i), Seg::Key("pins"), Seg::Index(j), Seg::Key("path")],
+                    format!("objects[{i}].pins[{j}].path.keyframes"),
+                    message,
+                );
+            }
+        }
     }
     Ok(())
+}
+
+/// What is wrong with a pose path's rows, if anything: each `[t, x, y, z]` or
+/// `[t, x, y, z, qw, qx, qy, qz]`, finite, times strictly increasing, quaternions non-zero.
+fn pose_path_problem(path: &crate::scene::PosePath) -> Option<String> {
+    let k = &path.keyframes;
+    if k.is_empty() {
+        return Some("needs at least one keyframe".into());
+    }
+    for (r, row) in k.iter().enumerate() {
+        if row.len() != 4 && row.len() != 8 {
+            return Some(format!("row {r} has {} numbers; expected [t, x, y, z] or [t, x, y, z, qw, qx, qy, qz]", row.len()));
+        }
+        if !row.iter().all(|x| x.is_finite()) {
+            return Some(format!("row {r} is not finite"));
+        }
+        if row.len() == 8 && row[4..].iter().map(|q| q * q).sum::<f32>() < 1e-12 {
+            return Some(format!("row {r}: the quaternion is zero"));
+        }
+    }
+    if k.windows(2).any(|w| w[1][0] <= w[0][0]) {
+        return Some("times must be strictly increasing".into());
+    }
+    None
 }
 
 fn validate_colliders_lights_camera(scene: &Scene, fail: &Fail) -> Result<(), SceneError> {

@@ -290,6 +290,14 @@ pub enum SegmentRule {
         material: String,
         name: String,
     },
+    /// A mesh source's per-vertex weight `attribute` (glTF `_NAME`, a PLY vertex property) at
+    /// least `threshold`, interpolated at the nearest surface point.
+    Weight {
+        material: String,
+        attribute: String,
+        #[serde(default = "default_half")]
+        threshold: f32,
+    },
 }
 
 impl SegmentRule {
@@ -301,9 +309,79 @@ impl SegmentRule {
             | SegmentRule::Color { material, .. }
             | SegmentRule::Kmeans { material, .. }
             | SegmentRule::GltfMaterial { material, .. }
-            | SegmentRule::GltfNode { material, .. } => material,
+            | SegmentRule::GltfNode { material, .. }
+            | SegmentRule::Weight { material, .. } => material,
         }
     }
+
+    /// The particles the rule selects, without the material it gives them.
+    pub fn region(&self) -> Region {
+        match self.clone() {
+            SegmentRule::Depth { max_depth, .. } => Region::Depth { max_depth },
+            SegmentRule::Box { min, max, .. } => Region::Box { min, max },
+            SegmentRule::Sphere { center, radius, .. } => Region::Sphere { center, radius },
+            SegmentRule::Color { color, tolerance, .. } => Region::Color { color, tolerance },
+            SegmentRule::Kmeans { clusters, cluster, .. } => Region::Kmeans { clusters, cluster },
+            SegmentRule::GltfMaterial { name, .. } => Region::GltfMaterial { name },
+            SegmentRule::GltfNode { name, .. } => Region::GltfNode { name },
+            SegmentRule::Weight { attribute, threshold, .. } => Region::Weight { attribute, threshold },
+        }
+    }
+}
+
+/// Which particles of an object a rule selects: a [`SegmentRule`] without its `material`
+/// (`[[objects.pins]]`' `select`); the fields mean what they mean there.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(tag = "by", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Region {
+    Depth {
+        max_depth: f32,
+    },
+    Box {
+        min: [f32; 3],
+        max: [f32; 3],
+    },
+    Sphere {
+        center: [f32; 3],
+        radius: f32,
+    },
+    Color {
+        color: [f32; 3],
+        tolerance: f32,
+    },
+    Kmeans {
+        clusters: u32,
+        cluster: u32,
+    },
+    GltfMaterial {
+        name: String,
+    },
+    GltfNode {
+        name: String,
+    },
+    Weight {
+        attribute: String,
+        #[serde(default = "default_half")]
+        threshold: f32,
+    },
+}
+
+/// Particles that follow a keyframed pose kinematically (prescribed position and velocity every
+/// substep), driving the rest of the object through the grid.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Pin {
+    pub select: Region,
+    /// The pose of the object's origin over time; none: held still.
+    pub path: Option<PosePath>,
+}
+
+/// Keyframed rigid poses: rows `[t, x, y, z]` or `[t, x, y, z, qw, qx, qy, qz]` (seconds,
+/// increasing; no quaternion: the identity), positions linear, rotations slerped, held outside.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct PosePath {
+    pub keyframes: Vec<Vec<f32>>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -331,6 +409,9 @@ pub struct Object {
     pub texture: Option<Texture>,
     #[serde(default)]
     pub segments: Vec<SegmentRule>,
+    /// Pinned parts: particles that follow a keyframed path kinematically.
+    #[serde(default)]
+    pub pins: Vec<Pin>,
     /// Built-in shapes only: colours by material, after the segments.
     #[serde(default)]
     pub paint: Vec<Paint>,

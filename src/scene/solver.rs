@@ -117,6 +117,26 @@ pub fn widened_colliders(scene: &Scene, config: &SimConfig) -> Vec<String> {
         .collect()
 }
 
+/// A pin's `path` as the solver's pose track (4-column rows: the identity rotation;
+/// quaternions normalised); no path: held still at the origin, so pinned particles stay put.
+pub fn pose_track(path: Option<&crate::scene::PosePath>) -> sim::pins::PoseTrack {
+    let identity = [1.0, 0.0, 0.0, 0.0];
+    let Some(path) = path else {
+        return sim::pins::PoseTrack { keys: vec![sim::pins::PoseKey { t: 0.0, x: [0.0; 3], q: identity }] };
+    };
+    let keys = path
+        .keyframes
+        .iter()
+        .map(|row| {
+            let at = |i: usize| row.get(i).copied().unwrap_or(0.0);
+            let q = if row.len() >= 8 { [at(4), at(5), at(6), at(7)] } else { identity };
+            let norm = q.iter().map(|c| c * c).sum::<f32>().sqrt().max(1e-12);
+            sim::pins::PoseKey { t: at(0), x: [at(1), at(2), at(3)], q: q.map(|c| c / norm) }
+        })
+        .collect();
+    sim::pins::PoseTrack { keys }
+}
+
 /// The scene's simulation block, materials and colliders resolved for these particles.
 pub fn sim_config(scene: &Scene, setup: &ParticleSetup) -> Result<SimConfig, SimError> {
     let materials = scene.materials.iter().map(material_params).collect::<Result<Vec<_>, _>>()?;

@@ -32,6 +32,10 @@ pub enum SimError {
     Checkpoint(String),
     #[error("{0}")]
     BackendUnavailable(String),
+    /// A cancel flag ([`crate::sim::Backend::cancel_on`]) stopped the frame in flight after
+    /// `frames` complete frames.
+    #[error("cancelled after frame {frames}")]
+    Cancelled { frames: u32 },
 }
 
 fn format_count(n: f64) -> String {

@@ -15,6 +15,7 @@ pub mod gpu;
 pub mod host;
 pub mod models;
 pub mod params;
+pub mod pins;
 pub mod slump;
 pub mod state;
 pub mod total_deformation;
@@ -48,6 +49,13 @@ pub trait Backend {
     /// Asks to be called after every substep, so a long frame is visibly moving; backends that
     /// run a frame in one go (the GPU's) ignore it.
     fn observe_substeps(&mut self, _observer: Option<SubstepObserver>) {}
+    /// Pins particles to keyframed poses ([`pins`]): their position and velocity are prescribed
+    /// after every G2P from then on. Set before the first frame (and again after a restore).
+    fn set_pins(&mut self, pins: pins::PinSet) -> Result<(), SimError>;
+    /// Asks the backend to stop at the next substep boundary once `flag` is set:
+    /// [`Backend::advance_frame`] then returns [`SimError::Cancelled`] and the frame in flight is
+    /// dropped (the state is mid-frame; restore a checkpoint to go on).
+    fn cancel_on(&mut self, _flag: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>) {}
 }
 
 /// Called with the substeps done in the current frame and the fraction of its simulated time

@@ -16,7 +16,7 @@ use std::path::Path;
 pub use self::gltf::{load_gltf, shininess_from_glossiness, SUPPORTED_REQUIRED_EXTENSIONS};
 pub use texture::{Texture, Wrap, MAX_TEXTURE_SIZE};
 pub(crate) use types::{cross, dot, norm, sub, triangle_area};
-pub use types::{Mesh, MeshMaterial};
+pub use types::{Mesh, MeshMaterial, VertexAttribute};
 
 use super::FormatError;
 

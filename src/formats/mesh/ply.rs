@@ -35,6 +35,29 @@ fn channel(v: &PlyValue) -> Option<f32> {
     }
 }
 
+/// Vertex properties other than position, colour and normal, as painted weights (numeric
+/// scalars only; a row lacking one reads 0).
+fn extra_properties(vertices: &[DefaultElement]) -> Vec<super::types::VertexAttribute> {
+    const KNOWN: [&str; 10] = ["x", "y", "z", "red", "green", "blue", "alpha", "nx", "ny", "nz"];
+    let Some(first) = vertices.first() else { return Vec::new() };
+    let mut names: Vec<&String> = first
+        .iter()
+        .filter(|(k, v)| !KNOWN.contains(&k.as_str()) && crate::formats::ply::ply_number(v).is_some())
+        .map(|(k, _)| k)
+        .collect();
+    names.sort();
+    names
+        .into_iter()
+        .map(|name| super::types::VertexAttribute {
+            name: name.clone(),
+            values: vertices
+                .iter()
+                .map(|row| row.get(name).and_then(crate::formats::ply::ply_number).unwrap_or(0.0) as f32)
+                .collect(),
+        })
+        .collect()
+}
+
 pub fn load_ply_mesh(path: &Path) -> Result<Mesh, FormatError> {
     let bytes = std::fs::read(path).map_err(|source| FormatError::io(path, source))?;
     let field_err = |field: &str, message: String| FormatError::MeshField {
@@ -85,6 +108,7 @@ pub fn load_ply_mesh(path: &Path) -> Result<Mesh, FormatError> {
         });
         mesh.uvs.push([0.0; 2]);
     }
+    mesh.vertex_attributes = extra_properties(&vertices);
     let n = mesh.positions.len() as i64;
     for (f, row) in faces.iter().enumerate() {
         let list = row

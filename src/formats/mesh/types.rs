@@ -35,10 +35,21 @@ pub struct Mesh {
     pub materials: Vec<MeshMaterial>,
     pub node_names: Vec<String>,
     pub textures: Vec<Texture>,
+    /// Named per-vertex scalars (glTF `_`-prefixed custom attributes, a PLY mesh's extra vertex
+    /// properties), for weight painting; each as long as `positions`, 0 where a primitive has none.
+    pub vertex_attributes: Vec<VertexAttribute>,
     /// Primitives skipped because they are points or lines.
     pub skipped_primitives: usize,
     /// What the import could not reproduce exactly (lossy steps, unapplied optional extensions).
     pub warnings: Vec<String>,
+}
+
+/// One named per-vertex scalar of a [`Mesh`] (a painted weight).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct VertexAttribute {
+    /// As the file spells it (glTF: with its leading `_`).
+    pub name: String,
+    pub values: Vec<f32>,
 }
 
 impl MeshMaterial {
@@ -65,6 +76,34 @@ impl Mesh {
         }
         Ok(self)
     }
+    /// Adds `values` for the vertices from `first` on under `name`, zero-filling the vertices
+    /// before them (and the attribute for earlier primitives that lacked it).
+    pub fn push_vertex_attribute(&mut self, name: &str, first: usize, values: &[f32]) {
+        let index = match self.vertex_attributes.iter().position(|a| a.name == name) {
+            Some(i) => i,
+            None => {
+                self.vertex_attributes.push(VertexAttribute { name: name.to_string(), values: Vec::new() });
+                self.vertex_attributes.len() - 1
+            }
+        };
+        let a = &mut self.vertex_attributes[index];
+        a.values.resize(first, 0.0);
+        a.values.extend_from_slice(values);
+    }
+
+    /// Pads every vertex attribute with zeros to the vertex count (after each primitive).
+    pub fn pad_vertex_attributes(&mut self) {
+        let n = self.positions.len();
+        self.vertex_attributes.iter_mut().for_each(|a| a.values.resize(n, 0.0));
+    }
+
+    /// Attribute `a` at barycentric `bary` of triangle `t`.
+    pub fn attribute_at(&self, a: usize, t: usize, bary: [f32; 3]) -> f32 {
+        let values = &self.vertex_attributes[a].values;
+        let [i, j, k] = self.triangles[t].map(|v| values.get(v as usize).copied().unwrap_or(0.0));
+        bary[0] * i + bary[1] * j + bary[2] * k
+    }
+
     pub fn triangle(&self, t: usize) -> [[f32; 3]; 3] {
         let [a, b, c] = self.triangles[t];
         [self.positions[a as usize], self.positions[b as usize], self.positions[c as usize]]

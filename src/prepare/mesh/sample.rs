@@ -34,6 +34,9 @@ impl SurfaceOptions {
 pub struct SurfaceLabels {
     pub material: Vec<u32>,
     pub node: Vec<u32>,
+    /// Per mesh vertex attribute (in [`Mesh::vertex_attributes`] order): its value interpolated
+    /// at each sample.
+    pub weights: Vec<Vec<f32>>,
 }
 
 /// Samples the mesh surface: triangle `t` gets ⌊A_t/h²⌋ samples plus one more with probability
@@ -53,7 +56,7 @@ pub fn sample_surface(mesh: &Mesh, opts: &SurfaceOptions) -> Result<(Cloud, Surf
     let mut rng = Pcg64Mcg::seed_from_u64(opts.seed);
     let mut cloud = Cloud::with_capacity(expected as usize + mesh.triangles.len(), 0);
     let mut normals = Vec::with_capacity(cloud.positions.capacity());
-    let mut labels = SurfaceLabels::default();
+    let mut labels = SurfaceLabels { weights: vec![Vec::new(); mesh.vertex_attributes.len()], ..Default::default() };
     for t in 0..mesh.triangles.len() {
         let tri = mesh.triangle(t);
         let area = triangle_area(tri);
@@ -93,6 +96,9 @@ pub fn sample_surface(mesh: &Mesh, opts: &SurfaceOptions) -> Result<(Cloud, Surf
             normals.push(n);
             labels.material.push(mesh.triangle_material[t]);
             labels.node.push(mesh.triangle_node[t]);
+            for (a, w) in labels.weights.iter_mut().enumerate() {
+                w.push(mesh.attribute_at(a, t, bary));
+            }
         }
     }
     cloud.normals = Some(normals);

@@ -49,6 +49,10 @@ pub struct CpuSolver {
     rigid: rigid::RigidBodies,
     /// Told of every substep (progress within a frame).
     observer: Option<crate::sim::SubstepObserver>,
+    /// Particles moved kinematically after every G2P.
+    pins: crate::sim::pins::PinSet,
+    /// Set by a signal handler: stop at the next substep boundary.
+    cancel: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
 }
 
 impl CpuSolver {
@@ -111,6 +115,8 @@ impl CpuSolver {
             cells: Vec::new(),
             rigid,
             observer: None,
+            pins: Default::default(),
+            cancel: None,
         };
         s.deactivate_escaped();
         s.guard.energy0 = s.energies().total();
@@ -265,7 +271,8 @@ impl CpuSolver {
         let contact = contact::apply(&mut self.particles, &self.config, self.time + dt);
         sums.kinetic += contact.kinetic;
         sums.potential += contact.potential;
-        let vmax = sums.vmax;
+        // Pins last: kinematic parts go where their path says, colliders or not.
+        let vmax = sums.vmax.max(self.pins.apply(&mut self.particles, (self.time + dt) as f32, dtf));
         self.time += dt;
         self.substeps += 1;
         if !vmax.is_finite() {
@@ -376,6 +383,9 @@ impl Backend for CpuSolver {
             if remaining > full && remaining < 1.5 * full {
                 dt = 0.5 * remaining;
             }
+            if self.cancel.as_ref().is_some_and(|c| c.load(std::sync::atomic::Ordering::SeqCst)) {
+                return Err(SimError::Cancelled { frames: self.frame });
+            }
             self.substep(dt, count)?;
             count += 1;
             if remaining - dt <= frame_end * 1e-12 {
@@ -407,6 +417,23 @@ impl Backend for CpuSolver {
 
     fn observe_substeps(&mut self, observer: Option<crate::sim::SubstepObserver>) {
         self.observer = observer;
+    }
+
+    fn set_pins(&mut self, pins: crate::sim::pins::PinSet) -> Result<(), SimError> {
+        if pins.member_of.len() != self.particles.len() && !pins.is_empty() {
+            return Err(SimError::InvalidSetup(format!(
+                "pins cover {} particles, the solver has {}",
+                pins.member_of.len(),
+                self.particles.len()
+            )));
+        }
+        self.guard.can_grow |= pins.moves();
+        self.pins = pins;
+        Ok(())
+    }
+
+    fn cancel_on(&mut self, flag: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>) {
+        self.cancel = flag;
     }
 
     fn checkpoint(&self) -> Vec<u8> {

@@ -27,6 +27,11 @@ pub struct Buffers {
     pub rigid_members: wgpu::Buffer,
     pub rigid_offsets: wgpu::Buffer,
     pub rigid_state: wgpu::Buffer,
+    /// Pins (`shaders/pins.wgsl`); one-entry buffers until [`Buffers::set_pins`].
+    pub pin_of: wgpu::Buffer,
+    pub pin_members: wgpu::Buffer,
+    pub pin_keys: wgpu::Buffer,
+    pub pin_tracks: wgpu::Buffer,
 }
 
 /// How big the particle and block buffers are.
@@ -80,7 +85,38 @@ impl Buffers {
             rigid_members: storage(ctx, "rigid_members", sizes.rigid_members.max(1) * 4, none),
             rigid_offsets: storage(ctx, "rigid_offsets", (sizes.rigid_bodies + 1) * 4, none),
             rigid_state: storage(ctx, "rigid_state", sizes.rigid_bodies.max(1) * 4 * BODY_STRIDE, none),
+            pin_of: storage(ctx, "pin_of", 4, none),
+            pin_members: storage(ctx, "pin_members", 16, none),
+            pin_keys: storage(ctx, "pin_keys", 32, none),
+            pin_tracks: storage(ctx, "pin_tracks", 8, none),
         })
+    }
+
+    /// Replaces the pin buffers with `pins` in the kernels' layout (`shaders/pins.wgsl`).
+    pub fn set_pins(&mut self, ctx: &GpuContext, pins: &crate::sim::pins::PinSet) {
+        let members: Vec<[f32; 4]> = pins
+            .members
+            .iter()
+            .map(|m| [m.local[0], m.local[1], m.local[2], f32::from_bits(m.track)])
+            .collect();
+        let mut keys: Vec<[f32; 4]> = Vec::new();
+        let mut tracks = vec![0u32];
+        for track in &pins.tracks {
+            for k in &track.keys {
+                keys.push([k.t, k.x[0], k.x[1], k.x[2]]);
+                keys.push(k.q);
+            }
+            tracks.push((keys.len() / 2) as u32);
+        }
+        let upload = |label: &str, bytes: &[u8]| {
+            let buffer = storage(ctx, label, bytes.len() as u64, wgpu::BufferUsages::empty());
+            ctx.queue.write_buffer(&buffer, 0, bytes);
+            buffer
+        };
+        self.pin_of = upload("pin_of", bytemuck::cast_slice(&pins.member_of));
+        self.pin_members = upload("pin_members", bytemuck::cast_slice(&members));
+        self.pin_keys = upload("pin_keys", bytemuck::cast_slice(&keys));
+        self.pin_tracks = upload("pin_tracks", bytemuck::cast_slice(&tracks));
     }
 
     /// The buffer bound at `slot`.
@@ -105,6 +141,10 @@ impl Buffers {
             Slot::RigidMembers => &self.rigid_members,
             Slot::RigidOffsets => &self.rigid_offsets,
             Slot::RigidState => &self.rigid_state,
+            Slot::PinOf => &self.pin_of,
+            Slot::PinMembers => &self.pin_members,
+            Slot::PinKeys => &self.pin_keys,
+            Slot::PinTracks => &self.pin_tracks,
         }
     }
 }

@@ -53,10 +53,15 @@ pub enum Slot {
     RigidMembers,
     RigidOffsets,
     RigidState,
+    /// `shaders/pins.wgsl`' buffers, numbered apart from the shared ones above.
+    PinOf = 32,
+    PinMembers = 33,
+    PinKeys = 34,
+    PinTracks = 35,
 }
 
 impl Slot {
-    pub const ALL: [Slot; 19] = [
+    pub const ALL: [Slot; 23] = [
         Slot::Params,
         Slot::Materials,
         Slot::Pos,
@@ -76,6 +81,10 @@ impl Slot {
         Slot::RigidMembers,
         Slot::RigidOffsets,
         Slot::RigidState,
+        Slot::PinOf,
+        Slot::PinMembers,
+        Slot::PinKeys,
+        Slot::PinTracks,
     ];
 
     /// `@binding(N)` of the slot's global in common.wgsl (and the atomics files for the grid).

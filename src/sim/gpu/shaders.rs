@@ -62,6 +62,7 @@ pub const SOURCES: &[(&str, &str)] = &[
     ("nacc_probe.wgsl", include_str!("../../../shaders/nacc_probe.wgsl")),
     ("total_deformation.wgsl", include_str!("../../../shaders/total_deformation.wgsl")),
     ("rigid.wgsl", include_str!("../../../shaders/rigid.wgsl")),
+    ("pins.wgsl", include_str!("../../../shaders/pins.wgsl")),
 ];
 
 /// The kernel modules (entry files) and their entry points.
@@ -74,6 +75,7 @@ pub const MODULES: &[(&str, &[&str])] = &[
     ("nacc_probe.wgsl", &["nacc_probe"]),
     ("total_deformation.wgsl", &["total_deformation"]),
     ("rigid.wgsl", &["rigid_sums", "rigid_apply"]),
+    ("pins.wgsl", &["pin_apply"]),
 ];
 
 /// Why a kernel module could not be built: the composed WGSL names the place.

@@ -86,6 +86,10 @@ pub struct GpuSolver {
     guard: EnergyGuard,
     /// Rigid bodies projected after every G2P (`shaders/rigid.wgsl`).
     rigid_bodies: u32,
+    /// Whether any particle is pinned (`shaders/pins.wgsl` runs after contact).
+    pinned: bool,
+    /// Set by a signal handler: stop at the next batch boundary.
+    cancel: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
 }
 
 /// The rigid bodies in the kernels' layout (`sim::cpu::rigid::RigidBodies::flat`).
@@ -209,6 +213,8 @@ impl GpuSolver {
             used,
             guard,
             rigid_bodies,
+            pinned: false,
+            cancel: None,
         };
         s.upload();
         s.guard.energy0 = s.energies().total();
@@ -320,7 +326,8 @@ impl GpuSolver {
             gravity_dt: [c.gravity[0], c.gravity[1], c.gravity[2], dt as f32],
             scales: self.scales,
             counts: [c.colliders.len() as u32, c.track_total_deformation as u32, substep_in_frame, self.rigid_bodies],
-            domain_max: [c.domain_max[0], c.domain_max[1], c.domain_max[2], 0.0],
+            // w: the substep's end time, where pins.wgsl evaluates the pin tracks.
+            domain_max: [c.domain_max[0], c.domain_max[1], c.domain_max[2], t_end as f32],
             colliders,
         }
     }
@@ -389,6 +396,9 @@ impl GpuSolver {
                 }
                 if contact {
                     k.g2p.contact.dispatch(&mut pass, &g.contact, offset, (px, py));
+                }
+                if self.pinned {
+                    k.pins.kernel.dispatch(&mut pass, &g.pin_apply, offset, (px, py));
                 }
             }
         }
@@ -474,6 +484,9 @@ impl GpuSolver {
                     finished = true;
                 }
             }
+            if self.cancel.as_ref().is_some_and(|c| c.load(std::sync::atomic::Ordering::SeqCst)) {
+                return Err(SimError::Cancelled { frames: self.frame });
+            }
             let stats = self.run_batch(&steps)?;
             if stats.overflow {
                 let want = (stats.most_blocks as f64 * 1.5) as u32 + 8;
@@ -527,6 +540,9 @@ impl GpuSolver {
         while done < count {
             let k = (count - done).min(MAX_BATCH as u32);
             let steps: Vec<(f64, u32)> = (0..k).map(|i| (dt, done + i)).collect();
+            if self.cancel.as_ref().is_some_and(|c| c.load(std::sync::atomic::Ordering::SeqCst)) {
+                return Err(SimError::Cancelled { frames: self.frame });
+            }
             let stats = self.run_batch(&steps)?;
             if stats.overflow {
                 // start again from the last state on the host, with room for the blocks asked for
@@ -740,6 +756,29 @@ impl Backend for GpuSolver {
 
     fn frame(&self) -> u32 {
         self.frame
+    }
+
+    fn set_pins(&mut self, pins: crate::sim::pins::PinSet) -> Result<(), SimError> {
+        if pins.is_empty() {
+            self.pinned = false;
+            return Ok(());
+        }
+        if pins.member_of.len() != self.n {
+            return Err(SimError::InvalidSetup(format!(
+                "pins cover {} particles, the solver has {}",
+                pins.member_of.len(),
+                self.n
+            )));
+        }
+        self.guard.can_grow |= pins.moves();
+        self.bufs.set_pins(&self.ctx, &pins);
+        self.groups = self.kernels.bind(&self.ctx, &self.bufs, std::mem::size_of::<GpuParams>() as u64);
+        self.pinned = true;
+        Ok(())
+    }
+
+    fn cancel_on(&mut self, flag: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>) {
+        self.cancel = flag;
     }
 
     fn checkpoint(&self) -> Vec<u8> {

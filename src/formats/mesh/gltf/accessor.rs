@@ -24,6 +24,8 @@ pub enum Role {
     InverseBindMatrices,
     /// A morph target's POSITION displacement.
     MorphPosition,
+    /// An application-specific (`_`-prefixed) scalar vertex attribute: a painted weight.
+    Custom,
 }
 
 /// Most elements an accessor without a buffer view (all zeros, maybe sparse) may claim: its
@@ -41,6 +43,7 @@ impl Role {
             Role::Indices => "indices",
             Role::InverseBindMatrices => "inverseBindMatrices",
             Role::MorphPosition => "morph target POSITION",
+            Role::Custom => "custom attribute",
         }
     }
 
@@ -52,6 +55,7 @@ impl Role {
             Role::Joints | Role::Weights => t == Type::Vec4,
             Role::Indices => t == Type::Scalar,
             Role::InverseBindMatrices => t == Type::Mat4,
+            Role::Custom => t == Type::Scalar,
         }
     }
 
@@ -73,6 +77,8 @@ impl Role {
             Role::Joints => matches!((c, normalized), (U8, false) | (U16, false)),
             Role::Indices => matches!((c, normalized), (U8, false) | (U16, false) | (U32, false)),
             Role::InverseBindMatrices => matches!((c, normalized), (F32, false)),
+            // The spec leaves custom attributes to the application: any scalar component.
+            Role::Custom => !(c == F32 && normalized),
         }
     }
 }

@@ -343,6 +343,13 @@ impl Importer<'_> {
             self.mesh.uvs.push(uv.apply(g.uvs[i]));
             self.mesh.colors.push(g.colors[i]);
         }
+        for (name, values) in &g.custom {
+            if values.len() != n {
+                return Err(self.field_error(format!("{field}.attributes.{name}"), "count differs from POSITION's"));
+            }
+            self.mesh.push_vertex_attribute(name, base as usize, values);
+        }
+        self.mesh.pad_vertex_attributes();
         for t in triangles {
             // Mirroring transforms flip the winding; per triangle, since skinning varies.
             let m = transforms.get(t[0] as usize).unwrap_or(&transforms[0]);
@@ -393,6 +400,8 @@ struct Geometry {
     indices: Vec<u32>,
     /// JOINTS_0 (4 per vertex) and WEIGHTS_0, read for skinned nodes.
     joints: Option<(Vec<u32>, Vec<[f32; 4]>)>,
+    /// Scalar `_`-prefixed custom attributes (painted weights), named with their `_`.
+    custom: Vec<(String, Vec<f32>)>,
 }
 
 impl Importer<'_> {
@@ -441,7 +450,32 @@ impl Importer<'_> {
                 return Err(self.field_error(format!("{field}.attributes.JOINTS_0"), "count differs from POSITION's"));
             }
         }
-        Ok(Geometry { positions, uvs, colors, indices, joints })
+        let custom = self.custom_attributes(prim, field)?;
+        Ok(Geometry { positions, uvs, colors, indices, joints, custom })
+    }
+
+    /// The primitive's scalar custom attributes (`_NAME`); vector-valued ones are not weights
+    /// and are left out.
+    fn custom_attributes(
+        &self,
+        prim: &gltf::json::mesh::Primitive,
+        field: &str,
+    ) -> Result<Vec<(String, Vec<f32>)>, FormatError> {
+        let mut out = Vec::new();
+        for (semantic, index) in &prim.attributes {
+            let Checked::Valid(gltf::Semantic::Extras(name)) = semantic else { continue };
+            let scalar = self.root.accessors.get(index.value()).is_some_and(|a| {
+                matches!(a.type_, Checked::Valid(gltf::json::accessor::Type::Scalar))
+            });
+            if !scalar {
+                continue;
+            }
+            let name = format!("_{name}");
+            let values = accessor::read_f32::<1>(self.root, self, index.value(), Role::Custom)
+                .map_err(|m| self.accessor_error(format!("{field}.attributes.{name}"), m))?;
+            out.push((name, values.into_iter().map(|v| v[0]).collect()));
+        }
+        Ok(out)
     }
 
     /// The same from a `KHR_draco_mesh_compression` buffer view (see [`super::draco`]).
@@ -463,6 +497,8 @@ impl Importer<'_> {
             colors: d.colors.unwrap_or_else(|| vec![[1.0; 4]; n]),
             indices: d.indices,
             joints: d.joints,
+            // Draco's generic attributes carry no glTF name here; painted weights need a plain primitive.
+            custom: Vec::new(),
         })
     }
 }

@@ -9,6 +9,7 @@ pub mod g2p;
 pub mod grid_update;
 pub mod nacc_probe;
 pub mod p2g;
+pub mod pins;
 pub mod rigid;
 pub mod total_deformation;
 
@@ -114,6 +115,7 @@ pub struct Kernels {
     pub frame: frame::Frame,
     pub total_deformation: total_deformation::TotalDeformation,
     pub rigid: rigid::Rigid,
+    pub pins: pins::Pins,
 }
 
 /// The bind groups of [`Kernels`] over one set of buffers (rebuilt when the grid grows).
@@ -130,6 +132,7 @@ pub struct BindGroups {
     pub total_deformation: wgpu::BindGroup,
     pub rigid_sums: wgpu::BindGroup,
     pub rigid_apply: wgpu::BindGroup,
+    pub pin_apply: wgpu::BindGroup,
 }
 
 impl Kernels {
@@ -142,6 +145,7 @@ impl Kernels {
             frame: frame::Frame::new(ctx, mode, params_size)?,
             total_deformation: total_deformation::TotalDeformation::new(ctx, mode, params_size)?,
             rigid: rigid::Rigid::new(ctx, mode, params_size)?,
+            pins: pins::Pins::new(ctx, mode, params_size)?,
         })
     }
 
@@ -159,6 +163,7 @@ impl Kernels {
             total_deformation: self.total_deformation.kernel.bind(ctx, b, params_size),
             rigid_sums: self.rigid.sums.bind(ctx, b, params_size),
             rigid_apply: self.rigid.apply.bind(ctx, b, params_size),
+            pin_apply: self.pins.kernel.bind(ctx, b, params_size),
         }
     }
 }
@@ -216,6 +221,7 @@ mod tests {
             ("total_deformation.wgsl", total_deformation::ENTRY, total_deformation::SLOTS),
             ("rigid.wgsl", "rigid_sums", rigid::SUMS),
             ("rigid.wgsl", "rigid_apply", rigid::APPLY),
+            ("pins.wgsl", pins::ENTRY, pins::SLOTS),
         ] {
             let declared: BTreeSet<u32> = slots.iter().map(|s| s.binding()).collect();
             let used = used_bindings(file, entry);
