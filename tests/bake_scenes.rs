@@ -140,6 +140,8 @@ fn quiet_bake_options(out: &std::path::Path, python: Option<std::path::PathBuf>)
         usd_policy: UsdPolicy::Require,
         interrupt: Arc::new(AtomicBool::new(false)),
         force: false,
+        keep_states: false,
+        from_frame: None,
     }
 }
 
@@ -396,7 +398,13 @@ fn walk(dir: &Path) -> Vec<PathBuf> {
 }
 
 #[test]
-fn sigint_finalises_the_mcap_and_resume_completes() {
+fn sigint_and_sigterm_cancel_with_exit_130_keeping_complete_frames_and_resume_completes() {
+    for signal in [libc::SIGINT, libc::SIGTERM] {
+        cancel_and_resume(signal);
+    }
+}
+
+fn cancel_and_resume(signal: i32) {
     let dir = tempfile::tempdir().unwrap();
     let scene = tiny("jelly.toml", 8, 1.25, false);
     let scene_path = dir.path().join("jelly_tiny.toml");
@@ -417,17 +425,34 @@ fn sigint_finalises_the_mcap_and_resume_completes() {
         std::thread::sleep(Duration::from_millis(5));
     }
     // SAFETY: sending a signal to our own child process.
-    assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGINT) }, 0);
+    assert_eq!(unsafe { libc::kill(child.id() as i32, signal) }, 0);
     let o = child.wait_with_output().unwrap();
     let stderr = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(1), "{stderr}");
-    assert!(stderr.contains("interrupted after frame") && stderr.contains("--resume"), "{stderr}");
+    assert_eq!(o.status.code(), Some(130), "{stderr}");
+    let k: u32 = stderr
+        .split("cancelled after frame ")
+        .nth(1)
+        .and_then(|t| t.split(';').next())
+        .and_then(|n| n.trim().parse().ok())
+        .unwrap_or_else(|| panic!("no `cancelled after frame K;` in {stderr}"));
+    assert!(stderr.contains("resume with --resume"), "{stderr}");
     let partial = mcap_messages(&out.join("bake.mcap"));
     let frames = partial.iter().filter(|m| m.0 == "/splats").count();
+    assert_eq!(frames as u32, k + 1, "the finalised MCAP holds frames 0..=K");
     assert!((3..9).contains(&frames), "{frames} frames in the finalised MCAP");
+    // Exactly the finished frames have PLY files, each complete (it parses, all particles).
+    let rest = splatbake::formats::read_cloud(&out.join("ply/frame_0000.ply")).unwrap().len();
+    for f in 0..=8u32 {
+        let ply = out.join(format!("ply/frame_{f:04}.ply"));
+        assert_eq!(ply.exists(), f <= k, "frame {f} after cancelling after frame {k}");
+        if f <= k {
+            assert_eq!(splatbake::formats::read_cloud(&ply).unwrap().len(), rest);
+        }
+    }
     let o = bake_cmd(true).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert_eq!(mcap_messages(&out.join("bake.mcap")).iter().filter(|m| m.0 == "/splats").count(), 9);
+    std::fs::remove_dir_all(&out).unwrap();
 }
 
 #[test]

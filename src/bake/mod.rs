@@ -76,10 +76,11 @@ pub enum BakeError {
     Frames { start: u32, end: u32, message: String },
     #[error("{path}: cannot resume: {message}")]
     Resume { path: PathBuf, message: String },
-    #[error(
-        "interrupted after frame {frame}; the caches so far are complete (MCAP finalised); continue with --resume"
-    )]
+    /// SIGINT/SIGTERM: the finished frames' files are complete (MCAP, splat4d finalised).
+    #[error("cancelled after frame {frame}; resume with --resume")]
     Interrupted { frame: u32 },
+    #[error("--from-frame {frame}: {message}")]
+    Rebake { frame: u32, message: String },
     #[error(transparent)]
     Cost(#[from] estimate::CostRefused),
     #[error(transparent)]
@@ -109,8 +110,12 @@ pub struct BakeOptions {
     pub progress: ProgressMode,
     pub python: Option<PathBuf>,
     pub usd_policy: UsdPolicy,
-    /// Set by a SIGINT handler: stop after the current frame and finalise.
+    /// Set by a SIGINT/SIGTERM handler: stop at the next substep and finalise the frames done.
     pub interrupt: Arc<AtomicBool>,
+    /// Keep every frame's full solver checkpoint in `.splatbake/` after the bake, for `from_frame`.
+    pub keep_states: bool,
+    /// Re-simulate from this frame's kept checkpoint (a bake made with `keep_states`).
+    pub from_frame: Option<u32>,
     /// Run even past [`crate::sim::MAX_SUBSTEPS_PER_FRAME`] substeps per frame, a day of
     /// estimated simulation, or the memory free here ([`memory`]).
     pub force: bool,
@@ -172,8 +177,19 @@ pub fn bake(scene: &Scene, scene_path: &Path, opts: &BakeOptions) -> Result<Repo
     if stale > 0 {
         planned.notes.push(format!("removed {stale} temporary file(s) left by an interrupted bake"));
     }
-    let store = StateStore::create(out, resume::fingerprint(&scene, (first, end)))?;
-    let resumed_from = if opts.resume { store.resume(backend.as_mut())? } else { None };
+    let store = StateStore::create(out, resume::fingerprint(&scene, (first, end)), opts.keep_states)?;
+    let rebake = resume::RebakeHeader { particles: loaded.cloud.len() as u64, dx: loaded.dx, fps: scene.simulation.fps };
+    let resumed_from = match opts.from_frame {
+        Some(frame) => Some(store.restore_frame(frame, first, &rebake, backend.as_mut())?),
+        None if opts.resume => store.resume(backend.as_mut())?,
+        None => {
+            store.forget_frames()?;
+            None
+        }
+    };
+    if opts.keep_states {
+        store.write_header(&rebake)?;
+    }
     if opts.resume && resumed_from.is_none() {
         planned.notes.push("--resume: no checkpoint found, baking from the start".into());
     }
@@ -186,6 +202,13 @@ pub fn bake(scene: &Scene, scene_path: &Path, opts: &BakeOptions) -> Result<Repo
         store.write_state(0, &s0)?;
         timed(&mut wall, "checkpoints", t);
         writer.write(0, &s0, &mut wall)?;
+        store.write_frame_checkpoint(0, backend.as_ref())?;
+    }
+    if let Some(frame) = opts.from_frame {
+        // Frame N's own files, from its stored state, with the (possibly edited) outputs.
+        let state = store.read_state(frame, loaded.cloud.len())?;
+        writer.write(frame, &state, &mut wall)?;
+        planned.notes.push(format!("rebaked from frame {frame}'s checkpoint (--from-frame)"));
     }
     let interrupted_at =
         simulate_stage(backend.as_mut(), &store, &writer, end - 1, price.substeps_per_frame, opts, &mut wall)?;
@@ -234,7 +257,7 @@ pub fn bake(scene: &Scene, scene_path: &Path, opts: &BakeOptions) -> Result<Repo
     let total_s = started.elapsed().as_secs_f64() + t.elapsed().as_secs_f64();
     timed(&mut report.stage_wall_s, "checksums", t);
     crate::report::run::write_report(out, &report, total_s)?;
-    store.remove()?;
+    store.finish()?;
     Ok(report)
 }
 
@@ -400,13 +423,26 @@ fn simulate_stage(
     opts: &BakeOptions,
     wall: &mut StageTimes,
 ) -> Result<Option<u32>, BakeError> {
-    let progress = Arc::new(Progress::new(opts.progress, "simulate", last as u64));
+    let progress = Arc::new(Progress::with_unit(opts.progress, "simulate", "frame", last as u64));
     progress.set(backend.frame() as u64, "");
     backend.observe_substeps(Some(substep_progress(progress.clone(), backend.frame(), per_frame)));
+    backend.cancel_on(Some(opts.interrupt.clone()));
     let mut interrupted_at = None;
     while backend.frame() < last {
+        if opts.interrupt.load(Ordering::SeqCst) {
+            interrupted_at = Some(backend.frame());
+            break;
+        }
         let t = Instant::now();
-        let state = backend.advance_frame()?;
+        let state = match backend.advance_frame() {
+            Ok(state) => state,
+            // The frame in flight is dropped; the files and checkpoint of the one before stand.
+            Err(SimError::Cancelled { frames }) => {
+                interrupted_at = Some(frames);
+                break;
+            }
+            Err(e) => return Err(e.into()),
+        };
         timed(wall, "simulate", t);
         let f = backend.frame();
         let t = Instant::now();
@@ -415,15 +451,13 @@ fn simulate_stage(
         writer.write(f, &state, wall)?;
         let t = Instant::now();
         store.write_checkpoint(backend)?;
+        store.write_frame_checkpoint(f, backend)?;
         timed(wall, "checkpoints", t);
         progress.set(f as u64, &format!("{} substeps", state.diagnostics.substeps));
-        if opts.interrupt.load(Ordering::SeqCst) {
-            interrupted_at = Some(f);
-            break;
-        }
     }
     backend.observe_substeps(None);
-    progress.finish("done");
+    backend.cancel_on(None);
+    progress.finish(if interrupted_at.is_some() { "cancelled" } else { "done" });
     Ok(interrupted_at)
 }
 

@@ -1,6 +1,8 @@
 //! What `--resume` needs: each frame's state in `.splatbake/`, and the bake checkpoint (the
 //! solver's checkpoint with the frame and the scene's fingerprint), both in the one versioned
-//! codec of [`crate::sim::checkpoint`].
+//! codec of [`crate::sim::checkpoint`]. With `--keep-states` also every frame's full solver
+//! checkpoint (zstd-compressed) and a header saying what seeded them, kept after the bake, for
+//! `--from-frame N`.
 
 use std::path::{Path, PathBuf};
 
@@ -18,6 +20,19 @@ use super::BakeError;
 pub const STATE_DIR: &str = ".splatbake";
 const FRAME_KIND: &[u8; 4] = b"FRAM";
 const BAKE_KIND: &[u8; 4] = b"BAKE";
+const REBAKE_KIND: &[u8; 4] = b"RBAK";
+const HEADER: &str = "rebake.json";
+/// zstd level of the kept per-frame checkpoints (fast; floats compress little anyway).
+const ZSTD_LEVEL: i32 = 3;
+
+/// What must not change between a kept bake and a `--from-frame` rebake: the particle set and
+/// the grid and frame spacing it was simulated at.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RebakeHeader {
+    pub particles: u64,
+    pub dx: f32,
+    pub fps: f32,
+}
 
 fn io_err(path: &Path) -> impl Fn(std::io::Error) -> BakeError + '_ {
     move |source| BakeError::Io { path: path.to_path_buf(), source }
@@ -27,14 +42,105 @@ fn io_err(path: &Path) -> impl Fn(std::io::Error) -> BakeError + '_ {
 pub struct StateStore {
     pub dir: PathBuf,
     fingerprint: String,
+    /// Keep every frame's solver checkpoint (`--keep-states`).
+    keep: bool,
 }
 
 impl StateStore {
     /// Creates `.splatbake/` under `out`; `fingerprint` is [`fingerprint`] of the run.
-    pub fn create(out: &Path, fingerprint: String) -> Result<StateStore, BakeError> {
+    pub fn create(out: &Path, fingerprint: String, keep: bool) -> Result<StateStore, BakeError> {
         let dir = out.join(STATE_DIR);
         std::fs::create_dir_all(&dir).map_err(io_err(&dir))?;
-        Ok(StateStore { dir, fingerprint })
+        Ok(StateStore { dir, fingerprint, keep })
+    }
+
+    fn frame_checkpoint_path(&self, frame: u32) -> PathBuf {
+        self.dir.join(format!("checkpoint_{frame:04}.bin.zst"))
+    }
+
+    /// Frame `frame`'s full solver checkpoint, when states are kept.
+    pub fn write_frame_checkpoint(&self, frame: u32, backend: &dyn Backend) -> Result<(), BakeError> {
+        if !self.keep {
+            return Ok(());
+        }
+        let raw = CheckpointWriter::new(REBAKE_KIND, 64).u32(frame).bytes(&backend.checkpoint()).finish();
+        let path = self.frame_checkpoint_path(frame);
+        let packed = zstd::bulk::compress(&raw, ZSTD_LEVEL).map_err(io_err(&path))?;
+        write_bytes_atomically(&path, &packed).map_err(io_err(&path))
+    }
+
+    /// What seeded the kept checkpoints.
+    pub fn write_header(&self, header: &RebakeHeader) -> Result<(), BakeError> {
+        let path = self.dir.join(HEADER);
+        let bytes = serde_json::to_vec_pretty(header).map_err(|e| BakeError::Resume { path: path.clone(), message: e.to_string() })?;
+        write_bytes_atomically(&path, &bytes).map_err(io_err(&path))
+    }
+
+    /// Drops kept checkpoints of an earlier bake (a fresh bake must not leave another scene's
+    /// frames for a later `--from-frame`).
+    pub fn forget_frames(&self) -> Result<(), BakeError> {
+        let entries = std::fs::read_dir(&self.dir).map_err(io_err(&self.dir))?;
+        for entry in entries.flatten() {
+            let name = entry.file_name().to_string_lossy().into_owned();
+            if name == HEADER || (name.starts_with("checkpoint_") && name.ends_with(".bin.zst")) {
+                std::fs::remove_file(entry.path()).map_err(io_err(&entry.path()))?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Restores `backend` to frame `frame` of a kept bake, after checking that this scene seeds
+    /// the same particle set at the same dx and fps (`current`); returns the frame.
+    pub fn restore_frame(
+        &self,
+        frame: u32,
+        first: u32,
+        current: &RebakeHeader,
+        backend: &mut dyn Backend,
+    ) -> Result<u32, BakeError> {
+        let refuse = |message: String| BakeError::Rebake { frame, message };
+        if frame < first {
+            return Err(refuse(format!("is before the first frame written ({first})")));
+        }
+        let header_path = self.dir.join(HEADER);
+        let path = self.frame_checkpoint_path(frame);
+        if !header_path.is_file() || !path.is_file() {
+            return Err(refuse(format!(
+                "no kept checkpoint {} in this output folder; bake with --keep-states first",
+                path.display()
+            )));
+        }
+        let text = std::fs::read(&header_path).map_err(io_err(&header_path))?;
+        let kept: RebakeHeader = serde_json::from_slice(&text)
+            .map_err(|e| BakeError::Resume { path: header_path.clone(), message: e.to_string() })?;
+        if kept.particles != current.particles {
+            return Err(refuse(format!(
+                "the scene now seeds {} particles, the kept bake has {}: objects, shapes, sources, dx, \
+                 particles_per_cell and fill must stay as they were (edit materials, colliders, pins, output instead)",
+                current.particles, kept.particles
+            )));
+        }
+        if kept.dx != current.dx || kept.fps != current.fps {
+            return Err(refuse(format!(
+                "dx {} and fps {} differ from the kept bake's dx {} and fps {}; they must stay the same",
+                current.dx, current.fps, kept.dx, kept.fps
+            )));
+        }
+        let packed = std::fs::read(&path).map_err(io_err(&path))?;
+        let bad = |m: String| BakeError::Resume { path: path.clone(), message: m };
+        // Bounded by what a checkpoint of this many particles can hold (≤ 1 KiB each).
+        let limit = (current.particles as usize).saturating_mul(1024).saturating_add(1 << 20);
+        let raw = zstd::bulk::decompress(&packed, limit).map_err(|e| bad(e.to_string()))?;
+        let sim = |e: SimError| bad(e.to_string());
+        let mut r = CheckpointReader::new(&raw, REBAKE_KIND).map_err(sim)?;
+        let stored = r.u32().map_err(sim)?;
+        let solver = r.bytes("solver").map_err(sim)?;
+        r.finish().map_err(sim)?;
+        if stored != frame {
+            return Err(bad(format!("holds frame {stored}, not {frame}")));
+        }
+        backend.restore(&solver)?;
+        Ok(frame)
     }
 
     fn state_path(&self, frame: u32) -> PathBuf {
@@ -94,8 +200,14 @@ impl StateStore {
         Ok(Some(frame))
     }
 
-    pub fn remove(self) -> Result<(), BakeError> {
-        std::fs::remove_dir_all(&self.dir).map_err(io_err(&self.dir))
+    /// At the end of a bake: everything goes, unless states are kept (then the per-frame states
+    /// and checkpoints stay for `--from-frame`, the resume checkpoint goes).
+    pub fn finish(self) -> Result<(), BakeError> {
+        if !self.keep {
+            return std::fs::remove_dir_all(&self.dir).map_err(io_err(&self.dir));
+        }
+        let path = self.checkpoint_path();
+        std::fs::remove_file(&path).map_err(io_err(&path))
     }
 }
 

@@ -12,7 +12,12 @@ use splatbake::scene::{load_scene, BackendKind};
 #[derive(clap::Args)]
 #[command(after_help = "Examples:\n  splatbake bake fixtures/jelly.toml -o out/jelly\n  \
                   splatbake bake fixtures/sand_castle.toml --frames 0..6\n  \
-                  splatbake bake fixtures/jelly.toml -o out/jelly --resume")]
+                  splatbake bake fixtures/jelly.toml -o out/jelly --resume\n  \
+                  splatbake bake fixtures/jelly.toml -o out/jelly --keep-states\n  \
+                  splatbake bake fixtures/jelly.toml -o out/jelly --from-frame 12\n\n\
+                  Progress: `--progress auto` draws bars on a terminal and prints `progress: frame N/M P% eta …`\n\
+                  lines on stderr otherwise; `--progress json` prints JSON lines on stdout.\n\
+                  SIGINT/SIGTERM stop at the next substep: finished frames stay, exit code 130.")]
 pub struct Args {
     /// The scene file (TOML; schema in docs/scene.md).
     pub scene: PathBuf,
@@ -25,9 +30,17 @@ pub struct Args {
     /// Frames to write, `A..B` (B exclusive; frame 0 is the rest state).
     #[arg(long, value_parser = parse_range)]
     pub frames: Option<(u32, u32)>,
-    /// Continue an interrupted bake in the same output folder from its last complete frame.
-    #[arg(long)]
+    /// Continue an interrupted or cancelled bake in the same output folder from its last complete frame.
+    #[arg(long, conflicts_with = "from_frame")]
     pub resume: bool,
+    /// Keep every frame's full solver checkpoint in OUT/.splatbake/ after the bake, so
+    /// `--from-frame` can rebake from any frame (about 120 B per particle and frame, zstd).
+    #[arg(long)]
+    pub keep_states: bool,
+    /// Re-simulate from frame N's kept checkpoint (a bake made with --keep-states), overwriting
+    /// frames ≥ N; the scene may change only in ways that keep its particle set (docs/scene.md).
+    #[arg(long, value_name = "N")]
+    pub from_frame: Option<u32>,
     /// Python with usd-core for USD output (default: $SPLATBAKE_PYTHON, else python3).
     #[arg(long)]
     pub python: Option<PathBuf>,
@@ -83,15 +96,23 @@ fn parse_range(s: &str) -> Result<(u32, u32), String> {
     Ok((a, b))
 }
 
-/// A SIGINT flag: the bake stops after the current frame and finalises the MCAP. A handler that
-/// cannot be installed is an error: Ctrl-C would then kill the bake mid-frame without the
-/// finalised MCAP its docs promise.
+/// A SIGINT/SIGTERM flag: the bake stops at the next substep, keeps the finished frames and
+/// finalises the MCAP. A handler that cannot be installed is an error: Ctrl-C would then kill the
+/// bake mid-frame without the finalised MCAP its docs promise.
 pub fn interrupt_flag() -> anyhow::Result<Arc<AtomicBool>> {
     let flag = Arc::new(AtomicBool::new(false));
     let f = flag.clone();
     ctrlc::set_handler(move || f.store(true, Ordering::SeqCst))
         .map_err(|e| anyhow::anyhow!("cannot install the Ctrl-C handler that stops a bake cleanly: {e}"))?;
     Ok(flag)
+}
+
+/// A bake stopped by SIGINT/SIGTERM: said on stdout as JSON too when progress is JSON (the
+/// add-on offers Resume), and left for `cli::run` to exit with [`super::EXIT_CANCELLED`].
+fn report_cancel(e: &splatbake::bake::BakeError, progress: ProgressMode) {
+    if let (splatbake::bake::BakeError::Interrupted { frame }, ProgressMode::Json) = (e, progress) {
+        println!("{}", serde_json::json!({ "stage": "cancelled", "frame": frame, "message": e.to_string() }));
+    }
 }
 
 pub fn print_summary(report: &Report, out: &std::path::Path) {
@@ -126,6 +147,10 @@ fn resolution(scene: &mut splatbake::scene::Scene, args: &Args) -> Result<()> {
 }
 
 pub fn run(args: Args, progress: ProgressMode) -> Result<()> {
+    use std::io::IsTerminal;
+    // Headless bakes (Blender, scripts, farms) talk in plain lines where a bar cannot draw.
+    let progress =
+        if progress == ProgressMode::Auto && !std::io::stderr().is_terminal() { ProgressMode::Lines } else { progress };
     let mut scene = load_scene(&args.scene)?;
     resolution(&mut scene, &args)?;
     let out = args.output.clone().unwrap_or_else(|| {
@@ -143,9 +168,11 @@ pub fn run(args: Args, progress: ProgressMode) -> Result<()> {
         usd_policy: UsdPolicy::Require,
         interrupt: interrupt_flag()?,
         force: args.force,
+        keep_states: args.keep_states,
+        from_frame: args.from_frame,
     };
     let started = std::time::Instant::now();
-    let report = bake(&scene, &args.scene, &opts)?;
+    let report = bake(&scene, &args.scene, &opts).inspect_err(|e| report_cancel(e, progress))?;
     if args.profile {
         eprint!("{}", splatbake::bake::profile::table(&report.stage_wall_s, started.elapsed().as_secs_f64()));
     }

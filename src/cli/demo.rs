@@ -41,6 +41,8 @@ pub fn run(args: Args, progress: ProgressMode) -> Result<()> {
         usd_policy: UsdPolicy::SkipIfMissing,
         interrupt: interrupt_flag()?,
         force: false,
+        keep_states: false,
+        from_frame: None,
     };
     let report = bake(&scene, &out.join("demo.toml"), &opts)?;
     print_summary(&report, &out);

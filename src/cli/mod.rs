@@ -21,13 +21,16 @@ mod yield_map;
 pub const EXIT_FAILURE: i32 = 1;
 /// Exit code for a usage error (unknown flag, missing argument); clap uses it too.
 pub const EXIT_USAGE: i32 = 2;
+/// Exit code for a bake stopped by SIGINT/SIGTERM (128 + SIGINT, the shell's convention); its
+/// finished frames are complete and `--resume` continues it.
+pub const EXIT_CANCELLED: i32 = 130;
 
 #[derive(Parser)]
 #[command(
     name = "splatbake",
     version,
     about = "Meshes and Gaussian-splat captures to filled, segmented splats; CD-MPM dynamics baked to per-frame splat caches",
-    after_help = "Exit codes: 0 ok, 1 failure (bad input, unstable simulation), 2 usage error.\n\nExamples:\n  splatbake demo\n  splatbake plan fixtures/jelly.toml"
+    after_help = "Exit codes: 0 ok, 1 failure (bad input, unstable simulation), 2 usage error, 130 bake cancelled (SIGINT/SIGTERM; --resume continues).\n\nExamples:\n  splatbake demo\n  splatbake plan fixtures/jelly.toml"
 )]
 pub struct Cli {
     /// How to report progress: bars, one JSON object per line (for the Blender add-on), or nothing.
@@ -84,7 +87,15 @@ pub fn run() -> i32 {
         Ok(()) => 0,
         Err(e) => {
             eprintln!("error: {}", error_chain(&e));
-            EXIT_FAILURE
+            let cancelled = matches!(
+                e.downcast_ref::<splatbake::bake::BakeError>(),
+                Some(splatbake::bake::BakeError::Interrupted { .. })
+            );
+            if cancelled {
+                EXIT_CANCELLED
+            } else {
+                EXIT_FAILURE
+            }
         }
     }
 }

@@ -1,6 +1,7 @@
-//! Progress for long work: indicatif bars for people, or one JSON object per line
-//! (`stage`, `done`, `total`, `eta_s`, `message`; within a unit also `progress`, the units done
-//! including the current one's fraction, and `substep`) for the Blender add-on.
+//! Progress for long work: indicatif bars for people at a terminal, plain `progress: ` lines on
+//! stderr for logs and scripts (`progress: frame 3/24 12.5% eta 41 s (…)`), or one JSON object per
+//! line (`stage`, `done`, `total`, `percent`, `eta_s`, `message`; within a unit also `progress`, the
+//! units done including the current one's fraction, and `substep`) for the Blender add-on.
 
 use std::io::Write;
 use std::sync::Mutex;
@@ -13,6 +14,9 @@ pub enum ProgressMode {
     /// Progress bars on stderr when it is a terminal, nothing otherwise.
     #[default]
     Auto,
+    /// Plain `progress: UNIT N/M P% eta …` lines on stderr (what `auto` gives a bake whose
+    /// stderr is not a terminal).
+    Lines,
     /// One JSON object per line on stdout.
     Json,
     /// Nothing.
@@ -25,6 +29,8 @@ const SUB: u64 = 1000;
 /// One stage's progress. Cheap to update from many threads.
 pub struct Progress {
     stage: String,
+    /// What one unit is called in plain lines (`frame`), else the stage's name.
+    unit: String,
     total: u64,
     started: Instant,
     sink: Sink,
@@ -33,13 +39,37 @@ pub struct Progress {
 enum Sink {
     Bar(ProgressBar),
     Json(Mutex<u64>),
+    /// When the last within-unit line was printed.
+    Lines(Mutex<Option<Instant>>),
     Silent,
+}
+
+/// Within a unit, plain lines come at most this often (a line per finished unit always).
+const LINE_INTERVAL_S: f64 = 5.0;
+
+/// Seconds as `41 s`, `3 min 20 s` or `1 h 05 min`.
+pub fn human_duration(s: f64) -> String {
+    if !s.is_finite() || s < 0.0 {
+        return "?".into();
+    }
+    let s = s.round() as u64;
+    match s {
+        0..60 => format!("{s} s"),
+        60..3600 => format!("{} min {:02} s", s / 60, s % 60),
+        _ => format!("{} h {:02} min", s / 3600, (s % 3600) / 60),
+    }
 }
 
 impl Progress {
     pub fn new(mode: ProgressMode, stage: &str, total: u64) -> Self {
+        Self::with_unit(mode, stage, stage, total)
+    }
+
+    /// As [`Progress::new`], calling one unit `unit` in plain lines (`frame 3/24`).
+    pub fn with_unit(mode: ProgressMode, stage: &str, unit: &str, total: u64) -> Self {
         let sink = match mode {
             ProgressMode::Json => Sink::Json(Mutex::new(0)),
+            ProgressMode::Lines => Sink::Lines(Mutex::new(None)),
             ProgressMode::None => Sink::Silent,
             ProgressMode::Auto => {
                 let bar = ProgressBar::new(total * SUB);
@@ -50,9 +80,29 @@ impl Progress {
                 Sink::Bar(bar)
             }
         };
-        let p = Self { stage: stage.to_string(), total, started: Instant::now(), sink };
-        p.emit(0, "");
+        let p = Self { stage: stage.to_string(), unit: unit.to_string(), total, started: Instant::now(), sink };
+        if !matches!(p.sink, Sink::Lines(_)) {
+            p.emit(0, "");
+        }
         p
+    }
+
+    /// Estimated seconds left when `progress` of `total` units are done.
+    fn eta(&self, progress: f64) -> f64 {
+        let total = self.total as f64;
+        if progress > 0.0 && total >= progress {
+            self.started.elapsed().as_secs_f64() / progress * (total - progress)
+        } else {
+            f64::NAN
+        }
+    }
+
+    /// One plain line on stderr: `progress: frame 3/24 12.5% eta 41 s (message)`.
+    fn line(&self, done: u64, progress: f64, message: &str) {
+        let percent = if self.total > 0 { 100.0 * progress / self.total as f64 } else { 100.0 };
+        let tail = if message.is_empty() { String::new() } else { format!(" ({message})") };
+        let eta = human_duration(self.eta(progress));
+        eprintln!("progress: {} {done}/{} {percent:.1}% eta {eta}{tail}", self.unit, self.total);
     }
 
     /// Reports that `done` of `total` units are finished.
@@ -68,6 +118,7 @@ impl Progress {
                 }
                 self.emit(done, message);
             }
+            Sink::Lines(_) => self.line(done, done as f64, message),
             Sink::Silent => {}
         }
     }
@@ -82,6 +133,14 @@ impl Progress {
                 bar.set_message(format!("{done}/{} {message}", self.total));
             }
             Sink::Json(_) => self.emit_line(done, done as f64 + fraction, Some(substep), message),
+            Sink::Lines(last) => {
+                let Ok(mut last) = last.lock() else { return };
+                if last.is_some_and(|t| t.elapsed().as_secs_f64() < LINE_INTERVAL_S) {
+                    return;
+                }
+                *last = Some(Instant::now());
+                self.line(done, done as f64 + fraction, message);
+            }
             Sink::Silent => {}
         }
     }
@@ -90,6 +149,7 @@ impl Progress {
         match &self.sink {
             Sink::Bar(bar) => bar.finish_with_message(message.to_string()),
             Sink::Json(_) => self.emit(self.total, message),
+            Sink::Lines(_) => eprintln!("progress: {} {message} in {}", self.stage, human_duration(self.started.elapsed().as_secs_f64())),
             Sink::Silent => {}
         }
     }
@@ -101,14 +161,13 @@ impl Progress {
     /// One JSON line; `progress` is the units done including a fraction of the current one.
     fn emit_line(&self, done: u64, progress: f64, substep: Option<u32>, message: &str) {
         if let Sink::Json(_) = self.sink {
-            let elapsed = self.started.elapsed().as_secs_f64();
-            let total = self.total as f64;
-            let eta =
-                if progress > 0.0 && total >= progress { elapsed / progress * (total - progress) } else { f64::NAN };
+            let eta = self.eta(progress);
+            let percent = if self.total > 0 { 100.0 * progress / self.total as f64 } else { 100.0 };
             let mut line = serde_json::json!({
                 "stage": self.stage,
                 "done": done,
                 "total": self.total,
+                "percent": percent,
                 "eta_s": if eta.is_finite() { serde_json::Value::from(eta) } else { serde_json::Value::Null },
                 "message": message,
             });
@@ -120,5 +179,18 @@ impl Progress {
             let _ = writeln!(out, "{line}");
             let _ = out.flush();
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn durations_read_as_people_say_them() {
+        assert_eq!(human_duration(41.2), "41 s");
+        assert_eq!(human_duration(200.0), "3 min 20 s");
+        assert_eq!(human_duration(3900.0), "1 h 05 min");
+        assert_eq!(human_duration(f64::NAN), "?");
     }
 }
