@@ -1,6 +1,7 @@
 // Pinned particles on the GPU: after G2P (and the rigid projection and contact) every pinned
 // particle is put where its keyframed pose says at the substep's end, with the pose's velocity
-// ẋ + ω × r and C = [ω]×. The CPU twin is `sim::pins` (the same f32 arithmetic). The substep's
+// ẋ + ω × r, C = [ω]× and F = the turn since the track's first key (stress-free in the moving
+// frame, so the pinned part holds what it pins instead of hinging). The CPU twin is `sim::pins` (the same f32 arithmetic). The substep's
 // end time is `params.domain_max.w`.
 
 //#include "common.wgsl"
@@ -30,6 +31,19 @@ fn quat_rotate(q: vec4<f32>, v: vec3<f32>) -> vec3<f32> {
     let u = q.yzw;
     let t = 2.0 * cross(u, v);
     return v + q.x * t + cross(u, t);
+}
+
+// The rotation matrix of the unit quaternion (w, x, y, z) in xyzw order (columns, as WGSL).
+fn quat_matrix(q: vec4<f32>) -> mat3x3<f32> {
+    let w = q.x;
+    let x = q.y;
+    let y = q.z;
+    let z = q.w;
+    return mat3x3<f32>(
+        vec3<f32>(1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y + w * z), 2.0 * (x * z - w * y)),
+        vec3<f32>(2.0 * (x * y - w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z + w * x)),
+        vec3<f32>(2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y)),
+    );
 }
 
 struct Arc {
@@ -119,5 +133,16 @@ fn pin_apply(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg
     let w = pose.omega;
     store_affine(p, mat3x3<f32>(vec3<f32>(0.0, w.z, -w.y), vec3<f32>(-w.z, 0.0, w.x), vec3<f32>(w.y, -w.x, 0.0)));
     // Non-negative floats order like their bit patterns.
+    let first = pin_keys[2u * pin_tracks[bitcast<u32>(member.w)] + 1u];
+    let turn = quat_mul(pose.q, vec4<f32>(first.x, -first.y, -first.z, -first.w));
+    store_defgrad(p, quat_matrix(turn));
+    if params.counts.y != 0u {
+        let m = quat_matrix(turn);
+        for (var row = 0u; row < 3u; row++) {
+            for (var col = 0u; col < 3u; col++) {
+                total_defgrad[p * 9u + row * 3u + col] = m[col][row];
+            }
+        }
+    }
     atomicMax(&stats[STAT_MAX_SPEED], bitcast<u32>(max(length(v), 0.0)));
 }

@@ -7,7 +7,9 @@
 //! the constant angular velocity of the shortest arc from one key's quaternion to the next (a
 //! slerp); before the first and after the last key the pose is held. A pinned particle keeps
 //! its offset in the pose's frame: `p(t) = x(t) + R(t) R(t0)ᵀ (p_rest − x(t0))`, velocity
-//! `ẋ + ω × (p − x)`. Membership is keyed by particle id (setup index), so the CPU's reordering
+//! `ẋ + ω × (p − x)`, and its F is that rotation `R(t) R(t0)ᵀ` (stress-free in the moving frame:
+//! were F left to follow the grid, the pinned part would turn with the material it holds and
+//! act as a hinge). Membership is keyed by particle id (setup index), so the CPU's reordering
 //! and checkpoints do not change it.
 
 use crate::sim::error::SimError;
@@ -39,6 +41,22 @@ pub struct Pose {
     pub velocity: [f32; 3],
     /// Angular velocity (rad/s, world frame).
     pub omega: [f32; 3],
+}
+
+/// The rotation matrix (row-major) of a unit quaternion.
+pub fn rotation_rows(q: [f32; 4]) -> [f32; 9] {
+    let [w, x, y, z] = q;
+    [
+        1.0 - 2.0 * (y * y + z * z),
+        2.0 * (x * y - w * z),
+        2.0 * (x * z + w * y),
+        2.0 * (x * y + w * z),
+        1.0 - 2.0 * (x * x + z * z),
+        2.0 * (y * z - w * x),
+        2.0 * (x * z - w * y),
+        2.0 * (y * z + w * x),
+        1.0 - 2.0 * (x * x + y * y),
+    ]
 }
 
 /// One pinned particle: its track and its offset in the track's frame at the first key.
@@ -168,13 +186,24 @@ impl PinSet {
         self.tracks.iter().any(PoseTrack::moves)
     }
 
-    /// Prescribes every active pinned particle's position at `t_end`, its velocity, and C = [ω]×
-    /// (the rigid velocity gradient) after a substep of `dt`; returns the fastest pinned speed.
+    /// Prescribes every active pinned particle's position at `t_end`, its velocity, C = [ω]×
+    /// (the rigid velocity gradient) and F (the turn) after a substep of `dt`; returns the
+    /// fastest pinned speed.
     pub fn apply(&self, p: &mut Particles, t_end: f32, dt: f32) -> f32 {
         if self.members.is_empty() {
             return 0.0;
         }
         let poses: Vec<Pose> = self.tracks.iter().map(|tr| tr.pose(t_end, t_end - 0.5 * dt)).collect();
+        // F of a pinned particle: the turn since the track's first key.
+        let turns: Vec<[f32; 9]> = self
+            .tracks
+            .iter()
+            .zip(&poses)
+            .map(|(tr, pose)| {
+                let q0 = tr.keys.first().map_or([1.0, 0.0, 0.0, 0.0], |k| k.q);
+                rotation_rows(quat_mul(pose.q, conjugate(q0)))
+            })
+            .collect();
         let mut vmax = 0.0f32;
         for i in 0..p.len() {
             let Some(&m) = self.member_of.get(p.id[i] as usize) else { continue };
@@ -189,6 +218,12 @@ impl PinSet {
             p.v[i] = std::array::from_fn(|k| pose.velocity[k] + spin[k]);
             let w = pose.omega;
             p.c[i] = [0.0, -w[2], w[1], w[2], 0.0, -w[0], -w[1], w[0], 0.0];
+            if let Some(f) = p.f.get_mut(i) {
+                *f = turns[member.track as usize];
+            }
+            if let Some(f) = p.f_total.get_mut(i) {
+                *f = turns[member.track as usize];
+            }
             vmax = vmax.max((p.v[i][0] * p.v[i][0] + p.v[i][1] * p.v[i][1] + p.v[i][2] * p.v[i][2]).sqrt());
         }
         vmax
