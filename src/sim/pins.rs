@@ -18,6 +18,13 @@ use crate::sim::state::Particles;
 /// No pin (the value of [`PinSet::member_of`] for free particles).
 pub const NO_PIN: u32 = u32::MAX;
 
+/// Pinned particles enter the grid with their mass times this, so the nodes they touch move as
+/// they do (a sticky boundary, as a collider's nodes): at their own mass the nodes shared with
+/// the free material keep only a share of the pin's velocity, and the pinned part hinges instead
+/// of holding (a pinned cantilever then swings down like a hinged rod). The grid clamp reaches
+/// about one cell past the pinned region. Energies and momenta are reported at the true mass.
+pub const PIN_MASS_FACTOR: f32 = 1000.0;
+
 /// One keyframe of a pose track: time (s), position (m), unit quaternion `[w, x, y, z]`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PoseKey {
@@ -180,6 +187,29 @@ impl PinSet {
 
     pub fn is_empty(&self) -> bool {
         self.members.is_empty()
+    }
+
+    /// Whether the particle with setup index `id` is pinned.
+    pub fn is_pinned(&self, id: usize) -> bool {
+        self.member_of.get(id).is_some_and(|&m| m != NO_PIN)
+    }
+
+    /// The mass a particle carries into the grid: [`PIN_MASS_FACTOR`] × `mass` when pinned.
+    pub fn grid_mass(&self, id: usize, mass: f32) -> f32 {
+        if self.is_pinned(id) {
+            mass * PIN_MASS_FACTOR
+        } else {
+            mass
+        }
+    }
+
+    /// The true mass of a particle whose grid mass is `mass`.
+    pub fn true_mass(&self, id: usize, mass: f32) -> f32 {
+        if self.is_pinned(id) {
+            mass / PIN_MASS_FACTOR
+        } else {
+            mass
+        }
     }
 
     pub fn moves(&self) -> bool {

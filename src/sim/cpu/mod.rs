@@ -324,7 +324,7 @@ impl CpuSolver {
             v: p.v[i],
             f: &p.f[i],
             c: &p.c[i],
-            mass: p.mass[i],
+            mass: self.pins.true_mass(p.id[i] as usize, p.mass[i]),
             volume0: p.volume0[i],
             material: p.material[i] as usize,
         })
@@ -427,7 +427,14 @@ impl Backend for CpuSolver {
                 self.particles.len()
             )));
         }
-        self.guard.can_grow |= pins.moves();
+        // A pin is an outside agent (and enters the per-substep sums at its grid mass): the
+        // energy-growth guard stands down.
+        self.guard.can_grow |= !pins.is_empty();
+        let p = &mut self.particles;
+        for i in 0..p.len() {
+            let id = p.id[i] as usize;
+            p.mass[i] = pins.grid_mass(id, self.pins.true_mass(id, p.mass[i]));
+        }
         self.pins = pins;
         Ok(())
     }

@@ -86,8 +86,8 @@ pub struct GpuSolver {
     guard: EnergyGuard,
     /// Rigid bodies projected after every G2P (`shaders/rigid.wgsl`).
     rigid_bodies: u32,
-    /// Whether any particle is pinned (`shaders/pins.wgsl` runs after contact).
-    pinned: bool,
+    /// The pinned particles (`shaders/pins.wgsl` runs after contact when there are any).
+    pins: crate::sim::pins::PinSet,
     /// Set by a signal handler: stop at the next batch boundary.
     cancel: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
 }
@@ -213,7 +213,7 @@ impl GpuSolver {
             used,
             guard,
             rigid_bodies,
-            pinned: false,
+            pins: Default::default(),
             cancel: None,
         };
         s.upload();
@@ -397,7 +397,7 @@ impl GpuSolver {
                 if contact {
                     k.g2p.contact.dispatch(&mut pass, &g.contact, offset, (px, py));
                 }
-                if self.pinned {
+                if !self.pins.is_empty() {
                     k.pins.kernel.dispatch(&mut pass, &g.pin_apply, offset, (px, py));
                 }
             }
@@ -525,7 +525,7 @@ impl GpuSolver {
             v: [host.vel[i][0], host.vel[i][1], host.vel[i][2]],
             f: &host.defgrad[i],
             c: &host.affine[i],
-            mass: host.vel[i][3],
+            mass: self.pins.true_mass(i, host.vel[i][3]),
             volume0: host.pos[i][3],
             material: (host.material[i] & !INACTIVE) as usize,
         })
@@ -759,21 +759,23 @@ impl Backend for GpuSolver {
     }
 
     fn set_pins(&mut self, pins: crate::sim::pins::PinSet) -> Result<(), SimError> {
-        if pins.is_empty() {
-            self.pinned = false;
-            return Ok(());
-        }
-        if pins.member_of.len() != self.n {
+        if !pins.is_empty() && pins.member_of.len() != self.n {
             return Err(SimError::InvalidSetup(format!(
                 "pins cover {} particles, the solver has {}",
                 pins.member_of.len(),
                 self.n
             )));
         }
-        self.guard.can_grow |= pins.moves();
+        // A pin is an outside agent (and enters the per-substep sums at its grid mass): the
+        // energy-growth guard stands down.
+        self.guard.can_grow |= !pins.is_empty();
+        for (id, v) in self.host.vel.iter_mut().enumerate() {
+            v[3] = pins.grid_mass(id, self.pins.true_mass(id, v[3]));
+        }
+        self.upload();
         self.bufs.set_pins(&self.ctx, &pins);
         self.groups = self.kernels.bind(&self.ctx, &self.bufs, std::mem::size_of::<GpuParams>() as u64);
-        self.pinned = true;
+        self.pins = pins;
         Ok(())
     }
 
