@@ -163,9 +163,10 @@ fn a_held_end_stays_put_while_the_free_end_sags_like_a_cantilever() {
         let most = sags.iter().cloned().fold(0.0, f64::max);
         eprintln!("dx {dx}: tip sag per frame {sags:?}, Euler–Bernoulli δ = {delta:.4}");
         assert!(most > 0.5 * delta && most < 2.5 * delta, "dx {dx}: tip sagged at most {most:.4} m, δ = {delta:.4}");
-        // It swings: the sag is not monotone within 8 frames (a period of about 0.28 s).
-        let peak = sags.iter().position(|&s| s == most).unwrap();
-        assert!(peak < sags.len() - 1 && sags[sags.len() - 1] < most * 0.9, "no swing: {sags:?}");
+        // It swings (first bending mode about 3.6 Hz, 6.7 frames): after the first peak the
+        // sag comes back below half of it.
+        let peak = sags.iter().position(|&s| s > 0.9 * most).unwrap();
+        assert!(sags[peak..].iter().any(|&s| s < 0.5 * most), "no swing: {sags:?}");
     }
 }
 
@@ -189,11 +190,14 @@ fn a_pinned_end_follows_a_turning_path_exactly_and_drags_the_rest() {
             }
         }
     }
-    // The free end came round with it: the tip's mean is now on the +y side, far from its rest x.
+    // The free end came round with it: turned rigidly, the tip (rest x ≈ 0.18 m) would sit at
+    // x = 0.1, y ≈ 0.18; a hinge would leave it behind near y = 0.
     let last = run.frames.last().unwrap();
     let tip: Vec<&[f32; 3]> = last.iter().zip(&run.rest).filter(|(_, r)| r[0] > 0.16).map(|(p, _)| p).collect();
     let y = tip.iter().map(|p| p[1] as f64).sum::<f64>() / tip.len() as f64;
-    assert!(y > 0.2, "the tip's mean y is {y:.3} m after the pin turned a quarter");
+    let x = tip.iter().map(|p| p[0] as f64).sum::<f64>() / tip.len() as f64;
+    eprintln!("tip after the quarter turn: x {x:.3} m, y {y:.3} m");
+    assert!(y > 0.12 && (x - 0.1).abs() < 0.08, "the tip is at x {x:.3}, y {y:.3} m after the pin turned a quarter");
 }
 
 #[test]

@@ -178,7 +178,8 @@ pub fn bake(scene: &Scene, scene_path: &Path, opts: &BakeOptions) -> Result<Repo
         planned.notes.push(format!("removed {stale} temporary file(s) left by an interrupted bake"));
     }
     let store = StateStore::create(out, resume::fingerprint(&scene, (first, end)), opts.keep_states)?;
-    let rebake = resume::RebakeHeader { particles: loaded.cloud.len() as u64, dx: loaded.dx, fps: scene.simulation.fps };
+    let rebake =
+        resume::RebakeHeader { particles: loaded.cloud.len() as u64, dx: loaded.dx, fps: scene.simulation.fps };
     let resumed_from = match opts.from_frame {
         Some(frame) => Some(store.restore_frame(frame, first, &rebake, backend.as_mut())?),
         None if opts.resume => store.resume(backend.as_mut())?,

@@ -72,7 +72,8 @@ impl StateStore {
     /// What seeded the kept checkpoints.
     pub fn write_header(&self, header: &RebakeHeader) -> Result<(), BakeError> {
         let path = self.dir.join(HEADER);
-        let bytes = serde_json::to_vec_pretty(header).map_err(|e| BakeError::Resume { path: path.clone(), message: e.to_string() })?;
+        let bytes = serde_json::to_vec_pretty(header)
+            .map_err(|e| BakeError::Resume { path: path.clone(), message: e.to_string() })?;
         write_bytes_atomically(&path, &bytes).map_err(io_err(&path))
     }
 

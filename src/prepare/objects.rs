@@ -156,8 +156,8 @@ pub fn scene_particles(scene: &Scene, scene_path: &Path) -> Result<SceneParticle
         }
         objects.push(ObjectSpan { name: object.name.clone(), range: start..cloud.len() });
     }
-    let pins = crate::sim::pins::PinSet::new(pins.tracks, &pins.track_of, &setup.positions)
-        .map_err(PrepareError::Pins)?;
+    let pins =
+        crate::sim::pins::PinSet::new(pins.tracks, &pins.track_of, &setup.positions).map_err(PrepareError::Pins)?;
     Ok(SceneParticles { cloud, setup, objects, dx, source_shininess: shininess.means(), times, pins, warnings })
 }
 
@@ -284,7 +284,12 @@ pub fn object_cloud(
 type TimedCloud = (Cloud, Option<GltfLabels>, PrepTimes, Vec<String>);
 
 /// As [`object_cloud`], with the fill and texture time of a source object and its warnings.
-fn object_cloud_timed(scene_path: &Path, index: usize, object: &Object, world_spacing: f32) -> Result<TimedCloud, PrepareError> {
+fn object_cloud_timed(
+    scene_path: &Path,
+    index: usize,
+    object: &Object,
+    world_spacing: f32,
+) -> Result<TimedCloud, PrepareError> {
     let declared = object.color_space.is_some();
     if declared && object.shape.is_some() {
         let why = "a shape's `color` is linear";

@@ -138,11 +138,7 @@ pub fn select(cloud: &Cloud, region: &Region, labels: Option<&GltfLabels>) -> Re
 }
 
 /// Each Gaussian's value of the mesh vertex attribute `attribute` (a painted weight).
-pub fn weights_of<'a>(
-    cloud: &Cloud,
-    attribute: &str,
-    labels: Option<&'a GltfLabels>,
-) -> Result<&'a [f32], AssetError> {
+pub fn weights_of<'a>(cloud: &Cloud, attribute: &str, labels: Option<&'a GltfLabels>) -> Result<&'a [f32], AssetError> {
     let labels = labels.ok_or_else(|| AssetError::Segment {
         message: format!("weight attribute `{attribute}` needs a mesh source (glTF/GLB or a PLY mesh)"),
     })?;

@@ -149,7 +149,11 @@ impl Progress {
         match &self.sink {
             Sink::Bar(bar) => bar.finish_with_message(message.to_string()),
             Sink::Json(_) => self.emit(self.total, message),
-            Sink::Lines(_) => eprintln!("progress: {} {message} in {}", self.stage, human_duration(self.started.elapsed().as_secs_f64())),
+            Sink::Lines(_) => eprintln!(
+                "progress: {} {message} in {}",
+                self.stage,
+                human_duration(self.started.elapsed().as_secs_f64())
+            ),
             Sink::Silent => {}
         }
     }

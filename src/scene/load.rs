@@ -311,7 +311,10 @@ fn pose_path_problem(path: &crate::scene::PosePath) -> Option<String> {
     }
     for (r, row) in k.iter().enumerate() {
         if row.len() != 4 && row.len() != 8 {
-            return Some(format!("row {r} has {} numbers; expected [t, x, y, z] or [t, x, y, z, qw, qx, qy, qz]", row.len()));
+            return Some(format!(
+                "row {r} has {} numbers; expected [t, x, y, z] or [t, x, y, z, qw, qx, qy, qz]",
+                row.len()
+            ));
         }
         if !row.iter().all(|x| x.is_finite()) {
             return Some(format!("row {r} is not finite"));

@@ -94,11 +94,8 @@ impl Buffers {
 
     /// Replaces the pin buffers with `pins` in the kernels' layout (`shaders/pins.wgsl`).
     pub fn set_pins(&mut self, ctx: &GpuContext, pins: &crate::sim::pins::PinSet) {
-        let members: Vec<[f32; 4]> = pins
-            .members
-            .iter()
-            .map(|m| [m.local[0], m.local[1], m.local[2], f32::from_bits(m.track)])
-            .collect();
+        let members: Vec<[f32; 4]> =
+            pins.members.iter().map(|m| [m.local[0], m.local[1], m.local[2], f32::from_bits(m.track)]).collect();
         let mut keys: Vec<[f32; 4]> = Vec::new();
         let mut tracks = vec![0u32];
         for track in &pins.tracks {

@@ -464,9 +464,11 @@ impl Importer<'_> {
         let mut out = Vec::new();
         for (semantic, index) in &prim.attributes {
             let Checked::Valid(gltf::Semantic::Extras(name)) = semantic else { continue };
-            let scalar = self.root.accessors.get(index.value()).is_some_and(|a| {
-                matches!(a.type_, Checked::Valid(gltf::json::accessor::Type::Scalar))
-            });
+            let scalar = self
+                .root
+                .accessors
+                .get(index.value())
+                .is_some_and(|a| matches!(a.type_, Checked::Valid(gltf::json::accessor::Type::Scalar)));
             if !scalar {
                 continue;
             }
