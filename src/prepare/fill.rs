@@ -322,6 +322,7 @@ pub(crate) mod tests {
             }],
             node_names: vec!["n".into()],
             textures: vec![],
+            vertex_attributes: vec![],
             skipped_primitives: 0,
             warnings: Vec::new(),
         }

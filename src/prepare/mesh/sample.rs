@@ -133,6 +133,7 @@ mod tests {
             }],
             node_names: vec!["n".into()],
             textures: vec![],
+            vertex_attributes: vec![],
             skipped_primitives: 0,
             warnings: Vec::new(),
         }
