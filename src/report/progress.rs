@@ -102,7 +102,8 @@ impl Progress {
         let percent = if self.total > 0 { 100.0 * progress / self.total as f64 } else { 100.0 };
         let tail = if message.is_empty() { String::new() } else { format!(" ({message})") };
         let eta = human_duration(self.eta(progress));
-        eprintln!("progress: {} {done}/{} {percent:.1}% eta {eta}{tail}", self.unit, self.total);
+        let mut err = std::io::stderr().lock();
+        let _ = writeln!(err, "progress: {} {done}/{} {percent:.1}% eta {eta}{tail}", self.unit, self.total);
     }
 
     /// Reports that `done` of `total` units are finished.
@@ -149,11 +150,10 @@ impl Progress {
         match &self.sink {
             Sink::Bar(bar) => bar.finish_with_message(message.to_string()),
             Sink::Json(_) => self.emit(self.total, message),
-            Sink::Lines(_) => eprintln!(
-                "progress: {} {message} in {}",
-                self.stage,
-                human_duration(self.started.elapsed().as_secs_f64())
-            ),
+            Sink::Lines(_) => {
+                let took = human_duration(self.started.elapsed().as_secs_f64());
+                let _ = writeln!(std::io::stderr().lock(), "progress: {} {message} in {took}", self.stage);
+            }
             Sink::Silent => {}
         }
     }
