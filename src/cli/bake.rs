@@ -34,7 +34,7 @@ pub struct Args {
     #[arg(long, conflicts_with = "from_frame")]
     pub resume: bool,
     /// Keep every frame's full solver checkpoint in OUT/.splatbake/ after the bake, so
-    /// `--from-frame` can rebake from any frame (about 120 B per particle and frame, zstd).
+    /// `--from-frame` can rebake from any frame (about 72 B per particle and frame after zstd, beside the 76 B frame state).
     #[arg(long)]
     pub keep_states: bool,
     /// Re-simulate from frame N's kept checkpoint (a bake made with --keep-states), overwriting
