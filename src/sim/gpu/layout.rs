@@ -59,10 +59,15 @@ pub enum Slot {
     RigidState,
     ElasticEnergy,
     EnergyPartials,
+    /// `shaders/pins.wgsl`' buffers, numbered apart from the shared ones above.
+    PinOf = 32,
+    PinMembers = 33,
+    PinKeys = 34,
+    PinTracks = 35,
 }
 
 impl Slot {
-    pub const ALL: [Slot; 21] = [
+    pub const ALL: [Slot; 25] = [
         Slot::Params,
         Slot::Materials,
         Slot::Pos,
@@ -84,6 +89,10 @@ impl Slot {
         Slot::RigidState,
         Slot::ElasticEnergy,
         Slot::EnergyPartials,
+        Slot::PinOf,
+        Slot::PinMembers,
+        Slot::PinKeys,
+        Slot::PinTracks,
     ];
 
     /// `@binding(N)` of the slot's global in common.wgsl (and the atomics files for the grid).

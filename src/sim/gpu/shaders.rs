@@ -63,6 +63,7 @@ pub const SOURCES: &[(&str, &str)] = &[
     ("total_deformation.wgsl", include_str!("../../../shaders/total_deformation.wgsl")),
     ("rigid.wgsl", include_str!("../../../shaders/rigid.wgsl")),
     ("energy.wgsl", include_str!("../../../shaders/energy.wgsl")),
+    ("pins.wgsl", include_str!("../../../shaders/pins.wgsl")),
 ];
 
 /// The kernel modules (entry files) and their entry points.
@@ -76,6 +77,7 @@ pub const MODULES: &[(&str, &[&str])] = &[
     ("total_deformation.wgsl", &["total_deformation"]),
     ("rigid.wgsl", &["rigid_sums", "rigid_apply"]),
     ("energy.wgsl", &["energy_sums", "energy_check"]),
+    ("pins.wgsl", &["pin_apply"]),
 ];
 
 /// Why a kernel module could not be built: the composed WGSL names the place.

@@ -98,6 +98,10 @@ pub struct GpuSolver {
     batch_limit: usize,
     /// Rigid bodies projected after every G2P (`shaders/rigid.wgsl`).
     rigid_bodies: u32,
+    /// The pinned particles (`shaders/pins.wgsl` runs after contact when there are any).
+    pins: crate::sim::pins::PinSet,
+    /// Set by a signal handler: stop at the next batch boundary.
+    cancel: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
 }
 
 /// The rigid bodies in the kernels' layout (`sim::cpu::rigid::RigidBodies::flat`).
@@ -224,6 +228,8 @@ impl GpuSolver {
             observer: None,
             batch_limit: MAX_BATCH,
             rigid_bodies,
+            pins: Default::default(),
+            cancel: None,
         };
         s.upload();
         s.guard.energy0 = s.energies().total();
@@ -345,7 +351,8 @@ impl GpuSolver {
             gravity_dt: [c.gravity[0], c.gravity[1], c.gravity[2], dt as f32],
             scales: self.scales,
             counts: [c.colliders.len() as u32, c.track_total_deformation as u32, substep_in_frame, self.rigid_bodies],
-            domain_max: [c.domain_max[0], c.domain_max[1], c.domain_max[2], 0.0],
+            // w: the substep's end time, where pins.wgsl evaluates the pin tracks.
+            domain_max: [c.domain_max[0], c.domain_max[1], c.domain_max[2], t_end as f32],
             energy: [self.energy_limit(), 0.0, 0.0, 0.0],
             colliders,
         }
@@ -418,6 +425,9 @@ impl GpuSolver {
                 }
                 if contact {
                     k.g2p.contact.dispatch(&mut pass, &g.contact, offset, (px, py));
+                }
+                if !self.pins.is_empty() {
+                    k.pins.kernel.dispatch(&mut pass, &g.pin_apply, offset, (px, py));
                 }
                 if guarded {
                     k.energy.sums.dispatch(&mut pass, &g.energy_sums, offset, (px, py));
@@ -506,6 +516,9 @@ impl GpuSolver {
                     t = frame_end;
                     finished = true;
                 }
+            }
+            if self.cancel.as_ref().is_some_and(|c| c.load(std::sync::atomic::Ordering::SeqCst)) {
+                return Err(SimError::Cancelled { frames: self.frame });
             }
             let started = Instant::now();
             let stats = self.run_batch(&steps)?;
@@ -628,7 +641,7 @@ impl GpuSolver {
             v: [host.vel[i][0], host.vel[i][1], host.vel[i][2]],
             f: &host.defgrad[i],
             c: &host.affine[i],
-            mass: host.vel[i][3],
+            mass: self.pins.true_mass(i, host.vel[i][3]),
             volume0: host.pos[i][3],
             material: (host.material[i] & !INACTIVE) as usize,
         })
@@ -643,6 +656,9 @@ impl GpuSolver {
         while done < count {
             let k = (count - done).min(MAX_BATCH as u32);
             let steps: Vec<(f64, u32)> = (0..k).map(|i| (dt, done + i)).collect();
+            if self.cancel.as_ref().is_some_and(|c| c.load(std::sync::atomic::Ordering::SeqCst)) {
+                return Err(SimError::Cancelled { frames: self.frame });
+            }
             let stats = self.run_batch(&steps)?;
             if stats.overflow {
                 // start again from the last state on the host, with room for the blocks asked for
@@ -850,6 +866,31 @@ impl Backend for GpuSolver {
 
     fn frame(&self) -> u32 {
         self.frame
+    }
+
+    fn set_pins(&mut self, pins: crate::sim::pins::PinSet) -> Result<(), SimError> {
+        if !pins.is_empty() && pins.member_of.len() != self.n {
+            return Err(SimError::InvalidSetup(format!(
+                "pins cover {} particles, the solver has {}",
+                pins.member_of.len(),
+                self.n
+            )));
+        }
+        // A pin is an outside agent (and enters the per-substep sums at its grid mass): the
+        // energy-growth guard stands down.
+        self.guard.can_grow |= !pins.is_empty();
+        for (id, v) in self.host.vel.iter_mut().enumerate() {
+            v[3] = pins.grid_mass(id, self.pins.true_mass(id, v[3]));
+        }
+        self.upload();
+        self.bufs.set_pins(&self.ctx, &pins);
+        self.groups = self.kernels.bind(&self.ctx, &self.bufs, std::mem::size_of::<GpuParams>() as u64);
+        self.pins = pins;
+        Ok(())
+    }
+
+    fn cancel_on(&mut self, flag: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>) {
+        self.cancel = flag;
     }
 
     fn checkpoint(&self) -> Vec<u8> {

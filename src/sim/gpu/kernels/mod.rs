@@ -10,6 +10,7 @@ pub mod g2p;
 pub mod grid_update;
 pub mod nacc_probe;
 pub mod p2g;
+pub mod pins;
 pub mod rigid;
 pub mod total_deformation;
 
@@ -116,6 +117,7 @@ pub struct Kernels {
     pub total_deformation: total_deformation::TotalDeformation,
     pub rigid: rigid::Rigid,
     pub energy: energy::Energy,
+    pub pins: pins::Pins,
 }
 
 /// The bind groups of [`Kernels`] over one set of buffers (rebuilt when the grid grows).
@@ -134,6 +136,7 @@ pub struct BindGroups {
     pub rigid_apply: wgpu::BindGroup,
     pub energy_sums: wgpu::BindGroup,
     pub energy_check: wgpu::BindGroup,
+    pub pin_apply: wgpu::BindGroup,
 }
 
 impl Kernels {
@@ -147,6 +150,7 @@ impl Kernels {
             total_deformation: total_deformation::TotalDeformation::new(ctx, mode, params_size)?,
             rigid: rigid::Rigid::new(ctx, mode, params_size)?,
             energy: energy::Energy::new(ctx, mode, params_size)?,
+            pins: pins::Pins::new(ctx, mode, params_size)?,
         })
     }
 
@@ -166,6 +170,7 @@ impl Kernels {
             rigid_apply: self.rigid.apply.bind(ctx, b, params_size),
             energy_sums: self.energy.sums.bind(ctx, b, params_size),
             energy_check: self.energy.check.bind(ctx, b, params_size),
+            pin_apply: self.pins.kernel.bind(ctx, b, params_size),
         }
     }
 }
@@ -211,6 +216,7 @@ mod tests {
             ("rigid.wgsl", "rigid_apply", rigid::APPLY),
             ("energy.wgsl", energy::SUMS_ENTRY, energy::SUMS),
             ("energy.wgsl", energy::CHECK_ENTRY, energy::CHECK),
+            ("pins.wgsl", pins::ENTRY, pins::SLOTS),
         ] {
             let declared: BTreeSet<u32> = slots.iter().map(|s| s.binding()).collect();
             let used = used_bindings(file, entry);
