@@ -12,6 +12,66 @@ fn signum3(v: vec3<f32>) -> vec3<f32> {
     return vec3<f32>(signum(v.x), signum(v.y), signum(v.z));
 }
 
+/// `v` rotated by the unit quaternion `q` = (w, x, y, z).
+fn quat_rotate(q: vec4<f32>, v: vec3<f32>) -> vec3<f32> {
+    let u = q.yzw;
+    let t = 2.0 * cross(u, v);
+    return v + q.x * t + cross(u, t);
+}
+
+fn quat_conj(q: vec4<f32>) -> vec4<f32> {
+    return vec4<f32>(q.x, -q.yzw);
+}
+
+/// The collider's rigid velocity at `x`: v + ω × (x − centre).
+fn collider_velocity(col: Collider, x: vec3<f32>) -> vec3<f32> {
+    return col.vel.xyz + cross(col.omega.xyz, x - col.a.xyz);
+}
+
+/// A mesh field's value at lattice node `n`, "far" outside its band (as `SparseSdf::slot`).
+fn mesh_node(col: Collider, n: vec3<i32>) -> f32 {
+    let nb = vec3<i32>(col.dims.xyz) * 4;
+    if any(n < vec3<i32>(0)) || any(n >= nb) {
+        return col.field.w;
+    }
+    let un = vec3<u32>(n);
+    let b = un / 4u;
+    let l = un % 4u;
+    let e = mesh_table[col.kind.z + b.x + col.dims.x * (b.y + col.dims.y * b.z)];
+    if e == NO_BRICK {
+        return col.field.w;
+    }
+    return mesh_phi[(col.kind.w + e) * 64u + l.x + 4u * (l.y + 4u * l.z)];
+}
+
+/// A mesh collider's trilinear field and unit gradient at world `x` (as `SparseSdf::sample`):
+/// `x` taken back to the rest placement, the normal turned with the mesh.
+fn mesh_sdf(col: Collider, x: vec3<f32>) -> vec4<f32> {
+    let rest = col.pivot.xyz + quat_rotate(quat_conj(col.rot), x - col.a.xyz);
+    let h = col.omega.w;
+    let u = (rest - col.field.xyz) / h;
+    let i0 = floor(u);
+    let f = u - i0;
+    let base = vec3<i32>(i0);
+    var phi = 0.0;
+    var g = vec3<f32>(0.0);
+    var near = false;
+    for (var c = 0u; c < 8u; c++) {
+        let o = vec3<u32>(c & 1u, (c >> 1u) & 1u, (c >> 2u) & 1u);
+        let val = mesh_node(col, base + vec3<i32>(o));
+        near = near || val < col.field.w;
+        let w = select(vec3<f32>(1.0) - f, f, o == vec3<u32>(1u));
+        let s = select(vec3<f32>(-1.0), vec3<f32>(1.0), o == vec3<u32>(1u));
+        phi += w.x * w.y * w.z * val;
+        g += s * val * vec3<f32>(w.y * w.z, w.z * w.x, w.x * w.y) / h;
+    }
+    let len = length(g);
+    if !near || len <= 0.0 {
+        return vec4<f32>(0.0, 0.0, 1.0, 1.0e30);
+    }
+    return vec4<f32>(quat_rotate(col.rot, g / len), phi);
+}
+
 /// Signed distance to a collider (negative inside) and its outward normal.
 fn collider_sdf(col: Collider, x: vec3<f32>) -> vec4<f32> {
     switch col.kind.x {
@@ -24,8 +84,12 @@ fn collider_sdf(col: Collider, x: vec3<f32>) -> vec4<f32> {
             let n = select(vec3<f32>(0.0, 0.0, 1.0), d / len, len > 0.0);
             return vec4<f32>(n, len - col.a.w);
         }
+        case COLLIDER_MESH: {
+            return mesh_sdf(col, x);
+        }
         case COLLIDER_BOX: {
-            let d = x - col.a.xyz;
+            // in the box's own axes, the normal turned back to the world
+            let d = quat_rotate(quat_conj(col.rot), x - col.a.xyz);
             let q = abs(d) - col.b.xyz;
             let outside = length(max(q, vec3<f32>(0.0)));
             let inside = min(max(q.x, max(q.y, q.z)), 0.0);
@@ -39,7 +103,7 @@ fn collider_sdf(col: Collider, x: vec3<f32>) -> vec4<f32> {
             } else {
                 n = vec3<f32>(0.0, 0.0, signum(d.z));
             }
-            return vec4<f32>(n, outside + inside);
+            return vec4<f32>(quat_rotate(col.rot, n), outside + inside);
         }
         default: {
             return vec4<f32>(0.0, 0.0, 1.0, 1.0e30);

@@ -34,19 +34,32 @@ const COLLIDER_GROUND: u32 = 0u;
 const COLLIDER_WALLS: u32 = 1u;
 const COLLIDER_SPHERE: u32 = 2u;
 const COLLIDER_BOX: u32 = 3u;
+const COLLIDER_MESH: u32 = 4u;
+// a mesh field's brick-table entry with no brick
+const NO_BRICK: u32 = 0xffffffffu;
 const MODE_STICKY: u32 = 0u;
 const MODE_SLIP: u32 = 1u;
 const MODE_SEPARATE: u32 = 2u;
 
 struct Collider {
-    // center.xyz, radius (sphere) or height (ground)
+    // centre (pivot) now.xyz, radius (sphere) or height (ground)
     a: vec4<f32>,
     // half_size.xyz (box), friction
     b: vec4<f32>,
-    // velocity.xyz, unused
+    // velocity.xyz of the centre, unused
     vel: vec4<f32>,
-    // kind, mode, unused, unused
+    // kind, mode, wall cells or mesh brick-table offset, mesh brick offset
     kind: vec4<u32>,
+    // world-from-local rotation (w, x, y, z) of a box's axes or a mesh's rest placement
+    rot: vec4<f32>,
+    // angular velocity.xyz about the centre, mesh lattice spacing
+    omega: vec4<f32>,
+    // mesh lattice origin (rest placement).xyz, the field's "far" value
+    field: vec4<f32>,
+    // mesh bricks per axis.xyz, unused
+    dims: vec4<u32>,
+    // centre at rest.xyz, unused
+    pivot: vec4<f32>,
 }
 
 struct Params {
@@ -108,6 +121,9 @@ struct Material {
 @group(0) @binding(16) var<storage, read_write> rigid_members: array<u32>;
 @group(0) @binding(17) var<storage, read_write> rigid_offsets: array<u32>;
 @group(0) @binding(18) var<storage, read_write> rigid_state: array<f32>;
+// mesh colliders' narrow-band fields (sim::mesh_sdf): brick tables, then 64 values per brick
+@group(0) @binding(19) var<storage, read> mesh_table: array<u32>;
+@group(0) @binding(20) var<storage, read> mesh_phi: array<f32>;
 
 /// Linear thread index over a 2-D dispatch (more than 65535 workgroups need the y dimension).
 fn thread_index(wid: vec3<u32>, nwg: vec3<u32>, lid: u32) -> u32 {

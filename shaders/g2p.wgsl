@@ -71,7 +71,7 @@ fn g2p(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3
 }
 
 /// Particle contact after G2P and the rigid projection, as `sim::cpu::contact`: a particle that
-/// ended inside a ground, box or sphere collider goes back to its nearest surface along the SDF
+/// ended inside a ground, box, sphere or mesh collider goes back to its nearest surface along the SDF
 /// normal and gets the grid's velocity rule. The walls stay grid-only.
 @compute @workgroup_size(64)
 fn contact(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
@@ -93,7 +93,7 @@ fn contact(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: 
         }
         let sd = collider_sdf(col, x);
         if sd.w < 0.0 {
-            v = apply_boundary(v, sd.xyz, col.vel.xyz, col.kind.y, col.b.w);
+            v = apply_boundary(v, sd.xyz, collider_velocity(col, x), col.kind.y, col.b.w);
             x = x - sd.w * sd.xyz;
             hit = true;
         }

@@ -51,7 +51,7 @@ fn grid_update(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) n
         }
         let sd = collider_sdf(col, xi);
         if sd.w <= 0.0 {
-            v = apply_boundary(v, sd.xyz, col.vel.xyz, col.kind.y, col.b.w);
+            v = apply_boundary(v, sd.xyz, collider_velocity(col, xi), col.kind.y, col.b.w);
         }
     }
     grid_v[slot] = vec4<f32>(v, mass);

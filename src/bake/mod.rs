@@ -339,7 +339,7 @@ fn load_stage(
     scene.simulation.dx = Some(dx);
     let memory = memory::price_loaded(scene, &cloud, dx, force)?;
     log::info!("memory: about {} at the peak", memory.summary());
-    let config = crate::scene::solver::sim_config(scene, &setup)?;
+    let config = crate::scene::solver::sim_config(scene, scene_path, &setup)?;
     let mut widened = crate::scene::solver::widened_colliders(scene, &config);
     widened.iter().for_each(|w| log::warn!("{w}"));
     let slumps: Vec<String> =

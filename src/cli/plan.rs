@@ -36,7 +36,7 @@ pub fn run(args: Args, _progress: ProgressMode) -> Result<()> {
     seeded.simulation.dx = Some(particles.dx);
     let memory = splatbake::bake::memory::price_loaded(&seeded, &particles.cloud, particles.dx, args.force)
         .with_context(context)?;
-    let config = splatbake::scene::solver::sim_config(&seeded, &particles.setup).with_context(context)?;
+    let config = splatbake::scene::solver::sim_config(&seeded, &args.scene, &particles.setup).with_context(context)?;
     let price = splatbake::bake::price_run(&seeded, &config, &particles.setup, scene.simulation.frames, args.force)
         .with_context(context)?;
     let widened = splatbake::scene::solver::widened_colliders(&seeded, &config);

@@ -131,7 +131,7 @@ fn run_level(scene: &Scene, scene_path: &Path, dx: f32) -> Result<Run, SceneStud
     scene.simulation.dx = Some(dx);
     let p = scene_particles(&scene, scene_path).map_err(|source| SceneStudyError::Prepare { scene: name(), source })?;
     let sim = |source| SceneStudyError::Sim { scene: name(), source };
-    let config = crate::scene::solver::sim_config(&scene, &p.setup).map_err(sim)?;
+    let config = crate::scene::solver::sim_config(&scene, scene_path, &p.setup).map_err(sim)?;
     let initial = p.setup.positions.clone();
     let masses: Vec<f64> = p
         .setup

@@ -189,7 +189,7 @@ fn bar(level: usize, confined: bool) -> Result<Row, StudyError> {
     let freq = c / (4.0 * len as f64);
     let half = dx; // cross-section: two cells
     let wall = |center: [f32; 3], half_size: [f32; 3], mode| ColliderParams {
-        shape: ColliderShape::Box { center, half_size },
+        shape: ColliderShape::aligned_box(center, half_size),
         mode,
         friction: 0.0,
         motion: Motion::Static,

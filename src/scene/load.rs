@@ -84,6 +84,21 @@ fn check_sources_exist(scene: &Scene, text: &str, path: &Path) -> Result<(), Sce
             });
         }
     }
+    for (i, c) in scene.colliders.iter().enumerate() {
+        let Collider::Mesh { source, .. } = c else { continue };
+        let resolved = resolve_source(path, source);
+        // A `name_####.obj` sequence is checked frame by frame when it is read.
+        if !source.contains('#') && !resolved.is_file() {
+            let (line, column) = locate(text, &[Seg::Key("colliders"), Seg::Index(i), Seg::Key("source")]);
+            return Err(SceneError::Invalid {
+                path: path.to_path_buf(),
+                line,
+                column,
+                key: format!("colliders[{i}].source"),
+                message: format!("collider mesh {} does not exist", resolved.display()),
+            });
+        }
+    }
     Ok(())
 }
 
@@ -293,31 +308,84 @@ fn validate_objects(scene: &Scene, fail: &Fail) -> Result<(), SceneError> {
     Ok(())
 }
 
+/// A collider path's rows: all `[t, x, y, z]` or all `[t, x, y, z, qw, qx, qy, qz]`, finite,
+/// times increasing, quaternions non-zero.
+fn validate_path_rows(
+    rows: &[Vec<f32>],
+    i: usize,
+    segs: &[Seg],
+    fail: &dyn Fn(&[Seg], String, String) -> Result<(), SceneError>,
+) -> Result<(), SceneError> {
+    let key = |j: usize| format!("colliders[{i}].path.keyframes[{j}]");
+    if rows.is_empty() {
+        return fail(segs, format!("colliders[{i}].path.keyframes"), "needs at least one keyframe".into());
+    }
+    let width = rows[0].len();
+    for (j, r) in rows.iter().enumerate() {
+        if !(r.len() == 4 || r.len() == 8) || r.len() != width {
+            return fail(
+                segs,
+                key(j),
+                format!(
+                    "has {} values; every row must be [t, x, y, z], or every row [t, x, y, z, qw, qx, qy, qz] \
+                     (mixed rows are refused: a 4-value row between rotated ones has no clear orientation; \
+                     the first row has {width})",
+                    r.len()
+                ),
+            );
+        }
+        if r.iter().any(|c| !c.is_finite()) {
+            return fail(segs, key(j), format!("must be finite, got {r:?}"));
+        }
+        if width == 8 && r[4..].iter().map(|c| c * c).sum::<f32>() < 1e-12 {
+            return fail(segs, key(j), "the quaternion [qw, qx, qy, qz] is zero".into());
+        }
+        if j > 0 && r[0] <= rows[j - 1][0] {
+            return fail(segs, key(j), format!("times must increase strictly, {} follows {}", r[0], rows[j - 1][0]));
+        }
+    }
+    Ok(())
+}
+
 fn validate_colliders_lights_camera(scene: &Scene, fail: &Fail) -> Result<(), SceneError> {
     let fail = |segs: &[Seg], key: String, message: String| fail.at(segs, key, message);
     for (i, c) in scene.colliders.iter().enumerate() {
+        let at = |key: &'static str| [Seg::Key("colliders"), Seg::Index(i), Seg::Key(key)];
         let path = match c {
             Collider::Sphere { radius, path, .. } => {
                 if *radius <= 0.0 {
+                    return fail(&at("radius"), format!("colliders[{i}].radius"), format!("must be positive, got {radius}"));
+                }
+                path
+            }
+            Collider::Box { path, rotation, .. } | Collider::Blade { path, rotation, .. } => {
+                let n2: f32 = rotation.iter().map(|c| c * c).sum();
+                if !(n2.is_finite() && n2 > 1e-12) {
                     return fail(
-                        &[Seg::Key("colliders"), Seg::Index(i), Seg::Key("radius")],
-                        format!("colliders[{i}].radius"),
-                        format!("must be positive, got {radius}"),
+                        &at("rotation"),
+                        format!("colliders[{i}].rotation"),
+                        format!("must be a non-zero quaternion [w, x, y, z], got {rotation:?}"),
                     );
                 }
                 path
             }
-            Collider::Box { path, .. } | Collider::Blade { path, .. } => path,
+            Collider::Mesh { path, fps, transform, .. } => {
+                if fps.is_some_and(|f| !(f.is_finite() && f > 0.0)) {
+                    return fail(&at("fps"), format!("colliders[{i}].fps"), format!("must be positive, got {fps:?}"));
+                }
+                if !(transform.scale.is_finite() && transform.scale > 0.0) {
+                    return fail(
+                        &at("transform"),
+                        format!("colliders[{i}].transform.scale"),
+                        format!("must be positive, got {}", transform.scale),
+                    );
+                }
+                path
+            }
             _ => &None,
         };
         if let Some(p) = path {
-            if p.keyframes.is_empty() || p.keyframes.windows(2).any(|w| w[1][0] <= w[0][0]) {
-                return fail(
-                    &[Seg::Key("colliders"), Seg::Index(i), Seg::Key("path")],
-                    format!("colliders[{i}].path.keyframes"),
-                    "needs at least one keyframe, with strictly increasing times".into(),
-                );
-            }
+            validate_path_rows(&p.keyframes, i, &at("path"), &fail)?;
         }
     }
     for (i, l) in scene.lights.iter().enumerate() {

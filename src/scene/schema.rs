@@ -352,12 +352,18 @@ pub enum BoundaryMode {
     Separate,
 }
 
-/// A keyframed path for a kinematic collider: linear interpolation between `(time, position)`.
+/// A keyframed path for a kinematic collider: positions interpolated linearly, orientations
+/// by slerp, relative to the first keyframe ([`crate::sim::motion`]).
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct Path {
-    /// `[[t, x, y, z], ...]`, times in seconds, increasing.
-    pub keyframes: Vec<[f32; 4]>,
+    /// `[[t, x, y, z], ...]` or `[[t, x, y, z, qw, qx, qy, qz], ...]` (one length for all
+    /// rows), times in seconds, increasing.
+    pub keyframes: Vec<Vec<f32>>,
+}
+
+fn identity_quat() -> [f32; 4] {
+    [1.0, 0.0, 0.0, 0.0]
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -389,27 +395,58 @@ pub enum Collider {
         /// Constant velocity (a bullet); ignored when `path` is given.
         #[serde(default)]
         velocity: [f32; 3],
+        /// Constant spin (rad/s) about `center`; ignored when `path` is given.
+        #[serde(default)]
+        angular_velocity: [f32; 3],
         path: Option<Path>,
     },
     Box {
         center: [f32; 3],
         half_size: [f32; 3],
+        /// Orientation `[w, x, y, z]` of the box's axes (`half_size` is along them).
+        #[serde(default = "identity_quat")]
+        rotation: [f32; 4],
         #[serde(default)]
         mode: BoundaryMode,
         #[serde(default = "default_friction")]
         friction: f32,
         #[serde(default)]
         velocity: [f32; 3],
+        #[serde(default)]
+        angular_velocity: [f32; 3],
         path: Option<Path>,
     },
-    /// A thin blade: a box with a tiny thickness along `normal`, swept along its path.
+    /// A thin blade: a box with a tiny thickness, swept along its path.
     Blade {
         center: [f32; 3],
         /// Edge direction and length.
         half_size: [f32; 3],
+        #[serde(default = "identity_quat")]
+        rotation: [f32; 4],
         #[serde(default)]
         velocity: [f32; 3],
+        #[serde(default)]
+        angular_velocity: [f32; 3],
         path: Option<Path>,
+    },
+    /// Any triangle mesh (or a per-frame sequence `name_####.obj`) as a collider.
+    Mesh {
+        /// A mesh file relative to the scene file, or a sequence pattern with `#`s.
+        source: String,
+        /// Placement, as for objects; `translate` is the pivot of rotations.
+        #[serde(default)]
+        transform: Transform,
+        #[serde(default)]
+        mode: BoundaryMode,
+        #[serde(default = "default_friction")]
+        friction: f32,
+        #[serde(default)]
+        velocity: [f32; 3],
+        #[serde(default)]
+        angular_velocity: [f32; 3],
+        path: Option<Path>,
+        /// Sequence frames per second (default `simulation.fps`).
+        fps: Option<f32>,
     },
 }
 

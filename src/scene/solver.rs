@@ -1,6 +1,8 @@
 //! The scene file's simulation blocks turned into the solver's own parameter types, so that
 //! `crate::sim` never sees the file schema.
 
+use std::path::Path;
+
 use crate::sim::frames::ParticleSetup;
 use crate::sim::{self, ColliderParams, ColliderShape, MaterialParams, MaterialSpec, Motion, SimConfig, SimError};
 
@@ -48,8 +50,13 @@ pub fn material_params(m: &Material) -> Result<MaterialParams, SimError> {
     MaterialParams::resolve(&material_spec(m))
 }
 
-/// A scene collider as the solver's collider; `index` names it in errors.
-pub fn collider_params(c: &Collider, index: usize) -> Result<ColliderParams, SimError> {
+/// A scene collider as the solver's collider; `index` names it in errors. A mesh collider's
+/// `source` is read relative to `scene_path`, a sequence's frames at `fps` (the collider's or
+/// the scene's).
+pub fn collider_params(c: &Collider, index: usize, scene_path: &Path, fps: f32) -> Result<ColliderParams, SimError> {
+    let motion = |v: &[f32; 3], w: &[f32; 3], p: &Option<super::schema::Path>| {
+        Motion::resolve(v, w, p.as_ref().map(|p| p.keyframes.as_slice()), index)
+    };
     match c {
         Collider::Ground { height, mode, friction } => ColliderParams::new(
             ColliderShape::Ground { height: *height },
@@ -65,34 +72,52 @@ pub fn collider_params(c: &Collider, index: usize) -> Result<ColliderParams, Sim
             Motion::Static,
             index,
         ),
-        Collider::Sphere { center, radius, mode, friction, velocity, path } => ColliderParams::new(
+        Collider::Sphere { center, radius, mode, friction, velocity, angular_velocity, path } => ColliderParams::new(
             ColliderShape::Sphere { center: *center, radius: *radius },
             (*mode).into(),
             *friction,
-            Motion::resolve(velocity, keyframes(path), index)?,
+            motion(velocity, angular_velocity, path)?,
             index,
         ),
-        Collider::Box { center, half_size, mode, friction, velocity, path } => ColliderParams::new(
-            ColliderShape::Box { center: *center, half_size: *half_size },
-            (*mode).into(),
-            *friction,
-            Motion::resolve(velocity, keyframes(path), index)?,
-            index,
-        ),
+        Collider::Box { center, half_size, rotation, mode, friction, velocity, angular_velocity, path } => {
+            ColliderParams::new(
+                ColliderShape::Box { center: *center, half_size: *half_size, rotation: unit(*rotation) },
+                (*mode).into(),
+                *friction,
+                motion(velocity, angular_velocity, path)?,
+                index,
+            )
+        }
         // A blade cuts: material in its way takes its velocity (sticky, no friction).
-        Collider::Blade { center, half_size, velocity, path } => ColliderParams::new(
-            ColliderShape::Box { center: *center, half_size: *half_size },
+        Collider::Blade { center, half_size, rotation, velocity, angular_velocity, path } => ColliderParams::new(
+            ColliderShape::Box { center: *center, half_size: *half_size, rotation: unit(*rotation) },
             sim::BoundaryMode::Sticky,
             0.0,
-            Motion::resolve(velocity, keyframes(path), index)?,
+            motion(velocity, angular_velocity, path)?,
             index,
         ),
+        Collider::Mesh { source, transform, mode, friction, velocity, angular_velocity, path, fps: own } => {
+            let mesh = super::collider_mesh::load(scene_path, source, transform, own.unwrap_or(fps), index)?;
+            ColliderParams::new(
+                ColliderShape::Mesh(std::sync::Arc::new(mesh)),
+                (*mode).into(),
+                *friction,
+                motion(velocity, angular_velocity, path)?,
+                index,
+            )
+        }
     }
+}
+
+/// A quaternion scaled to unit length (load validation refused zero ones).
+fn unit(q: [f32; 4]) -> [f32; 4] {
+    crate::sim::motion::quat_normalize(q.map(|c| c as f64)).map(|c| c as f32)
 }
 
 /// One line per collider the grid widened ([`ColliderShape::resolved_on_grid`]): what
 /// the scene asked for, what the solver runs, and why, for the bake's notes.
 pub fn widened_colliders(scene: &Scene, config: &SimConfig) -> Vec<String> {
+    let fps = scene.simulation.fps;
     let describe = |shape: &ColliderShape| match shape {
         ColliderShape::Box { half_size, .. } => format!("half_size {half_size:?}"),
         ColliderShape::Sphere { radius, .. } => format!("radius {radius}"),
@@ -103,8 +128,9 @@ pub fn widened_colliders(scene: &Scene, config: &SimConfig) -> Vec<String> {
         .iter()
         .enumerate()
         .zip(&config.colliders)
+        .filter(|((_, c), _)| !matches!(c, Collider::Mesh { .. }))
         .filter_map(|((i, c), resolved)| {
-            let given = collider_params(c, i).ok()?.shape;
+            let given = collider_params(c, i, Path::new(""), fps).ok()?.shape;
             (given != resolved.shape).then(|| {
                 format!(
                     "collider {i}: {} widened to {} (at dx {}, a thinner collider can sit between grid nodes and touch none)",
@@ -118,10 +144,16 @@ pub fn widened_colliders(scene: &Scene, config: &SimConfig) -> Vec<String> {
 }
 
 /// The scene's simulation block, materials and colliders resolved for these particles.
-pub fn sim_config(scene: &Scene, setup: &ParticleSetup) -> Result<SimConfig, SimError> {
+/// Mesh colliders' files are read relative to `scene_path`.
+pub fn sim_config(scene: &Scene, scene_path: &Path, setup: &ParticleSetup) -> Result<SimConfig, SimError> {
     let materials = scene.materials.iter().map(material_params).collect::<Result<Vec<_>, _>>()?;
-    let colliders =
-        scene.colliders.iter().enumerate().map(|(i, c)| collider_params(c, i)).collect::<Result<Vec<_>, _>>()?;
+    let fps = scene.simulation.fps;
+    let colliders = scene
+        .colliders
+        .iter()
+        .enumerate()
+        .map(|(i, c)| collider_params(c, i, scene_path, fps))
+        .collect::<Result<Vec<_>, _>>()?;
     let s = &scene.simulation;
     let settings = sim::SimSettings {
         dx: s.dx,
@@ -142,10 +174,10 @@ pub fn sim_config(scene: &Scene, setup: &ParticleSetup) -> Result<SimConfig, Sim
 /// The substep a scene will run at (with `dx`, the spacing its particles are seeded for), known
 /// before any particle exists: every material counts, and the objects' initial velocities.
 /// `check` refuses a cost past [`crate::sim::MAX_SUBSTEPS_PER_FRAME`] with the cause and the fix.
-pub fn substep_cost(scene: &Scene, dx: f32, check: bool) -> Result<crate::sim::SubstepCost, SimError> {
+pub fn substep_cost(scene: &Scene, scene_path: &Path, dx: f32, check: bool) -> Result<crate::sim::SubstepCost, SimError> {
     let mut scene = scene.clone();
     scene.simulation.dx = Some(dx);
-    let config = sim_config(&scene, &ParticleSetup::default())?;
+    let config = sim_config(&scene, scene_path, &ParticleSetup::default())?;
     let used = vec![true; config.materials.len()];
     let norm = |v: &[f32; 3]| (v.iter().map(|c| (*c as f64).powi(2)).sum::<f64>()).sqrt();
     let speed = scene.objects.iter().map(|o| norm(&o.velocity)).fold(0.0, f64::max);
@@ -154,10 +186,6 @@ pub fn substep_cost(scene: &Scene, dx: f32, check: bool) -> Result<crate::sim::S
     } else {
         Ok(config.substep_cost(&used, speed))
     }
-}
-
-fn keyframes(path: &Option<super::schema::Path>) -> Option<&[[f32; 4]]> {
-    path.as_ref().map(|p| p.keyframes.as_slice())
 }
 
 #[cfg(test)]
@@ -204,7 +232,7 @@ path = { keyframes = [[0.0, 0.0, 0.0, 0.3], [0.5, 0.0, 0.0, -0.1]] }
             volumes: vec![1e-6],
             material_ids: vec![0],
         };
-        let c = sim_config(&scene, &setup).unwrap();
+        let c = sim_config(&scene, Path::new("scene.toml"), &setup).unwrap();
         assert_eq!(c.dx, 0.02);
         assert_eq!(c.fps, 30.0);
         let m = &c.materials[0];
@@ -216,7 +244,7 @@ path = { keyframes = [[0.0, 0.0, 0.0, 0.3], [0.5, 0.0, 0.0, -0.1]] }
         assert!(matches!(c.colliders[1].motion, Motion::Keyframes(ref k) if k.len() == 2));
         let mut bad = scene.clone();
         bad.materials[0].nu = 0.5;
-        let e = sim_config(&bad, &setup).unwrap_err().to_string();
+        let e = sim_config(&bad, Path::new("scene.toml"), &setup).unwrap_err().to_string();
         assert!(e.contains("jelly") && e.contains("nu"), "{e}");
     }
 
@@ -226,7 +254,7 @@ path = { keyframes = [[0.0, 0.0, 0.0, 0.3], [0.5, 0.0, 0.0, -0.1]] }
         // The jelly (E 2000, ν 0.45, ρ 1000): c = √((λ+2μ)/ρ); dt = cfl · dx / c.
         let m = material_params(&scene.materials[0]).unwrap();
         let c = m.wave_speed();
-        let cost = substep_cost(&scene, 0.02, true).unwrap();
+        let cost = substep_cost(&scene, Path::new("scene.toml"), 0.02, true).unwrap();
         let want = scene.simulation.cfl as f64 * 0.02f32 as f64 / c;
         assert!((cost.dt / want - 1.0).abs() < 1e-9, "{cost:?} vs {want}");
         assert_eq!(cost.per_frame, ((1.0 / 30.0) / cost.dt).ceil());
@@ -234,9 +262,9 @@ path = { keyframes = [[0.0, 0.0, 0.0, 0.3], [0.5, 0.0, 0.0, -0.1]] }
         // E = 1e30 needs ~1e14 substeps a frame: refused, naming the material and the fix.
         let mut stiff = scene.clone();
         stiff.materials[0].youngs_modulus = 1e30;
-        let e = substep_cost(&stiff, 0.02, true).unwrap_err().to_string();
+        let e = substep_cost(&stiff, Path::new("scene.toml"), 0.02, true).unwrap_err().to_string();
         assert!(e.contains("jelly") && e.contains("--force") && e.contains("substeps per frame"), "{e}");
-        assert!(substep_cost(&stiff, 0.02, false).unwrap().per_frame > 1e12);
+        assert!(substep_cost(&stiff, Path::new("scene.toml"), 0.02, false).unwrap().per_frame > 1e12);
         // A bullet at 1e6 m/s (4e6 substeps a frame at this dx): the collider sets the step.
         let mut fast = scene.clone();
         fast.colliders.push(Collider::Sphere {
@@ -245,9 +273,10 @@ path = { keyframes = [[0.0, 0.0, 0.0, 0.3], [0.5, 0.0, 0.0, -0.1]] }
             mode: BoundaryMode::Sticky,
             friction: 0.0,
             velocity: [1e6, 0.0, 0.0],
+            angular_velocity: [0.0; 3],
             path: None,
         });
-        let e = substep_cost(&fast, 0.02, true).unwrap_err().to_string();
+        let e = substep_cost(&fast, Path::new("scene.toml"), 0.02, true).unwrap_err().to_string();
         assert!(e.contains("collider") && e.contains("--force"), "{e}");
     }
 }

@@ -302,7 +302,7 @@ impl MaterialParams {
 pub const DEFAULT_WALL_CELLS: u32 = 2;
 
 /// What a collider is, in world space at time 0.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub enum ColliderShape {
     /// The half-space z < height (normal +Z).
     Ground {
@@ -317,97 +317,62 @@ pub enum ColliderShape {
         center: [f32; 3],
         radius: f32,
     },
-    /// An axis-aligned box (blades are thin boxes).
+    /// A box, `half_size` along its own axes, which `rotation` (`[w, x, y, z]`) turns from the
+    /// world's (blades are thin boxes).
     Box {
         center: [f32; 3],
         half_size: [f32; 3],
+        rotation: [f32; 4],
     },
+    /// A triangle mesh as a narrow-band signed distance field ([`crate::sim::mesh_sdf`]).
+    Mesh(std::sync::Arc<crate::sim::mesh_sdf::MeshCollider>),
 }
 
 impl ColliderShape {
+    /// An axis-aligned box.
+    pub fn aligned_box(center: [f32; 3], half_size: [f32; 3]) -> ColliderShape {
+        ColliderShape::Box { center, half_size, rotation: [1.0, 0.0, 0.0, 0.0] }
+    }
+
+    /// The point rotations turn about (the centre; none for the ground and walls).
+    pub fn pivot(&self) -> [f64; 3] {
+        match self {
+            ColliderShape::Sphere { center, .. } | ColliderShape::Box { center, .. } => center.map(|c| c as f64),
+            ColliderShape::Mesh(m) => m.pivot,
+            ColliderShape::Ground { .. } | ColliderShape::Walls { .. } => [0.0; 3],
+        }
+    }
+
+    /// The radius of a sphere about the pivot that holds the shape at rest (infinite for the
+    /// ground and walls): bounds the speed of a spinning collider's surface.
+    pub fn reach(&self) -> f64 {
+        match self {
+            ColliderShape::Sphere { radius, .. } => *radius as f64,
+            ColliderShape::Box { half_size, .. } => half_size.iter().map(|h| (*h as f64).powi(2)).sum::<f64>().sqrt(),
+            ColliderShape::Mesh(m) => m.reach,
+            ColliderShape::Ground { .. } | ColliderShape::Walls { .. } => f64::INFINITY,
+        }
+    }
+
     /// The shape as the grid can resolve it. A collider acts on grid nodes, so a box thinner
     /// than a cell on some axis, or a sphere of radius under half a cell's diagonal, can sit
     /// between nodes and touch none: a blade would pass through the material unseen. Those are
     /// widened to the smallest size that always holds a node (half-size dx/2, radius √3/2 dx).
+    /// Meshes get the same minimum thickness in their field ([`crate::sim::mesh_sdf`]).
     pub fn resolved_on_grid(&self, dx: f32) -> ColliderShape {
-        match *self {
-            ColliderShape::Box { center, half_size } => {
-                ColliderShape::Box { center, half_size: half_size.map(|h| h.max(0.5 * dx)) }
+        match self {
+            ColliderShape::Box { center, half_size, rotation } => {
+                ColliderShape::Box { center: *center, half_size: half_size.map(|h| h.max(0.5 * dx)), rotation: *rotation }
             }
             ColliderShape::Sphere { center, radius } => {
-                ColliderShape::Sphere { center, radius: radius.max(0.5 * 3f32.sqrt() * dx) }
+                ColliderShape::Sphere { center: *center, radius: radius.max(0.5 * 3f32.sqrt() * dx) }
             }
-            other => other,
+            other => other.clone(),
         }
     }
 }
 
-/// How a collider moves: kinematic, never pushed back by the material.
-#[derive(Debug, Clone, PartialEq)]
-pub enum Motion {
-    Static,
-    Constant {
-        velocity: [f32; 3],
-    },
-    /// Piecewise-linear `(t, x, y, z)` keyframes; the offset is position(t) − position(t0), so
-    /// the collider's `center` is where it sits at the first keyframe. Held still outside.
-    Keyframes(Vec<[f32; 4]>),
-}
-
-impl Motion {
-    /// Displacement from the rest placement at time `t`.
-    pub fn offset(&self, t: f64) -> [f64; 3] {
-        match self {
-            Motion::Static => [0.0; 3],
-            Motion::Constant { velocity } => [velocity[0] as f64 * t, velocity[1] as f64 * t, velocity[2] as f64 * t],
-            Motion::Keyframes(k) => {
-                let p = keyframe_position(k, t);
-                let p0 = keyframe_position(k, k[0][0] as f64);
-                [p[0] - p0[0], p[1] - p0[1], p[2] - p0[2]]
-            }
-        }
-    }
-    /// Velocity at time `t` (the slope of the current keyframe segment).
-    pub fn velocity(&self, t: f64) -> [f64; 3] {
-        match self {
-            Motion::Static => [0.0; 3],
-            Motion::Constant { velocity } => [velocity[0] as f64, velocity[1] as f64, velocity[2] as f64],
-            Motion::Keyframes(k) => {
-                for w in k.windows(2) {
-                    let (t0, t1) = (w[0][0] as f64, w[1][0] as f64);
-                    if t >= t0 && t < t1 {
-                        let s = 1.0 / (t1 - t0);
-                        return [
-                            (w[1][1] - w[0][1]) as f64 * s,
-                            (w[1][2] - w[0][2]) as f64 * s,
-                            (w[1][3] - w[0][3]) as f64 * s,
-                        ];
-                    }
-                }
-                [0.0; 3]
-            }
-        }
-    }
-    pub fn is_moving(&self) -> bool {
-        !matches!(self, Motion::Static)
-    }
-}
-
-fn keyframe_position(k: &[[f32; 4]], t: f64) -> [f64; 3] {
-    let at = |i: usize| [k[i][1] as f64, k[i][2] as f64, k[i][3] as f64];
-    if t <= k[0][0] as f64 {
-        return at(0);
-    }
-    for (i, w) in k.windows(2).enumerate() {
-        let (t0, t1) = (w[0][0] as f64, w[1][0] as f64);
-        if t < t1 {
-            let s = (t - t0) / (t1 - t0);
-            let (a, b) = (at(i), at(i + 1));
-            return [a[0] + s * (b[0] - a[0]), a[1] + s * (b[1] - a[1]), a[2] + s * (b[2] - a[2])];
-        }
-    }
-    at(k.len() - 1)
-}
+pub use crate::sim::motion::{Keyframe, Motion, Pose};
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct ColliderParams {
@@ -416,29 +381,6 @@ pub struct ColliderParams {
     /// Coulomb friction coefficient of the tangential velocity.
     pub friction: f32,
     pub motion: Motion,
-}
-
-impl Motion {
-    /// A collider's motion from a constant velocity or `(t, x, y, z)` keyframes (which win);
-    /// `index` names the collider in errors.
-    pub fn resolve(velocity: &[f32; 3], keyframes: Option<&[[f32; 4]]>, index: usize) -> Result<Motion, SimError> {
-        if let Some(k) = keyframes {
-            if k.is_empty() {
-                return Err(SimError::InvalidConfig {
-                    field: "colliders.path.keyframes",
-                    message: format!("collider {index}: needs at least one keyframe"),
-                });
-            }
-            if k.windows(2).any(|w| w[1][0].partial_cmp(&w[0][0]) != Some(std::cmp::Ordering::Greater)) {
-                return Err(SimError::InvalidConfig {
-                    field: "colliders.path.keyframes",
-                    message: format!("collider {index}: keyframe times must increase"),
-                });
-            }
-            return Ok(Motion::Keyframes(k.to_vec()));
-        }
-        Ok(if velocity.iter().any(|&v| v != 0.0) { Motion::Constant { velocity: *velocity } } else { Motion::Static })
-    }
 }
 
 impl ColliderParams {
@@ -574,17 +516,26 @@ impl SimConfig {
         }
         for c in &mut colliders {
             c.shape = c.shape.resolved_on_grid(dx);
+            if let ColliderShape::Mesh(m) = &c.shape {
+                c.shape = ColliderShape::Mesh(std::sync::Arc::new(m.with_grid(dx as f64)));
+            }
         }
         let (mut lo, mut hi) = bounds(&setup.positions);
         for c in &colliders {
-            match c.shape {
+            match &c.shape {
                 ColliderShape::Ground { height } => {
-                    lo[2] = lo[2].min(height);
+                    lo[2] = lo[2].min(*height);
                 }
                 ColliderShape::Sphere { center, .. } | ColliderShape::Box { center, .. } => {
                     for a in 0..3 {
                         lo[a] = lo[a].min(center[a]);
                         hi[a] = hi[a].max(center[a]);
+                    }
+                }
+                ColliderShape::Mesh(m) => {
+                    for a in 0..3 {
+                        lo[a] = lo[a].min(m.pivot[a] as f32);
+                        hi[a] = hi[a].max(m.pivot[a] as f32);
                     }
                 }
                 ColliderShape::Walls { .. } => {}
@@ -716,21 +667,16 @@ impl SimConfig {
         })
     }
 
-    /// Largest speed any kinematic collider reaches on its path.
+    /// Largest speed any kinematic collider's surface reaches on its path (a spinning one's
+    /// rim included; a deforming mesh's vertices too).
     pub fn max_collider_speed(&self) -> f64 {
-        let norm = |v: [f64; 3]| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
         self.colliders
             .iter()
-            .map(|c| match &c.motion {
-                Motion::Static => 0.0,
-                Motion::Constant { velocity } => norm(velocity.map(|x| x as f64)),
-                Motion::Keyframes(k) => k
-                    .windows(2)
-                    .map(|w| {
-                        let s = 1.0 / (w[1][0] - w[0][0]) as f64;
-                        norm([1, 2, 3].map(|a| (w[1][a] - w[0][a]) as f64 * s))
-                    })
-                    .fold(0.0, f64::max),
+            .map(|c| {
+                let deform = if let ColliderShape::Mesh(m) = &c.shape { m.max_vertex_speed() } else { 0.0 };
+                let reach = c.shape.reach();
+                let rigid = if reach.is_finite() { c.motion.max_speed(reach) } else { c.motion.max_speed(0.0) };
+                rigid + deform
             })
             .fold(0.0, f64::max)
     }
@@ -828,15 +774,15 @@ mod tests {
         };
         let sand = MaterialSpec::new("sand", ModelKind::DruckerPrager, 3.5e5, 0.3, 1600.0);
         let materials = vec![MaterialParams::resolve(&jelly).unwrap(), MaterialParams::resolve(&sand).unwrap()];
-        let blade_path = [[0.0, 0.0, 0.0, 0.3], [0.5, 0.0, 0.0, -0.1]];
+        let blade_path = vec![vec![0.0, 0.0, 0.0, 0.3], vec![0.5, 0.0, 0.0, -0.1]];
         let colliders = vec![
             ColliderParams::new(ColliderShape::Ground { height: -0.5 }, BoundaryMode::Slip, 0.5, Motion::Static, 0)
                 .unwrap(),
             ColliderParams::new(
-                ColliderShape::Box { center: [0.0, 0.0, 0.3], half_size: [0.2, 0.001, 0.05] },
+                ColliderShape::aligned_box([0.0, 0.0, 0.3], [0.2, 0.001, 0.05]),
                 BoundaryMode::Sticky,
                 0.0,
-                Motion::resolve(&[0.0; 3], Some(&blade_path), 1).unwrap(),
+                Motion::resolve(&[0.0; 3], &[0.0; 3], Some(&blade_path), 1).unwrap(),
                 1,
             )
             .unwrap(),
@@ -853,7 +799,7 @@ mod tests {
         assert!(matches!(c.colliders[1].motion, Motion::Keyframes(_)));
         // 0.4 m in 0.5 s.
         assert!((c.max_collider_speed() - 0.8).abs() < 1e-6);
-        let v = c.colliders[1].motion.velocity(0.25);
+        let (v, _) = c.colliders[1].motion.velocity_at(0.25);
         assert!((v[2] + 0.8).abs() < 1e-6);
         assert!(c.domain_min[2] <= -0.5, "domain must include the ground");
         assert!((c.frame_duration() - 1.0 / 30.0).abs() < 1e-9);
@@ -869,7 +815,8 @@ mod tests {
         s.material_ids[1] = 7;
         let e = SimConfig::resolve(&settings(), vec![ok], vec![], &s).err().map(|e| e.to_string()).unwrap_or_default();
         assert!(e.contains("material index 7"), "{e}");
-        let e = Motion::resolve(&[0.0; 3], Some(&[[0.1, 0.0, 0.0, 0.0], [0.1, 1.0, 0.0, 0.0]]), 3).unwrap_err();
+        let rows = vec![vec![0.1, 0.0, 0.0, 0.0], vec![0.1, 1.0, 0.0, 0.0]];
+        let e = Motion::resolve(&[0.0; 3], &[0.0; 3], Some(&rows), 3).unwrap_err();
         assert!(e.to_string().contains("collider 3"), "{e}");
     }
 }

@@ -6,7 +6,8 @@
 use rayon::prelude::*;
 
 use crate::sim::colliders;
-use crate::sim::params::{ColliderParams, SimConfig};
+use crate::sim::colliders::Placed;
+use crate::sim::params::SimConfig;
 use crate::sim::state::Particles;
 
 /// Particles per chunk: fixed, so the sums' order does not depend on the thread count.
@@ -19,9 +20,6 @@ pub struct ContactSums {
     pub potential: f64,
 }
 
-/// A collider placed at the substep's end: offset and velocity.
-type Placed<'a> = (&'a ColliderParams, [f64; 3], [f64; 3]);
-
 /// Applies particle contact at time `t` (the substep's end, as the grid rule); a no-op without
 /// ground, box or sphere colliders.
 pub fn apply(p: &mut Particles, cfg: &SimConfig, t: f64) -> ContactSums {
@@ -29,7 +27,7 @@ pub fn apply(p: &mut Particles, cfg: &SimConfig, t: f64) -> ContactSums {
         .colliders
         .iter()
         .filter(|c| colliders::acts_on_particles(c))
-        .map(|c| (c, c.motion.offset(t), c.motion.velocity(t)))
+        .map(|c| colliders::place(c, t))
         .collect();
     if placed.is_empty() {
         return ContactSums::default();
@@ -64,7 +62,7 @@ fn chunk(
             hi[a] = hi[a].max(p[a]);
         }
     }
-    let near: Vec<&Placed> = placed.iter().filter(|(c, off, _)| colliders::may_touch(&c.shape, *off, lo, hi)).collect();
+    let near: Vec<&Placed> = placed.iter().filter(|p| p.may_touch(lo, hi)).collect();
     let mut sums = ContactSums::default();
     if near.is_empty() {
         return sums;
@@ -75,8 +73,8 @@ fn chunk(
         }
         let (x0, v0) = (x[i], v[i]);
         let mut hit = false;
-        for (c, off, vc) in &near {
-            hit |= colliders::push_out(c, *off, *vc, &mut x[i], &mut v[i]);
+        for p in &near {
+            hit |= colliders::push_out(p, &mut x[i], &mut v[i]);
         }
         if hit {
             let m = mass[i] as f64;

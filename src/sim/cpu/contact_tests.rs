@@ -5,7 +5,6 @@
 
 use super::tests::{config, cube, material};
 use super::*;
-use crate::sim::colliders::sdf;
 use crate::sim::params::{BoundaryMode, ColliderParams, ColliderShape, ModelKind, Motion};
 
 const GROUND: f32 = 0.1;
@@ -33,8 +32,8 @@ fn depth(state: &FrameState, c: &ColliderParams, t: f64, dx: f32) -> f64 {
     state
         .positions
         .iter()
-        .filter_map(|p| sdf(&c.shape, c.motion.offset(t), p.map(|a| a as f64)))
-        .map(|(phi, _)| -phi / dx as f64)
+        .filter_map(|p| crate::sim::colliders::place(c, t).sdf(p.map(|a| a as f64)))
+        .map(|(phi, _, _)| -phi / dx as f64)
         .fold(f64::NEG_INFINITY, f64::max)
 }
 
@@ -103,7 +102,7 @@ fn cube_lands_on_a_static_box_top_face() {
     let dx = 0.03;
     let mut cfg = config(dx, vec![material(ModelKind::FixedCorotated, 2e3, 0.45, 1000.0)], [0.0, 0.0, -9.81]);
     let table = ColliderParams {
-        shape: ColliderShape::Box { center: [0.5, 0.5, 0.25], half_size: [0.2, 0.2, 0.05] },
+        shape: ColliderShape::aligned_box([0.5, 0.5, 0.25], [0.2, 0.2, 0.05]),
         mode: BoundaryMode::Sticky,
         friction: 0.0,
         motion: Motion::Static,
@@ -124,10 +123,10 @@ fn moving_box_pushes_a_cube_without_entering_it() {
     let dx = 0.03;
     let mut cfg = config(dx, vec![material(ModelKind::FixedCorotated, 2e4, 0.3, 1000.0)], [0.0, 0.0, -9.81]);
     let pusher = ColliderParams {
-        shape: ColliderShape::Box { center: [0.25, 0.5, GROUND + 0.1], half_size: [0.05, 0.2, 0.1] },
+        shape: ColliderShape::aligned_box([0.25, 0.5, GROUND + 0.1], [0.05, 0.2, 0.1]),
         mode: BoundaryMode::Sticky,
         friction: 0.0,
-        motion: Motion::Constant { velocity: [0.5, 0.0, 0.0] },
+        motion: Motion::translating([0.5, 0.0, 0.0]),
     };
     cfg.colliders = vec![ground(), pusher, walls()];
     let setup = cube([0.45, 0.5, GROUND + 0.09], 11, dx, 0);
@@ -147,20 +146,20 @@ fn moving_box_pushes_a_cube_without_entering_it() {
 #[test]
 fn a_particle_inside_a_blade_leaves_by_its_own_side() {
     let blade = ColliderParams {
-        shape: ColliderShape::Box { center: [0.0; 3], half_size: [0.01, 0.5, 0.5] },
+        shape: ColliderShape::aligned_box([0.0; 3], [0.01, 0.5, 0.5]),
         mode: BoundaryMode::Sticky,
         friction: 0.0,
         motion: Motion::Static,
     };
     for (x, side) in [(-0.004f32, -1.0f32), (0.004, 1.0)] {
         let (mut p, mut v) = ([x, 0.1, 0.0], [-side, 0.0, 0.0]);
-        assert!(crate::sim::colliders::push_out(&blade, [0.0; 3], [0.0; 3], &mut p, &mut v));
+        assert!(crate::sim::colliders::push_out(&crate::sim::colliders::place(&blade, 0.0), &mut p, &mut v));
         assert_eq!(p, [0.01 * side, 0.1, 0.0]);
         assert_eq!(v, [0.0; 3], "sticky: the blade's velocity");
     }
     // Outside, or not finite: left alone.
     let (mut p, mut v) = ([0.02f32, 0.0, 0.0], [1.0f32, 0.0, 0.0]);
-    assert!(!crate::sim::colliders::push_out(&blade, [0.0; 3], [0.0; 3], &mut p, &mut v));
+    assert!(!crate::sim::colliders::push_out(&crate::sim::colliders::place(&blade, 0.0), &mut p, &mut v));
     let mut nan = [f32::NAN, 0.0, 0.0];
-    assert!(!crate::sim::colliders::push_out(&blade, [0.0; 3], [0.0; 3], &mut nan, &mut v));
+    assert!(!crate::sim::colliders::push_out(&crate::sim::colliders::place(&blade, 0.0), &mut nan, &mut v));
 }

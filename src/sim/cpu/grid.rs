@@ -336,6 +336,7 @@ impl SparseGrid {
         let dx = cfg.dx;
         let origin = cfg.domain_min;
         let domain = (cfg.domain_min, cfg.domain_max);
+        let placed: Vec<colliders::Placed> = cfg.colliders.iter().map(|c| colliders::place(c, t)).collect();
         self.nodes[..self.keys.len()].par_iter_mut().zip(self.keys.par_iter()).for_each(|(nodes, &gk)| {
             nodes.fill([0.0; 4]);
             let gc = unkey(gk);
@@ -361,11 +362,11 @@ impl SparseGrid {
                 }
                 let inv = 1.0 / n[0];
                 let mut v = [n[1] * inv + dt * g[0], n[2] * inv + dt * g[1], n[3] * inv + dt * g[2]];
-                if !cfg.colliders.is_empty() {
+                if !placed.is_empty() {
                     let ni = [idx as i32 / 16, idx as i32 / 4 % 4, idx as i32 % 4];
                     let x: [f64; 3] =
                         std::array::from_fn(|a| origin[a] as f64 + ((gc[a] * BLOCK + ni[a]) as f64) * dx as f64);
-                    colliders::apply(&cfg.colliders, domain, dx, t, x, &mut v);
+                    colliders::apply(&placed, domain, dx, x, &mut v);
                 }
                 n[1] = v[0];
                 n[2] = v[1];

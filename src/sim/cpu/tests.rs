@@ -259,14 +259,15 @@ fn a_blade_thinner_than_a_cell_still_cuts() {
         track_total_deformation: false,
     };
     // Nodes sit at x = 0.50 and 0.51; the blade spans 0.503..0.507.
-    let blade = ColliderShape::Box { center: [0.505, 0.5, 0.56], half_size: [0.002, 0.2, 0.01] };
+    let blade = ColliderShape::aligned_box([0.505, 0.5, 0.56], [0.002, 0.2, 0.01]);
     let given =
-        ColliderParams::new(blade, BoundaryMode::Sticky, 0.0, Motion::Constant { velocity: [0.0, 0.0, -1.0] }, 0)
+        ColliderParams::new(blade.clone(), BoundaryMode::Sticky, 0.0, Motion::translating([0.0, 0.0, -1.0]), 0)
             .unwrap_or_else(|e| panic!("{e}"));
     let touches = |shape: &ColliderShape| {
         (0..=100).any(|i| {
             let x = [i as f64 * dx as f64, 0.5, 0.56];
-            crate::sim::colliders::sdf(shape, [0.0; 3], x).is_some_and(|(phi, _)| phi <= 1e-3 * dx as f64)
+            let c = ColliderParams { shape: shape.clone(), mode: BoundaryMode::Sticky, friction: 0.0, motion: Motion::Static };
+            crate::sim::colliders::place(&c, 0.0).sdf(x).is_some_and(|(phi, _, _)| phi <= 1e-3 * dx as f64)
         })
     };
     assert!(!touches(&blade), "the test's blade should miss every node as given");

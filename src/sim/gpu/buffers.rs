@@ -27,6 +27,8 @@ pub struct Buffers {
     pub rigid_members: wgpu::Buffer,
     pub rigid_offsets: wgpu::Buffer,
     pub rigid_state: wgpu::Buffer,
+    pub mesh_table: wgpu::Buffer,
+    pub mesh_phi: wgpu::Buffer,
 }
 
 /// How big the particle and block buffers are.
@@ -40,6 +42,9 @@ pub struct BufferSizes {
     /// Rigid bodies and the particles in them (one-entry buffers when there are none).
     pub rigid_bodies: u64,
     pub rigid_members: u64,
+    /// Words of the mesh colliders' brick tables and values ([`super::layout::pack_mesh_fields`]).
+    pub mesh_table: u64,
+    pub mesh_phi: u64,
 }
 
 impl Buffers {
@@ -80,6 +85,8 @@ impl Buffers {
             rigid_members: storage(ctx, "rigid_members", sizes.rigid_members.max(1) * 4, none),
             rigid_offsets: storage(ctx, "rigid_offsets", (sizes.rigid_bodies + 1) * 4, none),
             rigid_state: storage(ctx, "rigid_state", sizes.rigid_bodies.max(1) * 4 * BODY_STRIDE, none),
+            mesh_table: storage(ctx, "mesh_table", sizes.mesh_table * 4, none),
+            mesh_phi: storage(ctx, "mesh_phi", sizes.mesh_phi * 4, none),
         })
     }
 
@@ -105,6 +112,8 @@ impl Buffers {
             Slot::RigidMembers => &self.rigid_members,
             Slot::RigidOffsets => &self.rigid_offsets,
             Slot::RigidState => &self.rigid_state,
+            Slot::MeshTable => &self.mesh_table,
+            Slot::MeshPhi => &self.mesh_phi,
         }
     }
 }

@@ -53,10 +53,12 @@ pub enum Slot {
     RigidMembers,
     RigidOffsets,
     RigidState,
+    MeshTable,
+    MeshPhi,
 }
 
 impl Slot {
-    pub const ALL: [Slot; 19] = [
+    pub const ALL: [Slot; 21] = [
         Slot::Params,
         Slot::Materials,
         Slot::Pos,
@@ -76,6 +78,8 @@ impl Slot {
         Slot::RigidMembers,
         Slot::RigidOffsets,
         Slot::RigidState,
+        Slot::MeshTable,
+        Slot::MeshPhi,
     ];
 
     /// `@binding(N)` of the slot's global in common.wgsl (and the atomics files for the grid).
@@ -86,7 +90,7 @@ impl Slot {
     pub(crate) fn layout_entry(self, params_size: u64) -> wgpu::BindGroupLayoutEntry {
         let ty = match self {
             Slot::Params => wgpu::BufferBindingType::Uniform,
-            Slot::Materials => wgpu::BufferBindingType::Storage { read_only: true },
+            Slot::Materials | Slot::MeshTable | Slot::MeshPhi => wgpu::BufferBindingType::Storage { read_only: true },
             _ => wgpu::BufferBindingType::Storage { read_only: false },
         };
         wgpu::BindGroupLayoutEntry {
@@ -109,6 +113,11 @@ pub struct GpuCollider {
     pub b: [f32; 4],
     pub vel: [f32; 4],
     pub kind: [u32; 4],
+    pub rot: [f32; 4],
+    pub omega: [f32; 4],
+    pub field: [f32; 4],
+    pub dims: [u32; 4],
+    pub pivot: [f32; 4],
 }
 
 #[repr(C)]
@@ -163,39 +172,87 @@ fn mode_code(m: BoundaryMode) -> u32 {
     }
 }
 
-/// A collider placed at time `t` (its motion's offset and velocity evaluated on the host in f64,
-/// as the CPU backend does).
-pub fn pack_collider(c: &ColliderParams, t: f64) -> GpuCollider {
-    let off = c.motion.offset(t);
-    let vel = c.motion.velocity(t);
-    let moved =
-        |p: [f32; 3]| [(p[0] as f64 + off[0]) as f32, (p[1] as f64 + off[1]) as f32, (p[2] as f64 + off[2]) as f32];
+/// A collider placed at time `t` (its pose and velocity evaluated on the host in f64, as the
+/// CPU backend does, [`crate::sim::colliders::place`]). `mesh` is where a mesh collider's field
+/// starts in the mesh buffers ([`pack_mesh_fields`]).
+pub fn pack_collider(c: &ColliderParams, t: f64, mesh: [u32; 2]) -> GpuCollider {
+    let p = crate::sim::colliders::place(c, t);
+    let f4 = |v: [f64; 3], w: f32| [v[0] as f32, v[1] as f32, v[2] as f32, w];
     let mode = mode_code(c.mode);
-    let v = [vel[0] as f32, vel[1] as f32, vel[2] as f32, 0.0];
-    match c.shape {
-        ColliderShape::Ground { height } => GpuCollider {
-            a: [0.0, 0.0, 0.0, (height as f64 + off[2]) as f32],
-            b: [0.0, 0.0, 0.0, c.friction],
-            vel: v,
-            kind: [0, mode, 0, 0],
-        },
-        ColliderShape::Walls { cells } => {
-            GpuCollider { a: [0.0; 4], b: [0.0, 0.0, 0.0, c.friction], vel: [0.0; 4], kind: [1, mode, cells, 0] }
+    let base = GpuCollider {
+        a: f4(p.pivot_now, 0.0),
+        b: [0.0, 0.0, 0.0, c.friction],
+        vel: f4(p.velocity, 0.0),
+        kind: [0, mode, 0, 0],
+        rot: p.pose.rotation.map(|q| q as f32),
+        omega: f4(p.angular_velocity, 0.0),
+        field: [0.0; 4],
+        dims: [0; 4],
+        pivot: f4(p.pivot, 0.0),
+    };
+    match &c.shape {
+        ColliderShape::Ground { height } => {
+            GpuCollider { a: [0.0, 0.0, 0.0, (*height as f64 + p.pose.translation[2]) as f32], ..base }
         }
-        ColliderShape::Sphere { center, radius } => {
-            let p = moved(center);
-            GpuCollider { a: [p[0], p[1], p[2], radius], b: [0.0, 0.0, 0.0, c.friction], vel: v, kind: [2, mode, 0, 0] }
+        ColliderShape::Walls { cells } => GpuCollider { vel: [0.0; 4], kind: [1, mode, *cells, 0], ..base },
+        ColliderShape::Sphere { radius, .. } => {
+            GpuCollider { a: f4(p.pivot_now, *radius), kind: [2, mode, 0, 0], ..base }
         }
-        ColliderShape::Box { center, half_size } => {
-            let p = moved(center);
+        ColliderShape::Box { half_size, rotation, .. } => {
+            let q = crate::sim::motion::quat_mul(p.pose.rotation, rotation.map(|c| c as f64));
             GpuCollider {
-                a: [p[0], p[1], p[2], 0.0],
                 b: [half_size[0], half_size[1], half_size[2], c.friction],
-                vel: v,
                 kind: [3, mode, 0, 0],
+                rot: q.map(|c| c as f32),
+                ..base
             }
         }
+        ColliderShape::Mesh(m) => match m.field_at(t) {
+            Some(f) => GpuCollider {
+                kind: [4, mode, mesh[0], mesh[1]],
+                omega: f4(p.angular_velocity, f.h as f32),
+                field: f4(f.origin, f.far),
+                dims: [f.bricks[0], f.bricks[1], f.bricks[2], 0],
+                ..base
+            },
+            // No field (never after `SimConfig::resolve`): acts on nothing.
+            None => GpuCollider { kind: [5, mode, 0, 0], ..base },
+        },
     }
+}
+
+/// The mesh colliders' fields concatenated for the `mesh_table` and `mesh_phi` buffers, and
+/// where each collider's starts (zeros for the other colliders). A deforming mesh is refused:
+/// its field changes every substep, and the GPU runs a batch of substeps in one submission.
+pub fn pack_mesh_fields(config: &SimConfig) -> Result<(Vec<u32>, Vec<f32>, Vec<[u32; 2]>), SimError> {
+    let (mut table, mut phi, mut offsets) = (Vec::new(), Vec::new(), Vec::new());
+    for (i, c) in config.colliders.iter().enumerate() {
+        let ColliderShape::Mesh(m) = &c.shape else {
+            offsets.push([0, 0]);
+            continue;
+        };
+        if m.is_deforming() {
+            return Err(SimError::InvalidConfig {
+                field: "colliders.source",
+                message: format!(
+                    "gpu backend: collider {i} is a deforming mesh sequence, which the CPU backend runs \
+                     (`backend = \"cpu\"`); rigid mesh colliders, moving or not, run on both"
+                ),
+            });
+        }
+        let Some(f) = m.field_at(0.0) else {
+            offsets.push([0, 0]);
+            continue;
+        };
+        let (t0, p0) = (table.len(), phi.len());
+        if p0 + f.phi.len() > u32::MAX as usize / 2 {
+            return Err(SimError::BackendUnavailable(format!("gpu backend: collider {i}'s field is too large")));
+        }
+        offsets.push([t0 as u32, (p0 / 64) as u32]);
+        table.extend_from_slice(&f.table);
+        phi.extend_from_slice(&f.phi);
+    }
+    Ok((table, phi, offsets))
 }
 
 /// The grid the kernels address: nodes per axis (enough for any particle the CPU backend keeps
@@ -252,9 +309,9 @@ mod tests {
 
     #[test]
     fn struct_sizes_match_wgsl() {
-        assert_eq!(std::mem::size_of::<GpuCollider>(), 64);
+        assert_eq!(std::mem::size_of::<GpuCollider>(), 144);
         assert_eq!(std::mem::size_of::<GpuMaterial>(), 64);
-        assert_eq!(std::mem::size_of::<GpuParams>(), 7 * 16 + 8 * 64);
+        assert_eq!(std::mem::size_of::<GpuParams>(), 7 * 16 + 8 * 144);
     }
 
     #[test]

@@ -79,20 +79,23 @@ mod tests {
         }
         let collider = |shape, mode| ColliderParams { shape, mode, friction: 0.0, motion: Motion::Static };
         let ground = ColliderShape::Ground { height: 0.0 };
+        let (v, t) = crate::sim::mesh_sdf::tests::box_mesh([0.0; 3], [0.1; 3]);
+        let mesh = crate::sim::mesh_sdf::MeshCollider::new([0.0; 3], t, vec![v], vec![0.0], 0).unwrap().with_grid(0.05);
         for (name, shape) in [
-            ("COLLIDER_GROUND", ground),
+            ("COLLIDER_GROUND", ground.clone()),
             ("COLLIDER_WALLS", ColliderShape::Walls { cells: 3 }),
             ("COLLIDER_SPHERE", ColliderShape::Sphere { center: [0.0; 3], radius: 1.0 }),
-            ("COLLIDER_BOX", ColliderShape::Box { center: [0.0; 3], half_size: [1.0; 3] }),
+            ("COLLIDER_BOX", ColliderShape::aligned_box([0.0; 3], [1.0; 3])),
+            ("COLLIDER_MESH", ColliderShape::Mesh(std::sync::Arc::new(mesh))),
         ] {
-            assert_eq!(u(name), pack_collider(&collider(shape, BoundaryMode::Sticky), 0.0).kind[0], "{name}");
+            assert_eq!(u(name), pack_collider(&collider(shape, BoundaryMode::Sticky), 0.0, [0; 2]).kind[0], "{name}");
         }
         for (name, mode) in [
             ("MODE_STICKY", BoundaryMode::Sticky),
             ("MODE_SLIP", BoundaryMode::Slip),
             ("MODE_SEPARATE", BoundaryMode::Separate),
         ] {
-            assert_eq!(u(name), pack_collider(&collider(ground, mode), 0.0).kind[1], "{name}");
+            assert_eq!(u(name), pack_collider(&collider(ground.clone(), mode), 0.0, [0; 2]).kind[1], "{name}");
         }
         let nacc = &common;
         for (name, map) in [

@@ -23,7 +23,7 @@ use super::buffers::{grid_buffers, too_big, BufferSizes, Buffers};
 use super::context::GpuContext;
 use super::kernels::{groups, groups_for_threads, BindGroups, Kernels};
 use super::layout::{
-    fixed_point_scales, pack_collider, GpuCollider, GpuMaterial, GpuParams, GridDims, BLOCK, INACTIVE, MAX_BATCH,
+    fixed_point_scales, pack_collider, pack_mesh_fields, GpuCollider, GpuMaterial, GpuParams, GridDims, BLOCK, INACTIVE, MAX_BATCH,
     MAX_COLLIDERS, STAT_ACTIVE_BLOCKS, STAT_BAD, STAT_BAD_MATERIAL, STAT_BATCH_MAX_SPEED, STAT_FIRST_BAD_SUBSTEP,
     STAT_MAX_ACTIVE, STAT_MAX_SPEED, STAT_NONFINITE, STAT_OVERFLOW, STAT_WORDS,
 };
@@ -86,6 +86,8 @@ pub struct GpuSolver {
     guard: EnergyGuard,
     /// Rigid bodies projected after every G2P (`shaders/rigid.wgsl`).
     rigid_bodies: u32,
+    /// Where each collider's mesh field starts in the mesh buffers.
+    mesh_offsets: Vec<[u32; 2]>,
 }
 
 /// The rigid bodies in the kernels' layout (`sim::cpu::rigid::RigidBodies::flat`).
@@ -172,6 +174,8 @@ impl GpuSolver {
         check("the block table", total_blocks * 4)?;
         let materials: Vec<GpuMaterial> = config.materials.iter().map(GpuMaterial::from_params).collect();
         let capacity = initial_capacity(&config, &dims, &host);
+        let (mesh_table, mesh_phi, mesh_offsets) = pack_mesh_fields(&config)?;
+        check("the mesh colliders' fields", mesh_phi.len() as u64 * 4)?;
         let sizes = BufferSizes {
             particles: n as u64,
             materials: materials.len() as u64,
@@ -180,10 +184,16 @@ impl GpuSolver {
             total_deformation: config.track_total_deformation,
             rigid_bodies: rigid.offsets.len() as u64 - 1,
             rigid_members: rigid.members.len() as u64,
+            mesh_table: mesh_table.len() as u64,
+            mesh_phi: mesh_phi.len() as u64,
         };
         let bufs = Buffers::new(&ctx, mode, params_stride, &sizes, capacity, max_binding)?;
         ctx.queue.write_buffer(&bufs.materials, 0, bytemuck::cast_slice(&materials));
         let rigid_bodies = rigid.upload(&ctx, &bufs);
+        if !mesh_phi.is_empty() {
+            ctx.queue.write_buffer(&bufs.mesh_table, 0, bytemuck::cast_slice(&mesh_table));
+            ctx.queue.write_buffer(&bufs.mesh_phi, 0, bytemuck::cast_slice(&mesh_phi));
+        }
         let groups = kernels.bind(&ctx, &bufs, params_size);
         let guard = EnergyGuard::new(&config, 0.0);
         let max_speed = host.vel.iter().map(|v| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()).fold(0.0, f32::max);
@@ -209,6 +219,7 @@ impl GpuSolver {
             used,
             guard,
             rigid_bodies,
+            mesh_offsets,
         };
         s.upload();
         s.guard.energy0 = s.energies().total();
@@ -310,8 +321,8 @@ impl GpuSolver {
     fn params_for(&self, dt: f64, substep_in_frame: u32, t_end: f64) -> GpuParams {
         let c = &self.config;
         let mut colliders = [<GpuCollider as bytemuck::Zeroable>::zeroed(); MAX_COLLIDERS];
-        for (slot, col) in colliders.iter_mut().zip(&c.colliders) {
-            *slot = pack_collider(col, t_end);
+        for ((slot, col), mesh) in colliders.iter_mut().zip(&c.colliders).zip(&self.mesh_offsets) {
+            *slot = pack_collider(col, t_end, *mesh);
         }
         GpuParams {
             origin: [c.domain_min[0], c.domain_min[1], c.domain_min[2], c.dx],

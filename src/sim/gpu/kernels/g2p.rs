@@ -9,9 +9,10 @@ pub const ENTRY: &str = "g2p";
 pub const SLOTS: &[Slot] =
     &[Slot::Params, Slot::Pos, Slot::Vel, Slot::MaterialId, Slot::Affine, Slot::BlockTable, Slot::Stats, Slot::GridV];
 
-/// Particle contact with the ground, box and sphere colliders, after G2P and the rigid projection.
+/// Particle contact with the ground, box, sphere and mesh colliders, after G2P and the rigid projection.
 pub const CONTACT_ENTRY: &str = "contact";
-pub const CONTACT_SLOTS: &[Slot] = &[Slot::Params, Slot::Pos, Slot::Vel, Slot::MaterialId];
+pub const CONTACT_SLOTS: &[Slot] =
+    &[Slot::Params, Slot::Pos, Slot::Vel, Slot::MaterialId, Slot::MeshTable, Slot::MeshPhi];
 
 pub struct G2p {
     pub kernel: Kernel,

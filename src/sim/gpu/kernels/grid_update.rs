@@ -6,7 +6,8 @@ use crate::sim::gpu::context::GpuContext;
 use crate::sim::gpu::shaders::{AtomicsMode, ShaderError};
 
 pub const ENTRY: &str = "grid_update";
-pub const SLOTS: &[Slot] = &[Slot::Params, Slot::BlockList, Slot::Stats, Slot::GridAcc, Slot::GridV];
+pub const SLOTS: &[Slot] =
+    &[Slot::Params, Slot::BlockList, Slot::Stats, Slot::GridAcc, Slot::GridV, Slot::MeshTable, Slot::MeshPhi];
 
 pub struct GridUpdate {
     pub kernel: Kernel,

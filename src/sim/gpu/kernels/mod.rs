@@ -251,6 +251,8 @@ mod tests {
             "rigid_members",
             "rigid_offsets",
             "rigid_state",
+            "mesh_table",
+            "mesh_phi",
         ];
         for (slot, name) in Slot::ALL.iter().zip(names) {
             let g = module.global_variables.iter().find(|(_, g)| g.name.as_deref() == Some(name)).map(|(_, g)| g);
