@@ -131,7 +131,7 @@ fn scene(deterministic: bool, substeps: u32, dt: f32) -> (SimConfig, ParticleSet
                 shape: ColliderShape::Sphere { center: [0.05, 0.25, 0.15], radius: 0.03 },
                 mode: BoundaryMode::Sticky,
                 friction: 0.0,
-                motion: Motion::Constant { velocity: [2.0, 0.0, 0.0] },
+                motion: Motion::translating([2.0, 0.0, 0.0]),
             },
         ],
         deterministic,
@@ -509,7 +509,7 @@ fn particle_contact_on_the_gpu_matches_the_cpu() {
     let (mut config, _) = scene(true, 20, 2e-4);
     config.materials.truncate(1);
     let table = ColliderParams {
-        shape: ColliderShape::Box { center: [0.7, 0.5, 0.1], half_size: [0.1, 0.1, 0.05] },
+        shape: ColliderShape::aligned_box([0.7, 0.5, 0.1], [0.1, 0.1, 0.05]),
         mode: BoundaryMode::Separate,
         friction: 0.5,
         motion: Motion::Static,
@@ -547,7 +547,7 @@ fn particle_contact_on_the_gpu_matches_the_cpu() {
         for c in [&colliders[0], &colliders[2]] {
             for p in s {
                 let x = p.map(|a| a as f64);
-                if let Some((phi, _)) = splatbake::sim::colliders::sdf(&c.shape, c.motion.offset(t), x) {
+                if let Some((phi, _, _)) = splatbake::sim::colliders::place(c, t).sdf(x) {
                     worst = worst.max(-phi / DX as f64);
                 }
             }
@@ -558,4 +558,102 @@ fn particle_contact_on_the_gpu_matches_the_cpu() {
     eprintln!("contact: |dx|/dx {dx:.2e}  |dv| {dv:.2e}  deepest cpu {dc:.3} dx, gpu {dg:.3} dx");
     assert!(dx < 2e-4 && dv < 2e-4, "GPU contact differs from the CPU's: |dx|/dx {dx:e}, |dv| {dv:e}");
     assert!(dc <= 0.5 && dg <= 0.5, "a particle ended inside a collider: cpu {dc} dx, gpu {dg} dx");
+}
+
+/// Rotation and mesh colliders (`shaders/colliders.wgsl` against `sim::colliders`): a closed box
+/// mesh turning about z on a slerped path, an oriented thin wall spinning at constant ω and a
+/// spinning sphere, each with a cube of particles moving into it. After 20 substeps the GPU
+/// must agree with the CPU to the contact test's tolerances (positions 2e-4 dx, velocities
+/// 2e-4 m/s: the fields are the same numbers, sampled in f32 on one side and f64 on the other)
+/// and leave no particle more than half a cell inside any of them.
+#[test]
+fn rotating_colliders_on_the_gpu_match_the_cpu() {
+    let Some(ctx) = context() else { return };
+    let (mut config, _) = scene(true, 20, 2e-4);
+    config.materials.truncate(1);
+    // A 0.2 × 0.06 × 0.1 m box mesh about (0.25, 0.5, 0.15), a quarter turn about z in 0.5 s.
+    let (lo, hi) = ([0.15f64, 0.47, 0.1], [0.35f64, 0.53, 0.2]);
+    let v: Vec<[f64; 3]> = (0..8)
+        .map(|i| {
+            [
+                if i & 1 == 1 { hi[0] } else { lo[0] },
+                if i & 2 == 2 { hi[1] } else { lo[1] },
+                if i & 4 == 4 { hi[2] } else { lo[2] },
+            ]
+        })
+        .collect();
+    let quads = [[0u32, 2, 3, 1], [4, 5, 7, 6], [0, 1, 5, 4], [2, 6, 7, 3], [0, 4, 6, 2], [1, 3, 7, 5]];
+    let t: Vec<[u32; 3]> = quads.iter().flat_map(|q| [[q[0], q[1], q[2]], [q[0], q[2], q[3]]]).collect();
+    let mesh = splatbake::sim::mesh_sdf::MeshCollider::new([0.25, 0.5, 0.15], t, vec![v], vec![0.0], 0)
+        .expect("mesh")
+        .with_grid(DX as f64);
+    let h = std::f32::consts::FRAC_1_SQRT_2;
+    let rows = vec![vec![0.0, 0.25, 0.5, 0.15, 1.0, 0.0, 0.0, 0.0], vec![0.5, 0.25, 0.5, 0.15, h, 0.0, 0.0, h]];
+    let q30 = [15f32.to_radians().cos(), 0.0, 0.0, 15f32.to_radians().sin()];
+    config.colliders = vec![
+        config.colliders[0].clone(),
+        config.colliders[1].clone(),
+        ColliderParams {
+            shape: ColliderShape::Mesh(std::sync::Arc::new(mesh)),
+            mode: BoundaryMode::Separate,
+            friction: 0.4,
+            motion: Motion::resolve(&[0.0; 3], &[0.0; 3], Some(&rows), 2).expect("path"),
+        },
+        ColliderParams {
+            shape: ColliderShape::Box { center: [0.6, 0.5, 0.15], half_size: [0.01, 0.12, 0.08], rotation: q30 },
+            mode: BoundaryMode::Slip,
+            friction: 0.3,
+            motion: Motion::Constant { velocity: [0.0; 3], angular_velocity: [0.0, 0.0, 3.0] },
+        },
+        ColliderParams {
+            shape: ColliderShape::Sphere { center: [0.85, 0.5, 0.15], radius: 0.05 },
+            mode: BoundaryMode::Sticky,
+            friction: 0.0,
+            motion: Motion::Constant { velocity: [0.0; 3], angular_velocity: [0.0, 4.0, 0.0] },
+        },
+    ];
+    let sp = DX / 2.0;
+    let mut setup = ParticleSetup::default();
+    // Cubes just in front of each collider (−y side), moving into it at 1 m/s.
+    for (cx, face) in [(0.3f32, 0.47f32), (0.6, 0.49), (0.85, 0.45)] {
+        for i in 0..6 {
+            for j in 0..6 {
+                for k in 0..6 {
+                    let y = face + 0.3 * DX - j as f32 * sp;
+                    setup.positions.push([cx + (i as f32 - 2.5) * sp, y, 0.12 + k as f32 * sp]);
+                    setup.velocities.push([0.0, 1.0, 0.0]);
+                    setup.volumes.push(sp * sp * sp);
+                    setup.material_ids.push(0);
+                }
+            }
+        }
+    }
+    let colliders = config.colliders.clone();
+    let mut cpu = CpuSolver::new(config.clone(), setup.clone()).expect("cpu");
+    let mut gpu = GpuSolver::with_context(ctx, config, setup.clone()).expect("gpu");
+    let (fc, fg) = (cpu.advance_frame().expect("cpu frame"), gpu.advance_frame().expect("gpu frame"));
+    let (mut dx, mut dv) = (0.0f32, 0.0f32);
+    for i in 0..setup.len() {
+        for a in 0..3 {
+            dx = dx.max((fc.positions[i][a] - fg.positions[i][a]).abs() / DX);
+            dv = dv.max((fc.velocities[i][a] - fg.velocities[i][a]).abs());
+        }
+    }
+    let t = fg.diagnostics.time;
+    let (mut touched, mut depth) = (0usize, f64::NEG_INFINITY);
+    for c in &colliders[2..] {
+        let placed = splatbake::sim::colliders::place(c, t);
+        for (p0, p) in setup.positions.iter().zip(&fg.positions) {
+            if let Some((phi, _, _)) = placed.sdf(p.map(|a| a as f64)) {
+                depth = depth.max(-phi / DX as f64);
+                touched += (phi < 0.5 * DX as f64 && (p[1] - p0[1]).abs() > 0.0) as usize;
+            }
+        }
+    }
+    eprintln!(
+        "rotating colliders: |dx|/dx {dx:.2e}  |dv| {dv:.2e}  deepest {depth:.3} dx, {touched} particles at a surface"
+    );
+    assert!(touched > 50, "the cubes must reach the colliders ({touched} at a surface)");
+    assert!(dx < 2e-4 && dv < 2e-4, "GPU rotating colliders differ from the CPU's: |dx|/dx {dx:e}, |dv| {dv:e}");
+    assert!(depth <= 0.5, "a particle ended inside a collider: {depth} dx");
 }

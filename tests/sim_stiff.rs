@@ -142,7 +142,7 @@ fn bullet_500_m_per_s_through_jelly() {
         shape: ColliderShape::Sphere { center: [-0.3, 0.0, 0.0], radius: 0.03 },
         mode: BoundaryMode::Sticky,
         friction: 0.0,
-        motion: Motion::Constant { velocity: [500.0, 0.0, 0.0] },
+        motion: Motion::translating([500.0, 0.0, 0.0]),
     };
     let mut cfg = config(0.025, 1000.0, vec![resolve(jelly)], vec![bullet]);
     cfg.gravity = [0.0; 3];
@@ -193,11 +193,11 @@ fn watermelon_three_materials_dropped_from_2m() {
 fn near_collapse_compression_by_a_press() {
     let m = resolve(mat("foam", ModelKind::NeoHookean, 1e4, 0.2, 500.0));
     let press = ColliderParams {
-        shape: ColliderShape::Box { center: [0.0, 0.0, 0.3], half_size: [0.5, 0.5, 0.1] },
+        shape: ColliderShape::aligned_box([0.0, 0.0, 0.3], [0.5, 0.5, 0.1]),
         mode: BoundaryMode::Sticky,
         friction: 0.0,
         // Down 0.16 m in 0.1 s: the 0.2 m block ends at 20 % of its height.
-        motion: Motion::Keyframes(vec![[0.0, 0.0, 0.0, 0.3], [0.1, 0.0, 0.0, 0.14], [1.0, 0.0, 0.0, 0.14]]),
+        motion: Motion::translation_keys(&[[0.0, 0.0, 0.0, 0.3], [0.1, 0.0, 0.0, 0.14], [1.0, 0.0, 0.0, 0.14]]),
     };
     let cfg = config(0.04, 50.0, vec![m], vec![ground(0.0, BoundaryMode::Sticky), press]);
     // The automatic substep follows the press (a kinematic collider moving 1.6 m/s): the run
@@ -295,10 +295,10 @@ fn nacc_bar_torn_apart_softens_and_stays_finite() {
         m.alpha0 = Some(-0.04);
         m.beta = Some(0.3);
         let grip = |x: f32, v: f32| ColliderParams {
-            shape: ColliderShape::Box { center: [x, 0.0, 0.0], half_size: [0.04, 0.2, 0.2] },
+            shape: ColliderShape::aligned_box([x, 0.0, 0.0], [0.04, 0.2, 0.2]),
             mode: BoundaryMode::Sticky,
             friction: 0.0,
-            motion: Motion::Constant { velocity: [v, 0.0, 0.0] },
+            motion: Motion::translating([v, 0.0, 0.0]),
         };
         let mut cfg = config(0.03, 50.0, vec![resolve(m)], vec![grip(-0.2, -1.0), grip(0.2, 1.0)]);
         cfg.gravity = [0.0; 3];

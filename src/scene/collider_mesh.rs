@@ -37,7 +37,9 @@ pub fn load(
         };
         match &triangles {
             None => triangles = Some(mesh.triangles.clone()),
-            Some(t) if *t != mesh.triangles || verts.first().is_some_and(|v: &Vec<_>| v.len() != mesh.positions.len()) => {
+            Some(t)
+                if *t != mesh.triangles || verts.first().is_some_and(|v: &Vec<_>| v.len() != mesh.positions.len()) =>
+            {
                 return Err(bad(format!(
                     "{}: {} vertices and {} triangles, but frame {first} has {} and {}: a sequence must keep \
                      its topology (export it with the same modifiers on every frame)",
@@ -83,7 +85,8 @@ fn frames(scene_path: &Path, source: &str) -> Result<Vec<(i64, PathBuf)>, String
         return Err(format!("{source}: one run of '#' stands for the frame number, this name has two"));
     }
     let dir = path.parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("."));
-    let entries = std::fs::read_dir(&dir).map_err(|e| format!("{}: cannot list the sequence's folder: {e}", dir.display()))?;
+    let entries =
+        std::fs::read_dir(&dir).map_err(|e| format!("{}: cannot list the sequence's folder: {e}", dir.display()))?;
     let mut found: Vec<(i64, PathBuf)> = entries
         .filter_map(|e| e.ok())
         .filter_map(|e| {

@@ -308,14 +308,12 @@ fn validate_objects(scene: &Scene, fail: &Fail) -> Result<(), SceneError> {
     Ok(())
 }
 
+/// Reports a bad value at a key path (the validators' `fail`).
+type FailAt<'a> = dyn Fn(&[Seg], String, String) -> Result<(), SceneError> + 'a;
+
 /// A collider path's rows: all `[t, x, y, z]` or all `[t, x, y, z, qw, qx, qy, qz]`, finite,
 /// times increasing, quaternions non-zero.
-fn validate_path_rows(
-    rows: &[Vec<f32>],
-    i: usize,
-    segs: &[Seg],
-    fail: &dyn Fn(&[Seg], String, String) -> Result<(), SceneError>,
-) -> Result<(), SceneError> {
+fn validate_path_rows(rows: &[Vec<f32>], i: usize, segs: &[Seg], fail: &FailAt) -> Result<(), SceneError> {
     let key = |j: usize| format!("colliders[{i}].path.keyframes[{j}]");
     if rows.is_empty() {
         return fail(segs, format!("colliders[{i}].path.keyframes"), "needs at least one keyframe".into());
@@ -354,7 +352,11 @@ fn validate_colliders_lights_camera(scene: &Scene, fail: &Fail) -> Result<(), Sc
         let path = match c {
             Collider::Sphere { radius, path, .. } => {
                 if *radius <= 0.0 {
-                    return fail(&at("radius"), format!("colliders[{i}].radius"), format!("must be positive, got {radius}"));
+                    return fail(
+                        &at("radius"),
+                        format!("colliders[{i}].radius"),
+                        format!("must be positive, got {radius}"),
+                    );
                 }
                 path
             }

@@ -174,7 +174,12 @@ pub fn sim_config(scene: &Scene, scene_path: &Path, setup: &ParticleSetup) -> Re
 /// The substep a scene will run at (with `dx`, the spacing its particles are seeded for), known
 /// before any particle exists: every material counts, and the objects' initial velocities.
 /// `check` refuses a cost past [`crate::sim::MAX_SUBSTEPS_PER_FRAME`] with the cause and the fix.
-pub fn substep_cost(scene: &Scene, scene_path: &Path, dx: f32, check: bool) -> Result<crate::sim::SubstepCost, SimError> {
+pub fn substep_cost(
+    scene: &Scene,
+    scene_path: &Path,
+    dx: f32,
+    check: bool,
+) -> Result<crate::sim::SubstepCost, SimError> {
     let mut scene = scene.clone();
     scene.simulation.dx = Some(dx);
     let config = sim_config(&scene, scene_path, &ParticleSetup::default())?;

@@ -251,7 +251,11 @@ mod tests {
                 let (phi, _, _) = pl.sdf(p).unwrap_or((1.0, [0.0; 3], [0.0; 3]));
                 if phi < 0.0 {
                     inside += 1;
-                    assert!(touch, "{:?}: box {lo:?}..{hi:?} holds {p:?} (phi {phi}) but was culled", pl.collider.shape);
+                    assert!(
+                        touch,
+                        "{:?}: box {lo:?}..{hi:?} holds {p:?} (phi {phi}) but was culled",
+                        pl.collider.shape
+                    );
                 }
                 culled += !touch as u32;
             }
@@ -279,7 +283,11 @@ mod tests {
     #[test]
     fn a_rotated_thin_wall_stays_thin_and_spins() {
         let h = std::f32::consts::FRAC_PI_8;
-        let wall = ColliderShape::Box { center: [0.0; 3], half_size: [0.5, 0.005, 0.5], rotation: [h.cos(), 0.0, 0.0, h.sin()] };
+        let wall = ColliderShape::Box {
+            center: [0.0; 3],
+            half_size: [0.5, 0.005, 0.5],
+            rotation: [h.cos(), 0.0, 0.0, h.sin()],
+        };
         let c = params(wall, crate::sim::Motion::Constant { velocity: [0.0; 3], angular_velocity: [0.0, 0.0, 2.0] });
         let p = place(&c, 0.0);
         let s = std::f64::consts::FRAC_1_SQRT_2;

@@ -146,7 +146,7 @@ pub struct EnergyGuard {
 
 impl EnergyGuard {
     pub fn new(config: &SimConfig, energy0: f64) -> Self {
-        EnergyGuard { energy0, can_grow: config.colliders.iter().any(|c| c.motion.is_moving()) }
+        EnergyGuard { energy0, can_grow: config.colliders.iter().any(|c| c.moves()) }
     }
 
     /// `Ok` while `total` is within the limit; else an [`SimError::Unstable`] naming the frame,

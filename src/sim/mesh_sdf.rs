@@ -239,7 +239,10 @@ impl SparseSdf {
             let range = |ax: usize| {
                 let mn = a[ax].min(b[ax]).min(c[ax]) - band;
                 let mx = a[ax].max(b[ax]).max(c[ax]) + band;
-                (((mn - origin[ax]) / h).floor().max(0.0) as i64, (((mx - origin[ax]) / h).ceil() as i64).min(nodes[ax] - 1))
+                (
+                    ((mn - origin[ax]) / h).floor().max(0.0) as i64,
+                    (((mx - origin[ax]) / h).ceil() as i64).min(nodes[ax] - 1),
+                )
             };
             let (rx, ry, rz) = (range(0), range(1), range(2));
             for k in rz.0..=rz.1 {
@@ -273,7 +276,15 @@ impl SparseSdf {
         f.phi = best
             .iter()
             .zip(&sign)
-            .map(|(&d, &s)| if d >= f.far { f.far } else if mesh.closed { s as f32 * d } else { d - shell })
+            .map(|(&d, &s)| {
+                if d >= f.far {
+                    f.far
+                } else if mesh.closed {
+                    s as f32 * d
+                } else {
+                    d - shell
+                }
+            })
             .collect();
         f
     }

@@ -114,7 +114,10 @@ pub struct Keyframe {
 pub enum Motion {
     Static,
     /// Constant linear velocity (m/s) of the pivot and angular velocity (rad/s) about it.
-    Constant { velocity: [f32; 3], angular_velocity: [f32; 3] },
+    Constant {
+        velocity: [f32; 3],
+        angular_velocity: [f32; 3],
+    },
     /// Keyframes, positions interpolated linearly and orientations by slerp, relative to the
     /// first keyframe (so the rest placement is where the collider sits there); held outside.
     Keyframes(Vec<Keyframe>),
@@ -245,7 +248,11 @@ impl Motion {
             if width == 8 && q.iter().map(|c| c * c).sum::<f64>() < 1e-12 {
                 return Err(bad(format!("keyframe {j}: the quaternion is zero")));
             }
-            keys.push(Keyframe { t: r[0] as f64, position: [1, 2, 3].map(|a| r[a] as f64), rotation: quat_normalize(q) });
+            keys.push(Keyframe {
+                t: r[0] as f64,
+                position: [1, 2, 3].map(|a| r[a] as f64),
+                rotation: quat_normalize(q),
+            });
         }
         if keys.windows(2).any(|w| w[1].t.partial_cmp(&w[0].t) != Some(std::cmp::Ordering::Greater)) {
             return Err(bad("keyframe times must increase".into()));
@@ -285,7 +292,8 @@ mod tests {
     #[test]
     fn a_rotating_path_slerps_and_has_the_spin_of_its_segment() {
         let h = std::f64::consts::FRAC_1_SQRT_2;
-        let rows = vec![vec![0.0, 1.0, 2.0, 3.0, 1.0, 0.0, 0.0, 0.0], vec![0.5, 1.0, 2.0, 3.0, h as f32, 0.0, 0.0, h as f32]];
+        let rows =
+            vec![vec![0.0, 1.0, 2.0, 3.0, 1.0, 0.0, 0.0, 0.0], vec![0.5, 1.0, 2.0, 3.0, h as f32, 0.0, 0.0, h as f32]];
         let m = Motion::resolve(&[0.0; 3], &[0.0; 3], Some(&rows), 0).unwrap();
         let pivot = [1.0, 2.0, 3.0];
         let p = m.pose_at(0.25).apply(pivot, [2.0, 2.0, 3.0]);

@@ -361,9 +361,11 @@ impl ColliderShape {
     /// Meshes get the same minimum thickness in their field ([`crate::sim::mesh_sdf`]).
     pub fn resolved_on_grid(&self, dx: f32) -> ColliderShape {
         match self {
-            ColliderShape::Box { center, half_size, rotation } => {
-                ColliderShape::Box { center: *center, half_size: half_size.map(|h| h.max(0.5 * dx)), rotation: *rotation }
-            }
+            ColliderShape::Box { center, half_size, rotation } => ColliderShape::Box {
+                center: *center,
+                half_size: half_size.map(|h| h.max(0.5 * dx)),
+                rotation: *rotation,
+            },
             ColliderShape::Sphere { center, radius } => {
                 ColliderShape::Sphere { center: *center, radius: radius.max(0.5 * 3f32.sqrt() * dx) }
             }
@@ -384,6 +386,12 @@ pub struct ColliderParams {
 }
 
 impl ColliderParams {
+    /// Whether the collider moves (a path, a velocity or spin, or a deforming mesh): it can
+    /// then add energy to the material.
+    pub fn moves(&self) -> bool {
+        self.motion.is_moving() || matches!(&self.shape, ColliderShape::Mesh(m) if m.is_deforming())
+    }
+
     /// A collider with its friction checked (finite, ≥ 0); `index` names it in errors.
     pub fn new(
         shape: ColliderShape,

@@ -23,12 +23,8 @@ pub struct ContactSums {
 /// Applies particle contact at time `t` (the substep's end, as the grid rule); a no-op without
 /// ground, box or sphere colliders.
 pub fn apply(p: &mut Particles, cfg: &SimConfig, t: f64) -> ContactSums {
-    let placed: Vec<Placed> = cfg
-        .colliders
-        .iter()
-        .filter(|c| colliders::acts_on_particles(c))
-        .map(|c| colliders::place(c, t))
-        .collect();
+    let placed: Vec<Placed> =
+        cfg.colliders.iter().filter(|c| colliders::acts_on_particles(c)).map(|c| colliders::place(c, t)).collect();
     if placed.is_empty() {
         return ContactSums::default();
     }

@@ -260,13 +260,17 @@ fn a_blade_thinner_than_a_cell_still_cuts() {
     };
     // Nodes sit at x = 0.50 and 0.51; the blade spans 0.503..0.507.
     let blade = ColliderShape::aligned_box([0.505, 0.5, 0.56], [0.002, 0.2, 0.01]);
-    let given =
-        ColliderParams::new(blade.clone(), BoundaryMode::Sticky, 0.0, Motion::translating([0.0, 0.0, -1.0]), 0)
-            .unwrap_or_else(|e| panic!("{e}"));
+    let given = ColliderParams::new(blade.clone(), BoundaryMode::Sticky, 0.0, Motion::translating([0.0, 0.0, -1.0]), 0)
+        .unwrap_or_else(|e| panic!("{e}"));
     let touches = |shape: &ColliderShape| {
         (0..=100).any(|i| {
             let x = [i as f64 * dx as f64, 0.5, 0.56];
-            let c = ColliderParams { shape: shape.clone(), mode: BoundaryMode::Sticky, friction: 0.0, motion: Motion::Static };
+            let c = ColliderParams {
+                shape: shape.clone(),
+                mode: BoundaryMode::Sticky,
+                friction: 0.0,
+                motion: Motion::Static,
+            };
             crate::sim::colliders::place(&c, 0.0).sdf(x).is_some_and(|(phi, _, _)| phi <= 1e-3 * dx as f64)
         })
     };

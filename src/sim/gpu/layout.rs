@@ -221,10 +221,13 @@ pub fn pack_collider(c: &ColliderParams, t: f64, mesh: [u32; 2]) -> GpuCollider 
     }
 }
 
+/// Brick tables, brick values and each collider's `[table, brick]` offsets.
+pub type MeshFields = (Vec<u32>, Vec<f32>, Vec<[u32; 2]>);
+
 /// The mesh colliders' fields concatenated for the `mesh_table` and `mesh_phi` buffers, and
 /// where each collider's starts (zeros for the other colliders). A deforming mesh is refused:
 /// its field changes every substep, and the GPU runs a batch of substeps in one submission.
-pub fn pack_mesh_fields(config: &SimConfig) -> Result<(Vec<u32>, Vec<f32>, Vec<[u32; 2]>), SimError> {
+pub fn pack_mesh_fields(config: &SimConfig) -> Result<MeshFields, SimError> {
     let (mut table, mut phi, mut offsets) = (Vec::new(), Vec::new(), Vec::new());
     for (i, c) in config.colliders.iter().enumerate() {
         let ColliderShape::Mesh(m) = &c.shape else {

@@ -23,9 +23,9 @@ use super::buffers::{grid_buffers, too_big, BufferSizes, Buffers};
 use super::context::GpuContext;
 use super::kernels::{groups, groups_for_threads, BindGroups, Kernels};
 use super::layout::{
-    fixed_point_scales, pack_collider, pack_mesh_fields, GpuCollider, GpuMaterial, GpuParams, GridDims, BLOCK, INACTIVE, MAX_BATCH,
-    MAX_COLLIDERS, STAT_ACTIVE_BLOCKS, STAT_BAD, STAT_BAD_MATERIAL, STAT_BATCH_MAX_SPEED, STAT_FIRST_BAD_SUBSTEP,
-    STAT_MAX_ACTIVE, STAT_MAX_SPEED, STAT_NONFINITE, STAT_OVERFLOW, STAT_WORDS,
+    fixed_point_scales, pack_collider, pack_mesh_fields, GpuCollider, GpuMaterial, GpuParams, GridDims, BLOCK,
+    INACTIVE, MAX_BATCH, MAX_COLLIDERS, STAT_ACTIVE_BLOCKS, STAT_BAD, STAT_BAD_MATERIAL, STAT_BATCH_MAX_SPEED,
+    STAT_FIRST_BAD_SUBSTEP, STAT_MAX_ACTIVE, STAT_MAX_SPEED, STAT_NONFINITE, STAT_OVERFLOW, STAT_WORDS,
 };
 use super::shaders::AtomicsMode;
 

@@ -3,7 +3,13 @@ use super::*;
 /// A closed axis-aligned box as 12 triangles, wound outwards.
 pub(crate) fn box_mesh(lo: [f64; 3], hi: [f64; 3]) -> (Vec<[f64; 3]>, Vec<[u32; 3]>) {
     let v: Vec<[f64; 3]> = (0..8)
-        .map(|i| [if i & 1 == 1 { hi[0] } else { lo[0] }, if i & 2 == 2 { hi[1] } else { lo[1] }, if i & 4 == 4 { hi[2] } else { lo[2] }])
+        .map(|i| {
+            [
+                if i & 1 == 1 { hi[0] } else { lo[0] },
+                if i & 2 == 2 { hi[1] } else { lo[1] },
+                if i & 4 == 4 { hi[2] } else { lo[2] },
+            ]
+        })
         .collect();
     let quads = [[0, 2, 3, 1], [4, 5, 7, 6], [0, 1, 5, 4], [2, 6, 7, 3], [0, 4, 6, 2], [1, 3, 7, 5]];
     let t = quads.iter().flat_map(|q| [[q[0], q[1], q[2]], [q[0], q[2], q[3]]]).collect();
@@ -109,10 +115,13 @@ fn a_ten_thousand_triangle_sphere_builds_in_its_band() {
     let f = m.field_at(0.0).unwrap();
     let nodes = f.brick_count() * 64;
     let lattice = f.table.len() * 64;
-    eprintln!("10k-triangle sphere (r 0.3 m, dx {dx}): {} triangles, {nodes} band nodes of {lattice}, {took:?}", t.len());
+    eprintln!(
+        "10k-triangle sphere (r 0.3 m, dx {dx}): {} triangles, {nodes} band nodes of {lattice}, {took:?}",
+        t.len()
+    );
     assert!((nodes as f64) < 0.5 * lattice as f64, "{nodes} of {lattice}");
-    for x in [[0.31, 0.0, 0.0], [0.0, -0.285, 0.0], [0.1, 0.2, 0.19], [0.0, 0.0, 0.315]] {
-        let want = (x[0] * x[0] + x[1] * x[1] + x[2] * x[2] as f64).sqrt() - r;
+    for x in [[0.31f64, 0.0, 0.0], [0.0, -0.285, 0.0], [0.1, 0.2, 0.19], [0.0, 0.0, 0.315]] {
+        let want = (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt() - r;
         let (phi, n, _) = f.sample(x).unwrap();
         assert!((phi - want).abs() < 0.003, "{x:?}: {phi} vs {want}");
         let rl = (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt();
