@@ -8,6 +8,8 @@
 //! `SPLATBAKE_PADDLE_DX=0.0125,0.01` runs the same sweep at other spacings too (by hand: the
 //! report's resolution figures).
 
+mod common;
+
 use std::f64::consts::FRAC_PI_2;
 use std::path::Path;
 
@@ -288,4 +290,72 @@ fn a_rising_plate_sequence_lifts_a_cube() {
     eprintln!("rising plate: mean vz at frame 3 {vz_mid:.3} m/s (plate {speed}), cube rose {rose:.4} m");
     assert!((vz_mid - speed).abs() < 0.25 * speed, "the cube moves at {vz_mid} m/s, the plate at {speed}");
     assert!(rose > 0.07, "the cube rose only {rose} m of the plate's 0.10");
+}
+
+const BLENDER_SQUASH: &str = r#"
+import bpy, sys, json
+out = sys.argv[-1]
+bpy.ops.wm.read_factory_settings(use_empty=True)
+bpy.ops.mesh.primitive_cube_add(size=0.2, location=(0.5, 0.5, 0.2))
+ob = bpy.context.active_object
+ob.rotation_euler = (0.0, 0.0, 0.4)
+ob.shape_key_add(name="Basis")
+k = ob.shape_key_add(name="Squash")
+for v in k.data:
+    v.co.z *= 0.5
+    v.co.x *= 1.5
+k.value = 0.0; k.keyframe_insert("value", frame=1)
+k.value = 1.0; k.keyframe_insert("value", frame=4)
+ob.location = (0.5, 0.5, 0.2); ob.keyframe_insert("location", frame=1)
+ob.location = (0.6, 0.5, 0.2); ob.keyframe_insert("location", frame=4)
+sc = bpy.context.scene
+sc.frame_start, sc.frame_end = 1, 4
+bpy.ops.wm.obj_export(filepath=out + "/squash.obj", export_animation=True, start_frame=1, end_frame=4,
+                      export_materials=False, export_uv=False, export_normals=False)
+res = {}
+for f in (1, 2, 3, 4):
+    sc.frame_set(f)
+    dg = bpy.context.evaluated_depsgraph_get()
+    e = ob.evaluated_get(dg)
+    m = e.to_mesh()
+    res[f] = [list(e.matrix_world @ v.co) for v in m.vertices]
+    e.to_mesh_clear()
+json.dump(res, open(out + "/blender.json", "w"))
+"#;
+
+/// A deforming collider as Blender writes it: a cube with an animated shape key and location,
+/// exported by Blender 5.3.1's OBJ exporter with "Animation" on (`squash0001.obj` …). The
+/// sequence `squash####.obj` read as a collider must put every vertex, at each frame's time,
+/// where Blender's evaluated mesh has it (world space, Z-up).
+#[test]
+fn a_blender_obj_sequence_matches_blenders_evaluated_mesh() {
+    let Some(py) = common::python313() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    common::run_python(&py, BLENDER_SQUASH, &[dir.path().to_str().unwrap()]);
+    let want: std::collections::BTreeMap<String, Vec<[f64; 3]>> =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("blender.json")).unwrap()).unwrap();
+    let path = dir.path().join("squash.toml");
+    std::fs::write(&path, "[[colliders]]\nkind = \"mesh\"\nsource = \"squash####.obj\"\nfps = 24\n").unwrap();
+    let scene = splatbake::scene::load_scene(&path).unwrap_or_else(|e| panic!("{e}"));
+    let c = splatbake::scene::solver::collider_params(&scene.colliders[0], 0, &path, 24.0)
+        .unwrap_or_else(|e| panic!("{e}"));
+    let splatbake::sim::ColliderShape::Mesh(m) = &c.shape else { panic!("not a mesh collider") };
+    assert_eq!(m.frames.len(), 4);
+    let mut worst = 0.0f64;
+    for (frame, blender) in &want {
+        let f: f64 = frame.parse().unwrap();
+        let (ours, _) = m.vertices_at((f - 1.0) / 24.0);
+        let near = |p: &[f64; 3], set: &[[f64; 3]]| {
+            set.iter().map(|q| (0..3).map(|a| (p[a] - q[a]).powi(2)).sum::<f64>().sqrt()).fold(f64::INFINITY, f64::min)
+        };
+        for p in &ours {
+            worst = worst.max(near(p, blender));
+        }
+        for q in blender {
+            worst = worst.max(near(q, &ours));
+        }
+    }
+    eprintln!("Blender OBJ sequence: worst vertex distance {worst:.2e} m over 4 frames");
+    // The OBJ holds six decimals.
+    assert!(worst < 2e-6, "vertices differ from Blender's by {worst} m");
 }

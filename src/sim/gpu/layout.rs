@@ -339,6 +339,45 @@ mod tests {
         assert_eq!(checked, 3, "Params, Material and Collider must all be found");
     }
 
+    /// Rigid mesh fields are packed at their offsets; a deforming sequence is refused by name.
+    #[test]
+    fn mesh_fields_pack_and_a_deforming_mesh_is_refused() {
+        use crate::sim::mesh_sdf::MeshCollider;
+        let (v, t) = crate::sim::mesh_sdf::tests::box_mesh([0.0; 3], [0.1; 3]);
+        let rigid = MeshCollider::new([0.0; 3], t.clone(), vec![v.clone()], vec![0.0], 0).unwrap().with_grid(0.05);
+        let moved: Vec<[f64; 3]> = v.iter().map(|p| [p[0] + 0.1, p[1], p[2]]).collect();
+        let deforming = MeshCollider::new([0.0; 3], t, vec![v, moved], vec![0.0, 1.0], 1).unwrap().with_grid(0.05);
+        let mesh = |m: MeshCollider| ColliderParams {
+            shape: ColliderShape::Mesh(std::sync::Arc::new(m)),
+            mode: BoundaryMode::Slip,
+            friction: 0.0,
+            motion: crate::sim::Motion::Static,
+        };
+        let ground = ColliderParams { shape: ColliderShape::Ground { height: 0.0 }, ..mesh(rigid.with_grid(0.05)) };
+        let mut config = SimConfig {
+            dx: 0.05,
+            domain_min: [-1.0; 3],
+            domain_max: [1.0; 3],
+            gravity: [0.0; 3],
+            fps: 24.0,
+            frames: 1,
+            cfl: 0.4,
+            fixed_substep: None,
+            max_substep: None,
+            materials: vec![],
+            colliders: vec![ground, mesh(rigid.with_grid(0.05)), mesh(rigid)],
+            deterministic: true,
+            track_total_deformation: false,
+        };
+        let (table, phi, offsets) = pack_mesh_fields(&config).unwrap();
+        let one = (table.len() / 2, phi.len() / 2);
+        assert_eq!(offsets, [[0, 0], [0, 0], [one.0 as u32, (one.1 / 64) as u32]]);
+        assert_eq!(&phi[..one.1], &phi[one.1..]);
+        config.colliders.push(mesh(deforming));
+        let e = pack_mesh_fields(&config).unwrap_err().to_string();
+        assert!(e.contains("collider 3") && e.contains("deforming") && e.contains("backend = \"cpu\""), "{e}");
+    }
+
     #[test]
     fn fixed_point_scale_is_a_power_of_two() {
         let s = fixed_point_scales(1e-6);
