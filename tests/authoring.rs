@@ -129,7 +129,7 @@ fn run_bar(text: &str, kind: BackendKind) -> Run {
     let scene: Scene = parse_scene(text, Path::new("bar.toml")).unwrap();
     let p = scene_particles(&scene, Path::new("bar.toml")).unwrap();
     let pinned: Vec<bool> = p.pins.member_of.iter().map(|&m| m != splatbake::sim::pins::NO_PIN).collect();
-    let config = splatbake::scene::solver::sim_config(&scene, &p.setup).unwrap();
+    let config = splatbake::scene::solver::sim_config(&scene, Path::new("bar.toml"), &p.setup).unwrap();
     let rest = p.setup.positions.clone();
     let mut backend = new_backend(kind, config, p.setup).unwrap();
     backend.set_pins(p.pins).unwrap();

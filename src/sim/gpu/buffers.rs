@@ -36,6 +36,8 @@ pub struct Buffers {
     pub pin_members: wgpu::Buffer,
     pub pin_keys: wgpu::Buffer,
     pub pin_tracks: wgpu::Buffer,
+    pub mesh_table: wgpu::Buffer,
+    pub mesh_phi: wgpu::Buffer,
 }
 
 /// Workgroups a per-particle kernel dispatches for `particles` (at least one).
@@ -55,6 +57,9 @@ pub struct BufferSizes {
     /// Rigid bodies and the particles in them (one-entry buffers when there are none).
     pub rigid_bodies: u64,
     pub rigid_members: u64,
+    /// Words of the mesh colliders' brick tables and values ([`super::layout::pack_mesh_fields`]).
+    pub mesh_table: u64,
+    pub mesh_phi: u64,
 }
 
 impl Buffers {
@@ -101,6 +106,8 @@ impl Buffers {
             pin_members: storage(ctx, "pin_members", 16, none),
             pin_keys: storage(ctx, "pin_keys", 32, none),
             pin_tracks: storage(ctx, "pin_tracks", 8, none),
+            mesh_table: storage(ctx, "mesh_table", sizes.mesh_table * 4, none),
+            mesh_phi: storage(ctx, "mesh_phi", sizes.mesh_phi * 4, none),
         })
     }
 
@@ -156,6 +163,8 @@ impl Buffers {
             Slot::PinMembers => &self.pin_members,
             Slot::PinKeys => &self.pin_keys,
             Slot::PinTracks => &self.pin_tracks,
+            Slot::MeshTable => &self.mesh_table,
+            Slot::MeshPhi => &self.mesh_phi,
         }
     }
 }

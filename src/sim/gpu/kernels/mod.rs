@@ -254,6 +254,8 @@ mod tests {
             "rigid_state",
             "elastic_energy",
             "energy_partials",
+            "mesh_table",
+            "mesh_phi",
         ];
         for (slot, name) in Slot::ALL.iter().zip(names) {
             let g = module.global_variables.iter().find(|(_, g)| g.name.as_deref() == Some(name)).map(|(_, g)| g);
