@@ -203,8 +203,9 @@ fn kiwi_blade_fixture_bakes_and_its_caches_open() {
 fn demo_bakes_prints_where_things_went_and_its_caches_open() {
     let Some(py) = client_python() else { return };
     let dir = tempfile::tempdir().unwrap();
+    // The demo's 105 000 particles take minutes (BENCHMARKS.md); its pipeline is the same at 8 000.
     let out = common::splatbake()
-        .args(["--progress", "none", "demo", "-o"])
+        .args(["--progress", "none", "demo", "--particles", "8000", "-o"])
         .arg(dir.path())
         .env("SPLATBAKE_PYTHON", &py)
         .output()
@@ -225,6 +226,11 @@ fn demo_bakes_prints_where_things_went_and_its_caches_open() {
         report["caches"].as_array().unwrap().iter().filter(|c| c["path"].as_str().unwrap().starts_with(prefix)).count()
     };
     assert_eq!(hashed("images/"), frames_written);
+    // The contact and shape figures are in the report, every frame.
+    assert_eq!(report["penetration_dx"].as_array().unwrap().len(), frames_written + 1);
+    assert_eq!(report["shape"][0]["object"], "jelly");
+    let text = std::fs::read_to_string(dir.path().join("report.txt")).unwrap();
+    assert!(text.contains("contact: deepest penetration") && text.contains("shape `jelly`"), "{text}");
     assert_eq!(hashed("relit/"), frames_written);
     for f in 0..frames_written {
         assert!(dir.path().join(format!("images/frame_{f:04}.png")).is_file(), "frame {f}");
@@ -254,7 +260,7 @@ print("PNG", img.shape[1], img.shape[0], f"{covered:.4f}", f"{np.percentile(lum[
         );
         let line = text.lines().find_map(|l| l.strip_prefix("PNG ")).unwrap_or_else(|| panic!("{text}"));
         let v: Vec<f64> = line.split(' ').map(|x| x.parse().unwrap()).collect();
-        assert_eq!((v[0], v[1]), (640.0, 360.0), "{text}");
+        assert_eq!((v[0], v[1]), (1280.0, 720.0), "{text}");
         assert!(v[2] > 0.03 && v[2] < 0.8, "objects cover {} of the frame", v[2]);
         assert!(v[3] > 80.0, "brightest object pixels too dark: {text}");
         assert!(v[4] > 5.0, "no shading variation: {text}");
@@ -285,7 +291,7 @@ fn demo_leaves_usd_out_without_usd_core_and_bake_refuses_before_simulating() {
     // demo: leaves USD out and says how to turn it on.
     let demo_dir = dir.path().join("demo");
     let out = common::splatbake()
-        .args(["--progress", "none", "demo", "-o"])
+        .args(["--progress", "none", "demo", "--particles", "3000", "-o"])
         .arg(&demo_dir)
         .arg("--python")
         .arg(&missing)
@@ -299,6 +305,73 @@ fn demo_leaves_usd_out_without_usd_core_and_bake_refuses_before_simulating() {
         serde_json::from_str(&std::fs::read_to_string(demo_dir.join("report.json")).unwrap()).unwrap();
     let usd = report["plan"].as_array().unwrap().iter().find(|s| s["name"] == "cache.usd").unwrap();
     assert_eq!(usd["decision"], "left out");
+}
+
+/// The demo's outcome (issue 27) at three resolutions, PLY only (about 6 000, 11 000 and 22 000
+/// particles; the demo itself bakes 105 000, measured in BENCHMARKS.md): the gelatine keeps its
+/// shape (central extent at the end within 1.5× of rest), its top sways back from the shot and
+/// returns, it yields along the bullet's path (y = 0, z = 0.165) and not elsewhere, and no
+/// particle is more than half a cell inside the ground in any frame — from report.json, and the
+/// path and the sway from the PLY frames.
+#[test]
+fn demo_jelly_holds_its_shape_sways_and_softens_along_the_bullet_path() {
+    for dx in [0.022f32, 0.018, 0.0145] {
+        let path = fixture("demo.toml");
+        let mut scene = load_scene(&path).unwrap();
+        scene.simulation.dx = Some(dx);
+        scene.lights.clear();
+        scene.camera = None;
+        scene.output.formats = vec![OutputFormat::Ply];
+        let dir = tempfile::tempdir().unwrap();
+        let t = Instant::now();
+        let report = bake(&scene, &path, &quiet_bake_options(dir.path(), None)).unwrap();
+        let frames = report.frames_written.1 as usize - 1;
+        let worst = report.penetration_dx.iter().copied().fold(0.0, f64::max);
+        let shape = report.shape.iter().find(|s| s.object == "jelly").unwrap();
+        let jelly = report.damage.iter().find(|d| d.material == "jelly").unwrap();
+        eprintln!(
+            "dx {dx}: {} particles, {:.1} s, penetration {worst:.3} dx, central extent {:.3} → {:.3} m, yielded {:.2} %",
+            report.particles,
+            t.elapsed().as_secs_f64(),
+            shape.rest_central_extent_m,
+            shape.end_central_extent_m,
+            100.0 * jelly.yielded_fraction
+        );
+        assert_eq!(report.penetration_dx.len(), frames + 1);
+        assert!(worst <= 0.5, "dx {dx}: a particle sank {worst:.3} dx into a collider");
+        assert!(shape.central_ratio() <= 1.5, "dx {dx}: the jelly spread: {shape:?}");
+        assert!(jelly.yielded_fraction > 0.002 && jelly.yielded_fraction < 0.2, "dx {dx}: {jelly:?}");
+        let read =
+            |f: usize| splatbake::formats::read_cloud(&dir.path().join(format!("ply/frame_{f:04}.ply"))).unwrap();
+        let rest = read(0);
+        let alpha_of = |c: &splatbake::gaussians::Cloud| {
+            c.extras.iter().find(|e| e.name == "nacc_alpha").expect("nacc_alpha").values.clone()
+        };
+        let is_jelly: Vec<bool> = rest.material_ids.iter().map(|&m| m == 0).collect();
+        let alpha = alpha_of(&read(frames));
+        // Yielded jelly sat, at rest, near the bullet's line (its radius 0.02).
+        let yielded: Vec<usize> = (0..rest.len()).filter(|&i| is_jelly[i] && alpha[i] > -0.5 + 1e-3).collect();
+        let near = |p: [f32; 3]| (p[1].powi(2) + (p[2] - 0.165).powi(2)).sqrt() < 0.06;
+        let on_path = yielded.iter().filter(|&&i| near(rest.positions[i])).count() as f64 / yielded.len() as f64;
+        assert!(on_path > 0.8, "dx {dx}: only {on_path:.2} of the yielded jelly lies along the bullet's path");
+        // The top sways along the shot relative to the body (intact top layer against the
+        // jelly's mean x), peaks and comes back by at least a tenth of the peak.
+        let top: Vec<usize> = (0..rest.len()).filter(|&i| is_jelly[i] && rest.positions[i][2] > 0.17).collect();
+        let body: Vec<usize> = (0..rest.len()).filter(|&i| is_jelly[i]).collect();
+        let sway: Vec<f32> = (0..=frames)
+            .map(|f| {
+                let c = read(f);
+                let a = alpha_of(&c);
+                let kept: Vec<&usize> = top.iter().filter(|&&i| a[i] <= -0.5 + 1e-3).collect();
+                let mean = |ids: &[&usize]| ids.iter().map(|&&i| c.positions[i][0]).sum::<f32>() / ids.len() as f32;
+                mean(&kept) - mean(&body.iter().collect::<Vec<_>>())
+            })
+            .collect();
+        let (peak_frame, peak) =
+            sway.iter().enumerate().fold((0, 0.0f32), |b, (f, &x)| if x > b.1 { (f, x) } else { b });
+        let after = sway[peak_frame..].iter().copied().fold(f32::MAX, f32::min);
+        assert!(peak > 0.01 && after < 0.9 * peak, "dx {dx}: the top does not sway and return: {sway:?}");
+    }
 }
 
 /// Messages of an MCAP as (topic, log time, bytes), without the diagnostics channel, whose wall

@@ -349,7 +349,8 @@ fn grid_grows_when_particles_spread_out() {
 }
 
 /// `bake --backend gpu` through the whole pipeline (demo scene: NACC jelly with a rigid core hit
-/// by a bullet, a three-material watermelon, automatic substeps) agrees with `--backend cpu`.
+/// by a bullet, automatic substeps; at 6 000 particles, not the demo's 105 000) agrees with
+/// `--backend cpu`.
 #[test]
 fn bake_with_gpu_backend_matches_cpu_bake() {
     if context().is_none() {
@@ -369,7 +370,7 @@ fn bake_with_gpu_backend_matches_cpu_bake() {
     for backend in ["gpu", "cpu"] {
         let out_dir = dir.path().join(backend);
         let out = common::splatbake()
-            .args(["bake", scene, "--backend", backend, "--frames", "0..2", "-o"])
+            .args(["bake", scene, "--backend", backend, "--frames", "0..2", "--particles", "6000", "-o"])
             .arg(&out_dir)
             .env("SPLATBAKE_PYTHON", &py)
             .output()

@@ -197,6 +197,7 @@ pub fn bake(scene: &Scene, scene_path: &Path, opts: &BakeOptions) -> Result<Repo
         first,
         dx: loaded.dx,
         masses: &loaded.masses,
+        config: &loaded.config,
     };
     let history = whole.write(&store, backend.frame(), planned.usd, opts, interrupted_at, &mut wall)?;
     let diagnostics = history.diagnostics;
@@ -226,6 +227,8 @@ pub fn bake(scene: &Scene, scene_path: &Path, opts: &BakeOptions) -> Result<Repo
         fragment_mass_fractions: history.fragment_mass_fractions,
         fragments_by_object: history.fragments_by_object,
         damage: history.damage,
+        penetration_dx: history.penetration_dx,
+        shape: history.shape,
         caches: cache_files(out, &files)?,
         notes: planned.notes,
         estimate: Some(price),
@@ -320,6 +323,8 @@ struct Loaded {
     widened: Vec<String>,
     /// The bake's memory estimate (the measured peak is added at the end).
     memory: memory::MemoryEstimate,
+    /// The solver's configuration (the report's penetration and shape figures read it).
+    config: crate::sim::SimConfig,
 }
 
 /// Loads the scene's particles (dx is fixed from here on), prices the run — substeps per frame,
@@ -351,9 +356,9 @@ fn load_stage(
     let plastic = setup.material_ids.iter().map(|&m| config.initial_plastic(m)).collect();
     let rho = |m: u32| config.materials.get(m as usize).map_or(0.0, |mat| mat.rho);
     let masses = setup.volumes.iter().zip(&setup.material_ids).map(|(&v, &m)| v * rho(m)).collect();
-    let backend = new_backend(scene.simulation.backend.into(), config, setup)?;
+    let backend = new_backend(scene.simulation.backend.into(), config.clone(), setup)?;
     Ok((
-        Loaded { cloud, source_shininess, objects, dx, velocities, plastic, masses, times, widened, memory },
+        Loaded { cloud, source_shininess, objects, dx, velocities, plastic, masses, times, widened, memory, config },
         backend,
         price,
     ))

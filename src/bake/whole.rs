@@ -7,6 +7,7 @@ use std::time::Instant;
 use crate::cache::{self, deform::deform_cloud};
 use crate::gaussians::{Cloud, ObjectSpan};
 use crate::report::fragments::{fragments as find_fragments, FrameParticles};
+use crate::report::outcome::{deepest_penetration, extents, ShapeHeld};
 use crate::scene::{OutputFormat, Scene};
 use crate::sim::frames::FrameDiagnostics;
 
@@ -24,6 +25,9 @@ pub struct WholeBake<'a> {
     pub dx: f32,
     /// Mass per particle (rest volume × density): the fragments' mass fractions.
     pub masses: &'a [f32],
+    /// The solver's configuration: colliders for the penetration figure, the domain, the
+    /// materials that should hold their shape.
+    pub config: &'a crate::sim::SimConfig,
 }
 
 /// Per-frame numbers read back from the stored states.
@@ -37,6 +41,10 @@ pub struct FrameHistory {
     pub fragments_by_object: std::collections::BTreeMap<String, Vec<usize>>,
     /// α quantiles per material at the last frame.
     pub damage: Vec<crate::report::damage::MaterialDamage>,
+    /// Per frame, the deepest any particle sits inside a ground, box or sphere collider (dx).
+    pub penetration_dx: Vec<f64>,
+    /// Each object's elastic size at rest and at the last frame.
+    pub shape: Vec<ShapeHeld>,
 }
 
 impl WholeBake<'_> {
@@ -67,6 +75,8 @@ impl WholeBake<'_> {
         let mut mass_fractions = Vec::new();
         let mut by_object: std::collections::BTreeMap<String, Vec<usize>> = std::collections::BTreeMap::new();
         let mut damage = Vec::new();
+        let mut penetration = Vec::new();
+        let mut shape = Vec::new();
         let names: Vec<String> = self.scene.materials.iter().map(|m| m.name.clone()).collect();
         let nacc: Vec<bool> = self.scene.materials.iter().map(|m| m.model.plastic_state_is_damage()).collect();
         let mut mcap = if self.mcap() {
@@ -103,8 +113,23 @@ impl WholeBake<'_> {
                 by_object.entry(o.name.clone()).or_default().push(find_fragments(&object, 1.5 * self.dx, 8).count);
             }
             timed(wall, "fragments", t);
+            let t = Instant::now();
+            let time = f as f64 / self.scene.simulation.fps as f64;
+            penetration.push(deepest_penetration(
+                &state.positions,
+                &self.config.colliders,
+                self.inner(),
+                time,
+                self.dx,
+            ));
+            if f == 0 || f == done {
+                self.measure_shape(&state.positions, f == 0, &mut shape);
+            }
+            timed(wall, "outcome", t);
             if f == done {
-                damage = crate::report::damage::alpha_quantiles(&state.plastic, &self.rest.material_ids, &names);
+                let alpha0: Vec<f32> = (0..names.len() as u32).map(|m| self.config.initial_plastic(m)).collect();
+                damage =
+                    crate::report::damage::alpha_quantiles(&state.plastic, &self.rest.material_ids, &names, &alpha0);
                 // α is NACC's: the other models' plastic state is no damage.
                 damage.retain(|d| names.iter().position(|n| *n == d.material).is_some_and(|m| nacc[m]));
             }
@@ -112,7 +137,6 @@ impl WholeBake<'_> {
                 continue;
             }
             let deformed = deform_cloud(self.rest, &state, self.scene.render.deform);
-            let time = f as f64 / self.scene.simulation.fps as f64;
             if let Some(m) = mcap.as_mut() {
                 let t = Instant::now();
                 m.write_frame(f, time, &deformed, &state)?;
@@ -172,7 +196,43 @@ impl WholeBake<'_> {
             fragment_mass_fractions: mass_fractions,
             fragments_by_object: by_object,
             damage,
+            penetration_dx: penetration,
+            shape,
         })
+    }
+
+    /// The domain shrunk by a cell: particles outside it are the ones the solver froze.
+    fn inner(&self) -> ([f32; 3], [f32; 3]) {
+        let (lo, hi, dx) = (self.config.domain_min, self.config.domain_max, self.config.dx);
+        (lo.map(|x| x + dx), hi.map(|x| x - dx))
+    }
+
+    /// Rest (`rest`) or end extents of every object's elastic particles into `shape`.
+    fn measure_shape(&self, positions: &[[f32; 3]], rest: bool, shape: &mut Vec<ShapeHeld>) {
+        let elastic = |m: u32| self.config.materials.get(m as usize).is_some_and(|m| m.model.holds_its_shape());
+        for (k, o) in self.objects.iter().enumerate() {
+            let range = o.range.start.min(positions.len())..o.range.end.min(positions.len());
+            let ids = &self.rest.material_ids[range.clone()];
+            let points: Vec<[f32; 3]> =
+                positions[range].iter().zip(ids).filter(|(_, &m)| elastic(m)).map(|(p, _)| *p).collect();
+            if points.is_empty() {
+                continue;
+            }
+            let (whole, central) = extents(&points);
+            if rest {
+                shape.push(ShapeHeld {
+                    object: o.name.clone(),
+                    particles: points.len(),
+                    rest_extent_m: whole,
+                    end_extent_m: whole,
+                    rest_central_extent_m: central,
+                    end_central_extent_m: central,
+                });
+            } else if let Some(s) = shape.iter_mut().find(|s| s.object == self.objects[k].name) {
+                s.end_extent_m = whole;
+                s.end_central_extent_m = central;
+            }
+        }
     }
 
     fn splat4d_path(&self) -> PathBuf {

@@ -65,7 +65,7 @@ impl From<Backend> for BackendKind {
 }
 
 /// A count as an integer or in scientific notation (`2e9`).
-fn parse_count(s: &str) -> Result<u64, String> {
+pub fn parse_count(s: &str) -> Result<u64, String> {
     if let Ok(n) = s.trim().parse::<u64>() {
         return Ok(n);
     }
@@ -112,16 +112,27 @@ fn resolution(scene: &mut splatbake::scene::Scene, args: &Args) -> Result<()> {
         scene.simulation.dx = Some(dx);
     }
     if let Some(target) = args.particles {
-        anyhow::ensure!(target > 0, "--particles 0: must be a positive count");
-        let seeded = splatbake::prepare::objects::scene_particles(scene, &args.scene)?;
-        let n = seeded.cloud.len().max(1) as f64;
-        let dx = seeded.dx as f64 * (n / target as f64).cbrt();
-        log::info!("--particles {target}: dx {dx:.3e} m (the scene's dx {:.3e} m seeds {n})", seeded.dx);
-        scene.simulation.dx = Some(dx as f32);
-        // Priced at the count asked for, sources included, before any of it is seeded.
-        splatbake::bake::memory::price_before_seeding(scene, target, args.force)
-            .with_context(|| format!("--particles {target}"))?;
+        particle_budget(scene, &args.scene, target, args.force)?;
     }
+    Ok(())
+}
+
+/// `--particles N`: sets dx so the scene seeds about `target` particles (count ∝ dx⁻³ from what
+/// its own dx seeds), priced at that count before any of it is seeded.
+pub fn particle_budget(
+    scene: &mut splatbake::scene::Scene,
+    path: &std::path::Path,
+    target: u64,
+    force: bool,
+) -> Result<()> {
+    anyhow::ensure!(target > 0, "--particles 0: must be a positive count");
+    let seeded = splatbake::prepare::objects::scene_particles(scene, path)?;
+    let n = seeded.cloud.len().max(1) as f64;
+    let dx = seeded.dx as f64 * (n / target as f64).cbrt();
+    log::info!("--particles {target}: dx {dx:.3e} m (the scene's dx {:.3e} m seeds {n})", seeded.dx);
+    scene.simulation.dx = Some(dx as f32);
+    splatbake::bake::memory::price_before_seeding(scene, target, force)
+        .with_context(|| format!("--particles {target}"))?;
     Ok(())
 }
 

@@ -6,7 +6,7 @@ use splatbake::bake::{bake, BakeOptions, UsdPolicy};
 use splatbake::report::progress::ProgressMode;
 use splatbake::scene::parse_scene;
 
-use super::bake::{interrupt_flag, print_summary, Backend};
+use super::bake::{interrupt_flag, parse_count, particle_budget, print_summary, Backend};
 
 /// The embedded demo scene (paper Figure 1's jelly cube with a rigid core hit by a bullet, and a
 /// three-material watermelon dropped on the ground).
@@ -14,7 +14,8 @@ pub const DEMO_TOML: &str = include_str!("../../fixtures/demo.toml");
 
 /// Bake the built-in demo: no input files needed; prints where everything went and how to open it.
 #[derive(clap::Args)]
-#[command(after_help = "Examples:\n  splatbake demo\n  splatbake demo -o /tmp/demo --backend gpu")]
+#[command(after_help = "Examples:\n  splatbake demo\n  splatbake demo -o /tmp/demo --backend gpu\n  \
+                  splatbake demo --particles 10000   (a quick preview at a coarser dx)")]
 pub struct Args {
     /// Output folder.
     #[arg(short, long, default_value = "splatbake_demo")]
@@ -24,10 +25,17 @@ pub struct Args {
     /// Python with usd-core for USD output (default: $SPLATBAKE_PYTHON, else python3).
     #[arg(long)]
     pub python: Option<PathBuf>,
+    /// About this many particles instead of the demo's (sets dx; the outcome holds from about
+    /// 5 000): a quick preview, or a finer bake on a faster machine.
+    #[arg(long, value_parser = parse_count)]
+    pub particles: Option<u64>,
 }
 
 pub fn run(args: Args, progress: ProgressMode) -> Result<()> {
-    let scene = parse_scene(DEMO_TOML, Path::new("demo.toml"))?;
+    let mut scene = parse_scene(DEMO_TOML, Path::new("demo.toml"))?;
+    if let Some(target) = args.particles {
+        particle_budget(&mut scene, Path::new("demo.toml"), target, false)?;
+    }
     let out = args.output;
     std::fs::create_dir_all(&out).with_context(|| format!("{}: cannot create the output folder", out.display()))?;
     splatbake::bake::write_file(&out.join("demo.toml"), DEMO_TOML.as_bytes())?;

@@ -2,6 +2,7 @@
 
 pub mod damage;
 pub mod fragments;
+pub mod outcome;
 pub mod progress;
 pub mod run;
 pub mod scene_study;

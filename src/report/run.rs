@@ -63,6 +63,14 @@ pub struct Report {
     /// α quantiles per NACC material at the last frame (the damage of Figure 4).
     #[serde(default)]
     pub damage: Vec<crate::report::damage::MaterialDamage>,
+    /// Per frame, frame 0 first: the deepest any particle sits inside a ground, box or sphere
+    /// collider, in cells (0 when none is inside; the limit users notice is half a cell).
+    #[serde(default)]
+    pub penetration_dx: Vec<f64>,
+    /// Each object's size at rest and at the end, over its elastic particles: whether a jelly
+    /// kept its shape or spread.
+    #[serde(default)]
+    pub shape: Vec<crate::report::outcome::ShapeHeld>,
     pub caches: Vec<CacheFile>,
     pub notes: Vec<String>,
     /// What the bake was priced at before it ran, beside what it took.
@@ -347,9 +355,24 @@ pub fn write_report(out: &Path, report: &Report, total_s: f64) -> Result<(), Rep
         let (lo, med, hi) =
             (q.first().copied().unwrap_or(0.0), q.get(3).copied().unwrap_or(0.0), q.last().copied().unwrap_or(0.0));
         t.push_str(&format!(
-            "damage `{}` at the end: alpha min {lo:.4} median {med:.4} max {hi:.4}, {:.1} % softened (alpha >= 0)\n",
+            "damage `{}` at the end: alpha min {lo:.4} median {med:.4} max {hi:.4}, {:.1} % yielded (alpha above alpha0), {:.1} % softened (alpha >= 0)\n",
             d.material,
+            100.0 * d.yielded_fraction,
             100.0 * d.softened_fraction
+        ));
+    }
+    if let Some((f, worst)) = report.penetration_dx.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)) {
+        t.push_str(&format!("contact: deepest penetration into a collider {worst:.3} dx (frame {f}; limit 0.5)\n"));
+    }
+    for s in &report.shape {
+        t.push_str(&format!(
+            "shape `{}`: largest extent {:.3} m at rest, {:.3} m at the end; central 98 % {:.3} → {:.3} m ({:.2}×)\n",
+            s.object,
+            s.rest_extent_m,
+            s.end_extent_m,
+            s.rest_central_extent_m,
+            s.end_central_extent_m,
+            s.central_ratio()
         ));
     }
     t.push_str(&format!("\ncaches ({} files, SHA-256 in report.json):\n", report.caches.len()));

@@ -391,6 +391,33 @@ impl Motion {
     pub fn is_moving(&self) -> bool {
         !matches!(self, Motion::Static)
     }
+
+    /// Largest speed on the path between `t0` and `t1` (keyframe segments overlapping them).
+    pub fn max_speed_between(&self, t0: f64, t1: f64) -> f64 {
+        let norm = |v: [f64; 3]| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+        match self {
+            Motion::Static => 0.0,
+            Motion::Constant { velocity } => norm(velocity.map(|x| x as f64)),
+            Motion::Keyframes(k) => k
+                .windows(2)
+                .filter(|w| (w[0][0] as f64) < t1 && (w[1][0] as f64) > t0)
+                .map(|w| {
+                    let s = 1.0 / (w[1][0] - w[0][0]) as f64;
+                    norm([1, 2, 3].map(|a| (w[1][a] - w[0][a]) as f64 * s))
+                })
+                .fold(0.0, f64::max),
+        }
+    }
+
+    /// The offsets at `t0`, `t1` and every keyframe between: the path is linear between them,
+    /// so the collider's swept bounds are those of its shape at these offsets.
+    fn corners_between(&self, t0: f64, t1: f64) -> Vec<[f64; 3]> {
+        let mut at = vec![self.offset(t0), self.offset(t1)];
+        if let Motion::Keyframes(k) = self {
+            at.extend(k.iter().map(|f| f[0] as f64).filter(|&t| t > t0 && t < t1).map(|t| self.offset(t)));
+        }
+        at
+    }
 }
 
 fn keyframe_position(k: &[[f32; 4]], t: f64) -> [f64; 3] {
@@ -649,9 +676,55 @@ impl SimConfig {
         Ok(())
     }
 
-    /// Automatic substep: CFL on the elastic wave of the stiffest material present and on the
-    /// fastest particle, never longer than a frame.
+    /// Automatic substep for the whole run (pricing): CFL on the elastic wave of the stiffest
+    /// material present, on the fastest particle and on the fastest collider anywhere on its
+    /// path, never longer than a frame.
     pub fn auto_substep(&self, used: &[bool], max_speed: f64) -> f64 {
+        self.substep_for(used, max_speed, self.max_collider_speed())
+    }
+
+    /// The automatic substep the solvers take in frame `frame` (0-based): as [`Self::auto_substep`]
+    /// but with the colliders' speed in that frame only ([`Self::collider_speed_in_frame`]), so a
+    /// bullet that has left the domain no longer shortens every later substep. CPU and GPU
+    /// both use the frame's window, so they choose the same substeps.
+    pub fn auto_substep_in_frame(&self, used: &[bool], max_speed: f64, frame: u32) -> f64 {
+        self.substep_for(used, max_speed, self.collider_speed_in_frame(frame))
+    }
+
+    /// Largest speed of a moving collider during frame `frame` (the window between its start
+    /// and end), among those whose swept bounds reach the domain then: one wholly outside
+    /// touches no node and no particle, so its speed cannot make a substep unstable.
+    pub fn collider_speed_in_frame(&self, frame: u32) -> f64 {
+        let d = self.frame_duration();
+        let (t0, t1) = (frame as f64 * d, (frame as f64 + 1.0) * d);
+        self.colliders
+            .iter()
+            .filter(|c| c.motion.is_moving() && self.reaches_domain(c, t0, t1))
+            .map(|c| c.motion.max_speed_between(t0, t1))
+            .fold(0.0, f64::max)
+    }
+
+    /// Whether collider `c`, moving from `t0` to `t1`, overlaps the domain (grown by a cell) at
+    /// any time between; unbounded shapes (ground, walls) always do.
+    fn reaches_domain(&self, c: &ColliderParams, t0: f64, t1: f64) -> bool {
+        let (center, half) = match c.shape {
+            ColliderShape::Sphere { center, radius } => (center, [radius; 3]),
+            ColliderShape::Box { center, half_size } => (center, half_size),
+            ColliderShape::Ground { .. } | ColliderShape::Walls { .. } => return true,
+        };
+        let corners = c.motion.corners_between(t0, t1);
+        let dx = self.dx as f64;
+        (0..3).all(|a| {
+            let (lo, hi) = corners.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), o| {
+                let x = center[a] as f64 + o[a];
+                (lo.min(x), hi.max(x))
+            });
+            let h = half[a] as f64;
+            lo - h <= self.domain_max[a] as f64 + dx && hi + h >= self.domain_min[a] as f64 - dx
+        })
+    }
+
+    fn substep_for(&self, used: &[bool], max_speed: f64, collider_speed: f64) -> f64 {
         let dx = self.dx as f64;
         let cfl = self.cfl as f64;
         let frame = 1.0 / self.fps as f64;
@@ -661,7 +734,7 @@ impl SimConfig {
             dt = dt.min(cfl * dx / wave);
         }
         // A kinematic collider must not cross more than a CFL fraction of a cell per substep either.
-        let fastest = max_speed.max(self.max_collider_speed());
+        let fastest = max_speed.max(collider_speed);
         if fastest > 0.0 {
             dt = dt.min(cfl * dx / fastest);
         }
@@ -857,6 +930,38 @@ mod tests {
         assert!((v[2] + 0.8).abs() < 1e-6);
         assert!(c.domain_min[2] <= -0.5, "domain must include the ground");
         assert!((c.frame_duration() - 1.0 / 30.0).abs() < 1e-9);
+    }
+
+    /// A bullet counts for the substep only in the frames its path reaches the domain; a
+    /// keyframed one only at the speed of the segments in that frame.
+    #[test]
+    fn a_collider_sets_the_substep_only_while_it_can_reach_the_domain() {
+        let jelly = MaterialParams::resolve(&MaterialSpec::new("jelly", ModelKind::Nacc, 2e4, 0.45, 1000.0)).unwrap();
+        let sphere = |motion| ColliderParams {
+            shape: ColliderShape::Sphere { center: [0.0, 0.0, 0.0], radius: 0.02 },
+            mode: BoundaryMode::Sticky,
+            friction: 0.0,
+            motion,
+        };
+        let mut s = settings();
+        (s.domain_min, s.domain_max) = (Some([-0.1; 3]), Some([0.5; 3]));
+        // 15 m/s along +x at 30 fps: 0.5 m per frame. Frame 0 ends at x = 0.5 (inside), frame 1
+        // starts there (still within a cell of the face), frame 2 starts at 1.0 (outside).
+        let bullet = sphere(Motion::Constant { velocity: [15.0, 0.0, 0.0] });
+        let c = SimConfig::resolve(&s, vec![jelly.clone()], vec![bullet], &setup()).unwrap();
+        assert_eq!(c.collider_speed_in_frame(0), 15.0);
+        assert_eq!(c.collider_speed_in_frame(1), 15.0);
+        assert_eq!(c.collider_speed_in_frame(2), 0.0);
+        assert_eq!(c.max_collider_speed(), 15.0, "the price keeps the whole path");
+        let used = [true];
+        let wave = c.materials[0].wave_speed();
+        assert!((c.auto_substep_in_frame(&used, 0.0, 0) - 0.4 * 0.02 / 15.0).abs() < 1e-9);
+        assert!((c.auto_substep_in_frame(&used, 0.0, 2) - 0.4 * 0.02 / wave).abs() < 1e-9);
+        // Keyframes: 3 m/s until t = 0.02 s (in frame 0), held still after.
+        let keyed = sphere(Motion::Keyframes(vec![[0.0, 0.0, 0.0, 0.0], [0.02, 0.06, 0.0, 0.0]]));
+        let c = SimConfig::resolve(&s, vec![jelly], vec![keyed], &setup()).unwrap();
+        assert!((c.collider_speed_in_frame(0) - 3.0).abs() < 1e-4);
+        assert_eq!(c.collider_speed_in_frame(1), 0.0);
     }
 
     #[test]

@@ -146,7 +146,7 @@ impl CpuSolver {
     pub fn next_substep(&self) -> f64 {
         match self.config.fixed_substep {
             Some(dt) => dt as f64,
-            None => self.config.auto_substep(&self.used, self.max_speed as f64),
+            None => self.config.auto_substep_in_frame(&self.used, self.max_speed as f64, self.frame),
         }
     }
 

@@ -412,7 +412,7 @@ impl GpuSolver {
     fn next_substep(&self, max_speed: f32) -> f64 {
         match self.config.fixed_substep {
             Some(dt) => dt as f64,
-            None => self.config.auto_substep(&self.used, max_speed as f64),
+            None => self.config.auto_substep_in_frame(&self.used, max_speed as f64, self.frame),
         }
     }
 
@@ -485,7 +485,7 @@ impl GpuSolver {
             }
             if self.config.fixed_substep.is_none() && steps.len() > 1 {
                 // every substep but the first used `full`, chosen from the speed after the one before
-                let limit = self.config.auto_substep(&self.used, stats.batch_max_speed as f64);
+                let limit = self.config.auto_substep_in_frame(&self.used, stats.batch_max_speed as f64, self.frame);
                 if limit < full {
                     *per_substep = true;
                     return Ok(None);
