@@ -309,7 +309,7 @@ fn demo_leaves_usd_out_without_usd_core_and_bake_refuses_before_simulating() {
 
 /// The demo's outcome (issue 27) at three resolutions, PLY only (about 6 000, 11 000 and 22 000
 /// particles; the demo itself bakes 105 000, measured in BENCHMARKS.md): the gelatine keeps its
-/// shape (central extent at the end within 1.5× of rest), its top sways back from the shot and
+/// shape (its body's extent at the end within 1.5× of rest), its top sways back from the shot and
 /// returns, it yields along the bullet's path (y = 0, z = 0.165) and not elsewhere, and no
 /// particle is more than half a cell inside the ground in any frame — from report.json, and the
 /// path and the sway from the PLY frames.
@@ -330,16 +330,18 @@ fn demo_jelly_holds_its_shape_sways_and_softens_along_the_bullet_path() {
         let shape = report.shape.iter().find(|s| s.object == "jelly").unwrap();
         let jelly = report.damage.iter().find(|d| d.material == "jelly").unwrap();
         eprintln!(
-            "dx {dx}: {} particles, {:.1} s, penetration {worst:.3} dx, central extent {:.3} → {:.3} m, yielded {:.2} %",
+            "dx {dx}: {} particles, {:.1} s, penetration {worst:.3} dx, extent {:.3} → body {:.3} m ({:.1} %), yielded {:.2} %",
             report.particles,
             t.elapsed().as_secs_f64(),
-            shape.rest_central_extent_m,
-            shape.end_central_extent_m,
+            shape.rest_extent_m,
+            shape.end_body_extent_m,
+            100.0 * shape.end_body_share,
             100.0 * jelly.yielded_fraction
         );
         assert_eq!(report.penetration_dx.len(), frames + 1);
         assert!(worst <= 0.5, "dx {dx}: a particle sank {worst:.3} dx into a collider");
-        assert!(shape.central_ratio() <= 1.5, "dx {dx}: the jelly spread: {shape:?}");
+        // The body (the largest linked piece) keeps its size; the bullet may tear off a chunk.
+        assert!(shape.body_ratio() <= 1.5 && shape.end_body_share > 0.9, "dx {dx}: the jelly spread: {shape:?}");
         assert!(jelly.yielded_fraction > 0.002 && jelly.yielded_fraction < 0.2, "dx {dx}: {jelly:?}");
         let read =
             |f: usize| splatbake::formats::read_cloud(&dir.path().join(format!("ply/frame_{f:04}.ply"))).unwrap();

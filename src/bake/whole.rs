@@ -7,7 +7,7 @@ use std::time::Instant;
 use crate::cache::{self, deform::deform_cloud};
 use crate::gaussians::{Cloud, ObjectSpan};
 use crate::report::fragments::{fragments as find_fragments, FrameParticles};
-use crate::report::outcome::{deepest_penetration, extents, ShapeHeld};
+use crate::report::outcome::{deepest_penetration, extents, largest_piece, ShapeHeld};
 use crate::scene::{OutputFormat, Scene};
 use crate::sim::frames::FrameDiagnostics;
 
@@ -227,10 +227,15 @@ impl WholeBake<'_> {
                     end_extent_m: whole,
                     rest_central_extent_m: central,
                     end_central_extent_m: central,
+                    end_body_extent_m: whole,
+                    end_body_share: 1.0,
                 });
             } else if let Some(s) = shape.iter_mut().find(|s| s.object == self.objects[k].name) {
+                let body = largest_piece(&points, 1.5 * self.dx);
                 s.end_extent_m = whole;
                 s.end_central_extent_m = central;
+                s.end_body_extent_m = extents(&body).0;
+                s.end_body_share = body.len() as f64 / points.len() as f64;
             }
         }
     }

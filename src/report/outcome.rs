@@ -56,6 +56,13 @@ pub struct ShapeHeld {
     /// so a few drops torn off and flung away do not stand for the body (m).
     pub rest_central_extent_m: f64,
     pub end_central_extent_m: f64,
+    /// The largest axis extent of the body at the end: the largest piece of the object's
+    /// elastic particles linked within 1.5 dx (a chunk a bullet tore off and carried away is
+    /// not the body), and the share of those particles it holds.
+    #[serde(default)]
+    pub end_body_extent_m: f64,
+    #[serde(default)]
+    pub end_body_share: f64,
 }
 
 impl ShapeHeld {
@@ -63,6 +70,24 @@ impl ShapeHeld {
     pub fn central_ratio(&self) -> f64 {
         self.end_central_extent_m / self.rest_central_extent_m.max(1e-12)
     }
+
+    /// End over rest of the body's extent (the rest extent is the whole object's).
+    pub fn body_ratio(&self) -> f64 {
+        self.end_body_extent_m / self.rest_extent_m.max(1e-12)
+    }
+}
+
+/// The largest piece of `points` linked within `link` (its points), for [`ShapeHeld`]'s body.
+pub fn largest_piece(points: &[[f32; 3]], link: f32) -> Vec<[f32; 3]> {
+    let labels = crate::util::components::linked_labels(points, link);
+    let mut count = std::collections::HashMap::<u32, usize>::new();
+    for &l in &labels {
+        *count.entry(l).or_default() += 1;
+    }
+    let Some(biggest) = count.iter().max_by_key(|(l, n)| (**n, std::cmp::Reverse(**l))).map(|(l, _)| *l) else {
+        return Vec::new();
+    };
+    points.iter().zip(&labels).filter(|(_, &l)| l == biggest).map(|(p, _)| *p).collect()
 }
 
 /// The largest axis extent of `points` (finite ones), whole and over the central 98 %.
@@ -124,5 +149,10 @@ mod tests {
         p.push([2.0, 0.1, 0.1]);
         let (whole, central) = extents(&p);
         assert!((whole - 2.0).abs() < 1e-6 && (central - 0.2).abs() < 1e-6, "{whole} {central}");
+        // A chunk of 5 % flung away: the central extent sees it, the body does not.
+        p.extend((0..70).map(|i| [1.5 + (i % 7) as f32 * 0.02, (i / 7) as f32 * 0.02, 0.0]));
+        let body = largest_piece(&p, 0.03);
+        assert_eq!(body.len(), 1331);
+        assert!((extents(&body).0 - 0.2).abs() < 1e-6 && extents(&p).1 > 1.0);
     }
 }

@@ -366,13 +366,17 @@ pub fn write_report(out: &Path, report: &Report, total_s: f64) -> Result<(), Rep
     }
     for s in &report.shape {
         t.push_str(&format!(
-            "shape `{}`: largest extent {:.3} m at rest, {:.3} m at the end; central 98 % {:.3} → {:.3} m ({:.2}×)\n",
+            "shape `{}`: largest extent {:.3} m at rest, {:.3} m at the end; central 98 % {:.3} → {:.3} m ({:.2}×); \
+             the body ({:.1} % of it, linked within 1.5 dx) {:.3} m at the end ({:.2}×)\n",
             s.object,
             s.rest_extent_m,
             s.end_extent_m,
             s.rest_central_extent_m,
             s.end_central_extent_m,
-            s.central_ratio()
+            s.central_ratio(),
+            100.0 * s.end_body_share,
+            s.end_body_extent_m,
+            s.body_ratio()
         ));
     }
     t.push_str(&format!("\ncaches ({} files, SHA-256 in report.json):\n", report.caches.len()));
