@@ -227,7 +227,7 @@ fn demo_bakes_prints_where_things_went_and_its_caches_open() {
     };
     assert_eq!(hashed("images/"), frames_written);
     // The contact and shape figures are in the report, every frame.
-    assert_eq!(report["penetration_dx"].as_array().unwrap().len(), frames_written + 1);
+    assert_eq!(report["penetration_dx"].as_array().unwrap().len(), frames_written, "frames 0..{frames_written}");
     assert_eq!(report["shape"][0]["object"], "jelly");
     let text = std::fs::read_to_string(dir.path().join("report.txt")).unwrap();
     assert!(text.contains("contact: deepest penetration") && text.contains("shape `jelly`"), "{text}");
