@@ -948,18 +948,18 @@ mod tests {
         // 15 m/s along +x at 30 fps: 0.5 m per frame. Frame 0 ends at x = 0.5 (inside), frame 1
         // starts there (still within a cell of the face), frame 2 starts at 1.0 (outside).
         let bullet = sphere(Motion::Constant { velocity: [15.0, 0.0, 0.0] });
-        let c = SimConfig::resolve(&s, vec![jelly.clone()], vec![bullet], &setup()).unwrap();
+        let c = SimConfig::resolve(&s, vec![jelly.clone(), jelly.clone()], vec![bullet], &setup()).unwrap();
         assert_eq!(c.collider_speed_in_frame(0), 15.0);
         assert_eq!(c.collider_speed_in_frame(1), 15.0);
         assert_eq!(c.collider_speed_in_frame(2), 0.0);
         assert_eq!(c.max_collider_speed(), 15.0, "the price keeps the whole path");
-        let used = [true];
+        let used = [true, true];
         let wave = c.materials[0].wave_speed();
         assert!((c.auto_substep_in_frame(&used, 0.0, 0) - 0.4 * 0.02 / 15.0).abs() < 1e-9);
         assert!((c.auto_substep_in_frame(&used, 0.0, 2) - 0.4 * 0.02 / wave).abs() < 1e-9);
         // Keyframes: 3 m/s until t = 0.02 s (in frame 0), held still after.
         let keyed = sphere(Motion::Keyframes(vec![[0.0, 0.0, 0.0, 0.0], [0.02, 0.06, 0.0, 0.0]]));
-        let c = SimConfig::resolve(&s, vec![jelly], vec![keyed], &setup()).unwrap();
+        let c = SimConfig::resolve(&s, vec![jelly.clone(), jelly], vec![keyed], &setup()).unwrap();
         assert!((c.collider_speed_in_frame(0) - 3.0).abs() < 1e-4);
         assert_eq!(c.collider_speed_in_frame(1), 0.0);
     }
