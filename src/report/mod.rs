@@ -3,6 +3,7 @@
 pub mod damage;
 pub mod fracture_study;
 pub mod fragments;
+pub mod outcome;
 pub mod progress;
 pub mod run;
 pub mod scene_study;

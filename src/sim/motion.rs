@@ -207,6 +207,34 @@ impl Motion {
         }
     }
 
+    /// The largest speed a point within `radius` of the pivot reaches between `t0` and `t1`
+    /// (the keyframe segments overlapping them); an unbounded shape counts its pivot's speed.
+    pub fn max_speed_between(&self, t0: f64, t1: f64, radius: f64) -> f64 {
+        let norm = |v: [f64; 3]| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+        let r = if radius.is_finite() { radius } else { 0.0 };
+        match self {
+            Motion::Keyframes(k) => k
+                .windows(2)
+                .filter(|w| w[0].t < t1 && w[1].t > t0)
+                .map(|w| {
+                    let (v, om) = self.velocity_at(w[0].t);
+                    norm(v) + norm(om) * r
+                })
+                .fold(0.0, f64::max),
+            _ => self.max_speed(r),
+        }
+    }
+
+    /// The pivot's offsets at `t0`, `t1` and every keyframe between: the path is linear between
+    /// them, so the pivot's swept bounds are those of these offsets.
+    pub fn corners_between(&self, t0: f64, t1: f64) -> Vec<[f64; 3]> {
+        let mut at = vec![self.offset(t0), self.offset(t1)];
+        if let Motion::Keyframes(k) = self {
+            at.extend(k.iter().map(|f| f.t).filter(|&t| t > t0 && t < t1).map(|t| self.offset(t)));
+        }
+        at
+    }
+
     /// A collider's motion from a constant velocity and spin or keyframes (which win). Rows
     /// are `[t, x, y, z]` or `[t, x, y, z, qw, qx, qy, qz]`, all of one length; `index` names
     /// the collider in errors.
