@@ -15,6 +15,7 @@ import os
 import queue
 import signal
 import subprocess
+import sys
 import threading
 import time
 
@@ -24,24 +25,34 @@ from . import export, prefs
 
 # The last finished bake, for scripts and tests: returncode, stderr, progress events seen.
 LAST_RESULT = {}
+# How many progress lines the last scripted bake printed.
+LAST_RESULT_PRINTED = {}
 
 
 class BakeJob:
     """One baker process with its stdout (progress) and stderr (errors) drained by threads."""
 
-    def __init__(self, binary, scene_path, out_dir, resume=False, backend=None, usd_python=None):
+    def __init__(
+        self, binary, scene_path, out_dir, resume=False, backend=None, usd_python=None, from_frame=None, keep_states=False
+    ):
         self.args = [binary, "bake", scene_path, "-o", out_dir, "--progress", "json"]
         if backend:
             self.args += ["--backend", backend]
         if resume:
             self.args.append("--resume")
+        if keep_states or from_frame is not None:
+            self.args.append("--keep-states")
+        if from_frame is not None:
+            self.args += [FROM_FRAME_FLAG, str(int(from_frame))]
         env = dict(os.environ)
         if usd_python:
             env["SPLATBAKE_PYTHON"] = usd_python
         self.events = queue.Queue()
         self.stderr_lines = []
+        self.warnings = []
         self.other_output = []
         self.last = None
+        self.last_simulate = None
         self.count = 0
         self.cancelled = False
         self.proc = subprocess.Popen(
@@ -72,13 +83,19 @@ class BakeJob:
             except ValueError:
                 event = None
             if isinstance(event, dict) and "stage" in event:
+                if event.get("stage") == "simulate":
+                    self.last_simulate = event
                 self.events.put(event)
             else:
                 self.other_output.append(line)
 
     def _read_stderr(self):
         for line in self.proc.stderr:
-            self.stderr_lines.append(line.rstrip("\n"))
+            text, warning = in_words(line.rstrip("\n"))
+            if text:
+                self.stderr_lines.append(text)
+            if warning:
+                self.warnings.append(warning)
 
     def poll(self):
         """New progress events since the last call, and the exit code once the baker ended."""
@@ -144,14 +161,88 @@ class BakeJob:
         return "\n".join(self.stderr_lines).strip()
 
 
+# `splatbake bake`'s option that re-simulates from a frame's checkpoint (the frames before it kept;
+# the checkpoints are there when the bake ran with --keep-states). docs/scene.md.
+FROM_FRAME_FLAG = "--from-frame"
+# The baker's exit code after SIGINT/SIGTERM: finished frames kept, `--resume` continues.
+CANCELLED_EXIT = 130
+
+
+def in_words(line):
+    """(text, warning) for one line the baker wrote to stderr. With `--progress json` its log
+    records come as JSON objects ({"stage": "warning" | "info", "message": ...}); the user sees
+    their message, never the JSON. `warning` is the message of a warning record, else None."""
+    stripped = line.strip()
+    if stripped.startswith("{"):
+        try:
+            record = json.loads(stripped)
+        except ValueError:
+            record = None
+        if isinstance(record, dict) and "message" in record:
+            message = str(record.get("message", "")).strip()
+            if message.lower().startswith("warning: "):
+                message = message[len("warning: ") :]
+            if record.get("stage") == "warning":
+                return f"warning: {message}", message
+            return message, None
+    return line, None
+
+
+def progress_line(event):
+    """`splatbake: frame 3/24 (14%), ETA 41 s` from a simulate progress event, for the terminal of
+    a headless or scripted bake; None for other stages."""
+    if event.get("stage") != "simulate":
+        return None
+    total = event.get("total") or 0
+    done = event.get("done", 0)
+    progress = event.get("progress", done)
+    percent = 100.0 * float(progress) / total if total else 0.0
+    frame = min(int(done) + 1, total) if done < total else total
+    text = f"splatbake: frame {frame}/{total} ({percent:.0f}%)"
+    eta = event.get("eta_s")
+    if isinstance(eta, (int, float)) and done < total:
+        text += f", ETA {eta:.0f} s"
+    elif done >= total:
+        text += ", done"
+    return text
+
+
+class ProgressPrinter:
+    """Prints progress lines to stdout: every finished frame, and within a long frame at most
+    every `every_s` seconds."""
+
+    def __init__(self, every_s=2.0, out=None):
+        self.every_s = every_s
+        self.out = out
+        self.last_done = None
+        self.last_time = 0.0
+        self.lines = 0
+
+    def __call__(self, event):
+        line = progress_line(event)
+        if line is None:
+            return
+        now = time.monotonic()
+        done = event.get("done", 0)
+        if done == self.last_done and now - self.last_time < self.every_s:
+            return
+        self.last_done, self.last_time = done, now
+        self.lines += 1
+        print(line, file=self.out or sys.stdout, flush=True)
+
+
 def describe(event):
-    """`simulate 3/24 (eta 12 s): message` from one progress line."""
+    """The panel's words for one progress line: `frame 3/24 (14%), ETA 41 s` while simulating,
+    `write 1/2: message` for the other stages."""
+    line = progress_line(event)
+    if line:
+        return line[len("splatbake: ") :]
     stage = event.get("stage", "")
     done, total = event.get("done", 0), event.get("total", 0)
     text = f"{stage} {done}/{total}"
     eta = event.get("eta_s")
     if isinstance(eta, (int, float)):
-        text += f" (eta {eta:.0f} s)"
+        text += f", ETA {eta:.0f} s"
     msg = event.get("message")
     if msg:
         text += f": {msg}"
@@ -160,7 +251,8 @@ def describe(event):
 
 def fraction(event):
     total = event.get("total") or 0
-    return min(1.0, max(0.0, float(event.get("done", 0)) / total)) if total else 0.0
+    done = event.get("progress", event.get("done", 0))
+    return min(1.0, max(0.0, float(done) / total)) if total else 0.0
 
 
 def os_words(e):
@@ -168,16 +260,27 @@ def os_words(e):
     return (e.strerror or str(e)).lower() if isinstance(e, OSError) else str(e)
 
 
-def start_job(context, resume):
-    """Exports the scene (unless resuming an existing one) and starts the baker. Every failure
-    is a RuntimeError that names the setting to change: the binary, the USD Python, the bake
-    folder."""
+def start_job(context, resume, from_frame=None):
+    """Exports the scene (unless resuming an existing one or rebaking from a frame) and starts the
+    baker. Every failure is a RuntimeError that names the setting to change: the binary, the USD
+    Python, the bake folder. `from_frame` is a scene frame; the baker counts from the first."""
     out_dir = export.check_bake_dir(context)
     binary = prefs.check_binary(context)
     python = prefs.check_usd_python(context)
     st = context.scene.splatbake
     path = export.scene_path(context)
     warnings = []
+    cache_frame = None
+    if from_frame is not None:
+        scene = context.scene
+        if not scene.frame_start <= from_frame < scene.frame_end:
+            raise RuntimeError(
+                f"'Rebake from frame' {from_frame} is outside the frames a rebake can start from, "
+                f"{scene.frame_start}..{scene.frame_end - 1} (the scene's range less its last frame)"
+            )
+        if not os.path.isfile(path):
+            raise RuntimeError(f"nothing to rebake in the bake folder {out_dir}: bake it once first")
+        cache_frame = from_frame - scene.frame_start
     if not (resume and os.path.isfile(path)):
         try:
             path, warnings = export.write_scene(context)
@@ -187,7 +290,16 @@ def start_job(context, resume):
                 "in the splatbake panel (3D view sidebar > splatbake > Bake)"
             ) from e
     try:
-        job = BakeJob(binary, path, out_dir, resume=resume, backend=st.backend, usd_python=python)
+        job = BakeJob(
+            binary,
+            path,
+            out_dir,
+            resume=resume,
+            backend=st.backend,
+            usd_python=python,
+            from_frame=cache_frame,
+            keep_states=st.keep_states,
+        )
     except OSError as e:
         raise RuntimeError(
             f"cannot run the splatbake binary at {binary} ({os_words(e)}): set it in {prefs.WHERE_PREFS}"
@@ -206,26 +318,52 @@ def hide_sources(scene):
     return hidden
 
 
+def _frames_done(job):
+    """(frames finished, frames in the bake) from the last simulate progress line."""
+    last = job.last_simulate or {}
+    if not last:
+        return None, None
+    return int(last.get("done", 0)), int(last.get("total", 0))
+
+
+def failure_words(job, code):
+    """What went wrong, in the baker's own words (its JSON log records turned into sentences):
+    the error it printed, else its exit code."""
+    lines = [l for l in job.stderr_lines if l.strip() and not l.startswith("warning: ")]
+    errors = [l for l in lines if l.lower().startswith("error")]
+    message = "\n".join(errors or lines[-3:]).strip()
+    return message or f"splatbake exited with code {code} and printed no error"
+
+
 def _finish(op, context, job, code):
     st = context.scene.splatbake
+    done, total = _frames_done(job)
     LAST_RESULT.clear()
     LAST_RESULT.update(
         returncode=code,
         stderr=job.stderr,
+        warnings=list(job.warnings),
         events=job.count,
         last=job.last,
         cancelled=job.cancelled,
         args=list(job.args),
         output=list(job.other_output),
+        frames_done=done,
     )
-    if job.cancelled:
-        st.status = "Cancelled: finished frames kept; Resume continues the bake"
+    for w in job.warnings:
+        op.report({"WARNING"}, w)
+    if job.cancelled or code == CANCELLED_EXIT:
+        job.cancelled = True
+        LAST_RESULT["cancelled"] = True
+        kept = f"{done} of {total} frames kept" if total else "finished frames kept"
+        st.status = f"Cancelled: {kept}; Resume continues the bake"
+        st.progress = done / total if total else 0.0
         op.report({"WARNING"}, st.status)
         return {"CANCELLED"}
     if code != 0:
-        # The baker's own words, verbatim.
-        message = job.stderr or f"splatbake exited with code {code}"
-        st.status = message.splitlines()[-1] if message else ""
+        message = failure_words(job, code)
+        st.status = message.splitlines()[-1]
+        st.progress = 0.0
         op.report({"ERROR"}, message)
         return {"CANCELLED"}
     st.progress = 1.0
@@ -244,13 +382,19 @@ class SPLATBAKE_OT_bake(bpy.types.Operator):
 
     resume: bpy.props.BoolProperty(name="Resume", default=False, description="Continue an interrupted bake")
     import_after: bpy.props.BoolProperty(name="Import when done", default=False)
+    rebake_from: bpy.props.BoolProperty(
+        name="Rebake from frame",
+        default=False,
+        description="Re-simulate from the scene setting 'Rebake from frame' (its checkpoint), keeping earlier frames",
+    )
 
     _timer = None
     _job = None
 
     def _start(self, context):
         try:
-            job, warnings = start_job(context, self.resume)
+            from_frame = context.scene.splatbake.from_frame if self.rebake_from else None
+            job, warnings = start_job(context, self.resume, from_frame)
         except (export.ExportError, RuntimeError) as e:
             context.scene.splatbake.status = str(e)
             context.scene.splatbake.progress = 0.0
@@ -259,6 +403,7 @@ class SPLATBAKE_OT_bake(bpy.types.Operator):
         except OSError as e:
             message = f"cannot start the bake in {export.bake_dir(context)}: {os_words(e)}"
             context.scene.splatbake.status = message
+            context.scene.splatbake.progress = 0.0
             self.report({"ERROR"}, message)
             return None
         for w in warnings:
@@ -280,7 +425,25 @@ class SPLATBAKE_OT_bake(bpy.types.Operator):
         job = self._start(context)
         if job is None:
             return {"CANCELLED"}
-        code = job.wait(on_event=lambda e: self._show(context, e))
+        printer = ProgressPrinter()
+
+        def on_event(e):
+            self._show(context, e)
+            printer(e)
+
+        try:
+            code = job.wait(on_event=on_event)
+        except KeyboardInterrupt:
+            # Ctrl-C in the terminal reached the baker too (same process group); ask again in
+            # case it did not, and wait for it to finish the frame in hand.
+            print("splatbake: cancelling: finishing the frame in hand (Ctrl-C again kills the baker)", flush=True)
+            try:
+                code = job.cancel()
+            except KeyboardInterrupt:
+                job.kill()
+                code = job.proc.wait()
+            job.poll()
+        LAST_RESULT_PRINTED["lines"] = printer.lines
         result = _finish(self, context, job, code)
         if result == {"FINISHED"}:
             self._import(context)

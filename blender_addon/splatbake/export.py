@@ -24,8 +24,7 @@ import tempfile
 import bpy
 from mathutils import Matrix, Vector
 
-from . import native, prefs, toml_writer
-from .presets import PRESETS
+from . import colliders, motion, native, prefs, presets, toml_writer
 
 
 class ExportError(Exception):
@@ -40,12 +39,15 @@ def _vec(v):
     return [round(float(x), 7) for x in v]
 
 
-def _material(settings, custom_name):
-    """(name, [[materials]] entry) for a preset, or the hand-set parameters."""
+def material_entry(settings, custom_name, height=0.0, follow_size=False):
+    """(name, [[materials]] entry) for a preset at the object's height (its E scaled with the
+    height when `follow_size`, presets.py), or the hand-set parameters."""
     if settings.preset != "custom":
-        entry = {"name": settings.preset}
-        entry.update(PRESETS[settings.preset])
-        return settings.preset, entry
+        entry = presets.at_size(settings.preset, height, follow_size)
+        name = settings.preset
+        if follow_size and height > 0.0:
+            name = f"{settings.preset}_{height:.3g}m"
+        return name, dict({"name": name}, **entry)
     entry = {
         "name": custom_name,
         "model": settings.model,
@@ -115,12 +117,49 @@ def _safe_name(name):
     return "".join(c if c.isalnum() or c in "-_." else "_" for c in name)
 
 
-def export_glb(context, obj, path):
-    """Writes one object to a GLB with Blender's glTF exporter (selection-only)."""
+def weight_attribute_name(name):
+    """The glTF custom vertex attribute a painted vertex group or point attribute goes out as
+    (`_SPLATBAKE_<NAME>`; the exporter writes `_`-prefixed point attributes, docs/scene.md)."""
+    return "_SPLATBAKE_" + "".join(c if c.isalnum() else "_" for c in name).upper()
+
+
+def _weights(obj, kind, name):
+    """Per-vertex weights (0 where a vertex is not in the group) of a vertex group or a float
+    point attribute of the object's mesh; an ExportError naming both when there is none."""
+    mesh = obj.data
+    if kind == "VERTEX_GROUP":
+        group = obj.vertex_groups.get(name)
+        if group is None:
+            have = ", ".join(g.name for g in obj.vertex_groups) or "none"
+            raise ExportError(f"{obj.name}: no vertex group {name!r} to paint or pin with (it has: {have})")
+        out = [0.0] * len(mesh.vertices)
+        for v in mesh.vertices:
+            for g in v.groups:
+                if g.group == group.index:
+                    out[v.index] = g.weight
+        return out
+    attr = mesh.attributes.get(name)
+    if attr is None or attr.domain != "POINT" or attr.data_type not in ("FLOAT", "INT", "BOOLEAN", "INT8"):
+        have = ", ".join(a.name for a in mesh.attributes if a.domain == "POINT" and not a.name.startswith(".")) or "none"
+        raise ExportError(f"{obj.name}: no numeric point attribute {name!r} to paint with (point attributes: {have})")
+    return [float(d.value) for d in attr.data]
+
+
+def export_glb(context, obj, path, weights=None):
+    """Writes one object to a GLB with Blender's glTF exporter (selection-only). `weights`
+    ({attribute: per-vertex values}) are added to the mesh as float point attributes for the
+    export (the exporter carries them through modifiers) and removed afterwards."""
     view_layer = context.view_layer
     previous = [o for o in view_layer.objects if o.select_get()]
     previous_active = view_layer.objects.active
+    added = []
     try:
+        for name, values in (weights or {}).items():
+            if obj.data.attributes.get(name) is not None:
+                continue  # the artist's own attribute of that name already goes out
+            attr = obj.data.attributes.new(name, "FLOAT", "POINT")
+            added.append(name)
+            attr.data.foreach_set("value", values)
         for o in previous:
             o.select_set(False)
         obj.select_set(True)
@@ -130,12 +169,17 @@ def export_glb(context, obj, path):
             export_format="GLB",
             use_selection=True,
             export_apply=True,
+            export_attributes=bool(weights),
             export_yup=True,
             export_animations=False,
             export_cameras=False,
             export_lights=False,
         )
     finally:
+        for name in added:
+            attr = obj.data.attributes.get(name)
+            if attr is not None:
+                obj.data.attributes.remove(attr)
         obj.select_set(False)
         for o in previous:
             o.select_set(True)
@@ -188,24 +232,84 @@ def export_splats(context, objects, path):
     return count, warnings
 
 
-def _velocity_from_animation(scene, obj, fps):
-    """The object's velocity at the first frame, by a one-frame finite difference."""
-    if not (obj.animation_data and obj.animation_data.action):
-        return None
-    f0 = scene.frame_start
-    scene.frame_set(f0)
-    p0 = obj.matrix_world.translation.copy()
-    scene.frame_set(f0 + 1)
-    p1 = obj.matrix_world.translation.copy()
-    scene.frame_set(f0)
-    v = (p1 - p0) * fps
-    return _vec(v) if v.length > 1e-9 else None
+def height_along_gravity(obj, gravity, depsgraph=None):
+    """The object's world extent along gravity (m): the h of ρ g h / E. Along -Z without gravity."""
+    g = Vector(gravity)
+    down = g.normalized() if g.length > 0 else Vector((0.0, 0.0, -1.0))
+    ob = obj.evaluated_get(depsgraph) if depsgraph else obj
+    heights = [(ob.matrix_world @ Vector(c)).dot(down) for c in ob.bound_box]
+    return float(max(heights) - min(heights))
 
 
-def _source_entry(context, obj, scene_dir, materials, warnings):
+def mesh_shape_warning(obj, depsgraph=None):
+    """A sentence when a mesh source cannot be filled: flat (a plane) or open (boundary edges);
+    None for a closed mesh. It would bake as a sheet of surface splats."""
+    ob = obj.evaluated_get(depsgraph) if depsgraph else obj
+    mesh = ob.to_mesh()
+    try:
+        if len(mesh.polygons) == 0:
+            return f"{obj.name}: a mesh source with no faces cannot be filled; it would bake as loose points"
+        dims = sorted(ob.dimensions)
+        if dims[0] <= 1e-4 * max(dims[2], 1e-12):
+            return (
+                f"{obj.name} is flat ({dims[0]:.3g} m thick): a flat mesh encloses no volume, so it cannot be "
+                "filled and would bake as a zero-thickness sheet; give it thickness (Solidify) or use a shape"
+            )
+        uses = {}
+        for poly in mesh.polygons:
+            for key in poly.edge_keys:
+                uses[key] = uses.get(key, 0) + 1
+        open_edges = sum(1 for n in uses.values() if n == 1)
+        # Signed volume by the divergence theorem: about zero for a sheet, however crumpled.
+        mesh.calc_loop_triangles()
+        volume = 0.0
+        for tri in mesh.loop_triangles:
+            a, b, c = (mesh.vertices[i].co for i in tri.vertices)
+            volume += a.dot(b.cross(c)) / 6.0
+        box = dims[0] * dims[1] * dims[2]
+        # A few holes (Suzanne's eyes) still fill; a mostly open sheet or a shell with no inside does not.
+        if open_edges and (open_edges > 0.05 * len(uses) or abs(volume) < 1e-3 * box):
+            return (
+                f"{obj.name} is an open mesh ({open_edges} of {len(uses)} edges on a boundary): it encloses "
+                "no clear inside, so it cannot be filled and would bake as a thin sheet; close it or Solidify it"
+            )
+    finally:
+        ob.to_mesh_clear()
+    return None
+
+
+def _warn_slump(obj, name, mat, height, gravity, warnings):
+    g = Vector(gravity).length
+    w = presets.slump_warning(obj.name, name, mat, height, g)
+    if w and w not in warnings:
+        warnings.append(w)
+
+
+def _motion_fields(scene, obj, entry):
+    """`velocity` and `angular_velocity`: the animation's derivative at the first frame when the
+    object is animated (motion.py), else the values set in the panel."""
     st = obj.splatbake
-    mat_name, mat = _material(st, f"{obj.name}_material")
+    measured = motion.start_velocity(scene, obj, _local_center(obj), scene_fps(scene))
+    if measured is not None:
+        velocity, omega = measured
+        if velocity.length > 1e-7:
+            entry["velocity"] = _vec(velocity)
+        if omega.length > 1e-7:
+            entry["angular_velocity"] = _vec(omega)
+        return
+    if any(st.velocity):
+        entry["velocity"] = _vec(st.velocity)
+    if any(st.angular_velocity):
+        entry["angular_velocity"] = _vec(st.angular_velocity)
+
+
+def _source_entry(context, obj, scene_dir, materials, warnings, gravity):
+    st = obj.splatbake
+    follow = context.scene.splatbake.presets_follow_size
+    height = height_along_gravity(obj, gravity, context.evaluated_depsgraph_get())
+    mat_name, mat = material_entry(st, f"{obj.name}_material", height, follow)
     materials.setdefault(mat_name, mat)
+    _warn_slump(obj, mat_name, mat, height, gravity, warnings)
     entry = {"name": obj.name}
     kind = st.source_kind
     if native.is_native_splat(obj):
@@ -216,9 +320,12 @@ def _source_entry(context, obj, scene_dir, materials, warnings):
     elif kind == "MESH":
         if obj.type != "MESH":
             raise ExportError(f"{obj.name}: source 'Mesh (GLB)' needs a mesh object, not {obj.type.lower()}")
+        shape = mesh_shape_warning(obj, context.evaluated_depsgraph_get()) if st.fill else None
+        if shape:
+            warnings.append(shape)
         rel = f"meshes/{_safe_name(obj.name)}.glb"
         os.makedirs(os.path.join(scene_dir, "meshes"), exist_ok=True)
-        export_glb(context, obj, os.path.join(scene_dir, rel))
+        export_glb(context, obj, os.path.join(scene_dir, rel), _painted_weights(obj))
         entry["source"] = rel
     elif kind == "SPLAT":
         if not st.splat_path:
@@ -242,20 +349,14 @@ def _source_entry(context, obj, scene_dir, materials, warnings):
         t["translate"] = _vec(obj.matrix_world @ _local_center(obj))
         entry["transform"] = t
     entry["material"] = mat_name
-    fps = scene_fps(context.scene)
-    velocity = _velocity_from_animation(context.scene, obj, fps)
-    if velocity is None and any(st.velocity):
-        velocity = _vec(st.velocity)
-    if velocity:
-        entry["velocity"] = velocity
-    if any(st.angular_velocity):
-        entry["angular_velocity"] = _vec(st.angular_velocity)
+    _motion_fields(context.scene, obj, entry)
     if kind in ("MESH", "SPLAT") and st.fill:
         entry["fill"] = True
     segments = []
     for i, part in enumerate(st.parts):
-        pname, pmat = _material(part, f"{obj.name}_part{i}")
+        pname, pmat = material_entry(part, f"{obj.name}_part{i}", height, follow)
         materials.setdefault(pname, pmat)
+        _warn_slump(obj, pname, pmat, height, gravity, warnings)
         if part.kind == "MATERIAL_SLOT":
             if kind != "MESH":
                 raise ExportError(f"{obj.name}: part {i} selects a material slot, which only mesh sources have")
@@ -264,6 +365,17 @@ def _source_entry(context, obj, scene_dir, materials, warnings):
             segments.append({"by": "gltf_material", "material": pname, "name": part.slot_material})
         elif part.kind == "DEPTH":
             segments.append({"by": "depth", "material": pname, "max_depth": float(part.depth)})
+        elif part.kind in ("VERTEX_GROUP", "ATTRIBUTE"):
+            if kind != "MESH":
+                raise ExportError(f"{obj.name}: part {i} is painted, which only mesh sources (Mesh (GLB)) carry")
+            segments.append(
+                {
+                    "by": "weight",
+                    "material": pname,
+                    "attribute": weight_attribute_name(_painted_source(obj, i, part)),
+                    "threshold": float(part.threshold),
+                }
+            )
         else:
             region = part.region
             if region is None:
@@ -278,58 +390,51 @@ def _source_entry(context, obj, scene_dir, materials, warnings):
                 segments.append({"by": "box", "material": pname, "min": _vec(lo), "max": _vec(hi)})
     if segments:
         entry["segments"] = segments
+    pins = _pin_entries(context.scene, obj, kind)
+    if pins:
+        entry["pins"] = pins
     return entry
 
 
-def _collider_geometry(obj, kind):
-    lo, hi = world_bounds(obj)
-    center = (lo + hi) / 2.0
-    half = (hi - lo) / 2.0
-    if kind == "SPHERE":
-        return {"center": _vec(obj.matrix_world.translation), "radius": float(max(obj.dimensions)) / 2.0}
-    return {"center": _vec(center), "half_size": _vec(half)}
+def _painted_source(obj, i, part):
+    name = part.vertex_group if part.kind == "VERTEX_GROUP" else part.attribute
+    if not name:
+        what = "vertex group" if part.kind == "VERTEX_GROUP" else "point attribute"
+        raise ExportError(f"{obj.name}: part {i} is painted but names no {what}")
+    return name
 
 
-def _collider_entries(scene, objects):
-    """[[colliders]], with a sampled path for every box, sphere or blade that moves in the range."""
-    entries = []
-    moving = []
-    for obj in objects:
-        st = obj.splatbake
-        kind = st.collider_kind
-        if kind == "GROUND":
-            _, hi = world_bounds(obj)
-            entries.append({"kind": "ground", "height": float(hi.z), "mode": st.mode, "friction": float(st.friction)})
-        elif kind == "WALLS":
-            entries.append({"kind": "walls", "mode": st.mode, "friction": float(st.friction)})
-        else:
-            entry = {"kind": kind.lower()}
-            entry.update(_collider_geometry(obj, kind))
-            if kind != "BLADE":
-                entry.update(mode=st.mode, friction=float(st.friction))
-            entries.append(entry)
-            moving.append((obj, kind, entry))
-    if not moving:
-        return entries
-    fps = scene_fps(scene)
-    current = scene.frame_current
-    samples = {id(e): [] for _, _, e in moving}
-    try:
-        for f in range(scene.frame_start, scene.frame_end + 1):
-            scene.frame_set(f)
-            t = (f - scene.frame_start) / fps
-            for obj, kind, entry in moving:
-                c = _collider_geometry(obj, kind)["center"]
-                samples[id(entry)].append([round(t, 7)] + c)
-    finally:
-        scene.frame_set(current)
-    for obj, kind, entry in moving:
-        keys = samples[id(entry)]
-        first = keys[0][1:]
-        if any(max(abs(a - b) for a, b in zip(k[1:], first)) > 1e-6 for k in keys):
-            entry["center"] = first
-            entry["path"] = {"keyframes": keys}
-    return entries
+def _painted_weights(obj):
+    """{glTF attribute: per-vertex weights} for every painted part and pin of a mesh source."""
+    out = {}
+    st = obj.splatbake
+    for i, part in enumerate(st.parts):
+        if part.kind in ("VERTEX_GROUP", "ATTRIBUTE"):
+            name = _painted_source(obj, i, part)
+            out[weight_attribute_name(name)] = _weights(obj, part.kind, name)
+    for i, pin in enumerate(st.pins):
+        if not pin.vertex_group:
+            raise ExportError(f"{obj.name}: pin {i} names no vertex group")
+        out[weight_attribute_name(pin.vertex_group)] = _weights(obj, "VERTEX_GROUP", pin.vertex_group)
+    return out
+
+
+def _pin_entries(scene, obj, kind):
+    """[[objects.pins]]: each pinned vertex group follows the object's origin pose, sampled at every
+    frame (rows [t, x, y, z, qw, qx, qy, qz]; none when the object does not move: held still)."""
+    st = obj.splatbake
+    if not len(st.pins):
+        return []
+    if kind != "MESH":
+        raise ExportError(f"{obj.name}: pinned vertex groups need a mesh source (Mesh (GLB))")
+    rows = motion.origin_rows(scene, obj, scene_fps(scene))
+    pins = []
+    for pin in st.pins:
+        entry = {"select": {"by": "weight", "attribute": weight_attribute_name(pin.vertex_group), "threshold": float(pin.threshold)}}
+        if rows:
+            entry["path"] = {"keyframes": rows}
+        pins.append(entry)
+    return pins
 
 
 def _lights(scene):
@@ -411,8 +516,24 @@ def _camera(scene):
     return entry
 
 
+# What the last export measured, for scripts and tests: {"collider_triangles": {name: count}}.
+LAST_EXPORT = {}
+
+
 def build_scene(context, scene_dir):
-    """The scene as a dict ready for TOML, plus warnings. Writes mesh GLBs into `scene_dir`."""
+    """The scene as a dict ready for TOML, plus warnings. Writes mesh GLBs and collider OBJs into
+    `scene_dir`. Everything is taken at the scene's first frame (the bake's initial state); the
+    current frame is restored afterwards."""
+    scene = context.scene
+    current = scene.frame_current, scene.frame_subframe
+    try:
+        scene.frame_set(scene.frame_start)
+        return _build_scene_at_start(context, scene_dir)
+    finally:
+        scene.frame_set(current[0], subframe=current[1])
+
+
+def _build_scene_at_start(context, scene_dir):
     scene = context.scene
     st = scene.splatbake
     warnings = []
@@ -437,11 +558,11 @@ def build_scene(context, scene_dir):
     )
     objects = sorted(scene.objects, key=lambda o: o.name)
     sources = [o for o in objects if o.splatbake.role == "SOURCE"]
-    colliders = [o for o in objects if o.splatbake.role == "COLLIDER"]
+    collider_objects = [o for o in objects if o.splatbake.role == "COLLIDER"]
     if not sources:
         raise ExportError("no object is marked as a source (splatbake panel > Role: Source)")
     materials = {}
-    object_entries = [_source_entry(context, o, scene_dir, materials, warnings) for o in sources]
+    object_entries = [_source_entry(context, o, scene_dir, materials, warnings, gravity) for o in sources]
     doc = {}
     doc["simulation"] = simulation
     lights = _lights(scene) if st.use_lights else []
@@ -454,7 +575,12 @@ def build_scene(context, scene_dir):
         doc["camera"] = camera
     doc["materials"] = list(materials.values())
     doc["objects"] = object_entries
-    collider_entries = _collider_entries(scene, colliders)
+    try:
+        collider_entries, triangles = colliders.collider_entries(scene, collider_objects, scene_dir, scene_fps(scene))
+    except colliders.ColliderError as e:
+        raise ExportError(str(e)) from None
+    LAST_EXPORT.clear()
+    LAST_EXPORT["collider_triangles"] = triangles
     if collider_entries:
         doc["colliders"] = collider_entries
     if lights:

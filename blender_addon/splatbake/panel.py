@@ -1,11 +1,13 @@
 """The 3D view sidebar's "splatbake" tab."""
 
 import os
+import textwrap
 import time
 
 import bpy
+from mathutils import Vector
 
-from . import native
+from . import export, native, presets
 
 # {folder: (time measured, label)}: the panel redraws often, the folder is walked at most every 2 s.
 _SIZES = {}
@@ -55,6 +57,48 @@ def size_label(directory, max_age_s=2.0):
     return label
 
 
+def wrapped(layout, text, width=48, icon="NONE"):
+    """A long message as several labels (a panel label cuts its text at the panel's edge)."""
+    lines = textwrap.wrap(text, width) or [""]
+    for i, line in enumerate(lines):
+        layout.label(text=line, icon=icon if i == 0 else "BLANK1")
+
+
+# {object name: (time measured, vertex count, warning)}: the mesh is walked at most every 2 s.
+_SHAPES = {}
+
+
+def _shape_warning(obj, max_age_s=2.0):
+    now = time.monotonic()
+    hit = _SHAPES.get(obj.name)
+    count = len(obj.data.vertices)
+    if hit and now - hit[0] < max_age_s and hit[1] == count:
+        return hit[2]
+    warning = export.mesh_shape_warning(obj)
+    _SHAPES[obj.name] = (now, count, warning)
+    return warning
+
+
+def material_warnings(context, obj):
+    """The slump warning for each of the object's materials, as the export would write them
+    (presets at the object's size), in words."""
+    scene = context.scene
+    st = obj.splatbake
+    if scene.splatbake.use_scene_gravity:
+        gravity = Vector(scene.gravity) if scene.use_gravity else Vector((0.0, 0.0, 0.0))
+    else:
+        gravity = Vector((0.0, 0.0, -9.81))
+    height = export.height_along_gravity(obj, gravity)
+    follow = scene.splatbake.presets_follow_size
+    out = []
+    for i, settings in enumerate([st] + list(st.parts)):
+        name, entry = export.material_entry(settings, f"{obj.name}_part{i}" if i else f"{obj.name}_material", height, follow)
+        w = presets.slump_warning(obj.name, name, entry, height, Vector(gravity).length)
+        if w:
+            out.append(w)
+    return out
+
+
 def _material_fields(layout, settings):
     layout.prop(settings, "preset")
     if settings.preset == "custom":
@@ -72,9 +116,12 @@ def _material_fields(layout, settings):
 
 class SPLATBAKE_UL_parts(bpy.types.UIList):
     def draw_item(self, context, layout, data, item, icon, active_data, active_propname, index):
-        what = {"MATERIAL_SLOT": item.slot_material, "INSIDE_OBJECT": item.region.name if item.region else "?"}.get(
-            item.kind, f"{item.depth:g} m"
-        )
+        what = {
+            "MATERIAL_SLOT": item.slot_material,
+            "INSIDE_OBJECT": item.region.name if item.region else "?",
+            "VERTEX_GROUP": f"group {item.vertex_group}",
+            "ATTRIBUTE": f"attribute {item.attribute}",
+        }.get(item.kind, f"{item.depth:g} m")
         layout.label(text=f"{item.preset}: {what}")
 
 
@@ -105,6 +152,37 @@ class SPLATBAKE_OT_part_remove(bpy.types.Operator):
         if 0 <= st.active_part < len(st.parts):
             st.parts.remove(st.active_part)
             st.active_part = max(0, st.active_part - 1)
+        return {"FINISHED"}
+
+
+class SPLATBAKE_OT_pin_add(bpy.types.Operator):
+    """Pin a vertex group of the active source to its animation"""
+
+    bl_idname = "splatbake.pin_add"
+    bl_label = "Add pin"
+    bl_options = {"REGISTER", "UNDO"}
+
+    def execute(self, context):
+        obj = context.object
+        pin = obj.splatbake.pins.add()
+        if obj.vertex_groups.active:
+            pin.vertex_group = obj.vertex_groups.active.name
+        return {"FINISHED"}
+
+
+class SPLATBAKE_OT_pin_remove(bpy.types.Operator):
+    """Remove this pin"""
+
+    bl_idname = "splatbake.pin_remove"
+    bl_label = "Remove pin"
+    bl_options = {"REGISTER", "UNDO"}
+
+    index: bpy.props.IntProperty()
+
+    def execute(self, context):
+        pins = context.object.splatbake.pins
+        if 0 <= self.index < len(pins):
+            pins.remove(self.index)
         return {"FINISHED"}
 
 
@@ -144,6 +222,12 @@ class SPLATBAKE_PT_object(_Panel, bpy.types.Panel):
             if st.source_kind in ("MESH", "SPLAT") or is_native:
                 layout.prop(st, "fill")
             _material_fields(layout, st)
+            for w in material_warnings(context, obj):
+                wrapped(layout.box(), w, icon="ERROR")
+            if st.source_kind == "MESH" and obj.type == "MESH" and st.fill and not is_native:
+                shape = _shape_warning(obj)
+                if shape:
+                    wrapped(layout.box(), shape, icon="ERROR")
             layout.prop(st, "velocity")
             layout.prop(st, "angular_velocity")
             box = layout.box()
@@ -160,16 +244,34 @@ class SPLATBAKE_PT_object(_Panel, bpy.types.Panel):
                     box.prop_search(part, "slot_material", bpy.data, "materials")
                 elif part.kind == "INSIDE_OBJECT":
                     box.prop(part, "region")
+                elif part.kind == "VERTEX_GROUP":
+                    box.prop_search(part, "vertex_group", obj, "vertex_groups")
+                    box.prop(part, "threshold")
+                elif part.kind == "ATTRIBUTE":
+                    if obj.type == "MESH":
+                        box.prop_search(part, "attribute", obj.data, "attributes")
+                    box.prop(part, "threshold")
                 else:
                     box.prop(part, "depth")
                 _material_fields(box, part)
+            box = layout.box()
+            row = box.row()
+            row.label(text="Pinned parts (follow the animation)")
+            row.operator("splatbake.pin_add", icon="ADD", text="")
+            for i, pin in enumerate(st.pins):
+                row = box.row(align=True)
+                row.prop_search(pin, "vertex_group", obj, "vertex_groups", text="")
+                row.prop(pin, "threshold", text="")
+                row.operator("splatbake.pin_remove", icon="REMOVE", text="").index = i
         elif st.role == "COLLIDER":
             layout.prop(st, "collider_kind")
             if st.collider_kind != "BLADE":
                 layout.prop(st, "mode")
                 layout.prop(st, "friction")
+            if st.collider_kind == "MESH":
+                layout.label(text="Deforming meshes go out frame by frame", icon="MOD_ARMATURE")
             if obj.animation_data and obj.animation_data.action:
-                layout.label(text="Animated: moves along its sampled path", icon="ANIM")
+                layout.label(text="Animated: moves and turns along its sampled path", icon="ANIM")
 
 
 class SPLATBAKE_PT_bake(_Panel, bpy.types.Panel):
@@ -189,6 +291,7 @@ class SPLATBAKE_PT_bake(_Panel, bpy.types.Panel):
         col.prop(st, "particles_per_cell")
         col.prop(st, "cfl")
         col.prop(st, "use_scene_gravity")
+        col.prop(st, "presets_follow_size")
         col.prop(st, "use_lights")  # off by default: relit/ about doubles the cache
         col.prop(st, "use_camera")
         fps = scene.render.fps / scene.render.fps_base
@@ -204,8 +307,16 @@ class SPLATBAKE_PT_bake(_Panel, bpy.types.Panel):
         op = row.operator("splatbake.bake", text="Resume", icon="PLAY")
         op.resume = True
         op.import_after = True
+        layout.prop(st, "keep_states")
+        row = layout.row(align=True)
+        row.enabled = st.keep_states
+        row.prop(st, "from_frame")
+        op = row.operator("splatbake.bake", text="Rebake from here", icon="FILE_REFRESH")
+        op.rebake_from = True
+        op.import_after = True
         if st.status:
-            layout.prop(st, "progress", text=st.status[:60], slider=True)
+            layout.prop(st, "progress", text="", slider=True)
+            wrapped(layout, st.status)
         if st.output_dir.startswith("//") and not bpy.data.filepath:
             layout.label(text="Save the .blend file or set an absolute 'Bake folder'", icon="ERROR")
         else:
@@ -224,6 +335,8 @@ classes = (
     SPLATBAKE_UL_parts,
     SPLATBAKE_OT_part_add,
     SPLATBAKE_OT_part_remove,
+    SPLATBAKE_OT_pin_add,
+    SPLATBAKE_OT_pin_remove,
     SPLATBAKE_PT_object,
     SPLATBAKE_PT_bake,
 )

@@ -20,9 +20,10 @@ SOURCE_ITEMS = [
 
 COLLIDER_ITEMS = [
     ("GROUND", "Ground", "The plane z = the object's height"),
-    ("BOX", "Box", "The object's bounding box"),
+    ("MESH", "Mesh", "The evaluated mesh (modifiers applied): rigidly moving, turning, or deforming with the animation"),
+    ("BOX", "Box", "The object's own bounding box, turned with the object"),
     ("SPHERE", "Sphere", "A sphere around the object's origin, radius from its largest dimension"),
-    ("BLADE", "Blade", "A thin box from the object's bounds, for slicing"),
+    ("BLADE", "Blade", "A thin box from the object's own bounds, turned with it, for slicing"),
     ("WALLS", "Domain walls", "The six walls of the simulation domain"),
 ]
 
@@ -36,6 +37,8 @@ PART_ITEMS = [
     ("MATERIAL_SLOT", "Material slot", "Everything with this Blender material (glTF material name)"),
     ("INSIDE_OBJECT", "Inside object", "Everything inside another object's bounds (box) or radius (sphere empty)"),
     ("DEPTH", "Surface layer", "Everything within a depth of the surface (a rind)"),
+    ("VERTEX_GROUP", "Vertex group", "Painted: where the vertex group's weight is at least the threshold"),
+    ("ATTRIBUTE", "Point attribute", "Painted: where a float point attribute is at least the threshold"),
 ]
 
 
@@ -62,7 +65,18 @@ class SPLATBAKE_PartSettings(bpy.types.PropertyGroup):
         slot_material=bpy.props.StringProperty(name="Blender material"),
         region=bpy.props.PointerProperty(name="Region object", type=bpy.types.Object),
         depth=bpy.props.FloatProperty(name="Depth (m)", default=0.01, min=0.0, subtype="DISTANCE"),
+        vertex_group=bpy.props.StringProperty(name="Vertex group"),
+        attribute=bpy.props.StringProperty(name="Point attribute"),
+        threshold=bpy.props.FloatProperty(name="Weight at least", default=0.5, min=0.0, max=1.0),
     )
+
+
+class SPLATBAKE_PinSettings(bpy.types.PropertyGroup):
+    """A pinned part: the vertices of a group (weight at least `threshold`) follow the object's
+    animation kinematically."""
+
+    vertex_group: bpy.props.StringProperty(name="Vertex group")
+    threshold: bpy.props.FloatProperty(name="Weight at least", default=0.5, min=0.0, max=1.0)
 
 
 class SPLATBAKE_ObjectSettings(bpy.types.PropertyGroup):
@@ -76,6 +90,7 @@ class SPLATBAKE_ObjectSettings(bpy.types.PropertyGroup):
         velocity=bpy.props.FloatVectorProperty(name="Initial velocity", subtype="VELOCITY", size=3),
         angular_velocity=bpy.props.FloatVectorProperty(name="Angular velocity (rad/s)", size=3),
         parts=bpy.props.CollectionProperty(type=SPLATBAKE_PartSettings),
+        pins=bpy.props.CollectionProperty(type=SPLATBAKE_PinSettings),
         active_part=bpy.props.IntProperty(default=0),
         collider_kind=bpy.props.EnumProperty(name="Collider", items=COLLIDER_ITEMS, default="GROUND"),
         mode=bpy.props.EnumProperty(name="Boundary", items=MODE_ITEMS, default="sticky"),
@@ -94,6 +109,14 @@ class SPLATBAKE_SceneSettings(bpy.types.PropertyGroup):
     particles_per_cell: bpy.props.IntProperty(name="Particles per cell", default=8, min=1, max=64)
     cfl: bpy.props.FloatProperty(name="CFL", default=0.4, min=0.01, max=1.0)
     use_scene_gravity: bpy.props.BoolProperty(name="Scene gravity", default=True)
+    presets_follow_size: bpy.props.BoolProperty(
+        name="Stiffness follows size",
+        default=True,
+        description=(
+            "Scale each preset's E with the object's height (E x h / 0.5 m), so a preset behaves alike at any "
+            "size: a 5 cm jelly and a 5 m jelly both wobble and hold. Off: the values tuned at 0.5 m"
+        ),
+    )
     use_lights: bpy.props.BoolProperty(
         name="Relight with scene lights",
         default=False,
@@ -108,12 +131,25 @@ class SPLATBAKE_SceneSettings(bpy.types.PropertyGroup):
     out_mcap: bpy.props.BoolProperty(name="MCAP", default=False)
     out_png: bpy.props.BoolProperty(name="Images", default=False)
     resume: bpy.props.BoolProperty(name="Resume", default=False, description="Continue an interrupted bake")
+    keep_states: bpy.props.BoolProperty(
+        name="Keep frame states",
+        default=False,
+        description=(
+            "Keep every frame's solver state in the bake folder (.splatbake/, about 124 B per particle per frame, "
+            "compressed) so 'Rebake from frame' can start from any frame"
+        ),
+    )
+    from_frame: bpy.props.IntProperty(
+        name="Rebake from frame",
+        default=1,
+        description="Scene frame to re-simulate from (its checkpoint); the frames before it are kept",
+    )
     # Written by the bake operator for the panel (not saved settings).
     status: bpy.props.StringProperty(name="Status", default="")
     progress: bpy.props.FloatProperty(name="Progress", default=0.0, min=0.0, max=1.0, subtype="FACTOR")
 
 
-classes = (SPLATBAKE_PartSettings, SPLATBAKE_ObjectSettings, SPLATBAKE_SceneSettings)
+classes = (SPLATBAKE_PartSettings, SPLATBAKE_PinSettings, SPLATBAKE_ObjectSettings, SPLATBAKE_SceneSettings)
 
 
 def register_properties():
