@@ -29,6 +29,11 @@ fn build_zip(py: &Path, dir: &Path) -> PathBuf {
 
 /// Runs a driver script under the client Python with a private Blender user folder.
 fn run_driver(py: &Path, script: &str, args: &[&Path], user: &Path) -> Value {
+    run_driver_with_output(py, script, args, user).0
+}
+
+/// [`run_driver`], also returning what the driver (and the add-on inside it) printed on stdout.
+fn run_driver_with_output(py: &Path, script: &str, args: &[&Path], user: &Path) -> (Value, String) {
     let out = Command::new(py)
         .arg(repo().join("blender_addon/tests").join(script))
         .args(args)
@@ -47,7 +52,7 @@ fn run_driver(py: &Path, script: &str, args: &[&Path], user: &Path) -> Value {
         .rev()
         .find_map(|l| l.strip_prefix("RESULT "))
         .unwrap_or_else(|| panic!("no RESULT from {script}:\n{stdout}"));
-    serde_json::from_str(line).expect("RESULT is JSON")
+    (serde_json::from_str(line).expect("RESULT is JSON"), stdout.into_owned())
 }
 
 /// Runs `e2e.py` in `mode` in every Blender and re-checks what each produced from Rust.
@@ -362,5 +367,59 @@ fn write_sh_splat4d(dir: &Path) {
     let s4d = Splat4d::open(&path).unwrap();
     for k in 0..3 {
         splatbake::formats::write_cloud(&dir.join(format!("frame_{k}.ply")), &s4d.frame(k).unwrap()).unwrap();
+    }
+}
+
+/// Issue 28, what the artist made reaches the scene file (`blender_addon/tests/production.py
+/// export`), in both Blenders: a rotated, keyframed, subdivided Suzanne marked as a Mesh collider
+/// goes out as `kind = "mesh"` with the evaluated mesh's triangle count (re-read by Blender's OBJ
+/// importer) and a path whose last row turns it 90°; a shape-key deformation frame by frame; a
+/// wall turned 45° as an oriented box; eased keys' derivative as the start velocity; a painted
+/// vertex group and a pin; a plane and a slumping material warned about by name; `plan` takes it.
+#[test]
+fn addon_exports_what_the_artist_made() {
+    for py in common::blender_pythons() {
+        let tmp = tempfile::tempdir().expect("tempdir");
+        let zip = build_zip(&py, tmp.path());
+        let work = tmp.path().join("work");
+        let bin = PathBuf::from(env!("CARGO_BIN_EXE_splatbake"));
+        let result = run_driver(&py, "production.py", &[&zip, &work, &bin, Path::new("export")], &tmp.path().join("u"));
+        let mesh = &result["mesh_collider"];
+        assert!(mesh["triangles"].as_u64().unwrap() > 900 * 4, "the subdivided Suzanne: {mesh}");
+        assert!((mesh["turn_deg"].as_f64().unwrap() - 90.0).abs() < 1e-3, "{mesh}");
+        assert_eq!(result["deforming_frames"], 25);
+        assert!((result["wall"]["rotation_deg"].as_f64().unwrap() - 45.0).abs() < 1e-3);
+        let v = &result["velocity"];
+        assert!((v["mid_ease"][0].as_f64().unwrap() - 3.6).abs() < 0.01, "{v}");
+        assert!((v["angular"][2].as_f64().unwrap() - std::f64::consts::FRAC_PI_2).abs() < 1e-3, "{v}");
+        assert_eq!(result["painted"]["pin_rows"], 25);
+        assert!(result["flat_warning"].as_str().unwrap().starts_with("sheet is flat"));
+        assert_eq!(result["plan_ok"], true);
+    }
+}
+
+/// Issue 28's bake in both Blenders (`production.py bake`): a 0.5 m Suzanne with the Jelly
+/// preset on a ground plane, 24 frames at dx 0.03. The scripted bake prints progress lines
+/// (counted here, on the driver's stdout), is cancelled by Ctrl-C with its frames kept, resumes,
+/// holds its shape (last-frame height ≥ 0.6× at rest), sinks no more than half a cell into the
+/// ground, hides the source from render, and a rebake from frame 13 replaces the imported object.
+#[test]
+fn addon_bakes_a_jelly_suzanne_that_holds_and_talks() {
+    for py in common::blender_pythons() {
+        let tmp = tempfile::tempdir().expect("tempdir");
+        let zip = build_zip(&py, tmp.path());
+        let work = tmp.path().join("work");
+        let bin = PathBuf::from(env!("CARGO_BIN_EXE_splatbake"));
+        let (result, stdout) =
+            run_driver_with_output(&py, "production.py", &[&zip, &work, &bin, Path::new("bake")], &tmp.path().join("u"));
+        let lines = stdout.lines().filter(|l| l.starts_with("splatbake: frame ")).count();
+        assert!(lines >= 3, "{lines} progress lines:\n{stdout}");
+        assert!(stdout.lines().any(|l| l.contains("frame 24/24 (100%)")), "no final progress line:\n{stdout}");
+        assert!(!stdout.lines().any(|l| l.trim_start().starts_with("{\"")), "raw JSON reached the terminal:\n{stdout}");
+        let jelly = &result["jelly"];
+        assert!(jelly["ratio"].as_f64().unwrap() >= 0.6, "{jelly}");
+        assert!(jelly["lowest"].as_f64().unwrap() >= -0.015, "{jelly}");
+        assert!(result["cancel"]["frames_kept"].as_u64().unwrap() >= 2, "{result}");
+        assert_eq!(result["cancel"]["returncode"], 130, "{result}");
     }
 }

@@ -27,6 +27,8 @@ from . import export, prefs
 LAST_RESULT = {}
 # How many progress lines the last scripted bake printed.
 LAST_RESULT_PRINTED = {}
+# The last simulate progress line of the bake in hand (scripts watch it, as the panel does).
+LAST_SEEN = {}
 
 
 class BakeJob:
@@ -211,7 +213,7 @@ class ProgressPrinter:
     """Prints progress lines to stdout: every finished frame, and within a long frame at most
     every `every_s` seconds."""
 
-    def __init__(self, every_s=2.0, out=None):
+    def __init__(self, every_s=10.0, out=None):
         self.every_s = every_s
         self.out = out
         self.last_done = None
@@ -428,6 +430,9 @@ class SPLATBAKE_OT_bake(bpy.types.Operator):
         printer = ProgressPrinter()
 
         def on_event(e):
+            if e.get("stage") == "simulate":
+                LAST_SEEN.clear()
+                LAST_SEEN.update(e)
             self._show(context, e)
             printer(e)
 

@@ -10,8 +10,12 @@ Choices, so the artist is asked nothing:
 - Native splat objects (Blender 5.3+: imported, edited, duplicated) are written from their current
   attributes to `splats/<object>.ply` beside the scene file with the world transform applied
   (positions, covariances, every SH band rotated; `native.py`); their scene transform is identity.
-- Colliders are axis-aligned (the schema has no rotated box); moving colliders get a `path`
-  sampled at every frame of the scene's range.
+- Colliders are what the artist made (colliders.py): mesh colliders as OBJ (a rigid path with
+  rotation, or a per-frame sequence when the mesh deforms), oriented boxes and blades; moving
+  ones get a `path` sampled at every frame of the scene's range.
+- Presets are scaled to each object's height (presets.py), painted parts and pins go out as
+  glTF weight attributes, and an animated source's velocity and spin are its animation's
+  derivative at the first frame (motion.py).
 - Frames and fps come from the scene's frame range and render fps (the first frame is the initial
   state, cache frame 0; `frames` = last - first), gravity from the scene.
 """

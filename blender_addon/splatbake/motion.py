@@ -10,11 +10,14 @@ reading F-curves one by one.
 
 import math
 
+import numpy as np
 from mathutils import Matrix, Quaternion, Vector
 
-# Half the central difference's step, in frames: small against any key spacing, large against
-# float32 rounding of positions (1e-3 frames at 24 fps is 42 µs).
-HALF_STEP_FRAMES = 1.0e-3
+# Half the central difference's step, in frames. Blender keeps matrices in float32 (7 digits), so
+# the step must move a body well past its rounding: 0.05 frames turns a 90°/s spin by 6.5e-3 rad
+# (float32 resolves 1e-7), while the difference's own error (h² times the third derivative, / 6)
+# stays below 1e-4 of the speed for keys a few frames apart.
+HALF_STEP_FRAMES = 0.05
 
 
 def set_time(scene, frame):
@@ -88,16 +91,17 @@ def start_velocity(scene, obj, local_point, fps, frame=None):
 
 def angular_velocity(m0, m1, dt):
     """World angular velocity (rad/s) taking orientation m0 to m1 in dt: the axis-angle of
-    R1 R0ᵀ over dt."""
-    r0 = m0.to_quaternion().normalized()
-    r1 = m1.to_quaternion().normalized()
-    delta = r1 @ r0.conjugated()
-    if delta.w < 0.0:
-        delta = -delta
-    axis, angle = delta.to_axis_angle()
-    if angle < 1e-12:
+    R1 R0ᵀ over dt, computed in float64 from its skew part (mathutils' float32 quaternions round
+    a small turn's cos to 1)."""
+    r0 = np.array(m0.to_3x3().normalized(), dtype=np.float64)
+    r1 = np.array(m1.to_3x3().normalized(), dtype=np.float64)
+    rel = r1 @ r0.T
+    skew = 0.5 * np.array([rel[2, 1] - rel[1, 2], rel[0, 2] - rel[2, 0], rel[1, 0] - rel[0, 1]])
+    s = float(np.linalg.norm(skew))
+    if s < 1e-12:
         return Vector((0.0, 0.0, 0.0))
-    return Vector(axis) * (angle / dt)
+    angle = math.atan2(s, 0.5 * (np.trace(rel) - 1.0))
+    return Vector(tuple(skew / s * (angle / dt)))
 
 
 def rotation_degrees(q0, q1):
