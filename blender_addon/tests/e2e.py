@@ -78,7 +78,9 @@ core.name = "melon core"
 part = melon.splatbake.parts.add()
 part.kind = "INSIDE_OBJECT"
 part.region = core
-part.preset = "watermelon_seed"
+# The rind, not the seed: at the melon's 0.2 m the size-scaled seed (E 100 kPa) would set a 3x
+# shorter time step for this whole test than the jelly does.
+part.preset = "watermelon_rind"
 bpy.ops.mesh.primitive_plane_add(size=2.0)
 ground = bpy.context.object
 ground.name = "ground"
@@ -446,8 +448,12 @@ except RuntimeError as e:  # bpy.ops raises an operator's ERROR report as Runtim
 r = dict(sb_bake.LAST_RESULT)
 direct = subprocess.run(r["args"], capture_output=True, text=True)
 check(r["returncode"] != 0 and r["returncode"] == direct.returncode, f"exit codes {r['returncode']} vs {direct.returncode}")
-check(r["stderr"] and r["stderr"] == direct.stderr.strip(), f"reported {r['stderr']!r}, baker said {direct.stderr!r}")
-check(r["stderr"] in shown, f"the user saw {shown!r}, the baker said {r['stderr']!r}")
+# The baker's own error line reaches the user as it printed it; its JSON log records (under
+# --progress json) come as sentences, never as JSON.
+errors = [line for line in direct.stderr.strip().splitlines() if line.startswith("error")]
+check(errors and all(line in shown for line in errors), f"the user saw {shown!r}, the baker said {direct.stderr!r}")
+check(r["stderr"] and not any(line.lstrip().startswith("{") for line in r["stderr"].splitlines()), r["stderr"])
+check(not any(line.lstrip().startswith("{") for line in shown.splitlines()), f"raw JSON shown: {shown!r}")
 result["error_verbatim"] = r["stderr"]
 melon.splatbake.source_kind = "SPHERE"
 st.output_dir = bake_dir

@@ -205,4 +205,42 @@ st.output_dir = "//splatbake/"
 log = draw_bake_panel()
 check(("label", "Save the .blend file or set an absolute 'Bake folder'") in log, f"unsaved file: {log}")
 
+# Issue 28: a bake that talks. The baker's JSON log records become sentences; progress lines say
+# frame, percentage and ETA; a long status is wrapped in the panel, not cut at 60 characters.
+bake = importlib.import_module(key + ".bake")
+text, warning = bake.in_words('{"stage":"warning","message":"object `a` would slump"}')
+check(text == "warning: object `a` would slump" and warning == "object `a` would slump", f"{text!r} {warning!r}")
+check(bake.in_words('{"stage":"info","message":"memory: about 86 MiB"}') == ("memory: about 86 MiB", None), "info")
+check(bake.in_words("error: scene.toml: objects[0]: no such file") == ("error: scene.toml: objects[0]: no such file", None),
+      "plain lines pass as they are")
+line = bake.progress_line({"stage": "simulate", "done": 3, "total": 24, "progress": 3.5, "eta_s": 41.2})
+check(line == "splatbake: frame 4/24 (15%), ETA 41 s", line)
+check(bake.progress_line({"stage": "simulate", "done": 24, "total": 24, "eta_s": 0.0}) == "splatbake: frame 24/24 (100%), done",
+      "last line")
+check(bake.progress_line({"stage": "write", "done": 1, "total": 2}) is None, "only the simulate stage prints")
+check(bake.describe({"stage": "simulate", "done": 3, "total": 24, "eta_s": 41.2}) == "frame 4/24 (12%), ETA 41 s",
+      bake.describe({"stage": "simulate", "done": 3, "total": 24, "eta_s": 41.2}))
+printed = []
+printer = bake.ProgressPrinter(every_s=3600.0, out=type("W", (), {"write": lambda self, t: printed.append(t),
+                                                                   "flush": lambda self: None})())
+for e in [{"stage": "simulate", "done": d, "total": 3, "progress": d + f, "eta_s": 1.0} for d in range(3) for f in (0, .5)]:
+    printer(e)
+check(printer.lines == 3, f"one line per frame within the interval, got {printer.lines}: {printed}")
+st.output_dir = cache + os.sep
+long_status = "error: " + "the bake folder cannot be written because " * 4 + "END"
+st.status = long_status
+log = draw_bake_panel()
+shown = " ".join(t for kind, t in log if kind == "label")
+check("END" in shown and shown.count("label") == 0, f"the status was cut: {log}")
+# Presets at the object's size: E scales with the height, ρ g h / E stays the preset's.
+presets = importlib.import_module(key + ".presets")
+for name in ("jelly", "watermelon_flesh", "sand", "milk"):
+    at_05, at_2 = presets.at_size(name, 0.5), presets.at_size(name, 2.0)
+    check(abs(presets.sag(at_05, 0.5) - presets.sag(at_2, 2.0)) < 1e-3 * presets.sag(at_05, 0.5), f"{name} sag")
+check(presets.sag(presets.PRESETS["jelly"], 0.5) < 0.25 and presets.slump_warning("s", "jelly", presets.PRESETS["jelly"], 0.5) is None,
+      "the jelly preset holds at its reference size")
+check(presets.slump_warning("s", "jelly", presets.PRESETS["jelly"], 2.0).startswith("s (2.00 m tall) would slump"),
+      "a 2 m jelly at the 0.5 m stiffness slumps")
+check(presets.slump_warning("s", "sand", presets.at_size("sand", 5.0), 5.0) is None, "sand at its size: no warning")
+
 print("RESULT " + json.dumps({"extension": key, "truncated_message": truncated_message, "size_label": size_label}))
