@@ -513,4 +513,59 @@ class SPLATBAKE_OT_bake(bpy.types.Operator):
         self._end_ui(context)
 
 
-classes = (SPLATBAKE_OT_bake,)
+def slump_words(s):
+    """One entry of `plan --json`'s `slumping` list as a sentence."""
+    return (
+        f"{s.get('object')} ({float(s.get('height_m', 0.0)):.2f} m tall) would slump under its own weight: "
+        f"material {s.get('material')} (E {float(s.get('youngs', 0.0)):g} Pa) sags by rho g h / E = "
+        f"{float(s.get('strain', 0.0)):.2f}; E of at least {float(s.get('holding_youngs', 0.0)):.3g} Pa holds it"
+    )
+
+
+def plan_warnings(binary, scene_path):
+    """What `splatbake plan --json` warns about the exported scene, in words: objects that would
+    slump and sources that cannot be filled. A RuntimeError with the baker's error when it refuses."""
+    run = subprocess.run([binary, "plan", scene_path, "--json"], capture_output=True, text=True)
+    if run.returncode != 0:
+        lines = [in_words(line)[0] for line in run.stderr.splitlines() if line.strip()]
+        raise RuntimeError("\n".join(l for l in lines if l.startswith("error")) or "\n".join(lines[-3:]))
+    try:
+        doc = json.loads(run.stdout)
+    except ValueError as e:
+        raise RuntimeError(f"splatbake plan printed no JSON plan ({e})") from None
+    out = [slump_words(s) for s in doc.get("slumping") or []]
+    for w in doc.get("source_warnings") or []:
+        out.append(str(w.get("message", w)) if isinstance(w, dict) else str(w))
+    return out
+
+
+class SPLATBAKE_OT_check_scene(bpy.types.Operator):
+    """Export the scene and ask the baker what it thinks of it: objects that would slump under their
+    own weight, sources that cannot be filled"""
+
+    bl_idname = "splatbake.check_scene"
+    bl_label = "Check scene"
+    bl_options = {"REGISTER"}
+
+    def execute(self, context):
+        st = context.scene.splatbake
+        try:
+            export.check_bake_dir(context)
+            binary = prefs.check_binary(context)
+            path, warnings = export.write_scene(context)
+            warnings = list(dict.fromkeys(warnings + plan_warnings(binary, path)))
+        except (export.ExportError, RuntimeError, OSError) as e:
+            st.status = os_words(e) if isinstance(e, OSError) else str(e)
+            st.progress = 0.0
+            self.report({"ERROR"}, st.status)
+            return {"CANCELLED"}
+        LAST_RESULT.clear()
+        LAST_RESULT.update(check_warnings=warnings)
+        for w in warnings:
+            self.report({"WARNING"}, w)
+        st.status = f"Checked: {len(warnings)} warning(s)" + (f"; {warnings[0]}" if warnings else ", ready to bake")
+        st.progress = 0.0
+        return {"FINISHED"}
+
+
+classes = (SPLATBAKE_OT_bake, SPLATBAKE_OT_check_scene)

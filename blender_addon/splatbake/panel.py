@@ -299,7 +299,9 @@ class SPLATBAKE_PT_bake(_Panel, bpy.types.Panel):
         row = layout.row(align=True)
         for key in ("out_ply", "out_spz", "out_sog", "out_vdb", "out_usd", "out_mcap", "out_png"):
             row.prop(st, key, toggle=True)
-        layout.operator("splatbake.export_scene", icon="EXPORT")
+        row = layout.row(align=True)
+        row.operator("splatbake.export_scene", icon="EXPORT")
+        row.operator("splatbake.check_scene", icon="CHECKMARK")
         row = layout.row(align=True)
         op = row.operator("splatbake.bake", text="Bake", icon="PHYSICS")
         op.resume = False

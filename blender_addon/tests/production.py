@@ -390,6 +390,16 @@ if MODE == "export":
     plan = subprocess.run([BIN, "plan", scene_toml], capture_output=True, text=True)
     check(plan.returncode == 0, f"splatbake plan refused the exported scene:\n{plan.stderr}")
     result["plan_ok"] = True
+    # Check scene: the baker's own slump warning, in words (a 0.3 m jelly at E 500 Pa).
+    jelly = bpy.data.objects["jelly"]
+    jelly.splatbake.preset = "custom"
+    jelly.splatbake.youngs_modulus = 500.0
+    check(bpy.ops.splatbake.check_scene() == {"FINISHED"}, f"check_scene: {st.status}")
+    said = sb_bake.LAST_RESULT["check_warnings"]
+    from_plan = [w for w in said if w.startswith("jelly (") and w.endswith("holds it")]
+    check(from_plan and not any("{" in w for w in said), f"check_scene said {said}")
+    check(st.status.startswith("Checked: "), st.status)
+    result["plan_slump_warning"] = from_plan[0]
 else:
     bake_checks()
 print("RESULT " + json.dumps(result))
