@@ -402,7 +402,7 @@ fn addon_exports_what_the_artist_made() {
 /// preset on a ground plane, 24 frames at dx 0.03. The scripted bake prints progress lines
 /// (counted here, on the driver's stdout), is cancelled by Ctrl-C with its frames kept, resumes,
 /// holds its shape (last-frame height ≥ 0.6× at rest), sinks no more than half a cell into the
-/// ground, hides the source from render, and a rebake from frame 13 replaces the imported object.
+/// ground, hides the source from render, and a rebake from frame 21 replaces the imported object.
 #[test]
 fn addon_bakes_a_jelly_suzanne_that_holds_and_talks() {
     for py in common::blender_pythons() {

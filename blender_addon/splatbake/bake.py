@@ -55,6 +55,7 @@ class BakeJob:
         self.other_output = []
         self.last = None
         self.last_simulate = None
+        self.cancelled_event = None
         self.count = 0
         self.cancelled = False
         self.proc = subprocess.Popen(
@@ -85,6 +86,13 @@ class BakeJob:
             except ValueError:
                 event = None
             if isinstance(event, dict) and "stage" in event:
+                if event.get("stage") == "cancelled":
+                    self.cancelled_event = event
+                    continue
+                if event.get("stage") == "simulate" and event.get("message") == "cancelled":
+                    # The baker closes its bar at done = total on a cancel; the frames finished
+                    # are in the "cancelled" line that follows.
+                    continue
                 if event.get("stage") == "simulate":
                     self.last_simulate = event
                 self.events.put(event)
@@ -325,7 +333,10 @@ def _frames_done(job):
     last = job.last_simulate or {}
     if not last:
         return None, None
-    return int(last.get("done", 0)), int(last.get("total", 0))
+    total = int(last.get("total", 0))
+    if job.cancelled_event and isinstance(job.cancelled_event.get("frame"), int):
+        return min(int(job.cancelled_event["frame"]), total), total
+    return int(last.get("done", 0)), total
 
 
 def failure_words(job, code):

@@ -17,7 +17,7 @@ MODE `bake`: a 0.5 m Suzanne with the Jelly preset resting on a ground plane, 24
 0.03, baked through the operator's scripted path: progress lines printed, cancelled by Ctrl-C
 (SIGINT to this process, as a terminal sends it) with frames kept, resumed, imported; the splats'
 height at the last frame against the first and their lowest point against the ground; the source
-hidden from render; a rebake from frame 13 replaces the imported object.
+hidden from render; a rebake from frame 21 replaces the imported object.
 Prints `RESULT {json}` last; any failed check raises.
 """
 
@@ -367,18 +367,18 @@ def bake_checks():
     check(min(lowest, low1) >= -0.5 * dx, f"splats {-min(lowest, low1):.4f} m inside the ground (half a cell {dx / 2})")
     result["jelly"] = {"splats": n, "height_rest": h0, "height_last": h1, "ratio": h1 / h0, "lowest": min(lowest, low1)}
 
-    # Rebake from frame 13 (its kept state): the same object takes the new frames.
+    # Rebake from frame 21 (its kept state): the same object takes the new frames.
     name = obj.name
-    st.from_frame = 13
+    st.from_frame = 21
     r = bpy.ops.splatbake.bake(rebake_from=True, import_after=True)
     res = dict(sb_bake.LAST_RESULT)
-    check(r == {"FINISHED"}, f"rebake from frame 13: {res}")
-    check("--from-frame" in res["args"] and res["args"][res["args"].index("--from-frame") + 1] == "12", f"{res['args']}")
+    check(r == {"FINISHED"}, f"rebake from frame 21: {res}")
+    check("--from-frame" in res["args"] and res["args"][res["args"].index("--from-frame") + 1] == "20", f"{res['args']}")
     splats = [o for o in scene.objects if o.get("splatbake_cache_dir")]
     check(len(splats) == 1 and splats[0].name == name, f"the rebake piled up objects: {[o.name for o in splats]}")
     check(not any(o.name.startswith(name + ".") for o in scene.objects), f"{[o.name for o in scene.objects]}")
     h2, _, _ = heights(splats[0], 25)
-    check(abs(h2 - h1) < 1e-6, f"the rebake from frame 13 changed the last frame: {h1} -> {h2}")
+    check(abs(h2 - h1) < 1e-6, f"the rebake from frame 21 changed the last frame: {h1} -> {h2}")
     result["rebake"] = {"object": name, "args": res["args"][-2:]}
 
 
