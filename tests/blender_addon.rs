@@ -410,8 +410,12 @@ fn addon_bakes_a_jelly_suzanne_that_holds_and_talks() {
         let zip = build_zip(&py, tmp.path());
         let work = tmp.path().join("work");
         let bin = PathBuf::from(env!("CARGO_BIN_EXE_splatbake"));
-        let (result, stdout) =
-            run_driver_with_output(&py, "production.py", &[&zip, &work, &bin, Path::new("bake")], &tmp.path().join("u"));
+        let (result, stdout) = run_driver_with_output(
+            &py,
+            "production.py",
+            &[&zip, &work, &bin, Path::new("bake")],
+            &tmp.path().join("u"),
+        );
         let lines = stdout.lines().filter(|l| l.starts_with("splatbake: frame ")).count();
         assert!(lines >= 3, "{lines} progress lines:\n{stdout}");
         assert!(stdout.lines().any(|l| l.contains("frame 24/24 (100%)")), "no final progress line:\n{stdout}");
