@@ -564,7 +564,12 @@ class SPLATBAKE_OT_check_scene(bpy.types.Operator):
             export.check_bake_dir(context)
             binary = prefs.check_binary(context)
             path, warnings = export.write_scene(context)
-            warnings = list(dict.fromkeys(warnings + plan_warnings(binary, path)))
+            planned = plan_warnings(binary, path)
+            # The baker's slump test is the add-on's own, measured on the seeded particles: its
+            # sentence replaces the add-on's for the same object.
+            slumped = {w.split(" (", 1)[0] for w in planned if "would slump" in w}
+            warnings = [w for w in warnings if not ("would slump" in w and w.split(" (", 1)[0] in slumped)]
+            warnings = list(dict.fromkeys(warnings + planned))
         except (export.ExportError, RuntimeError, OSError) as e:
             st.status = os_words(e) if isinstance(e, OSError) else str(e)
             st.progress = 0.0
