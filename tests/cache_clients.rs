@@ -260,7 +260,7 @@ fn usd_validates_and_imports_into_blender() {
     staging.finish(&py, &out_path, 24.0, rest.len(), rest.sh_degree, &spans).unwrap();
     let script = r#"
 import sys
-from pxr import Usd, UsdVol, UsdGeom, UsdValidation
+from pxr import Usd, UsdVol, UsdGeom, UsdValidation, Sdf
 stage = Usd.Stage.Open(sys.argv[1])
 field = UsdVol.ParticleField3DGaussianSplat(stage.GetPrimAtPath("/World/block/Splats"))
 pts = UsdGeom.Points(stage.GetPrimAtPath("/World/small_one/Points"))
@@ -270,6 +270,9 @@ p2 = field.GetPositionsAttr().Get(2)
 print("X", round(p2[215][0], 5), "N", len(p2))
 print("SH", len(field.GetRadianceSphericalHarmonicsCoefficientsAttr().Get(0)), field.GetRadianceSphericalHarmonicsDegreeAttr().Get())
 print("OPAC", round(field.GetOpacitiesAttr().Get()[0], 4))
+# The renderer hints are schema attributes (OpenUSD 26.03), authored rather than fallbacks.
+for a in (field.GetProjectionModeHintAttr(), field.GetSortingModeHintAttr()):
+    print("HINT", a.GetName(), a.Get(), a.HasAuthoredValue(), a.GetVariability() == Sdf.VariabilityUniform)
 reg = UsdValidation.ValidationRegistry()
 validators = reg.GetOrLoadAllValidators()
 ctx = UsdValidation.ValidationContext(validators)
@@ -291,6 +294,8 @@ print("POINTS", [(o.name, o.type, len(o.data.points) if o.type == "POINTCLOUD" e
     assert!(out.contains("X 0.16 N 216"), "{out}");
     assert!(out.contains("SH 864 1"), "{out}");
     assert!(out.contains("OPAC 0.7"), "{out}");
+    assert!(out.contains("HINT projectionModeHint perspective True True"), "{out}");
+    assert!(out.contains("HINT sortingModeHint zDepth True True"), "{out}");
     assert!(out.contains("ERRORS 0"), "{out}");
     assert!(out.contains("POINTS [('Points'") && out.contains("216)") && out.contains("27)"), "{out}");
 }

@@ -2,7 +2,11 @@
 //! SH-degree-3 cloud round-trips; we read splat-transform's `.glb` of the same PLY with equal
 //! attributes; Khronos' gltf-validator finds no error but the extension's attribute names (it
 //! does not know the extension yet); Blender 5.3.1's own glTF importer makes the same native
-//! splat cloud of our file as of splat-transform's.
+//! splat cloud of our file as of splat-transform's. An independent Python check restates the
+//! ratified extension's schema and rules (jsonschema + numpy) and passes our plain and
+//! SPZ-compressed output; splat-transform decodes the SPZ blob of our
+//! `KHR_gaussian_splatting_compression_spz_2` file (no installed client reads that draft
+//! inside glTF: splat-transform 3.7.0 and Blender 5.3.1 do not).
 
 mod common;
 
@@ -22,7 +26,11 @@ fn sh3_ply(dir: &Path) -> PathBuf {
 }
 
 fn convert(input: &Path, output: &Path) {
-    let out = common::splatbake().arg("convert").arg(input).arg("-o").arg(output).output().unwrap();
+    convert_with(input, output, &[]);
+}
+
+fn convert_with(input: &Path, output: &Path, flags: &[&str]) {
+    let out = common::splatbake().arg("convert").arg(input).arg("-o").arg(output).args(flags).output().unwrap();
     assert!(out.status.success(), "convert failed: {}", String::from_utf8_lossy(&out.stderr));
 }
 
@@ -202,4 +210,113 @@ fn broken_glb_fails_naming_the_file_and_leaves_no_output() {
     assert!(err.contains("cut.glb") && err.contains("GLB length"), "{err}");
     assert!(!err.contains("panicked"), "{err}");
     assert!(!out_path.exists());
+}
+
+/// The independent check's report for one file: `{errors: [...], primitives: N}`.
+fn ratified_check(py: &Path, file: &Path) -> serde_json::Value {
+    let script = std::fs::read_to_string(common::client_script("khr_gaussian_splatting_check.py")).unwrap();
+    serde_json::from_str(&common::run_python(py, &script, &[file.to_str().unwrap()])).unwrap()
+}
+
+#[test]
+fn our_glb_gltf_and_spz_glb_pass_an_independent_check_of_the_ratified_rules() {
+    let Some(py) = common::python_with(&["jsonschema", "numpy"]) else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let sh3 = sh3_ply(dir.path());
+    let files: [(&Path, &str, &[&str]); 5] = [
+        (&donut(), "donut.glb", &[]),
+        (&sh3, "sh3.glb", &[]),
+        (&sh3, "sh3.gltf", &[]),
+        (&sh3, "sh3.spz.glb", &["--gltf-spz"]),
+        (&donut(), "donut.spz.gltf", &["--gltf-spz"]),
+    ];
+    for (input, name, flags) in files {
+        let out = dir.path().join(name);
+        convert_with(input, &out, flags);
+        let report = ratified_check(&py, &out);
+        assert_eq!(report["primitives"], 1, "{name}: {report}");
+        assert_eq!(report["errors"], serde_json::json!([]), "{name}: {report}");
+    }
+    // The check can fail: a colour space the extension does not define, a partial SH degree.
+    let bad = dir.path().join("bad.gltf");
+    let mut j: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("sh3.gltf")).unwrap()).unwrap();
+    let prim = &mut j["meshes"][0]["primitives"][0];
+    prim["extensions"]["KHR_gaussian_splatting"]["colorSpace"] = "acescg".into();
+    prim["attributes"].as_object_mut().unwrap().remove("KHR_gaussian_splatting:SH_DEGREE_2_COEF_3");
+    std::fs::write(&bad, serde_json::to_vec(&j).unwrap()).unwrap();
+    let report = ratified_check(&py, &bad);
+    let errors = report["errors"].to_string();
+    assert!(errors.contains("colorSpace") || errors.contains("acescg"), "{report}");
+    assert!(errors.contains("partially defined"), "{report}");
+}
+
+/// Python: the SPZ blob of a `_spz_2` `.glb` written to a `.spz` file (parsed from the GLB
+/// and its JSON independently of splatbake).
+const EXTRACT_SPZ: &str = r#"
+import json, struct, sys
+data = open(sys.argv[1], "rb").read()
+(jlen,) = struct.unpack_from("<I", data, 12)
+doc = json.loads(data[20:20 + jlen])
+binary = data[20 + jlen + 8:]
+ext = doc["meshes"][0]["primitives"][0]["extensions"]["KHR_gaussian_splatting"]["extensions"]
+view = doc["bufferViews"][ext["KHR_gaussian_splatting_compression_spz_2"]["bufferView"]]
+start = view.get("byteOffset", 0)
+open(sys.argv[2], "wb").write(binary[start:start + view["byteLength"]])
+print(view["byteLength"])
+"#;
+
+#[test]
+fn spz_compressed_glb_validates_and_its_blob_decodes_in_splat_transform() {
+    let (Some(tool), Some(node), Some(py)) =
+        (common::splat_transform(), common::node_with("gltf-validator"), common::python())
+    else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let glb = dir.path().join("donut.spz.glb");
+    convert_with(&donut(), &glb, &["--gltf-spz"]);
+    let plain = dir.path().join("donut.glb");
+    convert(&donut(), &plain);
+    let (spz_len, plain_len) = (std::fs::metadata(&glb).unwrap().len(), std::fs::metadata(&plain).unwrap().len());
+    assert!(spz_len * 4 < plain_len, "SPZ glTF {spz_len} bytes vs plain {plain_len}");
+    // gltf-validator: no issue but the extension's attribute names (it knows neither
+    // extension), none for the placeholder accessors without a bufferView.
+    let report = validate(&node, &glb);
+    let mut names = 0;
+    for m in report["messages"].as_array().unwrap() {
+        let (code, severity, pointer) = (m[0].as_str().unwrap(), m[1].as_i64().unwrap(), m[2].as_str().unwrap());
+        if severity > 1 {
+            continue;
+        }
+        assert!(
+            code == "MESH_PRIMITIVE_INVALID_ATTRIBUTE" && pointer.contains("/attributes/KHR_gaussian_splatting:"),
+            "unexpected issue {m}"
+        );
+        names += 1;
+    }
+    assert_eq!(names, 4, "{report}");
+    // The blob, taken out by Python, is an SPZ that splat-transform reads: the donut's
+    // positions within SPZ's 12-bit fixed point, in SPZ's own RUB frame (splat-transform
+    // reports SPZ as stored), which is what packing the glTF frame (LUF) as the draft asks gives:
+    // PLY (x, y, z) → glTF (-x, -y, z) → RUB (x, -y, -z).
+    let spz = dir.path().join("blob.spz");
+    common::run_python(&py, EXTRACT_SPZ, &[glb.to_str().unwrap(), spz.to_str().unwrap()]);
+    let theirs = common::splat_transform_positions(&tool, &spz, &dir.path().join("blob.csv"));
+    let source = formats::read_cloud(&donut()).unwrap();
+    assert_eq!(theirs.len(), source.len());
+    for (i, p) in theirs.iter().enumerate() {
+        for a in 0..3 {
+            let want = [1.0, -1.0, -1.0][a] * source.positions[i][a] as f64;
+            assert!((p[a] - want).abs() <= 1.0 / 4096.0, "Gaussian {i} axis {a}: {} vs {want}", p[a]);
+        }
+    }
+    // And our reader agrees with splat-transform's decode of the same blob.
+    let ours = formats::read_cloud(&glb).unwrap();
+    for (i, p) in theirs.iter().enumerate() {
+        for a in 0..3 {
+            let want = [1.0, -1.0, -1.0][a] * ours.positions[i][a] as f64;
+            assert!((p[a] - want).abs() <= 1e-5, "Gaussian {i} axis {a}");
+        }
+    }
 }

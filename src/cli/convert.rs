@@ -127,6 +127,9 @@ pub struct WriteArgs {
     /// SPZ version: 2 or 3 (gzip), 4 (zstd streams).
     #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(2..=4))]
     pub spz_version: u32,
+    /// Write .glb/.gltf splats SPZ-compressed (KHR_gaussian_splatting_compression_spz_2).
+    #[arg(long)]
+    pub gltf_spz: bool,
 }
 
 #[derive(clap::ValueEnum, Debug, Clone, Copy)]
@@ -146,6 +149,7 @@ impl WriteArgs {
         WriteOptions {
             ply: ply::PlyWriteOptions { encoding, material_id: self.material_id, comments: Vec::new() },
             spz: spz::SpzWriteOptions { version: self.spz_version, ..Default::default() },
+            gltf: formats::gltf_splat::GltfWriteOptions { spz: self.gltf_spz },
             ..Default::default()
         }
     }

@@ -242,6 +242,7 @@ pub struct WriteOptions {
     pub ply: ply::PlyWriteOptions,
     pub spz: spz::SpzWriteOptions,
     pub sog: sog::SogWriteOptions,
+    pub gltf: gltf_splat::GltfWriteOptions,
 }
 
 /// Writes a cloud in the format named by the extension, atomically (temporary + rename), so a
@@ -275,8 +276,8 @@ pub fn write_cloud_with(path: &Path, cloud: &Cloud, opts: &WriteOptions) -> Resu
             Format::Ply => ply::write_ply(w, cloud, &opts.ply),
             Format::Spz => spz::write_spz(w, cloud, &opts.spz),
             Format::Splat => splat::write_splat(w, cloud),
-            Format::Glb => gltf_splat::write_glb(w, cloud),
-            Format::Gltf => gltf_splat::write_gltf(w, cloud),
+            Format::Glb => gltf_splat::write_glb_with(w, cloud, opts.gltf),
+            Format::Gltf => gltf_splat::write_gltf_with(w, cloud, opts.gltf),
             Format::Sog => sog::write_sog(w, cloud, &opts.sog),
             Format::SogMeta | Format::Ksplat | Format::Splat4d => Ok(()),
         }

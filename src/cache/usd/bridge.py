@@ -176,6 +176,11 @@ def write():
         field = UsdVol.ParticleField3DGaussianSplat.Define(stage, "/World/%s/Splats" % name)
         field.CreateOpacitiesAttr().Set(floats(opac[a:b]))
         field.CreateRadianceSphericalHarmonicsDegreeAttr().Set(degree)
+        # OpenUSD 26.03's renderer hints, authored (not left to the fallback) so readers see a
+        # choice: perspective projection and view-space z sorting, what splatbake's rasteriser
+        # and the 3DGS rasteriser the captures are trained with do.
+        field.CreateProjectionModeHintAttr().Set(UsdVol.Tokens.perspective)
+        field.CreateSortingModeHintAttr().Set(UsdVol.Tokens.zDepth)
         points = UsdGeom.Points.Define(stage, "/World/%s/Points" % name)
         pv = UsdGeom.PrimvarsAPI(points)
         if np is not None:

@@ -1,5 +1,6 @@
-//! glTF 2.0 with `KHR_gaussian_splatting` (release candidate): `.glb` and `.gltf`, read and
-//! write.
+//! glTF 2.0 with `KHR_gaussian_splatting` (the ratified text, 2026): `.glb` and `.gltf`, read
+//! and write, plain or SPZ-compressed (`KHR_gaussian_splatting_compression_spz_2`, and the
+//! older `_compression_spz` read; see [`spz_ext`]).
 //!
 //! A splat primitive is a POINTS primitive with `POSITION`, `KHR_gaussian_splatting:ROTATION`
 //! (unit quaternion, glTF's x y z w), `:SCALE` (linear), `:OPACITY` (linear), `:SH_DEGREE_0_COEF_0`
@@ -18,12 +19,14 @@ mod accessor;
 mod container;
 mod read;
 pub mod schema;
+mod spz_ext;
 mod write;
 
 use std::path::Path;
 
 pub use container::is_glb;
-pub use write::{write_glb, write_gltf};
+pub use spz_ext::{SPZ_1, SPZ_2};
+pub use write::{write_glb, write_glb_with, write_gltf, write_gltf_with, GltfWriteOptions};
 
 use super::FormatError;
 use crate::gaussians::{sh, Cloud};

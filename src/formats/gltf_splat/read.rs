@@ -6,14 +6,18 @@ use std::path::Path;
 
 use super::accessor::{expect_layout, read_f32};
 use super::schema::{self, Primitive, Root, SplatExtension, ATTR_PREFIX, EXTENSION, FLOAT};
+use super::spz_ext::{read_spz_primitive, SpzExtension, SPZ_1, SPZ_2};
 use super::{ColorSpace, Transform};
 use crate::formats::axes::{apply_sh_signs, flip_xy, gltf_to_rdf_quat, RDF_GLTF_SH_SIGNS};
 use crate::formats::{normalize_quat, FormatError};
 use crate::gaussians::{sh, Cloud};
 
-/// Extensions whose presence in `extensionsRequired` we honour: the splat extension itself and
-/// KHR_mesh_quantization (integer component types, which the accessor reader handles).
-const SUPPORTED_REQUIRED: [&str; 2] = [EXTENSION, "KHR_mesh_quantization"];
+/// Extensions whose presence in `extensionsRequired` we honour: the splat extension itself,
+/// KHR_mesh_quantization (integer component types, which the accessor reader handles) and the
+/// SPZ compression drafts.
+const SUPPORTED_REQUIRED: [&str; 4] = [EXTENSION, "KHR_mesh_quantization", SPZ_2, SPZ_1];
+/// The glTF version this reader implements (`asset.minVersion` above it is refused).
+const GLTF_VERSION: (u32, u32) = (2, 0);
 /// Node nesting deeper than this is taken for a cycle.
 const MAX_DEPTH: usize = 64;
 
@@ -31,13 +35,7 @@ pub fn read_root(path: &Path, root: &Root, buffers: &[Vec<u8>]) -> Result<(Cloud
             return Err(FormatError::invalid(path, "extensionsRequired", format!("`{name}` is not supported")));
         }
     }
-    if !root.asset.version.starts_with("2.") {
-        return Err(FormatError::invalid(
-            path,
-            "asset.version",
-            format!("`{}`; only glTF 2.x is read", root.asset.version),
-        ));
-    }
+    check_asset_version(path, root)?;
     let mut warnings = Vec::new();
     let mut parts: Vec<Cloud> = Vec::new();
     let mut seen_linear = 0usize;
@@ -51,6 +49,13 @@ pub fn read_root(path: &Path, root: &Root, buffers: &[Vec<u8>]) -> Result<(Cloud
             if !prim.extensions.contains_key(EXTENSION) {
                 warnings.push(format!("{field} is not a Gaussian splat primitive; left out"));
                 continue;
+            }
+            if !root.extensions_used.iter().any(|u| u == EXTENSION) {
+                return Err(FormatError::invalid(
+                    path,
+                    "extensionsUsed",
+                    format!("does not list {EXTENSION}, which {field} uses (glTF requires every used extension there)"),
+                ));
             }
             let mut part = read_primitive(path, root, buffers, prim, &field, &mut warnings)?;
             if part.color_space == ColorSpace::LinRec709Display {
@@ -77,6 +82,49 @@ pub fn read_root(path: &Path, root: &Root, buffers: &[Vec<u8>]) -> Result<(Cloud
     let mut cloud = concat(parts);
     to_ply_frame(&mut cloud);
     Ok((cloud, warnings))
+}
+
+/// Parses a glTF version string, "MAJOR.MINOR" with no leading zeros and at most nine digits
+/// each (glTF 2.0 §3.2, as clarified in 2026).
+fn parse_version(s: &str) -> Option<(u32, u32)> {
+    let (a, b) = s.split_once('.')?;
+    let part = |p: &str| {
+        let ok =
+            !p.is_empty() && p.len() <= 9 && p.bytes().all(|c| c.is_ascii_digit()) && (p == "0" || !p.starts_with('0'));
+        ok.then(|| p.parse::<u32>().ok()).flatten()
+    };
+    Some((part(a)?, part(b)?))
+}
+
+/// `asset.version` must be a 2.x version string; `asset.minVersion`, when given, must not be
+/// above it nor above the 2.0 this reader implements.
+fn check_asset_version(path: &Path, root: &Root) -> Result<(), FormatError> {
+    let version = parse_version(&root.asset.version).ok_or_else(|| {
+        FormatError::invalid(path, "asset.version", format!("`{}` is not a MAJOR.MINOR version", root.asset.version))
+    })?;
+    if version.0 != GLTF_VERSION.0 {
+        return Err(FormatError::invalid(
+            path,
+            "asset.version",
+            format!("`{}`; only glTF 2.x is read", root.asset.version),
+        ));
+    }
+    if let Some(min) = root.asset.min_version.as_deref() {
+        let m = parse_version(min).ok_or_else(|| {
+            FormatError::invalid(path, "asset.minVersion", format!("`{min}` is not a MAJOR.MINOR version"))
+        })?;
+        if m > version {
+            return Err(FormatError::invalid(
+                path,
+                "asset.minVersion",
+                format!("`{min}` is above asset.version `{}`", root.asset.version),
+            ));
+        }
+        if m > GLTF_VERSION {
+            return Err(FormatError::invalid(path, "asset.minVersion", format!("`{min}`; this reader implements 2.0")));
+        }
+    }
+    Ok(())
 }
 
 /// The nodes of the default scene (or of every root node when there is no scene) that hold a
@@ -231,48 +279,94 @@ fn sh_degree(path: &Path, field: &str, sh: &BTreeMap<(usize, usize), usize>) -> 
     Ok(top as u8)
 }
 
+/// What a primitive's extension object says: its colour space, and the SPZ blob that holds
+/// its data when a compression extension is nested in it.
+struct ExtensionInfo {
+    color_space: ColorSpace,
+    spz: Option<(&'static str, usize)>,
+}
+
+/// Checks the `KHR_gaussian_splatting` object against the ratified text: `kernel` and
+/// `colorSpace` are required, and values the extension does not define (allowed by its schema,
+/// for later extensions to add) change the rendering, so an unknown one is refused. Nested
+/// extensions must be in `extensionsUsed`; the SPZ drafts are read, others left to their
+/// fallback (the base attributes) with a warning.
 fn extension_object(
     path: &Path,
+    root: &Root,
     field: &str,
     prim: &Primitive,
     warnings: &mut Vec<String>,
-) -> Result<ColorSpace, FormatError> {
+) -> Result<ExtensionInfo, FormatError> {
     let ext_field = format!("{field}.extensions.{EXTENSION}");
     let value = prim.extensions.get(EXTENSION).cloned().unwrap_or_default();
+    if !value.is_object() {
+        return Err(FormatError::invalid(path, &ext_field, "is not a JSON object"));
+    }
+    for key in ["kernel", "colorSpace"] {
+        if value.get(key).is_none() {
+            return Err(FormatError::invalid(path, format!("{ext_field}.{key}"), "is required and missing"));
+        }
+    }
     let ext: SplatExtension =
         serde_json::from_value(value).map_err(|e| FormatError::invalid(path, &ext_field, e.to_string()))?;
     if ext.kernel != "ellipse" {
         return Err(FormatError::invalid(
             path,
             format!("{ext_field}.kernel"),
-            format!("`{}`; only `ellipse` is supported", ext.kernel),
+            format!("`{}`; only `ellipse` is defined (another kernel needs its extension)", ext.kernel),
         ));
     }
     if let Some(p) = ext.projection.as_deref().filter(|p| *p != "perspective") {
         return Err(FormatError::invalid(
             path,
             format!("{ext_field}.projection"),
-            format!("`{p}`; only `perspective` is supported"),
+            format!("`{p}`; only `perspective` is defined"),
         ));
     }
     if let Some(s) = ext.sorting_method.as_deref().filter(|s| *s != "cameraDistance") {
-        warnings.push(format!("{ext_field}.sortingMethod `{s}` is unknown; splats do not keep a sorting method"));
-    }
-    if !ext.extensions.is_empty() {
-        let names: Vec<&String> = ext.extensions.keys().collect();
-        return Err(FormatError::invalid(
-            path,
-            format!("{ext_field}.extensions"),
-            format!("{names:?} are not supported"),
+        warnings.push(format!(
+            "{ext_field}.sortingMethod `{s}` is not defined by {EXTENSION}; splats do not keep a sorting method"
         ));
     }
-    ColorSpace::parse(&ext.color_space).ok_or_else(|| {
+    let color_space = ColorSpace::parse(&ext.color_space).ok_or_else(|| {
         FormatError::invalid(
             path,
             format!("{ext_field}.colorSpace"),
-            format!("`{}` is not a known colour space", ext.color_space),
+            format!(
+                "`{}` is not a colour space of {EXTENSION} (srgb_rec709_display, lin_rec709_display)",
+                ext.color_space
+            ),
         )
-    })
+    })?;
+    let mut spz = None;
+    for (name, value) in &ext.extensions {
+        if !root.extensions_used.iter().any(|u| u == name) {
+            return Err(FormatError::invalid(
+                path,
+                "extensionsUsed",
+                format!("does not list `{name}`, which {ext_field}.extensions uses (the extension requires it)"),
+            ));
+        }
+        let known = [SPZ_2, SPZ_1].into_iter().find(|k| k == name);
+        match known {
+            Some(known) => {
+                let obj: SpzExtension = serde_json::from_value(value.clone())
+                    .map_err(|e| FormatError::invalid(path, format!("{ext_field}.extensions.{name}"), e.to_string()))?;
+                if spz.replace((known, obj.buffer_view)).is_some() {
+                    return Err(FormatError::invalid(
+                        path,
+                        format!("{ext_field}.extensions"),
+                        "names two SPZ compression extensions",
+                    ));
+                }
+            }
+            None => {
+                warnings.push(format!("{ext_field}.extensions.{name} is not supported; its base attributes are read"))
+            }
+        }
+    }
+    Ok(ExtensionInfo { color_space, spz })
 }
 
 fn read_primitive(
@@ -297,7 +391,12 @@ fn read_primitive(
             "indexed splat primitives are not supported",
         ));
     }
-    let color_space = extension_object(path, field, prim, warnings)?;
+    let info = extension_object(path, root, field, prim, warnings)?;
+    let color_space = info.color_space;
+    if let Some((name, view)) = info.spz {
+        let cloud = read_spz_primitive(path, root, buffers, prim, field, name, view)?;
+        return Ok(Part { cloud, color_space });
+    }
     let required = |name: &str| {
         prim.attributes.get(name).copied().ok_or_else(|| {
             FormatError::invalid(path, format!("{field}.attributes"), format!("required attribute `{name}` is missing"))

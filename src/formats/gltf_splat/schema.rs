@@ -117,7 +117,8 @@ pub struct SplatExtension {
 pub struct Accessor {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub buffer_view: Option<usize>,
-    #[serde(default)]
+    /// Left out when 0: glTF allows `byteOffset` only with a `bufferView`.
+    #[serde(default, skip_serializing_if = "is_zero")]
     pub byte_offset: usize,
     pub component_type: u32,
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
@@ -154,6 +155,10 @@ pub struct Buffer {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub uri: Option<String>,
     pub byte_length: usize,
+}
+
+fn is_zero(v: &usize) -> bool {
+    *v == 0
 }
 
 /// Components per element of an accessor type (`None` for matrices and unknown names).

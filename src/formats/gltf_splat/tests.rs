@@ -186,3 +186,99 @@ fn linear_colour_space_converts_the_diffuse_colour_exactly() {
         }
     }
 }
+
+/// The primitive's `KHR_gaussian_splatting` object in a document.
+fn ext(j: &mut serde_json::Value) -> &mut serde_json::Value {
+    &mut j["meshes"][0]["primitives"][0]["extensions"]["KHR_gaussian_splatting"]
+}
+
+fn spz_glb(c: &Cloud) -> Vec<u8> {
+    let mut out = Vec::new();
+    write_glb_with(&mut out, c, GltfWriteOptions { spz: true }).unwrap();
+    out
+}
+
+#[test]
+fn spz_compressed_glb_reads_back_as_the_spz_codec_decodes_it() {
+    for degree in [0, 3] {
+        let c = cloud(40, degree);
+        let bytes = spz_glb(&c);
+        let j = json_of(&bytes);
+        assert_eq!(j["extensionsUsed"], serde_json::json!([schema::EXTENSION, SPZ_2]));
+        assert_eq!(j["extensionsRequired"], serde_json::json!([schema::EXTENSION, SPZ_2]));
+        let ext = &j["meshes"][0]["primitives"][0]["extensions"][schema::EXTENSION];
+        assert_eq!(ext["extensions"][SPZ_2]["bufferView"], 0);
+        assert!(j["accessors"].as_array().unwrap().iter().all(|a| a.get("bufferView").is_none()));
+        // The blob is a standalone SPZ of the cloud: the reader gives what the SPZ codec gives.
+        let mut spz_bytes = Vec::new();
+        let opts = crate::formats::spz::SpzWriteOptions { version: 3, ..Default::default() };
+        crate::formats::spz::write_spz(&mut spz_bytes, &c, &opts).unwrap();
+        let want = crate::formats::spz::read_spz_bytes(Path::new("t.spz"), &spz_bytes).unwrap();
+        let (back, warnings) = read_gltf_splat_bytes(Path::new("t.glb"), &bytes).unwrap();
+        assert!(warnings.is_empty(), "{warnings:?}");
+        assert_eq!(back.sh_degree, degree);
+        assert!(close(back.positions.as_flattened(), want.positions.as_flattened(), 1e-6));
+        assert!(close(back.scales.as_flattened(), want.scales.as_flattened(), 1e-6));
+        assert!(close(&back.opacities, &want.opacities, 1e-6));
+        assert!(close(back.sh_dc.as_flattened(), want.sh_dc.as_flattened(), 1e-6));
+        assert!(close(&back.sh_rest, &want.sh_rest, 1e-6));
+        for (a, b) in back.rotations.iter().zip(&want.rotations) {
+            let dot: f32 = a.iter().zip(b).map(|(x, y)| x * y).sum();
+            assert!(dot.abs() > 1.0 - 1e-5, "{a:?} {b:?}");
+        }
+        // And within SPZ's quantisation of the source (12 fractional bits: 1/4096).
+        assert!(close(back.positions.as_flattened(), c.positions.as_flattened(), 1.0 / 4096.0));
+        // The older draft's name reads the same blob.
+        let old = rebuild(&bytes, |j| {
+            let s = serde_json::to_string(j).unwrap().replace(SPZ_2, SPZ_1);
+            *j = serde_json::from_str(&s).unwrap();
+        });
+        let (again, _) = read_gltf_splat_bytes(Path::new("old.glb"), &old).unwrap();
+        assert_eq!(again.positions, back.positions);
+    }
+}
+
+#[test]
+fn what_the_ratified_text_makes_a_reader_refuse_is_refused() {
+    let good = glb(&cloud(4, 1));
+    let spz = spz_glb(&cloud(4, 1));
+    let cases: Vec<(Vec<u8>, &str)> = vec![
+        (rebuild(&good, |j| j["asset"]["minVersion"] = "2.1".into()), "asset.minVersion"),
+        (rebuild(&good, |j| j["asset"]["version"] = "2.00".into()), "asset.version"),
+        (rebuild(&good, |j| j["asset"]["version"] = "3.0".into()), "asset.version"),
+        (rebuild(&good, |j| ext(j)["colorSpace"] = "rec2020_display".into()), "colorSpace"),
+        (rebuild(&good, |j| ext(j)["projection"] = "orthographic".into()), "projection"),
+        (rebuild(&good, |j| _ = ext(j).as_object_mut().unwrap().remove("kernel")), ".kernel"),
+        (rebuild(&good, |j| _ = ext(j).as_object_mut().unwrap().remove("colorSpace")), ".colorSpace"),
+        (rebuild(&good, |j| j["extensionsUsed"] = serde_json::json!([])), "extensionsUsed"),
+        (
+            rebuild(&good, |j| ext(j)["extensions"] = serde_json::json!({"EXT_gaussian_splatting_kernel_x": {}})),
+            "extensionsUsed",
+        ),
+        (rebuild(&spz, |j| j["accessors"][0]["count"] = 5.into()), "SPZ blob holds 4"),
+        (rebuild(&spz, |j| ext(j)["extensions"][SPZ_2]["bufferView"] = 7.into()), "bufferView 7"),
+        (rebuild(&spz, |j| j["bufferViews"][0]["byteLength"] = 20.into()), "SPZ"),
+        (
+            rebuild(&spz, |j| {
+                ext(j)["extensions"][SPZ_1] = serde_json::json!({"bufferView": 0});
+                j["extensionsUsed"].as_array_mut().unwrap().push(SPZ_1.into());
+            }),
+            "two SPZ",
+        ),
+    ];
+    for (bytes, expect) in cases {
+        let e = read_gltf_splat_bytes(Path::new("bad.glb"), &bytes).unwrap_err().to_string();
+        assert!(e.contains("bad.glb") && e.contains(expect), "expected `{expect}` in: {e}");
+    }
+    // An unknown sorting method, and an optional extension of the extension, leave the data as
+    // it is: read, with a warning naming them.
+    let bytes = rebuild(&good, |j| {
+        ext(j)["sortingMethod"] = "rayHit".into();
+        ext(j)["extensions"] = serde_json::json!({"EXT_gaussian_splatting_hint": {}});
+        j["extensionsUsed"].as_array_mut().unwrap().push("EXT_gaussian_splatting_hint".into());
+        j["asset"]["minVersion"] = "2.0".into();
+    });
+    let (_, warnings) = read_gltf_splat_bytes(Path::new("w.glb"), &bytes).unwrap();
+    assert!(warnings.iter().any(|w| w.contains("rayHit")), "{warnings:?}");
+    assert!(warnings.iter().any(|w| w.contains("EXT_gaussian_splatting_hint")), "{warnings:?}");
+}

@@ -1,4 +1,8 @@
-//! Writing one KHR_gaussian_splatting POINTS primitive, float attributes, in the glTF frame.
+//! Writing one KHR_gaussian_splatting POINTS primitive in the glTF frame: float attributes, or
+//! (with [`GltfWriteOptions::spz`]) placeholder accessors and one SPZ blob under
+//! `KHR_gaussian_splatting_compression_spz_2`. The extension object carries exactly what the
+//! ratified text defines: `kernel` and `colorSpace` (required), `projection` and `sortingMethod`
+//! (their defaults, written out for readers of the release candidate).
 
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -6,10 +10,19 @@ use std::path::Path;
 
 use super::container::{assemble_glb, data_uri};
 use super::schema::{self, Accessor, Asset, Buffer, BufferView, Mesh, Node, Primitive, Root, Scene, SplatExtension};
+use super::spz_ext::{self, SpzExtension, SPZ_2};
 use super::ColorSpace;
 use crate::formats::axes::{apply_sh_signs, flip_xy, rdf_to_gltf_quat, RDF_GLTF_SH_SIGNS};
 use crate::formats::{normalize_quat, FormatError};
 use crate::gaussians::{sh, Cloud};
+
+/// How to write a splat glTF.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct GltfWriteOptions {
+    /// Store the Gaussians as one SPZ blob (`KHR_gaussian_splatting_compression_spz_2`, listed
+    /// as required: its placeholder accessors hold no data).
+    pub spz: bool,
+}
 
 /// One attribute's bytes and accessor description.
 struct Attribute {
@@ -96,8 +109,49 @@ fn attributes(cloud: &Cloud) -> Vec<Attribute> {
     out
 }
 
+/// The SPZ blob as bufferView 0 and accessors without a bufferView for every attribute it
+/// replaces (typed as after decoding, counted as the blob's Gaussians, POSITION bounded).
+fn spz_placeholders(
+    cloud: &Cloud,
+    root: &mut Root,
+    bin: &mut Vec<u8>,
+    attrs: &mut BTreeMap<String, usize>,
+) -> Result<(), FormatError> {
+    let (blob, lo, hi) = spz_ext::encode(cloud)?;
+    root.buffer_views.push(BufferView { buffer: 0, byte_offset: 0, byte_length: blob.len(), ..Default::default() });
+    bin.extend_from_slice(&blob);
+    let p = schema::ATTR_PREFIX;
+    let mut names: Vec<(String, &str)> = vec![
+        ("POSITION".into(), "VEC3"),
+        ("COLOR_0".into(), "VEC4"),
+        (format!("{p}ROTATION"), "VEC4"),
+        (format!("{p}SCALE"), "VEC3"),
+        (format!("{p}OPACITY"), "SCALAR"),
+        (format!("{p}SH_DEGREE_0_COEF_0"), "VEC3"),
+    ];
+    for l in 1..=cloud.sh_degree as usize {
+        for m in 0..2 * l + 1 {
+            names.push((format!("{p}SH_DEGREE_{l}_COEF_{m}"), "VEC3"));
+        }
+    }
+    for (name, kind) in names {
+        let bounds = name == "POSITION";
+        attrs.insert(name, root.accessors.len());
+        root.accessors.push(Accessor {
+            buffer_view: None,
+            component_type: schema::FLOAT,
+            count: cloud.len(),
+            kind: kind.into(),
+            min: bounds.then(|| lo.map(f64::from).to_vec()),
+            max: bounds.then(|| hi.map(f64::from).to_vec()),
+            ..Default::default()
+        });
+    }
+    Ok(())
+}
+
 /// The glTF document and its one binary buffer for `cloud`.
-fn document(cloud: &Cloud, color_space: ColorSpace) -> Result<(Root, Vec<u8>), FormatError> {
+fn document(cloud: &Cloud, color_space: ColorSpace, opts: GltfWriteOptions) -> Result<(Root, Vec<u8>), FormatError> {
     if cloud.is_empty() {
         return Err(FormatError::WriteUnsupported {
             path: "<stream>".into(),
@@ -118,7 +172,15 @@ fn document(cloud: &Cloud, color_space: ColorSpace) -> Result<(Root, Vec<u8>), F
     };
     let mut bin = Vec::new();
     let mut attrs = BTreeMap::new();
-    for (i, a) in attributes(cloud).into_iter().enumerate() {
+    let mut nested = BTreeMap::new();
+    if opts.spz {
+        spz_placeholders(cloud, &mut root, &mut bin, &mut attrs)?;
+        let ext = SpzExtension { buffer_view: 0 };
+        nested.insert(SPZ_2.to_string(), serde_json::to_value(ext).map_err(std::io::Error::other)?);
+        root.extensions_used.push(SPZ_2.into());
+        root.extensions_required = vec![schema::EXTENSION.into(), SPZ_2.into()];
+    }
+    for (i, a) in attributes(cloud).into_iter().enumerate().filter(|_| !opts.spz) {
         root.buffer_views.push(BufferView {
             buffer: 0,
             byte_offset: bin.len(),
@@ -148,7 +210,7 @@ fn document(cloud: &Cloud, color_space: ColorSpace) -> Result<(Root, Vec<u8>), F
         color_space: color_space.name().into(),
         projection: Some("perspective".into()),
         sorting_method: Some("cameraDistance".into()),
-        extensions: BTreeMap::new(),
+        extensions: nested,
     };
     let mut extensions = BTreeMap::new();
     extensions.insert(schema::EXTENSION.to_string(), serde_json::to_value(ext).map_err(std::io::Error::other)?);
@@ -170,8 +232,13 @@ fn check_size(bytes: usize) -> Result<(), FormatError> {
 }
 
 /// Writes `cloud` as a binary `.glb` (the cloud's sRGB display colours: `srgb_rec709_display`).
-pub fn write_glb<W: Write>(mut w: W, cloud: &Cloud) -> Result<(), FormatError> {
-    let (root, bin) = document(cloud, ColorSpace::SrgbRec709Display)?;
+pub fn write_glb<W: Write>(w: W, cloud: &Cloud) -> Result<(), FormatError> {
+    write_glb_with(w, cloud, GltfWriteOptions::default())
+}
+
+/// [`write_glb`] with explicit settings (SPZ compression).
+pub fn write_glb_with<W: Write>(mut w: W, cloud: &Cloud, opts: GltfWriteOptions) -> Result<(), FormatError> {
+    let (root, bin) = document(cloud, ColorSpace::SrgbRec709Display, opts)?;
     let json = serde_json::to_vec(&root).map_err(std::io::Error::other)?;
     check_size(json.len() + bin.len() + 64)?;
     w.write_all(&assemble_glb(&json, &bin))?;
@@ -180,8 +247,13 @@ pub fn write_glb<W: Write>(mut w: W, cloud: &Cloud) -> Result<(), FormatError> {
 }
 
 /// Writes `cloud` as one self-contained `.gltf` (the buffer as a base64 `data:` URI).
-pub fn write_gltf<W: Write>(mut w: W, cloud: &Cloud) -> Result<(), FormatError> {
-    let (mut root, bin) = document(cloud, ColorSpace::SrgbRec709Display)?;
+pub fn write_gltf<W: Write>(w: W, cloud: &Cloud) -> Result<(), FormatError> {
+    write_gltf_with(w, cloud, GltfWriteOptions::default())
+}
+
+/// [`write_gltf`] with explicit settings (SPZ compression).
+pub fn write_gltf_with<W: Write>(mut w: W, cloud: &Cloud, opts: GltfWriteOptions) -> Result<(), FormatError> {
+    let (mut root, bin) = document(cloud, ColorSpace::SrgbRec709Display, opts)?;
     root.buffers[0].uri = Some(data_uri(&bin));
     serde_json::to_writer(&mut w, &root).map_err(std::io::Error::other)?;
     w.flush()?;

@@ -3,6 +3,7 @@
 //! refused with a conversion hint. [`crate::formats::open`] picks the reader; [`load_mesh`]
 //! reads a file known to be a mesh. Surface sampling and winding numbers are `prepare`'s.
 
+pub mod basisu;
 pub mod gltf;
 mod obj;
 mod ply;

@@ -42,12 +42,12 @@ pub const SUPPORTED_REQUIRED_EXTENSIONS: &[&str] = &[
     "KHR_materials_anisotropy",
     "KHR_materials_dispersion",
     "KHR_lights_punctual",
+    "KHR_texture_basisu",
 ];
 
 /// Optional extensions that change the colour a viewer shows, which we do not apply.
 const COLOUR_CHANGING_OPTIONAL: &[&str] = &[
     "KHR_materials_variants",
-    "KHR_texture_basisu",
     "EXT_texture_avif",
     "KHR_materials_diffuse_transmission",
     "EXT_materials_diffuse_roughness",

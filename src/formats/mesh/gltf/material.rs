@@ -5,7 +5,8 @@
 use serde_json::Value;
 
 use super::accessor::ViewBytes;
-use super::shared::{hint_for, Importer, MaterialUv};
+use super::shared::{Importer, MaterialUv};
+use crate::formats::mesh::basisu;
 use crate::formats::mesh::texture::{Texture, Wrap};
 use crate::formats::mesh::types::MeshMaterial;
 use crate::formats::FormatError;
@@ -145,26 +146,38 @@ impl Importer<'_> {
             .and_then(|v| v.get("source"))
             .and_then(|v| v.as_u64())
             .map(|v| v as usize);
-        let basisu = texture.extension_value("KHR_texture_basisu").is_some();
+        let ktx2_source = texture
+            .extension_value("KHR_texture_basisu")
+            .map(|v| v.get("source").and_then(|s| s.as_u64()).map(|s| s as usize))
+            .map(|s| {
+                s.ok_or_else(|| {
+                    self.field_error(
+                        format!("textures[{index}].extensions.KHR_texture_basisu.source"),
+                        "is missing or not an index",
+                    )
+                })
+            })
+            .transpose()?;
         // gltf-json marks an absent `source` (allowed with extensions) as u32::MAX.
         let source = Some(self.root.textures[index].source.value()).filter(|&i| i != u32::MAX as usize);
-        let image_index = match (webp, source) {
-            (Some(i), _) => i,
-            (None, Some(img)) if img < self.root.images.len() => img,
-            (None, None) if basisu => {
-                return Err(FormatError::UnsupportedExtension {
-                    path: self.path.to_path_buf(),
-                    extension: "KHR_texture_basisu".into(),
-                    hint: hint_for("KHR_texture_basisu"),
-                })
+        // The KTX2 source is preferred when both are there (KHR_texture_basisu's fallback rule).
+        let image_index = match (ktx2_source.or(webp), source) {
+            (Some(i), _) if i < self.root.images.len() => i,
+            (Some(i), _) => {
+                return Err(
+                    self.field_error(format!("textures[{index}].extensions"), format!("image {i} does not exist"))
+                )
             }
+            (None, Some(img)) if img < self.root.images.len() => img,
             (None, _) => return Err(self.field_error(format!("textures[{index}].source"), "missing image source")),
         };
         let bytes = self.image_bytes(image_index)?;
         let name = self.root.images.get(image_index).and_then(|i| i.name.clone()).unwrap_or_else(|| "unnamed".into());
         let sampler = texture.sampler();
         let wrap = [Wrap::from(sampler.wrap_s()), Wrap::from(sampler.wrap_t())];
-        let (tex, downsampled) = Texture::decode(&bytes, wrap).map_err(|message| FormatError::Image {
+        let decoded =
+            if basisu::is_ktx2(&bytes) { basisu::decode_texture(&bytes, wrap) } else { Texture::decode(&bytes, wrap) };
+        let (tex, downsampled) = decoded.map_err(|message| FormatError::Image {
             path: self.path.to_path_buf(),
             image: image_index,
             what: name,

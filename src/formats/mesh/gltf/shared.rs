@@ -15,11 +15,6 @@ pub(super) const MAX_NODE_DEPTH: usize = 256;
 /// What the error for an unreadable required extension adds: the re-encoding that fixes it.
 pub(super) fn hint_for(extension: &str) -> String {
     match extension {
-        "KHR_texture_basisu" => {
-            "; its KTX2/Basis textures need a transcoder splatbake does not have: re-encode them to PNG or JPEG \
-             (e.g. `gltf-transform png in.glb out.glb`, or `ktx extract` then re-pack)"
-                .into()
-        }
         "EXT_texture_avif" => "; re-encode the textures to PNG/JPEG/WebP (`gltf-transform png`)".into(),
         _ => String::new(),
     }
