@@ -85,7 +85,7 @@ pub fn read_root(path: &Path, root: &Root, buffers: &[Vec<u8>]) -> Result<(Cloud
 }
 
 /// Parses a glTF version string, "MAJOR.MINOR" with no leading zeros and at most nine digits
-/// each (glTF 2.0 §3.2, as clarified in 2026).
+/// each (the asset version syntax the glTF 2.0 specification spelled out in 2026).
 fn parse_version(s: &str) -> Option<(u32, u32)> {
     let (a, b) = s.split_once('.')?;
     let part = |p: &str| {

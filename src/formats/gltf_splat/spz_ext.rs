@@ -112,9 +112,16 @@ fn to_gltf_frame(c: &mut Cloud) {
     apply_sh_signs(&mut c.sh_rest, per, &RDF_GLTF_SH_SIGNS);
 }
 
-/// The SPZ blob of `cloud` (PLY frame) for a `_spz_2` primitive, and the glTF-frame bounds of
-/// the positions a reader decodes from it (POSITION's `min`/`max` must bound the real data).
-pub fn encode(cloud: &Cloud) -> Result<(Vec<u8>, [f32; 3], [f32; 3]), FormatError> {
+/// An encoded SPZ blob and the glTF-frame bounds of the positions a reader decodes from it.
+pub struct Encoded {
+    pub blob: Vec<u8>,
+    pub lo: [f32; 3],
+    pub hi: [f32; 3],
+}
+
+/// The SPZ blob of `cloud` (PLY frame) for a `_spz_2` primitive, with its decoded bounds
+/// (POSITION's `min`/`max` must bound the real data).
+pub fn encode(cloud: &Cloud) -> Result<Encoded, FormatError> {
     let mut blob = Vec::new();
     let opts = SpzWriteOptions { version: SPZ_VERSION_IN_GLTF, ..Default::default() };
     spz::write_spz(&mut blob, cloud, &opts)?;
@@ -128,5 +135,5 @@ pub fn encode(cloud: &Cloud) -> Result<(Vec<u8>, [f32; 3], [f32; 3]), FormatErro
             hi[a] = hi[a].max(g[a]);
         }
     }
-    Ok((blob, lo, hi))
+    Ok(Encoded { blob, lo, hi })
 }

@@ -117,7 +117,7 @@ fn spz_placeholders(
     bin: &mut Vec<u8>,
     attrs: &mut BTreeMap<String, usize>,
 ) -> Result<(), FormatError> {
-    let (blob, lo, hi) = spz_ext::encode(cloud)?;
+    let spz_ext::Encoded { blob, lo, hi } = spz_ext::encode(cloud)?;
     root.buffer_views.push(BufferView { buffer: 0, byte_offset: 0, byte_length: blob.len(), ..Default::default() });
     bin.extend_from_slice(&blob);
     let p = schema::ATTR_PREFIX;
@@ -180,7 +180,9 @@ fn document(cloud: &Cloud, color_space: ColorSpace, opts: GltfWriteOptions) -> R
         root.extensions_used.push(SPZ_2.into());
         root.extensions_required = vec![schema::EXTENSION.into(), SPZ_2.into()];
     }
-    for (i, a) in attributes(cloud).into_iter().enumerate().filter(|_| !opts.spz) {
+    // SPZ primitives have only placeholders; plain ones one buffer view per attribute.
+    let plain = if opts.spz { Vec::new() } else { attributes(cloud) };
+    for (i, a) in plain.into_iter().enumerate() {
         root.buffer_views.push(BufferView {
             buffer: 0,
             byte_offset: bin.len(),
