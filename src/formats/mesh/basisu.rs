@@ -56,13 +56,14 @@ fn put(out: &mut Vec<u8>, value: u64, bytes: usize) {
 }
 
 /// One slice of the `.basis` file: its flags and bytes.
+#[derive(Debug)]
 struct Slice<'a> {
     flags: u8,
     data: &'a [u8],
 }
 
 /// BasisLZ codebooks and Huffman tables (empty for UASTC).
-#[derive(Default)]
+#[derive(Default, Debug)]
 struct Codebooks<'a> {
     endpoints: (u16, &'a [u8]),
     selectors: (u16, &'a [u8]),
@@ -243,6 +244,9 @@ pub fn decode_ktx2(bytes: &[u8]) -> Result<Rgba8, String> {
             ))
         }
     };
+    if basis.len() > u32::MAX as usize {
+        return Err(format!("KTX2 level 0 is {} bytes; the Basis transcoder takes at most 4 GiB", basis.len()));
+    }
     let mut transcoder = Transcoder::new();
     transcoder.prepare_transcoding(&basis).map_err(|_| "Basis transcoder refused the KTX2 payload".to_string())?;
     let rgba = transcoder
@@ -284,6 +288,40 @@ pub fn is_ktx2(bytes: &[u8]) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// BasisLZ global data for one image: the counts and lengths, the image description, then
+    /// the codebooks and tables (`books` bytes of each).
+    fn sgd(books: [u32; 4], rgb: (u32, u32), alpha: (u32, u32), actual: usize) -> Vec<u8> {
+        let mut v = Vec::new();
+        v.extend_from_slice(&3u16.to_le_bytes());
+        v.extend_from_slice(&5u16.to_le_bytes());
+        for b in books {
+            v.extend_from_slice(&b.to_le_bytes());
+        }
+        for x in [0, rgb.0, rgb.1, alpha.0, alpha.1] {
+            v.extend_from_slice(&x.to_le_bytes());
+        }
+        v.extend((0..actual).map(|i| i as u8));
+        v
+    }
+
+    #[test]
+    fn basislz_global_data_is_split_and_every_range_checked() {
+        let level = vec![7u8; 100];
+        let global = sgd([2, 3, 4, 0], (10, 20), (40, 30), 9);
+        let (slices, books) = etc1s_parts(&global, &level).unwrap();
+        assert_eq!((books.endpoints.0, books.endpoints.1), (3, &[0u8, 1][..]));
+        assert_eq!((books.selectors.0, books.selectors.1), (5, &[2u8, 3, 4][..]));
+        assert_eq!(books.tables, &[5u8, 6, 7, 8][..]);
+        assert_eq!(slices.len(), 2);
+        assert_eq!((slices[0].flags, slices[0].data.len()), (0, 20));
+        assert_eq!((slices[1].flags, slices[1].data.len()), (SLICE_FLAG_ALPHA, 30));
+        // Codebooks longer than the data, a slice past level 0, a truncated header.
+        assert!(etc1s_parts(&sgd([2, 3, 4000, 0], (10, 20), (0, 0), 9), &level).unwrap_err().contains("codebooks"));
+        assert!(etc1s_parts(&sgd([0; 4], (90, 20), (0, 0), 0), &level).unwrap_err().contains("outside level 0"));
+        assert!(etc1s_parts(&sgd([0; 4], (u32::MAX, 20), (0, 0), 0), &level).is_err());
+        assert!(etc1s_parts(&[0u8; 12], &level).unwrap_err().contains("shorter"));
+    }
 
     #[test]
     fn bad_containers_are_refused_with_a_reason() {
