@@ -25,12 +25,15 @@ fn bake_box(dir: &Path) -> std::path::PathBuf {
 }
 
 /// The demo scene (`fixtures/demo.toml`) with `splat4d` in its formats: at most 4 bytes per splat
-/// per frame (issue 29's done-when), every frame within 1e-3 of the extent of the PLY frame.
+/// per frame (issue 29's done-when), every frame within 1e-3 of the extent of the PLY frame. At
+/// dx 0.022 (about 6k particles, the coarsest of the demo's own three-resolution test) so it stays
+/// quick; BENCHMARKS.md has the full-resolution figure.
 #[test]
 fn the_demo_bakes_to_at_most_4_bytes_per_splat_per_frame() {
     let dir = tempfile::tempdir().unwrap();
     let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures");
     let mut scene = splatbake::scene::load_scene(&fixtures.join("demo.toml")).unwrap();
+    scene.simulation.dx = Some(0.022);
     scene.output.formats = vec![splatbake::scene::OutputFormat::Ply, splatbake::scene::OutputFormat::Splat4d];
     let path = dir.path().join("demo.toml");
     std::fs::write(&path, toml::to_string(&scene).unwrap()).unwrap();
@@ -39,6 +42,7 @@ fn the_demo_bakes_to_at_most_4_bytes_per_splat_per_frame() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let file = splatbake::formats::splat4d::Splat4d::open(&out.join("bake.splat4d")).unwrap();
     let bytes = file.sizes().file_bytes as f64 / (file.count() * file.frames() as usize) as f64;
+    eprintln!("demo at dx 0.022: {} splats, {} frames, {bytes:.3} bytes per splat per frame", file.count(), file.frames());
     assert!(bytes <= 4.0, "{bytes} bytes per splat per frame");
     let rest = splatbake::formats::read_cloud(&out.join("ply/frame_0000.ply")).unwrap();
     let (lo, hi) = rest.bounds().unwrap();

@@ -27,7 +27,7 @@ pub struct Splat4dOptions {
 
 impl Default for Splat4dOptions {
     fn default() -> Self {
-        Self { keyframe_interval: 8, position_step: None, level: 15 }
+        Self { keyframe_interval: 4, position_step: None, level: 15 }
     }
 }
 
