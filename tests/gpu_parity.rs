@@ -532,16 +532,7 @@ fn particle_contact_on_the_gpu_matches_the_cpu() {
         }
     }
     let colliders = config.colliders.clone();
-    let mut cpu = CpuSolver::new(config.clone(), setup.clone()).expect("cpu");
-    let mut gpu = GpuSolver::with_context(ctx, config, setup.clone()).expect("gpu");
-    let (fc, fg) = (cpu.advance_frame().expect("cpu frame"), gpu.advance_frame().expect("gpu frame"));
-    let (mut dx, mut dv) = (0.0f32, 0.0f32);
-    for i in 0..setup.len() {
-        for a in 0..3 {
-            dx = dx.max((fc.positions[i][a] - fg.positions[i][a]).abs() / DX);
-            dv = dv.max((fc.velocities[i][a] - fg.velocities[i][a]).abs());
-        }
-    }
+    let (fc, fg, dx, dv) = one_frame_on_both(ctx, config, &setup);
     let t = fg.diagnostics.time;
     let depth = |s: &[[f32; 3]]| {
         let mut worst = f64::NEG_INFINITY;
@@ -600,6 +591,26 @@ fn strength_field_starts_and_evolves_the_same_on_the_gpu() {
     eprintln!("strength field: α spread {spread:.3e}, Σ|Δα| {moved:.3e}, worst |Δα| GPU vs CPU {worst:.2e}");
     assert!(moved > 1e-3, "the NACC cubes never yielded (Σ|Δα| = {moved})");
     assert!(worst < 2e-3, "GPU α differs from the CPU's by {worst:.2e}");
+}
+
+/// One frame of `setup` on the CPU and the GPU: both frames, and the largest position (in cells)
+/// and velocity (m/s) difference between them.
+fn one_frame_on_both(
+    ctx: GpuContext,
+    config: SimConfig,
+    setup: &ParticleSetup,
+) -> (splatbake::sim::frames::FrameState, splatbake::sim::frames::FrameState, f32, f32) {
+    let mut cpu = CpuSolver::new(config.clone(), setup.clone()).expect("cpu");
+    let mut gpu = GpuSolver::with_context(ctx, config, setup.clone()).expect("gpu");
+    let (fc, fg) = (cpu.advance_frame().expect("cpu frame"), gpu.advance_frame().expect("gpu frame"));
+    let (mut dx, mut dv) = (0.0f32, 0.0f32);
+    for i in 0..setup.len() {
+        for a in 0..3 {
+            dx = dx.max((fc.positions[i][a] - fg.positions[i][a]).abs() / DX);
+            dv = dv.max((fc.velocities[i][a] - fg.velocities[i][a]).abs());
+        }
+    }
+    (fc, fg, dx, dv)
 }
 
 /// Rotation and mesh colliders (`shaders/colliders.wgsl` against `sim::colliders`): a closed box
@@ -671,16 +682,7 @@ fn rotating_colliders_on_the_gpu_match_the_cpu() {
         }
     }
     let colliders = config.colliders.clone();
-    let mut cpu = CpuSolver::new(config.clone(), setup.clone()).expect("cpu");
-    let mut gpu = GpuSolver::with_context(ctx, config, setup.clone()).expect("gpu");
-    let (fc, fg) = (cpu.advance_frame().expect("cpu frame"), gpu.advance_frame().expect("gpu frame"));
-    let (mut dx, mut dv) = (0.0f32, 0.0f32);
-    for i in 0..setup.len() {
-        for a in 0..3 {
-            dx = dx.max((fc.positions[i][a] - fg.positions[i][a]).abs() / DX);
-            dv = dv.max((fc.velocities[i][a] - fg.velocities[i][a]).abs());
-        }
-    }
+    let (fc, fg, dx, dv) = one_frame_on_both(ctx, config, &setup);
     let t = fg.diagnostics.time;
     let (mut touched, mut depth) = (0usize, f64::NEG_INFINITY);
     for c in &colliders[2..] {

@@ -1,4 +1,4 @@
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Result};
 
@@ -88,12 +88,17 @@ pub fn run(args: Args, _progress: ProgressMode) -> Result<()> {
     };
     let plot = args.plot.unwrap_or_else(|| PathBuf::from(format!("study_{name}.svg")));
     s.write_plot(&plot)?;
-    if args.json {
-        let mut v = serde_json::to_value(&s)?;
+    print_study(&s, &s.to_text(), &plot, args.json)
+}
+
+/// Prints a study as JSON (with the plot's path) or as its text table.
+fn print_study(study: &impl serde::Serialize, text: &str, plot: &Path, json: bool) -> Result<()> {
+    if json {
+        let mut v = serde_json::to_value(study)?;
         v["plot"] = serde_json::Value::String(plot.display().to_string());
         println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
-        print!("{}", s.to_text());
+        print!("{text}");
         println!("plot: {}", plot.display());
     }
     Ok(())
@@ -120,13 +125,5 @@ fn run_fracture(args: &Args) -> Result<()> {
     let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "scene".into());
     let plot = args.plot.clone().unwrap_or_else(|| PathBuf::from(format!("study_{stem}_fracture.svg")));
     s.error_study().write_plot(&plot)?;
-    if args.json {
-        let mut v = serde_json::to_value(&s)?;
-        v["plot"] = serde_json::Value::String(plot.display().to_string());
-        println!("{}", serde_json::to_string_pretty(&v)?);
-    } else {
-        print!("{}", s.to_text());
-        println!("plot: {}", plot.display());
-    }
-    Ok(())
+    print_study(&s, &s.to_text(), &plot, args.json)
 }
