@@ -682,7 +682,7 @@ fn rotating_colliders_on_the_gpu_match_the_cpu() {
         }
     }
     let colliders = config.colliders.clone();
-    let (fc, fg, dx, dv) = one_frame_on_both(ctx, config, &setup);
+    let (_, fg, dx, dv) = one_frame_on_both(ctx, config, &setup);
     let t = fg.diagnostics.time;
     let (mut touched, mut depth) = (0usize, f64::NEG_INFINITY);
     for c in &colliders[2..] {

@@ -42,7 +42,11 @@ fn the_demo_bakes_to_at_most_4_bytes_per_splat_per_frame() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let file = splatbake::formats::splat4d::Splat4d::open(&out.join("bake.splat4d")).unwrap();
     let bytes = file.sizes().file_bytes as f64 / (file.count() * file.frames() as usize) as f64;
-    eprintln!("demo at dx 0.022: {} splats, {} frames, {bytes:.3} bytes per splat per frame", file.count(), file.frames());
+    eprintln!(
+        "demo at dx 0.022: {} splats, {} frames, {bytes:.3} bytes per splat per frame",
+        file.count(),
+        file.frames()
+    );
     assert!(bytes <= 4.0, "{bytes} bytes per splat per frame");
     let rest = splatbake::formats::read_cloud(&out.join("ply/frame_0000.ply")).unwrap();
     let (lo, hi) = rest.bounds().unwrap();
