@@ -27,7 +27,7 @@ fn bake_box(dir: &Path) -> std::path::PathBuf {
 /// The demo scene (`fixtures/demo.toml`) with `splat4d` in its formats: at most 4 bytes per splat
 /// per frame (issue 29's done-when), every frame within 1e-3 of the extent of the PLY frame. At
 /// dx 0.022 (about 6k particles, the coarsest of the demo's own three-resolution test) so it stays
-/// quick; BENCHMARKS.md has the full-resolution figure.
+/// quick; the full 104k-particle demo's figure is not measured yet.
 #[test]
 fn the_demo_bakes_to_at_most_4_bytes_per_splat_per_frame() {
     let dir = tempfile::tempdir().unwrap();
