@@ -15,9 +15,9 @@ use std::time::Instant;
 
 use serde::Serialize;
 
-use crate::prepare::objects::{scene_dx, scene_particles};
+use crate::prepare::objects::scene_dx;
 use crate::report::fragments::{fragments, FrameParticles};
-use crate::report::scene_study::SceneStudyError;
+use crate::report::scene_study::{prepare_level, Level, SceneStudyError};
 use crate::report::study::{observed_order, Row, Study};
 use crate::scene::Scene;
 
@@ -122,11 +122,8 @@ pub fn run_fracture(
 
 fn run_level(scene: &Scene, scene_path: &Path, dx: f32) -> Result<FractureRow, SceneStudyError> {
     let name = || scene_path.display().to_string();
-    let mut scene = scene.clone();
-    scene.simulation.dx = Some(dx);
-    let p = scene_particles(&scene, scene_path).map_err(|source| SceneStudyError::Prepare { scene: name(), source })?;
     let sim = |source| SceneStudyError::Sim { scene: name(), source };
-    let config = crate::scene::solver::sim_config(&scene, scene_path, &p.setup).map_err(sim)?;
+    let Level { scene, particles: p, config } = prepare_level(scene, scene_path, dx)?;
     let damage: Vec<bool> = config.materials.iter().map(|m| m.model.plastic_state_is_damage()).collect();
     let masses: Vec<f32> = p
         .setup

@@ -125,13 +125,28 @@ pub fn run_scene(
     })
 }
 
-fn run_level(scene: &Scene, scene_path: &Path, dx: f32) -> Result<Run, SceneStudyError> {
+/// One rung of a refinement ladder: the scene at `dx`, its particles and its solver config.
+pub(crate) struct Level {
+    pub scene: Scene,
+    pub particles: crate::prepare::objects::SceneParticles,
+    pub config: crate::sim::params::SimConfig,
+}
+
+/// Seeds `scene` at `dx` and resolves its solver config (the scene and fracture studies' rungs).
+pub(crate) fn prepare_level(scene: &Scene, scene_path: &Path, dx: f32) -> Result<Level, SceneStudyError> {
     let name = || scene_path.display().to_string();
     let mut scene = scene.clone();
     scene.simulation.dx = Some(dx);
     let p = scene_particles(&scene, scene_path).map_err(|source| SceneStudyError::Prepare { scene: name(), source })?;
+    let config = crate::scene::solver::sim_config(&scene, scene_path, &p.setup)
+        .map_err(|source| SceneStudyError::Sim { scene: name(), source })?;
+    Ok(Level { scene, particles: p, config })
+}
+
+fn run_level(scene: &Scene, scene_path: &Path, dx: f32) -> Result<Run, SceneStudyError> {
+    let name = || scene_path.display().to_string();
     let sim = |source| SceneStudyError::Sim { scene: name(), source };
-    let config = crate::scene::solver::sim_config(&scene, scene_path, &p.setup).map_err(sim)?;
+    let Level { scene, particles: p, config } = prepare_level(scene, scene_path, dx)?;
     let initial = p.setup.positions.clone();
     let masses: Vec<f64> = p
         .setup

@@ -615,19 +615,7 @@ impl GpuSolver {
         if frozen.is_empty() {
             return 0.0;
         }
-        crate::sim::host::energies(&self.config, frozen.len(), |k| {
-            let i = frozen[k];
-            ParticleView {
-                x: [host.pos[i][0], host.pos[i][1], host.pos[i][2]],
-                v: [host.vel[i][0], host.vel[i][1], host.vel[i][2]],
-                f: &host.defgrad[i],
-                c: &host.affine[i],
-                mass: host.vel[i][3],
-                volume0: host.pos[i][3],
-                material: (host.material[i] & !INACTIVE) as usize,
-            }
-        })
-        .total()
+        crate::sim::host::energies(&self.config, frozen.len(), |k| self.particle_view(frozen[k])).total()
     }
 
     /// With an observer, sizes the next batch so one takes about [`OBSERVED_BATCH_S`] (progress
@@ -646,8 +634,13 @@ impl GpuSolver {
     }
 
     fn energies(&self) -> Energies {
+        crate::sim::host::energies(&self.config, self.host.pos.len(), |i| self.particle_view(i))
+    }
+
+    /// Particle `i` of the host state as the energy sums read it (pinned ones at their true mass).
+    fn particle_view(&self, i: usize) -> ParticleView<'_> {
         let host = &self.host;
-        crate::sim::host::energies(&self.config, host.pos.len(), |i| ParticleView {
+        ParticleView {
             x: [host.pos[i][0], host.pos[i][1], host.pos[i][2]],
             v: [host.vel[i][0], host.vel[i][1], host.vel[i][2]],
             f: &host.defgrad[i],
@@ -655,7 +648,7 @@ impl GpuSolver {
             mass: self.pins.true_mass(i, host.vel[i][3]),
             volume0: host.pos[i][3],
             material: (host.material[i] & !INACTIVE) as usize,
-        })
+        }
     }
 
     /// Runs `count` substeps of exactly `dt` outside the frame loop (benchmarks, studies), in
