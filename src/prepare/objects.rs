@@ -137,6 +137,7 @@ pub fn scene_particles(scene: &Scene, scene_path: &Path) -> Result<SceneParticle
         if let Some(labels) = &labels {
             shininess.add(&local.material_ids, labels);
         }
+        let volumes = particle_volumes(object, &local, spacing, volume);
         let world = transform_cloud(&local, object, source_frame(scene_path, object));
         if world.sh_degree != cloud.sh_degree {
             cloud = raise_sh_degree(&cloud, world.sh_degree.max(cloud.sh_degree));
@@ -151,7 +152,7 @@ pub fn scene_particles(scene: &Scene, scene_path: &Path) -> Result<SceneParticle
             let v = Vector3::from(object.velocity) + omega.cross(&r);
             setup.positions.push(world.positions[i]);
             setup.velocities.push([v.x, v.y, v.z]);
-            setup.volumes.push(volume);
+            setup.volumes.push(volumes[i]);
             setup.material_ids.push(world.material_ids[i]);
         }
         objects.push(ObjectSpan { name: object.name.clone(), range: start..cloud.len() });
@@ -159,6 +160,44 @@ pub fn scene_particles(scene: &Scene, scene_path: &Path) -> Result<SceneParticle
     let pins =
         crate::sim::pins::PinSet::new(pins.tracks, &pins.track_of, &setup.positions).map_err(PrepareError::Pins)?;
     Ok(SceneParticles { cloud, setup, objects, dx, source_shininess: shininess.means(), times, pins, warnings })
+}
+
+/// Each particle's volume. A shape is seeded one particle per lattice cell, so each holds the
+/// cell's `volume`. A source (a mesh's surface samples over its interior fill, or a capture's
+/// Gaussians) has as many particles as its file or sampler made, often many per cell near the
+/// surface: there each occupied cell of the particle spacing shares its volume among the
+/// particles in it, so the object's mass is ρ times the space it fills, not ρ times its
+/// sample count (a 50k-sample skin weighed several times the body it wraps). A filled source
+/// weighs its fill's volume.
+fn particle_volumes(object: &Object, local: &Cloud, world_spacing: f32, volume: f32) -> Vec<f32> {
+    if object.source.is_none() {
+        return vec![volume; local.len()];
+    }
+    // Bin in the object's own frame at its local spacing, so the interior fill's lattice (one
+    // point per cell) lands one point per bin whatever the object's rotation; the bins are
+    // centred on a fill point when there is one.
+    let spacing = world_spacing / object.transform.scale.max(1e-12);
+    let origin = match local.interior.iter().position(|&inside| inside) {
+        Some(i) => local.positions[i].map(|c| c - 0.5 * spacing),
+        None => local.bounds().map_or([0.0; 3], |(lo, _)| lo),
+    };
+    let cell_of = |p: &[f32; 3]| std::array::from_fn::<i64, 3, _>(|k| ((p[k] - origin[k]) / spacing).floor() as i64);
+    let mut counts: std::collections::HashMap<[i64; 3], u32> = std::collections::HashMap::new();
+    for p in &local.positions {
+        *counts.entry(cell_of(p)).or_insert(0) += 1;
+    }
+    let mut volumes: Vec<f32> =
+        local.positions.iter().map(|p| volume / counts.get(&cell_of(p)).copied().unwrap_or(1) as f32).collect();
+    // The occupied cells overhang the surface by half a spacing on average; the fill's lattice
+    // (a point per cell whose centre is inside) is the unbiased volume, so a filled source
+    // weighs exactly that.
+    let filled = local.interior.iter().filter(|&&inside| inside).count();
+    let total: f64 = volumes.iter().map(|&v| v as f64).sum();
+    if filled > 0 && total > 0.0 {
+        let scale = (filled as f64 * volume as f64 / total) as f32;
+        volumes.iter_mut().for_each(|v| *v *= scale);
+    }
+    volumes
 }
 
 /// The pins of the objects seen so far: one track per `[[objects.pins]]` entry, and each
@@ -633,6 +672,57 @@ rho = 1000.0
         assert!((wlo[1] + hi[2]).abs() < 1e-4 && (whi[1] + lo[2]).abs() < 1e-4, "{wlo:?} {whi:?} vs {lo:?} {hi:?}");
         // A tree is taller than it is wide.
         assert!(whi[2] - wlo[2] > whi[0] - wlo[0], "{wlo:?} {whi:?}");
+    }
+
+    /// A UV sphere of radius `r` as OBJ text, fine enough that its volume is the ball's to 0.3 %.
+    fn sphere_obj(r: f64) -> String {
+        let (rings, segs) = (48, 96);
+        let mut text = String::new();
+        for i in 0..=rings {
+            let th = std::f64::consts::PI * i as f64 / rings as f64;
+            for j in 0..segs {
+                let ph = 2.0 * std::f64::consts::PI * j as f64 / segs as f64;
+                text += &format!("v {} {} {}\n", r * th.sin() * ph.cos(), r * th.sin() * ph.sin(), r * th.cos());
+            }
+        }
+        let id = |i: usize, j: usize| i * segs + j % segs + 1;
+        for i in 0..rings {
+            for j in 0..segs {
+                text += &format!(
+                    "f {} {} {}\nf {} {} {}\n",
+                    id(i, j),
+                    id(i + 1, j),
+                    id(i + 1, j + 1),
+                    id(i, j),
+                    id(i + 1, j + 1),
+                    id(i, j + 1)
+                );
+            }
+        }
+        text
+    }
+
+    /// A filled mesh source weighs its volume, not its sample count: the ~50k surface samples
+    /// share their cells' volume with the fill, at any rotation and scale.
+    #[test]
+    fn a_filled_mesh_source_weighs_its_volume_whatever_its_sampling() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join("ball.obj"), sphere_obj(1.0)).unwrap();
+        let scene_path = dir.path().join("s.toml");
+        for (scale, rotate) in [(0.1f64, [0.0, 0.0, 0.0]), (0.1, [31.0, 47.0, 12.0]), (0.05, [0.0, 45.0, 0.0])] {
+            let s = scene(&format!(
+                "{BASE}[[objects]]\nname = \"ball\"\nsource = \"ball.obj\"\nfill = true\nmaterial = \"flesh\"\n\
+                 transform = {{ scale = {scale}, rotate_deg = {rotate:?} }}\n"
+            ));
+            let p = scene_particles(&s, &scene_path).unwrap();
+            let total: f64 = p.setup.volumes.iter().map(|&v| v as f64).sum();
+            let ball = 4.0 / 3.0 * std::f64::consts::PI * scale.powi(3);
+            let sampled = p.cloud.len() as f64 * 0.02f64.powi(3) / 8.0;
+            // The fill's lattice (spacing 0.01 m) gives the ball's volume to 6 % at 5 spacings.
+            assert!((total / ball - 1.0).abs() < 0.08, "scale {scale} rotate {rotate:?}: {total} vs {ball}");
+            // The sample count alone would weigh several balls.
+            assert!(sampled > 1.5 * ball, "scale {scale}: {sampled} vs {ball}");
+        }
     }
 
     #[test]
