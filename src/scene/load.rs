@@ -326,61 +326,33 @@ fn validate_objects(scene: &Scene, fail: &Fail) -> Result<(), SceneError> {
             }
         }
         for (j, pin) in o.pins.iter().enumerate() {
-            if let Some(message) = pin.path.as_ref().and_then(pose_path_problem) {
-                return fail(
-                    &[Seg::Key("objects"), Seg::Index(i), Seg::Key("pins"), Seg::Index(j), Seg::Key("path")],
-                    format!("objects[{i}].pins[{j}].path.keyframes"),
-                    message,
-                );
+            if let Some(path) = &pin.path {
+                let segs = [Seg::Key("objects"), Seg::Index(i), Seg::Key("pins"), Seg::Index(j), Seg::Key("path")];
+                validate_path_rows(&path.keyframes, &format!("objects[{i}].pins[{j}].path.keyframes"), &segs, &fail)?;
             }
         }
     }
     Ok(())
 }
 
-/// What is wrong with a pose path's rows, if anything: each `[t, x, y, z]` or
-/// `[t, x, y, z, qw, qx, qy, qz]`, finite, times strictly increasing, quaternions non-zero.
-fn pose_path_problem(path: &crate::scene::PosePath) -> Option<String> {
-    let k = &path.keyframes;
-    if k.is_empty() {
-        return Some("needs at least one keyframe".into());
-    }
-    for (r, row) in k.iter().enumerate() {
-        if row.len() != 4 && row.len() != 8 {
-            return Some(format!(
-                "row {r} has {} numbers; expected [t, x, y, z] or [t, x, y, z, qw, qx, qy, qz]",
-                row.len()
-            ));
-        }
-        if !row.iter().all(|x| x.is_finite()) {
-            return Some(format!("row {r} is not finite"));
-        }
-        if row.len() == 8 && row[4..].iter().map(|q| q * q).sum::<f32>() < 1e-12 {
-            return Some(format!("row {r}: the quaternion is zero"));
-        }
-    }
-    if k.windows(2).any(|w| w[1][0] <= w[0][0]) {
-        return Some("times must be strictly increasing".into());
-    }
-    None
-}
-
 /// Reports a bad value at a key path (the validators' `fail`).
 type FailAt<'a> = dyn Fn(&[Seg], String, String) -> Result<(), SceneError> + 'a;
 
-/// A collider path's rows: all `[t, x, y, z]` or all `[t, x, y, z, qw, qx, qy, qz]`, finite,
-/// times increasing, quaternions non-zero.
-fn validate_path_rows(rows: &[Vec<f32>], i: usize, segs: &[Seg], fail: &FailAt) -> Result<(), SceneError> {
-    let key = |j: usize| format!("colliders[{i}].path.keyframes[{j}]");
+/// The one rule for keyframed paths (collider `path`s and `[[objects.pins]]` paths): every row
+/// `[t, x, y, z]` or every row `[t, x, y, z, qw, qx, qy, qz]`, finite, times increasing
+/// strictly, quaternions non-zero. `key` is the path's `keyframes` key (e.g.
+/// `colliders[2].path.keyframes`); a bad row is named by its index after it.
+fn validate_path_rows(rows: &[Vec<f32>], key: &str, segs: &[Seg], fail: &FailAt) -> Result<(), SceneError> {
+    let row_key = |j: usize| format!("{key}[{j}]");
     if rows.is_empty() {
-        return fail(segs, format!("colliders[{i}].path.keyframes"), "needs at least one keyframe".into());
+        return fail(segs, key.to_string(), "needs at least one keyframe".into());
     }
     let width = rows[0].len();
     for (j, r) in rows.iter().enumerate() {
         if !(r.len() == 4 || r.len() == 8) || r.len() != width {
             return fail(
                 segs,
-                key(j),
+                row_key(j),
                 format!(
                     "has {} values; every row must be [t, x, y, z], or every row [t, x, y, z, qw, qx, qy, qz] \
                      (mixed rows are refused: a 4-value row between rotated ones has no clear orientation; \
@@ -390,13 +362,17 @@ fn validate_path_rows(rows: &[Vec<f32>], i: usize, segs: &[Seg], fail: &FailAt) 
             );
         }
         if r.iter().any(|c| !c.is_finite()) {
-            return fail(segs, key(j), format!("must be finite, got {r:?}"));
+            return fail(segs, row_key(j), format!("must be finite, got {r:?}"));
         }
         if width == 8 && r[4..].iter().map(|c| c * c).sum::<f32>() < 1e-12 {
-            return fail(segs, key(j), "the quaternion [qw, qx, qy, qz] is zero".into());
+            return fail(segs, row_key(j), "the quaternion [qw, qx, qy, qz] is zero".into());
         }
         if j > 0 && r[0] <= rows[j - 1][0] {
-            return fail(segs, key(j), format!("times must increase strictly, {} follows {}", r[0], rows[j - 1][0]));
+            return fail(
+                segs,
+                row_key(j),
+                format!("times must increase strictly, {} follows {}", r[0], rows[j - 1][0]),
+            );
         }
     }
     Ok(())
@@ -444,7 +420,7 @@ fn validate_colliders_lights_camera(scene: &Scene, fail: &Fail) -> Result<(), Sc
             _ => &None,
         };
         if let Some(p) = path {
-            validate_path_rows(&p.keyframes, i, &at("path"), &fail)?;
+            validate_path_rows(&p.keyframes, &format!("colliders[{i}].path.keyframes"), &at("path"), &fail)?;
         }
     }
     for (i, l) in scene.lights.iter().enumerate() {
@@ -521,6 +497,29 @@ name = "cube"
 shape = { kind = "box", size = [0.2, 0.2, 0.2] }
 material = "jelly"
 "#;
+
+    /// Pins and colliders share one path rule, and each error names its own key.
+    #[test]
+    fn pin_and_collider_paths_are_checked_by_one_rule() {
+        let pin = |rows: &str| {
+            format!("{MINIMAL}[[objects.pins]]\nselect = {{ by = \"box\", min = [-1, -1, -1], max = [1, 1, 1] }}\npath = {{ keyframes = {rows} }}\n")
+        };
+        let collider = |rows: &str| {
+            format!("{MINIMAL}[[colliders]]\nkind = \"sphere\"\ncenter = [0, 0, 1]\nradius = 0.1\npath = {{ keyframes = {rows} }}\n")
+        };
+        let mixed = "[[0.0, 0.0, 0.0, 0.5], [1.0, 0.2, 0.0, 0.5, 0.7071068, 0.0, 0.0, 0.7071068]]";
+        let backwards = "[[1.0, 0.0, 0.0, 0.5], [0.5, 0.2, 0.0, 0.5]]";
+        for (text, key) in [
+            (pin(mixed), "objects[0].pins[0].path.keyframes[1]"),
+            (collider(mixed), "colliders[0].path.keyframes[1]"),
+            (pin(backwards), "objects[0].pins[0].path.keyframes[1]"),
+            (collider(backwards), "colliders[0].path.keyframes[1]"),
+        ] {
+            let err = parse_scene(&text, Path::new("s.toml")).unwrap_err().to_string();
+            assert!(err.contains(key) && err.contains("s.toml"), "{err}");
+        }
+        parse_scene(&pin("[[0.0, 0.0, 0.0, 0.5], [1.0, 0.2, 0.0, 0.5]]"), Path::new("s.toml")).unwrap();
+    }
 
     #[test]
     fn minimal_scene_parses() {
