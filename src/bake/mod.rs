@@ -432,7 +432,9 @@ fn simulate_stage(
     opts: &BakeOptions,
     wall: &mut StageTimes,
 ) -> Result<Option<u32>, BakeError> {
-    let progress = Arc::new(Progress::with_unit(opts.progress, "simulate", "frame", last as u64));
+    let progress = Arc::new(
+        Progress::with_unit(opts.progress, "simulate", "frame", last as u64).resumed_at(backend.frame() as u64),
+    );
     progress.set(backend.frame() as u64, "");
     backend.observe_substeps(Some(substep_progress(progress.clone(), backend.frame(), per_frame)));
     backend.cancel_on(Some(opts.interrupt.clone()));

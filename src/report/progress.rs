@@ -33,6 +33,9 @@ pub struct Progress {
     unit: String,
     total: u64,
     started: Instant,
+    /// Units already done when this run started (a resumed bake's frames): the rate, and so the
+    /// ETA, counts only the units this run did.
+    base: f64,
     sink: Sink,
 }
 
@@ -80,21 +83,28 @@ impl Progress {
                 Sink::Bar(bar)
             }
         };
-        let p = Self { stage: stage.to_string(), unit: unit.to_string(), total, started: Instant::now(), sink };
+        let p =
+            Self { stage: stage.to_string(), unit: unit.to_string(), total, started: Instant::now(), base: 0.0, sink };
         if !matches!(p.sink, Sink::Lines(_)) {
             p.emit(0, "");
         }
         p
     }
 
+    /// Marks the first `done` units as finished before this run (a `--resume`d or
+    /// `--from-frame` bake), so the ETA is not the time of the units this run did spread over all.
+    pub fn resumed_at(mut self, done: u64) -> Self {
+        self.base = done.min(self.total) as f64;
+        if let Sink::Bar(bar) = &self.sink {
+            bar.set_position(done * SUB);
+            bar.reset_eta();
+        }
+        self
+    }
+
     /// Estimated seconds left when `progress` of `total` units are done.
     fn eta(&self, progress: f64) -> f64 {
-        let total = self.total as f64;
-        if progress > 0.0 && total >= progress {
-            self.started.elapsed().as_secs_f64() / progress * (total - progress)
-        } else {
-            f64::NAN
-        }
+        eta_from(self.started.elapsed().as_secs_f64(), self.base, progress, self.total as f64)
     }
 
     /// One plain line on stderr: `progress: frame 3/24 12.5% eta 41 s (message)`.
@@ -186,9 +196,29 @@ impl Progress {
     }
 }
 
+/// Seconds left at `progress` of `total` units when `elapsed` seconds did the units past `base`;
+/// unknown (NaN) until this run has done some.
+fn eta_from(elapsed: f64, base: f64, progress: f64, total: f64) -> f64 {
+    let done_here = progress - base;
+    if done_here > 0.0 && total >= progress {
+        elapsed / done_here * (total - progress)
+    } else {
+        f64::NAN
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A bake resumed at frame 10 of 24 that took 20 s for 2 frames has 12 × 10 s left, not
+    /// 20 s / 12 × 12; before it did a frame the ETA is unknown.
+    #[test]
+    fn a_resumed_run_counts_only_its_own_rate() {
+        assert_eq!(eta_from(20.0, 10.0, 12.0, 24.0), 120.0);
+        assert!(eta_from(0.5, 10.0, 10.0, 24.0).is_nan());
+        assert_eq!(eta_from(20.0, 0.0, 2.0, 24.0), 220.0);
+    }
 
     #[test]
     fn durations_read_as_people_say_them() {
