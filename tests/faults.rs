@@ -387,8 +387,8 @@ fn a_second_bake_into_a_busy_folder_is_refused_and_the_first_finishes() {
 
 /// The memory estimate in report.json is within 1.5× of the measured peak RSS on a fixture bake
 /// (its own process, so the peak is the bake's) of 150k particles, so the per-particle model is
-/// what is checked: the fixed 50 MiB base measured 20 MiB on 2026-12-24 (the same binary had
-/// measured about 55 MiB a day before), which on an 8k-particle bake alone is a 2.8× over-estimate.
+/// what is checked more than the fixed base (refitted to 20 MiB on 2026-12-24, when it measured
+/// 14–20 MiB; the same binary had measured about 55 MiB a day before).
 #[test]
 fn the_memory_estimate_is_within_one_and_a_half_times_the_peak_rss() {
     let dir = tempfile::tempdir().unwrap();

@@ -27,8 +27,10 @@ const RENDER_PARTICLE_BYTES: f64 = 250.0;
 const GRID_BLOCK_BYTES: f64 = 12_288.0;
 /// Bytes per rendered pixel (colour, depth, AOVs, shadow maps, the encoded image).
 const PIXEL_BYTES: f64 = 470.0;
-/// The program itself, its thread pools and allocator slack.
-const BASE_BYTES: f64 = 50.0 * 1024.0 * 1024.0;
+/// The program itself, its thread pools and allocator slack: measured 14–20 MiB past the
+/// particle and grid terms on 3-frame jelly bakes (8k and 150k particles, 2026-12-24); the
+/// 50 MiB fitted earlier made a small bake's estimate 2.8× its peak.
+const BASE_BYTES: f64 = 20.0 * 1024.0 * 1024.0;
 /// Share of the available memory a bake may plan to use (the rest is headroom for the page
 /// cache and estimate error).
 const USABLE_SHARE: f64 = 0.9;
