@@ -428,3 +428,82 @@ fn addon_bakes_a_jelly_suzanne_that_holds_and_talks() {
         assert_eq!(result["cancel"]["returncode"], 130, "{result}");
     }
 }
+
+/// Issue 28's artist scenes baked for real in both Blenders (`production.py sweep`), read back
+/// from the cache's PLY frames: a Suzanne Mesh collider turning 90° in 0.5 s pushes a jelly cube
+/// ≥ 5 cm with no splat deeper than one cell inside it in any frame (Blender's BVH of the
+/// evaluated Suzanne at each frame is the reference); a bar painted with two materials by a vertex
+/// group keeps the painted share on its top half; its pinned handle follows the keyframed lift.
+#[test]
+fn addon_bakes_a_sweep_a_painted_bar_and_a_pinned_handle() {
+    for py in common::blender_pythons() {
+        let tmp = tempfile::tempdir().expect("tempdir");
+        let zip = build_zip(&py, tmp.path());
+        let work = tmp.path().join("work");
+        let bin = PathBuf::from(env!("CARGO_BIN_EXE_splatbake"));
+        let result = run_driver(&py, "production.py", &[&zip, &work, &bin, Path::new("sweep")], &tmp.path().join("u"));
+        let sweep = &result["sweep"];
+        eprintln!("{} {sweep}", py.display());
+        assert!(sweep["pushed_m"].as_f64().unwrap() >= 0.05, "{sweep}");
+        assert_eq!(sweep["core_violations"], 0, "{sweep}");
+        assert!(sweep["pin_error_m"].as_f64().unwrap() < 0.0075, "{sweep}");
+        let (painted, upper) = (sweep["painted_share"].as_f64().unwrap(), sweep["upper_share"].as_f64().unwrap());
+        assert!((painted - upper).abs() < 0.1, "{sweep}");
+    }
+}
+
+/// The add-on's watermelon presets (read from `presets.py` itself, at a 0.22 m melon's size) make a
+/// fruit that bounces whole off the ground at 3 m/s and breaks on a hard hit at 12 m/s, as
+/// docs/blender.md says. Baked at dx 0.015 (15 cells across); at 0.01 the hard hit gives the same
+/// two halves ([0.51, 0.48] against [0.59, 0.40] here, 2026-12-24), while at 0.02 (11 cells) the
+/// melon only squashes: the coarsest grid does not resolve the 15 mm rind (docs/blender.md).
+#[test]
+fn fruit_presets_bounce_on_a_soft_drop_and_break_on_a_hard_hit() {
+    let Some(py) = common::python() else { return };
+    let presets = repo().join("blender_addon/splatbake/presets.py");
+    let script = format!(
+        "import importlib.util, json\nspec = importlib.util.spec_from_file_location('presets', {:?})\n\
+         m = importlib.util.module_from_spec(spec)\nspec.loader.exec_module(m)\n\
+         print(json.dumps({{k: m.at_size('watermelon_' + k, 0.22) for k in ('rind', 'flesh')}}))",
+        presets.display().to_string()
+    );
+    let out = Command::new(&py).arg("-c").arg(&script).output().expect("python");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let p: Value = serde_json::from_slice(&out.stdout).expect("presets json");
+    let material = |name: &str| {
+        let m = &p[name];
+        format!(
+            "[[materials]]\nname = \"{name}\"\nmodel = \"nacc\"\nE = {}\nnu = {}\nrho = {}\nalpha0 = {}\nbeta = {}\nxi = {}\nM = {}\n",
+            m["E"], m["nu"], m["rho"], m["alpha0"], m["beta"], m["xi"], m["M"]
+        )
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let mut outcomes = Vec::new();
+    for speed in [3.0, 12.0] {
+        let scene = format!(
+            "[simulation]\ndx = 0.015\nfps = 50.0\nframes = 20\n{}{}\
+             [[objects]]\nname = \"melon\"\nshape = {{ kind = \"ellipsoid\", radii = [0.11, 0.11, 0.15] }}\n\
+             material = \"flesh\"\nvelocity = [0.0, 0.0, -{speed}]\n\
+             transform = {{ translate = [0.0, 0.0, 0.12], rotate_deg = [0.0, 90.0, 0.0] }}\n\
+             [[objects.segments]]\nby = \"depth\"\nmaterial = \"rind\"\nmax_depth = 0.015\n\
+             [[colliders]]\nkind = \"ground\"\nmode = \"separate\"\nfriction = 0.3\n[output]\nformats = [\"ply\"]\n",
+            material("flesh"),
+            material("rind")
+        );
+        let path = dir.path().join(format!("melon_{speed}.toml"));
+        std::fs::write(&path, scene).unwrap();
+        let out_dir = dir.path().join(format!("out_{speed}"));
+        let out = common::splatbake()
+            .args(["bake", path.to_str().unwrap(), "-o", out_dir.to_str().unwrap(), "--progress", "none"])
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let report: Value = serde_json::from_str(&std::fs::read_to_string(out_dir.join("report.json")).unwrap()).unwrap();
+        let last = report["fragment_mass_fractions"].as_array().unwrap().last().unwrap().clone();
+        let shares: Vec<f64> = last.as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+        eprintln!("{speed} m/s: fragments {shares:?}, shape {}", report["shape"][0]);
+        outcomes.push(shares);
+    }
+    assert!(outcomes[0].len() == 1 && outcomes[0][0] > 0.98, "the soft drop broke the melon: {:?}", outcomes[0]);
+    assert!(outcomes[1].len() >= 2 && outcomes[1][0] < 0.8, "the hard hit did not break the melon: {:?}", outcomes[1]);
+}

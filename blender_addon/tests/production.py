@@ -18,6 +18,13 @@ MODE `bake`: a 0.5 m Suzanne with the Jelly preset resting on a ground plane, 24
 (SIGINT to this process, as a terminal sends it) with frames kept, resumed, imported; the splats'
 height at the last frame against the first and their lowest point against the ground; the source
 hidden from render; a rebake from frame 21 replaces the imported object.
+MODE `sweep`: real bakes of what the artist set up, read back from the cache's PLY frames: a
+Suzanne marked as a Mesh collider turns 90° about z in 0.5 s and sweeps a jelly cube along the
+ground (pushed >= 5 cm, no splat inside the Suzanne's core, the evaluated mesh shrunk by one cell,
+in any frame, tested against Blender's own BVH of the evaluated Suzanne at that frame); a bar
+painted with two materials by a vertex group keeps them apart (the painted share of the splats is
+the share above the bar's middle); and its pinned handle group follows the bar's keyframed lift
+rigidly while the free end sags.
 Prints `RESULT {json}` last; any failed check raises.
 """
 
@@ -34,7 +41,7 @@ import tomllib
 
 import bpy
 import numpy as np
-from mathutils import Quaternion
+from mathutils import Quaternion, Vector
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from harness import check, install_addon  # noqa: E402
@@ -226,14 +233,14 @@ def export_checks():
     return scene_toml
 
 
-def painting_and_pins():
-    """A two-material cube painted by a vertex group, and a pinned group following the animation."""
-    bar = add(bpy.ops.mesh.primitive_cube_add, "bar", size=0.3, location=(0.0, -0.8, 0.3))
-    bar.modifiers.new("subdivide", "SUBSURF").levels = 1
+def paint_and_pin(bar, handle_below, lift_to, last_frame):
+    """Marks `bar` a jelly mesh source whose vertex group "Seeds top" (local z > 0) is painted the
+    seed preset and whose group "handle" (local x < `handle_below`) is pinned to the bar's keyed
+    lift from its height at frame 1 to `lift_to` at `last_frame`."""
     top = bar.vertex_groups.new(name="Seeds top")
     top.add([v.index for v in bar.data.vertices if v.co.z > 0.0], 1.0, "REPLACE")
     handle = bar.vertex_groups.new(name="handle")
-    handle.add([v.index for v in bar.data.vertices if v.co.x < 0.0], 1.0, "REPLACE")
+    handle.add([v.index for v in bar.data.vertices if v.co.x < handle_below], 1.0, "REPLACE")
     bar.splatbake.role = "SOURCE"
     bar.splatbake.source_kind = "MESH"
     bar.splatbake.preset = "jelly"
@@ -245,9 +252,16 @@ def painting_and_pins():
     pin = bar.splatbake.pins.add()
     pin.vertex_group = "handle"
     bar.keyframe_insert("location", frame=1)
-    bar.location.z = 0.5
-    bar.keyframe_insert("location", frame=25)
+    bar.location.z = lift_to
+    bar.keyframe_insert("location", frame=last_frame)
     scene.frame_set(1)
+
+
+def painting_and_pins():
+    """A two-material cube painted by a vertex group, and a pinned group following the animation."""
+    bar = add(bpy.ops.mesh.primitive_cube_add, "bar", size=0.3, location=(0.0, -0.8, 0.3))
+    bar.modifiers.new("subdivide", "SUBSURF").levels = 1
+    paint_and_pin(bar, 0.0, 0.5, 25)
     scene_toml, _ = export.write_scene(bpy.context)
     doc = load(scene_toml)
     entry = next(o for o in doc["objects"] if o["name"] == "bar")
@@ -382,6 +396,147 @@ def bake_checks():
     result["rebake"] = {"object": name, "args": res["args"][-2:]}
 
 
+def cache_frames():
+    """The baked PLY frames, in order, as {property: array} (the add-on's own reader)."""
+    from splatbake import ply
+
+    folder = os.path.join(st.output_dir, "ply")
+    names = sorted(f for f in os.listdir(folder) if f.startswith("frame_") and f.endswith(".ply"))
+    return [ply.read_vertices(os.path.join(folder, n)) for n in names]
+
+
+def positions(frame):
+    return np.stack([frame["x"], frame["y"], frame["z"]], axis=1).astype(np.float64)
+
+
+def world_box(obj, margin):
+    """The object's world bounding box at the current frame, grown by `margin`."""
+    corners = np.array([tuple(obj.matrix_world @ Vector(c)) for c in obj.bound_box])
+    return corners.min(axis=0) - margin, corners.max(axis=0) + margin
+
+
+RAY_DIRECTIONS = [Vector(d).normalized() for d in
+                  [(1, 0.1, 0.2), (-0.2, 1, 0.1), (0.1, -0.3, 1), (-1, -0.2, 0.3), (0.3, -1, -0.2), (-0.1, 0.2, -1), (0.6, 0.6, 0.5)]]
+
+
+def crossings(tree, origin, direction):
+    """How many faces a ray from `origin` along `direction` passes through."""
+    n, o = 0, origin
+    while n < 256:
+        hit, _, _, dist = tree.ray_cast(o, direction)
+        if hit is None:
+            return n
+        n += 1
+        o = hit + direction * 1e-5
+    return n
+
+
+def core_violations(paddle, points, depth):
+    """Points deeper than `depth` inside the evaluated `paddle`: farther than `depth` from its
+    surface (Blender's BVH of the evaluated mesh, in the object's frame) and inside by the
+    crossing parity of most of seven rays (robust to a ray through a seam of an open mesh)."""
+    from mathutils.bvhtree import BVHTree
+
+    dg = bpy.context.evaluated_depsgraph_get()
+    tree = BVHTree.FromObject(paddle.evaluated_get(dg), dg)
+    to_local = paddle.matrix_world.inverted()
+    deepest, inside = 0.0, 0
+    for p in points:
+        q = to_local @ Vector(p)
+        _, _, _, dist = tree.find_nearest(q)
+        if dist is None or dist <= depth:
+            continue
+        odd = sum(crossings(tree, q, d) % 2 for d in RAY_DIRECTIONS)
+        if odd * 2 > len(RAY_DIRECTIONS):
+            deepest = max(deepest, dist)
+            inside += 1
+    return inside, deepest
+
+
+def sweep_checks():
+    ground()
+    scene.frame_end = 13  # 12 frames: 0.5 s at 24 fps
+    st.particles_per_cell = 4
+    dx = st.dx
+    paddle = add(bpy.ops.mesh.primitive_monkey_add, "paddle", size=0.3, location=(0.0, 0.0, 0.0))
+    ear = max((paddle.matrix_world @ v.co for v in paddle.data.vertices), key=lambda c: c.x)
+    paddle.location.z = 0.06 - ear.z  # the ears at the cube's mid height
+    paddle.rotation_euler = (0.0, 0.0, 0.0)
+    paddle.keyframe_insert("rotation_euler", frame=1)
+    paddle.rotation_euler = (0.0, 0.0, math.radians(90.0))
+    paddle.keyframe_insert("rotation_euler", frame=13)
+    paddle.splatbake.role = "COLLIDER"
+    paddle.splatbake.collider_kind = "MESH"
+    paddle.splatbake.mode = "slip"
+    reach = math.hypot(ear.x, ear.y)
+    angle = math.radians(60.0)
+    jelly = add(bpy.ops.mesh.primitive_cube_add, "jelly", size=0.1,
+                location=((reach - 0.05) * math.cos(angle), (reach - 0.05) * math.sin(angle), 0.0505))
+    jelly.splatbake.role = "SOURCE"
+    jelly.splatbake.source_kind = "BOX"
+    jelly.splatbake.preset = "jelly"
+
+    bar = add(bpy.ops.mesh.primitive_cube_add, "bar", size=0.3, location=(0.0, -0.6, 0.25))
+    bar.scale = (1.0, 0.4, 0.4)
+    # Six cuts: vertices at ±0.021 m about the middle and at x = -0.107 m, so the weights'
+    # 0.5 crossings sit at z = 0 (the paint) and x = -0.086 m (the pin), local.
+    bpy.ops.object.mode_set(mode="EDIT")
+    bpy.ops.mesh.select_all(action="SELECT")
+    bpy.ops.mesh.subdivide(number_cuts=6)
+    bpy.ops.object.mode_set(mode="OBJECT")
+    paint_and_pin(bar, -0.08, 0.35, 13)
+
+    r = bpy.ops.splatbake.bake(import_after=False)
+    check(r == {"FINISHED"}, f"the sweep bake: {r} {st.status}")
+    frames = cache_frames()
+    check(len(frames) == 13, f"{len(frames)} frames")
+    rest = positions(frames[0])
+    scene.frame_set(1)
+    jlo, jhi = world_box(jelly, dx)
+    in_jelly = np.all((rest >= jlo) & (rest <= jhi), axis=1)
+    blo, bhi = world_box(bar, dx)
+    bar_rest = bar.location.copy()
+    # The inside test can fire: the Suzanne's own centre is deep inside it.
+    check(core_violations(paddle, [tuple(paddle.matrix_world.translation)], dx)[0] == 1, "the head's centre is not inside")
+    in_bar = np.all((rest >= blo) & (rest <= bhi), axis=1)
+    check(in_jelly.sum() > 50 and in_bar.sum() > 1000 and not np.any(in_jelly & in_bar), f"{in_jelly.sum()} {in_bar.sum()}")
+
+    # The sweep: the paddle's core (one cell in) stays empty of jelly in every frame.
+    worst, deepest = 0, 0.0
+    for k, frame in enumerate(frames):
+        scene.frame_set(1 + k)
+        n, d = core_violations(paddle, positions(frame)[in_jelly], dx)
+        if os.environ.get("SWEEP_DEBUG"):
+            print(f"SWEEP frame {k}: {n} inside, deepest {d:.4f}")
+        worst, deepest = max(worst, n), max(deepest, d)
+    check(worst == 0, f"{worst} jelly splats deeper than one cell ({dx} m) inside the paddle (deepest {deepest:.4f} m)")
+    moved = float(np.linalg.norm(positions(frames[-1])[in_jelly].mean(axis=0) - rest[in_jelly].mean(axis=0)))
+    check(moved >= 0.05, f"the paddle pushed the jelly {moved:.3f} m")
+
+    # Painting: the seeds' material on the splats above the bar's middle, the jelly's below.
+    mats = frames[0]["material_id"][in_bar]
+    ids = sorted(set(int(m) for m in mats))
+    check(len(ids) == 2, f"the painted bar has materials {ids}")
+    upper = rest[in_bar][:, 2] > bar_rest.z
+    share = {i: float(np.mean(mats == i)) for i in ids}
+    seeds = max(ids, key=lambda i: np.mean(upper[mats == i]))
+    check(abs(share[seeds] - upper.mean()) < 0.1, f"painted share {share} against {upper.mean():.3f} above the middle")
+    check(np.mean(upper[mats == seeds]) > 0.9, "the painted material is not the top half")
+
+    # Pins: the handle (well inside the pinned group) follows the lift of 0.1 m rigidly.
+    handle_pts = in_bar & (rest[:, 0] < bar_rest.x - 0.11)
+    lift = positions(frames[-1])[handle_pts] - rest[handle_pts]
+    check(handle_pts.sum() > 100, f"{handle_pts.sum()} handle splats")
+    err = float(np.abs(lift - np.array([0.0, 0.0, 0.1])).max())
+    check(err < 0.25 * dx, f"the pinned handle strays {err:.4f} m from the bar's lift")
+    free = in_bar & (rest[:, 0] > bar_rest.x + 0.11)
+    sag = float((positions(frames[-1])[free] - rest[free])[:, 2].mean())
+    check(sag < 0.1 - 0.005, f"the free end rose {sag:.3f} m, as much as the pinned handle")
+    result["sweep"] = {"pushed_m": moved, "core_violations": worst, "deepest_inside_m": deepest,
+                       "painted_share": share[seeds], "upper_share": float(upper.mean()),
+                       "pin_error_m": err, "free_end_dz": sag, "splats": int(len(rest))}
+
+
 if MODE == "export":
     velocity_checks()
     scene_toml = export_checks()
@@ -400,6 +555,8 @@ if MODE == "export":
     check(from_plan and not any("{" in w for w in said), f"check_scene said {said}")
     check(st.status.startswith("Checked: "), st.status)
     result["plan_slump_warning"] = from_plan[0]
+elif MODE == "sweep":
+    sweep_checks()
 else:
     bake_checks()
 print("RESULT " + json.dumps(result))
