@@ -498,7 +498,8 @@ fn fruit_presets_bounce_on_a_soft_drop_and_break_on_a_hard_hit() {
             .output()
             .unwrap();
         assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-        let report: Value = serde_json::from_str(&std::fs::read_to_string(out_dir.join("report.json")).unwrap()).unwrap();
+        let report: Value =
+            serde_json::from_str(&std::fs::read_to_string(out_dir.join("report.json")).unwrap()).unwrap();
         let last = report["fragment_mass_fractions"].as_array().unwrap().last().unwrap().clone();
         let shares: Vec<f64> = last.as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
         eprintln!("{speed} m/s: fragments {shares:?}, shape {}", report["shape"][0]);

@@ -38,20 +38,69 @@ pub const MAX_RADIUS_VOXELS: i32 = 12;
 /// Densities below this are not stored (keeps the volume sparse).
 const DENSITY_FLOOR: f32 = 1e-4;
 
-/// The density and velocity grids of `cloud` with per-Gaussian `velocities`, voxel size `voxel`.
-pub fn splat_grids(
-    cloud: &Cloud,
-    velocities: &[[f32; 3]],
-    voxel: f32,
-) -> Result<(Grid<f32>, Grid<[f32; 3]>), VdbError> {
-    if !(voxel.is_finite() && voxel > 0.0) {
-        return Err(VdbError::Voxel(voxel));
+/// Gaussians per splatting task. Fixed, so the sums (each chunk's, then the chunks' in order) are
+/// the same whatever the thread count, and a re-bake writes the same bytes.
+const CHUNK: usize = 8192;
+
+/// One leaf's density and momentum sums, and which voxels were touched.
+struct LeafSums {
+    density: [f32; 512],
+    momentum: [[f32; 3]; 512],
+    mask: [u64; 8],
+}
+
+impl LeafSums {
+    fn new() -> Box<LeafSums> {
+        Box::new(LeafSums { density: [0.0; 512], momentum: [[0.0; 3]; 512], mask: [0; 8] })
     }
-    let mut density: Grid<f32> = Grid::new("density", "fog volume", voxel as f64);
-    let mut momentum: Grid<[f32; 3]> = Grid::new("velocity", "unknown", voxel as f64);
-    momentum.vector_type = Some("contravariant relative");
+
+    fn add(&mut self, other: &LeafSums) {
+        for n in 0..512 {
+            self.density[n] += other.density[n];
+            for a in 0..3 {
+                self.momentum[n][a] += other.momentum[n][a];
+            }
+        }
+        for w in 0..8 {
+            self.mask[w] |= other.mask[w];
+        }
+    }
+}
+
+/// The leaves one chunk of Gaussians touched, in the order it first touched them.
+#[derive(Default)]
+struct ChunkSums {
+    index: std::collections::HashMap<[i32; 3], usize>,
+    leaves: Vec<([i32; 3], Box<LeafSums>)>,
+}
+
+impl ChunkSums {
+    /// The sums of the leaf holding voxel `ijk`, and the voxel's slot in it; `last` caches the
+    /// previous leaf (a Gaussian's footprint walks one leaf for many voxels in a row).
+    fn slot(&mut self, ijk: [i32; 3], last: &mut Option<([i32; 3], usize)>) -> (&mut LeafSums, usize) {
+        let origin = [ijk[0] & !7, ijk[1] & !7, ijk[2] & !7];
+        let n = (((ijk[0] & 7) << 6) | ((ijk[1] & 7) << 3) | (ijk[2] & 7)) as usize;
+        let k = match *last {
+            Some((o, k)) if o == origin => k,
+            _ => {
+                let next = self.leaves.len();
+                let k = *self.index.entry(origin).or_insert(next);
+                if k == next {
+                    self.leaves.push((origin, LeafSums::new()));
+                }
+                *last = Some((origin, k));
+                k
+            }
+        };
+        (&mut self.leaves[k].1, n)
+    }
+}
+
+/// Splats Gaussians `range` of `cloud` (see the module's density) into their leaves' sums.
+fn splat_chunk(cloud: &Cloud, velocities: &[[f32; 3]], voxel: f32, range: std::ops::Range<usize>) -> ChunkSums {
+    let mut sums = ChunkSums::default();
     let widen = (0.5 * voxel) * (0.5 * voxel);
-    for i in 0..cloud.len() {
+    for i in range {
         let opacity = cloud.opacities[i];
         if opacity <= 0.0 {
             continue;
@@ -63,6 +112,7 @@ pub fn splat_grids(
         let reach = |a: usize| ((3.0 * cov[(a, a)].sqrt() / voxel).ceil() as i32).min(MAX_RADIUS_VOXELS);
         let centre = [(mu.x / voxel).round() as i32, (mu.y / voxel).round() as i32, (mu.z / voxel).round() as i32];
         let (rx, ry, rz) = (reach(0), reach(1), reach(2));
+        let mut last = None;
         for di in -rx..=rx {
             for dj in -ry..=ry {
                 for dk in -rz..=rz {
@@ -76,33 +126,72 @@ pub fn splat_grids(
                     if w < DENSITY_FLOOR * 0.1 {
                         continue;
                     }
-                    *density.voxel_mut(ijk) += w;
-                    let m = momentum.voxel_mut(ijk);
+                    let (leaf, n) = sums.slot(ijk, &mut last);
+                    leaf.density[n] += w;
+                    leaf.mask[n >> 6] |= 1 << (n & 63);
                     for a in 0..3 {
-                        m[a] += w * v[a];
+                        leaf.momentum[n][a] += w * v[a];
                     }
                 }
             }
         }
     }
-    // Momentum → velocity, and drop voxels that are too thin to matter.
-    let mut velocity: Grid<[f32; 3]> = Grid::new("velocity", "unknown", voxel as f64);
-    velocity.vector_type = Some("contravariant relative");
-    let mut sparse: Grid<f32> = Grid::new("density", "fog volume", voxel as f64);
-    for (origin, leaf) in &density.leaves {
-        for n in 0..512 {
-            if leaf.mask[n >> 6] >> (n & 63) & 1 == 0 || leaf.values[n] < DENSITY_FLOOR {
-                continue;
-            }
-            let ijk = [origin[0] + (n >> 6) as i32, origin[1] + ((n >> 3) & 7) as i32, origin[2] + (n & 7) as i32];
-            let d = leaf.values[n];
-            *sparse.voxel_mut(ijk) = d;
-            if let Some(m) = momentum.get(ijk) {
-                *velocity.voxel_mut(ijk) = [m[0] / d, m[1] / d, m[2] / d];
+    sums
+}
+
+/// The density and velocity grids of `cloud` with per-Gaussian `velocities`, voxel size `voxel`.
+/// Chunks of [`CHUNK`] Gaussians splat in parallel and are summed in chunk order.
+pub fn splat_grids(
+    cloud: &Cloud,
+    velocities: &[[f32; 3]],
+    voxel: f32,
+) -> Result<(Grid<f32>, Grid<[f32; 3]>), VdbError> {
+    use rayon::prelude::*;
+    if !(voxel.is_finite() && voxel > 0.0) {
+        return Err(VdbError::Voxel(voxel));
+    }
+    let chunks: Vec<ChunkSums> = (0..cloud.len().div_ceil(CHUNK))
+        .into_par_iter()
+        .map(|c| splat_chunk(cloud, velocities, voxel, c * CHUNK..((c + 1) * CHUNK).min(cloud.len())))
+        .collect();
+    let mut total: std::collections::BTreeMap<[i32; 3], Box<LeafSums>> = std::collections::BTreeMap::new();
+    for chunk in chunks {
+        for (origin, leaf) in chunk.leaves {
+            match total.entry(origin) {
+                std::collections::btree_map::Entry::Vacant(e) => {
+                    e.insert(leaf);
+                }
+                std::collections::btree_map::Entry::Occupied(mut e) => e.get_mut().add(&leaf),
             }
         }
     }
-    Ok((sparse, velocity))
+    // Momentum → velocity, and drop voxels that are too thin to matter.
+    let kept: Vec<([i32; 3], writer::Leaf<f32>, writer::Leaf<[f32; 3]>)> = total
+        .par_iter()
+        .filter_map(|(origin, sums)| {
+            let mut d = writer::Leaf { values: vec![0.0f32; 512], mask: [0; 8] };
+            let mut v = writer::Leaf { values: vec![[0.0f32; 3]; 512], mask: [0; 8] };
+            for n in 0..512 {
+                let density = sums.density[n];
+                if sums.mask[n >> 6] >> (n & 63) & 1 == 0 || density < DENSITY_FLOOR {
+                    continue;
+                }
+                d.values[n] = density;
+                v.values[n] = sums.momentum[n].map(|m| m / density);
+                d.mask[n >> 6] |= 1 << (n & 63);
+            }
+            v.mask = d.mask;
+            d.mask.iter().any(|&w| w != 0).then_some((*origin, d, v))
+        })
+        .collect();
+    let mut density: Grid<f32> = Grid::new("density", "fog volume", voxel as f64);
+    let mut velocity: Grid<[f32; 3]> = Grid::new("velocity", "unknown", voxel as f64);
+    velocity.vector_type = Some("contravariant relative");
+    for (origin, d, v) in kept {
+        density.leaves.insert(origin, d);
+        velocity.leaves.insert(origin, v);
+    }
+    Ok((density, velocity))
 }
 
 /// Writes frame `frame` atomically; returns its path and the active voxel count of `density`.

@@ -23,7 +23,7 @@ const COMPRESS_ZIP: u32 = 0x1;
 const NO_MASK_AND_ALL_VALS: u8 = 6;
 
 /// A voxel value type the writer can store.
-pub trait VoxelValue: Copy + Default + PartialEq {
+pub trait VoxelValue: Copy + Default + PartialEq + Send + Sync {
     /// OpenVDB's value type name in the grid type (`float`, `vec3s`).
     const TYPE_NAME: &'static str;
     fn write_le(&self, out: &mut Vec<u8>);
@@ -168,13 +168,17 @@ fn tree_layout<T>(leaves: &BTreeMap<[i32; 3], Leaf<T>>) -> BTreeMap<[i32; 3], Le
     roots
 }
 
-fn internal_topology<T: VoxelValue>(
+/// An internal node of `log2` children per axis: child mask, an empty tile mask and its
+/// (background) values, `zeros` being those values already encoded by [`put_values`] (the same
+/// for every node of a level, so compressed once per grid).
+fn internal_topology(
     out: &mut Vec<u8>,
     node_origin: [i32; 3],
     log2: u32,
     child_span: i32,
     children: &[[i32; 3]],
-) -> std::io::Result<()> {
+    zeros: &[u8],
+) {
     let count = 1usize << (3 * log2);
     let mut child_mask = vec![0u64; count / 64];
     for c in children {
@@ -183,7 +187,14 @@ fn internal_topology<T: VoxelValue>(
     }
     put_mask(out, &child_mask);
     put_mask(out, &vec![0u64; count / 64]); // no active tiles
-    put_values(out, std::iter::repeat_n(T::default(), count))
+    out.extend_from_slice(zeros);
+}
+
+/// [`put_values`] of `count` default values.
+fn encoded_zeros<T: VoxelValue>(count: usize) -> std::io::Result<Vec<u8>> {
+    let mut out = Vec::new();
+    put_values(&mut out, std::iter::repeat_n(T::default(), count))?;
+    Ok(out)
 }
 
 fn write_grid<T: VoxelValue>(out: &mut Vec<u8>, grid: &Grid<T>) -> std::io::Result<()> {
@@ -229,30 +240,39 @@ fn write_grid<T: VoxelValue>(out: &mut Vec<u8>, grid: &Grid<T>) -> std::io::Resu
     out.extend_from_slice(&bg);
     put_u32(out, 0); // tiles
     put_u32(out, layout.len() as u32);
+    let (zeros5, zeros4) = (encoded_zeros::<T>(1 << 15)?, encoded_zeros::<T>(1 << 12)?);
     for (origin2, level1) in &layout {
         for c in origin2 {
             put_i32(out, *c);
         }
         let children: Vec<[i32; 3]> = level1.keys().copied().collect();
-        internal_topology::<T>(out, *origin2, 5, 128, &children)?;
+        internal_topology(out, *origin2, 5, 128, &children, &zeros5);
         for (origin1, leaves) in level1 {
-            internal_topology::<T>(out, *origin1, 4, 8, leaves)?;
+            internal_topology(out, *origin1, 4, 8, leaves, &zeros4);
             for leaf in leaves {
                 put_mask(out, &grid.leaves[leaf].mask);
             }
         }
     }
 
-    // Buffers, in the same depth-first order.
+    // Buffers, in the same depth-first order: each leaf compressed on its own (in parallel),
+    // then appended in that order, so the bytes do not depend on the thread count.
     let block_pos = out.len();
-    for level1 in layout.values() {
-        for leaves in level1.values() {
-            for origin in leaves {
-                let leaf = &grid.leaves[origin];
-                put_mask(out, &leaf.mask);
-                put_values(out, leaf.values.iter().copied())?;
-            }
-        }
+    let order: Vec<&Leaf<T>> =
+        layout.values().flat_map(|level1| level1.values().flatten()).map(|origin| &grid.leaves[origin]).collect();
+    let buffers: Vec<Vec<u8>> = {
+        use rayon::prelude::*;
+        order
+            .par_iter()
+            .map(|leaf| {
+                let mut buf = Vec::with_capacity(64 + 512 * std::mem::size_of::<T>());
+                put_mask(&mut buf, &leaf.mask);
+                put_values(&mut buf, leaf.values.iter().copied()).map(|()| buf)
+            })
+            .collect::<std::io::Result<_>>()?
+    };
+    for buf in buffers {
+        out.extend_from_slice(&buf);
     }
     let end_pos = out.len();
     for (k, pos) in [grid_pos, block_pos, end_pos].into_iter().enumerate() {
