@@ -23,25 +23,62 @@ fn quat_conj(q: vec4<f32>) -> vec4<f32> {
     return vec4<f32>(q.x, -q.yzw);
 }
 
-/// The collider's rigid velocity at `x`: v + ω × (x − centre).
+/// The collider's velocity at `x`: v + ω × (x − centre), plus a deforming mesh's surface
+/// velocity there.
 fn collider_velocity(col: Collider, x: vec3<f32>) -> vec3<f32> {
-    return col.vel.xyz + cross(col.omega.xyz, x - col.a.xyz);
+    return col.vel.xyz + cross(col.omega.xyz, x - col.a.xyz) + mesh_surface_velocity(col, x);
 }
 
-/// A mesh field's value at lattice node `n`, "far" outside its band (as `SparseSdf::slot`).
-fn mesh_node(col: Collider, n: vec3<i32>) -> f32 {
+/// Node `n`'s slot within its mesh field (`brick × 64 + node in brick`), or -1 outside the band
+/// (as `SparseSdf::slot`).
+fn mesh_slot(col: Collider, n: vec3<i32>) -> i32 {
     let nb = vec3<i32>(col.dims.xyz) * 4;
     if any(n < vec3<i32>(0)) || any(n >= nb) {
-        return col.field.w;
+        return -1;
     }
     let un = vec3<u32>(n);
     let b = un / 4u;
     let l = un % 4u;
     let e = mesh_table[col.kind.z + b.x + col.dims.x * (b.y + col.dims.y * b.z)];
     if e == NO_BRICK {
+        return -1;
+    }
+    return i32(e * 64u + l.x + 4u * (l.y + 4u * l.z));
+}
+
+/// A mesh field's value at lattice node `n`, "far" outside its band.
+fn mesh_node(col: Collider, n: vec3<i32>) -> f32 {
+    let s = mesh_slot(col, n);
+    if s < 0 {
         return col.field.w;
     }
-    return mesh_phi[(col.kind.w + e) * 64u + l.x + 4u * (l.y + 4u * l.z)];
+    return mesh_phi[col.kind.w * 64u + u32(s)];
+}
+
+/// A deforming mesh's surface velocity at world `x` (as `SparseSdf::sample`): trilinear over
+/// the lattice corners in the band, turned with the mesh; zero for every other collider. The
+/// velocities follow the field's values in `mesh_phi`, 3 per node, from `dims.w`.
+fn mesh_surface_velocity(col: Collider, x: vec3<f32>) -> vec3<f32> {
+    if col.kind.x != COLLIDER_MESH || col.dims.w == 0u {
+        return vec3<f32>(0.0);
+    }
+    let rest = col.pivot.xyz + quat_rotate(quat_conj(col.rot), x - col.a.xyz);
+    let u = (rest - col.field.xyz) / col.omega.w;
+    let i0 = floor(u);
+    let f = u - i0;
+    let base = vec3<i32>(i0);
+    var v = vec3<f32>(0.0);
+    for (var c = 0u; c < 8u; c++) {
+        let o = vec3<u32>(c & 1u, (c >> 1u) & 1u, (c >> 2u) & 1u);
+        let s = mesh_slot(col, base + vec3<i32>(o));
+        if s < 0 {
+            continue;
+        }
+        let w = select(vec3<f32>(1.0) - f, f, o == vec3<u32>(1u));
+        let at = col.dims.w + 3u * u32(s);
+        v += w.x * w.y * w.z * vec3<f32>(mesh_phi[at], mesh_phi[at + 1u], mesh_phi[at + 2u]);
+    }
+    return quat_rotate(col.rot, v);
 }
 
 /// A mesh collider's trilinear field and unit gradient at world `x` (as `SparseSdf::sample`):

@@ -58,7 +58,8 @@ struct Collider {
     omega: vec4<f32>,
     // mesh lattice origin (rest placement).xyz, the field's "far" value
     field: vec4<f32>,
-    // mesh bricks per axis.xyz, unused
+    // mesh bricks per axis.xyz, where a deforming mesh's surface velocities start in mesh_phi
+    // (0: none)
     dims: vec4<u32>,
     // centre at rest.xyz, unused
     pivot: vec4<f32>,
@@ -129,7 +130,8 @@ struct Material {
 // workgroup (shaders/energy.wgsl): the per-substep energy guard
 @group(0) @binding(19) var<storage, read_write> elastic_energy: array<f32>;
 @group(0) @binding(20) var<storage, read_write> energy_partials: array<f32>;
-// mesh colliders' narrow-band fields (sim::mesh_sdf): brick tables, then 64 values per brick
+// mesh colliders' narrow-band fields (sim::mesh_sdf): brick tables, then per field 64 values
+// per brick and, for a deforming mesh, 3 surface-velocity components per node after them
 @group(0) @binding(21) var<storage, read> mesh_table: array<u32>;
 @group(0) @binding(22) var<storage, read> mesh_phi: array<f32>;
 

@@ -701,3 +701,90 @@ fn rotating_colliders_on_the_gpu_match_the_cpu() {
     assert!(dx < 2e-4 && dv < 2e-4, "GPU rotating colliders differ from the CPU's: |dx|/dx {dx:e}, |dv| {dv:e}");
     assert!(depth <= 0.5, "a particle ended inside a collider: {depth} dx");
 }
+
+/// A deforming mesh collider on the GPU (its field and surface velocity rebuilt on the host for
+/// every substep's end time, as the CPU backend builds them, and uploaded per batch): a closed
+/// box whose −y face advances at 1 m/s between the two frames of a sequence while the rest of
+/// the box stays, and a cube of particles moving into that face at 1 m/s. After 20 substeps (three
+/// batches, the mesh buffers grown on the first) the GPU must agree with the CPU to the
+/// rotating colliders' tolerances (positions 2e-4 dx, velocities 2e-4 m/s), and the cube's
+/// front layers must have been turned back by the moving face (their mean y velocity below
+/// zero: a still face would only stop them; the face's velocity, which the GPU reads from the
+/// uploaded field, turns them).
+#[test]
+fn a_deforming_mesh_collider_on_the_gpu_matches_the_cpu() {
+    let Some(ctx) = context() else { return };
+    let (mut config, _) = scene(true, 20, 2e-4);
+    config.materials.truncate(1);
+    config.gravity = [0.0; 3];
+    let (lo, hi) = ([0.4f64, 0.47, 0.1], [0.6f64, 0.6, 0.2]);
+    let corners = |front: f64| -> Vec<[f64; 3]> {
+        (0..8)
+            .map(|i| {
+                [
+                    if i & 1 == 1 { hi[0] } else { lo[0] },
+                    if i & 2 == 2 { hi[1] } else { front },
+                    if i & 4 == 4 { hi[2] } else { lo[2] },
+                ]
+            })
+            .collect()
+    };
+    let quads = [[0u32, 2, 3, 1], [4, 5, 7, 6], [0, 1, 5, 4], [2, 6, 7, 3], [0, 4, 6, 2], [1, 3, 7, 5]];
+    let t: Vec<[u32; 3]> = quads.iter().flat_map(|q| [[q[0], q[1], q[2]], [q[0], q[2], q[3]]]).collect();
+    // The front face from y = 0.47 to 0.42 in 0.05 s: −1 m/s.
+    let frames = vec![corners(lo[1]), corners(lo[1] - 0.05)];
+    let mesh = splatbake::sim::mesh_sdf::MeshCollider::new([0.5, 0.5, 0.15], t, frames, vec![0.0, 0.05], 0)
+        .expect("mesh")
+        .with_grid(DX as f64);
+    assert!(mesh.is_deforming());
+    config.colliders = vec![
+        config.colliders[0].clone(),
+        config.colliders[1].clone(),
+        ColliderParams {
+            shape: ColliderShape::Mesh(std::sync::Arc::new(mesh)),
+            mode: BoundaryMode::Slip,
+            friction: 0.3,
+            motion: Motion::Static,
+        },
+    ];
+    let sp = DX / 2.0;
+    let mut setup = ParticleSetup::default();
+    for i in 0..8 {
+        for j in 0..6 {
+            for k in 0..6 {
+                setup.positions.push([
+                    0.5 + (i as f32 - 3.5) * sp,
+                    0.47 + 0.3 * DX - j as f32 * sp,
+                    0.12 + k as f32 * sp,
+                ]);
+                setup.velocities.push([0.0, 1.0, 0.0]);
+                setup.volumes.push(sp * sp * sp);
+                setup.material_ids.push(0);
+            }
+        }
+    }
+    let colliders = config.colliders.clone();
+    let (_, fg, dx, dv) = one_frame_on_both(ctx, config, &setup);
+    let t = fg.diagnostics.time;
+    let placed = splatbake::sim::colliders::place(&colliders[2], t);
+    let depth = fg
+        .positions
+        .iter()
+        .filter_map(|p| placed.sdf(p.map(|a| a as f64)))
+        .map(|(phi, _, _)| -phi / DX as f64)
+        .fold(f64::NEG_INFINITY, f64::max);
+    let front: Vec<f64> = setup
+        .positions
+        .iter()
+        .zip(&fg.velocities)
+        .filter(|(p, _)| p[1] > 0.47 - sp)
+        .map(|(_, v)| v[1] as f64)
+        .collect();
+    let vy = front.iter().sum::<f64>() / front.len() as f64;
+    eprintln!(
+        "deforming mesh: |dx|/dx {dx:.2e}  |dv| {dv:.2e}  deepest {depth:.3} dx, mean vy {vy:.3} m/s at t {t:.4} s"
+    );
+    assert!(dx < 2e-4 && dv < 2e-4, "GPU deforming mesh differs from the CPU's: |dx|/dx {dx:e}, |dv| {dv:e}");
+    assert!(vy < 0.0, "the advancing face did not turn the cube's front back (mean vy {vy} m/s)");
+    assert!(depth <= 0.5, "a particle ended inside the deforming mesh: {depth} dx");
+}

@@ -1,31 +1,67 @@
 //! `kind = "mesh"` colliders: the scene layer opens the mesh (or each file of a `name_####.obj`
-//! sequence) through [`crate::formats::open`], places it with the collider's `transform` in
-//! the scene's Z-up frame, and hands the solver triangles and vertices
-//! ([`crate::sim::mesh_sdf::MeshCollider`]). The solver never reads a file.
+//! sequence) through [`crate::formats::open`], or an animated glTF/GLB through
+//! [`crate::formats::mesh::gltf::load_gltf_animated`], places it with the collider's
+//! `transform` in the scene's Z-up frame, and hands the solver triangles and vertices
+//! ([`crate::sim::mesh_sdf::MeshCollider`]; an animation as a
+//! [`crate::sim::mesh_sdf::VertexAnimation`] it poses at each substep's time). The solver
+//! never reads a file.
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use nalgebra::{Rotation3, Vector3};
 
-use crate::formats::{self, Content};
-use crate::sim::mesh_sdf::MeshCollider;
+use crate::formats::mesh::gltf::{load_gltf_animated, MeshAnimation};
+use crate::formats::{self, Content, InputKind, MeshFormat};
+use crate::sim::mesh_sdf::{MeshCollider, VertexAnimation};
 use crate::sim::SimError;
 
 use super::schema::Transform;
 
-/// Reads a mesh collider's `source` (relative to `scene_path`) as a solver collider; `fps`
-/// maps sequence frames to time; `index` names the collider in errors.
+/// How a collider's source moves in time: a sequence's frames per second, and which animation
+/// of a glTF/GLB (`None`: the first, if it has any).
+#[derive(Debug, Clone, Copy)]
+pub struct Timing<'a> {
+    pub fps: f32,
+    pub animation: Option<&'a str>,
+}
+
+/// Reads a mesh collider's `source` (relative to `scene_path`) as a solver collider; `timing`
+/// maps sequence frames to time and picks a glTF animation; `index` names the collider in
+/// errors.
 pub fn load(
     scene_path: &Path,
     source: &str,
     transform: &Transform,
-    fps: f32,
+    timing: Timing,
     index: usize,
 ) -> Result<MeshCollider, SimError> {
     let bad = |message: String| SimError::InvalidConfig {
         field: "colliders.source",
         message: format!("colliders[{index}].source: {message}"),
     };
+    let path = super::resolve_source(scene_path, source);
+    let is_gltf = !source.contains('#') && formats::sniff(&path) == InputKind::Mesh(MeshFormat::Gltf);
+    if is_gltf {
+        let (mesh, animation) = load_gltf_animated(&path, timing.animation).map_err(|e| {
+            let field = if timing.animation.is_some() { "animation" } else { "source" };
+            SimError::InvalidConfig { field: "colliders.source", message: format!("colliders[{index}].{field}: {e}") }
+        })?;
+        if let Some(animation) = animation {
+            let placed = Arc::new(PlacedAnimation { animation, transform: *transform });
+            let pivot = transform.translate.map(|c| c as f64);
+            return MeshCollider::animated(pivot, mesh.triangles, placed, index);
+        }
+    } else if timing.animation.is_some() {
+        return Err(SimError::InvalidConfig {
+            field: "colliders.animation",
+            message: format!(
+                "colliders[{index}].animation: {} is not a glTF/GLB file, so it has no animations",
+                path.display()
+            ),
+        });
+    }
+    let fps = timing.fps;
     let files = frames(scene_path, source).map_err(bad)?;
     let first = files[0].0;
     let mut triangles: Option<Vec<[u32; 3]>> = None;
@@ -57,6 +93,23 @@ pub fn load(
     }
     let pivot = transform.translate.map(|c| c as f64);
     MeshCollider::new(pivot, triangles.unwrap_or_default(), verts, times, index)
+}
+
+/// A glTF animation posed in the scene: its vertices placed as a still mesh's are.
+#[derive(Debug)]
+struct PlacedAnimation {
+    animation: MeshAnimation,
+    transform: Transform,
+}
+
+impl VertexAnimation for PlacedAnimation {
+    fn vertices_at(&self, t: f64) -> Vec<[f64; 3]> {
+        self.animation.positions_at(t).into_iter().map(|p| place(&self.transform, p)).collect()
+    }
+
+    fn key_times(&self) -> Vec<f64> {
+        self.animation.key_times()
+    }
 }
 
 /// A mesh-file vertex (glTF's Y-up) in the scene: turned +90° about X to Z-up as objects'

@@ -428,7 +428,14 @@ fn validate_colliders_lights_camera(scene: &Scene, fail: &Fail) -> Result<(), Sc
                 }
                 path
             }
-            Collider::Mesh { path, fps, transform, .. } => {
+            Collider::Mesh { path, fps, transform, animation, source, .. } => {
+                if animation.as_ref().is_some_and(|a| a.is_empty() || source.contains('#')) {
+                    return fail(
+                        &at("animation"),
+                        format!("colliders[{i}].animation"),
+                        "names an animation of a glTF/GLB source (not empty, not a `#` sequence)".to_string(),
+                    );
+                }
                 if fps.is_some_and(|f| !(f.is_finite() && f > 0.0)) {
                     return fail(&at("fps"), format!("colliders[{i}].fps"), format!("must be positive, got {fps:?}"));
                 }

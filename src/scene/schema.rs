@@ -519,7 +519,8 @@ pub enum Collider {
         angular_velocity: [f32; 3],
         path: Option<Path>,
     },
-    /// Any triangle mesh (or a per-frame sequence `name_####.obj`) as a collider.
+    /// Any triangle mesh (or a per-frame sequence `name_####.obj`, or an animated glTF/GLB) as a
+    /// collider.
     Mesh {
         /// A mesh file relative to the scene file, or a sequence pattern with `#`s.
         source: String,
@@ -537,6 +538,9 @@ pub enum Collider {
         path: Option<Path>,
         /// Sequence frames per second (default `simulation.fps`).
         fps: Option<f32>,
+        /// Which animation of an animated glTF/GLB `source` deforms the collider (by name;
+        /// default the file's first). Its clock is the simulation's: key time t s acts at t s.
+        animation: Option<String>,
     },
 }
 

@@ -101,8 +101,9 @@ pub fn collider_params(c: &Collider, index: usize, scene_path: &Path, fps: f32) 
             motion(velocity, angular_velocity, path)?,
             index,
         ),
-        Collider::Mesh { source, transform, mode, friction, velocity, angular_velocity, path, fps: own } => {
-            let mesh = super::collider_mesh::load(scene_path, source, transform, own.unwrap_or(fps), index)?;
+        Collider::Mesh { source, transform, mode, friction, velocity, angular_velocity, path, fps: own, animation } => {
+            let timing = super::collider_mesh::Timing { fps: own.unwrap_or(fps), animation: animation.as_deref() };
+            let mesh = super::collider_mesh::load(scene_path, source, transform, timing, index)?;
             ColliderParams::new(
                 ColliderShape::Mesh(std::sync::Arc::new(mesh)),
                 (*mode).into(),

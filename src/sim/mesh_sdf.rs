@@ -15,9 +15,12 @@
 //!   half a grid cell, `|d| − dx/2`: a sheet becomes a slab one cell thick (as thin boxes are
 //!   widened, [`crate::sim::ColliderShape::resolved_on_grid`]) and pushes each particle back to
 //!   the side it came from. Closed meshes keep the exact signed distance.
-//! - **Deforming meshes** (a per-frame sequence) rebuild the field for each substep's time from
-//!   vertices interpolated linearly between the two frames around it, and store at each node the
-//!   velocity of its closest surface point, so friction sees the surface move.
+//! - **Deforming meshes** rebuild the field for each substep's time ([`MeshCollider::field_at`],
+//!   called by both backends with the substep's end time): a per-frame sequence from vertices
+//!   interpolated linearly between the two frames around it, an animation
+//!   ([`VertexAnimation`], an animated glTF's skin, morph and node animation) from its vertices
+//!   posed at that very time. Each node stores the velocity of its closest surface point, so
+//!   friction sees the surface move.
 //!
 //! Beyond the band the field reads "far outside": a point deep inside a closed mesh is not
 //! pushed out (no particle gets there: motion per substep is under a cell, the band is
@@ -38,6 +41,21 @@ const BRICK_NODES: usize = (BRICK * BRICK * BRICK) as usize;
 /// A brick-table entry with no brick.
 pub const NO_BRICK: u32 = u32::MAX;
 
+/// A deforming mesh's vertices at any time, in the collider's rest placement (the scene
+/// frame). The scene layer builds one from a file; the solver only asks it for vertices.
+pub trait VertexAnimation: Send + Sync + std::fmt::Debug {
+    /// The vertices at time `t` (s), as many as the collider has, in its order.
+    fn vertices_at(&self, t: f64) -> Vec<[f64; 3]>;
+    /// Times between which the motion is smooth (the keys), sorted; the reach and the fastest
+    /// vertex are measured on them and between them.
+    fn key_times(&self) -> Vec<f64>;
+}
+
+/// Half-width (s) of the central difference that gives an animation's vertex velocities.
+const ANIMATION_DT: f64 = 1e-3;
+/// Poses measured per key interval for an animation's reach and fastest vertex.
+const ANIMATION_SAMPLES: usize = 4;
+
 /// A mesh collider's geometry at rest, and its field once the grid spacing is known.
 #[derive(Debug)]
 pub struct MeshCollider {
@@ -52,6 +70,10 @@ pub struct MeshCollider {
     pub frame_times: Vec<f64>,
     /// Whether every edge joins exactly two faces (signed field) or not (shell field).
     pub closed: bool,
+    /// Vertices at any time, for an animated mesh (then `frames` holds its first pose only).
+    animation: Option<Arc<dyn VertexAnimation>>,
+    /// The fastest any vertex moves (m/s).
+    vertex_speed: f64,
     /// Field of a rigid mesh, built by [`MeshCollider::with_grid`].
     field: Option<Arc<SparseSdf>>,
     dx: f64,
@@ -99,23 +121,69 @@ impl MeshCollider {
             .map(|p| (0..3).map(|a| (p[a] - pivot[a]).powi(2)).sum::<f64>().sqrt())
             .fold(0.0, f64::max);
         let closed = is_closed(&weld(&frames[0], &triangles));
-        Ok(MeshCollider {
+        let mut m = MeshCollider {
             pivot,
             reach,
             triangles,
             frames,
             frame_times,
             closed,
+            animation: None,
+            vertex_speed: 0.0,
             field: None,
             dx: 0.0,
             cache: Mutex::new(None),
-        })
+        };
+        m.vertex_speed = m.sequence_speed();
+        Ok(m)
+    }
+
+    /// A collider whose vertices `animation` poses at every substep's time. Its reach and
+    /// fastest vertex are measured at the keys and [`ANIMATION_SAMPLES`] times per interval;
+    /// the reach is grown by the most any vertex moves between two such times.
+    pub fn animated(
+        pivot: [f64; 3],
+        triangles: Vec<[u32; 3]>,
+        animation: Arc<dyn VertexAnimation>,
+        index: usize,
+    ) -> Result<MeshCollider, SimError> {
+        let keys = animation.key_times();
+        let mut times = vec![keys.first().copied().unwrap_or(0.0)];
+        for w in keys.windows(2) {
+            times.extend((1..=ANIMATION_SAMPLES).map(|k| w[0] + (w[1] - w[0]) * k as f64 / ANIMATION_SAMPLES as f64));
+        }
+        let first = animation.vertices_at(times[0]);
+        let mut m = MeshCollider::new(pivot, triangles, vec![first], vec![times[0]], index)?;
+        let (mut prev, mut reach, mut speed, mut step) = (m.frames[0].clone(), m.reach, 0.0f64, 0.0f64);
+        for w in times.windows(2) {
+            let next = animation.vertices_at(w[1]);
+            if next.len() != prev.len() || next.iter().flatten().any(|c| !c.is_finite()) {
+                return Err(SimError::InvalidConfig {
+                    field: "colliders.source",
+                    message: format!(
+                        "collider {index}: the animation gives a wrong or non-finite pose at t = {} s",
+                        w[1]
+                    ),
+                });
+            }
+            for (p, q) in prev.iter().zip(&next) {
+                let d = (0..3).map(|a| (q[a] - p[a]).powi(2)).sum::<f64>().sqrt();
+                step = step.max(d);
+                speed = speed.max(d / (w[1] - w[0]));
+                reach = reach.max((0..3).map(|a| (q[a] - pivot[a]).powi(2)).sum::<f64>().sqrt());
+            }
+            prev = next;
+        }
+        m.reach = reach + step;
+        m.vertex_speed = speed;
+        m.animation = Some(animation);
+        Ok(m)
     }
 
     /// The collider with its field built for grid spacing `dx` (a rigid mesh's once; a
     /// deforming one's per substep, in [`MeshCollider::field_at`]).
     pub fn with_grid(&self, dx: f64) -> MeshCollider {
-        let field = (self.frames.len() == 1).then(|| Arc::new(SparseSdf::build(&self.frames[0], None, self, dx)));
+        let field = (!self.is_deforming()).then(|| Arc::new(SparseSdf::build(&self.frames[0], None, self, dx)));
         MeshCollider {
             pivot: self.pivot,
             reach: self.reach + 0.5 * dx,
@@ -123,14 +191,17 @@ impl MeshCollider {
             frames: self.frames.clone(),
             frame_times: self.frame_times.clone(),
             closed: self.closed,
+            animation: self.animation.clone(),
+            vertex_speed: self.vertex_speed,
             field,
             dx,
             cache: Mutex::new(None),
         }
     }
 
+    /// A sequence of frames or an animation: its field is rebuilt for every substep's time.
     pub fn is_deforming(&self) -> bool {
-        self.frames.len() > 1
+        self.frames.len() > 1 || self.animation.is_some()
     }
 
     /// The rest-placement field at time `t` (`None` before [`MeshCollider::with_grid`]).
@@ -153,8 +224,15 @@ impl MeshCollider {
         Some(f)
     }
 
-    /// Vertices at `t`, linear between the frames around it, and their velocities.
+    /// Vertices at `t` and their velocities: an animation's pose (velocity by central
+    /// difference over ±[`ANIMATION_DT`]), or a sequence's, linear between the frames around `t`.
     pub fn vertices_at(&self, t: f64) -> (Vec<[f64; 3]>, Vec<[f64; 3]>) {
+        if let Some(a) = &self.animation {
+            let (before, after) = (a.vertices_at(t - ANIMATION_DT), a.vertices_at(t + ANIMATION_DT));
+            let inv = 0.5 / ANIMATION_DT;
+            let vel = before.iter().zip(&after).map(|(p, q)| std::array::from_fn(|i| (q[i] - p[i]) * inv)).collect();
+            return (a.vertices_at(t), vel);
+        }
         let ft = &self.frame_times;
         let last = ft.len() - 1;
         let zero = vec![[0.0; 3]; self.frames[0].len()];
@@ -173,8 +251,13 @@ impl MeshCollider {
         (verts, vel)
     }
 
-    /// The fastest any vertex moves between two frames of a sequence.
+    /// The fastest any vertex moves: between two frames of a sequence, or between the times an
+    /// animation was measured at ([`MeshCollider::animated`]).
     pub fn max_vertex_speed(&self) -> f64 {
+        self.vertex_speed
+    }
+
+    fn sequence_speed(&self) -> f64 {
         let mut best = 0.0f64;
         for k in 1..self.frames.len() {
             let dt = self.frame_times[k] - self.frame_times[k - 1];

@@ -671,7 +671,7 @@ impl SimConfig {
         let (t0, t1) = (frame as f64 * d, (frame as f64 + 1.0) * d);
         self.colliders
             .iter()
-            .filter(|c| c.motion.is_moving() && self.reaches_domain(c, t0, t1))
+            .filter(|c| c.moves() && self.reaches_domain(c, t0, t1))
             .map(|c| {
                 let deform = if let ColliderShape::Mesh(m) = &c.shape { m.max_vertex_speed() } else { 0.0 };
                 c.motion.max_speed_between(t0, t1, c.shape.reach()) + deform

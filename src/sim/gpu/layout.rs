@@ -6,6 +6,7 @@
 use bytemuck::{Pod, Zeroable};
 
 use crate::sim::error::SimError;
+use crate::sim::mesh_sdf::SparseSdf;
 use crate::sim::params::{BoundaryMode, ReturnMap};
 use crate::sim::params::{ColliderParams, ColliderShape, MaterialParams, SimConfig};
 
@@ -191,10 +192,14 @@ fn mode_code(m: BoundaryMode) -> u32 {
     }
 }
 
+/// Where a mesh collider's field lies in the mesh buffers: `[brick-table offset, first brick,
+/// first surface-velocity value]` (the last 0 for a rigid field, which has none).
+pub type MeshOffsets = [u32; 3];
+
 /// A collider placed at time `t` (its pose and velocity evaluated on the host in f64, as the
 /// CPU backend does, [`crate::sim::colliders::place`]). `mesh` is where a mesh collider's field
-/// starts in the mesh buffers ([`pack_mesh_fields`]).
-pub fn pack_collider(c: &ColliderParams, t: f64, mesh: [u32; 2]) -> GpuCollider {
+/// for `t` lies in the mesh buffers ([`MeshFields`]).
+pub fn pack_collider(c: &ColliderParams, t: f64, mesh: MeshOffsets) -> GpuCollider {
     let p = crate::sim::colliders::place(c, t);
     let f4 = |v: [f64; 3], w: f32| [v[0] as f32, v[1] as f32, v[2] as f32, w];
     let mode = mode_code(c.mode);
@@ -231,7 +236,7 @@ pub fn pack_collider(c: &ColliderParams, t: f64, mesh: [u32; 2]) -> GpuCollider 
                 kind: [4, mode, mesh[0], mesh[1]],
                 omega: f4(p.angular_velocity, f.h as f32),
                 field: f4(f.origin, f.far),
-                dims: [f.bricks[0], f.bricks[1], f.bricks[2], 0],
+                dims: [f.bricks[0], f.bricks[1], f.bricks[2], if f.vel.is_some() { mesh[2] } else { 0 }],
                 ..base
             },
             // No field (never after `SimConfig::resolve`): acts on nothing.
@@ -240,41 +245,74 @@ pub fn pack_collider(c: &ColliderParams, t: f64, mesh: [u32; 2]) -> GpuCollider 
     }
 }
 
-/// Brick tables, brick values and each collider's `[table, brick]` offsets.
-pub type MeshFields = (Vec<u32>, Vec<f32>, Vec<[u32; 2]>);
+/// Mesh fields for the `mesh_table` and `mesh_phi` buffers: brick tables, then per field its
+/// brick values (64 per brick) followed, for a deforming mesh, by its nodes' surface
+/// velocities (3 per node, so every field's bricks start at a multiple of 64).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct MeshFields {
+    pub table: Vec<u32>,
+    pub phi: Vec<f32>,
+}
 
-/// The mesh colliders' fields concatenated for the `mesh_table` and `mesh_phi` buffers, and
-/// where each collider's starts (zeros for the other colliders). A deforming mesh is refused:
-/// its field changes every substep, and the GPU runs a batch of substeps in one submission.
-pub fn pack_mesh_fields(config: &SimConfig) -> Result<MeshFields, SimError> {
-    let (mut table, mut phi, mut offsets) = (Vec::new(), Vec::new(), Vec::new());
-    for (i, c) in config.colliders.iter().enumerate() {
-        let ColliderShape::Mesh(m) = &c.shape else {
-            offsets.push([0, 0]);
-            continue;
-        };
-        if m.is_deforming() {
-            return Err(SimError::InvalidConfig {
-                field: "colliders.source",
-                message: format!(
-                    "gpu backend: collider {i} is a deforming mesh sequence, which the CPU backend runs \
-                     (`backend = \"cpu\"`); rigid mesh colliders, moving or not, run on both"
-                ),
-            });
+impl MeshFields {
+    /// Appends `f`, placed after `base` (the words already in the buffers before these);
+    /// returns its offsets. Errors when the buffers would outgrow 32-bit offsets.
+    pub fn push(&mut self, f: &SparseSdf, base: (usize, usize), collider: usize) -> Result<MeshOffsets, SimError> {
+        let (t0, p0) = (base.0 + self.table.len(), base.1 + self.phi.len());
+        let vel_words = f.vel.as_ref().map_or(0, |v| 3 * v.len());
+        if p0 + f.phi.len() + vel_words > u32::MAX as usize / 2 || t0 + f.table.len() > u32::MAX as usize / 2 {
+            return Err(SimError::BackendUnavailable(format!("gpu backend: collider {collider}'s field is too large")));
         }
-        let Some(f) = m.field_at(0.0) else {
-            offsets.push([0, 0]);
-            continue;
-        };
-        let (t0, p0) = (table.len(), phi.len());
-        if p0 + f.phi.len() > u32::MAX as usize / 2 {
-            return Err(SimError::BackendUnavailable(format!("gpu backend: collider {i}'s field is too large")));
+        self.table.extend_from_slice(&f.table);
+        self.phi.extend_from_slice(&f.phi);
+        let vel_at = p0 + f.phi.len();
+        if let Some(v) = &f.vel {
+            self.phi.extend(v.iter().flatten());
         }
-        offsets.push([t0 as u32, (p0 / 64) as u32]);
-        table.extend_from_slice(&f.table);
-        phi.extend_from_slice(&f.phi);
+        Ok([t0 as u32, (p0 / 64) as u32, if vel_words > 0 { vel_at as u32 } else { 0 }])
     }
-    Ok((table, phi, offsets))
+}
+
+/// The rigid mesh colliders' fields (built once) and where each collider's starts (zeros for
+/// the other colliders, and for deforming meshes, whose fields [`deforming_fields`] packs per
+/// substep).
+pub fn pack_mesh_fields(config: &SimConfig) -> Result<(MeshFields, Vec<MeshOffsets>), SimError> {
+    let (mut out, mut offsets) = (MeshFields::default(), Vec::new());
+    for (i, c) in config.colliders.iter().enumerate() {
+        let field = match &c.shape {
+            ColliderShape::Mesh(m) if !m.is_deforming() => m.field_at(0.0),
+            _ => None,
+        };
+        offsets.push(match field {
+            Some(f) => out.push(&f, (0, 0), i)?,
+            None => [0; 3],
+        });
+    }
+    Ok((out, offsets))
+}
+
+/// The deforming meshes' fields at each time of `times` (a batch's substep end times, where the
+/// CPU backend builds them too: [`crate::sim::mesh_sdf::MeshCollider::field_at`]), after
+/// `base` words, and every collider's offsets per time (`rigid` for the others).
+pub fn deforming_fields(
+    config: &SimConfig,
+    times: &[f64],
+    rigid: &[MeshOffsets],
+    base: (usize, usize),
+) -> Result<(MeshFields, Vec<Vec<MeshOffsets>>), SimError> {
+    let mut out = MeshFields::default();
+    let mut per_step = Vec::with_capacity(times.len());
+    for &t in times {
+        let mut offsets = rigid.to_vec();
+        for (i, c) in config.colliders.iter().enumerate() {
+            let ColliderShape::Mesh(m) = &c.shape else { continue };
+            if let Some(f) = m.field_at(t).filter(|_| m.is_deforming()) {
+                offsets[i] = out.push(&f, base, i)?;
+            }
+        }
+        per_step.push(offsets);
+    }
+    Ok((out, per_step))
 }
 
 /// The grid the kernels address: nodes per axis (enough for any particle the CPU backend keeps
@@ -372,9 +410,10 @@ mod tests {
         assert_eq!(checked, 3, "Params, Material and Collider must all be found");
     }
 
-    /// Rigid mesh fields are packed at their offsets; a deforming sequence is refused by name.
+    /// Rigid mesh fields are packed once at their offsets; a deforming mesh's are packed per
+    /// substep time after them, with its surface velocities after its values.
     #[test]
-    fn mesh_fields_pack_and_a_deforming_mesh_is_refused() {
+    fn mesh_fields_pack_rigid_once_and_deforming_per_substep() {
         use crate::sim::mesh_sdf::MeshCollider;
         let (v, t) = crate::sim::mesh_sdf::tests::box_mesh([0.0; 3], [0.1; 3]);
         let rigid = MeshCollider::new([0.0; 3], t.clone(), vec![v.clone()], vec![0.0], 0).unwrap().with_grid(0.05);
@@ -402,13 +441,29 @@ mod tests {
             deterministic: true,
             track_total_deformation: false,
         };
-        let (table, phi, offsets) = pack_mesh_fields(&config).unwrap();
-        let one = (table.len() / 2, phi.len() / 2);
-        assert_eq!(offsets, [[0, 0], [0, 0], [one.0 as u32, (one.1 / 64) as u32]]);
-        assert_eq!(&phi[..one.1], &phi[one.1..]);
+        let (fields, offsets) = pack_mesh_fields(&config).unwrap();
+        let one = (fields.table.len() / 2, fields.phi.len() / 2);
+        assert_eq!(offsets, [[0, 0, 0], [0, 0, 0], [one.0 as u32, (one.1 / 64) as u32, 0]]);
+        assert_eq!(&fields.phi[..one.1], &fields.phi[one.1..]);
         config.colliders.push(mesh(deforming));
-        let e = pack_mesh_fields(&config).unwrap_err().to_string();
-        assert!(e.contains("collider 3") && e.contains("deforming") && e.contains("backend = \"cpu\""), "{e}");
+        let (rigid_fields, rigid_offsets) = pack_mesh_fields(&config).unwrap();
+        assert_eq!(rigid_fields, fields, "the deforming mesh is not in the rigid pack");
+        let base = (fields.table.len(), fields.phi.len());
+        let (dynamic, per_step) = deforming_fields(&config, &[0.25, 0.5], &rigid_offsets, base).unwrap();
+        let ColliderShape::Mesh(m) = &config.colliders[3].shape else { unreachable!() };
+        let (a, b) = (m.field_at(0.25).unwrap(), m.field_at(0.5).unwrap());
+        let bricks = a.phi.len() / 64;
+        assert_eq!(per_step[0][3], [base.0 as u32, (base.1 / 64) as u32, (base.1 + a.phi.len()) as u32]);
+        let second = base.1 + a.phi.len() + 3 * 64 * bricks;
+        assert_eq!(
+            per_step[1][3],
+            [(base.0 + a.table.len()) as u32, (second / 64) as u32, (second + b.phi.len()) as u32]
+        );
+        assert_eq!(per_step[1][..3], rigid_offsets[..3]);
+        // The surface velocity (0.1 m/s along x) sits after the values.
+        let v0 = per_step[0][3][2] as usize - base.1;
+        assert!(dynamic.phi[v0..v0 + 3 * 64 * bricks].chunks(3).any(|c| (c[0] - 0.1).abs() < 1e-6 && c[1] == 0.0));
+        assert_eq!(dynamic.phi.len(), 4 * (a.phi.len() + b.phi.len()));
     }
 
     #[test]

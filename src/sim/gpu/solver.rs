@@ -19,14 +19,14 @@ use crate::sim::params::{validate_setup, SimConfig};
 use crate::sim::state::IDENTITY;
 use crate::sim::Backend;
 
-use super::buffers::{grid_buffers, too_big, BufferSizes, Buffers};
+use super::buffers::{grid_buffers, storage, too_big, BufferSizes, Buffers};
 use super::context::GpuContext;
 use super::kernels::{groups, groups_for_threads, BindGroups, Kernels};
 use super::layout::{
-    fixed_point_scales, pack_collider, pack_mesh_fields, GpuCollider, GpuMaterial, GpuParams, GridDims, BLOCK,
-    INACTIVE, MAX_BATCH, MAX_COLLIDERS, STAT_ACTIVE_BLOCKS, STAT_BAD, STAT_BAD_MATERIAL, STAT_BATCH_MAX_SPEED,
-    STAT_ENERGY_SUBSTEP, STAT_ENERGY_TOTAL, STAT_FIRST_BAD_SUBSTEP, STAT_MAX_ACTIVE, STAT_MAX_SPEED, STAT_NONFINITE,
-    STAT_OVERFLOW, STAT_WORDS,
+    deforming_fields, fixed_point_scales, pack_collider, pack_mesh_fields, GpuCollider, GpuMaterial, GpuParams,
+    GridDims, MeshFields, MeshOffsets, BLOCK, INACTIVE, MAX_BATCH, MAX_COLLIDERS, STAT_ACTIVE_BLOCKS, STAT_BAD,
+    STAT_BAD_MATERIAL, STAT_BATCH_MAX_SPEED, STAT_ENERGY_SUBSTEP, STAT_ENERGY_TOTAL, STAT_FIRST_BAD_SUBSTEP,
+    STAT_MAX_ACTIVE, STAT_MAX_SPEED, STAT_NONFINITE, STAT_OVERFLOW, STAT_WORDS,
 };
 use super::shaders::AtomicsMode;
 
@@ -102,9 +102,17 @@ pub struct GpuSolver {
     pins: crate::sim::pins::PinSet,
     /// Set by a signal handler: stop at the next batch boundary.
     cancel: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
-    /// Where each collider's mesh field starts in the mesh buffers.
-    mesh_offsets: Vec<[u32; 2]>,
+    /// Where each collider's mesh field starts in the mesh buffers (rigid fields; zeros for
+    /// deforming ones, whose fields follow the rigid ones, packed per batch).
+    mesh_offsets: Vec<MeshOffsets>,
+    /// The rigid mesh fields, kept to refill the mesh buffers when they grow.
+    mesh_rigid: MeshFields,
+    /// Whether a mesh collider deforms (its field is rebuilt for every substep's time).
+    deforming: bool,
 }
+
+/// Most substeps in a batch while a mesh deforms: each substep's field is packed and uploaded.
+const DEFORMING_BATCH: usize = 8;
 
 /// The rigid bodies in the kernels' layout (`sim::cpu::rigid::RigidBodies::flat`).
 struct RigidLayout {
@@ -190,8 +198,12 @@ impl GpuSolver {
         check("the block table", total_blocks * 4)?;
         let materials: Vec<GpuMaterial> = config.materials.iter().map(GpuMaterial::from_params).collect();
         let capacity = initial_capacity(&config, &dims, &host);
-        let (mesh_table, mesh_phi, mesh_offsets) = pack_mesh_fields(&config)?;
-        check("the mesh colliders' fields", mesh_phi.len() as u64 * 4)?;
+        let (mesh_rigid, mesh_offsets) = pack_mesh_fields(&config)?;
+        check("the mesh colliders' fields", mesh_rigid.phi.len() as u64 * 4)?;
+        let deforming = config
+            .colliders
+            .iter()
+            .any(|c| matches!(&c.shape, crate::sim::params::ColliderShape::Mesh(m) if m.is_deforming()));
         let sizes = BufferSizes {
             particles: n as u64,
             materials: materials.len() as u64,
@@ -200,15 +212,15 @@ impl GpuSolver {
             total_deformation: config.track_total_deformation,
             rigid_bodies: rigid.offsets.len() as u64 - 1,
             rigid_members: rigid.members.len() as u64,
-            mesh_table: mesh_table.len() as u64,
-            mesh_phi: mesh_phi.len() as u64,
+            mesh_table: mesh_rigid.table.len() as u64,
+            mesh_phi: mesh_rigid.phi.len() as u64,
         };
         let bufs = Buffers::new(&ctx, mode, params_stride, &sizes, capacity, max_binding)?;
         ctx.queue.write_buffer(&bufs.materials, 0, bytemuck::cast_slice(&materials));
         let rigid_bodies = rigid.upload(&ctx, &bufs);
-        if !mesh_phi.is_empty() {
-            ctx.queue.write_buffer(&bufs.mesh_table, 0, bytemuck::cast_slice(&mesh_table));
-            ctx.queue.write_buffer(&bufs.mesh_phi, 0, bytemuck::cast_slice(&mesh_phi));
+        if !mesh_rigid.phi.is_empty() {
+            ctx.queue.write_buffer(&bufs.mesh_table, 0, bytemuck::cast_slice(&mesh_rigid.table));
+            ctx.queue.write_buffer(&bufs.mesh_phi, 0, bytemuck::cast_slice(&mesh_rigid.phi));
         }
         let groups = kernels.bind(&ctx, &bufs, params_size);
         let guard = EnergyGuard::new(&config, 0.0);
@@ -241,6 +253,8 @@ impl GpuSolver {
             pins: Default::default(),
             cancel: None,
             mesh_offsets,
+            mesh_rigid,
+            deforming,
         };
         s.upload();
         s.guard.energy0 = s.energies().total();
@@ -337,7 +351,7 @@ impl GpuSolver {
         if n == 0 {
             return Ok(Vec::new());
         }
-        let params = self.params_for(0.0, 0, self.time);
+        let params = self.params_for(0.0, 0, self.time, &self.mesh_offsets);
         self.ctx.queue.write_buffer(&self.bufs.params, 0, bytemuck::bytes_of(&params));
         let mut enc = self.ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("frame") });
         {
@@ -349,10 +363,12 @@ impl GpuSolver {
         Ok(bytemuck::pod_collect_to_vec(&self.ctx.read_buffer(&self.bufs.rotation, n * 16)?[..(n * 16) as usize]))
     }
 
-    fn params_for(&self, dt: f64, substep_in_frame: u32, t_end: f64) -> GpuParams {
+    /// The kernels' parameters for a substep ending at `t_end`, with the colliders' mesh fields
+    /// at `mesh`.
+    fn params_for(&self, dt: f64, substep_in_frame: u32, t_end: f64, mesh: &[MeshOffsets]) -> GpuParams {
         let c = &self.config;
         let mut colliders = [<GpuCollider as bytemuck::Zeroable>::zeroed(); MAX_COLLIDERS];
-        for ((slot, col), mesh) in colliders.iter_mut().zip(&c.colliders).zip(&self.mesh_offsets) {
+        for ((slot, col), mesh) in colliders.iter_mut().zip(&c.colliders).zip(mesh) {
             *slot = pack_collider(col, t_end, *mesh);
         }
         GpuParams {
@@ -371,7 +387,7 @@ impl GpuSolver {
 
     /// Submits the substeps `(dt, index in frame)` starting at `self.time`, then reads the stats.
     fn run_batch(&mut self, steps: &[(f64, u32)]) -> Result<BatchStats, SimError> {
-        self.encode_batch(steps);
+        self.encode_batch(steps)?;
         let raw = self.ctx.read_buffer(&self.bufs.stats, (STAT_WORDS * 4) as u64)?;
         let w: Vec<u32> = bytemuck::pod_collect_to_vec(&raw[..STAT_WORDS * 4]);
         Ok(BatchStats {
@@ -389,13 +405,23 @@ impl GpuSolver {
         })
     }
 
-    /// Writes the batch's parameters, resets the stats and submits the kernels (no wait).
-    fn encode_batch(&mut self, steps: &[(f64, u32)]) {
+    /// Writes the batch's parameters (and deforming meshes' fields), resets the stats and
+    /// submits the kernels (no wait).
+    fn encode_batch(&mut self, steps: &[(f64, u32)]) -> Result<(), SimError> {
         let mut all = Vec::with_capacity(steps.len() * self.params_stride as usize);
-        let mut t = self.time;
-        for &(dt, index) in steps {
-            t += dt;
-            let p = self.params_for(dt, index, t);
+        let times: Vec<f64> = steps
+            .iter()
+            .scan(self.time, |t, &(dt, _)| {
+                *t += dt;
+                Some(*t)
+            })
+            .collect();
+        let meshes = match self.deforming {
+            true => self.upload_deforming(&times)?,
+            false => vec![self.mesh_offsets.clone(); steps.len()],
+        };
+        for ((&(dt, index), &t), mesh) in steps.iter().zip(&times).zip(&meshes) {
+            let p = self.params_for(dt, index, t, mesh);
             let mut bytes = bytemuck::bytes_of(&p).to_vec();
             bytes.resize(self.params_stride as usize, 0);
             all.extend_from_slice(&bytes);
@@ -447,6 +473,45 @@ impl GpuSolver {
             }
         }
         self.ctx.queue.submit([enc.finish()]);
+        Ok(())
+    }
+
+    /// Builds the deforming meshes' fields for each time of `times` (the substeps' end times,
+    /// as the CPU backend does), writes them after the rigid fields (growing the mesh buffers
+    /// and rebinding when they do not fit) and returns each substep's collider offsets.
+    fn upload_deforming(&mut self, times: &[f64]) -> Result<Vec<Vec<MeshOffsets>>, SimError> {
+        let base = (self.mesh_rigid.table.len(), self.mesh_rigid.phi.len());
+        let (dynamic, per_step) = deforming_fields(&self.config, times, &self.mesh_offsets, base)?;
+        let need = ((base.0 + dynamic.table.len()) as u64 * 4, (base.1 + dynamic.phi.len()) as u64 * 4);
+        let ctx = &self.ctx;
+        if need.0 > self.bufs.mesh_table.size() || need.1 > self.bufs.mesh_phi.size() {
+            let max = ctx.limits.max_storage_buffer_binding_size;
+            if need.0.max(need.1) > max {
+                return Err(too_big("the deforming mesh colliders' fields", need.0.max(need.1), max, &ctx.info.name));
+            }
+            let room = |n: u64| (n + n / 2).min(max);
+            self.bufs.mesh_table = storage(ctx, "mesh_table", room(need.0), wgpu::BufferUsages::empty());
+            self.bufs.mesh_phi = storage(ctx, "mesh_phi", room(need.1), wgpu::BufferUsages::empty());
+            if !self.mesh_rigid.phi.is_empty() {
+                ctx.queue.write_buffer(&self.bufs.mesh_table, 0, bytemuck::cast_slice(&self.mesh_rigid.table));
+                ctx.queue.write_buffer(&self.bufs.mesh_phi, 0, bytemuck::cast_slice(&self.mesh_rigid.phi));
+            }
+            self.groups = self.kernels.bind(ctx, &self.bufs, std::mem::size_of::<GpuParams>() as u64);
+        }
+        if !dynamic.phi.is_empty() {
+            ctx.queue.write_buffer(&self.bufs.mesh_table, base.0 as u64 * 4, bytemuck::cast_slice(&dynamic.table));
+            ctx.queue.write_buffer(&self.bufs.mesh_phi, base.1 as u64 * 4, bytemuck::cast_slice(&dynamic.phi));
+        }
+        Ok(per_step)
+    }
+
+    /// Most substeps one batch may hold.
+    fn max_batch(&self) -> usize {
+        if self.deforming {
+            DEFORMING_BATCH
+        } else {
+            MAX_BATCH
+        }
     }
 
     /// Reallocates the grid for `blocks` slots (and rebuilds the bind group).
@@ -514,7 +579,7 @@ impl GpuSolver {
             let mut steps = Vec::new();
             let mut t = self.time;
             let mut finished = false;
-            let batch = if *per_substep { 1 } else { self.batch_limit };
+            let batch = if *per_substep { 1 } else { self.batch_limit.min(self.max_batch()) };
             while steps.len() < batch && t < frame_end {
                 let remaining = frame_end - t;
                 let mut dt = full.min(remaining);
@@ -658,7 +723,7 @@ impl GpuSolver {
         let mut done = 0u32;
         let mut tries = 0;
         while done < count {
-            let k = (count - done).min(MAX_BATCH as u32);
+            let k = (count - done).min(self.max_batch() as u32);
             let steps: Vec<(f64, u32)> = (0..k).map(|i| (dt, done + i)).collect();
             if self.cancel.as_ref().is_some_and(|c| c.load(std::sync::atomic::Ordering::SeqCst)) {
                 return Err(SimError::Cancelled { frames: self.frame });
@@ -697,9 +762,9 @@ impl GpuSolver {
     pub fn run_substeps_unchecked(&mut self, dt: f64, count: u32) -> Result<(), SimError> {
         let mut done = 0u32;
         while done < count {
-            let k = (count - done).min(MAX_BATCH as u32);
+            let k = (count - done).min(self.max_batch() as u32);
             let steps: Vec<(f64, u32)> = (0..k).map(|i| (dt, done + i)).collect();
-            self.encode_batch(&steps);
+            self.encode_batch(&steps)?;
             self.time += dt * k as f64;
             done += k;
         }

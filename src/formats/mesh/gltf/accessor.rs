@@ -26,6 +26,12 @@ pub enum Role {
     MorphPosition,
     /// An application-specific (`_`-prefixed) scalar vertex attribute: a painted weight.
     Custom,
+    /// An animation sampler's key times.
+    AnimationInput,
+    /// An animation sampler's translations, scales or morph weights.
+    AnimationOutput,
+    /// An animation sampler's rotations.
+    AnimationRotation,
 }
 
 /// Most elements an accessor without a buffer view (all zeros, maybe sparse) may claim: its
@@ -44,6 +50,9 @@ impl Role {
             Role::InverseBindMatrices => "inverseBindMatrices",
             Role::MorphPosition => "morph target POSITION",
             Role::Custom => "custom attribute",
+            Role::AnimationInput => "animation input",
+            Role::AnimationOutput => "animation output",
+            Role::AnimationRotation => "animation rotation output",
         }
     }
 
@@ -55,7 +64,9 @@ impl Role {
             Role::Joints | Role::Weights => t == Type::Vec4,
             Role::Indices => t == Type::Scalar,
             Role::InverseBindMatrices => t == Type::Mat4,
-            Role::Custom => t == Type::Scalar,
+            Role::Custom | Role::AnimationInput => t == Type::Scalar,
+            Role::AnimationOutput => matches!(t, Type::Vec3 | Type::Scalar),
+            Role::AnimationRotation => t == Type::Vec4,
         }
     }
 
@@ -79,6 +90,13 @@ impl Role {
             Role::InverseBindMatrices => matches!((c, normalized), (F32, false)),
             // The spec leaves custom attributes to the application: any scalar component.
             Role::Custom => !(c == F32 && normalized),
+            Role::AnimationInput => c == F32 && !normalized,
+            // §3.11: float, or (rotations, weights) normalised 8- and 16-bit integers.
+            Role::AnimationOutput | Role::AnimationRotation => match c {
+                F32 => !normalized,
+                I8 | U8 | I16 | U16 => normalized,
+                U32 => false,
+            },
         }
     }
 }

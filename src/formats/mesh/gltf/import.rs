@@ -13,7 +13,7 @@ use gltf::mesh::Mode;
 use nalgebra::{Matrix4, Vector4};
 
 use super::accessor::{self, Role, ViewBytes};
-use super::shared::{hint_for, Importer, MAX_NODE_DEPTH};
+use super::shared::{hint_for, Importer, Influences, Loaded, Recipe, MAX_NODE_DEPTH};
 use super::skin::{morph_weights, NodeWorlds, Skinning};
 use super::{draco, meshopt};
 use crate::formats::mesh::texture::MAX_TEXTURE_SIZE;
@@ -55,6 +55,13 @@ const COLOUR_CHANGING_OPTIONAL: &[&str] = &[
 
 /// Reads a `.gltf` (with external or embedded buffers) or `.glb` into a world-space [`Mesh`].
 pub fn load_gltf(path: &Path) -> Result<Mesh, FormatError> {
+    let loaded = load_document(path)?;
+    Ok(import_mesh(path, &loaded, false)?.0)
+}
+
+/// The file parsed, its required extensions and indices checked, its buffers and meshopt views
+/// read.
+pub(super) fn load_document(path: &Path) -> Result<Loaded, FormatError> {
     let bytes = std::fs::read(path).map_err(|source| FormatError::io(path, source))?;
     let gltf = gltf::Gltf::from_slice_without_validation(&bytes)
         .map_err(|e| FormatError::Gltf { path: path.to_path_buf(), message: e.to_string() })?;
@@ -63,18 +70,29 @@ pub fn load_gltf(path: &Path) -> Result<Mesh, FormatError> {
     let root = gltf.document.as_json();
     let buffers = load_buffers(path, root, gltf.blob.clone())?;
     let decoded = decode_meshopt_views(path, root, &buffers)?;
+    Ok(Loaded { gltf, buffers, decoded })
+}
+
+/// The default scene's mesh at the pose the file describes; with `record`, also every
+/// primitive's unposed vertices ([`Recipe`]) for posing it at other times.
+pub(super) fn import_mesh(
+    path: &Path,
+    loaded: &Loaded,
+    record: bool,
+) -> Result<(Mesh, Option<Vec<Recipe>>), FormatError> {
+    let root = loaded.gltf.document.as_json();
     let worlds = NodeWorlds::new(root).map_err(|(field, m)| gltf_field(path, field, m))?;
     let mut importer = Importer {
         path,
-        doc: &gltf.document,
+        doc: &loaded.gltf.document,
         root,
-        buffers: &buffers,
-        decoded,
+        loaded,
         mesh: Mesh::default(),
         default_material: 0,
         material_uv: Vec::new(),
         texture_slots: vec![None; root.textures.len()],
         downsampled: 0,
+        recipes: record.then(Vec::new),
     };
     importer.mesh.warnings = optional_extension_warnings(root);
     importer.materials()?;
@@ -86,10 +104,11 @@ pub fn load_gltf(path: &Path) -> Result<Mesh, FormatError> {
             .warnings
             .push(format!("{n} texture(s) larger than {0}×{0} were downsampled to fit", MAX_TEXTURE_SIZE));
     }
-    importer.mesh.require_triangles(path)
+    let recipes = importer.recipes.take();
+    Ok((importer.mesh.require_triangles(path)?, recipes))
 }
 
-fn gltf_field(path: &Path, field: String, message: String) -> FormatError {
+pub(super) fn gltf_field(path: &Path, field: String, message: String) -> FormatError {
     FormatError::GltfField { path: path.to_path_buf(), field, message }
 }
 
@@ -278,8 +297,11 @@ impl Importer<'_> {
             let name = json.name.clone().or(mesh.name.clone()).unwrap_or_else(|| format!("node{node}"));
             self.mesh.node_names.push(name);
             let weights = morph_weights(json, mesh);
+            let skin = json.skin.map(|s| s.value());
             for p in 0..mesh.primitives.len() {
-                self.primitive(mesh_index, p, &world, skinning.as_ref(), &weights, node_id)?;
+                let at =
+                    Placement { node, skin, world: &world, skinning: skinning.as_ref(), weights: &weights, node_id };
+                self.primitive(mesh_index, p, &at)?;
             }
         }
         let children: Vec<usize> = json.children.iter().flatten().map(|c| c.value()).collect();
@@ -289,15 +311,8 @@ impl Importer<'_> {
         Ok(())
     }
 
-    fn primitive(
-        &mut self,
-        mesh_index: usize,
-        p: usize,
-        world: &Matrix4<f32>,
-        skinning: Option<&Skinning>,
-        weights: &[f32],
-        node_id: u32,
-    ) -> Result<(), FormatError> {
+    fn primitive(&mut self, mesh_index: usize, p: usize, at: &Placement) -> Result<(), FormatError> {
+        let Placement { world, skinning, weights, node_id, .. } = *at;
         let field = format!("meshes[{mesh_index}].primitives[{p}]");
         let root = self.root;
         let prim = &root.meshes[mesh_index].primitives[p];
@@ -322,12 +337,28 @@ impl Importer<'_> {
         if let Some(&bad) = g.indices.iter().find(|&&i| i as usize >= n) {
             return Err(self.field_error(format!("{field}.indices"), format!("index {bad} ≥ vertex count {n}")));
         }
-        if draco_ext.is_none() {
-            self.apply_morph_targets(prim, &field, weights, &mut g.positions)?;
+        let targets = match draco_ext {
+            None => self.morph_targets(prim, &field, n, |k| {
+                self.recipes.is_some() || weights.get(k).is_some_and(|&w| w != 0.0)
+            })?,
+            Some(_) => Vec::new(),
+        };
+        if let Some(recipes) = self.recipes.as_mut() {
+            let influences = skinning.and(g.joints.clone());
+            let first = self.mesh.positions.len();
+            recipes.push(Recipe {
+                node: at.node,
+                skin: at.skin,
+                first,
+                base: g.positions.clone(),
+                targets: targets.clone(),
+                influences,
+            });
         }
+        morph(&mut g.positions, &targets, weights);
         let transforms: Vec<Matrix4<f32>> = match (skinning, &g.joints) {
-            (Some(skin), Some((joints, w))) => skin
-                .vertex_matrices(joints, w, world)
+            (Some(skin), Some(inf)) => skin
+                .vertex_matrices(inf, world)
                 .map_err(|m| self.field_error(format!("{field}.attributes.JOINTS_0"), m))?,
             _ => vec![*world; 1],
         };
@@ -362,33 +393,58 @@ impl Importer<'_> {
         Ok(())
     }
 
-    /// Adds `Σ weight × displacement` of the targets' POSITION to the base positions.
-    fn apply_morph_targets(
+    /// Each morph target's POSITION displacements, read where `wanted(k)` (`None` elsewhere
+    /// and for targets without POSITION).
+    fn morph_targets(
         &self,
         prim: &gltf::json::mesh::Primitive,
         field: &str,
-        weights: &[f32],
-        positions: &mut [[f32; 3]],
-    ) -> Result<(), FormatError> {
-        let Some(targets) = &prim.targets else { return Ok(()) };
+        n: usize,
+        wanted: impl Fn(usize) -> bool,
+    ) -> Result<Vec<Option<Vec<[f32; 3]>>>, FormatError> {
+        let Some(targets) = &prim.targets else { return Ok(Vec::new()) };
+        let mut out = Vec::with_capacity(targets.len());
         for (k, target) in targets.iter().enumerate() {
-            let w = weights.get(k).copied().unwrap_or(0.0);
-            let Some(index) = target.positions else { continue };
-            if w == 0.0 {
+            let Some(index) = target.positions.filter(|_| wanted(k)) else {
+                out.push(None);
                 continue;
-            }
+            };
             let d = accessor::read_f32::<3>(self.root, self, index.value(), Role::MorphPosition)
                 .map_err(|m| self.accessor_error(format!("{field}.targets[{k}].POSITION"), m))?;
-            if d.len() != positions.len() {
+            if d.len() != n {
                 return Err(self.field_error(format!("{field}.targets[{k}].POSITION"), "count differs from POSITION's"));
             }
-            for (p, d) in positions.iter_mut().zip(&d) {
-                for a in 0..3 {
-                    p[a] += w * d[a];
-                }
+            out.push(Some(d));
+        }
+        Ok(out)
+    }
+}
+
+/// Where a mesh node's primitives go: the node, its skin (index and posed joints), its world
+/// matrix, morph weights and our node id.
+#[derive(Clone, Copy)]
+struct Placement<'a> {
+    node: usize,
+    skin: Option<usize>,
+    world: &'a Matrix4<f32>,
+    skinning: Option<&'a Skinning>,
+    weights: &'a [f32],
+    node_id: u32,
+}
+
+/// Adds `Σ weight × displacement` of the morph targets to the base positions.
+pub(super) fn morph(positions: &mut [[f32; 3]], targets: &[Option<Vec<[f32; 3]>>], weights: &[f32]) {
+    for (k, d) in targets.iter().enumerate() {
+        let w = weights.get(k).copied().unwrap_or(0.0);
+        let Some(d) = d else { continue };
+        if w == 0.0 {
+            continue;
+        }
+        for (p, d) in positions.iter_mut().zip(d) {
+            for a in 0..3 {
+                p[a] += w * d[a];
             }
         }
-        Ok(())
     }
 }
 
@@ -398,8 +454,8 @@ struct Geometry {
     uvs: Vec<[f32; 2]>,
     colors: Vec<[f32; 4]>,
     indices: Vec<u32>,
-    /// JOINTS_0 (4 per vertex) and WEIGHTS_0, read for skinned nodes.
-    joints: Option<(Vec<u32>, Vec<[f32; 4]>)>,
+    /// JOINTS_0/WEIGHTS_0 (and JOINTS_1/WEIGHTS_1 when present), read for skinned nodes.
+    joints: Option<Influences>,
     /// Scalar `_`-prefixed custom attributes (painted weights), named with their `_`.
     custom: Vec<(String, Vec<f32>)>,
 }
@@ -437,19 +493,22 @@ impl Importer<'_> {
             Some(a) => accessor::read_u32(self.root, self, a, Role::Indices).map_err(err("indices".into()))?,
             None => (0..n as u32).collect(),
         };
-        let joints = match (skinned, attr(Semantic::Joints(0)), attr(Semantic::Weights(0))) {
-            (true, Some(j), Some(w)) => Some((
-                accessor::read_u32(self.root, self, j, Role::Joints).map_err(err("attributes.JOINTS_0".into()))?,
-                accessor::read_f32::<4>(self.root, self, w, Role::Weights)
-                    .map_err(err("attributes.WEIGHTS_0".into()))?,
-            )),
-            _ => None,
-        };
-        if let Some((j, w)) = &joints {
-            if j.len() != 4 * n || w.len() != n {
-                return Err(self.field_error(format!("{field}.attributes.JOINTS_0"), "count differs from POSITION's"));
+        let mut sets: Vec<(Vec<u32>, Vec<[f32; 4]>)> = Vec::new();
+        for s in 0..2 {
+            let (Some(j), Some(w)) = (attr(Semantic::Joints(s)), attr(Semantic::Weights(s))) else { break };
+            if !skinned {
+                break;
             }
+            let joints =
+                accessor::read_u32(self.root, self, j, Role::Joints).map_err(err(format!("attributes.JOINTS_{s}")))?;
+            let weights = accessor::read_f32::<4>(self.root, self, w, Role::Weights)
+                .map_err(err(format!("attributes.WEIGHTS_{s}")))?;
+            if joints.len() != 4 * n || weights.len() != n {
+                return Err(self.field_error(format!("{field}.attributes.JOINTS_{s}"), "count differs from POSITION's"));
+            }
+            sets.push((joints, weights));
         }
+        let joints = interleave(sets, n);
         let custom = self.custom_attributes(prim, field)?;
         Ok(Geometry { positions, uvs, colors, indices, joints, custom })
     }
@@ -498,10 +557,29 @@ impl Importer<'_> {
             uvs: d.uvs.unwrap_or_else(|| vec![[0.0; 2]; n]),
             colors: d.colors.unwrap_or_else(|| vec![[1.0; 4]; n]),
             indices: d.indices,
-            joints: d.joints,
+            joints: d.joints.map(|(joints, weights)| Influences { joints, weights, sets: 1 }),
             // Draco's generic attributes carry no glTF name here; painted weights need a plain primitive.
             custom: Vec::new(),
         })
+    }
+}
+
+/// Influence sets of `n` vertices, vertex-major ([`Influences`]); `None` for no set.
+fn interleave(sets: Vec<(Vec<u32>, Vec<[f32; 4]>)>, n: usize) -> Option<Influences> {
+    match sets.len() {
+        0 => None,
+        1 => sets.into_iter().next().map(|(joints, weights)| Influences { joints, weights, sets: 1 }),
+        k => {
+            let mut joints = Vec::with_capacity(4 * k * n);
+            let mut weights = Vec::with_capacity(k * n);
+            for v in 0..n {
+                for (j, w) in &sets {
+                    joints.extend_from_slice(&j[4 * v..4 * v + 4]);
+                    weights.push(w[v]);
+                }
+            }
+            Some(Influences { joints, weights, sets: k })
+        }
     }
 }
 

@@ -41,9 +41,8 @@ pub(super) struct Importer<'a> {
     pub(super) path: &'a Path,
     pub(super) doc: &'a gltf::Document,
     pub(super) root: &'a gltf::json::Root,
-    pub(super) buffers: &'a [gltf::buffer::Data],
-    /// Decoded meshopt views, by buffer-view index.
-    pub(super) decoded: Vec<Option<Vec<u8>>>,
+    /// The file's buffers and decoded meshopt views (geometry is read through it).
+    pub(super) loaded: &'a Loaded,
     pub(super) mesh: Mesh,
     /// glTF material index → our material index (the last entry is glTF's default material).
     pub(super) default_material: u32,
@@ -53,13 +52,52 @@ pub(super) struct Importer<'a> {
     pub(super) texture_slots: Vec<Option<usize>>,
     /// Textures downsampled to the size limit (reported once).
     pub(super) downsampled: usize,
+    /// When set, every primitive's unposed vertices, for posing at other times ([`Recipe`]).
+    pub(super) recipes: Option<Vec<Recipe>>,
+}
+
+/// Skin influences of a primitive's vertices: `sets` groups of 4 per vertex (JOINTS_0/WEIGHTS_0,
+/// then JOINTS_1/WEIGHTS_1 when present); vertex `v`'s group `s` is `joints[4 (v sets + s)..]`
+/// and `weights[v sets + s]`.
+#[derive(Debug, Clone, PartialEq)]
+pub(super) struct Influences {
+    pub joints: Vec<u32>,
+    pub weights: Vec<[f32; 4]>,
+    pub sets: usize,
+}
+
+/// One primitive's vertices before morphing and posing, and what poses them: the mesh node,
+/// its skin, each morph target's displacements. `first` is its first vertex in the mesh.
+#[derive(Debug, Clone, PartialEq)]
+pub(super) struct Recipe {
+    pub node: usize,
+    pub skin: Option<usize>,
+    pub first: usize,
+    pub base: Vec<[f32; 3]>,
+    /// Per morph target, its POSITION displacements (none when the target moves no position).
+    pub targets: Vec<Option<Vec<[f32; 3]>>>,
+    pub influences: Option<Influences>,
 }
 
 impl ViewBytes for Importer<'_> {
     fn view_bytes(&self, view: usize) -> Result<Cow<'_, [u8]>, String> {
+        self.loaded.view_bytes(view)
+    }
+}
+
+/// A glTF file read up to its data: the document, its buffers and its decoded meshopt views.
+pub(super) struct Loaded {
+    pub gltf: gltf::Gltf,
+    pub buffers: Vec<gltf::buffer::Data>,
+    /// Decoded meshopt views, by buffer-view index.
+    pub decoded: Vec<Option<Vec<u8>>>,
+}
+
+impl ViewBytes for Loaded {
+    fn view_bytes(&self, view: usize) -> Result<Cow<'_, [u8]>, String> {
         match self.decoded.get(view) {
             Some(Some(bytes)) => Ok(Cow::Borrowed(bytes)),
-            _ => accessor::plain_view_bytes(self.root, self.buffers, view).map(Cow::Borrowed),
+            _ => accessor::plain_view_bytes(self.gltf.document.as_json(), &self.buffers, view).map(Cow::Borrowed),
         }
     }
 }
