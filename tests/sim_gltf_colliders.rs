@@ -5,10 +5,11 @@
 //!   armature bending a column, whose constant channels it writes as STEP), export each with their glTF exporter and write
 //!   their own evaluated vertices at whole and fractional frames
 //!   (`tests/clients/blender_anim_colliders.py`). Read as a scene's collider, our vertices at
-//!   each frame's time (Blender writes frame f at f / fps) must be Blender's, Z-up, within
-//!   0.1 mm (the exporter stores f32; it samples the armature per frame, and between frames we
-//!   slerp where Blender interpolates its quaternion keys linearly and normalises: well under
-//!   0.1 mm at 2.5° per frame). Khronos' gltf-validator must find no error in the files.
+//!   each frame's time (Blender writes frame f at f / fps) must be Blender's, Z-up, within 1 µm
+//!   at whole frames (the file holds f32; measured ≤ 1e-7 m) and 0.1 mm between them (measured
+//!   ≤ 1e-7 m where the file holds Blender's own keys; 7.6e-5 m for the armature, which the
+//!   exporter samples once per frame while Blender evaluates its quaternion keys in between).
+//!   Khronos' gltf-validator must find no error in the files.
 //! - A glTF piston (a box whose morph target pushes its +x face 20 cm out in 0.25 s, written
 //!   here) pushes a gelatine cube (E = 2·10⁴ Pa, ρ = 1000) along the ground: no particle inside
 //!   the piston's core (the box at that time shrunk by one cell) in any frame, and the cube
@@ -77,21 +78,28 @@ fn blender_animated_gltf_colliders_match_blenders_evaluated_vertices() {
             let c = mesh_collider(dir.path(), &format!("{case}.glb"), "").unwrap_or_else(|e| panic!("{case}: {e}"));
             let splatbake::sim::ColliderShape::Mesh(m) = &c.shape else { panic!("{case}: not a mesh collider") };
             assert!(m.is_deforming(), "{case}: the animation was not picked up");
-            let (mut worst, mut moved) = (0.0f64, 0.0f64);
+            let (mut whole, mut between, mut moved) = (0.0f64, 0.0f64, 0.0f64);
             let first = &want.frames[0].verts;
             for f in &want.frames {
                 let (ours, _) = m.vertices_at(f.frame / want.fps);
                 let d = hausdorff(&ours, &f.verts);
-                eprintln!("{} {case} frame {}: {d:.2e} m", py.display(), f.frame);
-                worst = worst.max(d);
+                if f.frame.fract() == 0.0 {
+                    whole = whole.max(d);
+                } else {
+                    between = between.max(d);
+                }
                 moved = moved.max(hausdorff(first, &f.verts));
             }
-            eprintln!("{} {case}: worst {worst:.2e} m, Blender's mesh moves up to {moved:.3} m", py.display());
+            eprintln!(
+                "{} {case}: worst {whole:.2e} m at whole frames, {between:.2e} m between; Blender's mesh moves up to {moved:.3} m",
+                py.display()
+            );
             assert!(
                 moved > 0.1,
                 "{case}: Blender's animation hardly moves ({moved} m); the comparison would prove nothing"
             );
-            assert!(worst < 1e-4, "{case}: our vertices are {worst} m from Blender's");
+            assert!(whole < 1e-6, "{case}: our vertices are {whole} m from Blender's at a whole frame");
+            assert!(between < 1e-4, "{case}: our vertices are {between} m from Blender's between frames");
             if let Some(node) = &node {
                 let out = std::process::Command::new(node)
                     .arg(common::client_script("gltf_validate.mjs"))

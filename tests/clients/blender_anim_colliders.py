@@ -5,7 +5,7 @@ usage: python blender_anim_colliders.py OUT_DIR
 For each case (`rigid`: a cube moved, turned about Z and stretched with LINEAR keys; `cubic`: a
 cube moved through three Bezier location keys, which Blender writes as CUBICSPLINE; `morph`:
 a sheet's shape-key value keyed LINEAR; `skin`: a column bent by a two-bone armature, whose
-constant channels Blender writes as STEP) it writes OUT_DIR/CASE.glb with bpy.ops.export_scene.gltf and OUT_DIR/CASE.json:
+constant channels Blender writes as STEP when it samples the armature every frame, its default) it writes OUT_DIR/CASE.glb with bpy.ops.export_scene.gltf and OUT_DIR/CASE.json:
 {"fps", "frame_start", "frames": [{"frame", "verts": [[x, y, z], ...]}]}, the evaluated mesh
 vertices in Blender's world frame (Z up) at whole and fractional frames.
 """
@@ -173,15 +173,17 @@ def record(s, objs):
     return frames
 
 
-for name, build in [("rigid", rigid), ("cubic", cubic), ("morph", morph), ("skin", skin)]:
+# The armature is exported as Blender does by default (sampled every frame: its constant
+# channels become STEP); the others keep their keys (LINEAR, CUBICSPLINE for Bezier keys).
+CASES = [("rigid", rigid, False), ("cubic", cubic, False), ("morph", morph, False), ("skin", skin, True)]
+for name, build, sampled in CASES:
     scene, objs = build()
     path = os.path.join(OUT, name + ".glb")
     bpy.ops.export_scene.gltf(
         filepath=path,
         export_format="GLB",
         export_animations=True,
-        export_animation_mode="SCENE",
-        export_force_sampling=False,
+        export_force_sampling=sampled,
         export_apply=False,
     )
     frames = record(scene, objs)
