@@ -28,6 +28,8 @@ const J_MAX: f32 = 1.0e4;
 const SIGMA_MIN: f32 = 1.0e-4;
 // material_id bit set once a particle left the domain: frozen, no longer transferred
 const INACTIVE: u32 = 0x80000000u;
+// a grid node this many cells outside a collider still counts as on it (sim::colliders)
+const CONTACT_TOLERANCE: f32 = 1.0e-3;
 
 
 

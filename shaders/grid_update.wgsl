@@ -50,7 +50,8 @@ fn grid_update(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) n
             continue;
         }
         let sd = collider_sdf(col, xi);
-        if sd.w <= 0.0 {
+        // A node on the surface counts as inside, as on the CPU (`colliders::CONTACT_TOLERANCE`).
+        if sd.w <= CONTACT_TOLERANCE * params.origin.w {
             v = apply_boundary(v, sd.xyz, collider_velocity(col, xi), col.kind.y, col.b.w);
         }
     }

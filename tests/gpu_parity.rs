@@ -706,8 +706,9 @@ fn rotating_colliders_on_the_gpu_match_the_cpu() {
 /// every substep's end time, as the CPU backend builds them, and uploaded per batch): a closed
 /// box whose −y face advances at 1 m/s between the two frames of a sequence while the rest of
 /// the box stays, and a cube of particles moving into that face at 1 m/s. After 20 substeps (three
-/// batches, the mesh buffers grown on the first) the GPU must agree with the CPU to the
-/// rotating colliders' tolerances (positions 2e-4 dx, velocities 2e-4 m/s), and the cube's
+/// batches, the mesh buffers grown on the first) the GPU must agree with the CPU to 2e-5 dx in
+/// position and 2e-5 m/s in velocity (measured on lavapipe: 1e-6 each; the fields are the same
+/// numbers, sampled in f32 on one side and f64 on the other), and the cube's
 /// front layers must have been turned back by the moving face (their mean y velocity below
 /// zero: a still face would only stop them; the face's velocity, which the GPU reads from the
 /// uploaded field, turns them).
@@ -784,7 +785,7 @@ fn a_deforming_mesh_collider_on_the_gpu_matches_the_cpu() {
     eprintln!(
         "deforming mesh: |dx|/dx {dx:.2e}  |dv| {dv:.2e}  deepest {depth:.3} dx, mean vy {vy:.3} m/s at t {t:.4} s"
     );
-    assert!(dx < 2e-4 && dv < 2e-4, "GPU deforming mesh differs from the CPU's: |dx|/dx {dx:e}, |dv| {dv:e}");
+    assert!(dx < 2e-5 && dv < 2e-5, "GPU deforming mesh differs from the CPU's: |dx|/dx {dx:e}, |dv| {dv:e}");
     assert!(vy < 0.0, "the advancing face did not turn the cube's front back (mean vy {vy} m/s)");
     assert!(depth <= 0.5, "a particle ended inside the deforming mesh: {depth} dx");
 }

@@ -57,6 +57,7 @@ mod tests {
         assert_eq!(f("J_MIN"), J_MIN);
         assert_eq!(f("J_MAX"), J_MAX);
         assert_eq!(f("SIGMA_MIN"), crate::sim::models::SIGMA_MIN);
+        assert_eq!(f("CONTACT_TOLERANCE"), crate::sim::colliders::CONTACT_TOLERANCE as f32);
         assert_eq!(u("INACTIVE"), crate::sim::gpu::layout::INACTIVE);
         assert_eq!(u("MAX_COLLIDERS") as usize, MAX_COLLIDERS);
         for (name, slot) in [
