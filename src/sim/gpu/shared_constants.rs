@@ -89,14 +89,14 @@ mod tests {
             ("COLLIDER_BOX", ColliderShape::aligned_box([0.0; 3], [1.0; 3])),
             ("COLLIDER_MESH", ColliderShape::Mesh(std::sync::Arc::new(mesh))),
         ] {
-            assert_eq!(u(name), pack_collider(&collider(shape, BoundaryMode::Sticky), 0.0, [0; 2]).kind[0], "{name}");
+            assert_eq!(u(name), pack_collider(&collider(shape, BoundaryMode::Sticky), 0.0, [0; 3]).kind[0], "{name}");
         }
         for (name, mode) in [
             ("MODE_STICKY", BoundaryMode::Sticky),
             ("MODE_SLIP", BoundaryMode::Slip),
             ("MODE_SEPARATE", BoundaryMode::Separate),
         ] {
-            assert_eq!(u(name), pack_collider(&collider(ground.clone(), mode), 0.0, [0; 2]).kind[1], "{name}");
+            assert_eq!(u(name), pack_collider(&collider(ground.clone(), mode), 0.0, [0; 3]).kind[1], "{name}");
         }
         let nacc = &common;
         for (name, map) in [
