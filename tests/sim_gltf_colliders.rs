@@ -254,9 +254,9 @@ fn core_depth(positions: &[[f32; 3]], t: f64, dx: f64) -> f64 {
         .fold(f64::NEG_INFINITY, f64::max)
 }
 
-#[test]
-fn a_gltf_morph_piston_pushes_a_jelly_cube_without_entering_it() {
-    let (dx, frames) = (0.02, 10);
+/// Runs the piston at `dx`: (deepest core penetration over all frames in cells, push in m,
+/// particles, wall time).
+fn push(dx: f64, frames: u32) -> (f64, f64, usize, std::time::Duration) {
     let dir = tempfile::tempdir().unwrap();
     write_piston(dir.path());
     let path = dir.path().join("piston.toml");
@@ -275,13 +275,24 @@ fn a_gltf_morph_piston_pushes_a_jelly_cube_without_entering_it() {
         last = f.positions;
     }
     let push = last.iter().map(|p| p[0] as f64).sum::<f64>() / last.len() as f64 - x0;
-    eprintln!(
-        "glTF piston dx {dx}: {} particles, deepest in the core {worst:.3} cells, push {push:.4} m, {:?}",
-        last.len(),
-        started.elapsed()
-    );
-    assert!(worst < 0.0, "a particle entered the piston's core ({worst:.3} cells deep)");
-    assert!(push >= 0.05, "the cube moved only {push:.4} m");
+    (worst, push, last.len(), started.elapsed())
+}
+
+/// `SPLATBAKE_PISTON_DX=0.0125,0.01` runs the same push at other spacings too (by hand).
+#[test]
+fn a_gltf_morph_piston_pushes_a_jelly_cube_without_entering_it() {
+    let mut spacings = vec![0.02];
+    if let Ok(extra) = std::env::var("SPLATBAKE_PISTON_DX") {
+        spacings.extend(extra.split(',').filter_map(|s| s.trim().parse::<f64>().ok()));
+    }
+    for dx in spacings {
+        let (worst, push, n, took) = push(dx, 10);
+        eprintln!(
+            "glTF piston dx {dx}: {n} particles, deepest in the core {worst:.3} cells, push {push:.4} m, {took:?}"
+        );
+        assert!(worst < 0.0, "dx {dx}: a particle entered the piston's core ({worst:.3} cells deep)");
+        assert!(push >= 0.05, "dx {dx}: the cube moved only {push:.4} m");
+    }
 }
 
 /// Bad animation input names the file and the field: a sampler whose output has too few values,
