@@ -57,6 +57,7 @@ mod tests {
         assert_eq!(f("J_MIN"), J_MIN);
         assert_eq!(f("J_MAX"), J_MAX);
         assert_eq!(f("SIGMA_MIN"), crate::sim::models::SIGMA_MIN);
+        assert_eq!(f("CONTACT_TOLERANCE"), crate::sim::colliders::CONTACT_TOLERANCE as f32);
         assert_eq!(u("INACTIVE"), crate::sim::gpu::layout::INACTIVE);
         assert_eq!(u("MAX_COLLIDERS") as usize, MAX_COLLIDERS);
         for (name, slot) in [
@@ -88,14 +89,14 @@ mod tests {
             ("COLLIDER_BOX", ColliderShape::aligned_box([0.0; 3], [1.0; 3])),
             ("COLLIDER_MESH", ColliderShape::Mesh(std::sync::Arc::new(mesh))),
         ] {
-            assert_eq!(u(name), pack_collider(&collider(shape, BoundaryMode::Sticky), 0.0, [0; 2]).kind[0], "{name}");
+            assert_eq!(u(name), pack_collider(&collider(shape, BoundaryMode::Sticky), 0.0, [0; 3]).kind[0], "{name}");
         }
         for (name, mode) in [
             ("MODE_STICKY", BoundaryMode::Sticky),
             ("MODE_SLIP", BoundaryMode::Slip),
             ("MODE_SEPARATE", BoundaryMode::Separate),
         ] {
-            assert_eq!(u(name), pack_collider(&collider(ground.clone(), mode), 0.0, [0; 2]).kind[1], "{name}");
+            assert_eq!(u(name), pack_collider(&collider(ground.clone(), mode), 0.0, [0; 3]).kind[1], "{name}");
         }
         let nacc = &common;
         for (name, map) in [
