@@ -229,6 +229,7 @@ pub fn bake(scene: &Scene, scene_path: &Path, opts: &BakeOptions) -> Result<Repo
     let history = whole.write(&store, backend.frame(), planned.usd, opts, interrupted_at, &mut wall)?;
     let diagnostics = history.diagnostics;
     planned.notes.extend(writer.normal_warning.take());
+    planned.notes.extend(history.escaped.map(|e| e.note()));
 
     let t = Instant::now();
     price.measured_simulate_s = wall.get("simulate").copied();

@@ -45,6 +45,35 @@ pub struct FrameHistory {
     pub penetration_dx: Vec<f64>,
     /// Each object's elastic size at rest and at the last frame.
     pub shape: Vec<ShapeHeld>,
+    /// Particles the solver froze for leaving the domain, if any did.
+    pub escaped: Option<Escaped>,
+}
+
+/// Particles frozen where they left the domain: they hang there, and a frozen cluster counts as
+/// a fragment, so a box too small for the motion can pass for a fracture (a bouncing melon's top
+/// stuck to the ceiling did, 2026-12-24). The bake says so instead of hiding it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Escaped {
+    /// The first frame with a frozen particle.
+    pub first_frame: u32,
+    /// Frozen particles at the last frame.
+    pub particles: usize,
+    /// Their share of the total mass.
+    pub mass_fraction: f64,
+}
+
+impl Escaped {
+    /// The report's note.
+    pub fn note(&self) -> String {
+        format!(
+            "{} particles ({:.1} % of the mass) left the simulation domain and were frozen where they left, the \
+             first at frame {}; they still count in `fragments`. Enlarge `simulation.domain_min`/`domain_max` to \
+             hold the motion",
+            self.particles,
+            100.0 * self.mass_fraction,
+            self.first_frame
+        )
+    }
 }
 
 impl WholeBake<'_> {
@@ -120,6 +149,7 @@ impl WholeBake<'_> {
         let mut by_object: std::collections::BTreeMap<String, Vec<usize>> = std::collections::BTreeMap::new();
         let mut damage = Vec::new();
         let mut penetration = Vec::new();
+        let mut escaped: Option<Escaped> = None;
         let mut shape = Vec::new();
         let names: Vec<String> = self.scene.materials.iter().map(|m| m.name.clone()).collect();
         let nacc: Vec<bool> = self.scene.materials.iter().map(|m| m.model.plastic_state_is_damage()).collect();
@@ -169,6 +199,7 @@ impl WholeBake<'_> {
             if f == 0 || f == done {
                 self.measure_shape(&state.positions, f == 0, &mut shape);
             }
+            self.note_escaped(f, &state.positions, &mut escaped);
             timed(wall, "outcome", t);
             if f == done {
                 let alpha0: Vec<f32> = (0..names.len() as u32).map(|m| self.config.initial_plastic(m)).collect();
@@ -238,7 +269,26 @@ impl WholeBake<'_> {
             damage,
             penetration_dx: penetration,
             shape,
+            escaped,
         })
+    }
+
+    /// Updates `escaped` with frame `f`'s particles outside the inner domain (the frozen ones).
+    fn note_escaped(&self, f: u32, positions: &[[f32; 3]], escaped: &mut Option<Escaped>) {
+        let (lo, hi) = self.inner();
+        let outside = |p: &[f32; 3]| !(0..3).all(|a| p[a] >= lo[a] && p[a] <= hi[a]);
+        let (mut count, mut mass) = (0usize, 0.0f64);
+        for (_, m) in positions.iter().zip(self.masses).filter(|(p, _)| outside(p)) {
+            count += 1;
+            mass += *m as f64;
+        }
+        if count == 0 {
+            return;
+        }
+        let total: f64 = self.masses.iter().map(|&m| m as f64).sum();
+        let first_frame = escaped.map_or(f, |e| e.first_frame);
+        let mass_fraction = if total > 0.0 { mass / total } else { 0.0 };
+        *escaped = Some(Escaped { first_frame, particles: count, mass_fraction });
     }
 
     /// The domain shrunk by a cell: particles outside it are the ones the solver froze.
