@@ -453,12 +453,12 @@ fn addon_bakes_a_sweep_a_painted_bar_and_a_pinned_handle() {
 }
 
 /// The add-on's watermelon presets (read from `presets.py` itself, at a 0.22 m melon's size) make a
-/// fruit that bounces whole off the ground at 3 m/s and breaks on a hard hit at 12 m/s, as
-/// docs/blender.md says. Baked at dx 0.015 (15 cells across); at 0.01 the hard hit gives the same
-/// two halves ([0.51, 0.48] against [0.59, 0.40] here, 2026-12-24), while at 0.02 (11 cells) the
-/// melon only squashes: the coarsest grid does not resolve the 15 mm rind (docs/blender.md).
+/// fruit that bounces whole off the ground at 3 m/s, as docs/blender.md says, baked at dx 0.015 in
+/// a box that holds the bounce. (A 12 m/s hard hit is not asserted: in that box it breaks the melon
+/// into three pieces at dx 0.015 but not at 0.02 or 0.01, so "breaks on a hard hit" does not hold
+/// under refinement; docs/blender.md gives the table.)
 #[test]
-fn fruit_presets_bounce_on_a_soft_drop_and_break_on_a_hard_hit() {
+fn fruit_presets_bounce_whole_on_a_drop() {
     let Some(py) = common::python() else { return };
     let presets = repo().join("blender_addon/splatbake/presets.py");
     let script = format!(
@@ -479,9 +479,10 @@ fn fruit_presets_bounce_on_a_soft_drop_and_break_on_a_hard_hit() {
     };
     let dir = tempfile::tempdir().unwrap();
     let mut outcomes = Vec::new();
-    for speed in [3.0, 12.0] {
+    for speed in [3.0] {
         let scene = format!(
-            "[simulation]\ndx = 0.015\nfps = 50.0\nframes = 20\n{}{}\
+            "[simulation]\ndx = 0.015\nfps = 50.0\nframes = 20\n\
+             domain_min = [-1.0, -1.0, -0.2]\ndomain_max = [1.0, 1.0, 2.5]\n{}{}\
              [[objects]]\nname = \"melon\"\nshape = {{ kind = \"ellipsoid\", radii = [0.11, 0.11, 0.15] }}\n\
              material = \"flesh\"\nvelocity = [0.0, 0.0, -{speed}]\n\
              transform = {{ translate = [0.0, 0.0, 0.12], rotate_deg = [0.0, 90.0, 0.0] }}\n\
@@ -500,11 +501,16 @@ fn fruit_presets_bounce_on_a_soft_drop_and_break_on_a_hard_hit() {
         assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
         let report: Value =
             serde_json::from_str(&std::fs::read_to_string(out_dir.join("report.json")).unwrap()).unwrap();
+        // A box too small for the bounce freezes pieces against it, which reads as fragments.
+        let notes = report["notes"].as_array().map(|n| format!("{n:?}")).unwrap_or_default();
+        assert!(!notes.contains("left the simulation domain"), "{speed} m/s: {notes}");
         let last = report["fragment_mass_fractions"].as_array().unwrap().last().unwrap().clone();
         let shares: Vec<f64> = last.as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
         eprintln!("{speed} m/s: fragments {shares:?}, shape {}", report["shape"][0]);
+        let shape = &report["shape"][0];
+        let grown = shape["end_body_extent_m"].as_f64().unwrap() / shape["rest_extent_m"].as_f64().unwrap();
+        assert!(grown < 1.3, "{speed} m/s: the melon's body spread to {grown:.2}× its rest extent");
         outcomes.push(shares);
     }
     assert!(outcomes[0].len() == 1 && outcomes[0][0] > 0.98, "the soft drop broke the melon: {:?}", outcomes[0]);
-    assert!(outcomes[1].len() >= 2 && outcomes[1][0] < 0.8, "the hard hit did not break the melon: {:?}", outcomes[1]);
 }

@@ -9,7 +9,7 @@ that gives it its character there:
 | preset | ρ g h / E at 0.5 m | character |
 |---|---|---|
 | jelly (E 30 kPa, gelatine's 10–50 kPa) | 0.16 | wobbles, holds its shape |
-| watermelon rind / flesh / seed (Table A1's ratios 2 : 1 : 10, ×25) | 0.10 / 0.20 / 0.02 | holds, bounces; NACC's β lets a hard hit break it |
+| watermelon rind / flesh / seed (Table A1's ratios 2 : 1 : 10, ×25) | 0.10 / 0.20 / 0.02 | holds, bounces (a hard hit breaks it at some dx only: docs/blender.md) |
 | sand (E 150 kPa) | 0.05 (barely compressed) | piles at its friction angle |
 | milk (bulk stiffness E 100 kPa) | 0.05 (≈5 % compression) | flows |
 | rigid (E 1 MPa) | 0.007 | does not deform |
