@@ -13,6 +13,7 @@ use rayon::prelude::*;
 use crate::sim::colliders;
 use crate::sim::models;
 use crate::sim::models::lanes::{self, FcIn, LANES, VF};
+use crate::sim::models::lanes_update::{self, LaneMaterials};
 use crate::sim::params::{ModelKind, SimConfig};
 use crate::sim::state::{Particles, IDENTITY};
 
@@ -216,8 +217,8 @@ fn stage(view: &View, i: usize, affine: [f32; 9]) -> Staged {
 }
 
 /// P2G's constitutive step for particles `start .. start + len` of a block, one at a time (any
-/// model): trial F, the model's update, and the staged scatter values.
-#[inline(always)]
+/// model): trial F, the model's update, and the staged scatter values. The lanes' reference.
+#[cfg(test)]
 fn constitutive_one_by_one(view: &mut View, start: usize, len: usize, cfg: &SimConfig, dt: f32, out: &mut ChunkOut) {
     for i in start..start + len {
         let c = mat3(&view.c[i]);
@@ -274,6 +275,52 @@ fn fixed_corotated_in_lanes(view: &mut View, start: usize, len: usize, cfg: &Sim
         let i = start + l;
         note_health(out.health, non_finite.0[l] == 0.0, r.j.0[l], view.material[i]);
         view.f[i] = std::array::from_fn(|e| trial[e].0[l]);
+        out.health.elastic += r.psi[l] * view.volume0[i] as f64;
+        out.staged[i] = stage(view, i, std::array::from_fn(|e| affine[e].0[l]));
+    }
+}
+
+/// [`constitutive_one_by_one`] for [`LANES`] particles of any materials and models at once, in
+/// SIMD lanes ([`lanes_update`]): bit-identical to it. Padding lanes hold F = I, C = 0 and are
+/// dropped.
+#[inline(always)]
+fn constitutive_in_lanes(view: &mut View, start: usize, len: usize, cfg: &SimConfig, dt: f32, out: &mut ChunkOut) {
+    let zero = VF::splat(0.0);
+    let mut c = [zero; 9];
+    let mut f = IDENTITY.map(VF::splat);
+    let (mut m, mut vol, mut plastic) = (zero, zero, zero);
+    let mut mats = LaneMaterials::default();
+    let mut last = u32::MAX;
+    for l in 0..len {
+        let i = start + l;
+        for e in 0..9 {
+            c[e].0[l] = view.c[i][e];
+            f[e].0[l] = view.f[i][e];
+        }
+        let id = view.material[i];
+        if id != last {
+            mats.set(l, &cfg.materials[id as usize]);
+            last = id;
+        } else {
+            mats.copy_lane(l - 1, l);
+        }
+        (m.0[l], vol.0[l], plastic.0[l]) = (view.mass[i], view.volume0[i], view.plastic[i]);
+    }
+    let trial = lanes::trial_deformation(&c, &f, dt);
+    let r = lanes_update::update(&mats, &trial, &mut plastic);
+    let scale_vol = VF::splat(out.stress_scale) * vol;
+    let mut affine = [zero; 9];
+    // x · 0 is 0 for finite x and NaN for ±∞ or NaN, so the sum is 0 exactly when all are finite.
+    let mut non_finite = zero;
+    for e in 0..9 {
+        affine[e] = r.tau[e] * scale_vol + c[e] * m;
+        non_finite = non_finite + r.tau[e] * zero + r.f[e] * zero;
+    }
+    for l in 0..len {
+        let i = start + l;
+        note_health(out.health, non_finite.0[l] == 0.0, r.j.0[l], view.material[i]);
+        view.f[i] = std::array::from_fn(|e| r.f[e].0[l]);
+        view.plastic[i] = plastic.0[l];
         out.health.elastic += r.psi[l] * view.volume0[i] as f64;
         out.staged[i] = stage(view, i, std::array::from_fn(|e| affine[e].0[l]));
     }
@@ -548,7 +595,7 @@ fn p2g_block(view: &mut View, out: BlockOut, pkey: u64, cfg: &SimConfig, dt: f32
         if models.into_iter().all(|m| matches!(m, ModelKind::FixedCorotated | ModelKind::Rigid)) {
             fixed_corotated_in_lanes(view, start, len, cfg, dt, &mut out);
         } else {
-            constitutive_one_by_one(view, start, len, cfg, dt, &mut out);
+            constitutive_in_lanes(view, start, len, cfg, dt, &mut out);
         }
     }
     scratch.lanes.clear();

@@ -20,7 +20,7 @@ pub const LANES: usize = 16;
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct VF(pub [f32; LANES]);
 #[derive(Clone, Copy)]
-struct MF([bool; LANES]);
+pub(super) struct MF(pub(super) [bool; LANES]);
 
 impl VF {
     #[inline(always)]
@@ -28,41 +28,53 @@ impl VF {
         VF([x; LANES])
     }
     #[inline(always)]
-    fn map(self, f: impl Fn(f32) -> f32) -> VF {
+    pub(super) fn map(self, f: impl Fn(f32) -> f32) -> VF {
         VF(std::array::from_fn(|l| f(self.0[l])))
     }
     #[inline(always)]
-    fn zip(self, o: VF, f: impl Fn(f32, f32) -> f32) -> VF {
+    pub(super) fn zip(self, o: VF, f: impl Fn(f32, f32) -> f32) -> VF {
         VF(std::array::from_fn(|l| f(self.0[l], o.0[l])))
     }
     #[inline(always)]
-    fn lt(self, o: VF) -> MF {
+    pub(super) fn lt(self, o: VF) -> MF {
         MF(std::array::from_fn(|l| self.0[l] < o.0[l]))
     }
     #[inline(always)]
-    fn le(self, o: VF) -> MF {
+    pub(super) fn le(self, o: VF) -> MF {
         MF(std::array::from_fn(|l| self.0[l] <= o.0[l]))
     }
     #[inline(always)]
-    fn gt(self, o: VF) -> MF {
+    pub(super) fn gt(self, o: VF) -> MF {
         MF(std::array::from_fn(|l| self.0[l] > o.0[l]))
     }
 }
 
 impl MF {
     #[inline(always)]
-    fn or(self, o: MF) -> MF {
+    pub(super) fn or(self, o: MF) -> MF {
         MF(std::array::from_fn(|l| self.0[l] | o.0[l]))
     }
     #[inline(always)]
-    fn all(self) -> bool {
+    pub(super) fn and(self, o: MF) -> MF {
+        MF(std::array::from_fn(|l| self.0[l] & o.0[l]))
+    }
+    #[inline(always)]
+    pub(super) fn not(self) -> MF {
+        MF(std::array::from_fn(|l| !self.0[l]))
+    }
+    #[inline(always)]
+    pub(super) fn all(self) -> bool {
         self.0.iter().all(|&b| b)
+    }
+    #[inline(always)]
+    pub(super) fn any(self) -> bool {
+        self.0.iter().any(|&b| b)
     }
 }
 
 /// Per lane: `a` where `m`, else `b`.
 #[inline(always)]
-fn sel(m: MF, a: VF, b: VF) -> VF {
+pub(super) fn sel(m: MF, a: VF, b: VF) -> VF {
     VF(std::array::from_fn(|l| if m.0[l] { a.0[l] } else { b.0[l] }))
 }
 
@@ -89,15 +101,15 @@ impl Neg for VF {
     }
 }
 
-type M3 = [[VF; 3]; 3];
-type Vec3 = [VF; 3];
+pub(super) type M3 = [[VF; 3]; 3];
+pub(super) type Vec3 = [VF; 3];
 
 #[inline(always)]
-fn dot(a: &Vec3, b: &Vec3) -> VF {
+pub(super) fn dot(a: &Vec3, b: &Vec3) -> VF {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 #[inline(always)]
-fn norm(a: &Vec3) -> VF {
+pub(super) fn norm(a: &Vec3) -> VF {
     dot(a, a).map(f32::sqrt)
 }
 #[inline(always)]
@@ -106,7 +118,7 @@ fn col(m: &M3, c: usize) -> Vec3 {
 }
 /// `a · b` summed over k = 0, 1, 2 in order (nalgebra's order for 3×3 products).
 #[inline(always)]
-fn matmul(a: &M3, b: &M3) -> M3 {
+pub(super) fn matmul(a: &M3, b: &M3) -> M3 {
     // Loops, not nested `from_fn`: LLVM left the outer `from_fn` out of line, compiled without
     // the caller's AVX2 (with the other closures, half the update's instructions).
     let mut out = [[VF::splat(0.0); 3]; 3];
@@ -118,7 +130,7 @@ fn matmul(a: &M3, b: &M3) -> M3 {
     out
 }
 #[inline(always)]
-fn transpose(a: &M3) -> M3 {
+pub(super) fn transpose(a: &M3) -> M3 {
     let mut out = *a;
     for r in 0..3 {
         for c in 0..3 {
@@ -196,9 +208,9 @@ fn sort_pair(b: &mut M3, v: &mut M3, n: &mut [VF; 3], i: usize, j: usize) {
     n[j] = sel(m, ni, nj);
 }
 
-/// [`super::svd::svd3_fast`] in lanes: (U, σ).  V is not needed by fixed-corotated stress.
+/// [`super::svd::svd3_fast`] in lanes: (U, σ, V).
 #[inline(always)]
-fn svd_u_sigma(f: &M3) -> (M3, Vec3) {
+pub(super) fn svd(f: &M3) -> (M3, Vec3, M3) {
     let mut a = matmul(&transpose(f), f);
     let (zero, one) = (VF::splat(0.0), VF::splat(1.0));
     let mut v = [[one, zero, zero], [zero, one, zero], [zero, zero, one]];
@@ -237,7 +249,7 @@ fn svd_u_sigma(f: &M3) -> (M3, Vec3) {
     let u2 = [sel(m2, r2[0] / r2n, o[0] / on), sel(m2, r2[1] / r2n, o[1] / on), sel(m2, r2[2] / r2n, o[2] / on)];
     let u3 = [u1[1] * u2[2] - u1[2] * u2[1], u1[2] * u2[0] - u1[0] * u2[2], u1[0] * u2[1] - u1[1] * u2[0]];
     let u = [[u1[0], u2[0], u3[0]], [u1[1], u2[1], u3[1]], [u1[2], u2[2], u3[2]]];
-    (u, [s1, dot(&u2, &b2), dot(&u3, &b3)])
+    (u, [s1, dot(&u2, &b2), dot(&u3, &b3)], v)
 }
 
 /// Eight particles' trial F (row-major, one particle per lane) and their Lamé parameters.
@@ -274,20 +286,45 @@ fn fixed_corotated_energy(s: &Vec3, mu: VF, lambda: VF) -> [f64; LANES] {
 fn fixed_corotated_body(input: &FcIn) -> FcOut {
     let i = &input.f;
     let f: M3 = [[i[0], i[1], i[2]], [i[3], i[4], i[5]], [i[6], i[7], i[8]]];
-    let (u, s) = svd_u_sigma(&f);
+    let (u, s, _) = svd(&f);
+    let (tau, j, psi) = fixed_corotated_stress(&u, &s, input.mu, input.lambda);
+    FcOut { tau, sigma: s, j, psi }
+}
+
+/// Fixed-corotated τ (row-major), J and ψ from the SVD's U and σ.
+#[inline(always)]
+pub(super) fn fixed_corotated_stress(u: &M3, s: &Vec3, mu: VF, lambda: VF) -> ([VF; 9], VF, [f64; LANES]) {
     let j = s[0] * s[1] * s[2];
     let one = VF::splat(1.0);
-    let two_mu = VF::splat(2.0) * input.mu;
-    let vol = input.lambda * (j - one) * j;
+    let two_mu = VF::splat(2.0) * mu;
+    let vol = lambda * (j - one) * j;
     let stress = |si: VF| two_mu * (si - one) * si + vol;
     let d = [stress(s[0]), stress(s[1]), stress(s[2])];
-    // u · diag(d) as nalgebra multiplies it (zeros included, so even signed zeros agree), then · uᵀ.
+    (from_principal(u, &d), j, fixed_corotated_energy(s, mu, lambda))
+}
+
+/// U diag(d) Uᵀ (row-major), as [`super::update`]'s `from_principal` multiplies it: u · diag(d)
+/// with its zeros (so even signed zeros agree), then · uᵀ.
+#[inline(always)]
+pub(super) fn from_principal(u: &M3, d: &Vec3) -> [VF; 9] {
     let zero = VF::splat(0.0);
     let dm = [[d[0], zero, zero], [zero, d[1], zero], [zero, zero, d[2]]];
-    let tau = matmul(&matmul(&u, &dm), &transpose(&u));
-    let psi = fixed_corotated_energy(&s, input.mu, input.lambda);
-    let [t0, t1, t2] = tau;
-    FcOut { tau: [t0[0], t0[1], t0[2], t1[0], t1[1], t1[2], t2[0], t2[1], t2[2]], sigma: s, j, psi }
+    flat(&matmul(&matmul(u, &dm), &transpose(u)))
+}
+
+/// U diag(σ) Vᵀ (row-major), as [`super::update`] rebuilds a projected F.
+#[inline(always)]
+pub(super) fn compose(u: &M3, sig: &Vec3, v: &M3) -> [VF; 9] {
+    let zero = VF::splat(0.0);
+    let dm = [[sig[0], zero, zero], [zero, sig[1], zero], [zero, zero, sig[2]]];
+    flat(&matmul(&matmul(u, &dm), &transpose(v)))
+}
+
+/// A 3×3 of lanes as nine row-major lanes.
+#[inline(always)]
+pub(super) fn flat(m: &M3) -> [VF; 9] {
+    let [r0, r1, r2] = *m;
+    [r0[0], r0[1], r0[2], r1[0], r1[1], r1[2], r2[0], r2[1], r2[2]]
 }
 
 #[cfg(target_arch = "x86_64")]

@@ -3,6 +3,7 @@
 //! singular values of F (F = U Σ Vᵀ, U and V proper rotations) and τ = U diag(τ_i) Uᵀ.
 
 pub mod lanes;
+pub mod lanes_update;
 pub mod nacc;
 pub mod svd;
 
