@@ -112,6 +112,7 @@ fn mpm(a: MpmArgs) -> Result<()> {
         let mut cores = Vec::new();
         let mut cpu_rates = Vec::new();
         let mut mean = [0.0f64; 3];
+        let mut lane_fill = 0.0;
         let mut n = 0;
         for _ in 0..a.runs {
             let (config, setup) = bench::cube(a.particles, 0, material.params.clone())?;
@@ -130,6 +131,7 @@ fn mpm(a: MpmArgs) -> Result<()> {
             rates.push(n as f64 * a.substeps as f64 / wall);
             let x = &solver.particles().x;
             mean = [0, 1, 2].map(|c| x.iter().map(|p| p[c] as f64).sum::<f64>() / x.len() as f64);
+            lane_fill = solver.lane_fill();
         }
         let mut sorted = rates.clone();
         sorted.sort_by(f64::total_cmp);
@@ -153,12 +155,14 @@ fn mpm(a: MpmArgs) -> Result<()> {
                 "own_cores": cores,
                 "particle_substeps_per_cpu_s": median_of(&cpu_rates).round(),
                 "mean_position": mean,
+                // The share of the transfers' SIMD lanes (a base cell's particles at a time) filled.
+                "lane_fill": lane_fill,
                 "particle_state_gb_per_s": median * bytes_per_particle / 1e9,
             });
             println!("{j}");
         } else {
             println!(
-                "cpu ({threads} threads), {}: {n} particles × {} substeps: {:.3} M particle-substeps/s (median of {}), mean position {:?}",
+                "cpu ({threads} threads), {}: {n} particles × {} substeps: {:.3} M particle-substeps/s (median of {}), lane fill {lane_fill:.3}, mean position {:?}",
                 a.model.name(),
                 a.substeps,
                 median / 1e6,

@@ -170,6 +170,19 @@ mod tests {
         assert_eq!(jelly, jelly_material().expect("jelly"));
     }
 
+    /// The lattice at dx/2 puts 8 particles in each cell of an even cube, so every transfer lane is
+    /// full; an odd cube (9³) leaves its last layer's cells with 4, 2 or 1: 729 particles in 5³
+    /// groups of 8 lanes.
+    #[test]
+    fn lane_fill_counts_the_cells_groups() {
+        for (n, want) in [(1000, 1.0), (729, 729.0 / 1000.0)] {
+            let (config, setup) = jelly_cube(n, 0).expect("scene");
+            let mut solver = CpuSolver::new(config, setup).expect("solver");
+            solver.run_substeps(DT, 2).expect("substeps");
+            assert!((solver.lane_fill() - want).abs() < 1e-12, "{n}: {} vs {want}", solver.lane_fill());
+        }
+    }
+
     /// The peers' rule on the peers' scene: Taichi 1.7.4's MLS-MPM
     /// (`shared/bench/peers/taichi_mlsmpm_bench.py --n 1000 --threads 2 --steps 3000 --runs 1
     /// --warmup 0`, i.e. its first substep plus 3000 = 3001 substeps, 0.3001 s) ends with mean

@@ -54,6 +54,7 @@ impl Energies {
             min_j: self.min_j,
             max_j: self.max_j,
             active_blocks: count.active_blocks,
+            lane_fill: count.lane_fill,
             wall_s: count.started.elapsed().as_secs_f64(),
         }
     }
@@ -71,6 +72,8 @@ pub struct FrameCount {
     pub dt: f64,
     pub max_speed: f32,
     pub active_blocks: u32,
+    /// The share of filled transfer lanes (0 where not counted).
+    pub lane_fill: f32,
     /// When the frame's work began (for `wall_s`).
     pub started: Instant,
 }

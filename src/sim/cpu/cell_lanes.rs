@@ -59,11 +59,13 @@ impl std::ops::AddAssign for Lanes {
 pub struct CellGroups {
     order: Vec<u32>,
     starts: [u32; CELLS + 1],
+    /// Lane groups: Σ over cells of ⌈particles / GROUP⌉.
+    groups: u32,
 }
 
 impl Default for CellGroups {
     fn default() -> Self {
-        CellGroups { order: Vec::new(), starts: [0; CELLS + 1] }
+        CellGroups { order: Vec::new(), starts: [0; CELLS + 1], groups: 0 }
     }
 }
 
@@ -87,8 +89,10 @@ impl CellGroups {
             counts[c as usize % CELLS] += 1;
         }
         self.starts[0] = 0;
+        self.groups = 0;
         for c in 0..CELLS {
             self.starts[c + 1] = self.starts[c] + counts[c];
+            self.groups += counts[c].div_ceil(GROUP as u32);
         }
         let mut next: [u32; CELLS] = std::array::from_fn(|c| self.starts[c]);
         self.order.clear();
@@ -98,6 +102,11 @@ impl CellGroups {
             self.order[*slot as usize] = i as u32;
             *slot += 1;
         }
+    }
+
+    /// (particles, lane groups) of the block: the lanes' fill is particles / (groups · GROUP).
+    pub fn fill(&self) -> (u64, u64) {
+        (self.order.len() as u64, self.groups as u64)
     }
 
     /// Calls `f(cell offset, particle indices)` for every group of at most [`GROUP`] particles.

@@ -7,10 +7,12 @@
 //! particles at a time, [`super::cell_lanes`], no atomics), and every grid block then sums the
 //! ≤ 8 buffers that overlap it in a fixed order — bit-identical results for any thread count.
 
+#[cfg(test)]
 use nalgebra::Matrix3;
 use rayon::prelude::*;
 
 use crate::sim::colliders;
+#[cfg(test)]
 use crate::sim::models;
 use crate::sim::models::lanes::{self, FcIn, LANES, VF};
 use crate::sim::models::lanes_update::{self, LaneMaterials};
@@ -187,9 +189,11 @@ fn views<'a>(p: &'a mut Particles, cells: &'a [u8], blocks: &[ParticleBlock]) ->
         .collect()
 }
 
+#[cfg(test)]
 fn mat3(a: &[f32; 9]) -> Matrix3<f32> {
     Matrix3::from_row_slice(a)
 }
+#[cfg(test)]
 fn arr9(m: &Matrix3<f32>) -> [f32; 9] {
     [m[(0, 0)], m[(0, 1)], m[(0, 2)], m[(1, 0)], m[(1, 1)], m[(1, 2)], m[(2, 0)], m[(2, 1)], m[(2, 2)]]
 }
@@ -341,6 +345,14 @@ impl SparseGrid {
         self.nodes.resize(self.keys.len(), [[0.0; 4]; NODES]);
         self.local.resize(blocks.len(), [[0.0; 4]; LOCAL3]);
         self.groups.resize_with(blocks.len(), CellGroups::default);
+    }
+
+    /// (particles, lane groups) of the latest P2G's cell groups, over the first `blocks` blocks.
+    pub fn lane_fill(&self, blocks: usize) -> (u64, u64) {
+        self.groups[..blocks.min(self.groups.len())]
+            .iter()
+            .map(CellGroups::fill)
+            .fold((0, 0), |(p, g), (bp, bg)| (p + bp, g + bg))
     }
 
     /// P2G: constitutive update of every particle (F and plastic state written back) and the
@@ -709,9 +721,12 @@ mod tests {
 
     #[test]
     fn lane_constitutive_step_is_bit_identical_to_one_by_one() {
-        let (cfg, _) = crate::sim::bench::jelly_cube(8, 0).expect("scene");
+        let (mut cfg, _) = crate::sim::bench::jelly_cube(8, 0).expect("scene");
+        for model in [ModelKind::NeoHookean, ModelKind::DruckerPrager, ModelKind::Nacc, ModelKind::Fluid] {
+            cfg.materials.push(crate::sim::bench::material(model).expect("material").params);
+        }
         let mut rng = rand_pcg::Pcg64::seed_from_u64(13);
-        let n = 2 * LANES + 5;
+        let n = 6 * LANES + 5;
         let mut r = |lo: f32, hi: f32| rng.random_range(lo..hi);
         let x: Vec<[f32; 3]> = (0..n).map(|_| [r(0.5, 0.6), r(0.5, 0.6), r(0.5, 0.6)]).collect();
         let v: Vec<[f32; 3]> = (0..n).map(|_| [r(-1.0, 1.0), r(-1.0, 1.0), r(-1.0, 1.0)]).collect();
@@ -719,10 +734,13 @@ mod tests {
         let c: Vec<[f32; 9]> = (0..n).map(|_| std::array::from_fn(|_| r(-30.0, 30.0))).collect();
         let mass: Vec<f32> = (0..n).map(|_| r(1e-4, 1e-3)).collect();
         let volume0: Vec<f32> = (0..n).map(|_| r(1e-7, 1e-6)).collect();
-        let material = vec![0u32; n];
+        let plastic0: Vec<f32> = (0..n).map(|_| r(-0.6, 0.1)).collect();
+        // The first two groups jelly only (the fixed-corotated lanes), then every material mixed.
+        let material: Vec<u32> = (0..n).map(|i| if i < 2 * LANES { 0 } else { (i * 7 % 5) as u32 }).collect();
         let cells = vec![0u8; n];
         let run = |lanes: bool| {
-            let (mut x, mut v, mut f, mut c, mut plastic) = (x.clone(), v.clone(), f.clone(), c.clone(), vec![0.0; n]);
+            let (mut x, mut v, mut f, mut c, mut plastic) =
+                (x.clone(), v.clone(), f.clone(), c.clone(), plastic0.clone());
             let mut view = View {
                 x: &mut x,
                 v: &mut v,
@@ -739,17 +757,22 @@ mod tests {
             let mut out = ChunkOut { health: &mut health, staged: &mut staged, stress_scale: -1e-4 * 4.0 * 2500.0 };
             for start in (0..n).step_by(LANES) {
                 let len = LANES.min(n - start);
-                if lanes {
+                if !lanes {
+                    constitutive_one_by_one(&mut view, start, len, &cfg, 1e-4, &mut out);
+                } else if start < 2 * LANES {
                     fixed_corotated_in_lanes(&mut view, start, len, &cfg, 1e-4, &mut out);
                 } else {
-                    constitutive_one_by_one(&mut view, start, len, &cfg, 1e-4, &mut out);
+                    constitutive_in_lanes(&mut view, start, len, &cfg, 1e-4, &mut out);
                 }
             }
             let bits = |a: &[f32]| a.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
             let staged_bits: Vec<Vec<u32>> =
                 staged.iter().map(|s| bits(&[[s.m].as_slice(), &s.mv, &s.affine].concat())).collect();
-            (f.iter().map(|m| bits(m)).collect::<Vec<_>>(), staged_bits, health.elastic.to_bits(), health.bad)
+            let f_bits = f.iter().map(|m| bits(m)).collect::<Vec<_>>();
+            (f_bits, bits(&plastic), staged_bits, health.elastic.to_bits(), health.bad)
         };
-        assert_eq!(run(true), run(false));
+        let (lanes, one_by_one) = (run(true), run(false));
+        assert!(lanes.1.iter().zip(&plastic0).any(|(&p, q)| p != q.to_bits()), "some particles yield");
+        assert_eq!(lanes, one_by_one);
     }
 }

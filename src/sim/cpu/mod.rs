@@ -2,6 +2,8 @@
 //! run (and for any thread count), with stability guards every substep.
 
 mod cell_lanes;
+/// Particles per lane group of the transfers (a base cell's particles at a time).
+pub const LANE_GROUP: usize = cell_lanes::GROUP;
 mod contact;
 pub mod grid;
 pub mod rigid;
@@ -53,6 +55,18 @@ pub struct CpuSolver {
     pins: crate::sim::pins::PinSet,
     /// Set by a signal handler: stop at the next substep boundary.
     cancel: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
+    /// (particles, lane groups) summed over the transfers since the start and in this frame.
+    lanes_total: (u64, u64),
+    lanes_frame: (u64, u64),
+}
+
+/// particles / (groups · [`LANE_GROUP`]), 0 for no groups.
+fn fill_of((particles, groups): (u64, u64)) -> f64 {
+    if groups == 0 {
+        0.0
+    } else {
+        particles as f64 / (groups * LANE_GROUP as u64) as f64
+    }
 }
 
 impl CpuSolver {
@@ -118,6 +132,8 @@ impl CpuSolver {
             observer: None,
             pins: Default::default(),
             cancel: None,
+            lanes_total: (0, 0),
+            lanes_frame: (0, 0),
         };
         s.deactivate_escaped();
         s.guard.energy0 = s.energies().total();
@@ -136,6 +152,11 @@ impl CpuSolver {
     pub fn substeps(&self) -> u64 {
         self.substeps
     }
+    /// The share of the transfers' SIMD lanes that held a particle, over every substep so far.
+    pub fn lane_fill(&self) -> f64 {
+        fill_of(self.lanes_total)
+    }
+
     /// Particles frozen because they left the domain.
     pub fn escaped(&self) -> usize {
         self.particles.active.iter().filter(|&&a| a == 0).count()
@@ -236,6 +257,9 @@ impl CpuSolver {
         }
         self.grid.allocate(&self.blocks);
         let health = self.grid.p2g(&mut self.particles, &self.cells, &self.blocks, &self.config, dtf);
+        let (p, g) = self.grid.lane_fill(self.blocks.len());
+        self.lanes_total = (self.lanes_total.0 + p, self.lanes_total.1 + g);
+        self.lanes_frame = (self.lanes_frame.0 + p, self.lanes_frame.1 + g);
         if let Some(h) = health.iter().find(|h| h.bad > 0) {
             let bad: usize = health.iter().filter(|b| b.material == h.material).map(|b| b.bad as usize).sum();
             let mat = &self.config.materials[h.material as usize];
@@ -376,6 +400,7 @@ impl Backend for CpuSolver {
         let frame_end = (self.frame as f64 + 1.0) * self.config.frame_duration();
         let mut count = 0u32;
         let mut dt = 0.0;
+        self.lanes_frame = (0, 0);
         while self.time < frame_end {
             let remaining = frame_end - self.time;
             dt = self.next_substep().min(remaining);
@@ -407,6 +432,7 @@ impl Backend for CpuSolver {
             dt,
             max_speed: self.max_speed,
             active_blocks: self.grid.keys.len() as u32,
+            lane_fill: fill_of(self.lanes_frame) as f32,
             started: start,
         });
         Ok(self.frame_state(diagnostics))

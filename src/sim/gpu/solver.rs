@@ -863,6 +863,7 @@ impl Backend for GpuSolver {
                 dt,
                 max_speed: self.max_speed,
                 active_blocks: self.active_blocks,
+                lane_fill: 0.0,
                 started: start,
             }),
         })

@@ -12,7 +12,7 @@
 
 use std::ops::{Add, Div, Mul, Neg, Sub};
 
-use super::lanes::{compose, from_principal, norm, sel, svd, M3, MF, VF, Vec3, LANES};
+use super::lanes::{compose, from_principal, norm, sel, svd, Vec3, LANES, M3, MF, VF};
 use super::{lanes, nacc, SIGMA_MIN};
 use crate::sim::params::{MaterialParams, ModelKind, ReturnMap};
 
@@ -173,6 +173,17 @@ impl Out {
     }
 }
 
+/// The 3-vector of lanes `f(0), f(1), f(2)` (a loop: LLVM may leave `from_fn`'s closures out of
+/// line, compiled without the caller's AVX2).
+#[inline(always)]
+fn v3(f: impl Fn(usize) -> VF) -> Vec3 {
+    let mut out = [VF::splat(0.0); 3];
+    for (a, o) in out.iter_mut().enumerate() {
+        *o = f(a);
+    }
+    out
+}
+
 /// `((0 + a) + b) + c`, nalgebra's `sum` of a 3-vector.
 #[inline(always)]
 fn sum3(e: &Vec3) -> VF {
@@ -182,21 +193,26 @@ fn sum3(e: &Vec3) -> VF {
 /// The principal log strains ln max(σ, [`SIGMA_MIN`]) on the lanes in `m`.
 #[inline(always)]
 fn log_strains(s: &Vec3, m: MF) -> Vec3 {
-    s.map(|si| map_where(si.zip(VF::splat(SIGMA_MIN), f32::max), m, f32::ln))
+    v3(|a| map_where(s[a].zip(VF::splat(SIGMA_MIN), f32::max), m, f32::ln))
 }
 
 /// Per lane f64: `f(lane)`.
 #[inline(always)]
 fn per_lane(f: impl Fn(usize) -> f64) -> [f64; LANES] {
-    std::array::from_fn(f)
+    let mut out = [0.0; LANES];
+    for (l, o) in out.iter_mut().enumerate() {
+        *o = f(l);
+    }
+    out
 }
 
+#[inline(always)]
 fn neo_hookean(mats: &LaneMaterials, u: &M3, s: &Vec3, m: MF) -> ([VF; 9], VF, [f64; LANES]) {
     let (mu, lambda) = (mats.mu, mats.lambda);
     let j = (s[0] * s[1] * s[2]).zip(VF::splat(SIGMA_MIN * SIGMA_MIN * SIGMA_MIN), f32::max);
     let lnj = map_where(j, m, f32::ln);
     let one = VF::splat(1.0);
-    let d = s.map(|si| mu * (si * si - one) + lambda * lnj);
+    let d = v3(|a| mu * (s[a] * s[a] - one) + lambda * lnj);
     let psi = per_lane(|l| {
         if !m.0[l] {
             return 0.0;
@@ -212,6 +228,7 @@ fn neo_hookean(mats: &LaneMaterials, u: &M3, s: &Vec3, m: MF) -> ([VF; 9], VF, [
 
 /// Drucker–Prager (Klár et al. 2016): the tension cut-off to the cone's tip, the return to the
 /// cone, F rebuilt from the projected strains, the Hencky stress and energy.
+#[inline(always)]
 fn drucker_prager(mats: &LaneMaterials, (u, s, v): (&M3, &Vec3, &M3), m: MF, plastic: &mut VF) -> Out {
     let (mu, lambda) = (mats.mu, mats.lambda);
     let zero = VF::splat(0.0);
@@ -220,17 +237,17 @@ fn drucker_prager(mats: &LaneMaterials, (u, s, v): (&M3, &Vec3, &M3), m: MF, pla
     let tension = zero.le(tr);
     *plastic = sel(tension.and(m), *plastic + tr, *plastic);
     let third = tr / VF::splat(3.0);
-    let hat = eps.map(|e| e - third);
+    let hat = v3(|a| eps[a] - third);
     let n = norm(&hat);
     let two_mu = VF::splat(2.0) * mu;
     let dg = n + (VF::splat(3.0) * lambda + two_mu) / two_mu * tr * mats.dp_alpha;
     let project = tension.not().and(zero.lt(dg)).and(zero.lt(n));
     let ratio = dg / n;
-    let eps: Vec3 = std::array::from_fn(|a| sel(tension, zero, sel(project, eps[a] - hat[a] * ratio, eps[a])));
-    let sig = eps.map(|e| map_where(e, m, f32::exp));
+    let eps = v3(|a| sel(tension, zero, sel(project, eps[a] - hat[a] * ratio, eps[a])));
+    let sig = v3(|a| map_where(eps[a], m, f32::exp));
     let f = compose(u, &sig, v);
     let tr = sum3(&eps);
-    let d = eps.map(|e| two_mu * e + lambda * tr);
+    let d = v3(|a| two_mu * eps[a] + lambda * tr);
     let psi = per_lane(|l| {
         let e = [eps[0].0[l] as f64, eps[1].0[l] as f64, eps[2].0[l] as f64];
         let tr = 0.0 + e[0] + e[1] + e[2];
@@ -257,7 +274,7 @@ fn nacc_trial(mats: &LaneMaterials, s: &Vec3, m: MF, plastic: VF) -> NaccTrial {
     let tr = VD::of(sum3(&eps));
     let j_tr = tr.map_where(m, f64::exp);
     let third = (tr / VD::splat(3.0)).to_f32();
-    let dev = eps.map(|e| e - third);
+    let dev = v3(|a| eps[a] - third);
     let n = VD::of(norm(&dev));
     let p_tr = VD::splat(0.5) * kappa * (VD::splat(1.0) - j_tr * j_tr);
     let q_tr = VD::splat(1.5f64.sqrt()) * VD::splat(2.0) * VD::of(mats.mu) * n;
@@ -268,6 +285,7 @@ fn nacc_trial(mats: &LaneMaterials, s: &Vec3, m: MF, plastic: VF) -> NaccTrial {
 }
 
 /// [`nacc::project_with`] in lanes: the projected (p, q) and the lanes that stayed elastic.
+#[inline(always)]
 fn nacc_project(mats: &LaneMaterials, t: &NaccTrial, m: MF) -> (VD, VD, MF) {
     let (p_tr, q_tr, p0) = (t.p_tr, t.q_tr, t.p0);
     let (beta, mm) = (VD::of(mats.beta), VD::of(mats.m));
@@ -288,7 +306,8 @@ fn nacc_project(mats: &LaneMaterials, t: &NaccTrial, m: MF) -> (VD, VD, MF) {
         let semi = p0 - pc;
         let ratio = ((p_tr - pc) / semi).map(f64::abs).zip(one, f64::min);
         let k = VD::of(mats.k);
-        let powed = VD(std::array::from_fn(|l| if pseudo.0[l] && !centre.0[l] { ratio.0[l].powf(k.0[l]) } else { 0.0 }));
+        let powed =
+            VD(std::array::from_fn(|l| if pseudo.0[l] && !centre.0[l] { ratio.0[l].powf(k.0[l]) } else { 0.0 }));
         let step = seld(ratio.cmp(one, |a, b| a >= b), one, zero);
         let phi = seld(centre, step, powed);
         let a = pc + phi * (p_tr - pc);
@@ -324,6 +343,7 @@ fn line_intersection(a: VD, p_tr: VD, q_tr: VD, p0: VD, beta: VD, mm: VD) -> (VD
 
 /// NACC (CD-MPM with the pseudo-centre map): trial (p, q), the return map, hardening, F rebuilt
 /// on the yielded lanes, and the split stress and energy.
+#[inline(always)]
 fn nacc(mats: &LaneMaterials, (u, s, v): (&M3, &Vec3, &M3), m: MF, f_trial: &[VF; 9], plastic: &mut VF) -> Out {
     let t = nacc_trial(mats, s, m, *plastic);
     let (p, q, elastic) = nacc_project(mats, &t, m);
@@ -339,26 +359,27 @@ fn nacc(mats: &LaneMaterials, (u, s, v): (&M3, &Vec3, &M3), m: MF, f_trial: &[VF
         *plastic = sel(yielded, hardened, *plastic);
         let scale = VF(std::array::from_fn(|l| if t.q_tr.0[l] > 0.0 { (q.0[l] / t.q_tr.0[l]) as f32 } else { 0.0 }));
         let vol = (j_new.map_where(yielded, f64::ln) / VD::splat(3.0)).to_f32();
-        let projected: Vec3 = std::array::from_fn(|a| t.dev[a] * scale + vol);
-        eps = std::array::from_fn(|a| sel(yielded, projected[a], eps[a]));
-        let sig = eps.map(|e| map_where(e, yielded, f32::exp));
+        eps = v3(|a| sel(yielded, t.dev[a] * scale + vol, eps[a]));
+        let sig = v3(|a| map_where(eps[a], yielded, f32::exp));
         let rebuilt = compose(u, &sig, v);
-        f = std::array::from_fn(|e| sel(yielded, rebuilt[e], f[e]));
+        for e in 0..9 {
+            f[e] = sel(yielded, rebuilt[e], f[e]);
+        }
     }
     let tr = sum3(&eps);
     let j = map_where(tr, m, f32::exp);
     let third = tr / VF::splat(3.0);
-    let dev = eps.map(|e| e - third);
+    let dev = v3(|a| eps[a] - third);
     let vol = VF::splat(0.5) * mats.bulk * (j * j - VF::splat(1.0));
     let two_mu = VF::splat(2.0) * mats.mu;
-    let d = dev.map(|e| two_mu * e + vol);
+    let d = v3(|a| two_mu * dev[a] + vol);
     let psi = per_lane(|l| {
         if !m.0[l] {
             return 0.0;
         }
         let e = [eps[0].0[l] as f64, eps[1].0[l] as f64, eps[2].0[l] as f64];
         let tr = 0.0 + e[0] + e[1] + e[2];
-        let dev = e.map(|x| x - tr / 3.0);
+        let dev = [e[0] - tr / 3.0, e[1] - tr / 3.0, e[2] - tr / 3.0];
         let jm1 = (2.0 * tr).exp_m1();
         let ns = dev[0] * dev[0] + dev[1] * dev[1] + dev[2] * dev[2];
         mats.mu.0[l] as f64 * ns + 0.25 * mats.bulk.0[l] as f64 * (jm1 - 2.0 * tr)
@@ -367,6 +388,7 @@ fn nacc(mats: &LaneMaterials, (u, s, v): (&M3, &Vec3, &M3), m: MF, f_trial: &[VF
 }
 
 /// The weakly compressible fluid: J from det F, F reset to J^{1/3} I, pressure only.
+#[inline(always)]
 fn fluid(mats: &LaneMaterials, f: &[VF; 9], m: MF) -> Out {
     let [m11, m12, m13, m21, m22, m23, m31, m32, m33] = *f;
     let det = m11 * (m22 * m33 - m32 * m23) - m12 * (m21 * m33 - m31 * m23) + m13 * (m21 * m32 - m31 * m22);
@@ -375,7 +397,13 @@ fn fluid(mats: &LaneMaterials, f: &[VF; 9], m: MF) -> Out {
     let tau = bulk * (j - VF::splat(1.0)) * j;
     let c = map_where(j, m, f32::cbrt);
     let (one, zero) = (VF::splat(1.0), VF::splat(0.0));
-    let diag = |x: VF| std::array::from_fn(|e| if e % 4 == 0 { one * x } else { zero * x });
+    let diag = |x: VF| {
+        let mut m = [zero * x; 9];
+        for e in [0, 4, 8] {
+            m[e] = one * x;
+        }
+        m
+    };
     let psi = per_lane(|l| {
         let jm1 = j.0[l] as f64 - 1.0;
         0.5 * bulk.0[l] as f64 * (jm1 * jm1)
@@ -473,13 +501,17 @@ mod tests {
         .into_iter()
         .map(|k| crate::sim::bench::material(k).expect("material").params)
         .collect();
-        for (map, beta, k) in [(ReturnMap::Center, 0.6, 2.0), (ReturnMap::ClosestPoint, 0.3, 2.0), (ReturnMap::PseudoCenter, 0.6, 4.0)] {
+        for (map, beta, k) in
+            [(ReturnMap::Center, 0.6, 2.0), (ReturnMap::ClosestPoint, 0.3, 2.0), (ReturnMap::PseudoCenter, 0.6, 4.0)]
+        {
             let mut spec = MaterialSpec::new("nacc", ModelKind::Nacc, 5e4, 0.3, 1000.0);
             (spec.alpha0, spec.beta, spec.xi, spec.m, spec.return_map, spec.k) =
                 (Some(-0.04), Some(beta), Some(2.0), Some(2.36), map, k);
             out.push(MaterialParams::resolve(&spec).expect("nacc"));
         }
-        out.push(MaterialParams::resolve(&MaterialSpec::new("rigid", ModelKind::Rigid, 1e5, 0.3, 1000.0)).expect("rigid"));
+        out.push(
+            MaterialParams::resolve(&MaterialSpec::new("rigid", ModelKind::Rigid, 1e5, 0.3, 1000.0)).expect("rigid"),
+        );
         out
     }
 
