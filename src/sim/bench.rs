@@ -171,15 +171,25 @@ mod tests {
     }
 
     /// The lattice at dx/2 puts 8 particles in each cell of an even cube, so every transfer lane is
-    /// full; an odd cube (9³) leaves its last layer's cells with 4, 2 or 1: 729 particles in 5³
-    /// groups of 8 lanes.
+    /// full; an odd cube (9³) sits a quarter cell off the grid and the jitter spreads it over more
+    /// cells. The reference counts the first P2G's groups from the positions: Σ⌈n_cell / 8⌉.
     #[test]
     fn lane_fill_counts_the_cells_groups() {
-        for (n, want) in [(1000, 1.0), (729, 729.0 / 1000.0)] {
+        for n in [1000, 729] {
             let (config, setup) = jelly_cube(n, 0).expect("scene");
+            let mut per_cell = std::collections::HashMap::new();
+            for p in &setup.positions {
+                let inv_dx = 1.0 / config.dx;
+                let cell: [i32; 3] =
+                    std::array::from_fn(|a| ((p[a] - config.domain_min[a]) * inv_dx - 0.5).floor() as i32);
+                *per_cell.entry(cell).or_insert(0usize) += 1;
+            }
+            let groups: usize = per_cell.values().map(|c| c.div_ceil(8)).sum();
+            let want = setup.len() as f64 / (groups * 8) as f64;
             let mut solver = CpuSolver::new(config, setup).expect("solver");
-            solver.run_substeps(DT, 2).expect("substeps");
+            solver.run_substeps(DT, 1).expect("substep");
             assert!((solver.lane_fill() - want).abs() < 1e-12, "{n}: {} vs {want}", solver.lane_fill());
+            assert_eq!(want == 1.0, n == 1000, "{n}: {want}");
         }
     }
 
