@@ -489,6 +489,9 @@ mod tests {
     use nalgebra::{Matrix3, Vector3};
     use rand::{Rng, SeedableRng};
 
+    /// One build of the lanes' update.
+    type Update = fn(&LaneMaterials, &[VF; 9], &mut VF) -> Out;
+
     /// The bench's five models, NACC also with β 0.6, the centre and closest-point maps and k = 4.
     fn materials() -> Vec<MaterialParams> {
         let mut out: Vec<MaterialParams> = [
@@ -562,7 +565,7 @@ mod tests {
                 lm.set(l, &mats[id]);
             }
             let f_in: [VF; 9] = std::array::from_fn(|k| VF(std::array::from_fn(|l| fs[l][(k / 3, k % 3)])));
-            let mut runs: Vec<fn(&LaneMaterials, &[VF; 9], &mut VF) -> Out> = vec![update, update_baseline];
+            let mut runs: Vec<Update> = vec![update, update_baseline];
             #[cfg(target_arch = "x86_64")]
             if std::is_x86_feature_detected!("avx2") {
                 // SAFETY: the CPU supports AVX2, checked just above.
