@@ -7,12 +7,15 @@
 //! particles at a time, [`super::cell_lanes`], no atomics), and every grid block then sums the
 //! ≤ 8 buffers that overlap it in a fixed order — bit-identical results for any thread count.
 
+#[cfg(test)]
 use nalgebra::Matrix3;
 use rayon::prelude::*;
 
 use crate::sim::colliders;
+#[cfg(test)]
 use crate::sim::models;
 use crate::sim::models::lanes::{self, FcIn, LANES, VF};
+use crate::sim::models::lanes_update::{self, LaneMaterials};
 use crate::sim::params::{ModelKind, SimConfig};
 use crate::sim::state::{Particles, IDENTITY};
 
@@ -186,9 +189,11 @@ fn views<'a>(p: &'a mut Particles, cells: &'a [u8], blocks: &[ParticleBlock]) ->
         .collect()
 }
 
+#[cfg(test)]
 fn mat3(a: &[f32; 9]) -> Matrix3<f32> {
     Matrix3::from_row_slice(a)
 }
+#[cfg(test)]
 fn arr9(m: &Matrix3<f32>) -> [f32; 9] {
     [m[(0, 0)], m[(0, 1)], m[(0, 2)], m[(1, 0)], m[(1, 1)], m[(1, 2)], m[(2, 0)], m[(2, 1)], m[(2, 2)]]
 }
@@ -216,8 +221,8 @@ fn stage(view: &View, i: usize, affine: [f32; 9]) -> Staged {
 }
 
 /// P2G's constitutive step for particles `start .. start + len` of a block, one at a time (any
-/// model): trial F, the model's update, and the staged scatter values.
-#[inline(always)]
+/// model): trial F, the model's update, and the staged scatter values. The lanes' reference.
+#[cfg(test)]
 fn constitutive_one_by_one(view: &mut View, start: usize, len: usize, cfg: &SimConfig, dt: f32, out: &mut ChunkOut) {
     for i in start..start + len {
         let c = mat3(&view.c[i]);
@@ -279,6 +284,52 @@ fn fixed_corotated_in_lanes(view: &mut View, start: usize, len: usize, cfg: &Sim
     }
 }
 
+/// [`constitutive_one_by_one`] for [`LANES`] particles of any materials and models at once, in
+/// SIMD lanes ([`lanes_update`]): bit-identical to it. Padding lanes hold F = I, C = 0 and are
+/// dropped.
+#[inline(always)]
+fn constitutive_in_lanes(view: &mut View, start: usize, len: usize, cfg: &SimConfig, dt: f32, out: &mut ChunkOut) {
+    let zero = VF::splat(0.0);
+    let mut c = [zero; 9];
+    let mut f = IDENTITY.map(VF::splat);
+    let (mut m, mut vol, mut plastic) = (zero, zero, zero);
+    let mut mats = LaneMaterials::default();
+    let mut last = u32::MAX;
+    for l in 0..len {
+        let i = start + l;
+        for e in 0..9 {
+            c[e].0[l] = view.c[i][e];
+            f[e].0[l] = view.f[i][e];
+        }
+        let id = view.material[i];
+        if id != last {
+            mats.set(l, &cfg.materials[id as usize]);
+            last = id;
+        } else {
+            mats.copy_lane(l - 1, l);
+        }
+        (m.0[l], vol.0[l], plastic.0[l]) = (view.mass[i], view.volume0[i], view.plastic[i]);
+    }
+    let trial = lanes::trial_deformation(&c, &f, dt);
+    let r = lanes_update::update(&mats, &trial, &mut plastic);
+    let scale_vol = VF::splat(out.stress_scale) * vol;
+    let mut affine = [zero; 9];
+    // x · 0 is 0 for finite x and NaN for ±∞ or NaN, so the sum is 0 exactly when all are finite.
+    let mut non_finite = zero;
+    for e in 0..9 {
+        affine[e] = r.tau[e] * scale_vol + c[e] * m;
+        non_finite = non_finite + r.tau[e] * zero + r.f[e] * zero;
+    }
+    for l in 0..len {
+        let i = start + l;
+        note_health(out.health, non_finite.0[l] == 0.0, r.j.0[l], view.material[i]);
+        view.f[i] = std::array::from_fn(|e| r.f[e].0[l]);
+        view.plastic[i] = plastic.0[l];
+        out.health.elastic += r.psi[l] * view.volume0[i] as f64;
+        out.staged[i] = stage(view, i, std::array::from_fn(|e| affine[e].0[l]));
+    }
+}
+
 impl SparseGrid {
     /// Allocates the blocks the particle blocks touch (each block and its +1 neighbours).
     pub fn allocate(&mut self, blocks: &[ParticleBlock]) {
@@ -294,6 +345,14 @@ impl SparseGrid {
         self.nodes.resize(self.keys.len(), [[0.0; 4]; NODES]);
         self.local.resize(blocks.len(), [[0.0; 4]; LOCAL3]);
         self.groups.resize_with(blocks.len(), CellGroups::default);
+    }
+
+    /// (particles, lane groups) of the latest P2G's cell groups, over the first `blocks` blocks.
+    pub fn lane_fill(&self, blocks: usize) -> (u64, u64) {
+        self.groups[..blocks.min(self.groups.len())]
+            .iter()
+            .map(CellGroups::fill)
+            .fold((0, 0), |(p, g), (bp, bg)| (p + bp, g + bg))
     }
 
     /// P2G: constitutive update of every particle (F and plastic state written back) and the
@@ -548,7 +607,7 @@ fn p2g_block(view: &mut View, out: BlockOut, pkey: u64, cfg: &SimConfig, dt: f32
         if models.into_iter().all(|m| matches!(m, ModelKind::FixedCorotated | ModelKind::Rigid)) {
             fixed_corotated_in_lanes(view, start, len, cfg, dt, &mut out);
         } else {
-            constitutive_one_by_one(view, start, len, cfg, dt, &mut out);
+            constitutive_in_lanes(view, start, len, cfg, dt, &mut out);
         }
     }
     scratch.lanes.clear();
@@ -662,9 +721,12 @@ mod tests {
 
     #[test]
     fn lane_constitutive_step_is_bit_identical_to_one_by_one() {
-        let (cfg, _) = crate::sim::bench::jelly_cube(8, 0).expect("scene");
+        let (mut cfg, _) = crate::sim::bench::jelly_cube(8, 0).expect("scene");
+        for model in [ModelKind::NeoHookean, ModelKind::DruckerPrager, ModelKind::Nacc, ModelKind::Fluid] {
+            cfg.materials.push(crate::sim::bench::material(model).expect("material").params);
+        }
         let mut rng = rand_pcg::Pcg64::seed_from_u64(13);
-        let n = 2 * LANES + 5;
+        let n = 6 * LANES + 5;
         let mut r = |lo: f32, hi: f32| rng.random_range(lo..hi);
         let x: Vec<[f32; 3]> = (0..n).map(|_| [r(0.5, 0.6), r(0.5, 0.6), r(0.5, 0.6)]).collect();
         let v: Vec<[f32; 3]> = (0..n).map(|_| [r(-1.0, 1.0), r(-1.0, 1.0), r(-1.0, 1.0)]).collect();
@@ -672,10 +734,13 @@ mod tests {
         let c: Vec<[f32; 9]> = (0..n).map(|_| std::array::from_fn(|_| r(-30.0, 30.0))).collect();
         let mass: Vec<f32> = (0..n).map(|_| r(1e-4, 1e-3)).collect();
         let volume0: Vec<f32> = (0..n).map(|_| r(1e-7, 1e-6)).collect();
-        let material = vec![0u32; n];
+        let plastic0: Vec<f32> = (0..n).map(|_| r(-0.6, 0.1)).collect();
+        // The first two groups jelly only (the fixed-corotated lanes), then every material mixed.
+        let material: Vec<u32> = (0..n).map(|i| if i < 2 * LANES { 0 } else { (i * 7 % 5) as u32 }).collect();
         let cells = vec![0u8; n];
         let run = |lanes: bool| {
-            let (mut x, mut v, mut f, mut c, mut plastic) = (x.clone(), v.clone(), f.clone(), c.clone(), vec![0.0; n]);
+            let (mut x, mut v, mut f, mut c, mut plastic) =
+                (x.clone(), v.clone(), f.clone(), c.clone(), plastic0.clone());
             let mut view = View {
                 x: &mut x,
                 v: &mut v,
@@ -692,17 +757,22 @@ mod tests {
             let mut out = ChunkOut { health: &mut health, staged: &mut staged, stress_scale: -1e-4 * 4.0 * 2500.0 };
             for start in (0..n).step_by(LANES) {
                 let len = LANES.min(n - start);
-                if lanes {
+                if !lanes {
+                    constitutive_one_by_one(&mut view, start, len, &cfg, 1e-4, &mut out);
+                } else if start < 2 * LANES {
                     fixed_corotated_in_lanes(&mut view, start, len, &cfg, 1e-4, &mut out);
                 } else {
-                    constitutive_one_by_one(&mut view, start, len, &cfg, 1e-4, &mut out);
+                    constitutive_in_lanes(&mut view, start, len, &cfg, 1e-4, &mut out);
                 }
             }
             let bits = |a: &[f32]| a.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
             let staged_bits: Vec<Vec<u32>> =
                 staged.iter().map(|s| bits(&[[s.m].as_slice(), &s.mv, &s.affine].concat())).collect();
-            (f.iter().map(|m| bits(m)).collect::<Vec<_>>(), staged_bits, health.elastic.to_bits(), health.bad)
+            let f_bits = f.iter().map(|m| bits(m)).collect::<Vec<_>>();
+            (f_bits, bits(&plastic), staged_bits, health.elastic.to_bits(), health.bad)
         };
-        assert_eq!(run(true), run(false));
+        let (lanes, one_by_one) = (run(true), run(false));
+        assert!(lanes.1.iter().zip(&plastic0).any(|(&p, q)| p != q.to_bits()), "some particles yield");
+        assert_eq!(lanes, one_by_one);
     }
 }
