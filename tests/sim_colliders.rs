@@ -80,23 +80,8 @@ path = {{ keyframes = [[0.0, 0.3, 0.3, 0.0, 1, 0, 0, 0], [0.5, 0.3, 0.3, 0.0, {h
 
 /// A 10 cm cube of particles (2 per cell per axis) at 45° in the paddle's sweep, on the ground.
 fn cube(dx: f64) -> ParticleSetup {
-    let sp = dx / 2.0;
     let r = 0.25 * std::f64::consts::FRAC_1_SQRT_2;
-    let (half, c) = (0.05, [PIVOT[0] + r, PIVOT[1] + r, 0.05]);
-    let n = (2.0 * half / sp).round() as usize;
-    let mut s = ParticleSetup::default();
-    for i in 0..n {
-        for j in 0..n {
-            for k in 0..n {
-                let p = [i, j, k].map(|q| q as f64);
-                s.positions.push(std::array::from_fn(|a| (c[a] - half + (p[a] + 0.5) * sp) as f32));
-                s.velocities.push([0.0; 3]);
-                s.volumes.push((sp * sp * sp) as f32);
-                s.material_ids.push(0);
-            }
-        }
-    }
-    s
+    common::particle_cube([PIVOT[0] + r, PIVOT[1] + r, 0.05], 0.05, dx / 2.0)
 }
 
 /// Deepest a particle gets into the paddle's core (in cells; negative = outside it) at time `t`.

@@ -226,22 +226,7 @@ friction = 0.2
 
 /// A 10 cm cube of particles (2 per cell per axis) on the ground in the piston's stroke.
 fn cube(dx: f64) -> ParticleSetup {
-    let sp = dx / 2.0;
-    let (half, c) = (0.05, [0.40, 0.40, 0.05]);
-    let n = (2.0 * half / sp).round() as usize;
-    let mut s = ParticleSetup::default();
-    for i in 0..n {
-        for j in 0..n {
-            for k in 0..n {
-                let p = [i, j, k].map(|q| q as f64);
-                s.positions.push(std::array::from_fn(|a| (c[a] - half + (p[a] + 0.5) * sp) as f32));
-                s.velocities.push([0.0; 3]);
-                s.volumes.push((sp * sp * sp) as f32);
-                s.material_ids.push(0);
-            }
-        }
-    }
-    s
+    common::particle_cube([0.40, 0.40, 0.05], 0.05, dx / 2.0)
 }
 
 /// Deepest a particle gets into the piston's core at time `t` (in cells; negative = outside).

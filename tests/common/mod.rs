@@ -222,3 +222,22 @@ height = {height}
     .expect("the lit set-up parses");
     (scene.lights, scene.ambient, scene.camera) = (lit.lights, lit.ambient, lit.camera);
 }
+
+/// A cube of particles `2 half` wide centred at `c`, on a lattice of spacing `sp` (cell-centred),
+/// at rest, each holding its lattice cell's volume, all material 0.
+pub fn particle_cube(c: [f64; 3], half: f64, sp: f64) -> splatbake::sim::frames::ParticleSetup {
+    let n = (2.0 * half / sp).round() as usize;
+    let mut s = splatbake::sim::frames::ParticleSetup::default();
+    for i in 0..n {
+        for j in 0..n {
+            for k in 0..n {
+                let p = [i, j, k].map(|q| q as f64);
+                s.positions.push(std::array::from_fn(|a| (c[a] - half + (p[a] + 0.5) * sp) as f32));
+                s.velocities.push([0.0; 3]);
+                s.volumes.push((sp * sp * sp) as f32);
+                s.material_ids.push(0);
+            }
+        }
+    }
+    s
+}
