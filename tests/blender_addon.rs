@@ -478,39 +478,35 @@ fn fruit_presets_bounce_whole_on_a_drop() {
         )
     };
     let dir = tempfile::tempdir().unwrap();
-    let mut outcomes = Vec::new();
-    for speed in [3.0] {
-        let scene = format!(
-            "[simulation]\ndx = 0.015\nfps = 50.0\nframes = 20\n\
-             domain_min = [-1.0, -1.0, -0.2]\ndomain_max = [1.0, 1.0, 2.5]\n{}{}\
-             [[objects]]\nname = \"melon\"\nshape = {{ kind = \"ellipsoid\", radii = [0.11, 0.11, 0.15] }}\n\
-             material = \"flesh\"\nvelocity = [0.0, 0.0, -{speed}]\n\
-             transform = {{ translate = [0.0, 0.0, 0.12], rotate_deg = [0.0, 90.0, 0.0] }}\n\
-             [[objects.segments]]\nby = \"depth\"\nmaterial = \"rind\"\nmax_depth = 0.015\n\
-             [[colliders]]\nkind = \"ground\"\nmode = \"separate\"\nfriction = 0.3\n[output]\nformats = [\"ply\"]\n",
-            material("flesh"),
-            material("rind")
-        );
-        let path = dir.path().join(format!("melon_{speed}.toml"));
-        std::fs::write(&path, scene).unwrap();
-        let out_dir = dir.path().join(format!("out_{speed}"));
-        let out = common::splatbake()
-            .args(["bake", path.to_str().unwrap(), "-o", out_dir.to_str().unwrap(), "--progress", "none"])
-            .output()
-            .unwrap();
-        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-        let report: Value =
-            serde_json::from_str(&std::fs::read_to_string(out_dir.join("report.json")).unwrap()).unwrap();
-        // A box too small for the bounce freezes pieces against it, which reads as fragments.
-        let notes = report["notes"].as_array().map(|n| format!("{n:?}")).unwrap_or_default();
-        assert!(!notes.contains("left the simulation domain"), "{speed} m/s: {notes}");
-        let last = report["fragment_mass_fractions"].as_array().unwrap().last().unwrap().clone();
-        let shares: Vec<f64> = last.as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
-        eprintln!("{speed} m/s: fragments {shares:?}, shape {}", report["shape"][0]);
-        let shape = &report["shape"][0];
-        let grown = shape["end_body_extent_m"].as_f64().unwrap() / shape["rest_extent_m"].as_f64().unwrap();
-        assert!(grown < 1.3, "{speed} m/s: the melon's body spread to {grown:.2}× its rest extent");
-        outcomes.push(shares);
-    }
-    assert!(outcomes[0].len() == 1 && outcomes[0][0] > 0.98, "the soft drop broke the melon: {:?}", outcomes[0]);
+    let speed = 3.0;
+    let scene = format!(
+        "[simulation]\ndx = 0.015\nfps = 50.0\nframes = 20\n\
+         domain_min = [-1.0, -1.0, -0.2]\ndomain_max = [1.0, 1.0, 2.5]\n{}{}\
+         [[objects]]\nname = \"melon\"\nshape = {{ kind = \"ellipsoid\", radii = [0.11, 0.11, 0.15] }}\n\
+         material = \"flesh\"\nvelocity = [0.0, 0.0, -{speed}]\n\
+         transform = {{ translate = [0.0, 0.0, 0.12], rotate_deg = [0.0, 90.0, 0.0] }}\n\
+         [[objects.segments]]\nby = \"depth\"\nmaterial = \"rind\"\nmax_depth = 0.015\n\
+         [[colliders]]\nkind = \"ground\"\nmode = \"separate\"\nfriction = 0.3\n[output]\nformats = [\"ply\"]\n",
+        material("flesh"),
+        material("rind")
+    );
+    let path = dir.path().join(format!("melon_{speed}.toml"));
+    std::fs::write(&path, scene).unwrap();
+    let out_dir = dir.path().join(format!("out_{speed}"));
+    let out = common::splatbake()
+        .args(["bake", path.to_str().unwrap(), "-o", out_dir.to_str().unwrap(), "--progress", "none"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let report: Value = serde_json::from_str(&std::fs::read_to_string(out_dir.join("report.json")).unwrap()).unwrap();
+    // A box too small for the bounce freezes pieces against it, which reads as fragments.
+    let notes = report["notes"].as_array().map(|n| format!("{n:?}")).unwrap_or_default();
+    assert!(!notes.contains("left the simulation domain"), "{speed} m/s: {notes}");
+    let last = report["fragment_mass_fractions"].as_array().unwrap().last().unwrap().clone();
+    let shares: Vec<f64> = last.as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+    eprintln!("{speed} m/s: fragments {shares:?}, shape {}", report["shape"][0]);
+    let shape = &report["shape"][0];
+    let grown = shape["end_body_extent_m"].as_f64().unwrap() / shape["rest_extent_m"].as_f64().unwrap();
+    assert!(grown < 1.3, "{speed} m/s: the melon's body spread to {grown:.2}× its rest extent");
+    assert!(shares.len() == 1 && shares[0] > 0.98, "the soft drop broke the melon: {shares:?}");
 }

@@ -42,6 +42,9 @@ const DENSITY_FLOOR: f32 = 1e-4;
 /// the same whatever the thread count, and a re-bake writes the same bytes.
 const CHUNK: usize = 8192;
 
+/// A leaf's origin with its density and velocity leaves after the threshold.
+type KeptLeaf = ([i32; 3], writer::Leaf<f32>, writer::Leaf<[f32; 3]>);
+
 /// One leaf's density and momentum sums, and which voxels were touched.
 struct LeafSums {
     density: [f32; 512],
@@ -166,7 +169,7 @@ pub fn splat_grids(
         }
     }
     // Momentum → velocity, and drop voxels that are too thin to matter.
-    let kept: Vec<([i32; 3], writer::Leaf<f32>, writer::Leaf<[f32; 3]>)> = total
+    let kept: Vec<KeptLeaf> = total
         .par_iter()
         .filter_map(|(origin, sums)| {
             let mut d = writer::Leaf { values: vec![0.0f32; 512], mask: [0; 8] };
