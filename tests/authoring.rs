@@ -173,7 +173,7 @@ fn a_held_end_stays_put_while_the_free_end_sags_like_a_cantilever() {
 #[test]
 fn a_pinned_end_follows_a_turning_path_exactly_and_drags_the_rest() {
     // A quarter turn about z and 0.1 m along x in 0.25 s, then held.
-    let path = "[[0.0, 0.0, 0.0, 0.5], [0.25, 0.1, 0.0, 0.5, 0.70710678, 0.0, 0.0, 0.70710678]]";
+    let path = "[[0.0, 0.0, 0.0, 0.5, 1.0, 0.0, 0.0, 0.0], [0.25, 0.1, 0.0, 0.5, 0.70710678, 0.0, 0.0, 0.70710678]]";
     let run = run_bar(&bar_scene(0.02, path, 8), BackendKind::Cpu);
     for (f, frame) in run.frames.iter().enumerate() {
         let t = ((f + 1) as f32 / 24.0).min(0.25);
@@ -206,7 +206,7 @@ fn gpu_pins_match_the_cpu_on_lavapipe() {
         assert!(std::env::var("SPLATBAKE_TEST_CLIENTS").as_deref() != Ok("1"), "no GPU adapter (lavapipe)");
         return;
     }
-    let path = "[[0.0, 0.0, 0.0, 0.5], [0.25, 0.1, 0.0, 0.5, 0.70710678, 0.0, 0.0, 0.70710678]]";
+    let path = "[[0.0, 0.0, 0.0, 0.5, 1.0, 0.0, 0.0, 0.0], [0.25, 0.1, 0.0, 0.5, 0.70710678, 0.0, 0.0, 0.70710678]]";
     let text = bar_scene(0.02, path, 2);
     let cpu = run_bar(&text, BackendKind::Cpu);
     let gpu = run_bar(&text, BackendKind::Gpu);
