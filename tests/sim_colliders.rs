@@ -45,27 +45,9 @@ fn write_box_obj(path: &Path, lo: [f64; 3], hi: [f64; 3]) {
 
 fn scene_text(dx: f64) -> String {
     let h = std::f64::consts::FRAC_1_SQRT_2;
-    format!(
-        r#"
-[simulation]
-dx = {dx}
-fps = 24
-frames = 15
-domain_min = [-0.1, -0.1, -0.1]
-domain_max = [0.9, 0.9, 0.5]
-
-[[materials]]
-name = "gelatine"
-model = "fixed_corotated"
-E = 2.0e4
-nu = 0.3
-rho = 1000.0
-
-[[colliders]]
-kind = "ground"
-mode = "slip"
-friction = 0.3
-
+    common::gelatine_room_scene(dx, 15)
+        + &format!(
+            r#"
 [[colliders]]
 kind = "mesh"
 source = "paddle.obj"
@@ -74,8 +56,8 @@ mode = "slip"
 friction = 0.2
 path = {{ keyframes = [[0.0, 0.3, 0.3, 0.0, 1, 0, 0, 0], [0.5, 0.3, 0.3, 0.0, {h}, 0, 0, {h}]] }}
 "#,
-        PIVOT[0], PIVOT[1], PIVOT[2]
-    )
+            PIVOT[0], PIVOT[1], PIVOT[2]
+        )
 }
 
 /// A 10 cm cube of particles (2 per cell per axis) at 45° in the paddle's sweep, on the ground.

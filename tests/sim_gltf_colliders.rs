@@ -194,34 +194,14 @@ fn write_piston(dir: &Path) {
 }
 
 fn scene_text(dx: f64, frames: u32) -> String {
-    format!(
-        r#"
-[simulation]
-dx = {dx}
-fps = 24
-frames = {frames}
-domain_min = [-0.1, -0.1, -0.1]
-domain_max = [0.9, 0.9, 0.5]
-
-[[materials]]
-name = "gelatine"
-model = "fixed_corotated"
-E = 2.0e4
-nu = 0.3
-rho = 1000.0
-
-[[colliders]]
-kind = "ground"
-mode = "slip"
-friction = 0.3
-
+    common::gelatine_room_scene(dx, frames)
+        + r#"
 [[colliders]]
 kind = "mesh"
 source = "piston.gltf"
 mode = "slip"
 friction = 0.2
 "#
-    )
 }
 
 /// A 10 cm cube of particles (2 per cell per axis) on the ground in the piston's stroke.

@@ -241,3 +241,31 @@ pub fn particle_cube(c: [f64; 3], half: f64, sp: f64) -> splatbake::sim::frames:
     }
     s
 }
+
+/// The collider sweeps' shared scene head: a 1 × 1 × 0.6 m room at `dx`, 24 fps, `frames`
+/// frames, gelatine (fixed-corotated, E 20 kPa, ρ 1000) and a slip ground (friction 0.3); the
+/// test appends its mesh collider.
+pub fn gelatine_room_scene(dx: f64, frames: u32) -> String {
+    format!(
+        r#"
+[simulation]
+dx = {dx}
+fps = 24
+frames = {frames}
+domain_min = [-0.1, -0.1, -0.1]
+domain_max = [0.9, 0.9, 0.5]
+
+[[materials]]
+name = "gelatine"
+model = "fixed_corotated"
+E = 2.0e4
+nu = 0.3
+rho = 1000.0
+
+[[colliders]]
+kind = "ground"
+mode = "slip"
+friction = 0.3
+"#
+    )
+}
