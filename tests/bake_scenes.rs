@@ -583,7 +583,8 @@ fn bake_paper(name: &str, coarsen: f32, frames: u32, images: bool) -> (splatbake
 /// melons bounce whole (one piece at every frame, report.json) with the damage where each β puts
 /// it: the mixed melon's flesh (β 0.6) softens more than the uniform one's (β 1), its seeds (β 5)
 /// not at all. With the old default box the bouncing top left the domain and froze against the
-/// ceiling, and that frozen slab read as a second fragment; the report now says so in its notes.
+/// ceiling, and that frozen slab read as a second fragment; the report now says so in its notes,
+/// and the default box now leaves room for the bounce.
 #[test]
 fn paper_watermelons_bounce_whole_and_a_frozen_slab_is_reported_not_hidden() {
     let (mixed, dir) = bake_paper("fig5_watermelon_mixed.toml", 1.0, 30, false);
@@ -616,16 +617,27 @@ fn paper_watermelons_bounce_whole_and_a_frozen_slab_is_reported_not_hidden() {
     assert!(soft(&mixed, "flesh") > 0.02, "{:?}", mixed.damage);
     assert!(soft(&mixed, "flesh") > 1.5 * soft(&uniform, "flesh"), "{:?} vs {:?}", mixed.damage, uniform.damage);
     assert_eq!(soft(&mixed, "seeds"), 0.0, "{:?}", mixed.damage);
-    // The old default box (bounds plus max(extent, 16 dx)): the top of the bounce froze there.
+    // With no box given, the default one now has room for the bounce (the fastest particle's
+    // v² / 2g above the bounds): one piece, nothing frozen.
     let py = client_python();
-    let mut scene = tiny("paper/fig5_watermelon_mixed.toml", 26, 1.0, py.is_some());
-    (scene.simulation.domain_min, scene.simulation.domain_max) = (None, None);
-    scene.lights.clear();
-    scene.camera = None;
-    scene.output.formats = vec![OutputFormat::Ply];
-    let boxed = tempfile::tempdir().unwrap();
-    let report =
-        bake(&scene, &fixture("paper/fig5_watermelon_mixed.toml"), &quiet_bake_options(boxed.path(), py)).unwrap();
+    let bake_in = |domain: Option<([f32; 3], [f32; 3])>| {
+        let mut scene = tiny("paper/fig5_watermelon_mixed.toml", 26, 1.0, py.is_some());
+        (scene.simulation.domain_min, scene.simulation.domain_max) = (domain.map(|d| d.0), domain.map(|d| d.1));
+        scene.lights.clear();
+        scene.camera = None;
+        scene.output.formats = vec![OutputFormat::Ply];
+        let boxed = tempfile::tempdir().unwrap();
+        let report =
+            bake(&scene, &fixture("paper/fig5_watermelon_mixed.toml"), &quiet_bake_options(boxed.path(), py.clone()))
+                .unwrap();
+        (report, boxed)
+    };
+    let (_, roomy) = bake_in(None);
+    let (pieces, notes) = read(roomy.path());
+    assert!(!left(&notes) && pieces.iter().all(|&p| p == 1), "the default box: {pieces:?} {notes:?}");
+    // The old default box at dx 0.03 (bounds plus max(extent, 16 dx), its top at z 0.71 m): the
+    // top of the bounce froze there, and the report says so.
+    let (report, boxed) = bake_in(Some(([-0.63, -0.59, -0.48], [0.63, 0.59, 0.71])));
     let (pieces, notes) = read(boxed.path());
     assert!(left(&notes), "no note of the frozen particles: {notes:?}");
     assert!(*pieces.last().unwrap() >= 2, "the frozen slab should count as a piece: {pieces:?}");

@@ -589,10 +589,9 @@ impl SimConfig {
                 ColliderShape::Walls { .. } => {}
             }
         }
-        let extent = (0..3).map(|a| hi[a] - lo[a]).fold(0.0f32, f32::max);
-        let margin = extent.max(16.0 * dx);
-        let domain_min = sim.domain_min.unwrap_or([lo[0] - margin, lo[1] - margin, lo[2] - margin]);
-        let domain_max = sim.domain_max.unwrap_or([hi[0] + margin, hi[1] + margin, hi[2] + margin]);
+        let (auto_min, auto_max) = default_domain(lo, hi, dx, sim.gravity, &setup.velocities);
+        let domain_min = sim.domain_min.unwrap_or(auto_min);
+        let domain_max = sim.domain_max.unwrap_or(auto_max);
         if (0..3).any(|a| domain_max[a] - domain_min[a] < 4.0 * dx) {
             return Err(SimError::InvalidConfig {
                 field: "simulation.domain_max",
@@ -783,6 +782,42 @@ impl SimConfig {
     }
 }
 
+/// Rise room is capped at this many margins, so one wild velocity cannot make the GPU's dense
+/// block table huge; a bake whose particles still leave says so in its report.
+const MAX_RISE_MARGINS: f32 = 32.0;
+
+/// The default domain: the particles' and colliders' bounds (`lo`, `hi`) plus a margin of
+/// max(extent, 16 dx) on every side, and on the side against gravity also the highest the
+/// fastest particle's kinetic energy can lift it (|v|² / 2|g|). Without that room a body that
+/// bounces rises through the top and freezes there (a particle that leaves the domain is frozen),
+/// which once read as a fracture; the margin alone shrinks with dx. Only the faces against
+/// gravity move, so the grid's origin (and every result that does not reach the top) stays put.
+fn default_domain(
+    lo: [f32; 3],
+    hi: [f32; 3],
+    dx: f32,
+    gravity: [f32; 3],
+    velocities: &[[f32; 3]],
+) -> ([f32; 3], [f32; 3]) {
+    let extent = (0..3).map(|a| hi[a] - lo[a]).fold(0.0f32, f32::max);
+    let margin = extent.max(16.0 * dx);
+    let g = gravity.iter().map(|c| c * c).sum::<f32>().sqrt();
+    let speed2 = velocities.iter().map(|v| v.iter().map(|c| c * c).sum::<f32>()).fold(0.0f32, f32::max);
+    let rise = if g > 0.0 && speed2.is_finite() { (speed2 / (2.0 * g)).min(MAX_RISE_MARGINS * margin) } else { 0.0 };
+    let mut min = lo.map(|c| c - margin);
+    let mut max = hi.map(|c| c + margin);
+    for a in 0..3 {
+        // The unit "up" vector's component on this axis: −g_a / |g|.
+        let up = if g > 0.0 { -gravity[a] / g } else { 0.0 };
+        if up > 0.0 {
+            max[a] += rise * up;
+        } else if up < 0.0 {
+            min[a] += rise * up;
+        }
+    }
+    (min, max)
+}
+
 fn bounds(points: &[[f32; 3]]) -> ([f32; 3], [f32; 3]) {
     let mut lo = [f32::INFINITY; 3];
     let mut hi = [f32::NEG_INFINITY; 3];
@@ -860,6 +895,29 @@ mod tests {
             deterministic: false,
             track_total_deformation: false,
         }
+    }
+
+    /// The default box holds what the particles' energy can reach: a body moving at 8 m/s can
+    /// rise 8² / 2g = 3.26 m, so the top is that far above the bounds plus the margin, while the
+    /// other faces (and so the grid's origin) stay where the margin alone puts them.
+    #[test]
+    fn the_default_domain_holds_a_bounce_against_gravity() {
+        let (lo, hi) = ([-0.1, -0.1, 0.0], [0.1, 0.1, 0.2]);
+        let margin = 0.2f32.max(16.0 * 0.01);
+        let still = default_domain(lo, hi, 0.01, [0.0, 0.0, -9.81], &[[0.0; 3]]);
+        assert_eq!(still, (lo.map(|c| c - margin), hi.map(|c| c + margin)));
+        let (min, max) = default_domain(lo, hi, 0.01, [0.0, 0.0, -9.81], &[[0.0; 3], [0.0, 0.0, -8.0]]);
+        assert_eq!(min, still.0, "the origin must not move");
+        let rise = 64.0 / (2.0 * 9.81);
+        assert!((max[2] - (hi[2] + margin + rise)).abs() < 1e-5, "{max:?}");
+        assert_eq!((max[0], max[1]), (still.1[0], still.1[1]));
+        // Gravity along +x: the room opens towards −x.
+        let (min, max) = default_domain(lo, hi, 0.01, [9.81, 0.0, 0.0], &[[3.0, 4.0, 0.0]]);
+        assert!((min[0] - (lo[0] - margin - 25.0 / 19.62)).abs() < 1e-5 && max == still.1, "{min:?} {max:?}");
+        // No gravity: nothing to bounce against; a wild speed is capped at 32 margins.
+        assert_eq!(default_domain(lo, hi, 0.01, [0.0; 3], &[[0.0, 0.0, 50.0]]), still);
+        let (_, max) = default_domain(lo, hi, 0.01, [0.0, 0.0, -9.81], &[[1e4, 0.0, 0.0]]);
+        assert!((max[2] - (still.1[2] + MAX_RISE_MARGINS * margin)).abs() < 1e-3, "{max:?}");
     }
 
     #[test]
