@@ -155,7 +155,7 @@ fn mpm(a: MpmArgs) -> Result<()> {
                 "own_cores": cores,
                 "particle_substeps_per_cpu_s": median_of(&cpu_rates).round(),
                 "mean_position": mean,
-                // The share of the transfers' SIMD lanes (a base cell's particles at a time) filled.
+                // The share of the transfers' SIMD lanes (groups of 8 particles) filled.
                 "lane_fill": lane_fill,
                 "particle_state_gb_per_s": median * bytes_per_particle / 1e9,
             });

@@ -172,19 +172,31 @@ mod tests {
 
     /// The lattice at dx/2 puts 8 particles in each cell of an even cube, so every transfer lane is
     /// full; an odd cube (9³) sits a quarter cell off the grid and the jitter spreads it over more
-    /// cells. The reference counts the first P2G's groups from the positions: Σ⌈n_cell / 8⌉.
+    /// cells. The reference counts the first P2G's groups from the positions: per 4³-cell block,
+    /// each cell's whole groups Σ⌊n_cell / 8⌋ and the leftovers packed ⌈Σ (n_cell mod 8) / 8⌉.
+    /// Grouping by cell alone (Σ⌈n_cell / 8⌉) gave the odd cube 0.28.
     #[test]
     fn lane_fill_counts_the_cells_groups() {
         for n in [1000, 729] {
             let (config, setup) = jelly_cube(n, 0).expect("scene");
-            let mut per_cell = std::collections::HashMap::new();
+            let mut per_block = std::collections::HashMap::new();
             for p in &setup.positions {
                 let inv_dx = 1.0 / config.dx;
                 let cell: [i32; 3] =
                     std::array::from_fn(|a| ((p[a] - config.domain_min[a]) * inv_dx - 0.5).floor() as i32);
-                *per_cell.entry(cell).or_insert(0usize) += 1;
+                let block = cell.map(|c| c.div_euclid(4));
+                let cells = per_block.entry(block).or_insert_with(std::collections::HashMap::new);
+                *cells.entry(cell).or_insert(0usize) += 1;
             }
-            let groups: usize = per_cell.values().map(|c| c.div_ceil(8)).sum();
+            let groups: usize = per_block
+                .values()
+                .map(|cells| {
+                    let whole: usize = cells.values().map(|c| c / 8).sum();
+                    whole + cells.values().map(|c| c % 8).sum::<usize>().div_ceil(8)
+                })
+                .sum();
+            let by_cell: usize = per_block.values().flat_map(|cells| cells.values()).map(|c| c.div_ceil(8)).sum();
+            eprintln!("{n}: fill {} (by cell alone {})", setup.len() as f64 / (groups * 8) as f64, setup.len() as f64 / (by_cell * 8) as f64);
             let want = setup.len() as f64 / (groups * 8) as f64;
             let mut solver = CpuSolver::new(config, setup).expect("solver");
             solver.run_substeps(DT, 1).expect("substep");

@@ -42,7 +42,7 @@ pub struct FrameDiagnostics {
     pub min_j: f32,
     pub max_j: f32,
     pub active_blocks: u32,
-    /// CPU: the share of the transfers' SIMD lanes (a base cell's particles, [`GROUP`] at a time)
+    /// CPU: the share of the transfers' SIMD lanes (lane groups of [`GROUP`] particles)
     /// that held a particle over the frame's substeps; 0 where not counted (GPU).
     ///
     /// [`GROUP`]: crate::sim::cpu::LANE_GROUP

@@ -3,8 +3,8 @@
 //!
 //! Particles are kept sorted by the block of their stencil's base node. A particle whose base
 //! node lies in block `b` touches nodes `4b .. 4b+5` on each axis, i.e. only blocks `b` and
-//! `b + 1`. P2G therefore scatters each particle block into a private 6³ buffer (a base cell's
-//! particles at a time, [`super::cell_lanes`], no atomics), and every grid block then sums the
+//! `b + 1`. P2G therefore scatters each particle block into a private 6³ buffer (8 particles at
+//! a time, grouped by base cell, [`super::cell_lanes`], no atomics), and every grid block then sums the
 //! ≤ 8 buffers that overlap it in a fixed order — bit-identical results for any thread count.
 
 #[cfg(test)]
@@ -19,7 +19,7 @@ use crate::sim::models::lanes_update::{self, LaneMaterials};
 use crate::sim::params::{ModelKind, SimConfig};
 use crate::sim::state::{Particles, IDENTITY};
 
-use super::cell_lanes::{self, CellGroups, Geometry, LaneBuffer, Lanes, Staged, GROUP};
+use super::cell_lanes::{self, CellGroups, Geometry, Group, LaneBuffer, Lanes, Staged, Stencil, GROUP};
 use super::transfer::{LOCAL, LOCAL3};
 
 pub const BLOCK: i32 = 4;
@@ -612,13 +612,16 @@ fn p2g_block(view: &mut View, out: BlockOut, pkey: u64, cfg: &SimConfig, dt: f32
     }
     scratch.lanes.clear();
     let (lanes, staged, x) = (&mut scratch.lanes, &scratch.staged, &*view.x);
-    groups.for_each_group(|off, group| lanes.scatter(staged, x, group, &geo, off));
+    groups.for_each_group(|g| match g {
+        Group::One(st, group) => lanes.scatter(staged, x, group, &geo, &st),
+        Group::Mixed(st, group) => lanes.scatter(staged, x, group, &geo, &st),
+    });
     scratch.lanes.sum_into(local);
     health
 }
 
-/// One particle block's G2P, a cell's particles at a time: velocity and C from the block's
-/// nodes, advection, and the block's speed and energy sums.
+/// One particle block's G2P, a lane group at a time: velocity and C from the block's nodes,
+/// advection, and the block's speed and energy sums.
 #[inline(always)]
 fn g2p_block(
     view: &mut View,
@@ -630,23 +633,40 @@ fn g2p_block(
 ) -> G2pSums {
     let geo = geometry(cfg, pkey);
     let mut sums = G2pSums::default();
-    groups.for_each_group(|off, group| {
-        let x = cell_lanes::positions(view.x, group);
-        let (v, c) = cell_lanes::gather(vel, &x, &geo, off);
-        let dt = Lanes::splat(dt);
-        let xn = [x[0] + dt * v[0], x[1] + dt * v[1], x[2] + dt * v[2]];
-        for (l, &i) in group.iter().enumerate() {
-            let i = i as usize;
-            view.v[i] = [v[0].0[l], v[1].0[l], v[2].0[l]];
-            view.x[i] = [xn[0].0[l], xn[1].0[l], xn[2].0[l]];
-            let ci = &mut view.c[i];
-            for e in 0..9 {
-                ci[e] = c[e].0[l];
-            }
-        }
-        add_group_sums(&mut sums, &v, &xn, group, view.mass, cfg);
+    groups.for_each_group(|g| match g {
+        Group::One(st, group) => g2p_group(view, vel, group, &geo, &st, cfg, dt, &mut sums),
+        Group::Mixed(st, group) => g2p_group(view, vel, group, &geo, &st, cfg, dt, &mut sums),
     });
     sums
+}
+
+/// One group's G2P: velocity and C from its lanes' nodes, advection, and its sums.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn g2p_group(
+    view: &mut View,
+    vel: &[[f32; 4]; LOCAL3],
+    group: &[u32],
+    geo: &Geometry,
+    st: &impl Stencil,
+    cfg: &SimConfig,
+    dt: f32,
+    sums: &mut G2pSums,
+) {
+    let x = cell_lanes::positions(view.x, group);
+    let (v, c) = cell_lanes::gather(vel, &x, geo, st);
+    let dt = Lanes::splat(dt);
+    let xn = [x[0] + dt * v[0], x[1] + dt * v[1], x[2] + dt * v[2]];
+    for (l, &i) in group.iter().enumerate() {
+        let i = i as usize;
+        view.v[i] = [v[0].0[l], v[1].0[l], v[2].0[l]];
+        view.x[i] = [xn[0].0[l], xn[1].0[l], xn[2].0[l]];
+        let ci = &mut view.c[i];
+        for e in 0..9 {
+            ci[e] = c[e].0[l];
+        }
+    }
+    add_group_sums(sums, &v, &xn, group, view.mass, cfg);
 }
 
 /// Adds a group's largest speed (∞ if one is NaN) and kinetic and potential energy (f64, lane

@@ -2,7 +2,7 @@
 //! run (and for any thread count), with stability guards every substep.
 
 mod cell_lanes;
-/// Particles per lane group of the transfers (a base cell's particles at a time).
+/// Particles per lane group of the transfers (a base cell's 8, or 8 cells' leftovers, at a time).
 pub const LANE_GROUP: usize = cell_lanes::GROUP;
 mod contact;
 pub mod grid;
