@@ -181,7 +181,9 @@ pub fn run(args: Args, progress: ProgressMode) -> Result<()> {
         let mut summary =
             format!("{} Gaussians ({} surface, {} interior)", report.gaussians, report.surface, report.interior);
         let best = report.refine_losses.iter().copied().reduce(f32::min);
-        if let (Some(first), Some(last)) = (report.refine_losses.first(), best) {
+        if report.refine_fill_hidden {
+            summary += &format!("; opacity refinement: every new Gaussian hidden, loss 0, {} pruned", report.pruned);
+        } else if let (Some(first), Some(last)) = (report.refine_losses.first(), best) {
             summary += &format!(
                 "; opacity refinement {} steps, loss {first:.3e} → {last:.3e}, {} pruned",
                 report.refine_losses.len() - 1,

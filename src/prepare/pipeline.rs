@@ -57,6 +57,9 @@ pub struct PrepareReport {
     pub texture_losses: Vec<f32>,
     /// Capture fills: render loss before and after each opacity-refinement step.
     pub refine_losses: Vec<f32>,
+    /// Capture fills: every new Gaussian was hidden in every refinement view, so the refinement
+    /// stopped before rendering its targets (`refine_losses` is `[0.0]`, the exact loss).
+    pub refine_fill_hidden: bool,
     /// Capture fills: new Gaussians pruned below ε_α.
     pub pruned: usize,
     /// Lossy or unapplied steps of the import, each naming what (shown once per object).
@@ -183,6 +186,7 @@ fn prepare_from(path: &Path, opened: Opened, opts: &PrepareOptions, start: Insta
             };
             let rr = refine_interior_opacity(original, &mut cloud, first, &refine)?;
             report.refine_losses = rr.losses;
+            report.refine_fill_hidden = rr.fill_hidden;
             report.pruned = rr.pruned;
         }
         report.interior = cloud.len() - first;

@@ -7,7 +7,7 @@
 
 use super::AssetError;
 use crate::gaussians::Cloud;
-use crate::render::raster::{project_some, Colors, TILE};
+use crate::render::raster::{composite_reaches, project_some, Colors, TILE};
 use crate::render::{rasterize_and_backward, rasterize_only, Camera, Image, RenderOptions};
 
 /// Parameters of the refinement.
@@ -51,6 +51,10 @@ pub struct RefineReport {
     pub losses: Vec<f32>,
     /// The loss of the kept opacities (the lowest seen, so never above `losses[0]`).
     pub final_loss: f32,
+    /// Every new Gaussian was hidden in every view before the first step (no pixel's
+    /// compositing reached one), so the filled cloud rendered the capture exactly: `losses` is
+    /// `[0.0]`, the exact step-0 loss, and no target was rendered.
+    pub fill_hidden: bool,
     pub pruned: usize,
 }
 
@@ -176,7 +180,43 @@ fn view_focus(cloud: &Cloud, first_new: usize, camera: &Camera) -> ViewFocus {
     ViewFocus { mask, only }
 }
 
+/// Whether no new Gaussian (`first_new..`) is reached by any pixel's compositing in any of the
+/// `cameras` at the current opacities: one opacity-only projection of the cloud per view and a
+/// walk of the pixels the new Gaussians reach, stopping at the first view where one is reached.
+fn fill_hidden(cloud: &Cloud, first_new: usize, cameras: &[Camera]) -> bool {
+    cameras.iter().all(|camera| {
+        let splats = project_some(cloud, camera, Colors::None, None);
+        !composite_reaches(&splats, camera, |s| s.index as usize >= first_new)
+    })
+}
+
+/// Fits the new Gaussians' opacities, or stops at once when every one is hidden in every view.
 fn fit_opacities(
+    original: &Cloud,
+    cloud: &mut Cloud,
+    first_new: usize,
+    cameras: &[Camera],
+    opts: &RefineOptions,
+    report: &mut RefineReport,
+) -> Result<(), AssetError> {
+    if fill_hidden(cloud, first_new, cameras) {
+        // Each view then draws the capture's pixels bit for bit, so step 0's loss and every
+        // gradient are 0 and the opacities stay: what the full step 0 would find, without the
+        // targets and the backward pass.
+        if opts.verbose {
+            log::info!("opacity refinement step 0: loss 0 (every new Gaussian is hidden in every view)");
+        }
+        report.losses.push(0.0);
+        report.final_loss = 0.0;
+        report.fill_hidden = true;
+        return Ok(());
+    }
+    fit_against_targets(original, cloud, first_new, cameras, opts, report)
+}
+
+/// The fit itself: the capture's targets in every view's focus, then Adam on the new logit
+/// opacities until converged (see [`RefineOptions`]), keeping the lowest-loss opacities.
+fn fit_against_targets(
     original: &Cloud,
     cloud: &mut Cloud,
     first_new: usize,
@@ -423,6 +463,61 @@ mod tests {
             assert_eq!(masked(&target), masked(&focused_target));
             assert_ne!(target.pixels, focused_target.pixels, "the focus left nothing out of this view");
         }
+    }
+
+    /// An opaque sphere capture with three fill Gaussians well inside it, and its views.
+    fn opaque_sphere_with_a_deep_fill() -> (Cloud, Cloud, usize, Vec<Camera>) {
+        let mut original = sphere_capture(0.5, 0.01);
+        original.opacities.iter_mut().for_each(|a| *a = 1.0);
+        let mut cloud = original.clone();
+        let first = cloud.len();
+        append_interior(&mut cloud, &[[0.0; 3], [0.1, 0.0, 0.0], [0.0, -0.15, 0.1]], 0.04);
+        let opts = RefineOptions::default();
+        let cameras = views_around(&original, opts.views, opts.resolution).unwrap();
+        (original, cloud, first, cameras)
+    }
+
+    /// A fill hidden in every view takes the early exit: the opacities stay, the report says
+    /// so, and the full fit (targets, render, backward) finds the same loss 0 and the same
+    /// opacities. Hidden means exactly that: every view of the filled cloud is the capture's.
+    #[test]
+    fn a_hidden_fill_stops_before_the_targets_with_the_full_fits_result() {
+        let (original, cloud, first, cameras) = opaque_sphere_with_a_deep_fill();
+        assert!(fill_hidden(&cloud, first, &cameras));
+        let render_opts = RenderOptions::default();
+        for camera in &cameras {
+            assert_eq!(
+                rasterize(&cloud, camera, &render_opts).pixels,
+                rasterize(&original, camera, &render_opts).pixels
+            );
+        }
+        let opts = RefineOptions::default();
+        let mut fast = cloud.clone();
+        let report = refine_interior_opacity(&original, &mut fast, first, &opts).unwrap();
+        assert!(report.fill_hidden);
+        assert_eq!((report.losses.as_slice(), report.final_loss, report.pruned), ([0.0f32].as_slice(), 0.0, 0));
+        let mut full = cloud.clone();
+        let mut full_report = RefineReport::default();
+        fit_against_targets(&original, &mut full, first, &cameras, &opts, &mut full_report).unwrap();
+        assert_eq!((full_report.losses, full_report.final_loss), (report.losses, report.final_loss));
+        assert_eq!(fast.opacities, cloud.opacities);
+        assert_eq!(full.opacities, cloud.opacities);
+    }
+
+    /// Two fill Gaussians outside the capture are seen: no early exit, and the fit fades and
+    /// prunes them while the hidden ones keep their full opacity.
+    #[test]
+    fn a_visible_fill_gaussian_is_refined_and_pruned() {
+        let (original, mut cloud, first, cameras) = opaque_sphere_with_a_deep_fill();
+        let hidden = cloud.positions[first..].to_vec();
+        append_interior(&mut cloud, &[[0.8, 0.0, 0.0], [-0.1, 0.8, 0.2]], 0.1);
+        assert!(!fill_hidden(&cloud, first, &cameras));
+        let report = refine_interior_opacity(&original, &mut cloud, first, &RefineOptions::default()).unwrap();
+        assert!(!report.fill_hidden);
+        assert!(report.losses[0] > 0.0 && report.final_loss < 0.01 * report.losses[0], "{:?}", report.losses);
+        assert_eq!(report.pruned, 2, "{report:?}");
+        assert_eq!(cloud.positions[first..], hidden[..]);
+        assert!(cloud.opacities[first..].iter().all(|&a| a == 1.0));
     }
 
     #[test]

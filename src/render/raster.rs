@@ -411,18 +411,87 @@ fn blend(splats: &[Splat], bins: &Bins, camera: &Camera, bg: [f32; 3], mask: Opt
 /// transmittance left. The beauty, the passes and the texture fit's weights all composite
 /// here, so they agree pixel for pixel.
 #[inline]
-pub(crate) fn composite(block: &[&Splat], px: f32, py: f32, mut visit: impl FnMut(&Splat, f32, f32)) -> f32 {
+pub(crate) fn composite(block: &[&Splat], px: f32, py: f32, visit: impl FnMut(&Splat, f32, f32)) -> f32 {
+    composite_to_cutoff(block, px, py, visit).0
+}
+
+/// [`composite`], also returning the splat the walk stopped at: the first that covers the centre
+/// but would take the transmittance below [`MIN_TRANSMITTANCE`] (`None` when the walk ran to the
+/// end of `block`). Drawn or stopped at, that splat decides what the pixel shows; every other
+/// splat of `block` is skipped or behind the cut-off.
+#[inline]
+pub(crate) fn composite_to_cutoff<'a>(
+    block: &[&'a Splat],
+    px: f32,
+    py: f32,
+    mut visit: impl FnMut(&Splat, f32, f32),
+) -> (f32, Option<&'a Splat>) {
     let mut t_acc = 1.0f32;
-    for s in block {
+    for &s in block {
         let Some((alpha, _)) = splat_alpha(s, px, py) else { continue };
         let next = t_acc * (1.0 - alpha);
         if next < MIN_TRANSMITTANCE {
-            break;
+            return (t_acc, Some(s));
         }
         visit(s, alpha, t_acc);
         t_acc = next;
     }
-    t_acc
+    (t_acc, None)
+}
+
+/// Whether front-to-back compositing of `splats` (projected in Gaussian order, as
+/// [`project_some`] gives them) reaches, at any pixel of the image, a splat `marked` selects:
+/// draws it or stops at it at the cut-off ([`composite_to_cutoff`]). When it reaches none, every
+/// pixel composites exactly what it would without the marked splats (they are skipped or behind
+/// the cut-off wherever they fall), bit for bit. Only the pixel blocks a marked splat reaches are
+/// walked, over the splats that cover a marked tile and are not behind the deepest marked one
+/// (splats after every marked one in a pixel's depth order cannot decide whether one is reached);
+/// the walk stops at the first pixel that reaches one.
+pub(crate) fn composite_reaches(splats: &[Splat], camera: &Camera, marked: impl Fn(&Splat) -> bool + Sync) -> bool {
+    let tiles_x = camera.width.div_ceil(TILE);
+    let n_tiles = (tiles_x * camera.height.div_ceil(TILE)) as usize;
+    let (blocks_x, blocks_y) = (camera.width.div_ceil(BLOCK), camera.height.div_ceil(BLOCK));
+    let covered = |s: &Splat| {
+        let [x0, y0, x1, y1] = s.tiles;
+        (y0..y1).flat_map(move |y| (x0..x1).map(move |x| (x, y)))
+    };
+    let mut marked_tiles = vec![false; n_tiles];
+    let mut marked_blocks = vec![false; (blocks_x * blocks_y) as usize];
+    let mut deepest = None;
+    for s in splats.iter().filter(|s| marked(s)) {
+        for (tx, ty) in covered(s) {
+            marked_tiles[(ty * tiles_x + tx) as usize] = true;
+            let (x1, y1) = (((tx + 1) * TILE).min(camera.width), ((ty + 1) * TILE).min(camera.height));
+            for (bx0, by0, bx1, by1) in blocks(tx * TILE, ty * TILE, x1, y1) {
+                if reaches(s, bx0, by0, bx1, by1) {
+                    marked_blocks[((by0 / BLOCK) * blocks_x + bx0 / BLOCK) as usize] = true;
+                }
+            }
+            deepest = deepest.max(Some(total_order_key(s.depth)));
+        }
+    }
+    let Some(deepest) = deepest else { return false };
+    // In Gaussian order, so the depth sort breaks ties as it does over all of `splats`.
+    let kept: Vec<Splat> = splats
+        .par_iter()
+        .filter(|s| {
+            total_order_key(s.depth) <= deepest && covered(s).any(|(x, y)| marked_tiles[(y * tiles_x + x) as usize])
+        })
+        .copied()
+        .collect();
+    let bins = bin(&kept, camera);
+    let wanted = |x: u32, y: u32| marked_blocks[((y / BLOCK) * blocks_x + x / BLOCK) as usize];
+    (0..n_tiles).into_par_iter().filter(|&t| marked_tiles[t]).any(|t| {
+        let mut found = false;
+        for_each_pixel(&kept, &bins, camera, t, wanted, |x, y, block| {
+            if !found {
+                let (_, stop) =
+                    composite_to_cutoff(block, x as f32 + 0.5, y as f32 + 0.5, |s, _, _| found |= marked(s));
+                found |= stop.is_some_and(&marked);
+            }
+        });
+        found
+    })
 }
 
 /// Walks tile `t` block by block and calls `pixel(x, y, block)` for every pixel `wanted` marks,
@@ -724,6 +793,52 @@ mod tests {
             assert_eq!(centres_before(v, true), ceil, "strict, {v}");
             assert_eq!(centres_before(v, false), floor1, "inclusive, {v}");
         }
+    }
+
+    /// A marked splat counts as reached when it is drawn and when the cut-off stops at it (it is
+    /// never drawn, yet leaving it out lets the splat behind it show); behind the cut-off it is
+    /// not reached, and leaving it out changes no pixel.
+    #[test]
+    fn the_splat_the_cut_off_stops_at_is_reached() {
+        let camera = Camera::orthographic([0.0, 0.0, 5.0], [0.0; 3], [0.0, 1.0, 0.0], 1.0, 24, 24).unwrap();
+        // Wide discs facing the camera (alpha ≥ 0.99 × opacity on every pixel), listed front to back.
+        let discs = |layers: &[f32]| {
+            let mut cloud = Cloud::with_capacity(layers.len(), 0);
+            for (k, &opacity) in layers.iter().enumerate() {
+                cloud.positions.push([0.0, 0.0, 0.5 - 0.1 * k as f32]);
+                cloud.scales.push([5.0, 5.0, 0.001]);
+                cloud.rotations.push([1.0, 0.0, 0.0, 0.0]);
+                cloud.opacities.push(opacity);
+                cloud.sh_dc.push([1.0, 0.0, 0.0]);
+                cloud.material_ids.push(0);
+                cloud.interior.push(false);
+            }
+            cloud.validate().unwrap();
+            cloud
+        };
+        let opts = RenderOptions::default();
+        // (layers, the marked one, reached): after 0.99 and 0.95 the transmittance is ≈ 5e-4, so
+        // a third disc of 0.99 stops the walk and one of 0.5 behind it would still be drawn.
+        let cases: [(&[f32], usize, bool); 4] = [
+            (&[0.99, 0.95, 0.99, 0.5], 2, true),
+            (&[0.5, 0.99, 0.95, 0.99], 0, true),
+            (&[0.99, 0.95, 0.99, 0.99], 3, false),
+            (&[0.99, 0.95, 0.5, 0.99, 0.99], 4, false),
+        ];
+        for (layers, mark, reached) in cases {
+            let cloud = discs(layers);
+            let splats = project_all(&cloud, &camera, Colors::None);
+            assert_eq!(composite_reaches(&splats, &camera, |s| s.index as usize == mark), reached, "{layers:?}");
+            let mut without = cloud.clone();
+            without.opacities[mark] = 0.0;
+            let same = rasterize(&cloud, &camera, &opts).pixels == rasterize(&without, &camera, &opts).pixels;
+            assert_eq!(same, !reached, "{layers:?}");
+        }
+        // Nothing marked, or marked but culled: nothing reached.
+        let cloud = discs(&[0.99, 0.0]);
+        let splats = project_all(&cloud, &camera, Colors::None);
+        assert!(!composite_reaches(&splats, &camera, |_| false));
+        assert!(!composite_reaches(&splats, &camera, |s| s.index == 1));
     }
 
     /// The 2D covariance from `M = J W R S` against `J W Σ Wᵀ Jᵀ` built in f64 with nalgebra,
