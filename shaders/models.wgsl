@@ -67,7 +67,9 @@ fn update_nacc(mat: Material, f_tr: mat3x3<f32>, alpha: f32) -> Update {
     var alpha_new = alpha;
     if pr.case_ != CASE_ELASTIC {
         let j_new = sqrt(max(1.0 - 2.0 * pr.p / kappa, 1.0e-12));
-        alpha_new = alpha + log(j_tr / j_new);
+        // A crack band scales softening (α-raising) increments by dx/ℓ (`extra.z`, 1 without).
+        let d_alpha = log(j_tr / j_new);
+        alpha_new = alpha + select(d_alpha, d_alpha * mat.extra.z, d_alpha > 0.0);
         let scale = select(0.0, pr.q / q_tr, q_tr > 0.0);
         eps = dev * scale + vec3<f32>(log(j_new) / 3.0);
         f = compose(svd, exp(eps));

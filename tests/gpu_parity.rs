@@ -593,6 +593,52 @@ fn strength_field_starts_and_evolves_the_same_on_the_gpu() {
     assert!(worst < 2e-3, "GPU α differs from the CPU's by {worst:.2e}");
 }
 
+/// A crack band (`crack_band`, softening increments × dx/ℓ) reaches the GPU through the
+/// material's `extra.z`: the NACC cubes, pulled apart so they soften, soften well beyond the
+/// paper's law on the CPU, and the GPU's α follows the CPU's within the NACC tolerance.
+#[test]
+fn a_crack_band_softens_the_same_on_the_gpu() {
+    let Some(ctx) = context() else { return };
+    let (mut config, mut setup) = scene(false, 20, 2e-4);
+    for i in 0..setup.len() {
+        if (2..5).contains(&setup.material_ids[i]) {
+            let c = 0.125 + 0.25 * (setup.material_ids[i] % 4) as f32;
+            let o = [setup.positions[i][0] - c, setup.positions[i][1] - 0.25, setup.positions[i][2] - 0.15];
+            setup.velocities[i] = o.map(|d| 12.0 * d);
+        }
+    }
+    let plain = config.clone();
+    for m in 2..5 {
+        config.materials[m].crack_band = Some(DX / 5.0);
+        config.materials[m].softening_scale = 5.0;
+    }
+    let alphas = |config: SimConfig| {
+        let mut cpu = CpuSolver::new(config, setup.clone()).expect("cpu");
+        cpu.advance_frame().expect("cpu frame");
+        let cp = cpu.particles();
+        let mut out = vec![0.0f32; setup.len()];
+        for i in 0..setup.len() {
+            out[cp.id[i] as usize] = cp.plastic[i];
+        }
+        out
+    };
+    let (paper, banded) = (alphas(plain), alphas(config.clone()));
+    let mut gpu = GpuSolver::with_atomics(ctx, config, setup, None).expect("gpu");
+    gpu.advance_frame().expect("gpu frame");
+    let gs = gpu.state();
+    let soft = |a: &[f32]| (250..625).map(|i| (a[i] + 0.01).max(0.0)).sum::<f32>();
+    let worst = (250..625).map(|i| (banded[i] - gs.plastic[i]).abs()).fold(0.0f32, f32::max);
+    let largest = (250..625).map(|i| banded[i] + 0.01).fold(0.0f32, f32::max);
+    eprintln!(
+        "crack band: Σ softening paper {:.3e}, banded {:.3e} (CPU), largest Δα {largest:.3e}, worst |Δα| GPU vs CPU {worst:.2e}",
+        soft(&paper),
+        soft(&banded)
+    );
+    assert!(soft(&paper) > 1e-3, "the pulled cubes never softened");
+    assert!(soft(&banded) > 2.0 * soft(&paper), "the band did not scale the softening on the CPU");
+    assert!(worst < 2e-3 + 0.01 * largest, "GPU α differs from the CPU's by {worst:.2e}");
+}
+
 /// One frame of `setup` on the CPU and the GPU: both frames, and the largest position (in cells)
 /// and velocity (m/s) difference between them.
 fn one_frame_on_both(

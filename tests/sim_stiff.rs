@@ -26,6 +26,7 @@ fn mat(name: &str, model: ModelKind, e: f32, nu: f32, rho: f32) -> scene::Materi
         weibull_modulus: None,
         flaw_length: None,
         flaw_seed: None,
+        crack_band: None,
         shininess: None,
     }
 }

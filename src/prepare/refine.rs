@@ -152,6 +152,9 @@ fn view_loss_and_gradient(render: &Image, target: &Image, scale: f32, mask: &[bo
 struct ViewFocus {
     mask: Vec<bool>,
     only: Vec<u32>,
+    /// No pixel's compositing reaches a new Gaussian at the current opacities, so this view of
+    /// the filled cloud is the capture's bit for bit ([`composite_reaches`]).
+    hidden: bool,
 }
 
 fn view_focus(cloud: &Cloud, first_new: usize, camera: &Camera) -> ViewFocus {
@@ -167,7 +170,10 @@ fn view_focus(cloud: &Cloud, first_new: usize, camera: &Camera) -> ViewFocus {
     for s in project_some(&new, camera, Colors::None, None) {
         covers(s.tiles).for_each(|t| reached[t] = true);
     }
-    let mut only: Vec<u32> = project_some(cloud, camera, Colors::None, None)
+    // One projection of the whole cloud serves both the hidden test and the focus.
+    let splats = project_some(cloud, camera, Colors::None, None);
+    let hidden = !composite_reaches(&splats, camera, |s| s.index as usize >= first_new);
+    let mut only: Vec<u32> = splats
         .iter()
         .filter(|s| (s.index as usize) < first_new && covers(s.tiles).any(|t| reached[t]))
         .map(|s| s.index)
@@ -177,17 +183,7 @@ fn view_focus(cloud: &Cloud, first_new: usize, camera: &Camera) -> ViewFocus {
     let mask = (0..w * camera.height as usize)
         .map(|p| reached[(p / w) / TILE as usize * tiles_x as usize + (p % w) / TILE as usize])
         .collect();
-    ViewFocus { mask, only }
-}
-
-/// Whether no new Gaussian (`first_new..`) is reached by any pixel's compositing in any of the
-/// `cameras` at the current opacities: one opacity-only projection of the cloud per view and a
-/// walk of the pixels the new Gaussians reach, stopping at the first view where one is reached.
-fn fill_hidden(cloud: &Cloud, first_new: usize, cameras: &[Camera]) -> bool {
-    cameras.iter().all(|camera| {
-        let splats = project_some(cloud, camera, Colors::None, None);
-        !composite_reaches(&splats, camera, |s| s.index as usize >= first_new)
-    })
+    ViewFocus { mask, only, hidden }
 }
 
 /// Fits the new Gaussians' opacities, or stops at once when every one is hidden in every view.
@@ -199,7 +195,8 @@ fn fit_opacities(
     opts: &RefineOptions,
     report: &mut RefineReport,
 ) -> Result<(), AssetError> {
-    if fill_hidden(cloud, first_new, cameras) {
+    let focus: Vec<ViewFocus> = cameras.iter().map(|c| view_focus(cloud, first_new, c)).collect();
+    if focus.iter().all(|f| f.hidden) {
         // Each view then draws the capture's pixels bit for bit, so step 0's loss and every
         // gradient are 0 and the opacities stay: what the full step 0 would find, without the
         // targets and the backward pass.
@@ -211,7 +208,7 @@ fn fit_opacities(
         report.fill_hidden = true;
         return Ok(());
     }
-    fit_against_targets(original, cloud, first_new, cameras, opts, report)
+    fit_against_targets(original, cloud, first_new, cameras, &focus, opts, report)
 }
 
 /// The fit itself: the capture's targets in every view's focus, then Adam on the new logit
@@ -221,16 +218,16 @@ fn fit_against_targets(
     cloud: &mut Cloud,
     first_new: usize,
     cameras: &[Camera],
+    focus: &[ViewFocus],
     opts: &RefineOptions,
     report: &mut RefineReport,
 ) -> Result<(), AssetError> {
     let render_opts = RenderOptions::default();
-    let focus: Vec<ViewFocus> = cameras.iter().map(|c| view_focus(cloud, first_new, c)).collect();
     // The loss reads the target only where the focus mask is set, and there the capture's
     // Gaussians that the focus keeps draw exactly what all of them would.
     let targets: Vec<Image> = cameras
         .iter()
-        .zip(&focus)
+        .zip(focus)
         .map(|(c, f)| {
             let kept = f.only.partition_point(|&i| (i as usize) < first_new);
             rasterize_only(original, c, &render_opts, Some(&f.only[..kept]))
@@ -250,7 +247,7 @@ fn fit_against_targets(
         // wasted, which costs less than projecting every view twice).
         let mut loss = 0.0f64;
         let mut d_logit = vec![0.0f32; n_new];
-        for ((camera, target), focus) in cameras.iter().zip(&targets).zip(&focus) {
+        for ((camera, target), focus) in cameras.iter().zip(&targets).zip(focus) {
             let (only, mask) = (Some(focus.only.as_slice()), Some(focus.mask.as_slice()));
             let d_opacity = rasterize_and_backward(cloud, camera, &render_opts, only, mask, |image| {
                 let (l, g) = view_loss_and_gradient(image, target, scale, &focus.mask);
@@ -477,6 +474,10 @@ mod tests {
         (original, cloud, first, cameras)
     }
 
+    fn fill_hidden(cloud: &Cloud, first_new: usize, cameras: &[Camera]) -> bool {
+        cameras.iter().all(|c| view_focus(cloud, first_new, c).hidden)
+    }
+
     /// A fill hidden in every view takes the early exit: the opacities stay, the report says
     /// so, and the full fit (targets, render, backward) finds the same loss 0 and the same
     /// opacities. Hidden means exactly that: every view of the filled cloud is the capture's.
@@ -498,7 +499,8 @@ mod tests {
         assert_eq!((report.losses.as_slice(), report.final_loss, report.pruned), ([0.0f32].as_slice(), 0.0, 0));
         let mut full = cloud.clone();
         let mut full_report = RefineReport::default();
-        fit_against_targets(&original, &mut full, first, &cameras, &opts, &mut full_report).unwrap();
+        let focus: Vec<ViewFocus> = cameras.iter().map(|c| view_focus(&full, first, c)).collect();
+        fit_against_targets(&original, &mut full, first, &cameras, &focus, &opts, &mut full_report).unwrap();
         assert_eq!((full_report.losses, full_report.final_loss), (report.losses, report.final_loss));
         assert_eq!(fast.opacities, cloud.opacities);
         assert_eq!(full.opacities, cloud.opacities);

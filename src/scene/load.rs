@@ -257,6 +257,16 @@ fn validate_materials(scene: &Scene, fail: &Fail) -> Result<(), SceneError> {
                 return fail(&at("flaw_length"), name("flaw_length"), msg);
             }
         }
+        if let Some(l) = m.crack_band {
+            if m.model != ModelKind::Nacc {
+                let msg = "a crack band scales NACC's softening; this material is not `nacc`".to_string();
+                return fail(&at("crack_band"), name("crack_band"), msg);
+            }
+            if !(l.is_finite() && l > 0.0) {
+                let msg = format!("crack-band length must be a positive length in m, got {l}");
+                return fail(&at("crack_band"), name("crack_band"), msg);
+            }
+        }
         if let Some(phi) = m.friction_angle_deg {
             if !(0.0..90.0).contains(&phi) {
                 return fail(
@@ -553,6 +563,24 @@ material = "jelly"
         let err = load_scene(&scene).unwrap_err().to_string();
         assert!(err.contains("s.toml:11:10:"), "{err}");
         assert!(err.contains("nope.ply does not exist"), "{err}");
+    }
+
+    /// A crack band is NACC's and a positive length; the error names the file and the field.
+    #[test]
+    fn a_crack_band_is_checked() {
+        let err =
+            parse_scene(&MINIMAL.replace("rho = 1000.0", "rho = 1000.0\ncrack_band = 0.003"), Path::new("s.toml"))
+                .unwrap_err()
+                .to_string();
+        assert!(err.contains("s.toml") && err.contains("crack_band") && err.contains("not `nacc`"), "{err}");
+        let nacc = MINIMAL.replace("fixed_corotated", "nacc");
+        let err = parse_scene(&nacc.replace("rho = 1000.0", "rho = 1000.0\ncrack_band = -1.0"), Path::new("s.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("crack_band") && err.contains("positive length"), "{err}");
+        let scene = parse_scene(&nacc.replace("rho = 1000.0", "rho = 1000.0\ncrack_band = 0.003"), Path::new("s.toml"))
+            .unwrap();
+        assert_eq!(scene.materials[0].crack_band, Some(0.003));
     }
 
     #[test]

@@ -174,6 +174,10 @@ pub struct Material {
     pub flaw_length: Option<f32>,
     /// NACC: seed of the strength field's realisation. Default 0.
     pub flaw_seed: Option<u64>,
+    /// NACC: crack-band length ℓ (m), the cell size the softening law holds at. Softening
+    /// (α-raising) increments scale by dx/ℓ, so a one-cell crack band dissipates the same energy
+    /// at every dx. Unset: the paper's law at every dx (docs/sim.md "Fracture").
+    pub crack_band: Option<f32>,
     /// Blinn-Phong shininess for relighting. Unset: the source's own where its material says one
     /// (spec-gloss glossiness, OBJ `Ns`), else 32.
     #[serde(default)]

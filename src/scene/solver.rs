@@ -47,6 +47,7 @@ pub fn material_spec(m: &Material) -> MaterialSpec {
             length: m.flaw_length.unwrap_or(crate::sim::strength::DEFAULT_FLAW_LENGTH),
             seed: m.flaw_seed.unwrap_or(0),
         }),
+        crack_band: m.crack_band,
     }
 }
 

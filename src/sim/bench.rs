@@ -196,7 +196,11 @@ mod tests {
                 })
                 .sum();
             let by_cell: usize = per_block.values().flat_map(|cells| cells.values()).map(|c| c.div_ceil(8)).sum();
-            eprintln!("{n}: fill {} (by cell alone {})", setup.len() as f64 / (groups * 8) as f64, setup.len() as f64 / (by_cell * 8) as f64);
+            eprintln!(
+                "{n}: fill {} (by cell alone {})",
+                setup.len() as f64 / (groups * 8) as f64,
+                setup.len() as f64 / (by_cell * 8) as f64
+            );
             let want = setup.len() as f64 / (groups * 8) as f64;
             let mut solver = CpuSolver::new(config, setup).expect("solver");
             solver.run_substeps(DT, 1).expect("substep");

@@ -132,6 +132,8 @@ pub struct MaterialSpec {
     pub k: f32,
     /// NACC: a random (Weibull) strength field; `None` is the paper's uniform strength.
     pub strength: Option<crate::sim::strength::StrengthField>,
+    /// NACC: crack-band length ℓ (m); `None` is the paper's softening at every dx.
+    pub crack_band: Option<f32>,
 }
 
 impl MaterialSpec {
@@ -151,6 +153,7 @@ impl MaterialSpec {
             return_map: ReturnMap::PseudoCenter,
             k: 2.0,
             strength: None,
+            crack_band: None,
         }
     }
 }
@@ -180,6 +183,13 @@ pub struct MaterialParams {
     pub k: f32,
     /// NACC: the random strength field its particles start from (`None`: every particle at α0).
     pub strength: Option<crate::sim::strength::Sampler>,
+    /// NACC: crack-band length ℓ (m), the cell size the softening law is calibrated at.
+    pub crack_band: Option<f32>,
+    /// NACC: the factor on softening (α-raising) increments, dx / ℓ with a crack band, else 1.
+    /// Softening localises into a band one cell wide, so a band of width dx must soften ℓ/dx as
+    /// far per unit strain to dissipate the same energy per crack area (Bažant and Oh 1983).
+    /// Set by [`SimConfig::resolve`], which knows dx.
+    pub softening_scale: f32,
 }
 
 /// k for the shaders: negative stands for ∞ (WGSL has no portable infinity).
@@ -193,11 +203,11 @@ pub fn shader_k(k: f32) -> f32 {
 
 impl MaterialParams {
     /// The material's `extra` vec4 as the shaders read it (`Material.extra` in `models.wgsl`):
-    /// the pseudo-centre k, the Drucker–Prager friction coefficient, and two free slots. A
-    /// model with a parameter of its own packs it here, beside its other parameters, so adding
-    /// it does not touch the GPU layout.
+    /// the pseudo-centre k, the Drucker–Prager friction coefficient, NACC's softening scale
+    /// and a free slot. A model with a parameter of its own packs it here, beside its other
+    /// parameters, so adding it does not touch the GPU layout.
     pub fn shader_extras(&self) -> [f32; 4] {
-        [shader_k(self.k), self.dp_alpha, 0.0, 0.0]
+        [shader_k(self.k), self.dp_alpha, self.softening_scale, 0.0]
     }
 }
 
@@ -290,6 +300,14 @@ impl MaterialParams {
         if k.is_nan() || k <= 0.0 {
             return Err(bad("k", format!("must be positive (or inf), got {}", m.k)));
         }
+        if let Some(l) = m.crack_band {
+            if m.model != ModelKind::Nacc {
+                return Err(bad("crack_band", "a crack band needs model = \"nacc\"".into()));
+            }
+            if !(l.is_finite() && l > 0.0) {
+                return Err(bad("crack_band", format!("must be a positive length in m, got {l}")));
+            }
+        }
         if let Some(f) = m.strength {
             if m.model != ModelKind::Nacc {
                 return Err(bad("weibull_modulus", "a strength field needs model = \"nacc\"".into()));
@@ -318,6 +336,8 @@ impl MaterialParams {
             return_map: m.return_map,
             k,
             strength: m.strength.map(crate::sim::strength::Sampler::new),
+            crack_band: m.crack_band,
+            softening_scale: 1.0,
         })
     }
 
@@ -549,6 +569,7 @@ impl SimConfig {
         setup: &ParticleSetup,
     ) -> Result<SimConfig, SimError> {
         validate_setup(setup, materials.len())?;
+        let mut materials = materials;
         let dx = match sim.dx {
             Some(dx) => dx,
             None => {
@@ -561,6 +582,9 @@ impl SimConfig {
                 field: "simulation.dx",
                 message: format!("must be positive, got {dx}"),
             });
+        }
+        for m in &mut materials {
+            m.softening_scale = m.crack_band.map_or(1.0, |band| dx / band);
         }
         for c in &mut colliders {
             c.shape = c.shape.resolved_on_grid(dx);
@@ -918,6 +942,26 @@ mod tests {
         assert_eq!(default_domain(lo, hi, 0.01, [0.0; 3], &[[0.0, 0.0, 50.0]]), still);
         let (_, max) = default_domain(lo, hi, 0.01, [0.0, 0.0, -9.81], &[[1e4, 0.0, 0.0]]);
         assert!((max[2] - (still.1[2] + MAX_RISE_MARGINS * margin)).abs() < 1e-3, "{max:?}");
+    }
+
+    /// A crack band's softening scale is dx / ℓ, set where dx is known; without one it is 1.
+    #[test]
+    fn a_crack_band_scales_softening_by_dx_over_its_length() {
+        let banded =
+            MaterialSpec { crack_band: Some(0.004), ..MaterialSpec::new("melon", ModelKind::Nacc, 2000.0, 0.38, 2.0) };
+        let plain = MaterialSpec::new("jelly", ModelKind::Nacc, 2000.0, 0.45, 2.0);
+        let materials = vec![MaterialParams::resolve(&banded).unwrap(), MaterialParams::resolve(&plain).unwrap()];
+        assert_eq!(materials[0].softening_scale, 1.0, "unscaled until the grid is known");
+        let c = SimConfig::resolve(&settings(), materials, Vec::new(), &setup()).unwrap();
+        assert!((c.materials[0].softening_scale - 5.0).abs() < 1e-6, "{}", c.materials[0].softening_scale);
+        assert_eq!(c.materials[1].softening_scale, 1.0);
+        assert_eq!(c.materials[0].shader_extras()[2], c.materials[0].softening_scale);
+        let sand = MaterialSpec {
+            crack_band: Some(0.004),
+            ..MaterialSpec::new("sand", ModelKind::DruckerPrager, 3.5e5, 0.3, 1600.0)
+        };
+        let err = MaterialParams::resolve(&sand).unwrap_err().to_string();
+        assert!(err.contains("crack_band") && err.contains("sand"), "{err}");
     }
 
     #[test]

@@ -100,6 +100,7 @@ pub struct LaneMaterials {
     pub k: VF,
     pub xi: VF,
     pub dp_alpha: VF,
+    pub softening_scale: VF,
 }
 
 impl Default for LaneMaterials {
@@ -116,6 +117,7 @@ impl Default for LaneMaterials {
             k: one,
             xi: zero,
             dp_alpha: zero,
+            softening_scale: one,
         }
     }
 }
@@ -128,6 +130,7 @@ impl LaneMaterials {
         (self.mu.0[l], self.lambda.0[l], self.bulk.0[l]) = (mat.mu, mat.lambda, mat.bulk);
         (self.beta.0[l], self.m.0[l], self.k.0[l]) = (mat.beta, mat.m, mat.k);
         (self.xi.0[l], self.dp_alpha.0[l]) = (mat.xi, mat.dp_alpha);
+        self.softening_scale.0[l] = mat.softening_scale;
     }
 
     /// Copies lane `from`'s material into lane `to`.
@@ -138,6 +141,7 @@ impl LaneMaterials {
             v.0[to] = v.0[from];
         }
         (self.xi.0[to], self.dp_alpha.0[to]) = (self.xi.0[from], self.dp_alpha.0[from]);
+        self.softening_scale.0[to] = self.softening_scale.0[from];
     }
 
     #[inline(always)]
@@ -355,7 +359,8 @@ fn nacc(mats: &LaneMaterials, (u, s, v): (&M3, &Vec3, &M3), m: MF, f_trial: &[VF
         let one = VD::splat(1.0);
         let j_new = (one - VD::splat(2.0) * p / kappa).zip(VD::splat(1e-12), f64::max).map(f64::sqrt);
         let ln_ratio = (t.j_tr / j_new).map_where(yielded, f64::ln);
-        let hardened = (VD::of(*plastic) + ln_ratio).to_f32();
+        let increment = ln_ratio.zip(VD::of(mats.softening_scale), nacc::softening_increment);
+        let hardened = (VD::of(*plastic) + increment).to_f32();
         *plastic = sel(yielded, hardened, *plastic);
         let scale = VF(std::array::from_fn(|l| if t.q_tr.0[l] > 0.0 { (q.0[l] / t.q_tr.0[l]) as f32 } else { 0.0 }));
         let vol = (j_new.map_where(yielded, f64::ln) / VD::splat(3.0)).to_f32();
@@ -492,7 +497,8 @@ mod tests {
     /// One build of the lanes' update.
     type Update = fn(&LaneMaterials, &[VF; 9], &mut VF) -> Out;
 
-    /// The bench's five models, NACC also with β 0.6, the centre and closest-point maps and k = 4.
+    /// The bench's five models, NACC also with β 0.6, the centre and closest-point maps, k = 4 and
+    /// a crack band's softening scale.
     fn materials() -> Vec<MaterialParams> {
         let mut out: Vec<MaterialParams> = [
             ModelKind::FixedCorotated,
@@ -515,6 +521,14 @@ mod tests {
         out.push(
             MaterialParams::resolve(&MaterialSpec::new("rigid", ModelKind::Rigid, 1e5, 0.3, 1000.0)).expect("rigid"),
         );
+        // A crack band on a coarse grid (softening ×6.67) and on a fine one (×0.5).
+        for scale in [20.0 / 3.0, 0.5] {
+            let mut spec = MaterialSpec::new("nacc_band", ModelKind::Nacc, 5e4, 0.3, 1000.0);
+            (spec.alpha0, spec.beta, spec.crack_band) = (Some(-0.04), Some(0.6), Some(3e-3));
+            let mut mat = MaterialParams::resolve(&spec).expect("nacc with a crack band");
+            mat.softening_scale = scale;
+            out.push(mat);
+        }
         out
     }
 

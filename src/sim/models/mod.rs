@@ -105,7 +105,7 @@ pub fn update(mat: &MaterialParams, f_trial: &Matrix3<f32>, plastic: &mut f32) -
             let mut f = *f_trial;
             if case != nacc::Case::Elastic {
                 let j_new = nacc::j_from_p(p, kappa);
-                *plastic = nacc::harden(*plastic as f64, j_tr, j_new) as f32;
+                *plastic = nacc::harden(*plastic as f64, j_tr, j_new, mat.softening_scale as f64) as f32;
                 let scale = if q_tr > 0.0 { (q / q_tr) as f32 } else { 0.0 };
                 eps = dev * scale + Vector3::repeat((j_new.ln() / 3.0) as f32);
                 let sig = eps.map(f32::exp);

@@ -55,9 +55,21 @@ pub fn p_from_j(j: f64, bulk: f64) -> f64 {
 }
 
 /// Hardening update (eq. A16): α ← α + ln(J_tr / J_new). Compression past p0 lowers α (p0 grows),
-/// tension past −βp0 raises it (softening toward fracture).
-pub fn harden(alpha: f64, j_trial: f64, j_new: f64) -> f64 {
-    alpha + (j_trial / j_new).ln()
+/// tension past −βp0 raises it (softening toward fracture). A crack band scales the softening
+/// increments only ([`softening_increment`]); at scale 1 this is eq. A16 bit for bit.
+pub fn harden(alpha: f64, j_trial: f64, j_new: f64, softening_scale: f64) -> f64 {
+    alpha + softening_increment((j_trial / j_new).ln(), softening_scale)
+}
+
+/// An α increment with the crack band's factor on softening (positive) increments; hardening
+/// (negative) increments are the paper's, so compaction behaves the same at every dx.
+#[inline(always)]
+pub fn softening_increment(d_alpha: f64, softening_scale: f64) -> f64 {
+    if d_alpha > 0.0 {
+        d_alpha * softening_scale
+    } else {
+        d_alpha
+    }
 }
 
 /// Tip cases shared by all maps; `None` when the trial point is elastic or interior.
@@ -254,16 +266,37 @@ mod tests {
         let j_tr = j_from_p(2.0 * p0, bulk);
         let (p, _, case) = project(2.0 * p0, 0.0, p0, BETA, M, 2.0);
         assert_eq!(case, Case::TipRight);
-        let a = harden(-0.04, j_tr, j_from_p(p, bulk));
+        let a = harden(-0.04, j_tr, j_from_p(p, bulk), 1.0);
         assert!(a < -0.04 && p0_from_alpha(bulk, 2.0, a) > p0);
         // Tension past −βp0: α rises and the surface shrinks.
         let j_tr = j_from_p(-2.0 * BETA * p0, bulk);
         let (p, _, case) = project(-2.0 * BETA * p0, 0.0, p0, BETA, M, 2.0);
         assert_eq!(case, Case::TipLeft);
-        let a = harden(-0.04, j_tr, j_from_p(p, bulk));
+        let a = harden(-0.04, j_tr, j_from_p(p, bulk), 1.0);
         assert!(a > -0.04 && p0_from_alpha(bulk, 2.0, a) < p0);
         // p ↔ J round trip.
         assert!((p_from_j(j_from_p(123.0, bulk), bulk) - 123.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_crack_band_scales_softening_only() {
+        let bulk = 1000.0;
+        // Tension past −βp0 softens: the increment scales by the band's factor.
+        let (p, _, _) = project(-200.0, 10.0, p0_from_alpha(bulk, 2.0, -0.04), 0.6, 2.36, 2.0);
+        let j_tr = j_from_p(-200.0, bulk);
+        let paper = harden(-0.04, j_tr, j_from_p(p, bulk), 1.0);
+        let band = harden(-0.04, j_tr, j_from_p(p, bulk), 5.0);
+        assert!(paper > -0.04);
+        assert!(((band + 0.04) - 5.0 * (paper + 0.04)).abs() < 1e-12, "{band} vs 5 × {paper}");
+        // At scale 1 it is eq. A16 bit for bit.
+        assert_eq!(paper.to_bits(), (-0.04f64 + (j_tr / j_from_p(p, bulk)).ln()).to_bits());
+        // Compression past p0 hardens as the paper's law at any scale.
+        let p0 = p0_from_alpha(bulk, 2.0, -0.04);
+        let (p, _, _) = project(3.0 * p0, 1.0, p0, 0.6, 2.36, 2.0);
+        let j_tr = j_from_p(3.0 * p0, bulk);
+        let paper = harden(-0.04, j_tr, j_from_p(p, bulk), 1.0);
+        assert!(paper < -0.04);
+        assert_eq!(paper.to_bits(), harden(-0.04, j_tr, j_from_p(p, bulk), 5.0).to_bits());
     }
 
     #[test]
