@@ -487,6 +487,29 @@ friction = 0.1
 formats = ["ply"]
 "#;
 
+/// A moving collider puts energy in that the study's dissipated energy cannot tell from the
+/// material's: the study says so rather than report a bare (here negative) dissipation.
+#[test]
+fn fracture_study_says_when_a_moving_collider_does_work() {
+    let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+    let scene = dir.path().join("hit.toml");
+    let text = CRACKING_BALL.replace("velocity = [0.0, 0.0, -8.0]", "velocity = [0.0, 0.0, 0.0]").replace(
+        "[output]",
+        "[[colliders]]\nkind = \"sphere\"\ncenter = [0.0, -0.1, 0.06]\nradius = 0.02\nvelocity = [0.0, 20.0, 0.0]\nmode = \"sticky\"\n\n[output]",
+    );
+    std::fs::write(&scene, text).unwrap_or_else(|e| panic!("{e}"));
+    let out = splatbake()
+        .args(["study", "--fracture", "--dx", "0.025,0.0177", "--frames", "1", "--json"])
+        .arg(&scene)
+        .output()
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{e}"));
+    let notes: Vec<String> =
+        v["notes"].as_array().unwrap_or(&vec![]).iter().filter_map(|n| n.as_str().map(String::from)).collect();
+    assert!(notes.len() == 1 && notes[0].contains("1 moving collider"), "{v}");
+}
+
 /// `study --fracture` over a three-level ladder: rows in the ladder's order with fragments,
 /// mass fractions, largest share and dissipated energy; Cauchy differences and the observed
 /// order recomputed from the rows. Its numbers are those of a real bake: the bake of the
@@ -536,6 +559,7 @@ fn fracture_study_reports_the_bakes_fragments_energy_and_convergence() {
     let reported = f(&v, "observed_order_dissipated");
     assert!((reported - order).abs() < 1e-6 * order.abs().max(1.0), "order {reported} vs {order}: {v}");
     assert!(std::fs::read_to_string(&plot).unwrap_or_default().starts_with("<svg"), "no plot written");
+    assert_eq!(v["notes"].as_array().map(Vec::len), Some(0), "a static ground does no work: {v}");
     // The same scene baked at the finest dx: report.json's last frame is the study's last row.
     let bake = dir.path().join("bake");
     let out = splatbake()

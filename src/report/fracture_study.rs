@@ -64,6 +64,8 @@ pub struct FractureStudy {
     pub observed_order_largest_share: f64,
     /// Slope of log |Δ dissipated share| against log dx.
     pub observed_order_dissipated: f64,
+    /// What the figures do not mean in this scene (a moving collider's work on the material).
+    pub notes: Vec<String>,
 }
 
 /// Runs `scene` at every dx of `dxs` (coarsest first) for `frames` frames (the scene's own
@@ -85,7 +87,17 @@ pub fn run_fracture(
     if scene.simulation.frames == 0 {
         return Err(SceneStudyError::NoFrames { scene: name });
     }
-    let rows = dxs.iter().map(|&dx| run_level(&scene, scene_path, dx)).collect::<Result<Vec<_>, _>>()?;
+    let levels = dxs.iter().map(|&dx| run_level(&scene, scene_path, dx)).collect::<Result<Vec<_>, _>>()?;
+    let moving = levels.first().map_or(0, |(_, moving)| *moving);
+    let rows: Vec<FractureRow> = levels.into_iter().map(|(row, _)| row).collect();
+    let mut notes = Vec::new();
+    if moving > 0 {
+        notes.push(format!(
+            "{moving} moving collider(s) do work on the material that this study does not measure: `dissipated` is \
+             the rest state's energy minus the last frame's, so the collider's work counts against it (it can be \
+             negative) and its differences and order are not those of the material's dissipation"
+        ));
+    }
     let pairs = rows.windows(2);
     let differences = Differences {
         dx: rows.iter().take(rows.len() - 1).map(|r| r.dx).collect(),
@@ -117,10 +129,12 @@ pub fn run_fracture(
         observed_order_dissipated: order(&differences.dissipated_share),
         differences,
         rows,
+        notes,
     })
 }
 
-fn run_level(scene: &Scene, scene_path: &Path, dx: f32) -> Result<FractureRow, SceneStudyError> {
+/// One level of the ladder, and how many of its colliders move (they put energy in).
+fn run_level(scene: &Scene, scene_path: &Path, dx: f32) -> Result<(FractureRow, usize), SceneStudyError> {
     let name = || scene_path.display().to_string();
     let sim = |source| SceneStudyError::Sim { scene: name(), source };
     let Level { scene, particles: p, config } = prepare_level(scene, scene_path, dx)?;
@@ -133,6 +147,7 @@ fn run_level(scene: &Scene, scene_path: &Path, dx: f32) -> Result<FractureRow, S
         .map(|(v, &m)| v * config.materials.get(m as usize).map_or(1.0, |m| m.rho))
         .collect();
     let initial = initial_energy(&config, &p.setup, &masses);
+    let moving = config.colliders.iter().filter(|c| c.moves()).count();
     let n = p.setup.len();
     let ids = p.setup.material_ids.clone();
     let start = Instant::now();
@@ -156,7 +171,7 @@ fn run_level(scene: &Scene, scene_path: &Path, dx: f32) -> Result<FractureRow, S
     let pieces = fragments(&frame, 1.5 * dx, 8);
     let d = &last.diagnostics;
     let dissipated = initial - (d.kinetic_energy + d.potential_energy + d.elastic_energy);
-    Ok(FractureRow {
+    let row = FractureRow {
         dx: dx as f64,
         dt,
         substeps,
@@ -167,7 +182,8 @@ fn run_level(scene: &Scene, scene_path: &Path, dx: f32) -> Result<FractureRow, S
         mass_fractions: pieces.mass_fractions,
         dissipated_j: dissipated,
         dissipated_share: if initial > 0.0 { dissipated / initial } else { 0.0 },
-    })
+    };
+    Ok((row, moving))
 }
 
 /// Kinetic + potential energy of the rest state (its elastic energy is zero: F = I), with the
@@ -251,6 +267,9 @@ impl FractureStudy {
             "observed order: largest share {:.2}, dissipated energy {:.2}\n",
             self.observed_order_largest_share, self.observed_order_dissipated
         );
+        for note in &self.notes {
+            s += &format!("note: {note}\n");
+        }
         s
     }
 }

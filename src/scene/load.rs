@@ -236,14 +236,28 @@ fn validate_materials(scene: &Scene, fail: &Fail) -> Result<(), SceneError> {
                 }
             }
         }
-        if let Some(modulus) = m.weibull_modulus {
+        // NACC-only positive parameters: (key, value, what it is, what a valid value is).
+        let nacc_only = [
+            (
+                "weibull_modulus",
+                m.weibull_modulus,
+                "a strength field is NACC's (its α0 varies)",
+                "Weibull modulus must be positive",
+            ),
+            (
+                "crack_band",
+                m.crack_band,
+                "a crack band scales NACC's softening",
+                "crack-band length must be a positive length in m",
+            ),
+        ];
+        for (key, value, whose, valid) in nacc_only {
+            let Some(v) = value else { continue };
             if m.model != ModelKind::Nacc {
-                let msg = "a strength field is NACC's (its α0 varies); this material is not `nacc`".to_string();
-                return fail(&at("weibull_modulus"), name("weibull_modulus"), msg);
+                return fail(&at(key), name(key), format!("{whose}; this material is not `nacc`"));
             }
-            if !(modulus.is_finite() && modulus > 0.0) {
-                let msg = format!("Weibull modulus must be positive, got {modulus}");
-                return fail(&at("weibull_modulus"), name("weibull_modulus"), msg);
+            if !(v.is_finite() && v > 0.0) {
+                return fail(&at(key), name(key), format!("{valid}, got {v}"));
             }
         }
         for (key, given) in [("flaw_length", m.flaw_length.is_some()), ("flaw_seed", m.flaw_seed.is_some())] {
@@ -255,16 +269,6 @@ fn validate_materials(scene: &Scene, fail: &Fail) -> Result<(), SceneError> {
             if !(l.is_finite() && l > 0.0) {
                 let msg = format!("flaw length must be a positive length in m, got {l}");
                 return fail(&at("flaw_length"), name("flaw_length"), msg);
-            }
-        }
-        if let Some(l) = m.crack_band {
-            if m.model != ModelKind::Nacc {
-                let msg = "a crack band scales NACC's softening; this material is not `nacc`".to_string();
-                return fail(&at("crack_band"), name("crack_band"), msg);
-            }
-            if !(l.is_finite() && l > 0.0) {
-                let msg = format!("crack-band length must be a positive length in m, got {l}");
-                return fail(&at("crack_band"), name("crack_band"), msg);
             }
         }
         if let Some(phi) = m.friction_angle_deg {
