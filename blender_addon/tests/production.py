@@ -343,11 +343,16 @@ def bake_checks():
 
     # Ctrl-C as a terminal sends it, once two frames are done: to this process (the baker in the
     # same process group gets it from the terminal; here the operator passes it on).
+    # What the interrupter saw when it sent the signal, for the failure message: one CI run under
+    # load (two Blender bakes side by side) finished this bake uncancelled, cause not found.
+    sent = {}
+
     def interrupt_after_two_frames():
         while True:
             time.sleep(0.05)
             last = sb_bake.LAST_SEEN.get("done", 0)
             if last >= 2:
+                sent.update(done=last, at=time.monotonic())
                 os.kill(os.getpid(), signal.SIGINT)
                 return
 
@@ -355,7 +360,7 @@ def bake_checks():
     threading.Thread(target=interrupt_after_two_frames, daemon=True).start()
     r = bpy.ops.splatbake.bake(import_after=True)
     res = dict(sb_bake.LAST_RESULT)
-    check(r == {"CANCELLED"} and res["cancelled"], f"Ctrl-C: {r} {res}")
+    check(r == {"CANCELLED"} and res["cancelled"], f"Ctrl-C: {r} {res}; SIGINT sent: {sent or 'never'}")
     check(st.status.startswith("Cancelled: ") and "of 24 frames kept" in st.status and "Resume" in st.status, st.status)
     check(0.0 < st.progress < 1.0, f"progress after a cancel: {st.progress}")
     kept = res["frames_done"]
