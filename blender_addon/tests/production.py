@@ -343,8 +343,12 @@ def bake_checks():
 
     # Ctrl-C as a terminal sends it, once two frames are done: to this process (the baker in the
     # same process group gets it from the terminal; here the operator passes it on).
-    # What the interrupter saw when it sent the signal, for the failure message: one CI run under
-    # load (two Blender bakes side by side) finished this bake uncancelled, cause not found.
+    # Ctrl-C reaches Python as KeyboardInterrupt only where SIGINT has Python's handler, as under a
+    # terminal; a process a non-interactive shell starts in the background inherits SIGINT
+    # ignored (Python then installs no handler), and two runs of this suite launched that way
+    # finished this bake uncancelled. So the test sets it as a terminal has it.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    # What the interrupter saw when it sent the signal, for the failure message.
     sent = {}
 
     def interrupt_after_two_frames():
