@@ -499,6 +499,7 @@ fn fracture_study_says_when_a_moving_collider_does_work() {
     );
     std::fs::write(&scene, text).unwrap_or_else(|e| panic!("{e}"));
     let out = splatbake()
+        .current_dir(dir.path())
         .args(["study", "--fracture", "--dx", "0.025,0.0177", "--frames", "1", "--json"])
         .arg(&scene)
         .output()
